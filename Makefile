@@ -1,0 +1,50 @@
+# comgrasp: the two commands a new user runs are `make demo` and `make test`.
+# Both create .venv and install the system packages the wheels need when missing.
+
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+# Shared libraries the wheels link against (open3d: libusb, libGL, libgomp; mujoco: libGL)
+APT_PACKAGES := libusb-1.0-0 libgl1 libgomp1 libegl1
+DEMO_OUT ?= demo-out
+
+.PHONY: demo test lint typecheck pytest fixtures reports bench clean system-deps
+
+$(STAMP): pyproject.toml
+	@bash scripts/ensure-system-deps.sh $(APT_PACKAGES)
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev,notebooks]'
+	@touch $(STAMP)
+
+system-deps:
+	@bash scripts/ensure-system-deps.sh $(APT_PACKAGES)
+
+demo: $(STAMP)
+	bash scripts/demo.sh $(DEMO_OUT)
+
+test: $(STAMP) lint typecheck pytest
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check src tests bench
+	$(VENV)/bin/ruff format --check src tests bench
+
+typecheck: $(STAMP)
+	$(VENV)/bin/mypy
+
+pytest: $(STAMP)
+	$(PY) -m pytest -q
+
+fixtures: $(STAMP)
+	bash scripts/fixtures.sh
+
+reports: $(STAMP)
+	bash scripts/reports.sh
+
+bench: $(STAMP)
+	for b in bench/*.py; do $(PY) $$b --quick || exit 1; done
+
+clean:
+	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache .mypy_cache .ruff_cache

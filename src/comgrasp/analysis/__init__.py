@@ -1,0 +1,1 @@
+"""The analysis half of comgrasp: session reading and the pure offline replay pipeline."""

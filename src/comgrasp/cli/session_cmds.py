@@ -1,0 +1,9 @@
+"""CLI commands (placeholder until implemented)."""
+
+from __future__ import annotations
+
+import typer
+
+
+def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
+    """Add this module's commands to the app."""

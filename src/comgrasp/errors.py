@@ -1,0 +1,69 @@
+"""One error root for the package, with typed children that name file, trial and reason."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class ComgraspError(Exception):
+    """Root of every error comgrasp raises on purpose."""
+
+
+class SessionError(ComgraspError):
+    """A session directory or trial file is missing, truncated, corrupt or inconsistent."""
+
+    def __init__(
+        self,
+        reason: str,
+        *,
+        path: str | Path | None = None,
+        trial: int | None = None,
+        offset: int | None = None,
+    ) -> None:
+        self.reason = reason
+        self.path = Path(path) if path is not None else None
+        self.trial = trial
+        self.offset = offset
+        parts = []
+        if self.path is not None:
+            parts.append(str(self.path))
+        if trial is not None:
+            parts.append(f"trial {trial}")
+        if offset is not None:
+            parts.append(f"offset {offset}")
+        where = ", ".join(parts)
+        super().__init__(f"{where}: {reason}" if where else reason)
+
+
+class RecorderError(ComgraspError):
+    """The recorder was used wrongly (no open trial, existing session, fingerprint mismatch)."""
+
+
+class ReplayError(ComgraspError):
+    """An offline replay could not run (bad parameters, unreadable inputs)."""
+
+
+class ImportDataError(ComgraspError):
+    """An imported log (CSV, bag) is malformed: names file, line and column."""
+
+    def __init__(
+        self,
+        reason: str,
+        *,
+        path: str | Path | None = None,
+        line: int | None = None,
+        column: str | None = None,
+    ) -> None:
+        self.reason = reason
+        self.path = Path(path) if path is not None else None
+        self.line = line
+        self.column = column
+        parts = []
+        if self.path is not None:
+            parts.append(str(self.path))
+        if line is not None:
+            parts.append(f"line {line}")
+        if column is not None:
+            parts.append(f"column {column!r}")
+        where = ", ".join(parts)
+        super().__init__(f"{where}: {reason}" if where else reason)

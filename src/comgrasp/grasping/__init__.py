@@ -1,0 +1,4 @@
+"""Grasp candidate generation (major-axis, grid), validation and Q-table state keys.
+
+Shared by the twin (online) and the analysis (offline, imported logs).
+"""
