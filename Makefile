@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 APT_PACKAGES := libusb-1.0-0 libgl1 libgomp1 libegl1
 DEMO_OUT ?= demo-out
 
-.PHONY: demo test lint typecheck pytest fixtures reports bench clean system-deps
+.PHONY: ros-msgs demo test lint typecheck pytest fixtures reports bench clean system-deps
 
 $(STAMP): pyproject.toml
 	@bash scripts/ensure-system-deps.sh $(APT_PACKAGES)
@@ -48,3 +48,6 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache .mypy_cache .ruff_cache
+
+ros-msgs: $(STAMP)
+	$(PY) -m comgrasp.msgs.ros_package ros/comgrasp_msgs
