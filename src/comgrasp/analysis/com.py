@@ -1,0 +1,425 @@
+"""Centre-of-mass estimates from signed in-hand pitch, with bootstrap intervals.
+
+Gravity pulls an off-CoM grasp into a pitch whose sign tells on which side of the grasp the
+CoM lies (seed file 000_9de0d789c8269500.txt, 4.3 and 5.2: the stability basin of the
+major axis). Major-axis: a robust (Theil-Sen) line of signed ``delta_theta_deg`` against
+``grasp_offset``; its zero crossing is the CoM offset. Grid: the torque about the grasp line
+gives pitch ~ k ((c - p) . x_g), linear in (k c, k); least squares gives c = (k c) / k.
+
+Not identifiable (no estimate, a reason instead) when there are too few trials or offsets,
+when the slope / k is not significantly non-zero at the chosen level, when the crossing lies
+outside the sampled offsets (extrapolation), or when the grid trials used one gripper
+direction only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from scipy import stats as sps
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Per-trial columns the grid estimate needs (object frame: metres, radians).
+GRID_COLUMNS = ("grasp_x_obj_m", "grasp_y_obj_m", "grasp_yaw_obj_rad")
+
+
+@dataclass(frozen=True, slots=True)
+class AxisComEstimate:
+    """CoM along the major axis (metres from the candidates' reference point)."""
+
+    n: int
+    identifiable: bool
+    reason: str
+    com_offset_m: float | None
+    ci_m: tuple[float, float] | None
+    crossing_m: float | None
+    slope_deg_per_m: float | None
+    slope_ci: tuple[float, float] | None
+    intercept_deg: float | None
+    offset_range_m: tuple[float, float] | None
+    level: float = 0.95
+    truth_m: float | None = None
+    error_m: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain dict for ``comgrasp com --json``."""
+        return {
+            "kind": "axis",
+            "n": self.n,
+            "identifiable": self.identifiable,
+            "reason": self.reason,
+            "com_offset_m": self.com_offset_m,
+            "ci_m": _lst(self.ci_m),
+            "crossing_m": self.crossing_m,
+            "slope_deg_per_m": self.slope_deg_per_m,
+            "slope_ci": _lst(self.slope_ci),
+            "intercept_deg": self.intercept_deg,
+            "offset_range_m": _lst(self.offset_range_m),
+            "level": self.level,
+            "truth_m": self.truth_m,
+            "error_m": self.error_m,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class GridComEstimate:
+    """CoM (x, y) on the footprint, object frame, metres."""
+
+    n: int
+    identifiable: bool
+    reason: str
+    com_xy_m: tuple[float, float] | None
+    ci_x_m: tuple[float, float] | None
+    ci_y_m: tuple[float, float] | None
+    k_deg_per_m: float | None
+    k_t: float | None
+    level: float = 0.95
+    truth_xy_m: tuple[float, float] | None = None
+    error_xy_m: tuple[float, float] | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain dict for ``comgrasp com --json``."""
+        return {
+            "kind": "grid",
+            "n": self.n,
+            "identifiable": self.identifiable,
+            "reason": self.reason,
+            "com_xy_m": _lst(self.com_xy_m),
+            "ci_x_m": _lst(self.ci_x_m),
+            "ci_y_m": _lst(self.ci_y_m),
+            "k_deg_per_m": self.k_deg_per_m,
+            "k_t": self.k_t,
+            "level": self.level,
+            "truth_xy_m": _lst(self.truth_xy_m),
+            "error_xy_m": _lst(self.error_xy_m),
+        }
+
+
+def _lst(p: tuple[float, float] | None) -> list[float] | None:
+    return None if p is None else [float(p[0]), float(p[1])]
+
+
+def _check_rng(rng: object) -> None:
+    if not isinstance(rng, np.random.Generator):
+        msg = f"rng must be a numpy.random.Generator, got {type(rng).__name__}"
+        raise TypeError(msg)
+
+
+def theil_sen_batch(x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Theil-Sen slope and intercept of each row of (B, N) samples.
+
+    Slope = median of pairwise slopes over pairs with distinct x; intercept = median(y) -
+    slope * median(x) (scipy's ``theilslopes`` default). NaN where no pair has distinct x.
+    """
+    n = x.shape[1]
+    i, j = np.triu_indices(n, 1)
+    dx = x[:, j] - x[:, i]
+    dy = y[:, j] - y[:, i]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slopes = np.where(dx != 0, dy / np.where(dx != 0, dx, 1.0), np.nan)
+    ok = np.any(~np.isnan(slopes), axis=1)
+    slope = np.full(x.shape[0], np.nan)
+    if ok.any():
+        slope[ok] = np.nanmedian(slopes[ok], axis=1)
+    intercept = np.median(y, axis=1) - slope * np.median(x, axis=1)
+    return slope, intercept
+
+
+def estimate_com_axis(
+    offset_m: npt.ArrayLike,
+    delta_theta_deg: npt.ArrayLike,
+    *,
+    rng: np.random.Generator,
+    n_boot: int = 1000,
+    level: float = 0.95,
+    truth_offset_m: float | None = None,
+) -> AxisComEstimate:
+    """CoM offset along the major axis: zero crossing of a Theil-Sen fit, bootstrap interval.
+
+    Trials with NaN pitch (drops) or NaN offset are left out. The interval is the percentile
+    bootstrap of the crossing over resampled trials (``n_boot`` draws from ``rng``).
+    """
+    _check_rng(rng)
+    if n_boot < 10:
+        msg = f"n_boot must be >= 10, got {n_boot}"
+        raise ValueError(msg)
+    if not (0.0 < level < 1.0):
+        msg = f"level must lie in (0, 1), got {level}"
+        raise ValueError(msg)
+    x_all = np.asarray(offset_m, dtype=np.float64).ravel()
+    y_all = np.asarray(delta_theta_deg, dtype=np.float64).ravel()
+    if x_all.shape != y_all.shape:
+        msg = f"offset_m and delta_theta_deg differ in length: {x_all.size} vs {y_all.size}"
+        raise ValueError(msg)
+    keep = np.isfinite(x_all) & np.isfinite(y_all)
+    x, y = x_all[keep], y_all[keep]
+    n = int(x.size)
+
+    def fail(reason: str, **kw: Any) -> AxisComEstimate:
+        rng_m = (float(x.min()), float(x.max())) if n else None
+        return AxisComEstimate(
+            n=n,
+            identifiable=False,
+            reason=reason,
+            com_offset_m=None,
+            ci_m=None,
+            crossing_m=kw.get("crossing"),
+            slope_deg_per_m=kw.get("slope"),
+            slope_ci=kw.get("slope_ci"),
+            intercept_deg=kw.get("intercept"),
+            offset_range_m=rng_m,
+            level=level,
+            truth_m=truth_offset_m,
+        )
+
+    if n < 3:
+        return fail(f"needs >= 3 trials with a measured pitch, has {n}")
+    if np.unique(x).size < 2:
+        return fail("needs trials at >= 2 distinct offsets")
+    res = sps.theilslopes(y, x, alpha=level)
+    slope, intercept = float(res.slope), float(res.intercept)
+    slope_ci = (float(res.low_slope), float(res.high_slope))
+    crossing = -intercept / slope if slope != 0.0 else None
+    info: dict[str, Any] = {
+        "slope": slope,
+        "slope_ci": slope_ci,
+        "intercept": intercept,
+        "crossing": crossing,
+    }
+    if not (slope_ci[0] > 0.0 or slope_ci[1] < 0.0) or crossing is None:
+        return fail("slope of pitch against offset not significantly non-zero", **info)
+    lo_x, hi_x = float(x.min()), float(x.max())
+    if not (lo_x <= crossing <= hi_x):
+        return fail(
+            f"zero crossing {crossing:.4f} m outside the sampled offsets "
+            f"[{lo_x:.4f}, {hi_x:.4f}] m",
+            **info,
+        )
+    crossings = _bootstrap_axis(x, y, rng=rng, n_boot=n_boot)
+    tail = (1.0 - level) / 2.0 * 100.0
+    ci = (float(np.percentile(crossings, tail)), float(np.percentile(crossings, 100.0 - tail)))
+    return AxisComEstimate(
+        n=n,
+        identifiable=True,
+        reason="",
+        com_offset_m=crossing,
+        ci_m=ci,
+        crossing_m=crossing,
+        slope_deg_per_m=slope,
+        slope_ci=slope_ci,
+        intercept_deg=intercept,
+        offset_range_m=(lo_x, hi_x),
+        level=level,
+        truth_m=truth_offset_m,
+        error_m=None if truth_offset_m is None else crossing - truth_offset_m,
+    )
+
+
+def _bootstrap_axis(
+    x: FloatArray, y: FloatArray, *, rng: np.random.Generator, n_boot: int
+) -> FloatArray:
+    n = x.size
+    pairs = n * (n - 1) // 2
+    per_chunk = max(1, min(n_boot, 4_000_000 // max(pairs, 1)))
+    out: list[FloatArray] = []
+    done = 0
+    while done < n_boot:
+        b = min(per_chunk, n_boot - done)
+        idx = rng.integers(0, n, size=(b, n))
+        slope, intercept = theil_sen_batch(x[idx], y[idx])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out.append(-intercept / slope)
+        done += b
+    crossings = np.concatenate(out)
+    return crossings[np.isfinite(crossings)]
+
+
+def estimate_com_grid(
+    grasp_x_obj_m: npt.ArrayLike,
+    grasp_y_obj_m: npt.ArrayLike,
+    grasp_yaw_obj_rad: npt.ArrayLike,
+    delta_theta_deg: npt.ArrayLike,
+    *,
+    rng: np.random.Generator,
+    n_boot: int = 1000,
+    level: float = 0.95,
+    truth_xy_m: tuple[float, float] | None = None,
+) -> GridComEstimate:
+    """CoM (x, y) on the footprint from pitch ~ k ((c - p) . x_g), x_g = (cos yaw, sin yaw).
+
+    Least squares of pitch on [x_g, -(p . x_g)] gives (k c, k); the interval is a percentile
+    bootstrap over resampled trials. Needs two or more gripper directions.
+    """
+    _check_rng(rng)
+    if n_boot < 10:
+        msg = f"n_boot must be >= 10, got {n_boot}"
+        raise ValueError(msg)
+    cols = [np.asarray(a, dtype=np.float64).ravel() for a in (grasp_x_obj_m, grasp_y_obj_m)]
+    yaw = np.asarray(grasp_yaw_obj_rad, dtype=np.float64).ravel()
+    pitch = np.asarray(delta_theta_deg, dtype=np.float64).ravel()
+    if not (cols[0].size == cols[1].size == yaw.size == pitch.size):
+        msg = "grasp_x_obj_m, grasp_y_obj_m, grasp_yaw_obj_rad, delta_theta_deg differ in length"
+        raise ValueError(msg)
+    keep = np.isfinite(cols[0]) & np.isfinite(cols[1]) & np.isfinite(yaw) & np.isfinite(pitch)
+    px, py, yaw, y = cols[0][keep], cols[1][keep], yaw[keep], pitch[keep]
+    n = int(y.size)
+
+    def fail(reason: str, k: float | None = None, k_t: float | None = None) -> GridComEstimate:
+        return GridComEstimate(n, False, reason, None, None, None, k, k_t, level, truth_xy_m)
+
+    if n < 4:
+        return fail(f"needs >= 4 trials with pose and measured pitch, has {n}")
+    design = _grid_design(px, py, yaw)
+    sol, _, rank, _ = np.linalg.lstsq(design, y, rcond=None)
+    if rank < 3:
+        return fail("all grasps share one gripper direction: the CoM is not identifiable in 2-D")
+    resid = y - design @ sol
+    dof = n - 3
+    s2 = float(resid @ resid) / dof if dof > 0 else math.nan
+    cov = s2 * np.linalg.inv(design.T @ design)
+    k = float(sol[2])
+    se_k = math.sqrt(cov[2, 2]) if cov[2, 2] > 0 else 0.0
+    k_t = k / se_k if se_k > 0 else (math.inf if k != 0 else 0.0)
+    t_crit = float(sps.t.ppf(0.5 + level / 2.0, max(dof, 1)))
+    if not abs(k_t) > t_crit:
+        return fail("pitch does not depend significantly on the grasp point (k ~ 0)", k, k_t)
+    c = (float(sol[0] / k), float(sol[1] / k))
+    idx = rng.integers(0, n, size=(n_boot, n))
+    a_b = design[idx]  # (B, N, 3)
+    ata = np.einsum("bni,bnj->bij", a_b, a_b)
+    aty = np.einsum("bni,bn->bi", a_b, y[idx])
+    good = np.linalg.matrix_rank(ata) == 3
+    sol_b = np.linalg.solve(ata[good], aty[good][..., None])[..., 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cx = sol_b[:, 0] / sol_b[:, 2]
+        cy = sol_b[:, 1] / sol_b[:, 2]
+    fin = np.isfinite(cx) & np.isfinite(cy)
+    tail = (1.0 - level) / 2.0 * 100.0
+
+    def pct(v: FloatArray) -> tuple[float, float]:
+        return (float(np.percentile(v, tail)), float(np.percentile(v, 100.0 - tail)))
+
+    err = None if truth_xy_m is None else (c[0] - truth_xy_m[0], c[1] - truth_xy_m[1])
+    return GridComEstimate(
+        n=n,
+        identifiable=True,
+        reason="",
+        com_xy_m=c,
+        ci_x_m=pct(cx[fin]),
+        ci_y_m=pct(cy[fin]),
+        k_deg_per_m=k,
+        k_t=k_t,
+        level=level,
+        truth_xy_m=truth_xy_m,
+        error_xy_m=err,
+    )
+
+
+def _grid_design(px: FloatArray, py: FloatArray, yaw: FloatArray) -> FloatArray:
+    gx, gy = np.cos(yaw), np.sin(yaw)
+    return np.stack([gx, gy, -(px * gx + py * gy)], axis=1)
+
+
+def truth_axis_offset(obj: dict[str, Any] | None) -> float | None:
+    """Ground-truth CoM offset along the major axis from a ``comgrasp.object`` record.
+
+    Uses ``com_axis_offset_m`` if given; else ``com_m`` projected on ``major_axis`` (object
+    frame, default x) relative to ``centroid_m`` (default the origin).
+    """
+    if not obj:
+        return None
+    if obj.get("com_axis_offset_m") is not None:
+        return float(obj["com_axis_offset_m"])
+    com = obj.get("com_m")
+    if com is None:
+        return None
+    axis = np.asarray(obj.get("major_axis", (1.0, 0.0, 0.0)), dtype=np.float64)
+    centroid = np.asarray(obj.get("centroid_m", (0.0, 0.0, 0.0)), dtype=np.float64)
+    norm = float(np.linalg.norm(axis))
+    if norm == 0.0:
+        return None
+    return float((np.asarray(com, dtype=np.float64) - centroid) @ (axis / norm))
+
+
+def truth_xy(obj: dict[str, Any] | None) -> tuple[float, float] | None:
+    """Ground-truth CoM (x, y) in the object frame from a ``comgrasp.object`` record."""
+    if not obj or obj.get("com_m") is None:
+        return None
+    com = np.asarray(obj["com_m"], dtype=np.float64).ravel()
+    return (float(com[0]), float(com[1]))
+
+
+__all__ = [
+    "GRID_COLUMNS",
+    "AxisComEstimate",
+    "GridComEstimate",
+    "estimate_com_axis",
+    "estimate_com_grid",
+    "theil_sen_batch",
+    "truth_axis_offset",
+    "truth_xy",
+]
+
+
+def com_from_trials(
+    trials: Any,
+    *,
+    objects: dict[str, dict[str, Any]] | None = None,
+    rng: np.random.Generator,
+    n_boot: int = 1000,
+    level: float = 0.95,
+) -> list[tuple[str, AxisComEstimate | GridComEstimate]]:
+    """One CoM estimate per session of a polars trials table (valid, non-aborted trials).
+
+    Grid sessions need the columns of :data:`GRID_COLUMNS`; without them the estimate says so.
+    """
+    import polars as pl
+
+    from comgrasp.analysis.trial_tables import has_outcome
+
+    df: pl.DataFrame = trials.filter(has_outcome() & pl.col("is_valid"))
+    out: list[tuple[str, AxisComEstimate | GridComEstimate]] = []
+    for name in trials.get_column("session").unique(maintain_order=True).to_list():
+        part = df.filter(pl.col("session") == name)
+        obj = (objects or {}).get(str(name))
+        pitch = part.get_column("delta_theta_deg").cast(pl.Float64).fill_null(np.nan).to_numpy()
+        if "grid" in set(part.get_column("strategy").to_list()):
+            missing = [
+                c
+                for c in GRID_COLUMNS
+                if c not in part.columns or part[c].null_count() == part.height
+            ]
+            if missing:
+                reason = f"grid CoM needs per-trial column(s) {missing}, absent in this table"
+                est: AxisComEstimate | GridComEstimate = GridComEstimate(
+                    part.height, False, reason, None, None, None, None, None, level, truth_xy(obj)
+                )
+            else:
+                arrs = [part[c].cast(pl.Float64).fill_null(np.nan).to_numpy() for c in GRID_COLUMNS]
+                est = estimate_com_grid(
+                    arrs[0],
+                    arrs[1],
+                    arrs[2],
+                    pitch,
+                    rng=rng,
+                    n_boot=n_boot,
+                    level=level,
+                    truth_xy_m=truth_xy(obj),
+                )
+        else:
+            offs = part.get_column("grasp_offset").cast(pl.Float64).fill_null(np.nan).to_numpy()
+            est = estimate_com_axis(
+                offs,
+                pitch,
+                rng=rng,
+                n_boot=n_boot,
+                level=level,
+                truth_offset_m=truth_axis_offset(obj),
+            )
+        out.append((str(name), est))
+    return out

@@ -1,0 +1,197 @@
+"""The ablation sweep: exact equality with the scalar replay, tau, a* changes, Dask."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import polars as pl
+import pytest
+from scipy import stats as sps
+
+from comgrasp.analysis.ablation import (
+    AblationGrid,
+    ablate_sequence,
+    kendall_tau_b,
+    replay_sequence,
+    run_ablation,
+    sequence_from_trials,
+    sweep_sequence,
+)
+from comgrasp.analysis.qlearning import Bootstrap, QLearningParams
+from comgrasp.analysis.reward import RewardConstants
+from comgrasp.analysis.trial_tables import synthetic_trials
+
+
+@pytest.fixture(scope="module")
+def major() -> pl.DataFrame:
+    return synthetic_trials(np.random.default_rng(1), n_trials=40, valid_actions=(0, 1, 2, 3))
+
+
+@pytest.fixture(scope="module")
+def grid() -> pl.DataFrame:
+    return synthetic_trials(
+        np.random.default_rng(2), n_trials=36, strategy="grid", invalid_cells=((0, 1),)
+    )
+
+
+@pytest.mark.parametrize("bootstrap", ["same_state", "terminal"])
+@pytest.mark.parametrize("which", ["major", "grid"])
+def test_every_configuration_equals_scalar_replay(
+    which: str, bootstrap: Bootstrap, request: pytest.FixtureRequest
+) -> None:
+    df = request.getfixturevalue(which)
+    seq = sequence_from_trials(df)
+    g = AblationGrid(
+        alpha=(0.01, 0.05),
+        gamma=(0.0, 0.95),
+        reward={"r_drop": (-500.0, -2000.0), "k_theta": (10.0, 50.0)},
+    )
+    configs = g.configurations()
+    q = sweep_sequence(seq, configs, bootstrap=bootstrap)
+    for c in range(g.size):
+        params = QLearningParams(
+            alpha=float(configs["alpha"][c]), gamma=float(configs["gamma"][c]), bootstrap=bootstrap
+        )
+        consts = RewardConstants(
+            r_drop=float(configs["r_drop"][c]), k_theta=float(configs["k_theta"][c])
+        )
+        rep = replay_sequence(seq, params=params, constants=consts)
+        for s, state in enumerate(seq.states):
+            assert q[s, :, c].tolist() == rep.result.table.q_values(state).tolist()
+
+
+@pytest.mark.parametrize(
+    "g",
+    [
+        AblationGrid(reward={"r_drop": (-500.0, -1000.0, -2000.0), "theta_stab_deg": (2.0, 8.0)}),
+        AblationGrid(alpha=(0.02, 0.2, 1.0), gamma=(0.3,)),
+    ],
+)
+def test_reward_only_and_learning_only_grids(major: pl.DataFrame, g: AblationGrid) -> None:
+    seq = sequence_from_trials(major)
+    configs = g.configurations()
+    q = sweep_sequence(seq, configs)
+    for c in range(g.size):
+        params = QLearningParams(alpha=float(configs["alpha"][c]), gamma=float(configs["gamma"][c]))
+        consts = RewardConstants(
+            r_drop=float(configs["r_drop"][c]), theta_stab_deg=float(configs["theta_stab_deg"][c])
+        )
+        rep = replay_sequence(seq, params=params, constants=consts)
+        assert q[0, :, c].tolist() == rep.result.table.q_values(seq.states[0]).tolist()
+
+
+def test_baseline_reproduces_logged_q(major: pl.DataFrame) -> None:
+    seq = sequence_from_trials(major)
+    base = {"alpha": np.array([0.05]), "gamma": np.array([0.95])}
+    base.update({k: np.array([v]) for k, v in RewardConstants().to_dict().items()})
+    q = sweep_sequence(seq, base)
+    last = major.sort("trial").tail(1)
+    assert q[0, int(last["action"][0]), 0] == last["q_after"][0]
+    rep = replay_sequence(seq)
+    assert rep.result.q_after.tolist() == major["q_after"].to_list()
+
+
+def test_kendall_tau_matches_scipy() -> None:
+    rng = np.random.default_rng(0)
+    y = np.array([3.0, 1.0, 2.0, 2.0, -1.0])
+    x = rng.integers(0, 3, (50, 5)).astype(float)
+    tau = kendall_tau_b(x, y)
+    for row, t in zip(x, tau, strict=True):
+        expected = sps.kendalltau(row, y).statistic
+        if np.isnan(expected):
+            assert np.isnan(t)
+        else:
+            assert t == pytest.approx(expected)
+
+
+def test_ablation_table_and_changed_best(major: pl.DataFrame) -> None:
+    seq = sequence_from_trials(major)
+    g = AblationGrid(
+        alpha=(0.05,),
+        gamma=(0.95,),
+        reward={"r_stable_bonus": (50.0, -200.0), "k_theta": (50.0, 0.0)},
+    )
+    out = ablate_sequence(seq, g)
+    assert out.height == 4
+    base = out.filter((pl.col("r_stable_bonus") == 50.0) & (pl.col("k_theta") == 50.0))
+    assert base["differs"].to_list() == [False]
+    assert base["kendall_tau"][0] == pytest.approx(1.0)
+    assert base["best_action"][0] == replay_sequence(seq).best
+    assert base["best_q"][0] == replay_sequence(seq).best_q
+    # stable grasps worth less than unstable ones (no penalties): a* moves
+    flipped = out.filter((pl.col("r_stable_bonus") == -200.0) & (pl.col("k_theta") == 0.0))
+    assert flipped["differs"].to_list() == [True]
+    assert flipped["best_action"][0] != base["best_action"][0]
+    assert (out["differs"] == (out["best_action"] != out["baseline_best_action"])).all()
+
+
+def test_grid_ablation_keys(grid: pl.DataFrame) -> None:
+    out = ablate_sequence(sequence_from_trials(grid), AblationGrid(gamma=(0.0, 0.5)))
+    assert {"best_cell_i", "best_cell_j", "baseline_best_cell_i"} <= set(out.columns)
+    assert out["best_cell_i"].null_count() == 0
+
+
+def test_candidates_add_unexecuted_valid_actions(major: pl.DataFrame) -> None:
+    cands = pl.DataFrame(
+        {
+            "session": ["synthetic"] * 5,
+            "episode": [0] * 5,
+            "action": [0, 1, 2, 3, 4],
+            "is_valid": [True] * 5,
+            "invalid_reason": [""] * 5,
+        }
+    )
+    seq = sequence_from_trials(major, candidates=cands)
+    assert seq.choices == (0, 1, 2, 3, 4)
+    assert sequence_from_trials(major).choices == (0, 1, 2, 3)
+
+
+def test_aborted_trials_are_skipped(major: pl.DataFrame) -> None:
+    aborted = major.with_columns(
+        pl.when(pl.col("trial") == 5)
+        .then(pl.lit("aborted"))
+        .otherwise(pl.col("status"))
+        .alias("status")
+    )
+    seq = sequence_from_trials(aborted)
+    assert 5 not in seq.trials.tolist() and len(seq.trials) == major.height - 1
+
+
+def test_grid_validation() -> None:
+    with pytest.raises(ValueError, match="unknown reward constant"):
+        AblationGrid(reward={"r_dorp": (1.0,)})
+    with pytest.raises(ValueError, match="alpha"):
+        AblationGrid(alpha=(0.0,))
+    with pytest.raises(ValueError, match="z_stab_m"):
+        AblationGrid(reward={"z_stab_m": (0.1,)}).configurations()
+    assert (
+        AblationGrid(alpha=(0.1, 0.2), gamma=(0.5,), reward={"r_drop": (1.0, 2.0, 3.0)}).size == 6
+    )
+
+
+def test_configurations_are_the_cartesian_product() -> None:
+    g = AblationGrid(alpha=(0.01, 0.1), gamma=(0.0, 0.9), reward={"r_drop": (-1.0, -2.0)})
+    c = g.configurations()
+    got = set(zip(c["alpha"], c["gamma"], c["r_drop"], strict=True))
+    assert got == set(itertools.product((0.01, 0.1), (0.0, 0.9), (-1.0, -2.0)))
+    assert (c["r_base"] == 35.0).all()
+
+
+@pytest.mark.slow
+def test_dask_local_cluster_gives_identical_results(major: pl.DataFrame) -> None:
+    from distributed import LocalCluster
+
+    two = pl.concat([major, major.with_columns(pl.lit("second").alias("session"))])
+    g = AblationGrid(
+        alpha=(0.01, 0.05, 0.1),
+        gamma=(0.0, 0.5, 0.95),
+        reward={"r_drop": (-500.0, -1000.0, -2000.0)},
+    )
+    local = run_ablation(two, g)
+    with LocalCluster(  # type: ignore[no-untyped-call]
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        remote = run_ablation(two, g, scheduler=cluster.scheduler_address)
+    assert local.height == 2 * 27
+    assert remote.equals(local)
