@@ -1,0 +1,228 @@
+"""Trials per second of the stability replay against a naive open3d pipeline, same clouds.
+
+Ours: ``measure_stability`` with the default parameters (ROI crop, then SOR with cKDTree, then
+vectorized RANSAC with PCL's adaptive stop). Naive: the seed's order with open3d's building
+blocks on the whole cloud -- ``remove_statistical_outlier(8, 3.0)`` on every finite point,
+the pass-through ROI, ``segment_plane(0.003, 3, 1000)``, PCA of the inliers -- and the same
+axis and metric code. Both are timed in this run on the same clouds; the metrics of the two
+must agree within 0.25 deg and 0.5 mm.
+
+Clouds: the sessions under datasets/fixtures/ when there are any, else synthesized
+D415-like 424 x 240 organized clouds of a held bar's top face over a floor beyond the ROI,
+depth noise sigma = 0.005 z^2, 3 % holes, 0.5 % flying pixels.
+
+Usage: python bench/stability.py [--quick] [--trials N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import open3d as o3d
+
+from comgrasp import wellknown as wk
+from comgrasp.analysis import stability as st
+from comgrasp.analysis.clouds import finite_points, plane_normal, roi_mask
+from comgrasp.analysis.stability_params import StabilityParams, stability_rng
+from comgrasp.transforms import rpy_matrix
+
+W, H = 424, 240
+FX, FY, CX, CY = 333.0, 330.0, 211.5, 119.5
+TOL_THETA_DEG = 0.25
+TOL_Z_M = 5e-4
+FIXTURES = Path(__file__).resolve().parents[1] / "datasets" / "fixtures"
+
+Trial = tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], np.ndarray, np.ndarray]
+
+
+def _mount() -> np.ndarray:
+    m = np.eye(4)
+    m[:3, :3] = rpy_matrix(0.0, 0.0, 0.0)
+    m[:3, 3] = (0.0, 0.03, -0.21)
+    return m
+
+
+def _cloud(rng: np.random.Generator, pitch_rad: float, slip_m: float) -> npt.NDArray[np.float32]:
+    cam_tcp = np.linalg.inv(_mount())
+    c, s = math.cos(pitch_rad), math.sin(pitch_rad)
+    ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    r, t = cam_tcp[:3, :3], cam_tcp[:3, 3]
+    origin = r @ (ry @ np.array([0.0, 0.0, -0.01 + slip_m])) + t
+    ex, ey, n = (r @ (ry @ v) for v in np.eye(3))
+    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    d = np.stack([(u - CX) / FX, (v - CY) / FY, np.ones_like(u)], axis=-1)
+    depth = (origin @ n) / (d @ n)
+    q = d * depth[..., None] - origin
+    hit = (np.abs(q @ ex) <= 0.09) & (np.abs(q @ ey) <= 0.018) & (depth > 0)
+    floor = 0.42 + 0.05 * (v / H)  # a tilted floor beyond z_max
+    z = np.where(hit, depth, floor)
+    z = z + 0.005 * z * z * rng.standard_normal(z.shape)
+    flying = rng.random(z.shape) < 0.005
+    z[flying] = rng.uniform(0.16, 0.5, int(flying.sum()))
+    z[z < 0.16] = np.nan
+    z[rng.random(z.shape) < 0.03] = np.nan
+    return np.asarray(d * z[..., None], dtype=np.float32)
+
+
+def synthesize(n: int) -> list[Trial]:
+    """n trials with pitches and slips like the seed's (most stable, some pitching/slipping)."""
+    rng = np.random.default_rng(2024)
+    mount = _mount()
+    trials: list[Trial] = []
+    for _ in range(n):
+        pitch = math.radians(float(rng.choice([0.0, 2.0, 8.0, 15.0])) * float(rng.choice([-1, 1])))
+        slip = float(rng.choice([0.0, 0.002, 0.01]))
+        trials.append((_cloud(rng, 0.0, 0.0), _cloud(rng, pitch, slip), mount, mount))
+    return trials
+
+
+def fixture_trials(limit: int) -> list[Trial]:
+    """Grasp/lift clouds and TF of the fixture sessions (empty when there are none)."""
+    if not FIXTURES.is_dir() or not any(FIXTURES.iterdir()):
+        return []
+    from comgrasp.analysis.session import open_sessions
+
+    out: list[Trial] = []
+    for session in open_sessions([FIXTURES]):
+        for trial in session.trials["trial"].to_list():
+            try:
+                g = session.cloud_message(trial, "grasp")
+                li = session.cloud_message(trial, "lift")
+                frame = g.frame_id or wk.FRAME_IN_HAND_OPTICAL
+                tg = session.tf(wk.FRAME_TCP, frame, g.stamp_ns, trial=trial)
+                tl = session.tf(wk.FRAME_TCP, li.frame_id or frame, li.stamp_ns, trial=trial)
+            except Exception:
+                continue
+            out.append((g.points, li.points, tg, tl))
+            if len(out) >= limit:
+                return out
+    return out
+
+
+def naive_measure(
+    grasp: np.ndarray, lift: np.ndarray, t_grasp: np.ndarray, t_lift: np.ndarray, p: StabilityParams
+) -> tuple[float, float]:
+    """The seed's order with open3d: SOR on the whole cloud, ROI, segment_plane, PCA."""
+    axes = []
+    for points, tcp_cam in ((grasp, t_grasp), (lift, t_lift)):
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(finite_points(points)))
+        pcd, _ = pcd.remove_statistical_outlier(nb_neighbors=p.sor_k, std_ratio=p.sor_std)
+        pts = np.asarray(pcd.points)
+        pts = pts[
+            roi_mask(
+                pts,
+                xy_m=p.roi_xy_m,
+                z_min_m=p.roi_z_min_m,
+                z_max_m=p.roi_z_max_m,
+                floor_z_m=p.floor_z_m,
+            )
+        ]
+        roi = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+        _, inliers = roi.segment_plane(p.ransac_threshold_m, 3, p.ransac_iterations)
+        centroid, normal = plane_normal(pts[np.asarray(inliers)])
+        r = tcp_cam[:3, :3]
+        u = r.T @ np.array([1.0, 0.0, 0.0])
+        a = u - (u @ normal) * normal
+        a /= np.linalg.norm(a)
+        start = r @ (centroid - p.axis_half_length_m * a) + tcp_cam[:3, 3]
+        pitch = st.pitch_deg_of_rotation(st.axis_pose_rotation(r @ a))
+        axes.append((start, pitch))
+    (g0, pg), (l0, pl) = axes
+    dtheta = min(math.pi / 2, max(-math.pi / 2, math.radians(pl - pg)))
+    dz = g0[2] - (-math.sin(dtheta) * l0[0] + math.cos(dtheta) * l0[2])
+    return math.degrees(dtheta), float(dz)
+
+
+def _time(fn: Any, repeats: int) -> float:
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark; print figures and, last, one JSON line."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="few trials (< 30 s)")
+    parser.add_argument("--trials", type=int, default=None)
+    args = parser.parse_args(argv)
+    n = args.trials or (6 if args.quick else 30)
+    repeats = 2 if args.quick else 3
+    trials = fixture_trials(n)
+    source = "fixtures"
+    if not trials:
+        trials, source = synthesize(n), "synthetic"
+    params = StabilityParams()
+    seed_order = replace(params, sor_scope="cloud")
+
+    def ours(p: StabilityParams) -> list[st.StabilityResult]:
+        return [
+            st.measure_stability(
+                g,
+                li,
+                tcp_from_camera_grasp=tg,
+                tcp_from_camera_lift=tl,
+                params=p,
+                rng=stability_rng(1, 0, i),
+            )
+            for i, (g, li, tg, tl) in enumerate(trials)
+        ]
+
+    results: dict[str, Any] = {}
+    t_ours = _time(lambda: results.__setitem__("ours", ours(params)), repeats)
+    t_seed = _time(lambda: results.__setitem__("seed", ours(seed_order)), 1)
+    t_naive = _time(
+        lambda: results.__setitem__(
+            "naive", [naive_measure(g, li, tg, tl, params) for g, li, tg, tl in trials]
+        ),
+        repeats,
+    )
+    ours_m = [(r.delta_theta_deg, r.delta_z_m) for r in results["ours"]]
+    seed_m = [(r.delta_theta_deg, r.delta_z_m) for r in results["seed"]]
+    naive_m = results["naive"]
+    d_theta = max(abs(a[0] - b[0]) for a, b in zip(ours_m, naive_m, strict=True))
+    d_z = max(abs(a[1] - b[1]) for a, b in zip(ours_m, naive_m, strict=True))
+    d_theta_seed = max(abs(a[0] - b[0]) for a, b in zip(ours_m, seed_m, strict=True))
+    flags = sorted({r.flag for r in results["ours"]})
+    n_points = int(np.isfinite(trials[0][0]).all(axis=-1).sum())
+    rate_ours, rate_naive, rate_seed = n / t_ours, n / t_naive, n / t_seed
+    ratio = rate_ours / rate_naive
+    print(f"clouds: {source}, {n} trials, {n_points} finite points in the first grasp cloud")
+    print(f"ours (roi, then sor):  {rate_ours:8.2f} trials/s")
+    print(f"ours (seed order):     {rate_seed:8.2f} trials/s")
+    print(f"naive open3d:          {rate_naive:8.2f} trials/s")
+    print(f"ratio ours / naive:    {ratio:8.2f}   (target >= 5)")
+    print(f"max |dtheta ours - naive| = {d_theta:.4f} deg (tol {TOL_THETA_DEG})")
+    print(f"max |dz ours - naive|     = {d_z * 1000:.4f} mm (tol {TOL_Z_M * 1000})")
+    print(f"max |dtheta roi - seed order| = {d_theta_seed:.4f} deg; flags {flags}")
+    within = d_theta <= TOL_THETA_DEG and d_z <= TOL_Z_M
+    record = {
+        "bench": "stability",
+        "ratio": round(ratio, 3),
+        "target": 5.0,
+        "trials_per_s": round(rate_ours, 2),
+        "naive_trials_per_s": round(rate_naive, 2),
+        "seed_order_trials_per_s": round(rate_seed, 2),
+        "max_abs_dtheta_deg": round(d_theta, 5),
+        "max_abs_dz_m": round(d_z, 7),
+        "within_tolerance": within,
+        "trials": n,
+        "clouds": source,
+    }
+    print(json.dumps(record))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

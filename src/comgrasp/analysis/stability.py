@@ -1,0 +1,415 @@
+"""In-hand grasp stability from the grasp and lift clouds (seed file 000_9de0d789c8269500.txt,
+sections 4.3 and 4.4.3): one pure function shared by the twin's online loop and the replay.
+
+Per phase: NaN removal, statistical outlier removal, pass-through ROI, RANSAC plane, PCA
+centroid and normal (n_z >= 0), the gripper x-axis projected on the plane, an axis segment
+of half-length L; in link_tcp the pitch of each axis pose (angle-axis, then RPY), and
+dtheta = clip(pitch_lift - pitch_grasp, +-90 deg), dz = (g0 - R_y(dtheta) l0) . z.
+The online centroid low-pass (alpha 0.4) acts across repeated acquisitions of a phase; with
+one acquisition per phase, as recorded, it is the identity and is therefore not applied.
+See docs/stability.md for the two readings of the seed's lift/grasp split and the flags.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+import numpy.typing as npt
+
+from comgrasp.analysis.clouds import (
+    FloatArray,
+    as_point_rows,
+    canonical_order,
+    fit_plane_ransac,
+    plane_normal,
+    roi_mask,
+    statistical_outlier_mask,
+)
+from comgrasp.analysis.stability_params import (
+    SOR_SCOPE_ROI,
+    SPLIT_PER_PHASE,
+    STREAM_STABILITY,
+    StabilityParams,
+    stability_rng,
+)
+
+Vec3 = tuple[float, float, float]
+_NAN3: Final[Vec3] = (math.nan, math.nan, math.nan)
+
+# Flags: why a trial (or one phase of it) could not be measured ------------------------------
+FLAG_EMPTY_CLOUD: Final = "empty_cloud"  # the cloud has no points at all
+FLAG_ALL_NAN: Final = "all_nan"  # every point is a hole
+FLAG_TOO_FEW_POINTS: Final = "too_few_points"  # < min_plane_points after SOR and ROI
+FLAG_NO_PLANE: Final = "no_plane"  # RANSAC found no plane with >= min_plane_points inliers
+FLAG_DEGENERATE_AXIS: Final = "degenerate_axis"  # gripper x-axis parallel to the plane normal
+FLAG_MISSING_TF: Final = "missing_tf"  # replay: no tcp_from_camera at the cloud's stamp
+FLAG_MISSING_CLOUD: Final = "missing_cloud"  # replay: the trial file lacks a phase's cloud
+FLAG_UNREADABLE: Final = "unreadable"  # replay: the trial file could not be read
+FLAG_OBJECT_ABSENT: Final = "object_absent"  # n_lift < min_lift_points
+# Measured, but one phase's cloud stood in for the other ("the other is reused", seed 4.3).
+FLAG_GRASP_REUSED: Final = "grasp_reused"  # grasp axis computed from the lift cloud
+FLAG_LIFT_REUSED: Final = "lift_reused"  # lift axis computed from the grasp cloud
+
+#: Flags whose metrics are NaN (the trial could not be measured).
+UNMEASURED_FLAGS: Final = (
+    FLAG_EMPTY_CLOUD,
+    FLAG_ALL_NAN,
+    FLAG_TOO_FEW_POINTS,
+    FLAG_NO_PLANE,
+    FLAG_DEGENERATE_AXIS,
+    FLAG_MISSING_TF,
+    FLAG_MISSING_CLOUD,
+    FLAG_UNREADABLE,
+)
+#: Every flag a result may carry ("" = measured with each phase's own cloud).
+FLAGS: Final = ("", *UNMEASURED_FLAGS, FLAG_OBJECT_ABSENT, FLAG_GRASP_REUSED, FLAG_LIFT_REUSED)
+
+
+@dataclass(frozen=True)
+class StabilityResult:
+    """Stability metrics of one trial; NaN metrics and a non-empty ``flag`` when unmeasured.
+
+    Axes are in link_tcp (m); normals in the in-hand optical frame; pitches in degrees.
+    ``n_lift`` counts the lift cloud's plane inliers after NaN removal, SOR and ROI.
+    """
+
+    delta_theta_deg: float
+    delta_z_m: float
+    theta_deg: float
+    z_m: float
+    n_lift: int
+    flag: str
+    grasp_axis_start: Vec3 = _NAN3
+    grasp_axis_end: Vec3 = _NAN3
+    lift_axis_start: Vec3 = _NAN3
+    lift_axis_end: Vec3 = _NAN3
+    grasp_pitch_deg: float = math.nan
+    lift_pitch_deg: float = math.nan
+    grasp_normal: Vec3 = _NAN3
+    lift_normal: Vec3 = _NAN3
+    n_grasp: int = 0
+    grasp_flag: str = ""
+    lift_flag: str = ""
+
+    def __post_init__(self) -> None:
+        for name in ("flag", "grasp_flag", "lift_flag"):
+            if getattr(self, name) not in FLAGS:
+                msg = f"{name} must be one of {list(FLAGS)}, got {getattr(self, name)!r}"
+                raise ValueError(msg)
+        if self.n_lift < 0 or self.n_grasp < 0:
+            msg = f"point counts must be >= 0, got n_lift={self.n_lift}, n_grasp={self.n_grasp}"
+            raise ValueError(msg)
+
+    @property
+    def measured(self) -> bool:
+        """True when the metrics are finite numbers."""
+        return math.isfinite(self.delta_theta_deg) and math.isfinite(self.delta_z_m)
+
+
+def unmeasured(flag: str, *, n_lift: int = 0) -> StabilityResult:
+    """The result of a trial that could not be measured, e.g. ``unmeasured("missing_tf")``."""
+    return StabilityResult(math.nan, math.nan, math.nan, math.nan, n_lift, flag)
+
+
+# Phase clouds --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _PhaseCloud:
+    """Points of one phase (optical frame) with the flag saying why it is unusable ("" = ok)."""
+
+    points: FloatArray
+    flag: str
+
+
+def filtered_roi_points(points: npt.ArrayLike, params: StabilityParams) -> tuple[FloatArray, str]:
+    """NaN removal, SOR and ROI of one acquisition: (M, 3) float64 in canonical order, flag."""
+    rows = as_point_rows(points)
+    if len(rows) == 0:
+        return rows, FLAG_EMPTY_CLOUD
+    roi = {
+        "xy_m": params.roi_xy_m,
+        "z_min_m": params.roi_z_min_m,
+        "z_max_m": params.roi_z_max_m,
+        "floor_z_m": params.floor_z_m,
+    }
+    if params.sor_scope == SOR_SCOPE_ROI:
+        # NaN and inf fail every ROI comparison, so the crop is also the NaN removal.
+        cropped = rows[roi_mask(rows, **roi)]
+        if len(cropped) == 0 and not np.isfinite(rows).all(axis=1).any():
+            return cropped, FLAG_ALL_NAN
+        rows = canonical_order(cropped)
+        rows = rows[statistical_outlier_mask(rows, k=params.sor_k, std_ratio=params.sor_std)]
+    else:
+        rows = rows[np.isfinite(rows).all(axis=1)]
+        if len(rows) == 0:
+            return rows, FLAG_ALL_NAN
+        rows = canonical_order(rows)
+        rows = rows[statistical_outlier_mask(rows, k=params.sor_k, std_ratio=params.sor_std)]
+        rows = rows[roi_mask(rows, **roi)]
+    if len(rows) < params.min_plane_points:
+        return rows, FLAG_TOO_FEW_POINTS
+    return rows, ""
+
+
+def _split_plane(
+    roi_points: FloatArray, params: StabilityParams, rng: np.random.Generator
+) -> tuple[FloatArray, FloatArray, str]:
+    """Inliers and non-inliers of the dominant plane, and a flag when there is none."""
+    fit = fit_plane_ransac(
+        roi_points,
+        iterations=params.ransac_iterations,
+        threshold_m=params.ransac_threshold_m,
+        rng=rng,
+        probability=params.ransac_probability,
+    )
+    if fit is None:
+        empty = roi_points[:0]
+        return empty, roi_points, FLAG_NO_PLANE
+    inliers = roi_points[fit.inliers]
+    outliers = roi_points[~fit.inliers]
+    if len(inliers) < params.min_plane_points:
+        return inliers, outliers, FLAG_NO_PLANE
+    return inliers, outliers, ""
+
+
+def _phase_clouds(
+    grasp_points: npt.ArrayLike,
+    lift_points: npt.ArrayLike,
+    params: StabilityParams,
+    rng: np.random.Generator,
+) -> tuple[_PhaseCloud, _PhaseCloud, bool]:
+    """Grasp and lift phase clouds; the bool says whether both are in the lift camera pose."""
+    grasp_rng, lift_rng = rng.spawn(2)
+    lift_roi, lift_flag = filtered_roi_points(lift_points, params)
+    if params.split == SPLIT_PER_PHASE:
+        grasp_roi, grasp_flag = filtered_roi_points(grasp_points, params)
+        grasp_cloud = grasp_roi[:0]
+        if not grasp_flag:
+            grasp_cloud, _, grasp_flag = _split_plane(grasp_roi, params, grasp_rng)
+        lift_cloud = lift_roi[:0]
+        if not lift_flag:
+            lift_cloud, _, lift_flag = _split_plane(lift_roi, params, lift_rng)
+        return _PhaseCloud(grasp_cloud, grasp_flag), _PhaseCloud(lift_cloud, lift_flag), False
+    # Literal reading: one ROI (the lift acquisition) split into plane inliers ("lift") and
+    # non-inliers ("grasp"); both axes are then expressed with the lift's camera pose.
+    if lift_flag:
+        empty = lift_roi[:0]
+        return _PhaseCloud(empty, lift_flag), _PhaseCloud(empty, lift_flag), True
+    inliers, outliers, flag = _split_plane(lift_roi, params, lift_rng)
+    grasp_flag = flag or ("" if len(outliers) >= params.min_plane_points else FLAG_TOO_FEW_POINTS)
+    return _PhaseCloud(outliers, grasp_flag), _PhaseCloud(inliers, flag), True
+
+
+# Axes and metrics ----------------------------------------------------------------------------
+
+
+def _mv(rotation: FloatArray, v: FloatArray) -> FloatArray:
+    """3 x 3 matrix times vector, elementwise (no BLAS: the same bits in every process)."""
+    return np.asarray(
+        rotation[:, 0] * v[0] + rotation[:, 1] * v[1] + rotation[:, 2] * v[2], dtype=np.float64
+    )
+
+
+def _vec3(v: FloatArray) -> Vec3:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def axis_pose_rotation(a_tcp: FloatArray) -> FloatArray:
+    """Orientation of an axis pose (seed 4.3): angle-axis omega = a x (1,0,0), theta = acos(a.x).
+
+    Degeneracies: theta ~ 0 gives the identity; theta ~ pi (a ~ -x) a half turn about z.
+    """
+    x = np.array([1.0, 0.0, 0.0])
+    cos_t = min(1.0, max(-1.0, float(a_tcp[0])))
+    theta = math.acos(cos_t)
+    omega = np.cross(a_tcp, x)
+    norm = float(math.sqrt(float(np.sum(omega * omega))))
+    if norm < 1e-12:
+        if cos_t > 0.0:
+            return np.eye(3)
+        return np.diag([-1.0, -1.0, 1.0])
+    k = omega / norm
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    kk = np.outer(k, k)
+    s, c = math.sin(theta), math.cos(theta)
+    return np.asarray(c * np.eye(3) + s * kx + (1.0 - c) * kk, dtype=np.float64)
+
+
+def pitch_deg_of_rotation(rotation: FloatArray) -> float:
+    """Pitch of a rotation's RPY (tf2's getRPY convention), in degrees."""
+    r20 = float(rotation[2, 0])
+    if abs(r20) >= 1.0:
+        return 90.0 if r20 < 0.0 else -90.0
+    return math.degrees(-math.asin(r20))
+
+
+@dataclass(frozen=True)
+class _Axis:
+    start_tcp: FloatArray
+    end_tcp: FloatArray
+    pitch_deg: float
+    normal: FloatArray
+
+
+def _axis(
+    cloud: FloatArray, tcp_from_camera: FloatArray, x_tcp: FloatArray, half_length_m: float
+) -> _Axis | None:
+    """The phase's reference axis in link_tcp, or None when the projection degenerates."""
+    centroid, normal = plane_normal(cloud)
+    rotation = tcp_from_camera[:3, :3]
+    translation = tcp_from_camera[:3, 3]
+    u = _mv(rotation.T.copy(), x_tcp)  # gripper x-axis in the optical frame
+    a_tilde = u - float(np.sum(u * normal)) * normal
+    norm = math.sqrt(float(np.sum(a_tilde * a_tilde)))
+    if norm < 1e-9:
+        return None
+    a = a_tilde / norm
+    start = centroid - half_length_m * a
+    end = centroid + half_length_m * a
+    start_tcp = _mv(rotation, start) + translation
+    end_tcp = _mv(rotation, end) + translation
+    a_tcp = _mv(rotation, a)
+    pitch = pitch_deg_of_rotation(axis_pose_rotation(a_tcp))
+    return _Axis(start_tcp, end_tcp, pitch, normal)
+
+
+def _check_transform(name: str, matrix: npt.ArrayLike) -> FloatArray:
+    m = np.asarray(matrix, dtype=np.float64)
+    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+        msg = f"{name} must be a finite 4 x 4 matrix, got shape {m.shape}"
+        raise ValueError(msg)
+    return m
+
+
+def measure_stability(
+    grasp_points: npt.ArrayLike,
+    lift_points: npt.ArrayLike,
+    *,
+    tcp_from_camera_grasp: npt.ArrayLike,
+    tcp_from_camera_lift: npt.ArrayLike,
+    params: StabilityParams,
+    rng: np.random.Generator,
+    tcp_x_axis_in_tcp: tuple[float, float, float] = (1.0, 0.0, 0.0),
+) -> StabilityResult:
+    """Measure (dtheta, dz, Theta, Z, n_lift) of one trial from its two in-hand clouds.
+
+    ``grasp_points``/``lift_points``: (H, W, 3) or (N, 3) in the in-hand optical frame, NaN
+    holes. ``rng``: :func:`stability_rng` of the trial, so the replay draws the same RANSAC
+    samples. Degenerate clouds give a flagged result, never an exception; bad arguments
+    (wrong shapes, non-finite transforms) raise ValueError.
+    """
+    t_grasp = _check_transform("tcp_from_camera_grasp", tcp_from_camera_grasp)
+    t_lift = _check_transform("tcp_from_camera_lift", tcp_from_camera_lift)
+    x_tcp = np.asarray(tcp_x_axis_in_tcp, dtype=np.float64)
+    x_norm = math.sqrt(float(np.sum(x_tcp * x_tcp))) if x_tcp.shape == (3,) else 0.0
+    if not (math.isfinite(x_norm) and x_norm > 0.0):
+        msg = f"tcp_x_axis_in_tcp must be a non-zero finite 3-vector, got {tcp_x_axis_in_tcp!r}"
+        raise ValueError(msg)
+    x_tcp = x_tcp / x_norm
+    as_point_rows(grasp_points)  # shape/dtype check before any work
+    as_point_rows(lift_points)
+
+    grasp, lift, literal = _phase_clouds(grasp_points, lift_points, params, rng)
+    if literal:
+        t_grasp = t_lift
+    n_lift = len(lift.points) if not lift.flag else 0
+    n_grasp = len(grasp.points) if not grasp.flag else 0
+    absent = n_lift < params.min_lift_points
+
+    flag = ""
+    grasp_cloud, lift_cloud = grasp.points, lift.points
+    if grasp.flag and lift.flag:
+        flag = grasp.flag
+    elif lift.flag:
+        if absent:
+            flag = FLAG_OBJECT_ABSENT
+        else:
+            lift_cloud, flag = grasp.points, FLAG_LIFT_REUSED
+    elif grasp.flag:
+        grasp_cloud, flag = lift.points, FLAG_GRASP_REUSED
+    if flag in UNMEASURED_FLAGS or (flag == FLAG_OBJECT_ABSENT and lift.flag):
+        return StabilityResult(
+            math.nan,
+            math.nan,
+            math.nan,
+            math.nan,
+            n_lift,
+            flag,
+            n_grasp=n_grasp,
+            grasp_flag=grasp.flag,
+            lift_flag=lift.flag,
+        )
+
+    g_axis = _axis(grasp_cloud, t_grasp, x_tcp, params.axis_half_length_m)
+    l_axis = _axis(lift_cloud, t_lift, x_tcp, params.axis_half_length_m)
+    if g_axis is None or l_axis is None:
+        return StabilityResult(
+            math.nan,
+            math.nan,
+            math.nan,
+            math.nan,
+            n_lift,
+            FLAG_DEGENERATE_AXIS,
+            n_grasp=n_grasp,
+            grasp_flag=grasp.flag,
+            lift_flag=lift.flag,
+        )
+    if absent:
+        flag = FLAG_OBJECT_ABSENT
+    half_pi = math.pi / 2.0
+    dtheta_rad = min(half_pi, max(-half_pi, math.radians(l_axis.pitch_deg - g_axis.pitch_deg)))
+    g0 = g_axis.start_tcp
+    l0 = l_axis.start_tcp
+    # z of R_y(dtheta) @ l0: -sin(dtheta) * l0_x + cos(dtheta) * l0_z
+    rotated_l0_z = -math.sin(dtheta_rad) * float(l0[0]) + math.cos(dtheta_rad) * float(l0[2])
+    dz_m = float(g0[2]) - rotated_l0_z
+    to_deg = 180.0 / math.pi
+    return StabilityResult(
+        delta_theta_deg=dtheta_rad * to_deg,
+        delta_z_m=dz_m,
+        theta_deg=abs(dtheta_rad) * to_deg,
+        z_m=abs(dz_m),
+        n_lift=n_lift,
+        flag=flag,
+        grasp_axis_start=_vec3(g_axis.start_tcp),
+        grasp_axis_end=_vec3(g_axis.end_tcp),
+        lift_axis_start=_vec3(l_axis.start_tcp),
+        lift_axis_end=_vec3(l_axis.end_tcp),
+        grasp_pitch_deg=g_axis.pitch_deg,
+        lift_pitch_deg=l_axis.pitch_deg,
+        grasp_normal=_vec3(g_axis.normal),
+        lift_normal=_vec3(l_axis.normal),
+        n_grasp=n_grasp,
+        grasp_flag=grasp.flag,
+        lift_flag=lift.flag,
+    )
+
+
+__all__ = [
+    "FLAGS",
+    "FLAG_ALL_NAN",
+    "FLAG_DEGENERATE_AXIS",
+    "FLAG_EMPTY_CLOUD",
+    "FLAG_GRASP_REUSED",
+    "FLAG_LIFT_REUSED",
+    "FLAG_MISSING_CLOUD",
+    "FLAG_MISSING_TF",
+    "FLAG_NO_PLANE",
+    "FLAG_OBJECT_ABSENT",
+    "FLAG_TOO_FEW_POINTS",
+    "FLAG_UNREADABLE",
+    "STREAM_STABILITY",
+    "UNMEASURED_FLAGS",
+    "StabilityParams",
+    "StabilityResult",
+    "axis_pose_rotation",
+    "filtered_roi_points",
+    "measure_stability",
+    "pitch_deg_of_rotation",
+    "stability_rng",
+    "unmeasured",
+]

@@ -1,0 +1,203 @@
+"""Parameters of the stability pipeline as one frozen dataclass whose field names are the CLI's.
+
+Defaults are the seed's (seed file 000_9de0d789c8269500.txt, section 4.3); the few fields the
+seed leaves implicit (``ransac_probability``, ``min_plane_points``, ``split``, ``sor_scope``)
+are documented in docs/stability.md.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any, Final
+
+import numpy as np
+
+#: Stream constant of the stability pipeline's generator (see docs/architecture.md).
+STREAM_STABILITY: Final = 43
+
+#: Readings of the seed's "split of the ROI into lift and grasp clouds" (docs/stability.md).
+SPLIT_PER_PHASE: Final = "per-phase"
+SPLIT_LITERAL: Final = "literal"
+SPLITS: Final = (SPLIT_PER_PHASE, SPLIT_LITERAL)
+
+#: Where statistical outlier removal computes its statistics: over the ROI crop (fast) or over
+#: the whole finite cloud before the ROI (the seed's literal order).
+SOR_SCOPE_ROI: Final = "roi"
+SOR_SCOPE_CLOUD: Final = "cloud"
+SOR_SCOPES: Final = (SOR_SCOPE_ROI, SOR_SCOPE_CLOUD)
+
+_INT_FIELDS: Final = ("sor_k", "ransac_iterations", "min_lift_points", "min_plane_points")
+_STR_FIELDS: Final = ("split", "sor_scope")
+
+
+@dataclass(frozen=True)
+class StabilityParams:
+    """Every knob of the in-hand stability measurement; validated when built."""
+
+    sor_k: int = 8
+    sor_std: float = 3.0
+    roi_xy_m: float = 0.15
+    roi_z_min_m: float = 0.157
+    roi_z_max_m: float = 0.27
+    floor_z_m: float = 0.02
+    ransac_iterations: int = 1000
+    ransac_threshold_m: float = 0.003
+    #: PCL's adaptive-stop confidence (its default 0.99); 1.0 runs every iteration.
+    ransac_probability: float = 0.99
+    axis_half_length_m: float = 0.05
+    min_lift_points: int = 1800
+    #: Fewest points a phase cloud needs to be measured on its own; else the other is reused.
+    min_plane_points: int = 100
+    split: str = SPLIT_PER_PHASE
+    sor_scope: str = SOR_SCOPE_ROI
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in _STR_FIELDS:
+                if not isinstance(value, str):
+                    msg = f"{f.name} must be a string, got {value!r}"
+                    raise ValueError(msg)
+            elif f.name in _INT_FIELDS:
+                if isinstance(value, bool) or not isinstance(value, int | np.integer):
+                    msg = f"{f.name} must be an integer, got {value!r}"
+                    raise ValueError(msg)
+                object.__setattr__(self, f.name, int(value))
+            else:
+                if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+                    msg = f"{f.name} must be a number, got {value!r}"
+                    raise ValueError(msg)
+                if not math.isfinite(float(value)):
+                    msg = f"{f.name} must be finite, got {value!r}"
+                    raise ValueError(msg)
+                object.__setattr__(self, f.name, float(value))
+        self._check_ranges()
+
+    def _check_ranges(self) -> None:
+        checks: list[tuple[bool, str]] = [
+            (self.sor_k >= 1, f"sor_k must be >= 1, got {self.sor_k}"),
+            (self.sor_std >= 0.0, f"sor_std must be >= 0, got {self.sor_std}"),
+            (self.roi_xy_m > 0.0, f"roi_xy_m must be positive, got {self.roi_xy_m}"),
+            (self.roi_z_min_m >= 0.0, f"roi_z_min_m must be >= 0, got {self.roi_z_min_m}"),
+            (
+                self.roi_z_max_m > self.roi_z_min_m,
+                f"roi_z_max_m ({self.roi_z_max_m}) must exceed roi_z_min_m ({self.roi_z_min_m})",
+            ),
+            (self.floor_z_m >= 0.0, f"floor_z_m must be >= 0, got {self.floor_z_m}"),
+            (
+                self.ransac_iterations >= 1,
+                f"ransac_iterations must be >= 1, got {self.ransac_iterations}",
+            ),
+            (
+                self.ransac_threshold_m > 0.0,
+                f"ransac_threshold_m must be positive, got {self.ransac_threshold_m}",
+            ),
+            (
+                0.0 < self.ransac_probability <= 1.0,
+                f"ransac_probability must be in (0, 1], got {self.ransac_probability}",
+            ),
+            (
+                self.axis_half_length_m > 0.0,
+                f"axis_half_length_m must be positive, got {self.axis_half_length_m}",
+            ),
+            (
+                self.min_lift_points >= 0,
+                f"min_lift_points must be >= 0, got {self.min_lift_points}",
+            ),
+            (
+                self.min_plane_points >= 3,
+                f"min_plane_points must be >= 3, got {self.min_plane_points}",
+            ),
+            (self.split in SPLITS, f"split must be one of {list(SPLITS)}, got {self.split!r}"),
+            (
+                self.sor_scope in SOR_SCOPES,
+                f"sor_scope must be one of {list(SOR_SCOPES)}, got {self.sor_scope!r}",
+            ),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise ValueError(msg)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict of every field (what the session config stores under ``stability``)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any] | None) -> StabilityParams:
+        """Build from a mapping; missing keys take defaults, unknown keys raise ValueError."""
+        data = dict(values or {})
+        unknown = sorted(set(data) - set(field_names()))
+        if unknown:
+            msg = f"unknown stability parameter(s) {unknown}; known: {list(field_names())}"
+            raise ValueError(msg)
+        return cls(**data)
+
+    def replace_from_strings(self, assignments: Sequence[str]) -> StabilityParams:
+        """A copy with ``NAME=VALUE`` assignments applied (the CLI's ``--set``).
+
+        Values are parsed by the field's type; errors name the field and the bad value.
+        """
+        changes: dict[str, Any] = {}
+        for text in assignments:
+            name, sep, raw = text.partition("=")
+            name = name.strip()
+            raw = raw.strip()
+            if not sep or not name:
+                msg = f"expected NAME=VALUE, got {text!r}"
+                raise ValueError(msg)
+            if name not in field_names():
+                msg = f"unknown stability parameter {name!r}; known: {list(field_names())}"
+                raise ValueError(msg)
+            changes[name] = _parse_value(name, raw)
+        try:
+            return replace(self, **changes)
+        except ValueError as err:
+            msg = f"invalid --set: {err}"
+            raise ValueError(msg) from None
+
+
+def _parse_value(name: str, raw: str) -> Any:
+    if name in _STR_FIELDS:
+        return raw
+    if name in _INT_FIELDS:
+        try:
+            return int(raw)
+        except ValueError:
+            msg = f"{name} must be an integer, got {raw!r}"
+            raise ValueError(msg) from None
+    try:
+        value = float(raw)
+    except ValueError:
+        msg = f"{name} must be a number, got {raw!r}"
+        raise ValueError(msg) from None
+    return value
+
+
+def field_names() -> tuple[str, ...]:
+    """Names of the parameters, in declaration order."""
+    return tuple(f.name for f in fields(StabilityParams))
+
+
+def stability_rng(seed: int, episode: int, trial: int) -> np.random.Generator:
+    """The generator of one trial's stability measurement, rebuilt identically by the replay."""
+    for label, value in (("seed", seed), ("episode", episode), ("trial", trial)):
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
+            msg = f"{label} must be a non-negative integer, got {value!r}"
+            raise ValueError(msg)
+    return np.random.default_rng([int(seed), STREAM_STABILITY, int(episode), int(trial)])
+
+
+__all__ = [
+    "SOR_SCOPES",
+    "SOR_SCOPE_CLOUD",
+    "SOR_SCOPE_ROI",
+    "SPLITS",
+    "SPLIT_LITERAL",
+    "SPLIT_PER_PHASE",
+    "STREAM_STABILITY",
+    "StabilityParams",
+    "field_names",
+    "stability_rng",
+]
