@@ -1,0 +1,193 @@
+"""Benchmark: detections per second, pruned order vs the seed's literal order, same scenes.
+
+The literal order runs all three matching stages (OBB, ICP, FPFH + RANSAC + ICP) on every
+database object; the pruned order drops objects whose OBB extents cannot match and runs the
+feature stage only when ICP settles nothing. Scenes are raycast with the twin's D455 model
+(one or two objects on the table); the database is the bench shapes plus one mesh per geometry
+of the twin's catalogue. Both orders must reach the same decisions.
+
+Last line: {"bench": "perception", "ratio": ..., "target": 3, "same_decisions": ...}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import numpy as np
+import trimesh
+
+from comgrasp.analysis.perception import (
+    Detection,
+    build_object_database,
+    detect_objects,
+    pose_error,
+)
+from comgrasp.analysis.perception_params import PerceptionParams
+from comgrasp.sim.camera import look_at, render_depth_cloud
+from comgrasp.sim.realsense import scene_d455
+from comgrasp.transforms import rpy_matrix
+
+Rect = tuple[float, float, float, float]
+
+
+def _extrude(rects: list[Rect], outline: list[tuple[float, float]], h: float) -> trimesh.Trimesh:
+    """Prism of a rectilinear footprint: caps from ``rects``, sides from the CCW ``outline``."""
+    verts: list[tuple[float, float, float]] = []
+    faces: list[tuple[int, int, int]] = []
+
+    def add(v: tuple[float, float, float]) -> int:
+        verts.append(v)
+        return len(verts) - 1
+
+    for x0, y0, x1, y1 in rects:
+        for z, up in ((h, True), (0.0, False)):
+            a, b, c, d = add((x0, y0, z)), add((x1, y0, z)), add((x1, y1, z)), add((x0, y1, z))
+            faces += [(a, b, c), (a, c, d)] if up else [(a, c, b), (a, d, c)]
+    for i, p in enumerate(outline):
+        q = outline[(i + 1) % len(outline)]
+        a0, b0 = add((p[0], p[1], 0.0)), add((q[0], q[1], 0.0))
+        a1, b1 = add((p[0], p[1], h)), add((q[0], q[1], h))
+        faces += [(a0, b0, b1), (a0, b1, a1)]
+    mesh = trimesh.Trimesh(np.array(verts), np.array(faces), process=True)
+    lo, hi = mesh.bounds
+    mesh.apply_translation((-(lo[0] + hi[0]) / 2.0, -(lo[1] + hi[1]) / 2.0, 0.0))
+    return mesh
+
+
+def _box(length: float, width: float, height: float) -> trimesh.Trimesh:
+    x, y = length / 2.0, width / 2.0
+    return _extrude([(-x, -y, x, y)], [(-x, -y), (x, -y), (x, y), (-x, y)], height)
+
+
+def bench_objects() -> dict[str, trimesh.Trimesh]:
+    """Bench shapes, plus one mesh per geometry of the twin's catalogue when it is there."""
+    tee = [(0, -0.015), (0.15, -0.015), (0.15, -0.06), (0.18, -0.06), (0.18, 0.06)]
+    tee += [(0.15, 0.06), (0.15, 0.015), (0, 0.015)]
+    ell = [(0, 0), (0.16, 0), (0.16, 0.03), (0.03, 0.03), (0.03, 0.11), (0, 0.11)]
+    objects = {
+        "bench_bar": _box(0.20, 0.04, 0.03),
+        "bench_block": _box(0.08, 0.06, 0.05),
+        "bench_tee": _extrude([(0, -0.015, 0.15, 0.015), (0.15, -0.06, 0.18, 0.06)], tee, 0.03),
+        "bench_ell": _extrude([(0, 0, 0.16, 0.03), (0, 0.03, 0.03, 0.11)], ell, 0.03),
+    }
+    try:
+        from comgrasp.sim.objects import catalogue
+    except ImportError:
+        return objects
+    for spec in catalogue().values():
+        objects.setdefault(spec.geometry_id or spec.object_id, spec.mesh)
+    return objects
+
+
+def _pose(x: float, y: float, yaw_deg: float) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, :3] = rpy_matrix(0.0, 0.0, math.radians(yaw_deg))
+    m[:3, 3] = (x, y, 0.0)
+    return m
+
+
+Scene = tuple[np.ndarray, np.ndarray, list[tuple[str, np.ndarray]]]
+
+
+def make_scenes(objects: dict[str, trimesh.Trimesh], count: int, seed: int) -> list[Scene]:
+    """``count`` clouds with one or two objects at random yaws; deterministic in ``seed``."""
+    rng = np.random.default_rng(seed)
+    table = trimesh.creation.box((1.4, 1.4, 0.02))
+    table.apply_translation((0.45, 0.0, -0.01))
+    ids = sorted(objects)
+    scenes: list[Scene] = []
+    for index in range(count):
+        elev = math.radians(rng.uniform(45.0, 65.0))
+        dist = rng.uniform(0.7, 0.85)
+        eye = (0.45 - dist * math.cos(elev), 0.0, dist * math.sin(elev))
+        base_from_camera = look_at(eye, (0.45, 0.0, 0.0))
+        chosen = rng.choice(len(ids), size=1 + index % 2, replace=False)
+        placed = [(table, np.eye(4))]
+        truth: list[tuple[str, np.ndarray]] = []
+        spots = [(0.45, 0.0)] if len(chosen) == 1 else [(0.36, -0.15), (0.54, 0.15)]
+        for (x, y), k in zip(spots, chosen, strict=True):  # 0.35 m apart: never touching
+            truth.append((ids[int(k)], _pose(x, y, rng.uniform(0.0, 360.0))))
+            placed.append((objects[truth[-1][0]], truth[-1][1]))
+        cloud = render_depth_cloud(scene_d455(), base_from_camera, placed, rng)
+        scenes.append((cloud, base_from_camera, truth))
+    return scenes
+
+
+def main() -> None:
+    """Time both orders on the same scenes and print the ratio."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--quick", action="store_true", help="few scenes, < 30 s")
+    args = parser.parse_args()
+    params = PerceptionParams()
+    objects = bench_objects()
+    database = build_object_database(objects, params=params, rng=np.random.default_rng(0))
+    scenes = make_scenes(objects, 4 if args.quick else 12, seed=42)
+    results: dict[str, list[list[Detection]]] = {"literal": [], "pruned": []}
+    seconds = {"literal": 0.0, "pruned": 0.0}
+    # Interleaved per scene, so a change in machine load hits both orders alike.
+    for index, (cloud, base_from_camera, _) in enumerate(scenes):
+        for order in ("literal", "pruned"):
+            start = time.perf_counter()
+            dets = detect_objects(
+                cloud,
+                base_from_camera=base_from_camera,
+                database=database,
+                params=params,
+                rng=np.random.default_rng([7, index]),
+                order=order,
+            )
+            seconds[order] += time.perf_counter() - start
+            results[order].append(dets)
+    n_det = sum(len(d) for d in results["pruned"])
+    rates = {order: n_det / seconds[order] for order in seconds}
+    same = all(
+        [d.decision for d in a] == [d.decision for d in b]
+        for a, b in zip(results["literal"], results["pruned"], strict=True)
+    )
+    found = sum(d.found for dets in results["pruned"] for d in dets)
+    symmetries = {m.object_id: m.symmetries for m in database}
+    errors = []  # (translation m, rotation deg) of found detections against ground truth
+    correct = 0
+    for dets, (_, _, truth) in zip(results["pruned"], scenes, strict=True):
+        for det in dets:
+            estimate = det.base_from_object
+            if estimate is None or not det.found:
+                continue
+            true_id, true_pose = min(
+                truth, key=lambda t: float(np.linalg.norm(t[1][:2, 3] - estimate[:2, 3]))
+            )
+            correct += det.object_id == true_id
+            errors.append(pose_error(estimate, true_pose, symmetries[true_id]))
+    max_t_mm = 1000.0 * max((e[0] for e in errors), default=0.0)
+    max_r_deg = max((e[1] for e in errors), default=0.0)
+    print(f"database: {len(database)} objects; scenes: {len(scenes)}; detections: {n_det}")
+    print(f"found: {found} ({correct} right object); same decisions: {same}")
+    print(f"pose error of found detections: max {max_t_mm:.2f} mm, {max_r_deg:.2f} deg")
+    for order in ("literal", "pruned"):
+        print(f"{order:8s} {seconds[order]:7.2f} s  {rates[order]:6.2f} detections/s")
+    ratio = rates["pruned"] / rates["literal"]
+    print(
+        json.dumps(
+            {
+                "bench": "perception",
+                "ratio": round(ratio, 3),
+                "target": 3,
+                "same_decisions": same,
+                "detections": n_det,
+                "found": found,
+                "correct": correct,
+                "max_translation_error_mm": round(max_t_mm, 3),
+                "max_rotation_error_deg": round(max_r_deg, 3),
+                "database_objects": len(database),
+                "pruned_per_s": round(rates["pruned"], 3),
+                "literal_per_s": round(rates["literal"], 3),
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
