@@ -328,3 +328,48 @@ def test_bad_arguments_raise_value_error() -> None:
 def test_result_rejects_unknown_flags() -> None:
     with pytest.raises(ValueError, match="flag"):
         StabilityResult(0.0, 0.0, 0.0, 0.0, 1, "bogus")
+
+
+def test_floor_in_link_base_removes_the_table_around_the_grasped_object() -> None:
+    """At grasp the table is inside the seed's optical ROI; the floor test in link_base drops it."""
+    base_from_tcp = np.eye(4)
+    base_from_tcp[:3, :3] = rpy_matrix(math.pi, 0.0, 0.0)  # gripper pointing down
+    base_from_tcp[:3, 3] = (0.4, 0.0, 0.025)  # the table (z = 0) lies 0.235 m from the camera
+    base_from_cam = base_from_tcp @ tcp_from_camera()
+    lift_base = base_from_cam.copy()
+    lift_base[2, 3] += 0.10
+    rng = np.random.default_rng(21)
+    grasp_on_table = in_hand_cloud(rng=rng, background_z_m=0.235, holes=0.0)
+    lift = in_hand_cloud(rng=rng, slip_m=0.006, holes=0.0)
+    grasp_alone = in_hand_cloud(rng=np.random.default_rng(21), holes=0.0)
+    base_params = StabilityParams(floor_frame="link_base")
+
+    def run(grasp: npt.ArrayLike, params: StabilityParams) -> StabilityResult:
+        return measure_stability(
+            grasp,
+            lift,
+            tcp_from_camera_grasp=tcp_from_camera(),
+            tcp_from_camera_lift=tcp_from_camera(),
+            params=params,
+            rng=stability_rng(3, 0, 0),
+            base_from_camera_grasp=base_from_cam,
+            base_from_camera_lift=lift_base,
+        )
+
+    reference = run(grasp_alone, base_params)
+    with_table = run(grasp_on_table, base_params)
+    optical = run(grasp_on_table, StabilityParams())
+    assert reference.measured and with_table.measured
+    assert abs(with_table.delta_z_m - reference.delta_z_m) < 0.5e-3
+    assert abs(reference.z_m - 0.006) < 1e-3
+    # read in the optical frame the floor test keeps the table, which then wins the RANSAC
+    assert abs(optical.delta_z_m - reference.delta_z_m) > 0.02
+    with pytest.raises(ValueError, match="base_from_camera"):
+        measure_stability(
+            grasp_alone,
+            lift,
+            tcp_from_camera_grasp=tcp_from_camera(),
+            tcp_from_camera_lift=tcp_from_camera(),
+            params=base_params,
+            rng=stability_rng(3, 0, 0),
+        )

@@ -96,6 +96,16 @@ def roi_mask(
     )
 
 
+def floor_mask(points: FloatArray, base_from_camera: FloatArray, floor_z_m: float) -> BoolArray:
+    """Points whose height in ``link_base`` is at least ``floor_z_m`` (the table is z = 0).
+
+    Elementwise arithmetic, no BLAS, so the same bits come out in every process.
+    """
+    r, t = base_from_camera[2, :3], base_from_camera[2, 3]
+    z_base = points[:, 0] * r[0] + points[:, 1] * r[1] + points[:, 2] * r[2] + t
+    return np.asarray(z_base >= floor_z_m, dtype=bool)
+
+
 @dataclass(frozen=True)
 class PlaneFit:
     """A RANSAC plane ``a x + b y + c z + d = 0`` with unit (a, b, c) and its inlier mask."""
@@ -259,6 +269,7 @@ __all__ = [
     "canonical_order",
     "finite_points",
     "fit_plane_ransac",
+    "floor_mask",
     "mean_knn_distances",
     "pca",
     "plane_normal",

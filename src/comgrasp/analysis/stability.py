@@ -24,11 +24,13 @@ from comgrasp.analysis.clouds import (
     as_point_rows,
     canonical_order,
     fit_plane_ransac,
+    floor_mask,
     plane_normal,
     roi_mask,
     statistical_outlier_mask,
 )
 from comgrasp.analysis.stability_params import (
+    FLOOR_FRAME_BASE,
     SOR_SCOPE_ROI,
     SPLIT_PER_PHASE,
     STREAM_STABILITY,
@@ -125,20 +127,38 @@ class _PhaseCloud:
     flag: str
 
 
-def filtered_roi_points(points: npt.ArrayLike, params: StabilityParams) -> tuple[FloatArray, str]:
-    """NaN removal, SOR and ROI of one acquisition: (M, 3) float64 in canonical order, flag."""
+def filtered_roi_points(
+    points: npt.ArrayLike,
+    params: StabilityParams,
+    base_from_camera: FloatArray | None = None,
+) -> tuple[FloatArray, str]:
+    """NaN removal, SOR and ROI of one acquisition: (M, 3) float64 in canonical order, flag.
+
+    With ``floor_frame = "link_base"`` the floor test needs ``base_from_camera``.
+    """
     rows = as_point_rows(points)
     if len(rows) == 0:
         return rows, FLAG_EMPTY_CLOUD
+    in_base = params.floor_frame == FLOOR_FRAME_BASE
+    if in_base and base_from_camera is None:
+        msg = "floor_frame 'link_base' needs base_from_camera (or set floor_frame=optical)"
+        raise ValueError(msg)
     roi = {
         "xy_m": params.roi_xy_m,
         "z_min_m": params.roi_z_min_m,
         "z_max_m": params.roi_z_max_m,
-        "floor_z_m": params.floor_z_m,
+        "floor_z_m": 0.0 if in_base else params.floor_z_m,
     }
+
+    def crop(candidates: FloatArray) -> FloatArray:
+        mask = roi_mask(candidates, **roi)
+        if in_base and base_from_camera is not None:
+            mask &= floor_mask(candidates, base_from_camera, params.floor_z_m)
+        return candidates[mask]
+
     if params.sor_scope == SOR_SCOPE_ROI:
         # NaN and inf fail every ROI comparison, so the crop is also the NaN removal.
-        cropped = rows[roi_mask(rows, **roi)]
+        cropped = crop(rows)
         if len(cropped) == 0 and not np.isfinite(rows).all(axis=1).any():
             return cropped, FLAG_ALL_NAN
         rows = canonical_order(cropped)
@@ -149,7 +169,7 @@ def filtered_roi_points(points: npt.ArrayLike, params: StabilityParams) -> tuple
             return rows, FLAG_ALL_NAN
         rows = canonical_order(rows)
         rows = rows[statistical_outlier_mask(rows, k=params.sor_k, std_ratio=params.sor_std)]
-        rows = rows[roi_mask(rows, **roi)]
+        rows = crop(rows)
     if len(rows) < params.min_plane_points:
         return rows, FLAG_TOO_FEW_POINTS
     return rows, ""
@@ -181,12 +201,13 @@ def _phase_clouds(
     lift_points: npt.ArrayLike,
     params: StabilityParams,
     rng: np.random.Generator,
+    base_from_camera: tuple[FloatArray | None, FloatArray | None] = (None, None),
 ) -> tuple[_PhaseCloud, _PhaseCloud, bool]:
     """Grasp and lift phase clouds; the bool says whether both are in the lift camera pose."""
     grasp_rng, lift_rng = rng.spawn(2)
-    lift_roi, lift_flag = filtered_roi_points(lift_points, params)
+    lift_roi, lift_flag = filtered_roi_points(lift_points, params, base_from_camera[1])
     if params.split == SPLIT_PER_PHASE:
-        grasp_roi, grasp_flag = filtered_roi_points(grasp_points, params)
+        grasp_roi, grasp_flag = filtered_roi_points(grasp_points, params, base_from_camera[0])
         grasp_cloud = grasp_roi[:0]
         if not grasp_flag:
             grasp_cloud, _, grasp_flag = _split_plane(grasp_roi, params, grasp_rng)
@@ -294,13 +315,17 @@ def measure_stability(
     params: StabilityParams,
     rng: np.random.Generator,
     tcp_x_axis_in_tcp: tuple[float, float, float] = (1.0, 0.0, 0.0),
+    base_from_camera_grasp: npt.ArrayLike | None = None,
+    base_from_camera_lift: npt.ArrayLike | None = None,
 ) -> StabilityResult:
     """Measure (dtheta, dz, Theta, Z, n_lift) of one trial from its two in-hand clouds.
 
     ``grasp_points``/``lift_points``: (H, W, 3) or (N, 3) in the in-hand optical frame, NaN
     holes. ``rng``: :func:`stability_rng` of the trial, so the replay draws the same RANSAC
-    samples. Degenerate clouds give a flagged result, never an exception; bad arguments
-    (wrong shapes, non-finite transforms) raise ValueError.
+    samples. ``base_from_camera_*``: the camera in ``link_base`` at each acquisition, for the
+    floor test (``floor_frame = "link_base"``, the default). Degenerate clouds give a flagged
+    result, never an exception; bad arguments (wrong shapes, non-finite transforms, a missing
+    ``base_from_camera`` where the floor test needs it) raise ValueError.
     """
     t_grasp = _check_transform("tcp_from_camera_grasp", tcp_from_camera_grasp)
     t_lift = _check_transform("tcp_from_camera_lift", tcp_from_camera_lift)
@@ -313,7 +338,15 @@ def measure_stability(
     as_point_rows(grasp_points)  # shape/dtype check before any work
     as_point_rows(lift_points)
 
-    grasp, lift, literal = _phase_clouds(grasp_points, lift_points, params, rng)
+    floor = (
+        None
+        if base_from_camera_grasp is None
+        else _check_transform("base_from_camera_grasp", base_from_camera_grasp),
+        None
+        if base_from_camera_lift is None
+        else _check_transform("base_from_camera_lift", base_from_camera_lift),
+    )
+    grasp, lift, literal = _phase_clouds(grasp_points, lift_points, params, rng, floor)
     if literal:
         t_grasp = t_lift
     n_lift = len(lift.points) if not lift.flag else 0

@@ -28,8 +28,16 @@ SOR_SCOPE_ROI: Final = "roi"
 SOR_SCOPE_CLOUD: Final = "cloud"
 SOR_SCOPES: Final = (SOR_SCOPE_ROI, SOR_SCOPE_CLOUD)
 
+#: Frame of the floor test ``z >= floor_z_m``: the camera's optical frame (the seed's text, the
+#: default, where it is redundant with ``roi_z_min_m``) or ``link_base`` (height above the
+#: table the arm stands on: it removes the table around a grasped object; the twin records
+#: with it). See docs/stability.md.
+FLOOR_FRAME_BASE: Final = "link_base"
+FLOOR_FRAME_OPTICAL: Final = "optical"
+FLOOR_FRAMES: Final = (FLOOR_FRAME_BASE, FLOOR_FRAME_OPTICAL)
+
 _INT_FIELDS: Final = ("sor_k", "ransac_iterations", "min_lift_points", "min_plane_points")
-_STR_FIELDS: Final = ("split", "sor_scope")
+_STR_FIELDS: Final = ("split", "sor_scope", "floor_frame")
 
 
 @dataclass(frozen=True)
@@ -52,6 +60,7 @@ class StabilityParams:
     min_plane_points: int = 100
     split: str = SPLIT_PER_PHASE
     sor_scope: str = SOR_SCOPE_ROI
+    floor_frame: str = FLOOR_FRAME_OPTICAL
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -111,6 +120,10 @@ class StabilityParams:
                 f"min_plane_points must be >= 3, got {self.min_plane_points}",
             ),
             (self.split in SPLITS, f"split must be one of {list(SPLITS)}, got {self.split!r}"),
+            (
+                self.floor_frame in FLOOR_FRAMES,
+                f"floor_frame must be one of {list(FLOOR_FRAMES)}, got {self.floor_frame!r}",
+            ),
             (
                 self.sor_scope in SOR_SCOPES,
                 f"sor_scope must be one of {list(SOR_SCOPES)}, got {self.sor_scope!r}",
@@ -190,6 +203,9 @@ def stability_rng(seed: int, episode: int, trial: int) -> np.random.Generator:
 
 
 __all__ = [
+    "FLOOR_FRAMES",
+    "FLOOR_FRAME_BASE",
+    "FLOOR_FRAME_OPTICAL",
     "SOR_SCOPES",
     "SOR_SCOPE_CLOUD",
     "SOR_SCOPE_ROI",

@@ -30,7 +30,7 @@ from comgrasp.analysis.stability import (
     measure_stability,
     unmeasured,
 )
-from comgrasp.analysis.stability_params import StabilityParams, stability_rng
+from comgrasp.analysis.stability_params import FLOOR_FRAME_BASE, StabilityParams, stability_rng
 from comgrasp.errors import ComgraspError, ReplayError
 
 if TYPE_CHECKING:
@@ -123,29 +123,33 @@ def open_trial_file(path: str) -> TrialSource:
 
 
 def _camera_cloud(
-    source: TrialSource, trial: int, phase: str
-) -> tuple[npt.NDArray[np.float32], np.ndarray] | str:
-    """Points and ``tcp_from_camera`` at the cloud's stamp, or the flag saying what is missing."""
+    source: TrialSource, trial: int, phase: str, *, need_base: bool
+) -> tuple[npt.NDArray[np.float32], np.ndarray, np.ndarray | None] | str:
+    """Points, ``tcp_from_camera`` and (if needed) ``base_from_camera`` at the cloud's stamp,
+    or the flag saying what is missing."""
     try:
         msg = source.cloud_message(trial, phase)
     except ComgraspError:
         return FLAG_MISSING_CLOUD
     frame = msg.frame_id or wk.FRAME_IN_HAND_OPTICAL
+    stamp = int(msg.stamp_ns)
     try:
-        tcp_from_camera = np.asarray(
-            source.tf(wk.FRAME_TCP, frame, int(msg.stamp_ns), trial=trial), dtype=np.float64
+        tcp_from_camera = np.asarray(source.tf(wk.FRAME_TCP, frame, stamp, trial=trial))
+        base_from_camera = (
+            np.asarray(source.tf(wk.FRAME_BASE, frame, stamp, trial=trial)) if need_base else None
         )
     except ComgraspError:
         return FLAG_MISSING_TF
-    return msg.points, tcp_from_camera
+    return msg.points, tcp_from_camera.astype(np.float64), base_from_camera
 
 
 def measure_trial(source: TrialSource, task: TrialTask) -> StabilityResult:
     """Measure one trial from an opened source; unreadable parts give a flagged result."""
     if task.episode is None or task.episode < 0:
         return unmeasured(FLAG_UNREADABLE)
-    grasp = _camera_cloud(source, task.trial, "grasp")
-    lift = _camera_cloud(source, task.trial, "lift")
+    need_base = task.params.floor_frame == FLOOR_FRAME_BASE
+    grasp = _camera_cloud(source, task.trial, "grasp", need_base=need_base)
+    lift = _camera_cloud(source, task.trial, "lift", need_base=need_base)
     for part in (grasp, lift):
         if isinstance(part, str):
             return unmeasured(part)
@@ -158,6 +162,8 @@ def measure_trial(source: TrialSource, task: TrialTask) -> StabilityResult:
             tcp_from_camera_lift=lift[1],
             params=task.params,
             rng=stability_rng(task.seed, task.episode, task.trial),
+            base_from_camera_grasp=grasp[2],
+            base_from_camera_lift=lift[2],
         )
     except ValueError:
         return unmeasured(FLAG_UNREADABLE)
