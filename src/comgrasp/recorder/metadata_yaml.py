@@ -1,0 +1,167 @@
+"""The rosbag2 ``metadata.yaml`` of a session: what it lists and how it is written and read.
+
+Written as rosbag2 bag information version 6 (per-file info and ``custom_data``), which
+``ros2 bag info`` (Humble and later) and rosbags read. Only finished trial files are listed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from comgrasp import wellknown as wk
+from comgrasp.errors import RecorderError
+
+#: rosbag2 bag information version written.
+ROSBAG2_VERSION = 6
+METADATA_FILE = "metadata.yaml"
+
+#: Offered QoS of latched topics (keep last 1, reliable, transient local), rosbag2 v4-v8 text.
+LATCHED_QOS = yaml.safe_dump(
+    [
+        {
+            "history": 1,
+            "depth": 1,
+            "reliability": 1,
+            "durability": 1,
+            "deadline": {"sec": 0, "nsec": 0},
+            "lifespan": {"sec": 0, "nsec": 0},
+            "liveliness": 1,
+            "liveliness_lease_duration": {"sec": 0, "nsec": 0},
+            "avoid_ros_namespace_conventions": False,
+        }
+    ],
+    default_flow_style=False,
+    sort_keys=True,
+).strip()
+
+
+def offered_qos(topic: str, latched: bool) -> str:
+    """QoS text of a topic: transient local for /tf_static and latched topics, else none."""
+    return LATCHED_QOS if latched or topic == wk.TOPIC_TF_STATIC else ""
+
+
+@dataclass(slots=True)
+class TopicInfo:
+    """One topic of the session: its type, QoS text and message count."""
+
+    name: str
+    typename: str
+    qos: str
+    message_count: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class FileInfo:
+    """One finished trial file as listed in metadata.yaml."""
+
+    path: str
+    starting_time_ns: int
+    duration_ns: int
+    message_count: int
+
+    def __post_init__(self) -> None:
+        if self.duration_ns < 0 or self.message_count < 0:
+            msg = f"{self.path}: negative duration or message count"
+            raise ValueError(msg)
+
+
+@dataclass(slots=True)
+class SessionIndex:
+    """The contents of metadata.yaml, updated after each finished trial."""
+
+    files: list[FileInfo] = field(default_factory=list)
+    topics: dict[str, TopicInfo] = field(default_factory=dict)
+    custom_data: dict[str, str] = field(default_factory=dict)
+
+    def add_file(self, info: FileInfo, topic_counts: Mapping[str, tuple[str, str, int]]) -> None:
+        """Add a finished file and its per-topic (type, qos, count)."""
+        self.files.append(info)
+        for topic, (typename, qos, count) in topic_counts.items():
+            entry = self.topics.get(topic)
+            if entry is None:
+                entry = self.topics[topic] = TopicInfo(topic, typename, qos)
+            entry.message_count += count
+
+    def render(self) -> str:
+        """YAML text, deterministic for the same contents."""
+        if self.files:
+            start = min(f.starting_time_ns for f in self.files)
+            end = max(f.starting_time_ns + f.duration_ns for f in self.files)
+        else:
+            start, end = 0, 0
+        info: dict[str, Any] = {
+            "version": ROSBAG2_VERSION,
+            "storage_identifier": "mcap",
+            "duration": {"nanoseconds": end - start},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": sum(f.message_count for f in self.files),
+            "topics_with_message_count": [
+                {
+                    "topic_metadata": {
+                        "name": t.name,
+                        "type": t.typename,
+                        "serialization_format": wk.MESSAGE_ENCODING,
+                        "offered_qos_profiles": t.qos,
+                    },
+                    "message_count": t.message_count,
+                }
+                for t in self.topics.values()
+            ],
+            "compression_format": "",
+            "compression_mode": "",
+            "relative_file_paths": [f.path for f in self.files],
+            "files": [
+                {
+                    "path": f.path,
+                    "starting_time": {"nanoseconds_since_epoch": f.starting_time_ns},
+                    "duration": {"nanoseconds": f.duration_ns},
+                    "message_count": f.message_count,
+                }
+                for f in self.files
+            ],
+            "custom_data": dict(sorted(self.custom_data.items())),
+        }
+        text: str = yaml.safe_dump(
+            {"rosbag2_bagfile_information": info},
+            default_flow_style=False,
+            sort_keys=False,
+            allow_unicode=True,
+            width=1000,
+        )
+        return text
+
+
+def read_index(path: Path) -> SessionIndex:
+    """Parse a session's metadata.yaml (for resume); RecorderError naming the file if bad."""
+    try:
+        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+        info = doc["rosbag2_bagfile_information"]
+        index = SessionIndex(
+            custom_data={str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}
+        )
+        for f in info.get("files") or []:
+            index.files.append(
+                FileInfo(
+                    path=str(f["path"]),
+                    starting_time_ns=int(f["starting_time"]["nanoseconds_since_epoch"]),
+                    duration_ns=int(f["duration"]["nanoseconds"]),
+                    message_count=int(f["message_count"]),
+                )
+            )
+        for t in info.get("topics_with_message_count") or []:
+            meta = t["topic_metadata"]
+            index.topics[str(meta["name"])] = TopicInfo(
+                name=str(meta["name"]),
+                typename=str(meta["type"]),
+                qos=str(meta.get("offered_qos_profiles") or ""),
+                message_count=int(t["message_count"]),
+            )
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as err:
+        msg = f"{path}: cannot read session metadata: {err}"
+        raise RecorderError(msg) from None
+    return index

@@ -1,0 +1,342 @@
+"""Records and numpy arrays -> ROS 2 messages of the typestore, and their CDR bytes.
+
+Point clouds get their CDR bytes built here with numpy (one buffer, no per-point Python):
+the prefix (header, fields, steps) is serialized by rosbags for an empty cloud and the
+point data is laid out behind it, which the tests prove equal to rosbags' own
+``serialize_cdr``. Every other message goes through ``typestore().serialize_cdr``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from comgrasp import wellknown as wk
+from comgrasp.msgs import typestore
+from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
+
+#: PointField datatype FLOAT32 (sensor_msgs/msg/PointField).
+POINTFIELD_FLOAT32 = 7
+_NS_PER_S = 1_000_000_000
+#: One point of a cloud with colour: x, y, z float32 then the packed rgb bytes (B, G, R, 0).
+_RECORD16 = np.dtype(
+    {
+        "names": ["xyz", "b", "g", "r", "pad"],
+        "formats": ["V12", "u1", "u1", "u1", "u1"],
+        "offsets": [0, 12, 13, 14, 15],
+        "itemsize": 16,
+    }
+)
+
+
+def _store() -> Typestore:
+    return typestore()
+
+
+def _new(typename: str, **fields: Any) -> Any:
+    return _store().types[typename](**fields)
+
+
+def header(stamp_ns: int, frame_id: str) -> Any:
+    """``std_msgs/msg/Header`` of a stamp in ns (non-negative) and a frame id."""
+    if stamp_ns < 0:
+        msg = f"stamp_ns must be >= 0, got {stamp_ns}"
+        raise ValueError(msg)
+    sec, nanosec = divmod(int(stamp_ns), _NS_PER_S)
+    stamp = _new("builtin_interfaces/msg/Time", sec=sec, nanosec=nanosec)
+    return _new("std_msgs/msg/Header", stamp=stamp, frame_id=frame_id)
+
+
+def _point(xyz: Sequence[float]) -> Any:
+    return _new("geometry_msgs/msg/Point", x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))
+
+
+def _quat(xyzw: Sequence[float]) -> Any:
+    return _new(
+        "geometry_msgs/msg/Quaternion",
+        x=float(xyzw[0]),
+        y=float(xyzw[1]),
+        z=float(xyzw[2]),
+        w=float(xyzw[3]),
+    )
+
+
+def pose_msg(pose: Pose) -> Any:
+    """``geometry_msgs/msg/Pose`` of a :class:`Pose`."""
+    return _new(
+        "geometry_msgs/msg/Pose",
+        position=_point(pose.position),
+        orientation=_quat(pose.orientation_xyzw),
+    )
+
+
+def pose_stamped(pose: Pose, *, frame_id: str, stamp_ns: int) -> Any:
+    """``geometry_msgs/msg/PoseStamped`` of a pose in ``frame_id``."""
+    return _new(wk.TYPE_POSE_STAMPED, header=header(stamp_ns, frame_id), pose=pose_msg(pose))
+
+
+def tf_message(transforms: Sequence[Transform]) -> Any:
+    """``tf2_msgs/msg/TFMessage`` holding ``parent_from_child`` transforms with their stamps."""
+    items = []
+    for tf in transforms:
+        t = tf.translation
+        transform = _new(
+            "geometry_msgs/msg/Transform",
+            translation=_new(
+                "geometry_msgs/msg/Vector3", x=float(t[0]), y=float(t[1]), z=float(t[2])
+            ),
+            rotation=_quat(tf.rotation_xyzw),
+        )
+        items.append(
+            _new(
+                "geometry_msgs/msg/TransformStamped",
+                header=header(tf.stamp_ns, tf.parent),
+                child_frame_id=tf.child,
+                transform=transform,
+            )
+        )
+    return _new(wk.TYPE_TFMESSAGE, transforms=items)
+
+
+def candidate_msg(candidate: GraspCandidate) -> Any:
+    """``comgrasp_msgs/msg/GraspCandidate`` of a :class:`GraspCandidate`."""
+    return _new(
+        wk.TYPE_CANDIDATE,
+        index=int(candidate.index),
+        safe=pose_msg(candidate.safe),
+        grasp=pose_msg(candidate.grasp),
+        offset_m=float(candidate.offset_m),
+        cell_i=int(candidate.cell_i),
+        cell_j=int(candidate.cell_j),
+        nx=int(candidate.nx),
+        ny=int(candidate.ny),
+        yaw_rad=float(candidate.yaw_rad),
+        is_valid=bool(candidate.is_valid),
+        invalid_reason=candidate.invalid_reason,
+    )
+
+
+def candidate_array(
+    candidates: Sequence[GraspCandidate], *, object_id: str, strategy: str, stamp_ns: int
+) -> Any:
+    """``comgrasp_msgs/msg/GraspCandidateArray``: the candidate set, poses in ``link_base``."""
+    return _new(
+        wk.TYPE_CANDIDATE_ARRAY,
+        header=header(stamp_ns, wk.FRAME_BASE),
+        object_id=object_id,
+        strategy=strategy,
+        candidates=[candidate_msg(c) for c in candidates],
+    )
+
+
+def action_msg(action: ActionRecord, *, stamp_ns: int) -> Any:
+    """``comgrasp_msgs/msg/GraspAction`` of an :class:`ActionRecord`."""
+    return _new(
+        wk.TYPE_ACTION,
+        header=header(stamp_ns, ""),
+        episode=int(action.episode),
+        trial=int(action.trial),
+        phase=action.phase,
+        state_key=action.state_key,
+        action=int(action.action),
+        epsilon=float(action.epsilon),
+        explored=bool(action.explored),
+        q_values=np.asarray(action.q_values, dtype=np.float64).reshape(-1),
+    )
+
+
+def outcome_msg(outcome: OutcomeRecord, *, stamp_ns: int) -> Any:
+    """``comgrasp_msgs/msg/GraspOutcome`` of an :class:`OutcomeRecord`."""
+    return _new(
+        wk.TYPE_OUTCOME,
+        header=header(stamp_ns, ""),
+        episode=int(outcome.episode),
+        trial=int(outcome.trial),
+        action=int(outcome.action),
+        delta_theta_deg=float(outcome.delta_theta_deg),
+        delta_z_m=float(outcome.delta_z_m),
+        theta_deg=float(outcome.theta_deg),
+        z_m=float(outcome.z_m),
+        n_lift=int(outcome.n_lift),
+        valid=bool(outcome.valid),
+        drop=bool(outcome.drop),
+        stable=bool(outcome.stable),
+        regime=outcome.regime,
+        flag=outcome.flag,
+        reward=float(outcome.reward),
+        q_before=float(outcome.q_before),
+        q_after=float(outcome.q_after),
+        grasp_axis_start=_point(outcome.grasp_axis_start),
+        grasp_axis_end=_point(outcome.grasp_axis_end),
+        lift_axis_start=_point(outcome.lift_axis_start),
+        lift_axis_end=_point(outcome.lift_axis_end),
+    )
+
+
+def event_msg(
+    event: str, *, episode: int, trial: int, phase: str, detail: str, stamp_ns: int
+) -> Any:
+    """``comgrasp_msgs/msg/TrialEvent``: a boundary or milestone of a trial."""
+    return _new(
+        wk.TYPE_TRIAL_EVENT,
+        header=header(stamp_ns, ""),
+        episode=int(episode),
+        trial=int(trial),
+        phase=phase,
+        event=event,
+        detail=detail,
+    )
+
+
+def serialize(msg: Any, typename: str) -> bytes | memoryview:
+    """CDR bytes of a typestore message (little endian, with encapsulation header)."""
+    data: bytes | memoryview = _store().serialize_cdr(msg, typename)
+    return data
+
+
+# Point clouds --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class CloudArrays:
+    """A private copy of one cloud as the caller logged it: points (H, W, 3) or (N, 3)."""
+
+    points: NDArray[np.float32]
+    rgb: NDArray[np.uint8] | None
+
+    def __post_init__(self) -> None:
+        if self.points.ndim not in (2, 3) or self.points.shape[-1] != 3:
+            msg = f"points must be (H, W, 3) or (N, 3), got shape {self.points.shape}"
+            raise ValueError(msg)
+        if self.rgb is not None and self.rgb.shape != self.points.shape:
+            msg = f"rgb must have the shape of points {self.points.shape}, got {self.rgb.shape}"
+            raise ValueError(msg)
+
+    @property
+    def height_width(self) -> tuple[int, int]:
+        """(height, width): organized clouds keep H x W, unorganized ones are 1 x N."""
+        if self.points.ndim == 3:
+            return int(self.points.shape[0]), int(self.points.shape[1])
+        return 1, int(self.points.shape[0])
+
+
+def copy_cloud(points: object, rgb: object | None) -> CloudArrays:
+    """Check a logged cloud and copy it once into contiguous arrays the caller may not touch."""
+    pts = np.asarray(points)
+    if pts.ndim not in (2, 3) or pts.shape[-1] != 3:
+        msg = f"points must be (H, W, 3) or (N, 3), got shape {pts.shape}"
+        raise ValueError(msg)
+    if not np.issubdtype(pts.dtype, np.floating):
+        msg = f"points must be float32 (or another float type), got dtype {pts.dtype}"
+        raise ValueError(msg)
+    pts_copy = np.array(pts, dtype=np.float32, order="C", copy=True)
+    rgb_copy: NDArray[np.uint8] | None = None
+    if rgb is not None:
+        col = np.asarray(rgb)
+        if col.shape != pts.shape:
+            msg = f"rgb must have the shape of points {pts.shape}, got {col.shape}"
+            raise ValueError(msg)
+        if col.dtype != np.uint8:
+            msg = f"rgb must be uint8, got dtype {col.dtype}"
+            raise ValueError(msg)
+        rgb_copy = np.array(col, dtype=np.uint8, order="C", copy=True)
+    return CloudArrays(points=pts_copy, rgb=rgb_copy)
+
+
+def cloud_fields(with_rgb: bool) -> list[Any]:
+    """PointFields x, y, z FLOAT32 at 0, 4, 8 and, with colour, rgb FLOAT32 at 12."""
+    names = [("x", 0), ("y", 4), ("z", 8)] + ([("rgb", 12)] if with_rgb else [])
+    return [
+        _new(
+            "sensor_msgs/msg/PointField",
+            name=name,
+            offset=offset,
+            datatype=POINTFIELD_FLOAT32,
+            count=1,
+        )
+        for name, offset in names
+    ]
+
+
+def pointcloud2(
+    cloud: CloudArrays, *, frame_id: str, stamp_ns: int, is_dense: bool | None = None
+) -> Any:
+    """A ``sensor_msgs/msg/PointCloud2`` message object (for rosbags users and the tests)."""
+    data = pack_points(cloud)
+    height, width = cloud.height_width
+    step = 16 if cloud.rgb is not None else 12
+    dense = bool(not np.isnan(cloud.points).any()) if is_dense is None else is_dense
+    return _new(
+        wk.TYPE_POINTCLOUD2,
+        header=header(stamp_ns, frame_id),
+        height=height,
+        width=width,
+        fields=cloud_fields(cloud.rgb is not None),
+        is_bigendian=False,
+        point_step=step,
+        row_step=step * width,
+        data=data,
+        is_dense=dense,
+    )
+
+
+def pack_points(cloud: CloudArrays, out: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
+    """Point data bytes (little endian, point_step 12 or 16) of a cloud, into ``out`` if given."""
+    n = cloud.points.size // 3
+    step = 16 if cloud.rgb is not None else 12
+    if out is None:
+        out = np.empty(n * step, dtype=np.uint8)
+    if out.shape != (n * step,):
+        msg = f"out must hold {n * step} bytes, got shape {out.shape}"
+        raise ValueError(msg)
+    if cloud.rgb is None:
+        out.view("<f4")[:] = cloud.points.reshape(-1)
+        return out
+    # Copy each point's 12 bytes as one opaque item and the colour byte-wise into a 16-byte
+    # record (little endian 0x00RRGGBB = bytes B, G, R, 0): long inner loops, no per-point
+    # Python, twice as fast as a strided float copy.
+    records = out.view(_RECORD16)
+    records["xyz"] = cloud.points.reshape(n, 3).view(np.void(12)).reshape(n)
+    colour = cloud.rgb.reshape(n, 3)
+    records["b"] = colour[:, 2]
+    records["g"] = colour[:, 1]
+    records["r"] = colour[:, 0]
+    records["pad"] = 0
+    return out
+
+
+def cloud_cdr(cloud: CloudArrays, *, frame_id: str, stamp_ns: int) -> memoryview:
+    """CDR bytes of the cloud's PointCloud2, built in one buffer (equal to ``serialize_cdr``)."""
+    height, width = cloud.height_width
+    step = 16 if cloud.rgb is not None else 12
+    is_dense = bool(not np.isnan(cloud.points).any())
+    empty = _new(
+        wk.TYPE_POINTCLOUD2,
+        header=header(stamp_ns, frame_id),
+        height=height,
+        width=width,
+        fields=cloud_fields(cloud.rgb is not None),
+        is_bigendian=False,
+        point_step=step,
+        row_step=step * width,
+        data=np.empty(0, dtype=np.uint8),
+        is_dense=is_dense,
+    )
+    # serialize_cdr of an empty cloud ends in: uint32 len(data) = 0, uint8 is_dense.
+    prefix = bytes(_store().serialize_cdr(empty, wk.TYPE_POINTCLOUD2))[:-5]
+    n_bytes = (cloud.points.size // 3) * step
+    buf = np.empty(len(prefix) + 4 + n_bytes + 1, dtype=np.uint8)
+    buf[: len(prefix)] = np.frombuffer(prefix, dtype=np.uint8)
+    buf[len(prefix) : len(prefix) + 4] = np.frombuffer(
+        np.array([n_bytes], dtype="<u4").tobytes(), dtype=np.uint8
+    )
+    pack_points(cloud, out=buf[len(prefix) + 4 : len(prefix) + 4 + n_bytes])
+    buf[-1] = 1 if is_dense else 0
+    return memoryview(buf.data).cast("B")

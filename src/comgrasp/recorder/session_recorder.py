@@ -1,0 +1,720 @@
+"""SessionRecorder: the one public API that writes comgrasp sessions (docs/session-format.md).
+
+A session is a rosbag2-style directory with one finished MCAP file per trial. The recorder
+keeps the caller's side cheap (validate, copy arrays once, enqueue) and leaves everything
+else to :class:`~comgrasp.recorder.writer.BackgroundWriter`. A trial's file is durable when
+``end_trial`` returns; a crash loses at most the ``.partial`` file of the trial in flight.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import re
+import shutil
+import signal
+import sys
+import threading
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from types import FrameType, TracebackType
+from typing import Any, Concatenate, Literal, ParamSpec, TypeVar
+
+from comgrasp import __version__
+from comgrasp import wellknown as wk
+from comgrasp.errors import RecorderError
+from comgrasp.msgs import typestore
+from comgrasp.recorder import ros_messages as rm
+from comgrasp.recorder._fs import atomic_write_text
+from comgrasp.recorder.fingerprint import (
+    FINGERPRINT_PARTS,
+    canonical_json,
+    fingerprint_parts,
+    metadata_map,
+)
+from comgrasp.recorder.metadata_yaml import METADATA_FILE, SessionIndex, read_index
+from comgrasp.recorder.writer import (
+    PARTIAL_SUFFIX,
+    AttachCmd,
+    AttachmentItem,
+    BackgroundWriter,
+    BeginEpisodeCmd,
+    MessageCmd,
+    OpenTrialCmd,
+    trial_file_name,
+)
+from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+
+P = ParamSpec("P")
+R = TypeVar("R")
+
+_TRIAL_FILE_RE = re.compile(r"^trial_(\d{6,})\.mcap$")
+_HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+#: GIL switch interval while recording. When the caller's thread waits for the GIL (after a
+#: copy, after sleep) behind the writer thread, it waits up to this long; CPython's 5 ms
+#: default would put 5 ms stalls into a 30 Hz loop. Restored at close.
+RECORDING_SWITCH_INTERVAL_S = 0.0005
+
+#: Keys of custom_data in metadata.yaml.
+CUSTOM_FORMAT_VERSION = "comgrasp.format_version"
+CUSTOM_SOFTWARE_VERSION = "comgrasp.software_version"
+CUSTOM_SESSION = "comgrasp.session"
+CUSTOM_FINGERPRINT = "comgrasp.fingerprint"
+
+
+def _guarded(
+    method: Callable[Concatenate[SessionRecorder, P], R],
+) -> Callable[Concatenate[SessionRecorder, P], R]:
+    """Serialize calls of several threads; defer SIGINT/SIGTERM to the end of a main-thread call."""
+
+    def wrapper(self: SessionRecorder, /, *args: P.args, **kwargs: P.kwargs) -> R:
+        main = threading.current_thread() is threading.main_thread()
+        with self._lock:
+            if main:
+                self._busy += 1
+            try:
+                result = method(self, *args, **kwargs)
+            finally:
+                if main:
+                    self._busy -= 1
+        if main and self._busy == 0 and self._deferred_signal is not None:
+            signum, self._deferred_signal = self._deferred_signal, None
+            self._finish_on_signal(signum)
+        return result
+
+    functools.update_wrapper(wrapper, method)
+    return wrapper
+
+
+def _identity(data: bytes) -> bytes:
+    return data
+
+
+def _check_stamp(stamp_ns: int) -> int:
+    if isinstance(stamp_ns, bool) or not isinstance(stamp_ns, int) or stamp_ns < 0:
+        msg = f"stamp_ns must be a non-negative int (ns), got {stamp_ns!r}"
+        raise RecorderError(msg)
+    return stamp_ns
+
+
+class SessionRecorder:
+    """Context manager that records one session: episodes, trials and their messages.
+
+    Calls may come from several threads (they are serialized); signals are handled when the
+    recorder was created in the main thread. Writes go through a bounded queue to a background
+    thread; writer errors are raised (as RecorderError) by the next call or by ``close``.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        config: Mapping[str, Any],
+        object_info: Mapping[str, Any] | None = None,
+        calibration: Mapping[str, Any] | None = None,
+        session_info: Mapping[str, Any] | None = None,
+        compression: Literal["none", "lz4", "zstd"] = "lz4",
+        overwrite: bool = False,
+        resume: bool = False,
+        queue_size: int = 64,
+        chunk_size: int = 4 * 1024 * 1024,
+    ) -> None:
+        if compression not in ("none", "lz4", "zstd"):
+            msg = f"compression must be none, lz4 or zstd, got {compression!r}"
+            raise RecorderError(msg)
+        if overwrite and resume:
+            msg = "overwrite=True and resume=True exclude each other"
+            raise RecorderError(msg)
+        if queue_size < 1 or chunk_size < 1:
+            msg = f"queue_size and chunk_size must be >= 1, got {queue_size}, {chunk_size}"
+            raise RecorderError(msg)
+        self._path = Path(path)
+        self._config = dict(config)
+        self._object_info = dict(object_info or {})
+        self._calibration = dict(calibration or {})
+        info = dict(session_info or {})
+        try:
+            self._digests = fingerprint_parts(
+                object_info=self._object_info, calibration=self._calibration, config=self._config
+            )
+            canonical_json(info)
+            canonical_json(self._config)
+        except (TypeError, ValueError) as err:
+            msg = f"{self._path}: session metadata is not JSON-serializable: {err}"
+            raise RecorderError(msg) from None
+        self._name = str(info.pop("name", None) or self._path.name)
+        self._created_ns = info.get("created_ns")
+        if self._created_ns is not None:
+            _check_stamp(self._created_ns)
+
+        self._lock = threading.RLock()
+        self._busy = 0
+        self._deferred_signal: int | None = None
+        self._closed = False
+        self._episode: int | None = None
+        self._trial: int | None = None
+        self._trial_episode = 0
+        self._trial_phase = wk.PHASE_TRAIN
+        self._trial_start_ns = 0
+        self._action: ActionRecord | None = None
+        self._outcome: OutcomeRecord | None = None
+        self._candidates: tuple[str, str, tuple[GraspCandidate, ...]] | None = None
+        self._last_stamp_ns = 0
+
+        work_dir, index, self._next_trial = self._prepare_directory(overwrite, resume)
+        index.custom_data.update(self._custom_data())
+        session_record = {
+            "format_version": wk.FORMAT_VERSION,
+            "software_version": __version__,
+            "session": self._name,
+            "created_ns": self._created_ns,
+            "fingerprint": self._digests["session"],
+            **{k: v for k, v in info.items() if k != "created_ns"},
+        }
+        records = [
+            (wk.METADATA_SESSION, metadata_map(session_record)),
+            (wk.METADATA_CONFIG, metadata_map(self._config)),
+            (wk.METADATA_CALIBRATION, metadata_map(self._calibration)),
+            (wk.METADATA_OBJECT, metadata_map(self._object_info)),
+        ]
+        if not (work_dir / METADATA_FILE).exists():
+            atomic_write_text(work_dir / METADATA_FILE, index.render())
+        self._writer = BackgroundWriter(
+            work_dir=work_dir,
+            final_dir=self._path,
+            compression=compression,
+            chunk_size=chunk_size,
+            queue_size=queue_size,
+            library=f"comgrasp {__version__}",
+            session_records=records,
+            index=index,
+        )
+        self._previous_handlers: dict[int, Any] = {}
+        self._install_signal_handlers()
+        self._previous_switch_interval_s = sys.getswitchinterval()
+        if self._previous_switch_interval_s > RECORDING_SWITCH_INTERVAL_S:
+            sys.setswitchinterval(RECORDING_SWITCH_INTERVAL_S)
+
+    # directory -------------------------------------------------------------------------------
+
+    def _custom_data(self) -> dict[str, str]:
+        data = {
+            CUSTOM_FORMAT_VERSION: wk.FORMAT_VERSION,
+            CUSTOM_SOFTWARE_VERSION: __version__,
+            CUSTOM_SESSION: self._name,
+            CUSTOM_FINGERPRINT: self._digests["session"],
+        }
+        for part in FINGERPRINT_PARTS:
+            data[f"{CUSTOM_FINGERPRINT}.{part}"] = self._digests[part]
+        return data
+
+    def _prepare_directory(self, overwrite: bool, resume: bool) -> tuple[Path, SessionIndex, int]:
+        path = self._path
+        if path.exists() and not path.is_dir():
+            msg = f"{path}: exists and is not a session directory"
+            raise RecorderError(msg)
+        exists = path.is_dir() and any(path.iterdir())
+        if not exists:
+            path.mkdir(parents=True, exist_ok=True)
+            return path, SessionIndex(), 0
+        if resume:
+            return self._resume_index(path)
+        if overwrite:
+            incoming = path.with_name(path.name + ".incoming")
+            if incoming.exists():
+                shutil.rmtree(incoming)
+            incoming.mkdir()
+            return incoming, SessionIndex(), 0
+        msg = (
+            f"{path}: a session (or other files) already exists there; refusing to overwrite it "
+            "(pass overwrite=True to replace it or resume=True to append trials)"
+        )
+        raise RecorderError(msg)
+
+    def _resume_index(self, path: Path) -> tuple[Path, SessionIndex, int]:
+        meta = path / METADATA_FILE
+        if not meta.is_file():
+            msg = f"{path}: cannot resume, no {METADATA_FILE} (not a comgrasp session)"
+            raise RecorderError(msg)
+        index = read_index(meta)
+        stored = index.custom_data
+        if CUSTOM_FINGERPRINT not in stored:
+            msg = f"{meta}: cannot resume, no {CUSTOM_FINGERPRINT} in custom_data"
+            raise RecorderError(msg)
+        differs = [
+            part
+            for part in FINGERPRINT_PARTS
+            if stored.get(f"{CUSTOM_FINGERPRINT}.{part}") != self._digests[part]
+        ]
+        if differs or stored[CUSTOM_FINGERPRINT] != self._digests["session"]:
+            what = ", ".join(differs) or "fingerprint"
+            msg = (
+                f"{path}: cannot resume, the session was recorded with another {what} "
+                f"(fingerprint {stored[CUSTOM_FINGERPRINT][:12]}, "
+                f"now {self._digests['session'][:12]})"
+            )
+            raise RecorderError(msg)
+        indices = []
+        for info in index.files:
+            match = _TRIAL_FILE_RE.match(info.path)
+            if match is None:
+                msg = f"{meta}: unexpected file name {info.path!r}"
+                raise RecorderError(msg)
+            indices.append(int(match.group(1)))
+        next_trial = max(indices) + 1 if indices else 0
+        stale = path / (trial_file_name(next_trial) + PARTIAL_SUFFIX)
+        if stale.exists():  # left by a crash: keep it for salvage, out of the way
+            stale.rename(stale.with_name(stale.name + ".orphan"))
+        return path, index, next_trial
+
+    # signals ---------------------------------------------------------------------------------
+
+    def _install_signal_handlers(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for signum in _HANDLED_SIGNALS:
+            self._previous_handlers[signum] = signal.signal(signum, self._on_signal)
+
+    def _restore_signal_handlers(self) -> None:
+        for signum, handler in self._previous_handlers.items():
+            signal.signal(signum, handler)
+        self._previous_handlers.clear()
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        if self._busy:
+            self._deferred_signal = signum
+            return
+        self._finish_on_signal(signum)
+
+    def _finish_on_signal(self, signum: int) -> None:
+        """Close the trial in flight as aborted, close the session, then re-raise the signal."""
+        previous = self._previous_handlers.get(signum)
+        name = signal.Signals(signum).name
+        try:
+            if self._trial is not None:
+                self.end_trial(
+                    stamp_ns=self._last_stamp_ns, aborted=True, detail=f"{name} received"
+                )
+        finally:
+            self.close()
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        if callable(previous):
+            previous(signum, None)
+        raise SystemExit(128 + signum)
+
+    # context manager -------------------------------------------------------------------------
+
+    def __enter__(self) -> SessionRecorder:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if exc is None:
+            self.close()
+            return
+        try:
+            if self._trial is not None and not self._closed:
+                detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+                self.end_trial(stamp_ns=self._last_stamp_ns, aborted=True, detail=detail)
+        except Exception:  # the original exception is the one the caller must see
+            pass
+        finally:
+            with contextlib.suppress(Exception):
+                self.close()
+
+    def close(self) -> None:
+        """Finish the session: abort the trial in flight, drain the writer, restore handlers."""
+        main = threading.current_thread() is threading.main_thread()
+        with self._lock:
+            if main:
+                self._busy += 1  # a signal now only marks the close as interrupted
+            try:
+                self._close_locked()
+            finally:
+                if main:
+                    self._busy -= 1
+        if main and self._busy == 0 and self._deferred_signal is not None:
+            signum, self._deferred_signal = self._deferred_signal, None
+            self._finish_on_signal(signum)
+
+    def _close_locked(self) -> None:
+        if self._closed:
+            return
+        try:
+            if self._trial is not None:
+                self.end_trial(
+                    stamp_ns=self._last_stamp_ns,
+                    aborted=True,
+                    detail="recorder closed with the trial open",
+                )
+        finally:
+            self._closed = True
+            self._restore_signal_handlers()
+            if sys.getswitchinterval() == RECORDING_SWITCH_INTERVAL_S:
+                sys.setswitchinterval(self._previous_switch_interval_s)
+            try:
+                self._writer.stop()
+            finally:
+                work = self._writer.work_dir
+                if work != self._path and self._writer.trials_written == 0 and work.exists():
+                    shutil.rmtree(work)  # overwrite=True but nothing recorded: keep the old one
+
+    # properties ------------------------------------------------------------------------------
+
+    @property
+    def path(self) -> Path:
+        """The session directory."""
+        return self._path
+
+    @property
+    def trials_written(self) -> int:
+        """Trial files finished by this recorder (not counting those of a resumed session)."""
+        return self._writer.trials_written
+
+    @property
+    def fingerprint(self) -> str:
+        """sha256 of object info, calibration and config without its seed (checked on resume)."""
+        return self._digests["session"]
+
+    @property
+    def next_trial(self) -> int:
+        """Index the next ``begin_trial`` will get."""
+        return self._next_trial
+
+    # helpers ---------------------------------------------------------------------------------
+
+    def _check_open(self) -> None:
+        if self._closed:
+            msg = f"{self._path}: the recorder is closed"
+            raise RecorderError(msg)
+        self._writer.check()
+
+    def _stamp(self, stamp_ns: int) -> int:
+        _check_stamp(stamp_ns)
+        self._last_stamp_ns = max(self._last_stamp_ns, stamp_ns)
+        return stamp_ns
+
+    def _event(self, event: str, stamp_ns: int, detail: str) -> None:
+        trial = self._trial if self._trial is not None else self._next_trial
+        episode = self._trial_episode if self._trial is not None else (self._episode or 0)
+        phase = self._trial_phase if self._trial is not None else ""
+        msg = rm.event_msg(
+            event, episode=episode, trial=trial, phase=phase, detail=detail, stamp_ns=stamp_ns
+        )
+        self._submit_msg(wk.TOPIC_TRIAL_EVENT, wk.TYPE_TRIAL_EVENT, msg, stamp_ns)
+
+    def _submit_msg(
+        self, topic: str, typename: str, msg: Any, stamp_ns: int, *, latched: bool = False
+    ) -> None:
+        self._writer.submit(
+            MessageCmd(
+                topic=topic,
+                typename=typename,
+                encode=functools.partial(rm.serialize, msg, typename),
+                stamp_ns=stamp_ns,
+                latched=latched,
+            )
+        )
+
+    def _require_trial(self, what: str) -> int:
+        if self._trial is None:
+            msg = f"{self._path}: {what} needs an open trial (call begin_trial first)"
+            raise RecorderError(msg)
+        return self._trial
+
+    # API -------------------------------------------------------------------------------------
+
+    @_guarded
+    def attach(
+        self, name: str, data: bytes, *, media_type: str = "application/octet-stream"
+    ) -> None:
+        """Add a session-level attachment (e.g. ``mesh/<object_id>.stl``) to every trial file."""
+        self._check_open()
+        if not name:
+            msg = "attachment name must not be empty"
+            raise RecorderError(msg)
+        item = AttachmentItem(name, media_type, bytes(data), int(self._created_ns or 0))
+        self._writer.submit(AttachCmd(item))
+
+    def attach_mesh(self, object_id: str, stl: bytes) -> None:
+        """Attach an object's STL mesh as ``mesh/<object_id>.stl`` (media type model/stl)."""
+        self.attach(f"{wk.ATTACHMENT_MESH_PREFIX}{object_id}.stl", stl, media_type="model/stl")
+
+    @_guarded
+    def begin_episode(self, episode: int, *, stamp_ns: int) -> None:
+        """Start an episode (one placement, one scene cloud, one candidate set)."""
+        self._check_open()
+        if self._trial is not None:
+            msg = f"{self._path}: begin_episode while trial {self._trial} is open"
+            raise RecorderError(msg)
+        if episode < 0:
+            msg = f"episode must be >= 0, got {episode}"
+            raise RecorderError(msg)
+        stamp_ns = self._stamp(stamp_ns)
+        self._episode = int(episode)
+        self._candidates = None
+        self._writer.submit(BeginEpisodeCmd())
+        self._event(wk.EVENT_EPISODE_BEGIN, stamp_ns, "")
+
+    @_guarded
+    def end_episode(self, *, stamp_ns: int) -> None:
+        """End the episode; its event goes into the open trial's file, else into the next one."""
+        self._check_open()
+        if self._episode is None:
+            msg = f"{self._path}: end_episode without begin_episode"
+            raise RecorderError(msg)
+        stamp_ns = self._stamp(stamp_ns)
+        self._event(wk.EVENT_EPISODE_END, stamp_ns, "")
+        self._episode = None
+
+    @_guarded
+    def begin_trial(
+        self, *, episode: int, trial: int | None = None, phase: str = "train", stamp_ns: int
+    ) -> int:
+        """Open the next trial file; returns the session-wide trial index."""
+        self._check_open()
+        if self._trial is not None:
+            msg = f"{self._path}: trial {self._trial} is still open (call end_trial first)"
+            raise RecorderError(msg)
+        if self._episode is None or episode != self._episode:
+            msg = (
+                f"{self._path}: begin_trial(episode={episode}) "
+                f"but the open episode is {self._episode}"
+            )
+            raise RecorderError(msg)
+        if trial is not None and trial != self._next_trial:
+            msg = (
+                f"{self._path}: trial {trial} requested "
+                f"but the next trial index is {self._next_trial}"
+            )
+            raise RecorderError(msg)
+        stamp_ns = self._stamp(stamp_ns)
+        index = self._next_trial
+        self._writer.submit(OpenTrialCmd(index))
+        self._trial = index
+        self._trial_episode = int(episode)
+        self._trial_phase = phase
+        self._trial_start_ns = stamp_ns
+        self._action = None
+        self._outcome = None
+        self._event(wk.EVENT_TRIAL_BEGIN, stamp_ns, "")
+        return index
+
+    @_guarded
+    def end_trial(self, *, stamp_ns: int, aborted: bool = False, detail: str = "") -> Path:
+        """Finish the trial's file: summary, fsync, rename, then rewrite metadata.yaml atomically.
+
+        Returns the finished file; it is durable when this returns.
+        """
+        self._check_open()
+        trial = self._require_trial("end_trial")
+        stamp_ns = self._stamp(stamp_ns)
+        event = wk.EVENT_TRIAL_ABORTED if aborted else wk.EVENT_TRIAL_END
+        self._event(event, stamp_ns, detail)
+        row = self._trial_row(trial, stamp_ns, "aborted" if aborted else "complete", detail)
+        self._trial = None
+        self._next_trial = trial + 1
+        return self._writer.close_trial(metadata_map(row))
+
+    def _trial_row(self, trial: int, end_ns: int, status: str, detail: str) -> dict[str, Any]:
+        """The ``comgrasp.trial`` record: the trials-table row of this file."""
+        object_id = self._object_info.get("object_id", self._config.get("object_id"))
+        strategy = self._config.get("strategy")
+        if self._candidates is not None:
+            object_id, strategy = self._candidates[0], self._candidates[1]
+        row: dict[str, Any] = {
+            "session": self._name,
+            "episode": self._trial_episode,
+            "trial": trial,
+            "phase": self._trial_phase,
+            "start_ns": self._trial_start_ns,
+            "end_ns": end_ns,
+            "status": status,
+            "detail": detail,
+            "file": trial_file_name(trial),
+            "object_id": object_id,
+            "strategy": strategy,
+        }
+        action = self._action
+        row.update(
+            state_key=action.state_key if action else None,
+            action=action.action if action else None,
+            epsilon=action.epsilon if action else None,
+            explored=action.explored if action else None,
+            q_values=list(action.q_values) if action else None,
+        )
+        out = self._outcome
+        names = (
+            "delta_theta_deg",
+            "delta_z_m",
+            "theta_deg",
+            "z_m",
+            "n_lift",
+            "valid",
+            "drop",
+            "stable",
+            "regime",
+            "flag",
+            "reward",
+            "q_before",
+            "q_after",
+        )
+        row.update({name: getattr(out, name) if out else None for name in names})
+        chosen = None
+        index = out.action if out else (action.action if action else None)
+        if self._candidates is not None and index is not None:
+            cands = self._candidates[2]
+            chosen = cands[index] if 0 <= index < len(cands) else None
+        row.update(
+            candidate_index=chosen.index if chosen else None,
+            grasp_offset=chosen.offset_m if chosen else None,
+            cell_i=chosen.cell_i if chosen else None,
+            cell_j=chosen.cell_j if chosen else None,
+            nx=chosen.nx if chosen else None,
+            ny=chosen.ny if chosen else None,
+            yaw_rad=chosen.yaw_rad if chosen else None,
+            is_valid=chosen.is_valid if chosen else None,
+            invalid_reason=chosen.invalid_reason if chosen else None,
+        )
+        return row
+
+    @_guarded
+    def log_cloud(
+        self,
+        topic: str,
+        points: Any,
+        *,
+        frame_id: str,
+        stamp_ns: int,
+        rgb: Any | None = None,
+    ) -> None:
+        """Log a cloud (float32 (H, W, 3) organized or (N, 3), NaN holes; rgb uint8 alike).
+
+        The arrays are copied before this returns, so the caller may reuse them.
+        """
+        self._check_open()
+        stamp_ns = self._stamp(stamp_ns)
+        try:
+            cloud = rm.copy_cloud(points, rgb)
+        except ValueError as err:
+            msg = f"{self._path}: log_cloud({topic}): {err}"
+            raise RecorderError(msg) from None
+        self._writer.submit(
+            MessageCmd(
+                topic=topic,
+                typename=wk.TYPE_POINTCLOUD2,
+                encode=functools.partial(rm.cloud_cdr, cloud, frame_id=frame_id, stamp_ns=stamp_ns),
+                stamp_ns=stamp_ns,
+            )
+        )
+
+    @_guarded
+    def log_tf(self, transforms: Sequence[Transform], *, static: bool = False) -> None:
+        """Log transforms on /tf, or on /tf_static (repeated in every later trial file)."""
+        self._check_open()
+        if not transforms:
+            msg = "log_tf needs at least one transform"
+            raise RecorderError(msg)
+        stamp_ns = max(self._stamp(tf.stamp_ns) for tf in transforms)
+        try:
+            msg_obj = rm.tf_message(transforms)
+        except ValueError as err:
+            raise RecorderError(f"{self._path}: log_tf: {err}") from None
+        topic = wk.TOPIC_TF_STATIC if static else wk.TOPIC_TF
+        self._writer.submit(
+            MessageCmd(
+                topic=topic,
+                typename=wk.TYPE_TFMESSAGE,
+                encode=functools.partial(rm.serialize, msg_obj, wk.TYPE_TFMESSAGE),
+                stamp_ns=stamp_ns,
+                latched=static,
+                static_tf=static,
+            )
+        )
+
+    @_guarded
+    def log_pose(
+        self, topic: str, pose: Pose, *, frame_id: str, stamp_ns: int, latched: bool = True
+    ) -> None:
+        """Log a PoseStamped (e.g. the object pose); latched ones repeat in the episode's trials."""
+        self._check_open()
+        stamp_ns = self._stamp(stamp_ns)
+        msg_obj = rm.pose_stamped(pose, frame_id=frame_id, stamp_ns=stamp_ns)
+        self._submit_msg(topic, wk.TYPE_POSE_STAMPED, msg_obj, stamp_ns, latched=latched)
+
+    @_guarded
+    def log_candidates(
+        self,
+        candidates: Sequence[GraspCandidate],
+        *,
+        object_id: str,
+        strategy: str,
+        stamp_ns: int,
+        latched: bool = True,
+    ) -> None:
+        """Log the candidate set; the trial record takes the chosen candidate from it."""
+        self._check_open()
+        stamp_ns = self._stamp(stamp_ns)
+        cands = tuple(candidates)
+        msg_obj = rm.candidate_array(
+            cands, object_id=object_id, strategy=strategy, stamp_ns=stamp_ns
+        )
+        self._candidates = (object_id, strategy, cands)
+        self._submit_msg(
+            wk.TOPIC_CANDIDATES, wk.TYPE_CANDIDATE_ARRAY, msg_obj, stamp_ns, latched=latched
+        )
+
+    @_guarded
+    def log_action(self, action: ActionRecord, *, stamp_ns: int) -> None:
+        """Log the trial's epsilon-greedy choice."""
+        self._check_open()
+        self._require_trial("log_action")
+        stamp_ns = self._stamp(stamp_ns)
+        self._action = action
+        self._submit_msg(
+            wk.TOPIC_ACTION, wk.TYPE_ACTION, rm.action_msg(action, stamp_ns=stamp_ns), stamp_ns
+        )
+
+    @_guarded
+    def log_outcome(self, outcome: OutcomeRecord, *, stamp_ns: int) -> None:
+        """Log what the trial measured, earned and learned."""
+        self._check_open()
+        self._require_trial("log_outcome")
+        stamp_ns = self._stamp(stamp_ns)
+        self._outcome = outcome
+        msg_obj = rm.outcome_msg(outcome, stamp_ns=stamp_ns)
+        self._submit_msg(wk.TOPIC_OUTCOME, wk.TYPE_OUTCOME, msg_obj, stamp_ns)
+
+    @_guarded
+    def log_event(self, event: str, *, stamp_ns: int, detail: str = "") -> None:
+        """Log a trial milestone (e.g. ``grasp_closed``, ``lift_done``)."""
+        self._check_open()
+        self._event(event, self._stamp(stamp_ns), detail)
+
+    @_guarded
+    def log_message(
+        self, topic: str, typename: str, msg: object, *, stamp_ns: int, latched: bool = False
+    ) -> None:
+        """Log any typestore message (for bridges); serialized now, so ``msg`` may change after."""
+        self._check_open()
+        stamp_ns = self._stamp(stamp_ns)
+        try:
+            data = bytes(typestore().serialize_cdr(msg, typename))
+        except Exception as err:  # rosbags raises several types for a bad message
+            text = f"{self._path}: log_message({topic}): cannot serialize as {typename}: {err}"
+            raise RecorderError(text) from None
+        self._writer.submit(
+            MessageCmd(
+                topic=topic,
+                typename=typename,
+                encode=functools.partial(_identity, data),
+                stamp_ns=stamp_ns,
+                latched=latched,
+            )
+        )

@@ -1,0 +1,447 @@
+"""SessionRecorder: format, interop with rosbags and mcap readers, determinism, misuse."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from numpy.typing import NDArray
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from comgrasp import wellknown as wk
+from comgrasp.errors import RecorderError
+from comgrasp.msgs import typestore
+from comgrasp.recorder import SessionRecorder
+from comgrasp.recorder import ros_messages as rm
+from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+
+CONFIG: dict[str, Any] = {"seed": 7, "object_id": "bar_a", "strategy": wk.STRATEGY_MAJOR_AXIS}
+OBJECT: dict[str, Any] = {"object_id": "bar_a", "mass_kg": 0.21, "com_m": [0.01, 0.0, 0.0]}
+CALIB: dict[str, Any] = {"tcp_from_camera": [[1.0, 0.0, 0.0, 0.0]]}
+STL = b"solid bar\nendsolid bar\n"
+S = 1_000_000_000
+
+
+def _candidates() -> list[GraspCandidate]:
+    return [
+        GraspCandidate(
+            index=i,
+            safe=Pose((0.3, 0.01 * i, 0.2)),
+            grasp=Pose((0.3, 0.01 * i, 0.1), (1.0, 0.0, 0.0, 0.0)),
+            yaw_rad=0.1,
+            is_valid=i != 4,
+            invalid_reason="" if i != 4 else "reach",
+            offset_m=0.01 * (i - 2),
+        )
+        for i in range(5)
+    ]
+
+
+def _cloud(seed: int, shape: tuple[int, ...]) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
+    rng = np.random.default_rng(seed)
+    points = rng.normal(size=shape).astype(np.float32)
+    points.reshape(-1, 3)[::7] = np.nan
+    rgb = rng.integers(0, 256, size=shape, dtype=np.uint8)
+    return points, rgb
+
+
+def record_session(
+    path: Path,
+    *,
+    compression: str = "lz4",
+    episodes: int = 2,
+    trials_per_episode: int = 2,
+    **kwargs: Any,
+) -> SessionRecorder:
+    """Record a small deterministic session; returns the (closed) recorder."""
+    rec = SessionRecorder(
+        path,
+        config=kwargs.pop("config", CONFIG),
+        object_info=OBJECT,
+        calibration=kwargs.pop("calibration", CALIB),
+        session_info={"created_ns": 5, "operator": "twin"},
+        compression=compression,  # type: ignore[arg-type]
+        **kwargs,
+    )
+    with rec:
+        rec.attach_mesh("bar_a", STL)
+        rec.log_tf(
+            [Transform(wk.FRAME_TCP, wk.FRAME_IN_HAND_OPTICAL, (0.0, 0.0, 0.05), (0, 0, 0, 1), 0)],
+            static=True,
+        )
+        for ep in range(episodes):
+            t0 = (ep + 1) * 100 * S
+            rec.begin_episode(ep, stamp_ns=t0)
+            scene, _ = _cloud(ep, (50, 3))
+            rec.log_cloud(
+                wk.TOPIC_CLOUD_SCENE, scene, frame_id=wk.FRAME_SCENE_OPTICAL, stamp_ns=t0 + 1
+            )
+            rec.log_candidates(
+                _candidates(), object_id="bar_a", strategy=wk.STRATEGY_MAJOR_AXIS, stamp_ns=t0 + 2
+            )
+            rec.log_pose(
+                wk.TOPIC_OBJECT_POSE, Pose((0.4, 0.0, 0.0)), frame_id=wk.FRAME_BASE, stamp_ns=t0 + 3
+            )
+            for k in range(trials_per_episode):
+                ts = t0 + (k + 1) * S
+                trial = rec.begin_trial(episode=ep, stamp_ns=ts)
+                rec.log_action(
+                    ActionRecord(ep, trial, "train", "bar_a|0|0", k, 0.3, k == 1, (0.0,) * 5),
+                    stamp_ns=ts + 1,
+                )
+                points, rgb = _cloud(100 + trial, (12, 16, 3))
+                rec.log_cloud(
+                    wk.TOPIC_CLOUD_GRASP,
+                    points,
+                    rgb=rgb,
+                    frame_id=wk.FRAME_IN_HAND_OPTICAL,
+                    stamp_ns=ts + 2,
+                )
+                rec.log_event(wk.EVENT_GRASP_CLOSED, stamp_ns=ts + 3)
+                rec.log_tf(
+                    [Transform(wk.FRAME_BASE, wk.FRAME_TCP, (0.3, 0.0, 0.2), (0, 0, 0, 1), ts + 4)]
+                )
+                rec.log_cloud(
+                    wk.TOPIC_CLOUD_LIFT, points, frame_id=wk.FRAME_IN_HAND_OPTICAL, stamp_ns=ts + 5
+                )
+                rec.log_outcome(
+                    OutcomeRecord(
+                        ep,
+                        trial,
+                        k,
+                        -2.5,
+                        -0.001,
+                        2.5,
+                        0.001,
+                        1900,
+                        True,
+                        False,
+                        True,
+                        "stable",
+                        120.0,
+                        0.0,
+                        6.0,
+                    ),
+                    stamp_ns=ts + 6,
+                )
+                rec.end_trial(stamp_ns=ts + 7)
+            rec.end_episode(stamp_ns=t0 + 50 * S)
+    return rec
+
+
+def read_file(path: Path) -> dict[str, Any]:
+    """Every decoded message, metadata record and attachment of one trial file."""
+    with open(path, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        messages = [
+            (channel.topic, schema.name if schema else "", message.log_time, decoded)
+            for schema, channel, message, decoded in reader.iter_decoded_messages()
+        ]
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        attachments = {a.name: (a.media_type, a.data) for a in reader.iter_attachments()}
+        summary = reader.get_summary()
+        header = reader.get_header()
+    return {
+        "messages": messages,
+        "metadata": metadata,
+        "attachments": attachments,
+        "summary": summary,
+        "header": header,
+    }
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("rec") / "session_a"
+    record_session(path)
+    return path
+
+
+def test_cloud_cdr_equals_rosbags_serialization() -> None:
+    store = typestore()
+    for shape in [(5, 7, 3), (11, 3), (0, 3), (1, 1, 3)]:
+        for with_rgb in (False, True):
+            points, rgb = _cloud(3, shape)
+            cloud = rm.copy_cloud(points, rgb if with_rgb else None)
+            ours = bytes(rm.cloud_cdr(cloud, frame_id="cam", stamp_ns=12 * S + 34))
+            msg = rm.pointcloud2(cloud, frame_id="cam", stamp_ns=12 * S + 34)
+            assert ours == bytes(store.serialize_cdr(msg, wk.TYPE_POINTCLOUD2))
+            back: Any = store.deserialize_cdr(ours, wk.TYPE_POINTCLOUD2)
+            assert (back.height, back.width) == (
+                (shape[0], shape[1]) if len(shape) == 3 else (1, shape[0])
+            )
+            assert back.point_step == (16 if with_rgb else 12)
+            assert back.is_dense == (not np.isnan(points).any())
+            step = back.point_step // 4
+            xyz = np.frombuffer(back.data.tobytes(), dtype="<f4").reshape(-1, step)[:, :3]
+            np.testing.assert_array_equal(xyz, points.reshape(-1, 3))
+            if with_rgb:
+                packed = np.frombuffer(back.data.tobytes(), dtype="<u4").reshape(-1, 4)[:, 3]
+                r, g, b = (packed >> 16) & 255, (packed >> 8) & 255, packed & 255
+                np.testing.assert_array_equal(np.stack([r, g, b], -1), rgb.reshape(-1, 3))
+
+
+def test_layout_and_metadata_yaml(session: Path) -> None:
+    names = sorted(p.name for p in session.iterdir())
+    assert names == ["metadata.yaml"] + [f"trial_{i:06d}.mcap" for i in range(4)]
+    info = yaml.safe_load((session / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["version"] >= 5
+    assert info["storage_identifier"] == "mcap"
+    assert info["relative_file_paths"] == [f"trial_{i:06d}.mcap" for i in range(4)]
+    assert info["custom_data"]["comgrasp.format_version"] == wk.FORMAT_VERSION
+    counts = {
+        t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]
+    }
+    assert counts[wk.TOPIC_TF_STATIC] == 4  # repeated in every file
+    assert counts[wk.TOPIC_CLOUD_SCENE] == 2  # once per episode, not latched
+    assert counts[wk.TOPIC_CANDIDATES] == 4  # latched: every trial file of its episode
+    assert counts[wk.TOPIC_CLOUD_GRASP] == 4
+    assert info["message_count"] == sum(f["message_count"] for f in info["files"])
+
+
+def test_every_message_reads_with_rosbags_anyreader(session: Path) -> None:
+    info = yaml.safe_load((session / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    store = get_typestore(Stores.ROS2_HUMBLE)  # knows nothing of comgrasp_msgs
+    assert "comgrasp_msgs/msg/GraspOutcome" not in store.types
+    seen: dict[str, int] = {}
+    with AnyReader([session], default_typestore=store) as reader:
+        for connection, _, raw in reader.messages():
+            msg: Any = reader.deserialize(raw, connection.msgtype)
+            seen[connection.topic] = seen.get(connection.topic, 0) + 1
+            if connection.topic == wk.TOPIC_OUTCOME:
+                assert msg.reward == 120.0 and msg.delta_theta_deg == -2.5
+    expected = {
+        t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]
+    }
+    assert seen == expected
+
+
+def test_every_message_decodes_with_mcap_ros2(session: Path) -> None:
+    for i, path in enumerate(sorted(session.glob("*.mcap"))):
+        content = read_file(path)
+        assert content["header"].profile == wk.PROFILE
+        assert content["header"].library.startswith("comgrasp ")
+        assert content["summary"].statistics.message_count == len(content["messages"])
+        assert content["summary"].chunk_indexes
+        meta = content["metadata"]
+        assert set(meta) == {
+            wk.METADATA_SESSION,
+            wk.METADATA_CONFIG,
+            wk.METADATA_CALIBRATION,
+            wk.METADATA_OBJECT,
+            wk.METADATA_TRIAL,
+        }
+        assert json.loads(meta[wk.METADATA_CONFIG]["json"]) == CONFIG
+        assert json.loads(meta[wk.METADATA_OBJECT]["json"]) == OBJECT
+        session_rec = json.loads(meta[wk.METADATA_SESSION]["json"])
+        assert session_rec["format_version"] == wk.FORMAT_VERSION
+        assert session_rec["session"] == "session_a" and session_rec["created_ns"] == 5
+        row = json.loads(meta[wk.METADATA_TRIAL]["json"])
+        assert (row["trial"], row["episode"], row["status"]) == (i, i // 2, "complete")
+        assert row["action"] == i % 2 and row["grasp_offset"] == pytest.approx(0.01 * (i % 2 - 2))
+        assert row["reward"] == 120.0 and row["object_id"] == "bar_a"
+        assert meta[wk.METADATA_TRIAL]["trial"] == str(i)
+        assert content["attachments"] == {"mesh/bar_a.stl": ("model/stl", STL)}
+        topics = [m[0] for m in content["messages"]]
+        assert topics.count(wk.TOPIC_TF_STATIC) == 1
+        assert topics.count(wk.TOPIC_CANDIDATES) == 1
+        assert topics.count(wk.TOPIC_CLOUD_SCENE) == (1 if i % 2 == 0 else 0)
+        events = [m[3].event for m in content["messages"] if m[0] == wk.TOPIC_TRIAL_EVENT]
+        assert wk.EVENT_TRIAL_BEGIN in events and events[-1] == wk.EVENT_TRIAL_END
+
+
+@pytest.mark.parametrize("compression", ["none", "lz4", "zstd"])
+def test_cloud_roundtrip_per_compression(tmp_path: Path, compression: str) -> None:
+    record_session(tmp_path / "s", compression=compression, episodes=1, trials_per_episode=1)
+    content = read_file(tmp_path / "s" / "trial_000000.mcap")
+    clouds = {m[0]: m[3] for m in content["messages"] if m[1] == wk.TYPE_POINTCLOUD2}
+    points, rgb = _cloud(100, (12, 16, 3))
+    grasp = clouds[wk.TOPIC_CLOUD_GRASP]
+    assert (grasp.height, grasp.width, grasp.point_step, grasp.is_dense) == (12, 16, 16, False)
+    assert [f.name for f in grasp.fields] == ["x", "y", "z", "rgb"]
+    data = bytes(grasp.data)
+    xyz = np.frombuffer(data, dtype="<f4").reshape(12, 16, 4)[..., :3]
+    np.testing.assert_array_equal(xyz, points)
+    packed = np.frombuffer(data, dtype="<u4").reshape(12, 16, 4)[..., 3]
+    assert np.array_equal((packed >> 16) & 255, rgb[..., 0])
+    lift = clouds[wk.TOPIC_CLOUD_LIFT]
+    assert (lift.point_step, [f.name for f in lift.fields]) == (12, ["x", "y", "z"])
+    scene = clouds[wk.TOPIC_CLOUD_SCENE]
+    assert (scene.height, scene.width) == (1, 50)
+    chunks = content["summary"].chunk_indexes
+    assert {c.compression for c in chunks} == {"" if compression == "none" else compression}
+
+
+def test_same_calls_give_identical_bytes(tmp_path: Path) -> None:
+    for name in ("a", "b"):
+        record_session(tmp_path / name / "session", episodes=1)
+    files_a = sorted((tmp_path / "a" / "session").iterdir())
+    files_b = sorted((tmp_path / "b" / "session").iterdir())
+    assert [p.name for p in files_a] == [p.name for p in files_b]
+    for pa, pb in zip(files_a, files_b, strict=True):
+        assert pa.read_bytes() == pb.read_bytes(), pa.name
+
+
+def test_caller_may_reuse_arrays_after_log_cloud(tmp_path: Path) -> None:
+    points = np.ones((4, 5, 3), dtype=np.float32)
+    with SessionRecorder(tmp_path / "s", config=CONFIG, queue_size=1) as rec:
+        rec.begin_episode(0, stamp_ns=0)
+        rec.begin_trial(episode=0, stamp_ns=1)
+        for i in range(20):
+            points[...] = i
+            rec.log_cloud(wk.TOPIC_CLOUD_GRASP, points, frame_id="cam", stamp_ns=2 + i)
+        points[...] = -1.0
+        rec.end_trial(stamp_ns=100)
+    content = read_file(tmp_path / "s" / "trial_000000.mcap")
+    values = [
+        float(np.frombuffer(bytes(m[3].data), dtype="<f4")[0])
+        for m in content["messages"]
+        if m[0] == wk.TOPIC_CLOUD_GRASP
+    ]
+    assert values == [float(i) for i in range(20)]  # none dropped, none overwritten
+
+
+def test_refuses_to_overwrite_existing_session(session: Path) -> None:
+    before = {p.name: p.read_bytes() for p in session.iterdir()}
+    with pytest.raises(RecorderError, match="refusing to overwrite") as err:
+        SessionRecorder(session, config=CONFIG)
+    assert str(session) in str(err.value)
+    assert {p.name: p.read_bytes() for p in session.iterdir()} == before
+
+
+def test_overwrite_replaces_only_after_first_trial(tmp_path: Path) -> None:
+    path = tmp_path / "s"
+    record_session(path, episodes=1)
+    old = (path / "trial_000001.mcap").read_bytes()
+    with SessionRecorder(path, config=CONFIG, overwrite=True) as rec:
+        rec.begin_episode(0, stamp_ns=0)
+        rec.begin_trial(episode=0, stamp_ns=1)
+        assert (path / "trial_000001.mcap").read_bytes() == old  # old still in place
+        rec.end_trial(stamp_ns=2)
+        assert sorted(p.name for p in path.iterdir()) == ["metadata.yaml", "trial_000000.mcap"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
+    # Overwrite that records nothing keeps the old session.
+    before = {p.name: p.read_bytes() for p in path.iterdir()}
+    SessionRecorder(path, config=CONFIG, overwrite=True).close()
+    assert {p.name: p.read_bytes() for p in path.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
+
+
+def test_resume_appends_when_fingerprint_matches(tmp_path: Path) -> None:
+    path = tmp_path / "s"
+    first = record_session(path, episodes=1)
+    resumed = record_session(path, episodes=1, resume=True, config={**CONFIG, "seed": 8})
+    assert first.fingerprint == resumed.fingerprint
+    assert resumed.trials_written == 2
+    info = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["relative_file_paths"] == [f"trial_{i:06d}.mcap" for i in range(4)]
+    row = json.loads(read_file(path / "trial_000003.mcap")["metadata"][wk.METADATA_TRIAL]["json"])
+    assert row["trial"] == 3
+    with AnyReader([path]) as reader:
+        assert reader.message_count == info["message_count"]
+
+
+def test_resume_refuses_other_calibration_or_config(tmp_path: Path) -> None:
+    path = tmp_path / "s"
+    record_session(path, episodes=1, trials_per_episode=1)
+    with pytest.raises(RecorderError, match="calibration"):
+        SessionRecorder(path, config=CONFIG, object_info=OBJECT, calibration={"x": 1}, resume=True)
+    with pytest.raises(RecorderError, match="config"):
+        SessionRecorder(
+            path,
+            config={**CONFIG, "strategy": "grid"},
+            object_info=OBJECT,
+            calibration=CALIB,
+            resume=True,
+        )
+
+
+def test_exception_inside_with_aborts_trial(tmp_path: Path) -> None:
+    path = tmp_path / "s"
+    with pytest.raises(ZeroDivisionError), SessionRecorder(path, config=CONFIG) as rec:
+        rec.begin_episode(0, stamp_ns=0)
+        rec.begin_trial(episode=0, stamp_ns=10)
+        rec.log_event(wk.EVENT_GRASP_CLOSED, stamp_ns=20)
+        _ = 1 / 0
+    content = read_file(path / "trial_000000.mcap")
+    row = json.loads(content["metadata"][wk.METADATA_TRIAL]["json"])
+    assert row["status"] == "aborted" and "ZeroDivisionError" in row["detail"]
+    assert row["reward"] is None and row["end_ns"] == 20
+    events = [m[3].event for m in content["messages"] if m[0] == wk.TOPIC_TRIAL_EVENT]
+    assert events[-1] == wk.EVENT_TRIAL_ABORTED
+
+
+def test_misuse_gets_clear_errors(tmp_path: Path) -> None:
+    with SessionRecorder(tmp_path / "s", config=CONFIG) as rec:
+        with pytest.raises(RecorderError, match="needs an open trial"):
+            rec.log_action(ActionRecord(0, 0, "train", "k", 0, 0.1, False), stamp_ns=1)
+        with pytest.raises(RecorderError, match="open episode"):
+            rec.begin_trial(episode=3, stamp_ns=1)
+        rec.begin_episode(0, stamp_ns=0)
+        with pytest.raises(RecorderError, match="next trial index is 0"):
+            rec.begin_trial(episode=0, trial=5, stamp_ns=1)
+        with pytest.raises(RecorderError, match=r"\(H, W, 3\) or \(N, 3\)"):
+            rec.log_cloud(wk.TOPIC_CLOUD_GRASP, np.zeros((4, 2)), frame_id="c", stamp_ns=1)
+        with pytest.raises(RecorderError, match="stamp_ns"):
+            rec.log_event("x", stamp_ns=-1)
+    with pytest.raises(RecorderError, match="closed"):
+        rec.log_event("x", stamp_ns=1)
+
+
+def test_writer_error_surfaces_in_caller(tmp_path: Path) -> None:
+    rec = SessionRecorder(tmp_path / "s", config=CONFIG)
+    rec.begin_episode(0, stamp_ns=0)
+    rec.begin_trial(episode=0, stamp_ns=1)
+    rec.log_pose(wk.TOPIC_TF, Pose((0.0, 0.0, 0.0)), frame_id="a", stamp_ns=2)
+    rec.log_tf([Transform("a", "b", (0.0, 0.0, 0.0), (0, 0, 0, 1), 3)])  # /tf already a pose
+    with pytest.raises(RecorderError, match="already carries"):
+        rec.end_trial(stamp_ns=4)
+    with pytest.raises(RecorderError):
+        rec.close()
+    assert not (tmp_path / "s" / "trial_000000.mcap").exists()
+
+
+def test_log_message_and_calls_from_two_threads(tmp_path: Path) -> None:
+    import threading
+
+    store = typestore()
+    text = store.types["std_msgs/msg/String"]
+    with SessionRecorder(tmp_path / "s", config=CONFIG) as rec:
+        rec.begin_episode(0, stamp_ns=0)
+        rec.begin_trial(episode=0, stamp_ns=1)
+        msg: Any = text(data="hello")
+        rec.log_message("/bridge/note", "std_msgs/msg/String", msg, stamp_ns=2)
+        msg.data = "changed after the call"  # serialized at the call: not what is stored
+        with pytest.raises(RecorderError, match="cannot serialize"):
+            rec.log_message("/bridge/bad", "std_msgs/msg/String", object(), stamp_ns=3)
+
+        def log_events(offset: int) -> None:
+            for i in range(50):
+                rec.log_event("tick", stamp_ns=10 + offset + 2 * i)
+
+        threads = [threading.Thread(target=log_events, args=(k,)) for k in (0, 1)]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+        rec.end_trial(stamp_ns=1000)
+    content = read_file(tmp_path / "s" / "trial_000000.mcap")
+    notes = [m[3].data for m in content["messages"] if m[0] == "/bridge/note"]
+    assert notes == ["hello"]
+    ticks = sorted(
+        m[2] for m in content["messages"] if m[0] == wk.TOPIC_TRIAL_EVENT and m[3].event == "tick"
+    )
+    assert ticks == list(range(10, 110))
+
+
+def test_unserializable_config_is_refused_before_anything_is_written(tmp_path: Path) -> None:
+    with pytest.raises(RecorderError, match="not JSON-serializable"):
+        SessionRecorder(tmp_path / "s", config={"seed": object()})
+    assert not (tmp_path / "s").exists()
