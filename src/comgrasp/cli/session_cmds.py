@@ -1,9 +1,119 @@
-"""CLI commands (placeholder until implemented)."""
+"""Session commands: ``info`` (what a session holds), ``trials`` (the table), ``doctor``."""
 
 from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
 
 import typer
 
 
+def _human_bytes(n: int) -> str:
+    size = float(n)
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if size < 1024 or unit == "GiB":
+            return f"{size:.0f} {unit}" if unit == "B" else f"{size:.1f} {unit}"
+        size /= 1024
+    return f"{n} B"
+
+
+def _print_info(info: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    console.print(f"[bold]{info['name']}[/bold]  {info['path']}")
+    console.print(
+        f"format {info['format_version']}  software {info['software_version']}  "
+        f"{info['trials']} trials in {info['episodes']} episodes  "
+        f"{info['files']} files, {_human_bytes(info['size_bytes'])}  "
+        f"duration {info['duration_s']:.3f} s"
+    )
+    statuses = ", ".join(f"{k}: {v}" for k, v in info["status"].items())
+    if statuses:
+        console.print(f"trials by status: {statuses}")
+    table = Table("topic", "type", "messages")
+    for topic, entry in info["topics"].items():
+        table.add_row(topic, entry["type"], str(entry["count"]))
+    console.print(table)
+    for line in info["problems"]:
+        console.print(f"[yellow]problem:[/yellow] {line}", markup=True, highlight=False)
+
+
+def info(
+    path: Annotated[Path, typer.Argument(help="Session directory or trial .mcap file.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Format version, trials, episodes, topics with counts and types, size, duration, problems."""
+    from comgrasp.analysis.session import open_session
+
+    summary = open_session(path).info()
+    if as_json:
+        typer.echo(json.dumps(summary, sort_keys=True))
+    else:
+        _print_info(summary)
+
+
+def trials(
+    paths: Annotated[
+        list[Path], typer.Argument(help="Sessions, folders of sessions or .mcap files.")
+    ],
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="Output table: FILE.parquet or FILE.csv.")
+    ],
+) -> None:
+    """Write the trials of one or more sessions as one table (parquet or csv by suffix)."""
+    from comgrasp.analysis.session import open_sessions, trials_table, write_trials
+
+    sessions = open_sessions(paths)
+    write_trials(sessions, out)
+    typer.echo(f"{trials_table(sessions).height} trials from {len(sessions)} session(s) -> {out}")
+
+
+def doctor(
+    path: Annotated[Path, typer.Argument(help="Session directory or trial .mcap file.")],
+    recover: Annotated[
+        Path | None,
+        typer.Option("--recover", help="Write a repaired, indexed copy of what can be saved here."),
+    ] = None,
+) -> None:
+    """Check every file of a session, CRCs included; optionally recover what can be saved."""
+    from rich.progress import Progress
+
+    from comgrasp.analysis.doctor import check_session, recover_session
+
+    n_files = sum(1 for _ in path.glob("trial_*.mcap*")) if path.is_dir() else 1
+    with Progress(transient=True) as bar:
+        task = bar.add_task("checking", total=n_files)
+
+        def step(file: Path) -> None:
+            bar.update(task, advance=1, description=f"checking {file.name}")
+
+        if recover is None:
+            report = check_session(path, progress=step)
+        else:
+            report = recover_session(path, recover, progress=step)
+    for check in report.files:
+        verdict = "ok" if check.ok else "DAMAGED"
+        counts = f"{check.messages} messages, {check.chunks} chunks"
+        typer.echo(f"{check.path.name}: {verdict} ({counts})")
+    for line in report.all_problems():
+        typer.echo(f"problem: {line}")
+    if report.recovered is not None:
+        saved = sum(f.recovered_messages for f in report.files)
+        unsaved = [f.path.name for f in report.files if f.recovered_to is None]
+        typer.echo(f"recovered {saved} messages into {report.recovered}")
+        if unsaved:
+            typer.echo(f"not recovered: {', '.join(unsaved)}")
+    if report.ok:
+        typer.echo("session ok")
+    else:
+        raise typer.Exit(1)
+
+
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
     """Add this module's commands to the app."""
+    app.command("info")(info)
+    app.command("trials")(trials)
+    app.command("doctor")(doctor)
