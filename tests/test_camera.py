@@ -67,7 +67,7 @@ def test_unknown_resolution_names_the_table() -> None:
 
 
 def test_plane_comes_back_at_its_distance_within_noise() -> None:
-    camera = in_hand_d415()
+    camera = realsense("D415", 424, 240, depth_unit_m=0.0)  # continuous depth: see the noise
     cloud = render_depth_cloud(
         camera, np.eye(4), plane_facing_camera(0.25), np.random.default_rng(1)
     )
@@ -86,7 +86,7 @@ def test_plane_comes_back_at_its_distance_within_noise() -> None:
 
 
 def test_noise_grows_with_the_square_of_the_distance() -> None:
-    camera = realsense("D415", 424, 240, hole_rate=0.0)
+    camera = realsense("D415", 424, 240, hole_rate=0.0, depth_unit_m=0.0)
     stds = []
     for z_m in (0.2, 0.4):
         cloud = render_depth_cloud(
@@ -219,3 +219,19 @@ def test_grasp_scene_lists_object_table_and_gripper() -> None:
     # The fingers are placed in the base frame through the TCP pose.
     finger_centre = meshes[3][1][:3, 3]
     assert finger_centre[1] == pytest.approx(0.015 + GripperGeometry().finger_thickness_m / 2)
+
+
+def test_depth_is_reported_in_whole_depth_units_and_clipped() -> None:
+    camera = realsense("D415", 424, 240, hole_rate=0.0, clip_distance_m=0.30)
+    assert camera.depth_unit_m == 0.001
+    near = render_depth_cloud(
+        camera, np.eye(4), plane_facing_camera(0.2504), np.random.default_rng(3)
+    )
+    z = near[..., 2][np.isfinite(near[..., 2])]
+    counts = z.astype(np.float64) / camera.depth_unit_m
+    np.testing.assert_allclose(counts, np.round(counts), atol=1e-3)
+    assert set(np.unique(np.round(counts)).tolist()) <= {249.0, 250.0, 251.0, 252.0}
+    far = render_depth_cloud(camera, np.eye(4), plane_facing_camera(0.35), np.random.default_rng(3))
+    assert not np.isfinite(far).any()  # beyond clip_distance_m
+    with pytest.raises(ValueError, match="clip_distance_m"):
+        realsense("D415", 424, 240, clip_distance_m=-1.0)

@@ -686,6 +686,27 @@ def _coerce(value: Any, dtype: type[pl.DataType]) -> Any:
         return None
 
 
+def _extra_of(record: Mapping[str, Any]) -> dict[str, Any]:
+    """The source-specific scalars a trial record carries under ``extra``."""
+    extra = record.get("extra")
+    if not isinstance(extra, dict):
+        return {}
+    return {
+        str(k): v for k, v in extra.items() if v is None or isinstance(v, bool | int | float | str)
+    }
+
+
+def _extra_column(name: str, values: list[Any]) -> pl.Series:
+    """An extra column: Float64 when every value is a number (NaN kept), else String."""
+    present = [v for v in values if v is not None]
+    if present and all(isinstance(v, bool) for v in present):
+        return pl.Series(name, values, dtype=pl.Boolean)
+    if all(isinstance(v, int | float) and not isinstance(v, bool) for v in present):
+        floats = [None if v is None else float(v) for v in values]
+        return pl.Series(name, floats, dtype=pl.Float64, nan_to_null=False)
+    return pl.Series(name, [None if v is None else str(v) for v in values], dtype=pl.String)
+
+
 def _row_from_record(record: Mapping[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for col in TRIAL_SCHEMA:
@@ -824,6 +845,7 @@ class Session:
 
     def _build_trials(self) -> pl.DataFrame:
         rows: list[dict[str, Any]] = []
+        extra_names: set[str] = set()
         default_object = self.config.get("object_id")
         default_strategy = self.config.get("strategy")
         for tf in self._files:
@@ -850,10 +872,20 @@ class Session:
                 row["status"] = "complete" if raw is not None else "salvaged"
             row["session"] = self.name
             row["file"] = tf.path.name
-            rows.append({col: _coerce(row.get(col), dt) for col, dt in TRIAL_SCHEMA.items()})
+            out = {col: _coerce(row.get(col), dt) for col, dt in TRIAL_SCHEMA.items()}
+            extra = _extra_of(_decode_record_map(raw)) if raw is not None else {}
+            extra_names.update(name for name in extra if name not in out)
+            rows.append({**extra, **out})
         if not rows:
             return _empty_trials()
-        return pl.DataFrame(rows, schema=TRIAL_SCHEMA, orient="row").sort("trial")
+        table = pl.DataFrame(
+            [{col: r.get(col) for col in TRIAL_SCHEMA} for r in rows],
+            schema=TRIAL_SCHEMA,
+            orient="row",
+        )
+        for name in sorted(extra_names):
+            table = table.with_columns(_extra_column(name, [r.get(name) for r in rows]))
+        return table.sort("trial")
 
     # -- per-trial access -----------------------------------------------------------------
 
@@ -1079,7 +1111,7 @@ def trials_table(sessions: Sequence[Session]) -> pl.DataFrame:
     """The trials of several sessions in one table (session, then trial order)."""
     if not sessions:
         return _empty_trials()
-    return pl.concat([s.trials for s in sessions], how="vertical")
+    return pl.concat([s.trials for s in sessions], how="diagonal_relaxed")
 
 
 def write_trials(sessions: Sequence[Session], out: str | Path) -> Path:

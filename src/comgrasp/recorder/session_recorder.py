@@ -507,17 +507,35 @@ class SessionRecorder:
         return index
 
     @_guarded
-    def end_trial(self, *, stamp_ns: int, aborted: bool = False, detail: str = "") -> Path:
+    def end_trial(
+        self,
+        *,
+        stamp_ns: int,
+        aborted: bool = False,
+        detail: str = "",
+        extra: Mapping[str, Any] | None = None,
+    ) -> Path:
         """Finish the trial's file: summary, fsync, rename, then rewrite metadata.yaml atomically.
 
+        ``extra``: source-specific scalars of the trial (e.g. the twin's ground truth), kept in
+        the trial record under ``extra`` and shown by the reader as extra columns.
         Returns the finished file; it is durable when this returns.
         """
         self._check_open()
         trial = self._require_trial("end_trial")
+        extras = dict(extra or {})
+        for key, value in extras.items():
+            if not isinstance(key, str) or not (
+                value is None or isinstance(value, bool | int | float | str)
+            ):
+                msg = f"{self._path}: extra {key!r} must be a scalar keyed by a string"
+                raise RecorderError(msg)
         stamp_ns = self._stamp(stamp_ns)
         event = wk.EVENT_TRIAL_ABORTED if aborted else wk.EVENT_TRIAL_END
         self._event(event, stamp_ns, detail)
         row = self._trial_row(trial, stamp_ns, "aborted" if aborted else "complete", detail)
+        if extras:
+            row["extra"] = {key: extras[key] for key in sorted(extras)}
         self._trial = None
         self._next_trial = trial + 1
         return self._writer.close_trial(metadata_map(row))

@@ -151,10 +151,14 @@ def render_frame(
     z_safe = np.where(hit_mask, z_m, np.float32(0.0))
     sigma_per_z2 = np.float32(camera.subpixel / (camera.fx * camera.baseline_m))
     z_noisy = z_safe + sigma_per_z2 * z_safe * z_safe * noise
+    if camera.depth_unit_m > 0.0:  # the camera reports integer depth counts
+        unit = np.float32(camera.depth_unit_m)
+        z_noisy = np.round(z_noisy / unit) * unit
+    max_z = camera.max_z_m if camera.clip_distance_m <= 0.0 else camera.clip_distance_m
     valid = (
         hit_mask
         & (z_noisy >= camera.min_z_m)
-        & (z_noisy <= camera.max_z_m)
+        & (z_noisy <= max_z)
         & (cos_incidence >= camera.min_incidence_cos)
         & ~dropped
     )

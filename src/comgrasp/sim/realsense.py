@@ -58,6 +58,8 @@ DEFAULT_MIN_INCIDENCE_COS: Final = 0.05
 #: Default resolutions: the in-hand D415 as the thesis ran it, a small scene D455 for fixtures.
 DEFAULT_IN_HAND_RESOLUTION: Final = (424, 240)
 DEFAULT_SCENE_RESOLUTION: Final = (424, 240)
+#: RealSense D4xx default depth scale (``depth_units``): 1 mm per count.
+DEFAULT_DEPTH_UNIT_M: Final = 0.001
 
 
 @dataclass(frozen=True)
@@ -77,6 +79,10 @@ class CameraModel:
     subpixel: float = DEFAULT_SUBPIXEL_PX
     hole_rate: float = DEFAULT_HOLE_RATE
     min_incidence_cos: float = DEFAULT_MIN_INCIDENCE_COS
+    #: Depth quantum: RealSense D4xx cameras report uint16 depth in units of 1 mm by default.
+    depth_unit_m: float = DEFAULT_DEPTH_UNIT_M
+    #: Points farther than this are dropped (realsense-ros ``clip_distance``); 0 = off.
+    clip_distance_m: float = 0.0
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:
@@ -97,6 +103,12 @@ class CameraModel:
             raise ValueError(msg)
         if not (0.0 <= self.hole_rate < 1.0):
             msg = f"{self.name}: hole_rate must lie in [0, 1), got {self.hole_rate}"
+            raise ValueError(msg)
+        if not (math.isfinite(self.depth_unit_m) and self.depth_unit_m >= 0.0):
+            msg = f"{self.name}: depth_unit_m must be >= 0, got {self.depth_unit_m}"
+            raise ValueError(msg)
+        if not (math.isfinite(self.clip_distance_m) and self.clip_distance_m >= 0.0):
+            msg = f"{self.name}: clip_distance_m must be >= 0 (0 = off), got {self.clip_distance_m}"
             raise ValueError(msg)
         if not (0.0 <= self.min_incidence_cos < 1.0):
             msg = f"{self.name}: min_incidence_cos must lie in [0, 1), got {self.min_incidence_cos}"
@@ -126,6 +138,8 @@ class CameraModel:
             "subpixel": self.subpixel,
             "hole_rate": self.hole_rate,
             "min_incidence_cos": self.min_incidence_cos,
+            "depth_unit_m": self.depth_unit_m,
+            "clip_distance_m": self.clip_distance_m,
         }
 
 
@@ -145,6 +159,8 @@ def realsense(
     subpixel: float = DEFAULT_SUBPIXEL_PX,
     hole_rate: float = DEFAULT_HOLE_RATE,
     min_incidence_cos: float = DEFAULT_MIN_INCIDENCE_COS,
+    depth_unit_m: float = DEFAULT_DEPTH_UNIT_M,
+    clip_distance_m: float = 0.0,
 ) -> CameraModel:
     """Depth camera model of a D415 or D455 at one of the datasheet resolutions."""
     resolutions = supported_resolutions(model)
@@ -171,6 +187,8 @@ def realsense(
         subpixel=subpixel,
         hole_rate=hole_rate,
         min_incidence_cos=min_incidence_cos,
+        depth_unit_m=depth_unit_m,
+        clip_distance_m=clip_distance_m,
     )
 
 

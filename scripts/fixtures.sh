@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# make fixtures: regenerate the small deterministic sessions under datasets/fixtures/.
+# These lines define the fixtures; tests/test_twin.py regenerates the first and compares bytes.
+set -euo pipefail
+cg=${COMGRASP:-.venv/bin/comgrasp}
+dest=${1:-datasets/fixtures}
+mkdir -p "$dest"
+$cg record --sim --object bar_a_right --strategy major-axis --trials 18 --validate 3 --seed 3 \
+  --out "$dest/major_axis_bar_a_right" --overwrite
+$cg record --sim --object hammer_a --strategy grid --trials 14 --validate 2 --seed 5 \
+  --out "$dest/grid_hammer_a" --overwrite
+du -sh "$dest"/*

@@ -1,0 +1,616 @@
+"""The twin's online learning loop: the xArm6 cell as a source for :class:`SessionRecorder`.
+
+As the thesis's stack ran it (seed file 000_9de0d789c8269500.txt, chapters 4-5): per episode
+the object is placed, the scene D455 sees it, candidates are generated and validated; per
+trial an epsilon-greedy choice from the Q-table is executed in MuJoCo, the in-hand D415 looks
+at grasp and at lift, the stability metrics, the reward and the Q update come from the very
+functions the offline replay uses, and everything goes to the recorder. After training, the
+validation phase executes only the action the seed's selection rule picks (5.2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final, Literal
+
+import numpy as np
+import polars as pl
+from numpy.typing import NDArray
+
+from comgrasp import __version__
+from comgrasp import wellknown as wk
+from comgrasp.analysis.policy import EpsilonGreedyPolicy, EpsilonSchedule
+from comgrasp.analysis.qlearning import QLearningParams, QTable
+from comgrasp.analysis.reward import RewardConstants, compute_reward
+from comgrasp.analysis.stability import measure_stability
+from comgrasp.analysis.stability_params import StabilityParams, stability_rng
+from comgrasp.analysis.stats import summarize
+from comgrasp.analysis.tf_buffer import TfBuffer
+from comgrasp.grasping.candidates import candidate_matrix
+from comgrasp.grasping.state_keys import GRID_ACTION_SLOT, grid_key, major_axis_key
+from comgrasp.grasping.validation import CandidateCheck, plan_candidates
+from comgrasp.recorder import SessionRecorder
+from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+from comgrasp.sim import kinematics as kin
+from comgrasp.sim.camera import grasp_scene_meshes, render_frame
+from comgrasp.sim.gripper import GripperGeometry
+from comgrasp.sim.objects import ObjectSpec, describe, get_object, write_stl
+from comgrasp.sim.physics import GraspExecution, PhysicsParams, execute_grasp
+from comgrasp.sim.realsense import CameraModel, realsense
+from comgrasp.transforms import invert, matrix_from_tq, tq_from_matrix
+
+FloatArray = NDArray[np.float64]
+
+#: Simulated clock of a session starts here (2023-11-14T22:13:20Z), so stamps look like ROS time.
+EPOCH_NS: Final = 1_700_000_000_000_000_000
+#: Gap between trials (re-placing the object, moving home), simulated.
+TRIAL_GAP_NS: Final = 2_000_000_000
+
+# Random streams, one per purpose: default_rng([seed, STREAM, ...]).
+STREAM_POLICY: Final = 11
+STREAM_CANDIDATES: Final = 12
+STREAM_CAMERA: Final = 13
+STREAM_PLACEMENT: Final = 14
+
+Progress = Callable[[int, int, str], None]
+
+#: The seed's stability parameters with the floor test read in link_base: in the twin the
+#: table lies inside the seed's optical ROI at grasp time, and would win the RANSAC.
+TWIN_STABILITY: Final = StabilityParams(floor_frame="link_base")
+#: Exploration of the twin: start fully random and decay slowly, so that training covers every
+#: valid action several times as the seed's protocol does (5.2.1: N_a trials per action).
+TWIN_POLICY: Final = EpsilonSchedule(epsilon=1.0, epsilon_decay=0.95, epsilon_min=0.1)
+#: The in-hand D415 clips beyond 0.30 m (realsense-ros ``clip_distance``): nothing past the
+#: stability ROI's 0.27 m is used, and the clipped clouds keep fixture sessions small.
+IN_HAND_CLIP_M: Final = 0.30
+
+
+@dataclass(frozen=True)
+class TwinConfig:
+    """Everything one twin session depends on; recorded whole as the session config."""
+
+    object_id: str = "bar_a_center"
+    strategy: str = wk.STRATEGY_MAJOR_AXIS
+    trials: int = 25
+    validate: int = 5
+    seed: int = 0
+    episodes: int = 1
+    placement: str = "default"  # "default" | "random"
+    policy: EpsilonSchedule = field(default_factory=lambda: TWIN_POLICY)
+    qlearning: QLearningParams = field(default_factory=QLearningParams)
+    reward: RewardConstants = field(default_factory=RewardConstants)
+    stability: StabilityParams = field(default_factory=lambda: TWIN_STABILITY)
+    physics: PhysicsParams = field(default_factory=PhysicsParams)
+    in_hand_resolution: tuple[int, int] = (424, 240)
+    scene_resolution: tuple[int, int] = (424, 240)
+    compression: str = "zstd"
+
+    def __post_init__(self) -> None:
+        if self.strategy not in (wk.STRATEGY_MAJOR_AXIS, wk.STRATEGY_GRID):
+            msg = f"strategy must be {wk.STRATEGY_MAJOR_AXIS!r} or {wk.STRATEGY_GRID!r}"
+            raise ValueError(msg)
+        for name in ("trials", "validate", "seed"):
+            if getattr(self, name) < 0:
+                msg = f"{name} must be >= 0, got {getattr(self, name)}"
+                raise ValueError(msg)
+        if self.episodes < 1:
+            msg = f"episodes must be >= 1, got {self.episodes}"
+            raise ValueError(msg)
+        if self.trials + self.validate < 1:
+            msg = "a session needs at least one trial"
+            raise ValueError(msg)
+        if self.placement not in ("default", "random"):
+            msg = f"placement must be 'default' or 'random', got {self.placement!r}"
+            raise ValueError(msg)
+        if self.compression not in ("none", "lz4", "zstd"):
+            msg = f"compression must be none, lz4 or zstd, got {self.compression!r}"
+            raise ValueError(msg)
+
+    def to_config(self) -> dict[str, Any]:
+        """The session config (``comgrasp.config``): every constant and the seed."""
+        return {
+            "source": "twin",
+            "software_version": __version__,
+            "seed": self.seed,
+            "object_id": self.object_id,
+            "strategy": self.strategy,
+            "trials": self.trials,
+            "validate": self.validate,
+            "episodes": self.episodes,
+            "placement": self.placement,
+            "policy": dataclasses.asdict(self.policy),
+            "qlearning": {
+                "alpha": self.qlearning.alpha,
+                "gamma": self.qlearning.gamma,
+                "q_init": self.qlearning.q_init,
+                "bootstrap": self.qlearning.bootstrap,
+                "n_actions": self.qlearning.n_actions,
+            },
+            "reward": self.reward.to_dict(),
+            "stability": self.stability.to_dict(),
+            "twin": {
+                "physics": self.physics.as_dict(),
+                "in_hand_camera": {"model": "D415", "resolution": list(self.in_hand_resolution)},
+                "scene_camera": {"model": "D455", "resolution": list(self.scene_resolution)},
+                "object_pose_source": "ground_truth",
+                "trial_gap_ns": TRIAL_GAP_NS,
+                "epoch_ns": EPOCH_NS,
+            },
+        }
+
+
+@dataclass(frozen=True)
+class TrialLog:
+    """What one trial of the loop did (also the row of the end-of-session summary)."""
+
+    episode: int
+    trial: int
+    phase: str
+    action: int
+    explored: bool
+    candidate: GraspCandidate
+    outcome: OutcomeRecord
+    pitch_true_deg: float  # physics ground truth (NaN when not executed)
+
+
+@dataclass(frozen=True)
+class TwinSession:
+    """The result of :func:`run_twin_session`: where it went and what happened."""
+
+    path: Path
+    config: TwinConfig
+    spec: ObjectSpec
+    candidates: tuple[GraspCandidate, ...]
+    trials: tuple[TrialLog, ...]
+    best: Any  # the action (int) or cell ((i, j)) validated, None without training trials
+    q_table: tuple[dict[str, object], ...]
+
+
+def placement_of(config: TwinConfig, episode: int) -> FloatArray:
+    """``link_base_from_object`` of an episode: the default spot, or a seeded random one."""
+    if config.placement == "default":
+        return kin.default_placement()
+    rng = np.random.default_rng([config.seed, STREAM_PLACEMENT, episode])
+    x_m, y_m = rng.uniform(0.36, 0.44), rng.uniform(-0.06, 0.06)
+    yaw = rng.uniform(-math.pi / 4.0, math.pi / 4.0)
+    return kin.default_placement(x_m=float(x_m), y_m=float(y_m), yaw_rad=float(yaw))
+
+
+def in_hand_camera(config: TwinConfig) -> CameraModel:
+    """The in-hand D415 of the twin at the configured resolution."""
+    return realsense("D415", *config.in_hand_resolution, clip_distance_m=IN_HAND_CLIP_M)
+
+
+def _stamp(t_ns: int) -> int:
+    return EPOCH_NS + t_ns
+
+
+def _in_hand_frame(
+    camera: CameraModel,
+    spec: ObjectSpec,
+    gripper: GripperGeometry,
+    base_from_tcp: FloatArray,
+    base_from_object: FloatArray,
+    opening_m: float,
+    tcp_from_camera: FloatArray,
+    rng: np.random.Generator,
+) -> NDArray[np.float32]:
+    """Depth-only in-hand cloud (the stability pipeline uses no colour)."""
+    meshes, _ = grasp_scene_meshes(
+        spec.mesh,
+        base_from_object,
+        table_z_m=kin.TABLE_Z_M,
+        gripper=gripper,
+        base_from_tcp=base_from_tcp,
+        opening_m=opening_m,
+    )
+    frame = render_frame(camera, base_from_tcp @ tcp_from_camera, meshes, rng)
+    return frame.points
+
+
+def _tf_at(q: FloatArray, stamp_ns: int) -> list[Transform]:
+    return kin.tf_tree(q, stamp_ns)[1]
+
+
+def _lift_q(base_from_tcp_lift: FloatArray, q_grasp: FloatArray) -> FloatArray:
+    result = kin.ik(base_from_tcp_lift, q_grasp)
+    return np.asarray(result.q if result.success else q_grasp, dtype=np.float64)
+
+
+def _object_frame_grasp(
+    candidate: GraspCandidate, base_from_object: FloatArray
+) -> tuple[float, float, float]:
+    """Grasp point (x, y) and gripper yaw in the object frame: the grid CoM estimate needs them."""
+    object_from_tcp = invert(base_from_object) @ candidate_matrix(candidate.grasp)
+    x_axis = object_from_tcp[:3, 0]
+    return (
+        float(object_from_tcp[0, 3]),
+        float(object_from_tcp[1, 3]),
+        float(math.atan2(x_axis[1], x_axis[0])),
+    )
+
+
+def _state_key(config: TwinConfig, candidate: GraspCandidate, reference_yaw: float) -> str:
+    if config.strategy == wk.STRATEGY_GRID:
+        return grid_key(
+            config.object_id,
+            reference_yaw,
+            candidate.cell_i,
+            candidate.cell_j,
+            candidate.nx,
+            candidate.ny,
+        )
+    return major_axis_key(config.object_id, reference_yaw)
+
+
+def _nan3() -> tuple[float, float, float]:
+    return (math.nan, math.nan, math.nan)
+
+
+def _select_best(config: TwinConfig, logs: Sequence[TrialLog]) -> Any:
+    """a* by the seed's tie-aware rule over the training trials (stats.summarize)."""
+    train = [log for log in logs if log.phase == wk.PHASE_TRAIN]
+    if not train:
+        return None
+    table = pl.DataFrame(
+        {
+            "phase": [log.phase for log in train],
+            "status": ["complete"] * len(train),
+            "action": [log.action for log in train],
+            "cell_i": [log.candidate.cell_i for log in train],
+            "cell_j": [log.candidate.cell_j for log in train],
+            "is_valid": [log.candidate.is_valid for log in train],
+            "invalid_reason": [log.candidate.invalid_reason for log in train],
+            "regime": [log.outcome.regime for log in train],
+            "reward": [log.outcome.reward for log in train],
+            "delta_z_m": [log.outcome.delta_z_m for log in train],
+            "theta_deg": [log.outcome.theta_deg for log in train],
+            "z_m": [log.outcome.z_m for log in train],
+            "n_lift": [log.outcome.n_lift for log in train],
+        }
+    )
+    by: Literal["action", "cell"] = "cell" if config.strategy == wk.STRATEGY_GRID else "action"
+    return summarize(table, by=by, phase=wk.PHASE_TRAIN).best
+
+
+class _Loop:
+    """State of one running session (kept small: the recorder holds what is written)."""
+
+    def __init__(self, config: TwinConfig, recorder: SessionRecorder, progress: Progress | None):
+        self.config = config
+        self.recorder = recorder
+        self.progress = progress
+        self.spec = get_object(config.object_id)
+        self.gripper = GripperGeometry()
+        self.in_hand = in_hand_camera(config)
+        self.scene = realsense("D455", *config.scene_resolution)
+        self.q_table = QTable(config.qlearning)
+        self.policy = EpsilonGreedyPolicy(
+            config.policy, rng=np.random.default_rng([config.seed, STREAM_POLICY])
+        )
+        static, _ = kin.tf_tree(kin.HOME_Q_RAD, _stamp(0))
+        self.static_tf = static
+        in_hand_tf = next(t for t in static if t.child == wk.FRAME_IN_HAND_OPTICAL)
+        # The replay reads this single static hop back from /tf_static: same bits online.
+        self.tcp_from_camera = matrix_from_tq(in_hand_tf.translation, in_hand_tf.rotation_xyzw)
+        self.clock_ns = 0
+        self.trial = 0
+        self.logs: list[TrialLog] = []
+        self.total = config.episodes * (config.trials + config.validate)
+
+    # -- episode ------------------------------------------------------------------------------
+    def episode(self, episode: int, n_train: int, n_validate: int) -> list[GraspCandidate]:
+        cfg, rec = self.config, self.recorder
+        base_from_object = placement_of(cfg, episode)
+        rec.begin_episode(episode, stamp_ns=_stamp(self.clock_ns))
+        stamp = _stamp(self.clock_ns)
+        rec.log_tf([dataclasses.replace(t, stamp_ns=stamp) for t in self.static_tf], static=True)
+        rec.log_tf(_tf_at(kin.HOME_Q_RAD, stamp))
+        t, q = tq_from_matrix(base_from_object)
+        for topic in (wk.TOPIC_OBJECT_POSE, wk.TOPIC_OBJECT_POSE_TRUE):
+            rec.log_pose(topic, Pose(t, q), frame_id=wk.FRAME_BASE, stamp_ns=stamp)
+        scene_rng = np.random.default_rng([cfg.seed, STREAM_CAMERA, episode, 1 << 20])
+        meshes, colours = grasp_scene_meshes(self.spec.mesh, base_from_object)
+        scene = render_frame(self.scene, kin.world_from_d455(), meshes, scene_rng, colours=colours)
+        rec.log_cloud(
+            wk.TOPIC_CLOUD_SCENE,
+            scene.points,
+            rgb=scene.rgb,
+            frame_id=wk.FRAME_SCENE_OPTICAL,
+            stamp_ns=stamp,
+        )
+        checks = plan_candidates(
+            cfg.strategy,
+            np.asarray(self.spec.mesh.vertices, dtype=np.float64),
+            np.asarray(self.spec.mesh.faces, dtype=np.int64),
+            base_from_object,
+            rng=np.random.default_rng([cfg.seed, STREAM_CANDIDATES, episode]),
+            gripper=self.gripper,
+        )
+        candidates = [c.candidate for c in checks]
+        rec.log_candidates(
+            candidates, object_id=cfg.object_id, strategy=cfg.strategy, stamp_ns=stamp
+        )
+        reference_yaw = candidates[0].yaw_rad if candidates else 0.0
+        states = [_state_key(cfg, c, reference_yaw) for c in candidates]
+        for _ in range(n_train):
+            self._trial(episode, wk.PHASE_TRAIN, checks, states, base_from_object, forced=None)
+        best = _select_best(cfg, [log for log in self.logs if log.episode == episode])
+        forced = self._index_of(best, candidates)
+        for _ in range(n_validate):
+            if forced is None:
+                break
+            self._trial(episode, wk.PHASE_VALIDATE, checks, states, base_from_object, forced)
+        rec.end_episode(stamp_ns=_stamp(self.clock_ns))
+        return candidates
+
+    def _index_of(self, best: Any, candidates: Sequence[GraspCandidate]) -> int | None:
+        if best is None:
+            return None
+        if self.config.strategy == wk.STRATEGY_GRID:
+            i, j = best
+            return next(
+                (c.index for c in candidates if (c.cell_i, c.cell_j) == (i, j) and c.is_valid),
+                None,
+            )
+        return int(best)
+
+    # -- trial --------------------------------------------------------------------------------
+    def _choose(self, states: Sequence[str], candidates: Sequence[GraspCandidate]) -> Any:
+        if self.config.strategy == wk.STRATEGY_GRID:
+            q_values = np.array([self.q_table.q(s, GRID_ACTION_SLOT) for s in states])
+            return q_values, self.policy.choose(q_values)
+        q_values = self.q_table.q_values(states[0])
+        allowed = [c.index for c in candidates if c.is_valid]
+        return q_values, self.policy.choose(q_values, allowed)
+
+    def _trial(
+        self,
+        episode: int,
+        phase: str,
+        checks: Sequence[CandidateCheck],
+        states: Sequence[str],
+        base_from_object: FloatArray,
+        forced: int | None,
+    ) -> None:
+        cfg, rec = self.config, self.recorder
+        candidates = [c.candidate for c in checks]
+        start = _stamp(self.clock_ns)
+        trial = rec.begin_trial(episode=episode, phase=phase, stamp_ns=start)
+        if forced is None:
+            q_values, choice = self._choose(states, candidates)
+            index, epsilon, explored = choice.index, choice.epsilon, choice.explored
+        else:
+            q_values = (
+                np.array([self.q_table.q(s, GRID_ACTION_SLOT) for s in states])
+                if cfg.strategy == wk.STRATEGY_GRID
+                else self.q_table.q_values(states[0])
+            )
+            index, epsilon, explored = forced, 0.0, False
+        candidate = candidates[index]
+        state = states[index] if cfg.strategy == wk.STRATEGY_GRID else states[0]
+        slot = GRID_ACTION_SLOT if cfg.strategy == wk.STRATEGY_GRID else index
+        rec.log_action(
+            ActionRecord(
+                episode=episode,
+                trial=trial,
+                phase=phase,
+                state_key=state,
+                action=index,
+                epsilon=float(epsilon),
+                explored=bool(explored),
+                q_values=tuple(float(v) for v in q_values),
+            ),
+            stamp_ns=start,
+        )
+        extra: dict[str, Any] = dict(
+            zip(
+                ("grasp_x_obj_m", "grasp_y_obj_m", "grasp_yaw_obj_rad"),
+                _object_frame_grasp(candidate, base_from_object),
+                strict=True,
+            )
+        )
+        if not candidate.is_valid:
+            reward, regime = compute_reward(
+                math.nan, math.nan, is_valid=False, constants=cfg.reward
+            )
+            q_before, q_after = self.q_table.update(state, slot, reward)
+            outcome = OutcomeRecord(
+                episode=episode,
+                trial=trial,
+                action=index,
+                delta_theta_deg=math.nan,
+                delta_z_m=math.nan,
+                theta_deg=math.nan,
+                z_m=math.nan,
+                n_lift=0,
+                valid=False,
+                drop=False,
+                stable=False,
+                regime=regime,
+                reward=reward,
+                q_before=q_before,
+                q_after=q_after,
+                flag="not_executed",
+            )
+            end = start + 1_000_000
+            rec.log_outcome(outcome, stamp_ns=end)
+            pitch_true = math.nan
+        else:
+            outcome, end, pitch_true = self._execute(
+                episode, trial, index, checks[index], state, slot, base_from_object, start
+            )
+            extra.update(
+                pitch_true_deg=pitch_true,
+            )
+        extra["pitch_true_deg"] = pitch_true
+        rec.end_trial(stamp_ns=end, extra=extra)
+        self.clock_ns = end - EPOCH_NS + TRIAL_GAP_NS
+        self.logs.append(
+            TrialLog(episode, trial, phase, index, bool(explored), candidate, outcome, pitch_true)
+        )
+        self.trial += 1
+        if self.progress is not None:
+            self.progress(self.trial, self.total, f"{phase} trial {trial}: {outcome.regime}")
+
+    def _execute(
+        self,
+        episode: int,
+        trial: int,
+        index: int,
+        check: CandidateCheck,
+        state: str,
+        slot: int,
+        base_from_object: FloatArray,
+        start: int,
+    ) -> tuple[OutcomeRecord, int, float]:
+        cfg, rec = self.config, self.recorder
+        candidate = check.candidate
+        execution: GraspExecution = execute_grasp(
+            self.spec,
+            base_from_object=base_from_object,
+            base_from_tcp_safe=candidate_matrix(candidate.safe),
+            base_from_tcp_grasp=candidate_matrix(candidate.grasp),
+            params=cfg.physics,
+            table_z_m=kin.TABLE_Z_M,
+        )
+        grasp_stamp = start + execution.sim_time_ns_at_grasp
+        lift_stamp = start + execution.sim_time_ns_at_lift
+        end = start + execution.sim_time_ns_end
+        q_safe = np.asarray(check.q_safe, dtype=np.float64)
+        q_grasp = np.asarray(check.q_grasp, dtype=np.float64)
+        q_lift = _lift_q(execution.base_from_tcp_at_lift, q_grasp)
+        dynamic = [_tf_at(q_safe, start), _tf_at(q_grasp, grasp_stamp), _tf_at(q_lift, lift_stamp)]
+        for transforms in dynamic:
+            rec.log_tf(transforms)
+        # The replay looks the camera up in the recorded TF; the same buffer gives the same bits.
+        tf = TfBuffer([t for ts in dynamic for t in ts], self.static_tf)
+        base_from_camera_grasp = tf.lookup(wk.FRAME_BASE, wk.FRAME_IN_HAND_OPTICAL, grasp_stamp)
+        base_from_camera_lift = tf.lookup(wk.FRAME_BASE, wk.FRAME_IN_HAND_OPTICAL, lift_stamp)
+        camera_rng = np.random.default_rng([cfg.seed, STREAM_CAMERA, episode, trial])
+        grasp_points = _in_hand_frame(
+            self.in_hand,
+            self.spec,
+            self.gripper,
+            execution.base_from_tcp_at_grasp,
+            execution.base_from_object_at_grasp,
+            execution.opening_m_at_grasp,
+            self.tcp_from_camera,
+            camera_rng,
+        )
+        rec.log_event(wk.EVENT_GRASP_CLOSED, stamp_ns=grasp_stamp)
+        rec.log_cloud(
+            wk.TOPIC_CLOUD_GRASP,
+            grasp_points,
+            frame_id=wk.FRAME_IN_HAND_OPTICAL,
+            stamp_ns=grasp_stamp,
+        )
+        lift_points = _in_hand_frame(
+            self.in_hand,
+            self.spec,
+            self.gripper,
+            execution.base_from_tcp_at_lift,
+            execution.base_from_object_at_lift,
+            execution.opening_m_at_lift,
+            self.tcp_from_camera,
+            camera_rng,
+        )
+        rec.log_event(wk.EVENT_LIFT_DONE, stamp_ns=lift_stamp)
+        rec.log_cloud(
+            wk.TOPIC_CLOUD_LIFT,
+            lift_points,
+            frame_id=wk.FRAME_IN_HAND_OPTICAL,
+            stamp_ns=lift_stamp,
+        )
+        metrics = measure_stability(
+            grasp_points,
+            lift_points,
+            tcp_from_camera_grasp=self.tcp_from_camera,
+            tcp_from_camera_lift=self.tcp_from_camera,
+            params=cfg.stability,
+            rng=stability_rng(cfg.seed, episode, trial),
+            base_from_camera_grasp=base_from_camera_grasp,
+            base_from_camera_lift=base_from_camera_lift,
+        )
+        reward, regime = compute_reward(
+            metrics.theta_deg,
+            metrics.z_m,
+            n_lift=metrics.n_lift,
+            is_valid=True,
+            constants=cfg.reward,
+            min_lift_points=cfg.stability.min_lift_points,
+        )
+        q_before, q_after = self.q_table.update(state, slot, reward)
+        outcome = OutcomeRecord(
+            episode=episode,
+            trial=trial,
+            action=index,
+            delta_theta_deg=metrics.delta_theta_deg,
+            delta_z_m=metrics.delta_z_m,
+            theta_deg=metrics.theta_deg,
+            z_m=metrics.z_m,
+            n_lift=metrics.n_lift,
+            valid=True,
+            drop=regime == "drop",
+            stable=regime == "stable",
+            regime=regime,
+            reward=reward,
+            q_before=q_before,
+            q_after=q_after,
+            flag=metrics.flag,
+            grasp_axis_start=tuple(metrics.grasp_axis_start),  # type: ignore[arg-type]
+            grasp_axis_end=tuple(metrics.grasp_axis_end),  # type: ignore[arg-type]
+            lift_axis_start=tuple(metrics.lift_axis_start),  # type: ignore[arg-type]
+            lift_axis_end=tuple(metrics.lift_axis_end),  # type: ignore[arg-type]
+        )
+        rec.log_outcome(outcome, stamp_ns=end)
+        return outcome, end, float(execution.pitch_in_hand_deg)
+
+
+def run_twin_session(
+    config: TwinConfig,
+    out: str | Path,
+    *,
+    overwrite: bool = False,
+    progress: Progress | None = None,
+) -> TwinSession:
+    """Record one twin session into ``out`` (a new session directory) and return what it did."""
+    spec = get_object(config.object_id)
+    object_info = describe(spec)
+    object_info["object_id"] = spec.object_id
+    object_info["source"] = "twin ground truth"
+    calibration = {
+        "robot": {"model": "xArm6", "dh_rows_mm": [list(r) for r in kin.DH_ROWS_MM]},
+        "tcp_offset_m": kin.TCP_OFFSET_M,
+        "in_hand_camera": in_hand_camera(config).as_dict(),
+        "scene_camera": realsense("D455", *config.scene_resolution).as_dict(),
+    }
+    with SessionRecorder(
+        out,
+        config=config.to_config(),
+        object_info=object_info,
+        calibration=calibration,
+        session_info={"source": "twin", "created_ns": EPOCH_NS},
+        compression=config.compression,  # type: ignore[arg-type]
+        overwrite=overwrite,
+    ) as recorder:
+        recorder.attach_mesh(spec.object_id, write_stl(spec))
+        loop = _Loop(config, recorder, progress)
+        candidates: list[GraspCandidate] = []
+        for episode in range(config.episodes):
+            candidates = loop.episode(episode, config.trials, config.validate)
+        path = recorder.path
+    best = _select_best(config, loop.logs)
+    return TwinSession(
+        path=Path(path),
+        config=config,
+        spec=spec,
+        candidates=tuple(candidates),
+        trials=tuple(loop.logs),
+        best=best,
+        q_table=tuple(loop.q_table.rows()),
+    )
