@@ -55,6 +55,7 @@ STREAM_POLICY: Final = 11
 STREAM_CANDIDATES: Final = 12
 STREAM_CAMERA: Final = 13
 STREAM_PLACEMENT: Final = 14
+STREAM_REPLACEMENT: Final = 15  # per-trial error of putting the object back
 
 Progress = Callable[[int, int, str], None]
 
@@ -67,6 +68,10 @@ TWIN_POLICY: Final = EpsilonSchedule(epsilon=1.0, epsilon_decay=0.95, epsilon_mi
 #: The in-hand D415 clips beyond 0.30 m (realsense-ros ``clip_distance``): nothing past the
 #: stability ROI's 0.27 m is used, and the clipped clouds keep fixture sessions small.
 IN_HAND_CLIP_M: Final = 0.30
+#: The cell's gripper squeezes with 5 N per jaw: the catalogue's bars then hold without
+#: pitching only within about one candidate spacing (4-5 cm) of their CoM, which is the shape
+#: of the thesis's basin (Table 5.1: two neighbouring stable actions, the rest unstable).
+TWIN_PHYSICS: Final = PhysicsParams(gripper_force_n=5.0)
 
 
 @dataclass(frozen=True)
@@ -84,7 +89,9 @@ class TwinConfig:
     qlearning: QLearningParams = field(default_factory=QLearningParams)
     reward: RewardConstants = field(default_factory=RewardConstants)
     stability: StabilityParams = field(default_factory=lambda: TWIN_STABILITY)
-    physics: PhysicsParams = field(default_factory=PhysicsParams)
+    physics: PhysicsParams = field(default_factory=lambda: TWIN_PHYSICS)
+    placement_jitter_m: float = 0.002
+    placement_jitter_deg: float = 1.0
     in_hand_resolution: tuple[int, int] = (424, 240)
     scene_resolution: tuple[int, int] = (424, 240)
     compression: str = "zstd"
@@ -106,6 +113,9 @@ class TwinConfig:
         if self.placement not in ("default", "random"):
             msg = f"placement must be 'default' or 'random', got {self.placement!r}"
             raise ValueError(msg)
+        if not (self.placement_jitter_m >= 0.0 and self.placement_jitter_deg >= 0.0):
+            msg = "placement jitter must be >= 0"
+            raise ValueError(msg)
         if self.compression not in ("none", "lz4", "zstd"):
             msg = f"compression must be none, lz4 or zstd, got {self.compression!r}"
             raise ValueError(msg)
@@ -122,6 +132,8 @@ class TwinConfig:
             "validate": self.validate,
             "episodes": self.episodes,
             "placement": self.placement,
+            "placement_jitter_m": self.placement_jitter_m,
+            "placement_jitter_deg": self.placement_jitter_deg,
             "policy": dataclasses.asdict(self.policy),
             "qlearning": {
                 "alpha": self.qlearning.alpha,
@@ -183,6 +195,23 @@ def placement_of(config: TwinConfig, episode: int) -> FloatArray:
 def in_hand_camera(config: TwinConfig) -> CameraModel:
     """The in-hand D415 of the twin at the configured resolution."""
     return realsense("D415", *config.in_hand_resolution, clip_distance_m=IN_HAND_CLIP_M)
+
+
+def replaced_pose(
+    config: TwinConfig, base_from_object: FloatArray, episode: int, trial: int
+) -> FloatArray:
+    """Where the object really lies in a trial: the episode's pose plus the small error of
+    putting it back (uniform in +-jitter), so trials of one action differ as in a lab."""
+    rng = np.random.default_rng([config.seed, STREAM_REPLACEMENT, episode, trial])
+    dx, dy = rng.uniform(-config.placement_jitter_m, config.placement_jitter_m, size=2)
+    dyaw = math.radians(
+        float(rng.uniform(-config.placement_jitter_deg, config.placement_jitter_deg))
+    )
+    delta = kin.default_placement(x_m=float(dx), y_m=float(dy), yaw_rad=dyaw, table_z_m=0.0)
+    moved = base_from_object.copy()
+    moved[:3, :3] = delta[:3, :3] @ base_from_object[:3, :3]
+    moved[:3, 3] = base_from_object[:3, 3] + delta[:3, 3]
+    return moved
 
 
 def _stamp(t_ns: int) -> int:
@@ -470,9 +499,18 @@ class _Loop:
     ) -> tuple[OutcomeRecord, int, float]:
         cfg, rec = self.config, self.recorder
         candidate = check.candidate
+        actual_pose = replaced_pose(cfg, base_from_object, episode, trial)
+        t, q = tq_from_matrix(actual_pose)
+        rec.log_pose(
+            wk.TOPIC_OBJECT_POSE_TRUE,
+            Pose(t, q),
+            frame_id=wk.FRAME_BASE,
+            stamp_ns=start,
+            latched=False,
+        )
         execution: GraspExecution = execute_grasp(
             self.spec,
-            base_from_object=base_from_object,
+            base_from_object=actual_pose,
             base_from_tcp_safe=candidate_matrix(candidate.safe),
             base_from_tcp_grasp=candidate_matrix(candidate.grasp),
             params=cfg.physics,
