@@ -1,4 +1,4 @@
-"""Small immutable records shared by the sources (twin, ROS 2 bridge), the recorder and the analysis.
+"""Small immutable records shared by the sources (twin, ROS 2 bridge), recorder and analysis.
 
 They are plain Python values; the recorder turns them into ROS 2 messages of
 ``comgrasp_msgs`` (see ``msgs/``) and the session reader turns messages back into them.

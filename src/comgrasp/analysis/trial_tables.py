@@ -61,6 +61,10 @@ OPTIONAL_COLUMNS: dict[str, tuple[pl.DataType, Any]] = {
 
 TABLE_SUFFIXES = (".parquet", ".csv")
 
+#: Trial columns whose names lack their unit, and the tidy name ``comgrasp trials --units``
+#: exports them under (read back under either name).
+UNIT_RENAMES: dict[str, str] = {"grasp_offset": "grasp_offset_m"}
+
 
 @dataclass(frozen=True)
 class TrialSet:
@@ -89,6 +93,9 @@ def check_columns(
     (aborted before the choice), and sorts by (session, trial).
     """
     path = Path(source)
+    renames = {u: c for c, u in UNIT_RENAMES.items() if u in df.columns and c not in df.columns}
+    if renames:  # a tidy export (``comgrasp trials --units``) reads back as it was written
+        df = df.rename(renames)
     missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
     if missing:
         msg = f"missing column(s) {missing} (has {df.columns})"
@@ -230,8 +237,31 @@ def _load_sessions(
     return tables, cand_rows, TrialSet(pl.DataFrame(), None, configs, objects)
 
 
+def _is_legacy_csv(path: Path) -> bool:
+    from comgrasp.importers.legacy_csv import is_legacy_csv
+
+    return is_legacy_csv(path)
+
+
+def _read_legacy(path: Path) -> TrialSet:
+    """A legacy per-episode CSV (seed 4.2) mapped in memory, as its import would record it."""
+    from comgrasp.importers.legacy_csv import (
+        legacy_candidates_table,
+        legacy_trials_table,
+        read_legacy_csv,
+    )
+
+    log = read_legacy_csv(path)
+    trials = check_columns(legacy_trials_table(log), source=path, session=log.session)
+    return TrialSet(trials, legacy_candidates_table(log), {log.session: dict(log.config)}, {})
+
+
 def load_trials(paths: Iterable[str | Path]) -> TrialSet:
-    """Load every PATH (trial table file, session directory, folder of sessions, .mcap file)."""
+    """Load every PATH (trial table file, session directory, folder of sessions, .mcap file).
+
+    A ``.csv`` in the legacy per-episode layout (comgrasp.importers.legacy_csv) is mapped
+    in memory exactly as ``comgrasp import csv`` would record it.
+    """
     path_list = [Path(p) for p in paths]
     if not path_list:
         raise ImportDataError("no input path given")
@@ -242,6 +272,13 @@ def load_trials(paths: Iterable[str | Path]) -> TrialSet:
     for p in path_list:
         if not p.exists():
             raise ImportDataError("no such file or directory", path=p)
+        if p.is_file() and p.suffix.lower() == ".csv" and _is_legacy_csv(p):
+            legacy = _read_legacy(p)
+            tables.append(legacy.trials)
+            if legacy.candidates is not None:
+                cand_rows.extend(legacy.candidates.to_dicts())
+            configs.update(legacy.configs)
+            continue
         if p.is_file() and p.suffix in TABLE_SUFFIXES:
             tables.append(read_table(p))
             continue
@@ -333,6 +370,7 @@ __all__ = [
     "OPTIONAL_COLUMNS",
     "REQUIRED_COLUMNS",
     "TABLE_SUFFIXES",
+    "UNIT_RENAMES",
     "TrialSet",
     "check_columns",
     "has_outcome",

@@ -31,6 +31,10 @@ _COMMAND_MODULES = (
     "comgrasp.cli.learning_cmds",
     "comgrasp.cli.stability_cmds",
     "comgrasp.cli.sim_cmds",
+    "comgrasp.cli.record_cmds",
+    "comgrasp.cli.report_cmds",
+    "comgrasp.cli.view_cmds",
+    "comgrasp.cli.import_cmds",
 )
 
 

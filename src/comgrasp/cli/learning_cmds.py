@@ -74,8 +74,9 @@ def summary(
         raise ReplayError(f"--phase must be 'train' or 'validate', got {phase!r}")
     ts = load_trials(paths)
     result = summarize(ts.trials, by=by, phase=phase, candidates=ts.candidates)  # type: ignore[arg-type]
+    flagged = _audit_flagged(ts, phase)
     if as_json:
-        _echo_json(result.to_json())
+        _echo_json({**result.to_json(), "audit_flagged": flagged})
         return
     from rich.console import Console
     from rich.table import Table
@@ -104,6 +105,23 @@ def summary(
     console.print(table)
     ties = ", ".join(str(k) for k in result.indistinguishable) or "none"
     console.print(f"best: {result.best}   cannot be told apart from it: {ties}")
+    if flagged:
+        console.print(
+            f"audit: {flagged} {phase} trial(s) flagged: logged reward or success disagrees "
+            "with the metrics (see comgrasp audit)"
+        )
+    else:
+        console.print(f"audit: no {phase} trial flagged")
+
+
+def _audit_flagged(ts: Any, phase: str) -> int:
+    """How many trials of ``phase`` the audit flags (logged reward/success vs recomputed)."""
+    import polars as pl
+
+    from comgrasp.analysis.audit import audit_trials
+
+    flagged = audit_trials(ts.trials, configs=ts.configs).flagged
+    return int(flagged.filter(pl.col("phase") == phase).height)
 
 
 def learning(
@@ -159,7 +177,7 @@ def learning(
                     "logged_q_after": lq,
                 }
             )
-            if lq is not None:
+            if lq is not None and not math.isnan(float(lq)):  # NaN: no logged Q (legacy CSV)
                 diffs.append(abs(float(lq) - float(res.q_after[k])))
         rows = [{"session": seq.session, **r} for r in res.table.rows()]
         q_rows.extend(rows)

@@ -62,13 +62,30 @@ def trials(
     out: Annotated[
         Path, typer.Option("--out", "-o", help="Output table: FILE.parquet or FILE.csv.")
     ],
+    units: Annotated[
+        bool,
+        typer.Option(
+            "--units", help="Tidy export: every metric column names its unit (docs/importing.md)."
+        ),
+    ] = False,
 ) -> None:
-    """Write the trials of one or more sessions as one table (parquet or csv by suffix)."""
+    """Write the trials of one or more sessions as one table (parquet or csv by suffix).
+
+    Trial tables and legacy CSV logs are accepted too (read as ``summary`` reads them).
+    """
     from comgrasp.analysis.session import open_sessions, trials_table, write_trials
 
-    sessions = open_sessions(paths)
-    write_trials(sessions, out)
-    typer.echo(f"{trials_table(sessions).height} trials from {len(sessions)} session(s) -> {out}")
+    if not units and all(not (p.is_file() and p.suffix.lower() == ".csv") for p in paths):
+        sessions = open_sessions(paths)
+        write_trials(sessions, out)
+        n = trials_table(sessions).height
+        typer.echo(f"{n} trials from {len(sessions)} session(s) -> {out}")
+        return
+    from comgrasp.importers.export import write_tidy_trials
+
+    table = write_tidy_trials(paths, out, units=units)
+    n_sessions = table["session"].n_unique() if table.height else 0
+    typer.echo(f"{table.height} trials from {n_sessions} session(s) -> {out}")
 
 
 def doctor(

@@ -24,12 +24,12 @@ OFFSET_BIN_MM = 5
 def yaw_bin(yaw_rad: float) -> int:
     """Yaw discretized in 45 degree steps, as in the seed: floor(deg / 45) * 45, in [0, 360)."""
     deg = math.degrees(yaw_rad) % 360.0
-    return int(math.floor(deg / YAW_BIN_DEG)) * YAW_BIN_DEG % 360
+    return math.floor(deg / YAW_BIN_DEG) * YAW_BIN_DEG % 360
 
 
 def offset_bin(offset_m: float) -> int:
     """Axial offset discretized in 5 mm steps (millimetres): floor(mm / 5) * 5."""
-    return int(math.floor(round(offset_m * 1000.0, 9) / OFFSET_BIN_MM)) * OFFSET_BIN_MM
+    return math.floor(round(offset_m * 1000.0, 9) / OFFSET_BIN_MM) * OFFSET_BIN_MM
 
 
 def major_axis_key(object_id: str, yaw_rad: float, offset_m: float = 0.0) -> str:

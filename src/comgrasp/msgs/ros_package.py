@@ -14,11 +14,14 @@ from comgrasp.msgs import MESSAGE_NAMES, PACKAGE, msg_text
 _DEPENDENCIES = ("std_msgs", "geometry_msgs")
 
 _PACKAGE_XML = """<?xml version="1.0"?>
-<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" \
+schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>{name}</name>
   <version>{version}</version>
-  <description>Messages of comgrasp grasp-stability sessions: trial events, grasp candidates, actions and outcomes. Generated from the comgrasp Python package; do not edit.</description>
+  <description>Messages of comgrasp grasp-stability sessions: trial events, grasp \
+candidates, actions and outcomes. Generated from the comgrasp Python package; do not edit.\
+</description>
   <maintainer email="comgrasp@example.org">comgrasp</maintainer>
   <license>Apache-2.0</license>
 
@@ -85,5 +88,7 @@ def write_ros_package(dest: Path) -> list[Path]:
 if __name__ == "__main__":  # pragma: no cover - `make ros-msgs`
     import sys
 
-    for written in write_ros_package(Path(sys.argv[1] if len(sys.argv) > 1 else "ros/comgrasp_msgs")):
+    for written in write_ros_package(
+        Path(sys.argv[1] if len(sys.argv) > 1 else "ros/comgrasp_msgs")
+    ):
         print(written)

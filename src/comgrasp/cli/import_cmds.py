@@ -1,0 +1,158 @@
+"""CLI: ``import csv`` and ``import bag`` (bring existing data in) and ``audit``.
+
+Thin: parse, call :mod:`comgrasp.importers` / :mod:`comgrasp.analysis.audit`, print.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from comgrasp.errors import ImportDataError
+
+_PATHS_HELP = "Sessions, folders of sessions, .mcap files, trial tables or legacy CSV logs."
+
+
+def _clean(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def import_csv(
+    episodes: Annotated[Path, typer.Argument(help="Per-episode CSV log of the seed's stack.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Session directory to write.")],
+    qtable: Annotated[
+        Path | None, typer.Option("--qtable", help="Q-table CSV (state key, Q0..Q4).")
+    ] = None,
+    strategy: Annotated[
+        str | None,
+        typer.Option("--strategy", help="major-axis or grid (default: grid if cell columns)."),
+    ] = None,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT.")] = False,
+) -> None:
+    """Import a legacy CSV log (and Q table) as a session; every row is checked first."""
+    from rich.progress import Progress
+
+    from comgrasp.importers.legacy_csv import read_legacy_csv
+    from comgrasp.importers.legacy_session import write_legacy_session
+
+    if strategy not in (None, "major-axis", "grid"):
+        raise ImportDataError(f"--strategy must be major-axis or grid, got {strategy!r}")
+    log = read_legacy_csv(episodes, strategy=strategy, qtable=qtable)
+    with Progress(transient=True) as bar:
+        task = bar.add_task("importing trials", total=len(log.trials))
+
+        def step(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        result = write_legacy_session(log, out, overwrite=overwrite, progress=step)
+    typer.echo(
+        f"{result.trials} trials in {result.episodes} episode(s) from {episodes} -> {result.path}"
+    )
+
+
+def import_bag_cmd(
+    path: Annotated[Path, typer.Argument(help="ROS 1 .bag file or ROS 2 bag directory.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Session directory to write.")],
+    map_file: Annotated[
+        Path | None, typer.Option("--map", help="Topic map YAML (see docs/importing.md).")
+    ] = None,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT.")] = False,
+) -> None:
+    """Import a bag: map the lab's cloud, TF and trial topics; copy the other topics."""
+    from rich.progress import Progress
+
+    from comgrasp.importers.bag import import_bag
+    from comgrasp.importers.topic_map import load_topic_map
+
+    tmap = load_topic_map(map_file) if map_file is not None else None
+    with Progress(transient=True) as bar:
+        task = bar.add_task("importing messages", total=None)
+
+        def step(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        result = import_bag(path, out, topic_map=tmap, overwrite=overwrite, progress=step)
+    typer.echo(
+        f"{result.trials} trial(s), {result.messages} messages ({result.clouds} clouds, "
+        f"{len(result.copied_topics)} topics copied) from {path} -> {result.path}"
+    )
+    if result.registered_types:
+        typer.echo(f"types registered from the bag: {', '.join(result.registered_types)}")
+    if result.migrated_types:
+        typer.echo(f"types migrated to our definitions: {', '.join(result.migrated_types)}")
+    if result.dropped_messages:
+        typer.echo(f"{result.dropped_messages} message(s) after the last trial were not written")
+    for line in result.problems:
+        typer.echo(f"problem: {line}")
+
+
+def audit(
+    paths: Annotated[list[Path], typer.Argument(help=_PATHS_HELP)],
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    reward_tol: Annotated[
+        float, typer.Option("--reward-tol", help="Absolute tolerance on the reward.")
+    ] = 1e-6,
+) -> None:
+    """Recompute each trial's reward and success from its metrics; list disagreeing trials.
+
+    Exit code 0 when every trial agrees, 1 when some are flagged.
+    """
+    from comgrasp.analysis.audit import audit_trials
+    from comgrasp.analysis.trial_tables import load_trials
+
+    if not (reward_tol >= 0 and math.isfinite(reward_tol)):
+        raise ImportDataError(f"--reward-tol must be a non-negative number, got {reward_tol}")
+    ts = load_trials(paths)
+    result = audit_trials(ts.trials, configs=ts.configs, reward_atol=reward_tol)
+    if as_json:
+        typer.echo(json.dumps(_clean(result.to_json()), sort_keys=True, allow_nan=False))
+    else:
+        from rich.console import Console
+        from rich.table import Table
+
+        console = Console()
+        if not result.clean:
+            table = Table(title="trials whose logged values disagree with their metrics")
+            for col in ("session", "trial", "key", "logged R", "recomputed R", "success", "why"):
+                table.add_column(col)
+            for row in result.flagged.iter_rows(named=True):
+                key = (
+                    f"({row['cell_i']}, {row['cell_j']})"
+                    if row["cell_i"] is not None and row["cell_i"] >= 0
+                    else str(row["action"])
+                )
+                table.add_row(
+                    str(row["session"]),
+                    f"{row['trial']} ({row['file']})",
+                    key,
+                    f"{row['logged_reward']:.4f}",
+                    f"{row['recomputed_reward']:.4f}",
+                    f"{row['logged_success']} -> {row['recomputed_success']}",
+                    str(row["reasons"]),
+                )
+            console.print(table)
+        console.print(f"{result.n_flagged} of {result.trials.height} trials flagged")
+    if not result.clean:
+        raise typer.Exit(1)
+
+
+def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
+    """Add this module's commands: the ``import`` group and ``audit``."""
+    group = groups.get("import")
+    if group is None:
+        group = typer.Typer(help="Bring existing data in (legacy CSV logs, bags).")
+        groups["import"] = group
+        app.add_typer(group, name="import", no_args_is_help=True)
+    group.command("csv")(import_csv)
+    group.command("bag")(import_bag_cmd)
+    app.command("audit")(audit)

@@ -1,0 +1,671 @@
+"""Import a ROS 1 ``.bag``, ROS 2 sqlite3 or ROS 2 MCAP bag into a comgrasp session.
+
+rosbags' :class:`~rosbags.highlevel.AnyReader` reads the three formats. A
+:class:`~comgrasp.importers.topic_map.TopicMap` says which of the lab's topics are the
+in-hand and scene clouds, TF, trial events, actions and outcomes; trial windows come from
+the events, from a CSV of boundaries, or (neither given) span the whole bag.
+
+Conversions, decided here:
+
+- Mapped PointCloud2 topics become our cloud layout (x, y, z float32 [+ rgb], see
+  docs/session-format.md) whatever their field layout (FLOAT64 coordinates, packed ``rgb`` /
+  ``rgba`` or separate uint8 ``r, g, b`` fields, big endian, padded points).
+- ``/tf`` and ``/tf_static`` become recorder TF (static TF repeats in every trial file).
+- Every other topic is copied through under its own name and type. ROS 2 payloads are
+  deserialized and serialized again as CDR (the bytes come back equal for little-endian
+  input); ROS 1 payloads are converted to CDR with rosbags' ``ros1_to_cdr`` (the ROS 1
+  ``Header.seq`` is dropped). A type our typestore lacks is registered into it from the
+  bag's own definition, so the session embeds that definition as its ``ros2msg`` schema. A
+  type whose name we know but whose fields differ is migrated the way ``rosbags-convert``
+  does (missing fields get defaults, extra ones are dropped); the result lists those types.
+
+Messages after the last trial window have no trial file to go into: they are counted in
+:attr:`BagImportResult.dropped_messages`, never silently lost. The session is written into
+``<out>.importing`` and renamed to ``<out>`` only when complete.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import math
+import shutil
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+import numpy.typing as npt
+from rosbags.convert.converter import is_same_wireformat, migrate_bytes
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.typesys import get_types_from_msg
+
+from comgrasp import wellknown as wk
+from comgrasp.errors import ComgraspError, ImportDataError
+from comgrasp.importers.topic_map import TopicMap
+from comgrasp.msgs import typestore
+from comgrasp.recorder import SessionRecorder
+from comgrasp.records import ActionRecord, OutcomeRecord, Transform
+
+Progress = Callable[[int, int], None]
+
+SOURCE: Final = "bag"
+_POINTFIELD_DTYPES: Final = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
+_BEGIN: Final = frozenset({"trial_begin", "begin", "start", "trial_start"})
+_END: Final = frozenset({"trial_end", "trial_aborted", "end", "stop", "trial_stop"})
+
+
+@dataclass(frozen=True)
+class TrialWindow:
+    """One trial's span on the bag clock, with what the boundaries say about it."""
+
+    start_ns: int
+    end_ns: int
+    episode: int = 0
+    phase: str = wk.PHASE_TRAIN
+    action: int | None = None
+    state_key: str = ""
+    aborted: bool = False
+
+    def __post_init__(self) -> None:
+        if self.start_ns < 0 or self.end_ns < self.start_ns:
+            msg = f"trial window [{self.start_ns}, {self.end_ns}] ns is empty or negative"
+            raise ValueError(msg)
+        if self.episode < 0:
+            msg = f"episode must be >= 0, got {self.episode}"
+            raise ValueError(msg)
+        if self.phase not in (wk.PHASE_TRAIN, wk.PHASE_VALIDATE):
+            msg = f"phase must be train or validate, got {self.phase!r}"
+            raise ValueError(msg)
+
+
+@dataclass(frozen=True)
+class BagImportResult:
+    """What a bag import wrote and what it could not place."""
+
+    path: Path
+    trials: int
+    messages: int
+    clouds: int
+    copied_topics: tuple[str, ...]
+    migrated_types: tuple[str, ...]
+    registered_types: tuple[str, ...]
+    dropped_messages: int
+    problems: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        if self.trials < 0 or self.messages < 0 or self.dropped_messages < 0:
+            msg = "counts must be non-negative"
+            raise ValueError(msg)
+
+
+# ---------------------------------------------------------------------------------------------
+# Point clouds
+
+
+def cloud_arrays(
+    msg: Any,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None]:
+    """Points (H, W, 3) or (N, 3) float32 and rgb (same shape, uint8) of any PointCloud2.
+
+    Coordinates may be FLOAT32 or FLOAT64; colour a packed ``rgb``/``rgba`` field (float32 or
+    uint32 bits 0x00RRGGBB) or separate ``r``, ``g``, ``b`` fields. ValueError if x, y, z are
+    missing or the data is shorter than the header says.
+    """
+    by_name = {str(f.name): f for f in msg.fields}
+    for axis in ("x", "y", "z"):
+        if axis not in by_name:
+            raise ValueError(f"cloud has no {axis!r} field (fields: {sorted(by_name)})")
+    height, width = int(msg.height), int(msg.width)
+    step, row_step = int(msg.point_step), int(msg.row_step)
+    endian = ">" if msg.is_bigendian else "<"
+    names: list[str] = []
+    formats: list[str] = []
+    offsets: list[int] = []
+    colour = next((c for c in ("rgb", "rgba") if c in by_name), None)
+    wanted = ["x", "y", "z"] + ([colour] if colour else [c for c in "rgb" if c in by_name])
+    for name in wanted:
+        f = by_name[name]
+        code = _POINTFIELD_DTYPES.get(int(f.datatype))
+        if code is None:
+            raise ValueError(f"field {name!r} has unknown datatype {f.datatype}")
+        if int(f.offset) + np.dtype(code).itemsize > step:
+            raise ValueError(f"field {name!r} lies outside the {step}-byte point")
+        names.append(name)
+        formats.append(endian + code)
+        offsets.append(int(f.offset))
+    n = height * width
+    data = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
+    if n == 0:
+        return np.zeros((0, 3), np.float32), None
+    if row_step < width * step or data.size < (height - 1) * row_step + width * step:
+        raise ValueError(
+            f"cloud data has {data.size} bytes, {height} x {width} points of {step} need more"
+        )
+    dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": step})
+    if row_step == width * step:  # rows without padding: read the buffer in place
+        arr = np.frombuffer(np.ascontiguousarray(data), dtype=dtype, count=n)
+    else:
+        padded = np.zeros(height * row_step, np.uint8)
+        padded[: min(data.size, padded.size)] = data[: padded.size]
+        rows = np.ascontiguousarray(padded.reshape(height, row_step)[:, : width * step])
+        arr = np.frombuffer(rows, dtype=dtype, count=n)
+    points = np.stack([arr["x"], arr["y"], arr["z"]], axis=-1).astype(np.float32)
+    rgb: npt.NDArray[np.uint8] | None = None
+    if colour is not None:
+        packed = arr[colour]
+        bits = (
+            packed.astype(np.float32).view(np.uint32)
+            if packed.dtype.kind == "f"
+            else packed.astype(np.uint32)
+        )
+        rgb = np.stack([(bits >> 16) & 255, (bits >> 8) & 255, bits & 255], axis=-1).astype(
+            np.uint8
+        )
+    elif all(c in by_name for c in "rgb"):
+        rgb = np.stack([arr["r"], arr["g"], arr["b"]], axis=-1).astype(np.uint8)
+    if height > 1:
+        points = points.reshape(height, width, 3)
+        rgb = None if rgb is None else rgb.reshape(height, width, 3)
+    return points, rgb
+
+
+# ---------------------------------------------------------------------------------------------
+# Trial boundaries
+
+
+def read_boundaries(path: str | Path) -> list[TrialWindow]:
+    """Trial windows of a CSV with ``start_ns, end_ns, episode, trial[, phase, action,
+    state_key]`` (header required), sorted by start; overlaps are an error."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as err:
+        raise ImportDataError(f"cannot read trial boundaries: {err}", path=p) from None
+    reader = csv.DictReader(text.splitlines())
+    header = [h.strip().lower() for h in reader.fieldnames or []]
+    for col in ("start_ns", "end_ns", "episode", "trial"):
+        if col not in header:
+            raise ImportDataError("missing required column", path=p, line=1, column=col)
+    windows: list[tuple[int, int, TrialWindow]] = []
+    for line, raw in enumerate(reader, start=2):
+        row = {str(k).strip().lower(): (v or "").strip() for k, v in raw.items() if k is not None}
+        if not any(row.values()):
+            continue
+        values: dict[str, int] = {}
+        for col in ("start_ns", "end_ns", "episode", "trial"):
+            try:
+                values[col] = int(row[col])
+            except ValueError:
+                raise ImportDataError(
+                    f"not an integer: {row[col]!r}", path=p, line=line, column=col
+                ) from None
+        action: int | None = None
+        if row.get("action"):
+            try:
+                action = int(row["action"])
+            except ValueError:
+                raise ImportDataError(
+                    f"not an integer: {row['action']!r}", path=p, line=line, column="action"
+                ) from None
+        try:
+            window = TrialWindow(
+                start_ns=values["start_ns"],
+                end_ns=values["end_ns"],
+                episode=values["episode"],
+                phase=row.get("phase") or wk.PHASE_TRAIN,
+                action=action,
+                state_key=row.get("state_key", ""),
+            )
+        except ValueError as err:
+            raise ImportDataError(str(err), path=p, line=line) from None
+        windows.append((window.start_ns, line, window))
+    windows.sort(key=lambda w: (w[0], w[1]))
+    for (_, _, a), (_, line, b) in itertools.pairwise(windows):
+        if b.start_ns < a.end_ns:
+            msg = f"trial window starts at {b.start_ns} ns, before the previous ends ({a.end_ns})"
+            raise ImportDataError(msg, path=p, line=line, column="start_ns")
+    if not windows:
+        raise ImportDataError("no trial boundaries", path=p)
+    return [w for _, _, w in windows]
+
+
+def _event_name(msg: Any) -> str:
+    for attr in ("event", "data"):
+        value = getattr(msg, attr, None)
+        if isinstance(value, str):
+            return value.strip().lower()
+    return ""
+
+
+def windows_from_events(events: Sequence[tuple[int, Any]], *, where: str) -> list[TrialWindow]:
+    """Trial windows from (bag time ns, message) of a trial-event topic (begin ... end pairs)."""
+    out: list[TrialWindow] = []
+    begin: tuple[int, Any] | None = None
+    for stamp, msg in events:
+        name = _event_name(msg)
+        if name in _BEGIN:
+            if begin is not None:
+                msg_text = f"{where}: trial begin at {stamp} ns while a trial is open"
+                raise ImportDataError(msg_text)
+            begin = (stamp, msg)
+        elif name in _END:
+            if begin is None:
+                raise ImportDataError(f"{where}: trial end at {stamp} ns without a begin")
+            phase = str(getattr(begin[1], "phase", "") or wk.PHASE_TRAIN)
+            out.append(
+                TrialWindow(
+                    start_ns=begin[0],
+                    end_ns=stamp,
+                    episode=int(getattr(begin[1], "episode", 0) or 0),
+                    phase=phase if phase in (wk.PHASE_TRAIN, wk.PHASE_VALIDATE) else "train",
+                    aborted=name == "trial_aborted",
+                )
+            )
+            begin = None
+    if begin is not None:
+        raise ImportDataError(f"{where}: the last trial (begun at {begin[0]} ns) never ends")
+    if not out:
+        raise ImportDataError(f"{where}: no trial begin/end events")
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Message conversion
+
+
+class _Converter:
+    """Bag payload -> message object of our typestore (registering foreign types)."""
+
+    def __init__(self, reader: AnyReader) -> None:
+        self.src = reader.typestore
+        self.dst = typestore()
+        self.is2 = reader.is2
+        self.cache: dict[str, object] = {}
+        self.same: dict[str, bool] = {}
+        self.registered: list[str] = []
+        self.migrated: list[str] = []
+
+    def prepare(self, msgtype: str) -> None:
+        if msgtype in self.same:
+            return
+        if msgtype not in self.dst.fielddefs:
+            text, _ = self.src.generate_msgdef(msgtype, ros_version=2)
+            types = get_types_from_msg(text, msgtype)
+            new = {k: v for k, v in types.items() if k not in self.dst.fielddefs}
+            # additive only: names our store already has keep their definition
+            self.dst.register(new)
+            self.registered.extend(sorted(new))
+        same = is_same_wireformat(self.src, self.dst, msgtype, msgtype)
+        self.same[msgtype] = same
+        if not same:
+            self.migrated.append(msgtype)
+
+    def message(self, raw: bytes | memoryview, msgtype: str) -> object:
+        self.prepare(msgtype)
+        if self.same[msgtype]:
+            cdr = raw if self.is2 else self.dst.ros1_to_cdr(raw, msgtype)
+        else:
+            cdr = migrate_bytes(
+                self.src,
+                self.dst,
+                msgtype,
+                msgtype,
+                self.cache,
+                raw,
+                src_is2=self.is2,
+                dst_is2=True,
+            )
+        return self.dst.deserialize_cdr(cdr, msgtype)
+
+
+def _stamp_ns(msg: Any, fallback: int) -> int:
+    header = getattr(msg, "header", None)
+    stamp = getattr(header, "stamp", None)
+    if stamp is None:
+        return fallback
+    ns = int(stamp.sec) * 1_000_000_000 + int(getattr(stamp, "nanosec", getattr(stamp, "nsec", 0)))
+    return ns if ns > 0 else fallback
+
+
+def _frame(name: str) -> str:
+    return name.lstrip("/")
+
+
+def _transforms(msg: Any, fallback_ns: int) -> list[Transform]:
+    out = []
+    for t in msg.transforms:
+        tr, rot = t.transform.translation, t.transform.rotation
+        out.append(
+            Transform(
+                parent=_frame(t.header.frame_id),
+                child=_frame(t.child_frame_id),
+                translation=(float(tr.x), float(tr.y), float(tr.z)),
+                rotation_xyzw=(float(rot.x), float(rot.y), float(rot.z), float(rot.w)),
+                stamp_ns=_stamp_ns(t, fallback_ns),
+            )
+        )
+    return out
+
+
+def _action_record(msg: Any, *, episode: int, trial: int, phase: str) -> ActionRecord:
+    return ActionRecord(
+        episode=episode,
+        trial=trial,
+        phase=phase,
+        state_key=str(getattr(msg, "state_key", "")),
+        action=int(msg.action),
+        epsilon=float(getattr(msg, "epsilon", math.nan)),
+        explored=bool(getattr(msg, "explored", False)),
+        q_values=tuple(float(v) for v in getattr(msg, "q_values", ())),
+    )
+
+
+def _outcome_record(msg: Any, *, episode: int, trial: int) -> OutcomeRecord:
+    nan = math.nan
+    g = getattr
+    return OutcomeRecord(
+        episode=episode,
+        trial=trial,
+        action=int(msg.action),
+        delta_theta_deg=float(g(msg, "delta_theta_deg", nan)),
+        delta_z_m=float(g(msg, "delta_z_m", nan)),
+        theta_deg=float(g(msg, "theta_deg", nan)),
+        z_m=float(g(msg, "z_m", nan)),
+        n_lift=int(g(msg, "n_lift", 0)),
+        valid=bool(g(msg, "valid", True)),
+        drop=bool(g(msg, "drop", False)),
+        stable=bool(g(msg, "stable", False)),
+        regime=str(g(msg, "regime", "")),
+        reward=float(g(msg, "reward", nan)),
+        q_before=float(g(msg, "q_before", nan)),
+        q_after=float(g(msg, "q_after", nan)),
+        flag=str(g(msg, "flag", "")),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Import
+
+
+def _bag_paths(path: Path) -> list[Path]:
+    if not path.exists():
+        raise ImportDataError("no such bag", path=path)
+    return [path]
+
+
+def _storage(path: Path) -> str:
+    if path.suffix == ".bag":
+        return "ros1"
+    if path.is_dir() and any(path.glob("*.db3")):
+        return "sqlite3"
+    return "mcap"
+
+
+class _Writer:
+    """Walks the bag's messages in time order and drives the recorder trial by trial."""
+
+    def __init__(
+        self,
+        rec: SessionRecorder,
+        conv: _Converter,
+        tmap: TopicMap,
+        windows: Sequence[TrialWindow],
+    ) -> None:
+        self.rec = rec
+        self.conv = conv
+        self.tmap = tmap
+        self.windows = list(windows)
+        self.next = 0
+        self.open: TrialWindow | None = None
+        self.episode: int | None = None
+        self.trial = -1
+        self.in_hand: list[tuple[int, Any, str]] = []
+        self.clouds = 0
+        self.dropped = 0
+        self.problems: list[str] = []
+        self.copied: set[str] = set()
+
+    def _advance(self, stamp: int) -> None:
+        """Close the open trial when ``stamp`` is past its end; open the one it falls into."""
+        if self.open is not None and stamp > self.open.end_ns:
+            self._close()
+        while self.open is None and self.next < len(self.windows):
+            w = self.windows[self.next]
+            if stamp < w.start_ns:
+                break
+            self._begin(w)
+            if stamp > w.end_ns:  # a window without messages of its own
+                self._close()
+
+    def _begin(self, w: TrialWindow) -> None:
+        if self.episode != w.episode:
+            if self.episode is not None:
+                self.rec.end_episode(stamp_ns=w.start_ns)
+            self.rec.begin_episode(w.episode, stamp_ns=w.start_ns)
+            self.episode = w.episode
+        self.trial = self.rec.begin_trial(episode=w.episode, phase=w.phase, stamp_ns=w.start_ns)
+        self.open = w
+        self.next += 1
+        if w.action is not None:
+            self.rec.log_action(
+                ActionRecord(
+                    episode=w.episode,
+                    trial=self.trial,
+                    phase=w.phase,
+                    state_key=w.state_key,
+                    action=w.action,
+                    epsilon=math.nan,
+                    explored=False,
+                ),
+                stamp_ns=w.start_ns,
+            )
+
+    def _close(self) -> None:
+        w = self.open
+        assert w is not None
+        self._flush_in_hand()
+        detail = "trial_aborted event in the bag" if w.aborted else ""
+        self.rec.end_trial(stamp_ns=w.end_ns, aborted=w.aborted, detail=detail)
+        self.open = None
+
+    def _flush_in_hand(self) -> None:
+        clouds, self.in_hand = self.in_hand, []
+        if not clouds:
+            return
+        picks = [(clouds[0], wk.TOPIC_CLOUD_GRASP)]
+        if len(clouds) > 1:
+            picks.append((clouds[-1], wk.TOPIC_CLOUD_LIFT))
+        for (stamp, msg, _), topic in picks:
+            self._cloud(topic, msg, stamp, wk.FRAME_IN_HAND_OPTICAL)
+        for stamp, msg, source in clouds[1:-1]:
+            self.rec.log_message(source, wk.TYPE_POINTCLOUD2, msg, stamp_ns=stamp)
+
+    def _cloud(self, topic: str, msg: Any, bag_ns: int, default_frame: str) -> None:
+        try:
+            points, rgb = cloud_arrays(msg)
+        except ValueError as err:
+            raise ImportDataError(f"cloud at {bag_ns} ns: {err}", column=topic) from None
+        frame = _frame(str(msg.header.frame_id)) or default_frame
+        self.rec.log_cloud(topic, points, rgb=rgb, frame_id=frame, stamp_ns=_stamp_ns(msg, bag_ns))
+        self.clouds += 1
+
+    def finish(self) -> None:
+        if self.open is not None:
+            self._close()
+        while self.next < len(self.windows):
+            self._begin(self.windows[self.next])
+            self._close()
+        if self.episode is not None and self.trial >= 0:
+            self.rec.end_episode(stamp_ns=self.windows[-1].end_ns)
+
+    def handle(self, topic: str, msgtype: str, stamp: int, raw: bytes | memoryview) -> None:
+        self._advance(stamp)
+        if self.open is None and self.next >= len(self.windows):
+            self.dropped += 1
+            return
+        role = self.tmap.role_of().get(topic)
+        if role == "trial_events":
+            return  # consumed as boundaries; our own events replace them
+        msg = self.conv.message(raw, msgtype)
+        stamp_msg = stamp
+        if role in ("grasp_cloud", "lift_cloud", "scene_cloud") and msgtype == wk.TYPE_POINTCLOUD2:
+            target = {
+                "grasp_cloud": (wk.TOPIC_CLOUD_GRASP, wk.FRAME_IN_HAND_OPTICAL),
+                "lift_cloud": (wk.TOPIC_CLOUD_LIFT, wk.FRAME_IN_HAND_OPTICAL),
+                "scene_cloud": (wk.TOPIC_CLOUD_SCENE, wk.FRAME_SCENE_OPTICAL),
+            }[role]
+            self._cloud(target[0], msg, stamp, target[1])
+        elif role == "in_hand_cloud" and msgtype == wk.TYPE_POINTCLOUD2:
+            if self.open is None:
+                self.rec.log_message(topic, msgtype, msg, stamp_ns=stamp)
+            else:
+                self.in_hand.append((stamp, msg, topic))
+        elif role in ("tf", "tf_static") and hasattr(msg, "transforms"):  # tf2 or ROS 1 tf
+            transforms = _transforms(msg, stamp)
+            if transforms:
+                self.rec.log_tf(transforms, static=role == "tf_static")
+        elif role in ("action", "outcome"):
+            self._learning(role, msg, stamp_msg, topic)
+        else:
+            self.rec.log_message(topic, msgtype, msg, stamp_ns=stamp)
+            self.copied.add(topic)
+
+    def _learning(self, role: str, msg: Any, stamp: int, topic: str) -> None:
+        w = self.open
+        if w is None:
+            self.problems.append(f"{topic}: {role} at {stamp} ns outside any trial; skipped")
+            return
+        try:
+            if role == "action":
+                rec_a = _action_record(msg, episode=w.episode, trial=self.trial, phase=w.phase)
+                self.rec.log_action(rec_a, stamp_ns=stamp)
+            else:
+                rec_o = _outcome_record(msg, episode=w.episode, trial=self.trial)
+                self.rec.log_outcome(rec_o, stamp_ns=stamp)
+        except (AttributeError, TypeError, ValueError) as err:
+            raise ImportDataError(f"{role} message at {stamp} ns: {err}", column=topic) from None
+
+
+def _windows(reader: AnyReader, conv: _Converter, tmap: TopicMap, path: Path) -> list[TrialWindow]:
+    if tmap.boundaries is not None:
+        return read_boundaries(tmap.boundaries)
+    if tmap.trial_events is not None:
+        conns = [c for c in reader.connections if c.topic == tmap.trial_events]
+        events = [
+            (stamp, conv.message(raw, conn.msgtype))
+            for conn, stamp, raw in reader.messages(connections=conns)
+        ]
+        return windows_from_events(events, where=f"{path}: {tmap.trial_events}")
+    return [TrialWindow(start_ns=int(reader.start_time), end_ns=int(reader.end_time))]
+
+
+def _iter_messages(reader: AnyReader, tmap: TopicMap) -> Iterator[tuple[str, str, int, bytes]]:
+    roles = tmap.role_of()
+    conns = [
+        c
+        for c in reader.connections
+        if c.topic not in tmap.exclude and (tmap.copy_unmapped or c.topic in roles)
+    ]
+    for conn, stamp, raw in reader.messages(connections=conns):
+        yield conn.topic, conn.msgtype, int(stamp), raw
+
+
+def import_bag(
+    path: str | Path,
+    out: str | Path,
+    *,
+    topic_map: TopicMap | None = None,
+    overwrite: bool = False,
+    progress: Progress | None = None,
+) -> BagImportResult:
+    """Import one bag (ROS 1 file, ROS 2 sqlite3 or MCAP directory) as a session at ``out``."""
+    src = Path(path)
+    target = Path(out)
+    tmap = topic_map if topic_map is not None else TopicMap()
+    if target.exists() and any(target.iterdir()) and not overwrite:
+        msg = "a session (or other files) already exists there; pass overwrite to replace it"
+        raise ImportDataError(msg, path=target)
+    staging = target.with_name(target.name + ".importing")
+    if staging.exists():
+        shutil.rmtree(staging)
+    try:
+        reader = AnyReader(_bag_paths(src), default_typestore=typestore())
+        reader.open()
+    except (AnyReaderError, OSError) as err:
+        raise ImportDataError(f"cannot open bag: {err}", path=src) from None
+    try:
+        topics = {c.topic for c in reader.connections}
+        types = {c.topic: c.msgtype for c in reader.connections}
+        for topic, role in tmap.role_of().items():
+            if role not in ("tf", "tf_static") and topic not in topics:
+                msg = f"topic {topic!r} of the map ({role}) is not in the bag"
+                raise ImportDataError(msg, path=src)
+            if role.endswith("_cloud") and types[topic] != wk.TYPE_POINTCLOUD2:
+                msg = (
+                    f"topic {topic!r} of the map ({role}) has type {types[topic]}, not PointCloud2"
+                )
+                raise ImportDataError(msg, path=src)
+        conv = _Converter(reader)
+        windows = _windows(reader, conv, tmap, src)
+        config = {
+            "source": SOURCE,
+            "input": {"file": src.name, "storage": _storage(src)},
+            "topic_map": tmap.to_dict(),
+            "object_id": tmap.object_id,
+            "strategy": tmap.strategy,
+            "seed": 0,
+        }
+        total = int(reader.message_count)
+        done = 0
+        with SessionRecorder(
+            staging,
+            config=config,
+            object_info={"object_id": tmap.object_id},
+            session_info={"name": target.name, "created_ns": 0, "source": SOURCE},
+        ) as rec:
+            writer = _Writer(rec, conv, tmap, windows)
+            try:
+                for topic, msgtype, stamp, raw in _iter_messages(reader, tmap):
+                    writer.handle(topic, msgtype, stamp, raw)
+                    done += 1
+                    if progress is not None and done % 64 == 0:
+                        progress(done, total)
+                writer.finish()
+            except ImportDataError as err:
+                raise ImportDataError(err.reason, path=src, column=err.column) from None
+            except (ComgraspError, ValueError, KeyError, TypeError) as err:
+                raise ImportDataError(f"{type(err).__name__}: {err}", path=src) from None
+        if progress is not None:
+            progress(total, total)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    finally:
+        reader.close()
+    if target.exists():
+        shutil.rmtree(target)
+    staging.rename(target)
+    return BagImportResult(
+        path=target,
+        trials=writer.next,
+        messages=done - writer.dropped,
+        clouds=writer.clouds,
+        copied_topics=tuple(sorted(writer.copied)),
+        migrated_types=tuple(conv.migrated),
+        registered_types=tuple(conv.registered),
+        dropped_messages=writer.dropped,
+        problems=tuple(writer.problems),
+    )
+
+
+__all__ = [
+    "SOURCE",
+    "BagImportResult",
+    "TrialWindow",
+    "cloud_arrays",
+    "import_bag",
+    "read_boundaries",
+    "windows_from_events",
+]

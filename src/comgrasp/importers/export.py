@@ -1,0 +1,65 @@
+"""Tidy export of trials: one row per trial, one column per variable, units in the names.
+
+Sources are what ``summary`` reads (sessions, folders of sessions, .mcap files, trial tables,
+legacy CSV logs); the table keeps every trial (aborted ones included) and the extra columns
+of legacy logs. Column meanings are listed in docs/importing.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+
+import polars as pl
+
+from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, UNIT_RENAMES, read_table
+from comgrasp.errors import ImportDataError
+from comgrasp.importers.legacy_csv import is_legacy_csv, legacy_trials_table, read_legacy_csv
+
+
+def tidy_trials(table: pl.DataFrame) -> pl.DataFrame:
+    """Rename the columns whose names lack their unit (``grasp_offset`` -> ``grasp_offset_m``)."""
+    renames = {old: new for old, new in UNIT_RENAMES.items() if old in table.columns and new != old}
+    return table.rename(renames) if renames else table
+
+
+def collect_trials(paths: Iterable[str | Path]) -> pl.DataFrame:
+    """Every trial of every PATH in one table (sessions keep aborted trials)."""
+    from comgrasp.analysis.session import open_sessions, trials_table
+
+    frames: list[pl.DataFrame] = []
+    for item in paths:
+        p = Path(item)
+        if not p.exists():
+            raise ImportDataError("no such file or directory", path=p)
+        if is_legacy_csv(p):
+            frames.append(legacy_trials_table(read_legacy_csv(p)))
+        elif p.is_file() and p.suffix.lower() in TABLE_SUFFIXES:
+            frames.append(read_table(p))
+        else:
+            frames.append(trials_table(open_sessions([p])))
+    if not frames:
+        raise ImportDataError("no input path given")
+    return pl.concat(frames, how="diagonal_relaxed")
+
+
+def write_tidy_trials(
+    paths: Iterable[str | Path], out: str | Path, *, units: bool = True
+) -> pl.DataFrame:
+    """Write the trials of PATHs to ``out`` (.parquet or .csv by suffix); returns the table."""
+    target = Path(out)
+    suffix = target.suffix.lower()
+    if suffix not in TABLE_SUFFIXES:
+        raise ImportDataError("output must end in .parquet or .csv", path=target)
+    table = collect_trials(paths)
+    if units:
+        table = tidy_trials(table)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if suffix == ".parquet":
+        table.write_parquet(target, compression="zstd", statistics=True)
+    else:
+        table.write_csv(target)
+    return table
+
+
+__all__ = ["collect_trials", "tidy_trials", "write_tidy_trials"]
