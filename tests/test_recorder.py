@@ -190,7 +190,12 @@ def test_cloud_cdr_equals_rosbags_serialization() -> None:
 
 def test_layout_and_metadata_yaml(session: Path) -> None:
     names = sorted(p.name for p in session.iterdir())
-    assert names == ["metadata.yaml"] + [f"trial_{i:06d}.mcap" for i in range(4)]
+    assert names == ["metadata.yaml"] + [f"trial_{i:06d}.mcap" for i in range(4)] + [
+        wk.TRIAL_INDEX_FILE
+    ]
+    index = [json.loads(line) for line in (session / wk.TRIAL_INDEX_FILE).read_text().splitlines()]
+    assert [e["file"] for e in index] == [f"trial_{i:06d}.mcap" for i in range(4)]
+    assert all(e["size"] == (session / e["file"]).stat().st_size for e in index)
     info = yaml.safe_load((session / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert info["version"] >= 5
     assert info["storage_identifier"] == "mcap"
@@ -325,7 +330,9 @@ def test_overwrite_replaces_only_after_first_trial(tmp_path: Path) -> None:
         rec.begin_trial(episode=0, stamp_ns=1)
         assert (path / "trial_000001.mcap").read_bytes() == old  # old still in place
         rec.end_trial(stamp_ns=2)
-        assert sorted(p.name for p in path.iterdir()) == ["metadata.yaml", "trial_000000.mcap"]
+        assert sorted(p.name for p in path.iterdir()) == sorted(
+            ["metadata.yaml", "trial_000000.mcap", wk.TRIAL_INDEX_FILE]
+        )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
     # Overwrite that records nothing keeps the old session.
     before = {p.name: p.read_bytes() for p in path.iterdir()}

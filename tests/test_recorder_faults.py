@@ -112,7 +112,9 @@ def test_sigkill_mid_trial_loses_only_the_trial_in_flight(tmp_path: Path) -> Non
     done = [f"trial_{i:06d}.mcap" for i in range(n_done)]
     assert _listed(path) == done
     partial = f"trial_{n_done:06d}.mcap.partial"
-    assert sorted(p.name for p in path.iterdir()) == sorted(["metadata.yaml", *done, partial])
+    assert sorted(p.name for p in path.iterdir()) == sorted(
+        ["metadata.yaml", wk.TRIAL_INDEX_FILE, *done, partial]
+    )
     with AnyReader([path]) as reader:  # every listed file opens with its summary and reads back
         counts: dict[str, int] = {}
         for connection, _, raw in reader.messages():
@@ -145,11 +147,9 @@ def test_sigint_sigterm_finish_the_trial_as_aborted(
     if signum == signal.SIGINT:  # KeyboardInterrupt reached the top: Python exits by SIGINT
         assert "KeyboardInterrupt" in err
     assert _listed(path) == ["trial_000000.mcap", "trial_000001.mcap"]
-    assert sorted(p.name for p in path.iterdir()) == [
-        "metadata.yaml",
-        "trial_000000.mcap",
-        "trial_000001.mcap",
-    ]
+    assert sorted(p.name for p in path.iterdir()) == sorted(
+        ["metadata.yaml", wk.TRIAL_INDEX_FILE, "trial_000000.mcap", "trial_000001.mcap"]
+    )
     row = _trial_row(path / "trial_000001.mcap")
     assert row["status"] == "aborted"
     assert row["detail"] == f"{signal.Signals(signum).name} received"

@@ -304,3 +304,27 @@ def test_every_compression_reads_back(tmp_path: Path, compression: Literal["none
     path = record_session(tmp_path / "s", n_trials=2, compression=compression)
     s = open_session(path)
     np.testing.assert_array_equal(s.cloud(1, "grasp"), grasp_cloud(1))
+
+
+def test_listing_uses_the_trial_index_and_checks_it_against_the_files(tmp_path: Path) -> None:
+    path = record_session(tmp_path / "indexed", n_trials=4)
+    session = open_session(path)
+    reference = session.trials
+    # listed from trials.jsonl: only the first file is opened (session metadata), no other
+    opened = [tf.path.name for tf in session._files if "_record_json" not in tf.__dict__]
+    assert opened == ["trial_000000.mcap"]
+    # a file that changed since it was indexed is read from its own bytes instead
+    victim = path / "trial_000002.mcap"
+    data = victim.read_bytes()
+    victim.write_bytes(data[: len(data) // 2])
+    again = open_session(path)
+    assert again.trials.filter(pl.col("trial") == 2)["status"].item() == "salvaged"
+    assert (
+        again.trials.filter(pl.col("trial") != 2)
+        .drop("status")
+        .equals(reference.filter(pl.col("trial") != 2).drop("status"))
+    )
+    # a torn last index line is ignored, not fatal
+    index = path / wk.TRIAL_INDEX_FILE
+    index.write_text(index.read_text()[:-40])
+    assert open_session(path).trials.height == reference.height

@@ -778,6 +778,59 @@ def _row_from_messages(tf: TrialFile) -> dict[str, Any]:
     return row
 
 
+class _DeferredTrialFile(TrialFile):
+    """A finished trial file listed in the session's trial index: opened only when used.
+
+    Listing trials reads its ``comgrasp.trial`` record from the index line; anything else
+    (messages, clouds, TF, metadata) opens the file through its summary on first use.
+    """
+
+    def __init__(self, path: Path, *, trial: int | None, record_json: str) -> None:
+        self.__dict__.update(
+            path=path, trial=trial, partial=False, problems=[], _record_json=record_json
+        )
+
+    def __getattr__(self, name: str) -> Any:
+        state = self.__dict__
+        if name.startswith("__") or "_record_json" not in state:
+            raise AttributeError(name)
+        record_json = state.pop("_record_json")
+        trial, problems = state["trial"], state["problems"]
+        TrialFile.__init__(self, state["path"], trial=trial)
+        self.problems[:0] = problems
+        del record_json
+        return getattr(self, name)
+
+    @property
+    def salvaged(self) -> bool:
+        """Deferred files are complete and indexed (their size matched the index)."""
+        return "_record_json" not in self.__dict__ and self.scan is not None
+
+    def metadata_record(self, name: str, *, only: str | None = None) -> dict[str, str] | None:
+        """The trial record straight from the index while the file is not open."""
+        record_json = self.__dict__.get("_record_json")
+        if name == wk.METADATA_TRIAL and record_json is not None:
+            return {"json": record_json}
+        return super().metadata_record(name, only=only)
+
+
+def _trial_index(directory: Path) -> dict[str, tuple[int, str]]:
+    """File name -> (size, trial record JSON) from the trial index (torn lines skipped)."""
+    path = directory / wk.TRIAL_INDEX_FILE
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError:
+        return {}
+    out: dict[str, tuple[int, str]] = {}
+    for line in text.splitlines():
+        try:
+            entry = json.loads(line)
+            out[str(entry["file"])] = (int(entry["size"]), str(entry["record"]))
+        except (ValueError, KeyError, TypeError):
+            continue  # a crash mid-append tears at most the last line
+    return out
+
+
 def _empty_trials() -> pl.DataFrame:
     return pl.DataFrame(schema=TRIAL_SCHEMA)
 
@@ -1076,7 +1129,14 @@ def open_session(path: str | Path) -> Session:
                 problems.append(f"{p}: not listed in {METADATA_FILE} (unlisted trial file)")
     if not on_disk:
         raise SessionError("no trial files (trial_NNNNNN.mcap)", path=root)
-    files = [TrialFile(p, trial=_trial_number(p)) for p in on_disk]
+    index = _trial_index(root)
+    files: list[TrialFile] = []
+    for p in on_disk:
+        entry = index.get(p.name)
+        if entry is not None and entry[1] and p.stat().st_size == entry[0]:
+            files.append(_DeferredTrialFile(p, trial=_trial_number(p), record_json=entry[1]))
+        else:  # not indexed, or changed since: read its own summary (or salvage it)
+            files.append(TrialFile(p, trial=_trial_number(p)))
     files.sort(key=lambda tf: (tf.trial if tf.trial is not None else -1, tf.partial))
     return Session(root, files, problems)
 

@@ -29,3 +29,11 @@ def atomic_write_text(path: Path, text: str) -> None:
         os.fsync(stream.fileno())
     tmp.replace(path)
     fsync_dir(path.parent)
+
+
+def append_line_durably(path: Path, line: str) -> None:
+    """Append one newline-terminated line and fsync; a crash can only tear the last line."""
+    with open(path, "a", encoding="utf-8", newline="\n") as stream:
+        stream.write(line.rstrip("\n") + "\n")
+        stream.flush()
+        os.fsync(stream.fileno())

@@ -10,6 +10,7 @@ the next message. The queue is bounded, so a disk slower than the source blocks 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import queue
 import shutil
@@ -24,7 +25,7 @@ from mcap.writer import CompressionType, Writer
 from comgrasp import wellknown as wk
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import schema_text
-from comgrasp.recorder._fs import atomic_write_text, fsync_dir
+from comgrasp.recorder._fs import append_line_durably, atomic_write_text, fsync_dir
 from comgrasp.recorder._threaded_stream import ThreadedFileStream
 from comgrasp.recorder.metadata_yaml import (
     METADATA_FILE,
@@ -32,6 +33,7 @@ from comgrasp.recorder.metadata_yaml import (
     SessionIndex,
     offered_qos,
 )
+from comgrasp.wellknown import TRIAL_INDEX_FILE
 
 Compression = Literal["none", "lz4", "zstd"]
 Payload = bytes | memoryview
@@ -388,6 +390,16 @@ class BackgroundWriter:
         file, self._file = self._file, None
         info, counts = file.finish(trial_record)
         self._index.add_file(info, counts)
+        # The listing index beside metadata.yaml: one line per finished file, with its size, so
+        # a reader lists trials without opening every file (and notices a changed file).
+        entry = {
+            "file": info.path,
+            "size": (self.work_dir / info.path).stat().st_size,
+            "record": trial_record.get("json", ""),
+        }
+        append_line_durably(
+            self.work_dir / TRIAL_INDEX_FILE, json.dumps(entry, sort_keys=True, allow_nan=True)
+        )
         atomic_write_text(self.work_dir / METADATA_FILE, self._index.render())
         self.trials_written += 1
         if self.work_dir != self.final_dir:
