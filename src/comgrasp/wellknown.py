@@ -26,6 +26,8 @@ TOPIC_TRIAL_EVENT: Final = "/comgrasp/trial_event"
 TOPIC_CANDIDATES: Final = "/comgrasp/candidates"
 TOPIC_ACTION: Final = "/comgrasp/action"
 TOPIC_OUTCOME: Final = "/comgrasp/outcome"
+#: Scene perception of an episode, JSON in a std_msgs/String (latched: in each of its trials).
+TOPIC_DETECTION: Final = "/comgrasp/detection"
 
 #: Cloud topic of each in-hand phase, as used by ``Session.cloud(trial, phase)``.
 CLOUD_TOPIC_BY_PHASE: Final = {
@@ -43,6 +45,7 @@ TYPE_CANDIDATE: Final = "comgrasp_msgs/msg/GraspCandidate"
 TYPE_CANDIDATE_ARRAY: Final = "comgrasp_msgs/msg/GraspCandidateArray"
 TYPE_ACTION: Final = "comgrasp_msgs/msg/GraspAction"
 TYPE_OUTCOME: Final = "comgrasp_msgs/msg/GraspOutcome"
+TYPE_STRING: Final = "std_msgs/msg/String"
 
 TOPIC_TYPES: Final = {
     TOPIC_TF: TYPE_TFMESSAGE,
@@ -56,6 +59,7 @@ TOPIC_TYPES: Final = {
     TOPIC_CANDIDATES: TYPE_CANDIDATE_ARRAY,
     TOPIC_ACTION: TYPE_ACTION,
     TOPIC_OUTCOME: TYPE_OUTCOME,
+    TOPIC_DETECTION: TYPE_STRING,
 }
 
 # Trial events -------------------------------------------------------------------------------
@@ -88,6 +92,10 @@ METADATA_CONFIG: Final = "comgrasp.config"  # every constant and seed
 METADATA_CALIBRATION: Final = "comgrasp.calibration"  # robot and camera calibration
 METADATA_OBJECT: Final = "comgrasp.object"  # object id, mass, CoM (ground truth for the twin)
 METADATA_TRIAL: Final = "comgrasp.trial"  # per-file: episode, trial, phase of this file
+
+#: Listing index beside metadata.yaml: one JSON line per finished trial file (file, size, the
+#: ``comgrasp.trial`` record), appended after the file is durable; readers verify the size.
+TRIAL_INDEX_FILE: Final = "trials.jsonl"
 
 #: Prefix of attachment names holding object meshes: ``mesh/<object_id>.stl``.
 ATTACHMENT_MESH_PREFIX: Final = "mesh/"
