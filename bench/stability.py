@@ -31,7 +31,7 @@ import open3d as o3d
 
 from comgrasp import wellknown as wk
 from comgrasp.analysis import stability as st
-from comgrasp.analysis.clouds import finite_points, plane_normal, roi_mask
+from comgrasp.analysis.clouds import finite_points, floor_mask, plane_normal, roi_mask
 from comgrasp.analysis.stability_params import StabilityParams, stability_rng
 from comgrasp.transforms import rpy_matrix
 
@@ -41,7 +41,16 @@ TOL_THETA_DEG = 0.25
 TOL_Z_M = 5e-4
 FIXTURES = Path(__file__).resolve().parents[1] / "datasets" / "fixtures"
 
-Trial = tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], np.ndarray, np.ndarray]
+#: grasp cloud, lift cloud, tcp_from_camera at grasp and lift, base_from_camera at grasp and
+#: lift (None for synthetic clouds, which use the optical-frame floor test)
+Trial = tuple[
+    npt.NDArray[np.float32],
+    npt.NDArray[np.float32],
+    np.ndarray,
+    np.ndarray,
+    np.ndarray | None,
+    np.ndarray | None,
+]
 
 
 def _mount() -> np.ndarray:
@@ -81,39 +90,46 @@ def synthesize(n: int) -> list[Trial]:
     for _ in range(n):
         pitch = math.radians(float(rng.choice([0.0, 2.0, 8.0, 15.0])) * float(rng.choice([-1, 1])))
         slip = float(rng.choice([0.0, 0.002, 0.01]))
-        trials.append((_cloud(rng, 0.0, 0.0), _cloud(rng, pitch, slip), mount, mount))
+        trials.append((_cloud(rng, 0.0, 0.0), _cloud(rng, pitch, slip), mount, mount, None, None))
     return trials
 
 
-def fixture_trials(limit: int) -> list[Trial]:
-    """Grasp/lift clouds and TF of the fixture sessions (empty when there are none)."""
+def fixture_trials(limit: int) -> tuple[list[Trial], StabilityParams | None]:
+    """Grasp/lift clouds and TF of the fixture sessions, and their recorded parameters."""
     if not FIXTURES.is_dir() or not any(FIXTURES.iterdir()):
-        return []
+        return [], None
     from comgrasp.analysis.session import open_sessions
 
     out: list[Trial] = []
+    params: StabilityParams | None = None
     for session in open_sessions([FIXTURES]):
-        for trial in session.trials["trial"].to_list():
+        params = params or StabilityParams.from_dict(session.config.get("stability"))
+        # trials measured online (a held object in view): the naive pipeline needs a plane
+        measured = session.trials.filter(
+            (session.trials["flag"] == "") & session.trials["is_valid"].fill_null(False)
+        )
+        for trial in measured["trial"].to_list():
             try:
                 g = session.cloud_message(trial, "grasp")
                 li = session.cloud_message(trial, "lift")
                 frame = g.frame_id or wk.FRAME_IN_HAND_OPTICAL
                 tg = session.tf(wk.FRAME_TCP, frame, g.stamp_ns, trial=trial)
                 tl = session.tf(wk.FRAME_TCP, li.frame_id or frame, li.stamp_ns, trial=trial)
+                bg = session.tf(wk.FRAME_BASE, frame, g.stamp_ns, trial=trial)
+                bl = session.tf(wk.FRAME_BASE, li.frame_id or frame, li.stamp_ns, trial=trial)
             except Exception:
                 continue
-            out.append((g.points, li.points, tg, tl))
+            out.append((g.points, li.points, tg, tl, bg, bl))
             if len(out) >= limit:
-                return out
-    return out
+                return out, params
+    return out, params
 
 
-def naive_measure(
-    grasp: np.ndarray, lift: np.ndarray, t_grasp: np.ndarray, t_lift: np.ndarray, p: StabilityParams
-) -> tuple[float, float]:
+def naive_measure(trial: Trial, p: StabilityParams) -> tuple[float, float]:
     """The seed's order with open3d: SOR on the whole cloud, ROI, segment_plane, PCA."""
+    grasp, lift, t_grasp, t_lift, b_grasp, b_lift = trial
     axes = []
-    for points, tcp_cam in ((grasp, t_grasp), (lift, t_lift)):
+    for points, tcp_cam, base_cam in ((grasp, t_grasp, b_grasp), (lift, t_lift, b_lift)):
         pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(finite_points(points)))
         pcd, _ = pcd.remove_statistical_outlier(nb_neighbors=p.sor_k, std_ratio=p.sor_std)
         pts = np.asarray(pcd.points)
@@ -123,9 +139,11 @@ def naive_measure(
                 xy_m=p.roi_xy_m,
                 z_min_m=p.roi_z_min_m,
                 z_max_m=p.roi_z_max_m,
-                floor_z_m=p.floor_z_m,
+                floor_z_m=0.0 if base_cam is not None else p.floor_z_m,
             )
         ]
+        if base_cam is not None:  # the recorded floor test in link_base, as ours applies it
+            pts = pts[floor_mask(pts, base_cam, p.floor_z_m)]
         roi = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
         _, inliers = roi.segment_plane(p.ransac_threshold_m, 3, p.ransac_iterations)
         centroid, normal = plane_normal(pts[np.asarray(inliers)])
@@ -159,11 +177,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     n = args.trials or (6 if args.quick else 30)
     repeats = 2 if args.quick else 3
-    trials = fixture_trials(n)
+    trials, recorded = fixture_trials(n)
     source = "fixtures"
     if not trials:
         trials, source = synthesize(n), "synthetic"
-    params = StabilityParams()
+    params = recorded or StabilityParams()
     seed_order = replace(params, sor_scope="cloud")
 
     def ours(p: StabilityParams) -> list[st.StabilityResult]:
@@ -175,17 +193,17 @@ def main(argv: list[str] | None = None) -> int:
                 tcp_from_camera_lift=tl,
                 params=p,
                 rng=stability_rng(1, 0, i),
+                base_from_camera_grasp=bg,
+                base_from_camera_lift=bl,
             )
-            for i, (g, li, tg, tl) in enumerate(trials)
+            for i, (g, li, tg, tl, bg, bl) in enumerate(trials)
         ]
 
     results: dict[str, Any] = {}
     t_ours = _time(lambda: results.__setitem__("ours", ours(params)), repeats)
     t_seed = _time(lambda: results.__setitem__("seed", ours(seed_order)), 1)
     t_naive = _time(
-        lambda: results.__setitem__(
-            "naive", [naive_measure(g, li, tg, tl, params) for g, li, tg, tl in trials]
-        ),
+        lambda: results.__setitem__("naive", [naive_measure(trial, params) for trial in trials]),
         repeats,
     )
     ours_m = [(r.delta_theta_deg, r.delta_z_m) for r in results["ours"]]
