@@ -8,9 +8,11 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 # Shared libraries the wheels link against (open3d: libusb, libGL, libgomp; mujoco: libGL)
 APT_PACKAGES := libusb-1.0-0 libgl1 libgomp1 libegl1
+# What the tests need beyond that: headless Chromium for the report's browser test
+TEST_APT_PACKAGES := chromium fonts-dejavu-core
 DEMO_OUT ?= demo-out
 
-.PHONY: ros-msgs demo test lint typecheck pytest fixtures reports bench clean system-deps
+.PHONY: ros-msgs demo test test-system-deps lint typecheck pytest fixtures reports bench clean system-deps
 
 $(STAMP): pyproject.toml
 	@bash scripts/ensure-system-deps.sh $(APT_PACKAGES)
@@ -25,7 +27,10 @@ system-deps:
 demo: $(STAMP)
 	bash scripts/demo.sh $(DEMO_OUT)
 
-test: $(STAMP) lint typecheck pytest
+test: $(STAMP) test-system-deps lint typecheck pytest
+
+test-system-deps:
+	@bash scripts/ensure-system-deps.sh $(TEST_APT_PACKAGES)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests bench

@@ -1,0 +1,49 @@
+"""CLI: ``comgrasp report PATH... --out DIR [--ablation FILE]``.
+
+Thin: parse, call :func:`comgrasp.reports.render.render_report`, print what was written.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+_PATHS_HELP = "Session directories, folders of sessions, .mcap files or trial tables."
+
+
+def report(
+    paths: Annotated[list[Path], typer.Argument(help=_PATHS_HELP)],
+    out: Annotated[Path, typer.Option("--out", help="Folder to write the report into.")],
+    ablation: Annotated[
+        Path | None,
+        typer.Option("--ablation", help="Parquet table written by `comgrasp ablate --out`."),
+    ] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the CoM bootstrap.")] = 0,
+    n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
+) -> None:
+    """Write report.md, a self-contained report.html, tables/*.csv and figures/*.png."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from comgrasp.errors import ReplayError
+    from comgrasp.reports.render import ReportOptions, render_report
+
+    try:
+        options = ReportOptions(seed=seed, n_boot=n_boot)
+    except ValueError as err:
+        raise ReplayError(str(err)) from None
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn())
+    with Progress(*columns, transient=True) as bar:
+        task = bar.add_task("report", total=None)
+
+        def progress(step: str, done: int, total: int) -> None:
+            bar.update(task, description=f"report: {step}", completed=done, total=total)
+
+        files = render_report(paths, out, ablation=ablation, options=options, progress=progress)
+    typer.echo(f"wrote {len(files)} files to {out} (open {out / 'report.html'})")
+
+
+def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
+    """Add ``report`` to the app."""
+    app.command("report")(report)

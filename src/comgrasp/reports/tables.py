@@ -1,0 +1,448 @@
+"""The report's tables in the layouts of the seed's Tables 5.1, 5.2 and 5.3, plus SE and CIs.
+
+Seed file 000_9de0d789c8269500.txt, section 5.2: Table 5.1 is per action (training columns,
+validation columns for a* only, invalid actions marked); Tables 5.2 / 5.3 are per grid cell
+(training, and validation of the selected cell only). Each table is kept twice: as numbers
+(a polars frame, written as CSV) and as display strings (markdown and HTML), so the CSV stays
+machine-readable while the page stays readable.
+"""
+
+from __future__ import annotations
+
+import html
+import io
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import polars as pl
+
+from comgrasp.analysis.stats import GroupStats, Key, MetricSummary, Summary
+
+DASH = "—"
+
+
+@dataclass(frozen=True)
+class ReportTable:
+    """One table: numbers for CSV, display strings for markdown/HTML.
+
+    ``groups``: optional header groups over the display columns, as (label, span) pairs
+    whose spans add up to the number of columns (Table 5.1's Training / Validation).
+    """
+
+    name: str
+    title: str
+    caption: str
+    data: pl.DataFrame
+    header: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+    groups: tuple[tuple[str, int], ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        if not self.name.replace("_", "").isalnum():
+            msg = f"table name must be a plain file stem, got {self.name!r}"
+            raise ValueError(msg)
+        width = len(self.header)
+        bad = [i for i, r in enumerate(self.rows) if len(r) != width]
+        if bad:
+            msg = f"{self.name}: rows {bad} do not have {width} cells"
+            raise ValueError(msg)
+        if self.groups and sum(span for _, span in self.groups) != width:
+            msg = f"{self.name}: header groups span {self.groups}, not {width} columns"
+            raise ValueError(msg)
+
+
+# -- formatting ------------------------------------------------------------------------------
+
+
+def fmt(x: float | None, digits: int) -> str:
+    """A number with fixed digits; a dash for missing or NaN (no '-0.000')."""
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return DASH
+    text = f"{x:.{digits}f}"
+    if text.lstrip("-").strip("0.") == "":
+        text = text.lstrip("-")
+    return text
+
+
+def fmt_metric(m: MetricSummary, digits: int) -> str:
+    """``mean ± SE [lo, hi]`` (parts omitted where N is too small)."""
+    if m.mean is None:
+        return DASH
+    text = fmt(m.mean, digits)
+    if m.se is not None:
+        text += f" ± {fmt(m.se, digits)}"
+    if m.ci95 is not None:
+        text += f" [{fmt(m.ci95[0], digits)}, {fmt(m.ci95[1], digits)}]"
+    return text
+
+
+def fmt_success(g: GroupStats) -> str:
+    """``rate% [Wilson lo, hi]``."""
+    if g.success_rate is None:
+        return DASH
+    text = fmt(100.0 * g.success_rate, 1)
+    if g.success_wilson95 is not None:
+        lo, hi = g.success_wilson95
+        text += f" [{fmt(100.0 * lo, 1)}, {fmt(100.0 * hi, 1)}]"
+    return text
+
+
+def key_text(key: Key | None) -> str:
+    """An action number or ``(i, j)``."""
+    if key is None:
+        return DASH
+    return f"({key[0]}, {key[1]})" if isinstance(key, tuple) else str(key)
+
+
+# -- numbers ---------------------------------------------------------------------------------
+
+_METRICS = (("reward", 2), ("dz", 6), ("dpitch", 3))
+
+
+def _stats_columns(g: GroupStats | None, prefix: str) -> dict[str, Any]:
+    """Flat numeric columns of one GroupStats (None: every value null)."""
+    out: dict[str, Any] = {
+        f"{prefix}_n": None if g is None else g.n,
+        f"{prefix}_successes": None if g is None else g.successes,
+        f"{prefix}_success_rate": None if g is None else g.success_rate,
+        f"{prefix}_success_lo": None,
+        f"{prefix}_success_hi": None,
+    }
+    if g is not None and g.success_wilson95 is not None:
+        out[f"{prefix}_success_lo"], out[f"{prefix}_success_hi"] = g.success_wilson95
+    for name, _ in _METRICS:
+        m: MetricSummary | None = None if g is None else getattr(g, name)
+        out[f"{prefix}_{name}_mean"] = None if m is None else m.mean
+        out[f"{prefix}_{name}_se"] = None if m is None else m.se
+        ci = None if m is None else m.ci95
+        out[f"{prefix}_{name}_ci_lo"] = None if ci is None else ci[0]
+        out[f"{prefix}_{name}_ci_hi"] = None if ci is None else ci[1]
+    return out
+
+
+def _frame(rows: list[dict[str, Any]]) -> pl.DataFrame:
+    return pl.DataFrame(rows, infer_schema_length=None) if rows else pl.DataFrame()
+
+
+def _display(g: GroupStats | None) -> list[str]:
+    if g is None or g.n == 0:
+        return [DASH] * 4
+    return [fmt_success(g), *(fmt_metric(getattr(g, n), d) for n, d in _METRICS)]
+
+
+# -- Table 5.1 -------------------------------------------------------------------------------
+
+
+def per_action_table(train: Summary, validate: Summary) -> ReportTable:
+    """Table 5.1: per action, training columns and validation columns for a* only."""
+    if train.by != "action" or validate.by != "action":
+        msg = "per_action_table needs summaries by action"
+        raise ValueError(msg)
+    best = train.best
+    val_rows = {r.key: r for r in validate.rows}
+    data: list[dict[str, Any]] = []
+    disp: list[tuple[str, ...]] = []
+    for g in train.rows:
+        selected = g.key == best
+        val = val_rows.get(g.key) if selected else None
+        data.append(
+            {
+                "action": g.key,
+                "valid": g.valid,
+                "invalid_reason": g.invalid_reason,
+                "selected": selected,
+                "indistinguishable": g.key in train.indistinguishable,
+                **_stats_columns(g, "train"),
+                **_stats_columns(val, "validate"),
+            }
+        )
+        if not g.valid:
+            status = f"invalid ({g.invalid_reason or 'invalid'})"
+            cells = ["invalid", DASH, DASH, DASH, DASH, "invalid", DASH, DASH, DASH, DASH]
+            disp.append((str(g.key), status, *cells))
+            continue
+        status = "a* (selected)" if selected else "valid"
+        if g.key in train.indistinguishable:
+            status += ", ≈ a*"
+        val_cells = [str(val.n) if val else DASH, *_display(val)]
+        disp.append((str(g.key), status, str(g.n), *_display(g), *val_cells))
+    header = (
+        "Action",
+        "Status",
+        "N",
+        "Success (%) [95% CI]",
+        "Avg. Reward ± SE [95% CI]",
+        "Avg. Δz (m) ± SE [95% CI]",
+        "Avg. ΔPitch (deg) ± SE [95% CI]",
+        "N",
+        "Success (%) [95% CI]",
+        "Avg. Reward ± SE [95% CI]",
+        "Avg. Δz (m) ± SE [95% CI]",
+        "Avg. ΔPitch (deg) ± SE [95% CI]",
+    )
+    caption = (
+        f"Layout of the seed's Table 5.1. a* = {key_text(best)} by the "
+        "rule (success rate, mean R, -|mean Δz|, -mean ΔPitch); validation columns only for "
+        "a*. Success: Wilson 95% interval; other metrics: mean ± SE, Student-t 95% interval "
+        "when N ≥ 3."
+    )
+    return ReportTable(
+        "per_action",
+        "Per-action summary (Table 5.1)",
+        caption,
+        _frame(data),
+        header,
+        tuple(disp),
+        (("", 2), ("Training", 5), ("Validation (a* only)", 5)),
+    )
+
+
+# -- Tables 5.2 and 5.3 ----------------------------------------------------------------------
+
+
+def grid_table(summary: Summary, *, validation_of: Summary | None = None) -> ReportTable:
+    """Table 5.2 (training, every cell) or, with ``validation_of``, Table 5.3.
+
+    Table 5.3 has the one row of the cell selected in ``validation_of`` (the training
+    summary), filled from ``summary`` (the validation summary); dashes when not executed.
+    """
+    if summary.by != "cell":
+        msg = "grid_table needs a summary by cell"
+        raise ValueError(msg)
+    rows_by_key = {r.key: r for r in summary.rows}
+    if validation_of is None:
+        best = summary.best
+        keys: Sequence[Key] = [r.key for r in summary.rows]
+        name, title = "grid_train", "Grid training summary (Table 5.2)"
+    else:
+        best = validation_of.best
+        keys = [] if best is None else [best]
+        name, title = "grid_validate", "Grid validation summary (Table 5.3)"
+    data: list[dict[str, Any]] = []
+    disp: list[tuple[str, ...]] = []
+    for key in keys:
+        g = rows_by_key.get(key)
+        i, j = key if isinstance(key, tuple) else (key, 0)
+        selected = key == best
+        valid = True if g is None else g.valid
+        reason = "" if g is None else g.invalid_reason
+        data.append(
+            {
+                "cell_i": i,
+                "cell_j": j,
+                "valid": valid,
+                "invalid_reason": reason,
+                "selected": selected,
+                **_stats_columns(g, "stats"),
+            }
+        )
+        status = "selected" if selected else ("valid" if valid else f"invalid ({reason})")
+        n_text = DASH if g is None or g.n == 0 else str(g.n)
+        disp.append((str(i), str(j), status, n_text, *_display(g)))
+    header = (
+        "Cell i",
+        "Cell j",
+        "Status",
+        "Trials",
+        "Success (%) [95% CI]",
+        "Avg. Reward ± SE [95% CI]",
+        "Avg. Δz (m) ± SE [95% CI]",
+        "Avg. ΔPitch (deg) ± SE [95% CI]",
+    )
+    if validation_of is None:
+        caption = (
+            f"Layout of the seed's Table 5.2; selected cell "
+            f"(i*, j*) = {key_text(best)}. Invalid cells are penalized with R_invalid and not "
+            "executed."
+        )
+    else:
+        caption = (
+            f"Layout of the seed's Table 5.3: only the selected cell "
+            f"(i*, j*) = {key_text(best)} is executed."
+        )
+    return ReportTable(name, title, caption, _frame(data), header, tuple(disp))
+
+
+# -- Q-table, CoM, ablation ------------------------------------------------------------------
+
+
+def qtable_table(rows: Sequence[dict[str, Any]]) -> ReportTable:
+    """Q-table snapshot: one row per (session, state, slot) that was updated."""
+    ordered = sorted(rows, key=lambda r: (str(r["session"]), str(r["state"]), int(r["action"])))
+    disp = tuple(
+        (
+            str(r["session"]),
+            str(r["state"]),
+            str(r["action"]),
+            fmt(float(r["q"]), 3),
+            str(r["visits"]),
+        )
+        for r in ordered
+    )
+    return ReportTable(
+        "qtable",
+        "Q-table snapshot",
+        "Final Q of every updated (state, action): replay of each session's logged trial "
+        "sequence with its logged settings (the learning-curve captions give the largest "
+        "difference to the logged Q).",
+        _frame([dict(r) for r in ordered]),
+        ("Session", "State", "Action", "Q", "Visits"),
+        disp,
+    )
+
+
+def com_table(estimates: Sequence[tuple[str, dict[str, Any]]]) -> ReportTable:
+    """CoM estimates (``to_json`` of each) against the ground truth when known."""
+    data: list[dict[str, Any]] = []
+    disp: list[tuple[str, ...]] = []
+    for session, est in estimates:
+        if est["kind"] == "axis":
+            value = fmt(est["com_offset_m"], 4)
+            ci = est["ci_m"]
+            truth = fmt(est["truth_m"], 4)
+            err = fmt(est["error_m"], 4)
+            row: dict[str, Any] = {
+                "session": session,
+                "kind": "axis",
+                "identifiable": est["identifiable"],
+                "reason": est["reason"],
+                "estimate_x_m": est["com_offset_m"],
+                "estimate_y_m": None,
+                "ci_lo_m": None if ci is None else ci[0],
+                "ci_hi_m": None if ci is None else ci[1],
+                "truth_x_m": est["truth_m"],
+                "truth_y_m": None,
+                "n": est["n"],
+            }
+            ci_text = DASH if ci is None else f"[{fmt(ci[0], 4)}, {fmt(ci[1], 4)}]"
+        else:
+            xy, tr, er = est["com_xy_m"], est["truth_xy_m"], est["error_xy_m"]
+            value = DASH if xy is None else f"({fmt(xy[0], 4)}, {fmt(xy[1], 4)})"
+            truth = DASH if tr is None else f"({fmt(tr[0], 4)}, {fmt(tr[1], 4)})"
+            err = DASH if er is None else f"({fmt(er[0], 4)}, {fmt(er[1], 4)})"
+            cx, cy = est["ci_x_m"], est["ci_y_m"]
+            ci_text = (
+                DASH
+                if cx is None or cy is None
+                else f"x [{fmt(cx[0], 4)}, {fmt(cx[1], 4)}], y [{fmt(cy[0], 4)}, {fmt(cy[1], 4)}]"
+            )
+            row = {
+                "session": session,
+                "kind": "grid",
+                "identifiable": est["identifiable"],
+                "reason": est["reason"],
+                "estimate_x_m": None if xy is None else xy[0],
+                "estimate_y_m": None if xy is None else xy[1],
+                "ci_lo_m": None,
+                "ci_hi_m": None,
+                "truth_x_m": None if tr is None else tr[0],
+                "truth_y_m": None if tr is None else tr[1],
+                "n": est["n"],
+            }
+        data.append(row)
+        status = "identifiable" if est["identifiable"] else f"not identifiable: {est['reason']}"
+        disp.append((session, est["kind"], str(est["n"]), value, ci_text, truth, err, status))
+    return ReportTable(
+        "com",
+        "CoM estimate",
+        "CoM from the signed in-hand pitch (m; major axis: offset along the axis; grid: object "
+        "frame x, y), percentile-bootstrap 95% interval, against the ground truth when known.",
+        _frame(data),
+        ("Session", "Kind", "N", "Estimate (m)", "95% CI (m)", "Truth (m)", "Error (m)", "Note"),
+        tuple(disp),
+    )
+
+
+def ablation_table(summary: pl.DataFrame, axes: Sequence[str]) -> ReportTable:
+    """Share of configurations whose a* differs from the baseline, per value of ``axes``."""
+    disp = tuple(
+        (
+            *(fmt(float(row[a]), 4) for a in axes),
+            str(row["configs"]),
+            fmt(100.0 * float(row["differs_share"]), 1),
+        )
+        for row in summary.iter_rows(named=True)
+    )
+    return ReportTable(
+        "ablation",
+        "Ablation: configurations that change a*",
+        "Share (%) of configurations (over the other swept values and sessions) whose a* "
+        "differs from the session's logged settings.",
+        summary,
+        (*axes, "Configurations", "a* changes (%)"),
+        disp,
+    )
+
+
+# -- writers ---------------------------------------------------------------------------------
+
+
+def _md_cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def to_markdown(table: ReportTable) -> str:
+    """A GitHub-flavoured markdown table (header groups as a first line of text)."""
+    lines = [f"**{table.title}.** {table.caption}", ""]
+    header = list(table.header)
+    if table.groups:
+        labels: list[str] = []
+        for label, span in table.groups:
+            labels += [label] + [""] * (span - 1)
+        header = [f"{g} {h}".strip() if g else h for g, h in zip(labels, header, strict=True)]
+    lines.append("| " + " | ".join(_md_cell(h) for h in header) + " |")
+    lines.append("|" + "---|" * len(header))
+    for row in table.rows:
+        lines.append("| " + " | ".join(_md_cell(c) for c in row) + " |")
+    if not table.rows:
+        lines.append("| " + " | ".join([DASH] * len(header)) + " |")
+    return "\n".join(lines)
+
+
+def to_html(table: ReportTable) -> str:
+    """An HTML table with a caption and, where given, a row of header groups."""
+    esc = html.escape
+    out = [f'<table class="report-table" id="table-{table.name}">']
+    out.append(f"<caption><b>{esc(table.title)}.</b> {esc(table.caption)}</caption>")
+    out.append("<thead>")
+    if table.groups:
+        cells = "".join(f'<th colspan="{span}">{esc(label)}</th>' for label, span in table.groups)
+        out.append(f"<tr>{cells}</tr>")
+    out.append("<tr>" + "".join(f"<th>{esc(h)}</th>" for h in table.header) + "</tr>")
+    out.append("</thead><tbody>")
+    for row in table.rows:
+        cls = ""
+        if any(c.startswith("invalid") for c in row):
+            cls = ' class="invalid"'
+        elif any(c.startswith(("a* (selected)", "selected")) for c in row):
+            cls = ' class="selected"'
+        out.append(f"<tr{cls}>" + "".join(f"<td>{esc(c)}</td>" for c in row) + "</tr>")
+    out.append("</tbody></table>")
+    return "\n".join(out)
+
+
+def to_csv_bytes(table: ReportTable) -> bytes:
+    """The table's numbers as CSV (polars' writer: the same frame gives the same bytes)."""
+    buf = io.BytesIO()
+    table.data.write_csv(buf)
+    return buf.getvalue()
+
+
+__all__ = [
+    "DASH",
+    "ReportTable",
+    "ablation_table",
+    "com_table",
+    "fmt",
+    "fmt_metric",
+    "fmt_success",
+    "grid_table",
+    "key_text",
+    "per_action_table",
+    "qtable_table",
+    "to_csv_bytes",
+    "to_html",
+    "to_markdown",
+]

@@ -1,0 +1,136 @@
+"""The 3-D view: an .rrd written from a session reads back with the expected entities."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import rerun as rr
+
+from comgrasp import wellknown as wk
+from comgrasp.errors import SessionError
+from comgrasp.records import Transform
+from comgrasp.reports.view import FrameTree, q_colours, save_view, trial_timeline
+from conftest_reports import record_session
+
+TCP = "/world/link_base/link_tcp"
+CAMERA = f"{TCP}/d415_color_optical_frame"
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return record_session(tmp_path_factory.mktemp("view") / "major")
+
+
+def _chunks(path: Path) -> list[Any]:
+    return list(rr.chunk.RrdReader(path).stream())
+
+
+def test_saved_recording_has_every_entity(session: Path, tmp_path: Path) -> None:
+    out = tmp_path / "view.rrd"
+    summary = save_view(session, out)
+    chunks = _chunks(out)
+    entities = {c.entity_path for c in chunks}
+    expected = {
+        "/world/link_base/object/mesh",
+        f"{TCP}/gripper",
+        f"{TCP}/stability/grasp_axis",
+        f"{TCP}/stability/lift_axis",
+        "/world/link_base/clouds/grasp",
+        "/world/link_base/clouds/lift",
+        "/world/link_base/candidates/validity",
+        "/world/link_base/candidates/q",
+        TCP,
+        CAMERA,
+    }
+    assert expected <= entities
+    assert {f"/{e}" for e in summary.entities} <= entities
+    timelines = {t for c in chunks for t in c.timeline_names}
+    assert {trial_timeline(t) for t in summary.trials} <= timelines
+    assert len(summary.trials) == 18
+    # clouds and axes are per trial: logged on that trial's timeline only
+    lift = [c for c in chunks if c.entity_path == "/world/link_base/clouds/lift"]
+    assert sum(c.num_rows for c in lift) == 18
+    assert all("session_time" in c.timeline_names for c in lift)
+    mesh = [c for c in chunks if c.entity_path.endswith("/object/mesh")]
+    assert mesh and all(c.is_static for c in mesh)
+
+
+def test_one_trial_gets_one_timeline(session: Path, tmp_path: Path) -> None:
+    out = tmp_path / "one.rrd"
+    summary = save_view(session, out, trial=4)
+    assert summary.trials == (4,)
+    timelines = {t for c in _chunks(out) for t in c.timeline_names}
+    assert trial_timeline(4) in timelines
+    assert not {t for t in timelines if t.startswith("trial_")} - {trial_timeline(4)}
+
+
+def test_unknown_trial_is_a_session_error(session: Path, tmp_path: Path) -> None:
+    with pytest.raises(SessionError, match="no trial 99"):
+        save_view(session, tmp_path / "x.rrd", trial=99)
+
+
+def test_frame_tree_paths_follow_tf() -> None:
+    tree = FrameTree(
+        [
+            Transform(wk.FRAME_BASE, wk.FRAME_TCP, (0, 0, 0), (0, 0, 0, 1), 0),
+            Transform(wk.FRAME_TCP, wk.FRAME_IN_HAND_OPTICAL, (0, 0, 0), (0, 0, 0, 1), 0),
+            Transform(wk.FRAME_WORLD, wk.FRAME_BASE, (0, 0, 0), (0, 0, 0, 1), 0),
+        ]
+    )
+    assert tree.path(wk.FRAME_IN_HAND_OPTICAL) == (
+        "world/link_base/link_tcp/d415_color_optical_frame"
+    )
+    assert tree.path("unknown") == "world/unknown"
+
+
+def test_q_colours_run_from_red_to_blue() -> None:
+    c = q_colours([-10.0, 0.0, 10.0, None])
+    np.testing.assert_array_equal(c[0, :3], [255, 0, 0])
+    np.testing.assert_array_equal(c[2, :3], [0, 0, 255])
+    np.testing.assert_array_equal(c[3, :3], [150, 150, 150])
+
+
+def test_cli_view_saves_an_rrd(session: Path, tmp_path: Path) -> None:
+    out = tmp_path / "cli.rrd"
+    run = [sys.executable, "-c", "from comgrasp.cli import main; main()", "view"]
+    done = subprocess.run(
+        [*run, str(session), "--trial", "2", "--save", str(out)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "1 trial(s)" in done.stdout
+    assert {c.entity_path for c in _chunks(out)} >= {"/world/link_base/clouds/grasp"}
+
+
+def test_rerun_opens_our_trial_mcap_directly(session: Path, tmp_path: Path) -> None:
+    """rerun's own MCAP loader reads a trial file: what it shows is documented in reports.md."""
+    rerun_cli = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    if not Path(rerun_cli).exists():
+        pytest.skip("the rerun CLI is not installed")
+    trial = sorted(session.glob("trial_*.mcap"))[0]
+    out = tmp_path / "trial.rrd"
+    done = subprocess.run(
+        [rerun_cli, "mcap", "convert", str(trial), "-o", str(out)],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    columns: dict[str, set[str]] = {}
+    for c in _chunks(out):
+        columns.setdefault(c.entity_path, set()).update(c.to_record_batch().schema.names)
+    # PointCloud2 -> Points3D, TFMessage -> Transform3D with named frames
+    assert "Points3D:positions" in columns[wk.TOPIC_CLOUD_GRASP]
+    assert "Transform3D:child_frame" in columns[wk.TOPIC_TF]
+    # our own types arrive as decoded messages, session records as MCAP metadata
+    assert any("GraspOutcome" in name for name in columns[wk.TOPIC_OUTCOME])
+    assert wk.METADATA_OBJECT in columns["/__mcap_metadata"]
