@@ -7,6 +7,9 @@ dest=${1:-datasets/fixtures}
 mkdir -p "$dest"
 $cg record --sim --object bar_a_right --strategy major-axis --trials 18 --validate 3 --seed 3 \
   --out "$dest/major_axis_bar_a_right" --overwrite
+# all five actions valid: the signed pitch crosses zero at the CoM (the CoM estimate's case)
+$cg record --sim --object handle_b_right --strategy major-axis --trials 18 --validate 2 --seed 2 \
+  --out "$dest/major_axis_handle_b_right" --overwrite
 $cg record --sim --object hammer_a --strategy grid --trials 14 --validate 2 --seed 5 \
   --out "$dest/grid_hammer_a" --overwrite
 du -sh "$dest"/*

@@ -47,8 +47,14 @@ def _pooled(sessions: dict[tuple[str, int], TwinSession], oid: str) -> pl.DataFr
     )
 
 
+def _com_offset(session: TwinSession) -> float:
+    """Ground-truth CoM along the major axis, from the centroid the offsets start at."""
+    record = open_session(session.path).metadata["comgrasp.object"]
+    return float(record["com_axis_offset_m"])
+
+
 def _nearest_valid_action(session: TwinSession) -> int:
-    com_x = float(session.spec.com_m[0])
+    com_x = _com_offset(session)
     valid = [c for c in session.candidates if c.is_valid]
     return min(valid, key=lambda c: abs(c.offset_m - com_x)).index
 
@@ -59,7 +65,7 @@ def test_grasps_near_the_com_hold_far_ones_do_not(
 ) -> None:
     for oid in OBJECTS:
         session = handle_sessions[(oid, SEEDS[0])]
-        com_x = float(session.spec.com_m[0])
+        com_x = _com_offset(session)
         trials = _pooled(handle_sessions, oid).filter(pl.col("is_valid"))
         per_action = trials.group_by("action").agg(
             (pl.col("regime") == "stable").mean().alias("success"),
@@ -78,7 +84,7 @@ def test_measured_pitch_flips_sign_across_the_com(
 ) -> None:
     """With the weight on the right, grasps left and right of the CoM pitch opposite ways."""
     session = handle_sessions[("handle_b_right", SEEDS[0])]
-    com_x = float(session.spec.com_m[0])
+    com_x = _com_offset(session)
     trials = _pooled(handle_sessions, "handle_b_right").filter(
         pl.col("is_valid") & (pl.col("flag") == "") & pl.col("delta_theta_deg").is_not_nan()
     )
