@@ -138,3 +138,31 @@ def apply(matrix: FloatArray, points: FloatArray) -> FloatArray:
     m = np.asarray(matrix, dtype=np.float64)
     p = np.asarray(points, dtype=np.float64)
     return p @ m[:3, :3].T + m[:3, 3]
+
+
+def look_at(
+    eye_m: Sequence[float] | FloatArray,
+    target_m: Sequence[float] | FloatArray,
+    up: Sequence[float] | FloatArray | None = None,
+) -> FloatArray:
+    """``parent_from_optical`` of a camera at ``eye_m`` aimed at ``target_m``.
+
+    Optical frame: z forward, x right, y down (image rows grow along -up; up defaults to +z).
+    """
+    eye = np.asarray(eye_m, dtype=np.float64)
+    forward = np.asarray(target_m, dtype=np.float64) - eye
+    up_v = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, dtype=np.float64)
+    norm = float(np.linalg.norm(forward))
+    if norm < 1e-9:
+        msg = "look_at needs distinct eye and target points"
+        raise ValueError(msg)
+    z_axis = forward / norm
+    x_axis = np.cross(z_axis, up_v)
+    if float(np.linalg.norm(x_axis)) < 1e-9:
+        msg = "look_at: viewing direction is parallel to up; pass another up vector"
+        raise ValueError(msg)
+    x_axis /= np.linalg.norm(x_axis)
+    y_axis = np.cross(z_axis, x_axis)
+    m = np.eye(4, dtype=np.float64)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x_axis, y_axis, z_axis, eye
+    return m

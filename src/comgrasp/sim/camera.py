@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from comgrasp.sim.gripper import GripperGeometry
 from comgrasp.sim.realsense import CameraModel
-from comgrasp.transforms import invert
+from comgrasp.transforms import invert, look_at
 
 FloatArray = NDArray[np.float64]
 
@@ -186,31 +186,6 @@ def render_depth_cloud(
     return render_frame(camera, world_from_camera_optical, meshes, rng).points
 
 
-def look_at(
-    eye_m: Sequence[float], target_m: Sequence[float], up: Sequence[float] = (0.0, 0.0, 1.0)
-) -> FloatArray:
-    """``world_from_camera_optical`` of a camera at ``eye_m`` looking at ``target_m``.
-
-    Optical frame: z forward, x right, y down (image rows grow along -up).
-    """
-    eye = np.asarray(eye_m, dtype=np.float64)
-    forward = np.asarray(target_m, dtype=np.float64) - eye
-    norm = float(np.linalg.norm(forward))
-    if norm < 1e-9:
-        msg = "look_at needs distinct eye and target points"
-        raise ValueError(msg)
-    z_axis = forward / norm
-    x_axis = np.cross(z_axis, np.asarray(up, dtype=np.float64))
-    if float(np.linalg.norm(x_axis)) < 1e-9:
-        msg = "look_at: viewing direction is parallel to up; pass another up vector"
-        raise ValueError(msg)
-    x_axis /= np.linalg.norm(x_axis)
-    y_axis = np.cross(z_axis, x_axis)
-    m = np.eye(4, dtype=np.float64)
-    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x_axis, y_axis, z_axis, eye
-    return m
-
-
 @lru_cache(maxsize=4)
 def table_mesh(size_m: float = 1.2, thickness_m: float = 0.02) -> trimesh.Trimesh:
     """A square table slab whose top face is its z = 0 plane."""
@@ -246,3 +221,15 @@ def grasp_scene_meshes(
             meshes.append((mesh, base_from_tcp @ tcp_from_mesh))
             colours.append(GRIPPER_COLOUR)
     return meshes, colours
+
+
+__all__ = [
+    "MeshPlacement",
+    "RenderedFrame",
+    "grasp_scene_meshes",
+    "look_at",
+    "pixel_rays",
+    "render_depth_cloud",
+    "render_frame",
+    "table_mesh",
+]

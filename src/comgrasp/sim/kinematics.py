@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
 from comgrasp.records import Transform
-from comgrasp.transforms import invert, rpy_matrix, tq_from_matrix
+from comgrasp.transforms import invert, look_at, rpy_matrix, tq_from_matrix
 
 FloatArray = NDArray[np.float64]
 
@@ -146,28 +146,6 @@ def base_from_tcp(q: FloatArray | list[float] | tuple[float, ...]) -> FloatArray
 def tcp_from_d415() -> FloatArray:
     """``link_tcp_from_d415_color_optical_frame`` (a copy)."""
     return np.array(TCP_FROM_D415, dtype=np.float64)
-
-
-def look_at(eye_m: FloatArray, target_m: FloatArray, up: FloatArray | None = None) -> FloatArray:
-    """``parent_from_optical`` of a camera at ``eye_m`` aimed at ``target_m`` (z ahead, y down)."""
-    eye = np.asarray(eye_m, dtype=np.float64)
-    target = np.asarray(target_m, dtype=np.float64)
-    up_v = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, dtype=np.float64)
-    z = target - eye
-    norm = float(np.linalg.norm(z))
-    if norm < 1e-9:
-        msg = "look_at: eye and target coincide"
-        raise ValueError(msg)
-    z /= norm
-    x = np.cross(z, up_v)
-    if float(np.linalg.norm(x)) < 1e-9:
-        msg = "look_at: viewing direction is parallel to up"
-        raise ValueError(msg)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    m = np.eye(4, dtype=np.float64)
-    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, z, eye
-    return m
 
 
 #: Scene D455 optical frame in world: 0.75 m in front of the base at 0.60 m, looking back and
