@@ -401,5 +401,5 @@ def test_bag_import_is_deterministic(lab_bag: Path, tmp_path: Path) -> None:
     for out in (a, b):
         import_bag(lab_bag, out, topic_map=MAP)
     names = sorted(p.name for p in a.iterdir())
-    assert names == ["metadata.yaml", "trial_000000.mcap", "trial_000001.mcap"]
+    assert names == ["metadata.yaml", "trial_000000.mcap", "trial_000001.mcap", "trials.jsonl"]
     assert all((a / n).read_bytes() == (b / n).read_bytes() for n in names)

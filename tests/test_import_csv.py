@@ -89,6 +89,7 @@ def test_import_writes_one_trial_per_row_with_config_and_qtable(tmp_path: Path) 
     (_, _, msg), *_ = list(session.messages(0, [TOPIC_LEGACY_ROW]))
     raw = json.loads(msg.data)  # type: ignore[attr-defined]
     assert raw["operator"] == "ana" and raw["line"] == 2
+    assert trials["operator"].to_list()[0] == "ana"  # extra columns stay columns
 
 
 @pytest.mark.parametrize("source", [MAJOR, GRID], ids=["major-axis", "grid"])
@@ -247,5 +248,5 @@ def test_import_is_deterministic(tmp_path: Path) -> None:
     for out in (a, b):
         import_legacy_csv(GRID, out)
     names = sorted(p.name for p in a.iterdir())
-    assert names == sorted(p.name for p in b.iterdir()) and len(names) == 8
+    assert names == sorted(p.name for p in b.iterdir()) and len(names) == 9  # + trials.jsonl
     assert all((a / n).read_bytes() == (b / n).read_bytes() for n in names)

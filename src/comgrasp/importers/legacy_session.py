@@ -15,7 +15,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from comgrasp import wellknown as wk
-from comgrasp.importers.legacy_csv import TOPIC_LEGACY_ROW, LegacyLog, read_legacy_csv
+from comgrasp.importers.legacy_csv import (
+    TOPIC_LEGACY_ROW,
+    LegacyLog,
+    extra_column_name,
+    read_legacy_csv,
+)
 from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
 
@@ -87,7 +92,11 @@ def write_legacy_session(
             )
             rec.log_action(t.action, stamp_ns=stamp)
             rec.log_outcome(t.outcome, stamp_ns=t.end_ns)
-            rec.end_trial(stamp_ns=t.end_ns)
+            # the CSV's extra columns become extra columns of the session's trials table
+            rec.end_trial(
+                stamp_ns=t.end_ns,
+                extra={extra_column_name(k): v for k, v in t.extras.items()},
+            )
             if progress is not None:
                 progress(done + 1, total)
         if open_episode is not None:
