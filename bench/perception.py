@@ -4,7 +4,9 @@ The literal order runs all three matching stages (OBB, ICP, FPFH + RANSAC + ICP)
 database object; the pruned order drops objects whose OBB extents cannot match and runs the
 feature stage only when ICP settles nothing. Scenes are raycast with the twin's D455 model
 (one or two objects on the table); the database is the bench shapes plus one mesh per geometry
-of the twin's catalogue. Both orders must reach the same decisions.
+of the twin's catalogue. The recorded scene clouds of the fixture sessions
+(datasets/fixtures/, with their recorded TF and ground-truth poses) are added when present.
+Both orders must reach the same decisions.
 
 Last line: {"bench": "perception", "ratio": ..., "target": 3, "same_decisions": ...}.
 """
@@ -15,6 +17,7 @@ import argparse
 import json
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -116,6 +119,32 @@ def make_scenes(objects: dict[str, trimesh.Trimesh], count: int, seed: int) -> l
     return scenes
 
 
+FIXTURES = Path(__file__).resolve().parents[1] / "datasets" / "fixtures"
+
+
+def fixture_scenes(root: Path = FIXTURES) -> list[Scene]:
+    """The recorded scene cloud of each fixture episode, its TF and its ground truth."""
+    from comgrasp import wellknown as wk
+    from comgrasp.analysis.session import open_sessions
+    from comgrasp.transforms import matrix_from_tq
+
+    if not root.is_dir():
+        return []
+    scenes: list[Scene] = []
+    for session in open_sessions([root]):
+        geometry = str(session.metadata.get(wk.METADATA_OBJECT, {}).get("geometry_id", ""))
+        trials = session.trials.sort("trial")
+        firsts = trials.group_by("episode", maintain_order=True).first()["trial"].to_list()
+        for trial in firsts:
+            cloud = session.cloud_message(trial, "scene")
+            camera = session.tf("link_base", wk.FRAME_SCENE_OPTICAL, cloud.stamp_ns, trial=trial)
+            msg = next(m for _, _, m in session.messages(trial, [wk.TOPIC_OBJECT_POSE_TRUE]))
+            p, q = msg.pose.position, msg.pose.orientation  # type: ignore[attr-defined]
+            truth = matrix_from_tq((p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
+            scenes.append((cloud.points, camera, [(geometry, truth)]))
+    return scenes
+
+
 def main() -> None:
     """Time both orders on the same scenes and print the ratio."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -124,7 +153,8 @@ def main() -> None:
     params = PerceptionParams()
     objects = bench_objects()
     database = build_object_database(objects, params=params, rng=np.random.default_rng(0))
-    scenes = make_scenes(objects, 4 if args.quick else 12, seed=42)
+    scenes = make_scenes(objects, 4 if args.quick else 12, seed=42) + fixture_scenes()
+    n_fixture = len(scenes) - (4 if args.quick else 12)
     results: dict[str, list[list[Detection]]] = {"literal": [], "pruned": []}
     seconds = {"literal": 0.0, "pruned": 0.0}
     # Interleaved per scene, so a change in machine load hits both orders alike.
@@ -163,7 +193,8 @@ def main() -> None:
             errors.append(pose_error(estimate, true_pose, symmetries[true_id]))
     max_t_mm = 1000.0 * max((e[0] for e in errors), default=0.0)
     max_r_deg = max((e[1] for e in errors), default=0.0)
-    print(f"database: {len(database)} objects; scenes: {len(scenes)}; detections: {n_det}")
+    print(f"database: {len(database)} objects; scenes: {len(scenes)} ({n_fixture} recorded)")
+    print(f"detections: {n_det}")
     print(f"found: {found} ({correct} right object); same decisions: {same}")
     print(f"pose error of found detections: max {max_t_mm:.2f} mm, {max_r_deg:.2f} deg")
     for order in ("literal", "pruned"):
@@ -182,6 +213,7 @@ def main() -> None:
                 "max_translation_error_mm": round(max_t_mm, 3),
                 "max_rotation_error_deg": round(max_r_deg, 3),
                 "database_objects": len(database),
+                "recorded_scenes": n_fixture,
                 "pruned_per_s": round(rates["pruned"], 3),
                 "literal_per_s": round(rates["literal"], 3),
             }

@@ -10,6 +10,6 @@ $cg record --sim --object bar_a_right --strategy major-axis --trials 18 --valida
 # all five actions valid: the signed pitch crosses zero at the CoM (the CoM estimate's case)
 $cg record --sim --object handle_b_right --strategy major-axis --trials 18 --validate 2 --seed 2 \
   --out "$dest/major_axis_handle_b_right" --overwrite
-$cg record --sim --object hammer_a --strategy grid --trials 14 --validate 2 --seed 5 \
+$cg record --sim --object hammer_a --strategy grid --trials 13 --validate 2 --seed 5 \
   --out "$dest/grid_hammer_a" --overwrite
 du -sh "$dest"/*

@@ -35,6 +35,7 @@ _COMMAND_MODULES = (
     "comgrasp.cli.report_cmds",
     "comgrasp.cli.view_cmds",
     "comgrasp.cli.import_cmds",
+    "comgrasp.cli.perception_cmds",
 )
 
 

@@ -30,6 +30,12 @@ def _twin_config(**kwargs: Any) -> Any:
         alpha=kwargs.pop("alpha"), gamma=kwargs.pop("gamma"), bootstrap=kwargs.pop("bootstrap")
     )
     stability = TWIN_STABILITY.replace_from_strings(kwargs.pop("stability_set"))
+    grasps_file = kwargs.pop("grasps_file", None)
+    if grasps_file is not None:  # validation of exported grasps only: no training trials
+        from comgrasp.grasping.knowledge import validation_grasps
+
+        known = validation_grasps(grasps_file, kwargs["object_id"])
+        kwargs.update(grasps=known, strategy=known.strategy, trials=0)
     reward = RewardConstants().with_values(**_parse_sets(kwargs.pop("reward_set")))
     return TwinConfig(
         policy=policy, qlearning=qlearning, stability=stability, reward=reward, **kwargs
@@ -182,6 +188,13 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
                 "--duration", help="--ros2: stop after this many seconds (default: Ctrl-C)."
             ),
         ] = None,
+        grasps_file: Annotated[
+            Path | None,
+            typer.Option(
+                "--grasps",
+                help="Validate exported grasps (comgrasp grasps export) on new placements.",
+            ),
+        ] = None,
     ) -> None:
         """Record a session: candidates, epsilon-greedy trials, validation of the best action."""
         if ros2:
@@ -209,6 +222,7 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
             compression=compression,
             stability_set=stability_set or [],
             reward_set=reward_set or [],
+            grasps_file=grasps_file,
         )
         columns = (
             TextColumn("{task.description}"),
@@ -217,7 +231,9 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
             TimeElapsedColumn(),
         )
         with Progress(*columns, console=console, transient=True) as bar:
-            task = bar.add_task("recording", total=config.episodes * (trials + validate))
+            task = bar.add_task(
+                "recording", total=config.episodes * (config.trials + config.validate)
+            )
 
             def progress(done: int, total: int, what: str) -> None:
                 bar.update(task, completed=done, total=total, description=what)

@@ -23,6 +23,16 @@ from numpy.typing import NDArray
 
 from comgrasp import __version__
 from comgrasp import wellknown as wk
+from comgrasp.analysis.perception_params import PerceptionParams
+from comgrasp.analysis.perception_replay import (
+    SOURCE_GROUND_TRUTH,
+    SOURCE_PERCEPTION,
+    ScenePerception,
+    build_database,
+    mesh_from_stl,
+    perceive_scene,
+    scene_base_from_camera,
+)
 from comgrasp.analysis.policy import EpsilonGreedyPolicy, EpsilonSchedule
 from comgrasp.analysis.qlearning import QLearningParams, QTable
 from comgrasp.analysis.reward import RewardConstants, compute_reward
@@ -31,14 +41,17 @@ from comgrasp.analysis.stability_params import StabilityParams, stability_rng
 from comgrasp.analysis.stats import summarize
 from comgrasp.analysis.tf_buffer import TfBuffer
 from comgrasp.grasping.candidates import candidate_matrix
+from comgrasp.grasping.geometry import principal_axes
+from comgrasp.grasping.knowledge import ObjectGrasps, candidates_on_placement, key_of_candidate
 from comgrasp.grasping.state_keys import GRID_ACTION_SLOT, grid_key, major_axis_key
-from comgrasp.grasping.validation import CandidateCheck, plan_candidates
+from comgrasp.grasping.validation import CandidateCheck, CellValidator, plan_candidates
+from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
 from comgrasp.sim import kinematics as kin
 from comgrasp.sim.camera import grasp_scene_meshes, render_frame
 from comgrasp.sim.gripper import GripperGeometry
-from comgrasp.sim.objects import ObjectSpec, describe, get_object, write_stl
+from comgrasp.sim.objects import ObjectSpec, catalogue, describe, get_object, write_stl
 from comgrasp.sim.physics import GraspExecution, PhysicsParams, execute_grasp
 from comgrasp.sim.realsense import CameraModel, realsense
 from comgrasp.transforms import invert, matrix_from_tq, tq_from_matrix
@@ -68,6 +81,25 @@ TWIN_POLICY: Final = EpsilonSchedule(epsilon=1.0, epsilon_decay=0.95, epsilon_mi
 #: The in-hand D415 clips beyond 0.30 m (realsense-ros ``clip_distance``): nothing past the
 #: stability ROI's 0.27 m is used, and the clipped clouds keep fixture sessions small.
 IN_HAND_CLIP_M: Final = 0.30
+#: Where the candidates are placed from: the perceived pose, or the simulator's ground truth.
+POSE_SOURCES: Final = (SOURCE_PERCEPTION, SOURCE_GROUND_TRUTH)
+
+
+def perception_meshes(spec: ObjectSpec, *, distractors: bool) -> dict[str, bytes]:
+    """STL bytes of the perception database, attached to the session as ``mesh/<id>.stl``.
+
+    The session's object under its id and, with ``distractors``, one mesh per other geometry
+    of the catalogue (weight configurations of one geometry look alike, so only one each).
+    """
+    out = {spec.object_id: write_stl(spec)}
+    if distractors:
+        for other in catalogue().values():
+            geometry = other.geometry_id or other.object_id
+            if geometry != (spec.geometry_id or spec.object_id) and geometry not in out:
+                out[geometry] = write_stl(other)
+    return out
+
+
 #: The cell's gripper squeezes with 5 N per jaw: the catalogue's bars then hold without
 #: pitching only within about one candidate spacing (4-5 cm) of their CoM, which is the shape
 #: of the thesis's basin (Table 5.1: two neighbouring stable actions, the rest unstable).
@@ -95,6 +127,10 @@ class TwinConfig:
     in_hand_resolution: tuple[int, int] = (424, 240)
     scene_resolution: tuple[int, int] = (424, 240)
     compression: str = "zstd"
+    perception: PerceptionParams = field(default_factory=PerceptionParams)
+    object_pose_source: str = SOURCE_PERCEPTION  # "perception" | "ground_truth"
+    distractors: bool = True  # other catalogue geometries in the perception database
+    grasps: ObjectGrasps | None = None  # exported grasps: validate them only, no training
 
     def __post_init__(self) -> None:
         if self.strategy not in (wk.STRATEGY_MAJOR_AXIS, wk.STRATEGY_GRID):
@@ -119,6 +155,27 @@ class TwinConfig:
         if self.compression not in ("none", "lz4", "zstd"):
             msg = f"compression must be none, lz4 or zstd, got {self.compression!r}"
             raise ValueError(msg)
+        if self.object_pose_source not in POSE_SOURCES:
+            msg = (
+                f"object_pose_source must be one of {POSE_SOURCES}, got {self.object_pose_source!r}"
+            )
+            raise ValueError(msg)
+        if self.grasps is not None:
+            if self.grasps.object_id != self.object_id:
+                msg = f"the grasps are for {self.grasps.object_id!r}, the session's object is "
+                msg += f"{self.object_id!r}"
+                raise ValueError(msg)
+            if self.grasps.strategy != self.strategy:
+                msg = (
+                    f"the grasps were learned with {self.grasps.strategy!r}, not {self.strategy!r}"
+                )
+                raise ValueError(msg)
+            if self.trials != 0:
+                msg = "with exported grasps the session only validates: trials must be 0"
+                raise ValueError(msg)
+            if self.grasps.selected is None:
+                msg = f"the grasps of {self.object_id!r} hold no selected grasp"
+                raise ValueError(msg)
 
     def to_config(self) -> dict[str, Any]:
         """The session config (``comgrasp.config``): every constant and the seed."""
@@ -148,10 +205,19 @@ class TwinConfig:
                 "physics": self.physics.as_dict(),
                 "in_hand_camera": {"model": "D415", "resolution": list(self.in_hand_resolution)},
                 "scene_camera": {"model": "D455", "resolution": list(self.scene_resolution)},
-                "object_pose_source": "ground_truth",
+                "object_pose_source": self.object_pose_source,
                 "trial_gap_ns": TRIAL_GAP_NS,
                 "epoch_ns": EPOCH_NS,
             },
+            "perception": {
+                "params": self.perception.to_dict(),
+                "order": "pruned",
+                "distractors": self.distractors,
+                "database": sorted(
+                    perception_meshes(get_object(self.object_id), distractors=self.distractors)
+                ),
+            },
+            **({} if self.grasps is None else {"grasps": self.grasps.to_dict()}),
         }
 
 
@@ -180,6 +246,7 @@ class TwinSession:
     trials: tuple[TrialLog, ...]
     best: Any  # the action (int) or cell ((i, j)) validated, None without training trials
     q_table: tuple[dict[str, object], ...]
+    perceptions: tuple[ScenePerception, ...] = ()  # one per episode
 
 
 def placement_of(config: TwinConfig, episode: int) -> FloatArray:
@@ -329,19 +396,25 @@ class _Loop:
         self.clock_ns = 0
         self.trial = 0
         self.logs: list[TrialLog] = []
+        self.perceptions: list[ScenePerception] = []
+        # The database from the very STL bytes the session attaches: the replay rebuilds it.
+        meshes = perception_meshes(self.spec, distractors=config.distractors)
+        self.database = build_database(
+            {oid: mesh_from_stl(stl, name=oid) for oid, stl in meshes.items()},
+            params=config.perception,
+            seed=config.seed,
+        )
         self.total = config.episodes * (config.trials + config.validate)
 
     # -- episode ------------------------------------------------------------------------------
     def episode(self, episode: int, n_train: int, n_validate: int) -> list[GraspCandidate]:
         cfg, rec = self.config, self.recorder
-        base_from_object = placement_of(cfg, episode)
+        base_from_object = placement_of(cfg, episode)  # ground truth: physics and cameras
         rec.begin_episode(episode, stamp_ns=_stamp(self.clock_ns))
         stamp = _stamp(self.clock_ns)
-        rec.log_tf([dataclasses.replace(t, stamp_ns=stamp) for t in self.static_tf], static=True)
+        static = [dataclasses.replace(t, stamp_ns=stamp) for t in self.static_tf]
+        rec.log_tf(static, static=True)
         rec.log_tf(_tf_at(kin.HOME_Q_RAD, stamp))
-        t, q = tq_from_matrix(base_from_object)
-        for topic in (wk.TOPIC_OBJECT_POSE, wk.TOPIC_OBJECT_POSE_TRUE):
-            rec.log_pose(topic, Pose(t, q), frame_id=wk.FRAME_BASE, stamp_ns=stamp)
         scene_rng = np.random.default_rng([cfg.seed, STREAM_CAMERA, episode, 1 << 20])
         meshes, colours = grasp_scene_meshes(self.spec.mesh, base_from_object)
         scene = render_frame(self.scene, kin.world_from_d455(), meshes, scene_rng, colours=colours)
@@ -352,30 +425,100 @@ class _Loop:
             frame_id=wk.FRAME_SCENE_OPTICAL,
             stamp_ns=stamp,
         )
-        checks = plan_candidates(
-            cfg.strategy,
-            np.asarray(self.spec.mesh.vertices, dtype=np.float64),
-            np.asarray(self.spec.mesh.faces, dtype=np.int64),
-            base_from_object,
-            rng=np.random.default_rng([cfg.seed, STREAM_CANDIDATES, episode]),
-            gripper=self.gripper,
+        perceived = self._perceive(episode, scene.points, static, stamp)
+        base_from_object_est = (
+            base_from_object
+            if perceived.source == SOURCE_GROUND_TRUTH or perceived.base_from_object is None
+            else perceived.base_from_object
         )
+        for topic, pose in (
+            (wk.TOPIC_OBJECT_POSE, base_from_object_est),
+            (wk.TOPIC_OBJECT_POSE_TRUE, base_from_object),
+        ):
+            t, q = tq_from_matrix(pose)
+            rec.log_pose(topic, Pose(t, q), frame_id=wk.FRAME_BASE, stamp_ns=stamp)
+        text = typestore().types[wk.TYPE_STRING](data=perceived.to_json())
+        rec.log_message(wk.TOPIC_DETECTION, wk.TYPE_STRING, text, stamp_ns=stamp, latched=True)
+        if cfg.grasps is None:
+            checks = plan_candidates(
+                cfg.strategy,
+                np.asarray(self.spec.mesh.vertices, dtype=np.float64),
+                np.asarray(self.spec.mesh.faces, dtype=np.int64),
+                base_from_object_est,
+                rng=np.random.default_rng([cfg.seed, STREAM_CANDIDATES, episode]),
+                gripper=self.gripper,
+            )
+        else:
+            checks = self._known_candidates(cfg.grasps, base_from_object_est)
         candidates = [c.candidate for c in checks]
         rec.log_candidates(
             candidates, object_id=cfg.object_id, strategy=cfg.strategy, stamp_ns=stamp
         )
         reference_yaw = candidates[0].yaw_rad if candidates else 0.0
         states = [_state_key(cfg, c, reference_yaw) for c in candidates]
+        poses = (base_from_object, base_from_object_est)
         for _ in range(n_train):
-            self._trial(episode, wk.PHASE_TRAIN, checks, states, base_from_object, forced=None)
-        best = _select_best(cfg, [log for log in self.logs if log.episode == episode])
-        forced = self._index_of(best, candidates)
+            self._trial(episode, wk.PHASE_TRAIN, checks, states, poses, forced=None)
+        if cfg.grasps is None:
+            best = _select_best(cfg, [log for log in self.logs if log.episode == episode])
+            forced = self._index_of(best, candidates)
+        else:
+            forced = self._best_known(cfg.grasps, candidates)
         for _ in range(n_validate):
             if forced is None:
                 break
-            self._trial(episode, wk.PHASE_VALIDATE, checks, states, base_from_object, forced)
+            self._trial(episode, wk.PHASE_VALIDATE, checks, states, poses, forced)
         rec.end_episode(stamp_ns=_stamp(self.clock_ns))
         return candidates
+
+    def _perceive(
+        self,
+        episode: int,
+        scene_points: NDArray[np.float32],
+        static: Sequence[Transform],
+        stamp_ns: int,
+    ) -> ScenePerception:
+        """Perception on the recorded cloud, with the camera looked up in the recorded TF."""
+        cfg = self.config
+        base_from_camera = scene_base_from_camera(TfBuffer([], static), stamp_ns)
+        perceived = perceive_scene(
+            scene_points,
+            base_from_camera=base_from_camera,
+            database=self.database,
+            params=cfg.perception,
+            seed=cfg.seed,
+            episode=episode,
+            object_id=cfg.object_id,
+        )
+        if perceived.source == SOURCE_PERCEPTION and cfg.object_pose_source == SOURCE_GROUND_TRUTH:
+            perceived = dataclasses.replace(
+                perceived,
+                source=SOURCE_GROUND_TRUTH,
+                reason=f"{perceived.reason}; candidates from the ground truth (configured)",
+            )
+        self.perceptions.append(perceived)
+        return perceived
+
+    def _known_candidates(
+        self, grasps: ObjectGrasps, base_from_object_est: FloatArray
+    ) -> list[CandidateCheck]:
+        """Exported grasps mapped through the perceived pose, checked on this placement."""
+        validator = CellValidator(
+            np.asarray(self.spec.mesh.vertices, dtype=np.float64),
+            np.asarray(self.spec.mesh.faces, dtype=np.int64),
+            base_from_object_est,
+            gripper=self.gripper,
+        )
+        return [validator.check(c) for c in candidates_on_placement(grasps, base_from_object_est)]
+
+    def _best_known(self, grasps: ObjectGrasps, candidates: Sequence[GraspCandidate]) -> int | None:
+        """The best-ranked exported grasp that is valid here (a* unless it became invalid)."""
+        by_key = {key_of_candidate(c, self.config.strategy): c for c in candidates}
+        for g in grasps.ranked:
+            c = by_key.get(g.key)
+            if c is not None and c.is_valid:
+                return c.index
+        return None
 
     def _index_of(self, best: Any, candidates: Sequence[GraspCandidate]) -> int | None:
         if best is None:
@@ -403,10 +546,11 @@ class _Loop:
         phase: str,
         checks: Sequence[CandidateCheck],
         states: Sequence[str],
-        base_from_object: FloatArray,
+        poses: tuple[FloatArray, FloatArray],
         forced: int | None,
     ) -> None:
         cfg, rec = self.config, self.recorder
+        base_from_object, base_from_object_est = poses  # truth (physics), perceived (robot)
         candidates = [c.candidate for c in checks]
         start = _stamp(self.clock_ns)
         trial = rec.begin_trial(episode=episode, phase=phase, stamp_ns=start)
@@ -439,7 +583,7 @@ class _Loop:
         extra: dict[str, Any] = dict(
             zip(
                 ("grasp_x_obj_m", "grasp_y_obj_m", "grasp_yaw_obj_rad"),
-                _object_frame_grasp(candidate, base_from_object),
+                _object_frame_grasp(candidate, base_from_object_est),
                 strict=True,
             )
         )
@@ -477,6 +621,9 @@ class _Loop:
                 pitch_true_deg=pitch_true,
             )
         extra["pitch_true_deg"] = pitch_true
+        if cfg.grasps is not None:
+            known = cfg.grasps.grasp(key_of_candidate(candidate, cfg.strategy))
+            extra["grasp_rank"] = known.rank
         rec.end_trial(stamp_ns=end, extra=extra)
         self.clock_ns = end - EPOCH_NS + TRIAL_GAP_NS
         self.logs.append(
@@ -621,6 +768,15 @@ def run_twin_session(
     object_info = describe(spec)
     object_info["object_id"] = spec.object_id
     object_info["source"] = "twin ground truth"
+    # The major axis and centroid the candidates are placed along: offsets are measured from
+    # this centroid, so the CoM's offset along the axis is what the CoM estimate is judged by.
+    axes = principal_axes(
+        np.asarray(spec.mesh.vertices, dtype=np.float64),
+        np.asarray(spec.mesh.faces, dtype=np.int64),
+    )
+    object_info["centroid_m"] = [float(v) for v in axes.centroid]
+    object_info["major_axis"] = [float(v) for v in axes.major_axis]
+    object_info["com_axis_offset_m"] = float((spec.com_m - axes.centroid) @ axes.major_axis)
     calibration = {
         "robot": {"model": "xArm6", "dh_rows_mm": [list(r) for r in kin.DH_ROWS_MM]},
         "tcp_offset_m": kin.TCP_OFFSET_M,
@@ -636,13 +792,16 @@ def run_twin_session(
         compression=config.compression,  # type: ignore[arg-type]
         overwrite=overwrite,
     ) as recorder:
-        recorder.attach_mesh(spec.object_id, write_stl(spec))
+        for object_id, stl in perception_meshes(spec, distractors=config.distractors).items():
+            recorder.attach_mesh(object_id, stl)
         loop = _Loop(config, recorder, progress)
         candidates: list[GraspCandidate] = []
         for episode in range(config.episodes):
             candidates = loop.episode(episode, config.trials, config.validate)
         path = recorder.path
     best = _select_best(config, loop.logs)
+    if best is None and config.grasps is not None:
+        best = config.grasps.selected
     return TwinSession(
         path=Path(path),
         config=config,
@@ -651,4 +810,5 @@ def run_twin_session(
         trials=tuple(loop.logs),
         best=best,
         q_table=tuple(loop.q_table.rows()),
+        perceptions=tuple(loop.perceptions),
     )

@@ -1,0 +1,520 @@
+"""Scene perception of a session: the episode record the twin writes, and its offline replay.
+
+The twin runs :func:`perceive_scene` once per episode on the scene D455 cloud it records, with
+``base_from_camera`` read through a :class:`TfBuffer` of the transforms it publishes, and logs
+the outcome (:class:`ScenePerception`, JSON on ``/comgrasp/detection``). The replay reads the
+same cloud, TF and STL attachments back, rebuilds the same database and generator, and gets
+the same detections bit for bit under the recorded parameters; with ``--set`` it shows what
+other parameters would have decided. Where the session holds the ground-truth pose (the
+twin), it reports translation and rotation errors per object and per stage.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+import polars as pl
+import trimesh
+from numpy.typing import NDArray
+
+from comgrasp import wellknown as wk
+from comgrasp.analysis.perception import (
+    STATUS_FOUND,
+    Detection,
+    ObjectModel,
+    Order,
+    build_object_database,
+    detect_objects,
+    pose_error,
+)
+from comgrasp.analysis.perception_params import PerceptionParams, database_rng, perception_rng
+from comgrasp.analysis.tf_buffer import TfBuffer
+from comgrasp.errors import ReplayError, SessionError
+from comgrasp.transforms import matrix_from_tq
+
+FloatArray = NDArray[np.float64]
+Progress = Callable[[int, int, str], None]
+
+#: Version of the JSON on ``/comgrasp/detection``.
+DETECTION_FORMAT: Final = 1
+SOURCE_PERCEPTION: Final = "perception"
+SOURCE_GROUND_TRUTH: Final = "ground_truth"
+
+# ---------------------------------------------------------------------------------------------
+# Object database from STL bytes (the same code online and in replay)
+
+
+def mesh_from_stl(data: bytes, *, name: str = "mesh") -> trimesh.Trimesh:
+    """A mesh from STL bytes; online and replay load meshes alike, so databases match."""
+    try:
+        mesh = trimesh.load(io.BytesIO(data), file_type="stl", force="mesh")
+    except Exception as err:  # trimesh raises several types for a bad file
+        msg = f"{name}: not a readable STL mesh ({err})"
+        raise ValueError(msg) from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        msg = f"{name}: the STL holds no triangles"
+        raise ValueError(msg)
+    return mesh
+
+
+def meshes_from_attachments(
+    attachments: Mapping[str, bytes], ids: Sequence[str] | None = None
+) -> dict[str, trimesh.Trimesh]:
+    """``mesh/<id>.stl`` attachments as meshes by id (only ``ids`` when given, all else)."""
+    prefix, suffix = wk.ATTACHMENT_MESH_PREFIX, ".stl"
+    found = {
+        name[len(prefix) : -len(suffix)]: data
+        for name, data in attachments.items()
+        if name.startswith(prefix) and name.lower().endswith(suffix)
+    }
+    wanted = sorted(found) if ids is None else list(ids)
+    missing = [i for i in wanted if i not in found]
+    if missing:
+        msg = (
+            f"no mesh attachment for {', '.join(missing)} (attached: {', '.join(found) or 'none'})"
+        )
+        raise ValueError(msg)
+    return {i: mesh_from_stl(found[i], name=f"{prefix}{i}{suffix}") for i in wanted}
+
+
+def meshes_from_folder(directory: str | Path) -> dict[str, trimesh.Trimesh]:
+    """Every ``*.stl`` of a folder as a mesh, by file stem (the object id)."""
+    folder = Path(directory)
+    if not folder.is_dir():
+        msg = f"--objects {folder}: not a folder"
+        raise ReplayError(msg)
+    out: dict[str, trimesh.Trimesh] = {}
+    for path in sorted(folder.iterdir()):
+        if path.suffix.lower() == ".stl":
+            try:
+                out[path.stem] = mesh_from_stl(path.read_bytes(), name=str(path))
+            except (OSError, ValueError) as err:
+                raise ReplayError(str(err)) from None
+    if not out:
+        msg = f"--objects {folder}: no .stl file"
+        raise ReplayError(msg)
+    return out
+
+
+def scene_base_from_camera(tf: TfBuffer, stamp_ns: int) -> FloatArray:
+    """``link_base_from_d455_optical`` at the scene cloud's stamp, from recorded TF."""
+    return tf.lookup(wk.FRAME_BASE, wk.FRAME_SCENE_OPTICAL, stamp_ns)
+
+
+# ---------------------------------------------------------------------------------------------
+# The episode record
+
+
+@dataclass(frozen=True, eq=False)
+class ScenePerception:
+    """What perception said in one episode, and which pose the candidates were placed from.
+
+    ``selected`` is the detection that found the expected object (None when none did).
+    ``source`` says where the candidates were placed from: ``perception`` (that detection's
+    pose) or ``ground_truth`` (twin only: perception failed, ``reason`` says why, or the
+    session was configured so).
+    """
+
+    episode: int
+    object_id: str  # the object expected on the table ("" when unknown)
+    source: str
+    reason: str
+    selected: int | None
+    detections: tuple[Detection, ...]
+    database: tuple[str, ...]
+    order: str = "pruned"
+
+    def __post_init__(self) -> None:
+        if self.source not in (SOURCE_PERCEPTION, SOURCE_GROUND_TRUTH):
+            msg = f"source must be {SOURCE_PERCEPTION!r} or {SOURCE_GROUND_TRUTH!r}"
+            raise ValueError(msg)
+        if self.selected is not None and not 0 <= self.selected < len(self.detections):
+            msg = f"selected detection {self.selected} out of range"
+            raise ValueError(msg)
+        if self.source == SOURCE_PERCEPTION and self.selected is None:
+            msg = "candidates placed from perception need a selected detection"
+            raise ValueError(msg)
+
+    @property
+    def detection(self) -> Detection | None:
+        """The detection of the expected object (None when perception did not find it)."""
+        return None if self.selected is None else self.detections[self.selected]
+
+    @property
+    def base_from_object(self) -> FloatArray | None:
+        """The estimated ``link_base_from_object`` (None when not found)."""
+        det = self.detection
+        return None if det is None else det.base_from_object
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return {
+            "format": DETECTION_FORMAT,
+            "episode": self.episode,
+            "object_id": self.object_id,
+            "source": self.source,
+            "reason": self.reason,
+            "selected": self.selected,
+            "order": self.order,
+            "database": list(self.database),
+            "detections": [d.to_dict() for d in self.detections],
+        }
+
+    def to_json(self) -> str:
+        """Canonical JSON (sorted keys): floats survive exactly."""
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> ScenePerception:
+        """Inverse of :meth:`to_dict`."""
+        selected = values.get("selected")
+        return cls(
+            episode=int(values["episode"]),
+            object_id=str(values.get("object_id") or ""),
+            source=str(values["source"]),
+            reason=str(values.get("reason", "")),
+            selected=None if selected is None else int(selected),
+            detections=tuple(Detection.from_dict(d) for d in values.get("detections", ())),
+            database=tuple(str(i) for i in values.get("database", ())),
+            order=str(values.get("order", "pruned")),
+        )
+
+    @classmethod
+    def from_json(cls, text: str) -> ScenePerception:
+        """Inverse of :meth:`to_json`."""
+        return cls.from_dict(json.loads(text))
+
+
+def select_detection(detections: Sequence[Detection], object_id: str) -> tuple[int | None, str]:
+    """Index of the detection to place candidates from, and why (or why none).
+
+    The first ``found`` detection of ``object_id`` (of any object when it is ""): a best
+    guess of an ambiguous detection is never used, nor a detection of another object.
+    """
+    for index, det in enumerate(detections):
+        if det.found and (not object_id or det.object_id == object_id):
+            return index, det.reason
+    notes = "; ".join(f"{d.status} ({d.stage}): {d.reason}" for d in detections)
+    what = object_id or "any object"
+    return None, f"perception did not find {what}: {notes or 'no detection'}"
+
+
+def perceive_scene(
+    scene_points_in_camera: NDArray[np.floating[Any]],
+    *,
+    base_from_camera: FloatArray,
+    database: Sequence[ObjectModel],
+    params: PerceptionParams,
+    seed: int,
+    episode: int,
+    object_id: str = "",
+    order: Order = "pruned",
+) -> ScenePerception:
+    """Detections in one episode's scene cloud and the one the candidates are placed from."""
+    detections = detect_objects(
+        scene_points_in_camera,
+        base_from_camera=base_from_camera,
+        database=database,
+        params=params,
+        rng=perception_rng(seed, episode),
+        order=order,
+    )
+    selected, reason = select_detection(detections, object_id)
+    return ScenePerception(
+        episode=episode,
+        object_id=object_id,
+        source=SOURCE_GROUND_TRUTH if selected is None else SOURCE_PERCEPTION,
+        reason=reason,
+        selected=selected,
+        detections=tuple(detections),
+        database=tuple(m.object_id for m in database),
+        order=order,
+    )
+
+
+def build_database(
+    meshes: Mapping[str, trimesh.Trimesh], *, params: PerceptionParams, seed: int
+) -> tuple[ObjectModel, ...]:
+    """The object database of a session: ids sorted, sampled with ``database_rng(seed)``."""
+    return build_object_database(meshes, params=params, rng=database_rng(seed))
+
+
+# ---------------------------------------------------------------------------------------------
+# Replay
+
+
+@dataclass(frozen=True)
+class PerceptionReplay:
+    """Result of :func:`replay_perception`: one row per detection, and two summaries."""
+
+    detections: pl.DataFrame
+    by_object: pl.DataFrame
+    by_stage: pl.DataFrame
+    problems: tuple[str, ...]
+
+    @property
+    def bit_exact(self) -> bool | None:
+        """True when every recorded episode was reproduced bit for bit (None: none recorded)."""
+        col = self.detections.get_column("bit_exact").drop_nulls()
+        return None if col.len() == 0 else bool(col.all())
+
+
+_ROW_SCHEMA: Final = {
+    "session": pl.String(),
+    "episode": pl.Int64(),
+    "trial": pl.Int64(),
+    "cluster": pl.Int64(),
+    "status": pl.String(),
+    "stage": pl.String(),
+    "object_id": pl.String(),
+    "true_object_id": pl.String(),
+    "fitness": pl.Float64(),
+    "rmse_m": pl.Float64(),
+    "coverage": pl.Float64(),
+    "visible_fraction": pl.Float64(),
+    "symmetric": pl.Boolean(),
+    "translation_error_m": pl.Float64(),
+    "rotation_error_deg": pl.Float64(),
+    "selected": pl.Boolean(),
+    "recorded_status": pl.String(),
+    "bit_exact": pl.Boolean(),
+    "reason": pl.String(),
+}
+
+
+def _pose_of(msg: Any) -> FloatArray:
+    pose = msg.pose
+    p, q = pose.position, pose.orientation
+    return matrix_from_tq(
+        (float(p.x), float(p.y), float(p.z)), (float(q.x), float(q.y), float(q.z), float(q.w))
+    )
+
+
+def _episode_messages(session: Any, trial: int) -> tuple[FloatArray | None, str | None]:
+    """Ground-truth pose and recorded detection JSON of the episode of ``trial``."""
+    truth: FloatArray | None = None
+    recorded: str | None = None
+    for topic, _, msg in session.messages(trial, [wk.TOPIC_OBJECT_POSE_TRUE, wk.TOPIC_DETECTION]):
+        if topic == wk.TOPIC_OBJECT_POSE_TRUE and truth is None:
+            truth = _pose_of(msg)
+        elif topic == wk.TOPIC_DETECTION and recorded is None:
+            recorded = str(msg.data)
+    return truth, recorded
+
+
+def _recorded_settings(config: Mapping[str, Any]) -> tuple[dict[str, Any], list[str] | None, str]:
+    section = config.get("perception")
+    if not isinstance(section, Mapping):
+        return {}, None, "pruned"
+    params = section.get("params")
+    ids = section.get("database")
+    return (
+        dict(params) if isinstance(params, Mapping) else {},
+        [str(i) for i in ids] if isinstance(ids, list) else None,
+        str(section.get("order", "pruned")),
+    )
+
+
+def _canonical(values: Any) -> str:
+    return json.dumps(values, sort_keys=True)
+
+
+def _replay_session(
+    session: Any,
+    *,
+    sets: Sequence[str],
+    objects: Mapping[str, trimesh.Trimesh] | None,
+    problems: list[str],
+) -> list[dict[str, Any]]:
+    path = session.path
+    config = session.config
+    recorded_params, recorded_ids, order = _recorded_settings(config)
+    try:
+        params = PerceptionParams.from_dict(recorded_params).replace_from_strings(list(sets))
+    except ValueError as err:
+        raise ReplayError(f"{path}: perception parameters: {err}") from None
+    if order not in ("pruned", "literal"):
+        raise ReplayError(f"{path}: unknown perception order {order!r} in the session config")
+    seed = int(config.get("seed", 0) or 0)
+    if objects is None:
+        try:
+            meshes = meshes_from_attachments(session.attachments, recorded_ids)
+        except ValueError as err:
+            raise ReplayError(f"{path}: object database: {err}; pass --objects DIR") from None
+    else:
+        meshes = dict(objects)
+    database = build_database(meshes, params=params, seed=seed)
+    symmetries = {m.object_id: m.symmetries for m in database}
+    true_id = str(config.get("object_id") or "")
+    same_inputs = not sets and objects is None
+    rows: list[dict[str, Any]] = []
+    trials = session.trials.drop_nulls("episode").sort("trial")
+    for episode in sorted(set(trials.get_column("episode").to_list())):
+        trial = int(trials.filter(pl.col("episode") == episode)["trial"].min())
+        try:
+            cloud = session.cloud_message(trial, "scene")
+            base_from_camera = session.tf(
+                wk.FRAME_BASE, wk.FRAME_SCENE_OPTICAL, cloud.stamp_ns, trial=trial
+            )
+        except SessionError as err:
+            problems.append(f"{session.name} episode {episode}: skipped: {err}")
+            continue
+        truth, recorded_text = _episode_messages(session, trial)
+        recorded = None
+        if recorded_text is not None:
+            try:
+                recorded = ScenePerception.from_json(recorded_text)
+            except (ValueError, KeyError, TypeError) as err:
+                problems.append(
+                    f"{session.name} episode {episode}: recorded detection unreadable ({err}); "
+                    "not compared"
+                )
+                recorded_text = None
+        expected = recorded.object_id if recorded is not None else true_id
+        result = perceive_scene(
+            cloud.points,
+            base_from_camera=base_from_camera,
+            database=database,
+            params=params,
+            seed=seed,
+            episode=int(episode),
+            object_id=expected,
+            order=order,  # type: ignore[arg-type]
+        )
+        exact: bool | None = None
+        if recorded is not None and same_inputs and recorded_text is not None:
+            exact = _canonical(json.loads(recorded_text)["detections"]) == _canonical(
+                json.loads(result.to_json())["detections"]
+            )
+            if not exact:
+                problems.append(
+                    f"{session.name} episode {episode}: replay differs from the recorded detection"
+                )
+        for index, det in enumerate(result.detections):
+            t_err = r_err = math.nan
+            if truth is not None and det.base_from_object is not None and det.object_id == true_id:
+                t_err, r_err = pose_error(
+                    det.base_from_object, truth, symmetries.get(det.object_id, ())
+                )
+            rec_det = (
+                recorded.detections[index]
+                if recorded is not None and index < len(recorded.detections)
+                else None
+            )
+            rows.append(
+                {
+                    "session": session.name,
+                    "episode": int(episode),
+                    "trial": trial,
+                    "cluster": index,
+                    "status": det.status,
+                    "stage": det.stage,
+                    "object_id": det.object_id,
+                    "true_object_id": true_id or None,
+                    "fitness": det.fitness,
+                    "rmse_m": det.rmse_m if math.isfinite(det.rmse_m) else math.nan,
+                    "coverage": det.coverage,
+                    "visible_fraction": det.visible_fraction,
+                    "symmetric": bool(det.alternatives),
+                    "translation_error_m": t_err,
+                    "rotation_error_deg": r_err,
+                    "selected": index == result.selected,
+                    "recorded_status": None if rec_det is None else rec_det.status,
+                    "bit_exact": exact,
+                    "reason": det.reason,
+                }
+            )
+    return rows
+
+
+def _summary(df: pl.DataFrame, by: str) -> pl.DataFrame:
+    """Count, share found and error statistics per ``by`` (object_id or stage)."""
+    return (
+        df.with_columns(pl.col(by).fill_null("(none)"))
+        .group_by(by)
+        .agg(
+            pl.len().alias("n"),
+            (pl.col("status") == STATUS_FOUND).sum().alias("found"),
+            pl.col("translation_error_m").drop_nans().mean().alias("mean_translation_error_m"),
+            pl.col("translation_error_m").drop_nans().max().alias("max_translation_error_m"),
+            pl.col("rotation_error_deg").drop_nans().mean().alias("mean_rotation_error_deg"),
+            pl.col("rotation_error_deg").drop_nans().max().alias("max_rotation_error_deg"),
+            pl.col("fitness").mean().alias("mean_fitness"),
+            pl.col("rmse_m").drop_nans().mean().alias("mean_rmse_m"),
+        )
+        .sort(by)
+    )
+
+
+def replay_perception(
+    paths: Iterable[str | Path],
+    *,
+    sets: Sequence[str] = (),
+    objects_dir: str | Path | None = None,
+    progress: Progress | None = None,
+) -> PerceptionReplay:
+    """Recompute every episode's detections from the recorded scene clouds and TF.
+
+    ``sets`` are ``NAME=VALUE`` overrides of the recorded :class:`PerceptionParams`;
+    ``objects_dir`` replaces the session's STL attachments as the database. A session that
+    cannot be read raises :class:`SessionError`; an episode without a scene cloud or TF is
+    skipped and listed in ``problems``.
+    """
+    from comgrasp.analysis.session import open_sessions
+
+    sessions = open_sessions(paths)
+    if not sessions:
+        raise ReplayError("no session given")
+    objects = None if objects_dir is None else meshes_from_folder(objects_dir)
+    problems: list[str] = []
+    rows: list[dict[str, Any]] = []
+    for done, session in enumerate(sessions):
+        rows.extend(_replay_session(session, sets=sets, objects=objects, problems=problems))
+        if progress is not None:
+            progress(done + 1, len(sessions), session.name)
+    table = pl.DataFrame(rows, schema=_ROW_SCHEMA, orient="row")
+    return PerceptionReplay(
+        detections=table,
+        by_object=_summary(table, "object_id"),
+        by_stage=_summary(table, "stage"),
+        problems=tuple(problems),
+    )
+
+
+def write_table(table: pl.DataFrame, out: str | Path) -> Path:
+    """Write ``table`` as parquet (``.parquet``) or CSV (``.csv``)."""
+    path = Path(out)
+    suffix = path.suffix.lower()
+    if suffix not in (".parquet", ".csv"):
+        raise ReplayError(f"--out {path}: use a .parquet or .csv file")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if suffix == ".parquet":
+        table.write_parquet(path)
+    else:
+        table.write_csv(path)
+    return path
+
+
+__all__ = [
+    "DETECTION_FORMAT",
+    "SOURCE_GROUND_TRUTH",
+    "SOURCE_PERCEPTION",
+    "PerceptionReplay",
+    "ScenePerception",
+    "build_database",
+    "mesh_from_stl",
+    "meshes_from_attachments",
+    "meshes_from_folder",
+    "perceive_scene",
+    "replay_perception",
+    "scene_base_from_camera",
+    "select_detection",
+    "write_table",
+]

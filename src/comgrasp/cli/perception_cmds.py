@@ -1,0 +1,123 @@
+"""``comgrasp replay perception`` and ``comgrasp grasps export``: scene perception offline,
+and the learned grasps in the object (STL) frame."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+console = Console()
+
+
+def _mm(value: Any) -> str:
+    return "-" if value is None else f"{1000.0 * float(value):.2f}"
+
+
+def _deg(value: Any) -> str:
+    return "-" if value is None else f"{float(value):.2f}"
+
+
+def _summary_table(title: str, by: str, rows: list[dict[str, Any]]) -> Table:
+    table = Table(title=title)
+    for col in (by, "N", "found", "mean dt (mm)", "max dt (mm)", "mean dR (deg)", "max dR (deg)"):
+        table.add_column(col, justify="right")
+    for row in rows:
+        table.add_row(
+            str(row[by]),
+            str(row["n"]),
+            str(row["found"]),
+            _mm(row["mean_translation_error_m"]),
+            _mm(row["max_translation_error_m"]),
+            _deg(row["mean_rotation_error_deg"]),
+            _deg(row["max_rotation_error_deg"]),
+        )
+    return table
+
+
+def perception(
+    paths: list[Path] = typer.Argument(  # noqa: B008 - typer's declaration style
+        ..., help="Session directories, folders of sessions, or trial .mcap files."
+    ),
+    out: Path = typer.Option(..., "--out", help="Output table, .parquet or .csv."),  # noqa: B008
+    assignments: list[str] = typer.Option(  # noqa: B008
+        [], "--set", help="Override a perception parameter, NAME=VALUE (repeatable)."
+    ),
+    objects: Path | None = typer.Option(  # noqa: B008
+        None, "--objects", help="Folder of STL files as the database (default: the session's)."
+    ),
+) -> None:
+    """Recompute the detections from the recorded scene clouds; errors against ground truth."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from comgrasp.analysis.perception_replay import replay_perception, write_table
+
+    with Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+    ) as bar:
+        task = bar.add_task("replaying perception", total=None)
+
+        def report(done: int, total: int, what: str) -> None:
+            bar.update(task, completed=done, total=total, description=what)
+
+        result = replay_perception(paths, sets=assignments, objects_dir=objects, progress=report)
+    target = write_table(result.detections, out)
+    console.print(_summary_table("per object", "object_id", result.by_object.to_dicts()))
+    console.print(_summary_table("per stage", "stage", result.by_stage.to_dicts()))
+    for problem in result.problems:
+        console.print(f"note: {problem}")
+    exact = result.bit_exact
+    if exact is None:
+        typer.echo("no recorded detections to compare with")
+    else:
+        typer.echo(f"replay equals the recorded detections bit for bit: {'yes' if exact else 'no'}")
+    typer.echo(f"{result.detections.height} detections -> {target}")
+
+
+def export(
+    paths: list[Path] = typer.Argument(  # noqa: B008 - typer's declaration style
+        ..., help="Session directories, folders of sessions, or trial .mcap files."
+    ),
+    out: Path = typer.Option(..., "--out", help="Output grasps file (.json)."),  # noqa: B008
+) -> None:
+    """Write, per object, a* and the ranked valid grasps in the object (STL) frame."""
+    from comgrasp.grasping.knowledge import export_grasps, save_grasps
+
+    if out.suffix.lower() != ".json":
+        raise typer.BadParameter(f"--out {out}: use a .json file")
+    knowledge = export_grasps(paths)
+    target = save_grasps(knowledge, out)
+    table = Table(title="exported grasps (object frame)")
+    for col in ("object", "strategy", "a*", "ranked", "x (mm)", "y (mm)", "z (mm)", "success"):
+        table.add_column(col, justify="right")
+    for object_id in sorted(knowledge.objects):
+        obj = knowledge.objects[object_id]
+        best = None if obj.selected is None else obj.grasp(obj.selected)
+        xyz = ["-"] * 3 if best is None else [_mm(v) for v in best.object_from_tcp_grasp[:3, 3]]
+        rate = None if best is None else best.stats.get("success_rate")
+        table.add_row(
+            object_id,
+            obj.strategy,
+            str(obj.selected),
+            str(len(obj.ranked)),
+            *xyz,
+            "-" if rate is None else f"{100.0 * float(rate):.0f}%",
+        )
+    console.print(table)
+    typer.echo(f"wrote {target}")
+
+
+def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
+    """Add ``replay perception`` and the ``grasps`` group (``grasps export``)."""
+    groups["replay"].command("perception")(perception)
+    grasps = typer.Typer(help="Learned grasps in the object (STL) frame.", no_args_is_help=True)
+    grasps.command("export")(export)
+    app.add_typer(grasps, name="grasps")
