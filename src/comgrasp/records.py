@@ -82,7 +82,7 @@ class OutcomeRecord:
     q_before: float
     q_after: float
     flag: str = ""
-    grasp_axis_start: Vec3 = (float("nan"),) * 3  # type: ignore[assignment]
-    grasp_axis_end: Vec3 = (float("nan"),) * 3  # type: ignore[assignment]
-    lift_axis_start: Vec3 = (float("nan"),) * 3  # type: ignore[assignment]
-    lift_axis_end: Vec3 = (float("nan"),) * 3  # type: ignore[assignment]
+    grasp_axis_start: Vec3 = (float("nan"),) * 3
+    grasp_axis_end: Vec3 = (float("nan"),) * 3
+    lift_axis_start: Vec3 = (float("nan"),) * 3
+    lift_axis_end: Vec3 = (float("nan"),) * 3
