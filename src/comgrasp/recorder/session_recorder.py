@@ -736,3 +736,34 @@ class SessionRecorder:
                 latched=latched,
             )
         )
+
+    @_guarded
+    def log_raw(
+        self,
+        topic: str,
+        typename: str,
+        data: bytes | memoryview,
+        *,
+        stamp_ns: int,
+        latched: bool = False,
+    ) -> None:
+        """Log CDR bytes as received (bridges): no decode, no re-encode, one copy at most.
+
+        The caller vouches that ``data`` is a little-endian CDR ``typename`` laid out as the
+        session format requires (e.g. a PointCloud2 with fields x, y, z[, rgb] at 0, 4, 8[, 12]).
+        """
+        self._check_open()
+        stamp_ns = self._stamp(stamp_ns)
+        if typename not in typestore().types:
+            msg = f"{self._path}: log_raw({topic}): unknown type {typename}"
+            raise RecorderError(msg)
+        payload = bytes(data)  # no copy for bytes, which is what rclpy hands over
+        self._writer.submit(
+            MessageCmd(
+                topic=topic,
+                typename=typename,
+                encode=functools.partial(_identity, payload),
+                stamp_ns=stamp_ns,
+                latched=latched,
+            )
+        )

@@ -1,0 +1,42 @@
+# Lab file of `comgrasp record --ros2 --config lab.yaml --out SESSION_DIR`.
+# Every key is optional; docs/ros2-lab-guide.md explains each one.
+
+session:
+  name: lab-bar-a                 # default: the name of the output directory
+  config:                         # stored as the comgrasp.config record of every trial file
+    seed: 0
+    object_id: bar_a
+    strategy: major-axis          # major-axis | grid
+    reward: {r_drop: -1000.0, r_base: 35.0}
+    qlearning: {alpha: 0.05, gamma: 0.95}
+  object: {object_id: bar_a, mass_kg: 0.21}
+  calibration: {tcp_from_camera: [0.0, 0.0, 0.05, 0.0, 0.0, 0.0, 1.0]}
+
+compression: zstd                 # none | lz4 | zstd (inside the MCAP chunks)
+
+# role: lab topic, or {topic, reliability, durability, depth}; false = do not subscribe.
+# Left out: the session topic name (e.g. /in_hand/grasp/points).
+topics:
+  tf: /tf
+  tf_static: /tf_static                        # transient local, reliable
+  cloud_grasp: /in_hand/grasp/points           # sensor data: best effort
+  cloud_lift: /in_hand/lift/points
+  cloud_scene: {topic: /scene/points, depth: 2}
+  object_pose: /object/pose
+  detection: /comgrasp/detection               # std_msgs/String (JSON)
+  trial_event: /comgrasp/trial_event
+  candidates: /comgrasp/candidates
+  action: /comgrasp/action
+  outcome: /comgrasp/outcome
+
+trials:
+  boundaries: events              # events: from the trial_event topic | rule: begin_on/end_on
+  begin_on: cloud_grasp           # rule only: this role's message opens a trial
+  end_on: outcome                 # rule only: this role's message closes it
+  settle_s: 0.5                   # wait for messages stamped before the end that arrive late
+  idle_timeout_s: 30.0            # no message for this long mid-trial: closed as aborted
+  phase: train                    # rule only: phase of the trials
+
+ros:
+  node_name: comgrasp_recorder
+  domain_id: null                 # null: ROS_DOMAIN_ID of the environment

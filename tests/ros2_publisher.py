@@ -1,0 +1,230 @@
+"""Stand-in for the lab's ROS 2 nodes: replays a recorded session on loopback, or publishes load.
+
+Run with the environment of ``comgrasp.recorder.ros2_env.Ros2Env.environ``::
+
+    python tests/ros2_publisher.py replay SESSION [--speed 1] [--die-in-trial K | --hang-in-trial K]
+    python tests/ros2_publisher.py load --seconds 10 [--cloud-hz 30 --tf-hz 100]
+
+Messages go out as their recorded CDR bytes (``Publisher.publish(bytes)``), at their recorded
+rate, each topic with the QoS a lab node would offer (transient local for ``/tf_static``).
+A JSON report of what was published is written to ``--report``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import struct
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from comgrasp import wellknown as wk
+from comgrasp.msgs import typestore
+
+_NS = 1_000_000_000
+
+
+def _qos(topic: str) -> Any:
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    latched = topic == wk.TOPIC_TF_STATIC
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=100,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def _msg_class(typename: str) -> Any:
+    import importlib
+
+    package, _, name = typename.partition("/msg/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+def session_messages(session: Path) -> list[tuple[str, str, int, bytes]]:
+    """(topic, type, log time, CDR) of a session in log-time order, latched repeats once."""
+    from comgrasp.analysis.session import TrialFile, open_session
+
+    seen: set[tuple[str, int, str]] = set()
+    out: list[tuple[str, str, int, bytes]] = []
+    for path in open_session(session).trial_files:
+        tf = TrialFile(path)
+        for channel, raw in tf.iter_raw():
+            key = (channel.topic, raw.log_time_ns, hashlib.sha1(raw.data).hexdigest())
+            if key in seen:
+                continue
+            seen.add(key)
+            out.append((channel.topic, tf.typename(channel), raw.log_time_ns, bytes(raw.data)))
+    # at equal stamps the boundary events first: the recorder logged them before the rest
+    out.sort(key=lambda m: (m[2], m[0] != wk.TOPIC_TRIAL_EVENT))
+    return out
+
+
+def _wait_for_subscribers(pubs: dict[str, Any], timeout_s: float) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if all(p.get_subscription_count() > 0 for p in pubs.values()):
+            time.sleep(0.3)  # let the readers' side of the match settle too
+            return
+        time.sleep(0.05)
+    missing = [t for t, p in pubs.items() if p.get_subscription_count() == 0]
+    print(f"publisher: no subscriber on {missing} after {timeout_s} s", file=sys.stderr)
+    sys.exit(3)
+
+
+def replay(args: argparse.Namespace, node: Any) -> dict[str, Any]:
+    """Publish a session's messages at their recorded rate (divided by ``--speed``)."""
+    from comgrasp.recorder.ros2_config import ROLES
+
+    recorded = {spec.session_topic for spec in ROLES.values()}
+    # topics no lab publishes (the twin's ground truth) are left out
+    messages = [m for m in session_messages(Path(args.session)) if m[0] in recorded]
+    pubs: dict[str, Any] = {}
+    for topic, typename, _, _ in messages:
+        if topic not in pubs:
+            pubs[topic] = node.create_publisher(_msg_class(typename), topic, _qos(topic))
+    _wait_for_subscribers(pubs, args.wait_s)
+    counts: Counter[str] = Counter()
+    trial_begins = 0
+    stop_trial = args.die_in_trial if args.die_in_trial is not None else args.hang_in_trial
+    in_stop_trial = False
+    first = messages[0][2] if messages else 0
+    t0 = time.monotonic()
+    for topic, typename, log_ns, data in messages:
+        delay = t0 + (log_ns - first) / _NS / args.speed - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        pubs[topic].publish(data)
+        counts[topic] += 1
+        if topic == wk.TOPIC_TRIAL_EVENT:
+            event = typestore().deserialize_cdr(data, typename).event
+            if event == wk.EVENT_TRIAL_BEGIN:
+                in_stop_trial = trial_begins == stop_trial
+                trial_begins += 1
+        if in_stop_trial and topic == wk.TOPIC_CLOUD_GRASP:
+            _report(args, {"published": dict(counts), "stopped_in_trial": stop_trial})
+            time.sleep(0.3)  # the grasp cloud reaches the recorder
+            if args.die_in_trial is not None:
+                os._exit(9)  # a crash: no goodbye, no trial_end
+            Path(args.report + ".paused").write_text("paused", encoding="utf-8")
+            while True:
+                time.sleep(1.0)
+    return {"published": dict(counts)}
+
+
+def load(args: argparse.Namespace, node: Any) -> dict[str, Any]:
+    """A trial of D415 clouds (H x W, float32 xyz + rgb) at ``--cloud-hz`` and TF at ``--tf-hz``."""
+    from comgrasp.recorder import ros_messages as rm
+    from comgrasp.records import Transform
+
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-0.1, 0.3, (args.height, args.width, 3)).astype(np.float32)
+    rgb = rng.integers(0, 255, (args.height, args.width, 3), dtype=np.uint8)
+    base_ns = 1_700_000_000 * _NS
+    cloud = bytearray(
+        rm.cloud_cdr(rm.copy_cloud(points, rgb), frame_id=wk.FRAME_IN_HAND_OPTICAL, stamp_ns=1)
+    )
+    topics = {
+        wk.TOPIC_TRIAL_EVENT: wk.TYPE_TRIAL_EVENT,
+        wk.TOPIC_CLOUD_GRASP: wk.TYPE_POINTCLOUD2,
+        wk.TOPIC_TF: wk.TYPE_TFMESSAGE,
+    }
+    pubs = {t: node.create_publisher(_msg_class(ty), t, _qos(t)) for t, ty in topics.items()}
+    _wait_for_subscribers(pubs, args.wait_s)
+
+    def event(name: str, stamp_ns: int) -> bytes:
+        msg = rm.event_msg(name, episode=0, trial=0, phase="train", detail="", stamp_ns=stamp_ns)
+        return bytes(rm.serialize(msg, wk.TYPE_TRIAL_EVENT))
+
+    counts: Counter[str] = Counter()
+    if args.report:
+        Path(args.report + ".started").write_text("started", encoding="utf-8")
+    pubs[wk.TOPIC_TRIAL_EVENT].publish(event(wk.EVENT_TRIAL_BEGIN, base_ns))
+    t0 = time.monotonic()
+    next_cloud = next_tf = 0.0
+    cloud_dt, tf_dt = 1.0 / args.cloud_hz, 1.0 / args.tf_hz
+    late_s = 0.0
+    failed = 0
+    while True:
+        now = time.monotonic() - t0
+        if now >= args.seconds:
+            break
+        stamp_ns = base_ns + int(now * _NS) + 1
+        if now >= next_cloud:
+            late_s = max(late_s, now - next_cloud)
+            sec, nsec = divmod(stamp_ns, _NS)
+            cloud[4:12] = struct.pack("<iI", sec, nsec)  # header stamp behind the CDR header
+            pubs[wk.TOPIC_CLOUD_GRASP].publish(bytes(cloud))
+            counts[wk.TOPIC_CLOUD_GRASP] += 1
+            next_cloud += cloud_dt
+        if now >= next_tf:
+            tf = Transform(wk.FRAME_BASE, wk.FRAME_TCP, (0.3, 0.0, 0.2), (0, 0, 0, 1), stamp_ns)
+            try:
+                pubs[wk.TOPIC_TF].publish(
+                    bytes(rm.serialize(rm.tf_message([tf]), wk.TYPE_TFMESSAGE))
+                )
+            except Exception:  # a reliable writer whose history stays full: a tf2 node logs it
+                failed += 1
+            else:
+                counts[wk.TOPIC_TF] += 1
+            next_tf += tf_dt
+        time.sleep(max(0.0, min(next_cloud, next_tf) - (time.monotonic() - t0)))
+    end_ns = base_ns + int(args.seconds * _NS) + 2
+    pubs[wk.TOPIC_TRIAL_EVENT].publish(event(wk.EVENT_TRIAL_END, end_ns))
+    counts[wk.TOPIC_TRIAL_EVENT] += 2
+    return {"published": dict(counts), "max_late_s": late_s, "publish_failed": failed}
+
+
+def _report(args: argparse.Namespace, report: dict[str, Any]) -> None:
+    if args.report:
+        tmp = Path(args.report + ".tmp")
+        tmp.write_text(json.dumps(report, sort_keys=True), encoding="utf-8")
+        tmp.replace(args.report)
+
+
+def main() -> int:
+    """Parse, publish, report, linger so reliable deliveries complete."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    sub = parser.add_subparsers(dest="mode", required=True)
+    rep = sub.add_parser("replay")
+    rep.add_argument("session")
+    rep.add_argument("--speed", type=float, default=1.0)
+    rep.add_argument("--die-in-trial", type=int, default=None)
+    rep.add_argument("--hang-in-trial", type=int, default=None)
+    ld = sub.add_parser("load")
+    ld.add_argument("--seconds", type=float, default=10.0)
+    ld.add_argument("--cloud-hz", type=float, default=30.0)
+    ld.add_argument("--tf-hz", type=float, default=100.0)
+    ld.add_argument("--width", type=int, default=848)
+    ld.add_argument("--height", type=int, default=480)
+    for p in (rep, ld):
+        p.add_argument("--report", default="")
+        p.add_argument("--wait-s", type=float, default=30.0)
+        p.add_argument("--linger-s", type=float, default=1.0)
+    args = parser.parse_args()
+
+    import rclpy
+
+    rclpy.init()
+    node = rclpy.create_node("comgrasp_test_publisher")
+    try:
+        report = replay(args, node) if args.mode == "replay" else load(args, node)
+        _report(args, report)
+        time.sleep(args.linger_s)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
