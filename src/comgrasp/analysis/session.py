@@ -42,7 +42,8 @@ from comgrasp.analysis.mcap_scan import RECORD_PREFIX_SIZE, RawMessage, ScanResu
 from comgrasp.analysis.tf_buffer import TfBuffer, TransformLookupError
 from comgrasp.errors import SessionError
 from comgrasp.msgs import typestore
-from comgrasp.records import GraspCandidate, Pose, Transform
+from comgrasp.msgs.convert import candidates_of, stamp_ns, transforms_of
+from comgrasp.records import GraspCandidate
 
 METADATA_FILE: Final = "metadata.yaml"
 _TRIAL_FILE = re.compile(r"^trial_(\d+)\.mcap(\.partial)?$")
@@ -560,54 +561,6 @@ class TrialFile:
 # Message conversion
 
 
-def _stamp_ns(header: Any) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-
-
-def transforms_of(msg: Any) -> list[Transform]:
-    """``Transform`` records of a decoded ``tf2_msgs/msg/TFMessage``."""
-    out = []
-    for ts in msg.transforms:
-        t, r = ts.transform.translation, ts.transform.rotation
-        out.append(
-            Transform(
-                parent=str(ts.header.frame_id),
-                child=str(ts.child_frame_id),
-                translation=(float(t.x), float(t.y), float(t.z)),
-                rotation_xyzw=(float(r.x), float(r.y), float(r.z), float(r.w)),
-                stamp_ns=_stamp_ns(ts.header),
-            )
-        )
-    return out
-
-
-def _pose(msg: Any) -> Pose:
-    p, q = msg.position, msg.orientation
-    return Pose(
-        (float(p.x), float(p.y), float(p.z)), (float(q.x), float(q.y), float(q.z), float(q.w))
-    )
-
-
-def candidates_of(msg: Any) -> list[GraspCandidate]:
-    """``GraspCandidate`` records of a decoded ``GraspCandidateArray``."""
-    return [
-        GraspCandidate(
-            index=int(c.index),
-            safe=_pose(c.safe),
-            grasp=_pose(c.grasp),
-            yaw_rad=float(c.yaw_rad),
-            is_valid=bool(c.is_valid),
-            invalid_reason=str(c.invalid_reason),
-            offset_m=float(c.offset_m),
-            cell_i=int(c.cell_i),
-            cell_j=int(c.cell_j),
-            nx=int(c.nx),
-            ny=int(c.ny),
-        )
-        for c in msg.candidates
-    ]
-
-
 def cloud_of(msg: Any) -> CloudMessage:
     """Points (and colours) of a decoded ``PointCloud2``; ValueError if not x, y, z float32."""
     fields = {str(f.name): (int(f.offset), int(f.datatype), int(f.count)) for f in msg.fields}
@@ -637,7 +590,7 @@ def cloud_of(msg: Any) -> CloudMessage:
     if height > 1:
         points = points.reshape(height, width, 3)
         rgb = None if rgb is None else rgb.reshape(height, width, 3)
-    return CloudMessage(points, rgb, str(msg.header.frame_id), _stamp_ns(msg.header))
+    return CloudMessage(points, rgb, str(msg.header.frame_id), stamp_ns(msg.header))
 
 
 # --------------------------------------------------------------------------------------------

@@ -16,9 +16,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from comgrasp.msgs import typestore
-from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+from comgrasp.msgs.convert import (
+    action_of,
+    candidates_of,
+    outcome_of,
+    pose_of,
+    stamp_ns,
+    transforms_of,
+)
 
-_NS_PER_S: Final = 1_000_000_000
 #: sensor_msgs/msg/PointField datatypes we read for coordinates.
 _FLOAT_TYPES: Final[dict[int, np.dtype[Any]]] = {7: np.dtype("<f4"), 8: np.dtype("<f8")}
 _RGB_TYPES: Final = frozenset({6, 7})  # UINT32 or FLOAT32 holding 0x00RRGGBB
@@ -31,11 +37,6 @@ def decode(data: bytes | memoryview, typename: str) -> Any:
     except Exception as err:  # rosbags raises several types for bad bytes
         msg = f"cannot decode {len(data)} bytes as {typename}: {type(err).__name__}: {err}"
         raise ValueError(msg) from None
-
-
-def stamp_ns(header: Any) -> int:
-    """Nanoseconds of a ``std_msgs/Header`` stamp."""
-    return int(header.stamp.sec) * _NS_PER_S + int(header.stamp.nanosec)
 
 
 @dataclass(frozen=True, slots=True)
@@ -167,95 +168,6 @@ def session_layout_size(msg: Any, data: bytes | memoryview) -> int | None:
     if size > len(data) or len(data) - size > 3 or any(bytes(data[size:])):
         return None
     return size
-
-
-def transforms_of(msg: Any) -> list[Transform]:
-    """``Transform`` records of a ``tf2_msgs/msg/TFMessage``."""
-    out = []
-    for ts in msg.transforms:
-        t, r = ts.transform.translation, ts.transform.rotation
-        out.append(
-            Transform(
-                parent=str(ts.header.frame_id),
-                child=str(ts.child_frame_id),
-                translation=(float(t.x), float(t.y), float(t.z)),
-                rotation_xyzw=(float(r.x), float(r.y), float(r.z), float(r.w)),
-                stamp_ns=stamp_ns(ts.header),
-            )
-        )
-    return out
-
-
-def pose_of(msg: Any) -> Pose:
-    """``Pose`` of a ``geometry_msgs/msg/Pose``."""
-    p, q = msg.position, msg.orientation
-    return Pose(
-        (float(p.x), float(p.y), float(p.z)), (float(q.x), float(q.y), float(q.z), float(q.w))
-    )
-
-
-def candidates_of(msg: Any) -> list[GraspCandidate]:
-    """``GraspCandidate`` records of a ``comgrasp_msgs/msg/GraspCandidateArray``."""
-    return [
-        GraspCandidate(
-            index=int(c.index),
-            safe=pose_of(c.safe),
-            grasp=pose_of(c.grasp),
-            yaw_rad=float(c.yaw_rad),
-            is_valid=bool(c.is_valid),
-            invalid_reason=str(c.invalid_reason),
-            offset_m=float(c.offset_m),
-            cell_i=int(c.cell_i),
-            cell_j=int(c.cell_j),
-            nx=int(c.nx),
-            ny=int(c.ny),
-        )
-        for c in msg.candidates
-    ]
-
-
-def action_of(msg: Any) -> ActionRecord:
-    """``ActionRecord`` of a ``comgrasp_msgs/msg/GraspAction``."""
-    return ActionRecord(
-        episode=int(msg.episode),
-        trial=int(msg.trial),
-        phase=str(msg.phase),
-        state_key=str(msg.state_key),
-        action=int(msg.action),
-        epsilon=float(msg.epsilon),
-        explored=bool(msg.explored),
-        q_values=tuple(float(v) for v in np.asarray(msg.q_values, dtype=np.float64)),
-    )
-
-
-def _xyz(point: Any) -> tuple[float, float, float]:
-    return (float(point.x), float(point.y), float(point.z))
-
-
-def outcome_of(msg: Any) -> OutcomeRecord:
-    """``OutcomeRecord`` of a ``comgrasp_msgs/msg/GraspOutcome``."""
-    return OutcomeRecord(
-        episode=int(msg.episode),
-        trial=int(msg.trial),
-        action=int(msg.action),
-        delta_theta_deg=float(msg.delta_theta_deg),
-        delta_z_m=float(msg.delta_z_m),
-        theta_deg=float(msg.theta_deg),
-        z_m=float(msg.z_m),
-        n_lift=int(msg.n_lift),
-        valid=bool(msg.valid),
-        drop=bool(msg.drop),
-        stable=bool(msg.stable),
-        regime=str(msg.regime),
-        reward=float(msg.reward),
-        q_before=float(msg.q_before),
-        q_after=float(msg.q_after),
-        flag=str(msg.flag),
-        grasp_axis_start=_xyz(msg.grasp_axis_start),
-        grasp_axis_end=_xyz(msg.grasp_axis_end),
-        lift_axis_start=_xyz(msg.lift_axis_start),
-        lift_axis_end=_xyz(msg.lift_axis_end),
-    )
 
 
 __all__ = [
