@@ -86,3 +86,21 @@ class OutcomeRecord:
     grasp_axis_end: Vec3 = (float("nan"),) * 3
     lift_axis_start: Vec3 = (float("nan"),) * 3
     lift_axis_end: Vec3 = (float("nan"),) * 3
+
+
+#: Outcome fields that are columns of the trials table (the axes are not).
+OUTCOME_SUMMARY_FIELDS: tuple[str, ...] = (
+    "delta_theta_deg",
+    "delta_z_m",
+    "theta_deg",
+    "z_m",
+    "n_lift",
+    "valid",
+    "drop",
+    "stable",
+    "regime",
+    "flag",
+    "reward",
+    "q_before",
+    "q_after",
+)

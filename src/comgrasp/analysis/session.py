@@ -43,7 +43,7 @@ from comgrasp.analysis.tf_buffer import TfBuffer, TransformLookupError
 from comgrasp.errors import SessionError
 from comgrasp.msgs import typestore
 from comgrasp.msgs.convert import candidates_of, stamp_ns, transforms_of
-from comgrasp.records import GraspCandidate
+from comgrasp.records import OUTCOME_SUMMARY_FIELDS, GraspCandidate
 
 METADATA_FILE: Final = "metadata.yaml"
 _TRIAL_FILE = re.compile(r"^trial_(\d+)\.mcap(\.partial)?$")
@@ -696,21 +696,7 @@ def _row_from_messages(tf: TrialFile) -> dict[str, Any]:
                     explored=m.explored,
                 )
             elif topic == wk.TOPIC_OUTCOME:
-                for name in (
-                    "delta_theta_deg",
-                    "delta_z_m",
-                    "theta_deg",
-                    "z_m",
-                    "n_lift",
-                    "valid",
-                    "drop",
-                    "stable",
-                    "regime",
-                    "flag",
-                    "reward",
-                    "q_before",
-                    "q_after",
-                ):
+                for name in OUTCOME_SUMMARY_FIELDS:
                     row[name] = getattr(m, name)
     except SessionError as err:
         tf.problems.append(str(err))
@@ -747,11 +733,10 @@ class _DeferredTrialFile(TrialFile):
         state = self.__dict__
         if name.startswith("__") or "_record_json" not in state:
             raise AttributeError(name)
-        record_json = state.pop("_record_json")
+        state.pop("_record_json")  # open it for real, once
         trial, problems = state["trial"], state["problems"]
         TrialFile.__init__(self, state["path"], trial=trial)
         self.problems[:0] = problems
-        del record_json
         return getattr(self, name)
 
     @property

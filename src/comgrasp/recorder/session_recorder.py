@@ -43,7 +43,14 @@ from comgrasp.recorder.writer import (
     OpenTrialCmd,
     trial_file_name,
 )
-from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+from comgrasp.records import (
+    OUTCOME_SUMMARY_FIELDS,
+    ActionRecord,
+    GraspCandidate,
+    OutcomeRecord,
+    Pose,
+    Transform,
+)
 
 P = ParamSpec("P")
 R = TypeVar("R")
@@ -568,22 +575,7 @@ class SessionRecorder:
             q_values=list(action.q_values) if action else None,
         )
         out = self._outcome
-        names = (
-            "delta_theta_deg",
-            "delta_z_m",
-            "theta_deg",
-            "z_m",
-            "n_lift",
-            "valid",
-            "drop",
-            "stable",
-            "regime",
-            "flag",
-            "reward",
-            "q_before",
-            "q_after",
-        )
-        row.update({name: getattr(out, name) if out else None for name in names})
+        row.update({name: getattr(out, name) if out else None for name in OUTCOME_SUMMARY_FIELDS})
         chosen = None
         index = out.action if out else (action.action if action else None)
         if self._candidates is not None and index is not None:
