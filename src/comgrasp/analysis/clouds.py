@@ -56,7 +56,8 @@ def mean_knn_distances(points: FloatArray, k: int) -> FloatArray:
         return np.zeros(n, dtype=np.float64)
     k_eff = min(k, n - 1)
     tree = cKDTree(points, leafsize=16, balanced_tree=False, compact_nodes=False)
-    dist, _ = tree.query(points, k=k_eff + 1, workers=1)
+    # per-point queries are independent: all cores, the same bits as one (open3d uses all too)
+    dist, _ = tree.query(points, k=k_eff + 1, workers=-1)
     # Column 0 is the point itself (distance 0; with duplicates another zero, same sum).
     d = np.asarray(dist, dtype=np.float64)[:, 1:]
     return np.asarray(d.sum(axis=1) / float(k_eff), dtype=np.float64)
