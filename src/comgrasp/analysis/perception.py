@@ -621,21 +621,36 @@ def _icp(
     previous: tuple[float, float] | None = None
     for _ in range(params.icp_iterations):
         moved = _transform(transform, source)
-        dist, idx = model.tree.query(moved, distance_upper_bound=max_distance_m, workers=1)
-        ok = np.isfinite(dist)
-        count = int(ok.sum())
-        if count < 3:
+        step = _icp_step(moved, model, max_distance_m, previous, params)
+        if step is None:
             break
-        fitness = count / source.shape[0]
-        rmse = float(np.sqrt(np.mean(np.square(dist[ok]))))
-        if previous is not None and (
-            abs(previous[0] - fitness) < params.icp_relative_tolerance
-            and abs(previous[1] - rmse) < params.icp_relative_tolerance * max(rmse, 1e-12)
-        ):
-            break
-        previous = (fitness, rmse)
+        ok, idx, previous = step
         transform = _kabsch(moved[ok], model.points_m[idx[ok]]) @ transform
     return transform
+
+
+def _icp_step(
+    points: FloatArray,
+    model: ObjectModel,
+    max_distance_m: float,
+    previous: tuple[float, float] | None,
+    params: PerceptionParams,
+) -> tuple[NDArray[np.bool_], NDArray[np.intp], tuple[float, float]] | None:
+    """Correspondences of one ICP iteration: (matched mask, model indices, (fitness, rmse)),
+    or None when too few points match or fitness and RMSE stopped changing."""
+    dist, idx = model.tree.query(points, distance_upper_bound=max_distance_m, workers=1)
+    ok = np.isfinite(dist)
+    count = int(ok.sum())
+    if count < 3:
+        return None
+    fitness = count / points.shape[0]
+    rmse = float(np.sqrt(np.mean(np.square(dist[ok]))))
+    if previous is not None and (
+        abs(previous[0] - fitness) < params.icp_relative_tolerance
+        and abs(previous[1] - rmse) < params.icp_relative_tolerance * max(rmse, 1e-12)
+    ):
+        return None
+    return ok, idx, (fitness, rmse)
 
 
 def _base_from_table(plane: _Plane) -> FloatArray:
@@ -667,21 +682,10 @@ def _rest_on_table(
     previous: tuple[float, float] | None = None
     for _ in range(params.icp_iterations):
         in_object = _transform(invert(pose), in_table)
-        dist, idx = model.tree.query(
-            in_object, distance_upper_bound=params.icp_max_correspondence_m, workers=1
-        )
-        ok = np.isfinite(dist)
-        count = int(ok.sum())
-        if count < 3:
+        step = _icp_step(in_object, model, params.icp_max_correspondence_m, previous, params)
+        if step is None:
             break
-        fitness = count / source.shape[0]
-        rmse = float(np.sqrt(np.mean(np.square(dist[ok]))))
-        if previous is not None and (
-            abs(previous[0] - fitness) < params.icp_relative_tolerance
-            and abs(previous[1] - rmse) < params.icp_relative_tolerance * max(rmse, 1e-12)
-        ):
-            break
-        previous = (fitness, rmse)
+        ok, idx, previous = step
         q = model.points_m[idx[ok], :2]
         target = in_table[ok, :2]
         cq, ct = q.mean(axis=0), target.mean(axis=0)
