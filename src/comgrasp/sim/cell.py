@@ -677,40 +677,40 @@ class _Loop:
         base_from_camera_grasp = tf.lookup(wk.FRAME_BASE, wk.FRAME_IN_HAND_OPTICAL, grasp_stamp)
         base_from_camera_lift = tf.lookup(wk.FRAME_BASE, wk.FRAME_IN_HAND_OPTICAL, lift_stamp)
         camera_rng = np.random.default_rng([cfg.seed, STREAM_CAMERA, episode, trial])
-        grasp_points = _in_hand_frame(
-            self.in_hand,
-            self.spec,
-            self.gripper,
-            execution.base_from_tcp_at_grasp,
-            execution.base_from_object_at_grasp,
-            execution.opening_m_at_grasp,
-            self.tcp_from_camera,
-            camera_rng,
+        acquisitions = (  # the in-hand D415 right after closing, then at the lift pose
+            (
+                execution.base_from_tcp_at_grasp,
+                execution.base_from_object_at_grasp,
+                execution.opening_m_at_grasp,
+                grasp_stamp,
+                wk.EVENT_GRASP_CLOSED,
+                wk.TOPIC_CLOUD_GRASP,
+            ),
+            (
+                execution.base_from_tcp_at_lift,
+                execution.base_from_object_at_lift,
+                execution.opening_m_at_lift,
+                lift_stamp,
+                wk.EVENT_LIFT_DONE,
+                wk.TOPIC_CLOUD_LIFT,
+            ),
         )
-        rec.log_event(wk.EVENT_GRASP_CLOSED, stamp_ns=grasp_stamp)
-        rec.log_cloud(
-            wk.TOPIC_CLOUD_GRASP,
-            grasp_points,
-            frame_id=wk.FRAME_IN_HAND_OPTICAL,
-            stamp_ns=grasp_stamp,
-        )
-        lift_points = _in_hand_frame(
-            self.in_hand,
-            self.spec,
-            self.gripper,
-            execution.base_from_tcp_at_lift,
-            execution.base_from_object_at_lift,
-            execution.opening_m_at_lift,
-            self.tcp_from_camera,
-            camera_rng,
-        )
-        rec.log_event(wk.EVENT_LIFT_DONE, stamp_ns=lift_stamp)
-        rec.log_cloud(
-            wk.TOPIC_CLOUD_LIFT,
-            lift_points,
-            frame_id=wk.FRAME_IN_HAND_OPTICAL,
-            stamp_ns=lift_stamp,
-        )
+        clouds = []
+        for base_from_tcp, base_from_obj, opening_m, stamp, event, topic in acquisitions:
+            points = _in_hand_frame(
+                self.in_hand,
+                self.spec,
+                self.gripper,
+                base_from_tcp,
+                base_from_obj,
+                opening_m,
+                self.tcp_from_camera,
+                camera_rng,
+            )
+            rec.log_event(event, stamp_ns=stamp)
+            rec.log_cloud(topic, points, frame_id=wk.FRAME_IN_HAND_OPTICAL, stamp_ns=stamp)
+            clouds.append(points)
+        grasp_points, lift_points = clouds
         metrics = measure_stability(
             grasp_points,
             lift_points,
