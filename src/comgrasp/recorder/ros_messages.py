@@ -269,10 +269,18 @@ def pointcloud2(
     cloud: CloudArrays, *, frame_id: str, stamp_ns: int, is_dense: bool | None = None
 ) -> Any:
     """A ``sensor_msgs/msg/PointCloud2`` message object (for rosbags users and the tests)."""
-    data = pack_points(cloud)
+    dense = bool(not np.isnan(cloud.points).any()) if is_dense is None else is_dense
+    return _cloud_message(
+        cloud, frame_id=frame_id, stamp_ns=stamp_ns, data=pack_points(cloud), is_dense=dense
+    )
+
+
+def _cloud_message(
+    cloud: CloudArrays, *, frame_id: str, stamp_ns: int, data: NDArray[np.uint8], is_dense: bool
+) -> Any:
+    """The PointCloud2 of a cloud's layout (x, y, z float32 [+ rgb]) holding ``data``."""
     height, width = cloud.height_width
     step = 16 if cloud.rgb is not None else 12
-    dense = bool(not np.isnan(cloud.points).any()) if is_dense is None else is_dense
     return _new(
         wk.TYPE_POINTCLOUD2,
         header=header(stamp_ns, frame_id),
@@ -283,7 +291,7 @@ def pointcloud2(
         point_step=step,
         row_step=step * width,
         data=data,
-        is_dense=dense,
+        is_dense=is_dense,
     )
 
 
@@ -314,18 +322,12 @@ def pack_points(cloud: CloudArrays, out: NDArray[np.uint8] | None = None) -> NDA
 
 def cloud_cdr(cloud: CloudArrays, *, frame_id: str, stamp_ns: int) -> memoryview:
     """CDR bytes of the cloud's PointCloud2, built in one buffer (equal to ``serialize_cdr``)."""
-    height, width = cloud.height_width
     step = 16 if cloud.rgb is not None else 12
     is_dense = bool(not np.isnan(cloud.points).any())
-    empty = _new(
-        wk.TYPE_POINTCLOUD2,
-        header=header(stamp_ns, frame_id),
-        height=height,
-        width=width,
-        fields=cloud_fields(cloud.rgb is not None),
-        is_bigendian=False,
-        point_step=step,
-        row_step=step * width,
+    empty = _cloud_message(
+        cloud,
+        frame_id=frame_id,
+        stamp_ns=stamp_ns,
         data=np.empty(0, dtype=np.uint8),
         is_dense=is_dense,
     )
