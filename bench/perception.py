@@ -30,39 +30,9 @@ from comgrasp.analysis.perception import (
 )
 from comgrasp.analysis.perception_params import PerceptionParams
 from comgrasp.sim.camera import look_at, render_depth_cloud
+from comgrasp.sim.objects import box_mesh, prism_mesh
 from comgrasp.sim.realsense import scene_d455
 from comgrasp.transforms import rpy_matrix
-
-Rect = tuple[float, float, float, float]
-
-
-def _extrude(rects: list[Rect], outline: list[tuple[float, float]], h: float) -> trimesh.Trimesh:
-    """Prism of a rectilinear footprint: caps from ``rects``, sides from the CCW ``outline``."""
-    verts: list[tuple[float, float, float]] = []
-    faces: list[tuple[int, int, int]] = []
-
-    def add(v: tuple[float, float, float]) -> int:
-        verts.append(v)
-        return len(verts) - 1
-
-    for x0, y0, x1, y1 in rects:
-        for z, up in ((h, True), (0.0, False)):
-            a, b, c, d = add((x0, y0, z)), add((x1, y0, z)), add((x1, y1, z)), add((x0, y1, z))
-            faces += [(a, b, c), (a, c, d)] if up else [(a, c, b), (a, d, c)]
-    for i, p in enumerate(outline):
-        q = outline[(i + 1) % len(outline)]
-        a0, b0 = add((p[0], p[1], 0.0)), add((q[0], q[1], 0.0))
-        a1, b1 = add((p[0], p[1], h)), add((q[0], q[1], h))
-        faces += [(a0, b0, b1), (a0, b1, a1)]
-    mesh = trimesh.Trimesh(np.array(verts), np.array(faces), process=True)
-    lo, hi = mesh.bounds
-    mesh.apply_translation((-(lo[0] + hi[0]) / 2.0, -(lo[1] + hi[1]) / 2.0, 0.0))
-    return mesh
-
-
-def _box(length: float, width: float, height: float) -> trimesh.Trimesh:
-    x, y = length / 2.0, width / 2.0
-    return _extrude([(-x, -y, x, y)], [(-x, -y), (x, -y), (x, y), (-x, y)], height)
 
 
 def bench_objects() -> dict[str, trimesh.Trimesh]:
@@ -71,10 +41,10 @@ def bench_objects() -> dict[str, trimesh.Trimesh]:
     tee += [(0.15, 0.06), (0.15, 0.015), (0, 0.015)]
     ell = [(0, 0), (0.16, 0), (0.16, 0.03), (0.03, 0.03), (0.03, 0.11), (0, 0.11)]
     objects = {
-        "bench_bar": _box(0.20, 0.04, 0.03),
-        "bench_block": _box(0.08, 0.06, 0.05),
-        "bench_tee": _extrude([(0, -0.015, 0.15, 0.015), (0.15, -0.06, 0.18, 0.06)], tee, 0.03),
-        "bench_ell": _extrude([(0, 0, 0.16, 0.03), (0, 0.03, 0.03, 0.11)], ell, 0.03),
+        "bench_bar": box_mesh(0.20, 0.04, 0.03),
+        "bench_block": box_mesh(0.08, 0.06, 0.05),
+        "bench_tee": prism_mesh([(0, -0.015, 0.15, 0.015), (0.15, -0.06, 0.18, 0.06)], tee, 0.03),
+        "bench_ell": prism_mesh([(0, 0, 0.16, 0.03), (0, 0.03, 0.03, 0.11)], ell, 0.03),
     }
     try:
         from comgrasp.sim.objects import catalogue

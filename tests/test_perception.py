@@ -32,44 +32,12 @@ from comgrasp.analysis.perception import (
 )
 from comgrasp.analysis.perception_params import PerceptionParams
 from comgrasp.sim.camera import look_at, render_depth_cloud
+from comgrasp.sim.objects import box_mesh, prism_mesh
 from comgrasp.sim.realsense import scene_d455
 from comgrasp.transforms import rpy_matrix
 
 TRANSLATION_TOL_M = 0.005
 ROTATION_TOL_DEG = 3.0
-Rect = tuple[float, float, float, float]
-
-
-def extrude(
-    rects: list[Rect], outline: list[tuple[float, float]], height_m: float
-) -> trimesh.Trimesh:
-    """Prism of a rectilinear footprint (caps from ``rects``, sides from ``outline``, CCW)."""
-    verts: list[tuple[float, float, float]] = []
-    faces: list[tuple[int, int, int]] = []
-
-    def add(v: tuple[float, float, float]) -> int:
-        verts.append(v)
-        return len(verts) - 1
-
-    for x0, y0, x1, y1 in rects:
-        for z, up in ((height_m, True), (0.0, False)):
-            a, b, c, d = add((x0, y0, z)), add((x1, y0, z)), add((x1, y1, z)), add((x0, y1, z))
-            faces += [(a, b, c), (a, c, d)] if up else [(a, c, b), (a, d, c)]
-    for i, p in enumerate(outline):
-        q = outline[(i + 1) % len(outline)]
-        a0, b0 = add((p[0], p[1], 0.0)), add((q[0], q[1], 0.0))
-        a1, b1 = add((p[0], p[1], height_m)), add((q[0], q[1], height_m))
-        faces += [(a0, b0, b1), (a0, b1, a1)]
-    mesh = trimesh.Trimesh(np.array(verts), np.array(faces), process=True)
-    lo, hi = mesh.bounds
-    mesh.apply_translation((-(lo[0] + hi[0]) / 2.0, -(lo[1] + hi[1]) / 2.0, 0.0))
-    return mesh
-
-
-def box(length_m: float, width_m: float, height_m: float) -> trimesh.Trimesh:
-    """A bar: x along the length, z = 0 on the table face."""
-    x, y = length_m / 2.0, width_m / 2.0
-    return extrude([(-x, -y, x, y)], [(-x, -y), (x, -y), (x, y), (-x, y)], height_m)
 
 
 def test_objects() -> dict[str, trimesh.Trimesh]:
@@ -79,15 +47,15 @@ def test_objects() -> dict[str, trimesh.Trimesh]:
     ham_outline = [(0, -0.0125), (0.19, -0.0125), (0.19, -0.05), (0.23, -0.05), (0.23, 0.05)]
     ham_outline += [(0.19, 0.05), (0.19, 0.0125), (0, 0.0125)]
     return {
-        "bar": box(0.20, 0.04, 0.03),
-        "block": box(0.08, 0.06, 0.05),
-        "tee": extrude([(0, -0.015, 0.15, 0.015), (0.15, -0.06, 0.18, 0.06)], tee_outline, 0.03),
-        "ell": extrude(
+        "bar": box_mesh(0.20, 0.04, 0.03),
+        "block": box_mesh(0.08, 0.06, 0.05),
+        "tee": prism_mesh([(0, -0.015, 0.15, 0.015), (0.15, -0.06, 0.18, 0.06)], tee_outline, 0.03),
+        "ell": prism_mesh(
             [(0, 0, 0.16, 0.03), (0, 0.03, 0.03, 0.11)],
             [(0, 0), (0.16, 0), (0.16, 0.03), (0.03, 0.03), (0.03, 0.11), (0, 0.11)],
             0.03,
         ),
-        "hammer": extrude(
+        "hammer": prism_mesh(
             [(0, -0.0125, 0.19, 0.0125), (0.19, -0.05, 0.23, 0.05)], ham_outline, 0.025
         ),
     }
@@ -207,7 +175,7 @@ def test_occluded_object_is_found_or_reported_never_mistaken(
     so it is ambiguous or not found, never found as something else.
     """
     true = placement(0.47, 0.0, 90.0)
-    placed = [(OBJECTS["ell"], true), (box(0.04, 0.30, 0.12), placement(wall_x_m, 0.0, 0.0))]
+    placed = [(OBJECTS["ell"], true), (box_mesh(0.04, 0.30, 0.12), placement(wall_x_m, 0.0, 0.0))]
     cloud, base_from_camera = render(placed, seed=3, elev_deg=45.0, dist_m=0.75)
     dets = detect(cloud, base_from_camera, database)
     assert len(dets) == 2  # the slab (not in the database) and what is seen of the L

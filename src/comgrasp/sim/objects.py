@@ -167,6 +167,44 @@ def box_union_mesh(boxes: Sequence[Box]) -> trimesh.Trimesh:
     return mesh
 
 
+Rect = tuple[float, float, float, float]  # x0, y0, x1, y1 (m)
+
+
+def prism_mesh(
+    rects: Sequence[Rect], outline: Sequence[tuple[float, float]], height_m: float
+) -> trimesh.Trimesh:
+    """Prism of a rectilinear footprint: caps from ``rects``, sides from the CCW ``outline``.
+
+    Centred on its footprint's bounding box, z = 0 on the table face (the object frame).
+    """
+    verts: list[tuple[float, float, float]] = []
+    faces: list[tuple[int, int, int]] = []
+
+    def add(v: tuple[float, float, float]) -> int:
+        verts.append(v)
+        return len(verts) - 1
+
+    for x0, y0, x1, y1 in rects:
+        for z, up in ((height_m, True), (0.0, False)):
+            a, b, c, d = add((x0, y0, z)), add((x1, y0, z)), add((x1, y1, z)), add((x0, y1, z))
+            faces += [(a, b, c), (a, c, d)] if up else [(a, c, b), (a, d, c)]
+    for i, p in enumerate(outline):
+        q = outline[(i + 1) % len(outline)]
+        a0, b0 = add((p[0], p[1], 0.0)), add((q[0], q[1], 0.0))
+        a1, b1 = add((p[0], p[1], height_m)), add((q[0], q[1], height_m))
+        faces += [(a0, b0, b1), (a0, b1, a1)]
+    mesh = trimesh.Trimesh(np.array(verts), np.array(faces), process=True)
+    lo, hi = mesh.bounds
+    mesh.apply_translation((-(lo[0] + hi[0]) / 2.0, -(lo[1] + hi[1]) / 2.0, 0.0))
+    return mesh
+
+
+def box_mesh(length_m: float, width_m: float, height_m: float) -> trimesh.Trimesh:
+    """A bar: x along the length, z = 0 on the table face."""
+    x, y = length_m / 2.0, width_m / 2.0
+    return prism_mesh([(-x, -y, x, y)], [(-x, -y), (x, -y), (x, y), (-x, y)], height_m)
+
+
 def hex_bar_mesh(length_m: float, across_flats_m: float) -> trimesh.Trimesh:
     """Hexagonal prism along x, flats on the table (z = 0) and on top, centred in x and y."""
     r = across_flats_m / math.sqrt(3.0)
