@@ -111,9 +111,26 @@ class StabilityResult:
         return math.isfinite(self.delta_theta_deg) and math.isfinite(self.delta_z_m)
 
 
-def unmeasured(flag: str, *, n_lift: int = 0) -> StabilityResult:
+def unmeasured(
+    flag: str,
+    *,
+    n_lift: int = 0,
+    n_grasp: int = 0,
+    grasp_flag: str = "",
+    lift_flag: str = "",
+) -> StabilityResult:
     """The result of a trial that could not be measured, e.g. ``unmeasured("missing_tf")``."""
-    return StabilityResult(math.nan, math.nan, math.nan, math.nan, n_lift, flag)
+    return StabilityResult(
+        math.nan,
+        math.nan,
+        math.nan,
+        math.nan,
+        n_lift,
+        flag,
+        n_grasp=n_grasp,
+        grasp_flag=grasp_flag,
+        lift_flag=lift_flag,
+    )
 
 
 # Phase clouds --------------------------------------------------------------------------------
@@ -365,28 +382,16 @@ def measure_stability(
     elif grasp.flag:
         grasp_cloud, flag = lift.points, FLAG_GRASP_REUSED
     if flag in UNMEASURED_FLAGS or (flag == FLAG_OBJECT_ABSENT and lift.flag):
-        return StabilityResult(
-            math.nan,
-            math.nan,
-            math.nan,
-            math.nan,
-            n_lift,
-            flag,
-            n_grasp=n_grasp,
-            grasp_flag=grasp.flag,
-            lift_flag=lift.flag,
+        return unmeasured(
+            flag, n_lift=n_lift, n_grasp=n_grasp, grasp_flag=grasp.flag, lift_flag=lift.flag
         )
 
     g_axis = _axis(grasp_cloud, t_grasp, x_tcp, params.axis_half_length_m)
     l_axis = _axis(lift_cloud, t_lift, x_tcp, params.axis_half_length_m)
     if g_axis is None or l_axis is None:
-        return StabilityResult(
-            math.nan,
-            math.nan,
-            math.nan,
-            math.nan,
-            n_lift,
+        return unmeasured(
             FLAG_DEGENERATE_AXIS,
+            n_lift=n_lift,
             n_grasp=n_grasp,
             grasp_flag=grasp.flag,
             lift_flag=lift.flag,
