@@ -16,6 +16,8 @@ from typing import Any, Final
 
 import numpy as np
 
+from comgrasp.assignments import split_assignments
+
 Vec3 = tuple[float, float, float]
 
 #: Random-stream constants (see docs/architecture.md, "Random numbers").
@@ -182,18 +184,8 @@ class PerceptionParams:
 
     def replace_from_strings(self, assignments: list[str] | tuple[str, ...]) -> PerceptionParams:
         """A copy with ``NAME=VALUE`` assignments applied (the CLI's ``--set``)."""
-        values: dict[str, Any] = {}
-        for item in assignments:
-            name, sep, text = item.partition("=")
-            name = name.strip()
-            if not sep or not name:
-                msg = f"expected NAME=VALUE, got {item!r}"
-                raise ValueError(msg)
-            if name not in field_names():
-                msg = f"unknown perception parameter {name!r}; known: {list(field_names())}"
-                raise ValueError(msg)
-            values[name] = _parse(name, text.strip())
-        return self.with_values(**values)
+        raw = split_assignments(assignments, known=field_names(), what="perception")
+        return self.with_values(**{name: _parse(name, text) for name, text in raw.items()})
 
 
 def field_names() -> tuple[str, ...]:

@@ -14,6 +14,8 @@ from typing import Any, Final
 
 import numpy as np
 
+from comgrasp.assignments import split_assignments
+
 #: Stream constant of the stability pipeline's generator (see docs/architecture.md).
 STREAM_STABILITY: Final = 43
 
@@ -152,18 +154,8 @@ class StabilityParams:
 
         Values are parsed by the field's type; errors name the field and the bad value.
         """
-        changes: dict[str, Any] = {}
-        for text in assignments:
-            name, sep, raw = text.partition("=")
-            name = name.strip()
-            raw = raw.strip()
-            if not sep or not name:
-                msg = f"expected NAME=VALUE, got {text!r}"
-                raise ValueError(msg)
-            if name not in field_names():
-                msg = f"unknown stability parameter {name!r}; known: {list(field_names())}"
-                raise ValueError(msg)
-            changes[name] = _parse_value(name, raw)
+        raw = split_assignments(assignments, known=field_names(), what="stability")
+        changes = {name: _parse_value(name, text) for name, text in raw.items()}
         try:
             return replace(self, **changes)
         except ValueError as err:
