@@ -617,9 +617,6 @@ class _Loop:
             outcome, end, pitch_true = self._execute(
                 episode, trial, index, checks[index], state, slot, base_from_object, start
             )
-            extra.update(
-                pitch_true_deg=pitch_true,
-            )
         extra["pitch_true_deg"] = pitch_true
         if cfg.grasps is not None:
             known = cfg.grasps.grasp(key_of_candidate(candidate, cfg.strategy))
