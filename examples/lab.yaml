@@ -34,6 +34,7 @@ trials:
   begin_on: cloud_grasp           # rule only: this role's message opens a trial
   end_on: outcome                 # rule only: this role's message closes it
   settle_s: 0.5                   # wait for messages stamped before the end that arrive late
+  reorder_s: 0.5                  # hold each message this long, route them in stamp order
   idle_timeout_s: 30.0            # no message for this long mid-trial: closed as aborted
   phase: train                    # rule only: phase of the trials
 

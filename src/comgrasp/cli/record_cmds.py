@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -122,6 +124,12 @@ def _record_ros2(
     )
     for problem in stats.problems:
         console.print(f"  note: {problem}")
+    if stats.teardown_hung:
+        # The session is closed and synced; a hung DDS thread would also hang the
+        # interpreter's exit (its destructors), so leave without running them.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:

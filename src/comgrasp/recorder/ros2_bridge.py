@@ -18,6 +18,7 @@ closed as aborted, so the session stays complete and readable.
 from __future__ import annotations
 
 import contextlib
+import heapq
 import importlib
 import os
 import queue
@@ -46,6 +47,8 @@ _EPISODE_ROLES: Final = frozenset({"candidates", "cloud_scene"})
 _PHASES: Final = frozenset({wk.PHASE_TRAIN, wk.PHASE_VALIDATE})
 #: After a stop signal, keep taking what is already on its way for this long.
 STOP_GRACE_S: Final = 0.3
+#: Longest wait for the node and context to be destroyed once the session is closed.
+TEARDOWN_TIMEOUT_S: Final = 10.0
 #: Most problems kept verbatim in the stats (the count goes on).
 _MAX_PROBLEMS: Final = 50
 
@@ -61,6 +64,8 @@ class BridgeStats:
     trials_aborted: int = 0
     problems: list[str] = field(default_factory=list)
     stopped_by: str = ""
+    #: The middleware did not shut down in time; the process should exit without finalizers.
+    teardown_hung: bool = False
 
     @property
     def received_total(self) -> int:
@@ -111,6 +116,10 @@ class BridgeCore:
         self._config = config
         self._rule = config.trials
         self._settle_ns = int(self._rule.settle_s * _NS_PER_S)
+        self._reorder_ns = int(self._rule.reorder_s * _NS_PER_S)
+        # (stamp, arrival number, arrival time, item): the reorder buffer, smallest stamp first
+        self._held: list[tuple[int, int, int, _Item]] = []
+        self._arrivals = 0
         self._idle_ns = int(self._rule.idle_timeout_s * _NS_PER_S)
         self.stats = BridgeStats(received={s.role: 0 for s in config.topics})
         self._episode: int | None = None
@@ -135,7 +144,12 @@ class BridgeCore:
     # entry points ----------------------------------------------------------------------------
 
     def handle(self, role: str, data: bytes | memoryview, *, now_ns: int) -> None:
-        """Decode one received message and route it; a bad message is counted, not raised."""
+        """Decode one received message and queue it for routing; a bad one is counted.
+
+        Messages are routed in stamp order once they have been held ``trials.reorder_s``
+        (DDS orders each topic, never topics against each other); equal stamps keep their
+        arrival order.
+        """
         self.stats.received[role] = self.stats.received.get(role, 0) + 1
         self._last_msg_ns = self._now_ns = now_ns
         spec = ROLES[role]
@@ -148,11 +162,21 @@ class BridgeCore:
             self.stats.bad += 1
             self.stats.problem(f"{role}: {err}")
             return
-        self._route(_Item(role, msg, stamp, data), now_ns)
+        self._arrivals += 1
+        heapq.heappush(self._held, (stamp, self._arrivals, now_ns, _Item(role, msg, stamp, data)))
+        self._release(now_ns)
+
+    def _release(self, now_ns: int | None) -> None:
+        """Route held messages whose reorder time is over (all of them when ``now_ns`` is None)."""
+        held = self._held
+        while held and (now_ns is None or held[0][2] + self._reorder_ns <= now_ns):
+            _, _, arrived_ns, item = heapq.heappop(held)
+            self._route(item, arrived_ns if now_ns is None else now_ns)
 
     def tick(self, now_ns: int) -> None:
-        """Close a settled trial end; abort a trial whose sources fell silent."""
+        """Route what is due; close a settled trial end; abort a trial whose sources fell silent."""
         self._now_ns = now_ns
+        self._release(now_ns)
         if self._pending is not None and now_ns >= self._pending.deadline_ns:
             self._flush_end()
         if (
@@ -170,6 +194,7 @@ class BridgeCore:
 
     def finish(self, reason: str) -> None:
         """End of recording: close a settled end normally, the trial in flight as aborted."""
+        self._release(None)
         if self._pending is not None:
             self._flush_end()
         if self._trial_open:
@@ -472,50 +497,77 @@ def record_ros2(
         compression=config.compression,
         overwrite=overwrite,
     )
-    with recorder, _stop_on_signals(stop, signals):
-        context = rclpy.Context()
-        init_kwargs: dict[str, Any] = {
-            "context": context,
-            "signal_handler_options": signals_mod.SignalHandlerOptions.NO,
-        }
-        if config.domain_id is not None:
-            init_kwargs["domain_id"] = config.domain_id
-        rclpy.init(**init_kwargs)
-        node = rclpy.create_node(config.node_name, context=context)
-        executor = executors.SingleThreadedExecutor(context=context)
-        spinner: threading.Thread | None = None
-        core = BridgeCore(recorder, config)
-        try:
-            for sub in config.topics:
+    context = rclpy.Context()
+    node: Any = None
+    core = BridgeCore(recorder, config)
+    try:
+        with recorder, _stop_on_signals(stop, signals):
+            init_kwargs: dict[str, Any] = {
+                "context": context,
+                "signal_handler_options": signals_mod.SignalHandlerOptions.NO,
+            }
+            if config.domain_id is not None:
+                init_kwargs["domain_id"] = config.domain_id
+            rclpy.init(**init_kwargs)
+            node = rclpy.create_node(config.node_name, context=context)
+            executor = executors.SingleThreadedExecutor(context=context)
+            spinner: threading.Thread | None = None
+            try:
+                for sub in config.topics:
 
-                def callback(data: bytes, role: str = sub.role) -> None:
-                    inbox.put((role, data, time.time_ns()))
+                    def callback(data: bytes, role: str = sub.role) -> None:
+                        inbox.put((role, data, time.time_ns()))
 
-                node.create_subscription(
-                    classes[sub.role], sub.topic, callback, _qos(sub), raw=True
-                )
-            executor.add_node(node)
-            spinner = threading.Thread(target=executor.spin, name="comgrasp-ros2", daemon=True)
-            spinner.start()
-            if ready is not None:
-                ready()
-            _loop(core, inbox, stop, duration_s, progress)
-        finally:
-            executor.shutdown(timeout_sec=2.0)
-            if spinner is not None:
-                spinner.join(timeout=2.0)
+                    node.create_subscription(
+                        classes[sub.role], sub.topic, callback, _qos(sub), raw=True
+                    )
+                executor.add_node(node)
+                spinner = threading.Thread(target=executor.spin, name="comgrasp-ros2", daemon=True)
+                spinner.start()
+                if ready is not None:
+                    ready()
+                _loop(core, inbox, stop, duration_s, progress)
+            finally:
+                with contextlib.suppress(Exception):
+                    executor.shutdown(timeout_sec=2.0)
+                if spinner is not None:
+                    spinner.join(timeout=2.0)
+            # what the callbacks had already queued belongs to the session
+            _drain(core, inbox)
+            core.stats.stopped_by = signals[0] if signals else "duration"
+            reason = f"{signals[0]} received" if signals else "recording stopped (duration)"
+            core.finish(reason)
+    finally:
+        # the session is closed and durable here, whatever the middleware does next
+        _tear_down(node, context, core.stats)
+    if progress is not None:
+        progress(core.stats)
+    return core.stats
+
+
+def _tear_down(node: Any, context: Any, stats: BridgeStats) -> None:
+    """Destroy the node and the context, giving up after ``TEARDOWN_TIMEOUT_S``.
+
+    DDS teardown has been seen to hang (a participant waiting on a peer's shared memory);
+    the session is already closed, so the recorder must not hang with it.
+    """
+
+    def work() -> None:
+        if node is not None:
             with contextlib.suppress(Exception):
                 node.destroy_node()
-            with contextlib.suppress(Exception):
-                context.try_shutdown()
-        # what the callbacks had already queued belongs to the session
-        _drain(core, inbox)
-        core.stats.stopped_by = signals[0] if signals else "duration"
-        reason = f"{signals[0]} received" if signals else "recording stopped (duration)"
-        core.finish(reason)
-        if progress is not None:
-            progress(core.stats)
-    return core.stats
+        with contextlib.suppress(Exception):
+            context.try_shutdown()
+
+    worker = threading.Thread(target=work, name="comgrasp-ros2-teardown", daemon=True)
+    worker.start()
+    worker.join(TEARDOWN_TIMEOUT_S)
+    if worker.is_alive():
+        stats.teardown_hung = True
+        stats.problem(
+            f"ROS 2 teardown did not finish within {TEARDOWN_TIMEOUT_S:.0f} s "
+            "(the session was already complete)"
+        )
 
 
 def _drain(core: BridgeCore, inbox: queue.SimpleQueue[tuple[str, bytes, int]]) -> None:

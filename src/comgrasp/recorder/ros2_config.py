@@ -113,6 +113,9 @@ class TrialRule:
     #: After the closing message, keep collecting messages stamped before it until none came
     #: for this long (topics are not ordered against each other).
     settle_s: float = 0.5
+    #: Every message is held this long after it arrives and handed on in stamp order, so the
+    #: next trial's first message cannot overtake this trial's end on another topic.
+    reorder_s: float = 0.5
     #: A trial with no message at all for this long is closed as aborted (lab node crashed).
     idle_timeout_s: float = 30.0
     #: Phase of rule-delimited trials (events carry their own).
@@ -132,6 +135,9 @@ class TrialRule:
             raise ValueError(msg)
         if not self.settle_s >= 0:
             msg = f"trials.settle_s must be >= 0, got {self.settle_s}"
+            raise ValueError(msg)
+        if not self.reorder_s >= 0:
+            msg = f"trials.reorder_s must be >= 0, got {self.reorder_s}"
             raise ValueError(msg)
         if not self.idle_timeout_s > 0:
             msg = f"trials.idle_timeout_s must be > 0, got {self.idle_timeout_s}"
@@ -244,7 +250,7 @@ def lab_config_from_dict(data: Mapping[str, Any]) -> LabConfig:
     if set(trials_in) - known_trial:
         msg = f"trials: unknown keys {sorted(set(trials_in) - known_trial)}"
         raise ValueError(msg)
-    for key in ("settle_s", "idle_timeout_s"):
+    for key in ("settle_s", "reorder_s", "idle_timeout_s"):
         if key in trials_in:
             trials_in[key] = float(trials_in[key])
     session = _mapping(data.get("session"), "session")
