@@ -3,7 +3,8 @@
 Three runs on the same synthetic 848 x 480 XYZ float32 + RGB clouds:
 
 1. baseline: ``file.write`` of each cloud's bytes (16 B per point), then fsync;
-2. recorder, no compression, as fast as possible (throughput ratio vs 1);
+2. recorder, no compression, as fast as possible (throughput ratio vs 1; runs 1 and 2
+   alternate, 3 pairs with --quick, 5 without, and the median pair's ratio is reported);
 3. recorder, lz4, as fast as possible (clouds/s sustained) and paced at 30 Hz (how long a
    ``log_cloud`` call blocks the caller, p99 over the calls after the first five).
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -100,16 +102,24 @@ def record(
     return elapsed, blocks
 
 
-def measure(n: int, n_paced: int) -> dict[str, float]:
-    """One set of figures: raw baseline, uncompressed ratio, lz4 clouds/s, p99 blocking."""
+def measure(n: int, n_paced: int, rounds: int) -> dict[str, float]:
+    """One set of figures: raw baseline, uncompressed ratio (median of ``rounds`` alternating
+    pairs), lz4 clouds/s, p99 blocking."""
     rng = np.random.default_rng(0)
     clouds = [synthetic_cloud(rng) for _ in range(4)]
     blobs = [bytes(pack_points(copy_cloud(p, c))) for p, c in clouds]
     mb = len(blobs[0]) / 1e6
     with tempfile.TemporaryDirectory(prefix="bench-record-") as tmp:
         directory = Path(tmp)
-        raw_s = baseline(directory, [blobs[i % len(blobs)] for i in range(n)])
-        none_s, _ = record(directory, "none", clouds, n, compression="none", paced=False)
+        # the page cache makes single runs swing by 2x: alternate the two, keep each pair's ratio
+        pairs = []
+        for r in range(rounds):
+            raw_s = baseline(directory, [blobs[i % len(blobs)] for i in range(n)])
+            none_s, _ = record(directory, f"none{r}", clouds, n, compression="none", paced=False)
+            pairs.append((raw_s, none_s))
+            shutil.rmtree(directory / f"none{r}")
+        ratios = sorted(raw / none for raw, none in pairs)
+        raw_s, none_s = sorted(pairs, key=lambda p: p[0] / p[1])[len(pairs) // 2]
         lz4_s, _ = record(directory, "lz4", clouds, n, compression="lz4", paced=False)
         _, blocks = record(directory, "paced", clouds, n_paced, compression="lz4", paced=True)
     block_ms = np.asarray(blocks[WARMUP_CALLS:]) * 1e3  # steady state: first calls fault pages
@@ -118,6 +128,8 @@ def measure(n: int, n_paced: int) -> dict[str, float]:
         "raw_mb_per_s": n * mb / raw_s,
         "none_mb_per_s": n * mb / none_s,
         "ratio": raw_s / none_s,
+        "ratio_min": ratios[0],
+        "ratio_max": ratios[-1],
         "lz4_clouds_per_s": n / lz4_s,
         "median_block_ms": float(np.median(block_ms)),
         "p99_block_ms": float(np.percentile(block_ms, 99)),
@@ -130,7 +142,10 @@ def report(label: str, f: dict[str, float]) -> None:
     """Print one set of figures."""
     print(f"[{label}]")
     print(f"  raw file.write:        {f['raw_mb_per_s']:8.1f} MB/s")
-    print(f"  recorder, none:        {f['none_mb_per_s']:8.1f} MB/s  ratio {f['ratio']:.2f}")
+    print(
+        f"  recorder, none:        {f['none_mb_per_s']:8.1f} MB/s  ratio {f['ratio']:.2f} "
+        f"(median; {f['ratio_min']:.2f} to {f['ratio_max']:.2f})"
+    )
     print(f"  recorder, lz4:         {f['lz4_clouds_per_s']:8.1f} clouds/s")
     print(
         f"  log_cloud block @30Hz: median {f['median_block_ms']:.2f} ms, "
@@ -146,18 +161,20 @@ def main() -> None:
     args = parser.parse_args()
     n = 40 if args.quick else 200
     n_paced = 150 if args.quick else 600
+    rounds = 3 if args.quick else 5
     print(f"cloud: {HEIGHT}x{WIDTH} XYZ float32 + RGB, 16 B/point, {n} clouds per run")
     print("targets: ratio >= 0.8, lz4 >= 30 clouds/s, p99 block < 2 ms")
-    default = measure(n, n_paced)
+    default = measure(n, n_paced, rounds)
     report("default allocator", default)
     tuned_ok = tune_allocator()
-    tuned = measure(n, n_paced)
+    tuned = measure(n, n_paced, rounds)
     report("after comgrasp.recorder.tuning.tune_allocator()" if tuned_ok else "untuned", tuned)
     print(
         json.dumps(
             {
                 "bench": "record",
                 "ratio": round(tuned["ratio"], 3),
+                "ratio_range": [round(tuned["ratio_min"], 3), round(tuned["ratio_max"], 3)],
                 "target": 0.8,
                 "lz4_clouds_per_s": round(tuned["lz4_clouds_per_s"], 1),
                 "lz4_target": 30,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 from typing import Any
@@ -9,17 +10,19 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from mcap.reader import make_reader
+from mcap.reader import NonSeekingReader, make_reader
 from mcap_ros2.decoder import DecoderFactory
 from numpy.typing import NDArray
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from comgrasp import wellknown as wk
+from comgrasp.analysis import mcap_scan
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
 from comgrasp.recorder import ros_messages as rm
+from comgrasp.recorder.buffer_pool import BufferPool
 from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
 
 CONFIG: dict[str, Any] = {"seed": 7, "object_id": "bar_a", "strategy": wk.STRATEGY_MAJOR_AXIS}
@@ -452,3 +455,118 @@ def test_unserializable_config_is_refused_before_anything_is_written(tmp_path: P
     with pytest.raises(RecorderError, match="not JSON-serializable"):
         SessionRecorder(tmp_path / "s", config={"seed": object()})
     assert not (tmp_path / "s").exists()
+
+
+def _raw_messages(path: Path, *, seeking: bool) -> list[tuple[str, int, bytes]]:
+    """(topic, log time, CDR) in file order, with every CRC checked."""
+    with open(path, "rb") as stream:
+        if seeking:
+            reader: Any = make_reader(stream, validate_crcs=True)
+        else:
+            reader = NonSeekingReader(stream, validate_crcs=True)  # linear, like a pipe
+        return [
+            (channel.topic, message.log_time, bytes(message.data))
+            for _, channel, message in reader.iter_messages(log_time_order=False)
+        ]
+
+
+def test_large_uncompressed_messages_are_standard_indexed_chunks(tmp_path: Path) -> None:
+    """Clouds of at least chunk_size go out as their own chunk without copies: same file content.
+
+    Every reader sees what the library's own chunking gives: mcap's indexed and linear readers
+    (CRCs checked), our scanner (indexes, time ranges, CRCs) and rosbags; a flipped payload
+    byte is caught by the chunk CRC.
+    """
+    record_session(tmp_path / "copied", compression="none", episodes=1, chunk_size=1 << 30)
+    record_session(tmp_path / "direct", compression="none", episodes=1, chunk_size=256)
+    for name in ("trial_000000.mcap", "trial_000001.mcap"):
+        copied, direct = tmp_path / "copied" / name, tmp_path / "direct" / name
+        want = _raw_messages(copied, seeking=True)
+        assert sorted(_raw_messages(direct, seeking=True)) == sorted(want)
+        assert _raw_messages(direct, seeking=False) == _raw_messages(copied, seeking=False)
+        scan = mcap_scan.scan_bytes(direct.read_bytes())
+        assert scan.ok, scan.problems()
+        with open(direct, "rb") as stream:
+            summary = make_reader(stream).get_summary()
+        assert summary is not None and summary.statistics is not None
+        cloud_ids = {
+            i
+            for i, c in summary.channels.items()
+            if c.topic in (wk.TOPIC_CLOUD_GRASP, wk.TOPIC_CLOUD_LIFT)
+        }
+        clouds = [c for c in summary.chunk_indexes if set(c.message_index_offsets) <= cloud_ids]
+        assert len(clouds) == 2  # the grasp and the lift cloud, a chunk each
+        assert summary.statistics.message_count == len(want)
+        assert summary.statistics.chunk_count == len(summary.chunk_indexes)
+        data = bytearray(direct.read_bytes())
+        data[clouds[0].chunk_start_offset + clouds[0].chunk_length - 100] ^= 0xFF
+        with pytest.raises(Exception, match=r"(?i)crc"):
+            _raw_messages_of(bytes(data))
+    with AnyReader([tmp_path / "direct"]) as reader:
+        direct_msgs = sorted((c.topic, t, bytes(raw)) for c, t, raw in reader.messages())
+    with AnyReader([tmp_path / "copied"]) as reader:
+        assert direct_msgs == sorted((c.topic, t, bytes(raw)) for c, t, raw in reader.messages())
+
+
+def _raw_messages_of(data: bytes) -> list[bytes]:
+    reader = make_reader(io.BytesIO(data), validate_crcs=True)
+    return [bytes(m.data) for _, _, m in reader.iter_messages(log_time_order=False)]
+
+
+def test_pooled_cloud_buffers_are_reused_and_never_overwrite_kept_messages(
+    tmp_path: Path,
+) -> None:
+    """Uncompressed clouds recycle their buffers; a latched scene cloud keeps its own bytes."""
+    clouds = [_cloud(200 + i, (24, 32, 3)) for i in range(12)]
+    with SessionRecorder(tmp_path / "s", config=CONFIG, compression="none", chunk_size=512) as rec:
+        rec.begin_episode(0, stamp_ns=1)
+        scene, _ = _cloud(7, (24, 32, 3))
+        rec.log_cloud(wk.TOPIC_CLOUD_SCENE, scene, frame_id=wk.FRAME_SCENE_OPTICAL, stamp_ns=2)
+        for trial in range(3):
+            rec.begin_trial(episode=0, stamp_ns=10 + 10 * trial)
+            for k in range(4):
+                points, rgb = clouds[4 * trial + k]
+                rec.log_cloud(
+                    wk.TOPIC_CLOUD_GRASP,
+                    points,
+                    rgb=rgb,
+                    frame_id=wk.FRAME_IN_HAND_OPTICAL,
+                    stamp_ns=11 + 10 * trial + k,
+                )
+            rec.end_trial(stamp_ns=19 + 10 * trial)
+        pool = rec._pool
+    assert pool.reused > 0  # steady state: the same memory again
+    got: list[NDArray[np.float32]] = []
+    scenes: list[bytes] = []
+    for trial in range(3):
+        for topic, _, data in _raw_messages(
+            tmp_path / "s" / f"trial_{trial:06d}.mcap", seeking=True
+        ):
+            if topic == wk.TOPIC_CLOUD_SCENE:
+                scenes.append(data)
+            elif topic == wk.TOPIC_CLOUD_GRASP:
+                msg = typestore().deserialize_cdr(data, wk.TYPE_POINTCLOUD2)
+                got.append(np.frombuffer(bytes(msg.data), "<f4").reshape(24, 32, 4)[..., :3])
+    for (points, _), recorded in zip(clouds, got, strict=True):
+        np.testing.assert_array_equal(recorded, points)
+    assert len(scenes) == 1  # the scene cloud belongs to the episode's first trial
+    scene_msg = typestore().deserialize_cdr(scenes[0], wk.TYPE_POINTCLOUD2)
+    np.testing.assert_array_equal(
+        np.frombuffer(bytes(scene_msg.data), "<f4").reshape(24, 32, 3), scene
+    )
+
+
+def test_buffer_pool_reuses_by_size_and_keeps_at_most_its_limit() -> None:
+    pool = BufferPool(max_free_bytes=100)
+    a = pool.take(60)
+    assert a.nbytes == 60 and pool.allocated == 1
+    pool.give(a)
+    assert pool.take(60) is a and pool.reused == 1
+    assert pool.take(30) is not a  # another size: a new buffer
+    pool.give(a)
+    pool.give(np.empty(60, np.uint8))  # over the limit: left to the allocator
+    assert pool.free_bytes == 60
+    pool.give_view(memoryview(b"not pooled"))  # ignored
+    assert pool.free_bytes == 60
+    with pytest.raises(ValueError, match="max_free_bytes"):
+        BufferPool(max_free_bytes=-1)

@@ -14,7 +14,6 @@ salvaged file is always a clean prefix of what was written, never garbage.
 from __future__ import annotations
 
 import struct
-import zlib
 from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -43,6 +42,7 @@ from mcap.records import (
     SummaryOffset,
 )
 
+from comgrasp.checksum import crc32
 from comgrasp.errors import SessionError
 
 MAGIC: Final = b"\x89MCAP0\r\n"
@@ -281,7 +281,7 @@ def _check_attachment_crc(body: bytes) -> None:
         raise ValueError(msg)
     (stored,) = struct.unpack_from("<I", body, len(body) - 4)
     if stored != 0:
-        computed = zlib.crc32(body[:-4])
+        computed = crc32(body[:-4])
         if computed != stored:
             msg = f"attachment CRC mismatch (stored {stored:#010x}, computed {computed:#010x})"
             raise ValueError(msg)
@@ -318,7 +318,7 @@ def decompress_chunk(chunk: Chunk) -> bytes:
         )
         raise ValueError(msg)
     if chunk.uncompressed_crc != 0:
-        computed = zlib.crc32(data)
+        computed = crc32(data)
         if computed != chunk.uncompressed_crc:
             msg = (
                 f"chunk CRC mismatch (stored {chunk.uncompressed_crc:#010x}, "
@@ -638,7 +638,7 @@ def scan_bytes(
             elif opcode == Opcode.DATA_END:
                 data_end: DataEnd = _parse_body(DataEnd.read, body, "data end")
                 if data_end.data_section_crc != 0:
-                    computed = zlib.crc32(view[:record_at])
+                    computed = crc32(view[:record_at])
                     if computed != data_end.data_section_crc:
                         msg = "data section CRC mismatch"
                         raise ValueError(msg)
@@ -660,7 +660,7 @@ def scan_bytes(
             elif opcode == Opcode.FOOTER:
                 footer: Footer = _parse_body(Footer.read, body, "footer")
                 if footer.summary_crc != 0:
-                    computed = zlib.crc32(view[summary_start : pos - 4])
+                    computed = crc32(view[summary_start : pos - 4])
                     if computed != footer.summary_crc:
                         msg = "summary CRC mismatch"
                         raise ValueError(msg)

@@ -12,12 +12,22 @@ from __future__ import annotations
 import os
 import queue
 import threading
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
-#: Buffers in flight between the writer thread and the I/O thread.
-MAX_PENDING_WRITES = 4
+#: Writes in flight between the writer thread and the I/O thread (at most a few clouds).
+MAX_PENDING_WRITES = 16
 
 _STOP = object()
+
+
+@dataclass(frozen=True, slots=True)
+class _Parts:
+    """Buffers of one ``writev`` and what to call once they are written."""
+
+    parts: tuple[bytes | memoryview, ...]
+    on_written: Callable[[], None] | None
 
 
 class ThreadedFileStream:
@@ -41,15 +51,29 @@ class ThreadedFileStream:
                 if isinstance(item, threading.Event):
                     item.set()
                     continue
-                if self._error is None:
-                    view = memoryview(item).cast("B")  # type: ignore[arg-type]
-                    while view:
-                        written = os.write(self._fd, view)
-                        view = view[written:]
+                if isinstance(item, _Parts):
+                    try:
+                        if self._error is None:
+                            self._write_all([memoryview(p).cast("B") for p in item.parts])
+                    finally:
+                        if item.on_written is not None:
+                            item.on_written()
+                elif self._error is None:
+                    self._write_all([memoryview(item).cast("B")])  # type: ignore[arg-type]
             except BaseException as err:  # re-raised in the writer thread
                 self._error = err
             finally:
                 self._queue.task_done()
+
+    def _write_all(self, views: list[memoryview]) -> None:
+        """One ``writev`` for the buffers of one record; short writes continue where they end."""
+        while views:
+            written = os.writev(self._fd, views) if len(views) > 1 else os.write(self._fd, views[0])
+            while views and written >= views[0].nbytes:
+                written -= views[0].nbytes
+                views.pop(0)
+            if views and written:
+                views[0] = views[0][written:]
 
     def _check(self) -> None:
         if self._error is not None:
@@ -65,6 +89,21 @@ class ThreadedFileStream:
         if size:
             self._queue.put(data)
             self._position += size
+        return size
+
+    def write_parts(
+        self,
+        parts: tuple[bytes | memoryview, ...],
+        on_written: Callable[[], None] | None = None,
+    ) -> int:
+        """Queue buffers written with one ``writev``; ``on_written`` runs after; returns size."""
+        self._check()
+        if self._closed:
+            msg = "write to a closed stream"
+            raise ValueError(msg)
+        size = sum(memoryview(p).nbytes for p in parts)
+        self._queue.put(_Parts(parts, on_written))
+        self._position += size
         return size
 
     def tell(self) -> int:

@@ -22,6 +22,8 @@ from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
+    from comgrasp.recorder.buffer_pool import BufferPool
+
 #: PointField datatype FLOAT32 (sensor_msgs/msg/PointField).
 POINTFIELD_FLOAT32 = 7
 _NS_PER_S = 1_000_000_000
@@ -210,6 +212,8 @@ class CloudArrays:
 
     points: NDArray[np.float32]
     rgb: NDArray[np.uint8] | None
+    #: pooled buffers under ``points`` and ``rgb`` (empty when numpy owns the memory)
+    buffers: tuple[NDArray[np.uint8], ...] = ()
 
     def __post_init__(self) -> None:
         if self.points.ndim not in (2, 3) or self.points.shape[-1] != 3:
@@ -227,8 +231,22 @@ class CloudArrays:
         return 1, int(self.points.shape[0])
 
 
-def copy_cloud(points: object, rgb: object | None) -> CloudArrays:
-    """Check a logged cloud and copy it once into contiguous arrays the caller may not touch."""
+def _pooled_array(
+    pool: BufferPool | None, shape: tuple[int, ...], dtype: Any
+) -> tuple[Any, NDArray[np.uint8] | None]:
+    """An empty C-contiguous array, over a pooled buffer when there is a pool."""
+    if pool is None:
+        return np.empty(shape, dtype=dtype), None
+    buffer = pool.take(int(np.prod(shape)) * np.dtype(dtype).itemsize)
+    return buffer.view(dtype).reshape(shape), buffer
+
+
+def copy_cloud(points: object, rgb: object | None, pool: BufferPool | None = None) -> CloudArrays:
+    """Check a logged cloud and copy it once into contiguous arrays the caller may not touch.
+
+    With ``pool`` the copies live in recycled buffers (``CloudArrays.buffers``); whoever is
+    done with the copy gives them back.
+    """
     pts = np.asarray(points)
     if pts.ndim not in (2, 3) or pts.shape[-1] != 3:
         msg = f"points must be (H, W, 3) or (N, 3), got shape {pts.shape}"
@@ -236,8 +254,7 @@ def copy_cloud(points: object, rgb: object | None) -> CloudArrays:
     if not np.issubdtype(pts.dtype, np.floating):
         msg = f"points must be float32 (or another float type), got dtype {pts.dtype}"
         raise ValueError(msg)
-    pts_copy = np.array(pts, dtype=np.float32, order="C", copy=True)
-    rgb_copy: NDArray[np.uint8] | None = None
+    col = None
     if rgb is not None:
         col = np.asarray(rgb)
         if col.shape != pts.shape:
@@ -246,8 +263,16 @@ def copy_cloud(points: object, rgb: object | None) -> CloudArrays:
         if col.dtype != np.uint8:
             msg = f"rgb must be uint8, got dtype {col.dtype}"
             raise ValueError(msg)
-        rgb_copy = np.array(col, dtype=np.uint8, order="C", copy=True)
-    return CloudArrays(points=pts_copy, rgb=rgb_copy)
+    pts_copy, pts_buffer = _pooled_array(pool, pts.shape, np.float32)
+    np.copyto(pts_copy, pts, casting="same_kind")
+    buffers = [] if pts_buffer is None else [pts_buffer]
+    rgb_copy: NDArray[np.uint8] | None = None
+    if col is not None:
+        rgb_copy, rgb_buffer = _pooled_array(pool, col.shape, np.uint8)
+        np.copyto(rgb_copy, col)
+        if rgb_buffer is not None:
+            buffers.append(rgb_buffer)
+    return CloudArrays(points=pts_copy, rgb=rgb_copy, buffers=tuple(buffers))
 
 
 def cloud_fields(with_rgb: bool) -> list[Any]:
@@ -320,8 +345,13 @@ def pack_points(cloud: CloudArrays, out: NDArray[np.uint8] | None = None) -> NDA
     return out
 
 
-def cloud_cdr(cloud: CloudArrays, *, frame_id: str, stamp_ns: int) -> memoryview:
-    """CDR bytes of the cloud's PointCloud2, built in one buffer (equal to ``serialize_cdr``)."""
+def cloud_cdr(
+    cloud: CloudArrays, *, frame_id: str, stamp_ns: int, pool: BufferPool | None = None
+) -> memoryview:
+    """CDR bytes of the cloud's PointCloud2, built in one buffer (equal to ``serialize_cdr``).
+
+    With ``pool`` the buffer is a recycled ``uint8`` array (the memoryview's ``obj``).
+    """
     step = 16 if cloud.rgb is not None else 12
     is_dense = bool(not np.isnan(cloud.points).any())
     empty = _cloud_message(
@@ -334,11 +364,13 @@ def cloud_cdr(cloud: CloudArrays, *, frame_id: str, stamp_ns: int) -> memoryview
     # serialize_cdr of an empty cloud ends in: uint32 len(data) = 0, uint8 is_dense.
     prefix = bytes(_store().serialize_cdr(empty, wk.TYPE_POINTCLOUD2))[:-5]
     n_bytes = (cloud.points.size // 3) * step
-    buf = np.empty(len(prefix) + 4 + n_bytes + 1, dtype=np.uint8)
+    buf, pooled = _pooled_array(pool, (len(prefix) + 4 + n_bytes + 1,), np.uint8)
     buf[: len(prefix)] = np.frombuffer(prefix, dtype=np.uint8)
     buf[len(prefix) : len(prefix) + 4] = np.frombuffer(
         np.array([n_bytes], dtype="<u4").tobytes(), dtype=np.uint8
     )
     pack_points(cloud, out=buf[len(prefix) + 4 : len(prefix) + 4 + n_bytes])
     buf[-1] = 1 if is_dense else 0
+    if pooled is not None:
+        return memoryview(pooled)  # type: ignore[arg-type]  # ndarray exports its buffer
     return memoryview(buf.data).cast("B")

@@ -26,6 +26,7 @@ from comgrasp.errors import RecorderError
 from comgrasp.msgs import typestore
 from comgrasp.recorder import ros_messages as rm
 from comgrasp.recorder._fs import atomic_write_text
+from comgrasp.recorder.buffer_pool import BufferPool
 from comgrasp.recorder.fingerprint import (
     FINGERPRINT_PARTS,
     canonical_json,
@@ -95,6 +96,16 @@ def _guarded(
 
 
 def _identity(data: bytes) -> bytes:
+    return data
+
+
+def _encode_cloud(
+    cloud: rm.CloudArrays, *, frame_id: str, stamp_ns: int, pool: BufferPool
+) -> memoryview:
+    """PointCloud2 CDR of a logged cloud (writer thread); the copy's buffers go back."""
+    data = rm.cloud_cdr(cloud, frame_id=frame_id, stamp_ns=stamp_ns, pool=pool)
+    for buffer in cloud.buffers:
+        pool.give(buffer)
     return data
 
 
@@ -187,6 +198,7 @@ class SessionRecorder:
         ]
         if not (work_dir / METADATA_FILE).exists():
             atomic_write_text(work_dir / METADATA_FILE, index.render())
+        self._pool = BufferPool()  # cloud copies and encodings reuse their memory
         self._writer = BackgroundWriter(
             work_dir=work_dir,
             final_dir=self._path,
@@ -611,7 +623,7 @@ class SessionRecorder:
         self._check_open()
         stamp_ns = self._stamp(stamp_ns)
         try:
-            cloud = rm.copy_cloud(points, rgb)
+            cloud = rm.copy_cloud(points, rgb, self._pool)
         except ValueError as err:
             msg = f"{self._path}: log_cloud({topic}): {err}"
             raise RecorderError(msg) from None
@@ -619,8 +631,11 @@ class SessionRecorder:
             MessageCmd(
                 topic=topic,
                 typename=wk.TYPE_POINTCLOUD2,
-                encode=functools.partial(rm.cloud_cdr, cloud, frame_id=frame_id, stamp_ns=stamp_ns),
+                encode=functools.partial(
+                    _encode_cloud, cloud, frame_id=frame_id, stamp_ns=stamp_ns, pool=self._pool
+                ),
                 stamp_ns=stamp_ns,
+                recycle=self._pool.give_view,
             )
         )
 

@@ -10,6 +10,7 @@ the next message. The queue is bounded, so a disk slower than the source blocks 
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import queue
@@ -27,6 +28,7 @@ from comgrasp.errors import RecorderError
 from comgrasp.msgs import schema_text
 from comgrasp.recorder._fs import append_line_durably, atomic_write_text, fsync_dir
 from comgrasp.recorder._threaded_stream import ThreadedFileStream
+from comgrasp.recorder.mcap_large import add_large_message, supports_large_messages
 from comgrasp.recorder.metadata_yaml import (
     METADATA_FILE,
     FileInfo,
@@ -85,6 +87,9 @@ class TrialFile:
             compression=COMPRESSION_TYPES[compression],
         )
         self._writer.start(profile=wk.PROFILE, library=library)
+        # uncompressed messages that would fill a chunk alone skip mcap's copies
+        zero_copy = compression == "none" and supports_large_messages(self._writer)
+        self._large_at = chunk_size if zero_copy else None
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._counts: dict[str, list[str | int]] = {}
@@ -129,19 +134,45 @@ class TrialFile:
         self._counts[topic] = [typename, qos, 0]
         return channel_id
 
-    def write(self, topic: str, typename: str, data: Payload, stamp_ns: int, latched: bool) -> None:
-        """Add one message; its log and publish time are its stamp."""
+    def write(
+        self,
+        topic: str,
+        typename: str,
+        data: Payload,
+        stamp_ns: int,
+        latched: bool,
+        *,
+        on_written: Callable[[], None] | None = None,
+    ) -> None:
+        """Add one message; its log and publish time are its stamp.
+
+        ``on_written`` runs once ``data`` is no longer referenced (copied into a chunk, or
+        written to the file by the I/O thread).
+        """
         known = self._counts.get(topic)
         if known is not None and known[0] != typename:
             msg = f"topic {topic} already carries {known[0]}, cannot log {typename}"
             raise RecorderError(msg)
         channel_id = self._channel(topic, typename, latched)
-        self._writer.add_message(
-            channel_id=channel_id,
-            log_time=stamp_ns,
-            data=data,  # type: ignore[arg-type]  # any buffer works: it is only written out
-            publish_time=stamp_ns,
-        )
+        view = memoryview(data)
+        if self._large_at is not None and view.nbytes >= self._large_at:
+            add_large_message(
+                self._writer,
+                channel_id=channel_id,
+                log_time=stamp_ns,
+                publish_time=stamp_ns,
+                data=view,
+                on_written=on_written,
+            )
+        else:
+            self._writer.add_message(
+                channel_id=channel_id,
+                log_time=stamp_ns,
+                data=data,  # type: ignore[arg-type]  # any buffer works: it is only written out
+                publish_time=stamp_ns,
+            )
+            if on_written is not None:  # the chunk builder holds its own copy
+                on_written()
         count = self._counts[topic]
         count[2] = int(count[2]) + 1
         self._min_ns = stamp_ns if self._min_ns is None else min(self._min_ns, stamp_ns)
@@ -196,6 +227,8 @@ class MessageCmd:
     stamp_ns: int
     latched: bool = False
     static_tf: bool = False
+    #: called with the encoded payload once no file needs it (pooled buffers go back)
+    recycle: Callable[[Payload], None] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -242,6 +275,7 @@ class _Stored:
     data: Payload
     stamp_ns: int
     latched: bool
+    recycle: Callable[[], None] | None = None
 
 
 class BackgroundWriter:
@@ -356,7 +390,11 @@ class BackgroundWriter:
                 self._file.attach(cmd.item)
 
     def _message(self, cmd: MessageCmd, data: Payload) -> None:
-        item = _Stored(cmd.topic, cmd.typename, data, cmd.stamp_ns, cmd.latched)
+        kept = cmd.static_tf or cmd.latched  # written again into later trial files
+        recycle = None
+        if cmd.recycle is not None and not kept:
+            recycle = functools.partial(cmd.recycle, data)
+        item = _Stored(cmd.topic, cmd.typename, data, cmd.stamp_ns, cmd.latched, recycle)
         if cmd.static_tf:
             self._static_tf.append(item)
         elif cmd.latched:
@@ -364,7 +402,18 @@ class BackgroundWriter:
         elif self._file is None:
             self._pending.append(item)
         if self._file is not None:
-            self._file.write(item.topic, item.typename, item.data, item.stamp_ns, item.latched)
+            self._write(self._file, item)
+
+    @staticmethod
+    def _write(file: TrialFile, item: _Stored) -> None:
+        file.write(
+            item.topic,
+            item.typename,
+            item.data,
+            item.stamp_ns,
+            item.latched,
+            on_written=item.recycle,
+        )
 
     def _open(self, trial: int) -> None:
         if self._file is not None:
@@ -380,7 +429,7 @@ class BackgroundWriter:
             attachments=self._attachments,
         )
         for item in [*self._static_tf, *self._latched.values(), *self._pending]:
-            self._file.write(item.topic, item.typename, item.data, item.stamp_ns, item.latched)
+            self._write(self._file, item)
         self._pending.clear()
 
     def _close(self, trial_record: dict[str, str]) -> Path:

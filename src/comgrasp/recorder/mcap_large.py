@@ -1,0 +1,129 @@
+"""Large uncompressed messages (clouds) written as their own MCAP chunk, without copying.
+
+mcap's ``Writer.add_message`` copies a message into the chunk buffer, copies the chunk into
+a record and again into the output buffer, then takes zlib's CRC32: four passes over a
+6.5 MB D415 cloud, more than the disk write itself (bench/record.py). For a payload of at
+least ``chunk_size`` bytes, which the library would close into a chunk of its own anyway,
+:func:`add_large_message` closes the chunk in progress, then hands the stream the 80-byte
+chunk-and-message header and the payload itself, and registers the chunk index, message
+index and statistics exactly as ``Writer`` does, so the file is the same standard chunked,
+indexed, CRC-checked MCAP (CRC32 from :mod:`comgrasp.checksum`).
+
+The writer's state is private (name-mangled) in mcap 1.x; :func:`supports_large_messages`
+checks that it is where this module expects, and the caller falls back to ``add_message``.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable
+from typing import Any, Final
+
+from mcap.data_stream import RecordBuilder
+from mcap.records import ChunkIndex, MessageIndex
+from mcap.writer import Writer
+
+from comgrasp.checksum import crc32
+
+_OP_MESSAGE: Final = 0x05
+_OP_CHUNK: Final = 0x06
+#: opcode, record length, channel id, sequence, log time, publish time
+_MESSAGE_HEADER: Final = struct.Struct("<BQHIQQ")
+#: opcode, record length, start, end, uncompressed size, CRC, compression "" , records length
+_CHUNK_HEADER: Final = struct.Struct("<BQQQQIIQ")
+_STATE: Final = (
+    "_Writer__chunk_builder",
+    "_Writer__chunk_indices",
+    "_Writer__statistics",
+    "_Writer__stream",
+    "_Writer__record_builder",
+    "_Writer__finalize_chunk",
+    "_Writer__flush",
+)
+
+
+def supports_large_messages(writer: Writer) -> bool:
+    """True when the installed mcap keeps the writer state this module updates."""
+    return all(hasattr(writer, name) for name in _STATE)
+
+
+def add_large_message(
+    writer: Writer,
+    *,
+    channel_id: int,
+    log_time: int,
+    publish_time: int,
+    data: memoryview,
+    on_written: Callable[[], None] | None = None,
+) -> None:
+    """Write one message as a single-message uncompressed chunk; ``data`` is not copied.
+
+    The stream keeps ``data`` by reference until it is written, so it must not change;
+    ``on_written`` runs when the stream no longer needs it.
+    """
+    w: Any = writer
+    stats = w._Writer__statistics
+    if stats.message_count == 0:
+        stats.message_start_time = log_time
+    else:
+        stats.message_start_time = min(log_time, stats.message_start_time)
+    stats.message_end_time = max(log_time, stats.message_end_time)
+    stats.channel_message_counts[channel_id] += 1
+    stats.message_count += 1
+
+    chunk = w._Writer__chunk_builder
+    w._Writer__finalize_chunk()  # earlier messages stay earlier, in their own chunk
+    # what it left (schema and channel records of a new topic, no message) opens this chunk
+    pending = chunk.end()
+    chunk.reset()
+    size = data.nbytes
+    records_head = pending + _MESSAGE_HEADER.pack(
+        _OP_MESSAGE, 2 + 4 + 8 + 8 + size, channel_id, 0, log_time, publish_time
+    )
+    records_size = len(records_head) + size
+    crc = crc32(data, crc32(records_head))
+    chunk_header = _CHUNK_HEADER.pack(
+        _OP_CHUNK,
+        8 + 8 + 8 + 4 + 4 + 8 + records_size,
+        log_time,
+        log_time,
+        records_size,
+        crc,
+        0,
+        records_size,
+    )
+    index = RecordBuilder()
+    MessageIndex(channel_id=channel_id, records=[(log_time, len(pending))]).write(index)
+    index_record: bytes = index.end()  # type: ignore[no-untyped-call]
+    w._Writer__flush()
+    stream = w._Writer__stream
+    chunk_start = stream.tell()
+    parts = (chunk_header + records_head, data, index_record)
+    write_parts = getattr(stream, "write_parts", None)
+    if write_parts is not None:  # ThreadedFileStream: one writev, no joined copy
+        write_parts(parts, on_written)
+    else:
+        for part in parts:
+            stream.write(part)
+        if on_written is not None:
+            on_written()
+    chunk_length = len(chunk_header) + records_size
+    index_start = chunk_start + chunk_length
+    index_length = len(index_record)
+    stats.chunk_count += 1
+    w._Writer__chunk_indices.append(
+        ChunkIndex(
+            message_start_time=log_time,
+            message_end_time=log_time,
+            chunk_start_offset=chunk_start,
+            chunk_length=chunk_length,
+            message_index_offsets={channel_id: index_start},
+            message_index_length=index_length,
+            compression="",
+            compressed_size=records_size,
+            uncompressed_size=records_size,
+        )
+    )
+
+
+__all__ = ["add_large_message", "supports_large_messages"]
