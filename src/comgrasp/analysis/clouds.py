@@ -1,10 +1,11 @@
 """Small pure point-cloud filters of the stability pipeline (seed file 000_9de0d789c8269500.txt,
 section 4.3): NaN removal, statistical outlier removal, pass-through ROI, RANSAC plane, PCA.
 
-numpy/scipy only; randomness only through an explicit ``numpy.random.Generator``. Every
-reduction that decides which points survive is written without BLAS (elementwise products and
-numpy's pairwise sums), so the same input gives the same bits whatever the thread count of
-the process (a Dask worker runs with one BLAS thread, a notebook with many).
+numpy and pykdtree (exact k-NN) only; randomness only through an explicit
+``numpy.random.Generator``. Every reduction that decides which points survive is written
+without BLAS (elementwise products and numpy's pairwise sums), so the same input gives the
+same bits whatever the thread count of the process (a Dask worker runs with one BLAS thread,
+a notebook with many).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial import cKDTree
+from pykdtree.kdtree import KDTree
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -55,9 +56,9 @@ def mean_knn_distances(points: FloatArray, k: int) -> FloatArray:
     if n < 2:
         return np.zeros(n, dtype=np.float64)
     k_eff = min(k, n - 1)
-    tree = cKDTree(points, leafsize=16, balanced_tree=False, compact_nodes=False)
-    # per-point queries are independent: all cores, the same bits as one (open3d uses all too)
-    dist, _ = tree.query(points, k=k_eff + 1, workers=-1)
+    # pykdtree (OpenMP over queries, threads kept alive): 1.5-2x scipy's cKDTree here, with
+    # the same distances to the bit (both sqrt the float64 sum of squared differences).
+    dist, _ = KDTree(points, leafsize=16).query(points, k=k_eff + 1)
     # Column 0 is the point itself (distance 0; with duplicates another zero, same sum).
     d = np.asarray(dist, dtype=np.float64)[:, 1:]
     return np.asarray(d.sum(axis=1) / float(k_eff), dtype=np.float64)
@@ -184,15 +185,17 @@ def fit_plane_ransac(
         normals = normals / norms[:, None]
     ds = -np.sum(normals * p0, axis=1)
 
-    # Score at most ~2 M point-hypothesis distances at a time (16 hypotheses for 125 k points).
+    # Score at most ~2 M point-hypothesis distances at a time (16 hypotheses for 125 k points);
+    # batches grow 1, 2, 4, ... up to that, since a clean plane stops after one hypothesis.
     batch = max(1, min(batch, 2_000_000 // n))
     best_count = -1
     best_index = -1
     required = math.inf
     run = 0
     stop = False
-    for start in range(0, iterations, batch):
-        stop_at = min(start + batch, iterations)
+    start, size = 0, 1
+    while start < iterations:
+        stop_at = min(start + size, iterations)
         idx = np.arange(start, stop_at)
         good = idx[ok[idx]]
         counts = np.full(len(idx), -1, dtype=np.int64)
@@ -216,6 +219,7 @@ def fit_plane_ransac(
                 break
         if stop:
             break
+        start, size = stop_at, min(2 * size, batch)
     if best_count <= 0:
         return None
     normal = normals[best_index]

@@ -13,6 +13,8 @@ See docs/stability.md for the two readings of the seed's lift/grasp split and th
 from __future__ import annotations
 
 import math
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Final
 
@@ -213,6 +215,32 @@ def _split_plane(
     return inliers, outliers, ""
 
 
+def _phase_plane(
+    points: npt.ArrayLike,
+    params: StabilityParams,
+    base_from_camera: FloatArray | None,
+    rng: np.random.Generator,
+) -> _PhaseCloud:
+    """One phase of the per-phase reading: its ROI, then its dominant plane's inliers."""
+    roi, flag = filtered_roi_points(points, params, base_from_camera)
+    if flag:
+        return _PhaseCloud(roi[:0], flag)
+    cloud, _, flag = _split_plane(roi, params, rng)
+    return _PhaseCloud(cloud, flag)
+
+
+_PHASE_POOL: list[ThreadPoolExecutor] = []
+_PHASE_POOL_LOCK = threading.Lock()
+
+
+def _phase_pool() -> ThreadPoolExecutor:
+    """One worker thread for the grasp phase, made on first use (per process)."""
+    with _PHASE_POOL_LOCK:
+        if not _PHASE_POOL:
+            _PHASE_POOL.append(ThreadPoolExecutor(1, thread_name_prefix="comgrasp-phase"))
+        return _PHASE_POOL[0]
+
+
 def _phase_clouds(
     grasp_points: npt.ArrayLike,
     lift_points: npt.ArrayLike,
@@ -222,16 +250,14 @@ def _phase_clouds(
 ) -> tuple[_PhaseCloud, _PhaseCloud, bool]:
     """Grasp and lift phase clouds; the bool says whether both are in the lift camera pose."""
     grasp_rng, lift_rng = rng.spawn(2)
-    lift_roi, lift_flag = filtered_roi_points(lift_points, params, base_from_camera[1])
     if params.split == SPLIT_PER_PHASE:
-        grasp_roi, grasp_flag = filtered_roi_points(grasp_points, params, base_from_camera[0])
-        grasp_cloud = grasp_roi[:0]
-        if not grasp_flag:
-            grasp_cloud, _, grasp_flag = _split_plane(grasp_roi, params, grasp_rng)
-        lift_cloud = lift_roi[:0]
-        if not lift_flag:
-            lift_cloud, _, lift_flag = _split_plane(lift_roi, params, lift_rng)
-        return _PhaseCloud(grasp_cloud, grasp_flag), _PhaseCloud(lift_cloud, lift_flag), False
+        # the two phases share nothing: overlap them (numpy and the k-NN release the GIL)
+        grasp_job = _phase_pool().submit(
+            _phase_plane, grasp_points, params, base_from_camera[0], grasp_rng
+        )
+        lift = _phase_plane(lift_points, params, base_from_camera[1], lift_rng)
+        return grasp_job.result(), lift, False
+    lift_roi, lift_flag = filtered_roi_points(lift_points, params, base_from_camera[1])
     # Literal reading: one ROI (the lift acquisition) split into plane inliers ("lift") and
     # non-inliers ("grasp"); both axes are then expressed with the lift's camera pose.
     if lift_flag:
