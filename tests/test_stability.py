@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 
 import numpy as np
 import numpy.typing as npt
@@ -373,3 +374,22 @@ def test_floor_in_link_base_removes_the_table_around_the_grasped_object() -> Non
             params=base_params,
             rng=stability_rng(3, 0, 0),
         )
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs fork")
+def test_measurement_works_in_a_forked_child_after_use_in_the_parent() -> None:
+    """The parent's phase thread does not exist in a forked child: the child makes its own."""
+    import multiprocessing
+
+    rng = np.random.default_rng(5)
+    grasp = in_hand_cloud(rng=rng)
+    lift = in_hand_cloud(rng=rng, pitch_rad=math.radians(4.0))
+    parent = _metrics(grasp, lift)  # the phase thread now exists in this process
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        child = pool.apply_async(_metrics, (grasp, lift)).get(timeout=60)
+    assert child == parent
+
+
+def _metrics(grasp: npt.ArrayLike, lift: npt.ArrayLike) -> tuple[float, float]:
+    result = measure(grasp, lift)
+    return result.delta_theta_deg, result.delta_z_m

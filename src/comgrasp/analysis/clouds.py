@@ -11,11 +11,13 @@ a notebook with many).
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 from pykdtree.kdtree import KDTree
+from scipy.spatial import cKDTree
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -47,6 +49,29 @@ def canonical_order(points: FloatArray) -> FloatArray:
     return points[order]
 
 
+#: The process whose pykdtree queries started GNU OpenMP's threads (None: not yet).
+_OPENMP_PID: int | None = None
+
+
+def _knn(points: FloatArray, k: int) -> tuple[FloatArray, npt.NDArray[np.intp]]:
+    """Exact k-NN of every point (itself included): distances and indices.
+
+    pykdtree (OpenMP over the queries) is 1.5-2x scipy's cKDTree here and gives the same
+    distances to the bit (both take the square root of the float64 sum of squared
+    differences; checked on 51 M distances of the fixture clouds). GNU OpenMP's thread pool
+    does not survive ``fork``: a forked child of a process that ran pykdtree would hang in
+    its first query, so such a child uses cKDTree (all cores) instead.
+    """
+    global _OPENMP_PID
+    pid = os.getpid()
+    if _OPENMP_PID is not None and pid != _OPENMP_PID:
+        dist, index = cKDTree(points).query(points, k=k, workers=-1)
+        return np.asarray(dist, dtype=np.float64), np.asarray(index, dtype=np.intp)
+    _OPENMP_PID = pid
+    dist, index = KDTree(points, leafsize=16).query(points, k=k)
+    return np.asarray(dist, dtype=np.float64), np.asarray(index, dtype=np.intp)
+
+
 def mean_knn_distances(points: FloatArray, k: int) -> FloatArray:
     """Mean distance of each point to its ``k`` nearest neighbours, itself excluded (PCL's rule)."""
     if k < 1:
@@ -56,9 +81,7 @@ def mean_knn_distances(points: FloatArray, k: int) -> FloatArray:
     if n < 2:
         return np.zeros(n, dtype=np.float64)
     k_eff = min(k, n - 1)
-    # pykdtree (OpenMP over queries, threads kept alive): 1.5-2x scipy's cKDTree here, with
-    # the same distances to the bit (both sqrt the float64 sum of squared differences).
-    dist, _ = KDTree(points, leafsize=16).query(points, k=k_eff + 1)
+    dist, _ = _knn(points, k_eff + 1)
     # Column 0 is the point itself (distance 0; with duplicates another zero, same sum).
     d = np.asarray(dist, dtype=np.float64)[:, 1:]
     return np.asarray(d.sum(axis=1) / float(k_eff), dtype=np.float64)

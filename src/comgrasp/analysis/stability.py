@@ -13,6 +13,7 @@ See docs/stability.md for the two readings of the seed's lift/grasp split and th
 from __future__ import annotations
 
 import math
+import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -229,16 +230,20 @@ def _phase_plane(
     return _PhaseCloud(cloud, flag)
 
 
-_PHASE_POOL: list[ThreadPoolExecutor] = []
+#: process id -> the grasp phase's worker thread (a forked child has none of its parent's)
+_PHASE_POOL: dict[int, ThreadPoolExecutor] = {}
 _PHASE_POOL_LOCK = threading.Lock()
 
 
 def _phase_pool() -> ThreadPoolExecutor:
-    """One worker thread for the grasp phase, made on first use (per process)."""
+    """One worker thread for the grasp phase, made on first use in each process."""
+    pid = os.getpid()
     with _PHASE_POOL_LOCK:
-        if not _PHASE_POOL:
-            _PHASE_POOL.append(ThreadPoolExecutor(1, thread_name_prefix="comgrasp-phase"))
-        return _PHASE_POOL[0]
+        pool = _PHASE_POOL.get(pid)
+        if pool is None:
+            _PHASE_POOL.clear()  # an inherited executor's thread does not exist after fork
+            pool = _PHASE_POOL[pid] = ThreadPoolExecutor(1, thread_name_prefix="comgrasp-phase")
+        return pool
 
 
 def _phase_clouds(
