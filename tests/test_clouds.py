@@ -8,6 +8,7 @@ import pytest
 
 from comgrasp.analysis.clouds import (
     canonical_order,
+    canonical_permutation,
     finite_points,
     fit_plane_ransac,
     mean_knn_distances,
@@ -43,6 +44,21 @@ def test_sor_removes_far_points_and_keeps_the_surface() -> None:
     keep = statistical_outlier_mask(cloud, k=8, std_ratio=3.0)
     assert keep[: len(surface)].all()
     assert not keep[len(surface) :].any()
+
+
+def test_sor_mask_follows_the_points_whatever_their_order() -> None:
+    """Queries run in input order, statistics in canonical order: a permutation permutes."""
+    rng = np.random.default_rng(4)
+    cloud = rng.normal(size=(2000, 3)) * [0.05, 0.05, 0.003] + [0, 0, 0.2]
+    cloud = np.vstack([cloud, rng.uniform(-0.2, 0.2, (40, 3))])
+    keep = statistical_outlier_mask(cloud, k=8, std_ratio=1.0)
+    assert 0 < np.count_nonzero(~keep) < 200  # a threshold that cuts into the cloud
+    for seed in range(3):
+        perm = np.random.default_rng(seed).permutation(len(cloud))
+        assert np.array_equal(statistical_outlier_mask(cloud[perm], k=8, std_ratio=1.0), keep[perm])
+        order = canonical_permutation(cloud[perm])
+        given = statistical_outlier_mask(cloud[perm], k=8, std_ratio=1.0, order=order)
+        assert np.array_equal(given, keep[perm])
 
 
 def test_sor_matches_open3d_up_to_its_self_neighbour_convention() -> None:

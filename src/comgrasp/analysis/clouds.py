@@ -41,12 +41,18 @@ def finite_points(points: npt.ArrayLike) -> FloatArray:
     return rows[np.isfinite(rows).all(axis=1)]
 
 
+def canonical_permutation(points: FloatArray) -> npt.NDArray[np.intp]:
+    """The permutation that sorts points lexicographically by (x, y, z)."""
+    if len(points) == 0:
+        return np.zeros(0, dtype=np.intp)
+    return np.asarray(np.lexsort((points[:, 2], points[:, 1], points[:, 0])), dtype=np.intp)
+
+
 def canonical_order(points: FloatArray) -> FloatArray:
     """Points sorted lexicographically by (x, y, z): makes every later step blind to input order."""
     if len(points) == 0:
         return points
-    order = np.lexsort((points[:, 2], points[:, 1], points[:, 0]))
-    return points[order]
+    return points[canonical_permutation(points)]
 
 
 #: The process whose pykdtree queries started GNU OpenMP's threads (None: not yet).
@@ -87,12 +93,22 @@ def mean_knn_distances(points: FloatArray, k: int) -> FloatArray:
     return np.asarray(d.sum(axis=1) / float(k_eff), dtype=np.float64)
 
 
-def statistical_outlier_mask(points: FloatArray, *, k: int, std_ratio: float) -> BoolArray:
-    """Inlier mask of statistical outlier removal with PCL's definition.
+def statistical_outlier_mask(
+    points: FloatArray,
+    *,
+    k: int,
+    std_ratio: float,
+    order: npt.NDArray[np.intp] | None = None,
+) -> BoolArray:
+    """Inlier mask (in the input order) of statistical outlier removal with PCL's definition.
 
     A point is kept when its mean distance to its ``k`` nearest neighbours is at most
     ``mean + std_ratio * std`` of those mean distances over the whole cloud (sample std,
     ddof 1, as PCL). Clouds of fewer than 3 points are kept whole (no statistics to judge).
+    The k-NN queries run in the input order: a depth image's points in pixel order are
+    spatially coherent, which makes the queries about twice as fast as in sorted order. The
+    statistics are summed in canonical order (``order``: :func:`canonical_permutation` of
+    ``points``, computed when not given), so the mask does not depend on the input order.
     """
     if std_ratio < 0.0 or not math.isfinite(std_ratio):
         msg = f"std_ratio must be finite and >= 0, got {std_ratio}"
@@ -101,8 +117,9 @@ def statistical_outlier_mask(points: FloatArray, *, k: int, std_ratio: float) ->
     if n < 3:
         return np.ones(n, dtype=bool)
     mean_d = mean_knn_distances(points, k)
-    mu = float(np.sum(mean_d)) / n
-    var = float(np.sum((mean_d - mu) ** 2)) / (n - 1)
+    ordered = mean_d[canonical_permutation(points) if order is None else order]
+    mu = float(np.sum(ordered)) / n
+    var = float(np.sum((ordered - mu) ** 2)) / (n - 1)
     threshold = mu + std_ratio * math.sqrt(var)
     return np.asarray(mean_d <= threshold, dtype=bool)
 
@@ -295,6 +312,7 @@ __all__ = [
     "PlaneFit",
     "as_point_rows",
     "canonical_order",
+    "canonical_permutation",
     "finite_points",
     "fit_plane_ransac",
     "floor_mask",

@@ -25,7 +25,7 @@ import numpy.typing as npt
 from comgrasp.analysis.clouds import (
     FloatArray,
     as_point_rows,
-    canonical_order,
+    canonical_permutation,
     fit_plane_ransac,
     floor_mask,
     plane_normal,
@@ -147,6 +147,13 @@ class _PhaseCloud:
     flag: str
 
 
+def _outliers_removed(points: FloatArray, params: StabilityParams) -> FloatArray:
+    """SOR's inliers in canonical order (the k-NN queries run in the points' own order)."""
+    order = canonical_permutation(points)
+    keep = statistical_outlier_mask(points, k=params.sor_k, std_ratio=params.sor_std, order=order)
+    return points[order[keep[order]]]
+
+
 def filtered_roi_points(
     points: npt.ArrayLike,
     params: StabilityParams,
@@ -181,14 +188,12 @@ def filtered_roi_points(
         cropped = crop(rows)
         if len(cropped) == 0 and not np.isfinite(rows).all(axis=1).any():
             return cropped, FLAG_ALL_NAN
-        rows = canonical_order(cropped)
-        rows = rows[statistical_outlier_mask(rows, k=params.sor_k, std_ratio=params.sor_std)]
+        rows = _outliers_removed(cropped, params)
     else:
         rows = rows[np.isfinite(rows).all(axis=1)]
         if len(rows) == 0:
             return rows, FLAG_ALL_NAN
-        rows = canonical_order(rows)
-        rows = rows[statistical_outlier_mask(rows, k=params.sor_k, std_ratio=params.sor_std)]
+        rows = _outliers_removed(rows, params)
         rows = crop(rows)
     if len(rows) < params.min_plane_points:
         return rows, FLAG_TOO_FEW_POINTS
