@@ -761,11 +761,42 @@ def test_a_hanging_middleware_teardown_is_given_up_and_reported(
             self.shut_down = True
 
     monkeypatch.setattr(ros2_bridge, "TEARDOWN_TIMEOUT_S", 0.2)
+    monkeypatch.setattr(ros2_bridge, "_TEARDOWN_HUNG", threading.Event())
     stats = ros2_bridge.BridgeStats()
+    assert not ros2_bridge.teardown_hung()
     ros2_bridge._tear_down(HangingNode(), Context(), stats)
-    assert stats.teardown_hung
+    assert stats.teardown_hung and ros2_bridge.teardown_hung()  # the CLI exits at once
     assert "did not finish within" in stats.problems[-1]
     release.set()
     quick, context = ros2_bridge.BridgeStats(), Context()
     ros2_bridge._tear_down(None, context, quick)
     assert context.shut_down and not quick.teardown_hung and not quick.problems
+
+
+def test_no_message_is_held_longer_than_the_reorder_window(tmp_path: Path) -> None:
+    """A wall-stamped message first, then a sim-clock TF stream with smaller stamps: the
+    first one is still routed once it has waited reorder_s, not when the stream pauses."""
+    store = typestore()
+    detection = bytes(
+        rm.serialize(store.types["std_msgs/msg/String"](data="{}"), "std_msgs/msg/String")
+    )
+    config = lab_config_from_dict({"trials": {"reorder_s": 0.5}})
+    with SessionRecorder(tmp_path / "s", config={}, compression="none") as rec:
+        core = BridgeCore(rec, config)
+        wall = 1_700_000_000 * NS
+        core.handle("detection", detection, now_ns=wall)  # no header: stamped on arrival
+
+        def held_roles() -> set[str]:
+            return {entry[3].role for entry in core._held}
+
+        for i in range(1, 101):  # 100 Hz for 1 s, stamps from a simulated clock near zero
+            tf = Transform(wk.FRAME_BASE, wk.FRAME_TCP, (0.3, 0.0, 0.2), (0, 0, 0, 1), i * 10**7)
+            data = bytes(rm.serialize(rm.tf_message([tf]), wk.TYPE_TFMESSAGE))
+            core.handle("tf", data, now_ns=wall + i * 10**7)
+            if i == 40:
+                assert "detection" in held_roles()  # 0.4 s: still inside its window
+            if i == 60:
+                assert "detection" not in held_roles()  # 0.6 s: routed
+        assert len(core._held) <= 51  # the last 0.5 s of TF, nothing older
+        core.finish("end of test")
+    assert not core._held

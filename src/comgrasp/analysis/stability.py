@@ -235,20 +235,33 @@ def _phase_plane(
     return _PhaseCloud(cloud, flag)
 
 
-#: process id -> the grasp phase's worker thread (a forked child has none of its parent's)
-_PHASE_POOL: dict[int, ThreadPoolExecutor] = {}
+#: The grasp phase's worker thread, made on first use (see :func:`_phases_overlap`).
+_PHASE_POOL: list[ThreadPoolExecutor] = []
 _PHASE_POOL_LOCK = threading.Lock()
 
 
+def _forget_phase_pool() -> None:
+    """After fork: the parent's thread and lock state do not exist in the child."""
+    global _PHASE_POOL_LOCK
+    _PHASE_POOL_LOCK = threading.Lock()
+    _PHASE_POOL.clear()
+
+
+os.register_at_fork(after_in_child=_forget_phase_pool)
+
+
 def _phase_pool() -> ThreadPoolExecutor:
-    """One worker thread for the grasp phase, made on first use in each process."""
-    pid = os.getpid()
+    """One worker thread for the grasp phase of main-thread callers."""
     with _PHASE_POOL_LOCK:
-        pool = _PHASE_POOL.get(pid)
-        if pool is None:
-            _PHASE_POOL.clear()  # an inherited executor's thread does not exist after fork
-            pool = _PHASE_POOL[pid] = ThreadPoolExecutor(1, thread_name_prefix="comgrasp-phase")
-        return pool
+        if not _PHASE_POOL:
+            _PHASE_POOL.append(ThreadPoolExecutor(1, thread_name_prefix="comgrasp-phase"))
+        return _PHASE_POOL[0]
+
+
+def _phases_overlap() -> bool:
+    """Overlap the two phases only for the main thread: callers that are threads already
+    (a Dask worker's, a GUI's) keep their own parallelism and share no single phase thread."""
+    return threading.current_thread() is threading.main_thread()
 
 
 def _phase_clouds(
@@ -261,11 +274,17 @@ def _phase_clouds(
     """Grasp and lift phase clouds; the bool says whether both are in the lift camera pose."""
     grasp_rng, lift_rng = rng.spawn(2)
     if params.split == SPLIT_PER_PHASE:
+        grasp_args = (grasp_points, params, base_from_camera[0], grasp_rng)
+        if not _phases_overlap():
+            grasp = _phase_plane(*grasp_args)
+            return grasp, _phase_plane(lift_points, params, base_from_camera[1], lift_rng), False
         # the two phases share nothing: overlap them (numpy and the k-NN release the GIL)
-        grasp_job = _phase_pool().submit(
-            _phase_plane, grasp_points, params, base_from_camera[0], grasp_rng
-        )
-        lift = _phase_plane(lift_points, params, base_from_camera[1], lift_rng)
+        grasp_job = _phase_pool().submit(_phase_plane, *grasp_args)
+        try:
+            lift = _phase_plane(lift_points, params, base_from_camera[1], lift_rng)
+        except BaseException:
+            grasp_job.result()  # a failing grasp phase is reported first, as in sequence
+            raise
         return grasp_job.result(), lift, False
     lift_roi, lift_flag = filtered_roi_points(lift_points, params, base_from_camera[1])
     # Literal reading: one ROI (the lift acquisition) split into plane inliers ("lift") and

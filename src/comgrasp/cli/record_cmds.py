@@ -99,37 +99,46 @@ def _record_ros2(
     """``record --ros2``: the bridge records until Ctrl-C/SIGTERM (or --duration)."""
     if lab_config is None:
         raise typer.BadParameter("--ros2 needs --config LAB.yaml (see examples/lab.yaml)")
-    from comgrasp.recorder.ros2_bridge import BridgeStats, record_ros2
+    from comgrasp.recorder.ros2_bridge import BridgeStats, record_ros2, teardown_hung
     from comgrasp.recorder.ros2_config import load_lab_config
 
     config = load_lab_config(lab_config)
     columns = (TextColumn("{task.description}"), TimeElapsedColumn())
-    with Progress(*columns, console=console, transient=True) as bar:
-        task = bar.add_task("waiting for messages", total=None)
+    try:
+        with Progress(*columns, console=console, transient=True) as bar:
+            task = bar.add_task("waiting for messages", total=None)
 
-        def progress(stats: BridgeStats) -> None:
-            text = (
-                f"recording {out.name}: {stats.received_total} messages, "
-                f"{stats.trials_complete} trials done, {stats.trials_aborted} aborted"
+            def progress(stats: BridgeStats) -> None:
+                text = (
+                    f"recording {out.name}: {stats.received_total} messages, "
+                    f"{stats.trials_complete} trials done, {stats.trials_aborted} aborted"
+                )
+                bar.update(task, description=text)
+
+            stats = record_ros2(
+                config, out, overwrite=overwrite, duration_s=duration, progress=progress
             )
-            bar.update(task, description=text)
-
-        stats = record_ros2(
-            config, out, overwrite=overwrite, duration_s=duration, progress=progress
+        console.print(
+            f"{stats.trials_complete} complete and {stats.trials_aborted} aborted trials -> "
+            f"{out} ({stats.received_total} messages received, {stats.bad} undecodable; "
+            f"stopped by {stats.stopped_by})"
         )
-    console.print(
-        f"{stats.trials_complete} complete and {stats.trials_aborted} aborted trials -> {out} "
-        f"({stats.received_total} messages received, {stats.bad} undecodable; "
-        f"stopped by {stats.stopped_by})"
-    )
-    for problem in stats.problems:
-        console.print(f"  note: {problem}")
-    if stats.teardown_hung:
-        # The session is closed and synced; a hung DDS thread would also hang the
-        # interpreter's exit (its destructors), so leave without running them.
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(0)
+        for problem in stats.problems:
+            console.print(f"  note: {problem}")
+    except BaseException:
+        if teardown_hung():
+            _exit_now(1)
+        raise
+    if teardown_hung():
+        _exit_now(0)
+
+
+def _exit_now(code: int) -> None:
+    """Leave without finalizers: the session is closed and synced, and a hung DDS thread
+    would also hang the interpreter's exit (its destructors)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:

@@ -21,7 +21,7 @@ from typing import Any, Final
 
 from mcap.data_stream import RecordBuilder
 from mcap.records import ChunkIndex, MessageIndex
-from mcap.writer import Writer
+from mcap.writer import IndexType, Writer
 
 from comgrasp.checksum import crc32
 
@@ -43,8 +43,16 @@ _STATE: Final = (
 
 
 def supports_large_messages(writer: Writer) -> bool:
-    """True when the installed mcap keeps the writer state this module updates."""
-    return all(hasattr(writer, name) for name in _STATE)
+    """True when the installed mcap keeps the writer state this module updates, and the
+    writer is set up as this module writes: chunked, every index, no data-section CRC."""
+    w: Any = writer
+    if not all(hasattr(writer, name) for name in _STATE):
+        return False
+    return (
+        w._Writer__chunk_builder is not None
+        and getattr(w, "_Writer__index_types", None) == IndexType.ALL
+        and getattr(w, "_Writer__enable_data_crcs", True) is False
+    )
 
 
 def add_large_message(

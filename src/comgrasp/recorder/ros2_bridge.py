@@ -17,6 +17,7 @@ closed as aborted, so the session stays complete and readable.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import heapq
 import importlib
@@ -117,8 +118,11 @@ class BridgeCore:
         self._rule = config.trials
         self._settle_ns = int(self._rule.settle_s * _NS_PER_S)
         self._reorder_ns = int(self._rule.reorder_s * _NS_PER_S)
-        # (stamp, arrival number, arrival time, item): the reorder buffer, smallest stamp first
+        # The reorder buffer: a heap by (stamp, arrival number), and the arrivals in order so
+        # that the oldest one bounds every hold (a late small stamp cannot hold it longer).
         self._held: list[tuple[int, int, int, _Item]] = []
+        self._arrival_order: collections.deque[tuple[int, int]] = collections.deque()
+        self._routed_early: set[int] = set()
         self._arrivals = 0
         self._idle_ns = int(self._rule.idle_timeout_s * _NS_PER_S)
         self.stats = BridgeStats(received={s.role: 0 for s in config.topics})
@@ -164,14 +168,27 @@ class BridgeCore:
             return
         self._arrivals += 1
         heapq.heappush(self._held, (stamp, self._arrivals, now_ns, _Item(role, msg, stamp, data)))
+        self._arrival_order.append((now_ns, self._arrivals))
         self._release(now_ns)
 
     def _release(self, now_ns: int | None) -> None:
-        """Route held messages whose reorder time is over (all of them when ``now_ns`` is None)."""
-        held = self._held
-        while held and (now_ns is None or held[0][2] + self._reorder_ns <= now_ns):
-            _, _, arrived_ns, item = heapq.heappop(held)
-            self._route(item, arrived_ns if now_ns is None else now_ns)
+        """Route what is due (everything when ``now_ns`` is None), in stamp order.
+
+        When the oldest arrival has been held ``reorder_s``, it and every message stamped
+        before it are routed: no message is held longer than that, whatever the stamps.
+        """
+        held, arrivals, early = self._held, self._arrival_order, self._routed_early
+        while arrivals and (now_ns is None or arrivals[0][0] + self._reorder_ns <= now_ns):
+            arrived_ns, oldest = arrivals.popleft()
+            if oldest in early:  # already routed behind a smaller stamp
+                early.discard(oldest)
+                continue
+            while held:
+                _, number, _, item = heapq.heappop(held)
+                self._route(item, arrived_ns if now_ns is None else now_ns)
+                if number == oldest:
+                    break
+                early.add(number)
 
     def tick(self, now_ns: int) -> None:
         """Route what is due; close a settled trial end; abort a trial whose sources fell silent."""
@@ -497,11 +514,14 @@ def record_ros2(
         compression=config.compression,
         overwrite=overwrite,
     )
-    context = rclpy.Context()
+    context: Any = None
     node: Any = None
-    core = BridgeCore(recorder, config)
+    stats = BridgeStats()
     try:
         with recorder, _stop_on_signals(stop, signals):
+            core = BridgeCore(recorder, config)
+            stats = core.stats
+            context = rclpy.Context()
             init_kwargs: dict[str, Any] = {
                 "context": context,
                 "signal_handler_options": signals_mod.SignalHandlerOptions.NO,
@@ -539,10 +559,11 @@ def record_ros2(
             core.finish(reason)
     finally:
         # the session is closed and durable here, whatever the middleware does next
-        _tear_down(node, context, core.stats)
+        if context is not None:
+            _tear_down(node, context, stats)
     if progress is not None:
-        progress(core.stats)
-    return core.stats
+        progress(stats)
+    return stats
 
 
 def _tear_down(node: Any, context: Any, stats: BridgeStats) -> None:
@@ -561,13 +582,29 @@ def _tear_down(node: Any, context: Any, stats: BridgeStats) -> None:
 
     worker = threading.Thread(target=work, name="comgrasp-ros2-teardown", daemon=True)
     worker.start()
-    worker.join(TEARDOWN_TIMEOUT_S)
+    try:
+        worker.join(TEARDOWN_TIMEOUT_S)
+    except BaseException:  # Ctrl-C while waiting: the teardown may never finish either
+        _TEARDOWN_HUNG.set()
+        raise
     if worker.is_alive():
+        _TEARDOWN_HUNG.set()
         stats.teardown_hung = True
         stats.problem(
             f"ROS 2 teardown did not finish within {TEARDOWN_TIMEOUT_S:.0f} s "
             "(the session was already complete)"
         )
+
+
+#: Set once a teardown was left unfinished in this process (see :func:`teardown_hung`).
+_TEARDOWN_HUNG = threading.Event()
+
+
+def teardown_hung() -> bool:
+    """True when a ROS 2 teardown of this process was given up: exit without finalizers
+    (``os._exit``), since the interpreter's exit would run the hung middleware's destructors.
+    """
+    return _TEARDOWN_HUNG.is_set()
 
 
 def _drain(core: BridgeCore, inbox: queue.SimpleQueue[tuple[str, bytes, int]]) -> None:
@@ -609,4 +646,4 @@ def _loop(
             return
 
 
-__all__ = ["BridgeCore", "BridgeStats", "record_ros2"]
+__all__ = ["BridgeCore", "BridgeStats", "record_ros2", "teardown_hung"]
