@@ -73,7 +73,7 @@ def _wait_for_subscribers(pubs: dict[str, Any], timeout_s: float) -> None:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         if all(p.get_subscription_count() > 0 for p in pubs.values()):
-            time.sleep(0.3)  # let the readers' side of the match settle too
+            time.sleep(1.0)  # the readers' side of the match settles later (seconds, loaded)
             return
         time.sleep(0.05)
     missing = [t for t, p in pubs.items() if p.get_subscription_count() == 0]

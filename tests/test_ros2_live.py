@@ -800,3 +800,22 @@ def test_no_message_is_held_longer_than_the_reorder_window(tmp_path: Path) -> No
         assert len(core._held) <= 51  # the last 0.5 s of TF, nothing older
         core.finish("end of test")
     assert not core._held
+
+
+def test_stop_signals_set_stop_by_handler_or_poll_and_everything_is_restored() -> None:
+    """The loop polls blocked signals as well as handling them: a SIGTERM stops, once named."""
+    from comgrasp.recorder.ros2_bridge import _stop_on_signals
+
+    before_handler = signal.getsignal(signal.SIGTERM)
+    before_mask = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    stop, names = threading.Event(), []
+    with _stop_on_signals(stop, names) as poll:
+        assert signal.SIGTERM in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+        os.kill(os.getpid(), signal.SIGTERM)
+        deadline = time.monotonic() + 5.0
+        while not stop.is_set() and time.monotonic() < deadline:
+            poll()
+            time.sleep(0.01)
+    assert stop.is_set() and names == ["SIGTERM"]
+    assert signal.getsignal(signal.SIGTERM) == before_handler
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == before_mask

@@ -457,11 +457,20 @@ def _qos(sub: Any) -> Any:
     )
 
 
+_STOP_SIGNALS: Final = (signal.SIGINT, signal.SIGTERM)
+
+
 @contextlib.contextmanager
-def _stop_on_signals(stop: threading.Event, names: list[str]) -> Iterator[None]:
-    """SIGINT/SIGTERM set ``stop`` (a second one interrupts at once); restored on exit."""
+def _stop_on_signals(stop: threading.Event, names: list[str]) -> Iterator[Callable[[], None]]:
+    """SIGINT/SIGTERM set ``stop`` (a second one interrupts at once); restored on exit.
+
+    Two paths, so that a stop request cannot be lost among the middleware's threads: the
+    Python handler, and the signals blocked in this thread (and in every thread it starts
+    from here on, DDS's included) so that one nobody took stays pending for the poll this
+    yields, which the recording loop calls on every turn.
+    """
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield lambda: None
         return
 
     def handler(signum: int, frame: FrameType | None) -> None:
@@ -470,10 +479,17 @@ def _stop_on_signals(stop: threading.Event, names: list[str]) -> Iterator[None]:
         names.append(signal.Signals(signum).name)
         stop.set()
 
-    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    def poll() -> None:
+        taken = signal.sigtimedwait(_STOP_SIGNALS, 0)
+        if taken is not None:
+            handler(taken.si_signo, None)
+
+    previous = {s: signal.signal(s, handler) for s in _STOP_SIGNALS}
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
     try:
-        yield
+        yield poll
     finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         for signum, old in previous.items():
             signal.signal(signum, old)
 
@@ -518,7 +534,7 @@ def record_ros2(
     node: Any = None
     stats = BridgeStats()
     try:
-        with recorder, _stop_on_signals(stop, signals):
+        with recorder, _stop_on_signals(stop, signals) as poll_signals:
             core = BridgeCore(recorder, config)
             stats = core.stats
             context = rclpy.Context()
@@ -546,7 +562,7 @@ def record_ros2(
                 spinner.start()
                 if ready is not None:
                     ready()
-                _loop(core, inbox, stop, duration_s, progress)
+                _loop(core, inbox, stop, duration_s, progress, poll_signals)
             finally:
                 with contextlib.suppress(Exception):
                     executor.shutdown(timeout_sec=2.0)
@@ -622,11 +638,14 @@ def _loop(
     stop: threading.Event,
     duration_s: float | None,
     progress: Callable[[BridgeStats], None] | None,
+    poll_signals: Callable[[], None] = lambda: None,
 ) -> None:
     end = None if duration_s is None else time.monotonic() + duration_s
     next_report = 0.0
     grace_end: float | None = None
     while grace_end is None or time.monotonic() < grace_end:
+        if grace_end is None:
+            poll_signals()
         if grace_end is None and stop.is_set():
             # what DDS already delivered to the executor belongs to the session
             grace_end = time.monotonic() + STOP_GRACE_S
