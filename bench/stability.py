@@ -168,13 +168,11 @@ def naive_measure(trial: Trial, p: StabilityParams) -> tuple[float, float]:
     return math.degrees(dtheta), float(dz)
 
 
-def _time(fn: Any, repeats: int) -> float:
-    best = math.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+def _time(fn: Any) -> float:
+    """Seconds one call of ``fn`` takes."""
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -219,11 +217,11 @@ def main(argv: list[str] | None = None) -> int:
     run_ours(), run_naive()  # warm-up: imports, thread pools, caches
     # this machine's speed drifts by 30 % within seconds: time the two in alternating pairs
     # and keep each pair's ratio; the median pair is reported, with the range
-    pairs = [(_time(run_ours, 1), _time(run_naive, 1)) for _ in range(repeats)]
+    pairs = [(_time(run_ours), _time(run_naive)) for _ in range(repeats)]
     pairs.sort(key=lambda pair: pair[1] / pair[0])
     t_ours, t_naive = pairs[len(pairs) // 2]
     ratios = [naive / mine for mine, naive in pairs]
-    t_seed = _time(lambda: results.__setitem__("seed", ours(seed_order)), 1)
+    t_seed = _time(lambda: results.__setitem__("seed", ours(seed_order)))
     ours_m = [(r.delta_theta_deg, r.delta_z_m) for r in results["ours"]]
     seed_m = [(r.delta_theta_deg, r.delta_z_m) for r in results["seed"]]
     naive_m = results["naive"]

@@ -26,7 +26,7 @@ _STOP = object()
 class _Parts:
     """Buffers of one ``writev`` and what to call once they are written."""
 
-    parts: tuple[bytes | memoryview, ...]
+    parts: tuple[bytes | bytearray | memoryview, ...]
     on_written: Callable[[], None] | None
 
 
@@ -51,15 +51,13 @@ class ThreadedFileStream:
                 if isinstance(item, threading.Event):
                     item.set()
                     continue
-                if isinstance(item, _Parts):
-                    try:
-                        if self._error is None:
-                            self._write_all([memoryview(p).cast("B") for p in item.parts])
-                    finally:
-                        if item.on_written is not None:
-                            item.on_written()
-                elif self._error is None:
-                    self._write_all([memoryview(item).cast("B")])  # type: ignore[arg-type]
+                assert isinstance(item, _Parts)
+                try:
+                    if self._error is None:
+                        self._write_all([memoryview(p).cast("B") for p in item.parts])
+                finally:
+                    if item.on_written is not None:
+                        item.on_written()
             except BaseException as err:  # re-raised in the writer thread
                 self._error = err
             finally:
@@ -81,19 +79,11 @@ class ThreadedFileStream:
 
     def write(self, data: bytes | bytearray | memoryview) -> int:
         """Queue ``data`` (kept by reference) for writing; returns its length."""
-        self._check()
-        if self._closed:
-            msg = "write to a closed stream"
-            raise ValueError(msg)
-        size = memoryview(data).nbytes
-        if size:
-            self._queue.put(data)
-            self._position += size
-        return size
+        return self.write_parts((data,))
 
     def write_parts(
         self,
-        parts: tuple[bytes | memoryview, ...],
+        parts: tuple[bytes | bytearray | memoryview, ...],
         on_written: Callable[[], None] | None = None,
     ) -> int:
         """Queue buffers written with one ``writev``; ``on_written`` runs after; returns size."""
@@ -102,8 +92,9 @@ class ThreadedFileStream:
             msg = "write to a closed stream"
             raise ValueError(msg)
         size = sum(memoryview(p).nbytes for p in parts)
-        self._queue.put(_Parts(parts, on_written))
-        self._position += size
+        if size or on_written is not None:
+            self._queue.put(_Parts(parts, on_written))
+            self._position += size
         return size
 
     def tell(self) -> int:
