@@ -1,7 +1,8 @@
 """Trials per second of the stability replay against a naive open3d pipeline, same clouds.
 
-Ours: ``measure_stability`` with the default parameters (ROI crop, then SOR with pykdtree,
-then vectorized RANSAC with PCL's adaptive stop; the two phases overlap on two threads).
+Ours: ``measure_stability`` with the default parameters (ROI crop, then SOR with the grid
+k-NN of comgrasp.analysis.knn, then vectorized RANSAC with PCL's adaptive stop; the two
+phases overlap on two threads).
 Naive: the seed's order with open3d's building blocks on the whole cloud --
 ``remove_statistical_outlier(8, 3.0)`` on every finite point, the pass-through ROI,
 ``segment_plane(0.003, 3, 1000)``, PCA of the inliers -- and the same axis and metric code.

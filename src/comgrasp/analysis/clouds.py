@@ -1,8 +1,8 @@
 """Small pure point-cloud filters of the stability pipeline (seed file 000_9de0d789c8269500.txt,
 section 4.3): NaN removal, statistical outlier removal, pass-through ROI, RANSAC plane, PCA.
 
-numpy and pykdtree (exact k-NN) only; randomness only through an explicit
-``numpy.random.Generator``. Every reduction that decides which points survive is written
+numpy and the exact k-NN of :mod:`comgrasp.analysis.knn` only; randomness only through an
+explicit ``numpy.random.Generator``. Every reduction that decides which points survive is written
 without BLAS (elementwise products and numpy's pairwise sums), so the same input gives the
 same bits whatever the thread count of the process (a Dask worker runs with one BLAS thread,
 a notebook with many).
@@ -11,13 +11,12 @@ a notebook with many).
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from pykdtree.kdtree import KDTree
-from scipy.spatial import cKDTree
+
+from comgrasp.analysis.knn import knn_distances
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -55,29 +54,6 @@ def canonical_order(points: FloatArray) -> FloatArray:
     return points[canonical_permutation(points)]
 
 
-#: The process whose pykdtree queries started GNU OpenMP's threads (None: not yet).
-_OPENMP_PID: int | None = None
-
-
-def _knn(points: FloatArray, k: int) -> tuple[FloatArray, npt.NDArray[np.intp]]:
-    """Exact k-NN of every point (itself included): distances and indices.
-
-    pykdtree (OpenMP over the queries) is 1.5-2x scipy's cKDTree here and gives the same
-    distances to the bit (both take the square root of the float64 sum of squared
-    differences; checked on 51 M distances of the fixture clouds). GNU OpenMP's thread pool
-    does not survive ``fork``: a forked child of a process that ran pykdtree would hang in
-    its first query, so such a child uses cKDTree (all cores) instead.
-    """
-    global _OPENMP_PID
-    pid = os.getpid()
-    if _OPENMP_PID is not None and pid != _OPENMP_PID:
-        dist, index = cKDTree(points).query(points, k=k, workers=-1)
-        return np.asarray(dist, dtype=np.float64), np.asarray(index, dtype=np.intp)
-    _OPENMP_PID = pid
-    dist, index = KDTree(points, leafsize=16).query(points, k=k)
-    return np.asarray(dist, dtype=np.float64), np.asarray(index, dtype=np.intp)
-
-
 def mean_knn_distances(points: FloatArray, k: int) -> FloatArray:
     """Mean distance of each point to its ``k`` nearest neighbours, itself excluded (PCL's rule)."""
     if k < 1:
@@ -87,9 +63,8 @@ def mean_knn_distances(points: FloatArray, k: int) -> FloatArray:
     if n < 2:
         return np.zeros(n, dtype=np.float64)
     k_eff = min(k, n - 1)
-    dist, _ = _knn(points, k_eff + 1)
     # Column 0 is the point itself (distance 0; with duplicates another zero, same sum).
-    d = np.asarray(dist, dtype=np.float64)[:, 1:]
+    d = knn_distances(points, k_eff + 1)[:, 1:]
     return np.asarray(d.sum(axis=1) / float(k_eff), dtype=np.float64)
 
 
@@ -106,7 +81,7 @@ def statistical_outlier_mask(
     ``mean + std_ratio * std`` of those mean distances over the whole cloud (sample std,
     ddof 1, as PCL). Clouds of fewer than 3 points are kept whole (no statistics to judge).
     The k-NN queries run in the input order: a depth image's points in pixel order are
-    spatially coherent, which makes the queries about twice as fast as in sorted order. The
+    spatially coherent, so consecutive queries touch the same memory. The
     statistics are summed in canonical order (``order``: :func:`canonical_permutation` of
     ``points``, computed when not given), so the mask does not depend on the input order.
     """
