@@ -191,6 +191,28 @@ def test_cloud_cdr_equals_rosbags_serialization() -> None:
                 np.testing.assert_array_equal(np.stack([r, g, b], -1), rgb.reshape(-1, 3))
 
 
+@pytest.mark.parametrize("with_rgb", [True, False])
+def test_compiled_packing_gives_the_numpy_bytes_and_is_dense(
+    with_rgb: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The numba kernels and the portable numpy path write the same message, NaN flag included
+    (quiet, signalling and negative NaNs are holes; infinities are not)."""
+    points, rgb = _cloud(11, (6, 9, 3))
+    words = points.reshape(-1).view(np.uint32)
+    words[1], words[5], words[8] = 0x7F800001, 0xFFC00000, 0x7FBFFFFF  # sNaN, -qNaN, sNaN
+    points.reshape(-1)[2] = np.inf
+    finite = np.nan_to_num(points, nan=0.5)
+    for cloud_points in (points, finite):
+        cloud = rm.copy_cloud(cloud_points, rgb if with_rgb else None)
+        compiled = bytes(rm.cloud_cdr(cloud, frame_id="cam", stamp_ns=7))
+        with monkeypatch.context() as patch:
+            patch.setattr(rm, "COMPILED_PACKING", False)
+            portable = bytes(rm.cloud_cdr(cloud, frame_id="cam", stamp_ns=7))
+        assert compiled == portable
+        msg: Any = typestore().deserialize_cdr(compiled, wk.TYPE_POINTCLOUD2)
+        assert msg.is_dense == (cloud_points is finite)
+
+
 def test_layout_and_metadata_yaml(session: Path) -> None:
     names = sorted(p.name for p in session.iterdir())
     assert names == ["metadata.yaml"] + [f"trial_{i:06d}.mcap" for i in range(4)] + [

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
 from comgrasp.msgs import typestore
+from comgrasp.recorder.point_packing import COMPILED_PACKING, pack_records
 from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
 
 if TYPE_CHECKING:
@@ -329,12 +330,22 @@ def pack_points(cloud: CloudArrays, out: NDArray[np.uint8] | None = None) -> NDA
     if out.shape != (n * step,):
         msg = f"out must hold {n * step} bytes, got shape {out.shape}"
         raise ValueError(msg)
+    _pack_into(cloud, out)
+    return out
+
+
+def _pack_into(cloud: CloudArrays, out: NDArray[np.uint8]) -> bool:
+    """Pack the cloud's point records into ``out`` (sized by the caller); True if any NaN."""
+    if COMPILED_PACKING and out.ctypes.data % 4 == 0:
+        return pack_records(cloud.points, cloud.rgb, out)
+    has_nan = bool(np.isnan(cloud.points).any())
     if cloud.rgb is None:
         out.view("<f4")[:] = cloud.points.reshape(-1)
-        return out
+        return has_nan
     # Copy each point's 12 bytes as one opaque item and the colour byte-wise into a 16-byte
     # record (little endian 0x00RRGGBB = bytes B, G, R, 0): long inner loops, no per-point
     # Python, twice as fast as a strided float copy.
+    n = cloud.points.size // 3
     records = out.view(_RECORD16)
     records["xyz"] = cloud.points.reshape(n, 3).view(np.void(12)).reshape(n)
     colour = cloud.rgb.reshape(n, 3)
@@ -342,7 +353,7 @@ def pack_points(cloud: CloudArrays, out: NDArray[np.uint8] | None = None) -> NDA
     records["g"] = colour[:, 1]
     records["r"] = colour[:, 0]
     records["pad"] = 0
-    return out
+    return has_nan
 
 
 def cloud_cdr(
@@ -353,13 +364,12 @@ def cloud_cdr(
     With ``pool`` the buffer is a recycled ``uint8`` array (the memoryview's ``obj``).
     """
     step = 16 if cloud.rgb is not None else 12
-    is_dense = bool(not np.isnan(cloud.points).any())
     empty = _cloud_message(
         cloud,
         frame_id=frame_id,
         stamp_ns=stamp_ns,
         data=np.empty(0, dtype=np.uint8),
-        is_dense=is_dense,
+        is_dense=True,  # not part of the prefix: it is the message's last byte
     )
     # serialize_cdr of an empty cloud ends in: uint32 len(data) = 0, uint8 is_dense.
     prefix = bytes(_store().serialize_cdr(empty, wk.TYPE_POINTCLOUD2))[:-5]
@@ -369,8 +379,8 @@ def cloud_cdr(
     buf[len(prefix) : len(prefix) + 4] = np.frombuffer(
         np.array([n_bytes], dtype="<u4").tobytes(), dtype=np.uint8
     )
-    pack_points(cloud, out=buf[len(prefix) + 4 : len(prefix) + 4 + n_bytes])
-    buf[-1] = 1 if is_dense else 0
+    has_nan = _pack_into(cloud, buf[len(prefix) + 4 : len(prefix) + 4 + n_bytes])
+    buf[-1] = 0 if has_nan else 1
     if pooled is not None:
         return memoryview(pooled)  # type: ignore[arg-type]  # ndarray exports its buffer
     return memoryview(buf.data).cast("B")

@@ -34,6 +34,7 @@ from comgrasp.recorder.fingerprint import (
     metadata_map,
 )
 from comgrasp.recorder.metadata_yaml import METADATA_FILE, SessionIndex, read_index
+from comgrasp.recorder.point_packing import warm_up_packing
 from comgrasp.recorder.writer import (
     PARTIAL_SUFFIX,
     AttachCmd,
@@ -199,6 +200,9 @@ class SessionRecorder:
         if not (work_dir / METADATA_FILE).exists():
             atomic_write_text(work_dir / METADATA_FILE, index.render())
         self._pool = BufferPool()  # cloud copies and encodings reuse their memory
+        # load the compiled packing now: its first call costs ~0.4 s, which would otherwise
+        # stall the writer thread (and, once the queue fills, the caller) at the first cloud
+        warm_up_packing()
         self._writer = BackgroundWriter(
             work_dir=work_dir,
             final_dir=self._path,
