@@ -48,7 +48,15 @@ def test_depth_surface_distances_equal_ckdtree_bit_for_bit(
 
 @pytest.mark.parametrize(
     "name",
-    ["uniform", "plane_z_const", "two_far_clusters", "line", "all_duplicates", "k_equals_n"],
+    [
+        "uniform",
+        "plane_z_const",
+        "two_far_clusters",
+        "line",
+        "all_duplicates",
+        "k_equals_n",
+        "far_from_origin",
+    ],
 )
 def test_awkward_clouds_equal_ckdtree(name: str) -> None:
     """Shapes that bin badly (flat, clustered, degenerate) still give the exact answer."""
@@ -64,6 +72,8 @@ def test_awkward_clouds_equal_ckdtree(name: str) -> None:
         points = np.column_stack([rng.random(500), np.zeros(500), np.zeros(500)])
     elif name == "all_duplicates":
         points = np.tile([0.1, 0.2, 0.3], (600, 1))
+    elif name == "far_from_origin":  # column edges rounded to the ulp of 1e6, not of 1e-3
+        points = _depth_surface(rng) + np.array([1e6, -1e6, 1e5])
     else:
         points, k = rng.random((9, 3)), 9
     assert np.array_equal(knn_distances(points, k), _reference(points, k))

@@ -73,14 +73,17 @@ def _query_py(
     column: Any,
     starts: Any,
     sorted_xyz: Any,
+    tol: float,
 ) -> FloatArray:
-    """Sorted distances (n, k) from every point to its k nearest points, itself included."""
+    """Sorted distances (n, k) from every point to its k nearest points, itself included.
+
+    ``tol``: how much the computed distance from a point to a column edge may exceed the true
+    one (rounding of the binning and of the edge); a bound is trusted only with that margin.
+    """
     n = points.shape[0]
     out = np.empty((n, k), dtype=np.float64)
     best = np.empty(k, dtype=np.float64)
     xs, ys, zs = sorted_xyz[0], sorted_xyz[1], sorted_xyz[2]
-    # a bound is trusted only with a margin far above the rounding of the binning
-    tol = 1e-9 * h
     for i in range(n):
         px, py, pz = points[i, 0], points[i, 1], points[i, 2]
         p0, p1 = points[i, ax0], points[i, ax1]
@@ -188,7 +191,10 @@ def knn_distances(points: FloatArray, k: int) -> FloatArray:
         ax0, ax1, lo0, lo1, h, n0, n1 = shape
         column, starts, sorted_xyz = _bin(pts, ax0, ax1, lo0, lo1, h, n0, n1)
         if int(np.max(np.diff(starts))) <= MAX_COLUMN_POINTS:
-            dist = _query(pts, k, ax0, ax1, lo0, lo1, h, n0, n1, column, starts, sorted_xyz)
+            # edges and bins are rounded to the ulp of the coordinates; allow far more than that
+            scale = max(abs(lo0), abs(lo1), float(np.abs(pts).max()))
+            tol = 1e-9 * h + 64.0 * float(np.finfo(np.float64).eps) * scale
+            dist = _query(pts, k, ax0, ax1, lo0, lo1, h, n0, n1, column, starts, sorted_xyz, tol)
             return np.asarray(dist, dtype=np.float64)
     tree_dist, _ = cKDTree(pts).query(pts, k=k)
     return np.asarray(tree_dist, dtype=np.float64).reshape(n, k)
