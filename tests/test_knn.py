@@ -56,6 +56,8 @@ def test_depth_surface_distances_equal_ckdtree_bit_for_bit(
         "all_duplicates",
         "k_equals_n",
         "far_from_origin",
+        "thin_strip_with_far_strays",
+        "large_k",
     ],
 )
 def test_awkward_clouds_equal_ckdtree(name: str) -> None:
@@ -72,6 +74,11 @@ def test_awkward_clouds_equal_ckdtree(name: str) -> None:
         points = np.column_stack([rng.random(500), np.zeros(500), np.zeros(500)])
     elif name == "all_duplicates":
         points = np.tile([0.1, 0.2, 0.3], (600, 1))
+    elif name == "thin_strip_with_far_strays":  # a one-row grid; strays far along it
+        strip = np.column_stack([rng.random(3000), rng.random(3000) * 1e-4, np.zeros(3000)])
+        points = np.vstack([strip, [[3.0, 0.0, 0.0], [3.0 + 1e-6, 0.0, 0.0]]])
+    elif name == "large_k":
+        points, k = _depth_surface(rng, 40, 30), 200
     elif name == "far_from_origin":  # column edges rounded to the ulp of 1e6, not of 1e-3
         points = _depth_surface(rng) + np.array([1e6, -1e6, 1e5])
     else:

@@ -182,13 +182,13 @@ def test_cloud_cdr_equals_rosbags_serialization() -> None:
             )
             assert back.point_step == (16 if with_rgb else 12)
             assert back.is_dense == (not np.isnan(points).any())
-            step = back.point_step // 4
-            xyz = np.frombuffer(back.data.tobytes(), dtype="<f4").reshape(-1, step)[:, :3]
-            np.testing.assert_array_equal(xyz, points.reshape(-1, 3))
+            # the point bytes, built independently: xyz words, then 0x00RRGGBB little endian
+            words = points.reshape(-1, 3).astype("<f4").view("<u4")
             if with_rgb:
-                packed = np.frombuffer(back.data.tobytes(), dtype="<u4").reshape(-1, 4)[:, 3]
-                r, g, b = (packed >> 16) & 255, (packed >> 8) & 255, packed & 255
-                np.testing.assert_array_equal(np.stack([r, g, b], -1), rgb.reshape(-1, 3))
+                c = rgb.reshape(-1, 3).astype("<u4")
+                packed = (c[:, 0] << 16) | (c[:, 1] << 8) | c[:, 2]
+                words = np.column_stack([words, packed]).astype("<u4")
+            assert back.data.tobytes() == words.tobytes()
 
 
 @pytest.mark.parametrize("with_rgb", [True, False])

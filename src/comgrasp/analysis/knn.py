@@ -11,8 +11,8 @@ clouds on threads); it holds no thread pool, so it is safe after ``fork``.
 
 Distances are ``sqrt((dx*dx + dy*dy) + dz*dz)`` in float64, the expression scipy's cKDTree and
 pykdtree evaluate, so the values are the same to the bit (tests compare against cKDTree).
-Clouds that do not bin well (many points in one column: duplicates, a wall seen edge-on) go
-to cKDTree, with the same result.
+Clouds that do not bin well (many points in one column: duplicates, a wall seen edge-on) and
+large k (over ``MAX_GRID_K``) go to cKDTree, with the same result.
 """
 
 from __future__ import annotations
@@ -33,6 +33,8 @@ POINTS_PER_COLUMN: Final = 4.0
 MAX_COLUMN_POINTS: Final = 256
 #: The grid never has more columns than this many per point (bounds its memory).
 MAX_COLUMNS_PER_POINT: Final = 4
+#: Above this k the sorted insertion costs more than a tree: cKDTree serves it.
+MAX_GRID_K: Final = 64
 
 
 def _bin_py(
@@ -58,6 +60,36 @@ def _bin_py(
         sorted_xyz[1, j] = points[i, 1]
         sorted_xyz[2, j] = points[i, 2]
     return column, counts, sorted_xyz
+
+
+def _visit_py(
+    cell: int,
+    starts: Any,
+    xs: Any,
+    ys: Any,
+    zs: Any,
+    px: float,
+    py: float,
+    pz: float,
+    best: Any,
+) -> int:
+    """Insert the squared distances of one column's points into the sorted ``best``."""
+    k = best.shape[0]
+    for j in range(starts[cell], starts[cell + 1]):
+        dx = xs[j] - px
+        dy = ys[j] - py
+        dz = zs[j] - pz
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 < best[k - 1]:
+            m = k - 1
+            while m > 0 and best[m - 1] > d2:
+                best[m] = best[m - 1]
+                m -= 1
+            best[m] = d2
+    return int(starts[cell + 1] - starts[cell])
+
+
+_visit = numba.njit(cache=True, nogil=True, inline="always")(_visit_py)
 
 
 def _query_py(
@@ -96,28 +128,22 @@ def _query_py(
         while True:
             lo_a, hi_a = c0 - ring, c0 + ring
             lo_b, hi_b = c1 - ring, c1 + ring
-            for a in range(max(lo_a, 0), min(hi_a, n0 - 1) + 1):
-                edge_a = a in (lo_a, hi_a)
-                step = 1 if edge_a else hi_b - lo_b
-                b = lo_b
-                while b <= hi_b:
-                    if 0 <= b < n1:
-                        cell = a * n1 + b
-                        for j in range(starts[cell], starts[cell + 1]):
-                            dx = xs[j] - px
-                            dy = ys[j] - py
-                            dz = zs[j] - pz
-                            d2 = dx * dx + dy * dy + dz * dz
-                            if d2 < best[k - 1]:
-                                m = k - 1
-                                while m > 0 and best[m - 1] > d2:
-                                    best[m] = best[m - 1]
-                                    m -= 1
-                                best[m] = d2
-                            found += 1
-                    if step == 0:
-                        break
-                    b += step
+            # only the ring's cells inside the grid: its two edge rows whole, the rows between
+            # at their two ends, and those only where the ends are in the grid (a ring costs
+            # its cells in the grid, not its perimeter, on a thin grid)
+            b_first, b_last = max(lo_b, 0), min(hi_b, n1 - 1)
+            for a in (lo_a, hi_a):
+                if 0 <= a < n0:
+                    for b in range(b_first, b_last + 1):
+                        found += _visit(a * n1 + b, starts, xs, ys, zs, px, py, pz, best)
+                if ring == 0:
+                    break
+            if lo_b >= 0 or hi_b < n1:
+                for a in range(max(lo_a + 1, 0), min(hi_a - 1, n0 - 1) + 1):
+                    if lo_b >= 0:
+                        found += _visit(a * n1 + lo_b, starts, xs, ys, zs, px, py, pz, best)
+                    if hi_b < n1:
+                        found += _visit(a * n1 + hi_b, starts, xs, ys, zs, px, py, pz, best)
             # no unsearched point is nearer than the searched square's nearest outer side
             bound = math.inf
             if lo_a > 0:
@@ -186,7 +212,7 @@ def knn_distances(points: FloatArray, k: int) -> FloatArray:
     if not np.isfinite(pts).all():
         msg = "points must be finite (remove NaN and inf first)"
         raise ValueError(msg)
-    shape = _grid_shape(pts)
+    shape = _grid_shape(pts) if k <= MAX_GRID_K else None
     if shape is not None:
         ax0, ax1, lo0, lo1, h, n0, n1 = shape
         column, starts, sorted_xyz = _bin(pts, ax0, ax1, lo0, lo1, h, n0, n1)
