@@ -2,10 +2,10 @@
 section 4.3): NaN removal, statistical outlier removal, pass-through ROI, RANSAC plane, PCA.
 
 numpy and the exact k-NN of :mod:`comgrasp.analysis.knn` only; randomness only through an
-explicit ``numpy.random.Generator``. Every reduction that decides which points survive is written
-without BLAS (elementwise products and numpy's pairwise sums), so the same input gives the
-same bits whatever the thread count of the process (a Dask worker runs with one BLAS thread,
-a notebook with many).
+explicit ``numpy.random.Generator``. Every reduction that decides which points survive is
+written without BLAS (elementwise products and numpy's pairwise sums), so the same input
+gives the same bits whatever the thread count of the process (a Dask worker runs with one
+BLAS thread, a notebook with many).
 """
 
 from __future__ import annotations
@@ -81,9 +81,9 @@ def statistical_outlier_mask(
     ``mean + std_ratio * std`` of those mean distances over the whole cloud (sample std,
     ddof 1, as PCL). Clouds of fewer than 3 points are kept whole (no statistics to judge).
     The k-NN queries run in the input order: a depth image's points in pixel order are
-    spatially coherent, so consecutive queries touch the same memory. The
-    statistics are summed in canonical order (``order``: :func:`canonical_permutation` of
-    ``points``, computed when not given), so the mask does not depend on the input order.
+    spatially coherent, so consecutive queries touch the same memory. The statistics are
+    summed in canonical order (``order``: :func:`canonical_permutation` of ``points``,
+    computed when not given), so the mask does not depend on the input order.
     """
     if std_ratio < 0.0 or not math.isfinite(std_ratio):
         msg = f"std_ratio must be finite and >= 0, got {std_ratio}"

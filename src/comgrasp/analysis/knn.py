@@ -202,10 +202,10 @@ def knn_distances(points: FloatArray, k: int) -> FloatArray:
     ``points``: (N, 3) finite float64, N >= k >= 1. Exact; the same bits as cKDTree's query.
     """
     pts = np.ascontiguousarray(points, dtype=np.float64)
-    n = len(pts)
     if pts.ndim != 2 or pts.shape[1] != 3:
         msg = f"points must have shape (N, 3), got {pts.shape}"
         raise ValueError(msg)
+    n = len(pts)
     if not 1 <= k <= n:
         msg = f"k must be in [1, {n}] for {n} points, got {k}"
         raise ValueError(msg)
@@ -218,7 +218,7 @@ def knn_distances(points: FloatArray, k: int) -> FloatArray:
         column, starts, sorted_xyz = _bin(pts, ax0, ax1, lo0, lo1, h, n0, n1)
         if int(np.max(np.diff(starts))) <= MAX_COLUMN_POINTS:
             # edges and bins are rounded to the ulp of the coordinates; allow far more than that
-            scale = max(abs(lo0), abs(lo1), float(np.abs(pts).max()))
+            scale = float(np.abs(pts).max())  # the edges lie among the coordinates
             tol = 1e-9 * h + 64.0 * float(np.finfo(np.float64).eps) * scale
             dist = _query(pts, k, ax0, ax1, lo0, lo1, h, n0, n1, column, starts, sorted_xyz, tol)
             return np.asarray(dist, dtype=np.float64)

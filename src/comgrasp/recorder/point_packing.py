@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 COMPILED_PACKING: Final = sys.byteorder == "little"
 
 
-def _is_nan_word(word: np.uint32) -> bool:
+def _is_nan_word_py(word: np.uint32) -> bool:
     # a float32 is NaN when its exponent bits are all set and its mantissa is not zero
     return bool((word & np.uint32(0x7FFFFFFF)) > np.uint32(0x7F800000))
 
@@ -55,7 +55,7 @@ def _copy_words_py(xyz: NDArray[np.uint32], out: NDArray[np.uint32]) -> bool:
     return has_nan
 
 
-_is_nan_word = numba.njit(cache=True, nogil=True, inline="always")(_is_nan_word)
+_is_nan_word = numba.njit(cache=True, nogil=True, inline="always")(_is_nan_word_py)
 _pack_rgb_records = numba.njit(cache=True, nogil=True)(_pack_rgb_records_py)
 _copy_words = numba.njit(cache=True, nogil=True)(_copy_words_py)
 
