@@ -12,4 +12,7 @@ $cg record --sim --object handle_b_right --strategy major-axis --trials 18 --val
   --out "$dest/major_axis_handle_b_right" --overwrite
 $cg record --sim --object hammer_a --strategy grid --trials 13 --validate 2 --seed 5 \
   --out "$dest/grid_hammer_a" --overwrite
+# the CPU kind and numeric libraries they were made with: byte-for-byte regeneration is
+# promised where these are the same (docs/determinism.md)
+"$(dirname "$cg")/python" -m comgrasp.numeric_platform > "$dest.platform.json"
 du -sh "$dest"/*

@@ -23,6 +23,7 @@ from comgrasp.errors import ImportDataError
 from comgrasp.importers.bag import cloud_arrays, import_bag, read_boundaries
 from comgrasp.importers.topic_map import TopicMap, load_topic_map
 from comgrasp.msgs import typestore
+from same_bytes import assert_same_trees
 
 FOREIGN = "lab_msgs/msg/GripperState"
 FOREIGN_MSG = "float64 width_m\nstring mode\nuint8[] raw\n"
@@ -402,4 +403,4 @@ def test_bag_import_is_deterministic(lab_bag: Path, tmp_path: Path) -> None:
         import_bag(lab_bag, out, topic_map=MAP)
     names = sorted(p.name for p in a.iterdir())
     assert names == ["metadata.yaml", "trial_000000.mcap", "trial_000001.mcap", "trials.jsonl"]
-    assert all((a / n).read_bytes() == (b / n).read_bytes() for n in names)
+    assert_same_trees(a, b)

@@ -22,6 +22,7 @@ from comgrasp.cli import app
 from comgrasp.errors import ImportDataError
 from comgrasp.importers import import_legacy_csv, is_legacy_csv, read_legacy_csv
 from comgrasp.importers.legacy_csv import TOPIC_LEGACY_ROW, read_qtable_csv
+from same_bytes import assert_same_trees
 
 DATA = Path(__file__).parent / "data" / "legacy"
 MAJOR = DATA / "major_axis_episodes.csv"
@@ -249,4 +250,4 @@ def test_import_is_deterministic(tmp_path: Path) -> None:
         import_legacy_csv(GRID, out)
     names = sorted(p.name for p in a.iterdir())
     assert names == sorted(p.name for p in b.iterdir()) and len(names) == 9  # + trials.jsonl
-    assert all((a / n).read_bytes() == (b / n).read_bytes() for n in names)
+    assert_same_trees(a, b)

@@ -229,11 +229,18 @@ def test_scene_perception_round_trips_json(sessions: dict[str, TwinSession]) -> 
         ScenePerception(0, "x", SOURCE_PERCEPTION, "", None, (), ())
 
 
-def test_fixture_sessions_replay_bit_exact() -> None:
+def test_fixture_sessions_replay_bit_exact(fixtures_platform_differences: list[str]) -> None:
+    """Bit for bit where the fixtures were made on this platform (docs/determinism.md).
+
+    Elsewhere, registration runs on open3d's and scipy's CPU-dispatched kernels: the same
+    detections (status, object) and poses within the error tolerance of the truth.
+    """
     root = Path(__file__).resolve().parents[1] / "datasets" / "fixtures"
-    if not root.is_dir() or not any(root.iterdir()):
-        pytest.skip("datasets/fixtures/ holds no session yet (run `make fixtures`)")
+    assert root.is_dir() and any(root.iterdir()), "datasets/fixtures/ is empty: make fixtures"
     result = replay_perception([root])
-    assert result.bit_exact is True, result.problems
-    assert result.detections["status"].to_list() == ["found"] * result.detections.height
+    if not fixtures_platform_differences:
+        assert result.bit_exact is True, result.problems
+    table = result.detections
+    assert table["status"].to_list() == ["found"] * table.height
+    assert table["recorded_status"].to_list() == table["status"].to_list()
     assert result.detections["translation_error_m"].max() < TRANSLATION_TOLERANCE_M  # type: ignore[operator]

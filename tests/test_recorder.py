@@ -24,6 +24,7 @@ from comgrasp.recorder import SessionRecorder
 from comgrasp.recorder import ros_messages as rm
 from comgrasp.recorder.buffer_pool import BufferPool
 from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+from same_bytes import assert_same_bytes, digest
 
 CONFIG: dict[str, Any] = {"seed": 7, "object_id": "bar_a", "strategy": wk.STRATEGY_MAJOR_AXIS}
 OBJECT: dict[str, Any] = {"object_id": "bar_a", "mass_kg": 0.21, "com_m": [0.01, 0.0, 0.0]}
@@ -316,7 +317,7 @@ def test_same_calls_give_identical_bytes(tmp_path: Path) -> None:
     files_b = sorted((tmp_path / "b" / "session").iterdir())
     assert [p.name for p in files_a] == [p.name for p in files_b]
     for pa, pb in zip(files_a, files_b, strict=True):
-        assert pa.read_bytes() == pb.read_bytes(), pa.name
+        assert_same_bytes(pa, pb)
 
 
 def test_caller_may_reuse_arrays_after_log_cloud(tmp_path: Path) -> None:
@@ -339,30 +340,30 @@ def test_caller_may_reuse_arrays_after_log_cloud(tmp_path: Path) -> None:
 
 
 def test_refuses_to_overwrite_existing_session(session: Path) -> None:
-    before = {p.name: p.read_bytes() for p in session.iterdir()}
+    before = {p.name: digest(p) for p in session.iterdir()}
     with pytest.raises(RecorderError, match="refusing to overwrite") as err:
         SessionRecorder(session, config=CONFIG)
     assert str(session) in str(err.value)
-    assert {p.name: p.read_bytes() for p in session.iterdir()} == before
+    assert {p.name: digest(p) for p in session.iterdir()} == before
 
 
 def test_overwrite_replaces_only_after_first_trial(tmp_path: Path) -> None:
     path = tmp_path / "s"
     record_session(path, episodes=1)
-    old = (path / "trial_000001.mcap").read_bytes()
+    old = digest(path / "trial_000001.mcap")
     with SessionRecorder(path, config=CONFIG, overwrite=True) as rec:
         rec.begin_episode(0, stamp_ns=0)
         rec.begin_trial(episode=0, stamp_ns=1)
-        assert (path / "trial_000001.mcap").read_bytes() == old  # old still in place
+        assert digest(path / "trial_000001.mcap") == old  # old still in place
         rec.end_trial(stamp_ns=2)
         assert sorted(p.name for p in path.iterdir()) == sorted(
             ["metadata.yaml", "trial_000000.mcap", wk.TRIAL_INDEX_FILE]
         )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
     # Overwrite that records nothing keeps the old session.
-    before = {p.name: p.read_bytes() for p in path.iterdir()}
+    before = {p.name: digest(p) for p in path.iterdir()}
     SessionRecorder(path, config=CONFIG, overwrite=True).close()
-    assert {p.name: p.read_bytes() for p in path.iterdir()} == before
+    assert {p.name: digest(p) for p in path.iterdir()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
 
 

@@ -26,6 +26,8 @@ from comgrasp.reports.mesh import footprint_outline, parse_stl
 from comgrasp.reports.tables import fmt
 from comgrasp.sim.objects import get_object, write_stl
 from conftest_reports import record_session
+from cpu_kinds import other_cpu_environment
+from same_bytes import digest
 
 REPO = Path(__file__).resolve().parents[1]
 FIXTURES = REPO / "datasets" / "fixtures"
@@ -144,8 +146,8 @@ def test_html_is_self_contained(major_report: Path) -> None:
     figures = sorted((major_report / "figures").glob("*.png"))
     assert len(images) == len(figures)
     assert all(src.startswith("data:image/png;base64,") for src in images)
-    embedded = {base64.b64decode(src.split(",", 1)[1]) for src in images}
-    assert embedded == {p.read_bytes() for p in figures}
+    embedded = {digest(base64.b64decode(src.split(",", 1)[1])) for src in images}
+    assert embedded == {digest(p) for p in figures}
     assert "http://" not in text and "https://" not in text
     assert '<table class="report-table" id="table-per_action">' in text
 
@@ -168,8 +170,8 @@ def test_provenance_hashes_inputs_and_names_no_machine_path(
     assert set(files) == {
         p.relative_to(session_dir).as_posix() for p in session_dir.rglob("*") if p.is_file()
     }
-    for name, digest in files.items():
-        assert hashlib.sha256((session_dir / name).read_bytes()).hexdigest() == digest
+    for name, want in files.items():
+        assert hashlib.sha256((session_dir / name).read_bytes()).hexdigest() == want
     assert prov["parameters"]["n_boot"] == OPTIONS.n_boot
     assert prov["software"]["comgrasp"]
     for name in ("report.md", "report.html", "provenance.json"):
@@ -306,10 +308,13 @@ def test_committed_reports_match_a_regeneration(tmp_path: Path) -> None:
     if shutil.which("bash") is None:
         pytest.skip("bash is needed to run scripts/reports.sh")
     out = tmp_path / "reports"
+    # On an emulated other CPU kind: reports are promised byte-identical across CPU kinds
+    # (docs/determinism.md), so this also checks that promise on the machine the tests run on.
     subprocess.run(
         ["bash", str(REPO / "scripts" / "reports.sh"), str(FIXTURES), str(out)],
         check=True,
         capture_output=True,
+        env=other_cpu_environment(),
     )
     assert sorted(p.name for p in committed) == sorted(p.name for p in fixtures)
     for fixture in fixtures:

@@ -16,6 +16,7 @@ from comgrasp.errors import SessionError
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
 from comgrasp.transforms import matrix_from_tq
+from same_bytes import assert_same_bytes
 
 S = 1_000_000_000
 TCP_FROM_CAMERA = Transform(
@@ -280,7 +281,7 @@ def test_write_trials_is_deterministic(session_dir: Path, tmp_path: Path) -> Non
     s = open_session(session_dir)
     a = write_trials([s], tmp_path / "a.parquet")
     b = write_trials([open_session(session_dir)], tmp_path / "b.parquet")
-    assert a.read_bytes() == b.read_bytes()
+    assert_same_bytes(a, b)
     assert pl.read_parquet(a).equals(s.trials)
     c = write_trials([s], tmp_path / "t.csv")
     assert c.read_text().splitlines()[0].startswith("session,episode,trial,object_id")

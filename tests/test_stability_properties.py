@@ -88,7 +88,8 @@ def test_depth_noise_degrades_the_estimate_gracefully(
 
 
 finite_or_not = st.one_of(
-    st.floats(-1.0, 1.0), st.sampled_from([math.nan, math.inf, -math.inf, 0.2, 0.0])
+    st.floats(-1.0, 1.0, width=32, allow_subnormal=False),
+    st.sampled_from([math.nan, math.inf, -math.inf, float(np.float32(0.2)), 0.0]),
 )
 
 
@@ -103,7 +104,13 @@ def degenerate_clouds(draw: st.DrawFn) -> np.ndarray:
         return np.column_stack([t, 0.0 * t, 0.2 + 0.0 * t]).astype(np.float32)
     if kind == "point":
         return np.full((n, 3), 0.2, dtype=np.float32)
-    return draw(arrays(np.float32, (min(n, 5), 3), elements=st.floats(0.0, 0.25, width=32)))
+    return draw(
+        arrays(
+            np.float32,
+            (min(n, 5), 3),
+            elements=st.floats(0.0, 0.25, width=32, allow_subnormal=False),
+        )
+    )
 
 
 @SETTINGS

@@ -36,6 +36,7 @@ from comgrasp.errors import ReplayError
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import ActionRecord, OutcomeRecord, Transform
 from comgrasp.transforms import matrix_from_tq, tq_from_matrix
+from same_bytes import assert_same_bytes
 from test_stability import in_hand_cloud, tcp_from_camera
 
 SEED = 11
@@ -184,7 +185,7 @@ def test_output_bytes_identical_across_runs_and_formats(session_dir: Path, tmp_p
     for suffix in (".parquet", ".csv"):
         a = write_table(replay_stability([session_dir]), tmp_path / f"a{suffix}")
         b = write_table(replay_stability([session_dir]), tmp_path / f"b{suffix}")
-        assert a.read_bytes() == b.read_bytes()
+        assert_same_bytes(a, b)
     with pytest.raises(ReplayError, match="parquet"):
         write_table(replay_stability([session_dir]), tmp_path / "x.json")
 
@@ -193,7 +194,7 @@ def test_output_bytes_identical_across_runs_and_formats(session_dir: Path, tmp_p
 def test_workers_two_gives_the_same_bytes(session_dir: Path, tmp_path: Path) -> None:
     one = write_table(replay_stability([session_dir], workers=1), tmp_path / "w1.parquet")
     two = write_table(replay_stability([session_dir], workers=2), tmp_path / "w2.parquet")
-    assert one.read_bytes() == two.read_bytes()
+    assert_same_bytes(one, two)
 
 
 @pytest.mark.slow
@@ -212,7 +213,7 @@ def test_dask_local_cluster_gives_the_same_bytes(session_dir: Path, tmp_path: Pa
             progress=lambda done, total: seen.append((done, total)),
         )
     dask_out = write_table(table, tmp_path / "dask.parquet")
-    assert dask_out.read_bytes() == local.read_bytes()
+    assert_same_bytes(dask_out, local)
     assert seen[-1] == (len(TRIALS), len(TRIALS))
 
 

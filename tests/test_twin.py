@@ -8,6 +8,7 @@ CoM. And it must be reproducible: same arguments, same bytes; replay equals onli
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -20,7 +21,9 @@ from comgrasp.analysis.ablation import replay_learning
 from comgrasp.analysis.reward import RewardConstants, compute_rewards
 from comgrasp.analysis.session import open_session
 from comgrasp.analysis.stability_replay import replay_stability
+from comgrasp.numeric_platform import REPLAY_TOLERANCE_DEG, REPLAY_TOLERANCE_M
 from comgrasp.sim.cell import TwinConfig, TwinSession, run_twin_session
+from same_bytes import assert_same_trees, digest
 
 SEEDS = (0, 1)
 OBJECTS = ("handle_b_left", "handle_b_right")  # one geometry, the weight in two slots
@@ -142,51 +145,74 @@ def test_same_arguments_give_the_same_bytes(tmp_path: Path) -> None:
     config = TwinConfig(object_id="bar_a_left", trials=3, validate=1, seed=4)
     for sub in ("a", "b"):
         run_twin_session(config, tmp_path / sub / "session")
-    first = sorted((tmp_path / "a" / "session").iterdir())
-    second = sorted((tmp_path / "b" / "session").iterdir())
-    assert [p.name for p in first] == [p.name for p in second]
-    for a, b in zip(first, second, strict=True):
-        assert a.read_bytes() == b.read_bytes(), a.name
+    assert_same_trees(tmp_path / "a" / "session", tmp_path / "b" / "session")
     other = run_twin_session(
         TwinConfig(object_id="bar_a_left", trials=3, validate=1, seed=5), tmp_path / "c" / "session"
     )
-    assert (other.path / "trial_000000.mcap").read_bytes() != first[1].read_bytes()
+    first = tmp_path / "a" / "session" / "trial_000000.mcap"
+    assert digest(other.path / "trial_000000.mcap") != digest(first)
 
 
-def test_replay_of_the_fixtures_equals_online(repo_root: Path) -> None:
+def test_replay_of_the_fixtures_equals_online(
+    repo_root: Path, fixtures_platform_differences: list[str]
+) -> None:
+    """Bit for bit where the fixtures were made on this platform, else within the tolerance."""
     fixtures = sorted((repo_root / "datasets" / "fixtures").iterdir())
     assert fixtures, "datasets/fixtures/ is empty: run make fixtures"
     table = replay_stability(fixtures, workers=1)
     measured = table.filter(pl.col("flag") != "missing_cloud")
     assert measured.height > 0
-    for name in ("theta_deg", "z_m", "delta_theta_deg", "delta_z_m"):
+    same = not fixtures_platform_differences
+    tolerance = {
+        "theta_deg": REPLAY_TOLERANCE_DEG,
+        "delta_theta_deg": REPLAY_TOLERANCE_DEG,
+        "z_m": REPLAY_TOLERANCE_M,
+        "delta_z_m": REPLAY_TOLERANCE_M,
+    }
+    for name, tol in tolerance.items():
         diff = measured[f"diff_{name}"].drop_nans().drop_nulls().abs()
-        assert diff.len() > 0 and diff.max() == 0.0, name
+        assert diff.len() > 0, name
+        assert diff.max() <= (0.0 if same else tol), (name, diff.max(), same)
     for path in fixtures:
         trials = open_session(path).trials
         [replayed] = replay_learning(trials, constants=RewardConstants())
-        np.testing.assert_array_equal(replayed.result.rewards, trials["reward"].to_numpy())
-        np.testing.assert_array_equal(replayed.result.q_after, trials["q_after"].to_numpy())
+        got = (replayed.result.rewards, replayed.result.q_after)
+        want = (trials["reward"].to_numpy(), trials["q_after"].to_numpy())
+        for g, w in zip(got, want, strict=True):
+            if same:
+                np.testing.assert_array_equal(g, w)
+            else:  # reward = k_theta * Theta + k_z * Z + ...: the metric tolerance, scaled
+                np.testing.assert_allclose(g, w, rtol=0.0, atol=1e-6)
 
 
 @pytest.mark.slow
-def test_committed_fixtures_regenerate_byte_for_byte(repo_root: Path, tmp_path: Path) -> None:
-    """`make fixtures` is the definition of datasets/fixtures/: regenerate and compare."""
+def test_committed_fixtures_regenerate_byte_for_byte(
+    repo_root: Path, tmp_path: Path, fixtures_platform_differences: list[str]
+) -> None:
+    """`make fixtures` is the definition of datasets/fixtures/: regenerate and compare.
+
+    The twin's physics and cameras use numpy's and OpenBLAS's CPU-dispatched kernels, so the
+    same bytes are promised on the same platform only (docs/determinism.md).
+    """
+    if fixtures_platform_differences:
+        pytest.skip(
+            "fixtures were made on another CPU kind or numeric stack, where the twin gives "
+            "other last bits (docs/determinism.md): " + "; ".join(fixtures_platform_differences)
+        )
     script = repo_root / "scripts" / "fixtures.sh"
     comgrasp = Path(sys.executable).with_name("comgrasp")
+    fresh_root = tmp_path / "fixtures"
     subprocess.run(
-        ["bash", str(script), str(tmp_path)],
+        ["bash", str(script), str(fresh_root)],
         check=True,
         cwd=repo_root,
-        env={"COMGRASP": str(comgrasp), "PATH": "/usr/bin:/bin"},
+        env={"COMGRASP": str(comgrasp), "PATH": "/usr/bin:/bin"}
+        | {k: v for k, v in os.environ.items() if k == "PYTHONPATH"},
         capture_output=True,
     )
     committed = repo_root / "datasets" / "fixtures"
+    assert sorted(p.name for p in committed.iterdir()) == sorted(
+        p.name for p in fresh_root.iterdir()
+    )
     for session in sorted(committed.iterdir()):
-        fresh = tmp_path / session.name
-        names = sorted(p.name for p in session.iterdir())
-        assert names == sorted(p.name for p in fresh.iterdir()), session.name
-        for name in names:
-            assert (session / name).read_bytes() == (fresh / name).read_bytes(), (
-                f"{session.name}/{name} differs from a regeneration: run make fixtures"
-            )
+        assert_same_trees(session, fresh_root / session.name, f"{session.name} (run make fixtures)")

@@ -12,6 +12,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from comgrasp import numerics
+
 FloatArray = NDArray[np.float64]
 
 
@@ -21,7 +23,7 @@ def matrix_from_quat(quat_xyzw: Sequence[float] | FloatArray) -> FloatArray:
     if q.shape != (4,) or not np.all(np.isfinite(q)):
         msg = f"quaternion must be 4 finite numbers, got {q!r}"
         raise ValueError(msg)
-    norm = float(np.sqrt(q @ q))
+    norm = numerics.norm(q)
     if norm < 1e-12:
         msg = "quaternion has zero norm"
         raise ValueError(msg)
@@ -76,7 +78,7 @@ def quat_from_matrix(rotation: FloatArray) -> tuple[float, float, float, float]:
             0.25 * s,
         )
     q = np.array([x, y, z, w], dtype=np.float64)
-    q /= np.sqrt(q @ q)
+    q /= numerics.norm(q)
     if q[3] < 0.0:
         q = -q
     return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
@@ -114,7 +116,7 @@ def invert(matrix: FloatArray) -> FloatArray:
     inv = np.eye(4, dtype=np.float64)
     rt = m[:3, :3].T
     inv[:3, :3] = rt
-    inv[:3, 3] = -rt @ m[:3, 3]
+    inv[:3, 3] = -numerics.matvec(rt, m[:3, 3])
     return inv
 
 

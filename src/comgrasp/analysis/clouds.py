@@ -17,6 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from comgrasp.analysis.knn import knn_distances
+from comgrasp.numerics import dot, eigh_symmetric3
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -243,7 +244,7 @@ def fit_plane_ransac(
     if refine and np.count_nonzero(inliers) >= 3:
         centroid, _, vectors = pca(points[inliers])
         refined = vectors[:, 0]
-        if float(refined @ normal) < 0.0:
+        if dot(refined, normal) < 0.0:
             refined = -refined
         normal = refined
         d = -float(np.sum(normal * centroid))
@@ -257,8 +258,9 @@ def fit_plane_ransac(
 def pca(points: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Centroid (3,), eigenvalues (3,) ascending and eigenvectors (3, 3) as columns.
 
-    The normalized covariance is summed elementwise (no BLAS) so the bits do not depend on
-    the thread count.
+    The normalized covariance is summed elementwise (no BLAS) and decomposed by
+    :func:`comgrasp.numerics.eigh_symmetric3` (no LAPACK), so the bits depend on neither the
+    thread count nor the CPU kind.
     """
     n = len(points)
     if n == 0:
@@ -270,8 +272,8 @@ def pca(points: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     for i in range(3):
         for j in range(i, 3):
             cov[i, j] = cov[j, i] = np.sum(q[:, i] * q[:, j]) / n
-    values, vectors = np.linalg.eigh(cov)
-    return centroid, np.asarray(values, dtype=np.float64), np.asarray(vectors, dtype=np.float64)
+    values, vectors = eigh_symmetric3(cov)
+    return centroid, values, vectors
 
 
 def plane_normal(points: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -11,12 +11,14 @@ translation and quaternion, the same bits the online loop computes.
 from __future__ import annotations
 
 import bisect
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from comgrasp.errors import SessionError
+from comgrasp.numerics import dot, matmul, norm
 from comgrasp.records import Transform
 from comgrasp.transforms import FloatArray, invert, matrix_from_tq
 
@@ -31,18 +33,18 @@ def _strip(frame: str) -> str:
 
 def slerp(q0: FloatArray, q1: FloatArray, ratio: float) -> FloatArray:
     """Spherical linear interpolation of unit quaternions (x, y, z, w), shortest path."""
-    a = q0 / np.linalg.norm(q0)
-    b = q1 / np.linalg.norm(q1)
-    dot = float(a @ b)
-    if dot < 0.0:
+    a = q0 / norm(q0)
+    b = q1 / norm(q1)
+    cos_t = dot(a, b)
+    if cos_t < 0.0:
         b = -b
-        dot = -dot
-    if dot > 0.9995:
+        cos_t = -cos_t
+    if cos_t > 0.9995:
         out = a + ratio * (b - a)
-        return np.asarray(out / np.linalg.norm(out), dtype=np.float64)
-    theta = np.arccos(min(dot, 1.0))
-    s = np.sin(theta)
-    out = (np.sin((1.0 - ratio) * theta) / s) * a + (np.sin(ratio * theta) / s) * b
+        return np.asarray(out / norm(out), dtype=np.float64)
+    theta = math.acos(min(cos_t, 1.0))
+    s = math.sin(theta)
+    out = (math.sin((1.0 - ratio) * theta) / s) * a + (math.sin(ratio * theta) / s) * b
     return np.asarray(out, dtype=np.float64)
 
 
@@ -157,7 +159,7 @@ class TfBuffer:
         m: FloatArray | None = None
         for child in reversed(chain[:-1]):
             edge = self._edges[child].matrix(stamp_ns, child, self.tolerance_ns)
-            m = edge if m is None else m @ edge
+            m = edge if m is None else matmul(m, edge)
         return np.eye(4, dtype=np.float64) if m is None else m
 
     def lookup(self, target: str, source: str, stamp_ns: int) -> FloatArray:
@@ -183,8 +185,8 @@ class TfBuffer:
             return self._root_from(source_part, stamp_ns)
         if len(source_part) == 1:
             return invert(self._root_from(target_part, stamp_ns))
-        return invert(self._root_from(target_part, stamp_ns)) @ self._root_from(
-            source_part, stamp_ns
+        return matmul(
+            invert(self._root_from(target_part, stamp_ns)), self._root_from(source_part, stamp_ns)
         )
 
 
