@@ -103,7 +103,6 @@ import json, sys
 from pathlib import Path
 from comgrasp.analysis.stability_replay import replay_stability
 from comgrasp.numeric_platform import numeric_platform
-from cpu_kinds import other_cpu_environment
 sessions = [Path(p) for p in sys.argv[2:]]
 replay_stability(sessions, workers=1).write_parquet(sys.argv[1])
 print(json.dumps(numeric_platform()))
