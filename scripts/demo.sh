@@ -23,3 +23,4 @@ if $cg report --help >/dev/null 2>&1; then
   $cg report "$session" --out "$out/report"
   echo "report: $out/report/report.html"
 fi
+echo "== done; to run comgrasp yourself (the README's tour): source .venv/bin/activate"

@@ -81,7 +81,7 @@ def test_summary_by_cell_csv_and_table_output(tables: dict[str, Path]) -> None:
     invalid = next(r for r in out["rows"] if r["key"] == [0, 1])
     assert invalid["valid"] is False
     text = runner.invoke(app, ["summary", str(tables["grid"]), "--by", "cell"])
-    assert text.exit_code == 0 and "best:" in text.stdout and "invalid" in text.stdout
+    assert text.exit_code == 0 and "a* =" in text.stdout and "invalid" in text.stdout
 
 
 def test_replay_learning_reproduces_log_and_overrides(
@@ -143,7 +143,7 @@ def test_com_json(tables: dict[str, Path]) -> None:
     assert by["bar_run"]["kind"] == "axis" and by["bar_run"]["identifiable"]
     assert by["tee_run"]["kind"] == "grid" and by["tee_run"]["identifiable"]
     text = runner.invoke(app, ["com", str(tables["major"])])
-    assert text.exit_code == 0 and "CoM offset" in text.stdout
+    assert text.exit_code == 0 and "CoM along the major axis" in text.stdout
 
 
 def test_bad_inputs_are_typed_errors(tables: dict[str, Path], tmp_path: Path) -> None:

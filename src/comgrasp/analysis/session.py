@@ -1049,6 +1049,7 @@ def open_session(path: str | Path) -> Session:
     """Open a session directory (or a single trial ``.mcap``) and list its trials."""
     root = Path(path)
     if root.is_file():
+        _refuse_foreign_file(root)
         return Session(root, [TrialFile(root, trial=_trial_number(root))], [])
     if not root.is_dir():
         raise SessionError("no such session directory or trial file", path=root)
@@ -1077,6 +1078,24 @@ def open_session(path: str | Path) -> Session:
             files.append(TrialFile(p, trial=_trial_number(p)))
     files.sort(key=lambda tf: (tf.trial if tf.trial is not None else -1, tf.partial))
     return Session(root, files, problems)
+
+
+def _refuse_foreign_file(path: Path) -> None:
+    """A file named like MCAP is read (or salvaged) whatever its state; any other file must at
+    least begin with the MCAP magic, so a stray picture or text is refused, not "salvaged"."""
+    if path.name.endswith((".mcap", ".mcap.partial")):
+        return
+    try:
+        with path.open("rb") as f:
+            head = f.read(len(mcap_scan.MAGIC))
+    except OSError as err:
+        raise SessionError(f"cannot read file: {err.strerror}", path=path) from None
+    if head != mcap_scan.MAGIC:
+        raise SessionError(
+            "not a session: expected a session directory, a trial .mcap file or a trial table "
+            "(.parquet/.csv)",
+            path=path,
+        )
 
 
 def _trial_number(path: Path) -> int | None:

@@ -8,11 +8,23 @@ holds the shared sub-apps (``replay``, ``sim``, ``import``).
 from __future__ import annotations
 
 import importlib
+from typing import Annotated, Any
 
 import typer
+from typer.core import TyperArgument, TyperGroup, TyperOption
+
+
+class _Group(TyperGroup):
+    """The root group: tidies the help of every command before click runs (see _tidy_help)."""
+
+    def main(self, *args: Any, **kwargs: Any) -> Any:
+        _tidy_help(self)
+        return super().main(*args, **kwargs)
+
 
 app = typer.Typer(
     name="comgrasp",
+    cls=_Group,
     help="Record grasp-stability experiments into MCAP and analyse them offline.",
     no_args_is_help=True,
     add_completion=False,
@@ -39,16 +51,73 @@ _COMMAND_MODULES = (
 )
 
 
-@app.callback()
-def _root(
-    version: bool = typer.Option(False, "--version", help="Print the version and exit."),
-) -> None:
-    """comgrasp: grasp-stability recording and offline analysis."""
-    if version:
+def _print_version(value: bool) -> None:
+    if value:
         from comgrasp import __version__
 
-        typer.echo(__version__)
+        typer.echo(f"comgrasp {__version__}")
         raise typer.Exit
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version",
+            is_eager=True,
+            expose_value=False,
+            callback=_print_version,
+            help="Print the version and exit.",
+        ),
+    ] = False,
+) -> None:
+    """comgrasp: grasp-stability recording and offline analysis."""
+
+
+#: What the help shows for a value of each Python type (typer's default is ``<list[Path]>``).
+_METAVARS: dict[str, str] = {
+    "str": "TEXT",
+    "int": "INTEGER",
+    "float": "NUMBER",
+    "Path": "PATH",
+    "bool": "BOOLEAN",
+}
+
+
+def _metavar(param: TyperOption) -> str:
+    """An upper-case metavar in click's usual style: PATH, NUMBER, TEXT (repeatable options
+    say so in their help)."""
+    label = param.bare_type()
+    if label.startswith("list[") and label.endswith("]"):
+        label = label[len("list[") : -1]
+    word = _METAVARS.get(label, label.upper() if label.isidentifier() else "VALUE")
+    return f"{word}..." if param.nargs > 1 else word
+
+
+def _tidy_param(param: Any) -> None:
+    if isinstance(param, TyperOption):
+        if param.is_flag:
+            param.metavar = ""
+        elif param.metavar is None:
+            param.metavar = _metavar(param)
+    elif isinstance(param, TyperArgument) and param.metavar is None and param.name:
+        param.metavar = param.name.upper()
+        # the argument's name already says what it is; no type column beside it
+        param.display_type_rich = lambda ctx: None  # type: ignore[method-assign]
+
+
+def _tidy_help(command: Any) -> None:
+    """Replace typer's ``<bool>``/``<list[Path]>`` type column: flags show nothing, values an
+    upper-case metavar (PATH, NUMBER), arguments their name in upper case. Idempotent."""
+    if getattr(command, "_comgrasp_tidy", False):
+        return
+    help_option = command.get_help_option(command.context_class(command))
+    for param in [*command.params, *([help_option] if help_option is not None else [])]:
+        _tidy_param(param)
+    command._comgrasp_tidy = True
+    for sub in getattr(command, "commands", {}).values():
+        _tidy_help(sub)
 
 
 def _register_all() -> None:

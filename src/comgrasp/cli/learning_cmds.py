@@ -59,59 +59,143 @@ def _fmt(x: float | None, spec: str = ".4g") -> str:
 def summary(
     paths: Annotated[list[Path], typer.Argument(help=_PATHS_HELP)],
     by: Annotated[
-        str, typer.Option("--by", help="Group by 'action' (major-axis) or 'cell'.")
-    ] = "action",
-    phase: Annotated[str, typer.Option("--phase", help="'train' or 'validate'.")] = "train",
+        str | None,
+        typer.Option(
+            "--by",
+            help="Group by 'action' (major-axis) or 'cell' (grid). Default: by the strategy.",
+        ),
+    ] = None,
+    phase: Annotated[
+        str | None,
+        typer.Option(
+            "--phase",
+            help="'train' or 'validate' (default: training, then the validation of a*; "
+            "--json: train).",
+        ),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
-    """Per-action / per-cell statistics with CIs, the best action and its ties."""
+    """Per-action / per-cell statistics with SE and CIs (as the seed's Table 5.1), a* and the
+    actions that cannot be told apart from it."""
     from comgrasp.analysis.stats import summarize
     from comgrasp.analysis.trial_tables import load_trials
 
-    if by not in ("action", "cell"):
+    if by not in (None, "action", "cell"):
         raise ReplayError(f"--by must be 'action' or 'cell', got {by!r}")
-    if phase not in ("train", "validate"):
+    if phase not in (None, "train", "validate"):
         raise ReplayError(f"--phase must be 'train' or 'validate', got {phase!r}")
     ts = load_trials(paths)
-    result = summarize(ts.trials, by=by, phase=phase, candidates=ts.candidates)  # type: ignore[arg-type]
-    flagged = _audit_flagged(ts, phase)
+    if ts.trials.height == 0:
+        raise ReplayError(f"{', '.join(map(str, paths))}: no trials to summarize")
+    group = _grouping(ts.trials, by)
+    first = phase or "train"
+    result = summarize(ts.trials, by=group, phase=first, candidates=ts.candidates)
+    flagged = _audit_flagged(ts, first)
     if as_json:
         _echo_json({**result.to_json(), "audit_flagged": flagged})
         return
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title=f"{phase} per {by}")
-    for col in ("key", "N", "success", "wilson95", "reward", "reward ci95", "dz (m)", "dpitch"):
-        table.add_column(col)
-    for row in result.rows:
-        key = str(row.key)
-        if not row.valid:
-            table.add_row(key, str(row.n), f"invalid ({row.invalid_reason})", "", "", "", "", "")
-            continue
-        w = row.success_wilson95
-        ci = row.reward.ci95
-        table.add_row(
-            key + (" *" if row.key == result.best else ""),
-            str(row.n),
-            _fmt(None if row.success_rate is None else 100 * row.success_rate, ".1f") + "%",
-            "-" if w is None else f"[{w[0]:.2f}, {w[1]:.2f}]",
-            _fmt(row.reward.mean, ".2f"),
-            "-" if ci is None else f"[{ci[0]:.1f}, {ci[1]:.1f}]",
-            _fmt(row.dz.mean, ".6f"),
-            _fmt(row.dpitch.mean, ".3f"),
+    parts = [(first, result)]
+    if phase is None:
+        parts.append(
+            ("validate", summarize(ts.trials, by=group, phase="validate", candidates=None))
         )
-    console = Console()
-    console.print(table)
-    ties = ", ".join(str(k) for k in result.indistinguishable) or "none"
-    console.print(f"best: {result.best}   cannot be told apart from it: {ties}")
+    _print_summary(parts, group, best=result.best)
+    ties = ", ".join(_key_text(k) for k in result.indistinguishable) or "none"
+    best = "none (no valid executed key)" if result.best is None else _key_text(result.best)
+    typer.echo(
+        f"a* = {best}; cannot be told apart from a* (their 95% Wilson intervals of the "
+        f"success rate overlap a*'s): {ties}"
+    )
     if flagged:
-        console.print(
-            f"audit: {flagged} {phase} trial(s) flagged: logged reward or success disagrees "
+        typer.echo(
+            f"audit: {flagged} {first} trial(s) flagged: logged reward or success disagrees "
             "with the metrics (see comgrasp audit)"
         )
     else:
-        console.print(f"audit: no {phase} trial flagged")
+        typer.echo(f"audit: no {first} trial flagged")
+
+
+def _grouping(trials: Any, by: str | None) -> Any:
+    """``--by`` checked against the sessions' strategies; the default follows the strategy."""
+    strategies = (
+        set(trials["strategy"].drop_nulls().unique().to_list())
+        if "strategy" in trials.columns
+        else set()
+    )
+    if by is None:
+        if len(strategies) > 1:
+            raise ReplayError(
+                f"sessions of several strategies ({', '.join(sorted(strategies))}): "
+                "summarize them separately or pass --by"
+            )
+        return "cell" if strategies == {"grid"} else "action"
+    if by == "cell" and strategies and "grid" not in strategies:
+        raise ReplayError(
+            "--by cell needs a grid session; these are "
+            f"{', '.join(sorted(strategies))} sessions (group them --by action)"
+        )
+    return by
+
+
+def _key_text(key: Any) -> str:
+    return f"({key[0]}, {key[1]})" if isinstance(key, tuple) else str(key)
+
+
+def _mean_se(m: Any, scale: float = 1.0, spec: str = ".2f") -> str:
+    """``mean ± SE`` (SE only from 2 values on), or "-" when nothing was measured."""
+    if m.mean is None:
+        return "-"
+    text = format(scale * m.mean, spec)
+    return text if m.se is None else f"{text} ± {format(scale * m.se, spec)}"
+
+
+def _print_summary(parts: list[tuple[str, Any]], by: str, *, best: Any) -> None:
+    """Training, then validation of a* (as the seed's Table 5.1): success with its Wilson
+    interval, means ± SE; Δz in mm, the absolute pitch change |Δpitch| in degrees."""
+    from rich import box
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    titles = {"train": "training", "validate": "validation (only a* is executed)"}
+    reasons: dict[str, list[str]] = {}
+    for name, result in parts:
+        table = Table(title=f"{titles[name]}, per {by}", box=box.SIMPLE_HEAD, padding=(0, 1))
+        for col in (by, "N", "success %\n[Wilson 95%]", "reward", "Δz\n(mm)", "|Δpitch|\n(deg)"):
+            table.add_column(
+                col,
+                no_wrap=True,
+                justify="left" if col == by else "right",
+                min_width={by: len(by) + 2, "N": 3}.get(col, 8),
+            )
+        rows = [r for r in result.rows if r.n > 0 or name == "train"]
+        for row in rows:
+            key = _key_text(row.key) + (" *" if row.key == best else "")
+            if not row.valid:
+                table.add_row(key, str(row.n), "invalid", "not executed")
+                reasons.setdefault(row.invalid_reason or "no reason logged", []).append(key)
+                continue
+            w = row.success_wilson95
+            rate = _fmt(None if row.success_rate is None else 100 * row.success_rate, ".0f")
+            table.add_row(
+                key,
+                str(row.n),
+                rate + ("" if w is None else f" [{100 * w[0]:.0f}, {100 * w[1]:.0f}]"),
+                _mean_se(row.reward, 1.0, ".1f"),
+                _mean_se(row.dz, 1000.0, ".2f"),
+                _mean_se(row.dpitch, 1.0, ".2f"),
+            )
+        if rows:
+            console.print(table)
+        else:
+            console.print(f"{titles[name]}: no trials")
+    for why, keys in reasons.items():
+        console.print(f"invalid ({why}), not executed: {', '.join(keys)}", highlight=False)
+    console.print(
+        "* = a*; means ± SE (SE from 2 trials on); -: not measured; "
+        "reward 95% t-intervals: --json or the report",
+        highlight=False,
+    )
 
 
 def _audit_flagged(ts: Any, phase: str) -> int:
@@ -209,14 +293,28 @@ def learning(
         )
         _echo_json({"best": top_best, "q_table": q_rows, "sessions": sessions})
         return
+    changed = [f"alpha={alpha}"] * (alpha is not None) + [f"gamma={gamma}"] * (gamma is not None)
+    changed += [f"{k}={v}" for k, v in single.items()]
     for s in sessions:
         typer.echo(
             f"{s['session']}: {s['trials']} trials, alpha={s['alpha']}, gamma={s['gamma']}, "
             f"best={s['best']} (Q={_fmt(s['best_q'], '.4f')}), "
-            f"max |replay - logged Q| = {_fmt(s['max_abs_diff_logged_q'], '.3g')}"
+            + _q_difference(s["max_abs_diff_logged_q"], changed)
         )
     for r in q_rows:
         typer.echo(f"  {r['state']}  a={r['action']}  Q={r['q']:.4f}  visits={r['visits']}")
+
+
+def _q_difference(diff: float | None, changed: list[str]) -> str:
+    """The largest |replayed - logged Q| and what it means."""
+    if diff is None:
+        return "no logged Q to compare with"
+    text = f"max |replay - logged Q| = {_fmt(diff, '.3g')}"
+    if changed:
+        return f"{text} (expected: replayed with other constants, {', '.join(changed)})"
+    if diff == 0:
+        return f"{text}: the replay reproduces the logged Q exactly"
+    return f"{text}: the logged constants gave another Q than online (see comgrasp audit)"
 
 
 def ablate(
@@ -232,10 +330,9 @@ def ablate(
     ] = None,
 ) -> None:
     """Sweep alpha, gamma and reward constants over every session; vectorized per session."""
-    from rich.progress import Progress
-
     from comgrasp.analysis.ablation import AblationGrid, ablate_trialset
     from comgrasp.analysis.trial_tables import load_trials
+    from comgrasp.cli.progress import progress
 
     try:
         grid = AblationGrid(
@@ -246,14 +343,11 @@ def ablate(
     except ValueError as err:
         raise ReplayError(str(err)) from None
     ts = load_trials(paths)
-    with Progress(transient=True) as bar:
-        task = bar.add_task(f"ablating {grid.size} configurations", total=None)
-
-        def progress(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-
+    with progress(f"ablating {grid.size} configurations") as update:
         try:
-            frame = ablate_trialset(ts, grid, scheduler=scheduler, progress=progress)
+            frame = ablate_trialset(
+                ts, grid, scheduler=scheduler, progress=lambda d, t: update(d, t, None)
+            )
         except ValueError as err:
             raise ReplayError(str(err)) from None
     if out.suffix == ".csv":
@@ -262,7 +356,8 @@ def ablate(
         frame.write_parquet(out)
     changed = int(frame["differs"].sum()) if frame.height else 0
     typer.echo(
-        f"{frame.height} rows ({grid.size} configurations) -> {out}; a* changed in {changed}"
+        f"{frame.height} rows ({grid.size} configurations) -> {out}; the selected action a* "
+        f"differs from the logged constants' a* in {changed} of {frame.height} rows"
     )
 
 
@@ -294,16 +389,36 @@ def com(
             typer.echo(f"{name}: not identifiable ({est.reason})")
         elif d["kind"] == "axis":
             lo, hi = d["ci_m"]
-            err_txt = "" if d["error_m"] is None else f", error vs truth {d['error_m']:+.4f} m"
+            truth = (
+                ""
+                if d["truth_m"] is None
+                else f"; true {_mm(d['truth_m'])}, error {_mm(d['error_m'])}"
+            )
             typer.echo(
-                f"{name}: CoM offset {d['com_offset_m']:+.4f} m [{lo:+.4f}, {hi:+.4f}]{err_txt}"
+                f"{name}: CoM along the major axis (from the candidates' reference point) "
+                f"{_mm(d['com_offset_m'])} mm, {100 * d['level']:.0f}% [{_mm(lo)}, {_mm(hi)}]"
+                f"{truth} (mm)"
             )
         else:
             x, y = d["com_xy_m"]
-            err_txt = "" if d["error_xy_m"] is None else f", error {d['error_xy_m']}"
-            typer.echo(
-                f"{name}: CoM ({x:+.4f}, {y:+.4f}) m, x {d['ci_x_m']} y {d['ci_y_m']}{err_txt}"
+            level = f"{100 * d['level']:.0f}%"
+            ci = f"{level} x [{_pair_mm(d['ci_x_m'])}], y [{_pair_mm(d['ci_y_m'])}]"
+            truth = (
+                ""
+                if d["truth_xy_m"] is None
+                else f"; true ({_pair_mm(d['truth_xy_m'])}), error ({_pair_mm(d['error_xy_m'])})"
             )
+            typer.echo(
+                f"{name}: CoM (x, y) in the object frame ({_mm(x)}, {_mm(y)}) mm, {ci}{truth} (mm)"
+            )
+
+
+def _mm(x_m: float | None) -> str:
+    return "-" if x_m is None else f"{1000 * x_m:+.1f}"
+
+
+def _pair_mm(p: list[float] | None) -> str:
+    return "-, -" if p is None else f"{_mm(p[0])}, {_mm(p[1])}"
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:

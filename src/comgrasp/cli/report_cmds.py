@@ -24,8 +24,7 @@ def report(
     n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
 ) -> None:
     """Write report.md, a self-contained report.html, tables/*.csv and figures/*.png."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
+    from comgrasp.cli.progress import progress
     from comgrasp.errors import ReplayError
     from comgrasp.reports.render import ReportOptions, render_report
 
@@ -33,14 +32,14 @@ def report(
         options = ReportOptions(seed=seed, n_boot=n_boot)
     except ValueError as err:
         raise ReplayError(str(err)) from None
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn())
-    with Progress(*columns, transient=True) as bar:
-        task = bar.add_task("report", total=None)
-
-        def progress(step: str, done: int, total: int) -> None:
-            bar.update(task, description=f"report: {step}", completed=done, total=total)
-
-        files = render_report(paths, out, ablation=ablation, options=options, progress=progress)
+    with progress("report") as update:
+        files = render_report(
+            paths,
+            out,
+            ablation=ablation,
+            options=options,
+            progress=lambda step, done, total: update(done, total, step),
+        )
     typer.echo(f"wrote {len(files)} files to {out} (open {out / 'report.html'})")
 
 

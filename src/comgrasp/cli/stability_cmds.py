@@ -21,39 +21,40 @@ def stability(
     ),
 ) -> None:
     """Replay the stability pipeline from the raw clouds and TF of each trial."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
-
     from comgrasp.analysis.stability_replay import replay_stability_to_file, summary
+    from comgrasp.cli.progress import progress
 
-    with Progress(
-        "[progress.description]{task.description}",
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-        transient=True,
-    ) as bar:
-        task = bar.add_task("replaying trials", total=None)
-
-        def report(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-
+    with progress("replaying trials") as update:
         target, table = replay_stability_to_file(
             paths,
             out,
             overrides=assignments,
             workers=workers,
             scheduler=scheduler,
-            progress=report,
+            progress=lambda done, total: update(done, total, None),
         )
     info = summary(table)
     flags = ", ".join(f"{k}: {v}" for k, v in info["flags"].items()) or "none"
     typer.echo(f"{info['trials']} trials, {info['measured']} measured; flags: {flags}")
-    theta, z = info["max_abs_diff_theta_deg"], info["max_abs_diff_z_m"]
-    if theta is None and z is None:
-        typer.echo("no online values to compare with")
-    else:
-        typer.echo(f"max |replay - online|: theta {theta} deg, z {z} m")
+    typer.echo(_comparison(info["max_abs_diff_theta_deg"], info["max_abs_diff_z_m"], assignments))
     typer.echo(f"wrote {target}")
+
+
+def _comparison(theta_deg: float | None, z_m: float | None, overrides: list[str]) -> str:
+    """What the largest replay-vs-online difference means, in the units of ``summary``."""
+    if theta_deg is None and z_m is None:
+        return "no online values to compare with (the trials carry no logged metrics)"
+    theta = "-" if theta_deg is None else f"{theta_deg:.3g} deg"
+    z = "-" if z_m is None else f"{1000 * z_m:.3g} mm"
+    diff = f"max |replay - online|: Theta {theta}, Z {z}"
+    if overrides:
+        return f"{diff} (expected: the replay used other parameters, {', '.join(overrides)})"
+    if not theta_deg and not z_m:
+        return f"{diff}: the replay reproduces the online metrics exactly"
+    return (
+        f"{diff}: the same parameters gave other metrics than online "
+        "(recorded by another software version or platform?)"
+    )
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
