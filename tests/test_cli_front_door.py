@@ -131,10 +131,31 @@ def test_progress_off_a_terminal_writes_lines_to_its_stream() -> None:
     out = io.StringIO()
     with progress("ablating 3 configurations", stream=out) as update:
         update(1, 1, None)
-    assert out.getvalue().splitlines() == [
-        "ablating 3 configurations ...",
-        "ablating 3 configurations 1/1 (0 s)",
-    ]
+    assert out.getvalue().splitlines() == ["ablating 3 configurations 1/1 (0 s)"]
+
+
+def test_silent_work_still_prints_a_heartbeat() -> None:
+    now = [0.0]
+    out = io.StringIO()
+    lines = LineProgress("ablating", out, interval_s=5.0, clock=lambda: now[0])
+    lines.heartbeat()
+    now[0] = 6.0
+    lines.heartbeat()
+    lines.heartbeat()
+    now[0] = 12.0
+    lines.update(1, 1)
+    now[0] = 20.0
+    lines.heartbeat()  # complete: nothing more
+    assert out.getvalue().splitlines() == ["ablating ... (6 s)", "ablating 1/1 (12 s)"]
+
+
+def test_heartbeat_thread_runs_while_the_work_is_silent() -> None:
+    import time
+
+    out = io.StringIO()
+    with progress("waiting", stream=out, interval_s=0.2):
+        time.sleep(0.5)
+    assert out.getvalue().startswith("waiting ... (")
 
 
 def test_summary_groups_grid_by_cell_and_refuses_cell_on_major(

@@ -109,7 +109,8 @@ def test_per_action_table_follows_table_5_1(major_report: Path, sessions: dict[s
     assert best.reward.ci95 is not None
     assert got["train_reward_ci_lo"] == pytest.approx(best.reward.ci95[0])
     md = (major_report / "report.md").read_text()
-    assert "| 3 | invalid (collision) | invalid |" in md
+    assert "| 3 | invalid (collision) | 0 | not executed |" in md
+    assert "Actions that cannot be told apart from a* = " in md and "Wilson 95%" in md
     assert "Validation (a* only) N" in md
 
 
@@ -124,6 +125,76 @@ def test_grid_tables_follow_tables_5_2_and_5_3(grid_report: Path) -> None:
     assert val.select("cell_i", "cell_j").rows() == selected
     assert val["stats_n"].to_list() == [3]
     assert {"figures/grid_heatmap.png", "figures/basin_grid.png"} <= set(_files(grid_report))
+
+
+def test_grid_table_lists_tested_cells_and_invalid_ones_as_not_executed(
+    grid_report: Path,
+) -> None:
+    train = pl.read_csv(grid_report / "tables" / "grid_train.csv")
+    md = (grid_report / "report.md").read_text()
+    table_52 = md.split("(Table 5.2).**", 1)[1].split("CSV: `tables/grid_train.csv`", 1)[0]
+    rows = [ln for ln in table_52.splitlines() if ln.startswith("| ") and "Cell i" not in ln]
+    tested = train.filter(pl.col("valid") & (pl.col("stats_n").fill_null(0) > 0))
+    invalid = train.filter(~pl.col("valid"))
+    assert len(rows) == tested.height + invalid.height
+    for i, j in invalid.select("cell_i", "cell_j").rows():
+        assert any(
+            r.startswith(f"| {i} | {j} | invalid") and "| 0 | not executed |" in r for r in rows
+        )
+    assert invalid["stats_n"].null_count() == invalid.height  # nothing executed, nothing counted
+    untried = train.height - tested.height - invalid.height
+    assert "—: not measured" in table_52
+    assert ("left out (listed in the CSV)" in table_52) == (untried > 0)
+
+
+def test_report_has_session_header_constants_and_readable_q_keys(
+    major_report: Path, sessions: dict[str, Path]
+) -> None:
+    md = (major_report / "report.md").read_text()
+    header = pl.read_csv(major_report / "tables" / "sessions.csv")
+    assert header.columns[:4] == ["session", "object", "strategy", "placements"]
+    row = header.row(0, named=True)
+    assert row["train_trials"] > 0 and row["validate_trials"] == 3
+    constants = pl.read_csv(major_report / "tables" / "constants.csv")
+    named = set(zip(constants["group"], constants["name"], strict=True))
+    (config,) = load_trials([sessions["major"]]).configs.values()
+    logged = {
+        (group, name)
+        for group in ("qlearning", "policy", "reward", "stability")
+        for name in config.get(group, {})
+    }
+    assert ("qlearning", "alpha") in logged and logged == named
+    assert "| Session | Placement | Action / cell | Q | Visits |" in md
+    assert "|yaw=" not in md.split("## Q-table snapshot", 1)[1].split("##", 1)[0]
+
+
+def test_state_keys_read_as_placement_and_cell() -> None:
+    from comgrasp.reports.tables import state_parts
+
+    assert state_parts("bar_a|yaw=315|off=5") == ("bar_a, yaw 315°, offset 5 mm", "")
+    assert state_parts("hammer_a|yaw=0|off=0|i=2|j=1|nx=6|ny=5") == (
+        "hammer_a, yaw 0°, offset 0 mm",
+        "(2, 1)",
+    )
+    assert state_parts("legacy-state-7") == ("legacy-state-7", "")
+
+
+def test_figures_come_as_svg_beside_a_200_dpi_png(major_report: Path) -> None:
+    import struct
+
+    pngs = sorted((major_report / "figures").glob("*.png"))
+    assert pngs
+    for png in pngs:
+        svg = png.with_suffix(".svg")
+        assert svg.is_file(), svg.name
+        text = svg.read_text()
+        assert text.lstrip().startswith("<?xml") and "<dc:date>" not in text
+        data = png.read_bytes()
+        at = data.index(b"pHYs")
+        per_m = struct.unpack(">I", data[at + 4 : at + 8])[0]
+        assert round(per_m * 0.0254) == 200, png.name
+    md = (major_report / "report.md").read_text()
+    assert "`figures/basin.svg`" in md
 
 
 def test_same_inputs_give_identical_bytes(

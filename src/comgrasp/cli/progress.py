@@ -8,6 +8,7 @@ seconds, and one when it is complete, so a silent 20 s in a log reads as work, n
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -34,39 +35,73 @@ class LineProgress:
         self.clock = clock
         self._start = clock()
         self._last: float | None = None
-        self._last_step: str | None = None
+        self._state: tuple[int, int | None, str | None] | None = None
         self._finished = False
+        self._lock = threading.Lock()
 
     def update(self, done: int, total: int | None, step: str | None = None) -> None:
         """Print a line if this is the first update, a new step, the last one, or if
         ``interval_s`` has passed since the previous line."""
-        now = self.clock()
-        complete = total is not None and done >= total
-        due = (
-            self._last is None
-            or step != self._last_step
-            or now - self._last >= self.interval_s
-            or (complete and not self._finished)
-        )
-        if not due or (complete and self._finished):
-            return
-        what = f"{self.description}: {step}" if step else self.description
-        count = f"{done}/{total}" if total is not None else f"{done}"
-        self.stream.write(f"{what} {count} ({now - self._start:.0f} s)\n")
+        with self._lock:
+            now = self.clock()
+            complete = total is not None and done >= total
+            new_step = self._state is None or step != self._state[2]
+            self._state = (done, total, step)
+            due = (
+                new_step
+                or self._last is None
+                or now - self._last >= self.interval_s
+                or (complete and not self._finished)
+            )
+            if due and not (complete and self._finished):
+                self._write(now)
+                self._finished = complete
+
+    def heartbeat(self) -> None:
+        """A line with the last known state if none was printed for ``interval_s``: work
+        that reports no progress for a while still shows it is alive."""
+        with self._lock:
+            now = self.clock()
+            last = self._start if self._last is None else self._last
+            if not self._finished and now - last >= self.interval_s:
+                self._write(now)
+
+    def _write(self, now: float) -> None:
+        elapsed = f"({now - self._start:.0f} s)"
+        if self._state is None:
+            line = f"{self.description} ... {elapsed}"
+        else:
+            done, total, step = self._state
+            what = f"{self.description}: {step}" if step else self.description
+            count = f"{done}/{total}" if total is not None else f"{done}"
+            line = f"{what} {count} {elapsed}"
+        self.stream.write(line + "\n")
         self.stream.flush()
-        self._last, self._last_step = now, step
-        self._finished = complete
+        self._last = now
 
 
 @contextmanager
-def progress(description: str, *, stream: TextIO | None = None) -> Iterator[Update]:
-    """Yield ``update(done, total, step)``: a rich bar on a terminal, periodic lines otherwise."""
+def progress(
+    description: str, *, stream: TextIO | None = None, interval_s: float = 5.0
+) -> Iterator[Update]:
+    """Yield ``update(done, total, step)``: a rich bar on a terminal, else lines (the first
+    after ``interval_s`` at the latest, so a quick failure prints only its error)."""
     out = sys.stderr if stream is None else stream
     if not out.isatty():
-        out.write(f"{description} ...\n")
-        out.flush()
-        lines = LineProgress(description, out)
-        yield lines.update
+        lines = LineProgress(description, out, interval_s=interval_s)
+        stop = threading.Event()
+
+        def beat() -> None:
+            while not stop.wait(interval_s / 5):
+                lines.heartbeat()
+
+        ticker = threading.Thread(target=beat, name="comgrasp-progress", daemon=True)
+        ticker.start()
+        try:
+            yield lines.update
+        finally:
+            stop.set()
+            ticker.join()
         return
     from rich.console import Console
     from rich.progress import (

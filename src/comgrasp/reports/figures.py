@@ -1,8 +1,10 @@
-"""The report's figures: matplotlib (Agg, no pyplot state), deterministic PNG bytes.
+"""The report's figures: matplotlib (Agg, no pyplot state), deterministic PNG and SVG bytes.
 
+Each figure function returns :class:`FigureBytes`: the 200-dpi PNG (usable wherever bytes
+are, e.g. ``IPython.display.Image``) with the SVG of the same figure for print beside it.
 Determinism: a fixed style (DejaVu Sans, which matplotlib ships; fixed DPI and size), no
-date or software version in the PNG metadata, a fixed SVG hash salt, inputs sorted by the
-caller. The same arrays give the same bytes with the same matplotlib.
+date or software version in the PNG or SVG metadata, a fixed SVG hash salt, inputs sorted by
+the caller. The same arrays give the same bytes with the same matplotlib.
 """
 
 from __future__ import annotations
@@ -21,11 +23,12 @@ from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.colors import Normalize, TwoSlopeNorm
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
+from matplotlib.ticker import MaxNLocator
 from numpy.typing import NDArray
 
 from comgrasp.analysis.stats import MetricSummary
 
-DPI = 100
+DPI = 200
 STYLE: dict[Any, Any] = {
     "font.family": "DejaVu Sans",
     "font.size": 9.0,
@@ -48,13 +51,38 @@ def _style() -> Iterator[None]:
         yield
 
 
-def png_bytes(fig: Figure) -> bytes:
-    """PNG of a figure without time or version metadata."""
+class FigureBytes(bytes):
+    """PNG bytes of a figure, with the SVG of the same figure as ``.svg``."""
+
+    svg: bytes
+
+    def __new__(cls, png: bytes, svg: bytes) -> FigureBytes:
+        out = super().__new__(cls, png)
+        out.svg = svg
+        return out
+
+
+def png_bytes(fig: Figure) -> FigureBytes:
+    """PNG (200 dpi) and SVG of a figure, without time or version metadata."""
     FigureCanvasAgg(fig)
-    buf = io.BytesIO()
+    png, svg = io.BytesIO(), io.BytesIO()
     with _style():
-        fig.savefig(buf, format="png", dpi=DPI, metadata={"Software": None})
-    return buf.getvalue()
+        fig.savefig(png, format="png", dpi=DPI, metadata={"Software": None})
+        fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
+    return FigureBytes(png.getvalue(), svg.getvalue())
+
+
+def _legend_outside(ax: Any, **kwargs: Any) -> None:
+    """A legend right of the axes, where it cannot hide a point."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, **kwargs)
+
+
+def _bar_clipped_at_zero(m: MetricSummary) -> tuple[float, float, float]:
+    """:func:`_bar` of an absolute value: the interval does not reach below zero."""
+    mean, lower, upper = _bar(m)
+    if math.isfinite(mean):
+        lower = min(lower, max(0.0, mean))
+    return mean, lower, upper
 
 
 def _figure(width_in: float, height_in: float) -> Figure:
@@ -82,10 +110,11 @@ def learning_curves_figure(
     phases: Sequence[str],
     rewards: NDArray[np.float64],
     q_by_choice: Mapping[str, NDArray[np.float64]],
-) -> bytes:
-    """Reward per trial (by phase) and the Q of each action/cell after every trial."""
+) -> FigureBytes:
+    """Reward per trial (by phase) and the Q of each action/cell after every trial (linear
+    axes, integer trial ticks, legends beside the axes)."""
     with _style():
-        fig = _figure(8.0, 5.0)
+        fig = _figure(9.0, 5.0)
         ax_r, ax_q = fig.subplots(2, 1, sharex=True)
         for phase in sorted(set(phases)):
             mask = np.array([p == phase for p in phases], dtype=bool)
@@ -97,20 +126,19 @@ def learning_curves_figure(
                 label=phase,
                 zorder=3,
             )
-        ax_r.set_yscale("symlog", linthresh=100.0)
         ax_r.set_ylabel("reward")
         ax_r.set_title(f"{title}: reward per trial")
-        ax_r.legend(loc="lower right")
+        _legend_outside(ax_r, title="phase")
         cmap = mpl.colormaps["tab10" if len(q_by_choice) <= 10 else "viridis"]
         for k, (label, q) in enumerate(q_by_choice.items()):
             colour = cmap(k if len(q_by_choice) <= 10 else k / max(1, len(q_by_choice) - 1))
             ax_q.step(trials, q, where="post", color=colour, label=label, linewidth=1.2)
-        ax_q.set_yscale("symlog", linthresh=10.0)
         ax_q.set_xlabel("trial")
+        ax_q.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax_q.set_ylabel("Q after the trial")
         ax_q.set_title("Q of each action / cell")
-        if q_by_choice and len(q_by_choice) <= 12:
-            ax_q.legend(loc="lower left", ncols=min(6, len(q_by_choice)))
+        if q_by_choice:
+            _legend_outside(ax_q, title="action / cell", ncols=1 + (len(q_by_choice) - 1) // 12)
         return png_bytes(fig)
 
 
@@ -126,16 +154,19 @@ class ComMarks:
     truth: float | None = None
 
 
-def _com_lines(ax: object, marks: ComMarks) -> None:
+def _com_lines(ax: object, marks: ComMarks, scale: float = 1.0) -> None:
     from matplotlib.axes import Axes
 
     assert isinstance(ax, Axes)
     if marks.interval is not None:
-        ax.axvspan(*marks.interval, color="#2ca02c", alpha=0.15, label="CoM 95% CI")
+        lo, hi = marks.interval
+        ax.axvspan(scale * lo, scale * hi, color="#2ca02c", alpha=0.15, label="CoM 95% CI")
     if marks.estimate is not None:
-        ax.axvline(marks.estimate, color="#2ca02c", linewidth=1.5, label="CoM estimate")
+        ax.axvline(scale * marks.estimate, color="#2ca02c", linewidth=1.5, label="CoM estimate")
     if marks.truth is not None:
-        ax.axvline(marks.truth, color="black", linestyle="--", linewidth=1.2, label="CoM truth")
+        ax.axvline(
+            scale * marks.truth, color="black", linestyle="--", linewidth=1.2, label="CoM truth"
+        )
 
 
 def basin_figure(
@@ -146,21 +177,27 @@ def basin_figure(
     z: Sequence[MetricSummary],
     marks: ComMarks,
     *,
-    xlabel: str = "grasp offset (m)",
+    xlabel: str = "grasp offset (mm)",
+    x_scale: float = 1000.0,
     theta_stab_deg: float = 5.0,
     z_stab_m: float = 0.005,
-) -> bytes:
-    """Θ and Z against the grasp offset with 95% interval bars, and the CoM lines."""
+) -> FigureBytes:
+    """Θ and Z (in mm) against the grasp offset (``x_m`` times ``x_scale``: mm by default)
+    with 95% interval bars (not below zero: both are absolute values), the stability
+    thresholds and the CoM lines."""
     with _style():
-        fig = _figure(8.0, 5.2)
+        fig = _figure(9.0, 5.2)
         ax_t, ax_z = fig.subplots(2, 1, sharex=True)
-        for ax, metrics, name, stab in (
-            (ax_t, theta, "Θ = |Δθ| (deg)", theta_stab_deg),
-            (ax_z, z, "Z = |δz| (m)", z_stab_m),
+        for ax, metrics, name, stab, scale, unit in (
+            (ax_t, theta, "Θ = |Δθ| (deg)", theta_stab_deg, 1.0, "deg"),
+            (ax_z, z, "Z = |δz| (mm)", z_stab_m, 1000.0, "mm"),
         ):
-            bars = np.array([_bar(m) for m in metrics], dtype=np.float64).reshape(-1, 3)
+            bars = scale * np.array(
+                [_bar_clipped_at_zero(m) for m in metrics], dtype=np.float64
+            ).reshape(-1, 3)
+            xs = x_scale * x_m
             ax.errorbar(
-                x_m,
+                xs,
                 bars[:, 0],
                 yerr=bars[:, 1:].T,
                 fmt="o",
@@ -170,14 +207,22 @@ def basin_figure(
                 label="mean, 95% CI",
                 zorder=3,
             )
-            for x, y, label in zip(x_m, bars[:, 0], labels, strict=True):
+            for x, y, label in zip(xs, bars[:, 0], labels, strict=True):
                 if math.isfinite(y):
                     ax.annotate(label, (x, y), textcoords="offset points", xytext=(5, 5))
-            ax.axhline(stab, color="#d62728", linestyle=":", linewidth=1.0, label="stable below")
-            _com_lines(ax, marks)
+            ax.axhline(
+                scale * stab,
+                color="#d62728",
+                linestyle=":",
+                linewidth=1.0,
+                label=f"stable below {scale * stab:g} {unit}",
+            )
+            _com_lines(ax, marks, x_scale)
             ax.set_ylabel(name)
+            top = 1.12 * ax.get_ylim()[1]  # room for the labels above the highest point
+            ax.set_ylim(-0.03 * top, top)  # from 0, with room for a marker at 0
+            _legend_outside(ax)
         ax_t.set_title(f"{title}: stability basin")
-        ax_t.legend(loc="best")
         ax_z.set_xlabel(xlabel)
         return png_bytes(fig)
 
@@ -190,23 +235,30 @@ def com_axis_figure(
     slope_deg_per_m: float | None,
     intercept_deg: float | None,
     marks: ComMarks,
-) -> bytes:
-    """Signed pitch against the grasp offset, the Theil-Sen line and its zero crossing."""
+) -> FigureBytes:
+    """Signed pitch against the grasp offset (mm), the Theil-Sen line and its zero crossing."""
     with _style():
-        fig = _figure(8.0, 3.6)
+        fig = _figure(9.0, 3.6)
         ax = fig.subplots()
         ok = np.isfinite(offsets_m) & np.isfinite(pitch_deg)
-        ax.scatter(offsets_m[ok], pitch_deg[ok], s=14, color="#1f77b4", label="trials", zorder=3)
+        ax.scatter(
+            1000 * offsets_m[ok], pitch_deg[ok], s=14, color="#1f77b4", label="trials", zorder=3
+        )
         if slope_deg_per_m is not None and intercept_deg is not None and ok.any():
             lo, hi = float(offsets_m[ok].min()), float(offsets_m[ok].max())
             xs = np.array([lo, hi])
-            ax.plot(xs, intercept_deg + slope_deg_per_m * xs, color="#9467bd", label="Theil-Sen")
+            ax.plot(
+                1000 * xs,
+                intercept_deg + slope_deg_per_m * xs,
+                color="#9467bd",
+                label="Theil-Sen",
+            )
         ax.axhline(0.0, color="#7f7f7f", linewidth=0.8)
-        _com_lines(ax, marks)
-        ax.set_xlabel("grasp offset (m)")
+        _com_lines(ax, marks, 1000.0)
+        ax.set_xlabel("grasp offset (mm)")
         ax.set_ylabel("signed Δθ (deg)")
         ax.set_title(f"{title}: CoM from the signed pitch")
-        ax.legend(loc="upper right")
+        _legend_outside(ax)
         return png_bytes(fig)
 
 
@@ -238,8 +290,19 @@ def grid_heatmap_figure(
     com_truth_xy: tuple[float, float] | None = None,
     com_estimate_xy: tuple[float, float] | None = None,
     units: str = "m",
-) -> bytes:
-    """Success rate and Q per cell over the object's footprint (projected mesh, its rim)."""
+) -> FigureBytes:
+    """Success rate and Q per cell over the object's footprint (projected mesh, its rim);
+    metres (``units="m"``) are drawn in mm, as every length the report shows."""
+    k = 1000.0 if units == "m" else 1.0
+    units = "mm" if units == "m" else units
+    if outline_xy is not None:
+        outline_xy = k * outline_xy
+    if rim_xy is not None:
+        rim_xy = k * rim_xy
+    if com_truth_xy is not None:
+        com_truth_xy = (k * com_truth_xy[0], k * com_truth_xy[1])
+    if com_estimate_xy is not None:
+        com_estimate_xy = (k * com_estimate_xy[0], k * com_estimate_xy[1])
     with _style():
         fig = _figure(9.0, 4.2)
         axes = fig.subplots(1, 2)
@@ -270,9 +333,9 @@ def grid_heatmap_figure(
                     face, hatch = cmap(norm(value)), ""
                 ax.add_patch(
                     Rectangle(
-                        (c.x0_m, c.y0_m),
-                        c.width_m,
-                        c.height_m,
+                        (k * c.x0_m, k * c.y0_m),
+                        k * c.width_m,
+                        k * c.height_m,
                         facecolor=face,
                         edgecolor="black" if c.selected else "#555555",
                         linewidth=2.0 if c.selected else 0.6,
@@ -283,8 +346,8 @@ def grid_heatmap_figure(
                 )
                 text = "invalid" if not c.valid else ("—" if value is None else f"{value:.2g}")
                 ax.text(
-                    c.x0_m + c.width_m / 2,
-                    c.y0_m + c.height_m / 2,
+                    k * (c.x0_m + c.width_m / 2),
+                    k * (c.y0_m + c.height_m / 2),
                     f"({c.i},{c.j})\n{text}",
                     ha="center",
                     va="center",
@@ -300,7 +363,7 @@ def grid_heatmap_figure(
             if com_estimate_xy is not None:
                 ax.plot(*com_estimate_xy, marker="P", color="#2ca02c", markersize=9, zorder=5)
             sm = mpl.cm.ScalarMappable(norm=norm, cmap=cmap)
-            fig.colorbar(sm, ax=ax, shrink=0.8)
+            fig.colorbar(sm, ax=ax, shrink=0.8, label=name)
             ax.set_aspect("equal")
             ax.autoscale_view()
             ax.set_title(f"{title}: {name}")
@@ -318,7 +381,7 @@ def ablation_heatmap_figure(
     y_name: str,
     y_values: Sequence[float],
     share: NDArray[np.float64],
-) -> bytes:
+) -> FigureBytes:
     """Share of configurations whose a* differs from the baseline, over two swept axes."""
     if share.shape != (len(y_values), len(x_values)):
         msg = f"share has shape {share.shape}, expected ({len(y_values)}, {len(x_values)})"
@@ -354,6 +417,7 @@ __all__ = [
     "DPI",
     "STYLE",
     "ComMarks",
+    "FigureBytes",
     "GridCell",
     "ablation_heatmap_figure",
     "basin_figure",

@@ -55,11 +55,17 @@ class ReportOptions:
 
 @dataclass(frozen=True, slots=True)
 class FigureBlock:
-    """A figure of the report: file stem, caption, PNG bytes."""
+    """A figure of the report: file stem, caption, PNG bytes (200 dpi) and SVG bytes (for
+    print; the figure functions return both, :class:`figs.FigureBytes`)."""
 
     name: str
     caption: str
     png: bytes
+    svg: bytes = b""
+
+    def __post_init__(self) -> None:
+        if not self.svg and isinstance(self.png, figs.FigureBytes):
+            object.__setattr__(self, "svg", self.png.svg)
 
 
 Block = str | tabs.ReportTable | FigureBlock
@@ -128,6 +134,124 @@ def _candidates_of(ts: TrialSet, sessions: Sequence[str]) -> pl.DataFrame | None
         return None
     out = ts.candidates.filter(pl.col("session").is_in(list(sessions)))
     return out if out.height else None
+
+
+# -- what the numbers came from -------------------------------------------------------------
+
+#: The config groups whose constants shape the report's numbers, in the order shown.
+CONSTANT_GROUPS = (
+    ("qlearning", "Q-learning"),
+    ("policy", "epsilon-greedy schedule (epsilon after each choice: max(min, epsilon * decay))"),
+    ("reward", "reward constants"),
+    ("stability", "stability measurement"),
+)
+
+
+def _session_header(ts: TrialSet, names: Sequence[str]) -> tabs.ReportTable:
+    """Per session: object, strategy, placements, trials per phase, seed and source."""
+    data: list[dict[str, Any]] = []
+    disp: list[tuple[str, ...]] = []
+    for name in names:
+        part = ts.trials.filter(pl.col("session") == name)
+        cfg = ts.configs.get(name, {})
+        objects = sorted({str(o) for o in part["object_id"].drop_nulls().to_list()})
+        strategies = sorted({str(o) for o in part["strategy"].drop_nulls().to_list()})
+        row = {
+            "session": name,
+            "object": ", ".join(objects) or str(cfg.get("object_id", "")),
+            "strategy": ", ".join(strategies) or str(cfg.get("strategy", "")),
+            "placements": int(part["episode"].n_unique()) if "episode" in part.columns else None,
+            "placement_mode": cfg.get("placement"),
+            "train_trials": executed(part, "train").height,
+            "validate_trials": executed(part, "validate").height,
+            "seed": cfg.get("seed"),
+            "source": cfg.get("source"),
+        }
+        data.append(row)
+        placements = "—" if row["placements"] is None else str(row["placements"])
+        if row["placement_mode"]:
+            placements += f" ({row['placement_mode']})"
+        disp.append(
+            (
+                name,
+                str(row["object"] or "—"),
+                str(row["strategy"] or "—"),
+                placements,
+                str(row["train_trials"]),
+                str(row["validate_trials"]),
+                "—" if row["seed"] is None else str(row["seed"]),
+                "—" if not row["source"] else str(row["source"]),
+            )
+        )
+    return tabs.ReportTable(
+        "sessions",
+        "Sessions",
+        "What was recorded: trials with an outcome per phase (training, then validation of "
+        "a* only); source: twin (the digital twin), ros2 (a live lab session) or an import; "
+        "—: not recorded (a trial table carries no session config).",
+        pl.DataFrame(data, infer_schema_length=None),
+        (
+            "Session",
+            "Object",
+            "Strategy",
+            "Placements",
+            "Training trials",
+            "Validation trials",
+            "Seed",
+            "Source",
+        ),
+        tuple(disp),
+    )
+
+
+def _constants_table(ts: TrialSet, names: Sequence[str]) -> tabs.ReportTable:
+    """Every constant that shaped the numbers, one column per session."""
+    rows: list[tuple[str, str]] = []
+    for group, _ in CONSTANT_GROUPS:
+        fields: set[str] = set()
+        for name in names:
+            section = ts.configs.get(name, {}).get(group)
+            if isinstance(section, Mapping):
+                fields.update(str(k) for k in section)
+        rows.extend((group, f) for f in sorted(fields))
+    data: list[dict[str, Any]] = []
+    disp: list[tuple[str, ...]] = []
+    for group, field_name in rows:
+        values = []
+        for name in names:
+            section = ts.configs.get(name, {}).get(group)
+            value = section.get(field_name) if isinstance(section, Mapping) else None
+            values.append("—" if value is None else _constant_text(value))
+        data.append({"group": group, "name": field_name, **dict(zip(names, values, strict=True))})
+        disp.append((group, field_name, *values))
+    described = "; ".join(f"{g}: {text}" for g, text in CONSTANT_GROUPS)
+    return tabs.ReportTable(
+        "constants",
+        "Constants",
+        "The logged constants of each session (its config record), in SI units as named "
+        f"(_m: metres, _deg: degrees). {described}. Replays, tables and figures use them "
+        "unless a caption says otherwise; —: not recorded.",
+        pl.DataFrame(data, infer_schema_length=None) if data else pl.DataFrame(),
+        ("Group", "Constant", *names),
+        tuple(disp),
+    )
+
+
+def _constant_text(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def _ties_text(summary: Summary, what: str) -> str:
+    """The keys that cannot be told apart from a*, with the rule."""
+    ties = ", ".join(tabs.key_text(k) for k in summary.indistinguishable) or "none"
+    return (
+        f"{what} that cannot be told apart from a* = {tabs.key_text(summary.best)}: {ties}. "
+        "Rule: a valid, executed key whose Wilson 95% interval of the success rate overlaps "
+        "a*'s; the training data cannot rank it below a*, which the seed's rule (success "
+        "rate, then mean R, -|mean Δz|, -mean |ΔPitch|) still picks."
+    )
 
 
 # -- learning --------------------------------------------------------------------------------
@@ -207,8 +331,25 @@ def _axis_marks(est: AxisComEstimate | None) -> figs.ComMarks:
     )
 
 
+def _thresholds(ts: TrialSet, session: str) -> tuple[float, float]:
+    """(theta_stab_deg, z_stab_m) of a session's logged reward constants (else the seed's)."""
+    reward = ts.configs.get(session, {}).get("reward")
+    reward = reward if isinstance(reward, Mapping) else {}
+    return float(reward.get("theta_stab_deg", 5.0)), float(reward.get("z_stab_m", 0.005))
+
+
+_BASIN_NOTE = (
+    "Intervals of these absolute values stop at 0; dotted: the stability thresholds of the "
+    "reward (theta_stab_deg, z_stab_m)."
+)
+
+
 def _basin_major(
-    trials: pl.DataFrame, summary: Summary, est: AxisComEstimate | None, title: str
+    trials: pl.DataFrame,
+    summary: Summary,
+    est: AxisComEstimate | None,
+    title: str,
+    thresholds: tuple[float, float] = (5.0, 0.005),
 ) -> FigureBlock | None:
     train = trials.filter((pl.col("phase") == "train") & pl.col("is_valid"))
     keys = [r.key for r in summary.rows if r.valid and r.n > 0]
@@ -227,11 +368,20 @@ def _basin_major(
         z.append(mean_ci(part["z_m"].fill_null(np.nan).to_numpy()))
     if not xs:
         return None
-    png = figs.basin_figure(title, np.array(xs), labels, theta, z, _axis_marks(est))
+    png = figs.basin_figure(
+        title,
+        np.array(xs),
+        labels,
+        theta,
+        z,
+        _axis_marks(est),
+        theta_stab_deg=thresholds[0],
+        z_stab_m=thresholds[1],
+    )
     caption = (
         "Stability basin along the major axis: mean Θ and Z per action against its grasp "
         "offset, with 95% intervals (±SE when N < 3); the CoM estimate (green, with its "
-        "interval) and the ground truth (dashed) where known."
+        f"interval) and the ground truth (dashed) where known. {_BASIN_NOTE}"
     )
     return FigureBlock("basin", caption, png)
 
@@ -320,6 +470,7 @@ def _grid_blocks(
     replays: Sequence[LearningReplay],
     extras: Mapping[str, _SessionExtras],
     estimates: Mapping[str, AxisComEstimate | GridComEstimate],
+    thresholds: tuple[float, float] = (5.0, 0.005),
 ) -> list[Block]:
     sessions = sorted(set(trials["session"].to_list()))
     name = sessions[0]
@@ -405,11 +556,14 @@ def _grid_blocks(
             theta,
             z,
             marks,
-            xlabel="cell centre x, object frame (m)" if metric else "grid column i",
+            xlabel="cell centre x, object frame (mm)" if metric else "grid column i",
+            x_scale=1000.0 if metric else 1.0,
+            theta_stab_deg=thresholds[0],
+            z_stab_m=thresholds[1],
         )
         caption = (
             "Stability basin over the grid: mean Θ and Z per grid column i (pooled over j) "
-            "against the column's x, with 95% intervals; CoM x (truth dashed)."
+            f"against the column's x, with 95% intervals; CoM x (truth dashed). {_BASIN_NOTE}"
         )
         blocks.append(FigureBlock("basin_grid", caption, png))
     return blocks
@@ -499,7 +653,11 @@ def build_report(
     extras = _session_extras(path_list)
     step("load")
 
-    sections: list[Section] = []
+    session_names = sorted(set(ts.trials["session"].to_list()))
+    sections: list[Section] = [
+        Section("Sessions", (_session_header(ts, session_names),)),
+        Section("Constants", (_constants_table(ts, session_names),)),
+    ]
     major = _strategy_rows(trials, grid=False)
     grid = _strategy_rows(trials, grid=True)
     summaries: dict[str, Summary] = {}
@@ -509,7 +667,8 @@ def build_report(
         summaries["major"] = summarize(major, by="action", phase="train", candidates=cands)
         val = summarize(major, by="action", phase="validate")
         table = tabs.per_action_table(summaries["major"], val)
-        sections.append(Section("Major axis: per-action summary", (table,)))
+        ties = _ties_text(summaries["major"], "Actions")
+        sections.append(Section("Major axis: per-action summary", (table, ties)))
     if grid.height:
         sess = sorted(set(grid["session"].to_list()))
         cands = _candidates_of(ts, sess)
@@ -517,7 +676,8 @@ def build_report(
         val = summarize(grid, by="cell", phase="validate")
         t52 = tabs.grid_table(summaries["grid"])
         t53 = tabs.grid_table(val, validation_of=summaries["grid"])
-        sections.append(Section("Grid: per-cell summaries", (t52, t53)))
+        ties = _ties_text(summaries["grid"], "Cells")
+        sections.append(Section("Grid: per-cell summaries", (t52, ties, t53)))
     step("tables")
 
     replays = replay_trialset(ts)
@@ -534,7 +694,7 @@ def build_report(
         first = sorted(set(major["session"].to_list()))[0]
         est = estimates.get(first)
         axis_est = est if isinstance(est, AxisComEstimate) else None
-        fig = _basin_major(major, summaries["major"], axis_est, first)
+        fig = _basin_major(major, summaries["major"], axis_est, first, _thresholds(ts, first))
         if fig is not None:
             basin.append(fig)
         for name, e in est_items:
@@ -543,7 +703,10 @@ def build_report(
     basin.append(tabs.com_table([(n, e.to_json()) for n, e in est_items]))
     step("com")
     if grid.height:
-        basin[:0] = _grid_blocks(grid, summaries["grid"], replays, extras, estimates)
+        first_grid = sorted(set(grid["session"].to_list()))[0]
+        basin[:0] = _grid_blocks(
+            grid, summaries["grid"], replays, extras, estimates, _thresholds(ts, first_grid)
+        )
     sections.append(Section("Stability basin and CoM", tuple(basin)))
     step("grid")
 
@@ -581,6 +744,7 @@ h1 { font-size: 1.5em; } h2 { font-size: 1.2em; border-bottom: 1px solid #ccc; }
 table { border-collapse: collapse; margin: 1em 0; font-size: 0.85em; }
 caption { caption-side: top; text-align: left; padding-bottom: 0.4em; }
 th, td { border: 1px solid #bbb; padding: 0.25em 0.5em; text-align: right; }
+td { white-space: nowrap; }
 th { background: #f0f0f0; } th[colspan] { text-align: center; }
 tr.invalid td { color: #999; font-style: italic; }
 tr.selected td { background: #e8f5e9; font-weight: bold; }
@@ -623,7 +787,10 @@ def report_markdown(report: Report) -> str:
             if isinstance(block, tabs.ReportTable):
                 lines += [tabs.to_markdown(block), "", f"CSV: `tables/{block.name}.csv`", ""]
             elif isinstance(block, FigureBlock):
-                lines += [f"![{block.name}](figures/{block.name}.png)", "", block.caption, ""]
+                lines += [f"![{block.name}](figures/{block.name}.png)", "", block.caption]
+                if block.svg:
+                    lines[-1] += f" (For print: `figures/{block.name}.svg`.)"
+                lines.append("")
             else:
                 lines += [block, ""]
     return "\n".join(lines).rstrip() + "\n"
@@ -661,7 +828,7 @@ def report_html(report: Report) -> str:
 
 
 def write_report(report: Report, out_dir: str | Path) -> list[Path]:
-    """Write report.md, report.html, provenance.json, tables/*.csv, figures/*.png.
+    """Write report.md, report.html, provenance.json, tables/*.csv, figures/*.png and *.svg.
 
     Stale CSV/PNG files of an earlier report in ``out_dir`` are removed first, so the folder
     holds exactly this report.
@@ -670,7 +837,7 @@ def write_report(report: Report, out_dir: str | Path) -> list[Path]:
     try:
         (out / "tables").mkdir(parents=True, exist_ok=True)
         (out / "figures").mkdir(parents=True, exist_ok=True)
-        for sub, pattern in (("tables", "*.csv"), ("figures", "*.png")):
+        for sub, pattern in (("tables", "*.csv"), ("figures", "*.png"), ("figures", "*.svg")):
             for old in (out / sub).glob(pattern):
                 old.unlink()
         files: dict[Path, bytes] = {
@@ -683,7 +850,9 @@ def write_report(report: Report, out_dir: str | Path) -> list[Path]:
         for table in report.tables:
             files[out / "tables" / f"{table.name}.csv"] = tabs.to_csv_bytes(table)
         for fig in report.figures:
-            files[out / "figures" / f"{fig.name}.png"] = fig.png
+            files[out / "figures" / f"{fig.name}.png"] = bytes(fig.png)
+            if fig.svg:
+                files[out / "figures" / f"{fig.name}.svg"] = fig.svg
         for path in sorted(files):
             path.write_bytes(files[path])
     except OSError as err:

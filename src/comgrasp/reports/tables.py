@@ -66,15 +66,17 @@ def fmt(x: float | None, digits: int) -> str:
     return text
 
 
-def fmt_metric(m: MetricSummary, digits: int) -> str:
-    """``mean ± SE [lo, hi]`` (parts omitted where N is too small)."""
+def fmt_metric(m: MetricSummary, digits: int, scale: float = 1.0, *, absolute: bool = False) -> str:
+    """``mean ± SE [lo, hi]`` (parts omitted where N is too small), values times ``scale``
+    (1000: metres shown in mm); ``absolute``: the interval of a value >= 0 stops at 0."""
     if m.mean is None:
         return DASH
-    text = fmt(m.mean, digits)
+    text = fmt(scale * m.mean, digits)
     if m.se is not None:
-        text += f" ± {fmt(m.se, digits)}"
+        text += f" ± {fmt(scale * m.se, digits)}"
     if m.ci95 is not None:
-        text += f" [{fmt(m.ci95[0], digits)}, {fmt(m.ci95[1], digits)}]"
+        lo = max(0.0, m.ci95[0]) if absolute else m.ci95[0]
+        text += f" [{fmt(scale * lo, digits)}, {fmt(scale * m.ci95[1], digits)}]"
     return text
 
 
@@ -99,6 +101,22 @@ def key_text(key: Key | None) -> str:
 # -- numbers ---------------------------------------------------------------------------------
 
 _METRICS = (("reward", 2), ("dz", 6), ("dpitch", 3))
+#: How the markdown/HTML tables show each metric: (name, digits, scale); Δz in mm.
+_SHOWN = (("reward", 2, 1.0, False), ("dz", 3, 1000.0, False), ("dpitch", 3, 1.0, True))
+#: The metric headers of Tables 5.1-5.3 (Δz signed, in mm; ΔPitch is the absolute Θ).
+METRIC_HEADERS = (
+    "Success (%) [95% CI]",
+    "Avg. Reward ± SE [95% CI]",
+    "Avg. Δz (mm) ± SE [95% CI]",
+    "Avg. |ΔPitch| (deg) ± SE [95% CI]",
+)
+#: What the dashes and intervals of Tables 5.1-5.3 mean.
+TABLE_NOTES = (
+    "Success: Wilson 95% interval; other metrics: mean ± SE (from N ≥ 2), Student-t 95% "
+    "interval (from N ≥ 3; for |ΔPitch|, a value ≥ 0, it stops at 0). Δz is signed (mm); "
+    "|ΔPitch| is the absolute pitch change Θ. "
+    "—: not measured, or too few trials for the part."
+)
 
 
 def _stats_columns(g: GroupStats | None, prefix: str) -> dict[str, Any]:
@@ -129,7 +147,10 @@ def _frame(rows: list[dict[str, Any]]) -> pl.DataFrame:
 def _display(g: GroupStats | None) -> list[str]:
     if g is None or g.n == 0:
         return [DASH] * 4
-    return [fmt_success(g), *(fmt_metric(getattr(g, n), d) for n, d in _METRICS)]
+    return [
+        fmt_success(g),
+        *(fmt_metric(getattr(g, n), d, k, absolute=a) for n, d, k, a in _SHOWN),
+    ]
 
 
 # -- Table 5.1 -------------------------------------------------------------------------------
@@ -160,7 +181,7 @@ def per_action_table(train: Summary, validate: Summary) -> ReportTable:
         )
         if not g.valid:
             status = f"invalid ({g.invalid_reason or 'invalid'})"
-            cells = ["invalid", DASH, DASH, DASH, DASH, "invalid", DASH, DASH, DASH, DASH]
+            cells = ["0", "not executed", DASH, DASH, DASH, DASH, DASH, DASH, DASH, DASH]
             disp.append((str(g.key), status, *cells))
             continue
         status = "a* (selected)" if selected else "valid"
@@ -172,21 +193,15 @@ def per_action_table(train: Summary, validate: Summary) -> ReportTable:
         "Action",
         "Status",
         "N",
-        "Success (%) [95% CI]",
-        "Avg. Reward ± SE [95% CI]",
-        "Avg. Δz (m) ± SE [95% CI]",
-        "Avg. ΔPitch (deg) ± SE [95% CI]",
+        *METRIC_HEADERS,
         "N",
-        "Success (%) [95% CI]",
-        "Avg. Reward ± SE [95% CI]",
-        "Avg. Δz (m) ± SE [95% CI]",
-        "Avg. ΔPitch (deg) ± SE [95% CI]",
+        *METRIC_HEADERS,
     )
     caption = (
         f"Layout of the seed's Table 5.1. a* = {key_text(best)} by the "
-        "rule (success rate, mean R, -|mean Δz|, -mean ΔPitch); validation columns only for "
-        "a*. Success: Wilson 95% interval; other metrics: mean ± SE, Student-t 95% interval "
-        "when N ≥ 3."
+        "rule (success rate, mean R, -|mean Δz|, -mean |ΔPitch|); validation columns only for "
+        "a*; ≈ a*: cannot be told apart from a*. Invalid actions are not executed (N = 0). "
+        + TABLE_NOTES
     )
     return ReportTable(
         "per_action",
@@ -220,14 +235,17 @@ def grid_table(summary: Summary, *, validation_of: Summary | None = None) -> Rep
         best = validation_of.best
         keys = [] if best is None else [best]
         name, title = "grid_validate", "Grid validation summary (Table 5.3)"
+    ties = set(summary.indistinguishable) if validation_of is None else set()
     data: list[dict[str, Any]] = []
     disp: list[tuple[str, ...]] = []
+    untried = 0
     for key in keys:
         g = rows_by_key.get(key)
         i, j = key if isinstance(key, tuple) else (key, 0)
         selected = key == best
         valid = True if g is None else g.valid
         reason = "" if g is None else g.invalid_reason
+        executed = g if valid else None  # an invalid cell logs R_invalid without a grasp
         data.append(
             {
                 "cell_i": i,
@@ -235,32 +253,37 @@ def grid_table(summary: Summary, *, validation_of: Summary | None = None) -> Rep
                 "valid": valid,
                 "invalid_reason": reason,
                 "selected": selected,
-                **_stats_columns(g, "stats"),
+                "indistinguishable": key in ties,
+                **_stats_columns(executed, "stats"),
             }
         )
-        status = "selected" if selected else ("valid" if valid else f"invalid ({reason})")
-        n_text = DASH if g is None or g.n == 0 else str(g.n)
+        if not valid:
+            status = f"invalid ({reason})" if reason else "invalid"
+            disp.append((str(i), str(j), status, "0", "not executed", DASH, DASH, DASH))
+            continue
+        if validation_of is None and (g is None or g.n == 0):
+            untried += 1  # the seed's Table 5.2 lists the tested cells; the CSV has them all
+            continue
+        status = "selected" if selected else "valid" + (", ≈ a*" if key in ties else "")
+        n_text = "0" if g is None else str(g.n)
         disp.append((str(i), str(j), status, n_text, *_display(g)))
-    header = (
-        "Cell i",
-        "Cell j",
-        "Status",
-        "Trials",
-        "Success (%) [95% CI]",
-        "Avg. Reward ± SE [95% CI]",
-        "Avg. Δz (m) ± SE [95% CI]",
-        "Avg. ΔPitch (deg) ± SE [95% CI]",
-    )
+    header = ("Cell i", "Cell j", "Status", "Trials", *METRIC_HEADERS)
     if validation_of is None:
+        left_out = (
+            f" {untried} valid cell(s) not tried in training are left out (listed in the CSV)."
+            if untried
+            else ""
+        )
         caption = (
-            f"Layout of the seed's Table 5.2; selected cell "
-            f"(i*, j*) = {key_text(best)}. Invalid cells are penalized with R_invalid and not "
-            "executed."
+            f"Layout of the seed's Table 5.2, the tested cells; selected cell "
+            f"(i*, j*) = {key_text(best)}; ≈ a*: cannot be told apart from it. Invalid cells "
+            "are not executed (0 trials): the learner records R_invalid for them without a "
+            f"grasp.{left_out} " + TABLE_NOTES
         )
     else:
         caption = (
             f"Layout of the seed's Table 5.3: only the selected cell "
-            f"(i*, j*) = {key_text(best)} is executed."
+            f"(i*, j*) = {key_text(best)} is executed. " + TABLE_NOTES
         )
     return ReportTable(name, title, caption, _frame(data), header, tuple(disp))
 
@@ -271,26 +294,34 @@ def grid_table(summary: Summary, *, validation_of: Summary | None = None) -> Rep
 def qtable_table(rows: Sequence[dict[str, Any]]) -> ReportTable:
     """Q-table snapshot: one row per (session, state, slot) that was updated."""
     ordered = sorted(rows, key=lambda r: (str(r["session"]), str(r["state"]), int(r["action"])))
-    disp = tuple(
-        (
-            str(r["session"]),
-            str(r["state"]),
-            str(r["action"]),
-            fmt(float(r["q"]), 3),
-            str(r["visits"]),
-        )
-        for r in ordered
-    )
+    disp = []
+    for r in ordered:
+        placement, cell = state_parts(str(r["state"]))
+        choice = f"cell {cell}" if cell else f"action {r['action']}"
+        disp.append((str(r["session"]), placement, choice, fmt(float(r["q"]), 3), str(r["visits"])))
     return ReportTable(
         "qtable",
         "Q-table snapshot",
         "Final Q of every updated (state, action): replay of each session's logged trial "
         "sequence with its logged settings (the learning-curve captions give the largest "
-        "difference to the logged Q).",
+        "difference to the logged Q). Placement: the object, its yaw bin and the offset bin "
+        "of the state; grid states are one cell each (the CSV keeps the raw state keys).",
         _frame([dict(r) for r in ordered]),
-        ("Session", "State", "Action", "Q", "Visits"),
-        disp,
+        ("Session", "Placement", "Action / cell", "Q", "Visits"),
+        tuple(disp),
     )
+
+
+def state_parts(state: str) -> tuple[str, str]:
+    """A Q-table state key as (placement, cell): ``"bar_a, yaw 315°, offset 0 mm"`` and
+    ``"(0, 2)"`` (empty for major-axis states); an unknown layout is returned as is."""
+    head, *fields = state.split("|")
+    values = dict(f.split("=", 1) for f in fields if "=" in f)
+    if "yaw" not in values:
+        return state, ""
+    placement = f"{head}, yaw {values['yaw']}°, offset {values.get('off', '0')} mm"
+    cell = f"({values['i']}, {values['j']})" if "i" in values and "j" in values else ""
+    return placement, cell
 
 
 def com_table(estimates: Sequence[tuple[str, dict[str, Any]]]) -> ReportTable:
@@ -442,6 +473,7 @@ __all__ = [
     "key_text",
     "per_action_table",
     "qtable_table",
+    "state_parts",
     "to_csv_bytes",
     "to_html",
     "to_markdown",
