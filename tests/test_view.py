@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -15,7 +16,15 @@ import rerun as rr
 from comgrasp import wellknown as wk
 from comgrasp.errors import SessionError
 from comgrasp.records import Transform
-from comgrasp.reports.view import FrameTree, q_colours, save_view, trial_timeline
+from comgrasp.reports.view import (
+    TRIAL_TIMELINE,
+    FrameTree,
+    fallback_recording_path,
+    has_display,
+    q_colours,
+    q_legend,
+    save_view,
+)
 from conftest_reports import record_session
 
 TCP = "/world/link_base/link_tcp"
@@ -45,13 +54,15 @@ def test_saved_recording_has_every_entity(session: Path, tmp_path: Path) -> None
         "/world/link_base/clouds/lift",
         "/world/link_base/candidates/validity",
         "/world/link_base/candidates/q",
+        "/legend",
         TCP,
         CAMERA,
     }
     assert expected <= entities
     assert {f"/{e}" for e in summary.entities} <= entities
     timelines = {t for c in chunks for t in c.timeline_names}
-    assert {trial_timeline(t) for t in summary.trials} <= timelines
+    # one recording, one trial timeline (not one timeline per trial)
+    assert timelines - {"log_time"} == {TRIAL_TIMELINE, "session_time"}  # rerun adds log_time
     assert len(summary.trials) == 18
     # clouds and axes are per trial: logged on that trial's timeline only
     lift = [c for c in chunks if c.entity_path == "/world/link_base/clouds/lift"]
@@ -66,8 +77,60 @@ def test_one_trial_gets_one_timeline(session: Path, tmp_path: Path) -> None:
     summary = save_view(session, out, trial=4)
     assert summary.trials == (4,)
     timelines = {t for c in _chunks(out) for t in c.timeline_names}
-    assert trial_timeline(4) in timelines
-    assert not {t for t in timelines if t.startswith("trial_")} - {trial_timeline(4)}
+    assert timelines - {"log_time"} == {TRIAL_TIMELINE, "session_time"}  # rerun adds log_time
+
+
+def test_scene_cloud_once_per_episode(tmp_path: Path) -> None:
+    import polars as pl
+
+    from comgrasp.analysis.session import open_session
+
+    session = Path(__file__).resolve().parents[1] / "datasets/fixtures/major_axis_bar_a_right"
+    if not session.is_dir():
+        pytest.skip("no fixture sessions (make fixtures)")
+    out = tmp_path / "scene.rrd"
+    save_view(session, out)
+    scene = [c for c in _chunks(out) if c.entity_path == "/world/link_base/clouds/scene"]
+    episodes = open_session(session).trials.filter(pl.col("status") != "aborted")["episode"]
+    assert sum(c.num_rows for c in scene) == episodes.n_unique()
+
+
+def test_q_legend_names_the_scale_of_the_colours() -> None:
+    text = q_legend([-40.0, 10.0, None])
+    assert "blue: Q = +40" in text and "red: Q = -40" in text and "grey: no Q yet" in text
+    assert "blue: Q = +1 " in q_legend([None])
+
+
+def test_display_detection_and_a_fallback_name_that_overwrites_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    assert not has_display({}, "linux")
+    assert has_display({"DISPLAY": ":0"}, "linux") and has_display(
+        {"WAYLAND_DISPLAY": "w"}, "linux"
+    )
+    assert has_display({}, "darwin")
+    monkeypatch.chdir(tmp_path)
+    assert fallback_recording_path("sessions/bar") == Path("bar.rrd")
+    Path("bar.rrd").write_bytes(b"mine")
+    assert fallback_recording_path("sessions/bar") == Path("bar-1.rrd")
+    assert fallback_recording_path("sessions/bar", 5) == Path("bar-trial5.rrd")
+
+
+def test_cli_view_without_display_saves_and_says_so(session: Path, tmp_path: Path) -> None:
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    run = [sys.executable, "-c", "from comgrasp.cli import main; main()", "view"]
+    done = subprocess.run(
+        [*run, str(session), "--trial", "1"],
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=tmp_path,
+        env=env,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr and "no display" in done.stderr
+    saved = tmp_path / f"{session.name}-trial1.rrd"
+    assert saved.is_file() and str(saved.name) in done.stdout
 
 
 def test_unknown_trial_is_a_session_error(session: Path, tmp_path: Path) -> None:

@@ -6,7 +6,7 @@ Thin: parse, call :mod:`comgrasp.reports.view` (save an .rrd or spawn a rerun vi
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -21,19 +21,39 @@ def view(
         typer.Option("--save", help="Write a rerun .rrd file instead of spawning a viewer."),
     ] = None,
 ) -> None:
-    """Clouds at grasp and lift, stability axes, TF, gripper, candidates, mesh: in rerun."""
+    """Clouds at grasp and lift, the scene cloud, stability axes, TF, gripper, candidates
+    coloured by Q with a legend, mesh: in rerun, one recording with one trial timeline.
+
+    Without --save and without a display (no DISPLAY / WAYLAND_DISPLAY, e.g. over ssh), the
+    view is saved to a new SESSION.rrd in the working folder instead, and the command says so.
+    """
     from rich.progress import Progress, SpinnerColumn, TextColumn
 
-    from comgrasp.reports.view import save_view, spawn_view
+    from comgrasp.reports.view import fallback_recording_path, has_display, save_view, spawn_view
 
-    with Progress(SpinnerColumn(), TextColumn("{task.description}"), transient=True) as bar:
+    if save is None and not has_display():
+        save = fallback_recording_path(path, trial)
+        typer.echo(
+            f"no display to open the rerun viewer on (DISPLAY is not set): saving the view to "
+            f"{save} instead; open it with `rerun {save}` where there is a display",
+            err=True,
+        )
+    with Progress(
+        SpinnerColumn(), TextColumn("{task.description}"), transient=True, console=_stderr()
+    ) as bar:
         bar.add_task(f"building the 3-D view of {path.name}", total=None)
         summary = save_view(path, save, trial=trial) if save else spawn_view(path, trial=trial)
     where = str(save) if save else "the rerun viewer"
     typer.echo(
         f"{len(summary.trials)} trial(s), {len(summary.entities)} entities, "
-        f"{len(summary.timelines)} timelines -> {where}"
+        f"timelines {', '.join(summary.timelines)} -> {where}"
     )
+
+
+def _stderr() -> Any:
+    from rich.console import Console
+
+    return Console(stderr=True)
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:

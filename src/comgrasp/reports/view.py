@@ -4,13 +4,16 @@ Entities mirror the TF tree (``world/link_base/link_tcp/...``), so axes and boxe
 the logged transforms; the clouds are placed in ``link_base`` with the TF of their own stamp
 (an entity under the camera frame would be drawn with the transform of the cursor's time).
 Per trial: the in-hand clouds at grasp and lift, the two stability axes (the outcome's axis
-points, in ``link_tcp``), the candidates coloured by validity and by Q, the object pose;
-once: the gripper and the object mesh from the STL attachment. Each trial has its own
-timeline ``trial_NNN`` (time since the trial began), beside ``session_time``.
+points, in ``link_tcp``), the candidates coloured by validity and by Q (with a legend of the
+colour scale), the object pose; per episode: the D455 scene cloud; once: the gripper and
+the object mesh from the STL attachment. A whole session is one recording with one trial
+timeline ``trial`` (the trial index: step trial by trial) beside ``session_time``.
 """
 
 from __future__ import annotations
 
+import os
+import sys
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +38,10 @@ GRIPPER_BOXES: tuple[tuple[tuple[float, float, float], tuple[float, float, float
     ((0.0, -0.04, -0.03), (0.01, 0.006, 0.03)),
 )
 ROOT = "world"
+#: The one timeline that steps through a session trial by trial (a sequence: the trial index).
+TRIAL_TIMELINE = "trial"
+#: Colour of the scene (D455) cloud when it carries no colours.
+SCENE_RGBA = (120, 120, 120, 255)
 
 
 @dataclass(frozen=True)
@@ -46,9 +53,43 @@ class ViewSummary:
     trials: tuple[int, ...]
 
 
-def trial_timeline(trial: int) -> str:
-    """Name of a trial's own timeline."""
-    return f"trial_{trial:03d}"
+def q_legend(q: Sequence[float | None]) -> str:
+    """Markdown legend of :func:`q_colours` for the same values: what blue, white, red and
+    grey mean, with the scale's end values."""
+    known = [abs(float(v)) for v in q if v is not None and np.isfinite(v)]
+    scale = max(known, default=0.0) or 1.0
+    return (
+        "**Candidates coloured by Q** (the latest logged Q before this trial)\n\n"
+        f"- blue: Q = +{scale:.3g} (the largest |Q| of this trial's candidates)\n"
+        "- white: Q = 0\n"
+        f"- red: Q = -{scale:.3g}\n"
+        "- grey: no Q yet (never tried)\n\n"
+        "**Candidates by validity**: green valid, red invalid (not executed).\n\n"
+        "**Clouds**: blue in-hand at grasp, orange in-hand at lift, grey the D455 scene."
+    )
+
+
+def has_display(env: Mapping[str, str] | None = None, platform: str | None = None) -> bool:
+    """Whether a viewer window can open: always on macOS and Windows, else with an X11 or
+    Wayland display."""
+    env = os.environ if env is None else env
+    platform = sys.platform if platform is None else platform
+    if platform == "darwin" or platform.startswith("win"):
+        return True
+    return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"))
+
+
+def fallback_recording_path(session_path: str | Path, trial: int | None = None) -> Path:
+    """A new ``.rrd`` name in the working folder for a view that cannot be shown: never an
+    existing file (``<session>[-trialN].rrd``, then ``-1``, ``-2``...)."""
+    stem = Path(session_path).name or "view"
+    stem += "" if trial is None else f"-trial{trial}"
+    candidate = Path(f"{stem}.rrd")
+    n = 0
+    while candidate.exists():
+        n += 1
+        candidate = Path(f"{stem}-{n}.rrd")
+    return candidate
 
 
 def q_colours(q: Sequence[float | None]) -> NDArray[np.uint8]:
@@ -134,6 +175,7 @@ def _log_candidates(
         rr.Points3D(pos, colors=valid, radii=0.004, labels=labels),
     )
     values = [q.get(c.index) for c in cands]
+    rec.log("legend", rr.TextDocument(q_legend(values), media_type=rr.MediaType.MARKDOWN))
     text = [
         f"{lab}: Q={v:.3g}" if v is not None else f"{lab}: Q=?"
         for lab, v in zip(labels, values, strict=True)
@@ -173,7 +215,7 @@ def log_session_view(
         raise SessionError("no trial to view", path=session.path)
     shown = [int(t) for t in trials["trial"].to_list()]
     entities: set[str] = set()
-    timelines = {"session_time"}
+    timelines = {"session_time", TRIAL_TIMELINE}
 
     def log(path: str, archetype: Any, *, static: bool = False) -> None:
         rec.log(path, archetype, static=static)
@@ -223,15 +265,14 @@ def log_session_view(
     )
     base = tree.path(wk.FRAME_BASE)
     camera = tree.path(wk.FRAME_IN_HAND_OPTICAL)
+    scene_episodes: set[Any] = set()
     for row in trials.iter_rows(named=True):
         t = int(row["trial"])
         start_ns = int(row["start_ns"] or 0)
-        timeline = trial_timeline(t)
-        timelines.add(timeline)
 
-        def at(stamp_ns: int, timeline: str = timeline, start_ns: int = start_ns) -> None:
+        def at(stamp_ns: int, t: int = t) -> None:
             rec.reset_time()
-            rec.set_time(timeline, duration=max(0, stamp_ns - start_ns) * 1e-9)
+            rec.set_time(TRIAL_TIMELINE, sequence=t)
             rec.set_time("session_time", timestamp=stamp_ns * 1e-9)
 
         for tf in all_dynamic.get(t, []):
@@ -239,13 +280,18 @@ def log_session_view(
             _log_transform(rr, rec, tree, tf, static=False)
             entities.add(tree.path(tf.child))
         at(start_ns)
+        if row.get("episode") not in scene_episodes:  # one scene cloud per episode
+            scene_episodes.add(row.get("episode"))
+            if _log_scene(rr, rec, session, t, base, at):
+                entities.add(f"{base}/clouds/scene")
+        at(start_ns)
         try:
             cands = session.candidates(t)
         except SessionError:
             cands = []
         if cands:
             _log_candidates(rr, rec, base, cands, _q_by_action(session.trials, t))
-            entities.update({f"{base}/candidates/validity", f"{base}/candidates/q"})
+            entities.update({f"{base}/candidates/validity", f"{base}/candidates/q", "legend"})
         if t in poses:
             at(start_ns)
             translation, rotation = poses[t]
@@ -285,6 +331,25 @@ def log_session_view(
                 )
     rec.reset_time()
     return ViewSummary(tuple(sorted(entities)), tuple(sorted(timelines)), tuple(shown))
+
+
+def _log_scene(rr: Any, rec: Any, session: Any, trial: int, base: str, at: Any) -> bool:
+    """The episode's D455 scene cloud, placed in link_base with the TF of its stamp."""
+    try:
+        msg = session.cloud_message(trial, "scene")
+        stamp = int(msg.stamp_ns)
+        base_from_cloud = session.tf(wk.FRAME_BASE, msg.frame_id, stamp, trial=trial)
+    except SessionError:
+        return False
+    flat = msg.points.reshape(-1, 3)
+    keep = np.all(np.isfinite(flat), axis=1)
+    pts = flat[keep].astype(np.float64) @ base_from_cloud[:3, :3].T + base_from_cloud[:3, 3]
+    colours: Any = SCENE_RGBA
+    if msg.rgb is not None and msg.rgb.reshape(-1, 3).shape[0] == flat.shape[0]:
+        colours = msg.rgb.reshape(-1, 3)[keep]
+    at(stamp)
+    rec.log(f"{base}/clouds/scene", rr.Points3D(pts, colors=colours, radii=0.001))
+    return True
 
 
 def _object_entity(
@@ -371,11 +436,14 @@ def spawn_view(session_path: str | Path, *, trial: int | None = None) -> ViewSum
 
 __all__ = [
     "GRIPPER_BOXES",
+    "TRIAL_TIMELINE",
     "FrameTree",
     "ViewSummary",
+    "fallback_recording_path",
+    "has_display",
     "log_session_view",
     "q_colours",
+    "q_legend",
     "save_view",
     "spawn_view",
-    "trial_timeline",
 ]
