@@ -162,8 +162,8 @@ def _session_header(ts: TrialSet, names: Sequence[str]) -> tabs.ReportTable:
             "strategy": ", ".join(strategies) or str(cfg.get("strategy", "")),
             "placements": int(part["episode"].n_unique()) if "episode" in part.columns else None,
             "placement_mode": cfg.get("placement"),
-            "train_trials": executed(part, "train").height,
-            "validate_trials": executed(part, "validate").height,
+            "train_trials": executed(part, "train").filter(pl.col("is_valid")).height,
+            "validate_trials": executed(part, "validate").filter(pl.col("is_valid")).height,
             "seed": cfg.get("seed"),
             "source": cfg.get("source"),
         }
@@ -186,8 +186,9 @@ def _session_header(ts: TrialSet, names: Sequence[str]) -> tabs.ReportTable:
     return tabs.ReportTable(
         "sessions",
         "Sessions",
-        "What was recorded: trials with an outcome per phase (training, then validation of "
-        "a* only); source: twin (the digital twin), ros2 (a live lab session) or an import; "
+        "What was recorded: executed trials per phase (training, then validation of a* only; "
+        "invalid candidates are not executed and not counted); source: twin (the digital "
+        "twin), ros2 (a live lab session) or an import; "
         "—: not recorded (a trial table carries no session config).",
         pl.DataFrame(data, infer_schema_length=None),
         (
@@ -779,7 +780,8 @@ def report_markdown(report: Report) -> str:
     """report.md: figures referenced under figures/, tables inline, CSVs under tables/."""
     lines = [f"# {report.title}", ""]
     lines.append(
-        f"Made by comgrasp {__version__}. Numbers: `tables/*.csv`; figures: `figures/*.png`."
+        f"Made by comgrasp {__version__}. Numbers: `tables/*.csv`; figures: `figures/*.png` "
+        "(for print: `figures/*.svg`)."
     )
     for section in report.sections:
         lines += ["", f"## {section.title}", ""]
