@@ -104,7 +104,7 @@ def test_replay_learning_reproduces_log_and_overrides(
             "--json",
             "--alpha",
             "0.5",
-            "--set",
+            "--reward",
             "r_drop=-2000",
         ]
     )
@@ -124,7 +124,7 @@ def test_ablate_writes_parquet(tables: dict[str, Path], tmp_path: Path) -> None:
             "0.01,0.05,0.1",
             "--gamma",
             "0,0.5,0.95",
-            "--set",
+            "--reward",
             "r_drop=-500,-1000,-2000",
             "--out",
             str(out_file),
@@ -156,7 +156,7 @@ def test_bad_inputs_are_typed_errors(tables: dict[str, Path], tmp_path: Path) ->
     pl.read_parquet(tables["major"]).with_columns(pl.lit("x").alias("z_m")).write_csv(wrong)
     result = runner.invoke(app, ["summary", str(wrong)])
     assert isinstance(result.exception, ImportDataError) and "z_m" in str(result.exception)
-    result = runner.invoke(app, ["replay", "learning", str(tables["major"]), "--set", "r_dorp=1"])
+    result = runner.invoke(app, ["replay", "learning", str(tables["major"]), "--reward", "r_dorp=1"])
     assert isinstance(result.exception, ReplayError) and "r_dorp" in str(result.exception)
     result = runner.invoke(
         app,

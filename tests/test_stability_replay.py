@@ -50,8 +50,8 @@ TRIALS = [
 ]
 
 
-def _record(path: Path) -> Path:
-    params = StabilityParams()
+def _record(path: Path, params: StabilityParams | None = None) -> Path:
+    params = params if params is not None else StabilityParams()
     config = {
         "seed": SEED,
         "object_id": "bar_a",
@@ -100,7 +100,10 @@ def _record(path: Path) -> Path:
                 rng=stability_rng(SEED, episode, trial),
             )
             reward, regime = compute_reward(
-                result.theta_deg, result.z_m, n_lift=result.n_lift, min_lift_points=1800
+                result.theta_deg,
+                result.z_m,
+                n_lift=result.n_lift,
+                min_lift_points=params.min_lift_points,
             )
             rec.log_outcome(
                 OutcomeRecord(
@@ -172,12 +175,12 @@ def test_replay_rows_carry_metrics_and_flags(replayed: pl.DataFrame) -> None:
 
 
 def test_overrides_change_the_replay_not_the_online_columns(session_dir: Path) -> None:
-    changed = replay_stability([session_dir], overrides=["axis_half_length_m=0.02"])
+    changed = replay_stability([session_dir], stability=["axis_half_length_m=0.02"])
     base = replay_stability([session_dir])
     assert changed["online_z_m"].to_list() == base["online_z_m"].to_list()
     assert changed.filter(pl.col("trial") == 3)["diff_z_m"].item() != 0.0
     with pytest.raises(ReplayError, match="ransac_threshold_m"):
-        replay_stability([session_dir], overrides=["ransac_threshold_m=-0.003"])
+        replay_stability([session_dir], stability=["ransac_threshold_m=-0.003"])
 
 
 def test_output_bytes_identical_across_runs_and_formats(session_dir: Path, tmp_path: Path) -> None:
@@ -219,7 +222,8 @@ def test_dask_local_cluster_gives_the_same_bytes(session_dir: Path, tmp_path: Pa
 def test_cli_replay_stability(session_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "replay.csv"
     result = CliRunner().invoke(
-        app, ["replay", "stability", str(session_dir), "--out", str(out), "--set", "sor_k=8"]
+        app,
+        ["replay", "stability", str(session_dir), "--out", str(out), "--stability", "sor_k=8"],
     )
     assert result.exit_code == 0, result.output
     assert "6 trials" in result.output
@@ -227,7 +231,7 @@ def test_cli_replay_stability(session_dir: Path, tmp_path: Path) -> None:
     assert table.height == len(TRIALS)
     bad = CliRunner().invoke(
         app,
-        ["replay", "stability", str(session_dir), "--out", str(out), "--set", "sor_k=-1"],
+        ["replay", "stability", str(session_dir), "--out", str(out), "--stability", "sor_k=-1"],
     )
     assert bad.exit_code != 0
     assert isinstance(bad.exception, ReplayError) and "sor_k" in str(bad.exception)

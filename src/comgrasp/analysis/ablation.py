@@ -30,6 +30,7 @@ from comgrasp.analysis.reward import (
     field_names,
     reward_arrays,
 )
+from comgrasp.analysis.session_config import SessionConfig
 from comgrasp.analysis.stats import Key
 from comgrasp.analysis.trial_tables import TrialSet, has_outcome
 from comgrasp.errors import ReplayError
@@ -174,7 +175,11 @@ def sequence_rewards(
         if not missing.any():
             return seq.logged_reward
         recomputed, _ = compute_rewards(
-            seq.theta_deg, seq.z_m, n_lift=seq.n_lift, is_valid=seq.is_valid
+            seq.theta_deg,
+            seq.z_m,
+            n_lift=seq.n_lift,
+            is_valid=seq.is_valid,
+            min_lift_points=min_lift_points,
         )
         return np.where(missing, recomputed, seq.logged_reward)
     rewards, _ = compute_rewards(
@@ -441,11 +446,15 @@ def ablate_sequence(
     min_lift_points: int = MIN_LIFT_POINTS,
     chunk_size: int | None = None,
     progress: Progress | None = None,
+    baseline: SessionSequence | None = None,
+    baseline_min_lift_points: int | None = None,
 ) -> pl.DataFrame:
     """Every configuration of ``grid`` on one session: a*, its Q, change and tau vs baseline.
 
     The baseline is ``params`` with ``base_constants`` (the session's logged constants),
-    replayed as an extra column of the same vectorized pass and compared with all others.
+    replayed as an extra column of the same vectorized pass and compared with all others;
+    with ``baseline`` (the recorded sequence, when ``seq`` was re-measured under other
+    stability parameters) it is replayed on that sequence instead.
     """
     params = params if params is not None else QLearningParams()
     base = base_constants if base_constants is not None else RewardConstants()
@@ -463,10 +472,19 @@ def ablate_sequence(
     }
     values = np.empty((n_cfg, len(seq.choices)))
     base_vals = np.empty(len(seq.choices))
+    if baseline is not None:
+        if baseline.choices != seq.choices:
+            msg = f"session {seq.session}: re-measured trials choose among other keys"
+            raise ReplayError(msg)
+        base_kw = dict(kw)
+        if baseline_min_lift_points is not None:
+            base_kw["min_lift_points"] = baseline_min_lift_points
+        q0 = sweep_sequence(baseline, base_cfg, **base_kw)
+        base_vals = q0[baseline.choice_state, baseline.choice_slot, 0].copy()
     for start in range(0, n_cfg, chunk_size):
         stop = min(n_cfg, start + chunk_size)
         # the baseline rides along as column 0 of the first chunk
-        lead = 1 if start == 0 else 0
+        lead = 1 if start == 0 and baseline is None else 0
         part = {
             k: np.concatenate([base_cfg[k], v[start:stop]]) if lead else v[start:stop]
             for k, v in configs.items()
@@ -510,9 +528,17 @@ def _ablate_one(
     params: QLearningParams | None,
     base_constants: RewardConstants | None,
     min_lift_points: int,
+    baseline: SessionSequence | None = None,
+    baseline_min_lift_points: int | None = None,
 ) -> pl.DataFrame:
     return ablate_sequence(
-        seq, grid, params=params, base_constants=base_constants, min_lift_points=min_lift_points
+        seq,
+        grid,
+        params=params,
+        base_constants=base_constants,
+        min_lift_points=min_lift_points,
+        baseline=baseline,
+        baseline_min_lift_points=baseline_min_lift_points,
     )
 
 
@@ -526,13 +552,16 @@ def run_ablation(
     min_lift_points: int = MIN_LIFT_POINTS,
     scheduler: str | None = None,
     progress: Progress | None = None,
+    baseline: Mapping[str, SessionSequence] | None = None,
+    baseline_min_lift_points: int | None = None,
 ) -> pl.DataFrame:
     """Ablation of every session in ``trials``; locally, or spread over a Dask cluster.
 
     ``base_constants``: one RewardConstants for all sessions or one per session name (the
     logged constants; default the seed's). ``scheduler``: address of a running Dask scheduler
     (``tcp://host:port``); sessions are mapped over its workers, results are identical.
-    ``progress(done, total)`` counts sessions.
+    ``baseline``: per session, the recorded sequence the baseline is replayed on (when
+    ``trials`` were re-measured). ``progress(done, total)`` counts sessions.
     """
     seqs = sequences_from_trials(trials, candidates=candidates)
 
@@ -541,26 +570,36 @@ def run_ablation(
             return base_constants.get(name)
         return base_constants
 
+    def args(seq: SessionSequence) -> tuple[Any, ...]:
+        ref = None if baseline is None else baseline.get(seq.session)
+        return (seq, grid, params, base_of(seq.session), min_lift_points, ref)
+
     total = len(seqs)
     frames: list[pl.DataFrame] = []
     if scheduler is None:
         for done, seq in enumerate(seqs, start=1):
-            frames.append(_ablate_one(seq, grid, params, base_of(seq.session), min_lift_points))
+            ref = None if baseline is None else baseline.get(seq.session)
+            frames.append(
+                _ablate_one(
+                    seq,
+                    grid,
+                    params,
+                    base_of(seq.session),
+                    min_lift_points,
+                    ref,
+                    baseline_min_lift_points,
+                )
+            )
             if progress is not None:
                 progress(done, total)
     else:
-        frames = _run_distributed(seqs, grid, params, base_of, min_lift_points, scheduler, progress)
+        jobs = [(*args(seq), baseline_min_lift_points) for seq in seqs]
+        frames = _run_distributed(jobs, scheduler, progress)
     return pl.concat(frames, how="diagonal_relaxed") if frames else pl.DataFrame()
 
 
 def _run_distributed(
-    seqs: list[SessionSequence],
-    grid: AblationGrid,
-    params: QLearningParams | None,
-    base_of: Callable[[str], RewardConstants | None],
-    min_lift_points: int,
-    scheduler: str,
-    progress: Progress | None,
+    jobs: list[tuple[Any, ...]], scheduler: str, progress: Progress | None
 ) -> list[pl.DataFrame]:
     try:
         from distributed import Client, as_completed
@@ -571,12 +610,7 @@ def _run_distributed(
     except (OSError, TimeoutError) as err:
         raise ReplayError(f"cannot reach the Dask scheduler at {scheduler}: {err}") from None
     try:
-        futures = [
-            client.submit(
-                _ablate_one, s, grid, params, base_of(s.session), min_lift_points, pure=False
-            )
-            for s in seqs
-        ]
+        futures = [client.submit(_ablate_one, *job, pure=False) for job in jobs]
         index = {f.key: i for i, f in enumerate(futures)}
         results: list[pl.DataFrame | None] = [None] * len(futures)
         for done, fut in enumerate(as_completed(futures), start=1):  # type: ignore[no-untyped-call]
@@ -588,26 +622,19 @@ def _run_distributed(
     return [r for r in results if r is not None]
 
 
+def session_config(config: Mapping[str, Any] | None, session: str = "session") -> SessionConfig:
+    """The session's config object (:class:`SessionConfig`: one reading rule)."""
+    return SessionConfig.from_mapping(config, source=f"session {session}")
+
+
 def session_constants(config: Mapping[str, Any] | None) -> RewardConstants:
     """The reward constants a session logged (config ``reward``), else the seed's."""
-    reward = (config or {}).get("reward")
-    if not reward:
-        return RewardConstants()
-    known = {k: v for k, v in dict(reward).items() if k in field_names()}
-    try:
-        return RewardConstants().with_values(**known)
-    except ValueError as err:
-        raise ReplayError(f"session reward constants rejected: {err}") from None
+    return session_config(config).reward
 
 
 def session_params(config: Mapping[str, Any] | None) -> QLearningParams:
     """The Q-learning settings a session logged (config ``qlearning``), else the seed's."""
-    q = dict((config or {}).get("qlearning") or {})
-    known = {k: v for k, v in q.items() if k in {"alpha", "gamma", "q_init", "bootstrap"}}
-    try:
-        return QLearningParams(**known)
-    except (TypeError, ValueError) as err:
-        raise ReplayError(f"session Q-learning settings rejected: {err}") from None
+    return session_config(config).qlearning
 
 
 def _parse_overrides(sets: Mapping[str, float] | None) -> dict[str, float]:
@@ -625,31 +652,34 @@ def replay_trialset(
     alpha: float | None = None,
     gamma: float | None = None,
     sets: Mapping[str, float] | None = None,
-    min_lift_points: int = MIN_LIFT_POINTS,
+    min_lift_points: int | None = None,
 ) -> list[LearningReplay]:
     """Replay each session with its logged settings, overriding alpha, gamma, constants.
 
     Without ``sets`` the logged rewards are used (so the logged Q values come back exactly);
     with ``sets`` rewards are recomputed from the metrics with the session's constants
-    updated by ``sets``.
+    updated by ``sets`` and the session's own ``min_lift_points`` (unless given).
     """
     overrides = _parse_overrides(sets)
     out: list[LearningReplay] = []
     for seq in sequences_from_trials(trial_set.trials, candidates=trial_set.candidates):
-        config = trial_set.configs.get(seq.session)
-        base = session_params(config)
+        cfg = session_config(trial_set.configs.get(seq.session), seq.session)
+        base = cfg.qlearning
         try:
             params = replace(
                 base,
                 alpha=base.alpha if alpha is None else alpha,
                 gamma=base.gamma if gamma is None else gamma,
             )
-            constants = session_constants(config).with_values(**overrides) if overrides else None
+            constants = cfg.reward.with_values(**overrides) if overrides else None
         except ValueError as err:
             raise ReplayError(f"session {seq.session}: {err}") from None
         out.append(
             replay_sequence(
-                seq, params=params, constants=constants, min_lift_points=min_lift_points
+                seq,
+                params=params,
+                constants=constants,
+                min_lift_points=cfg.min_lift_points if min_lift_points is None else min_lift_points,
             )
         )
     return out
@@ -659,38 +689,41 @@ def ablate_trialset(
     trial_set: TrialSet,
     grid: AblationGrid,
     *,
-    min_lift_points: int = MIN_LIFT_POINTS,
+    baseline: TrialSet | None = None,
     scheduler: str | None = None,
     progress: Progress | None = None,
 ) -> pl.DataFrame:
-    """:func:`run_ablation` with each session's logged settings as its baseline."""
+    """:func:`run_ablation` of each session under its own config (Q-learning settings, reward
+    constants, ``min_lift_points``) as its baseline. ``baseline``: the recorded trials when
+    ``trial_set`` was re-measured under other stability parameters (the baseline a* and
+    ranking are then the recorded ones)."""
     names = trial_set.trials.get_column("session").unique(maintain_order=True).to_list()
-    params = {n: session_params(trial_set.configs.get(n)) for n in names}
-    if len({(p.q_init, p.bootstrap, p.n_actions, p.alpha, p.gamma) for p in params.values()}) > 1:
-        frames = [
+    frames: list[pl.DataFrame] = []
+    for name in names:
+        cfg = session_config(trial_set.configs.get(name), name)
+        part = trial_set.trials.filter(pl.col("session") == name)
+        refs: dict[str, SessionSequence] | None = None
+        ref_mlp: int | None = None
+        if baseline is not None:
+            ref_cfg = session_config(baseline.configs.get(name), name)
+            ref_trials = baseline.trials.filter(pl.col("session") == name)
+            refs = {name: sequence_from_trials(ref_trials, candidates=baseline.candidates)}
+            ref_mlp = ref_cfg.min_lift_points
+        frames.append(
             run_ablation(
-                trial_set.trials.filter(pl.col("session") == n),
+                part,
                 grid,
-                params=params[n],
-                base_constants=session_constants(trial_set.configs.get(n)),
+                params=cfg.qlearning,
+                base_constants=(cfg if baseline is None else ref_cfg).reward,
                 candidates=trial_set.candidates,
-                min_lift_points=min_lift_points,
+                min_lift_points=cfg.min_lift_points,
                 scheduler=scheduler,
                 progress=progress,
+                baseline=refs,
+                baseline_min_lift_points=ref_mlp,
             )
-            for n in names
-        ]
-        return pl.concat(frames, how="diagonal_relaxed")
-    return run_ablation(
-        trial_set.trials,
-        grid,
-        params=next(iter(params.values())) if params else None,
-        base_constants={n: session_constants(trial_set.configs.get(n)) for n in names},
-        candidates=trial_set.candidates,
-        min_lift_points=min_lift_points,
-        scheduler=scheduler,
-        progress=progress,
-    )
+        )
+    return pl.concat(frames, how="diagonal_relaxed") if frames else pl.DataFrame()
 
 
 __all__ = [
@@ -708,6 +741,7 @@ __all__ = [
     "sequence_from_trials",
     "sequence_rewards",
     "sequences_from_trials",
+    "session_config",
     "session_constants",
     "session_params",
     "sweep_sequence",

@@ -3,9 +3,9 @@
 A real lab's logs drift from their code (a constant changed mid-study, a hand-edited row, a
 reward computed before a bug fix). For every executed trial the reward of eq. 4.2 (seed file
 000_9de0d789c8269500.txt, section 4.3) is recomputed from the logged metrics (Theta, Z,
-n_lift, validity) under the session's logged constants (config ``reward``; the seed's when
-absent, as for legacy CSV logs), and the success flag from the recomputed regime. Pure:
-polars in, polars out.
+n_lift, validity) under the session's logged constants (config ``reward`` and the stability
+``min_lift_points``; the seed's when absent, as for legacy CSV logs), and the success flag
+from the recomputed regime. Pure: polars in, polars out.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import numpy as np
 import polars as pl
 
 from comgrasp.analysis.reward import CODE_STABLE, REGIMES, RewardConstants, compute_rewards
+from comgrasp.analysis.session_config import SessionConfig
 from comgrasp.analysis.trial_tables import has_outcome
 
 #: Default absolute tolerance on |logged - recomputed| reward (reward units).
@@ -94,10 +95,8 @@ class AuditResult:
         }
 
 
-def _constants(config: Mapping[str, Any] | None) -> RewardConstants:
-    from comgrasp.analysis.ablation import session_constants
-
-    return session_constants(config)
+def _config(config: Mapping[str, Any] | None, session: str) -> SessionConfig:
+    return SessionConfig.from_mapping(config, source=f"session {session}")
 
 
 def _col(df: pl.DataFrame, name: str, dtype: pl.DataType) -> pl.Series:
@@ -128,14 +127,20 @@ def audit_trials(
     executed = trials.filter(has_outcome()) if trials.height else trials
     for name in executed.get_column("session").unique(maintain_order=True).to_list():
         df = executed.filter(pl.col("session") == name)
-        constants = _constants((configs or {}).get(str(name)))
+        cfg = _config((configs or {}).get(str(name)), str(name))
+        constants = cfg.reward
         used[str(name)] = constants
         theta = _col(df, "theta_deg", pl.Float64()).fill_null(np.nan).to_numpy()
         z = _col(df, "z_m", pl.Float64()).fill_null(np.nan).to_numpy()
         n_lift = _col(df, "n_lift", pl.Float64()).fill_null(np.nan).to_numpy()
         valid = _col(df, "is_valid", pl.Boolean()).fill_null(True).to_numpy()
         rewards, codes = compute_rewards(
-            theta, z, n_lift=n_lift, is_valid=valid, constants=constants
+            theta,
+            z,
+            n_lift=n_lift,
+            is_valid=valid,
+            constants=constants,
+            min_lift_points=cfg.min_lift_points,
         )
         logged = _col(df, "reward", pl.Float64()).fill_null(np.nan).to_numpy()
         diff = logged - rewards

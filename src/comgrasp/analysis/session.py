@@ -15,7 +15,7 @@ import re
 import struct
 import zlib
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any, Final, Literal
@@ -37,7 +37,7 @@ from mcap.records import (
 from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis import mcap_scan
+from comgrasp.analysis import mcap_scan, trials_schema
 from comgrasp.analysis.mcap_scan import RECORD_PREFIX_SIZE, RawMessage, ScanResult
 from comgrasp.analysis.tf_buffer import TfBuffer, TransformLookupError
 from comgrasp.errors import SessionError
@@ -49,44 +49,8 @@ METADATA_FILE: Final = "metadata.yaml"
 _TRIAL_FILE = re.compile(r"^trial_(\d+)\.mcap(\.partial)?$")
 _POINTFIELD_FLOAT32: Final = 7
 
-#: Columns of ``Session.trials`` and their types (nullable where a trial lacks the value).
-TRIAL_SCHEMA: Final[dict[str, type[pl.DataType]]] = {
-    "session": pl.String,
-    "episode": pl.Int64,
-    "trial": pl.Int64,
-    "object_id": pl.String,
-    "strategy": pl.String,
-    "phase": pl.String,
-    "action": pl.Int64,
-    "state_key": pl.String,
-    "grasp_offset": pl.Float64,
-    "cell_i": pl.Int64,
-    "cell_j": pl.Int64,
-    "nx": pl.Int64,
-    "ny": pl.Int64,
-    "is_valid": pl.Boolean,
-    "invalid_reason": pl.String,
-    "theta_deg": pl.Float64,
-    "z_m": pl.Float64,
-    "delta_theta_deg": pl.Float64,
-    "delta_z_m": pl.Float64,
-    "n_lift": pl.Int64,
-    "drop": pl.Boolean,
-    "stable": pl.Boolean,
-    "reward": pl.Float64,
-    "q_before": pl.Float64,
-    "q_after": pl.Float64,
-    "start_ns": pl.Int64,
-    "end_ns": pl.Int64,
-    "epsilon": pl.Float64,
-    "explored": pl.Boolean,
-    "regime": pl.String,
-    "flag": pl.String,
-    "valid": pl.Boolean,
-    "status": pl.String,
-    "detail": pl.String,
-    "file": pl.String,
-}
+#: Columns of ``Session.trials`` and their types: the one trials-table schema.
+TRIAL_SCHEMA: Final = trials_schema.SCHEMA
 
 #: Other names a trial record may use for a column (first match wins).
 _ALIASES: Final[dict[str, tuple[str, ...]]] = {
@@ -614,31 +578,6 @@ def _lookup(record: Mapping[str, Any], column: str) -> Any:
     return None
 
 
-_PY_TYPE: Final[dict[type[pl.DataType], type]] = {
-    pl.Int64: int,
-    pl.Float64: float,
-    pl.Boolean: bool,
-    pl.String: str,
-}
-
-
-def _coerce(value: Any, dtype: type[pl.DataType]) -> Any:
-    if value is None or type(value) is _PY_TYPE[dtype]:
-        return value
-    try:
-        if dtype is pl.Int64:
-            return int(value)
-        if dtype is pl.Float64:
-            return float(value)
-        if dtype is pl.Boolean:
-            if isinstance(value, str):
-                return value.strip().lower() in ("1", "true", "yes")
-            return bool(value)
-        return str(value)
-    except (TypeError, ValueError):
-        return None
-
-
 def _extra_of(record: Mapping[str, Any]) -> dict[str, Any]:
     """The source-specific scalars a trial record carries under ``extra``."""
     extra = record.get("extra")
@@ -863,17 +802,13 @@ class Session:
                 row["status"] = "complete" if raw is not None else "salvaged"
             row["session"] = self.name
             row["file"] = tf.path.name
-            out = {col: _coerce(row.get(col), dt) for col, dt in TRIAL_SCHEMA.items()}
+            out = trials_schema.build_row(row)
             extra = _extra_of(_decode_record_map(raw)) if raw is not None else {}
             extra_names.update(name for name in extra if name not in out)
             rows.append({**extra, **out})
         if not rows:
             return _empty_trials()
-        table = pl.DataFrame(
-            [{col: r.get(col) for col in TRIAL_SCHEMA} for r in rows],
-            schema=TRIAL_SCHEMA,
-            orient="row",
-        )
+        table = trials_schema.frame(rows)
         for name in sorted(extra_names):
             table = table.with_columns(_extra_column(name, [r.get(name) for r in rows]))
         return table.sort("trial")
@@ -1113,18 +1048,15 @@ def trials_table(sessions: Sequence[Session]) -> pl.DataFrame:
 
 
 def write_trials(sessions: Sequence[Session], out: str | Path) -> Path:
-    """Write the trials table as parquet or csv by suffix (deterministic bytes)."""
+    """Write the trials table as parquet or csv by suffix (deterministic bytes); a parquet
+    file also carries the sessions' configs, objects and candidates."""
+    from comgrasp.analysis.trial_tables import load_session_set, write_trialset
+
     target = Path(out)
-    table = trials_table(sessions)
-    suffix = target.suffix.lower()
-    if suffix not in (".parquet", ".csv"):
+    if target.suffix.lower() not in (".parquet", ".csv"):
         raise SessionError("output must end in .parquet or .csv", path=target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    if suffix == ".parquet":
-        table.write_parquet(target, compression="zstd", statistics=True)
-    else:
-        table.write_csv(target)
-    return target
+    extra = load_session_set(sessions)
+    return write_trialset(replace(extra, trials=trials_table(sessions)), target)
 
 
 __all__ = [

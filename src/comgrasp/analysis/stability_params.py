@@ -150,7 +150,7 @@ class StabilityParams:
         return cls(**data)
 
     def replace_from_strings(self, assignments: Sequence[str]) -> StabilityParams:
-        """A copy with ``NAME=VALUE`` assignments applied (the CLI's ``--set``).
+        """A copy with ``NAME=VALUE`` assignments applied (the CLI's ``--stability``).
 
         Values are parsed by the field's type; errors name the field and the bad value.
         """
@@ -159,7 +159,7 @@ class StabilityParams:
         try:
             return replace(self, **changes)
         except ValueError as err:
-            msg = f"invalid --set: {err}"
+            msg = f"invalid stability parameter: {err}"
             raise ValueError(msg) from None
 
 

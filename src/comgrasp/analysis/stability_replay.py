@@ -22,6 +22,10 @@ import numpy as np
 import polars as pl
 
 from comgrasp import wellknown as wk
+from comgrasp.analysis import trials_schema
+from comgrasp.analysis.measure_cache import MeasureCache, entry_key
+from comgrasp.analysis.outcomes import derive_outcomes
+from comgrasp.analysis.session_config import SessionConfig
 from comgrasp.analysis.stability import (
     FLAG_MISSING_CLOUD,
     FLAG_MISSING_TF,
@@ -37,36 +41,13 @@ if TYPE_CHECKING:
     import numpy.typing as npt
 
 #: Metrics compared with their online values (``online_<name>`` and ``diff_<name>``).
-METRICS: Final = ("theta_deg", "z_m", "delta_theta_deg", "delta_z_m", "n_lift")
+METRICS: Final = trials_schema.MEASURED
 
-#: Output columns and their types, in order.
+#: Columns of a replayed table: the trials schema, then the online values and differences
+#: (source-specific extra columns of the sessions sit between the two).
 OUTPUT_SCHEMA: Final[dict[str, type[pl.DataType]]] = {
-    "session": pl.String,
-    "episode": pl.Int64,
-    "trial": pl.Int64,
-    "action": pl.Int64,
-    "theta_deg": pl.Float64,
-    "z_m": pl.Float64,
-    "delta_theta_deg": pl.Float64,
-    "delta_z_m": pl.Float64,
-    "n_lift": pl.Int64,
-    "drop": pl.Boolean,
-    "stable": pl.Boolean,
-    "flag": pl.String,
-    "online_theta_deg": pl.Float64,
-    "online_z_m": pl.Float64,
-    "online_delta_theta_deg": pl.Float64,
-    "online_delta_z_m": pl.Float64,
-    "online_n_lift": pl.Int64,
-    "online_drop": pl.Boolean,
-    "online_stable": pl.Boolean,
-    "online_flag": pl.String,
-    "diff_theta_deg": pl.Float64,
-    "diff_z_m": pl.Float64,
-    "diff_delta_theta_deg": pl.Float64,
-    "diff_delta_z_m": pl.Float64,
-    "diff_n_lift": pl.Int64,
-    "file": pl.String,
+    **trials_schema.SCHEMA,
+    **{c.name: c.dtype for c in trials_schema.REPLAY_COLUMNS},
 }
 
 
@@ -186,15 +167,18 @@ def replay_trial_file(
 # Driver --------------------------------------------------------------------------------------
 
 
+def session_config(
+    session: SessionLike, stability: Sequence[str] = (), reward: Sequence[str] = ()
+) -> SessionConfig:
+    """The session's config with ``NAME=VALUE`` stability and reward overrides applied."""
+    source = str(session.path)
+    cfg = SessionConfig.from_mapping(session.config, source=source)
+    return cfg.with_overrides(stability=stability, reward=reward, source=source)
+
+
 def session_params(session: SessionLike, overrides: Sequence[str] = ()) -> StabilityParams:
     """The session's recorded stability parameters with ``NAME=VALUE`` overrides applied."""
-    recorded = session.config.get("stability")
-    try:
-        params = StabilityParams.from_dict(recorded if isinstance(recorded, dict) else None)
-        return params.replace_from_strings(overrides)
-    except ValueError as err:
-        msg = f"{session.path}: stability parameters: {err}"
-        raise ReplayError(msg) from None
+    return session_config(session, overrides).stability
 
 
 def session_seed(session: SessionLike) -> int:
@@ -268,135 +252,166 @@ def _run_dask(
         client.close()
 
 
-def _drop_stable(
-    session: SessionLike, rows: list[dict[str, Any]], valid: list[bool], params: StabilityParams
-) -> None:
-    """Fill ``drop``/``stable`` of replayed rows with the reward's regime rule (eq. 4.2)."""
-    from comgrasp.analysis.reward import CODE_DROP, CODE_STABLE, RewardConstants, compute_rewards
+def _whole(trials: pl.DataFrame) -> pl.DataFrame:
+    """A session's trials with every schema column (absent ones null), schema first."""
+    adds = [
+        pl.lit(None, dtype=t).alias(n)
+        for n, t in trials_schema.SCHEMA.items()
+        if n not in trials.columns
+    ]
+    full = trials.with_columns(adds) if adds else trials
+    casts = [pl.col(n).cast(t) for n, t in trials_schema.SCHEMA.items() if full.schema[n] != t()]
+    full = full.with_columns(casts) if casts else full
+    extra = [c for c in full.columns if c not in trials_schema.SCHEMA]
+    return full.select([*trials_schema.SCHEMA, *extra])
 
-    if not rows:
-        return
-    recorded = session.config.get("reward")
-    try:
-        constants = RewardConstants.from_mapping(recorded if isinstance(recorded, dict) else None)
-    except ValueError as err:
-        msg = f"{session.path}: reward constants: {err}"
-        raise ReplayError(msg) from None
-    _, codes = compute_rewards(
-        np.array([r["theta_deg"] for r in rows], dtype=np.float64),
-        np.array([r["z_m"] for r in rows], dtype=np.float64),
-        n_lift=np.array([r["n_lift"] for r in rows], dtype=np.float64),
-        is_valid=np.array(valid, dtype=bool),
-        constants=constants,
-        min_lift_points=params.min_lift_points,
+
+def replayed_trials(
+    trials: pl.DataFrame, results: Sequence[StabilityResult], config: SessionConfig
+) -> pl.DataFrame:
+    """One session's trials table with the metrics of ``results`` (one per row, in order),
+    the outcomes recomputed under ``config``, and the online values and differences."""
+    full = _whole(trials)
+    online = full.select(
+        [pl.col(n).alias(f"online_{n}") for n in (*METRICS, *trials_schema.DERIVED, "flag")]
     )
-    for row, code in zip(rows, codes.tolist(), strict=True):
-        row["drop"] = code == CODE_DROP
-        row["stable"] = code == CODE_STABLE
+    fresh = pl.DataFrame(
+        {
+            "theta_deg": [r.theta_deg for r in results],
+            "z_m": [r.z_m for r in results],
+            "delta_theta_deg": [r.delta_theta_deg for r in results],
+            "delta_z_m": [r.delta_z_m for r in results],
+            "n_lift": [r.n_lift for r in results],
+            "flag": [r.flag for r in results],
+            "valid": [r.flag == "" for r in results],
+        },
+        schema={n: trials_schema.SCHEMA[n] for n in (*METRICS, "flag", "valid")},
+    )
+    table = derive_outcomes(full.with_columns(fresh.get_columns()), config)
+    table = table.with_columns(online.get_columns())
+    diffs = [(pl.col(n) - pl.col(f"online_{n}")).alias(f"diff_{n}") for n in (*METRICS, "reward")]
+    return table.with_columns(diffs)
 
 
-def _diff(a: Any, b: Any) -> Any:
-    if a is None or b is None:
-        return None
-    return a - b
-
-
-def _row(session_name: str, online: dict[str, Any], result: StabilityResult) -> dict[str, Any]:
-    row: dict[str, Any] = {
-        "session": session_name,
-        "episode": online.get("episode"),
-        "trial": online.get("trial"),
-        "action": online.get("action"),
-        "theta_deg": result.theta_deg,
-        "z_m": result.z_m,
-        "delta_theta_deg": result.delta_theta_deg,
-        "delta_z_m": result.delta_z_m,
-        "n_lift": result.n_lift,
-        "drop": None,
-        "stable": None,
-        "flag": result.flag,
-        "file": online.get("file"),
-    }
-    for name in (*METRICS, "drop", "stable", "flag"):
-        row[f"online_{name}"] = online.get(name)
-    for name in METRICS:
-        row[f"diff_{name}"] = _diff(row[name], row[f"online_{name}"])
-    return row
+def _task_results(
+    tasks: Sequence[TrialTask],
+    *,
+    workers: int,
+    scheduler: str | None,
+    opener: Callable[[str], TrialSource],
+    cache: MeasureCache | None,
+    progress: Callable[[int, int], None] | None,
+) -> dict[str, StabilityResult]:
+    """Measurements of every task by file: cached ones read, the others measured (and cached)."""
+    results: dict[str, StabilityResult] = {}
+    keys: dict[str, str] = {}
+    todo: list[TrialTask] = []
+    for task in tasks:
+        if cache is None:
+            todo.append(task)
+            continue
+        try:
+            digest = cache.digest(task.file)
+        except OSError:
+            todo.append(task)  # unreadable: measured (and flagged) without a key
+            continue
+        key = entry_key(digest, task.params, task.seed, task.episode, task.trial)
+        found = cache.get(key)
+        if found is None:
+            keys[task.file] = key
+            todo.append(task)
+        else:
+            results[task.file] = found
+    total = len(tasks)
+    if progress is not None:
+        progress(len(results), total)
+    stream = (
+        _run_dask(todo, scheduler, opener)
+        if scheduler and todo
+        else _run_local(todo, workers, opener)
+    )
+    for file, _trial, result in stream:
+        results[file] = result
+        if cache is not None and file in keys and result.flag != FLAG_UNREADABLE:
+            cache.put(keys[file], result)
+        if progress is not None:
+            progress(len(results), total)
+    return results
 
 
 def replay_sessions(
     sessions: Sequence[SessionLike],
     *,
-    overrides: Sequence[str] = (),
+    stability: Sequence[str] = (),
+    reward: Sequence[str] = (),
+    configs: Sequence[SessionConfig] | None = None,
     workers: int = 1,
     scheduler: str | None = None,
     progress: Callable[[int, int], None] | None = None,
     opener: Callable[[str], TrialSource] = open_trial_file,
+    cache: MeasureCache | None = None,
 ) -> pl.DataFrame:
-    """Replay every trial of opened sessions; one row per trial, sorted (session, episode, trial).
+    """Replay every trial of opened sessions into one whole trials table.
 
-    ``workers`` local processes (1: in this process), or ``scheduler`` (``tcp://host:port``)
-    for a Dask distributed cluster, one task per trial file. ``opener`` opens one trial file
-    in the worker (it must be picklable for workers > 1 or a scheduler).
+    Each session's config (``configs``, else read from the session with the ``stability`` and
+    ``reward`` overrides) gives the stability parameters the clouds are measured with and the
+    reward constants and ``min_lift_points`` of the recomputed outcomes. ``workers`` local
+    processes (1: in this process), or ``scheduler`` (``tcp://host:port``) for a Dask
+    cluster, one task per trial file; ``cache`` skips measurements done before. Rows sorted
+    by (session, episode, trial); the bytes do not depend on the engine.
     """
     if workers < 1:
         msg = f"--workers must be >= 1, got {workers}"
         raise ReplayError(msg)
+    if configs is None:
+        configs = [session_config(s, stability, reward) for s in sessions]
     all_tasks: list[TrialTask] = []
-    owner: dict[str, tuple[int, dict[str, Any]]] = {}
-    session_of_task: list[int] = []
-    per_session_params: list[StabilityParams] = []
-    for index, session in enumerate(sessions):
-        params = session_params(session, overrides)
-        per_session_params.append(params)
-        tasks = _tasks(session, params, session_seed(session))
-        for task, online in zip(tasks, session.trials.iter_rows(named=True), strict=True):
-            if task.file in owner:
+    per_session: list[list[TrialTask]] = []
+    seen: set[str] = set()
+    for session, cfg in zip(sessions, configs, strict=True):
+        tasks = _tasks(session, cfg.stability, session_seed(session))
+        for task in tasks:
+            if task.file in seen:
                 msg = f"{task.file}: trial file given twice"
                 raise ReplayError(msg)
-            owner[task.file] = (index, online)
-            session_of_task.append(index)
+            seen.add(task.file)
+        per_session.append(tasks)
         all_tasks.extend(tasks)
-
-    total = len(all_tasks)
-    results: dict[str, StabilityResult] = {}
-    if progress is not None:
-        progress(0, total)
-    stream = (
-        _run_dask(all_tasks, scheduler, opener)
-        if scheduler
-        else _run_local(all_tasks, workers, opener)
+    results = _task_results(
+        all_tasks,
+        workers=workers,
+        scheduler=scheduler,
+        opener=opener,
+        cache=cache,
+        progress=progress,
     )
-    for done, (file, _trial, result) in enumerate(stream, start=1):
-        results[file] = result
-        if progress is not None:
-            progress(done, total)
-
-    by_session: list[list[dict[str, Any]]] = [[] for _ in sessions]
-    valid_by_session: list[list[bool]] = [[] for _ in sessions]
-    for task in all_tasks:
-        index, online = owner[task.file]
-        by_session[index].append(_row(sessions[index].name, online, results[task.file]))
-        valid_by_session[index].append(online.get("is_valid") is not False)
-    rows: list[dict[str, Any]] = []
-    for index, session in enumerate(sessions):
-        _drop_stable(session, by_session[index], valid_by_session[index], per_session_params[index])
-        rows.extend(by_session[index])
-    if not rows:
+    frames: list[pl.DataFrame] = []
+    for session, cfg, tasks in zip(sessions, configs, per_session, strict=True):
+        trials = session.trials.with_columns(pl.lit(session.name).alias("session"))
+        frames.append(replayed_trials(trials, [results[t.file] for t in tasks], cfg))
+    if not frames:
         return pl.DataFrame(schema=OUTPUT_SCHEMA)
-    table = pl.DataFrame(rows, schema=OUTPUT_SCHEMA, orient="row")
+    table = pl.concat(frames, how="diagonal_relaxed")
+    head = [
+        c for c in OUTPUT_SCHEMA if c in table.columns and not c.startswith(("online_", "diff_"))
+    ]
+    extra = [c for c in table.columns if c not in OUTPUT_SCHEMA]
+    tail = [c for c in OUTPUT_SCHEMA if c.startswith(("online_", "diff_"))]
+    table = table.select([*head, *extra, *tail])
     return table.sort(["session", "episode", "trial"], nulls_last=True, maintain_order=True)
 
 
 def replay_stability(
     paths: Sequence[str | Path],
     *,
-    overrides: Sequence[str] = (),
+    stability: Sequence[str] = (),
+    reward: Sequence[str] = (),
     workers: int = 1,
     scheduler: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    cache: MeasureCache | None = None,
 ) -> pl.DataFrame:
-    """Open sessions (dirs, folders of sessions, or trial files) and replay their stability."""
+    """Open sessions (dirs, folders of sessions, or trial files) and replay them (a table)."""
     from comgrasp.analysis.session import open_sessions
 
     if not paths:
@@ -404,7 +419,13 @@ def replay_stability(
         raise ReplayError(msg)
     sessions = open_sessions(paths)
     return replay_sessions(
-        sessions, overrides=overrides, workers=workers, scheduler=scheduler, progress=progress
+        sessions,
+        stability=stability,
+        reward=reward,
+        workers=workers,
+        scheduler=scheduler,
+        progress=progress,
+        cache=cache,
     )
 
 
@@ -421,22 +442,6 @@ def write_table(table: pl.DataFrame, out: str | Path) -> Path:
     else:
         table.write_csv(target, float_precision=None)
     return target
-
-
-def replay_stability_to_file(
-    paths: Sequence[str | Path],
-    out: str | Path,
-    *,
-    overrides: Sequence[str] = (),
-    workers: int = 1,
-    scheduler: str | None = None,
-    progress: Callable[[int, int], None] | None = None,
-) -> tuple[Path, pl.DataFrame]:
-    """What ``comgrasp replay stability`` runs: replay, then write the table."""
-    table = replay_stability(
-        paths, overrides=overrides, workers=workers, scheduler=scheduler, progress=progress
-    )
-    return write_table(table, out), table
 
 
 def summary(table: pl.DataFrame) -> dict[str, Any]:
@@ -464,8 +469,9 @@ __all__ = [
     "open_trial_file",
     "replay_sessions",
     "replay_stability",
-    "replay_stability_to_file",
     "replay_trial_file",
+    "replayed_trials",
+    "session_config",
     "session_params",
     "session_seed",
     "summary",

@@ -8,6 +8,7 @@ learning replay, statistics and CoM estimates also serve imported logs.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -17,53 +18,18 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from comgrasp.analysis.trials_schema import DEFAULTS, REQUIRED, SCHEMA, UNIT_RENAMES, validate
 from comgrasp.errors import ImportDataError, SessionError
 
-#: Columns every trial table must have, with their polars types.
-REQUIRED_COLUMNS: dict[str, pl.DataType] = {
-    "trial": pl.Int64(),
-    "action": pl.Int64(),
-    "state_key": pl.String(),
-    "is_valid": pl.Boolean(),
-    "theta_deg": pl.Float64(),
-    "z_m": pl.Float64(),
-    "delta_theta_deg": pl.Float64(),
-    "delta_z_m": pl.Float64(),
-}
+#: Columns every trial table must have, with their polars types (see trials_schema).
+REQUIRED_COLUMNS: dict[str, pl.DataType] = {n: SCHEMA[n]() for n in REQUIRED}
 
-#: Optional columns, added as null (or the given default) when a source lacks them.
+#: Other columns of the schema, added as null (or their default) when a source lacks them.
 OPTIONAL_COLUMNS: dict[str, tuple[pl.DataType, Any]] = {
-    "session": (pl.String(), None),
-    "episode": (pl.Int64(), 0),
-    "object_id": (pl.String(), ""),
-    "strategy": (pl.String(), None),
-    "phase": (pl.String(), "train"),
-    "grasp_offset": (pl.Float64(), None),
-    "cell_i": (pl.Int64(), None),
-    "cell_j": (pl.Int64(), None),
-    "nx": (pl.Int64(), None),
-    "ny": (pl.Int64(), None),
-    "invalid_reason": (pl.String(), ""),
-    "n_lift": (pl.Float64(), None),
-    "drop": (pl.Boolean(), None),
-    "stable": (pl.Boolean(), None),
-    "regime": (pl.String(), None),
-    "reward": (pl.Float64(), None),
-    "q_before": (pl.Float64(), None),
-    "q_after": (pl.Float64(), None),
-    "epsilon": (pl.Float64(), None),
-    "explored": (pl.Boolean(), None),
-    "status": (pl.String(), "complete"),
-    "grasp_x_obj_m": (pl.Float64(), None),
-    "grasp_y_obj_m": (pl.Float64(), None),
-    "grasp_yaw_obj_rad": (pl.Float64(), None),
+    n: (t(), DEFAULTS.get(n)) for n, t in SCHEMA.items() if n not in REQUIRED
 }
 
 TABLE_SUFFIXES = (".parquet", ".csv")
-
-#: Trial columns whose names lack their unit, and the tidy name ``comgrasp trials --units``
-#: exports them under (read back under either name).
-UNIT_RENAMES: dict[str, str] = {"grasp_offset": "grasp_offset_m"}
 
 
 @dataclass(frozen=True)
@@ -84,76 +50,8 @@ class TrialSet:
 def check_columns(
     df: pl.DataFrame, *, source: str | Path, session: str | None = None
 ) -> pl.DataFrame:
-    """Validate and normalize a trials table: required columns present and castable.
-
-    Raises ImportDataError naming the file and every missing or wrongly typed column.
-    Adds absent optional columns, fills ``session`` (from ``session`` or the file stem) and
-    ``strategy`` (grid when a cell index is present), fills a null ``is_valid`` from ``valid``
-    (else True: an executed trial), drops non-complete trials that lack trial/action/state
-    (aborted before the choice), and sorts by (session, trial).
-    """
-    path = Path(source)
-    renames = {u: c for c, u in UNIT_RENAMES.items() if u in df.columns and c not in df.columns}
-    if renames:  # a tidy export (``comgrasp trials --units``) reads back as it was written
-        df = df.rename(renames)
-    missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
-    if missing:
-        msg = f"missing column(s) {missing} (has {df.columns})"
-        raise ImportDataError(msg, path=path)
-    wanted = {**REQUIRED_COLUMNS, **{k: v[0] for k, v in OPTIONAL_COLUMNS.items()}}
-    casts: list[pl.Expr] = []
-    wrong: list[str] = []
-    for name, dtype in wanted.items():
-        if name not in df.columns:
-            continue
-        col = df.get_column(name)
-        if col.dtype == dtype:
-            continue
-        try:
-            col.cast(dtype, strict=True)
-        except Exception as err:  # polars raises several types; we name the column
-            wrong.append(f"{name} ({col.dtype}, expected {dtype}: {type(err).__name__})")
-            continue
-        casts.append(pl.col(name).cast(dtype, strict=True))
-    if wrong:
-        msg = f"wrongly typed column(s): {'; '.join(wrong)}"
-        raise ImportDataError(msg, path=path)
-    out = df.with_columns(casts) if casts else df
-    adds = [
-        pl.lit(default, dtype=dtype).alias(name)
-        for name, (dtype, default) in OPTIONAL_COLUMNS.items()
-        if name not in out.columns
-    ]
-    if adds:
-        out = out.with_columns(adds)
-    default_session = session if session is not None else path.stem
-    out = out.with_columns(
-        pl.col("session").fill_null(default_session),
-        pl.col("phase").fill_null("train"),
-        pl.col("status").fill_null("complete"),
-        pl.col("invalid_reason").fill_null(""),
-    )
-    out = out.with_columns(
-        pl.when(pl.col("strategy").is_not_null())
-        .then(pl.col("strategy"))
-        .when(pl.col("cell_i").is_not_null() & (pl.col("cell_i") >= 0))
-        .then(pl.lit("grid"))
-        .otherwise(pl.lit("major-axis"))
-        .alias("strategy")
-    )
-    fill_valid = pl.col("valid") if "valid" in out.columns else pl.lit(None, dtype=pl.Boolean)
-    out = out.with_columns(pl.col("is_valid").fill_null(fill_valid).fill_null(True))
-    key_cols = ("trial", "action", "state_key")
-    incomplete = pl.any_horizontal([pl.col(c).is_null() for c in key_cols])
-    # aborted or salvaged trials without an action took no part in learning: dropped
-    out = out.filter(~(incomplete & (pl.col("status") != "complete")))
-    bad = out.filter(incomplete)
-    if bad.height:
-        nulls = [c for c in key_cols if bad[c].null_count()]
-        trials = bad["trial"].drop_nulls().to_list()[:5]
-        msg = f"null values in column(s) {nulls} of complete trial(s) {trials or '?'}"
-        raise ImportDataError(msg, path=path)
-    return out.sort(["session", "trial"], maintain_order=True)
+    """Validate and normalize a trials table (:func:`comgrasp.analysis.trials_schema.validate`)."""
+    return validate(df, source=source, session=session)
 
 
 def has_outcome() -> pl.Expr:
@@ -171,12 +69,61 @@ def has_outcome() -> pl.Expr:
     return (pl.col("status").fill_null("complete") != "aborted") & measured
 
 
-def read_table(path: str | Path) -> pl.DataFrame:
-    """Read one .parquet/.csv trials table and check it (ImportDataError names the file)."""
+#: Key of a parquet trials table's file metadata holding what the sessions carry beside
+#: their trials (configs, objects, candidates), so a table file reads back as its sessions.
+TABLE_METADATA_KEY = "comgrasp.trialset"
+
+
+def _metadata_json(ts: TrialSet) -> str:
+    cands = None if ts.candidates is None else ts.candidates.to_dicts()
+    payload = {"configs": ts.configs, "objects": ts.objects, "candidates": cands}
+    return json.dumps(payload, sort_keys=True, allow_nan=True, default=str)
+
+
+def _from_metadata(text: str | None, path: Path) -> tuple[Any, dict[str, Any], dict[str, Any]]:
+    if not text:
+        return None, {}, {}
+    try:
+        payload = json.loads(text)
+        configs = {str(k): dict(v) for k, v in dict(payload.get("configs") or {}).items()}
+        objects = {str(k): dict(v) for k, v in dict(payload.get("objects") or {}).items()}
+        rows = payload.get("candidates")
+        cands = pl.DataFrame(rows, infer_schema_length=None) if rows else None
+    except (ValueError, TypeError, AttributeError) as err:
+        msg = f"unreadable {TABLE_METADATA_KEY} metadata ({type(err).__name__})"
+        raise ImportDataError(msg, path=path) from None
+    return cands, configs, objects
+
+
+def write_trialset(ts: TrialSet, out: str | Path) -> Path:
+    """Write a trials table by suffix with deterministic bytes; a parquet file also carries
+    the configs, objects and candidates (a .csv holds the rows only: its readers fall back
+    on the seed's constants)."""
+    target = Path(out)
+    suffix = target.suffix.lower()
+    if suffix not in TABLE_SUFFIXES:
+        raise ImportDataError(f"output must end in {' or '.join(TABLE_SUFFIXES)}", path=target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if suffix == ".parquet":
+        ts.trials.write_parquet(
+            target,
+            compression="zstd",
+            statistics=True,
+            metadata={TABLE_METADATA_KEY: _metadata_json(ts)},
+        )
+    else:
+        ts.trials.write_csv(target, float_precision=None)
+    return target
+
+
+def read_trialset(path: str | Path) -> TrialSet:
+    """Read one .parquet/.csv trials table, checked, with what its file metadata carries."""
     p = Path(path)
+    meta: str | None = None
     try:
         if p.suffix == ".parquet":
             df = pl.read_parquet(p)
+            meta = pl.read_parquet_metadata(p).get(TABLE_METADATA_KEY)
         elif p.suffix == ".csv":
             df = pl.read_csv(p, infer_schema_length=None)
         else:
@@ -188,7 +135,13 @@ def read_table(path: str | Path) -> pl.DataFrame:
         raise ImportDataError(f"cannot read: {err}", path=p) from None
     except Exception as err:  # polars' parse errors share no base
         raise ImportDataError(f"cannot parse: {err}", path=p) from None
-    return check_columns(df, source=p)
+    cands, configs, objects = _from_metadata(meta, p)
+    return TrialSet(check_columns(df, source=p), cands, configs, objects)
+
+
+def read_table(path: str | Path) -> pl.DataFrame:
+    """Read one .parquet/.csv trials table and check it (ImportDataError names the file)."""
+    return read_trialset(path).trials
 
 
 def _candidate_rows(session: Any) -> list[dict[str, Any]]:
@@ -217,24 +170,30 @@ def _candidate_rows(session: Any) -> list[dict[str, Any]]:
     return rows
 
 
-def _load_sessions(
-    paths: Sequence[Path],
-) -> tuple[list[pl.DataFrame], list[dict[str, Any]], TrialSet]:
-    try:
-        from comgrasp.analysis.session import open_sessions  # type: ignore[attr-defined,unused-ignore]
-    except ImportError as err:
-        msg = f"session directories need comgrasp.analysis.session ({err})"
-        raise SessionError(msg, path=paths[0]) from None
+def load_session_set(sessions: Sequence[Any]) -> TrialSet:
+    """Opened sessions as one checked TrialSet (trials, candidates, configs, objects)."""
     tables: list[pl.DataFrame] = []
     cand_rows: list[dict[str, Any]] = []
     configs: dict[str, dict[str, Any]] = {}
     objects: dict[str, dict[str, Any]] = {}
-    for session in open_sessions(paths):
+    for session in sessions:
         tables.append(check_columns(session.trials, source=session.path, session=session.name))
         cand_rows.extend(_candidate_rows(session))
         configs[session.name] = dict(session.config)
         objects[session.name] = dict(session.metadata.get("comgrasp.object", {}))
-    return tables, cand_rows, TrialSet(pl.DataFrame(), None, configs, objects)
+    trials = pl.concat(tables, how="diagonal_relaxed") if tables else pl.DataFrame()
+    candidates = pl.DataFrame(cand_rows) if cand_rows else None
+    return TrialSet(trials, candidates, configs, objects)
+
+
+def _load_sessions(
+    paths: Sequence[Path],
+) -> tuple[list[pl.DataFrame], list[dict[str, Any]], TrialSet]:
+    from comgrasp.analysis.session import open_sessions
+
+    ts = load_session_set(open_sessions(paths))
+    rows = [] if ts.candidates is None else ts.candidates.to_dicts()
+    return [ts.trials], rows, ts
 
 
 def _is_legacy_csv(path: Path) -> bool:
@@ -280,7 +239,12 @@ def load_trials(paths: Iterable[str | Path]) -> TrialSet:
             configs.update(legacy.configs)
             continue
         if p.is_file() and p.suffix in TABLE_SUFFIXES:
-            tables.append(read_table(p))
+            table = read_trialset(p)
+            tables.append(table.trials)
+            if table.candidates is not None:
+                cand_rows.extend(table.candidates.to_dicts())
+            configs.update(table.configs)
+            objects.update(table.objects)
             continue
         t, c, extra = _load_sessions([p])
         tables.extend(t)
@@ -369,12 +333,16 @@ def synthetic_trials(
 __all__ = [
     "OPTIONAL_COLUMNS",
     "REQUIRED_COLUMNS",
+    "TABLE_METADATA_KEY",
     "TABLE_SUFFIXES",
     "UNIT_RENAMES",
     "TrialSet",
     "check_columns",
     "has_outcome",
+    "load_session_set",
     "load_trials",
     "read_table",
+    "read_trialset",
     "synthetic_trials",
+    "write_trialset",
 ]

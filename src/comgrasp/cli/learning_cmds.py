@@ -12,6 +12,14 @@ from typing import Annotated, Any
 
 import typer
 
+from comgrasp.cli.param_options import (
+    Cache,
+    NoCache,
+    Reward,
+    RewardSweep,
+    Stability,
+    StabilitySweep,
+)
 from comgrasp.errors import ReplayError
 
 _PATHS_HELP = "Session directories, folders of sessions, .mcap files or trial tables."
@@ -34,14 +42,14 @@ def _echo_json(obj: Any) -> None:
     typer.echo(json.dumps(_clean(obj), sort_keys=True, allow_nan=False))
 
 
-def _parse_sets(sets: list[str] | None) -> dict[str, list[float]]:
+def _parse_sets(sets: list[str] | None, option: str) -> dict[str, list[float]]:
     """``NAME=V1,V2`` options to {name: [values]}; ReplayError on malformed ones."""
     out: dict[str, list[float]] = {}
     for item in sets or []:
         name, sep, values = item.partition("=")
         if not sep or not name.strip() or not values.strip():
-            raise ReplayError(f"--set expects NAME=VALUE[,VALUE...], got {item!r}")
-        out[name.strip()] = _floats(values, f"--set {name.strip()}")
+            raise ReplayError(f"{option} expects NAME=VALUE[,VALUE...], got {item!r}")
+        out[name.strip()] = _floats(values, f"{option} {name.strip()}")
     return out
 
 
@@ -63,16 +71,18 @@ def summary(
     ] = "action",
     phase: Annotated[str, typer.Option("--phase", help="'train' or 'validate'.")] = "train",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    stability_set: Stability = None,
+    reward_set: Reward = None,
 ) -> None:
     """Per-action / per-cell statistics with CIs, the best action and its ties."""
+    from comgrasp.analysis.pipeline import load
     from comgrasp.analysis.stats import summarize
-    from comgrasp.analysis.trial_tables import load_trials
 
     if by not in ("action", "cell"):
         raise ReplayError(f"--by must be 'action' or 'cell', got {by!r}")
     if phase not in ("train", "validate"):
         raise ReplayError(f"--phase must be 'train' or 'validate', got {phase!r}")
-    ts = load_trials(paths)
+    ts = load(paths, stability=stability_set or [], reward=reward_set or [])
     result = summarize(ts.trials, by=by, phase=phase, candidates=ts.candidates)  # type: ignore[arg-type]
     flagged = _audit_flagged(ts, phase)
     if as_json:
@@ -132,9 +142,8 @@ def learning(
     gamma: Annotated[
         float | None, typer.Option("--gamma", help="Discount (default: logged).")
     ] = None,
-    sets: Annotated[
-        list[str] | None, typer.Option("--set", help="Reward constant NAME=VALUE.")
-    ] = None,
+    stability_set: Stability = None,
+    reward_set: Reward = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     out: Annotated[
         Path | None, typer.Option("--out", help="Write the Q history (.parquet/.csv).")
@@ -144,16 +153,13 @@ def learning(
     import polars as pl
 
     from comgrasp.analysis.ablation import replay_trialset
-    from comgrasp.analysis.trial_tables import load_trials
+    from comgrasp.analysis.pipeline import load
 
-    parsed = _parse_sets(sets)
-    single: dict[str, float] = {}
-    for name, values in parsed.items():
-        if len(values) != 1:
-            raise ReplayError(f"--set {name}: replay takes one value, got {values}")
-        single[name] = values[0]
-    ts = load_trials(paths)
-    replays = replay_trialset(ts, alpha=alpha, gamma=gamma, sets=single)
+    ts = load(paths, stability=stability_set or [], reward=reward_set or [])
+    try:
+        replays = replay_trialset(ts, alpha=alpha, gamma=gamma)
+    except ValueError as err:
+        raise ReplayError(str(err)) from None
     history: list[dict[str, Any]] = []
     q_rows: list[dict[str, Any]] = []
     sessions: list[dict[str, Any]] = []
@@ -224,45 +230,70 @@ def ablate(
     out: Annotated[Path, typer.Option("--out", help="Result table (.parquet or .csv).")],
     alpha: Annotated[str, typer.Option("--alpha", help="Comma-separated learning rates.")] = "0.05",
     gamma: Annotated[str, typer.Option("--gamma", help="Comma-separated discounts.")] = "0.95",
-    sets: Annotated[
-        list[str] | None, typer.Option("--set", help="NAME=V1,V2,... reward constant.")
-    ] = None,
+    reward_sweep: RewardSweep = None,
+    stability_sweep: StabilitySweep = None,
+    workers: Annotated[
+        int, typer.Option("--workers", min=1, help="Local processes measuring clouds.")
+    ] = 1,
     scheduler: Annotated[
         str | None, typer.Option("--scheduler", help="Dask scheduler tcp://...")
     ] = None,
+    cache: Cache = None,
+    no_cache: NoCache = False,
 ) -> None:
-    """Sweep alpha, gamma and reward constants over every session; vectorized per session."""
+    """Sweep stability parameters, reward constants, alpha and gamma over every session.
+
+    Clouds are measured once per stability configuration (cached on disk, keyed by trial
+    file content, parameters and software version); the reward / learning sweep runs
+    vectorized per session. One row per configuration and session.
+    """
     from rich.progress import Progress
 
-    from comgrasp.analysis.ablation import AblationGrid, ablate_trialset
-    from comgrasp.analysis.trial_tables import load_trials
+    from comgrasp.analysis.ablation import AblationGrid
+    from comgrasp.analysis.measure_cache import MeasureCache, default_cache_dir
+    from comgrasp.analysis.sweep import StabilityGrid
+    from comgrasp.analysis.sweep import ablate as run_sweep
+    from comgrasp.analysis.trial_tables import TABLE_SUFFIXES
 
+    if out.suffix.lower() not in TABLE_SUFFIXES:
+        raise ReplayError(f"{out}: output must end in .parquet or .csv")
     try:
         grid = AblationGrid(
             alpha=tuple(_floats(alpha, "--alpha")),
             gamma=tuple(_floats(gamma, "--gamma")),
-            reward={k: tuple(v) for k, v in _parse_sets(sets).items()},
+            reward={k: tuple(v) for k, v in _parse_sets(reward_sweep, "--reward").items()},
         )
+        stab = StabilityGrid.parse(stability_sweep or [])
     except ValueError as err:
         raise ReplayError(str(err)) from None
-    ts = load_trials(paths)
+    store = None if no_cache else MeasureCache(cache or default_cache_dir())
     with Progress(transient=True) as bar:
-        task = bar.add_task(f"ablating {grid.size} configurations", total=None)
+        task = bar.add_task(f"ablating {stab.size} x {grid.size} configurations", total=None)
 
-        def progress(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
+        def progress(step: str, done: int, total: int) -> None:
+            bar.update(task, description=step, completed=done, total=total)
 
         try:
-            frame = ablate_trialset(ts, grid, scheduler=scheduler, progress=progress)
+            frame = run_sweep(
+                paths,
+                grid,
+                stab,
+                workers=workers,
+                scheduler=scheduler,
+                cache=store,
+                progress=progress,
+            )
         except ValueError as err:
             raise ReplayError(str(err)) from None
-    if out.suffix == ".csv":
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.suffix.lower() == ".csv":
         frame.write_csv(out)
     else:
         frame.write_parquet(out)
     changed = int(frame["differs"].sum()) if frame.height else 0
     typer.echo(
-        f"{frame.height} rows ({grid.size} configurations) -> {out}; a* changed in {changed}"
+        f"{frame.height} rows ({stab.size} stability x {grid.size} configurations) -> {out}; "
+        f"a* changed in {changed}"
     )
 
 

@@ -13,6 +13,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from comgrasp import wellknown as wk
+from comgrasp.cli.param_options import Reward, Stability
 
 console = Console()
 
@@ -21,6 +22,7 @@ def _twin_config(**kwargs: Any) -> Any:
     from comgrasp.analysis.policy import EpsilonSchedule
     from comgrasp.analysis.qlearning import QLearningParams
     from comgrasp.analysis.reward import RewardConstants
+    from comgrasp.analysis.session_config import parse_reward
     from comgrasp.sim.cell import TWIN_STABILITY, TwinConfig
 
     policy = EpsilonSchedule(
@@ -31,32 +33,20 @@ def _twin_config(**kwargs: Any) -> Any:
     qlearning = QLearningParams(
         alpha=kwargs.pop("alpha"), gamma=kwargs.pop("gamma"), bootstrap=kwargs.pop("bootstrap")
     )
-    stability = TWIN_STABILITY.replace_from_strings(kwargs.pop("stability_set"))
+    try:
+        stability = TWIN_STABILITY.replace_from_strings(kwargs.pop("stability_set"))
+        reward = RewardConstants().with_values(**parse_reward(kwargs.pop("reward_set")))
+    except ValueError as err:
+        raise typer.BadParameter(str(err)) from None
     grasps_file = kwargs.pop("grasps_file", None)
     if grasps_file is not None:  # validation of exported grasps only: no training trials
         from comgrasp.grasping.knowledge import validation_grasps
 
         known = validation_grasps(grasps_file, kwargs["object_id"])
         kwargs.update(grasps=known, strategy=known.strategy, trials=0)
-    reward = RewardConstants().with_values(**_parse_sets(kwargs.pop("reward_set")))
     return TwinConfig(
         policy=policy, qlearning=qlearning, stability=stability, reward=reward, **kwargs
     )
-
-
-def _parse_sets(assignments: list[str]) -> dict[str, float]:
-    out: dict[str, float] = {}
-    for item in assignments:
-        name, sep, value = item.partition("=")
-        if not sep:
-            msg = f"--reward expects NAME=VALUE, got {item!r}"
-            raise typer.BadParameter(msg)
-        try:
-            out[name.strip()] = float(value)
-        except ValueError:
-            msg = f"--reward {name}: {value!r} is not a number"
-            raise typer.BadParameter(msg) from None
-    return out
 
 
 def _summary_table(session: Any) -> Table:
@@ -182,13 +172,8 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
         compression: Annotated[
             str, typer.Option("--compression", help="none | lz4 | zstd")
         ] = "zstd",
-        stability_set: Annotated[
-            list[str] | None,
-            typer.Option("--set", help="Stability parameter NAME=VALUE (repeatable)."),
-        ] = None,
-        reward_set: Annotated[
-            list[str] | None, typer.Option("--reward", help="Reward constant NAME=VALUE.")
-        ] = None,
+        stability_set: Stability = None,
+        reward_set: Reward = None,
         overwrite: Annotated[
             bool, typer.Option("--overwrite", help="Replace an existing session.")
         ] = False,

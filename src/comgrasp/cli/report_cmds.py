@@ -10,6 +10,8 @@ from typing import Annotated
 
 import typer
 
+from comgrasp.cli.param_options import Reward, Stability
+
 _PATHS_HELP = "Session directories, folders of sessions, .mcap files or trial tables."
 
 
@@ -22,6 +24,8 @@ def report(
     ] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the CoM bootstrap.")] = 0,
     n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
+    stability_set: Stability = None,
+    reward_set: Reward = None,
 ) -> None:
     """Write report.md, a self-contained report.html, tables/*.csv and figures/*.png."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
@@ -30,7 +34,12 @@ def report(
     from comgrasp.reports.render import ReportOptions, render_report
 
     try:
-        options = ReportOptions(seed=seed, n_boot=n_boot)
+        options = ReportOptions(
+            seed=seed,
+            n_boot=n_boot,
+            stability=tuple(stability_set or ()),
+            reward=tuple(reward_set or ()),
+        )
     except ValueError as err:
         raise ReplayError(str(err)) from None
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn())

@@ -1,30 +1,45 @@
-"""``comgrasp replay stability``: recompute the in-hand stability metrics of recorded trials."""
+"""``comgrasp replay stability``: re-measure recorded trials into a whole trials table."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
+from comgrasp.cli.param_options import Cache, Reward, Stability
+
 
 def stability(
-    paths: list[Path] = typer.Argument(  # noqa: B008 - typer's declaration style
-        ..., help="Session directories, folders of sessions, or trial .mcap files."
-    ),
-    out: Path = typer.Option(..., "--out", help="Output table, .parquet or .csv."),  # noqa: B008
-    assignments: list[str] = typer.Option(  # noqa: B008
-        [], "--set", help="Override a stability parameter, NAME=VALUE (repeatable)."
-    ),
-    workers: int = typer.Option(1, "--workers", min=1, help="Local worker processes."),
-    scheduler: str | None = typer.Option(
-        None, "--scheduler", help="Dask scheduler address (tcp://host:port); else local."
-    ),
+    paths: Annotated[
+        list[Path],
+        typer.Argument(help="Session directories, folders of sessions, or trial .mcap files."),
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Output trials table, .parquet or .csv.")],
+    stability_set: Stability = None,
+    reward_set: Reward = None,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Local worker processes.")] = 1,
+    scheduler: Annotated[
+        str | None,
+        typer.Option("--scheduler", help="Dask scheduler address (tcp://host:port); else local."),
+    ] = None,
+    cache: Cache = None,
 ) -> None:
-    """Replay the stability pipeline from the raw clouds and TF of each trial."""
+    """Re-measure each trial from its raw clouds and TF and recompute regime, stable, drop and
+    reward: the output is a trials table (the columns of ``comgrasp trials``) plus
+    ``online_*`` and ``diff_*`` columns, read by summary, replay learning, ablate, report,
+    com and audit like a session."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 
-    from comgrasp.analysis.stability_replay import replay_stability_to_file, summary
+    from comgrasp.analysis.measure_cache import MeasureCache
+    from comgrasp.analysis.pipeline import replay_stability
+    from comgrasp.analysis.stability_replay import summary
+    from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, write_trialset
+    from comgrasp.errors import ReplayError
 
+    if out.suffix.lower() not in TABLE_SUFFIXES:
+        raise ReplayError(f"{out}: output must end in .parquet or .csv")
+    store = None if cache is None else MeasureCache(cache)
     with Progress(
         "[progress.description]{task.description}",
         BarColumn(),
@@ -37,15 +52,17 @@ def stability(
         def report(done: int, total: int) -> None:
             bar.update(task, completed=done, total=total)
 
-        target, table = replay_stability_to_file(
+        ts = replay_stability(
             paths,
-            out,
-            overrides=assignments,
+            stability=stability_set or [],
+            reward=reward_set or [],
             workers=workers,
             scheduler=scheduler,
             progress=report,
+            cache=store,
         )
-    info = summary(table)
+    target = write_trialset(ts, out)
+    info = summary(ts.trials)
     flags = ", ".join(f"{k}: {v}" for k, v in info["flags"].items()) or "none"
     typer.echo(f"{info['trials']} trials, {info['measured']} measured; flags: {flags}")
     theta, z = info["max_abs_diff_theta_deg"], info["max_abs_diff_z_m"]

@@ -27,6 +27,7 @@ from typing import Any, Final
 import polars as pl
 
 from comgrasp import wellknown as wk
+from comgrasp.analysis import trials_schema
 from comgrasp.analysis.reward import (
     CODE_DROP,
     MIN_LIFT_POINTS,
@@ -797,24 +798,7 @@ def trial_row(trial: LegacyTrial, *, session: str, file: str) -> dict[str, Any]:
     }
 
 
-_SCHEMA: Final[dict[str, pl.DataType]] = {
-    "session": pl.String(),
-    "episode": pl.Int64(),
-    "trial": pl.Int64(),
-    "action": pl.Int64(),
-    "cell_i": pl.Int64(),
-    "cell_j": pl.Int64(),
-    "nx": pl.Int64(),
-    "ny": pl.Int64(),
-    "n_lift": pl.Int64(),
-    "start_ns": pl.Int64(),
-    "end_ns": pl.Int64(),
-    "is_valid": pl.Boolean(),
-    "drop": pl.Boolean(),
-    "stable": pl.Boolean(),
-    "explored": pl.Boolean(),
-    "valid": pl.Boolean(),
-}
+_SCHEMA: Final[dict[str, pl.DataType]] = {n: t() for n, t in trials_schema.SCHEMA.items()}
 
 
 def legacy_trials_table(log: LegacyLog, *, session: str | None = None) -> pl.DataFrame:

@@ -24,9 +24,10 @@ from numpy.typing import NDArray
 from comgrasp import __version__
 from comgrasp.analysis.ablation import LearningReplay, choice_values, replay_trialset
 from comgrasp.analysis.com import AxisComEstimate, GridComEstimate, com_from_trials, truth_xy
+from comgrasp.analysis.pipeline import load
 from comgrasp.analysis.reward import field_names
 from comgrasp.analysis.stats import Key, Summary, executed, mean_ci, summarize
-from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, TrialSet, load_trials
+from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, TrialSet
 from comgrasp.errors import ComgraspError, ReplayError
 from comgrasp.reports import figures as figs
 from comgrasp.reports import tables as tabs
@@ -39,10 +40,13 @@ Progress = Callable[[str, int, int], None]
 
 @dataclass(frozen=True, slots=True)
 class ReportOptions:
-    """Parameters of a report: bootstrap size and seed of the CoM intervals."""
+    """Parameters of a report: bootstrap size and seed of the CoM intervals, and the
+    ``NAME=VALUE`` stability / reward overrides the trials are read under."""
 
     seed: int = 0
     n_boot: int = 1000
+    stability: tuple[str, ...] = ()
+    reward: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.n_boot < 10:
@@ -493,7 +497,7 @@ def build_report(
         if progress is not None:
             progress(name, done, len(steps))
 
-    ts = load_trials(path_list)
+    ts = load(path_list, stability=options.stability, reward=options.reward)
     names = ", ".join(sorted(set(ts.trials["session"].to_list())))
     trials = _check_trials(ts, names)
     extras = _session_extras(path_list)

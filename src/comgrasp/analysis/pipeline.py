@@ -1,0 +1,128 @@
+"""The one replay pipeline: sources -> (re-measured) trials -> outcomes -> learning -> tables.
+
+Every consumer (``summary``, ``replay learning``, ``ablate``, ``report``, ``com``, ``audit``)
+loads its input through :func:`load`, so a session directory, a trials table and a replayed
+table (``comgrasp replay stability --out``) are read alike, and ``--stability`` /
+``--reward`` overrides mean the same everywhere: ``--stability`` re-measures the clouds
+(session directories only: a table holds no clouds), ``--reward`` recomputes the outcomes
+(regime, stable, drop, reward) from the metrics under the session's config.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from comgrasp.analysis.measure_cache import MeasureCache
+from comgrasp.analysis.outcomes import derive_outcomes
+from comgrasp.analysis.session_config import SessionConfig
+from comgrasp.analysis.trial_tables import (
+    TABLE_SUFFIXES,
+    TrialSet,
+    check_columns,
+    load_session_set,
+    load_trials,
+)
+from comgrasp.errors import ReplayError
+
+Progress = Callable[[int, int], None]
+
+
+def _is_table(path: Path) -> bool:
+    return path.is_file() and path.suffix.lower() in TABLE_SUFFIXES
+
+
+def replay_stability(
+    sources: Iterable[str | Path | Any],
+    *,
+    stability: Sequence[str] = (),
+    reward: Sequence[str] = (),
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: Progress | None = None,
+    cache: MeasureCache | None = None,
+) -> TrialSet:
+    """Re-measure every trial's clouds and recompute its outcomes: a whole trials table.
+
+    ``sources``: session directories, folders of sessions, trial ``.mcap`` files or opened
+    sessions. Each session is measured with its recorded stability parameters updated by
+    ``stability`` (``NAME=VALUE``) and scored with its reward constants updated by
+    ``reward``. The result's configs hold the parameters in force, so writing it
+    (:func:`comgrasp.analysis.trial_tables.write_trialset`) and reading it back gives the
+    same table to every consumer.
+    """
+    from comgrasp.analysis.session import Session, open_sessions
+    from comgrasp.analysis.stability_replay import replay_sessions, session_config
+
+    items = list(sources)
+    if not items:
+        raise ReplayError("no session given")
+    sessions: list[Any] = [s for s in items if isinstance(s, Session)]
+    paths = [Path(p) for p in items if not isinstance(p, Session)]
+    for p in paths:
+        if _is_table(p):
+            msg = f"{p}: a trials table holds no clouds; --stability needs session directories"
+            raise ReplayError(msg)
+    sessions.extend(open_sessions(paths))
+    configs = [session_config(s, stability, reward) for s in sessions]
+    table = replay_sessions(
+        sessions,
+        configs=configs,
+        workers=workers,
+        scheduler=scheduler,
+        progress=progress,
+        cache=cache,
+    )
+    base = load_session_set(sessions)
+    checked = check_columns(table, source=paths[0] if paths else sessions[0].path)
+    by_name = {s.name: cfg.to_dict() for s, cfg in zip(sessions, configs, strict=True)}
+    return TrialSet(checked, base.candidates, by_name, base.objects)
+
+
+def with_reward(ts: TrialSet, reward: Sequence[str]) -> TrialSet:
+    """Outcomes of every session recomputed under its reward constants updated by ``reward``."""
+    if not reward:
+        return ts
+    frames: list[pl.DataFrame] = []
+    configs = dict(ts.configs)
+    for name in ts.trials.get_column("session").unique(maintain_order=True).to_list():
+        source = f"session {name}"
+        cfg = SessionConfig.from_mapping(ts.configs.get(str(name)), source=source)
+        cfg = cfg.with_overrides(reward=reward, source=source)
+        part = ts.trials.filter(pl.col("session") == name)
+        frames.append(derive_outcomes(part, cfg))
+        configs[str(name)] = cfg.to_dict()
+    trials = pl.concat(frames, how="diagonal_relaxed") if frames else ts.trials
+    return replace(ts, trials=trials, configs=configs)
+
+
+def load(
+    paths: Iterable[str | Path],
+    *,
+    stability: Sequence[str] = (),
+    reward: Sequence[str] = (),
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: Progress | None = None,
+    cache: MeasureCache | None = None,
+) -> TrialSet:
+    """What every consumer reads: the trials of ``paths`` under the given overrides."""
+    path_list = [Path(p) for p in paths]
+    if stability:
+        return replay_stability(
+            path_list,
+            stability=stability,
+            reward=reward,
+            workers=workers,
+            scheduler=scheduler,
+            progress=progress,
+            cache=cache,
+        )
+    return with_reward(load_trials(path_list), reward)
+
+
+__all__ = ["load", "replay_stability", "with_reward"]

@@ -1,0 +1,181 @@
+"""The full ablation: stability configurations x reward constants x learning parameters.
+
+Answers "had SOR used k = 16 and RANSAC a 5 mm threshold, which grasp would the robot have
+learned?": the clouds are measured once per distinct stability configuration (on local
+processes or a Dask cluster, through the on-disk cache of
+:mod:`comgrasp.analysis.measure_cache`), each configuration's re-measured trials then run the
+vectorized reward / Q-learning sweep of :mod:`comgrasp.analysis.ablation`, and every row is
+compared with the recorded baseline (recorded metrics, constants, alpha and gamma): a*
+changed, Kendall tau of the ranking.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from comgrasp.analysis.ablation import AblationGrid, ablate_trialset
+from comgrasp.analysis.measure_cache import MeasureCache
+from comgrasp.analysis.session_config import SessionConfig
+from comgrasp.analysis.stability_params import StabilityParams, field_names
+from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, TrialSet, check_columns, load_trials
+from comgrasp.assignments import split_assignments
+from comgrasp.errors import ReplayError
+
+Progress = Callable[[str, int, int], None]
+
+
+@dataclass(frozen=True)
+class StabilityGrid:
+    """Stability parameters to sweep, ``{name: (raw values...)}``; empty: the recorded ones."""
+
+    values: Mapping[str, tuple[str, ...]]
+
+    @classmethod
+    def parse(cls, items: Sequence[str]) -> StabilityGrid:
+        """``NAME=V1,V2`` items; ValueError naming an unknown name or a bad value."""
+        raw = split_assignments(items, known=field_names(), what="stability")
+        values = {n: tuple(v.strip() for v in t.split(",") if v.strip()) for n, t in raw.items()}
+        for name, vals in values.items():
+            if not vals:
+                msg = f"stability parameter {name} needs at least one value"
+                raise ValueError(msg)
+        grid = cls(values)
+        grid.configurations(StabilityParams())  # domain check of every value
+        return grid
+
+    @property
+    def size(self) -> int:
+        """Number of stability configurations."""
+        n = 1
+        for vals in self.values.values():
+            n *= len(vals)
+        return n
+
+    def configurations(self, base: StabilityParams) -> list[StabilityParams]:
+        """Every combination applied to ``base``, in sweep order (ValueError names the value)."""
+        names = list(self.values)
+        out: list[StabilityParams] = []
+        for combo in itertools.product(*(self.values[n] for n in names)):
+            pairs = [f"{n}={v}" for n, v in zip(names, combo, strict=True)]
+            out.append(base.replace_from_strings(pairs))
+        return out
+
+
+def _same_stability(configs: Mapping[str, SessionConfig]) -> StabilityParams:
+    """The one recorded stability configuration; ReplayError naming what differs."""
+    items = sorted(configs.items())
+    first_name, first = items[0]
+    for name, cfg in items[1:]:
+        a, b = first.stability.to_dict(), cfg.stability.to_dict()
+        differ = [k for k in a if a[k] != b[k]]
+        if differ:
+            shown = ", ".join(f"{k} ({first_name}: {a[k]}, {name}: {b[k]})" for k in differ)
+            msg = f"sessions recorded with different stability parameters: {shown}"
+            raise ReplayError(msg)
+    return first.stability
+
+
+def _stability_columns(frame: pl.DataFrame, index: int, params: StabilityParams) -> pl.DataFrame:
+    cols = [pl.lit(index, dtype=pl.Int64).alias("stability_config")]
+    cols += [pl.lit(v).alias(k) for k, v in params.to_dict().items()]
+    return frame.with_columns(cols)
+
+
+def ablate(
+    paths: Sequence[str | Path],
+    grid: AblationGrid,
+    stability: StabilityGrid | None = None,
+    *,
+    workers: int = 1,
+    scheduler: str | None = None,
+    cache: MeasureCache | None = None,
+    progress: Progress | None = None,
+) -> pl.DataFrame:
+    """One row per (session, stability configuration, reward/learning configuration).
+
+    Columns: every swept parameter (alpha, gamma, each reward constant, each stability
+    parameter), ``stability_config``, the best action (or cell) and its Q, the recorded
+    baseline's, ``differs`` (a* changed) and ``kendall_tau`` (ranking vs recorded). Without
+    stability values the recorded metrics are used (tables accepted); with them the clouds
+    of every session are re-measured (session directories only, all recorded with the same
+    stability parameters).
+    """
+    recorded = load_trials(paths)
+    names = recorded.trials.get_column("session").unique(maintain_order=True).to_list()
+    configs = {
+        str(n): SessionConfig.from_mapping(recorded.configs.get(str(n)), source=f"session {n}")
+        for n in names
+    }
+    if stability is None or not stability.values:
+        frame = ablate_trialset(recorded, grid, scheduler=scheduler)
+        if not frame.height:
+            return frame
+        parts = [
+            _stability_columns(frame.filter(pl.col("session") == n), 0, configs[str(n)].stability)
+            for n in names
+        ]
+        return _ordered(pl.concat(parts, how="diagonal_relaxed"))
+    for p in paths:
+        path = Path(p)
+        if path.is_file() and path.suffix.lower() in TABLE_SUFFIXES:
+            msg = f"{path}: a trials table holds no clouds; --stability needs session directories"
+            raise ReplayError(msg)
+    base = _same_stability(configs)
+    try:
+        variants = stability.configurations(base)
+    except ValueError as err:
+        raise ReplayError(f"--stability: {err}") from None
+    from comgrasp.analysis.session import open_sessions
+    from comgrasp.analysis.stability_replay import replay_sessions
+
+    sessions = open_sessions(paths)
+    frames: list[pl.DataFrame] = []
+    for index, params in enumerate(variants):
+        cfgs = [configs[s.name].replace(stability=params) for s in sessions]
+
+        def measured(done: int, total: int, i: int = index) -> None:
+            if progress is not None:
+                progress(f"measuring stability configuration {i + 1}/{len(variants)}", done, total)
+
+        table = replay_sessions(
+            sessions,
+            configs=cfgs,
+            workers=workers,
+            scheduler=scheduler,
+            cache=cache,
+            progress=measured,
+        )
+        trials = check_columns(table, source=Path(paths[0]))
+        remeasured = TrialSet(
+            trials,
+            recorded.candidates,
+            {s.name: c.to_dict() for s, c in zip(sessions, cfgs, strict=True)},
+            recorded.objects,
+        )
+        frame = ablate_trialset(remeasured, grid, baseline=recorded)
+        frames.append(_stability_columns(frame, index, params))
+        if progress is not None:
+            progress("sweeping", index + 1, len(variants))
+    return _ordered(pl.concat(frames, how="diagonal_relaxed"))
+
+
+def _ordered(frame: pl.DataFrame) -> pl.DataFrame:
+    """Parameters first (session, stability, learning, reward), then the results."""
+    lead = ["session", "strategy", "stability_config", *field_names(), "config"]
+    lead = [c for c in lead if c in frame.columns]
+    return frame.select([*lead, *(c for c in frame.columns if c not in lead)])
+
+
+def ablation_summary(frame: pl.DataFrame) -> dict[str, Any]:
+    """What the CLI prints: rows, configurations, how often a* changed."""
+    changed = int(frame["differs"].sum()) if frame.height else 0
+    return {"rows": frame.height, "changed": changed}
+
+
+__all__ = ["StabilityGrid", "ablate", "ablation_summary"]

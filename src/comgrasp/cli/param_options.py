@@ -1,0 +1,56 @@
+"""The ``--stability NAME=VALUE`` and ``--reward NAME=VALUE`` options, one definition for every
+command (record, replay stability, replay learning, summary, ablate, report)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from comgrasp.analysis.reward import field_names as reward_names
+from comgrasp.analysis.stability_params import field_names as stability_names
+
+_STABILITY_HELP = (
+    "Stability parameter NAME=VALUE (repeatable): re-measures the clouds. Names: "
+    + ", ".join(stability_names())
+    + "."
+)
+_REWARD_HELP = (
+    "Reward constant NAME=VALUE (repeatable): recomputes regime and reward. Names: "
+    + ", ".join(reward_names())
+    + "."
+)
+
+Stability = Annotated[list[str] | None, typer.Option("--stability", help=_STABILITY_HELP)]
+Reward = Annotated[list[str] | None, typer.Option("--reward", help=_REWARD_HELP)]
+StabilitySweep = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--stability",
+        help="Stability parameter to sweep, NAME=V1,V2,... (repeatable). Names: "
+        + ", ".join(stability_names())
+        + ".",
+    ),
+]
+RewardSweep = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--reward",
+        help="Reward constant to sweep, NAME=V1,V2,... (repeatable). Names: "
+        + ", ".join(reward_names())
+        + ".",
+    ),
+]
+Cache = Annotated[
+    Path | None,
+    typer.Option(
+        "--cache",
+        help="Folder of cached measurements (default $COMGRASP_CACHE or "
+        "~/.cache/comgrasp/stability).",
+    ),
+]
+NoCache = Annotated[bool, typer.Option("--no-cache", help="Measure everything afresh.")]
+
+
+__all__ = ["Cache", "NoCache", "Reward", "RewardSweep", "Stability", "StabilitySweep"]
