@@ -50,7 +50,11 @@ TRIALS = [
 ]
 
 
-def _record(path: Path, params: StabilityParams | None = None) -> Path:
+def _record(
+    path: Path,
+    params: StabilityParams | None = None,
+    trials: list[tuple[int, float, float, str]] = TRIALS,
+) -> Path:
     params = params if params is not None else StabilityParams()
     config = {
         "seed": SEED,
@@ -66,7 +70,7 @@ def _record(path: Path, params: StabilityParams | None = None) -> Path:
     stamp = 1_000_000_000
     with SessionRecorder(path, config=config, compression="lz4") as rec:
         episode_open = -1
-        for trial, (episode, pitch_deg, slip_m, kind) in enumerate(TRIALS):
+        for trial, (episode, pitch_deg, slip_m, kind) in enumerate(trials):
             if episode != episode_open:
                 if episode_open >= 0:
                     rec.end_episode(stamp_ns=stamp)

@@ -283,9 +283,8 @@ def replayed_trials(
             "delta_z_m": [r.delta_z_m for r in results],
             "n_lift": [r.n_lift for r in results],
             "flag": [r.flag for r in results],
-            "valid": [r.flag == "" for r in results],
         },
-        schema={n: trials_schema.SCHEMA[n] for n in (*METRICS, "flag", "valid")},
+        schema={n: trials_schema.SCHEMA[n] for n in (*METRICS, "flag")},
     )
     table = derive_outcomes(full.with_columns(fresh.get_columns()), config)
     table = table.with_columns(online.get_columns())

@@ -65,7 +65,7 @@ COLUMNS: Final[tuple[Column, ...]] = (
     Column("explored", pl.Boolean, "", "the action was a random (exploring) choice"),
     Column("regime", pl.String, "", "'stable', 'unstable', 'drop' or 'invalid'"),
     Column("flag", pl.String, "", "why a metric could not be measured ('' when measured)"),
-    Column("valid", pl.Boolean, "", "outcome was measured (no flag)"),
+    Column("valid", pl.Boolean, "", "outcome record: the candidate was valid and executed"),
     Column("status", pl.String, "", "'complete', 'aborted' or 'salvaged'"),
     Column("detail", pl.String, "", "free text of the trial's end event"),
     Column("file", pl.String, "", "trial file (or source line) the row comes from"),
