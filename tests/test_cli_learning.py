@@ -156,7 +156,9 @@ def test_bad_inputs_are_typed_errors(tables: dict[str, Path], tmp_path: Path) ->
     pl.read_parquet(tables["major"]).with_columns(pl.lit("x").alias("z_m")).write_csv(wrong)
     result = runner.invoke(app, ["summary", str(wrong)])
     assert isinstance(result.exception, ImportDataError) and "z_m" in str(result.exception)
-    result = runner.invoke(app, ["replay", "learning", str(tables["major"]), "--reward", "r_dorp=1"])
+    result = runner.invoke(
+        app, ["replay", "learning", str(tables["major"]), "--reward", "r_dorp=1"]
+    )
     assert isinstance(result.exception, ReplayError) and "r_dorp" in str(result.exception)
     result = runner.invoke(
         app,
