@@ -1,1 +1,118 @@
-"""The analysis half of comgrasp: session reading and the pure offline replay pipeline."""
+"""The analysis half of comgrasp: session reading and the pure offline replay pipeline.
+
+The public API, one call chain from recordings to tables::
+
+    from comgrasp.analysis import (
+        open_session, load_trials, replay_stability, replay_learning, summarize, ablate,
+        estimate_com, render_report,
+    )
+    ts = replay_stability(["sessions/bar_a_right"], stability=["sor_k=16"])   # TrialSet
+    replays = replay_learning(ts, alpha=0.1)           # one LearningReplay per session
+    table = summarize(ts, by="action")                 # Table 5.1 numbers, a* and its ties
+
+``load_trials`` reads session directories, folders of sessions, trial ``.mcap`` files,
+trials tables (``comgrasp trials``, ``comgrasp replay stability --out``) and legacy CSV logs
+into a :class:`TrialSet`: ``trials`` (one row per trial), ``candidates``, ``configs`` and
+``objects`` per session. The trials columns, their types and units are listed by
+:func:`trials_columns`; the main ones: ``theta_deg`` (Theta = |dtheta|, deg), ``z_m``
+(Z = |dz|, m), ``delta_theta_deg`` / ``delta_z_m`` (signed), ``n_lift`` (lift-cloud points),
+``regime`` / ``stable`` / ``drop`` / ``reward`` (eq. 4.2, reward units), ``q_before`` /
+``q_after`` (the online Q), ``action`` / ``cell_i`` / ``cell_j`` (the choice). A replayed
+table adds ``online_<col>`` (the logged value) and ``diff_<col>`` (replay - online).
+
+Names are loaded on first use, so importing one submodule stays cheap.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+#: Public name -> module that defines it.
+_EXPORTS: dict[str, str] = {
+    "Session": "comgrasp.analysis.session",
+    "open_session": "comgrasp.analysis.session",
+    "open_sessions": "comgrasp.analysis.session",
+    "TrialSet": "comgrasp.analysis.trial_tables",
+    "write_table": "comgrasp.analysis.trial_tables",
+    "SessionConfig": "comgrasp.analysis.session_config",
+    "StabilityParams": "comgrasp.analysis.stability_params",
+    "RewardConstants": "comgrasp.analysis.reward",
+    "QLearningParams": "comgrasp.analysis.qlearning",
+    "load_trials": "comgrasp.analysis.pipeline",
+    "replay_stability": "comgrasp.analysis.pipeline",
+    "replay_learning": "comgrasp.analysis.pipeline",
+    "summarize": "comgrasp.analysis.pipeline",
+    "estimate_com": "comgrasp.analysis.pipeline",
+    "AblationGrid": "comgrasp.analysis.ablation",
+    "StabilityGrid": "comgrasp.analysis.sweep",
+    "ablate": "comgrasp.analysis.sweep",
+    "MeasureCache": "comgrasp.analysis.measure_cache",
+    "trials_columns": "comgrasp.analysis.trials_schema",
+    "render_report": "comgrasp.reports.render",
+}
+#: Public names whose definition has another name in its module.
+_RENAMED: dict[str, str] = {
+    "load_trials": "load",
+    "write_table": "write_trialset",
+    "trials_columns": "describe",
+}
+
+if TYPE_CHECKING:
+    from comgrasp.analysis.ablation import AblationGrid
+    from comgrasp.analysis.measure_cache import MeasureCache
+    from comgrasp.analysis.pipeline import (
+        estimate_com,
+        replay_learning,
+        replay_stability,
+        summarize,
+    )
+    from comgrasp.analysis.pipeline import load as load_trials
+    from comgrasp.analysis.qlearning import QLearningParams
+    from comgrasp.analysis.reward import RewardConstants
+    from comgrasp.analysis.session import Session, open_session, open_sessions
+    from comgrasp.analysis.session_config import SessionConfig
+    from comgrasp.analysis.stability_params import StabilityParams
+    from comgrasp.analysis.sweep import StabilityGrid, ablate
+    from comgrasp.analysis.trial_tables import TrialSet
+    from comgrasp.analysis.trial_tables import write_trialset as write_table
+    from comgrasp.analysis.trials_schema import describe as trials_columns
+    from comgrasp.reports.render import render_report
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        msg = f"module 'comgrasp.analysis' has no attribute {name!r}"
+        raise AttributeError(msg)
+    value = getattr(importlib.import_module(module), _RENAMED.get(name, name))
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})
+
+
+__all__ = [
+    "AblationGrid",
+    "MeasureCache",
+    "QLearningParams",
+    "RewardConstants",
+    "Session",
+    "SessionConfig",
+    "StabilityGrid",
+    "StabilityParams",
+    "TrialSet",
+    "ablate",
+    "estimate_com",
+    "load_trials",
+    "open_session",
+    "open_sessions",
+    "render_report",
+    "replay_learning",
+    "replay_stability",
+    "summarize",
+    "trials_columns",
+    "write_table",
+]

@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import polars as pl
 
@@ -28,6 +28,11 @@ from comgrasp.analysis.trial_tables import (
     load_trials,
 )
 from comgrasp.errors import ReplayError
+
+if TYPE_CHECKING:
+    from comgrasp.analysis.ablation import LearningReplay
+    from comgrasp.analysis.com import AxisComEstimate, GridComEstimate
+    from comgrasp.analysis.stats import Summary
 
 Progress = Callable[[int, int], None]
 
@@ -125,4 +130,81 @@ def load(
     return with_reward(load_trials(path_list), reward)
 
 
-__all__ = ["load", "replay_stability", "with_reward"]
+def replay_learning(
+    trials: TrialSet,
+    *,
+    alpha: float | None = None,
+    gamma: float | None = None,
+    reward: Sequence[str] = (),
+) -> list[LearningReplay]:
+    """Re-run Q-learning over each session's logged action sequence (off-policy).
+
+    Rewards are the table's ``reward`` column (recomputed when ``trials`` came from
+    :func:`replay_stability` or with ``reward`` overrides); alpha and gamma default to the
+    session's. One :class:`~comgrasp.analysis.ablation.LearningReplay` per session: ``best``
+    (a*: action index, or (cell_i, cell_j)), ``best_q`` (reward units) and ``result``
+    (Q before/after each trial, the final Q table).
+    """
+    from comgrasp.analysis.ablation import replay_trialset
+
+    try:
+        return replay_trialset(with_reward(trials, reward), alpha=alpha, gamma=gamma)
+    except ValueError as err:
+        raise ReplayError(str(err)) from None
+
+
+def summarize(
+    trials: TrialSet | pl.DataFrame,
+    *,
+    by: str = "action",
+    phase: str = "train",
+    replays: Sequence[LearningReplay] | None = None,
+) -> Summary:
+    """The seed's Table 5.1 / 5.2 numbers per action (``by="action"``) or cell (``"cell"``).
+
+    Each row: N trials, successes and rate with a Wilson 95% interval, mean reward with SE
+    and a 95% interval (reward units), mean dz (m) and mean Theta (deg); ``best`` is a* and
+    ``indistinguishable`` the keys whose interval overlaps it. A TrialSet also brings the
+    candidates (never-executed actions show with N = 0). ``replays`` is accepted so a
+    chain ``summarize(ts, replays=replay_learning(ts))`` reads naturally; the statistics
+    are of the logged (or replayed) trials either way.
+    """
+    from comgrasp.analysis.stats import summarize as table_summary
+
+    if by not in ("action", "cell"):
+        raise ReplayError(f"by must be 'action' or 'cell', got {by!r}")
+    del replays
+    if isinstance(trials, TrialSet):
+        return table_summary(trials.trials, by=by, phase=phase, candidates=trials.candidates)  # type: ignore[arg-type]
+    return table_summary(trials, by=by, phase=phase)  # type: ignore[arg-type]
+
+
+def estimate_com(
+    trials: TrialSet, *, seed: int = 0, n_boot: int = 1000
+) -> list[tuple[str, AxisComEstimate | GridComEstimate]]:
+    """Centre-of-mass estimate per session with a bootstrap interval (``seed`` seeds it).
+
+    Major axis: the zero crossing of signed pitch against the grasp offset (m along the
+    axis); grid: the gravity-torque fit (x, y in m, object frame). Against the twin's truth
+    when the session recorded it.
+    """
+    import numpy as np
+
+    from comgrasp.analysis.com import com_from_trials
+
+    try:
+        return com_from_trials(
+            trials.trials, objects=trials.objects, rng=np.random.default_rng(seed), n_boot=n_boot
+        )
+    except ValueError as err:
+        raise ReplayError(str(err)) from None
+
+
+__all__ = [
+    "estimate_com",
+    "load",
+    "replay_learning",
+    "replay_stability",
+    "summarize",
+    "with_reward",
+]

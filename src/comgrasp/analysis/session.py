@@ -717,7 +717,21 @@ def _empty_trials() -> pl.DataFrame:
 
 
 class Session:
-    """A recorded session: the trials table, session metadata, and lazy access to each trial."""
+    """A recorded session: the trials table, session metadata, and lazy access to each trial.
+
+    Attributes:
+        trials: polars DataFrame, one row per trial (columns, types and units:
+            ``comgrasp.analysis.trials_columns()``), read from the trial records only.
+        config: the ``comgrasp.config`` record (seed, stability, reward, qlearning, policy,
+            twin settings); :class:`comgrasp.analysis.SessionConfig` reads it.
+        metadata: every session-level metadata record by name (``comgrasp.session``,
+            ``comgrasp.config``, ``comgrasp.calibration``, ``comgrasp.object``).
+        name: the session name (its directory name); path: its directory.
+        problems: what could not be read (one line each, naming the file).
+
+    Clouds, TF and messages are read on demand: :meth:`cloud`, :meth:`tf`,
+    :meth:`candidates`, :meth:`messages`.
+    """
 
     def __init__(self, path: Path, files: list[TrialFile], problems: list[str]) -> None:
         self.path = path
