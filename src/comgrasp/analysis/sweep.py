@@ -12,6 +12,7 @@ changed, Kendall tau of the ranking.
 from __future__ import annotations
 
 import itertools
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -96,6 +97,7 @@ def ablate(
     scheduler: str | None = None,
     cache: MeasureCache | None = None,
     progress: Progress | None = None,
+    timings: dict[str, float] | None = None,
 ) -> pl.DataFrame:
     """One row per (session, stability configuration, reward/learning configuration).
 
@@ -104,16 +106,22 @@ def ablate(
     baseline's, ``differs`` (a* changed) and ``kendall_tau`` (ranking vs recorded). Without
     stability values the recorded metrics are used (tables accepted); with them the clouds
     of every session are re-measured (session directories only, all recorded with the same
-    stability parameters).
+    stability parameters). ``timings`` (if given) accumulates seconds per phase: ``load``,
+    ``measure`` (cache look-ups included), ``sweep``.
     """
+    clock = timings if timings is not None else {}
+    t0 = time.perf_counter()
     recorded = load_trials(paths)
     names = recorded.trials.get_column("session").unique(maintain_order=True).to_list()
     configs = {
         str(n): SessionConfig.from_mapping(recorded.configs.get(str(n)), source=f"session {n}")
         for n in names
     }
+    _tick(clock, "load", t0)
     if stability is None or not stability.values:
+        t0 = time.perf_counter()
         frame = ablate_trialset(recorded, grid, scheduler=scheduler)
+        _tick(clock, "sweep", t0)
         if not frame.height:
             return frame
         parts = [
@@ -134,7 +142,9 @@ def ablate(
     from comgrasp.analysis.session import open_sessions
     from comgrasp.analysis.stability_replay import replay_sessions
 
+    t0 = time.perf_counter()
     sessions = open_sessions(paths)
+    _tick(clock, "load", t0)
     frames: list[pl.DataFrame] = []
     for index, params in enumerate(variants):
         cfgs = [configs[s.name].replace(stability=params) for s in sessions]
@@ -143,6 +153,7 @@ def ablate(
             if progress is not None:
                 progress(f"measuring stability configuration {i + 1}/{len(variants)}", done, total)
 
+        t0 = time.perf_counter()
         table = replay_sessions(
             sessions,
             configs=cfgs,
@@ -151,6 +162,8 @@ def ablate(
             cache=cache,
             progress=measured,
         )
+        _tick(clock, "measure", t0)
+        t0 = time.perf_counter()
         trials = check_columns(table, source=Path(paths[0]))
         remeasured = TrialSet(
             trials,
@@ -160,9 +173,14 @@ def ablate(
         )
         frame = ablate_trialset(remeasured, grid, baseline=recorded)
         frames.append(_stability_columns(frame, index, params))
+        _tick(clock, "sweep", t0)
         if progress is not None:
             progress("sweeping", index + 1, len(variants))
     return _ordered(pl.concat(frames, how="diagonal_relaxed"))
+
+
+def _tick(clock: dict[str, float], phase: str, start: float) -> None:
+    clock[phase] = clock.get(phase, 0.0) + time.perf_counter() - start
 
 
 def _ordered(frame: pl.DataFrame) -> pl.DataFrame:
