@@ -236,3 +236,17 @@ def test_table_metadata_is_json(replay_file: Path) -> None:
     meta = pl.read_parquet_metadata(replay_file)["comgrasp.trialset"]
     payload = json.loads(meta)
     assert payload["configs"]["twin_session"]["stability"] == StabilityParams().to_dict()
+
+
+def test_record_takes_the_same_flags(tmp_path: Path) -> None:
+    out = tmp_path / "rec"
+    base = ["record", "--sim", "--object", "bar_a_right", "--trials", "1", "--out", str(out)]
+    for flag, bad, name in (
+        ("--stability", "sor_q=1", "sor_q"),
+        ("--reward", "r_dorp=1", "r_dorp"),
+    ):
+        result = runner.invoke(app, [*base, flag, bad])
+        assert result.exit_code != 0 and name in result.output, result.output
+        assert not out.exists()
+    gone = runner.invoke(app, [*base, "--set", "sor_k=8"])
+    assert gone.exit_code != 0 and not out.exists()
