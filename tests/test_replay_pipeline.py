@@ -250,3 +250,43 @@ def test_record_takes_the_same_flags(tmp_path: Path) -> None:
         assert not out.exists()
     gone = runner.invoke(app, [*base, "--set", "sor_k=8"])
     assert gone.exit_code != 0 and not out.exists()
+
+
+@pytest.mark.parametrize("name", ["grid_hammer_a", "major_axis_bar_a_right"])
+def test_fixture_tables_rebuilt_from_their_metrics_summarize_alike(name: str) -> None:
+    """The table side of the replay on the committed fixtures (grid and major axis): rows
+    rebuilt from the logged metrics give the session's own summary, learning and audit."""
+    from comgrasp.analysis.stability import StabilityResult
+    from comgrasp.analysis.stability_replay import replayed_trials
+    from comgrasp.analysis.trial_tables import check_columns
+
+    fixture = Path(__file__).resolve().parents[1] / "datasets" / "fixtures" / name
+    if not (fixture / "metadata.yaml").is_file():
+        pytest.skip("datasets/fixtures/ is empty: run make fixtures")
+    session = open_session(fixture)
+    results = [
+        StabilityResult(
+            *(
+                math.nan if r[c] is None else float(r[c])
+                for c in ("delta_theta_deg", "delta_z_m", "theta_deg", "z_m")
+            ),
+            0 if r["n_lift"] is None else int(r["n_lift"]),
+            "missing_cloud" if r["flag"] == "not_executed" else r["flag"] or "",  # as a replay
+        )
+        for r in session.trials.iter_rows(named=True)
+    ]
+    cfg = SessionConfig.from_mapping(session.config)
+    rebuilt = check_columns(replayed_trials(session.trials, results, cfg), source=fixture)
+    ref = load_trials([fixture])
+    ts = TrialSet(rebuilt, ref.candidates, ref.configs, ref.objects)
+    by = "cell" if name.startswith("grid") else "action"
+    assert (
+        summarize(ts.trials, by=by, candidates=ts.candidates).to_json()
+        == summarize(ref.trials, by=by, candidates=ref.candidates).to_json()
+    )
+    assert (rebuilt["diff_reward"].drop_nulls().drop_nans() == 0.0).all()
+    (a,), (b,) = replay_trialset(ts), replay_trialset(ref)
+    assert a.best == b.best and a.result.q_after.tolist() == b.result.q_after.tolist()
+    assert audit_trials(ts.trials, configs=ts.configs).clean
+    invalid = rebuilt.filter(~pl.col("is_valid"))
+    assert invalid["flag"].to_list() == invalid["online_flag"].to_list()  # never measured

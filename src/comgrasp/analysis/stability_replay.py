@@ -286,7 +286,11 @@ def replayed_trials(
         },
         schema={n: trials_schema.SCHEMA[n] for n in (*METRICS, "flag")},
     )
-    table = derive_outcomes(full.with_columns(fresh.get_columns()), config)
+    executed = full.get_column("is_valid").fill_null(True)
+    kept = [  # a candidate that was never executed has nothing to measure: its row stays
+        fresh.get_column(n).zip_with(executed, full.get_column(n)).alias(n) for n in fresh.columns
+    ]
+    table = derive_outcomes(full.with_columns(kept), config)
     table = table.with_columns(online.get_columns())
     diffs = [(pl.col(n) - pl.col(f"online_{n}")).alias(f"diff_{n}") for n in (*METRICS, "reward")]
     return table.with_columns(diffs)

@@ -806,7 +806,7 @@ def legacy_trials_table(log: LegacyLog, *, session: str | None = None) -> pl.Dat
     name = session if session is not None else log.session
     rows = []
     for t in log.trials:
-        row = trial_row(t, session=name, file=f"{log.path.name}:{t.line}")
+        row = trials_schema.build_row(trial_row(t, session=name, file=f"{log.path.name}:{t.line}"))
         for col, value in t.extras.items():
             row[extra_column_name(col)] = value
         rows.append(row)
