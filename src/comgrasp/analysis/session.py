@@ -1064,12 +1064,12 @@ def trials_table(sessions: Sequence[Session]) -> pl.DataFrame:
 def write_trials(sessions: Sequence[Session], out: str | Path) -> Path:
     """Write the trials table as parquet or csv by suffix (deterministic bytes); a parquet
     file also carries the sessions' configs, objects and candidates."""
-    from comgrasp.analysis.trial_tables import load_session_set, write_trialset
+    from comgrasp.analysis.trial_tables import session_extras, write_trialset
 
     target = Path(out)
     if target.suffix.lower() not in (".parquet", ".csv"):
         raise SessionError("output must end in .parquet or .csv", path=target)
-    extra = load_session_set(sessions)
+    extra = session_extras(sessions)
     return write_trialset(replace(extra, trials=trials_table(sessions)), target)
 
 

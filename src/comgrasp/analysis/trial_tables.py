@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -170,20 +170,25 @@ def _candidate_rows(session: Any) -> list[dict[str, Any]]:
     return rows
 
 
-def load_session_set(sessions: Sequence[Any]) -> TrialSet:
-    """Opened sessions as one checked TrialSet (trials, candidates, configs, objects)."""
-    tables: list[pl.DataFrame] = []
+def session_extras(sessions: Sequence[Any]) -> TrialSet:
+    """What opened sessions carry beside their trials (candidates, configs, objects); the
+    ``trials`` of the result is empty."""
     cand_rows: list[dict[str, Any]] = []
     configs: dict[str, dict[str, Any]] = {}
     objects: dict[str, dict[str, Any]] = {}
     for session in sessions:
-        tables.append(check_columns(session.trials, source=session.path, session=session.name))
         cand_rows.extend(_candidate_rows(session))
         configs[session.name] = dict(session.config)
         objects[session.name] = dict(session.metadata.get("comgrasp.object", {}))
-    trials = pl.concat(tables, how="diagonal_relaxed") if tables else pl.DataFrame()
     candidates = pl.DataFrame(cand_rows) if cand_rows else None
-    return TrialSet(trials, candidates, configs, objects)
+    return TrialSet(pl.DataFrame(), candidates, configs, objects)
+
+
+def load_session_set(sessions: Sequence[Any]) -> TrialSet:
+    """Opened sessions as one checked TrialSet (trials, candidates, configs, objects)."""
+    tables = [check_columns(s.trials, source=s.path, session=s.name) for s in sessions]
+    trials = pl.concat(tables, how="diagonal_relaxed") if tables else pl.DataFrame()
+    return replace(session_extras(sessions), trials=trials)
 
 
 def _load_sessions(
@@ -343,6 +348,7 @@ __all__ = [
     "load_trials",
     "read_table",
     "read_trialset",
+    "session_extras",
     "synthetic_trials",
     "write_trialset",
 ]
