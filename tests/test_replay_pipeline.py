@@ -290,3 +290,14 @@ def test_fixture_tables_rebuilt_from_their_metrics_summarize_alike(name: str) ->
     assert audit_trials(ts.trials, configs=ts.configs).clean
     invalid = rebuilt.filter(~pl.col("is_valid"))
     assert invalid["flag"].to_list() == invalid["online_flag"].to_list()  # never measured
+
+
+def test_equal_stability_configurations_are_measured_once(
+    session_dir: Path, tmp_path: Path
+) -> None:
+    cache = MeasureCache(tmp_path / "c")
+    stab = StabilityGrid.parse(["ransac_threshold_m=0.003,3e-3,0.003"])
+    assert stab.size == 2  # the repeated spelling is dropped; the other one is a new spelling
+    frame = ablate([session_dir], AblationGrid(), stab, cache=cache)
+    assert cache.stats() == {"hits": 0, "misses": len(WHOLE)}
+    assert frame.height == 2 and frame["best_q"][0] == frame["best_q"][1]

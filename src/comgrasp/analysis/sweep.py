@@ -41,7 +41,10 @@ class StabilityGrid:
     def parse(cls, items: Sequence[str]) -> StabilityGrid:
         """``NAME=V1,V2`` items; ValueError naming an unknown name or a bad value."""
         raw = split_assignments(items, known=field_names(), what="stability")
-        values = {n: tuple(v.strip() for v in t.split(",") if v.strip()) for n, t in raw.items()}
+        values = {
+            n: tuple(dict.fromkeys(v.strip() for v in t.split(",") if v.strip()))
+            for n, t in raw.items()
+        }
         for name, vals in values.items():
             if not vals:
                 msg = f"stability parameter {name} needs at least one value"
@@ -146,6 +149,7 @@ def ablate(
     sessions = open_sessions(paths)
     _tick(clock, "load", t0)
     frames: list[pl.DataFrame] = []
+    done_tables: dict[StabilityParams, pl.DataFrame] = {}  # "0.003" and "3e-3": one pass
     for index, params in enumerate(variants):
         cfgs = [configs[s.name].replace(stability=params) for s in sessions]
 
@@ -154,14 +158,16 @@ def ablate(
                 progress(f"measuring stability configuration {i + 1}/{len(variants)}", done, total)
 
         t0 = time.perf_counter()
-        table = replay_sessions(
-            sessions,
-            configs=cfgs,
-            workers=workers,
-            scheduler=scheduler,
-            cache=cache,
-            progress=measured,
-        )
+        table = done_tables.get(params)
+        if table is None:
+            table = done_tables[params] = replay_sessions(
+                sessions,
+                configs=cfgs,
+                workers=workers,
+                scheduler=scheduler,
+                cache=cache,
+                progress=measured,
+            )
         _tick(clock, "measure", t0)
         t0 = time.perf_counter()
         trials = check_columns(table, source=Path(paths[0]))
