@@ -60,6 +60,23 @@ def _floats(text: str, what: str) -> list[float]:
         raise ReplayError(f"{what}: not a comma-separated list of numbers: {text!r}") from None
 
 
+def _load(paths: list[Path], stability: list[str] | None, reward: list[str] | None) -> Any:
+    """The trials of ``paths`` under the overrides; a progress bar while clouds are measured."""
+    from comgrasp.analysis.pipeline import load
+
+    if not stability:
+        return load(paths, reward=reward or [])
+    from rich.progress import Progress
+
+    with Progress(transient=True) as bar:
+        task = bar.add_task("re-measuring trials", total=None)
+
+        def progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        return load(paths, stability=stability, reward=reward or [], progress=progress)
+
+
 def _fmt(x: float | None, spec: str = ".4g") -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
 
@@ -75,14 +92,13 @@ def summary(
     reward_set: Reward = None,
 ) -> None:
     """Per-action / per-cell statistics with CIs, the best action and its ties."""
-    from comgrasp.analysis.pipeline import load
     from comgrasp.analysis.stats import summarize
 
     if by not in ("action", "cell"):
         raise ReplayError(f"--by must be 'action' or 'cell', got {by!r}")
     if phase not in ("train", "validate"):
         raise ReplayError(f"--phase must be 'train' or 'validate', got {phase!r}")
-    ts = load(paths, stability=stability_set or [], reward=reward_set or [])
+    ts = _load(paths, stability_set, reward_set)
     result = summarize(ts.trials, by=by, phase=phase, candidates=ts.candidates)  # type: ignore[arg-type]
     flagged = _audit_flagged(ts, phase)
     if as_json:
@@ -153,9 +169,8 @@ def learning(
     import polars as pl
 
     from comgrasp.analysis.ablation import replay_trialset
-    from comgrasp.analysis.pipeline import load
 
-    ts = load(paths, stability=stability_set or [], reward=reward_set or [])
+    ts = _load(paths, stability_set, reward_set)
     try:
         replays = replay_trialset(ts, alpha=alpha, gamma=gamma)
     except ValueError as err:
