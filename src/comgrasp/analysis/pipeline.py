@@ -158,22 +158,19 @@ def summarize(
     *,
     by: str = "action",
     phase: str = "train",
-    replays: Sequence[LearningReplay] | None = None,
 ) -> Summary:
     """The seed's Table 5.1 / 5.2 numbers per action (``by="action"``) or cell (``"cell"``).
 
     Each row: N trials, successes and rate with a Wilson 95% interval, mean reward with SE
     and a 95% interval (reward units), mean dz (m) and mean Theta (deg); ``best`` is a* and
     ``indistinguishable`` the keys whose interval overlaps it. A TrialSet also brings the
-    candidates (never-executed actions show with N = 0). ``replays`` is accepted so a
-    chain ``summarize(ts, replays=replay_learning(ts))`` reads naturally; the statistics
-    are of the logged (or replayed) trials either way.
+    candidates (never-executed actions show with N = 0). The statistics are of the trials
+    as given: logged, or re-measured by :func:`replay_stability`.
     """
     from comgrasp.analysis.stats import summarize as table_summary
 
     if by not in ("action", "cell"):
         raise ReplayError(f"by must be 'action' or 'cell', got {by!r}")
-    del replays
     if isinstance(trials, TrialSet):
         return table_summary(trials.trials, by=by, phase=phase, candidates=trials.candidates)  # type: ignore[arg-type]
     return table_summary(trials, by=by, phase=phase)  # type: ignore[arg-type]
