@@ -1,4 +1,4 @@
-"""``NAME=VALUE`` assignments of the CLI's ``--set``, split and checked against known names."""
+"""``NAME=VALUE`` assignments of ``--stability``, ``--reward`` and ``--perception``, checked."""
 
 from __future__ import annotations
 

@@ -183,7 +183,7 @@ class PerceptionParams:
         return cls().with_values(**dict(values or {}))
 
     def replace_from_strings(self, assignments: list[str] | tuple[str, ...]) -> PerceptionParams:
-        """A copy with ``NAME=VALUE`` assignments applied (the CLI's ``--set``)."""
+        """A copy with ``NAME=VALUE`` assignments applied (the CLI's ``--perception``)."""
         raw = split_assignments(assignments, known=field_names(), what="perception")
         return self.with_values(**{name: _parse(name, text) for name, text in raw.items()})
 
@@ -216,7 +216,7 @@ def _coerce(name: str, value: Any) -> Any:
 
 
 def _parse(name: str, text: str) -> Any:
-    """Parse the VALUE of ``--set NAME=VALUE`` by the field's type."""
+    """Parse the VALUE of ``--perception NAME=VALUE`` by the field's type."""
     if name in _BOOL_FIELDS:
         if text.lower() in _TRUE:
             return True

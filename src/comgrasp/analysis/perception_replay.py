@@ -4,7 +4,7 @@ The twin runs :func:`perceive_scene` once per episode on the scene D455 cloud it
 ``base_from_camera`` read through a :class:`TfBuffer` of the transforms it publishes, and logs
 the outcome (:class:`ScenePerception`, JSON on ``/comgrasp/detection``). The replay reads the
 same cloud, TF and STL attachments back, rebuilds the same database and generator, and gets
-the same detections bit for bit under the recorded parameters; with ``--set`` it shows what
+the same detections bit for bit under the recorded parameters; with ``--perception`` it shows what
 other parameters would have decided. Where the session holds the ground-truth pose (the
 twin), it reports translation and rotation errors per object and per stage.
 """

@@ -44,7 +44,7 @@ def perception(
     ),
     out: Path = typer.Option(..., "--out", help="Output table, .parquet or .csv."),  # noqa: B008
     assignments: list[str] = typer.Option(  # noqa: B008
-        [], "--set", help="Override a perception parameter, NAME=VALUE (repeatable)."
+        [], "--perception", help="Override a perception parameter, NAME=VALUE (repeatable)."
     ),
     objects: Path | None = typer.Option(  # noqa: B008
         None, "--objects", help="Folder of STL files as the database (default: the session's)."
