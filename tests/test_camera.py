@@ -9,6 +9,7 @@ import pytest
 import trimesh
 from numpy.typing import NDArray
 
+from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.camera import (
     grasp_scene_meshes,
     look_at,
@@ -16,7 +17,6 @@ from comgrasp.sim.camera import (
     render_depth_cloud,
     render_frame,
 )
-from comgrasp.sim.gripper import GripperGeometry
 from comgrasp.sim.realsense import CameraModel, in_hand_d415, realsense, scene_d455
 
 FloatArray = NDArray[np.float64]

@@ -12,7 +12,7 @@ import trimesh
 from comgrasp.grasping import candidates as cg
 from comgrasp.grasping import geometry as geo
 from comgrasp.records import GraspCandidate
-from comgrasp.sim.kinematics import default_placement
+from comgrasp.robot.kinematics import default_placement
 from comgrasp.sim.objects import box_union_mesh, get_object
 from comgrasp.transforms import matrix_from_quat, rpy_matrix
 

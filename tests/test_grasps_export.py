@@ -40,7 +40,7 @@ from comgrasp.grasping.knowledge import (
     save_grasps,
     validation_grasps,
 )
-from comgrasp.sim import kinematics as kin
+from comgrasp.robot import kinematics as kin
 from comgrasp.sim.camera import grasp_scene_meshes, render_frame
 from comgrasp.sim.cell import TwinConfig, run_twin_session
 from comgrasp.sim.objects import get_object

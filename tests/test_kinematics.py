@@ -9,7 +9,7 @@ import pytest
 
 from comgrasp import wellknown as wk
 from comgrasp.grasping.candidates import major_axis_candidates
-from comgrasp.sim import kinematics as k
+from comgrasp.robot import kinematics as k
 from comgrasp.sim.objects import get_object
 from comgrasp.transforms import apply, invert, matrix_from_tq, rpy_matrix
 

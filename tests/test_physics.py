@@ -9,8 +9,8 @@ import pytest
 import trimesh
 from numpy.typing import NDArray
 
+from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.camera import grasp_scene_meshes, render_frame
-from comgrasp.sim.gripper import GripperGeometry
 from comgrasp.sim.mjcf import collision_boxes
 from comgrasp.sim.objects import ObjectSpec
 from comgrasp.sim.physics import GraspExecution, PhysicsParams, clear_model_cache, execute_grasp

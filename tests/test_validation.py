@@ -11,7 +11,7 @@ import pytest
 from comgrasp.grasping import candidates as cg
 from comgrasp.grasping import validation as val
 from comgrasp.records import GraspCandidate, Pose
-from comgrasp.sim.kinematics import base_from_tcp, default_placement
+from comgrasp.robot.kinematics import base_from_tcp, default_placement
 from comgrasp.sim.objects import DEFAULT_GRID_OBJECT, DEFAULT_MAJOR_AXIS_OBJECT, get_object
 from comgrasp.transforms import matrix_from_tq, quat_from_matrix
 

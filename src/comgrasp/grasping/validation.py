@@ -5,7 +5,7 @@ an IK solution within the joint limits, the open gripper stays above the table a
 object's cross-section between the open fingers fits their stroke, and neither the fingers
 nor the palm intersect the object. The first failing check names the reason, one of
 :data:`INVALID_REASONS`, checked in that order. The gripper is the twin's
-:class:`comgrasp.sim.gripper.GripperGeometry` (the xArm Gripper's stroke and size), fully
+:class:`comgrasp.robot.gripper.GripperGeometry` (the xArm Gripper's stroke and size), fully
 open. Arm links other than the gripper are not checked for collision.
 """
 
@@ -29,8 +29,8 @@ from comgrasp.grasping.candidates import (
     major_axis_candidates,
 )
 from comgrasp.records import GraspCandidate, Pose
-from comgrasp.sim.gripper import GripperBox, GripperGeometry
-from comgrasp.sim.kinematics import HOME_Q_RAD, REACH_M, TABLE_Z_M, IKParams, ik
+from comgrasp.robot.gripper import GripperBox, GripperGeometry
+from comgrasp.robot.kinematics import HOME_Q_RAD, REACH_M, TABLE_Z_M, IKParams, ik
 from comgrasp.transforms import apply, invert, matrix_from_tq
 from comgrasp.wellknown import STRATEGY_GRID, STRATEGY_MAJOR_AXIS
 

@@ -19,7 +19,7 @@ import open3d as o3d
 import trimesh
 from numpy.typing import NDArray
 
-from comgrasp.sim.gripper import GripperGeometry
+from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.realsense import CameraModel
 from comgrasp.transforms import invert, look_at
 

@@ -48,9 +48,9 @@ from comgrasp.grasping.validation import CandidateCheck, CellValidator, plan_can
 from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
-from comgrasp.sim import kinematics as kin
+from comgrasp.robot import kinematics as kin
+from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.camera import grasp_scene_meshes, render_frame
-from comgrasp.sim.gripper import GripperGeometry
 from comgrasp.sim.objects import ObjectSpec, catalogue, describe, get_object, write_stl
 from comgrasp.sim.physics import GraspExecution, PhysicsParams, execute_grasp
 from comgrasp.sim.realsense import CameraModel, realsense

@@ -18,7 +18,7 @@ import open3d as o3d
 import trimesh
 from numpy.typing import NDArray
 
-from comgrasp.sim.gripper import GripperGeometry
+from comgrasp.robot.gripper import GripperGeometry
 
 FloatArray = NDArray[np.float64]
 

@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from comgrasp.sim.gripper import GripperGeometry
+from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.mjcf import collision_boxes, scene_xml
 from comgrasp.sim.objects import ObjectSpec
 from comgrasp.transforms import invert, matrix_from_quat, quat_from_matrix

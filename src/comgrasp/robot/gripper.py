@@ -1,4 +1,4 @@
-"""Geometry of the twin's parallel-jaw gripper (the xArm Gripper's size and stroke), in link_tcp.
+"""Geometry of the cell's parallel-jaw gripper (the xArm Gripper's size and stroke), in link_tcp.
 
 link_tcp: z is the approach direction (from the palm toward the fingertips), the jaws close
 along y, x lies along the pads' width. The TCP sits midway between the pad centres. Physics,

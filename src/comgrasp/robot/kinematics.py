@@ -1,4 +1,4 @@
-"""xArm6 kinematics of the twin: modified-DH forward kinematics, numeric IK and the TF tree.
+"""xArm6 kinematics: modified-DH forward kinematics, numeric IK and the TF tree of the cell.
 
 UFactory publishes the xArm6 in modified D-H form (millimetres, radians); this module keeps
 those numbers verbatim inside and speaks metres outside. The TCP of the xArm Gripper, the
