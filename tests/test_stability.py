@@ -18,6 +18,7 @@ from comgrasp.analysis.stability import (
     FLAG_DEGENERATE_AXIS,
     FLAG_EMPTY_CLOUD,
     FLAG_GRASP_REUSED,
+    FLAG_INCONSISTENT_FACE,
     FLAG_OBJECT_ABSENT,
     FLAG_TOO_FEW_POINTS,
     FLAGS,
@@ -33,6 +34,9 @@ from comgrasp.analysis.stability_params import (
     stability_rng,
 )
 from comgrasp.transforms import rpy_matrix
+
+#: The synthetic clouds carry no base transform: the floor test is read in the optical frame.
+OPTICAL = StabilityParams(floor_frame="optical")
 
 W, H = 424, 240
 FX, FY, CX, CY = 333.0, 330.0, 211.5, 119.5
@@ -100,7 +104,7 @@ def measure(
         lift,
         tcp_from_camera_grasp=cam,
         tcp_from_camera_lift=cam,
-        params=params or StabilityParams(),
+        params=params or OPTICAL,
         rng=stability_rng(seed, 0, 0),
     )
 
@@ -228,7 +232,7 @@ def test_dtheta_is_clipped_to_90_degrees() -> None:
     rng = np.random.default_rng(3)
     grasp = in_hand_cloud(rng=rng, pitch_rad=math.radians(-50.0), noise=0.0, holes=0.0)
     lift = in_hand_cloud(rng=rng, pitch_rad=math.radians(50.0), noise=0.0, holes=0.0)
-    params = StabilityParams(roi_z_min_m=0.05, roi_z_max_m=0.6, roi_xy_m=0.5)
+    params = StabilityParams(floor_frame="optical", roi_z_min_m=0.05, roi_z_max_m=0.6, roi_xy_m=0.5)
     r = measure(grasp, lift, params)
     # -50 - 50 = -100 deg before the clip
     assert r.delta_theta_deg == -90.0
@@ -249,7 +253,7 @@ def test_literal_split_measures_from_the_lift_acquisition_only() -> None:
     rng = np.random.default_rng(5)
     lift = in_hand_cloud(rng=rng, background_z_m=0.25, holes=0.0)
     grasp = np.full((10, 3), np.nan, dtype=np.float32)  # ignored by the literal reading
-    r = measure(grasp, lift, StabilityParams(split="literal"))
+    r = measure(grasp, lift, dataclasses.replace(OPTICAL, split="literal"))
     assert r.flag in FLAGS
     assert r.n_lift > 0
     per_phase = measure(grasp, lift)
@@ -274,7 +278,8 @@ def test_object_absent_when_the_lift_cloud_is_small() -> None:
     r = measure(grasp, small)
     assert r.flag == FLAG_OBJECT_ABSENT
     assert 0 < r.n_lift < 1800
-    assert r.measured  # measured, but the reward counts it as a drop
+    # the lift cloud of an absent object may be a finger or noise: no number that looks measured
+    assert not r.measured and math.isnan(r.delta_theta_deg) and math.isnan(r.z_m)
     gone = measure(grasp, np.full((H, W, 3), np.nan, dtype=np.float32))
     assert gone.flag == FLAG_OBJECT_ABSENT and not gone.measured and gone.n_lift == 0
 
@@ -304,7 +309,7 @@ def test_gripper_axis_along_the_normal_is_degenerate() -> None:
         cloud,
         tcp_from_camera_grasp=tcp_from_camera(),
         tcp_from_camera_lift=tcp_from_camera(),
-        params=StabilityParams(),
+        params=OPTICAL,
         rng=stability_rng(1, 0, 0),
         tcp_x_axis_in_tcp=(0.0, 0.0, 1.0),
     )
@@ -319,7 +324,7 @@ def test_bad_arguments_raise_value_error() -> None:
             cloud,
             tcp_from_camera_grasp=np.eye(3),
             tcp_from_camera_lift=np.eye(4),
-            params=StabilityParams(),
+            params=OPTICAL,
             rng=stability_rng(1, 0, 0),
         )
     with pytest.raises(ValueError, match="shape"):
@@ -359,12 +364,31 @@ def test_floor_in_link_base_removes_the_table_around_the_grasped_object() -> Non
 
     reference = run(grasp_alone, base_params)
     with_table = run(grasp_on_table, base_params)
-    optical = run(grasp_on_table, StabilityParams())
+    optical = measure_stability(
+        grasp_on_table,
+        lift,
+        tcp_from_camera_grasp=tcp_from_camera(),
+        tcp_from_camera_lift=tcp_from_camera(),
+        params=OPTICAL,
+        rng=stability_rng(3, 0, 0),
+    )
     assert reference.measured and with_table.measured
     assert abs(with_table.delta_z_m - reference.delta_z_m) < 0.5e-3
     assert abs(reference.z_m - 0.006) < 1e-3
-    # read in the optical frame the floor test keeps the table, which then wins the RANSAC
-    assert abs(optical.delta_z_m - reference.delta_z_m) > 0.02
+    # read in the optical frame the floor test keeps the table, which then wins the RANSAC at
+    # grasp: no turn about the grasp line carries the table onto the lift face, so it is flagged
+    assert optical.flag == FLAG_INCONSISTENT_FACE and not optical.measured
+    with pytest.raises(ValueError, match="ignore"):
+        measure_stability(
+            grasp_alone,
+            lift,
+            tcp_from_camera_grasp=tcp_from_camera(),
+            tcp_from_camera_lift=tcp_from_camera(),
+            params=OPTICAL,
+            rng=stability_rng(3, 0, 0),
+            base_from_camera_grasp=base_from_cam,
+            base_from_camera_lift=lift_base,
+        )
     with pytest.raises(ValueError, match="base_from_camera"):
         measure_stability(
             grasp_alone,

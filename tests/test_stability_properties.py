@@ -37,7 +37,7 @@ def test_invariant_to_point_order(seed: int, pitch_deg: float, literal: bool) ->
     if literal:  # thin the background out to keep the test fast
         far = (lift[..., 2] > 0.255) & (rng.random(lift.shape[:2]) < 0.9)
         lift[far] = np.nan
-    params = StabilityParams(split="literal" if literal else "per-phase")
+    params = StabilityParams(floor_frame="optical", split="literal" if literal else "per-phase")
     a = measure(grasp, lift, params)
     g_rows, l_rows = grasp.reshape(-1, 3), lift.reshape(-1, 3)
     b = measure(g_rows[rng.permutation(len(g_rows))], l_rows[rng.permutation(len(l_rows))], params)
@@ -60,9 +60,10 @@ def test_in_hand_rotation_about_the_grasp_axis_is_measured_back(
 
 
 @SETTINGS
-@given(seed=seeds, slip_m=st.floats(-0.01, 0.03))
+@given(seed=seeds, slip_m=st.floats(-0.01, 0.018))
 def test_pure_vertical_slip_gives_dz_and_no_pitch(seed: int, slip_m: float) -> None:
-    """Slip s along tcp z gives dz = -s within 0.5 mm and |dtheta| < 0.3 deg."""
+    """Slip s along tcp z gives dz = -s within 0.5 mm and |dtheta| < 0.3 deg (up to the face
+    tolerance of 20 mm, past which an object would have left the gripper's 25 mm pads)."""
     rng = np.random.default_rng(seed)
     grasp = in_hand_cloud(rng=rng)
     lift = in_hand_cloud(rng=rng, slip_m=slip_m)
@@ -88,7 +89,8 @@ def test_depth_noise_degrades_the_estimate_gracefully(
 
 
 finite_or_not = st.one_of(
-    st.floats(-1.0, 1.0), st.sampled_from([math.nan, math.inf, -math.inf, 0.2, 0.0])
+    st.floats(-1.0, 1.0, width=32),
+    st.sampled_from([math.nan, math.inf, -math.inf, float(np.float32(0.2)), 0.0]),
 )
 
 
@@ -111,7 +113,9 @@ def degenerate_clouds(draw: st.DrawFn) -> np.ndarray:
 def test_degenerate_inputs_give_flags_not_exceptions(
     grasp: np.ndarray, lift: np.ndarray, literal: bool
 ) -> None:
-    params = StabilityParams(split="literal" if literal else "per-phase", min_plane_points=3)
+    params = StabilityParams(
+        floor_frame="optical", split="literal" if literal else "per-phase", min_plane_points=3
+    )
     r = measure(grasp, lift, params)
     assert r.flag in FLAGS
     if not r.measured:

@@ -44,14 +44,14 @@ TRIALS = [
     (0, 0.0, 0.0, "ok"),
     (0, 8.0, 0.004, "ok"),
     (0, -3.0, 0.001, "ok"),
-    (1, 20.0, 0.03, "ok"),
+    (1, 20.0, 0.015, "ok"),
     (1, 0.0, 0.0, "absent"),
     (1, 0.0, 0.0, "missing"),
 ]
 
 
 def _record(path: Path) -> Path:
-    params = StabilityParams()
+    params = StabilityParams(floor_frame="optical")
     config = {
         "seed": SEED,
         "object_id": "bar_a",
@@ -174,7 +174,7 @@ def test_replay_rows_carry_metrics_and_flags(replayed: pl.DataFrame) -> None:
 def test_overrides_change_the_replay_not_the_online_columns(session_dir: Path) -> None:
     changed = replay_stability([session_dir], overrides=["axis_half_length_m=0.02"])
     base = replay_stability([session_dir])
-    assert changed["online_z_m"].to_list() == base["online_z_m"].to_list()
+    np.testing.assert_array_equal(changed["online_z_m"].to_numpy(), base["online_z_m"].to_numpy())
     assert changed.filter(pl.col("trial") == 3)["diff_z_m"].item() != 0.0
     with pytest.raises(ReplayError, match="ransac_threshold_m"):
         replay_stability([session_dir], overrides=["ransac_threshold_m=-0.003"])
@@ -269,7 +269,10 @@ class _FakeSession:
     def __init__(self, name: str, trials: dict[str, _FakeTrial]) -> None:
         self.name = name
         self.path = Path("/nowhere") / name
-        self.config: dict[str, Any] = {"seed": 3, "stability": {"sor_k": 8}}
+        self.config: dict[str, Any] = {
+            "seed": 3,
+            "stability": {"sor_k": 8, "floor_frame": "optical"},
+        }
         self.files = trials
         self.trial_files = [self.path / f for f in trials]
         self.trials = pl.DataFrame(

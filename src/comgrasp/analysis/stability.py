@@ -33,6 +33,7 @@ from comgrasp.analysis.clouds import (
     statistical_outlier_mask,
 )
 from comgrasp.analysis.stability_params import (
+    ESTIMATOR_CONSISTENT,
     FLOOR_FRAME_BASE,
     SOR_SCOPE_ROI,
     SPLIT_PER_PHASE,
@@ -54,6 +55,9 @@ FLAG_MISSING_TF: Final = "missing_tf"  # replay: no tcp_from_camera at the cloud
 FLAG_MISSING_CLOUD: Final = "missing_cloud"  # replay: the trial file lacks a phase's cloud
 FLAG_UNREADABLE: Final = "unreadable"  # replay: the trial file could not be read
 FLAG_OBJECT_ABSENT: Final = "object_absent"  # n_lift < min_lift_points
+# A held object's plane fit that cannot be trusted (docs/stability.md, "Wrong faces"):
+FLAG_AMBIGUOUS_PLANE: Final = "ambiguous_plane"  # a second face of comparable support
+FLAG_INCONSISTENT_FACE: Final = "inconsistent_face"  # no turn about the grasp line explains it
 # Measured, but one phase's cloud stood in for the other ("the other is reused", seed 4.3).
 FLAG_GRASP_REUSED: Final = "grasp_reused"  # grasp axis computed from the lift cloud
 FLAG_LIFT_REUSED: Final = "lift_reused"  # lift axis computed from the grasp cloud
@@ -68,9 +72,14 @@ UNMEASURED_FLAGS: Final = (
     FLAG_MISSING_TF,
     FLAG_MISSING_CLOUD,
     FLAG_UNREADABLE,
+    FLAG_OBJECT_ABSENT,
+    FLAG_AMBIGUOUS_PLANE,
+    FLAG_INCONSISTENT_FACE,
 )
+#: Flags of a trial that could not be trusted although the object was in the hand.
+UNTRUSTED_FACE_FLAGS: Final = (FLAG_AMBIGUOUS_PLANE, FLAG_INCONSISTENT_FACE)
 #: Every flag a result may carry ("" = measured with each phase's own cloud).
-FLAGS: Final = ("", *UNMEASURED_FLAGS, FLAG_OBJECT_ABSENT, FLAG_GRASP_REUSED, FLAG_LIFT_REUSED)
+FLAGS: Final = ("", *UNMEASURED_FLAGS, FLAG_GRASP_REUSED, FLAG_LIFT_REUSED)
 
 
 @dataclass(frozen=True)
@@ -145,6 +154,8 @@ class _PhaseCloud:
 
     points: FloatArray
     flag: str
+    #: Inliers of the further planes found in what the first plane left, in order.
+    others: tuple[FloatArray, ...] = ()
 
 
 def _outliers_removed(points: FloatArray, params: StabilityParams) -> FloatArray:
@@ -169,6 +180,9 @@ def filtered_roi_points(
     in_base = params.floor_frame == FLOOR_FRAME_BASE
     if in_base and base_from_camera is None:
         msg = "floor_frame 'link_base' needs base_from_camera (or set floor_frame=optical)"
+        raise ValueError(msg)
+    if not in_base and base_from_camera is not None:
+        msg = "base_from_camera given with floor_frame 'optical', which would ignore it"
         raise ValueError(msg)
     roi = {
         "xy_m": params.roi_xy_m,
@@ -201,7 +215,10 @@ def filtered_roi_points(
 
 
 def _split_plane(
-    roi_points: FloatArray, params: StabilityParams, rng: np.random.Generator
+    roi_points: FloatArray,
+    params: StabilityParams,
+    rng: np.random.Generator,
+    probability: float | None = None,
 ) -> tuple[FloatArray, FloatArray, str]:
     """Inliers and non-inliers of the dominant plane, and a flag when there is none."""
     fit = fit_plane_ransac(
@@ -209,7 +226,7 @@ def _split_plane(
         iterations=params.ransac_iterations,
         threshold_m=params.ransac_threshold_m,
         rng=rng,
-        probability=params.ransac_probability,
+        probability=params.ransac_probability if probability is None else probability,
     )
     if fit is None:
         empty = roi_points[:0]
@@ -227,12 +244,28 @@ def _phase_plane(
     base_from_camera: FloatArray | None,
     rng: np.random.Generator,
 ) -> _PhaseCloud:
-    """One phase of the per-phase reading: its ROI, then its dominant plane's inliers."""
+    """One phase of the per-phase reading: its ROI, its dominant plane's inliers, and the
+    further planes of what is left (one for the seed's estimator, to see an ambiguous fit;
+    two for ``consistent``), found with a child generator so the first plane's draws are the
+    seed's own."""
     roi, flag = filtered_roi_points(points, params, base_from_camera)
     if flag:
         return _PhaseCloud(roi[:0], flag)
-    cloud, _, flag = _split_plane(roi, params, rng)
-    return _PhaseCloud(cloud, flag)
+    consistent = params.estimator == ESTIMATOR_CONSISTENT
+    probability = 1.0 if consistent else None
+    cloud, rest, flag = _split_plane(roi, params, rng, probability)
+    if flag:
+        return _PhaseCloud(cloud, flag)
+    others: list[FloatArray] = []
+    child = rng.spawn(1)[0]
+    for _ in range(2 if consistent else 1):
+        if len(rest) < params.min_plane_points:
+            break
+        inliers, rest, other_flag = _split_plane(rest, params, child, probability)
+        if other_flag:
+            break
+        others.append(inliers)
+    return _PhaseCloud(cloud, flag, tuple(others))
 
 
 #: The grasp phase's worker thread, made on first use (see :func:`_phases_overlap`).
@@ -370,6 +403,77 @@ def _axis(
     return _Axis(start_tcp, end_tcp, pitch, normal)
 
 
+@dataclass(frozen=True)
+class _Face:
+    """A candidate face: its inliers, its normal in link_tcp and its signed distance to the
+    grasp line (the link_tcp y axis through the TCP), metres."""
+
+    points: FloatArray
+    normal_tcp: FloatArray
+    offset_m: float
+
+
+def _face(points: FloatArray, tcp_from_camera: FloatArray) -> _Face:
+    centroid, normal = plane_normal(points)
+    rotation, translation = tcp_from_camera[:3, :3], tcp_from_camera[:3, 3]
+    n_tcp = _mv(rotation, normal)
+    c_tcp = _mv(rotation, centroid) + translation
+    return _Face(points, n_tcp, float(np.sum(n_tcp * c_tcp)))
+
+
+def _turn_explains(grasp: _Face, lift: _Face, params: StabilityParams) -> bool:
+    """Whether a rigid turn about the grasp line (plus a slip within tolerance) can carry the
+    grasp face onto the lift face: it keeps the normal's y component and, up to the slip, the
+    face's distance to the line."""
+    dy = abs(float(grasp.normal_tcp[1]) - float(lift.normal_tcp[1]))
+    return dy <= params.face_normal_tolerance and (
+        abs(lift.offset_m - grasp.offset_m) <= params.face_tolerance_m
+    )
+
+
+def _apart(a: _Face, b: _Face, params: StabilityParams) -> bool:
+    """Two faces of comparable support whose normals differ: a real choice between them."""
+    small, large = sorted((len(a.points), len(b.points)))
+    cos = min(1.0, abs(float(np.sum(a.normal_tcp * b.normal_tcp))))
+    angle = math.degrees(math.acos(cos))
+    return small >= params.ambiguity_ratio * large and angle >= params.ambiguity_angle_deg
+
+
+def _choose_faces(
+    grasp: _PhaseCloud,
+    lift: _PhaseCloud,
+    t_grasp: FloatArray,
+    t_lift: FloatArray,
+    params: StabilityParams,
+) -> tuple[FloatArray, FloatArray, str]:
+    """The grasp and lift faces to measure, or the flag saying the fit cannot be trusted.
+
+    The seed's estimator measures the dominant plane of each phase and only checks it;
+    ``consistent`` measures the lift plane that a turn about the grasp line explains best.
+    Ambiguous: a rival face of comparable support, apart in angle, that the geometry
+    explains as well (so nothing tells the two apart).
+    """
+    g_face = _face(grasp.points, t_grasp)
+    candidates = [_face(p, t_lift) for p in (lift.points, *lift.others)]
+    explained = [c for c in candidates if _turn_explains(g_face, c, params)]
+    if params.estimator == ESTIMATOR_CONSISTENT:
+        if not explained:
+            return grasp.points, lift.points, FLAG_INCONSISTENT_FACE
+        chosen = min(explained, key=lambda c: abs(c.offset_m - g_face.offset_m))
+    else:
+        chosen = candidates[0]
+        if not any(c is chosen for c in explained):
+            return grasp.points, lift.points, FLAG_INCONSISTENT_FACE
+    for rival in explained:
+        if rival is not chosen and _apart(rival, chosen, params):
+            return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
+    for other in grasp.others:
+        g_rival = _face(other, t_grasp)
+        if _apart(g_rival, g_face, params) and _turn_explains(g_rival, chosen, params):
+            return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
+    return grasp.points, chosen.points, ""
+
+
 def _check_transform(name: str, matrix: npt.ArrayLike) -> FloatArray:
     m = np.asarray(matrix, dtype=np.float64)
     if m.shape != (4, 4) or not np.all(np.isfinite(m)):
@@ -395,9 +499,11 @@ def measure_stability(
     ``grasp_points``/``lift_points``: (H, W, 3) or (N, 3) in the in-hand optical frame, NaN
     holes. ``rng``: :func:`stability_rng` of the trial, so the replay draws the same RANSAC
     samples. ``base_from_camera_*``: the camera in ``link_base`` at each acquisition, for the
-    floor test (``floor_frame = "link_base"``, the default). Degenerate clouds give a flagged
-    result, never an exception; bad arguments (wrong shapes, non-finite transforms, a missing
-    ``base_from_camera`` where the floor test needs it) raise ValueError.
+    floor test (``floor_frame = "link_base"``, the default); given with ``floor_frame =
+    "optical"`` they would be ignored, so that raises. Degenerate clouds, an absent object
+    and an untrusted face give a flagged result with NaN metrics, never an exception; bad
+    arguments (wrong shapes, non-finite transforms, a missing or an ignored
+    ``base_from_camera``) raise ValueError.
     """
     t_grasp = _check_transform("tcp_from_camera_grasp", tcp_from_camera_grasp)
     t_lift = _check_transform("tcp_from_camera_lift", tcp_from_camera_lift)
@@ -409,6 +515,17 @@ def measure_stability(
     x_tcp = x_tcp / x_norm
     as_point_rows(grasp_points)  # shape/dtype check before any work
     as_point_rows(lift_points)
+    needs_base = params.floor_frame == FLOOR_FRAME_BASE
+    for name, given in (
+        ("base_from_camera_grasp", base_from_camera_grasp),
+        ("base_from_camera_lift", base_from_camera_lift),
+    ):
+        if needs_base and given is None:
+            msg = f"floor_frame 'link_base' (the default) needs {name}"
+            raise ValueError(msg)
+        if not needs_base and given is not None:
+            msg = f"{name} given with floor_frame 'optical', which would ignore it"
+            raise ValueError(msg)
 
     floor = (
         None
@@ -436,7 +553,13 @@ def measure_stability(
             lift_cloud, flag = grasp.points, FLAG_LIFT_REUSED
     elif grasp.flag:
         grasp_cloud, flag = lift.points, FLAG_GRASP_REUSED
-    if flag in UNMEASURED_FLAGS or (flag == FLAG_OBJECT_ABSENT and lift.flag):
+    if absent and flag not in UNMEASURED_FLAGS:
+        flag = FLAG_OBJECT_ABSENT
+    if not flag and not literal:
+        grasp_cloud, lift_cloud, flag = _choose_faces(grasp, lift, t_grasp, t_lift, params)
+    if flag in UNMEASURED_FLAGS:
+        # The lift cloud of an absent object may be a finger or noise: its numbers would look
+        # measured, so none are given (docs/stability.md, "Flags").
         return unmeasured(
             flag, n_lift=n_lift, n_grasp=n_grasp, grasp_flag=grasp.flag, lift_flag=lift.flag
         )
@@ -451,8 +574,6 @@ def measure_stability(
             grasp_flag=grasp.flag,
             lift_flag=lift.flag,
         )
-    if absent:
-        flag = FLAG_OBJECT_ABSENT
     half_pi = math.pi / 2.0
     dtheta_rad = min(half_pi, max(-half_pi, math.radians(l_axis.pitch_deg - g_axis.pitch_deg)))
     g0 = g_axis.start_tcp
@@ -485,9 +606,11 @@ def measure_stability(
 __all__ = [
     "FLAGS",
     "FLAG_ALL_NAN",
+    "FLAG_AMBIGUOUS_PLANE",
     "FLAG_DEGENERATE_AXIS",
     "FLAG_EMPTY_CLOUD",
     "FLAG_GRASP_REUSED",
+    "FLAG_INCONSISTENT_FACE",
     "FLAG_LIFT_REUSED",
     "FLAG_MISSING_CLOUD",
     "FLAG_MISSING_TF",
@@ -497,6 +620,7 @@ __all__ = [
     "FLAG_UNREADABLE",
     "STREAM_STABILITY",
     "UNMEASURED_FLAGS",
+    "UNTRUSTED_FACE_FLAGS",
     "StabilityParams",
     "StabilityResult",
     "axis_pose_rotation",

@@ -30,16 +30,24 @@ SOR_SCOPE_ROI: Final = "roi"
 SOR_SCOPE_CLOUD: Final = "cloud"
 SOR_SCOPES: Final = (SOR_SCOPE_ROI, SOR_SCOPE_CLOUD)
 
-#: Frame of the floor test ``z >= floor_z_m``: the camera's optical frame (the seed's text, the
-#: default, where it is redundant with ``roi_z_min_m``) or ``link_base`` (height above the
-#: table the arm stands on: it removes the table around a grasped object; the twin records
-#: with it). See docs/stability.md.
+#: Frame of the floor test ``z >= floor_z_m``: ``link_base`` (height above the table the arm
+#: stands on: it removes the table around a grasped object; the default) or the camera's
+#: optical frame (the seed's text read literally, where it is redundant with ``roi_z_min_m``
+#: and leaves the table inside the ROI at grasp time). See docs/stability.md.
 FLOOR_FRAME_BASE: Final = "link_base"
 FLOOR_FRAME_OPTICAL: Final = "optical"
 FLOOR_FRAMES: Final = (FLOOR_FRAME_BASE, FLOOR_FRAME_OPTICAL)
 
+#: Plane estimators: the seed's (one RANSAC plane per phase, PCL's adaptive stop) or
+#: ``consistent`` (every RANSAC iteration, up to three planes per phase, and the lift face
+#: chosen where a rigid turn about the grasp line can put the grasp face). See
+#: docs/stability.md, "Wrong faces".
+ESTIMATOR_SEED: Final = "seed"
+ESTIMATOR_CONSISTENT: Final = "consistent"
+ESTIMATORS: Final = (ESTIMATOR_SEED, ESTIMATOR_CONSISTENT)
+
 _INT_FIELDS: Final = ("sor_k", "ransac_iterations", "min_lift_points", "min_plane_points")
-_STR_FIELDS: Final = ("split", "sor_scope", "floor_frame")
+_STR_FIELDS: Final = ("split", "sor_scope", "floor_frame", "estimator")
 
 
 @dataclass(frozen=True)
@@ -62,7 +70,17 @@ class StabilityParams:
     min_plane_points: int = 100
     split: str = SPLIT_PER_PHASE
     sor_scope: str = SOR_SCOPE_ROI
-    floor_frame: str = FLOOR_FRAME_OPTICAL
+    floor_frame: str = FLOOR_FRAME_BASE
+    estimator: str = ESTIMATOR_SEED
+    #: Most change of the face's distance to the grasp line (link_tcp y) from grasp to lift:
+    #: less than the 25 mm pads of the xArm gripper, past which a slipping object leaves them.
+    face_tolerance_m: float = 0.02
+    #: Most change of the face normal's link_tcp y component (a turn about y keeps it).
+    face_normal_tolerance: float = 0.2
+    #: A second plane with at least this share of the first's support makes a fit ambiguous...
+    ambiguity_ratio: float = 0.5
+    #: ...when the two normals are at least this far apart.
+    ambiguity_angle_deg: float = 20.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -125,6 +143,26 @@ class StabilityParams:
             (
                 self.floor_frame in FLOOR_FRAMES,
                 f"floor_frame must be one of {list(FLOOR_FRAMES)}, got {self.floor_frame!r}",
+            ),
+            (
+                self.estimator in ESTIMATORS,
+                f"estimator must be one of {list(ESTIMATORS)}, got {self.estimator!r}",
+            ),
+            (
+                self.face_tolerance_m > 0.0,
+                f"face_tolerance_m must be positive, got {self.face_tolerance_m}",
+            ),
+            (
+                0.0 < self.face_normal_tolerance <= 2.0,
+                f"face_normal_tolerance must be in (0, 2], got {self.face_normal_tolerance}",
+            ),
+            (
+                0.0 < self.ambiguity_ratio <= 1.0,
+                f"ambiguity_ratio must be in (0, 1], got {self.ambiguity_ratio}",
+            ),
+            (
+                0.0 < self.ambiguity_angle_deg <= 90.0,
+                f"ambiguity_angle_deg must be in (0, 90], got {self.ambiguity_angle_deg}",
             ),
             (
                 self.sor_scope in SOR_SCOPES,
@@ -195,6 +233,9 @@ def stability_rng(seed: int, episode: int, trial: int) -> np.random.Generator:
 
 
 __all__ = [
+    "ESTIMATORS",
+    "ESTIMATOR_CONSISTENT",
+    "ESTIMATOR_SEED",
     "FLOOR_FRAMES",
     "FLOOR_FRAME_BASE",
     "FLOOR_FRAME_OPTICAL",

@@ -37,7 +37,7 @@ from comgrasp.analysis.policy import EpsilonGreedyPolicy, EpsilonSchedule
 from comgrasp.analysis.qlearning import QLearningParams, QTable
 from comgrasp.analysis.reward import RewardConstants, compute_reward
 from comgrasp.analysis.stability import measure_stability
-from comgrasp.analysis.stability_params import StabilityParams, stability_rng
+from comgrasp.analysis.stability_params import FLOOR_FRAME_BASE, StabilityParams, stability_rng
 from comgrasp.analysis.stats import summarize
 from comgrasp.analysis.tf_buffer import TfBuffer
 from comgrasp.grasping.candidates import candidate_matrix
@@ -72,9 +72,10 @@ STREAM_REPLACEMENT: Final = 15  # per-trial error of putting the object back
 
 Progress = Callable[[int, int, str], None]
 
-#: The seed's stability parameters with the floor test read in link_base: in the twin the
-#: table lies inside the seed's optical ROI at grasp time, and would win the RANSAC.
-TWIN_STABILITY: Final = StabilityParams(floor_frame="link_base")
+#: The stability parameters of the twin: the defaults (the seed's, with the floor test read in
+#: link_base: the table lies inside the seed's optical ROI at grasp time and would win the
+#: RANSAC).
+TWIN_STABILITY: Final = StabilityParams()
 #: Exploration of the twin: start fully random and decay slowly, so that training covers every
 #: valid action several times as the seed's protocol does (5.2.1: N_a trials per action).
 TWIN_POLICY: Final = EpsilonSchedule(epsilon=1.0, epsilon_decay=0.95, epsilon_min=0.1)
@@ -233,6 +234,7 @@ class TrialLog:
     candidate: GraspCandidate
     outcome: OutcomeRecord
     pitch_true_deg: float  # physics ground truth (NaN when not executed)
+    dz_true_m: float = math.nan  # truth of the seed's dz (NaN when not executed)
 
 
 @dataclass(frozen=True)
@@ -279,6 +281,19 @@ def replaced_pose(
     moved[:3, :3] = delta[:3, :3] @ base_from_object[:3, :3]
     moved[:3, 3] = base_from_object[:3, 3] + delta[:3, 3]
     return moved
+
+
+def true_delta_z_m(pitch_true_deg: float, slip_in_tcp_m: FloatArray) -> float:
+    """The seed's dz evaluated on the physics' true in-hand motion (ground truth of ``dz``).
+
+    The measured dtheta reads the in-hand rotation phi about link_tcp y as -phi; for a motion
+    l = R_y(phi) g + s of the object point g that sat at the TCP at grasp (g = 0, l = slip),
+    dz = (g - R_y(dtheta) l) . z with dtheta = -phi, whatever point the axes start at when the
+    rotation is about the grasp line.
+    """
+    dtheta = -math.radians(pitch_true_deg)
+    sx, sz = float(slip_in_tcp_m[0]), float(slip_in_tcp_m[2])
+    return -(-math.sin(dtheta) * sx + math.cos(dtheta) * sz)
 
 
 def _stamp(t_ns: int) -> int:
@@ -612,19 +627,30 @@ class _Loop:
             )
             end = start + 1_000_000
             rec.log_outcome(outcome, stamp_ns=end)
-            pitch_true = math.nan
+            pitch_true, dz_true = math.nan, math.nan
         else:
-            outcome, end, pitch_true = self._execute(
+            outcome, end, pitch_true, dz_true = self._execute(
                 episode, trial, index, checks[index], state, slot, base_from_object, start
             )
         extra["pitch_true_deg"] = pitch_true
+        extra["dz_true_m"] = dz_true
         if cfg.grasps is not None:
             known = cfg.grasps.grasp(key_of_candidate(candidate, cfg.strategy))
             extra["grasp_rank"] = known.rank
         rec.end_trial(stamp_ns=end, extra=extra)
         self.clock_ns = end - EPOCH_NS + TRIAL_GAP_NS
         self.logs.append(
-            TrialLog(episode, trial, phase, index, bool(explored), candidate, outcome, pitch_true)
+            TrialLog(
+                episode,
+                trial,
+                phase,
+                index,
+                bool(explored),
+                candidate,
+                outcome,
+                pitch_true,
+                dz_true,
+            )
         )
         self.trial += 1
         if self.progress is not None:
@@ -640,7 +666,7 @@ class _Loop:
         slot: int,
         base_from_object: FloatArray,
         start: int,
-    ) -> tuple[OutcomeRecord, int, float]:
+    ) -> tuple[OutcomeRecord, int, float, float]:
         cfg, rec = self.config, self.recorder
         candidate = check.candidate
         actual_pose = replaced_pose(cfg, base_from_object, episode, trial)
@@ -708,6 +734,7 @@ class _Loop:
             rec.log_cloud(topic, points, frame_id=wk.FRAME_IN_HAND_OPTICAL, stamp_ns=stamp)
             clouds.append(points)
         grasp_points, lift_points = clouds
+        in_base = cfg.stability.floor_frame == FLOOR_FRAME_BASE
         metrics = measure_stability(
             grasp_points,
             lift_points,
@@ -715,8 +742,8 @@ class _Loop:
             tcp_from_camera_lift=self.tcp_from_camera,
             params=cfg.stability,
             rng=stability_rng(cfg.seed, episode, trial),
-            base_from_camera_grasp=base_from_camera_grasp,
-            base_from_camera_lift=base_from_camera_lift,
+            base_from_camera_grasp=base_from_camera_grasp if in_base else None,
+            base_from_camera_lift=base_from_camera_lift if in_base else None,
         )
         reward, regime = compute_reward(
             metrics.theta_deg,
@@ -750,7 +777,8 @@ class _Loop:
             lift_axis_end=tuple(metrics.lift_axis_end),  # type: ignore[arg-type]
         )
         rec.log_outcome(outcome, stamp_ns=end)
-        return outcome, end, float(execution.pitch_in_hand_deg)
+        pitch_true = float(execution.pitch_in_hand_deg)
+        return outcome, end, pitch_true, true_delta_z_m(pitch_true, execution.slip_in_tcp_m)
 
 
 def run_twin_session(

@@ -1,0 +1,169 @@
+"""Wrong faces: a held object showing two faces is measured right or flagged, never misread.
+
+Synthetic D415-like clouds of planar rectangles (link_tcp geometry, raycast in the in-hand
+camera, nearest surface wins), turned in the hand by phi about link_tcp y.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import numpy.typing as npt
+import pytest
+
+from comgrasp.analysis.reward import compute_reward
+from comgrasp.analysis.stability import (
+    FLAG_AMBIGUOUS_PLANE,
+    FLAG_INCONSISTENT_FACE,
+    StabilityResult,
+    measure_stability,
+)
+from comgrasp.analysis.stability_params import (
+    ESTIMATOR_CONSISTENT,
+    ESTIMATOR_SEED,
+    StabilityParams,
+    stability_rng,
+)
+from test_stability import CX, CY, FX, FY, OPTICAL, H, W, tcp_from_camera
+
+#: A face: centre, two in-plane unit axes and their half sizes, all in link_tcp (m).
+Face = tuple[tuple[float, float, float], tuple[float, ...], tuple[float, ...], float, float]
+
+TOP: Face = ((-0.02, 0.0, -0.008), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 0.07, 0.014)
+
+
+def _ry(phi_rad: float) -> npt.NDArray[np.float64]:
+    c, s = math.cos(phi_rad), math.sin(phi_rad)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def render(
+    faces: list[Face], *, phi_deg: float = 0.0, rng: np.random.Generator, noise: float = 0.005
+) -> npt.NDArray[np.float32]:
+    """Organized 424 x 240 cloud (optical frame) of rectangles turned by phi about tcp y."""
+    cam_tcp = np.linalg.inv(tcp_from_camera())
+    r, t = cam_tcp[:3, :3], cam_tcp[:3, 3]
+    turn = _ry(math.radians(phi_deg))
+    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    d = np.stack([(u - CX) / FX, (v - CY) / FY, np.ones_like(u)], axis=-1)
+    depth = np.full((H, W), np.inf)
+    for centre, a1, a2, h1, h2 in faces:
+        o = r @ (turn @ np.asarray(centre)) + t
+        e1, e2 = r @ (turn @ np.asarray(a1)), r @ (turn @ np.asarray(a2))
+        n = np.cross(e1, e2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = (o @ n) / (d @ n)
+        q = d * z[..., None] - o
+        hit = (np.abs(q @ e1) <= h1) & (np.abs(q @ e2) <= h2) & (z > 0)
+        depth = np.where(hit & (z < depth), z, depth)
+    z = np.where(np.isfinite(depth), depth, np.nan)
+    z = z + noise * z * z * rng.standard_normal(z.shape)
+    z[z < 0.16] = np.nan
+    return np.asarray(d * z[..., None], dtype=np.float32)
+
+
+def run(grasp: npt.ArrayLike, lift: npt.ArrayLike, estimator: str) -> StabilityResult:
+    cam = tcp_from_camera()
+    return measure_stability(
+        grasp,
+        lift,
+        tcp_from_camera_grasp=cam,
+        tcp_from_camera_lift=cam,
+        params=dataclasses.replace(OPTICAL, estimator=estimator),
+        rng=stability_rng(5, 0, 0),
+    )
+
+
+#: The end of another arm, 45 mm from the grasp line and larger than the held arm's top in view:
+#: an L whose other arm's side the seed's RANSAC prefers (the twin's ell_a).
+SIDE: Face = ((0.05, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, 1.0, 0.0), 0.04, 0.06)
+#: What is left in view of the held arm's top next to it.
+TOP_NEAR: Face = ((0.025, 0.0, -0.008), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 0.025, 0.014)
+
+
+def test_seed_flags_a_dominant_wrong_face_and_consistent_measures_the_held_one() -> None:
+    rng = np.random.default_rng(1)
+    grasp = render([TOP], rng=rng)
+    lift = render([TOP_NEAR, SIDE], phi_deg=-30.0, rng=rng)
+    seed = run(grasp, lift, ESTIMATOR_SEED)
+    assert seed.flag == FLAG_INCONSISTENT_FACE
+    assert not seed.measured and math.isnan(seed.delta_theta_deg) and seed.n_lift > 0
+    consistent = run(grasp, lift, ESTIMATOR_CONSISTENT)
+    assert consistent.flag == ""
+    assert abs(consistent.delta_theta_deg - 30.0) < 1.0  # dtheta = -phi
+    assert abs(consistent.delta_z_m) < 1e-3
+    # what the seed's plane alone would have read: the side face, tens of degrees off
+    unchecked = dataclasses.replace(
+        OPTICAL, face_tolerance_m=1.0, face_normal_tolerance=2.0, ambiguity_angle_deg=90.0
+    )
+    cam = tcp_from_camera()
+    raw = measure_stability(
+        grasp,
+        lift,
+        tcp_from_camera_grasp=cam,
+        tcp_from_camera_lift=cam,
+        params=unchecked,
+        rng=stability_rng(5, 0, 0),
+    )
+    assert raw.measured and abs(raw.delta_theta_deg - 30.0) > 45.0
+
+
+def test_two_faces_the_geometry_cannot_tell_apart_are_ambiguous() -> None:
+    """A roof: two faces at the held face's distance from the grasp line, 40 deg apart."""
+    rng = np.random.default_rng(2)
+    s, c = math.sin(math.radians(20.0)), math.cos(math.radians(20.0))
+    left: Face = ((-0.03 * c, 0.0, -0.008 - 0.03 * s), (c, 0.0, s), (0.0, 1.0, 0.0), 0.03, 0.03)
+    right: Face = ((0.03 * c, 0.0, -0.008 - 0.03 * s), (c, 0.0, -s), (0.0, 1.0, 0.0), 0.03, 0.03)
+    grasp = render([TOP], rng=rng)
+    lift = render([left, right], rng=rng)
+    for estimator in (ESTIMATOR_SEED, ESTIMATOR_CONSISTENT):
+        r = run(grasp, lift, estimator)
+        assert r.flag == FLAG_AMBIGUOUS_PLANE, estimator
+        assert not r.measured
+
+
+@pytest.mark.parametrize("estimator", [ESTIMATOR_SEED, ESTIMATOR_CONSISTENT])
+@pytest.mark.parametrize("phi_deg", [-35.0, -12.0, 0.0, 20.0])
+def test_one_face_in_view_is_measured_by_both_estimators(estimator: str, phi_deg: float) -> None:
+    rng = np.random.default_rng(3)
+    grasp = render([TOP], rng=rng)
+    lift = render([TOP], phi_deg=phi_deg, rng=rng)
+    r = run(grasp, lift, estimator)
+    assert r.flag == ""
+    assert abs(r.delta_theta_deg + phi_deg) < 0.5
+
+
+def test_a_face_slipped_past_the_pads_is_inconsistent() -> None:
+    """The same face 30 mm lower: more than the gripper's pads allow (face_tolerance_m)."""
+    rng = np.random.default_rng(4)
+    grasp = render([TOP], rng=rng)
+    low = ((-0.02, 0.0, 0.022), *TOP[1:])
+    lift = render([low], rng=rng)  # type: ignore[list-item]
+    assert run(grasp, lift, ESTIMATOR_SEED).flag == FLAG_INCONSISTENT_FACE
+
+
+def test_a_flagged_held_trial_is_rewarded_as_eq_4_2_rewards_nan_metrics() -> None:
+    """The documented rule: NaN metrics are a drop (R_drop), whatever the flag."""
+    rng = np.random.default_rng(1)
+    r = run(
+        render([TOP], rng=rng), render([TOP_NEAR, SIDE], phi_deg=-30.0, rng=rng), ESTIMATOR_SEED
+    )
+    reward, regime = compute_reward(r.theta_deg, r.z_m, n_lift=r.n_lift)
+    assert (reward, regime) == (-1000.0, "drop")
+
+
+def test_estimator_and_tolerances_are_validated() -> None:
+    with pytest.raises(ValueError, match="estimator"):
+        StabilityParams(estimator="best")
+    for change in (
+        {"face_tolerance_m": 0.0},
+        {"ambiguity_ratio": 1.5},
+        {"ambiguity_angle_deg": 0.0},
+        {"face_normal_tolerance": -1.0},
+    ):
+        with pytest.raises(ValueError, match=next(iter(change))):
+            StabilityParams(**change)  # type: ignore[arg-type]
+    assert StabilityParams().estimator == ESTIMATOR_SEED
+    assert StabilityParams().floor_frame == "link_base"
