@@ -6,10 +6,19 @@ major axis). Major-axis: a robust (Theil-Sen) line of signed ``delta_theta_deg``
 ``grasp_offset``; its zero crossing is the CoM offset. Grid: the torque about the grasp line
 gives pitch ~ k ((c - p) . x_g), linear in (k c, k); least squares gives c = (k c) / k.
 
-Not identifiable (no estimate, a reason instead) when there are too few trials or offsets,
-when the slope / k is not significantly non-zero at the chosen level, when the crossing lies
-outside the sampled offsets (extrapolation), or when the grid trials used one gripper
-direction only.
+The axis interval is the *sign bracket*: a grasp that pitched by more than
+``sign_threshold_deg`` lies on a known side of the CoM (gravity's torque has the sign of the
+lever arm), so the CoM lies between the farthest offset that pitched one way and the nearest
+that pitched the other. It rests on that physical monotonicity only, not on a line through a
+dead zone (the bootstrap of the crossing is kept as ``bootstrap_ci_m``: it measures sampling
+noise and misses the model's bias; docs/stability.md, "CoM", has the calibration). Where
+only one side was seen, the bracket is a one-sided bound.
+
+Not identifiable (no point estimate, a reason instead) when there are too few trials or
+offsets, when the slope / k is not significantly non-zero at the chosen level, when the
+crossing lies outside the sampled offsets (extrapolation: a one-sided bound may still be
+given), when no trial pitched both ways, when the grid trials used one gripper direction
+only, or when a grid interval is wider than the object.
 """
 
 from __future__ import annotations
@@ -45,11 +54,21 @@ class AxisComEstimate:
     level: float = 0.95
     truth_m: float | None = None
     error_m: float | None = None
+    #: Sign bracket: the CoM lies above ``lower_bound_m`` and below ``upper_bound_m`` (None:
+    #: that side was not seen); ``bound`` is "two-sided", "lower", "upper" or "none".
+    lower_bound_m: float | None = None
+    upper_bound_m: float | None = None
+    bound: str = "none"
+    bootstrap_ci_m: tuple[float, float] | None = None
 
     def to_json(self) -> dict[str, Any]:
         """Plain dict for ``comgrasp com --json``."""
         return {
             "kind": "axis",
+            "bound": self.bound,
+            "lower_bound_m": self.lower_bound_m,
+            "upper_bound_m": self.upper_bound_m,
+            "bootstrap_ci_m": _lst(self.bootstrap_ci_m),
             "n": self.n,
             "identifiable": self.identifiable,
             "reason": self.reason,
@@ -138,11 +157,17 @@ def estimate_com_axis(
     n_boot: int = 1000,
     level: float = 0.95,
     truth_offset_m: float | None = None,
+    sign_threshold_deg: float = 5.0,
+    side_sign: float = 1.0,
 ) -> AxisComEstimate:
-    """CoM offset along the major axis: zero crossing of a Theil-Sen fit, bootstrap interval.
+    """CoM offset along the major axis: zero crossing of a Theil-Sen fit inside the sign
+    bracket, which is the interval (a one-sided bound where only one side pitched).
 
-    Trials with NaN pitch (drops) or NaN offset are left out. The interval is the percentile
-    bootstrap of the crossing over resampled trials (``n_boot`` draws from ``rng``).
+    Trials with NaN pitch (unmeasured: drops, flagged faces) or NaN offset are left out. A
+    trial with |pitch| > ``sign_threshold_deg`` tells the CoM's side; which sign means which
+    side follows the fitted slope where it is significant, else ``side_sign`` (+1: dtheta > 0
+    beyond the CoM along +offset, the twin's convention). ``bootstrap_ci_m`` is the percentile
+    bootstrap of the crossing (``n_boot`` draws from ``rng``).
     """
     _check_rng(rng)
     if n_boot < 10:
@@ -160,9 +185,12 @@ def estimate_com_axis(
     x, y = x_all[keep], y_all[keep]
     n = int(x.size)
 
+    bracket: dict[str, Any] = {}
+
     def fail(reason: str, **kw: Any) -> AxisComEstimate:
         rng_m = (float(x.min()), float(x.max())) if n else None
         return AxisComEstimate(
+            **bracket,
             n=n,
             identifiable=False,
             reason=reason,
@@ -191,7 +219,20 @@ def estimate_com_axis(
         "intercept": intercept,
         "crossing": crossing,
     }
-    if not (slope_ci[0] > 0.0 or slope_ci[1] < 0.0) or crossing is None:
+    significant = slope_ci[0] > 0.0 or slope_ci[1] < 0.0
+    bracket.update(
+        sign_bracket(
+            x,
+            y,
+            threshold_deg=sign_threshold_deg,
+            side_sign=math.copysign(1.0, slope) if significant else side_sign,
+        )
+    )
+    lower, upper = bracket["lower_bound_m"], bracket["upper_bound_m"]
+    if lower is not None and upper is not None and lower >= upper:
+        bracket.update(lower_bound_m=None, upper_bound_m=None, bound="none")
+        return fail("pitch signs disagree about the side of the CoM", **info)
+    if not significant or crossing is None:
         return fail("slope of pitch against offset not significantly non-zero", **info)
     lo_x, hi_x = float(x.min()), float(x.max())
     if not (lo_x <= crossing <= hi_x):
@@ -200,10 +241,18 @@ def estimate_com_axis(
             f"[{lo_x:.4f}, {hi_x:.4f}] m",
             **info,
         )
+    if bracket["bound"] != "two-sided":
+        return fail(
+            f"trials pitched to one side of the CoM only ({bracket['bound']} bound)", **info
+        )
     crossings = _bootstrap_axis(x, y, rng=rng, n_boot=n_boot)
     tail = (1.0 - level) / 2.0 * 100.0
-    ci = (float(np.percentile(crossings, tail)), float(np.percentile(crossings, 100.0 - tail)))
+    boot = (float(np.percentile(crossings, tail)), float(np.percentile(crossings, 100.0 - tail)))
+    ci = (float(lower), float(upper))
+    crossing = min(max(crossing, ci[0]), ci[1])
     return AxisComEstimate(
+        **bracket,
+        bootstrap_ci_m=boot,
         n=n,
         identifiable=True,
         reason="",
@@ -218,6 +267,32 @@ def estimate_com_axis(
         truth_m=truth_offset_m,
         error_m=None if truth_offset_m is None else crossing - truth_offset_m,
     )
+
+
+def sign_bracket(
+    offset_m: FloatArray, pitch_deg: FloatArray, *, threshold_deg: float, side_sign: float
+) -> dict[str, Any]:
+    """Bounds on the CoM from the pitch signs alone (finite values only).
+
+    Per distinct offset, the median of ``side_sign`` * pitch (so a stray trial cannot move a
+    bound): below -threshold, the offset lies before the CoM (a lower bound); above
+    +threshold, beyond it (an upper bound). The bounds are the tightest such offsets.
+    """
+    if not threshold_deg >= 0.0:
+        msg = f"sign_threshold_deg must be >= 0, got {threshold_deg}"
+        raise ValueError(msg)
+    levels, inverse = np.unique(offset_m, return_inverse=True)
+    signed = np.array(
+        [float(np.median(side_sign * pitch_deg[inverse == i])) for i in range(levels.size)]
+    )
+    before = levels[signed < -threshold_deg]
+    beyond = levels[signed > threshold_deg]
+    lower = float(before.max()) if before.size else None
+    upper = float(beyond.min()) if beyond.size else None
+    kind = {(True, True): "two-sided", (True, False): "lower", (False, True): "upper"}.get(
+        (lower is not None, upper is not None), "none"
+    )
+    return {"lower_bound_m": lower, "upper_bound_m": upper, "bound": kind}
 
 
 def _bootstrap_axis(
@@ -249,11 +324,14 @@ def estimate_com_grid(
     n_boot: int = 1000,
     level: float = 0.95,
     truth_xy_m: tuple[float, float] | None = None,
+    footprint_m: tuple[tuple[float, float], tuple[float, float]] | None = None,
 ) -> GridComEstimate:
     """CoM (x, y) on the footprint from pitch ~ k ((c - p) . x_g), x_g = (cos yaw, sin yaw).
 
     Least squares of pitch on [x_g, -(p . x_g)] gives (k c, k); the interval is a percentile
-    bootstrap over resampled trials. Needs two or more gripper directions.
+    bootstrap over resampled trials. Needs two or more gripper directions. With
+    ``footprint_m`` (((x_min, x_max), (y_min, y_max)), object frame) an estimate outside the
+    object, or an interval wider than it, is refused with the reason: it says nothing.
     """
     _check_rng(rng)
     if n_boot < 10:
@@ -304,14 +382,32 @@ def estimate_com_grid(
     def pct(v: FloatArray) -> tuple[float, float]:
         return (float(np.percentile(v, tail)), float(np.percentile(v, 100.0 - tail)))
 
+    ci_x, ci_y = pct(cx[fin]), pct(cy[fin])
+    if footprint_m is not None:
+        for name, value, ci, (lo, hi) in (
+            ("x", c[0], ci_x, footprint_m[0]),
+            ("y", c[1], ci_y, footprint_m[1]),
+        ):
+            width = ci[1] - ci[0]
+            if not (lo <= value <= hi):
+                return fail(
+                    f"estimate {name} = {value:+.4f} m lies off the object "
+                    f"[{lo:+.4f}, {hi:+.4f}] m",
+                    k,
+                    k_t,
+                )
+            if not width <= hi - lo:
+                return fail(
+                    f"{name} interval {width:.4f} m wider than the object ({hi - lo:.4f} m)", k, k_t
+                )
     err = None if truth_xy_m is None else (c[0] - truth_xy_m[0], c[1] - truth_xy_m[1])
     return GridComEstimate(
         n=n,
         identifiable=True,
         reason="",
         com_xy_m=c,
-        ci_x_m=pct(cx[fin]),
-        ci_y_m=pct(cy[fin]),
+        ci_x_m=ci_x,
+        ci_y_m=ci_y,
         k_deg_per_m=k,
         k_t=k_t,
         level=level,
@@ -325,29 +421,47 @@ def _grid_design(px: FloatArray, py: FloatArray, yaw: FloatArray) -> FloatArray:
     return np.stack([gx, gy, -(px * gx + py * gy)], axis=1)
 
 
-def truth_axis_offset(obj: dict[str, Any] | None) -> float | None:
+#: Per-trial truth columns of twin sessions: the true CoM in the perceived object frame (the
+#: frame the candidates were placed in), metres.
+TRUTH_COLUMNS = ("com_x_obj_true_m", "com_y_obj_true_m")
+
+
+def truth_axis_offset(
+    obj: dict[str, Any] | None, com_xy_m: tuple[float, float] | None = None
+) -> float | None:
     """Ground-truth CoM offset along the major axis from a ``comgrasp.object`` record.
 
-    Uses ``com_axis_offset_m`` if given; else ``com_m`` projected on ``major_axis`` (object
-    frame, default x) relative to ``centroid_m`` (default the origin).
+    With ``com_xy_m`` (the true CoM in the perceived object frame, from the trials' truth
+    columns) it is projected on ``major_axis`` relative to ``centroid_m``: the offset along
+    the axis the candidates were really placed on, whichever way the pose was perceived.
+    Else ``com_axis_offset_m`` if given; else ``com_m`` projected the same way.
     """
     if not obj:
-        return None
-    if obj.get("com_axis_offset_m") is not None:
-        return float(obj["com_axis_offset_m"])
-    com = obj.get("com_m")
-    if com is None:
         return None
     axis = np.asarray(obj.get("major_axis", (1.0, 0.0, 0.0)), dtype=np.float64)
     centroid = np.asarray(obj.get("centroid_m", (0.0, 0.0, 0.0)), dtype=np.float64)
     norm = float(np.linalg.norm(axis))
     if norm == 0.0:
         return None
+    com = obj.get("com_m")
+    if com_xy_m is not None:
+        z = float(np.asarray(com, dtype=np.float64).ravel()[2]) if com is not None else 0.0
+        point = np.array([com_xy_m[0], com_xy_m[1], z])
+        return float((point - centroid) @ (axis / norm))
+    if obj.get("com_axis_offset_m") is not None:
+        return float(obj["com_axis_offset_m"])
+    if com is None:
+        return None
     return float((np.asarray(com, dtype=np.float64) - centroid) @ (axis / norm))
 
 
-def truth_xy(obj: dict[str, Any] | None) -> tuple[float, float] | None:
-    """Ground-truth CoM (x, y) in the object frame from a ``comgrasp.object`` record."""
+def truth_xy(
+    obj: dict[str, Any] | None, com_xy_m: tuple[float, float] | None = None
+) -> tuple[float, float] | None:
+    """Ground-truth CoM (x, y) in the object frame: the trials' truth columns where recorded
+    (``com_xy_m``, the perceived frame the grasp points are in), else the object record."""
+    if com_xy_m is not None:
+        return com_xy_m
     if not obj or obj.get("com_m") is None:
         return None
     com = np.asarray(obj["com_m"], dtype=np.float64).ravel()
@@ -356,10 +470,12 @@ def truth_xy(obj: dict[str, Any] | None) -> tuple[float, float] | None:
 
 __all__ = [
     "GRID_COLUMNS",
+    "TRUTH_COLUMNS",
     "AxisComEstimate",
     "GridComEstimate",
     "estimate_com_axis",
     "estimate_com_grid",
+    "sign_bracket",
     "theil_sen_batch",
     "truth_axis_offset",
     "truth_xy",
@@ -387,6 +503,7 @@ def com_from_trials(
     for name in trials.get_column("session").unique(maintain_order=True).to_list():
         part = df.filter(pl.col("session") == name)
         obj = (objects or {}).get(str(name))
+        com_xy = _truth_columns(part)
         pitch = part.get_column("delta_theta_deg").cast(pl.Float64).fill_null(np.nan).to_numpy()
         if "grid" in set(part.get_column("strategy").to_list()):
             missing = [
@@ -397,7 +514,16 @@ def com_from_trials(
             if missing:
                 reason = f"grid CoM needs per-trial column(s) {missing}, absent in this table"
                 est: AxisComEstimate | GridComEstimate = GridComEstimate(
-                    part.height, False, reason, None, None, None, None, None, level, truth_xy(obj)
+                    part.height,
+                    False,
+                    reason,
+                    None,
+                    None,
+                    None,
+                    None,
+                    None,
+                    level,
+                    truth_xy(obj, com_xy),
                 )
             else:
                 arrs = [part[c].cast(pl.Float64).fill_null(np.nan).to_numpy() for c in GRID_COLUMNS]
@@ -409,7 +535,8 @@ def com_from_trials(
                     rng=rng,
                     n_boot=n_boot,
                     level=level,
-                    truth_xy_m=truth_xy(obj),
+                    truth_xy_m=truth_xy(obj, com_xy),
+                    footprint_m=_footprint(obj),
                 )
         else:
             offs = part.get_column("grasp_offset").cast(pl.Float64).fill_null(np.nan).to_numpy()
@@ -419,7 +546,31 @@ def com_from_trials(
                 rng=rng,
                 n_boot=n_boot,
                 level=level,
-                truth_offset_m=truth_axis_offset(obj),
+                truth_offset_m=truth_axis_offset(obj, com_xy),
             )
         out.append((str(name), est))
     return out
+
+
+def _truth_columns(part: Any) -> tuple[float, float] | None:
+    """Mean of the trials' truth columns (:data:`TRUTH_COLUMNS`), None where not recorded."""
+    import polars as pl
+
+    if not all(c in part.columns for c in TRUTH_COLUMNS):
+        return None
+    values = [part[c].cast(pl.Float64).fill_null(np.nan).to_numpy() for c in TRUTH_COLUMNS]
+    keep = np.isfinite(values[0]) & np.isfinite(values[1])
+    if not keep.any():
+        return None
+    return (float(np.mean(values[0][keep])), float(np.mean(values[1][keep])))
+
+
+def _footprint(
+    obj: dict[str, Any] | None,
+) -> tuple[tuple[float, float], tuple[float, float]] | None:
+    """((x_min, x_max), (y_min, y_max)) of an object record's ``bounds_m``, None without."""
+    bounds = (obj or {}).get("bounds_m")
+    if not bounds:
+        return None
+    lo, hi = bounds
+    return ((float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1])))

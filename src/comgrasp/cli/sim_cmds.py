@@ -1,8 +1,10 @@
-"""Commands of the digital twin: ``comgrasp sim objects`` (the object set)."""
+"""Commands of the digital twin: ``comgrasp sim objects`` (the object set) and ``comgrasp sim
+accuracy`` (the stability measurement against the twin's ground truth)."""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -31,6 +33,58 @@ def objects(
         )
 
 
+def accuracy(
+    paths: Annotated[
+        list[Path] | None, typer.Argument(help="Twin sessions to measure (else --sessions).")
+    ] = None,
+    sessions: Annotated[
+        Path | None,
+        typer.Option(
+            "--sessions",
+            help="Directory of the study's sessions: each object x seed, reused if recorded.",
+        ),
+    ] = None,
+    seeds: Annotated[str, typer.Option("--seeds", help="Seeds of the study, comma-separated.")] = (
+        "1,2"
+    ),
+    trials: Annotated[int, typer.Option("--trials", min=1, help="Trials per session.")] = 8,
+    estimators: Annotated[
+        str, typer.Option("--estimator", help="Estimators to compare: seed, consistent.")
+    ] = "seed,consistent",
+    assignments: Annotated[
+        list[str] | None, typer.Option("--set", help="Stability parameter NAME=VALUE.")
+    ] = None,
+    workers: Annotated[int, typer.Option("--workers", min=1, help="Replay processes.")] = 1,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the tables as JSON.")] = False,
+) -> None:
+    """Stability measurement vs the twin's truth: per object, median and p95 errors, flags."""
+    from comgrasp.sim.accuracy import format_table, run_study
+
+    try:
+        seed_list = [int(s) for s in seeds.split(",") if s.strip()]
+        results = run_study(
+            paths=paths or [],
+            sessions_dir=sessions,
+            seeds=seed_list,
+            trials=trials,
+            estimators=[e.strip() for e in estimators.split(",") if e.strip()],
+            overrides=assignments or [],
+            workers=workers,
+            progress=lambda text: typer.echo(text, err=True),
+        )
+    except (ValueError, FileExistsError) as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    if as_json:
+        out = {r.estimator: r.table.to_dicts() for r in results}
+        typer.echo(json.dumps(out, indent=2, sort_keys=True))
+        return
+    for r in results:
+        typer.echo(f"estimator {r.estimator}: |measured - true| (dtheta deg, dz mm)")
+        typer.echo(format_table(r.table))
+
+
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
     """Add this module's commands to the app."""
     groups["sim"].command("objects")(objects)
+    groups["sim"].command("accuracy")(accuracy)

@@ -214,6 +214,36 @@ def measure_accuracy(
     return AccuracyResult(estimator, errors, accuracy_table(errors))
 
 
+def run_study(
+    *,
+    paths: Sequence[str | Path] = (),
+    sessions_dir: str | Path | None = None,
+    seeds: Sequence[int] = (1, 2),
+    trials: int = 8,
+    estimators: Sequence[str] = ("seed", "consistent"),
+    overrides: Sequence[str] = (),
+    workers: int = 1,
+    progress: Callable[[str], None] | None = None,
+) -> list[AccuracyResult]:
+    """What ``comgrasp sim accuracy`` runs: the given sessions, or the default study recorded
+    (or reused) under ``sessions_dir``, measured with each estimator."""
+    chosen = [Path(p) for p in paths]
+    if sessions_dir is not None:
+        study = study_sessions(sessions_dir, seeds=seeds, trials=trials, progress=progress)
+        chosen.extend(s.path for s in study)
+    if not chosen:
+        msg = "give sessions to measure, or a directory to record the study's sessions in"
+        raise ValueError(msg)
+    results = []
+    for estimator in estimators:
+        if progress is not None:
+            progress(f"replaying {len(chosen)} sessions with estimator {estimator!r}")
+        results.append(
+            measure_accuracy(chosen, estimator=estimator, overrides=overrides, workers=workers)
+        )
+    return results
+
+
 def format_table(table: pl.DataFrame) -> str:
     """The table as aligned text: degrees and millimetres with two decimals."""
     header = [
@@ -254,6 +284,7 @@ __all__ = [
     "accuracy_table",
     "format_table",
     "measure_accuracy",
+    "run_study",
     "study_sessions",
     "trial_errors",
     "truth_columns",

@@ -345,6 +345,17 @@ def _object_frame_grasp(
     )
 
 
+def _com_in_perceived_frame(
+    com_m: FloatArray, base_from_object: FloatArray, base_from_object_est: FloatArray
+) -> tuple[float, float]:
+    """(x, y) of the true CoM in the perceived object frame (where grasp_*_obj_m live)."""
+    com_base = (
+        base_from_object[:3, :3] @ np.asarray(com_m, dtype=np.float64) + base_from_object[:3, 3]
+    )
+    com_est = invert(base_from_object_est) @ np.append(com_base, 1.0)
+    return float(com_est[0]), float(com_est[1])
+
+
 def _state_key(config: TwinConfig, candidate: GraspCandidate, reference_yaw: float) -> str:
     if config.strategy == wk.STRATEGY_GRID:
         return grid_key(
@@ -602,6 +613,12 @@ class _Loop:
                 strict=True,
             )
         )
+        # The true CoM in the frame the candidates were placed in (the perceived one): a pose
+        # perceived turned by 180 degrees would otherwise flip the sign of the CoM's truth.
+        com_x, com_y = _com_in_perceived_frame(
+            self.spec.com_m, base_from_object, base_from_object_est
+        )
+        extra["com_x_obj_true_m"], extra["com_y_obj_true_m"] = com_x, com_y
         if not candidate.is_valid:
             reward, regime = compute_reward(
                 math.nan, math.nan, is_valid=False, constants=cfg.reward
