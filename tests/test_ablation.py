@@ -195,3 +195,21 @@ def test_dask_local_cluster_gives_identical_results(major: pl.DataFrame) -> None
         remote = run_ablation(two, g, scheduler=cluster.scheduler_address)
     assert local.height == 2 * 27
     assert remote.equals(local)
+
+
+def test_invalid_rows_of_a_major_axis_log_earn_no_r_invalid() -> None:
+    """R_invalid is the grid pipeline's (seed 4.3); a major-axis log's invalid row is skipped."""
+    from comgrasp.analysis.ablation import sequence_from_trials
+    from comgrasp.analysis.trial_tables import synthetic_trials
+
+    df = synthetic_trials(np.random.default_rng(3), n_trials=10)
+    flagged = df.with_columns(
+        pl.when(pl.col("trial") == 4).then(False).otherwise(pl.col("is_valid")).alias("is_valid")
+    )
+    seq = sequence_from_trials(flagged)
+    assert 4 not in seq.trials.tolist() and seq.trials.size == 9
+    grid = synthetic_trials(
+        np.random.default_rng(2), n_trials=36, strategy="grid", invalid_cells=((0, 1),)
+    )
+    grid_seq = sequence_from_trials(grid)
+    assert (~grid_seq.is_valid).any()  # the grid keeps its invalid cells: they earn R_invalid

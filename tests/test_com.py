@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import polars as pl
 import pytest
 from scipy import stats as sps
 
@@ -111,3 +112,71 @@ def test_major_axis_table_and_truth_projection() -> None:
         {"com_m": [1.0, 1.0, 0.0], "major_axis": [0.0, 2.0, 0.0], "centroid_m": [0, 0.5, 0]}
     ) == pytest.approx(0.5)
     assert truth_axis_offset({}) is None
+
+
+# The sign bracket, truth in the perceived frame, refusals ------------------------------------
+
+
+def _dead_zone_pitch(
+    c: float, x: np.ndarray, rng: np.random.Generator, *, zone: float = 0.025
+) -> np.ndarray:
+    """Friction holds within ``zone`` of the CoM; beyond, the pitch grows and saturates."""
+    arm = x - c
+    pitch = np.sign(arm) * np.minimum(45.0, 900.0 * np.maximum(0.0, np.abs(arm) - zone))
+    return pitch + rng.normal(0.0, 0.5, x.size)
+
+
+def test_sign_bracket_covers_the_com_where_the_line_is_biased() -> None:
+    """A dead zone makes the crossing's bootstrap interval miss; the bracket does not."""
+    covered, boot_covered, runs = 0, 0, 40
+    offsets = np.array([-0.1, -0.05, 0.0, 0.05, 0.1])
+    for seed in range(runs):
+        rng = np.random.default_rng(seed)
+        c = float(rng.uniform(-0.06, 0.06))
+        x = np.repeat(offsets, 5) + rng.uniform(-0.002, 0.002, 25)  # re-placement error
+        est = estimate_com_axis(x, _dead_zone_pitch(c, x, rng), rng=rng, n_boot=200)
+        lo, hi = est.lower_bound_m, est.upper_bound_m
+        covered += (lo is None or lo < c) and (hi is None or c < hi)
+        boot = est.bootstrap_ci_m
+        boot_covered += boot is not None and boot[0] < c < boot[1]
+        if est.identifiable:
+            assert est.ci_m == (lo, hi) and lo <= est.com_offset_m <= hi  # type: ignore[operator]
+    assert covered / runs >= 0.9
+    assert boot_covered < covered  # what the bracket is for
+
+
+def test_one_sided_bound_where_every_grasp_lies_on_one_side() -> None:
+    x = np.repeat([-0.1, -0.05, 0.0], 6)
+    rng = np.random.default_rng(4)
+    est = estimate_com_axis(x, _dead_zone_pitch(0.04, x, rng), rng=rng)
+    assert not est.identifiable and est.com_offset_m is None
+    assert est.bound == "lower" and est.lower_bound_m == pytest.approx(0.0, abs=0.003)
+    assert est.upper_bound_m is None
+    d = est.to_json()
+    assert d["bound"] == "lower" and d["lower_bound_m"] == est.lower_bound_m
+
+
+def test_truth_follows_the_frame_the_candidates_were_placed_in() -> None:
+    """A pose perceived turned by 180 degrees flips the axis: the truth columns follow it."""
+    obj = {"com_m": [0.03, 0.0, 0.01], "major_axis": [1.0, 0.0, 0.0], "com_axis_offset_m": 0.03}
+    assert truth_axis_offset(obj) == pytest.approx(0.03)
+    assert truth_axis_offset(obj, (-0.03, 0.0)) == pytest.approx(-0.03)
+    df = synthetic_trials(np.random.default_rng(9), n_trials=30, com_m=(-0.01, 0.0))
+    df = df.with_columns(
+        pl.lit(-0.01).alias("com_x_obj_true_m"), pl.lit(0.0).alias("com_y_obj_true_m")
+    )
+    ((_, est),) = com_from_trials(df, objects={"synthetic": obj}, rng=np.random.default_rng(1))
+    assert est.to_json()["truth_m"] == pytest.approx(-0.01)
+
+
+def test_grid_estimate_wider_than_the_object_is_refused() -> None:
+    df = synthetic_trials(
+        np.random.default_rng(7), n_trials=48, strategy="grid", com_m=(0.012, -0.008), noise_deg=8.0
+    )
+    tiny = {"com_m": [0.012, -0.008, 0.0], "bounds_m": [[-0.002, -0.002, 0], [0.002, 0.002, 0]]}
+    ((_, est),) = com_from_trials(df, objects={"synthetic": tiny}, rng=np.random.default_rng(0))
+    assert not est.identifiable
+    assert "wider than the object" in est.reason or "off the object" in est.reason
+    wide = {**tiny, "bounds_m": [[-0.2, -0.2, 0.0], [0.2, 0.2, 0.0]]}
+    ((_, ok),) = com_from_trials(df, objects={"synthetic": wide}, rng=np.random.default_rng(0))
+    assert ok.identifiable

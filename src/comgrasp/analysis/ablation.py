@@ -80,8 +80,14 @@ def _float(df: pl.DataFrame, name: str) -> FloatArray:
 
 
 def _learned(df: pl.DataFrame) -> pl.DataFrame:
-    """Trials that took part in learning: every executed trial (``has_outcome``), in order."""
-    return df.filter(has_outcome()).sort("trial", maintain_order=True)
+    """Trials that took part in learning, in order: every trial with an outcome, except the
+    invalid rows of a major-axis log. The seed applies R_invalid in the grid pipeline only
+    (4.3); the major-axis node filters invalid actions out before execution, so such a row
+    (an imported log's) neither earns a reward nor updates Q."""
+    grid = (pl.col("strategy") == "grid").fill_null(False)
+    return df.filter(has_outcome() & (pl.col("is_valid").fill_null(True) | grid)).sort(
+        "trial", maintain_order=True
+    )
 
 
 def sequence_from_trials(
