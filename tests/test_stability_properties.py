@@ -60,10 +60,10 @@ def test_in_hand_rotation_about_the_grasp_axis_is_measured_back(
 
 
 @SETTINGS
-@given(seed=seeds, slip_m=st.floats(-0.01, 0.018))
+@given(seed=seeds, slip_m=st.floats(-0.01, 0.013))
 def test_pure_vertical_slip_gives_dz_and_no_pitch(seed: int, slip_m: float) -> None:
     """Slip s along tcp z gives dz = -s within 0.5 mm and |dtheta| < 0.3 deg (up to the face
-    tolerance of 20 mm, past which an object would have left the gripper's 25 mm pads)."""
+    tolerance of 15 mm, past which the face is flagged inconsistent)."""
     rng = np.random.default_rng(seed)
     grasp = in_hand_cloud(rng=rng)
     lift = in_hand_cloud(rng=rng, slip_m=slip_m)

@@ -160,14 +160,16 @@ def estimate_com_axis(
     sign_threshold_deg: float = 5.0,
     side_sign: float = 1.0,
 ) -> AxisComEstimate:
-    """CoM offset along the major axis: zero crossing of a Theil-Sen fit inside the sign
-    bracket, which is the interval (a one-sided bound where only one side pitched).
+    """CoM offset along the major axis inside the sign bracket, which is the interval (a
+    one-sided bound where only one side pitched): the zero of the median signed pitch
+    interpolated between the bracket's two offsets.
 
     Trials with NaN pitch (unmeasured: drops, flagged faces) or NaN offset are left out. A
     trial with |pitch| > ``sign_threshold_deg`` tells the CoM's side; which sign means which
-    side follows the fitted slope where it is significant, else ``side_sign`` (+1: dtheta > 0
-    beyond the CoM along +offset, the twin's convention). ``bootstrap_ci_m`` is the percentile
-    bootstrap of the crossing (``n_boot`` draws from ``rng``).
+    side follows the Theil-Sen slope where it is significant, else ``side_sign`` (+1:
+    dtheta > 0 beyond the CoM along +offset, the twin's convention). ``crossing_m`` is the
+    Theil-Sen line's zero crossing, ``bootstrap_ci_m`` its percentile bootstrap (``n_boot``
+    draws from ``rng``): both kept for comparison, both biased by the dead zone.
     """
     _check_rng(rng)
     if n_boot < 10:
@@ -228,6 +230,7 @@ def estimate_com_axis(
             side_sign=math.copysign(1.0, slope) if significant else side_sign,
         )
     )
+    at_bounds = bracket.pop("_pitches")
     lower, upper = bracket["lower_bound_m"], bracket["upper_bound_m"]
     if lower is not None and upper is not None and lower >= upper:
         bracket.update(lower_bound_m=None, upper_bound_m=None, bound="none")
@@ -249,14 +252,18 @@ def estimate_com_axis(
     tail = (1.0 - level) / 2.0 * 100.0
     boot = (float(np.percentile(crossings, tail)), float(np.percentile(crossings, 100.0 - tail)))
     ci = (float(lower), float(upper))
-    crossing = min(max(crossing, ci[0]), ci[1])
+    # Between the two offsets known to lie on either side, the lever arm changes sign: the
+    # median pitches there, interpolated linearly, put the CoM where the arm is zero. Offsets
+    # in between that held (the friction's dead zone) carry no magnitude and are not used.
+    p_lo, p_hi = at_bounds
+    estimate = ci[0] + (ci[1] - ci[0]) * p_lo / (p_lo + p_hi)
     return AxisComEstimate(
         **bracket,
         bootstrap_ci_m=boot,
         n=n,
         identifiable=True,
         reason="",
-        com_offset_m=crossing,
+        com_offset_m=estimate,
         ci_m=ci,
         crossing_m=crossing,
         slope_deg_per_m=slope,
@@ -265,7 +272,7 @@ def estimate_com_axis(
         offset_range_m=(lo_x, hi_x),
         level=level,
         truth_m=truth_offset_m,
-        error_m=None if truth_offset_m is None else crossing - truth_offset_m,
+        error_m=None if truth_offset_m is None else estimate - truth_offset_m,
     )
 
 
@@ -285,14 +292,18 @@ def sign_bracket(
     signed = np.array(
         [float(np.median(side_sign * pitch_deg[inverse == i])) for i in range(levels.size)]
     )
-    before = levels[signed < -threshold_deg]
-    beyond = levels[signed > threshold_deg]
-    lower = float(before.max()) if before.size else None
-    upper = float(beyond.min()) if beyond.size else None
+    before = np.flatnonzero(signed < -threshold_deg)
+    beyond = np.flatnonzero(signed > threshold_deg)
+    lower = float(levels[before[-1]]) if before.size else None
+    upper = float(levels[beyond[0]]) if beyond.size else None
+    pitches = (
+        abs(float(signed[before[-1]])) if before.size else None,
+        abs(float(signed[beyond[0]])) if beyond.size else None,
+    )
     kind = {(True, True): "two-sided", (True, False): "lower", (False, True): "upper"}.get(
         (lower is not None, upper is not None), "none"
     )
-    return {"lower_bound_m": lower, "upper_bound_m": upper, "bound": kind}
+    return {"lower_bound_m": lower, "upper_bound_m": upper, "bound": kind, "_pitches": pitches}
 
 
 def _bootstrap_axis(
@@ -490,7 +501,7 @@ def com_from_trials(
     n_boot: int = 1000,
     level: float = 0.95,
 ) -> list[tuple[str, AxisComEstimate | GridComEstimate]]:
-    """One CoM estimate per session of a polars trials table (valid, non-aborted trials).
+    """One CoM estimate per session of a polars trials table (valid, executed training trials).
 
     Grid sessions need the columns of :data:`GRID_COLUMNS`; without them the estimate says so.
     """
@@ -498,7 +509,9 @@ def com_from_trials(
 
     from comgrasp.analysis.trial_tables import has_outcome
 
-    df: pl.DataFrame = trials.filter(has_outcome() & pl.col("is_valid"))
+    train = (pl.col("phase").fill_null("train") == "train") if "phase" in trials.columns else True
+    # validation executes a* only: its trials would weigh the estimate toward a*
+    df: pl.DataFrame = trials.filter(has_outcome() & pl.col("is_valid") & train)
     out: list[tuple[str, AxisComEstimate | GridComEstimate]] = []
     for name in trials.get_column("session").unique(maintain_order=True).to_list():
         part = df.filter(pl.col("session") == name)

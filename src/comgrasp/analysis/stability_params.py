@@ -72,9 +72,9 @@ class StabilityParams:
     sor_scope: str = SOR_SCOPE_ROI
     floor_frame: str = FLOOR_FRAME_BASE
     estimator: str = ESTIMATOR_SEED
-    #: Most change of the face's distance to the grasp line (link_tcp y) from grasp to lift:
-    #: less than the 25 mm pads of the xArm gripper, past which a slipping object leaves them.
-    face_tolerance_m: float = 0.02
+    #: Most change of the face's distance to the grasp line (link_tcp y) from grasp to lift
+    #: (docs/stability.md, "Wrong faces": calibrated on the twin, below the gripper's pads).
+    face_tolerance_m: float = 0.015
     #: Most change of the face normal's link_tcp y component (a turn about y keeps it).
     face_normal_tolerance: float = 0.2
     #: A second plane with at least this share of the first's support makes a fit ambiguous...

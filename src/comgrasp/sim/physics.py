@@ -148,9 +148,9 @@ class GraspExecution:
 
     ``base_from_tcp_*`` are the commanded (arm) poses; ``object_in_tcp_*`` equal
     ``invert(base_from_tcp_*) @ base_from_object_*``. ``pitch_in_hand_deg`` is the signed
-    rotation of the object about the TCP y axis (the grasp line) from grasp to lift, with the
-    sign of the stability pipeline's delta-theta; ``slip_m`` the displacement, relative to the
-    TCP, of the object point that sat at the TCP at grasp.
+    rotation phi of the object about the TCP y axis (the grasp line) from grasp to lift; the
+    stability pipeline reads it as delta-theta = -phi (docs/stability.md, step 7). ``slip_m``
+    is the displacement, relative to the TCP, of the object point that sat at the TCP at grasp.
     """
 
     base_from_object_at_grasp: FloatArray
