@@ -361,8 +361,10 @@ def estimate_com_grid(
     def fail(reason: str, k: float | None = None, k_t: float | None = None) -> GridComEstimate:
         return GridComEstimate(n, False, reason, None, None, None, k, k_t, level, truth_xy_m)
 
-    if n < 4:
-        return fail(f"needs >= 4 trials with pose and measured pitch, has {n}")
+    if n < 6:
+        # three unknowns: fewer than three residual degrees of freedom leave the bootstrap
+        # resampling an (almost) exact fit, whose interval collapses around any value
+        return fail(f"needs >= 6 trials with pose and measured pitch, has {n}")
     design = _grid_design(px, py, yaw)
     sol, _, rank, _ = np.linalg.lstsq(design, y, rcond=None)
     if rank < 3:

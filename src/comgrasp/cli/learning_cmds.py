@@ -291,7 +291,12 @@ def com(
     for name, est in results:
         d = est.to_json()
         if not est.identifiable:
-            typer.echo(f"{name}: not identifiable ({est.reason})")
+            bound = ""
+            if d.get("bound") == "lower":
+                bound = f"; CoM offset > {d['lower_bound_m']:+.4f} m"
+            elif d.get("bound") == "upper":
+                bound = f"; CoM offset < {d['upper_bound_m']:+.4f} m"
+            typer.echo(f"{name}: not identifiable ({est.reason}){bound}")
         elif d["kind"] == "axis":
             lo, hi = d["ci_m"]
             err_txt = "" if d["error_m"] is None else f", error vs truth {d['error_m']:+.4f} m"
