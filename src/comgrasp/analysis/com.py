@@ -157,7 +157,7 @@ def estimate_com_axis(
     n_boot: int = 1000,
     level: float = 0.95,
     truth_offset_m: float | None = None,
-    sign_threshold_deg: float = 5.0,
+    sign_threshold_deg: float = 2.0,
     side_sign: float = 1.0,
 ) -> AxisComEstimate:
     """CoM offset along the major axis inside the sign bracket, which is the interval (a
