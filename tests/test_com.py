@@ -169,14 +169,16 @@ def test_truth_follows_the_frame_the_candidates_were_placed_in() -> None:
     assert est.to_json()["truth_m"] == pytest.approx(-0.01)
 
 
-def test_grid_estimate_wider_than_the_object_is_refused() -> None:
+def test_grid_estimate_off_the_object_is_refused_and_the_interval_stays_on_it() -> None:
     df = synthetic_trials(
-        np.random.default_rng(7), n_trials=48, strategy="grid", com_m=(0.012, -0.008), noise_deg=8.0
+        np.random.default_rng(7), n_trials=48, strategy="grid", com_m=(0.012, -0.008), noise_deg=0.5
     )
-    tiny = {"com_m": [0.012, -0.008, 0.0], "bounds_m": [[-0.002, -0.002, 0], [0.002, 0.002, 0]]}
+    # an object record whose footprint lies away from where every pitch says the CoM is
+    tiny = {"com_m": [0.012, -0.008, 0.0], "bounds_m": [[-0.06, -0.06, 0], [-0.05, -0.05, 0]]}
     ((_, est),) = com_from_trials(df, objects={"synthetic": tiny}, rng=np.random.default_rng(0))
-    assert not est.identifiable
-    assert "wider than the object" in est.reason or "off the object" in est.reason
+    assert not est.identifiable and "on the object" in est.reason
     wide = {**tiny, "bounds_m": [[-0.2, -0.2, 0.0], [0.2, 0.2, 0.0]]}
     ((_, ok),) = com_from_trials(df, objects={"synthetic": wide}, rng=np.random.default_rng(0))
-    assert ok.identifiable
+    assert ok.identifiable and ok.ci_x_m is not None and ok.ci_y_m is not None
+    assert -0.2 <= ok.ci_x_m[0] <= 0.012 <= ok.ci_x_m[1] <= 0.2  # covers the truth, on the object
+    assert -0.2 <= ok.ci_y_m[0] <= -0.008 <= ok.ci_y_m[1] <= 0.2

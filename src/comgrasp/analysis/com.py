@@ -336,13 +336,17 @@ def estimate_com_grid(
     level: float = 0.95,
     truth_xy_m: tuple[float, float] | None = None,
     footprint_m: tuple[tuple[float, float], tuple[float, float]] | None = None,
+    sign_threshold_deg: float = 2.0,
 ) -> GridComEstimate:
     """CoM (x, y) on the footprint from pitch ~ k ((c - p) . x_g), x_g = (cos yaw, sin yaw).
 
-    Least squares of pitch on [x_g, -(p . x_g)] gives (k c, k); the interval is a percentile
-    bootstrap over resampled trials. Needs two or more gripper directions. With
-    ``footprint_m`` (((x_min, x_max), (y_min, y_max)), object frame) an estimate outside the
-    object, or an interval wider than it, is refused with the reason: it says nothing.
+    Least squares of pitch on [x_g, -(p . x_g)] gives (k c, k). The interval is the 2-D sign
+    bracket (:func:`sign_region`): the box around the CoMs that every trial pitched by more
+    than ``sign_threshold_deg`` allows, inside ``footprint_m`` (((x_min, x_max), (y_min,
+    y_max)), object frame) when given. The point is the fit where the region allows it, else
+    the region's deepest point. Needs two or more gripper directions; an estimate off the
+    object, an empty region or an unbounded one is refused with the reason. ``rng`` and
+    ``n_boot`` are kept for the signature's sake (no bootstrap: it missed the dead zone's bias).
     """
     _check_rng(rng)
     if n_boot < 10:
@@ -380,38 +384,28 @@ def estimate_com_grid(
     if not abs(k_t) > t_crit:
         return fail("pitch does not depend significantly on the grasp point (k ~ 0)", k, k_t)
     c = (float(sol[0] / k), float(sol[1] / k))
-    idx = rng.integers(0, n, size=(n_boot, n))
-    a_b = design[idx]  # (B, N, 3)
-    ata = np.einsum("bni,bnj->bij", a_b, a_b)
-    aty = np.einsum("bni,bn->bi", a_b, y[idx])
-    good = np.linalg.matrix_rank(ata) == 3
-    sol_b = np.linalg.solve(ata[good], aty[good][..., None])[..., 0]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cx = sol_b[:, 0] / sol_b[:, 2]
-        cy = sol_b[:, 1] / sol_b[:, 2]
-    fin = np.isfinite(cx) & np.isfinite(cy)
-    tail = (1.0 - level) / 2.0 * 100.0
-
-    def pct(v: FloatArray) -> tuple[float, float]:
-        return (float(np.percentile(v, tail)), float(np.percentile(v, 100.0 - tail)))
-
-    ci_x, ci_y = pct(cx[fin]), pct(cy[fin])
+    region = sign_region(
+        px,
+        py,
+        yaw,
+        y,
+        k_sign=math.copysign(1.0, k),
+        threshold_deg=sign_threshold_deg,
+        footprint_m=footprint_m,
+    )
+    if isinstance(region, str):
+        return fail(region, k, k_t)
+    ci_x, ci_y, centre = region
+    if not (ci_x[0] <= c[0] <= ci_x[1] and ci_y[0] <= c[1] <= ci_y[1]):
+        c = centre  # the fit lies where the signs forbid: the region's deepest point instead
     if footprint_m is not None:
-        for name, value, ci, (lo, hi) in (
-            ("x", c[0], ci_x, footprint_m[0]),
-            ("y", c[1], ci_y, footprint_m[1]),
-        ):
-            width = ci[1] - ci[0]
+        for name, value, (lo, hi) in (("x", c[0], footprint_m[0]), ("y", c[1], footprint_m[1])):
             if not (lo <= value <= hi):
                 return fail(
                     f"estimate {name} = {value:+.4f} m lies off the object "
                     f"[{lo:+.4f}, {hi:+.4f}] m",
                     k,
                     k_t,
-                )
-            if not width <= hi - lo:
-                return fail(
-                    f"{name} interval {width:.4f} m wider than the object ({hi - lo:.4f} m)", k, k_t
                 )
     err = None if truth_xy_m is None else (c[0] - truth_xy_m[0], c[1] - truth_xy_m[1])
     return GridComEstimate(
@@ -427,6 +421,65 @@ def estimate_com_grid(
         truth_xy_m=truth_xy_m,
         error_xy_m=err,
     )
+
+
+def sign_region(
+    px: FloatArray,
+    py: FloatArray,
+    yaw: FloatArray,
+    pitch_deg: FloatArray,
+    *,
+    k_sign: float,
+    threshold_deg: float,
+    footprint_m: tuple[tuple[float, float], tuple[float, float]] | None,
+) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]] | str:
+    """Box (x, y) and deepest point of the CoMs the pitch signs allow, or why there are none.
+
+    A trial pitched by more than ``threshold_deg`` has k_sign * pitch of the sign of its lever
+    arm (c - p) . x_g: a half-plane for c. Linear programs give the extremes of x and y over
+    the half-planes (and the footprint) and the centre of the largest inscribed circle.
+    """
+    from scipy.optimize import linprog
+
+    keep = np.abs(pitch_deg) > threshold_deg
+    if not keep.any():
+        return "no trial pitched beyond the sign threshold: no side of the CoM seen"
+    gx, gy = np.cos(yaw[keep]), np.sin(yaw[keep])
+    side = k_sign * np.sign(pitch_deg[keep])
+    # side * ((c - p) . g) >= 0  <=>  -side * (g . c) <= -side * (p . g)
+    a_ub = np.stack([-side * gx, -side * gy], axis=1)
+    b_ub = -side * (px[keep] * gx + py[keep] * gy)
+    bounds = [(None, None), (None, None)] if footprint_m is None else list(footprint_m)
+    box: list[tuple[float, float]] = []
+    for axis in (0, 1):
+        ends = []
+        for direction in (1.0, -1.0):
+            cost = np.zeros(2)
+            cost[axis] = direction
+            res = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs")
+            if res.status == 2:
+                where = "" if footprint_m is None else " on the object"
+                return f"the pitch signs disagree: no CoM{where} is on the side every trial says"
+            if res.status == 3:
+                return f"the pitch signs leave the CoM unbounded in {'xy'[axis]}"
+            if res.status != 0:
+                return f"the sign region could not be computed ({res.message})"
+            ends.append(float(res.x[axis]))
+        box.append((min(ends), max(ends)))
+    norms = np.hypot(a_ub[:, 0], a_ub[:, 1])
+    cheb = linprog(
+        [0.0, 0.0, -1.0],
+        A_ub=np.column_stack([a_ub, norms]),
+        b_ub=b_ub,
+        bounds=[*bounds, (0.0, None)],
+        method="highs",
+    )
+    centre = (
+        (float(cheb.x[0]), float(cheb.x[1]))
+        if cheb.status == 0
+        else (sum(box[0]) / 2.0, sum(box[1]) / 2.0)
+    )
+    return box[0], box[1], centre
 
 
 def _grid_design(px: FloatArray, py: FloatArray, yaw: FloatArray) -> FloatArray:
@@ -489,6 +542,7 @@ __all__ = [
     "estimate_com_axis",
     "estimate_com_grid",
     "sign_bracket",
+    "sign_region",
     "theil_sen_batch",
     "truth_axis_offset",
     "truth_xy",
