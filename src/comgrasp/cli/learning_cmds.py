@@ -272,7 +272,7 @@ def com(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the bootstrap generator.")] = 0,
     n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
 ) -> None:
-    """Centre-of-mass estimate per session with a bootstrap interval (and error vs truth)."""
+    """Centre-of-mass estimate per session with its sign-bracket interval (and error vs truth)."""
     import numpy as np
 
     from comgrasp.analysis.com import com_from_trials
