@@ -199,13 +199,13 @@ def test_sweep_measures_once_per_stability_config_and_caches(
 def test_sessions_with_different_stability_params_are_refused(
     session_dir: Path, tmp_path: Path
 ) -> None:
-    other = _record(tmp_path / "other", StabilityParams(sor_k=12))
+    other = _record(tmp_path / "other", StabilityParams(sor_k=12, floor_frame="optical"))
     with pytest.raises(ReplayError, match=r"different stability parameters: sor_k \(\w+: 12"):
         ablate([session_dir, other], AblationGrid(), StabilityGrid.parse(["sor_std=2,3"]))
 
 
 def test_session_recorded_with_its_own_threshold_replays_under_it(tmp_path: Path) -> None:
-    own = _record(tmp_path / "own", StabilityParams(min_lift_points=50))
+    own = _record(tmp_path / "own", StabilityParams(min_lift_points=50, floor_frame="optical"))
     session = open_session(own)
     assert SessionConfig.from_mapping(session.config).min_lift_points == 50
     ts = replay_stability([own])
@@ -235,7 +235,10 @@ def test_dask_local_cluster_ablation_gives_the_same_bytes(
 def test_table_metadata_is_json(replay_file: Path) -> None:
     meta = pl.read_parquet_metadata(replay_file)["comgrasp.trialset"]
     payload = json.loads(meta)
-    assert payload["configs"]["twin_session"]["stability"] == StabilityParams().to_dict()
+    assert (
+        payload["configs"]["twin_session"]["stability"]
+        == StabilityParams(floor_frame="optical").to_dict()
+    )
 
 
 def test_record_takes_the_same_flags(tmp_path: Path) -> None:

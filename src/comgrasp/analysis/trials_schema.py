@@ -95,6 +95,9 @@ EXTRA_COLUMNS: Final[tuple[Column, ...]] = (
     Column("grasp_y_obj_m", pl.Float64, "m", "grasp point y in the object frame"),
     Column("grasp_yaw_obj_rad", pl.Float64, "rad", "gripper yaw in the object frame"),
     Column("pitch_true_deg", pl.Float64, "deg", "twin only: physics ground-truth pitch"),
+    Column("dz_true_m", pl.Float64, "m", "twin only: ground-truth dz of the held object"),
+    Column("com_x_obj_true_m", pl.Float64, "m", "twin only: true CoM x in the perceived frame"),
+    Column("com_y_obj_true_m", pl.Float64, "m", "twin only: true CoM y in the perceived frame"),
 )
 
 #: Metrics a stability replay recomputes from the clouds.

@@ -410,7 +410,7 @@ def com(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the bootstrap generator.")] = 0,
     n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
 ) -> None:
-    """Centre-of-mass estimate per session with a bootstrap interval (and error vs truth)."""
+    """Centre-of-mass estimate per session with its sign-bracket interval (and error vs truth)."""
     import numpy as np
 
     from comgrasp.analysis.com import com_from_trials
@@ -429,7 +429,12 @@ def com(
     for name, est in results:
         d = est.to_json()
         if not est.identifiable:
-            typer.echo(f"{name}: not identifiable ({est.reason})")
+            bound = ""
+            if d.get("bound") == "lower":
+                bound = f"; CoM offset > {d['lower_bound_m']:+.4f} m"
+            elif d.get("bound") == "upper":
+                bound = f"; CoM offset < {d['upper_bound_m']:+.4f} m"
+            typer.echo(f"{name}: not identifiable ({est.reason}){bound}")
         elif d["kind"] == "axis":
             lo, hi = d["ci_m"]
             truth = (
