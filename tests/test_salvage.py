@@ -237,7 +237,9 @@ def test_data_section_crc_catches_a_flip_outside_chunks() -> None:
     assert "data section CRC mismatch" in scan.stop_reason
 
 
-def test_unindexed_file_is_read_by_a_scan_without_loss(tmp_path: Path) -> None:
+@pytest.mark.parametrize("library", ["comgrasp 0.0", "test"])
+def test_unindexed_file_is_read_by_a_scan_without_loss(tmp_path: Path, library: str) -> None:
+    """Ours are always indexed (a missing index is noted); others' may validly lack one."""
     from mcap.writer import IndexType
 
     buf = io.BytesIO()
@@ -250,7 +252,7 @@ def test_unindexed_file_is_read_by_a_scan_without_loss(tmp_path: Path) -> None:
         use_statistics=False,
         use_summary_offsets=False,
     )
-    writer.start(profile=wk.PROFILE, library="test")
+    writer.start(profile=wk.PROFILE, library=library)
     sid = writer.register_schema(
         wk.TYPE_TFMESSAGE, wk.SCHEMA_ENCODING, schema_text(wk.TYPE_TFMESSAGE).encode()
     )
@@ -262,5 +264,6 @@ def test_unindexed_file_is_read_by_a_scan_without_loss(tmp_path: Path) -> None:
     path = tmp_path / "trial_000000.mcap"
     path.write_bytes(buf.getvalue())
     s = open_session(path)
-    assert any("unindexed" in p and "nothing lost" in p for p in s.problems)
+    noted = any("unindexed" in p and "nothing lost" in p for p in s.problems)
+    assert noted == library.startswith("comgrasp")
     assert [topic for topic, _, _ in s.messages(0)] == [wk.TOPIC_TF]

@@ -124,7 +124,8 @@ def _check_scan(path: Path, scan: ScanResult) -> FileCheck:
     problems = scan.problems()
     if path.name.endswith(".partial"):
         problems.insert(0, f"{path}: unfinished trial file (.partial)")
-    if scan.complete and not scan.summary_chunk_indexes and scan.chunks:
+    ours = scan.library.startswith("comgrasp")  # valid MCAP may lack a summary; ours never do
+    if ours and scan.complete and not scan.summary_chunk_indexes and scan.chunks:
         problems.append(f"{path}: no chunk indexes in the summary (unindexed file)")
     lost = "; ".join(lost.describe() for _, _, lost in scan.skipped)
     if scan.lost is not None:

@@ -184,15 +184,22 @@ class ScanResult:
 # Record bodies
 
 
-def _parse_body(reader: Callable[[ReadDataStream], Any], body: bytes, what: str) -> Any:
-    """Parse one record body with mcap's reader, insisting that it consumes exactly the body."""
+def _parse_body(
+    reader: Callable[[ReadDataStream], Any], body: bytes, what: str, *, exact: bool = False
+) -> Any:
+    """Parse one record body with mcap's reader; its fields must fit in the body.
+
+    Bytes after the last known field are padding that the MCAP specification tells readers
+    to skip (newer format versions may append fields). With ``exact`` (files we wrote, which
+    never pad) they are corruption: a grown record length is caught at that record.
+    """
     stream = ReadDataStream(BytesIO(body))
     try:
         record = reader(stream)
     except (struct.error, EndOfFile, UnicodeDecodeError, ValueError, OverflowError) as err:
         msg = f"malformed {what} record ({type(err).__name__})"
         raise ValueError(msg) from None
-    if stream.count != len(body):
+    if stream.count > len(body) or (exact and stream.count != len(body)):
         msg = f"malformed {what} record: fields take {stream.count} of {len(body)} bytes"
         raise ValueError(msg)
     return record
@@ -215,8 +222,8 @@ def parse_metadata_index(body: bytes) -> MetadataIndex:
     except (struct.error, UnicodeDecodeError) as err:
         msg = f"malformed metadata index record ({type(err).__name__})"
         raise ValueError(msg) from None
-    if end != len(body):
-        msg = "malformed metadata index record: trailing bytes"
+    if end > len(body):
+        msg = "malformed metadata index record: fields overrun the record"
         raise ValueError(msg)
     return MetadataIndex(offset=offset, length=length, name=name)
 
@@ -231,8 +238,8 @@ def parse_metadata_body(body: bytes, *, only: str | None = None) -> tuple[str, d
         (map_len,) = struct.unpack_from("<I", body, pos)
         pos += 4
         end = pos + map_len
-        if end != len(body):
-            msg = "malformed metadata record: map length disagrees with the record"
+        if end > len(body):  # bytes after the map are padding (skipped)
+            msg = "malformed metadata record: map length overruns the record"
             raise ValueError(msg)
         out: dict[str, str] = {}
         while pos < end:
@@ -250,12 +257,13 @@ def parse_metadata_body(body: bytes, *, only: str | None = None) -> tuple[str, d
     return name, out
 
 
-def _parse_chunk_header(body: bytes) -> Chunk:
-    """A chunk record body; its stated compressed size must be exactly the bytes left."""
+def _parse_chunk_header(body: bytes, *, exact: bool = False) -> Chunk:
+    """A chunk record body; its stated compressed size must fit (be exactly, with ``exact``)."""
     chunk: Chunk = _parse_body(Chunk.read, body, "chunk")
     size_at = 8 + 8 + 8 + 4 + 4 + len(chunk.compression.encode())
     (stated,) = struct.unpack_from("<Q", body, size_at)
-    if stated != len(chunk.data) or size_at + 8 + stated != len(body):
+    end = size_at + 8 + stated
+    if stated != len(chunk.data) or end > len(body) or (exact and end != len(body)):
         msg = f"chunk states {stated} compressed bytes, the record holds {len(chunk.data)}"
         raise ValueError(msg)
     return chunk
@@ -275,16 +283,18 @@ def _parse_message(body: bytes) -> Message:
     )
 
 
-def _check_attachment_crc(body: bytes) -> None:
-    if len(body) < 4:
-        msg = "attachment record too short"
-        raise ValueError(msg)
-    (stored,) = struct.unpack_from("<I", body, len(body) - 4)
+def parse_attachment(body: bytes, *, exact: bool = False) -> Attachment:
+    """An attachment record body, its CRC (over the fields before it) checked when set."""
+    attachment: Attachment = _parse_body(Attachment.read, body, "attachment", exact=exact)
+    crc_at = 8 + 8 + 4 + len(attachment.name.encode()) + 4
+    crc_at += len(attachment.media_type.encode()) + 8 + len(attachment.data)
+    (stored,) = struct.unpack_from("<I", body, crc_at)
     if stored != 0:
-        computed = crc32(body[:-4])
+        computed = crc32(body[:crc_at])
         if computed != stored:
             msg = f"attachment CRC mismatch (stored {stored:#010x}, computed {computed:#010x})"
             raise ValueError(msg)
+    return attachment
 
 
 def decompress_chunk(chunk: Chunk) -> bytes:
@@ -531,6 +541,7 @@ def scan_bytes(
     pending_chunk: ChunkInfo | None = None
     summary_indexes: dict[int, ChunkIndex] | None = None
     first = True
+    exact = False  # set once the header says the file is ours (we never pad records)
 
     def fail(reason: str, at: int, lost: LostData) -> ScanResult:
         result.stop_offset = at
@@ -575,6 +586,7 @@ def scan_bytes(
                     raise ValueError(msg)
                 header: Header = _parse_body(Header.read, body, "header")
                 result.profile, result.library = header.profile, header.library
+                exact = header.library.startswith("comgrasp")
                 first = False
                 continue
             if opcode >= _USER_OPCODE_MIN:
@@ -585,7 +597,9 @@ def scan_bytes(
                 msg = f"unexpected {name} record in the {where}"
                 raise ValueError(msg)
             if opcode == Opcode.MESSAGE_INDEX:
-                mi: MessageIndex = _parse_body(MessageIndex.read, body, "message index")
+                mi: MessageIndex = _parse_body(
+                    MessageIndex.read, body, "message index", exact=exact
+                )
                 for log_time, inner in mi.records:
                     if pending_index.get(inner) != (mi.channel_id, log_time):
                         msg = "message index names no such message in the preceding chunk"
@@ -593,7 +607,7 @@ def scan_bytes(
                 continue
             pending_index = {}
             if opcode == Opcode.CHUNK:
-                chunk = _parse_chunk_header(body)
+                chunk = _parse_chunk_header(body, exact=exact)
                 parsed = parse_chunk(chunk, result.channels)
                 for schema in parsed.schemas:
                     result.schemas[schema.id] = schema
@@ -615,11 +629,11 @@ def scan_bytes(
                 )
                 result.chunks.append(pending_chunk)
             elif opcode == Opcode.SCHEMA:
-                schema = _parse_body(Schema.read, body, "schema")
+                schema = _parse_body(Schema.read, body, "schema", exact=exact)
                 if not in_summary:
                     result.schemas[schema.id] = schema
             elif opcode == Opcode.CHANNEL:
-                channel = _parse_body(Channel.read, body, "channel")
+                channel = _parse_body(Channel.read, body, "channel", exact=exact)
                 if not in_summary:
                     result.channels[channel.id] = channel
             elif opcode == Opcode.MESSAGE:
@@ -631,12 +645,11 @@ def scan_bytes(
                 if keep_messages:
                     result.messages.append(_raw(message))
             elif opcode == Opcode.ATTACHMENT:
-                _check_attachment_crc(body)
-                result.attachments.append(_parse_body(Attachment.read, body, "attachment"))
+                result.attachments.append(parse_attachment(body, exact=exact))
             elif opcode == Opcode.METADATA:
-                result.metadata.append(_parse_body(Metadata.read, body, "metadata"))
+                result.metadata.append(_parse_body(Metadata.read, body, "metadata", exact=exact))
             elif opcode == Opcode.DATA_END:
-                data_end: DataEnd = _parse_body(DataEnd.read, body, "data end")
+                data_end: DataEnd = _parse_body(DataEnd.read, body, "data end", exact=exact)
                 if data_end.data_section_crc != 0:
                     computed = crc32(view[:record_at])
                     if computed != data_end.data_section_crc:
@@ -646,19 +659,19 @@ def scan_bytes(
                 in_summary = True
                 summary_start = pos
             elif opcode == Opcode.STATISTICS:
-                result.statistics = _parse_body(Statistics.read, body, "statistics")
+                result.statistics = _parse_body(Statistics.read, body, "statistics", exact=exact)
             elif opcode == Opcode.CHUNK_INDEX:
                 result.summary_chunk_indexes.append(
-                    _parse_body(ChunkIndex.read, body, "chunk index")
+                    _parse_body(ChunkIndex.read, body, "chunk index", exact=exact)
                 )
             elif opcode == Opcode.ATTACHMENT_INDEX:
-                _parse_body(AttachmentIndex.read, body, "attachment index")
+                _parse_body(AttachmentIndex.read, body, "attachment index", exact=exact)
             elif opcode == Opcode.METADATA_INDEX:
-                _parse_body(MetadataIndex.read, body, "metadata index")
+                _parse_body(MetadataIndex.read, body, "metadata index", exact=exact)
             elif opcode == Opcode.SUMMARY_OFFSET:
-                _parse_body(SummaryOffset.read, body, "summary offset")
+                _parse_body(SummaryOffset.read, body, "summary offset", exact=exact)
             elif opcode == Opcode.FOOTER:
-                footer: Footer = _parse_body(Footer.read, body, "footer")
+                footer: Footer = _parse_body(Footer.read, body, "footer", exact=exact)
                 if footer.summary_crc != 0:
                     computed = crc32(view[summary_start : pos - 4])
                     if computed != footer.summary_crc:
@@ -755,6 +768,7 @@ __all__ = [
     "ScanResult",
     "decompress_chunk",
     "iter_chunk_records",
+    "parse_attachment",
     "parse_chunk",
     "parse_chunk_record",
     "parse_metadata_body",

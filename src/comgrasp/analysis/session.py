@@ -272,6 +272,7 @@ class TrialFile:
         try:
             groups = _summary_groups(summary, summary_start, offsets_start)
             has_chunk_index = False
+            has_statistics = False
             message_count = 0
             if groups is None:  # no summary offsets: walk every summary record
                 for opcode, body in _iter_summary(summary):
@@ -280,6 +281,7 @@ class TrialFile:
                     elif opcode == _OP_CHUNK_INDEX:
                         has_chunk_index = True
                     elif opcode == _OP_STATISTICS:
+                        has_statistics = True
                         (message_count,) = struct.unpack_from("<Q", body, 0)
             else:
                 for opcode, body in _iter_summary(groups.get(_OP_METADATA_INDEX, b"")):
@@ -290,8 +292,10 @@ class TrialFile:
                 has_chunk_index = len(groups.get(_OP_CHUNK_INDEX, b"")) > 0
                 stats = groups.get(_OP_STATISTICS, b"")
                 if len(stats) >= RECORD_PREFIX_SIZE + 8:
+                    has_statistics = True
                     (message_count,) = struct.unpack_from("<Q", stats, RECORD_PREFIX_SIZE)
-            if not has_chunk_index and message_count:
+            # messages outside chunks are reachable only by a scan (statistics say if any)
+            if not has_chunk_index and (message_count or not has_statistics):
                 return "summary has no chunk indexes (unindexed file)"
         except (ValueError, struct.error) as err:
             return f"unreadable summary ({err})"
@@ -365,7 +369,8 @@ class TrialFile:
         self._schemas = dict(scan.schemas)
         self._channels = dict(scan.channels)
         if scan.ok:
-            self.problems.append(f"{self.path}: {reason}; read by a linear scan, nothing lost")
+            if scan.library.startswith("comgrasp"):  # valid MCAP, but ours are always indexed
+                self.problems.append(f"{self.path}: {reason}; read by a linear scan, nothing lost")
         else:
             self.problems.append(f"{self.path}: {reason}; salvaged by a linear scan")
             self.problems.extend(scan.problems())
@@ -410,8 +415,7 @@ class TrialFile:
         for index in self.attachment_indexes:
             body = self._read_indexed(index.offset, index.length, Opcode.ATTACHMENT)
             try:
-                mcap_scan._check_attachment_crc(body)
-                att: Attachment = mcap_scan._parse_body(Attachment.read, body, "attachment")
+                att = mcap_scan.parse_attachment(body)
             except ValueError as err:
                 raise SessionError(str(err), path=self.path, offset=index.offset) from None
             out[att.name] = att
@@ -435,24 +439,83 @@ class TrialFile:
 
     # -- messages -------------------------------------------------------------------------
 
+    def _statistics_complete(self) -> bool:
+        """True when the summary's statistics name every channel they count.
+
+        Valid files may have no statistics, or channels only inside chunks (summaries are
+        optional); their counts then come from reading the messages.
+        """
+        stats = self.statistics
+        if stats is None:
+            return False
+        counted = sum(stats.channel_message_counts.values())
+        known = all(cid in self.channels for cid in stats.channel_message_counts)
+        return known and counted == stats.message_count
+
+    @cached_property
+    def _streamed(self) -> tuple[dict[str, int], dict[str, str], tuple[int, int] | None]:
+        """Counts per topic, type per topic and time range, from reading every message.
+
+        mcap's streaming reader (CRCs validated) does this; its seeking reader cannot read
+        files whose channels appear only inside chunks.
+        """
+        from mcap.reader import NonSeekingReader
+
+        counts: dict[str, int] = {}
+        types: dict[str, str] = {}
+        first, last = None, None
+        try:
+            with self.path.open("rb") as stream:
+                reader = NonSeekingReader(
+                    stream, validate_crcs=True, record_size_limit=max(self.size_bytes, 1)
+                )
+                for schema, channel, message in reader.iter_messages():
+                    counts[channel.topic] = counts.get(channel.topic, 0) + 1
+                    types.setdefault(channel.topic, schema.name if schema else "")
+                    t = message.log_time
+                    first = t if first is None else min(first, t)
+                    last = t if last is None else max(last, t)
+        except OSError as err:
+            raise SessionError(f"cannot read file: {err.strerror}", path=self.path) from None
+        except Exception as err:  # mcap raises several types on damaged files
+            raise SessionError(
+                f"unreadable messages ({type(err).__name__}: {err})".splitlines()[0],
+                path=self.path,
+                trial=self.trial,
+            ) from None
+        span = None if first is None or last is None else (first, last)
+        return counts, types, span
+
     def topic_counts(self) -> dict[str, int]:
         """Messages per topic, from the statistics (indexed) or the salvaged messages."""
         if self.scan is not None:
             return self.scan.message_counts()
+        if not self._statistics_complete():
+            return dict(self._streamed[0])
         counts: dict[str, int] = {}
-        if self.statistics is not None:
-            for cid, n in self.statistics.channel_message_counts.items():
-                channel = self.channels.get(cid)
-                if channel is not None:
-                    counts[channel.topic] = counts.get(channel.topic, 0) + n
+        assert self.statistics is not None
+        for cid, n in self.statistics.channel_message_counts.items():
+            topic = self.channels[cid].topic
+            counts[topic] = counts.get(topic, 0) + n
         return counts
+
+    def topic_types(self) -> dict[str, str]:
+        """Type name per topic (empty for schemaless channels)."""
+        if self.scan is None and not self._statistics_complete():
+            return dict(self._streamed[1])
+        return {
+            ch.topic: self.schemas[ch.schema_id].name if ch.schema_id in self.schemas else ""
+            for ch in self.channels.values()
+        }
 
     def time_range_ns(self) -> tuple[int, int] | None:
         """(first, last) log time of the file's messages, or None when it has none."""
         if self.scan is not None:
             stamps = [m.log_time_ns for m in self.scan.messages]
             return (min(stamps), max(stamps)) if stamps else None
-        if self.statistics is None or self.statistics.message_count == 0:
+        if self.statistics is None:
+            return self._streamed[2]
+        if self.statistics.message_count == 0:
             return None
         return self.statistics.message_start_time, self.statistics.message_end_time
 
@@ -523,6 +586,10 @@ class TrialFile:
                 msg = "chunk header disagrees with its index"
                 raise ValueError(msg)
             parsed = mcap_scan.parse_chunk(chunk, self.channels)
+            for schema in parsed.schemas:  # valid files may define them only in chunks
+                self._schemas.setdefault(schema.id, schema)
+            for channel in parsed.channels:
+                self._channels.setdefault(channel.id, channel)
         except ValueError as err:
             raise SessionError(
                 f"corrupt chunk: {err}", path=self.path, trial=self.trial, offset=offset
@@ -963,11 +1030,7 @@ class Session:
         topics: dict[str, dict[str, Any]] = {}
         ranges: list[tuple[int, int]] = []
         for tf in self._files:
-            types = {
-                ch.topic: tf.typename(ch)
-                for ch in tf.channels.values()
-                if ch.schema_id in tf.schemas
-            }
+            types = tf.topic_types()
             for topic, n in tf.topic_counts().items():
                 entry = topics.setdefault(topic, {"type": types.get(topic, ""), "count": 0})
                 entry["count"] += n
@@ -1049,6 +1112,13 @@ def open_session(path: str | Path) -> Session:
     """Open a session directory (or a single trial ``.mcap``) and list its trials."""
     root = Path(path)
     if root.is_file():
+        try:
+            with root.open("rb") as f:
+                head = f.read(len(mcap_scan.MAGIC))
+        except OSError as err:
+            raise SessionError(f"cannot read file: {err.strerror}", path=root) from None
+        if head != mcap_scan.MAGIC and not root.name.endswith(".partial"):
+            raise SessionError("not an MCAP file (no MCAP magic) nor a session", path=root)
         return Session(root, [TrialFile(root, trial=_trial_number(root))], [])
     if not root.is_dir():
         raise SessionError("no such session directory or trial file", path=root)
