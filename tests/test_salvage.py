@@ -216,7 +216,9 @@ def test_not_an_mcap_file_is_a_typed_error(tmp_path: Path) -> None:
     bogus.write_bytes(b"hello world, not mcap at all" * 4)
     scan = mcap_scan.scan_file(bogus)
     assert scan.stop_offset == 0 and "magic" in scan.stop_reason
-    s = open_session(bogus)
+    with pytest.raises(SessionError, match="magic"):  # one file named alone: not a session
+        open_session(bogus)
+    s = open_session(tmp_path)  # inside a session it is listed with its problem
     assert any("magic" in p for p in s.problems)
     shutil.rmtree(tmp_path / "none", ignore_errors=True)
     with pytest.raises(SessionError, match="cannot read"):

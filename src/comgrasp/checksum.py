@@ -6,9 +6,46 @@ on both the recording and the reading side of every chunk.
 
 from __future__ import annotations
 
+import json
+from collections.abc import Mapping
+from typing import Any
+
 try:
     from isal.isal_zlib import crc32
 except ImportError:  # pragma: no cover - isal is a dependency; zlib gives the same values
     from zlib import crc32
 
-__all__ = ["crc32"]
+#: Key of the CRC that seals a metadata value map or a trial-index line.
+CRC_KEY = "crc32"
+
+
+def seal_crc(entries: Mapping[str, Any]) -> str:
+    """CRC-32 (8 hex digits) of the canonical JSON of ``entries`` without their CRC key."""
+    body = {k: v for k, v in entries.items() if k != CRC_KEY}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return f"{crc32(text.encode('utf-8')):08x}"
+
+
+def sealed(entries: Mapping[str, Any]) -> dict[str, Any]:
+    """``entries`` with their CRC added last (the fast ``json`` lookup stays first)."""
+    out = {k: v for k, v in entries.items() if k != CRC_KEY}
+    out[CRC_KEY] = seal_crc(out)
+    return out
+
+
+def crc_problem(entries: Mapping[str, Any]) -> str | None:
+    """Why a sealed map fails its CRC, or None when it holds (or carries none: older files).
+
+    A single changed byte either changes a covered value (the CRC fails) or the CRC key's
+    name (the values are then intact), so a map without the key is read as it is.
+    """
+    stored = entries.get(CRC_KEY)
+    if stored is None:
+        return None
+    computed = seal_crc(entries)
+    if stored != computed:
+        return f"CRC mismatch (stored {stored}, computed {computed})"
+    return None
+
+
+__all__ = ["CRC_KEY", "crc32", "crc_problem", "seal_crc", "sealed"]

@@ -15,12 +15,15 @@ from pathlib import Path
 from typing import Any, Final
 
 import yaml
+from mcap.records import Metadata
 from mcap.writer import CompressionType, Writer
 
+from comgrasp import safe_yaml
 from comgrasp import wellknown as wk
 from comgrasp.analysis import mcap_scan
 from comgrasp.analysis.mcap_scan import ScanResult
 from comgrasp.analysis.session import _TRIAL_FILE, METADATA_FILE, TrialFile, _row_from_messages
+from comgrasp.checksum import crc_problem
 from comgrasp.errors import SessionError
 
 REPORT_FILE: Final = "doctor_report.json"
@@ -105,19 +108,118 @@ def _session_files(path: Path) -> list[Path]:
     return files
 
 
-def _listed(path: Path) -> tuple[dict[str, int] | None, list[str]]:
-    """Message count of each file metadata.yaml lists (None without one), and problems."""
+@dataclass
+class _Listing:
+    """What metadata.yaml says about the files and topics (checked against the files)."""
+
+    counts: dict[str, int]
+    topics: dict[str, tuple[str, int]]  # topic -> (type name, message count)
+    total: int | None
+
+
+def _listed(path: Path) -> tuple[_Listing | None, list[str]]:
+    """What metadata.yaml lists (None without one or unreadable), and problems."""
     meta = path / METADATA_FILE
     if not meta.is_file():
         return None, [f"{path}: no {METADATA_FILE}"]
     try:
-        info = yaml.safe_load(meta.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+        info = safe_yaml.load_file(meta)["rosbag2_bagfile_information"]
         counts = {str(p): -1 for p in info.get("relative_file_paths") or []}
         for f in info.get("files") or []:
             counts[str(f["path"])] = int(f.get("message_count", -1))
-    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as err:
-        return None, [f"{meta}: unreadable ({type(err).__name__})"]
-    return counts, []
+        topics: dict[str, tuple[str, int]] = {}
+        for t in info.get("topics_with_message_count") or []:
+            topic = t["topic_metadata"]
+            topics[str(topic["name"])] = (str(topic["type"]), int(t["message_count"]))
+        total = info.get("message_count")
+        listing = _Listing(counts, topics, None if total is None else int(total))
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError) as err:
+        return None, [f"{meta}: unreadable ({type(err).__name__}: {err})".splitlines()[0]]
+    return listing, []
+
+
+def _check_listing(path: Path, listing: _Listing, scans: dict[str, ScanResult]) -> list[str]:
+    """metadata.yaml against the files: each topic's type and count, the total.
+
+    rosbag2 readers trust these (a wrong type name makes them drop a topic silently).
+    """
+    meta = path / METADATA_FILE
+    problems: list[str] = []
+    types: dict[str, set[str]] = {}
+    counts: dict[str, int] = {}
+    complete = all(scan.ok for scan in scans.values()) and set(scans) >= set(listing.counts)
+    for scan in scans.values():
+        for channel in scan.channels.values():
+            schema = scan.schemas.get(channel.schema_id)
+            types.setdefault(channel.topic, set()).add(schema.name if schema else "")
+        for topic, n in scan.message_counts().items():
+            counts[topic] = counts.get(topic, 0) + n
+    for topic, (typename, n) in sorted(listing.topics.items()):
+        found = types.get(topic)
+        if found is None:
+            if complete:
+                problems.append(f"{meta}: lists topic {topic} that no file holds")
+            continue
+        if found != {typename}:
+            problems.append(
+                f"{meta}: topic {topic} listed as {typename}, the files hold "
+                f"{', '.join(sorted(found))}"
+            )
+        if complete and counts.get(topic, 0) != n:
+            problems.append(
+                f"{meta}: topic {topic} listed with {n} messages, the files hold "
+                f"{counts.get(topic, 0)}"
+            )
+    for topic in sorted(set(types) - set(listing.topics)):
+        problems.append(f"{meta}: topic {topic} of the files is not listed")
+    total = sum(counts.values())
+    if complete and listing.total is not None and listing.total != total:
+        problems.append(f"{meta}: lists {listing.total} messages, the files hold {total}")
+    return problems
+
+
+def _check_trial_index(path: Path, scans: dict[str, ScanResult]) -> list[str]:
+    """trials.jsonl against the files: each line's CRC, size and trial record."""
+    index = path / wk.TRIAL_INDEX_FILE
+    if not index.is_file():
+        return []
+    problems: list[str] = []
+    lines = index.read_bytes().split(b"\n")
+    torn_tail = lines[-1] != b""  # a crash mid-append tears only the last line
+    for number, raw in enumerate(lines, 1):
+        if not raw:
+            continue
+        where = f"{index}: line {number}"
+        try:
+            entry = json.loads(raw)
+            name, size, record = str(entry["file"]), int(entry["size"]), str(entry["record"])
+        except (ValueError, KeyError, TypeError) as err:
+            if not (torn_tail and number == len(lines)):
+                problems.append(f"{where}: unreadable ({type(err).__name__})")
+            continue
+        problem = crc_problem(entry)
+        if problem is not None:
+            problems.append(f"{where}: {problem}")
+            continue
+        scan = scans.get(name)
+        if scan is None:
+            continue  # a missing file is reported against metadata.yaml
+        if size != scan.file_size:
+            problems.append(f"{where}: says {name} holds {size} bytes, it holds {scan.file_size}")
+        own = next((m for m in scan.metadata if m.name == wk.METADATA_TRIAL), None)
+        if own is not None and own.metadata.get("json") != record:
+            problems.append(f"{where}: trial record differs from the one in {name}")
+    return problems
+
+
+def _record_problems(path: Path, scan: ScanResult) -> list[str]:
+    """Metadata records whose own CRC fails (MCAP checks no byte of a metadata record)."""
+    problems = []
+    for record in scan.metadata:
+        problem = crc_problem(record.metadata)
+        if problem is not None:
+            problems.append(f"{path}: metadata record {record.name}: {problem}")
+    return problems
 
 
 def _check_scan(path: Path, scan: ScanResult) -> FileCheck:
@@ -162,10 +264,12 @@ def recover_session(
 def _run(path: Path, *, out: Path | None, progress: Callable[[Path], None] | None) -> DoctorReport:
     report = DoctorReport(path=path)
     files = _session_files(path)
-    listed: dict[str, int] | None = None
+    listing: _Listing | None = None
     if path.is_dir():
-        listed, report.problems = _listed(path)
+        listing, report.problems = _listed(path)
+    listed = None if listing is None else listing.counts
     names = {p.name for p in files}
+    scans: dict[str, ScanResult] = {}
     if listed is not None:
         for name in listed:
             if name not in names:
@@ -178,6 +282,10 @@ def _run(path: Path, *, out: Path | None, progress: Callable[[Path], None] | Non
             progress(file)
         scan = mcap_scan.scan_file(file, resync=True)
         check = _check_scan(file, scan)
+        check.problems.extend(_record_problems(file, scan))
+        check.ok = check.ok and not check.problems
+        if not file.name.endswith(".partial"):
+            scans[file.name] = scan
         if listed is not None and not file.name.endswith(".partial"):
             if file.name not in listed:
                 check.problems.append(f"{file}: not listed in {METADATA_FILE}")
@@ -193,6 +301,10 @@ def _run(path: Path, *, out: Path | None, progress: Callable[[Path], None] | Non
             written = _recover_file(file, scan, check, out)
             if written is not None:
                 recovered.append((written, scan))
+    if path.is_dir():
+        if listing is not None:
+            report.problems.extend(_check_listing(path, listing, scans))
+        report.problems.extend(_check_trial_index(path, scans))
     if out is not None:
         _write_index(path, out, recovered)
         report.recovered = out
@@ -217,7 +329,8 @@ def _recover_file(file: Path, scan: ScanResult, check: FileCheck, out: Path) -> 
         check.recovered_to = target
         check.recovered_messages = scan.message_total
         return target
-    trial_record = _salvaged_trial_record(file, scan, check)
+    kept_metadata = [m for m in scan.metadata if crc_problem(m.metadata) is None]
+    trial_record = _salvaged_trial_record(file, scan, kept_metadata, check)
     compression = scan.chunks[0].compression if scan.chunks else "lz4"
     with target.open("wb") as stream:
         writer = Writer(
@@ -243,7 +356,7 @@ def _recover_file(file: Path, scan: ScanResult, check: FileCheck, out: Path) -> 
             )
         for att in scan.attachments:
             writer.add_attachment(att.create_time, att.log_time, att.name, att.media_type, att.data)
-        for meta in scan.metadata:
+        for meta in kept_metadata:  # a record failing its CRC is left out (rebuilt below)
             if meta.name != wk.METADATA_TRIAL or trial_record is None:
                 writer.add_metadata(meta.name, dict(meta.metadata))
         if trial_record is not None:
@@ -254,9 +367,11 @@ def _recover_file(file: Path, scan: ScanResult, check: FileCheck, out: Path) -> 
     return target
 
 
-def _salvaged_trial_record(file: Path, scan: ScanResult, check: FileCheck) -> dict[str, str] | None:
+def _salvaged_trial_record(
+    file: Path, scan: ScanResult, kept: list[Metadata], check: FileCheck
+) -> dict[str, str] | None:
     """A ``comgrasp.trial`` record for a file that lost its own (status ``salvaged``)."""
-    if any(m.name == wk.METADATA_TRIAL for m in scan.metadata):
+    if any(m.name == wk.METADATA_TRIAL for m in kept):
         return None
     from comgrasp.recorder.fingerprint import metadata_map
 
@@ -278,7 +393,7 @@ def _write_index(source: Path, out: Path, recovered: list[tuple[Path, ScanResult
     meta = source / METADATA_FILE
     if source.is_dir() and meta.is_file():
         try:
-            info = yaml.safe_load(meta.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+            info = safe_yaml.load_file(meta)["rosbag2_bagfile_information"]
             index.custom_data = {str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}
         except (OSError, yaml.YAMLError, KeyError, TypeError):
             pass

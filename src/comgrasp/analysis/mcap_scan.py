@@ -571,6 +571,14 @@ def scan_bytes(
                 lost = LostData(remaining, counts, 1, known)
             if read_tail_summary(data) is not None:
                 reason = f"corrupt {name} record: length {length} overruns the file"
+                if resync and not in_summary:
+                    if summary_indexes is None:
+                        summary_indexes = _summary_chunk_indexes(data)
+                    after = [off for off in sorted(summary_indexes) if off > record_at]
+                    if after:  # framing lost here; the next indexed chunk is found again
+                        result.skipped.append((record_at, reason, LostData(after[0] - record_at)))
+                        pos, pending_index = after[0], {}
+                        continue
                 return fail(reason, record_at, LostData(bytes_lost=remaining))
             return fail(
                 f"truncated: {name} record needs {length} bytes, {end - body_at} left",
@@ -707,6 +715,13 @@ def scan_bytes(
                 )
                 result.skipped.append((record_at, reason, lost))
                 pos = record_at + bad_index.chunk_length
+                continue
+            after = [off for off in sorted(summary_indexes) if off > record_at]
+            if resync and after and not first:
+                # a bad record outside the chunks: later chunks are indexed, so the scan
+                # goes on from the next one (what lies between is counted as lost)
+                result.skipped.append((record_at, reason, LostData(after[0] - record_at)))
+                pos, pending_index = after[0], {}
                 continue
             later_counts = _lost_from_indexes(data, later, result.channels) if later else None
             if later_counts is None:

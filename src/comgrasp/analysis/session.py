@@ -36,10 +36,12 @@ from mcap.records import (
 )
 from numpy.typing import NDArray
 
+from comgrasp import safe_yaml
 from comgrasp import wellknown as wk
 from comgrasp.analysis import mcap_scan
 from comgrasp.analysis.mcap_scan import RECORD_PREFIX_SIZE, RawMessage, ScanResult
 from comgrasp.analysis.tf_buffer import TfBuffer, TransformLookupError
+from comgrasp.checksum import crc_problem
 from comgrasp.errors import SessionError
 from comgrasp.msgs import typestore
 from comgrasp.msgs.convert import candidates_of, stamp_ns, transforms_of
@@ -390,15 +392,29 @@ class TrialFile:
         if self.scan is not None:
             for record in self.scan.metadata:
                 if record.name == name:
+                    problem = crc_problem(record.metadata)
+                    if problem is not None:
+                        raise SessionError(
+                            f"metadata record {name}: {problem}", path=self.path, trial=self.trial
+                        )
                     return dict(record.metadata)
             return None
         for index in self.metadata_indexes:
             if index.name == name:
                 body = self._read_indexed(index.offset, index.length, Opcode.METADATA)
                 try:
-                    return mcap_scan.parse_metadata_body(body, only=only)[1]
+                    record = mcap_scan.parse_metadata_body(body)[1]
                 except ValueError as err:
                     raise SessionError(str(err), path=self.path, offset=index.offset) from None
+                problem = crc_problem(record)
+                if problem is not None:
+                    raise SessionError(
+                        f"metadata record {name}: {problem}",
+                        path=self.path,
+                        trial=self.trial,
+                        offset=index.offset,
+                    )
+                return record
         return None
 
     def metadata_names(self) -> list[str]:
@@ -830,8 +846,10 @@ def _trial_index(directory: Path) -> dict[str, tuple[int, str]]:
     for line in text.splitlines():
         try:
             entry = json.loads(line)
+            if crc_problem(entry) is not None:
+                continue  # a changed line: the file is read from its own (CRC-checked) record
             out[str(entry["file"])] = (int(entry["size"]), str(entry["record"]))
-        except (ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError, AttributeError):
             continue  # a crash mid-append tears at most the last line
     return out
 
@@ -881,14 +899,22 @@ class Session:
         return tf
 
     def _read_metadata(self) -> dict[str, dict[str, Any]]:
+        """Session records from the first file whose copies all pass their CRCs.
+
+        Every trial file carries the session records, so a damaged copy costs nothing.
+        """
         for tf in self._files:
             names = [n for n in tf.metadata_names() if n != wk.METADATA_TRIAL]
             if names:
                 out: dict[str, dict[str, Any]] = {}
-                for name in names:
-                    raw = tf.metadata_record(name)
-                    if raw is not None:
-                        out[name] = _decode_record_map(raw)
+                try:
+                    for name in names:
+                        raw = tf.metadata_record(name)
+                        if raw is not None:
+                            out[name] = _decode_record_map(raw)
+                except SessionError as err:
+                    self.problems.append(f"{err}; session records read from another file")
+                    continue
                 return out
         return {}
 
@@ -907,7 +933,11 @@ class Session:
         default_object = self.config.get("object_id")
         default_strategy = self.config.get("strategy")
         for tf in self._files:
-            raw = tf.metadata_record(wk.METADATA_TRIAL, only="json")
+            try:
+                raw = tf.metadata_record(wk.METADATA_TRIAL, only="json")
+            except SessionError as err:  # a changed record: rebuilt from the messages
+                self.problems.append(f"{err}; trial row rebuilt from its messages")
+                raw = None
             row = _row_from_record(_decode_record_map(raw)) if raw is not None else {}
             if raw is None or row.get("trial") is None:
                 fallback = _row_from_messages(tf)
@@ -1100,8 +1130,7 @@ def _listed_files(directory: Path) -> tuple[list[str] | None, list[str]]:
     if fast is not None:
         return fast, []
     try:
-        loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when present
-        doc = yaml.load(text, Loader=loader)
+        doc = safe_yaml.loads(text)
         info = doc["rosbag2_bagfile_information"]
         return [str(p) for p in info.get("relative_file_paths") or []], []
     except (OSError, yaml.YAMLError, KeyError, TypeError) as err:

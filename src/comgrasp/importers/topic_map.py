@@ -31,6 +31,7 @@ from typing import Any, Final
 
 import yaml
 
+from comgrasp import safe_yaml
 from comgrasp import wellknown as wk
 from comgrasp.errors import ImportDataError
 
@@ -131,7 +132,7 @@ def load_topic_map(path: str | Path) -> TopicMap:
     """Read a topic map YAML file; ImportDataError names the file and what is wrong."""
     p = Path(path)
     try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        data = safe_yaml.load_file(p)
     except OSError as err:
         raise ImportDataError(f"cannot read: {err.strerror}", path=p) from None
     except yaml.YAMLError as err:

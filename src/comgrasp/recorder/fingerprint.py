@@ -14,6 +14,8 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from comgrasp.checksum import CRC_KEY, sealed
+
 #: Config keys left out of the fingerprint.
 FINGERPRINT_EXCLUDED_CONFIG_KEYS: tuple[str, ...] = ("seed",)
 #: Parts of the fingerprint, each hashed on its own too so a mismatch can say what differs.
@@ -53,15 +55,16 @@ def scalar_text(value: Any) -> str:
 
 
 def metadata_map(record: Mapping[str, Any]) -> dict[str, str]:
-    """MCAP metadata value map: ``json`` = canonical JSON, plus each top-level scalar as text."""
+    """MCAP metadata value map: ``json`` = canonical JSON, each top-level scalar as text, and
+    a CRC over all of them (MCAP itself checks no byte of a metadata record)."""
     plain = _plain(record)
     out = {"json": canonical_json(plain)}
     for key in sorted(plain):
         value = plain[key]
-        if key == "json" or isinstance(value, dict | list):
+        if key in ("json", CRC_KEY) or isinstance(value, dict | list):
             continue
         out[key] = scalar_text(value)
-    return out
+    return sealed(out)
 
 
 def fingerprint_parts(

@@ -51,7 +51,8 @@ def supports_large_messages(writer: Writer) -> bool:
     return (
         w._Writer__chunk_builder is not None
         and getattr(w, "_Writer__index_types", None) == IndexType.ALL
-        and getattr(w, "_Writer__enable_data_crcs", True) is False
+        and isinstance(getattr(w, "_Writer__enable_data_crcs", None), bool)
+        and isinstance(getattr(w, "_Writer__data_section_crc", None), int)
     )
 
 
@@ -107,6 +108,11 @@ def add_large_message(
     stream = w._Writer__stream
     chunk_start = stream.tell()
     parts = (chunk_header + records_head, data, index_record)
+    if w._Writer__enable_data_crcs:  # the data-section CRC covers what bypasses the writer too
+        data_crc = w._Writer__data_section_crc
+        for part in parts:
+            data_crc = crc32(part, data_crc)
+        w._Writer__data_section_crc = data_crc
     write_parts = getattr(stream, "write_parts", None)
     if write_parts is not None:  # ThreadedFileStream: one writev, no joined copy
         write_parts(parts, on_written)

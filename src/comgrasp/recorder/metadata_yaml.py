@@ -13,6 +13,7 @@ from typing import Any
 
 import yaml
 
+from comgrasp import safe_yaml
 from comgrasp import wellknown as wk
 from comgrasp.errors import RecorderError
 
@@ -139,7 +140,7 @@ class SessionIndex:
 def read_index(path: Path) -> SessionIndex:
     """Parse a session's metadata.yaml (for resume); RecorderError naming the file if bad."""
     try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+        doc = safe_yaml.load_file(path)
         info = doc["rosbag2_bagfile_information"]
         index = SessionIndex(
             custom_data={str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}

@@ -24,6 +24,7 @@ from typing import Literal
 from mcap.writer import CompressionType, Writer
 
 from comgrasp import wellknown as wk
+from comgrasp.checksum import sealed
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import schema_text
 from comgrasp.recorder._fs import append_line_durably, atomic_write_text, fsync_dir
@@ -85,6 +86,8 @@ class TrialFile:
             self._stream,  # type: ignore[arg-type]  # write/tell are all it uses
             chunk_size=chunk_size,
             compression=COMPRESSION_TYPES[compression],
+            # covers every byte outside chunks (header, metadata records, message indexes)
+            enable_data_crcs=True,
         )
         self._writer.start(profile=wk.PROFILE, library=library)
         # uncompressed messages that would fill a chunk alone skip mcap's copies
@@ -441,11 +444,13 @@ class BackgroundWriter:
         self._index.add_file(info, counts)
         # The listing index beside metadata.yaml: one line per finished file, with its size, so
         # a reader lists trials without opening every file (and notices a changed file).
-        entry = {
-            "file": info.path,
-            "size": (self.work_dir / info.path).stat().st_size,
-            "record": trial_record.get("json", ""),
-        }
+        entry = sealed(
+            {
+                "file": info.path,
+                "size": (self.work_dir / info.path).stat().st_size,
+                "record": trial_record.get("json", ""),
+            }
+        )
         append_line_durably(
             self.work_dir / TRIAL_INDEX_FILE, json.dumps(entry, sort_keys=True, allow_nan=True)
         )
