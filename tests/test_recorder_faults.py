@@ -177,16 +177,18 @@ def test_no_silent_overwrite_after_crash(tmp_path: Path) -> None:
     before = {p.name: p.read_bytes() for p in path.iterdir()}
     with pytest.raises(RecorderError, match="refusing to overwrite"):
         SessionRecorder(path, config={"seed": 1})
-    # Resume continues after the finished trials and keeps the crashed trial's bytes.
+    # Resume continues after every trial file present (the crashed trial's index is not
+    # reused, so a salvaged copy of it never meets a new file of the same name) and keeps
+    # the crashed trial's bytes.
     with SessionRecorder(path, config={"seed": 1}, resume=True) as rec:
         rec.begin_episode(1, stamp_ns=1000)
-        assert rec.begin_trial(episode=1, stamp_ns=1001) == 2
+        assert rec.begin_trial(episode=1, stamp_ns=1001) == 3
         rec.end_trial(stamp_ns=1002)
     after = {p.name: p.read_bytes() for p in path.iterdir()}
     for name in ("trial_000000.mcap", "trial_000001.mcap"):
         assert after[name] == before[name]
     assert after["trial_000002.mcap.partial.orphan"] == before["trial_000002.mcap.partial"]
-    assert _listed(path) == [f"trial_{i:06d}.mcap" for i in range(3)]
+    assert _listed(path) == [f"trial_{i:06d}.mcap" for i in (0, 1, 3)]
 
 
 def test_signal_inside_a_call_is_deferred_to_its_end(
@@ -228,3 +230,94 @@ def test_signal_inside_a_call_is_deferred_to_its_end(
         wk.EVENT_TRIAL_ABORTED,
     ]
     assert signal.getsignal(signal.SIGTERM) is not rec._on_signal  # restored at close
+
+
+#: Child process: finishes trials 0 and 1, then dies by SIGKILL right after trial 2's file is
+#: renamed to its final name, before trials.jsonl and metadata.yaml name it.
+KILL_AT_RENAME = textwrap.dedent(
+    """
+    import os, signal, sys
+    from comgrasp.recorder import SessionRecorder, writer
+
+    real = writer.append_line_durably
+    done = []
+
+    def append_then_maybe_die(path, line):
+        if len(done) == 2:
+            os.kill(os.getpid(), signal.SIGKILL)
+        real(path, line)
+        done.append(line)
+
+    writer.append_line_durably = append_then_maybe_die
+    with SessionRecorder(sys.argv[1], config={"seed": 1}, compression="lz4") as rec:
+        rec.begin_episode(0, stamp_ns=0)
+        for trial in range(3):
+            rec.begin_trial(episode=0, stamp_ns=10 * trial + 1)
+            rec.end_trial(stamp_ns=10 * trial + 2)
+    """
+)
+
+
+def test_sigkill_at_the_rename_boundary_never_loses_the_finished_trial(tmp_path: Path) -> None:
+    from comgrasp.analysis.doctor import check_session
+
+    path = tmp_path / "s"
+    proc = subprocess.run(
+        [sys.executable, "-c", KILL_AT_RENAME, str(path)], capture_output=True, timeout=60
+    )
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    assert _listed(path) == ["trial_000000.mcap", "trial_000001.mcap"]
+    finished = (path / "trial_000002.mcap").read_bytes()
+    with SessionRecorder(path, config={"seed": 1}, resume=True) as rec:
+        rec.begin_episode(1, stamp_ns=100)
+        assert rec.begin_trial(episode=1, stamp_ns=101) == 3  # index 2 is on disk: not reused
+        rec.end_trial(stamp_ns=102)
+    assert (path / "trial_000002.mcap").read_bytes() == finished
+    # the file metadata.yaml missed is listed again, and the session checks out
+    assert _listed(path) == [f"trial_{i:06d}.mcap" for i in range(4)]
+    report = check_session(path)
+    assert report.ok, report.all_problems()
+
+
+def test_a_trial_file_is_never_written_over(tmp_path: Path) -> None:
+    path = tmp_path / "s"
+    with pytest.raises(RecorderError, match="refusing to replace"):  # at once or at close
+        with SessionRecorder(path, config={"seed": 1}) as rec:
+            rec.begin_episode(0, stamp_ns=0)
+            rec.begin_trial(episode=0, stamp_ns=1)
+            rec.end_trial(stamp_ns=2)
+            (path / "trial_000001.mcap").write_bytes(b"someone else's")  # appears meanwhile
+            rec.begin_trial(episode=0, stamp_ns=3)
+            rec.end_trial(stamp_ns=4)
+    assert (path / "trial_000001.mcap").read_bytes() == b"someone else's"
+
+
+def test_overwrite_deletes_only_what_the_recorder_wrote(tmp_path: Path) -> None:
+    user = tmp_path / "thesis"
+    user.mkdir()
+    (user / "chapter1.tex").write_text("years of work", encoding="utf-8")
+    with pytest.raises(RecorderError, match="not a comgrasp session directory"):
+        SessionRecorder(user, config={"seed": 1}, overwrite=True)
+    assert (user / "chapter1.tex").read_text(encoding="utf-8") == "years of work"
+    assert not (tmp_path / "thesis.incoming").exists()
+
+    session = tmp_path / "s"
+    with SessionRecorder(session, config={"seed": 1}) as rec:
+        rec.begin_episode(0, stamp_ns=0)
+        rec.begin_trial(episode=0, stamp_ns=1)
+        rec.end_trial(stamp_ns=2)
+    for work in ("s.incoming", "s.replaced"):
+        mine = tmp_path / work
+        mine.mkdir()
+        (mine / "notes.txt").write_text("mine", encoding="utf-8")
+        with pytest.raises(RecorderError, match="refusing to delete"):
+            SessionRecorder(session, config={"seed": 1}, overwrite=True)
+        assert (mine / "notes.txt").read_text(encoding="utf-8") == "mine"
+        (mine / "notes.txt").unlink()
+        mine.rmdir()
+    # a session of ours is replaced (once the new one holds a trial)
+    with SessionRecorder(session, config={"seed": 2}, overwrite=True) as rec:
+        rec.begin_episode(0, stamp_ns=0)
+        rec.begin_trial(episode=0, stamp_ns=5)
+        rec.end_trial(stamp_ns=6)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s", "thesis"]

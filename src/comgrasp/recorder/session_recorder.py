@@ -34,6 +34,7 @@ from comgrasp.recorder.fingerprint import (
     metadata_map,
 )
 from comgrasp.recorder.metadata_yaml import METADATA_FILE, SessionIndex, read_index
+from comgrasp.recorder.ownership import adopt_finished_file, refuse_unless_ours
 from comgrasp.recorder.point_packing import warm_up_packing
 from comgrasp.recorder.writer import (
     PARTIAL_SUFFIX,
@@ -58,6 +59,8 @@ P = ParamSpec("P")
 R = TypeVar("R")
 
 _TRIAL_FILE_RE = re.compile(r"^trial_(\d{6,})\.mcap$")
+#: Every file a trial index may live in: finished, unfinished, or set aside after a crash.
+_ANY_TRIAL_FILE_RE = re.compile(r"^trial_(\d{6,})\.mcap(\.partial(\.orphan)?)?$")
 _HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 #: GIL switch interval while recording. When the caller's thread waits for the GIL (after a
@@ -244,7 +247,12 @@ class SessionRecorder:
         if resume:
             return self._resume_index(path)
         if overwrite:
+            # only what we wrote is ever deleted: the session, and our own work directories
+            refuse_unless_ours(path, what="replace")
             incoming = path.with_name(path.name + ".incoming")
+            for work in (incoming, path.with_name(path.name + ".replaced")):
+                if work.exists() or work.is_symlink():
+                    refuse_unless_ours(work, what="delete")
             if incoming.exists():
                 shutil.rmtree(incoming)
             incoming.mkdir()
@@ -285,10 +293,23 @@ class SessionRecorder:
                 msg = f"{meta}: unexpected file name {info.path!r}"
                 raise RecorderError(msg)
             indices.append(int(match.group(1)))
+        listed = {info.path for info in index.files}
+        for name in sorted(p.name for p in path.iterdir()):
+            match = _ANY_TRIAL_FILE_RE.match(name)
+            if match is None:
+                continue
+            # a file on disk counts even if metadata.yaml missed it (a crash between the
+            # rename and the index update): its index is never reused
+            indices.append(int(match.group(1)))
+            if name.endswith(".mcap") and name not in listed:
+                adopt_finished_file(path / name, index)
         next_trial = max(indices) + 1 if indices else 0
-        stale = path / (trial_file_name(next_trial) + PARTIAL_SUFFIX)
-        if stale.exists():  # left by a crash: keep it for salvage, out of the way
-            stale.rename(stale.with_name(stale.name + ".orphan"))
+        for name in sorted(p.name for p in path.iterdir()):
+            if name.endswith(PARTIAL_SUFFIX):  # left by a crash: kept for salvage, out of the way
+                stale = path / name
+                orphan = stale.with_name(stale.name + ".orphan")
+                if not orphan.exists():
+                    stale.rename(orphan)
         return path, index, next_trial
 
     # signals ---------------------------------------------------------------------------------

@@ -66,6 +66,26 @@ class AttachmentItem:
     log_time_ns: int
 
 
+def _rename_no_replace(source: Path, target: Path) -> None:
+    """Rename ``source`` to ``target``, failing (RecorderError) if ``target`` exists.
+
+    A hard link is created atomically only where no file of that name exists; the source name
+    is removed after. Where links are unsupported, the check and rename are two steps.
+    """
+    try:
+        os.link(source, target)
+    except FileExistsError:
+        msg = f"{target}: exists; refusing to replace a finished trial file"
+        raise RecorderError(msg) from None
+    except OSError:  # no hard links here (some network and FAT file systems)
+        if target.exists():
+            msg = f"{target}: exists; refusing to replace a finished trial file"
+            raise RecorderError(msg) from None
+        source.rename(target)
+        return
+    source.unlink()
+
+
 class TrialFile:
     """One trial's MCAP file, written as ``.partial`` and renamed once finished and fsync'd."""
 
@@ -81,6 +101,10 @@ class TrialFile:
     ) -> None:
         self.final_path = final_path
         self.partial_path = final_path.with_name(final_path.name + PARTIAL_SUFFIX)
+        for existing in (final_path, self.partial_path):
+            if existing.exists() or existing.is_symlink():  # never written over
+                msg = f"{existing}: a trial file of that index exists; refusing to replace it"
+                raise RecorderError(msg)
         self._stream = ThreadedFileStream(self.partial_path)
         self._writer = Writer(
             self._stream,  # type: ignore[arg-type]  # write/tell are all it uses
@@ -190,7 +214,7 @@ class TrialFile:
         self._stream.flush()
         os.fsync(self._stream.fileno())
         self._stream.close()
-        self.partial_path.replace(self.final_path)
+        _rename_no_replace(self.partial_path, self.final_path)
         fsync_dir(self.final_path.parent)
         start = self._min_ns if self._min_ns is not None else 0
         counts = {t: (str(c[0]), str(c[1]), int(c[2])) for t, c in self._counts.items()}
@@ -462,10 +486,14 @@ class BackgroundWriter:
 
     def _swap_in(self) -> None:
         """Replace an existing session (overwrite=True) only once the new one holds a trial."""
+        from comgrasp.recorder.ownership import refuse_unless_ours
+
         replaced = self.final_dir.with_name(self.final_dir.name + ".replaced")
-        if replaced.exists():
+        if replaced.exists() or replaced.is_symlink():
+            refuse_unless_ours(replaced, what="delete")
             shutil.rmtree(replaced)
         if self.final_dir.exists():
+            refuse_unless_ours(self.final_dir, what="replace")  # changed since the start?
             self.final_dir.rename(replaced)
         self.work_dir.rename(self.final_dir)
         fsync_dir(self.final_dir.parent)
