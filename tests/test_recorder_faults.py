@@ -281,14 +281,17 @@ def test_sigkill_at_the_rename_boundary_never_loses_the_finished_trial(tmp_path:
 
 def test_a_trial_file_is_never_written_over(tmp_path: Path) -> None:
     path = tmp_path / "s"
-    with pytest.raises(RecorderError, match="refusing to replace"):  # at once or at close
-        with SessionRecorder(path, config={"seed": 1}) as rec:
-            rec.begin_episode(0, stamp_ns=0)
-            rec.begin_trial(episode=0, stamp_ns=1)
-            rec.end_trial(stamp_ns=2)
-            (path / "trial_000001.mcap").write_bytes(b"someone else's")  # appears meanwhile
-            rec.begin_trial(episode=0, stamp_ns=3)
-            rec.end_trial(stamp_ns=4)
+    # raised at once or at close
+    with (
+        pytest.raises(RecorderError, match="refusing to replace"),
+        SessionRecorder(path, config={"seed": 1}) as rec,
+    ):
+        rec.begin_episode(0, stamp_ns=0)
+        rec.begin_trial(episode=0, stamp_ns=1)
+        rec.end_trial(stamp_ns=2)
+        (path / "trial_000001.mcap").write_bytes(b"someone else's")  # appears meanwhile
+        rec.begin_trial(episode=0, stamp_ns=3)
+        rec.end_trial(stamp_ns=4)
     assert (path / "trial_000001.mcap").read_bytes() == b"someone else's"
 
 
