@@ -44,18 +44,95 @@ def _twin_config(**kwargs: Any) -> Any:
     )
 
 
+#: Python names in library errors -> the flags a user typed.
+_FLAG_OF: dict[str, str] = {
+    "epsilon_decay": "--epsilon-decay",
+    "epsilon_min": "--epsilon-min",
+    "object_id": "--object",
+    "alpha": "--alpha",
+    "gamma": "--gamma",
+    "epsilon": "--epsilon",
+    "episodes": "--episodes",
+    "validate": "--validate",
+    "trials": "--trials",
+    "placement": "--placement",
+    "bootstrap": "--bootstrap",
+    "compression": "--compression",
+    "strategy": "--strategy",
+}
+
+
+def _as_flags(text: str) -> str:
+    """A library message with its Python argument names spelled as the CLI's flags."""
+    import re
+
+    pattern = r"\b(" + "|".join(sorted(map(re.escape, _FLAG_OF), key=len, reverse=True)) + r")\b"
+    return re.sub(pattern, lambda m: _FLAG_OF[m.group(1)], text)
+
+
+def check_record_options(
+    *,
+    strategy: str,
+    compression: str,
+    trials: int,
+    validate: int,
+    episodes: int,
+    placement: str,
+    epsilon: float,
+    epsilon_decay: float,
+    epsilon_min: float,
+    alpha: float,
+    gamma: float,
+    bootstrap: str,
+    training: bool = True,
+) -> None:
+    """Refuse bad ``record`` options at once (RecorderError, one line naming the flag).
+
+    Checked before anything is created, so a refused command leaves nothing behind.
+    """
+    from comgrasp.errors import RecorderError
+
+    def bad(flag: str, value: object, want: str) -> None:
+        raise RecorderError(f"record: {flag} {value!r}: {want}")
+
+    choices = {
+        "--strategy": (strategy, (wk.STRATEGY_MAJOR_AXIS, wk.STRATEGY_GRID)),
+        "--compression": (compression, ("none", "lz4", "zstd")),
+        "--placement": (placement, ("default", "random")),
+        "--bootstrap": (bootstrap, ("same_state", "terminal")),
+    }
+    for flag, (value, allowed) in choices.items():
+        if value not in allowed:
+            bad(flag, value, f"must be one of {', '.join(allowed)}")
+    if training and trials < 1:
+        bad("--trials", trials, "must be at least 1")
+    if validate < 0:
+        bad("--validate", validate, "must be 0 or more")
+    if episodes < 1:
+        bad("--episodes", episodes, "must be at least 1")
+    for flag, value in (("--epsilon", epsilon), ("--epsilon-min", epsilon_min)):
+        if not 0.0 <= value <= 1.0:
+            bad(flag, value, "must lie in [0, 1]")
+    if not 0.0 < epsilon_decay <= 1.0:
+        bad("--epsilon-decay", epsilon_decay, "must lie in (0, 1]")
+    if not 0.0 < alpha <= 1.0:
+        bad("--alpha", alpha, "must lie in (0, 1]")
+    if not 0.0 <= gamma <= 1.0:
+        bad("--gamma", gamma, "must lie in [0, 1]")
+
+
 def _parse_sets(assignments: list[str]) -> dict[str, float]:
     out: dict[str, float] = {}
     for item in assignments:
         name, sep, value = item.partition("=")
         if not sep:
             msg = f"--reward expects NAME=VALUE, got {item!r}"
-            raise typer.BadParameter(msg)
+            raise ValueError(msg)
         try:
             out[name.strip()] = float(value)
         except ValueError:
             msg = f"--reward {name}: {value!r} is not a number"
-            raise typer.BadParameter(msg) from None
+            raise ValueError(msg) from None
     return out
 
 
@@ -190,7 +267,16 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
             list[str] | None, typer.Option("--reward", help="Reward constant NAME=VALUE.")
         ] = None,
         overwrite: Annotated[
-            bool, typer.Option("--overwrite", help="Replace an existing session.")
+            bool,
+            typer.Option("--overwrite", help="Replace an existing session (only a session)."),
+        ] = False,
+        resume: Annotated[
+            bool,
+            typer.Option(
+                "--resume",
+                help="Append episodes to the session at --out (same object and constants; "
+                "numbered and stamped after it; the learner starts afresh).",
+            ),
         ] = False,
         ros2: Annotated[
             bool, typer.Option("--ros2", help="Record a live ROS 2 lab session.")
@@ -220,14 +306,15 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
         if not sim:
             msg = "only --sim is available here; a ROS 2 bridge records live lab sessions"
             raise typer.BadParameter(msg)
-        from comgrasp.sim.cell import run_twin_session
+        from comgrasp.errors import RecorderError
 
-        config = _twin_config(
-            object_id=object_id,
+        if overwrite and resume:
+            raise RecorderError("record: --overwrite and --resume exclude each other")
+        check_record_options(
             strategy=strategy,
+            compression=compression,
             trials=trials,
             validate=validate,
-            seed=seed,
             episodes=episodes,
             placement=placement,
             epsilon=epsilon,
@@ -236,11 +323,32 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
             alpha=alpha,
             gamma=gamma,
             bootstrap=bootstrap,
-            compression=compression,
-            stability_set=stability_set or [],
-            reward_set=reward_set or [],
-            grasps_file=grasps_file,
+            training=grasps_file is None,
         )
+        from comgrasp.sim.cell import run_twin_session
+
+        try:
+            config = _twin_config(
+                object_id=object_id,
+                strategy=strategy,
+                trials=trials,
+                validate=validate,
+                seed=seed,
+                episodes=episodes,
+                placement=placement,
+                epsilon=epsilon,
+                epsilon_decay=epsilon_decay,
+                epsilon_min=epsilon_min,
+                alpha=alpha,
+                gamma=gamma,
+                bootstrap=bootstrap,
+                compression=compression,
+                stability_set=stability_set or [],
+                reward_set=reward_set or [],
+                grasps_file=grasps_file,
+            )
+        except (ValueError, KeyError, TypeError) as err:  # unknown names, bad values
+            raise RecorderError(f"record: {_as_flags(str(err))}".splitlines()[0]) from None
         columns = (
             TextColumn("{task.description}"),
             BarColumn(),
@@ -255,7 +363,9 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
             def progress(done: int, total: int, what: str) -> None:
                 bar.update(task, completed=done, total=total, description=what)
 
-            session = run_twin_session(config, out, overwrite=overwrite, progress=progress)
+            session = run_twin_session(
+                config, out, overwrite=overwrite, resume=resume, progress=progress
+            )
         console.print(_summary_table(session))
         truth = session.spec.com_m
         console.print(

@@ -758,9 +758,24 @@ def run_twin_session(
     out: str | Path,
     *,
     overwrite: bool = False,
+    resume: bool = False,
     progress: Progress | None = None,
 ) -> TwinSession:
-    """Record one twin session into ``out`` (a new session directory) and return what it did."""
+    """Record one twin session into ``out`` (a new session directory) and return what it did.
+
+    With ``resume`` the episodes are appended to the session at ``out`` (same object,
+    calibration and constants; the seed may differ): they are numbered after its last
+    episode and stamped after its last message, and their learner starts afresh.
+    """
+    first_episode, clock_ns = 0, 0
+    if resume and Path(out).is_dir():
+        from comgrasp.analysis.session import open_session
+
+        previous = open_session(out)
+        episodes = previous.trials["episode"].drop_nulls()
+        first_episode = int(episodes.max()) + 1 if len(episodes) else 0  # type: ignore[arg-type]
+        end_ns = int(previous.info()["end_ns"])
+        clock_ns = max(0, end_ns - EPOCH_NS + TRIAL_GAP_NS)
     spec = get_object(config.object_id)
     object_info = describe(spec)
     object_info["object_id"] = spec.object_id
@@ -788,12 +803,14 @@ def run_twin_session(
         session_info={"source": "twin", "created_ns": EPOCH_NS},
         compression=config.compression,  # type: ignore[arg-type]
         overwrite=overwrite,
+        resume=resume,
     ) as recorder:
         for object_id, stl in perception_meshes(spec, distractors=config.distractors).items():
             recorder.attach_mesh(object_id, stl)
         loop = _Loop(config, recorder, progress)
+        loop.clock_ns = clock_ns
         candidates: list[GraspCandidate] = []
-        for episode in range(config.episodes):
+        for episode in range(first_episode, first_episode + config.episodes):
             candidates = loop.episode(episode, config.trials, config.validate)
         path = recorder.path
     best = _select_best(config, loop.logs)
