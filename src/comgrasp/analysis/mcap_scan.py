@@ -49,6 +49,8 @@ MAGIC: Final = b"\x89MCAP0\r\n"
 RECORD_PREFIX_SIZE: Final = 9  # opcode byte + uint64 length
 FOOTER_RECORD_SIZE: Final = RECORD_PREFIX_SIZE + 8 + 8 + 4
 MESSAGE_FIXED_SIZE: Final = 2 + 4 + 8 + 8
+#: Largest uncompressed chunk read (one 1280 x 720 cloud of 16-byte points is 15 MB).
+MAX_CHUNK_UNCOMPRESSED: Final = 256 * 1024 * 1024
 #: Opcodes 0x80-0xFF are user-defined and skipped; any other unknown opcode is corruption.
 _USER_OPCODE_MIN: Final = 0x80
 
@@ -298,23 +300,44 @@ def parse_attachment(body: bytes, *, exact: bool = False) -> Attachment:
 
 
 def decompress_chunk(chunk: Chunk) -> bytes:
-    """Decompressed records of a chunk, with its uncompressed size and CRC checked."""
+    """Decompressed records of a chunk, with its uncompressed size and CRC checked.
+
+    The stated size is checked against :data:`MAX_CHUNK_UNCOMPRESSED` before anything is
+    allocated, and no decompressor may produce more than it: a chunk claiming (or inflating
+    to) a terabyte is an error, not an allocation.
+    """
+    if chunk.uncompressed_size > MAX_CHUNK_UNCOMPRESSED:
+        msg = (
+            f"chunk states {chunk.uncompressed_size} uncompressed bytes, over the "
+            f"{MAX_CHUNK_UNCOMPRESSED}-byte limit"
+        )
+        raise ValueError(msg)
     if chunk.compression == "":
         data = chunk.data
     elif chunk.compression == "lz4":
         import lz4.frame
 
         try:
-            data = lz4.frame.decompress(chunk.data)
-        except Exception as err:  # lz4 raises RuntimeError or ValueError on bad frames
+            inflater = lz4.frame.LZ4FrameDecompressor()
+            data = inflater.decompress(chunk.data, max_length=chunk.uncompressed_size)
+            if not inflater.eof:
+                msg = f"lz4 chunk inflates past its stated {chunk.uncompressed_size} bytes"
+                raise ValueError(msg)
+        except ValueError:
+            raise
+        except Exception as err:  # lz4 raises RuntimeError on bad frames
             msg = f"lz4 chunk does not decompress ({err})"
             raise ValueError(msg) from None
     elif chunk.compression == "zstd":
         import zstandard
 
         try:
-            data = zstandard.ZstdDecompressor().decompress(
-                chunk.data, max_output_size=chunk.uncompressed_size
+            declared = zstandard.frame_content_size(chunk.data)
+            if declared > chunk.uncompressed_size:  # -1: not declared
+                msg = f"zstd frame declares {declared} bytes, the chunk {chunk.uncompressed_size}"
+                raise ValueError(msg)
+            data = zstandard.ZstdDecompressor().decompress(  # 0 would mean "no limit"
+                chunk.data, max_output_size=max(1, chunk.uncompressed_size)
             )
         except zstandard.ZstdError as err:
             msg = f"zstd chunk does not decompress ({err})"
@@ -776,6 +799,7 @@ def scan_file(path: str | Path, *, keep_messages: bool = True, resync: bool = Fa
 
 __all__ = [
     "MAGIC",
+    "MAX_CHUNK_UNCOMPRESSED",
     "ChunkInfo",
     "LostData",
     "ParsedChunk",

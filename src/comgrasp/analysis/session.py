@@ -231,6 +231,15 @@ class TrialFile:
     # -- opening --------------------------------------------------------------------------
 
     def _read(self, offset: int, length: int) -> bytes:
+        if offset < 0 or length < 0 or offset + length > self.size_bytes:
+            # an index entry claiming more than the file holds: refused before any read
+            raise SessionError(
+                f"index entry of {length} bytes at offset {offset} overruns the file "
+                f"({self.size_bytes} bytes)",
+                path=self.path,
+                trial=self.trial,
+                offset=offset,
+            )
         if offset >= self._tail_start and offset + length <= self._tail_start + len(self._tail):
             return self._tail[offset - self._tail_start : offset - self._tail_start + length]
         with self.path.open("rb") as f:
