@@ -39,13 +39,13 @@ def _peak(action: Callable[[], Any]) -> tuple[Any, int]:
     return result, peak
 
 
-def _write(compression: CompressionType, *, crcs: bool = True, payload: bytes = b"x" * 200) -> bytes:
+def _write(compression: CompressionType, *, crcs: bool = True) -> bytes:
     buf = io.BytesIO()
     writer = Writer(buf, chunk_size=1024, compression=compression, enable_crcs=crcs)
     writer.start(profile="", library="test")
     cid = writer.register_channel("/t", "raw", 0)
     for i in range(6):
-        writer.add_message(cid, i, payload, i, i)
+        writer.add_message(cid, i, b"x" * 200, i, i)
     writer.add_metadata("note", {"k": "v"})
     writer.finish()  # type: ignore[no-untyped-call]
     return buf.getvalue()
