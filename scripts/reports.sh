@@ -23,5 +23,5 @@ for dir in "${sessions[@]}"; do
   mkdir -p "$dest"
   "$CG" ablate "$dir" --alpha 0.01,0.05,0.1 --gamma 0,0.5,0.95 \
     --set r_drop=-500,-1000,-2000 --out "$dest/ablation.parquet"
-  "$CG" report "$dir" --out "$dest" --ablation "$dest/ablation.parquet"
+  "$CG" report "$dir" --out "$dest" --ablation "$dest/ablation.parquet" --overwrite
 done

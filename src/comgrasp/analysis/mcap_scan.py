@@ -519,6 +519,40 @@ def _summary_chunk_indexes(data: bytes) -> dict[int, ChunkIndex]:
     return out
 
 
+def _verified_summary_records(data: bytes) -> tuple[dict[int, Schema], dict[int, Channel]]:
+    """Schemas and channels of a summary whose CRC holds (empty without one).
+
+    A writer defines a channel once, in the first chunk that uses it; when that chunk is
+    damaged, these copies let a salvage keep the later chunks on the same channel.
+    """
+    tail = read_tail_summary(data)
+    if tail is None or tail[0].summary_crc == 0 or not tail[1]:
+        return {}, {}
+    footer, summary = tail
+    footer_at = len(data) - len(MAGIC) - FOOTER_RECORD_SIZE
+    covered = crc32(data[footer_at : footer_at + RECORD_PREFIX_SIZE + 16], crc32(summary))
+    if covered != footer.summary_crc:
+        return {}, {}
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    pos = 0
+    try:
+        while len(summary) - pos >= RECORD_PREFIX_SIZE:
+            opcode = summary[pos]
+            (length,) = struct.unpack_from("<Q", summary, pos + 1)
+            body = summary[pos + RECORD_PREFIX_SIZE : pos + RECORD_PREFIX_SIZE + length]
+            if opcode == Opcode.SCHEMA:
+                schema: Schema = _parse_body(Schema.read, body, "schema")
+                schemas[schema.id] = schema
+            elif opcode == Opcode.CHANNEL:
+                channel: Channel = _parse_body(Channel.read, body, "channel")
+                channels[channel.id] = channel
+            pos += RECORD_PREFIX_SIZE + length
+    except ValueError:
+        return {}, {}
+    return schemas, channels
+
+
 def _lost_from_indexes(
     data: bytes, indexes: list[ChunkIndex], channels: dict[int, Channel]
 ) -> dict[str, int] | None:
@@ -563,6 +597,8 @@ def scan_bytes(
     pending_index: dict[int, tuple[int, int]] = {}  # inner offset -> (channel, log time)
     pending_chunk: ChunkInfo | None = None
     summary_indexes: dict[int, ChunkIndex] | None = None
+    skipped_chunk = False  # message indexes right after a skipped chunk describe it
+    spare_schemas, spare_channels = _verified_summary_records(data) if resync else ({}, {})
     first = True
     exact = False  # set once the header says the file is ours (we never pad records)
 
@@ -627,6 +663,8 @@ def scan_bytes(
                 where = "summary" if in_summary else "data section"
                 msg = f"unexpected {name} record in the {where}"
                 raise ValueError(msg)
+            if opcode == Opcode.MESSAGE_INDEX and skipped_chunk:
+                continue
             if opcode == Opcode.MESSAGE_INDEX:
                 mi: MessageIndex = _parse_body(
                     MessageIndex.read, body, "message index", exact=exact
@@ -637,9 +675,18 @@ def scan_bytes(
                         raise ValueError(msg)
                 continue
             pending_index = {}
+            skipped_chunk = False
             if opcode == Opcode.CHUNK:
                 chunk = _parse_chunk_header(body, exact=exact)
-                parsed = parse_chunk(chunk, result.channels)
+                parsed = parse_chunk(chunk, {**spare_channels, **result.channels})
+                for _, message in parsed.messages:  # channels defined in a lost chunk
+                    spare = spare_channels.get(message.channel_id)
+                    if message.channel_id not in result.channels and spare is not None:
+                        result.channels[spare.id] = spare
+                        if spare.schema_id in spare_schemas:
+                            result.schemas.setdefault(
+                                spare.schema_id, spare_schemas[spare.schema_id]
+                            )
                 for schema in parsed.schemas:
                     result.schemas[schema.id] = schema
                 for channel in parsed.channels:
@@ -684,8 +731,12 @@ def scan_bytes(
                 if data_end.data_section_crc != 0:
                     computed = crc32(view[:record_at])
                     if computed != data_end.data_section_crc:
-                        msg = "data section CRC mismatch"
-                        raise ValueError(msg)
+                        if not resync:
+                            msg = "data section CRC mismatch"
+                            raise ValueError(msg)
+                        # the records were checked one by one; the summary is read still
+                        lost = LostData(0, {}, 0, not result.skipped)
+                        result.skipped.append((record_at, "data section CRC mismatch", lost))
                 result.data_end_reached = True
                 in_summary = True
                 summary_start = pos
@@ -738,6 +789,7 @@ def scan_bytes(
                 )
                 result.skipped.append((record_at, reason, lost))
                 pos = record_at + bad_index.chunk_length
+                skipped_chunk = True
                 continue
             after = [off for off in sorted(summary_indexes) if off > record_at]
             if resync and after and not first:

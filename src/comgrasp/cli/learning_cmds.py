@@ -139,9 +139,17 @@ def learning(
     out: Annotated[
         Path | None, typer.Option("--out", help="Write the Q history (.parquet/.csv).")
     ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace an existing --out file.")
+    ] = False,
 ) -> None:
     """Replay Q-learning over the logged trial sequence (off-policy re-evaluation)."""
     import polars as pl
+
+    from comgrasp.cli.outputs import check_output
+
+    if out is not None:
+        check_output(out, overwrite=overwrite, inputs=paths)
 
     from comgrasp.analysis.ablation import replay_trialset
     from comgrasp.analysis.trial_tables import load_trials
@@ -230,13 +238,18 @@ def ablate(
     scheduler: Annotated[
         str | None, typer.Option("--scheduler", help="Dask scheduler tcp://...")
     ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace an existing --out file.")
+    ] = False,
 ) -> None:
     """Sweep alpha, gamma and reward constants over every session; vectorized per session."""
     from rich.progress import Progress
 
     from comgrasp.analysis.ablation import AblationGrid, ablate_trialset
     from comgrasp.analysis.trial_tables import load_trials
+    from comgrasp.cli.outputs import check_output
 
+    check_output(out, overwrite=overwrite, inputs=paths)
     try:
         grid = AblationGrid(
             alpha=tuple(_floats(alpha, "--alpha")),

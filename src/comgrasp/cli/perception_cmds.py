@@ -43,6 +43,7 @@ def perception(
         ..., help="Session directories, folders of sessions, or trial .mcap files."
     ),
     out: Path = typer.Option(..., "--out", help="Output table, .parquet or .csv."),  # noqa: B008
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out file."),
     assignments: list[str] = typer.Option(  # noqa: B008
         [], "--set", help="Override a perception parameter, NAME=VALUE (repeatable)."
     ),
@@ -54,6 +55,9 @@ def perception(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from comgrasp.analysis.perception_replay import replay_perception, write_table
+    from comgrasp.cli.outputs import check_output
+
+    check_output(out, overwrite=overwrite, inputs=paths)
 
     with Progress(
         "[progress.description]{task.description}",
@@ -87,9 +91,13 @@ def export(
         ..., help="Session directories, folders of sessions, or trial .mcap files."
     ),
     out: Path = typer.Option(..., "--out", help="Output grasps file (.json)."),  # noqa: B008
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out file."),
 ) -> None:
     """Write, per object, a* and the ranked valid grasps in the object (STL) frame."""
+    from comgrasp.cli.outputs import check_output
     from comgrasp.grasping.knowledge import export_grasps, save_grasps
+
+    check_output(out, overwrite=overwrite, inputs=paths)
 
     if out.suffix.lower() != ".json":
         raise typer.BadParameter(f"--out {out}: use a .json file")

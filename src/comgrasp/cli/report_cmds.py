@@ -22,13 +22,19 @@ def report(
     ] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the CoM bootstrap.")] = 0,
     n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Write into a folder that is not empty.")
+    ] = False,
 ) -> None:
     """Write report.md, a self-contained report.html, tables/*.csv and figures/*.png."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
+    from comgrasp.cli.outputs import check_output
     from comgrasp.errors import ReplayError
     from comgrasp.reports.render import ReportOptions, render_report
 
+    inputs = [*paths, *([ablation] if ablation is not None else [])]
+    check_output(out, overwrite=overwrite, inputs=inputs, folder=True)
     try:
         options = ReportOptions(seed=seed, n_boot=n_boot)
     except ValueError as err:

@@ -68,13 +68,18 @@ def trials(
             "--units", help="Tidy export: every metric column names its unit (docs/importing.md)."
         ),
     ] = False,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace an existing output file.")
+    ] = False,
 ) -> None:
     """Write the trials of one or more sessions as one table (parquet or csv by suffix).
 
     Trial tables and legacy CSV logs are accepted too (read as ``summary`` reads them).
     """
     from comgrasp.analysis.session import open_sessions, trials_table, write_trials
+    from comgrasp.cli.outputs import check_output
 
+    check_output(out, overwrite=overwrite, inputs=paths)
     if not units and all(not (p.is_file() and p.suffix.lower() == ".csv") for p in paths):
         sessions = open_sessions(paths)
         write_trials(sessions, out)

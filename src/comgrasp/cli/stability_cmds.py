@@ -12,6 +12,7 @@ def stability(
         ..., help="Session directories, folders of sessions, or trial .mcap files."
     ),
     out: Path = typer.Option(..., "--out", help="Output table, .parquet or .csv."),  # noqa: B008
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out file."),
     assignments: list[str] = typer.Option(  # noqa: B008
         [], "--set", help="Override a stability parameter, NAME=VALUE (repeatable)."
     ),
@@ -24,6 +25,9 @@ def stability(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 
     from comgrasp.analysis.stability_replay import replay_stability_to_file, summary
+    from comgrasp.cli.outputs import check_output
+
+    check_output(out, overwrite=overwrite, inputs=paths)
 
     with Progress(
         "[progress.description]{task.description}",

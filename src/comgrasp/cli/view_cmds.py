@@ -20,11 +20,18 @@ def view(
         Path | None,
         typer.Option("--save", help="Write a rerun .rrd file instead of spawning a viewer."),
     ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace an existing --save file.")
+    ] = False,
 ) -> None:
     """Clouds at grasp and lift, stability axes, TF, gripper, candidates, mesh: in rerun."""
     from rich.progress import Progress, SpinnerColumn, TextColumn
 
+    from comgrasp.cli.outputs import check_output
     from comgrasp.reports.view import save_view, spawn_view
+
+    if save is not None:
+        check_output(save, overwrite=overwrite, inputs=[path], flag="--save")
 
     with Progress(SpinnerColumn(), TextColumn("{task.description}"), transient=True) as bar:
         bar.add_task(f"building the 3-D view of {path.name}", total=None)

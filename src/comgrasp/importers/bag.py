@@ -42,10 +42,11 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.typesys import get_types_from_msg
 
 from comgrasp import wellknown as wk
-from comgrasp.errors import ComgraspError, ImportDataError
+from comgrasp.errors import ComgraspError, ImportDataError, RecorderError
 from comgrasp.importers.topic_map import TopicMap
 from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
+from comgrasp.recorder.ownership import refuse_unless_ours
 from comgrasp.records import ActionRecord, OutcomeRecord, Transform
 
 Progress = Callable[[int, int], None]
@@ -584,10 +585,25 @@ def import_bag(
     src = Path(path)
     target = Path(out)
     tmap = topic_map if topic_map is not None else TopicMap()
+    resolved_src, resolved_target = src.resolve(), target.resolve()
+    if (
+        resolved_src == resolved_target
+        or resolved_target in resolved_src.parents
+        or resolved_src in resolved_target.parents
+    ):
+        msg = f"the output is, holds or lies inside the bag {src}; refusing to write it"
+        raise ImportDataError(msg, path=target)
     if target.exists() and any(target.iterdir()) and not overwrite:
         msg = "a session (or other files) already exists there; pass overwrite to replace it"
         raise ImportDataError(msg, path=target)
     staging = target.with_name(target.name + ".importing")
+    try:  # only our own sessions are ever deleted
+        if target.exists():
+            refuse_unless_ours(target, what="replace")
+        if staging.exists() or staging.is_symlink():
+            refuse_unless_ours(staging, what="delete")
+    except RecorderError as err:
+        raise ImportDataError(str(err)) from None
     if staging.exists():
         shutil.rmtree(staging)
     try:
@@ -645,6 +661,7 @@ def import_bag(
     finally:
         reader.close()
     if target.exists():
+        refuse_unless_ours(target, what="replace")  # still ours after the import?
         shutil.rmtree(target)
     staging.rename(target)
     return BagImportResult(
