@@ -27,6 +27,7 @@ Messages after the last trial window have no trial file to go into: they are cou
 from __future__ import annotations
 
 import csv
+import dataclasses
 import itertools
 import math
 import shutil
@@ -38,7 +39,7 @@ from typing import Any, Final
 import numpy as np
 import numpy.typing as npt
 from rosbags.convert.converter import is_same_wireformat, migrate_bytes
-from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.highlevel import AnyReader
 from rosbags.typesys import get_types_from_msg
 
 from comgrasp import wellknown as wk
@@ -321,6 +322,10 @@ class _Converter:
         return self.dst.deserialize_cdr(cdr, msgtype)
 
 
+#: Header stamps further than this from receive time are on another clock.
+_OTHER_CLOCK_NS = 3600 * 1_000_000_000
+
+
 def _stamp_ns(msg: Any, fallback: int) -> int:
     header = getattr(msg, "header", None)
     stamp = getattr(header, "stamp", None)
@@ -427,6 +432,27 @@ class _Writer:
         self.dropped = 0
         self.problems: list[str] = []
         self.copied: set[str] = set()
+        self.skipped_topics: set[str] = set()
+        #: header stamp -> session time: bag receive time is the session's one clock
+        self.clock_offset_ns: int | None = None
+
+    def _session_ns(self, header_ns: int, bag_ns: int) -> int:
+        """A header stamp on the session's clock (the bag's receive time).
+
+        Header stamps of another clock (simulated time next to wall-clock receive time) are
+        shifted by one constant offset, measured on the first stamped message, so that TF and
+        cloud stamps keep their relative timing and share the time base of every other topic.
+        """
+        if self.clock_offset_ns is None:
+            gap = bag_ns - header_ns
+            self.clock_offset_ns = gap if abs(gap) > _OTHER_CLOCK_NS else 0
+            if self.clock_offset_ns:
+                self.problems.append(
+                    f"header stamps use another clock than the bag's receive time (simulated "
+                    f"time?), {gap / 1e9:.3f} s apart: shifted onto the receive time, the "
+                    "session's one time base"
+                )
+        return header_ns + self.clock_offset_ns
 
     def _advance(self, stamp: int) -> None:
         """Close the open trial when ``stamp`` is past its end; open the one it falls into."""
@@ -489,7 +515,8 @@ class _Writer:
         except ValueError as err:
             raise ImportDataError(f"cloud at {bag_ns} ns: {err}", column=topic) from None
         frame = _frame(str(msg.header.frame_id)) or default_frame
-        self.rec.log_cloud(topic, points, rgb=rgb, frame_id=frame, stamp_ns=_stamp_ns(msg, bag_ns))
+        stamp = self._session_ns(_stamp_ns(msg, bag_ns), bag_ns)
+        self.rec.log_cloud(topic, points, rgb=rgb, frame_id=frame, stamp_ns=stamp)
         self.clouds += 1
 
     def finish(self) -> None:
@@ -507,9 +534,19 @@ class _Writer:
             self.dropped += 1
             return
         role = self.tmap.role_of().get(topic)
-        if role == "trial_events":
-            return  # consumed as boundaries; our own events replace them
-        msg = self.conv.message(raw, msgtype)
+        if role == "trial_events" or topic in self.skipped_topics:
+            return  # events are consumed as boundaries; our own events replace them
+        try:
+            msg = self.conv.message(raw, msgtype)
+        except ImportDataError:
+            raise
+        except Exception as err:  # rosbags raises several types for unknown or bad types
+            reason = f"{type(err).__name__}: {err}".splitlines()[0]
+            if role is not None:
+                raise ImportDataError(f"{msgtype} undecodable ({reason})", column=topic) from None
+            self.skipped_topics.add(topic)
+            self.problems.append(f"{topic}: type {msgtype} cannot be decoded ({reason}); skipped")
+            return
         stamp_msg = stamp
         if role in ("grasp_cloud", "lift_cloud", "scene_cloud") and msgtype == wk.TYPE_POINTCLOUD2:
             target = {
@@ -524,7 +561,12 @@ class _Writer:
             else:
                 self.in_hand.append((stamp, msg, topic))
         elif role in ("tf", "tf_static") and hasattr(msg, "transforms"):  # tf2 or ROS 1 tf
-            transforms = _transforms(msg, stamp)
+            transforms = [
+                dataclasses.replace(t, stamp_ns=self._session_ns(t.stamp_ns, stamp))
+                if t.stamp_ns != stamp
+                else t
+                for t in _transforms(msg, stamp)
+            ]
             if transforms:
                 self.rec.log_tf(transforms, static=role == "tf_static")
         elif role in ("action", "outcome"):
@@ -562,13 +604,22 @@ def _windows(reader: AnyReader, conv: _Converter, tmap: TopicMap, path: Path) ->
     return [TrialWindow(start_ns=int(reader.start_time), end_ns=int(reader.end_time))]
 
 
-def _iter_messages(reader: AnyReader, tmap: TopicMap) -> Iterator[tuple[str, str, int, bytes]]:
+def _connections(reader: AnyReader, tmap: TopicMap) -> list[Any]:
     roles = tmap.role_of()
-    conns = [
+    return [
         c
         for c in reader.connections
         if c.topic not in tmap.exclude and (tmap.copy_unmapped or c.topic in roles)
     ]
+
+
+def _expected_messages(reader: AnyReader, tmap: TopicMap) -> int:
+    """Messages the bag says its imported connections hold."""
+    return sum(int(c.msgcount) for c in _connections(reader, tmap))
+
+
+def _iter_messages(reader: AnyReader, tmap: TopicMap) -> Iterator[tuple[str, str, int, bytes]]:
+    conns = _connections(reader, tmap)
     for conn, stamp, raw in reader.messages(connections=conns):
         yield conn.topic, conn.msgtype, int(stamp), raw
 
@@ -609,8 +660,14 @@ def import_bag(
     try:
         reader = AnyReader(_bag_paths(src), default_typestore=typestore())
         reader.open()
-    except (AnyReaderError, OSError) as err:
-        raise ImportDataError(f"cannot open bag: {err}", path=src) from None
+    except ImportDataError:
+        raise
+    except Exception as err:  # rosbags raises many types on files that are not bags
+        reason = f"{type(err).__name__}: {err}".splitlines()[0]
+        raise ImportDataError(f"cannot open bag: {reason}", path=src) from None
+    if not reader.connections or reader.message_count == 0:
+        reader.close()
+        raise ImportDataError("the bag holds no messages; nothing to import", path=src)
     try:
         topics = {c.topic for c in reader.connections}
         types = {c.topic: c.msgtype for c in reader.connections}
@@ -624,7 +681,10 @@ def import_bag(
                 )
                 raise ImportDataError(msg, path=src)
         conv = _Converter(reader)
-        windows = _windows(reader, conv, tmap, src)
+        try:
+            windows = _windows(reader, conv, tmap, src)
+        except ValueError as err:
+            raise ImportDataError(str(err).splitlines()[0], path=src) from None
         config = {
             "source": SOURCE,
             "input": {"file": src.name, "storage": _storage(src)},
@@ -643,11 +703,18 @@ def import_bag(
         ) as rec:
             writer = _Writer(rec, conv, tmap, windows)
             try:
+                expected = _expected_messages(reader, tmap)
                 for topic, msgtype, stamp, raw in _iter_messages(reader, tmap):
                     writer.handle(topic, msgtype, stamp, raw)
                     done += 1
                     if progress is not None and done % 64 == 0:
                         progress(done, total)
+                if done != expected:  # never succeed on a bag read short
+                    msg = (
+                        f"read {done} of the {expected} messages the bag lists (its "
+                        "metadata may be of another rosbag2 version); nothing imported"
+                    )
+                    raise ImportDataError(msg)
                 writer.finish()
             except ImportDataError as err:
                 raise ImportDataError(err.reason, path=src, column=err.column) from None
