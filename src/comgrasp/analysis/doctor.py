@@ -178,6 +178,99 @@ def _check_listing(path: Path, listing: _Listing, scans: dict[str, ScanResult]) 
     return problems
 
 
+def _rebuilt_index(scans: dict[str, ScanResult]) -> dict[str, Any]:
+    """metadata.yaml as the recorder writes it for these (intact) files, parsed."""
+    from comgrasp.recorder.metadata_yaml import FileInfo, SessionIndex
+
+    index = SessionIndex()
+    for name in sorted(scans):
+        scan = scans[name]
+        stamps = [m.log_time_ns for m in scan.messages]
+        counts: dict[str, tuple[str, str, int]] = {}
+        for m in scan.messages:
+            channel = scan.channels[m.channel_id]
+            schema = scan.schemas.get(channel.schema_id)
+            qos = channel.metadata.get("offered_qos_profiles", "")
+            typename, _, n = counts.get(channel.topic, (schema.name if schema else "", qos, 0))
+            counts[channel.topic] = (typename, qos, n + 1)
+        start = min(stamps, default=0)
+        info = FileInfo(name, start, max(stamps, default=0) - start, len(stamps))
+        index.add_file(info, counts)
+    doc: dict[str, Any] = safe_yaml.loads(index.render())["rosbag2_bagfile_information"]
+    return doc
+
+
+def _comparable(info: dict[str, Any]) -> dict[str, Any]:
+    """A bag information block with its topic list keyed by name (order carries nothing)."""
+    out = {k: v for k, v in info.items() if k != "custom_data"}
+    topics = out.get("topics_with_message_count") or []
+    out["topics_with_message_count"] = {
+        str(t["topic_metadata"]["name"]): t for t in topics if isinstance(t, dict)
+    }
+    return out
+
+
+def _check_rebuilt(path: Path, scans: dict[str, ScanResult]) -> list[str]:
+    """Every field of metadata.yaml against what the files say (intact sessions only).
+
+    Times, counts, QoS and types feed rosbag2 readers; the custom data (format, software,
+    session name, fingerprint) must match the session records of the last trial file.
+    """
+    meta = path / METADATA_FILE
+    if not scans or not all(scan.ok for scan in scans.values()):
+        return []  # damage is reported per file; the listing cannot be rebuilt
+    try:
+        stored = safe_yaml.load_file(meta)["rosbag2_bagfile_information"]
+        if not isinstance(stored, dict):
+            raise TypeError
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return []  # reported by _listed
+    problems = []
+    expected = _comparable(_rebuilt_index(scans))
+    have = _comparable(stored)
+    for key in sorted(set(expected) | set(have)):
+        if key == "topics_with_message_count":
+            for topic in sorted(set(expected[key]) | set(have.get(key, {}))):
+                if expected[key].get(topic) != have.get(key, {}).get(topic):
+                    problems.append(f"{meta}: entry of topic {topic} disagrees with the files")
+        elif expected.get(key) != have.get(key):
+            problems.append(f"{meta}: {key} disagrees with the files")
+    problems.extend(_check_custom_data(meta, stored.get("custom_data"), scans))
+    return problems
+
+
+def _check_custom_data(meta: Path, custom: Any, scans: dict[str, ScanResult]) -> list[str]:
+    from comgrasp.recorder.fingerprint import FINGERPRINT_PARTS, fingerprint_parts
+
+    if not isinstance(custom, dict) or "comgrasp.fingerprint" not in custom:
+        return []  # not written by our recorder (imported elsewhere)
+    last = scans[max(scans)]
+    records = {}
+    for m in last.metadata:
+        if crc_problem(m.metadata) is None and "json" in m.metadata:
+            records[m.name] = json.loads(m.metadata["json"])
+    session = records.get(wk.METADATA_SESSION, {})
+    expected = {
+        "comgrasp.format_version": session.get("format_version"),
+        "comgrasp.software_version": session.get("software_version"),
+        "comgrasp.session": session.get("session"),
+        "comgrasp.fingerprint": session.get("fingerprint"),
+    }
+    if all(name in records for name in (wk.METADATA_CONFIG, wk.METADATA_CALIBRATION)):
+        digests = fingerprint_parts(
+            object_info=records.get(wk.METADATA_OBJECT, {}),
+            calibration=records[wk.METADATA_CALIBRATION],
+            config=records[wk.METADATA_CONFIG],
+        )
+        for part in FINGERPRINT_PARTS:
+            expected[f"comgrasp.fingerprint.{part}"] = digests[part]
+    return [
+        f"{meta}: custom_data {key} disagrees with the session records"
+        for key, value in expected.items()
+        if value is not None and str(custom.get(key)) != str(value)
+    ]
+
+
 def _check_trial_index(path: Path, scans: dict[str, ScanResult]) -> list[str]:
     """trials.jsonl against the files: each line's CRC, size and trial record."""
     index = path / wk.TRIAL_INDEX_FILE
@@ -304,6 +397,8 @@ def _run(path: Path, *, out: Path | None, progress: Callable[[Path], None] | Non
     if path.is_dir():
         if listing is not None:
             report.problems.extend(_check_listing(path, listing, scans))
+            if not report.problems:
+                report.problems.extend(_check_rebuilt(path, scans))
         report.problems.extend(_check_trial_index(path, scans))
     if out is not None:
         _write_index(path, out, recovered)
