@@ -412,10 +412,10 @@ class TrialFile:
             if index.name == name:
                 body = self._read_indexed(index.offset, index.length, Opcode.METADATA)
                 try:
-                    record = mcap_scan.parse_metadata_body(body)[1]
+                    entries = mcap_scan.parse_metadata_body(body)[1]
                 except ValueError as err:
                     raise SessionError(str(err), path=self.path, offset=index.offset) from None
-                problem = crc_problem(record)
+                problem = crc_problem(entries)
                 if problem is not None:
                     raise SessionError(
                         f"metadata record {name}: {problem}",
@@ -423,7 +423,7 @@ class TrialFile:
                         trial=self.trial,
                         offset=index.offset,
                     )
-                return record
+                return entries
         return None
 
     def metadata_names(self) -> list[str]:

@@ -101,9 +101,9 @@ def check_record_options(
         "--placement": (placement, ("default", "random")),
         "--bootstrap": (bootstrap, ("same_state", "terminal")),
     }
-    for flag, (value, allowed) in choices.items():
-        if value not in allowed:
-            bad(flag, value, f"must be one of {', '.join(allowed)}")
+    for flag, (choice, allowed) in choices.items():
+        if choice not in allowed:
+            bad(flag, choice, f"must be one of {', '.join(allowed)}")
     if training and trials < 1:
         bad("--trials", trials, "must be at least 1")
     if validate < 0:
