@@ -227,7 +227,8 @@ def test_cli_replay_stability(session_dir: Path, tmp_path: Path) -> None:
     assert table.height == len(TRIALS)
     bad = CliRunner().invoke(
         app,
-        ["replay", "stability", str(session_dir), "--out", str(out), "--set", "sor_k=-1"],
+        ["replay", "stability", str(session_dir), "--out", str(out), "--overwrite"]
+        + ["--set", "sor_k=-1"],
     )
     assert bad.exit_code != 0
     assert isinstance(bad.exception, ReplayError) and "sor_k" in str(bad.exception)
