@@ -663,7 +663,8 @@ def import_bag(
     except ImportDataError:
         raise
     except Exception as err:  # rosbags raises many types on files that are not bags
-        reason = f"{type(err).__name__}: {err}".splitlines()[0]
+        text = " ".join(str(err).split())  # one line; a dumped schema is cut short
+        reason = f"{type(err).__name__}: {text[:160]}{'...' if len(text) > 160 else ''}"
         raise ImportDataError(f"cannot open bag: {reason}", path=src) from None
     if not reader.connections or reader.message_count == 0:
         reader.close()
