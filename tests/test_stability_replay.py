@@ -216,6 +216,9 @@ def test_dask_local_cluster_gives_the_same_bytes(session_dir: Path, tmp_path: Pa
     assert seen[-1] == (len(TRIALS), len(TRIALS))
 
 
+BAD_SET = ("--set", "sor_k=-1")
+
+
 def test_cli_replay_stability(session_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "replay.csv"
     result = CliRunner().invoke(
@@ -227,8 +230,7 @@ def test_cli_replay_stability(session_dir: Path, tmp_path: Path) -> None:
     assert table.height == len(TRIALS)
     bad = CliRunner().invoke(
         app,
-        ["replay", "stability", str(session_dir), "--out", str(out), "--overwrite"]
-        + ["--set", "sor_k=-1"],
+        ["replay", "stability", str(session_dir), "--out", str(out), "--overwrite", *BAD_SET],
     )
     assert bad.exit_code != 0
     assert isinstance(bad.exception, ReplayError) and "sor_k" in str(bad.exception)
