@@ -216,7 +216,9 @@ def test_not_an_mcap_file_is_a_typed_error(tmp_path: Path) -> None:
     bogus.write_bytes(b"hello world, not mcap at all" * 4)
     scan = mcap_scan.scan_file(bogus)
     assert scan.stop_offset == 0 and "magic" in scan.stop_reason
-    s = open_session(bogus)
+    with pytest.raises(SessionError, match="magic"):  # one file named alone: not a session
+        open_session(bogus)
+    s = open_session(tmp_path)  # inside a session it is listed with its problem
     assert any("magic" in p for p in s.problems)
     shutil.rmtree(tmp_path / "none", ignore_errors=True)
     with pytest.raises(SessionError, match="cannot read"):
@@ -237,7 +239,9 @@ def test_data_section_crc_catches_a_flip_outside_chunks() -> None:
     assert "data section CRC mismatch" in scan.stop_reason
 
 
-def test_unindexed_file_is_read_by_a_scan_without_loss(tmp_path: Path) -> None:
+@pytest.mark.parametrize("library", ["comgrasp 0.0", "test"])
+def test_unindexed_file_is_read_by_a_scan_without_loss(tmp_path: Path, library: str) -> None:
+    """Ours are always indexed (a missing index is noted); others' may validly lack one."""
     from mcap.writer import IndexType
 
     buf = io.BytesIO()
@@ -250,7 +254,7 @@ def test_unindexed_file_is_read_by_a_scan_without_loss(tmp_path: Path) -> None:
         use_statistics=False,
         use_summary_offsets=False,
     )
-    writer.start(profile=wk.PROFILE, library="test")
+    writer.start(profile=wk.PROFILE, library=library)
     sid = writer.register_schema(
         wk.TYPE_TFMESSAGE, wk.SCHEMA_ENCODING, schema_text(wk.TYPE_TFMESSAGE).encode()
     )
@@ -262,5 +266,6 @@ def test_unindexed_file_is_read_by_a_scan_without_loss(tmp_path: Path) -> None:
     path = tmp_path / "trial_000000.mcap"
     path.write_bytes(buf.getvalue())
     s = open_session(path)
-    assert any("unindexed" in p and "nothing lost" in p for p in s.problems)
+    noted = any("unindexed" in p and "nothing lost" in p for p in s.problems)
+    assert noted == library.startswith("comgrasp")
     assert [topic for topic, _, _ in s.messages(0)] == [wk.TOPIC_TF]

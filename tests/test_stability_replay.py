@@ -224,6 +224,9 @@ def test_dask_local_cluster_gives_the_same_bytes(session_dir: Path, tmp_path: Pa
     assert seen[-1] == (len(TRIALS), len(TRIALS))
 
 
+BAD_SET = ("--stability", "sor_k=-1")
+
+
 def test_cli_replay_stability(session_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "replay.csv"
     result = CliRunner().invoke(

@@ -49,6 +49,8 @@ MAGIC: Final = b"\x89MCAP0\r\n"
 RECORD_PREFIX_SIZE: Final = 9  # opcode byte + uint64 length
 FOOTER_RECORD_SIZE: Final = RECORD_PREFIX_SIZE + 8 + 8 + 4
 MESSAGE_FIXED_SIZE: Final = 2 + 4 + 8 + 8
+#: Largest uncompressed chunk read (one 1280 x 720 cloud of 16-byte points is 15 MB).
+MAX_CHUNK_UNCOMPRESSED: Final = 256 * 1024 * 1024
 #: Opcodes 0x80-0xFF are user-defined and skipped; any other unknown opcode is corruption.
 _USER_OPCODE_MIN: Final = 0x80
 
@@ -184,15 +186,22 @@ class ScanResult:
 # Record bodies
 
 
-def _parse_body(reader: Callable[[ReadDataStream], Any], body: bytes, what: str) -> Any:
-    """Parse one record body with mcap's reader, insisting that it consumes exactly the body."""
+def _parse_body(
+    reader: Callable[[ReadDataStream], Any], body: bytes, what: str, *, exact: bool = False
+) -> Any:
+    """Parse one record body with mcap's reader; its fields must fit in the body.
+
+    Bytes after the last known field are padding that the MCAP specification tells readers
+    to skip (newer format versions may append fields). With ``exact`` (files we wrote, which
+    never pad) they are corruption: a grown record length is caught at that record.
+    """
     stream = ReadDataStream(BytesIO(body))
     try:
         record = reader(stream)
     except (struct.error, EndOfFile, UnicodeDecodeError, ValueError, OverflowError) as err:
         msg = f"malformed {what} record ({type(err).__name__})"
         raise ValueError(msg) from None
-    if stream.count != len(body):
+    if stream.count > len(body) or (exact and stream.count != len(body)):
         msg = f"malformed {what} record: fields take {stream.count} of {len(body)} bytes"
         raise ValueError(msg)
     return record
@@ -215,8 +224,8 @@ def parse_metadata_index(body: bytes) -> MetadataIndex:
     except (struct.error, UnicodeDecodeError) as err:
         msg = f"malformed metadata index record ({type(err).__name__})"
         raise ValueError(msg) from None
-    if end != len(body):
-        msg = "malformed metadata index record: trailing bytes"
+    if end > len(body):
+        msg = "malformed metadata index record: fields overrun the record"
         raise ValueError(msg)
     return MetadataIndex(offset=offset, length=length, name=name)
 
@@ -231,8 +240,8 @@ def parse_metadata_body(body: bytes, *, only: str | None = None) -> tuple[str, d
         (map_len,) = struct.unpack_from("<I", body, pos)
         pos += 4
         end = pos + map_len
-        if end != len(body):
-            msg = "malformed metadata record: map length disagrees with the record"
+        if end > len(body):  # bytes after the map are padding (skipped)
+            msg = "malformed metadata record: map length overruns the record"
             raise ValueError(msg)
         out: dict[str, str] = {}
         while pos < end:
@@ -250,12 +259,13 @@ def parse_metadata_body(body: bytes, *, only: str | None = None) -> tuple[str, d
     return name, out
 
 
-def _parse_chunk_header(body: bytes) -> Chunk:
-    """A chunk record body; its stated compressed size must be exactly the bytes left."""
+def _parse_chunk_header(body: bytes, *, exact: bool = False) -> Chunk:
+    """A chunk record body; its stated compressed size must fit (be exactly, with ``exact``)."""
     chunk: Chunk = _parse_body(Chunk.read, body, "chunk")
     size_at = 8 + 8 + 8 + 4 + 4 + len(chunk.compression.encode())
     (stated,) = struct.unpack_from("<Q", body, size_at)
-    if stated != len(chunk.data) or size_at + 8 + stated != len(body):
+    end = size_at + 8 + stated
+    if stated != len(chunk.data) or end > len(body) or (exact and end != len(body)):
         msg = f"chunk states {stated} compressed bytes, the record holds {len(chunk.data)}"
         raise ValueError(msg)
     return chunk
@@ -275,36 +285,59 @@ def _parse_message(body: bytes) -> Message:
     )
 
 
-def _check_attachment_crc(body: bytes) -> None:
-    if len(body) < 4:
-        msg = "attachment record too short"
-        raise ValueError(msg)
-    (stored,) = struct.unpack_from("<I", body, len(body) - 4)
+def parse_attachment(body: bytes, *, exact: bool = False) -> Attachment:
+    """An attachment record body, its CRC (over the fields before it) checked when set."""
+    attachment: Attachment = _parse_body(Attachment.read, body, "attachment", exact=exact)
+    crc_at = 8 + 8 + 4 + len(attachment.name.encode()) + 4
+    crc_at += len(attachment.media_type.encode()) + 8 + len(attachment.data)
+    (stored,) = struct.unpack_from("<I", body, crc_at)
     if stored != 0:
-        computed = crc32(body[:-4])
+        computed = crc32(body[:crc_at])
         if computed != stored:
             msg = f"attachment CRC mismatch (stored {stored:#010x}, computed {computed:#010x})"
             raise ValueError(msg)
+    return attachment
 
 
 def decompress_chunk(chunk: Chunk) -> bytes:
-    """Decompressed records of a chunk, with its uncompressed size and CRC checked."""
+    """Decompressed records of a chunk, with its uncompressed size and CRC checked.
+
+    The stated size is checked against :data:`MAX_CHUNK_UNCOMPRESSED` before anything is
+    allocated, and no decompressor may produce more than it: a chunk claiming (or inflating
+    to) a terabyte is an error, not an allocation.
+    """
+    if chunk.uncompressed_size > MAX_CHUNK_UNCOMPRESSED:
+        msg = (
+            f"chunk states {chunk.uncompressed_size} uncompressed bytes, over the "
+            f"{MAX_CHUNK_UNCOMPRESSED}-byte limit"
+        )
+        raise ValueError(msg)
     if chunk.compression == "":
         data = chunk.data
     elif chunk.compression == "lz4":
         import lz4.frame
 
         try:
-            data = lz4.frame.decompress(chunk.data)
-        except Exception as err:  # lz4 raises RuntimeError or ValueError on bad frames
+            inflater = lz4.frame.LZ4FrameDecompressor()
+            data = inflater.decompress(chunk.data, max_length=chunk.uncompressed_size)
+            if not inflater.eof:
+                msg = f"lz4 chunk inflates past its stated {chunk.uncompressed_size} bytes"
+                raise ValueError(msg)
+        except ValueError:
+            raise
+        except Exception as err:  # lz4 raises RuntimeError on bad frames
             msg = f"lz4 chunk does not decompress ({err})"
             raise ValueError(msg) from None
     elif chunk.compression == "zstd":
         import zstandard
 
         try:
-            data = zstandard.ZstdDecompressor().decompress(
-                chunk.data, max_output_size=chunk.uncompressed_size
+            declared = zstandard.frame_content_size(chunk.data)
+            if declared > chunk.uncompressed_size:  # -1: not declared
+                msg = f"zstd frame declares {declared} bytes, the chunk {chunk.uncompressed_size}"
+                raise ValueError(msg)
+            data = zstandard.ZstdDecompressor().decompress(  # 0 would mean "no limit"
+                chunk.data, max_output_size=max(1, chunk.uncompressed_size)
             )
         except zstandard.ZstdError as err:
             msg = f"zstd chunk does not decompress ({err})"
@@ -486,6 +519,40 @@ def _summary_chunk_indexes(data: bytes) -> dict[int, ChunkIndex]:
     return out
 
 
+def _verified_summary_records(data: bytes) -> tuple[dict[int, Schema], dict[int, Channel]]:
+    """Schemas and channels of a summary whose CRC holds (empty without one).
+
+    A writer defines a channel once, in the first chunk that uses it; when that chunk is
+    damaged, these copies let a salvage keep the later chunks on the same channel.
+    """
+    tail = read_tail_summary(data)
+    if tail is None or tail[0].summary_crc == 0 or not tail[1]:
+        return {}, {}
+    footer, summary = tail
+    footer_at = len(data) - len(MAGIC) - FOOTER_RECORD_SIZE
+    covered = crc32(data[footer_at : footer_at + RECORD_PREFIX_SIZE + 16], crc32(summary))
+    if covered != footer.summary_crc:
+        return {}, {}
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    pos = 0
+    try:
+        while len(summary) - pos >= RECORD_PREFIX_SIZE:
+            opcode = summary[pos]
+            (length,) = struct.unpack_from("<Q", summary, pos + 1)
+            body = summary[pos + RECORD_PREFIX_SIZE : pos + RECORD_PREFIX_SIZE + length]
+            if opcode == Opcode.SCHEMA:
+                schema: Schema = _parse_body(Schema.read, body, "schema")
+                schemas[schema.id] = schema
+            elif opcode == Opcode.CHANNEL:
+                channel: Channel = _parse_body(Channel.read, body, "channel")
+                channels[channel.id] = channel
+            pos += RECORD_PREFIX_SIZE + length
+    except ValueError:
+        return {}, {}
+    return schemas, channels
+
+
 def _lost_from_indexes(
     data: bytes, indexes: list[ChunkIndex], channels: dict[int, Channel]
 ) -> dict[str, int] | None:
@@ -530,7 +597,10 @@ def scan_bytes(
     pending_index: dict[int, tuple[int, int]] = {}  # inner offset -> (channel, log time)
     pending_chunk: ChunkInfo | None = None
     summary_indexes: dict[int, ChunkIndex] | None = None
+    skipped_chunk = False  # message indexes right after a skipped chunk describe it
+    spare_schemas, spare_channels = _verified_summary_records(data) if resync else ({}, {})
     first = True
+    exact = False  # set once the header says the file is ours (we never pad records)
 
     def fail(reason: str, at: int, lost: LostData) -> ScanResult:
         result.stop_offset = at
@@ -560,6 +630,14 @@ def scan_bytes(
                 lost = LostData(remaining, counts, 1, known)
             if read_tail_summary(data) is not None:
                 reason = f"corrupt {name} record: length {length} overruns the file"
+                if resync and not in_summary:
+                    if summary_indexes is None:
+                        summary_indexes = _summary_chunk_indexes(data)
+                    after = [off for off in sorted(summary_indexes) if off > record_at]
+                    if after:  # framing lost here; the next indexed chunk is found again
+                        result.skipped.append((record_at, reason, LostData(after[0] - record_at)))
+                        pos, pending_index = after[0], {}
+                        continue
                 return fail(reason, record_at, LostData(bytes_lost=remaining))
             return fail(
                 f"truncated: {name} record needs {length} bytes, {end - body_at} left",
@@ -575,6 +653,7 @@ def scan_bytes(
                     raise ValueError(msg)
                 header: Header = _parse_body(Header.read, body, "header")
                 result.profile, result.library = header.profile, header.library
+                exact = header.library.startswith("comgrasp")
                 first = False
                 continue
             if opcode >= _USER_OPCODE_MIN:
@@ -584,17 +663,30 @@ def scan_bytes(
                 where = "summary" if in_summary else "data section"
                 msg = f"unexpected {name} record in the {where}"
                 raise ValueError(msg)
+            if opcode == Opcode.MESSAGE_INDEX and skipped_chunk:
+                continue
             if opcode == Opcode.MESSAGE_INDEX:
-                mi: MessageIndex = _parse_body(MessageIndex.read, body, "message index")
+                mi: MessageIndex = _parse_body(
+                    MessageIndex.read, body, "message index", exact=exact
+                )
                 for log_time, inner in mi.records:
                     if pending_index.get(inner) != (mi.channel_id, log_time):
                         msg = "message index names no such message in the preceding chunk"
                         raise ValueError(msg)
                 continue
             pending_index = {}
+            skipped_chunk = False
             if opcode == Opcode.CHUNK:
-                chunk = _parse_chunk_header(body)
-                parsed = parse_chunk(chunk, result.channels)
+                chunk = _parse_chunk_header(body, exact=exact)
+                parsed = parse_chunk(chunk, {**spare_channels, **result.channels})
+                for _, message in parsed.messages:  # channels defined in a lost chunk
+                    spare = spare_channels.get(message.channel_id)
+                    if message.channel_id not in result.channels and spare is not None:
+                        result.channels[spare.id] = spare
+                        if spare.schema_id in spare_schemas:
+                            result.schemas.setdefault(
+                                spare.schema_id, spare_schemas[spare.schema_id]
+                            )
                 for schema in parsed.schemas:
                     result.schemas[schema.id] = schema
                 for channel in parsed.channels:
@@ -615,11 +707,11 @@ def scan_bytes(
                 )
                 result.chunks.append(pending_chunk)
             elif opcode == Opcode.SCHEMA:
-                schema = _parse_body(Schema.read, body, "schema")
+                schema = _parse_body(Schema.read, body, "schema", exact=exact)
                 if not in_summary:
                     result.schemas[schema.id] = schema
             elif opcode == Opcode.CHANNEL:
-                channel = _parse_body(Channel.read, body, "channel")
+                channel = _parse_body(Channel.read, body, "channel", exact=exact)
                 if not in_summary:
                     result.channels[channel.id] = channel
             elif opcode == Opcode.MESSAGE:
@@ -631,34 +723,37 @@ def scan_bytes(
                 if keep_messages:
                     result.messages.append(_raw(message))
             elif opcode == Opcode.ATTACHMENT:
-                _check_attachment_crc(body)
-                result.attachments.append(_parse_body(Attachment.read, body, "attachment"))
+                result.attachments.append(parse_attachment(body, exact=exact))
             elif opcode == Opcode.METADATA:
-                result.metadata.append(_parse_body(Metadata.read, body, "metadata"))
+                result.metadata.append(_parse_body(Metadata.read, body, "metadata", exact=exact))
             elif opcode == Opcode.DATA_END:
-                data_end: DataEnd = _parse_body(DataEnd.read, body, "data end")
+                data_end: DataEnd = _parse_body(DataEnd.read, body, "data end", exact=exact)
                 if data_end.data_section_crc != 0:
                     computed = crc32(view[:record_at])
                     if computed != data_end.data_section_crc:
-                        msg = "data section CRC mismatch"
-                        raise ValueError(msg)
+                        if not resync:
+                            msg = "data section CRC mismatch"
+                            raise ValueError(msg)
+                        # the records were checked one by one; the summary is read still
+                        lost = LostData(0, {}, 0, not result.skipped)
+                        result.skipped.append((record_at, "data section CRC mismatch", lost))
                 result.data_end_reached = True
                 in_summary = True
                 summary_start = pos
             elif opcode == Opcode.STATISTICS:
-                result.statistics = _parse_body(Statistics.read, body, "statistics")
+                result.statistics = _parse_body(Statistics.read, body, "statistics", exact=exact)
             elif opcode == Opcode.CHUNK_INDEX:
                 result.summary_chunk_indexes.append(
-                    _parse_body(ChunkIndex.read, body, "chunk index")
+                    _parse_body(ChunkIndex.read, body, "chunk index", exact=exact)
                 )
             elif opcode == Opcode.ATTACHMENT_INDEX:
-                _parse_body(AttachmentIndex.read, body, "attachment index")
+                _parse_body(AttachmentIndex.read, body, "attachment index", exact=exact)
             elif opcode == Opcode.METADATA_INDEX:
-                _parse_body(MetadataIndex.read, body, "metadata index")
+                _parse_body(MetadataIndex.read, body, "metadata index", exact=exact)
             elif opcode == Opcode.SUMMARY_OFFSET:
-                _parse_body(SummaryOffset.read, body, "summary offset")
+                _parse_body(SummaryOffset.read, body, "summary offset", exact=exact)
             elif opcode == Opcode.FOOTER:
-                footer: Footer = _parse_body(Footer.read, body, "footer")
+                footer: Footer = _parse_body(Footer.read, body, "footer", exact=exact)
                 if footer.summary_crc != 0:
                     computed = crc32(view[summary_start : pos - 4])
                     if computed != footer.summary_crc:
@@ -694,6 +789,14 @@ def scan_bytes(
                 )
                 result.skipped.append((record_at, reason, lost))
                 pos = record_at + bad_index.chunk_length
+                skipped_chunk = True
+                continue
+            after = [off for off in sorted(summary_indexes) if off > record_at]
+            if resync and after and not first:
+                # a bad record outside the chunks: later chunks are indexed, so the scan
+                # goes on from the next one (what lies between is counted as lost)
+                result.skipped.append((record_at, reason, LostData(after[0] - record_at)))
+                pos, pending_index = after[0], {}
                 continue
             later_counts = _lost_from_indexes(data, later, result.channels) if later else None
             if later_counts is None:
@@ -748,6 +851,7 @@ def scan_file(path: str | Path, *, keep_messages: bool = True, resync: bool = Fa
 
 __all__ = [
     "MAGIC",
+    "MAX_CHUNK_UNCOMPRESSED",
     "ChunkInfo",
     "LostData",
     "ParsedChunk",
@@ -755,6 +859,7 @@ __all__ = [
     "ScanResult",
     "decompress_chunk",
     "iter_chunk_records",
+    "parse_attachment",
     "parse_chunk",
     "parse_chunk_record",
     "parse_metadata_body",

@@ -36,10 +36,12 @@ from mcap.records import (
 )
 from numpy.typing import NDArray
 
+from comgrasp import safe_yaml
 from comgrasp import wellknown as wk
 from comgrasp.analysis import mcap_scan, trials_schema
 from comgrasp.analysis.mcap_scan import RECORD_PREFIX_SIZE, RawMessage, ScanResult
 from comgrasp.analysis.tf_buffer import TfBuffer, TransformLookupError
+from comgrasp.checksum import crc_problem
 from comgrasp.errors import SessionError
 from comgrasp.msgs import typestore
 from comgrasp.msgs.convert import candidates_of, stamp_ns, transforms_of
@@ -193,6 +195,15 @@ class TrialFile:
     # -- opening --------------------------------------------------------------------------
 
     def _read(self, offset: int, length: int) -> bytes:
+        if offset < 0 or length < 0 or offset + length > self.size_bytes:
+            # an index entry claiming more than the file holds: refused before any read
+            raise SessionError(
+                f"index entry of {length} bytes at offset {offset} overruns the file "
+                f"({self.size_bytes} bytes)",
+                path=self.path,
+                trial=self.trial,
+                offset=offset,
+            )
         if offset >= self._tail_start and offset + length <= self._tail_start + len(self._tail):
             return self._tail[offset - self._tail_start : offset - self._tail_start + length]
         with self.path.open("rb") as f:
@@ -236,6 +247,7 @@ class TrialFile:
         try:
             groups = _summary_groups(summary, summary_start, offsets_start)
             has_chunk_index = False
+            has_statistics = False
             message_count = 0
             if groups is None:  # no summary offsets: walk every summary record
                 for opcode, body in _iter_summary(summary):
@@ -244,6 +256,7 @@ class TrialFile:
                     elif opcode == _OP_CHUNK_INDEX:
                         has_chunk_index = True
                     elif opcode == _OP_STATISTICS:
+                        has_statistics = True
                         (message_count,) = struct.unpack_from("<Q", body, 0)
             else:
                 for opcode, body in _iter_summary(groups.get(_OP_METADATA_INDEX, b"")):
@@ -254,8 +267,10 @@ class TrialFile:
                 has_chunk_index = len(groups.get(_OP_CHUNK_INDEX, b"")) > 0
                 stats = groups.get(_OP_STATISTICS, b"")
                 if len(stats) >= RECORD_PREFIX_SIZE + 8:
+                    has_statistics = True
                     (message_count,) = struct.unpack_from("<Q", stats, RECORD_PREFIX_SIZE)
-            if not has_chunk_index and message_count:
+            # messages outside chunks are reachable only by a scan (statistics say if any)
+            if not has_chunk_index and (message_count or not has_statistics):
                 return "summary has no chunk indexes (unindexed file)"
         except (ValueError, struct.error) as err:
             return f"unreadable summary ({err})"
@@ -329,7 +344,8 @@ class TrialFile:
         self._schemas = dict(scan.schemas)
         self._channels = dict(scan.channels)
         if scan.ok:
-            self.problems.append(f"{self.path}: {reason}; read by a linear scan, nothing lost")
+            if scan.library.startswith("comgrasp"):  # valid MCAP, but ours are always indexed
+                self.problems.append(f"{self.path}: {reason}; read by a linear scan, nothing lost")
         else:
             self.problems.append(f"{self.path}: {reason}; salvaged by a linear scan")
             self.problems.extend(scan.problems())
@@ -349,15 +365,29 @@ class TrialFile:
         if self.scan is not None:
             for record in self.scan.metadata:
                 if record.name == name:
+                    problem = crc_problem(record.metadata)
+                    if problem is not None:
+                        raise SessionError(
+                            f"metadata record {name}: {problem}", path=self.path, trial=self.trial
+                        )
                     return dict(record.metadata)
             return None
         for index in self.metadata_indexes:
             if index.name == name:
                 body = self._read_indexed(index.offset, index.length, Opcode.METADATA)
                 try:
-                    return mcap_scan.parse_metadata_body(body, only=only)[1]
+                    entries = mcap_scan.parse_metadata_body(body)[1]
                 except ValueError as err:
                     raise SessionError(str(err), path=self.path, offset=index.offset) from None
+                problem = crc_problem(entries)
+                if problem is not None:
+                    raise SessionError(
+                        f"metadata record {name}: {problem}",
+                        path=self.path,
+                        trial=self.trial,
+                        offset=index.offset,
+                    )
+                return entries
         return None
 
     def metadata_names(self) -> list[str]:
@@ -374,8 +404,7 @@ class TrialFile:
         for index in self.attachment_indexes:
             body = self._read_indexed(index.offset, index.length, Opcode.ATTACHMENT)
             try:
-                mcap_scan._check_attachment_crc(body)
-                att: Attachment = mcap_scan._parse_body(Attachment.read, body, "attachment")
+                att = mcap_scan.parse_attachment(body)
             except ValueError as err:
                 raise SessionError(str(err), path=self.path, offset=index.offset) from None
             out[att.name] = att
@@ -399,24 +428,83 @@ class TrialFile:
 
     # -- messages -------------------------------------------------------------------------
 
+    def _statistics_complete(self) -> bool:
+        """True when the summary's statistics name every channel they count.
+
+        Valid files may have no statistics, or channels only inside chunks (summaries are
+        optional); their counts then come from reading the messages.
+        """
+        stats = self.statistics
+        if stats is None:
+            return False
+        counted = sum(stats.channel_message_counts.values())
+        known = all(cid in self.channels for cid in stats.channel_message_counts)
+        return known and counted == stats.message_count
+
+    @cached_property
+    def _streamed(self) -> tuple[dict[str, int], dict[str, str], tuple[int, int] | None]:
+        """Counts per topic, type per topic and time range, from reading every message.
+
+        mcap's streaming reader (CRCs validated) does this; its seeking reader cannot read
+        files whose channels appear only inside chunks.
+        """
+        from mcap.reader import NonSeekingReader
+
+        counts: dict[str, int] = {}
+        types: dict[str, str] = {}
+        first, last = None, None
+        try:
+            with self.path.open("rb") as stream:
+                reader = NonSeekingReader(
+                    stream, validate_crcs=True, record_size_limit=max(self.size_bytes, 1)
+                )
+                for schema, channel, message in reader.iter_messages():
+                    counts[channel.topic] = counts.get(channel.topic, 0) + 1
+                    types.setdefault(channel.topic, schema.name if schema else "")
+                    t = message.log_time
+                    first = t if first is None else min(first, t)
+                    last = t if last is None else max(last, t)
+        except OSError as err:
+            raise SessionError(f"cannot read file: {err.strerror}", path=self.path) from None
+        except Exception as err:  # mcap raises several types on damaged files
+            raise SessionError(
+                f"unreadable messages ({type(err).__name__}: {err})".splitlines()[0],
+                path=self.path,
+                trial=self.trial,
+            ) from None
+        span = None if first is None or last is None else (first, last)
+        return counts, types, span
+
     def topic_counts(self) -> dict[str, int]:
         """Messages per topic, from the statistics (indexed) or the salvaged messages."""
         if self.scan is not None:
             return self.scan.message_counts()
+        if not self._statistics_complete():
+            return dict(self._streamed[0])
         counts: dict[str, int] = {}
-        if self.statistics is not None:
-            for cid, n in self.statistics.channel_message_counts.items():
-                channel = self.channels.get(cid)
-                if channel is not None:
-                    counts[channel.topic] = counts.get(channel.topic, 0) + n
+        assert self.statistics is not None
+        for cid, n in self.statistics.channel_message_counts.items():
+            topic = self.channels[cid].topic
+            counts[topic] = counts.get(topic, 0) + n
         return counts
+
+    def topic_types(self) -> dict[str, str]:
+        """Type name per topic (empty for schemaless channels)."""
+        if self.scan is None and not self._statistics_complete():
+            return dict(self._streamed[1])
+        return {
+            ch.topic: self.schemas[ch.schema_id].name if ch.schema_id in self.schemas else ""
+            for ch in self.channels.values()
+        }
 
     def time_range_ns(self) -> tuple[int, int] | None:
         """(first, last) log time of the file's messages, or None when it has none."""
         if self.scan is not None:
             stamps = [m.log_time_ns for m in self.scan.messages]
             return (min(stamps), max(stamps)) if stamps else None
-        if self.statistics is None or self.statistics.message_count == 0:
+        if self.statistics is None:
+            return self._streamed[2]
+        if self.statistics.message_count == 0:
             return None
         return self.statistics.message_start_time, self.statistics.message_end_time
 
@@ -487,6 +575,10 @@ class TrialFile:
                 msg = "chunk header disagrees with its index"
                 raise ValueError(msg)
             parsed = mcap_scan.parse_chunk(chunk, self.channels)
+            for schema in parsed.schemas:  # valid files may define them only in chunks
+                self._schemas.setdefault(schema.id, schema)
+            for channel in parsed.channels:
+                self._channels.setdefault(channel.id, channel)
         except ValueError as err:
             raise SessionError(
                 f"corrupt chunk: {err}", path=self.path, trial=self.trial, offset=offset
@@ -702,8 +794,10 @@ def _trial_index(directory: Path) -> dict[str, tuple[int, str]]:
     for line in text.splitlines():
         try:
             entry = json.loads(line)
+            if crc_problem(entry) is not None:
+                continue  # a changed line: the file is read from its own (CRC-checked) record
             out[str(entry["file"])] = (int(entry["size"]), str(entry["record"]))
-        except (ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError, AttributeError):
             continue  # a crash mid-append tears at most the last line
     return out
 
@@ -767,14 +861,22 @@ class Session:
         return tf
 
     def _read_metadata(self) -> dict[str, dict[str, Any]]:
+        """Session records from the first file whose copies all pass their CRCs.
+
+        Every trial file carries the session records, so a damaged copy costs nothing.
+        """
         for tf in self._files:
             names = [n for n in tf.metadata_names() if n != wk.METADATA_TRIAL]
             if names:
                 out: dict[str, dict[str, Any]] = {}
-                for name in names:
-                    raw = tf.metadata_record(name)
-                    if raw is not None:
-                        out[name] = _decode_record_map(raw)
+                try:
+                    for name in names:
+                        raw = tf.metadata_record(name)
+                        if raw is not None:
+                            out[name] = _decode_record_map(raw)
+                except SessionError as err:
+                    self.problems.append(f"{err}; session records read from another file")
+                    continue
                 return out
         return {}
 
@@ -793,7 +895,11 @@ class Session:
         default_object = self.config.get("object_id")
         default_strategy = self.config.get("strategy")
         for tf in self._files:
-            raw = tf.metadata_record(wk.METADATA_TRIAL, only="json")
+            try:
+                raw = tf.metadata_record(wk.METADATA_TRIAL, only="json")
+            except SessionError as err:  # a changed record: rebuilt from the messages
+                self.problems.append(f"{err}; trial row rebuilt from its messages")
+                raw = None
             row = _row_from_record(_decode_record_map(raw)) if raw is not None else {}
             if raw is None or row.get("trial") is None:
                 fallback = _row_from_messages(tf)
@@ -912,11 +1018,7 @@ class Session:
         topics: dict[str, dict[str, Any]] = {}
         ranges: list[tuple[int, int]] = []
         for tf in self._files:
-            types = {
-                ch.topic: tf.typename(ch)
-                for ch in tf.channels.values()
-                if ch.schema_id in tf.schemas
-            }
+            types = tf.topic_types()
             for topic, n in tf.topic_counts().items():
                 entry = topics.setdefault(topic, {"type": types.get(topic, ""), "count": 0})
                 entry["count"] += n
@@ -986,8 +1088,7 @@ def _listed_files(directory: Path) -> tuple[list[str] | None, list[str]]:
     if fast is not None:
         return fast, []
     try:
-        loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when present
-        doc = yaml.load(text, Loader=loader)
+        doc = safe_yaml.loads(text)
         info = doc["rosbag2_bagfile_information"]
         return [str(p) for p in info.get("relative_file_paths") or []], []
     except (OSError, yaml.YAMLError, KeyError, TypeError) as err:

@@ -248,9 +248,17 @@ def learning(
     out: Annotated[
         Path | None, typer.Option("--out", help="Write the Q history (.parquet/.csv).")
     ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace an existing --out file.")
+    ] = False,
 ) -> None:
     """Replay Q-learning over the logged trial sequence (off-policy re-evaluation)."""
     import polars as pl
+
+    from comgrasp.cli.outputs import check_output
+
+    if out is not None:
+        check_output(out, overwrite=overwrite, inputs=paths)
 
     from comgrasp.analysis.ablation import replay_trialset
 
@@ -353,6 +361,9 @@ def ablate(
     ] = None,
     cache: Cache = None,
     no_cache: NoCache = False,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace an existing --out file.")
+    ] = False,
 ) -> None:
     """Sweep stability parameters, reward constants, alpha and gamma over every session.
 
@@ -365,10 +376,12 @@ def ablate(
     from comgrasp.analysis.sweep import StabilityGrid
     from comgrasp.analysis.sweep import ablate as run_sweep
     from comgrasp.analysis.trial_tables import TABLE_SUFFIXES
+    from comgrasp.cli.outputs import check_output
     from comgrasp.cli.progress import progress
 
     if out.suffix.lower() not in TABLE_SUFFIXES:
         raise ReplayError(f"{out}: output must end in .parquet or .csv")
+    check_output(out, overwrite=overwrite, inputs=paths)
     try:
         grid = AblationGrid(
             alpha=tuple(_floats(alpha, "--alpha")),

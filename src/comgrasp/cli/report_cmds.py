@@ -26,12 +26,18 @@ def report(
     n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
     stability_set: Stability = None,
     reward_set: Reward = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Write into a folder that is not empty.")
+    ] = False,
 ) -> None:
     """Write report.md, a self-contained report.html, tables/*.csv and figures/*.png."""
+    from comgrasp.cli.outputs import check_output
     from comgrasp.cli.progress import progress
     from comgrasp.errors import ReplayError
     from comgrasp.reports.render import ReportOptions, render_report
 
+    inputs = [*paths, *([ablation] if ablation is not None else [])]
+    check_output(out, overwrite=overwrite, inputs=inputs, folder=True)
     try:
         options = ReportOptions(
             seed=seed,

@@ -16,6 +16,9 @@ def stability(
         typer.Argument(help="Session directories, folders of sessions, or trial .mcap files."),
     ],
     out: Annotated[Path, typer.Option("--out", help="Output trials table, .parquet or .csv.")],
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace an existing --out file.")
+    ] = False,
     stability_set: Stability = None,
     reward_set: Reward = None,
     workers: Annotated[int, typer.Option("--workers", min=1, help="Local worker processes.")] = 1,
@@ -33,11 +36,13 @@ def stability(
     from comgrasp.analysis.pipeline import replay_stability
     from comgrasp.analysis.stability_replay import summary
     from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, write_trialset
+    from comgrasp.cli.outputs import check_output
     from comgrasp.cli.progress import progress
     from comgrasp.errors import ReplayError
 
     if out.suffix.lower() not in TABLE_SUFFIXES:
         raise ReplayError(f"{out}: output must end in .parquet or .csv")
+    check_output(out, overwrite=overwrite, inputs=paths)
     store = None if cache is None else MeasureCache(cache)
     with progress("replaying trials") as update:
         ts = replay_stability(

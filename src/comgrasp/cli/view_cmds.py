@@ -20,6 +20,9 @@ def view(
         Path | None,
         typer.Option("--save", help="Write a rerun .rrd file instead of spawning a viewer."),
     ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace an existing --save file.")
+    ] = False,
 ) -> None:
     """Clouds at grasp and lift, the scene cloud, stability axes, TF, gripper, candidates
     coloured by Q with a legend, mesh: in rerun, one recording with one trial timeline.
@@ -29,9 +32,12 @@ def view(
     """
     from rich.progress import Progress, SpinnerColumn, TextColumn
 
+    from comgrasp.cli.outputs import check_output
     from comgrasp.reports.view import fallback_recording_path, has_display, save_view, spawn_view
 
-    if save is None and not has_display():
+    if save is not None:
+        check_output(save, overwrite=overwrite, inputs=[path], flag="--save")
+    elif not has_display():
         save = fallback_recording_path(path, trial)
         typer.echo(
             f"no display to open the rerun viewer on (DISPLAY is not set): saving the view to "
