@@ -71,7 +71,7 @@ def test_readme_tour_runs_as_written(tmp_path: Path) -> None:
     assert re.search(r"^comgrasp \d+\.\d+", done.stdout, flags=re.M)
     for made in (
         "sessions/bar_a_right/metadata.yaml",
-        "stability.parquet",
+        "re.parquet",
         "ablation.parquet",
         "trials.parquet",
         "report-out/report.html",
