@@ -90,13 +90,18 @@ def test_junk_input_is_refused_in_one_line(args: list[str], name: str, tmp_path:
     assert not (tmp_path / "x.csv").exists()
 
 
-def test_renamed_trial_files_are_still_salvaged(tmp_path: Path) -> None:
-    """Only files not named like MCAP must carry the magic: a damaged trial is salvaged."""
+def test_a_file_without_mcap_magic_is_refused_alone_and_listed_in_a_session(
+    tmp_path: Path,
+) -> None:
+    """Named alone, a file with no MCAP magic is refused; in a session it is kept and flagged."""
     from comgrasp.analysis.session import open_session
 
     damaged = tmp_path / "trial_000000.mcap"
     damaged.write_bytes(b"not mcap at all")
-    assert open_session(damaged).trials.height == 1  # salvaged, flagged, kept
+    with pytest.raises(SessionError, match="no MCAP magic"):
+        open_session(damaged)
+    session = open_session(tmp_path)
+    assert session.trials.height == 1 and any("magic" in p for p in session.problems)
     other = tmp_path / "x.bin"
     other.write_bytes(b"abc")
     with pytest.raises(SessionError, match="not a session"):

@@ -249,7 +249,8 @@ def test_record_takes_the_same_flags(tmp_path: Path) -> None:
         ("--reward", "r_dorp=1", "r_dorp"),
     ):
         result = runner.invoke(app, [*base, flag, bad])
-        assert result.exit_code != 0 and name in result.output, result.output
+        said = f"{result.output}{result.exception}"
+        assert result.exit_code != 0 and name in said and flag in said, said
         assert not out.exists()
     gone = runner.invoke(app, [*base, "--set", "sor_k=8"])
     assert gone.exit_code != 0 and not out.exists()

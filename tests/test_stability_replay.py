@@ -237,11 +237,12 @@ def test_cli_replay_stability(session_dir: Path, tmp_path: Path) -> None:
     assert "6 trials" in result.output
     table = pl.read_csv(out)
     assert table.height == len(TRIALS)
+    other = tmp_path / "bad.csv"
     bad = CliRunner().invoke(
         app,
-        ["replay", "stability", str(session_dir), "--out", str(out), "--stability", "sor_k=-1"],
+        ["replay", "stability", str(session_dir), "--out", str(other), "--stability", "sor_k=-1"],
     )
-    assert bad.exit_code != 0
+    assert bad.exit_code != 0 and not other.exists()
     assert isinstance(bad.exception, ReplayError) and "sor_k" in str(bad.exception)
 
 

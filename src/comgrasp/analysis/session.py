@@ -1131,21 +1131,26 @@ def open_session(path: str | Path) -> Session:
 
 
 def _refuse_foreign_file(path: Path) -> None:
-    """A file named like MCAP is read (or salvaged) whatever its state; any other file must at
-    least begin with the MCAP magic, so a stray picture or text is refused, not "salvaged"."""
-    if path.name.endswith((".mcap", ".mcap.partial")):
+    """A file named alone must at least begin with the MCAP magic, so a stray picture, text or
+    a ``.mcap`` holding no MCAP at all is refused, not "salvaged" into an empty row; inside a
+    session directory such a file is listed with its problem instead. A ``.partial`` (cut
+    before its header was flushed) is salvaged whatever its state."""
+    if path.name.endswith(".partial"):
         return
     try:
         with path.open("rb") as f:
             head = f.read(len(mcap_scan.MAGIC))
     except OSError as err:
         raise SessionError(f"cannot read file: {err.strerror}", path=path) from None
-    if head != mcap_scan.MAGIC:
-        raise SessionError(
-            "not a session: expected a session directory, a trial .mcap file or a trial table "
-            "(.parquet/.csv)",
-            path=path,
-        )
+    if head == mcap_scan.MAGIC:
+        return
+    if path.name.endswith(".mcap"):
+        raise SessionError("not an MCAP file (no MCAP magic) nor a session", path=path)
+    raise SessionError(
+        "not a session: expected a session directory, a trial .mcap file or a trial table "
+        "(.parquet/.csv)",
+        path=path,
+    )
 
 
 def _trial_number(path: Path) -> int | None:

@@ -33,9 +33,15 @@ def _twin_config(**kwargs: Any) -> Any:
     qlearning = QLearningParams(
         alpha=kwargs.pop("alpha"), gamma=kwargs.pop("gamma"), bootstrap=kwargs.pop("bootstrap")
     )
-    # ValueError (unknown name, bad value): the caller turns it into one line naming the flag
-    stability = TWIN_STABILITY.replace_from_strings(kwargs.pop("stability_set"))
-    reward = RewardConstants().with_values(**parse_reward(kwargs.pop("reward_set")))
+    # ValueError (unknown name, bad value): the caller prints it in one line
+    try:
+        stability = TWIN_STABILITY.replace_from_strings(kwargs.pop("stability_set"))
+    except ValueError as err:
+        raise ValueError(f"--stability: {err}") from None
+    try:
+        reward = RewardConstants().with_values(**parse_reward(kwargs.pop("reward_set")))
+    except ValueError as err:
+        raise ValueError(f"--reward: {err}") from None
     grasps_file = kwargs.pop("grasps_file", None)
     if grasps_file is not None:  # validation of exported grasps only: no training trials
         from comgrasp.grasping.knowledge import validation_grasps
