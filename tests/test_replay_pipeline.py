@@ -305,3 +305,25 @@ def test_equal_stability_configurations_are_measured_once(
     frame = ablate([session_dir], AblationGrid(), stab, cache=cache)
     assert cache.stats() == {"hits": 0, "misses": len(WHOLE)}
     assert frame.height == 2 and frame["best_q"][0] == frame["best_q"][1]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["grid_hammer_a", "major_axis_bar_a_right"])
+def test_fixture_replayed_under_its_recorded_parameters_summarizes_like_the_session(
+    name: str, fixtures_platform_differences: list[str]
+) -> None:
+    """The promise of the pipeline on real twin sessions: re-measured from the clouds with the
+    recorded parameters, every metric, reward and the summary come out as recorded."""
+    fixture = Path(__file__).resolve().parents[1] / "datasets" / "fixtures" / name
+    if not (fixture / "metadata.yaml").is_file():
+        pytest.skip("datasets/fixtures/ is empty: run make fixtures")
+    if fixtures_platform_differences:
+        pytest.skip("fixtures made elsewhere: " + "; ".join(fixtures_platform_differences))
+    by = "cell" if name.startswith("grid") else "action"
+    replayed = replay_stability([fixture])
+    session = load_trials([fixture])
+    got = summarize(replayed.trials, by=by, candidates=replayed.candidates).to_json()
+    want = summarize(session.trials, by=by, candidates=session.candidates).to_json()
+    assert json.dumps(got, sort_keys=True) == json.dumps(want, sort_keys=True)
+    measured = replayed.trials.filter(pl.col("diff_reward").is_not_null())
+    assert measured.height > 0 and (measured["diff_reward"].abs().max() or 0.0) == 0.0
