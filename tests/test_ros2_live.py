@@ -159,7 +159,10 @@ def assert_same_trials(source: Path, recorded: Path, trials: range) -> None:
     for trial in trials:
         want = trial_payloads(src.trial_file(trial).path)
         got = trial_payloads(rec.trial_file(trial).path)
-        assert sorted(got) == sorted(want), f"trial {trial}: topics differ"
+        assert sorted(got) == sorted(want), (
+            f"trial {trial}: topics differ: missing {sorted(set(want) - set(got))}, "
+            f"extra {sorted(set(got) - set(want))}"
+        )
         for topic in want:
             assert len(got[topic]) == len(want[topic]), (
                 f"trial {trial} {topic}: {len(got[topic])} recorded, {len(want[topic])} sent"
@@ -787,7 +790,7 @@ def test_no_message_is_held_longer_than_the_reorder_window(tmp_path: Path) -> No
         core.handle("detection", detection, now_ns=wall)  # no header: stamped on arrival
 
         def held_roles() -> set[str]:
-            return {entry[3].role for entry in core._held}
+            return {entry[-1].role for entry in core._held}
 
         for i in range(1, 101):  # 100 Hz for 1 s, stamps from a simulated clock near zero
             tf = Transform(wk.FRAME_BASE, wk.FRAME_TCP, (0.3, 0.0, 0.2), (0, 0, 0, 1), i * 10**7)

@@ -111,20 +111,30 @@ def _record_ros2(
             def progress(stats: BridgeStats) -> None:
                 text = (
                     f"recording {out.name}: {stats.received_total} messages, "
-                    f"{stats.trials_complete} trials done, {stats.trials_aborted} aborted"
+                    f"{stats.dropped_total} dropped, {stats.trials_complete} trials done, "
+                    f"{stats.trials_incomplete} incomplete, {stats.trials_aborted} aborted"
                 )
                 bar.update(task, description=text)
 
             stats = record_ros2(
-                config, out, overwrite=overwrite, duration_s=duration, progress=progress
+                config,
+                out,
+                overwrite=overwrite,
+                duration_s=duration,
+                progress=progress,
+                say=lambda line: console.print(line, markup=False, highlight=False),
             )
         console.print(
-            f"{stats.trials_complete} complete and {stats.trials_aborted} aborted trials -> "
-            f"{out} ({stats.received_total} messages received, {stats.bad} undecodable; "
-            f"stopped by {stats.stopped_by})"
+            f"{stats.trials_complete} complete, {stats.trials_incomplete} incomplete and "
+            f"{stats.trials_aborted} aborted trials -> {out} ({stats.received_total} messages "
+            f"received, {stats.dropped_total} not written; stopped by {stats.stopped_by})"
         )
+        for line in stats.table():
+            console.print(f"  {line}", markup=False, highlight=False)
         for problem in stats.problems:
-            console.print(f"  note: {problem}")
+            console.print(f"  note: {problem}", markup=False, highlight=False)
+        if stats.problems_dropped:
+            console.print(f"  note: ... and {stats.problems_dropped} more")
     except BaseException:
         if teardown_hung():
             _exit_now(1)

@@ -1,25 +1,25 @@
 """``comgrasp record --ros2``: an rclpy node beside the lab's stack that records each trial.
 
-Two halves. :class:`BridgeCore` is plain Python (tested without ROS 2): it takes a role and the
-CDR bytes of one message, decodes them (:mod:`comgrasp.recorder.ros2_convert`), keeps the
-trial boundaries (trial-event topic, or a begin/end rule) and calls :class:`SessionRecorder`.
-:func:`record_ros2` is the node: raw subscriptions (``raw=True``: rclpy hands over the
-serialized bytes, so no rclpy message object is built), whose callbacks only put
-``(role, bytes, receive time)`` on a queue; the main thread decodes and logs (clouds in the
-session's layout as received, others converted); the recorder's writer thread does all disk
-work. rclpy is imported lazily, so comgrasp works without it.
+Two halves. :class:`~comgrasp.recorder.ros2_core.BridgeCore` is plain Python (tested without
+ROS 2): it decodes each message, keeps the trial boundaries and calls
+:class:`SessionRecorder`. :func:`record_ros2` is the node: it waits briefly for the lab's
+publishers, subscribes with the QoS of the lab file (adapted to latched publishers, mismatches
+named: one line per topic, as ``ros2 bag record`` prints), and its raw subscriptions
+(``raw=True``: the serialized bytes, no rclpy message object) only put ``(role, bytes,
+receive time)`` on a queue whose bytes are bounded (``max_cache_mb``; beyond it bulk messages
+are dropped and counted). The main thread decodes and routes; the recorder's writer thread
+does all disk work, flushing the open trial's ``.partial`` file every ``flush_interval_s``.
+rclpy is imported lazily, so comgrasp works without it.
 
-Stopping: SIGINT/SIGTERM end the loop; the trial in flight is closed as aborted with the
-signal's name (a marked trial file, never a half-written one). A lab node that dies mid-trial
-leaves the trial open and silent: after ``trials.idle_timeout_s`` without any message it is
-closed as aborted, so the session stays complete and readable.
+Stopping: the first SIGINT/SIGTERM prints what is still to be written and keeps taking what
+DDS already delivered for a moment; a second stops receiving at once but still writes every
+message received; a trial the lab had ended is closed as it ended, the trial in flight as
+aborted with the signal's name (a marked trial file, never a half-written one).
 """
 
 from __future__ import annotations
 
-import collections
 import contextlib
-import heapq
 import importlib
 import os
 import queue
@@ -33,386 +33,21 @@ from pathlib import Path
 from types import FrameType
 from typing import Any, Final
 
-from comgrasp import wellknown as wk
 from comgrasp.errors import RecorderError
-from comgrasp.recorder import ros2_convert as cv
-from comgrasp.recorder.ros2_config import CLOUD_ROLES, IN_TRIAL_ROLES, ROLES, LabConfig
+from comgrasp.recorder.ros2_config import EXTRA_ROLE_PREFIX, LabConfig, TopicSub
+from comgrasp.recorder.ros2_core import BridgeCore, BridgeStats, ReceiveCache
 from comgrasp.recorder.ros2_env import use_large_data_profile
 from comgrasp.recorder.session_recorder import SessionRecorder
 
-_NS_PER_S: Final = 1_000_000_000
-#: Roles the recorder latches per episode: held while no episode is open, logged after it opens.
-EPISODE_LATCHED_ROLES: Final = frozenset({"candidates", "object_pose", "detection"})
-#: Roles whose message, outside a trial, starts a new episode in ``rule`` mode.
-_EPISODE_ROLES: Final = frozenset({"candidates", "cloud_scene"})
-_PHASES: Final = frozenset({wk.PHASE_TRAIN, wk.PHASE_VALIDATE})
 #: After a stop signal, keep taking what is already on its way for this long.
 STOP_GRACE_S: Final = 0.3
 #: Longest wait for the node and context to be destroyed once the session is closed.
 TEARDOWN_TIMEOUT_S: Final = 10.0
-#: Most problems kept verbatim in the stats (the count goes on).
-_MAX_PROBLEMS: Final = 50
-
-
-@dataclass
-class BridgeStats:
-    """What the bridge saw and did; shown live by the CLI and returned at the end."""
-
-    received: dict[str, int] = field(default_factory=dict)
-    logged: dict[str, int] = field(default_factory=dict)
-    bad: int = 0
-    trials_complete: int = 0
-    trials_aborted: int = 0
-    problems: list[str] = field(default_factory=list)
-    stopped_by: str = ""
-    #: The middleware did not shut down in time; the process should exit without finalizers.
-    teardown_hung: bool = False
-
-    @property
-    def received_total(self) -> int:
-        """Messages received on every subscription."""
-        return sum(self.received.values())
-
-    def problem(self, text: str) -> None:
-        """Remember a problem that did not stop the recording (bad message, odd event order)."""
-        if len(self.problems) < _MAX_PROBLEMS:
-            self.problems.append(text)
-
-
-@dataclass(frozen=True, slots=True)
-class _Item:
-    role: str
-    msg: Any
-    stamp_ns: int
-    data: bytes | memoryview = b""
-
-
-@dataclass(frozen=True, slots=True)
-class _PendingEnd:
-    stamp_ns: int
-    aborted: bool
-    detail: str
-    deadline_ns: int
-
-
-def _stamp_of(role: str, msg: Any, fallback_ns: int) -> int:
-    if not hasattr(msg, "header") and not hasattr(msg, "transforms"):
-        return fallback_ns
-    if role in ("tf", "tf_static"):
-        stamps = [cv.stamp_ns(ts.header) for ts in msg.transforms]
-        stamp = max(stamps) if stamps else 0
-    else:
-        stamp = cv.stamp_ns(msg.header)
-    return stamp if stamp > 0 else fallback_ns
-
-
-class BridgeCore:
-    """Routes decoded lab messages into a :class:`SessionRecorder`, trial by trial.
-
-    Not thread-safe: one thread calls :meth:`handle`, :meth:`tick` and :meth:`finish`.
-    """
-
-    def __init__(self, recorder: SessionRecorder, config: LabConfig) -> None:
-        self._rec = recorder
-        self._config = config
-        self._rule = config.trials
-        self._settle_ns = int(self._rule.settle_s * _NS_PER_S)
-        self._reorder_ns = int(self._rule.reorder_s * _NS_PER_S)
-        # The reorder buffer: a heap by (stamp, arrival number), and the arrivals in order so
-        # that the oldest one bounds every hold (a late small stamp cannot hold it longer).
-        self._held: list[tuple[int, int, int, _Item]] = []
-        self._arrival_order: collections.deque[tuple[int, int]] = collections.deque()
-        self._routed_early: set[int] = set()
-        self._arrivals = 0
-        self._idle_ns = int(self._rule.idle_timeout_s * _NS_PER_S)
-        self.stats = BridgeStats(received={s.role: 0 for s in config.topics})
-        self._episode: int | None = None
-        self._episode_trials = 0
-        self._next_episode = 0
-        self._trial_open = False
-        self._last_trial_stamp_ns = 0
-        self._last_msg_ns = 0
-        self._now_ns = 0
-        self._source_ns = 0
-        self._pending: _PendingEnd | None = None
-        self._after_end: list[_Item] = []
-        self._for_trial: list[_Item] = []
-        self._for_episode: list[_Item] = []
-        self._trial_roles: set[str] = set()  # in-trial roles the open trial already has
-
-    @property
-    def trial_open(self) -> bool:
-        """True while a trial file is open."""
-        return self._trial_open
-
-    # entry points ----------------------------------------------------------------------------
-
-    def handle(self, role: str, data: bytes | memoryview, *, now_ns: int) -> None:
-        """Decode one received message and queue it for routing; a bad one is counted.
-
-        Messages are routed in stamp order once they have been held ``trials.reorder_s``
-        (DDS orders each topic, never topics against each other); equal stamps keep their
-        arrival order.
-        """
-        self.stats.received[role] = self.stats.received.get(role, 0) + 1
-        self._last_msg_ns = self._now_ns = now_ns
-        spec = ROLES[role]
-        try:
-            msg = cv.decode(data, spec.typename)
-            # headerless messages get the source's latest stamp (its clock may be simulated)
-            stamp = _stamp_of(role, msg, self._source_ns or now_ns)
-            self._source_ns = max(self._source_ns, stamp)
-        except (ValueError, AttributeError) as err:
-            self.stats.bad += 1
-            self.stats.problem(f"{role}: {err}")
-            return
-        self._arrivals += 1
-        heapq.heappush(self._held, (stamp, self._arrivals, now_ns, _Item(role, msg, stamp, data)))
-        self._arrival_order.append((now_ns, self._arrivals))
-        self._release(now_ns)
-
-    def _release(self, now_ns: int | None) -> None:
-        """Route what is due (everything when ``now_ns`` is None), in stamp order.
-
-        When the oldest arrival has been held ``reorder_s``, it and every message stamped
-        before it are routed: no message is held longer than that, whatever the stamps.
-        """
-        held, arrivals, early = self._held, self._arrival_order, self._routed_early
-        while arrivals and (now_ns is None or arrivals[0][0] + self._reorder_ns <= now_ns):
-            arrived_ns, oldest = arrivals.popleft()
-            if oldest in early:  # already routed behind a smaller stamp
-                early.discard(oldest)
-                continue
-            while held:
-                _, number, _, item = heapq.heappop(held)
-                self._route(item, arrived_ns if now_ns is None else now_ns)
-                if number == oldest:
-                    break
-                early.add(number)
-
-    def tick(self, now_ns: int) -> None:
-        """Route what is due; close a settled trial end; abort a trial whose sources fell silent."""
-        self._now_ns = now_ns
-        self._release(now_ns)
-        if self._pending is not None and now_ns >= self._pending.deadline_ns:
-            self._flush_end()
-        if (
-            self._trial_open
-            and self._pending is None
-            and self._last_msg_ns
-            and now_ns - self._last_msg_ns > self._idle_ns
-        ):
-            idle_s = (now_ns - self._last_msg_ns) / _NS_PER_S
-            self._end_trial(
-                self._last_trial_stamp_ns,
-                aborted=True,
-                detail=f"no message for {idle_s:.1f} s: a lab node stopped mid-trial",
-            )
-
-    def finish(self, reason: str) -> None:
-        """End of recording: close a settled end normally, the trial in flight as aborted."""
-        self._release(None)
-        if self._pending is not None:
-            self._flush_end()
-        if self._trial_open:
-            self._end_trial(self._last_trial_stamp_ns, aborted=True, detail=reason)
-        for held, where in ((self._for_trial, "trial"), (self._for_episode, "episode")):
-            if held:
-                roles = sorted({item.role for item in held})
-                self.stats.problem(
-                    f"{len(held)} message(s) ({', '.join(roles)}) arrived outside any "
-                    f"{where} and were not recorded"
-                )
-                held.clear()
-
-    # routing ---------------------------------------------------------------------------------
-
-    def _route(self, item: _Item, now_ns: int) -> None:
-        if item.role == "trial_event" and self._rule.boundaries == "events":
-            self._on_event(item, now_ns)
-            return
-        if self._rule.boundaries == "rule":
-            if item.role == self._rule.begin_on:
-                self._flush_if_pending()
-                if self._trial_open:
-                    self._end_trial(
-                        self._last_trial_stamp_ns,
-                        aborted=True,
-                        detail=f"{item.role} arrived again before {self._rule.end_on}",
-                    )
-                self._rule_begin(item)
-            elif (
-                item.role in _EPISODE_ROLES
-                and not self._trial_open
-                and self._pending is None
-                and self._episode is not None
-                and self._episode_trials > 0
-            ):
-                self._rec.end_episode(stamp_ns=item.stamp_ns)
-                self._episode = None
-        if self._pending is not None:
-            # after the end, or a second action/outcome at the end's very stamp: the next trial's
-            if item.stamp_ns > self._pending.stamp_ns or item.role in self._trial_roles:
-                self._after_end.append(item)
-                return
-            # a late message of the closing trial: wait as long again for the next one
-            self._pending = replace(self._pending, deadline_ns=now_ns + self._settle_ns)
-        if item.role in IN_TRIAL_ROLES and not self._trial_open:
-            self._for_trial.append(item)
-            return
-        if item.role in EPISODE_LATCHED_ROLES and self._episode is None:
-            self._for_episode.append(item)  # begin_episode would drop it from the latched set
-            return
-        self._log(item)
-        if (
-            self._rule.boundaries == "rule"
-            and item.role == self._rule.end_on
-            and self._trial_open
-            and self._pending is None
-        ):
-            self._pending = _PendingEnd(item.stamp_ns, False, "", now_ns + self._settle_ns)
-
-    def _rule_begin(self, item: _Item) -> None:
-        if self._episode is None:
-            self._begin_episode(self._next_episode, item.stamp_ns)
-        self._begin_trial(self._rule.phase, item.stamp_ns)
-
-    def _on_event(self, item: _Item, now_ns: int) -> None:
-        msg = item.msg
-        event, detail = str(msg.event), str(msg.detail)
-        if event == wk.EVENT_EPISODE_BEGIN:
-            self._flush_if_pending()
-            if self._trial_open:
-                self._end_trial(item.stamp_ns, aborted=True, detail="episode_begin during trial")
-            if self._episode is not None:
-                self._rec.end_episode(stamp_ns=item.stamp_ns)
-            self._begin_episode(int(msg.episode), item.stamp_ns)
-        elif event == wk.EVENT_TRIAL_BEGIN:
-            self._flush_if_pending()
-            if self._trial_open:
-                self._end_trial(item.stamp_ns, aborted=True, detail="trial_begin before trial_end")
-            episode = int(msg.episode)
-            if self._episode != episode:
-                if self._episode is not None:
-                    self._rec.end_episode(stamp_ns=item.stamp_ns)
-                self._begin_episode(episode, item.stamp_ns)
-            phase = str(msg.phase) if str(msg.phase) in _PHASES else wk.PHASE_TRAIN
-            self._begin_trial(phase, item.stamp_ns)
-        elif event in (wk.EVENT_TRIAL_END, wk.EVENT_TRIAL_ABORTED):
-            if not self._trial_open or self._pending is not None:
-                self.stats.problem(f"{event} at {item.stamp_ns} ns without an open trial")
-                return
-            aborted = event == wk.EVENT_TRIAL_ABORTED
-            self._pending = _PendingEnd(item.stamp_ns, aborted, detail, now_ns + self._settle_ns)
-        elif event == wk.EVENT_EPISODE_END:
-            self._flush_if_pending()
-            if self._episode is not None:
-                self._rec.end_episode(stamp_ns=item.stamp_ns)
-                self._episode = None
-        elif self._pending is not None and item.stamp_ns > self._pending.stamp_ns:
-            self._after_end.append(item)
-        else:  # grasp_closed, lift_done and any milestone of the lab's own
-            self._rec.log_event(event, stamp_ns=item.stamp_ns, detail=detail)
-            self._count(item.role)
-
-    def _flush_if_pending(self) -> None:
-        if self._pending is not None:
-            self._flush_end()
-
-    def _flush_end(self) -> None:
-        pending, self._pending = self._pending, None
-        if pending is None:
-            return
-        if self._trial_open:
-            self._end_trial(pending.stamp_ns, aborted=pending.aborted, detail=pending.detail)
-        held, self._after_end = self._after_end, []
-        for item in held:
-            self._route(item, self._now_ns)
-
-    # recorder calls --------------------------------------------------------------------------
-
-    def _begin_episode(self, episode: int, stamp_ns: int) -> None:
-        self._rec.begin_episode(episode, stamp_ns=stamp_ns)
-        self._episode = episode
-        self._episode_trials = 0
-        self._next_episode = episode + 1
-        held, self._for_episode = self._for_episode, []
-        for item in held:
-            self._log(item)
-
-    def _begin_trial(self, phase: str, stamp_ns: int) -> None:
-        assert self._episode is not None
-        self._rec.begin_trial(episode=self._episode, phase=phase, stamp_ns=stamp_ns)
-        self._trial_open = True
-        self._trial_roles.clear()
-        self._episode_trials += 1
-        self._last_trial_stamp_ns = stamp_ns
-        held, self._for_trial = self._for_trial, []
-        for item in held:
-            self._log(item)
-
-    def _end_trial(self, stamp_ns: int, *, aborted: bool, detail: str) -> None:
-        stamp_ns = max(stamp_ns, self._last_trial_stamp_ns)
-        self._rec.end_trial(stamp_ns=stamp_ns, aborted=aborted, detail=detail)
-        self._trial_open = False
-        if aborted:
-            self.stats.trials_aborted += 1
-        else:
-            self.stats.trials_complete += 1
-
-    def _count(self, role: str) -> None:
-        self.stats.logged[role] = self.stats.logged.get(role, 0) + 1
-
-    def _log(self, item: _Item) -> None:
-        role, msg, stamp = item.role, item.msg, item.stamp_ns
-        topic = ROLES[role].session_topic
-        rec = self._rec
-        try:
-            if role in ("tf", "tf_static"):
-                transforms = cv.transforms_of(msg)
-                if not transforms:
-                    self.stats.problem(f"{role}: empty TFMessage at {stamp} ns")
-                    return
-                rec.log_tf(transforms, static=role == "tf_static")
-            elif role in CLOUD_ROLES:
-                size = cv.session_layout_size(msg, item.data)
-                if size is not None:  # already in the session's layout: keep the bytes
-                    data = item.data if size == len(item.data) else memoryview(item.data)[:size]
-                    rec.log_raw(topic, wk.TYPE_POINTCLOUD2, data, stamp_ns=stamp)
-                else:
-                    views = cv.cloud_views(msg)
-                    rec.log_cloud(
-                        topic, views.points, frame_id=views.frame_id, stamp_ns=stamp, rgb=views.rgb
-                    )
-            elif role == "object_pose":
-                rec.log_pose(
-                    topic, cv.pose_of(msg.pose), frame_id=str(msg.header.frame_id), stamp_ns=stamp
-                )
-            elif role == "candidates":
-                rec.log_candidates(
-                    cv.candidates_of(msg),
-                    object_id=str(msg.object_id),
-                    strategy=str(msg.strategy),
-                    stamp_ns=stamp,
-                )
-            elif role == "action":
-                rec.log_action(cv.action_of(msg), stamp_ns=stamp)
-            elif role == "outcome":
-                rec.log_outcome(cv.outcome_of(msg), stamp_ns=stamp)
-            elif role == "detection":
-                rec.log_message(topic, ROLES[role].typename, msg, stamp_ns=stamp, latched=True)
-            elif role == "trial_event":  # rule mode: the lab's events are milestones only
-                rec.log_event(str(msg.event), stamp_ns=stamp, detail=str(msg.detail))
-        except ValueError as err:
-            self.stats.bad += 1
-            self.stats.problem(f"{role} at {stamp} ns: {err}")
-            return
-        if self._trial_open:
-            self._last_trial_stamp_ns = max(self._last_trial_stamp_ns, stamp)
-            if role in IN_TRIAL_ROLES:
-                self._trial_roles.add(role)
-        self._count(role)
-
+#: Commands the session writer may queue: small, so that memory stays bounded by
+#: ``max_cache_mb`` (a full writer blocks the routing thread; the cache then drops, counted).
+WRITER_QUEUE: Final = 8
+#: How often topics of ``topics_extra`` are looked for in the ROS graph.
+EXTRA_SCAN_S: Final = 1.0
 
 # --------------------------------------------------------------------------------------------
 # The rclpy node
@@ -461,8 +96,11 @@ _STOP_SIGNALS: Final = (signal.SIGINT, signal.SIGTERM)
 
 
 @contextlib.contextmanager
-def _stop_on_signals(stop: threading.Event, names: list[str]) -> Iterator[Callable[[], None]]:
-    """SIGINT/SIGTERM set ``stop`` (a second one interrupts at once); restored on exit.
+def _stop_on_signals(
+    stop: threading.Event, names: list[str], hurry: threading.Event | None = None
+) -> Iterator[Callable[[], None]]:
+    """SIGINT/SIGTERM set ``stop``; a second one sets ``hurry`` (stop receiving, still write
+    what was received); a third interrupts at once. Restored on exit.
 
     Two paths, so that a stop request cannot be lost among the middleware's threads: the
     Python handler, and the signals blocked in this thread (and in every thread it starts
@@ -474,10 +112,13 @@ def _stop_on_signals(stop: threading.Event, names: list[str]) -> Iterator[Callab
         return
 
     def handler(signum: int, frame: FrameType | None) -> None:
-        if stop.is_set():
-            raise KeyboardInterrupt
         names.append(signal.Signals(signum).name)
-        stop.set()
+        if len(names) == 1:
+            stop.set()
+        elif len(names) == 2 and hurry is not None:
+            hurry.set()
+        else:
+            raise KeyboardInterrupt
 
     def poll() -> None:
         taken = signal.sigtimedwait(_STOP_SIGNALS, 0)
@@ -494,6 +135,166 @@ def _stop_on_signals(stop: threading.Event, names: list[str]) -> Iterator[Callab
             signal.signal(signum, old)
 
 
+# --------------------------------------------------------------------------------------------
+# Subscriptions: discovery, QoS adaptation, the lines ros2 bag record users read
+
+
+def _qos_text(profile: Any) -> str:
+    rel = getattr(profile.reliability, "name", str(profile.reliability)).lower()
+    dur = getattr(profile.durability, "name", str(profile.durability)).lower()
+    return f"{rel} {dur}"
+
+
+def _publishers(node: Any, topic: str) -> list[Any]:
+    try:
+        return list(node.get_publishers_info_by_topic(topic))
+    except Exception:  # graph queries can fail while the middleware starts; none known then
+        return []
+
+
+def _adapt(sub: TopicSub, offered: list[Any]) -> tuple[TopicSub, str]:
+    """Durability raised to transient local when every publisher offers it (and delivers
+    reliably), as rosbag2 adapts: a latched candidate set or static transform published
+    before the recorder started still arrives. Returns the subscription and why it changed."""
+    qos = importlib.import_module("rclpy.qos")
+    if (
+        offered
+        and sub.durability == "volatile"
+        and sub.reliability == "reliable"
+        and all(p.qos_profile.durability == qos.DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
+        and all(p.qos_profile.reliability == qos.ReliabilityPolicy.RELIABLE for p in offered)
+    ):
+        adapted = replace(sub, durability="transient_local")
+        return adapted, " (transient_local: every publisher is latched)"
+    return sub, ""
+
+
+def _mismatches(sub: TopicSub, offered: list[Any]) -> list[str]:
+    """One line per publisher whose QoS cannot match the subscription."""
+    qos = importlib.import_module("rclpy.qos")
+    wanted = _qos(sub)
+    lines = []
+    for pub in offered:
+        compat, reason = qos.qos_check_compatible(pub.qos_profile, wanted)
+        if compat == qos.QoSCompatibility.ERROR:
+            where = "topics_extra" if sub.extra else f"topics.{sub.role}"
+            lines.append(
+                f"QoS mismatch on {sub.topic}: {pub.node_name or 'a node'} offers "
+                f"{_qos_text(pub.qos_profile)}, the recorder asks {sub.describe()}: nothing "
+                f"will arrive from it ({reason.strip()}; set {where} or qos_overrides)"
+            )
+    return lines
+
+
+@dataclass
+class _Subscriptions:
+    """The node's subscriptions and what their middleware events reported (thread-safe)."""
+
+    node: Any
+    callback_for: Callable[[str], Callable[[Any], None]]
+    say: Callable[[str], None]
+    subs: dict[str, TopicSub] = field(default_factory=dict)
+    handles: dict[str, Any] = field(default_factory=dict)
+    lost: dict[str, int] = field(default_factory=dict)
+    notices: queue.SimpleQueue[str] = field(default_factory=queue.SimpleQueue)
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def subscribe(self, sub: TopicSub, msg_class: Any) -> None:
+        """Subscribe (QoS adapted to the publishers seen) and say so in one line."""
+        events = importlib.import_module("rclpy.event_handler")
+        offered = _publishers(self.node, sub.topic)
+        sub, why = _adapt(sub, offered)
+        role = sub.role
+
+        def matched(info: Any) -> None:
+            if getattr(info, "current_count_change", 0) > 0:
+                self.notices.put(f"matched {sub.topic}: {info.current_count} publisher(s)")
+
+        def incompatible(info: Any) -> None:
+            self.notices.put(
+                f"QoS mismatch on {sub.topic}: a publisher's QoS is incompatible with "
+                f"{sub.describe()} (policy {info.last_policy_kind}; {info.total_count} so far): "
+                "its messages will not arrive"
+            )
+
+        def lost(info: Any) -> None:
+            with self._lock:
+                self.lost[role] = self.lost.get(role, 0) + int(info.total_count_change)
+
+        callbacks = events.SubscriptionEventCallbacks(
+            matched=matched, incompatible_qos=incompatible, message_lost=lost
+        )
+        self.handles[role] = self.node.create_subscription(
+            msg_class,
+            sub.topic,
+            self.callback_for(role),
+            _qos(sub),
+            raw=True,
+            event_callbacks=callbacks,
+        )
+        self.subs[role] = sub
+        typename = sub.spec.typename
+        count = len(offered)
+        who = f"{count} publisher(s)" if count else "no publisher yet"
+        self.say(f"subscribed {sub.topic} [{typename}] {sub.describe()}{why}: {who}")
+        for line in _mismatches(sub, offered):
+            self.say(line)
+
+    def take_lost(self) -> dict[str, int]:
+        """Losses the middleware reported since the last call, by role."""
+        with self._lock:
+            out, self.lost = dict(self.lost), {}
+        return out
+
+
+def _wait_for_publishers(node: Any, topics: list[str], timeout_s: float) -> None:
+    """Return once every topic has a publisher, or after ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if all(_publishers(node, t) for t in topics):
+            return
+        time.sleep(0.05)
+
+
+def _extra_topics(node: Any, config: LabConfig, known: set[str]) -> list[TopicSub]:
+    """Topics of ``topics_extra`` now in the graph (or named with a type) not yet subscribed."""
+    extra = config.extra_topics
+    if not extra.names and not extra.regex:
+        return []
+    try:
+        graph = dict(node.get_topic_names_and_types())
+    except Exception:  # the graph may not be readable yet; try again at the next scan
+        graph = {}
+    found: list[TopicSub] = []
+    candidates = set(graph) | set(extra.names)
+    for topic in sorted(candidates - known):
+        if not extra.wants(topic):
+            continue
+        types = graph.get(topic) or []
+        typename = extra.types.get(topic) or (types[0] if types else "")
+        if not typename:
+            continue  # named, not yet published, type unknown: wait for it to appear
+        found.append(
+            TopicSub(
+                role=EXTRA_ROLE_PREFIX + topic,
+                topic=topic,
+                reliability=extra.reliability,
+                durability=extra.durability,
+                depth=extra.depth,
+                typename=typename,
+            )
+        )
+    return found
+
+
+# --------------------------------------------------------------------------------------------
+# The recording
+
+
+def _default_say(text: str) -> None:
+    print(text, flush=True)
+
+
 def record_ros2(
     config: LabConfig,
     out: str | Path,
@@ -502,11 +303,14 @@ def record_ros2(
     duration_s: float | None = None,
     progress: Callable[[BridgeStats], None] | None = None,
     ready: Callable[[], None] | None = None,
+    say: Callable[[str], None] | None = None,
 ) -> BridgeStats:
     """Record a live ROS 2 session into ``out`` until SIGINT/SIGTERM or ``duration_s``.
 
-    ``ready`` is called once every subscription exists (tests and benches wait on it).
+    ``ready`` is called once every subscription exists (tests and benches wait on it);
+    ``say`` prints the subscribe lines, middleware notices and stop messages (stdout).
     """
+    say = say or _default_say
     if config.fastdds_large_data:
         env = dict(os.environ)
         use_large_data_profile(env, Path(tempfile.gettempdir()))
@@ -517,7 +321,8 @@ def record_ros2(
 
     classes = {sub.role: _msg_class(sub.spec.typename) for sub in config.topics}
     inbox: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()
-    stop = threading.Event()
+    cache = ReceiveCache(int(config.max_cache_mb * 1_000_000))
+    stop, hurry = threading.Event(), threading.Event()
     signals: list[str] = []
     info = {"name": config.session_name, "source": "ros2"} if config.session_name else {}
     info = info or {"source": "ros2"}
@@ -529,13 +334,15 @@ def record_ros2(
         session_info=info,
         compression=config.compression,
         overwrite=overwrite,
+        queue_size=WRITER_QUEUE,
+        flush_interval_s=config.flush_interval_s,
     )
     context: Any = None
     node: Any = None
     stats = BridgeStats()
     try:
-        with recorder, _stop_on_signals(stop, signals) as poll_signals:
-            core = BridgeCore(recorder, config)
+        with recorder, _stop_on_signals(stop, signals, hurry) as poll_signals:
+            core = BridgeCore(recorder, config, cache=cache)
             stats = core.stats
             context = rclpy.Context()
             init_kwargs: dict[str, Any] = {
@@ -548,21 +355,40 @@ def record_ros2(
             node = rclpy.create_node(config.node_name, context=context)
             executor = executors.SingleThreadedExecutor(context=context)
             spinner: threading.Thread | None = None
-            try:
-                for sub in config.topics:
 
-                    def callback(data: bytes, role: str = sub.role) -> None:
+            def callback_for(role: str) -> Callable[[Any], None]:
+                def callback(data: bytes) -> None:
+                    if cache.admit(role, len(data)):
                         inbox.put((role, data, time.time_ns()))
 
-                    node.create_subscription(
-                        classes[sub.role], sub.topic, callback, _qos(sub), raw=True
-                    )
+                return callback
+
+            subs = _Subscriptions(node, callback_for, say)
+            try:
+                _wait_for_publishers(node, [s.topic for s in config.topics], config.discovery_s)
+                for sub in config.topics:
+                    subs.subscribe(sub, classes[sub.role])
+                scan = _ExtraScan(node, config, subs, core)
+                scan.run()
                 executor.add_node(node)
                 spinner = threading.Thread(target=executor.spin, name="comgrasp-ros2", daemon=True)
                 spinner.start()
                 if ready is not None:
                     ready()
-                _loop(core, inbox, stop, duration_s, progress, poll_signals)
+
+                def housekeeping() -> None:
+                    scan.maybe_run()
+                    _notices(subs, core, say)
+
+                _loop(
+                    core,
+                    inbox,
+                    _Stopping(stop, hurry, signals, say),
+                    duration_s,
+                    progress,
+                    poll_signals,
+                    housekeeping=housekeeping,
+                )
             finally:
                 with contextlib.suppress(Exception):
                     executor.shutdown(timeout_sec=2.0)
@@ -570,6 +396,7 @@ def record_ros2(
                     spinner.join(timeout=2.0)
             # what the callbacks had already queued belongs to the session
             _drain(core, inbox)
+            _notices(subs, core, say)
             core.stats.stopped_by = signals[0] if signals else "duration"
             reason = f"{signals[0]} received" if signals else "recording stopped (duration)"
             core.finish(reason)
@@ -580,6 +407,79 @@ def record_ros2(
     if progress is not None:
         progress(stats)
     return stats
+
+
+@dataclass
+class _ExtraScan:
+    """Subscribes topics of ``topics_extra`` as they appear in the graph."""
+
+    node: Any
+    config: LabConfig
+    subs: _Subscriptions
+    core: BridgeCore
+    next_s: float = 0.0
+
+    def run(self) -> None:
+        known = {s.topic for s in self.subs.subs.values()}
+        for sub in _extra_topics(self.node, self.config, known):
+            try:
+                msg_class = _msg_class(sub.typename)
+                self.core.add_extra(sub)
+                self.subs.subscribe(sub, msg_class)
+            except (RecorderError, KeyError, ValueError) as err:
+                self.core.stats.problem(f"{sub.topic}: not recorded: {err}")
+                self.subs.say(f"not subscribed {sub.topic} [{sub.typename}]: {err}")
+                self.subs.subs[sub.role] = sub  # do not try again
+        self.next_s = time.monotonic() + EXTRA_SCAN_S
+
+    def maybe_run(self) -> None:
+        """Scan again when due (cheap otherwise)."""
+        extra = self.config.extra_topics
+        if (extra.names or extra.regex) and time.monotonic() >= self.next_s:
+            self.run()
+
+
+def _notices(subs: _Subscriptions, core: BridgeCore, say: Callable[[str], None]) -> None:
+    """Print what the middleware reported; count its losses and the cache's refusals."""
+    while True:
+        try:
+            line = subs.notices.get_nowait()
+        except queue.Empty:
+            break
+        say(line)
+        if line.startswith("QoS mismatch"):
+            core.stats.problem(line)
+    core.count_refused(subs.take_lost())
+
+
+@dataclass
+class _Stopping:
+    """Stop requests and the lines that answer them."""
+
+    stop: threading.Event
+    hurry: threading.Event
+    signals: list[str]
+    say: Callable[[str], None]
+    told: int = 0
+
+    def tell(self, core: BridgeCore, waiting: int) -> None:
+        """One line per stop request: what is still to be written."""
+        asked = (1 if self.stop.is_set() else 0) + (1 if self.hurry.is_set() else 0)
+        if asked <= self.told:
+            return
+        self.told = asked
+        n = core.held_messages + waiting
+        mb = core.cache.used_bytes / 1e6
+        if asked == 1:
+            self.say(
+                f"stopping ({self.signals[0] if self.signals else 'stop'}): draining {n} messages "
+                f"({mb:.1f} MB); Ctrl-C again to stop receiving at once"
+            )
+        else:
+            self.say(
+                f"stopping now: writing the {n} messages ({mb:.1f} MB) already received, then "
+                "exiting (a third Ctrl-C abandons them)"
+            )
 
 
 def _tear_down(node: Any, context: Any, stats: BridgeStats) -> None:
@@ -629,37 +529,43 @@ def _drain(core: BridgeCore, inbox: queue.SimpleQueue[tuple[str, bytes, int]]) -
             role, data, recv_ns = inbox.get_nowait()
         except queue.Empty:
             return
-        core.handle(role, data, now_ns=recv_ns)
+        core.handle(role, data, now_ns=recv_ns, admitted=True)
 
 
 def _loop(
     core: BridgeCore,
     inbox: queue.SimpleQueue[tuple[str, bytes, int]],
-    stop: threading.Event,
+    stopping: _Stopping,
     duration_s: float | None,
     progress: Callable[[BridgeStats], None] | None,
     poll_signals: Callable[[], None] = lambda: None,
+    housekeeping: Callable[[], None] = lambda: None,
 ) -> None:
     end = None if duration_s is None else time.monotonic() + duration_s
     next_report = 0.0
     grace_end: float | None = None
     while grace_end is None or time.monotonic() < grace_end:
-        if grace_end is None:
-            poll_signals()
-        if grace_end is None and stop.is_set():
-            # what DDS already delivered to the executor belongs to the session
-            grace_end = time.monotonic() + STOP_GRACE_S
+        poll_signals()
+        if stopping.stop.is_set() or stopping.hurry.is_set():
+            stopping.tell(core, inbox.qsize())
+            if stopping.hurry.is_set():
+                return  # stop receiving; the caller writes what was received
+            if grace_end is None:
+                # what DDS already delivered to the executor belongs to the session
+                grace_end = time.monotonic() + STOP_GRACE_S
         try:
             role, data, recv_ns = inbox.get(timeout=0.05)
         except queue.Empty:
             pass
         else:
-            core.handle(role, data, now_ns=recv_ns)
+            core.handle(role, data, now_ns=recv_ns, admitted=True)
         if inbox.empty():  # settle and idle times count from what is received, not backlog
             core.tick(time.time_ns())
         now = time.monotonic()
-        if progress is not None and now >= next_report:
-            progress(core.stats)
+        if now >= next_report:
+            housekeeping()
+            if progress is not None:
+                progress(core.stats)
             next_report = now + 0.25
         if end is not None and now >= end:
             return

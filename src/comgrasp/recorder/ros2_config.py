@@ -6,6 +6,7 @@ Parsing is pure (dict in, frozen dataclasses out), so it is tested without ROS 2
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +20,13 @@ from comgrasp.errors import RecorderError
 Reliability = Literal["reliable", "best_effort"]
 Durability = Literal["volatile", "transient_local"]
 Boundaries = Literal["events", "rule"]
+Assign = Literal["auto", "id", "stamp"]
+Compression = Literal["none", "lz4", "zstd"]
+
+#: Compression of ``record --ros2`` unless the lab file names one: ``none`` keeps up with
+#: two D415 cameras on two cores (zstd does not keep up with one: bench/ros2_load.py), and
+#: float clouds compress by only 10-30 % anyway.
+DEFAULT_COMPRESSION: Final[Compression] = "none"
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,6 +70,17 @@ ROLES: Final[Mapping[str, RoleSpec]] = {
 CLOUD_ROLES: Final = frozenset({"cloud_grasp", "cloud_lift", "cloud_scene"})
 #: Roles that belong inside a trial: held until the next trial opens when none is open.
 IN_TRIAL_ROLES: Final = frozenset({"action", "outcome"})
+#: Roles whose messages carry the lab's (episode, trial) ids.
+KEYED_ROLES: Final = frozenset({"action", "outcome", "trial_event"})
+#: Parts a trial the lab ended must have (when their role is recorded) to count as complete.
+REQUIRED_PARTS: Final = ("action", "outcome")
+#: The trial protocol: only these count as activity for ``trials.idle_timeout_s`` (/tf and
+#: other streams go on when the grasp executor has died).
+PROTOCOL_ROLES: Final = frozenset({"trial_event", "action", "outcome", "candidates", *CLOUD_ROLES})
+#: Small messages the trial structure depends on: never dropped for ``max_cache_mb``.
+ESSENTIAL_ROLES: Final = frozenset(
+    {"trial_event", "action", "outcome", "candidates", "object_pose", "detection", "tf_static"}
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,9 +93,15 @@ class TopicSub:
     durability: Durability
     depth: int
 
+    #: Type of an extra topic (``topics_extra``); roles take theirs from :data:`ROLES`.
+    typename: str = ""
+
     def __post_init__(self) -> None:
-        if self.role not in ROLES:
+        if self.role not in ROLES and not self.role.startswith(EXTRA_ROLE_PREFIX):
             msg = f"unknown role {self.role!r}; known: {', '.join(ROLES)}"
+            raise ValueError(msg)
+        if self.role.startswith(EXTRA_ROLE_PREFIX) and not self.typename:
+            msg = f"extra topic {self.topic}: its type is needed"
             raise ValueError(msg)
         if not self.topic.startswith("/"):
             msg = f"topic of {self.role} must be absolute (start with /), got {self.topic!r}"
@@ -93,8 +118,58 @@ class TopicSub:
 
     @property
     def spec(self) -> RoleSpec:
-        """The role's session topic and type."""
-        return ROLES[self.role]
+        """The role's session topic and type (an extra topic keeps its name)."""
+        if self.role in ROLES:
+            return ROLES[self.role]
+        return RoleSpec(self.topic, self.typename, self.reliability, self.durability, self.depth)
+
+    @property
+    def extra(self) -> bool:
+        """True for a topic recorded beside the fixed roles (``topics_extra``)."""
+        return self.role.startswith(EXTRA_ROLE_PREFIX)
+
+    def describe(self) -> str:
+        """``reliable transient_local depth 100``: the QoS asked for, as subscribe lines say."""
+        return f"{self.reliability} {self.durability} depth {self.depth}"
+
+
+#: Role name of an extra topic: this prefix and the topic name.
+EXTRA_ROLE_PREFIX: Final = "extra:"
+
+
+@dataclass(frozen=True, slots=True)
+class ExtraTopics:
+    """Topics recorded beside the fixed roles (``/joint_states``, ``camera_info``, a second
+    camera, ``/rosout``): by exact name or by regular expression, like ``ros2 bag record
+    --topics`` / ``--regex``. Their messages are written as received into the trial open
+    when they arrive (between trials: into the next one)."""
+
+    names: tuple[str, ...] = ()
+    regex: str = ""
+    #: Types by topic for names that are not yet published at start-up.
+    types: Mapping[str, str] = field(default_factory=dict)
+    reliability: Reliability = "best_effort"
+    durability: Durability = "volatile"
+    depth: int = 100
+
+    def __post_init__(self) -> None:
+        for name in self.names:
+            if not name.startswith("/"):
+                msg = f"topics_extra: topic names must be absolute, got {name!r}"
+                raise ValueError(msg)
+        if self.regex:
+            try:
+                re.compile(self.regex)
+            except re.error as err:
+                msg = f"topics_extra.regex: {err}"
+                raise ValueError(msg) from None
+        if self.depth < 1:
+            msg = f"topics_extra.depth must be >= 1, got {self.depth}"
+            raise ValueError(msg)
+
+    def wants(self, topic: str) -> bool:
+        """True when ``topic`` is named or matches the pattern."""
+        return topic in self.names or bool(self.regex and re.fullmatch(self.regex, topic))
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,10 +191,19 @@ class TrialRule:
     #: Every message is held this long after it arrives and handed on in stamp order, so the
     #: next trial's first message cannot overtake this trial's end on another topic.
     reorder_s: float = 0.5
-    #: A trial with no message at all for this long is closed as aborted (lab node crashed).
+    #: A trial without any trial-protocol message (events, action, outcome, candidates,
+    #: clouds) for this long is closed as aborted: a lab node died mid-trial (/tf goes on).
     idle_timeout_s: float = 30.0
     #: Phase of rule-delimited trials (events carry their own).
     phase: str = wk.PHASE_TRAIN
+    #: How actions, outcomes and milestone events find their trial: ``id`` by the
+    #: (episode, trial) they carry, ``stamp`` by their header stamp, ``auto`` by id where the
+    #: lab's ids match its trial events (and stay unique), by stamp otherwise.
+    assign: Assign = "auto"
+    #: A trial the lab ended without its action or outcome stays open this long after the
+    #: end for them (a learning node publishing its outcome after the executor's trial_end);
+    #: then it is recorded as ``incomplete``.
+    outcome_grace_s: float = 2.0
 
     def __post_init__(self) -> None:
         if self.boundaries not in ("events", "rule"):
@@ -142,6 +226,12 @@ class TrialRule:
         if not self.idle_timeout_s > 0:
             msg = f"trials.idle_timeout_s must be > 0, got {self.idle_timeout_s}"
             raise ValueError(msg)
+        if self.assign not in ("auto", "id", "stamp"):
+            msg = f"trials.assign must be auto, id or stamp, got {self.assign!r}"
+            raise ValueError(msg)
+        if not self.outcome_grace_s >= 0:
+            msg = f"trials.outcome_grace_s must be >= 0, got {self.outcome_grace_s}"
+            raise ValueError(msg)
         if self.phase not in (wk.PHASE_TRAIN, wk.PHASE_VALIDATE):
             msg = f"trials.phase must be train or validate, got {self.phase!r}"
             raise ValueError(msg)
@@ -157,11 +247,21 @@ class LabConfig:
     object_info: Mapping[str, Any] = field(default_factory=dict)
     calibration: Mapping[str, Any] = field(default_factory=dict)
     session_name: str | None = None
-    compression: Literal["none", "lz4", "zstd"] = "zstd"
+    compression: Compression = DEFAULT_COMPRESSION
     node_name: str = "comgrasp_recorder"
     domain_id: int | None = None
     #: Use the Fast DDS large-data profile (shared memory for MB clouds) unless one is set.
     fastdds_large_data: bool = True
+    #: Received messages not yet handed to the session writer (rosbag2's max_cache_size):
+    #: beyond this, clouds, /tf and extra topics are dropped and counted, never silently.
+    max_cache_mb: float = 512.0
+    #: The open trial's ``.partial`` file is flushed at least this often, so that a kill of
+    #: the recorder loses at most this much (plus ``trials.reorder_s``) of the trial.
+    flush_interval_s: float = 0.5
+    #: At start-up, wait up to this long for the publishers of every topic (QoS adapted to
+    #: what they offer, mismatches named) before subscribing.
+    discovery_s: float = 2.0
+    extra_topics: ExtraTopics = field(default_factory=ExtraTopics)
 
     def __post_init__(self) -> None:
         roles = [t.role for t in self.topics]
@@ -182,6 +282,15 @@ class LabConfig:
         if self.compression not in ("none", "lz4", "zstd"):
             msg = f"compression must be none, lz4 or zstd, got {self.compression!r}"
             raise ValueError(msg)
+        if not self.max_cache_mb > 0:
+            msg = f"max_cache_mb must be > 0, got {self.max_cache_mb}"
+            raise ValueError(msg)
+        if not self.flush_interval_s > 0:
+            msg = f"flush_interval_s must be > 0, got {self.flush_interval_s}"
+            raise ValueError(msg)
+        if not self.discovery_s >= 0:
+            msg = f"ros.discovery_s must be >= 0, got {self.discovery_s}"
+            raise ValueError(msg)
         if self.domain_id is not None and not 0 <= self.domain_id <= 232:
             msg = f"ros.domain_id must be in 0..232, got {self.domain_id}"
             raise ValueError(msg)
@@ -194,7 +303,20 @@ class LabConfig:
         raise KeyError(topic)
 
 
-_TOP_KEYS: Final = frozenset({"session", "topics", "trials", "compression", "ros"})
+_TOP_KEYS: Final = frozenset(
+    {
+        "session",
+        "topics",
+        "topics_extra",
+        "qos_overrides",
+        "trials",
+        "compression",
+        "max_cache_mb",
+        "flush_interval_s",
+        "ros",
+    }
+)
+_QOS_KEYS: Final = frozenset({"reliability", "durability", "depth", "history"})
 
 
 def _mapping(value: Any, where: str) -> Mapping[str, Any]:
@@ -228,11 +350,90 @@ def _topic_sub(role: str, value: Any) -> TopicSub | None:
     )
 
 
-def lab_config_from_dict(data: Mapping[str, Any]) -> LabConfig:
+def _extra_topics(value: Any) -> ExtraTopics:
+    if value is None:
+        return ExtraTopics()
+    if isinstance(value, list | tuple):
+        value = {"names": list(value)}
+    entry = _mapping(value, "topics_extra")
+    known = {"names", "regex", "types", "reliability", "durability", "depth"}
+    if set(entry) - known:
+        msg = f"topics_extra: unknown keys {sorted(set(entry) - known)}; known: {sorted(known)}"
+        raise ValueError(msg)
+    names = entry.get("names") or []
+    if not isinstance(names, list | tuple):
+        msg = "topics_extra.names must be a list of topic names"
+        raise ValueError(msg)
+    return ExtraTopics(
+        names=tuple(str(n) for n in names),
+        regex=str(entry.get("regex") or ""),
+        types={
+            str(k): str(v) for k, v in _mapping(entry.get("types"), "topics_extra.types").items()
+        },
+        reliability=entry.get("reliability", "best_effort"),
+        durability=entry.get("durability", "volatile"),
+        depth=int(entry.get("depth", 100)),
+    )
+
+
+def read_qos_overrides(path: Path) -> dict[str, dict[str, Any]]:
+    """A QoS override file as ``ros2 bag record --qos-profile-overrides-path`` takes it:
+    ``{topic or role: {reliability, durability, depth, history}}``; ValueError names it."""
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as err:
+        msg = f"qos_overrides: cannot read {path}: {err.strerror or err}"
+        raise ValueError(msg) from None
+    except yaml.YAMLError as err:
+        msg = f"qos_overrides: {path} is not valid YAML: {err}"
+        raise ValueError(msg) from None
+    out: dict[str, dict[str, Any]] = {}
+    for key, value in _mapping(data, f"qos_overrides ({path})").items():
+        entry = dict(_mapping(value, f"qos_overrides {key}"))
+        if set(entry) - _QOS_KEYS:
+            msg = f"qos_overrides {key}: unknown keys {sorted(set(entry) - _QOS_KEYS)}"
+            raise ValueError(msg)
+        if entry.pop("history", "keep_last") != "keep_last":
+            msg = f"qos_overrides {key}: only history keep_last is supported"
+            raise ValueError(msg)
+        out[str(key)] = entry
+    return out
+
+
+def _apply_overrides(
+    subs: list[TopicSub | None], overrides: Mapping[str, Mapping[str, Any]]
+) -> list[TopicSub | None]:
+    by_name = {s.topic: s for s in subs if s is not None} | {
+        s.role: s for s in subs if s is not None
+    }
+    unknown = sorted(set(overrides) - set(by_name))
+    if unknown:
+        msg = f"qos_overrides: no recorded role or topic {unknown}"
+        raise ValueError(msg)
+    out: list[TopicSub | None] = []
+    for sub in subs:
+        if sub is None:
+            out.append(None)
+            continue
+        entry = {**overrides.get(sub.topic, {}), **overrides.get(sub.role, {})}
+        out.append(
+            TopicSub(
+                role=sub.role,
+                topic=sub.topic,
+                reliability=entry.get("reliability", sub.reliability),
+                durability=entry.get("durability", sub.durability),
+                depth=int(entry.get("depth", sub.depth)),
+            )
+        )
+    return out
+
+
+def lab_config_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None) -> LabConfig:
     """Build a :class:`LabConfig` from the parsed YAML; ValueError says which key is wrong.
 
     Roles left out of ``topics`` are recorded from their session topic name; a role set to
-    ``false`` is not subscribed.
+    ``false`` is not subscribed. ``qos_overrides`` (a file, relative to ``base_dir``) sets
+    the QoS of roles or topics.
     """
     data = _mapping(data, "the lab file")
     unknown = set(data) - _TOP_KEYS
@@ -245,12 +446,17 @@ def lab_config_from_dict(data: Mapping[str, Any]) -> LabConfig:
         msg = f"topics: unknown roles {sorted(bad_roles)}; known: {', '.join(ROLES)}"
         raise ValueError(msg)
     subs = [_topic_sub(role, topics_in.get(role)) for role in ROLES]
+    if data.get("qos_overrides"):
+        path = Path(str(data["qos_overrides"]))
+        if not path.is_absolute() and base_dir is not None:
+            path = base_dir / path
+        subs = _apply_overrides(subs, read_qos_overrides(path))
     trials_in = dict(_mapping(data.get("trials"), "trials"))
     known_trial = set(TrialRule.__dataclass_fields__)
     if set(trials_in) - known_trial:
         msg = f"trials: unknown keys {sorted(set(trials_in) - known_trial)}"
         raise ValueError(msg)
-    for key in ("settle_s", "reorder_s", "idle_timeout_s"):
+    for key in ("settle_s", "reorder_s", "idle_timeout_s", "outcome_grace_s"):
         if key in trials_in:
             trials_in[key] = float(trials_in[key])
     session = _mapping(data.get("session"), "session")
@@ -259,7 +465,7 @@ def lab_config_from_dict(data: Mapping[str, Any]) -> LabConfig:
         msg = f"session: unknown keys {sorted(set(session) - known_session)}"
         raise ValueError(msg)
     ros = _mapping(data.get("ros"), "ros")
-    ros_keys = {"node_name", "domain_id", "fastdds_large_data"}
+    ros_keys = {"node_name", "domain_id", "fastdds_large_data", "discovery_s"}
     if set(ros) - ros_keys:
         msg = f"ros: unknown keys {sorted(set(ros) - ros_keys)}"
         raise ValueError(msg)
@@ -272,10 +478,14 @@ def lab_config_from_dict(data: Mapping[str, Any]) -> LabConfig:
         object_info=dict(_mapping(session.get("object"), "session.object")),
         calibration=dict(_mapping(session.get("calibration"), "session.calibration")),
         session_name=None if name is None else str(name),
-        compression=data.get("compression", "zstd"),
+        compression=data.get("compression", DEFAULT_COMPRESSION),
         node_name=str(ros.get("node_name", "comgrasp_recorder")),
         domain_id=None if domain is None else int(domain),
         fastdds_large_data=bool(ros.get("fastdds_large_data", True)),
+        max_cache_mb=float(data.get("max_cache_mb", 512.0)),
+        flush_interval_s=float(data.get("flush_interval_s", 0.5)),
+        discovery_s=float(ros.get("discovery_s", 2.0)),
+        extra_topics=_extra_topics(data.get("topics_extra")),
     )
 
 
@@ -291,7 +501,7 @@ def load_lab_config(path: str | Path) -> LabConfig:
         msg = f"{path}: not valid YAML: {err}"
         raise RecorderError(msg) from None
     try:
-        return lab_config_from_dict(data if data is not None else {})
+        return lab_config_from_dict(data if data is not None else {}, base_dir=path.parent)
     except (ValueError, TypeError) as err:
         msg = f"{path}: {err}"
         raise RecorderError(msg) from None
@@ -299,12 +509,20 @@ def load_lab_config(path: str | Path) -> LabConfig:
 
 __all__ = [
     "CLOUD_ROLES",
+    "DEFAULT_COMPRESSION",
+    "ESSENTIAL_ROLES",
+    "EXTRA_ROLE_PREFIX",
     "IN_TRIAL_ROLES",
+    "KEYED_ROLES",
+    "PROTOCOL_ROLES",
+    "REQUIRED_PARTS",
     "ROLES",
+    "ExtraTopics",
     "LabConfig",
     "RoleSpec",
     "TopicSub",
     "TrialRule",
     "lab_config_from_dict",
     "load_lab_config",
+    "read_qos_overrides",
 ]

@@ -127,12 +127,17 @@ def candidate_msg(candidate: GraspCandidate) -> Any:
 
 
 def candidate_array(
-    candidates: Sequence[GraspCandidate], *, object_id: str, strategy: str, stamp_ns: int
+    candidates: Sequence[GraspCandidate],
+    *,
+    object_id: str,
+    strategy: str,
+    stamp_ns: int,
+    frame_id: str = wk.FRAME_BASE,
 ) -> Any:
-    """``comgrasp_msgs/msg/GraspCandidateArray``: the candidate set, poses in ``link_base``."""
+    """``comgrasp_msgs/msg/GraspCandidateArray``: the candidate set, poses in ``frame_id``."""
     return _new(
         wk.TYPE_CANDIDATE_ARRAY,
-        header=header(stamp_ns, wk.FRAME_BASE),
+        header=header(stamp_ns, frame_id),
         object_id=object_id,
         strategy=strategy,
         candidates=[candidate_msg(c) for c in candidates],

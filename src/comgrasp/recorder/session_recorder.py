@@ -41,6 +41,7 @@ from comgrasp.recorder.writer import (
     AttachmentItem,
     BackgroundWriter,
     BeginEpisodeCmd,
+    CustomDataCmd,
     MessageCmd,
     OpenTrialCmd,
     trial_file_name,
@@ -138,6 +139,7 @@ class SessionRecorder:
         resume: bool = False,
         queue_size: int = 64,
         chunk_size: int = 4 * 1024 * 1024,
+        flush_interval_s: float | None = None,
     ) -> None:
         if compression not in ("none", "lz4", "zstd"):
             msg = f"compression must be none, lz4 or zstd, got {compression!r}"
@@ -147,6 +149,9 @@ class SessionRecorder:
             raise RecorderError(msg)
         if queue_size < 1 or chunk_size < 1:
             msg = f"queue_size and chunk_size must be >= 1, got {queue_size}, {chunk_size}"
+            raise RecorderError(msg)
+        if flush_interval_s is not None and not flush_interval_s > 0:
+            msg = f"flush_interval_s must be > 0 or None, got {flush_interval_s}"
             raise RecorderError(msg)
         self._path = Path(path)
         self._config = dict(config)
@@ -212,6 +217,7 @@ class SessionRecorder:
             library=f"comgrasp {__version__}",
             session_records=records,
             index=index,
+            flush_interval_s=flush_interval_s,
         )
         self._previous_handlers: dict[int, Any] = {}
         self._install_signal_handlers()
@@ -535,10 +541,15 @@ class SessionRecorder:
         *,
         stamp_ns: int,
         aborted: bool = False,
+        incomplete: bool = False,
         detail: str = "",
         extra: Mapping[str, Any] | None = None,
     ) -> Path:
         """Finish the trial's file: summary, fsync, rename, then rewrite metadata.yaml atomically.
+
+        ``aborted``: the trial was cut short (status ``aborted``, event ``trial_aborted``).
+        ``incomplete``: it ended, but parts are missing (status ``incomplete``; ``detail``
+        says which); the analysis leaves such trials out.
 
         ``extra``: source-specific scalars of the trial (e.g. the twin's ground truth), kept in
         the trial record under ``extra`` and shown by the reader as extra columns.
@@ -556,7 +567,8 @@ class SessionRecorder:
         stamp_ns = self._stamp(stamp_ns)
         event = wk.EVENT_TRIAL_ABORTED if aborted else wk.EVENT_TRIAL_END
         self._event(event, stamp_ns, detail)
-        row = self._trial_row(trial, stamp_ns, "aborted" if aborted else "complete", detail)
+        status = "aborted" if aborted else "incomplete" if incomplete else "complete"
+        row = self._trial_row(trial, stamp_ns, status, detail)
         if extras:
             row["extra"] = {key: extras[key] for key in sorted(extras)}
         self._trial = None
@@ -686,18 +698,32 @@ class SessionRecorder:
         strategy: str,
         stamp_ns: int,
         latched: bool = True,
+        frame_id: str = wk.FRAME_BASE,
     ) -> None:
-        """Log the candidate set; the trial record takes the chosen candidate from it."""
+        """Log the candidate set; the trial record takes the chosen candidate from it.
+
+        ``frame_id``: the frame of the poses (``link_base`` unless a source says otherwise).
+        """
         self._check_open()
         stamp_ns = self._stamp(stamp_ns)
         cands = tuple(candidates)
         msg_obj = rm.candidate_array(
-            cands, object_id=object_id, strategy=strategy, stamp_ns=stamp_ns
+            cands, object_id=object_id, strategy=strategy, stamp_ns=stamp_ns, frame_id=frame_id
         )
         self._candidates = (object_id, strategy, cands)
         self._submit_msg(
             wk.TOPIC_CANDIDATES, wk.TYPE_CANDIDATE_ARRAY, msg_obj, stamp_ns, latched=latched
         )
+
+    @_guarded
+    def set_custom_data(self, key: str, value: str) -> None:
+        """Set a ``custom_data`` entry of metadata.yaml (e.g. a bridge's per-topic counts);
+        written atomically at once and kept through later trials."""
+        self._check_open()
+        if not key or not isinstance(value, str):
+            msg = f"custom_data needs a non-empty key and a str value, got {key!r}"
+            raise RecorderError(msg)
+        self._writer.submit(CustomDataCmd(key, value))
 
     @_guarded
     def log_action(self, action: ActionRecord, *, stamp_ns: int) -> None:

@@ -16,6 +16,7 @@ import os
 import queue
 import shutil
 import threading
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -178,6 +179,12 @@ class TrialFile:
         self._min_ns = stamp_ns if self._min_ns is None else min(self._min_ns, stamp_ns)
         self._max_ns = max(self._max_ns, stamp_ns)
 
+    def flush(self) -> None:
+        """Close the chunk in progress and hand everything to the file (no fsync): what was
+        logged so far survives a kill of the process in the ``.partial`` file."""
+        self._writer.flush()  # type: ignore[no-untyped-call]
+        self._stream.flush()
+
     def finish(
         self, trial_record: dict[str, str]
     ) -> tuple[FileInfo, dict[str, tuple[str, str, int]]]:
@@ -259,13 +266,29 @@ class AttachCmd:
 
 
 @dataclass(frozen=True, slots=True)
+class CustomDataCmd:
+    """Set one ``custom_data`` entry of metadata.yaml (rewritten atomically now)."""
+
+    key: str
+    value: str
+
+
+@dataclass(frozen=True, slots=True)
 class StopCmd:
     """End the thread (after everything before it)."""
 
     done: _Done
 
 
-Command = MessageCmd | BeginEpisodeCmd | OpenTrialCmd | CloseTrialCmd | AttachCmd | StopCmd
+Command = (
+    MessageCmd
+    | BeginEpisodeCmd
+    | OpenTrialCmd
+    | CloseTrialCmd
+    | AttachCmd
+    | CustomDataCmd
+    | StopCmd
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -292,8 +315,13 @@ class BackgroundWriter:
         library: str,
         session_records: list[tuple[str, dict[str, str]]],
         index: SessionIndex,
+        flush_interval_s: float | None = None,
     ) -> None:
         self.work_dir = work_dir
+        #: the open trial's file is flushed at least this often (None: when chunks fill)
+        self._flush_interval_s = flush_interval_s
+        self._flushed_at = 0.0
+        self._unflushed = False
         self.final_dir = final_dir
         self._compression: Compression = compression
         self._chunk_size = chunk_size
@@ -352,9 +380,32 @@ class BackgroundWriter:
 
     # writer thread ---------------------------------------------------------------------------
 
+    def _next_command(self) -> Command | None:
+        """The next command; None when the open file is due for its periodic flush."""
+        interval = self._flush_interval_s
+        if interval is None or not self._unflushed:
+            return self._queue.get()
+        wait_s = self._flushed_at + interval - time.monotonic()
+        if wait_s > 0:
+            with contextlib.suppress(queue.Empty):
+                return self._queue.get(timeout=wait_s)
+        return None
+
+    def _flush_due(self) -> None:
+        if self._file is not None and self.error is None:
+            try:
+                self._file.flush()
+            except BaseException as err:  # re-raised in the caller via check()
+                self.error = err
+        self._unflushed = False
+        self._flushed_at = time.monotonic()
+
     def _run(self) -> None:
         while True:
-            cmd = self._queue.get()
+            cmd = self._next_command()
+            if cmd is None:
+                self._flush_due()
+                continue
             try:
                 if self.error is None:
                     self._apply(cmd)
@@ -388,6 +439,9 @@ class BackgroundWriter:
             self._attachments.append(cmd.item)
             if self._file is not None:
                 self._file.attach(cmd.item)
+        elif isinstance(cmd, CustomDataCmd):
+            self._index.custom_data[cmd.key] = cmd.value
+            atomic_write_text(self.work_dir / METADATA_FILE, self._index.render())
 
     def _message(self, cmd: MessageCmd, data: Payload) -> None:
         kept = cmd.static_tf or cmd.latched  # written again into later trial files
@@ -403,6 +457,16 @@ class BackgroundWriter:
             self._pending.append(item)
         if self._file is not None:
             self._write(self._file, item)
+            self._mark_written()
+
+    def _mark_written(self) -> None:
+        if self._flush_interval_s is None:
+            return
+        if not self._unflushed:
+            self._unflushed = True
+            self._flushed_at = time.monotonic()
+        elif time.monotonic() - self._flushed_at >= self._flush_interval_s:
+            self._flush_due()  # a steady stream is flushed too, not only an idle one
 
     @staticmethod
     def _write(file: TrialFile, item: _Stored) -> None:
@@ -431,12 +495,14 @@ class BackgroundWriter:
         for item in [*self._static_tf, *self._latched.values(), *self._pending]:
             self._write(self._file, item)
         self._pending.clear()
+        self._mark_written()
 
     def _close(self, trial_record: dict[str, str]) -> Path:
         if self._file is None:
             msg = "no trial file is open"
             raise RecorderError(msg)
         file, self._file = self._file, None
+        self._unflushed = False
         info, counts = file.finish(trial_record)
         self._index.add_file(info, counts)
         # The listing index beside metadata.yaml: one line per finished file, with its size, so
