@@ -3,16 +3,26 @@
 Run with the environment of ``comgrasp.recorder.ros2_env.Ros2Env.environ``::
 
     python tests/ros2_publisher.py replay SESSION [--speed 1] [--die-in-trial K | --hang-in-trial K]
-    python tests/ros2_publisher.py load --seconds 10 [--cloud-hz 30 --tf-hz 100]
+    python tests/ros2_publisher.py script FILE.jsonl
+    python tests/ros2_publisher.py load --seconds 10 [--cloud-hz 30 --tf-hz 100] [--cameras 2]
 
 Messages go out as their recorded CDR bytes (``Publisher.publish(bytes)``), at their recorded
-rate, each topic with the QoS a lab node would offer (transient local for ``/tf_static``).
-A JSON report of what was published is written to ``--report``.
+rate, each topic with the QoS a lab node would offer (transient local for ``/tf_static`` and
+the ``--latched`` topics). A script is one JSON object a line: ``{"t": seconds, "topic",
+"type", "cdr": base64}`` (optionally ``"checkpoint": NAME``). A JSON report of what was
+published is written to ``--report``.
+
+Start and checkpoints are gated on causes, never on sleeps: ``--go-file F`` waits for F to
+exist before the first message (the test creates it once the recorder says every topic is
+matched); ``--checkpoint NAME=WHAT@K`` (WHAT a topic or event name, K the trial counted from
+0 by trial_begin) waits, after publishing WHAT in trial K, until every reliable message is
+acknowledged by the recorder, writes ``REPORT.NAME`` and waits for ``REPORT.NAME.go``.
 """
 
 from __future__ import annotations
 
 import argparse
+import base64
 import hashlib
 import json
 import os
@@ -31,10 +41,13 @@ from comgrasp.msgs import typestore
 _NS = 1_000_000_000
 
 
+_LATCHED: set[str] = {wk.TOPIC_TF_STATIC}
+
+
 def _qos(topic: str) -> Any:
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    latched = topic == wk.TOPIC_TF_STATIC
+    latched = topic in _LATCHED
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=100,
@@ -69,16 +82,62 @@ def session_messages(session: Path) -> list[tuple[str, str, int, bytes]]:
     return out
 
 
-def _wait_for_subscribers(pubs: dict[str, Any], timeout_s: float) -> None:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
+def _wait_for_file(path: Path, timeout_s: float | None) -> None:
+    end = None if timeout_s is None else time.monotonic() + timeout_s
+    while not path.exists():
+        if end is not None and time.monotonic() > end:
+            print(f"publisher: {path} did not appear within {timeout_s} s", file=sys.stderr)
+            sys.exit(4)
+        time.sleep(0.02)
+
+
+def _wait_for_subscribers(pubs: dict[str, Any], args: argparse.Namespace) -> None:
+    """Wait for a subscriber on every topic (unless --no-wait), then for the go file."""
+    end = time.monotonic() + args.wait_s
+    while not args.no_wait and time.monotonic() < end:
         if all(p.get_subscription_count() > 0 for p in pubs.values()):
-            time.sleep(1.0)  # the readers' side of the match settles later (seconds, loaded)
-            return
+            break
         time.sleep(0.05)
-    missing = [t for t, p in pubs.items() if p.get_subscription_count() == 0]
-    print(f"publisher: no subscriber on {missing} after {timeout_s} s", file=sys.stderr)
-    sys.exit(3)
+    else:
+        if not args.no_wait:
+            missing = [t for t, p in pubs.items() if p.get_subscription_count() == 0]
+            print(f"publisher: no subscriber on {missing} after {args.wait_s} s", file=sys.stderr)
+            sys.exit(3)
+    if args.go_file:
+        # the recorder's side of each match: the test saw it say "matched" for every topic
+        _wait_for_file(Path(args.go_file), args.wait_s)
+    elif not args.no_wait:
+        time.sleep(1.0)  # the readers' side of the match settles later (seconds, loaded)
+
+
+class _Checkpoints:
+    """``--checkpoint NAME=WHAT@K``: pause after WHAT (topic or event) of trial K."""
+
+    def __init__(self, args: argparse.Namespace, pubs: dict[str, Any]) -> None:
+        self._args = args
+        self._pubs = pubs
+        self._points: dict[tuple[str, int], str] = {}
+        for spec in args.checkpoint or []:
+            name, _, where = spec.partition("=")
+            what, _, trial = where.partition("@")
+            self._points[(what, int(trial))] = name
+
+    def reached(self, name: str, counts: Counter[str]) -> None:
+        """Every reliable message acknowledged, then REPORT.NAME, then wait for its .go."""
+        from rclpy.duration import Duration
+
+        for pub in self._pubs.values():
+            pub.wait_for_all_acked(Duration(seconds=10))
+        report = self._args.report
+        _report(self._args, {"published": dict(counts), "checkpoint": name})
+        Path(f"{report}.{name}").write_text(name, encoding="utf-8")
+        _wait_for_file(Path(f"{report}.{name}.go"), None)
+
+    def after(self, what: str, trial: int, counts: Counter[str]) -> None:
+        """Call after publishing ``what`` in trial ``trial``."""
+        name = self._points.pop((what, trial), None)
+        if name is not None:
+            self.reached(name, counts)
 
 
 def replay(args: argparse.Namespace, node: Any) -> dict[str, Any]:
@@ -92,7 +151,8 @@ def replay(args: argparse.Namespace, node: Any) -> dict[str, Any]:
     for topic, typename, _, _ in messages:
         if topic not in pubs:
             pubs[topic] = node.create_publisher(_msg_class(typename), topic, _qos(topic))
-    _wait_for_subscribers(pubs, args.wait_s)
+    _wait_for_subscribers(pubs, args)
+    checkpoints = _Checkpoints(args, pubs)
     counts: Counter[str] = Counter()
     trial_begins = 0
     stop_trial = args.die_in_trial if args.die_in_trial is not None else args.hang_in_trial
@@ -105,11 +165,13 @@ def replay(args: argparse.Namespace, node: Any) -> dict[str, Any]:
             time.sleep(delay)
         pubs[topic].publish(data)
         counts[topic] += 1
+        event = ""
         if topic == wk.TOPIC_TRIAL_EVENT:
             event = typestore().deserialize_cdr(data, typename).event
             if event == wk.EVENT_TRIAL_BEGIN:
                 in_stop_trial = trial_begins == stop_trial
                 trial_begins += 1
+        checkpoints.after(event or topic, trial_begins - 1, counts)
         if in_stop_trial and topic == wk.TOPIC_CLOUD_GRASP:
             _report(args, {"published": dict(counts), "stopped_in_trial": stop_trial})
             time.sleep(0.3)  # the grasp cloud reaches the recorder
@@ -118,6 +180,32 @@ def replay(args: argparse.Namespace, node: Any) -> dict[str, Any]:
             Path(args.report + ".paused").write_text("paused", encoding="utf-8")
             while True:
                 time.sleep(1.0)
+    return {"published": dict(counts)}
+
+
+def script(args: argparse.Namespace, node: Any) -> dict[str, Any]:
+    """Publish the lines of a script file at their times (seconds from the first)."""
+    lines = [json.loads(line) for line in Path(args.file).read_text().splitlines() if line]
+    pubs: dict[str, Any] = {}
+    for line in lines:
+        if line["topic"] not in pubs:
+            typename = line["type"]
+            pubs[line["topic"]] = node.create_publisher(
+                _msg_class(typename), line["topic"], _qos(line["topic"])
+            )
+    _wait_for_subscribers(pubs, args)
+    checkpoints = _Checkpoints(args, pubs)
+    counts: Counter[str] = Counter()
+    t0 = time.monotonic()
+    for line in lines:
+        delay = t0 + float(line["t"]) - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        pubs[line["topic"]].publish(base64.b64decode(line["cdr"]))
+        counts[line["topic"]] += 1
+        if line.get("checkpoint"):
+            checkpoints.reached(str(line["checkpoint"]), counts)
+            t0 = time.monotonic() - float(line["t"])  # the script's times go on from here
     return {"published": dict(counts)}
 
 
@@ -139,7 +227,7 @@ def load(args: argparse.Namespace, node: Any) -> dict[str, Any]:
         wk.TOPIC_TF: wk.TYPE_TFMESSAGE,
     }
     pubs = {t: node.create_publisher(_msg_class(ty), t, _qos(t)) for t, ty in topics.items()}
-    _wait_for_subscribers(pubs, args.wait_s)
+    _wait_for_subscribers(pubs, args)
 
     def event(name: str, stamp_ns: int) -> bytes:
         msg = rm.event_msg(name, episode=0, trial=0, phase="train", detail="", stamp_ns=stamp_ns)
@@ -200,24 +288,32 @@ def main() -> int:
     rep.add_argument("--speed", type=float, default=1.0)
     rep.add_argument("--die-in-trial", type=int, default=None)
     rep.add_argument("--hang-in-trial", type=int, default=None)
+    sc = sub.add_parser("script")
+    sc.add_argument("file")
     ld = sub.add_parser("load")
     ld.add_argument("--seconds", type=float, default=10.0)
     ld.add_argument("--cloud-hz", type=float, default=30.0)
     ld.add_argument("--tf-hz", type=float, default=100.0)
     ld.add_argument("--width", type=int, default=848)
     ld.add_argument("--height", type=int, default=480)
-    for p in (rep, ld):
+    for p in (rep, sc, ld):
         p.add_argument("--report", default="")
         p.add_argument("--wait-s", type=float, default=30.0)
         p.add_argument("--linger-s", type=float, default=1.0)
+        p.add_argument("--go-file", default="")
+        p.add_argument("--no-wait", action="store_true", help="publish without subscribers")
+        p.add_argument("--latched", action="append", default=[], help="offer transient local")
+        p.add_argument("--checkpoint", action="append", default=[], help="NAME=WHAT@TRIAL")
     args = parser.parse_args()
+    _LATCHED.update(args.latched)
 
     import rclpy
 
     rclpy.init()
     node = rclpy.create_node("comgrasp_test_publisher")
     try:
-        report = replay(args, node) if args.mode == "replay" else load(args, node)
+        modes = {"replay": replay, "script": script, "load": load}
+        report = modes[args.mode](args, node)
         _report(args, report)
         time.sleep(args.linger_s)
     finally:

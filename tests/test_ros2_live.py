@@ -8,10 +8,12 @@ trial. They need the ROS 2 wheels (``python -m comgrasp.recorder.ros2_env setup 
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import itertools
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -480,6 +482,36 @@ def _start_publisher(env: dict[str, str], args: list[str], log: Path) -> subproc
     return subprocess.Popen(cmd, env=env, stdout=log.open("wb"), stderr=subprocess.STDOUT)
 
 
+def _matched(log: Path) -> set[str]:
+    """Topics the recorder said it matched a publisher on (its reader's side of the match)."""
+    text = log.read_text(encoding="utf-8", errors="replace") if log.exists() else ""
+    return set(re.findall(r"^matched (\S+):", text, re.MULTILINE))
+
+
+def _publish_when_matched(
+    env: dict[str, str], args: list[str], log: Path, rec_log: Path, topics: set[str]
+) -> subprocess.Popen[bytes]:
+    """Start the publisher, and let it publish once the recorder has matched every topic.
+
+    Best-effort data (the scene cloud, first of the session) is delivered only once the
+    recorder's reader has matched the writer; the publisher's own match count says nothing
+    of that side, so the start waits for the recorder's "matched" lines, not for a time.
+    """
+    go = log.with_suffix(".go")
+    pub = _start_publisher(env, [*args, "--go-file", str(go)], log)
+    _wait_for(
+        lambda: topics <= _matched(rec_log) or pub.poll() is not None,
+        60,
+        f"the recorder to match {sorted(topics - _matched(rec_log))}",
+    )
+    go.write_text("go", encoding="utf-8")
+    return pub
+
+
+def _published_topics(source: Path) -> set[str]:
+    return {m[0] for m in _session_messages(source) if m[0] in _RECORDED_TOPICS}
+
+
 def _wait_for(predicate: Any, timeout_s: float, what: str) -> None:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
@@ -530,7 +562,8 @@ def test_live_replay_is_recorded_trial_by_trial(
     rec_log, pub_log = tmp_path / "recorder.log", tmp_path / "publisher.log"
     procs.append(_start_recorder(env, _lab_file(tmp_path), out, rec_log))
     report = tmp_path / "published.json"
-    pub = _start_publisher(env, ["replay", str(source_session), "--report", str(report)], pub_log)
+    args = ["replay", str(source_session), "--report", str(report)]
+    pub = _publish_when_matched(env, args, pub_log, rec_log, _published_topics(source_session))
     procs.append(pub)
     assert pub.wait(timeout=90) == 0, pub_log.read_text()[-3000:]
     _wait_for(lambda: _finished_trials(out) == 3, 20, "3 finished trials")
@@ -551,7 +584,9 @@ def test_live_signal_mid_trial_finishes_the_trial_marked(
     procs.append(_start_recorder(env, _lab_file(tmp_path, idle_timeout_s=60.0), out, rec_log))
     report = tmp_path / "published.json"
     args = ["replay", str(source_session), "--hang-in-trial", "1", "--report", str(report)]
-    procs.append(_start_publisher(env, args, pub_log))
+    procs.append(
+        _publish_when_matched(env, args, pub_log, rec_log, _published_topics(source_session))
+    )
     _wait_for(lambda: Path(str(report) + ".paused").exists(), 60, "the publisher to pause")
     _wait_for(lambda: _finished_trials(out) == 1, 20, "trial 0 to finish")
     time.sleep(1.0)
@@ -577,7 +612,7 @@ def test_live_lab_crash_mid_trial_leaves_a_marked_incomplete_trial(
     rec_log, pub_log = tmp_path / "recorder.log", tmp_path / "publisher.log"
     procs.append(_start_recorder(env, _lab_file(tmp_path, idle_timeout_s=1.5), out, rec_log))
     args = ["replay", str(source_session), "--die-in-trial", "2"]
-    pub = _start_publisher(env, args, pub_log)
+    pub = _publish_when_matched(env, args, pub_log, rec_log, _published_topics(source_session))
     procs.append(pub)
     assert pub.wait(timeout=90) == 9  # killed itself mid-trial, like a crashed node
     _wait_for(lambda: _finished_trials(out) == 3, 20, "the silent trial to be closed")
@@ -643,7 +678,8 @@ def test_live_twin_session_is_recorded_trial_by_trial(
     out = tmp_path / "live"
     rec_log, pub_log = tmp_path / "recorder.log", tmp_path / "publisher.log"
     procs.append(_start_recorder(env, _lab_file(tmp_path), out, rec_log))
-    pub = _start_publisher(env, ["replay", str(source), "--speed", "20"], pub_log)
+    args = ["replay", str(source), "--speed", "20"]
+    pub = _publish_when_matched(env, args, pub_log, rec_log, _published_topics(source))
     procs.append(pub)
     assert pub.wait(timeout=120) == 0, pub_log.read_text()[-3000:]
     n = open_session(source).trials.height

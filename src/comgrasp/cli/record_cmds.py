@@ -122,7 +122,7 @@ def _record_ros2(
                 overwrite=overwrite,
                 duration_s=duration,
                 progress=progress,
-                say=lambda line: console.print(line, markup=False, highlight=False),
+                say=lambda line: console.print(line, markup=False, highlight=False, soft_wrap=True),
             )
         console.print(
             f"{stats.trials_complete} complete, {stats.trials_incomplete} incomplete and "
@@ -130,9 +130,9 @@ def _record_ros2(
             f"received, {stats.dropped_total} not written; stopped by {stats.stopped_by})"
         )
         for line in stats.table():
-            console.print(f"  {line}", markup=False, highlight=False)
+            console.print(f"  {line}", markup=False, highlight=False, soft_wrap=True)
         for problem in stats.problems:
-            console.print(f"  note: {problem}", markup=False, highlight=False)
+            console.print(f"  note: {problem}", markup=False, highlight=False, soft_wrap=True)
         if stats.problems_dropped:
             console.print(f"  note: ... and {stats.problems_dropped} more")
     except BaseException:

@@ -46,6 +46,8 @@ TEARDOWN_TIMEOUT_S: Final = 10.0
 #: Commands the session writer may queue: small, so that memory stays bounded by
 #: ``max_cache_mb`` (a full writer blocks the routing thread; the cache then drops, counted).
 WRITER_QUEUE: Final = 8
+#: Longest time spent taking what the middleware still holds once the recording stops.
+DRAIN_MAX_S: Final = 5.0
 #: How often topics of ``topics_extra`` are looked for in the ROS graph.
 EXTRA_SCAN_S: Final = 1.0
 
@@ -356,12 +358,21 @@ def record_ros2(
             executor = executors.SingleThreadedExecutor(context=context)
             spinner: threading.Thread | None = None
 
+            taken = [0]  # messages the middleware handed over (read by the final drain)
+
             def callback_for(role: str) -> Callable[[Any], None]:
                 def callback(data: bytes) -> None:
+                    taken[0] += 1
                     if cache.admit(role, len(data)):
                         inbox.put((role, data, time.time_ns()))
 
                 return callback
+
+            halt = threading.Event()
+
+            def spin() -> None:
+                while not halt.is_set() and context.ok():
+                    executor.spin_once(timeout_sec=0.05)
 
             subs = _Subscriptions(node, callback_for, say)
             try:
@@ -371,7 +382,7 @@ def record_ros2(
                 scan = _ExtraScan(node, config, subs, core)
                 scan.run()
                 executor.add_node(node)
-                spinner = threading.Thread(target=executor.spin, name="comgrasp-ros2", daemon=True)
+                spinner = threading.Thread(target=spin, name="comgrasp-ros2", daemon=True)
                 spinner.start()
                 if ready is not None:
                     ready()
@@ -390,10 +401,13 @@ def record_ros2(
                     housekeeping=housekeeping,
                 )
             finally:
-                with contextlib.suppress(Exception):
-                    executor.shutdown(timeout_sec=2.0)
+                halt.set()
                 if spinner is not None:
                     spinner.join(timeout=2.0)
+                if spinner is None or not spinner.is_alive():
+                    _take_delivered(executor, taken)
+                with contextlib.suppress(Exception):
+                    executor.shutdown(timeout_sec=2.0)
             # what the callbacks had already queued belongs to the session
             _drain(core, inbox)
             _notices(subs, core, say)
@@ -480,6 +494,21 @@ class _Stopping:
                 f"stopping now: writing the {n} messages ({mb:.1f} MB) already received, then "
                 "exiting (a third Ctrl-C abandons them)"
             )
+
+
+def _take_delivered(executor: Any, taken: list[int]) -> None:
+    """Take what the middleware already holds for the subscriptions (a reliable message the
+    lab saw acknowledged is received, even when the stop came a moment after it): spin until
+    two turns in a row hand over nothing, for at most ``DRAIN_MAX_S``."""
+    end = time.monotonic() + DRAIN_MAX_S
+    quiet = 0
+    while quiet < 2 and time.monotonic() < end:
+        before = taken[0]
+        try:
+            executor.spin_once(timeout_sec=0.02)
+        except Exception:  # a context already shut down: nothing more to take
+            return
+        quiet = quiet + 1 if taken[0] == before else 0
 
 
 def _tear_down(node: Any, context: Any, stats: BridgeStats) -> None:

@@ -770,6 +770,23 @@ class BridgeCore:
             else:
                 keep.append(held)
         self._for_trial = keep
+        between: collections.deque[_Item] = collections.deque()
+        gone: collections.Counter[str] = collections.Counter()
+        for held in self._between:  # the unseen trial's clouds, /tf and milestones
+            by_id = self._by_id(held)
+            if held.stamp_ns <= item.stamp_ns and (by_id is None or by_id == key):
+                self._between_bytes -= held.nbytes
+                self._drop(held, DROP_UNPLACED)
+                gone[self.stats.counts(held.role).topic] += 1
+            else:
+                between.append(held)
+        self._between = between
+        if gone:
+            listed = ", ".join(f"{topic}: {n}" for topic, n in sorted(gone.items()))
+            self.stats.problem(
+                f"{sum(gone.values())} message(s) of trial {key}, which began before the "
+                f"recorder started, were not recorded ({listed})"
+            )
         if key is not None:
             self._remember_closed(key)
 
