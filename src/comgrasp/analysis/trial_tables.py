@@ -8,6 +8,7 @@ learning replay, statistics and CoM estimates also serve imported logs.
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -61,6 +62,12 @@ OPTIONAL_COLUMNS: dict[str, tuple[pl.DataType, Any]] = {
 
 TABLE_SUFFIXES = (".parquet", ".csv")
 
+#: Trial statuses that took no (or no whole) part in learning: left out of every analysis.
+#: ``incomplete``: the lab ended the trial but a part (action, outcome) never arrived.
+SKIPPED_STATUSES = ("aborted", "incomplete")
+
+_log = logging.getLogger("comgrasp.analysis")
+
 #: Trial columns whose names lack their unit, and the tidy name ``comgrasp trials --units``
 #: exports them under (read back under either name).
 UNIT_RENAMES: dict[str, str] = {"grasp_offset": "grasp_offset_m"}
@@ -79,6 +86,20 @@ class TrialSet:
     candidates: pl.DataFrame | None = None
     configs: dict[str, dict[str, Any]] = field(default_factory=dict)
     objects: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: Trials left out and why (also logged as warnings, which the CLI prints).
+    notes: tuple[str, ...] = ()
+
+
+def _incomplete_notes(df: pl.DataFrame, name: str) -> list[str]:
+    """One note per incomplete trial of a session (the analysis skips it)."""
+    if "status" not in df.columns or df.height == 0:
+        return []
+    bad = df.filter(pl.col("status") == "incomplete")
+    detail = bad["detail"] if "detail" in bad.columns else pl.Series([""] * bad.height)
+    return [
+        f"{name}: trial {trial} skipped: incomplete ({why or 'parts missing'})"
+        for trial, why in zip(bad["trial"].to_list(), detail.to_list(), strict=True)
+    ]
 
 
 def check_columns(
@@ -168,7 +189,7 @@ def has_outcome() -> pl.Expr:
         | pl.col("z_m").is_not_null()
         | ~pl.col("is_valid")
     )
-    return (pl.col("status").fill_null("complete") != "aborted") & measured
+    return ~pl.col("status").fill_null("complete").is_in(list(SKIPPED_STATUSES)) & measured
 
 
 def read_table(path: str | Path) -> pl.DataFrame:
@@ -229,12 +250,14 @@ def _load_sessions(
     cand_rows: list[dict[str, Any]] = []
     configs: dict[str, dict[str, Any]] = {}
     objects: dict[str, dict[str, Any]] = {}
+    notes: list[str] = []
     for session in open_sessions(paths):
+        notes.extend(_incomplete_notes(session.trials, session.name))
         tables.append(check_columns(session.trials, source=session.path, session=session.name))
         cand_rows.extend(_candidate_rows(session))
         configs[session.name] = dict(session.config)
         objects[session.name] = dict(session.metadata.get("comgrasp.object", {}))
-    return tables, cand_rows, TrialSet(pl.DataFrame(), None, configs, objects)
+    return tables, cand_rows, TrialSet(pl.DataFrame(), None, configs, objects, tuple(notes))
 
 
 def _is_legacy_csv(path: Path) -> bool:
@@ -269,6 +292,7 @@ def load_trials(paths: Iterable[str | Path]) -> TrialSet:
     cand_rows: list[dict[str, Any]] = []
     configs: dict[str, dict[str, Any]] = {}
     objects: dict[str, dict[str, Any]] = {}
+    notes: list[str] = []
     for p in path_list:
         if not p.exists():
             raise ImportDataError("no such file or directory", path=p)
@@ -280,18 +304,23 @@ def load_trials(paths: Iterable[str | Path]) -> TrialSet:
             configs.update(legacy.configs)
             continue
         if p.is_file() and p.suffix in TABLE_SUFFIXES:
-            tables.append(read_table(p))
+            table = read_table(p)
+            notes.extend(_incomplete_notes(table, p.stem))
+            tables.append(table)
             continue
         t, c, extra = _load_sessions([p])
         tables.extend(t)
         cand_rows.extend(c)
         configs.update(extra.configs)
         objects.update(extra.objects)
+        notes.extend(extra.notes)
     if not tables:
         raise ImportDataError("no trials found", path=path_list[0])
     trials = pl.concat(tables, how="diagonal_relaxed")
     candidates = pl.DataFrame(cand_rows) if cand_rows else None
-    return TrialSet(trials, candidates, configs, objects)
+    for note in notes:
+        _log.warning("note: %s", note)
+    return TrialSet(trials, candidates, configs, objects, tuple(notes))
 
 
 def synthetic_trials(
@@ -369,6 +398,7 @@ def synthetic_trials(
 __all__ = [
     "OPTIONAL_COLUMNS",
     "REQUIRED_COLUMNS",
+    "SKIPPED_STATUSES",
     "TABLE_SUFFIXES",
     "UNIT_RENAMES",
     "TrialSet",

@@ -577,6 +577,7 @@ class BridgeCore:
         trial = self._trial
         if trial is not None and trial.end is not None:
             if self._opens_next(item):
+                self._check_ids_repeat(item, trial)
                 if self._missing_late(trial):
                     self._after_end.append(item)  # the ended trial waits for its outcome
                     return
@@ -594,6 +595,19 @@ class BridgeCore:
         if self._rule.boundaries == "rule" and self._rule_boundary(item, now_ns):
             return
         self._place(item)
+
+    def _check_ids_repeat(self, item: _Item, ended: _Trial) -> None:
+        """A trial_begin with the ended trial's id (or a closed one's): the lab's ids do not
+        tell trials apart, so from here on stamps decide (noted once)."""
+        if not self._ids_unique or item.event != wk.EVENT_TRIAL_BEGIN:
+            return
+        key = item.key
+        if key is not None and (key == ended.key or key in self._closed_keys):
+            self._ids_unique = False
+            self.stats.problem(
+                f"the lab's trial ids repeat (trial {key} began twice): actions and outcomes "
+                "are placed by stamp from here on"
+            )
 
     def _opens_next(self, item: _Item) -> bool:
         """A boundary after which the ended trial can take nothing more."""
@@ -720,12 +734,8 @@ class BridgeCore:
                     aborted=True,
                     detail=f"trial_begin of trial {key} before trial_end of trial {trial.key}",
                 )
-            if self._ids_unique and key is not None and key in self._closed_keys:
-                self._ids_unique = False
-                self.stats.problem(
-                    f"the lab's trial ids repeat (trial {key} began twice): actions and "
-                    "outcomes are placed by stamp from here on"
-                )
+            if self._last_closed is not None:
+                self._check_ids_repeat(item, self._last_closed)
             episode = int(msg.episode)
             if self._episode != episode:
                 if self._episode is not None:

@@ -1,0 +1,244 @@
+"""Lab behaviours the ROS 2 bridge must record right, as scripts of messages.
+
+A :class:`LabScript` is what a lab's nodes publish: (publish time, topic, type, CDR bytes).
+The same script is fed to :class:`~comgrasp.recorder.ros2_core.BridgeCore` offline (arrival
+time = publish time) and published live by ``tests/ros2_publisher.py script``.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from comgrasp import wellknown as wk
+from comgrasp.recorder import ros_messages as rm
+from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+
+NS = 1_000_000_000
+BASE_NS = 1_700_000_000 * NS
+OBJECT = "bar_a"
+CANDIDATES = [
+    GraspCandidate(
+        index=i,
+        safe=Pose((0.3, 0.01 * i, 0.2)),
+        grasp=Pose((0.3, 0.01 * i, 0.1)),
+        yaw_rad=0.1,
+        is_valid=True,
+        offset_m=0.01 * (i - 2),
+    )
+    for i in range(5)
+]
+
+
+def reward_of(trial: int) -> float:
+    """The reward the scripted learning node reports for a trial's action (distinct)."""
+    return 100.0 + trial
+
+
+@dataclass
+class LabScript:
+    """Messages a lab publishes, in publish order."""
+
+    lines: list[tuple[float, str, str, bytes, str]] = field(default_factory=list)
+
+    def add(self, t: float, topic: str, typename: str, msg: Any, *, checkpoint: str = "") -> None:
+        """Publish ``msg`` (a typestore message or CDR bytes) at ``t`` s."""
+        data = msg if isinstance(msg, bytes) else bytes(rm.serialize(msg, typename))
+        self.lines.append((t, topic, typename, data, checkpoint))
+
+    def event(
+        self,
+        t: float,
+        name: str,
+        trial: int,
+        *,
+        episode: int = 0,
+        detail: str = "",
+        stamp_t: float | None = None,
+        checkpoint: str = "",
+    ) -> None:
+        """A TrialEvent stamped ``stamp_t`` (default ``t``)."""
+        msg = rm.event_msg(
+            name,
+            episode=episode,
+            trial=trial,
+            phase=wk.PHASE_TRAIN,
+            detail=detail,
+            stamp_ns=stamp(stamp_t if stamp_t is not None else t),
+        )
+        self.add(t, wk.TOPIC_TRIAL_EVENT, wk.TYPE_TRIAL_EVENT, msg, checkpoint=checkpoint)
+
+    def sorted(self) -> list[tuple[float, str, str, bytes, str]]:
+        """The lines by publish time (stable)."""
+        return sorted(self.lines, key=lambda line: line[0])
+
+    def write(self, path: Path) -> Path:
+        """The script file ``ros2_publisher.py script`` reads."""
+        with path.open("w", encoding="utf-8") as out:
+            for t, topic, typename, data, checkpoint in self.sorted():
+                line = {"t": t, "topic": topic, "type": typename}
+                line["cdr"] = base64.b64encode(data).decode("ascii")
+                if checkpoint:
+                    line["checkpoint"] = checkpoint
+                out.write(json.dumps(line) + "\n")
+        return path
+
+    @property
+    def topics(self) -> set[str]:
+        """Every topic the script publishes on."""
+        return {line[1] for line in self.lines}
+
+
+def stamp(t: float) -> int:
+    """Header stamp of a message published at ``t`` s of a script."""
+    return BASE_NS + round(t * NS)
+
+
+def _cloud(seed: int, t: float) -> bytes:
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-0.05, 0.25, (12, 16, 3)).astype(np.float32)
+    rgb = rng.integers(0, 256, (12, 16, 3), dtype=np.uint8)
+    cloud = rm.cloud_cdr(
+        rm.copy_cloud(pts, rgb), frame_id=wk.FRAME_IN_HAND_OPTICAL, stamp_ns=stamp(t)
+    )
+    return bytes(cloud)
+
+
+def _action(trial: int, t: float, *, action: int, episode: int = 0) -> Any:
+    record = ActionRecord(episode, trial, wk.PHASE_TRAIN, f"{OBJECT}|0|0", action, 0.3, False)
+    return rm.action_msg(record, stamp_ns=stamp(t))
+
+
+def _outcome(trial: int, t: float, *, action: int, episode: int = 0) -> Any:
+    """The outcome of the trial whose action was ``action`` (its reward tells them apart)."""
+    record = OutcomeRecord(
+        episode,
+        trial,
+        action,
+        2.0,
+        0.001,
+        2.0,
+        0.001,
+        2500,
+        True,
+        False,
+        True,
+        "stable",
+        reward_of(action),
+        0.0,
+        6.0,
+    )
+    return rm.outcome_msg(record, stamp_ns=stamp(t))
+
+
+def _tf(t: float) -> Any:
+    tf = Transform(wk.FRAME_BASE, wk.FRAME_TCP, (0.3, 0.0, 0.2), (0, 0, 0, 1), stamp(t))
+    return rm.tf_message([tf])
+
+
+def quirky_lab(*, ids: bool = True, tf_after_s: float = 4.5) -> LabScript:
+    """Five trials of a lab that is not the happy path (issue 19, cases 1, 2, 3 and 10).
+
+    - every outcome comes from a learning node 150 ms after the executor's ``trial_end``,
+      after the next trial's ``trial_begin`` and action (trials 0, 1, 3);
+    - trial 2 has no action; trial 3 begins twice;
+    - in trial 4 the grasp executor dies after the grasp cloud while /tf goes on;
+    - the candidate set is in frame ``world``; milestones carry their own trial and detail.
+
+    ``ids=False``: a lab that leaves every trial id at 0 (assignment by stamp).
+    """
+    script = LabScript()
+    tid = (lambda k: k) if ids else (lambda k: 0)
+    script.event(0.0, wk.EVENT_EPISODE_BEGIN, 0)
+    cands = rm.candidate_array(
+        CANDIDATES,
+        object_id=OBJECT,
+        strategy=wk.STRATEGY_MAJOR_AXIS,
+        stamp_ns=stamp(0.02),
+        frame_id="world",
+    )
+    script.add(0.02, wk.TOPIC_CANDIDATES, wk.TYPE_CANDIDATE_ARRAY, cands)
+    end_t = 0.0
+    for k in range(5):
+        start = 0.1 + 0.4 * k
+        script.event(start, wk.EVENT_TRIAL_BEGIN, tid(k))
+        if k == 3:
+            script.event(start + 0.02, wk.EVENT_TRIAL_BEGIN, tid(k))
+        if k != 2:
+            script.add(
+                start + 0.03,
+                wk.TOPIC_ACTION,
+                wk.TYPE_ACTION,
+                _action(tid(k), start + 0.03, action=k),
+            )
+        script.add(start + 0.08, wk.TOPIC_CLOUD_GRASP, wk.TYPE_POINTCLOUD2, _cloud(k, start + 0.08))
+        script.event(start + 0.08, wk.EVENT_GRASP_CLOSED, tid(k), detail=f"closed {k}")
+        if k == 4:
+            end_t = start + 0.08 + tf_after_s  # the executor died; /tf goes on
+            break
+        script.add(
+            start + 0.2, wk.TOPIC_CLOUD_LIFT, wk.TYPE_POINTCLOUD2, _cloud(10 + k, start + 0.2)
+        )
+        script.event(start + 0.2, wk.EVENT_LIFT_DONE, tid(k))
+        script.event(start + 0.3, wk.EVENT_TRIAL_END, tid(k))
+        script.add(
+            start + 0.45,
+            wk.TOPIC_OUTCOME,
+            wk.TYPE_OUTCOME,
+            _outcome(tid(k), start + 0.45, action=k),
+        )
+    t = 0.0
+    while t <= end_t:
+        script.add(t, wk.TOPIC_TF, wk.TYPE_TFMESSAGE, _tf(t))
+        t = round(t + 0.02, 6)
+    return script
+
+
+def late_start_lab(*, checkpoint: str = "") -> tuple[LabScript, float]:
+    """Three trials; a recorder that starts during trial 1 (at the returned time) sees the
+    rest of trial 1 (lift cloud, milestone, outcome, trial_end) before trial 2 begins.
+
+    ``checkpoint``: the script pauses there (the live test starts the recorder meanwhile).
+    The candidate set is published once, at the start, by a latched (transient local)
+    publisher; trial 2 ends with its outcome 100 ms after trial_end.
+    """
+    script = LabScript()
+    script.event(0.0, wk.EVENT_EPISODE_BEGIN, 0)
+    cands = rm.candidate_array(
+        CANDIDATES, object_id=OBJECT, strategy=wk.STRATEGY_MAJOR_AXIS, stamp_ns=stamp(0.02)
+    )
+    script.add(0.02, wk.TOPIC_CANDIDATES, wk.TYPE_CANDIDATE_ARRAY, cands)
+    start_at = 0.0
+    for k in range(3):
+        start = 0.1 + 0.5 * k
+        script.event(start, wk.EVENT_TRIAL_BEGIN, k)
+        script.add(
+            start + 0.03, wk.TOPIC_ACTION, wk.TYPE_ACTION, _action(k, start + 0.03, action=k)
+        )
+        mark = checkpoint if k == 1 else ""
+        script.add(
+            start + 0.08,
+            wk.TOPIC_CLOUD_GRASP,
+            wk.TYPE_POINTCLOUD2,
+            _cloud(k, start + 0.08),
+            checkpoint=mark,
+        )
+        if k == 1:
+            start_at = start + 0.1
+        script.add(
+            start + 0.2, wk.TOPIC_CLOUD_LIFT, wk.TYPE_POINTCLOUD2, _cloud(10 + k, start + 0.2)
+        )
+        script.event(start + 0.2, wk.EVENT_LIFT_DONE, k)
+        script.add(
+            start + 0.3, wk.TOPIC_OUTCOME, wk.TYPE_OUTCOME, _outcome(k, start + 0.3, action=k)
+        )
+        script.event(start + 0.35, wk.EVENT_TRIAL_END, k)
+    for i in range(90):
+        t = round(0.02 * i, 6)
+        script.add(t, wk.TOPIC_TF, wk.TYPE_TFMESSAGE, _tf(t))
+    return script, start_at

@@ -1,0 +1,244 @@
+"""The bridge's trial routing without ROS 2: lab scripts fed to BridgeCore as they arrive.
+
+The same scripts run live in tests/test_ros2_live.py; here every case of issue 19 that is a
+routing decision is checked deterministically (arrival time = publish time).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from comgrasp import wellknown as wk
+from comgrasp.analysis.mcap_scan import scan_file
+from comgrasp.analysis.session import TrialFile, open_session
+from comgrasp.analysis.trial_tables import load_trials
+from comgrasp.msgs import typestore
+from comgrasp.recorder import SessionRecorder
+from comgrasp.recorder import ros_messages as rm
+from comgrasp.recorder.metadata_yaml import METADATA_FILE, read_index
+from comgrasp.recorder.ros2_config import lab_config_from_dict
+from comgrasp.recorder.ros2_core import CUSTOM_ROS2_COUNTS, BridgeCore, ReceiveCache
+from comgrasp.recorder.writer import PARTIAL_SUFFIX, trial_file_name
+from comgrasp.records import ActionRecord, Transform
+
+sys.path.insert(0, str(Path(__file__).parent))
+from ros2_scenarios import NS, LabScript, late_start_lab, quirky_lab, reward_of, stamp
+
+sys.path.pop(0)
+
+T0 = 10 * NS
+
+
+def _record(
+    script: LabScript,
+    out: Path,
+    *,
+    since: float = 0.0,
+    keep: frozenset[str] = frozenset(),
+    **trials: Any,
+) -> BridgeCore:
+    """Feed the script (from ``since`` s on, plus the ``keep`` topics' earlier messages at
+    ``since``, as a latched publisher delivers them) and let 6 s pass after its end."""
+    config = lab_config_from_dict({"trials": {"settle_s": 0.3, "idle_timeout_s": 2.0, **trials}})
+    roles = {s.topic: s.role for s in config.topics}
+    with SessionRecorder(out, config={"object_id": "bar_a"}, compression="none") as rec:
+        core = BridgeCore(rec, config)
+        now = T0
+        for t, topic, _, data, _ in script.sorted():
+            if t < since and topic not in keep:
+                continue
+            now = T0 + round(max(t, since) * NS)
+            core.handle(roles[topic], data, now_ns=now)
+            core.tick(now)
+        for i in range(60):
+            core.tick(now + i * NS // 10)
+        core.finish("end of test")
+    return core
+
+
+def _milestones(path: Path) -> list[tuple[str, int, str]]:
+    store = typestore()
+    out = []
+    for channel, raw in TrialFile(path).iter_raw():
+        if channel.topic == wk.TOPIC_TRIAL_EVENT:
+            msg = store.deserialize_cdr(raw.data, wk.TYPE_TRIAL_EVENT)
+            if msg.event in (wk.EVENT_GRASP_CLOSED, wk.EVENT_LIFT_DONE):
+                out.append((str(msg.event), int(msg.trial), str(msg.detail)))
+    return out
+
+
+@pytest.mark.parametrize("ids", [True, False], ids=["by-id", "by-stamp"])
+def test_quirky_lab_every_message_in_its_own_trial(ids: bool, tmp_path: Path) -> None:
+    """Late outcomes (after the next trial_begin and action), a trial without an action, a
+    doubled trial_begin, an executor that dies while /tf goes on: each trial gets its own
+    messages, the incomplete one says why, the silent one is aborted by the idle timeout."""
+    out = tmp_path / "s"
+    core = _record(quirky_lab(ids=ids), out)
+    session = open_session(out)
+    rows = session.trials.select("trial", "status", "action", "reward", "detail").to_dicts()
+    assert [r["status"] for r in rows] == [
+        "complete",
+        "complete",
+        "incomplete",
+        "complete",
+        "aborted",
+    ], rows
+    assert [r["action"] for r in rows] == [0, 1, None, 3, 4]
+    assert [r["reward"] for r in rows] == [reward_of(k) for k in range(4)] + [None]
+    assert rows[2]["detail"].startswith("no action received")
+    assert "no trial-protocol message" in rows[4]["detail"]
+    assert "stopped mid-trial" in rows[4]["detail"]
+    for k in range(4):  # exactly one outcome per trial file, and the lab's milestones kept
+        counts = session.trial_file(k).topic_counts()
+        assert counts[wk.TOPIC_OUTCOME] == 1 and counts[wk.TOPIC_CLOUD_LIFT] == 1
+        lab_trial = k if ids else 0
+        assert _milestones(session.trial_file(k).path) == [
+            (wk.EVENT_GRASP_CLOSED, lab_trial, f"closed {k}"),
+            (wk.EVENT_LIFT_DONE, lab_trial, ""),
+        ]
+    assert any("trial_begin of trial (0, 3) again" in p for p in core.stats.problems) or not ids
+    if not ids:
+        assert any("trial ids repeat" in p for p in core.stats.problems), core.stats.problems
+    outcome = core.stats.counts("outcome")
+    assert (outcome.received, outcome.written, outcome.dropped_total) == (4, 4, 0)
+    assert core.stats.counts("action").written == 4
+    # the candidate set keeps its frame
+    cands = session.trial_file(0).path
+    frames = {
+        str(typestore().deserialize_cdr(raw.data, wk.TYPE_CANDIDATE_ARRAY).header.frame_id)
+        for channel, raw in TrialFile(cands).iter_raw()
+        if channel.topic == wk.TOPIC_CANDIDATES
+    }
+    assert frames == {"world"}
+    # the counts are in the session's metadata
+    stored = json.loads(read_index(out / METADATA_FILE).custom_data[CUSTOM_ROS2_COUNTS])
+    assert stored["topics"][wk.TOPIC_OUTCOME]["written"] == 4
+    assert stored["trials"] == {"complete": 3, "incomplete": 1, "aborted": 1}
+
+
+def test_without_ids_or_grace_the_late_outcomes_go_astray(tmp_path: Path) -> None:
+    """The failure the issue measured: by stamp alone and without a grace window, each
+    outcome lands in the next trial. Kept as a contrast, so that the test above means it."""
+    out = tmp_path / "s"
+    _record(quirky_lab(ids=True), out, assign="stamp", outcome_grace_s=0.0)
+    rewards = open_session(out).trials["reward"].to_list()
+    assert rewards != [reward_of(k) for k in range(4)] + [None]
+
+
+def test_analysis_skips_the_incomplete_trial_with_a_note(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    out = tmp_path / "s"
+    _record(quirky_lab(), out)
+    with caplog.at_level("WARNING", logger="comgrasp.analysis"):
+        loaded = load_trials([out])
+    assert 2 not in loaded.trials["trial"].to_list()
+    assert any("trial 2 skipped: incomplete (no action received" in n for n in loaded.notes)
+    assert "trial 2 skipped" in caplog.text
+    from comgrasp.analysis.audit import audit_trials
+    from comgrasp.analysis.stats import summarize
+
+    summary = summarize(loaded.trials, by="action", phase=wk.PHASE_TRAIN)
+    assert sum(row.n for row in summary.rows) == 3  # trials 0, 1, 3; aborted 4 left out
+    audit_trials(loaded.trials, configs=loaded.configs)
+
+
+def test_recorder_started_mid_trial_attaches_nothing_stray(tmp_path: Path) -> None:
+    """Started during trial 1: its lift cloud, milestone, outcome and end are not given to
+    trial 2; the latched candidate set (delivered on subscription) is."""
+    script, start_at = late_start_lab()
+    out = tmp_path / "s"
+    core = _record(script, out, since=start_at, keep=frozenset({wk.TOPIC_CANDIDATES}))
+    session = open_session(out)
+    rows = session.trials.select("status", "action", "reward", "detail").to_dicts()
+    assert rows == [{"status": "complete", "action": 2, "reward": reward_of(2), "detail": ""}]
+    counts = session.trial_file(0).topic_counts()
+    assert counts[wk.TOPIC_CLOUD_LIFT] == 1 and counts[wk.TOPIC_OUTCOME] == 1
+    assert _milestones(session.trial_file(0).path) == [(wk.EVENT_LIFT_DONE, 2, "")]
+    notes = " | ".join(core.stats.problems)
+    assert "trial_end of trial (0, 1)" in notes and "outcome of trial (0, 1)" in notes
+    assert core.stats.counts("outcome").dropped == {"no trial to place it in": 1}
+
+
+def test_a_trial_without_candidates_is_marked_as_lacking_them(tmp_path: Path) -> None:
+    script, start_at = late_start_lab()
+    out = tmp_path / "s"
+    _record(script, out, since=start_at)  # the candidate set was not latched: missed
+    row = open_session(out).trials.row(0, named=True)
+    assert row["status"] == "complete" and "no candidate set" in row["detail"]
+    assert row["lacks"] == "candidates"
+
+
+def test_a_message_later_than_the_reorder_window_keeps_its_stamp_and_is_noted(
+    tmp_path: Path,
+) -> None:
+    script = quirky_lab()
+    lines = script.sorted()
+    # one /tf message delivered 1 s late (a stalled publisher): past the 0.5 s window
+    index = next(i for i, line in enumerate(lines) if line[1] == wk.TOPIC_TF and line[0] > 0.5)
+    t, topic, typename, data, _ = lines.pop(index)
+    lines.append((t + 1.0, topic, typename, data, ""))
+    late = LabScript(lines)
+    out = tmp_path / "s"
+    core = _record(late, out)
+    assert any("routed on arrival, their stamps kept as sent" in p for p in core.stats.problems)
+    stamps = [
+        raw.log_time_ns
+        for k in range(5)
+        for channel, raw in TrialFile(open_session(out).trial_file(k).path).iter_raw()
+        if channel.topic == wk.TOPIC_TF
+    ]
+    assert stamp(t) in stamps
+
+
+def test_the_cache_refuses_bulk_messages_past_its_limit_and_counts_them(tmp_path: Path) -> None:
+    config = lab_config_from_dict({})
+    tf = bytes(
+        rm.serialize(
+            rm.tf_message([Transform("a", "b", (0, 0, 0), (0, 0, 0, 1), 5)]), wk.TYPE_TFMESSAGE
+        )
+    )
+    event = bytes(
+        rm.serialize(
+            rm.event_msg("trial_begin", episode=0, trial=0, phase="train", detail="", stamp_ns=5),
+            wk.TYPE_TRIAL_EVENT,
+        )
+    )
+    with SessionRecorder(tmp_path / "s", config={}, compression="none") as rec:
+        core = BridgeCore(rec, config, cache=ReceiveCache(len(tf) * 3))
+        for i in range(10):  # held for reorder_s: nothing is released meanwhile
+            core.admit("tf", tf, now_ns=NS + i)
+        core.admit("trial_event", event, now_ns=NS + 10)  # the protocol always gets in
+        core.finish("end of test")
+    counts = core.stats.counts("tf")
+    assert counts.received == 10 and counts.dropped["cache full"] == 7
+    assert core.stats.counts("trial_event").dropped_total == 0
+    assert core.stats.cache_peak_bytes <= len(tf) * 3 + len(event)
+
+
+def test_the_open_trial_file_is_flushed_at_the_interval(tmp_path: Path) -> None:
+    """A kill mid-trial keeps what was logged: the .partial holds it within the interval,
+    without waiting for a 4 MB chunk to fill."""
+    out = tmp_path / "s"
+    with SessionRecorder(out, config={}, compression="zstd", flush_interval_s=0.2) as rec:
+        rec.begin_episode(0, stamp_ns=NS)
+        rec.begin_trial(episode=0, stamp_ns=NS)
+        rec.log_action(ActionRecord(0, 0, "train", "k", 1, 0.3, False), stamp_ns=2 * NS)
+        partial = out / (trial_file_name(0) + PARTIAL_SUFFIX)
+        deadline = time.monotonic() + 20
+        counts: dict[str, int] = {}
+        while time.monotonic() < deadline:
+            if partial.exists():
+                counts = scan_file(partial).message_counts()
+            if counts.get(wk.TOPIC_ACTION):
+                break
+            time.sleep(0.05)
+        assert counts.get(wk.TOPIC_ACTION) == 1 and counts.get(wk.TOPIC_TRIAL_EVENT) == 2
+        rec.end_trial(stamp_ns=3 * NS)
+    assert open_session(out).trials["action"].to_list() == [1]
