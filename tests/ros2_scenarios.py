@@ -199,13 +199,13 @@ def quirky_lab(*, ids: bool = True, tf_after_s: float = 4.5) -> LabScript:
     return script
 
 
-def late_start_lab(*, checkpoint: str = "") -> tuple[LabScript, float]:
+def late_start_lab(*, checkpoint: str = "", end_checkpoint: str = "") -> tuple[LabScript, float]:
     """Three trials; a recorder that starts during trial 1 (at the returned time) sees the
     rest of trial 1 (lift cloud, milestone, outcome, trial_end) before trial 2 begins.
 
-    ``checkpoint``: the script pauses there (the live test starts the recorder meanwhile).
-    The candidate set is published once, at the start, by a latched (transient local)
-    publisher; trial 2 ends with its outcome 100 ms after trial_end.
+    ``checkpoint``: the script pauses there (the live test starts the recorder meanwhile);
+    ``end_checkpoint``: it pauses again after trial 2's trial_end. The candidate set is
+    published once, at the start (a latched publisher in the live test).
     """
     script = LabScript()
     script.event(0.0, wk.EVENT_EPISODE_BEGIN, 0)
@@ -237,7 +237,9 @@ def late_start_lab(*, checkpoint: str = "") -> tuple[LabScript, float]:
         script.add(
             start + 0.3, wk.TOPIC_OUTCOME, wk.TYPE_OUTCOME, _outcome(k, start + 0.3, action=k)
         )
-        script.event(start + 0.35, wk.EVENT_TRIAL_END, k)
+        script.event(
+            start + 0.35, wk.EVENT_TRIAL_END, k, checkpoint=end_checkpoint if k == 2 else ""
+        )
     for i in range(90):
         t = round(0.02 * i, 6)
         script.add(t, wk.TOPIC_TF, wk.TYPE_TFMESSAGE, _tf(t))

@@ -28,14 +28,17 @@ import pytest
 import yaml
 
 from comgrasp import wellknown as wk
+from comgrasp.analysis.mcap_scan import scan_file
 from comgrasp.analysis.session import TrialFile, open_session
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
 from comgrasp.recorder import ros_messages as rm
+from comgrasp.recorder.metadata_yaml import METADATA_FILE, read_index
 from comgrasp.recorder.ros2_bridge import BridgeCore
 from comgrasp.recorder.ros2_config import ROLES, lab_config_from_dict, load_lab_config
 from comgrasp.recorder.ros2_convert import cloud_views, decode
+from comgrasp.recorder.ros2_core import CUSTOM_ROS2_COUNTS
 from comgrasp.recorder.ros2_env import (
     Ros2Env,
     build_interfaces,
@@ -153,10 +156,13 @@ def trial_payloads(path: Path) -> dict[str, list[tuple[int, bytes]]]:
     return {topic: sorted(items) for topic, items in out.items()}
 
 
-def assert_same_trials(source: Path, recorded: Path, trials: range) -> None:
+def assert_same_trials(
+    source: Path, recorded: Path, trials: range, *, allow_partial: bool = False
+) -> None:
     """Every message of every listed trial is in the recording, byte for byte, none extra."""
     src, rec = open_session(source), open_session(recorded)
-    assert not rec.problems, rec.problems
+    problems = [p for p in rec.problems if not (allow_partial and ".partial" in p)]
+    assert not problems, problems
     for trial in trials:
         want = trial_payloads(src.trial_file(trial).path)
         got = trial_payloads(rec.trial_file(trial).path)
@@ -573,10 +579,13 @@ def test_live_replay_is_recorded_trial_by_trial(
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
 def test_live_signal_mid_trial_finishes_the_trial_marked(
     ros2: Ros2Env, source_session: Path, tmp_path: Path, procs: list[Any], signum: int
 ) -> None:
+    """SIGINT/SIGTERM: the trial in flight is closed as aborted, named after the signal.
+    SIGKILL about a second into the trial: its .partial file holds what had arrived (the
+    open file is flushed every flush_interval_s), so the kill does not lose all of it."""
     env = _environ(ros2)
     out = tmp_path / "stopped"
     rec_log, pub_log = tmp_path / "recorder.log", tmp_path / "publisher.log"
@@ -588,6 +597,24 @@ def test_live_signal_mid_trial_finishes_the_trial_marked(
     )
     _wait_for(lambda: Path(str(report) + ".paused").exists(), 60, "the publisher to pause")
     _wait_for(lambda: _finished_trials(out) == 1, 20, "trial 0 to finish")
+    if signum == signal.SIGKILL:
+        partial = out / "trial_000001.mcap.partial"
+
+        def flushed() -> bool:
+            if not partial.exists():
+                return False
+            return scan_file(partial).message_counts().get(wk.TOPIC_CLOUD_GRASP) == 1
+
+        _wait_for(flushed, 20, "trial 1's grasp cloud in its .partial file")
+        procs[0].kill()
+        procs[0].wait(timeout=10)
+        counts = scan_file(partial).message_counts()
+        want = trial_payloads(open_session(source_session).trial_file(1).path)
+        assert counts[wk.TOPIC_ACTION] == 1 and counts[wk.TOPIC_CLOUD_GRASP] == 1, counts
+        assert counts[wk.TOPIC_TF] == len(want[wk.TOPIC_TF]), counts
+        assert counts[wk.TOPIC_TRIAL_EVENT] >= 2, counts  # trial_begin, grasp_closed
+        assert_same_trials(source_session, out, range(1), allow_partial=True)
+        return
     time.sleep(1.0)
     assert _stop(procs[0], signum, rec_log) == 0, rec_log.read_text()[-3000:]
     session = open_session(out)
@@ -857,3 +884,104 @@ def test_stop_signals_set_stop_by_handler_or_poll_and_everything_is_restored() -
     assert stop.is_set() and names == ["SIGTERM"]
     assert signal.getsignal(signal.SIGTERM) == before_handler
     assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == before_mask
+
+
+# --------------------------------------------------------------------------------------------
+# Live: labs that are not the happy path (issue 19), scripted in tests/ros2_scenarios.py
+
+
+def _scenarios() -> Any:
+    sys.path.insert(0, str(PUBLISHER.parent))
+    try:
+        import ros2_scenarios
+    finally:
+        sys.path.pop(0)
+    return ros2_scenarios
+
+
+@pytest.mark.slow
+def test_live_quirky_lab_puts_every_message_in_its_own_trial(
+    ros2: Ros2Env, tmp_path: Path, procs: list[Any]
+) -> None:
+    """Late outcomes after the next trial's begin and action, a trial without an action, a
+    doubled trial_begin, an executor that dies while /tf goes on (cases 1, 2, 3, 10)."""
+    sc = _scenarios()
+    env = _environ(ros2)
+    out = tmp_path / "quirky"
+    rec_log, pub_log = tmp_path / "recorder.log", tmp_path / "publisher.log"
+    lab = _lab_file(tmp_path, idle_timeout_s=3.0)
+    procs.append(_start_recorder(env, lab, out, rec_log))
+    script = sc.quirky_lab(tf_after_s=6.0)
+    path = script.write(tmp_path / "lab.jsonl")
+    pub = _publish_when_matched(env, ["script", str(path)], pub_log, rec_log, script.topics)
+    procs.append(pub)
+    assert pub.wait(timeout=90) == 0, pub_log.read_text()[-3000:]
+    _wait_for(lambda: _finished_trials(out) == 5, 30, "5 finished trials")
+    assert _stop(procs[0], signal.SIGINT, rec_log) == 0, rec_log.read_text()[-3000:]
+    log = rec_log.read_text()
+    session = open_session(out)
+    rows = session.trials.select("status", "action", "reward", "detail").to_dicts()
+    assert [r["status"] for r in rows] == [
+        "complete",
+        "complete",
+        "incomplete",
+        "complete",
+        "aborted",
+    ], (rows, log[-3000:])
+    assert [r["action"] for r in rows] == [0, 1, None, 3, 4]
+    assert [r["reward"] for r in rows] == [sc.reward_of(k) for k in range(4)] + [None]
+    assert rows[2]["detail"].startswith("no action received")
+    assert "no trial-protocol message" in rows[4]["detail"]
+    for k in range(4):
+        counts = session.trial_file(k).topic_counts()
+        assert counts[wk.TOPIC_OUTCOME] == 1 and counts[wk.TOPIC_CLOUD_LIFT] == 1, (k, counts)
+    # every loss is reported: none here, per topic, at the end and in the metadata
+    stored = json.loads(read_index(out / METADATA_FILE).custom_data[CUSTOM_ROS2_COUNTS])
+    outcome = stored["topics"][wk.TOPIC_OUTCOME]
+    assert (outcome["received"], outcome["written"], outcome["dropped"]) == (4, 4, {})
+    assert re.search(r"/comgrasp/outcome\s+received\s+4\s+written\s+4\s+dropped\s+0", log), log
+    assert "trial_begin of trial (0, 3) again" in log
+    assert re.search(r"^subscribed /comgrasp/outcome \[comgrasp_msgs/msg/GraspOutcome\]", log, re.M)
+
+
+@pytest.mark.slow
+def test_live_late_start_and_a_double_ctrl_c_lose_nothing_received(
+    ros2: Ros2Env, tmp_path: Path, procs: list[Any]
+) -> None:
+    """Started mid-trial: nothing of that trial goes to the next; the latched candidate set
+    arrives (QoS adapted). Ctrl-C twice right after the lab's trial_end (acknowledged by the
+    recorder): everything received is written, and the trial the lab ended is complete."""
+    sc = _scenarios()
+    env = _environ(ros2)
+    out = tmp_path / "late"
+    rec_log, pub_log = tmp_path / "recorder.log", tmp_path / "publisher.log"
+    report = tmp_path / "published.json"
+    script, _ = sc.late_start_lab(checkpoint="mid1", end_checkpoint="ended")
+    path = script.write(tmp_path / "lab.jsonl")
+    args = ["script", str(path), "--no-wait", "--latched", wk.TOPIC_CANDIDATES]
+    pub = _start_publisher(env, [*args, "--report", str(report)], pub_log)
+    procs.append(pub)
+    _wait_for(lambda: Path(f"{report}.mid1").exists(), 60, "the lab to be in trial 1")
+    rec = _start_recorder(env, _lab_file(tmp_path, idle_timeout_s=30.0), out, rec_log)
+    procs.append(rec)
+    _wait_for(lambda: script.topics <= _matched(rec_log), 60, "the recorder to match the lab")
+    Path(f"{report}.mid1.go").write_text("go", encoding="utf-8")
+    _wait_for(lambda: Path(f"{report}.ended").exists(), 60, "trial 2's end, acknowledged")
+    rec.send_signal(signal.SIGINT)
+    _wait_for(lambda: "draining" in rec_log.read_text(), 20, "the first stop line")
+    rec.send_signal(signal.SIGINT)
+    assert rec.wait(timeout=60) == 0, rec_log.read_text()[-3000:]
+    log = rec_log.read_text()
+    assert re.search(r"draining \d+ messages \([\d.]+ MB\)", log), log[-2000:]
+    assert "stopping now: writing the" in log
+    assert "transient_local: every publisher is latched" in log
+    session = open_session(out)
+    rows = session.trials.select("status", "action", "reward", "detail").to_dicts()
+    assert rows == [{"status": "complete", "action": 2, "reward": sc.reward_of(2), "detail": ""}], (
+        rows,
+        log[-3000:],
+    )
+    counts = session.trial_file(0).topic_counts()
+    assert counts[wk.TOPIC_CLOUD_LIFT] == 1 and counts[wk.TOPIC_OUTCOME] == 1
+    assert counts[wk.TOPIC_CANDIDATES] == 1
+    assert "outcome of trial (0, 1)" in log and "was not recorded" in log
