@@ -12,7 +12,13 @@ session:
   object: {object_id: bar_a, mass_kg: 0.21}
   calibration: {tcp_from_camera: [0.0, 0.0, 0.05, 0.0, 0.0, 0.0, 1.0]}
 
-compression: zstd                 # none | lz4 | zstd (inside the MCAP chunks)
+compression: none                 # none | lz4 | zstd (inside the MCAP chunks); none keeps up
+                                  # with two D415s on two cores, zstd not with one
+max_cache_mb: 512                 # received, not yet written: beyond it clouds, /tf and extra
+                                  # topics are dropped and counted (never silently)
+flush_interval_s: 0.5             # the open trial's .partial is flushed this often (SIGKILL)
+# qos_overrides: qos.yaml         # {topic or role: {reliability, durability, depth}}, as
+                                  # ros2 bag record --qos-profile-overrides-path reads
 
 # role: lab topic, or {topic, reliability, durability, depth}; false = do not subscribe.
 # Left out: the session topic name (e.g. /in_hand/grasp/points).
@@ -29,15 +35,26 @@ topics:
   action: /comgrasp/action
   outcome: /comgrasp/outcome
 
+# Topics beyond the roles, recorded as received into the trial open when they arrive:
+# by name and/or regular expression (like ros2 bag record --topics / --regex).
+topics_extra:
+  names: [/joint_states]
+  regex: "/in_hand/camera_info|/wrist_cam/.*"
+  reliability: best_effort        # matches reliable and best-effort publishers
+  depth: 100
+
 trials:
   boundaries: events              # events: from the trial_event topic | rule: begin_on/end_on
   begin_on: cloud_grasp           # rule only: this role's message opens a trial
   end_on: outcome                 # rule only: this role's message closes it
   settle_s: 0.5                   # wait for messages stamped before the end that arrive late
   reorder_s: 0.5                  # hold each message this long, route them in stamp order
-  idle_timeout_s: 30.0            # no message for this long mid-trial: closed as aborted
+  assign: auto                    # auto | id | stamp: how actions/outcomes find their trial
+  outcome_grace_s: 2.0            # a trial ended without its outcome waits this long for it
+  idle_timeout_s: 30.0            # no trial-protocol message for this long: aborted
   phase: train                    # rule only: phase of the trials
 
 ros:
   node_name: comgrasp_recorder
   domain_id: null                 # null: ROS_DOMAIN_ID of the environment
+  discovery_s: 2.0                # wait this long for publishers before subscribing

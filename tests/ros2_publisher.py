@@ -212,7 +212,7 @@ def script(args: argparse.Namespace, node: Any) -> dict[str, Any]:
 def load(args: argparse.Namespace, node: Any) -> dict[str, Any]:
     """A trial of D415 clouds (H x W, float32 xyz + rgb) at ``--cloud-hz`` and TF at ``--tf-hz``."""
     from comgrasp.recorder import ros_messages as rm
-    from comgrasp.records import Transform
+    from comgrasp.records import ActionRecord, OutcomeRecord, Transform
 
     rng = np.random.default_rng(0)
     points = rng.uniform(-0.1, 0.3, (args.height, args.width, 3)).astype(np.float32)
@@ -221,10 +221,13 @@ def load(args: argparse.Namespace, node: Any) -> dict[str, Any]:
     cloud = bytearray(
         rm.cloud_cdr(rm.copy_cloud(points, rgb), frame_id=wk.FRAME_IN_HAND_OPTICAL, stamp_ns=1)
     )
+    cameras = [wk.TOPIC_CLOUD_GRASP, wk.TOPIC_CLOUD_LIFT][: args.cameras]
     topics = {
         wk.TOPIC_TRIAL_EVENT: wk.TYPE_TRIAL_EVENT,
-        wk.TOPIC_CLOUD_GRASP: wk.TYPE_POINTCLOUD2,
+        wk.TOPIC_ACTION: wk.TYPE_ACTION,
+        wk.TOPIC_OUTCOME: wk.TYPE_OUTCOME,
         wk.TOPIC_TF: wk.TYPE_TFMESSAGE,
+        **dict.fromkeys(cameras, wk.TYPE_POINTCLOUD2),
     }
     pubs = {t: node.create_publisher(_msg_class(ty), t, _qos(t)) for t, ty in topics.items()}
     _wait_for_subscribers(pubs, args)
@@ -237,6 +240,11 @@ def load(args: argparse.Namespace, node: Any) -> dict[str, Any]:
     if args.report:
         Path(args.report + ".started").write_text("started", encoding="utf-8")
     pubs[wk.TOPIC_TRIAL_EVENT].publish(event(wk.EVENT_TRIAL_BEGIN, base_ns))
+    action = ActionRecord(0, 0, "train", "load|0|0", 0, 0.0, False)
+    pubs[wk.TOPIC_ACTION].publish(
+        bytes(rm.serialize(rm.action_msg(action, stamp_ns=base_ns + 1), wk.TYPE_ACTION))
+    )
+    counts[wk.TOPIC_ACTION] += 1
     t0 = time.monotonic()
     next_cloud = next_tf = 0.0
     cloud_dt, tf_dt = 1.0 / args.cloud_hz, 1.0 / args.tf_hz
@@ -251,8 +259,9 @@ def load(args: argparse.Namespace, node: Any) -> dict[str, Any]:
             late_s = max(late_s, now - next_cloud)
             sec, nsec = divmod(stamp_ns, _NS)
             cloud[4:12] = struct.pack("<iI", sec, nsec)  # header stamp behind the CDR header
-            pubs[wk.TOPIC_CLOUD_GRASP].publish(bytes(cloud))
-            counts[wk.TOPIC_CLOUD_GRASP] += 1
+            for camera in cameras:
+                pubs[camera].publish(bytes(cloud))
+                counts[camera] += 1
             next_cloud += cloud_dt
         if now >= next_tf:
             tf = Transform(wk.FRAME_BASE, wk.FRAME_TCP, (0.3, 0.0, 0.2), (0, 0, 0, 1), stamp_ns)
@@ -267,8 +276,17 @@ def load(args: argparse.Namespace, node: Any) -> dict[str, Any]:
             next_tf += tf_dt
         time.sleep(max(0.0, min(next_cloud, next_tf) - (time.monotonic() - t0)))
     end_ns = base_ns + int(args.seconds * _NS) + 2
+    outcome = OutcomeRecord(
+        0, 0, 0, 1.0, 0.001, 1.0, 0.001, 1, True, False, True, "stable", 120.0, 0.0, 6.0
+    )
+    pubs[wk.TOPIC_OUTCOME].publish(
+        bytes(rm.serialize(rm.outcome_msg(outcome, stamp_ns=end_ns - 1), wk.TYPE_OUTCOME))
+    )
+    counts[wk.TOPIC_OUTCOME] += 1
     pubs[wk.TOPIC_TRIAL_EVENT].publish(event(wk.EVENT_TRIAL_END, end_ns))
     counts[wk.TOPIC_TRIAL_EVENT] += 2
+    if args.report:
+        Path(args.report + ".ended").write_text(str(time.time()), encoding="utf-8")
     return {"published": dict(counts), "max_late_s": late_s, "publish_failed": failed}
 
 
@@ -296,6 +314,7 @@ def main() -> int:
     ld.add_argument("--tf-hz", type=float, default=100.0)
     ld.add_argument("--width", type=int, default=848)
     ld.add_argument("--height", type=int, default=480)
+    ld.add_argument("--cameras", type=int, default=1, choices=(1, 2))
     for p in (rep, sc, ld):
         p.add_argument("--report", default="")
         p.add_argument("--wait-s", type=float, default=30.0)

@@ -33,9 +33,14 @@ class _Parts:
 class ThreadedFileStream:
     """Exclusive-create a file and write to it from a background I/O thread."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, *, sync_every_bytes: int | None = None) -> None:
         self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         self._position = 0
+        #: start the write-back of what was written after this many bytes (and drop it from
+        #: the page cache), so that dirty pages stay few: the fsync that finishes the file
+        #: then takes milliseconds, not seconds, and a long recording does not fill memory
+        self._sync_every = sync_every_bytes
+        self._unsynced = 0
         self._closed = False
         self._error: BaseException | None = None
         self._queue: queue.Queue[object] = queue.Queue(maxsize=MAX_PENDING_WRITES)
@@ -54,7 +59,9 @@ class ThreadedFileStream:
                 assert isinstance(item, _Parts)
                 try:
                     if self._error is None:
-                        self._write_all([memoryview(p).cast("B") for p in item.parts])
+                        views = [memoryview(p).cast("B") for p in item.parts]
+                        self._write_all(views)
+                        self._maybe_sync(sum(v.nbytes for v in views))
                 finally:
                     if item.on_written is not None:
                         item.on_written()
@@ -72,6 +79,17 @@ class ThreadedFileStream:
                 views.pop(0)
             if views and written:
                 views[0] = views[0][written:]
+
+    def _maybe_sync(self, written: int) -> None:
+        if self._sync_every is None:
+            return
+        self._unsynced += written
+        if self._unsynced >= self._sync_every:
+            if hasattr(os, "posix_fadvise"):  # Linux: write-back starts, clean pages go
+                os.posix_fadvise(self._fd, 0, 0, os.POSIX_FADV_DONTNEED)
+            else:
+                os.fsync(self._fd)
+            self._unsynced = 0
 
     def _check(self) -> None:
         if self._error is not None:

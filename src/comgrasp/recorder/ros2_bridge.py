@@ -46,6 +46,9 @@ TEARDOWN_TIMEOUT_S: Final = 10.0
 #: Commands the session writer may queue: small, so that memory stays bounded by
 #: ``max_cache_mb`` (a full writer blocks the routing thread; the cache then drops, counted).
 WRITER_QUEUE: Final = 8
+#: The open trial file is synced to disk every this many bytes: the page cache holds little
+#: unwritten data, so the file of a trial is finished (fsync) within moments of its end.
+SYNC_EVERY_BYTES: Final = 64 * 1024 * 1024
 #: Longest time spent taking what the middleware still holds once the recording stops.
 DRAIN_MAX_S: Final = 5.0
 #: How often topics of ``topics_extra`` are looked for in the ROS graph.
@@ -188,13 +191,49 @@ def _mismatches(sub: TopicSub, offered: list[Any]) -> list[str]:
     return lines
 
 
+class _SequenceGaps:
+    """Messages the middleware lost before the recorder took them, from gaps in the
+    publisher's sequence numbers (a best-effort sample dropped, a reader history that
+    overflowed while the recorder was busy): counted per role, so no loss goes unreported.
+    Only while a topic has one publisher (two would interleave their numbers)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._last: dict[str, int] = {}
+        self.single: dict[str, bool] = {}
+        self._lost: dict[str, int] = {}
+
+    def seen(self, role: str, info: Any) -> None:
+        """Called by the middleware's thread with each message's info."""
+        seq = int(info.get("publication_sequence_number") or 0) if info else 0
+        if seq <= 0:
+            return  # the middleware does not number its samples
+        with self._lock:
+            last = self._last.get(role)
+            self._last[role] = seq
+            if last is not None and seq > last + 1 and self.single.get(role, False):
+                self._lost[role] = self._lost.get(role, 0) + seq - last - 1
+
+    def numbered(self, role: str) -> bool:
+        """True once a numbered sample of ``role`` arrived (gaps then count its losses)."""
+        with self._lock:
+            return role in self._last
+
+    def take(self) -> dict[str, int]:
+        """Messages lost since the last call, by role."""
+        with self._lock:
+            out, self._lost = self._lost, {}
+        return out
+
+
 @dataclass
 class _Subscriptions:
     """The node's subscriptions and what their middleware events reported (thread-safe)."""
 
     node: Any
-    callback_for: Callable[[str], Callable[[Any], None]]
+    callback_for: Callable[[str], Callable[[Any, Any], None]]
     say: Callable[[str], None]
+    gaps: _SequenceGaps = field(default_factory=_SequenceGaps)
     subs: dict[str, TopicSub] = field(default_factory=dict)
     handles: dict[str, Any] = field(default_factory=dict)
     lost: dict[str, int] = field(default_factory=dict)
@@ -243,9 +282,20 @@ class _Subscriptions:
             self.say(line)
 
     def take_lost(self) -> dict[str, int]:
-        """Losses the middleware reported since the last call, by role."""
+        """Losses since the last call, by role: sequence gaps where the middleware numbers
+        its samples, else what its message-lost events reported."""
+        for role, handle in self.handles.items():
+            try:
+                self.gaps.single[role] = handle.get_publisher_count() == 1
+            except Exception:  # a subscription being destroyed: keep the last answer
+                pass
+        gaps = self.gaps.take()
         with self._lock:
-            out, self.lost = dict(self.lost), {}
+            events, self.lost = dict(self.lost), {}
+        out = {role: n for role, n in gaps.items() if n}
+        for role, n in events.items():
+            if n and not self.gaps.numbered(role):
+                out[role] = out.get(role, 0) + n
         return out
 
 
@@ -315,7 +365,7 @@ def record_ros2(
     say = say or _default_say
     if config.fastdds_large_data:
         env = dict(os.environ)
-        use_large_data_profile(env, Path(tempfile.gettempdir()))
+        use_large_data_profile(env, Path(tempfile.gettempdir()), receiver=True)
         os.environ.update(env)  # read by Fast DDS when the participant is created
     rclpy = _import_rclpy()
     executors = importlib.import_module("rclpy.executors")
@@ -338,6 +388,7 @@ def record_ros2(
         overwrite=overwrite,
         queue_size=WRITER_QUEUE,
         flush_interval_s=config.flush_interval_s,
+        sync_every_bytes=SYNC_EVERY_BYTES,
     )
     context: Any = None
     node: Any = None
@@ -360,9 +411,12 @@ def record_ros2(
 
             taken = [0]  # messages the middleware handed over (read by the final drain)
 
-            def callback_for(role: str) -> Callable[[Any], None]:
-                def callback(data: bytes) -> None:
+            gaps = _SequenceGaps()
+
+            def callback_for(role: str) -> Callable[[Any, Any], None]:
+                def callback(data: bytes, info: Any) -> None:
                     taken[0] += 1
+                    gaps.seen(role, info)
                     if cache.admit(role, len(data)):
                         inbox.put((role, data, time.time_ns()))
 
@@ -374,7 +428,7 @@ def record_ros2(
                 while not halt.is_set() and context.ok():
                     executor.spin_once(timeout_sec=0.05)
 
-            subs = _Subscriptions(node, callback_for, say)
+            subs = _Subscriptions(node, callback_for, say, gaps=gaps)
             try:
                 _wait_for_publishers(node, [s.topic for s in config.topics], config.discovery_s)
                 for sub in config.topics:

@@ -164,25 +164,49 @@ FASTDDS_LARGE_DATA_XML: Final = """<?xml version="1.0" encoding="UTF-8" ?>
 </dds>
 """
 FASTDDS_PROFILE_VARS: Final = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
+#: Shared-memory segment of a participant that only receives large data (the recorder): a
+#: reader takes each sample from the writer's segment, so its own segment only carries its
+#: small messages (acknowledgements, discovery). Fast DDS touches every page of its segment
+#: at start-up, so the 512 MiB of a publisher's profile would be 512 MiB of the recorder's
+#: resident memory for nothing.
+RECEIVER_SEGMENT_BYTES: Final = 8 * 1024 * 1024
+_SEGMENT_TAG: Final = "<segment_size>536870912</segment_size>"
 
 
-def write_fastdds_profile(path: Path) -> Path:
-    """Write :data:`FASTDDS_LARGE_DATA_XML` to ``path`` (atomically) and return it."""
+def write_fastdds_profile(path: Path, *, segment_bytes: int | None = None) -> Path:
+    """Write :data:`FASTDDS_LARGE_DATA_XML` to ``path`` (atomically) and return it;
+    ``segment_bytes`` replaces its shared-memory segment size (a receiving participant)."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    text = FASTDDS_LARGE_DATA_XML
+    if segment_bytes is not None:
+        text = text.replace(_SEGMENT_TAG, f"<segment_size>{int(segment_bytes)}</segment_size>")
     tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
-    tmp.write_text(FASTDDS_LARGE_DATA_XML, encoding="utf-8")
+    tmp.write_text(text, encoding="utf-8")
     tmp.replace(path)
     return path
 
 
-def use_large_data_profile(env: dict[str, str], directory: Path) -> None:
-    """Point Fast DDS at the large-data profile unless the environment names one already."""
+def _is_our_large_profile(path: Path) -> bool:
+    try:
+        return path.read_text(encoding="utf-8") == FASTDDS_LARGE_DATA_XML
+    except OSError:
+        return False
+
+
+def use_large_data_profile(env: dict[str, str], directory: Path, *, receiver: bool = False) -> None:
+    """Point Fast DDS at the large-data profile unless the environment names one already;
+    ``receiver``: the profile of a participant that receives large data but sends none."""
     if env.get("RMW_IMPLEMENTATION", RMW) != RMW:
         return
-    if any(env.get(var) for var in FASTDDS_PROFILE_VARS):
-        return
+    named = [env[var] for var in FASTDDS_PROFILE_VARS if env.get(var)]
+    if named and not (receiver and all(_is_our_large_profile(Path(p)) for p in named)):
+        return  # the lab's own profile (ours, named for the lab's nodes, is swapped)
+    for var in FASTDDS_PROFILE_VARS:
+        env.pop(var, None)
+    name = "comgrasp_fastdds_receiver.xml" if receiver else "comgrasp_fastdds_large_data.xml"
+    segment = RECEIVER_SEGMENT_BYTES if receiver else None
     env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(
-        write_fastdds_profile(directory / "comgrasp_fastdds_large_data.xml")
+        write_fastdds_profile(directory / name, segment_bytes=segment)
     )
 
 

@@ -140,6 +140,7 @@ class SessionRecorder:
         queue_size: int = 64,
         chunk_size: int = 4 * 1024 * 1024,
         flush_interval_s: float | None = None,
+        sync_every_bytes: int | None = None,
     ) -> None:
         if compression not in ("none", "lz4", "zstd"):
             msg = f"compression must be none, lz4 or zstd, got {compression!r}"
@@ -152,6 +153,9 @@ class SessionRecorder:
             raise RecorderError(msg)
         if flush_interval_s is not None and not flush_interval_s > 0:
             msg = f"flush_interval_s must be > 0 or None, got {flush_interval_s}"
+            raise RecorderError(msg)
+        if sync_every_bytes is not None and sync_every_bytes < 1:
+            msg = f"sync_every_bytes must be >= 1 or None, got {sync_every_bytes}"
             raise RecorderError(msg)
         self._path = Path(path)
         self._config = dict(config)
@@ -218,6 +222,7 @@ class SessionRecorder:
             session_records=records,
             index=index,
             flush_interval_s=flush_interval_s,
+            sync_every_bytes=sync_every_bytes,
         )
         self._previous_handlers: dict[int, Any] = {}
         self._install_signal_handlers()

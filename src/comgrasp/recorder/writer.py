@@ -78,10 +78,11 @@ class TrialFile:
         library: str,
         session_records: list[tuple[str, dict[str, str]]],
         attachments: list[AttachmentItem],
+        sync_every_bytes: int | None = None,
     ) -> None:
         self.final_path = final_path
         self.partial_path = final_path.with_name(final_path.name + PARTIAL_SUFFIX)
-        self._stream = ThreadedFileStream(self.partial_path)
+        self._stream = ThreadedFileStream(self.partial_path, sync_every_bytes=sync_every_bytes)
         self._writer = Writer(
             self._stream,  # type: ignore[arg-type]  # write/tell are all it uses
             chunk_size=chunk_size,
@@ -316,8 +317,10 @@ class BackgroundWriter:
         session_records: list[tuple[str, dict[str, str]]],
         index: SessionIndex,
         flush_interval_s: float | None = None,
+        sync_every_bytes: int | None = None,
     ) -> None:
         self.work_dir = work_dir
+        self._sync_every_bytes = sync_every_bytes
         #: the open trial's file is flushed at least this often (None: when chunks fill)
         self._flush_interval_s = flush_interval_s
         self._flushed_at = 0.0
@@ -491,6 +494,7 @@ class BackgroundWriter:
             library=self._library,
             session_records=self._session_records,
             attachments=self._attachments,
+            sync_every_bytes=self._sync_every_bytes,
         )
         for item in [*self._static_tf, *self._latched.values(), *self._pending]:
             self._write(self._file, item)
