@@ -163,7 +163,8 @@ def main() -> int:
             f"{args.tf_hz:g} Hz; compression {config.compression}, max_cache_mb "
             f"{config.max_cache_mb:g}, {os.cpu_count()} cores"
         )
-        topics = [wk.TOPIC_CLOUD_GRASP, wk.TOPIC_CLOUD_LIFT][: args.cameras] + [wk.TOPIC_TF]
+        cameras = [wk.TOPIC_CLOUD_GRASP, wk.TOPIC_CLOUD_LIFT][: args.cameras]
+        topics = [*cameras, wk.TOPIC_TF]
         total_sent = total_written = total_silent = total_dropped = 0
         for topic in topics:
             counts = recorded.get("topics", {}).get(topic, {})
@@ -183,7 +184,8 @@ def main() -> int:
         share = cpu_s / wall_s if wall_s > 0 else float("nan")
         print(f"  recorder CPU: {cpu_s:.1f} s over {wall_s:.1f} s = {100 * share:.0f}% of one core")
         print(
-            f"  recorder peak memory: {peak_mb:.0f} MB (cache peak {recorded.get('cache_peak_mb')} MB)"
+            f"  recorder peak memory: {peak_mb:.0f} MB "
+            f"(cache peak {recorded.get('cache_peak_mb')} MB)"
         )
         print(f"  trial file finished {finish_lag_s:.2f} s after the trial's end")
         print(f"  publisher max lateness: {1000 * published.get('max_late_s', 0):.1f} ms")

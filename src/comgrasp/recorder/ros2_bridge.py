@@ -285,10 +285,9 @@ class _Subscriptions:
         """Losses since the last call, by role: sequence gaps where the middleware numbers
         its samples, else what its message-lost events reported."""
         for role, handle in self.handles.items():
-            try:
+            # a subscription being destroyed raises: keep the last answer
+            with contextlib.suppress(Exception):
                 self.gaps.single[role] = handle.get_publisher_count() == 1
-            except Exception:  # a subscription being destroyed: keep the last answer
-                pass
         gaps = self.gaps.take()
         with self._lock:
             events, self.lost = dict(self.lost), {}
