@@ -141,6 +141,24 @@ def _tf(t: float) -> Any:
     return rm.tf_message([tf])
 
 
+#: A topic beyond the roles (``topics_extra``) in the quirky lab: joint states at 10 Hz.
+JOINT_STATES = "/joint_states"
+TYPE_JOINT_STATE = "sensor_msgs/msg/JointState"
+
+
+def _joint_state(t: float) -> Any:
+    from comgrasp.msgs import typestore
+
+    store = typestore()
+    return store.types[TYPE_JOINT_STATE](
+        header=rm.header(stamp(t), ""),
+        name=["joint1", "joint2"],
+        position=np.array([0.1, t], dtype=np.float64),
+        velocity=np.zeros(2, dtype=np.float64),
+        effort=np.zeros(0, dtype=np.float64),
+    )
+
+
 def quirky_lab(*, ids: bool = True, tf_after_s: float = 4.5) -> LabScript:
     """Five trials of a lab that is not the happy path (issue 19, cases 1, 2, 3 and 10).
 
@@ -195,6 +213,8 @@ def quirky_lab(*, ids: bool = True, tf_after_s: float = 4.5) -> LabScript:
     t = 0.0
     while t <= end_t:
         script.add(t, wk.TOPIC_TF, wk.TYPE_TFMESSAGE, _tf(t))
+        if round(t * 50) % 5 == 0:
+            script.add(t, JOINT_STATES, TYPE_JOINT_STATE, _joint_state(t))
         t = round(t + 0.02, 6)
     return script
 

@@ -18,17 +18,32 @@ from comgrasp import wellknown as wk
 from comgrasp.analysis.mcap_scan import scan_file
 from comgrasp.analysis.session import TrialFile, open_session
 from comgrasp.analysis.trial_tables import load_trials
+from comgrasp.errors import RecorderError
 from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
 from comgrasp.recorder import ros_messages as rm
 from comgrasp.recorder.metadata_yaml import METADATA_FILE, read_index
-from comgrasp.recorder.ros2_config import lab_config_from_dict
+from comgrasp.recorder.ros2_config import (
+    EXTRA_ROLE_PREFIX,
+    TopicSub,
+    lab_config_from_dict,
+    load_lab_config,
+)
 from comgrasp.recorder.ros2_core import CUSTOM_ROS2_COUNTS, BridgeCore, ReceiveCache
 from comgrasp.recorder.writer import PARTIAL_SUFFIX, trial_file_name
 from comgrasp.records import ActionRecord, Transform
 
 sys.path.insert(0, str(Path(__file__).parent))
-from ros2_scenarios import NS, LabScript, late_start_lab, quirky_lab, reward_of, stamp
+from ros2_scenarios import (
+    JOINT_STATES,
+    NS,
+    TYPE_JOINT_STATE,
+    LabScript,
+    late_start_lab,
+    quirky_lab,
+    reward_of,
+    stamp,
+)
 
 sys.path.pop(0)
 
@@ -45,10 +60,23 @@ def _record(
 ) -> BridgeCore:
     """Feed the script (from ``since`` s on, plus the ``keep`` topics' earlier messages at
     ``since``, as a latched publisher delivers them) and let 6 s pass after its end."""
-    config = lab_config_from_dict({"trials": {"settle_s": 0.3, "idle_timeout_s": 2.0, **trials}})
-    roles = {s.topic: s.role for s in config.topics}
+    config = lab_config_from_dict(
+        {
+            "trials": {"settle_s": 0.3, "idle_timeout_s": 2.0, **trials},
+            "topics_extra": [JOINT_STATES],
+        }
+    )
+    extra = TopicSub(
+        role=EXTRA_ROLE_PREFIX + JOINT_STATES,
+        topic=JOINT_STATES,
+        reliability="best_effort",
+        durability="volatile",
+        depth=100,
+        typename=TYPE_JOINT_STATE,
+    )
+    roles = {s.topic: s.role for s in (*config.topics, extra)}
     with SessionRecorder(out, config={"object_id": "bar_a"}, compression="none") as rec:
-        core = BridgeCore(rec, config)
+        core = BridgeCore(rec, config, extra=[extra])
         now = T0
         for t, topic, _, data, _ in script.sorted():
             if t < since and topic not in keep:
@@ -120,6 +148,11 @@ def test_quirky_lab_every_message_in_its_own_trial(ids: bool, tmp_path: Path) ->
     stored = json.loads(read_index(out / METADATA_FILE).custom_data[CUSTOM_ROS2_COUNTS])
     assert stored["topics"][wk.TOPIC_OUTCOME]["written"] == 4
     assert stored["trials"] == {"complete": 3, "incomplete": 1, "aborted": 1}
+    # a topic beyond the roles, recorded as sent into the trial it arrived in
+    joints = stored["topics"][JOINT_STATES]
+    assert joints["written"] > 0 and set(joints["dropped"]) <= {"outside any trial"}
+    assert joints["received"] == joints["written"] + sum(joints["dropped"].values())
+    assert sum(session.trial_file(k).topic_counts().get(JOINT_STATES, 0) for k in range(5)) > 0
 
 
 def test_without_ids_or_grace_the_late_outcomes_go_astray(tmp_path: Path) -> None:
@@ -242,3 +275,31 @@ def test_the_open_trial_file_is_flushed_at_the_interval(tmp_path: Path) -> None:
         assert counts.get(wk.TOPIC_ACTION) == 1 and counts.get(wk.TOPIC_TRIAL_EVENT) == 2
         rec.end_trial(stamp_ns=3 * NS)
     assert open_session(out).trials["action"].to_list() == [1]
+
+
+def test_qos_overrides_from_a_file_and_extra_topics_in_the_lab_file(tmp_path: Path) -> None:
+    (tmp_path / "qos.yaml").write_text(
+        "/in_hand/grasp/points: {reliability: reliable, depth: 5}\n"
+        "outcome: {durability: transient_local}\n",
+        encoding="utf-8",
+    )
+    lab = tmp_path / "lab.yaml"
+    lab.write_text(
+        "qos_overrides: qos.yaml\n"
+        "topics_extra: {names: [/joint_states], regex: '/wrist_cam/.*', depth: 20}\n",
+        encoding="utf-8",
+    )
+    config = load_lab_config(lab)
+    by_role = {s.role: s for s in config.topics}
+    assert (by_role["cloud_grasp"].reliability, by_role["cloud_grasp"].depth) == ("reliable", 5)
+    assert by_role["outcome"].durability == "transient_local"
+    assert by_role["cloud_lift"].reliability == "best_effort"  # untouched
+    extra = config.extra_topics
+    assert extra.wants("/joint_states") and extra.wants("/wrist_cam/points")
+    assert not extra.wants("/wrist_cam") and extra.depth == 20
+    (tmp_path / "qos.yaml").write_text("/nope: {depth: 1}\n", encoding="utf-8")
+    with pytest.raises(RecorderError, match="no recorded role or topic"):
+        load_lab_config(lab)
+    lab.write_text("topics_extra: {regex: '('}\n", encoding="utf-8")
+    with pytest.raises(RecorderError, match=r"topics_extra\.regex"):
+        load_lab_config(lab)

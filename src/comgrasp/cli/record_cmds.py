@@ -101,8 +101,10 @@ def _record_ros2(
         raise typer.BadParameter("--ros2 needs --config LAB.yaml (see examples/lab.yaml)")
     from comgrasp.recorder.ros2_bridge import BridgeStats, record_ros2, teardown_hung
     from comgrasp.recorder.ros2_config import load_lab_config
+    from comgrasp.recorder.ros2_env import rclpy_or_reexec
 
     config = load_lab_config(lab_config)
+    rclpy_or_reexec(sys.argv[1:])  # no ROS 2 sourced: the wheels' prefix (make ros2), if any
     columns = (TextColumn("{task.description}"), TimeElapsedColumn())
     try:
         with Progress(*columns, console=console, transient=True) as bar:

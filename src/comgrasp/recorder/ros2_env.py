@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import site
 import subprocess
 import sys
 import tempfile
@@ -241,12 +242,23 @@ class Ros2Env:
         return stamp.is_file() and stamp.read_text(encoding="utf-8") == interfaces_digest()
 
     def environ(
-        self, *, domain_id: int, base: Mapping[str, str] | None = None, large_data: bool = True
+        self,
+        *,
+        domain_id: int | None,
+        base: Mapping[str, str] | None = None,
+        large_data: bool = True,
+        loopback: bool = True,
     ) -> dict[str, str]:
-        """Environment of a process that imports rclpy from this prefix, loopback only."""
+        """Environment of a process that imports rclpy from this prefix.
+
+        The running interpreter's own site-packages go first on ``PYTHONPATH``, so that the
+        prefix adds what is only there (rclpy, the message packages) and never shadows the
+        project's numpy, pyyaml or lark with its own copies. ``domain_id`` None keeps the
+        environment's; ``loopback`` limits discovery to this host (tests and benches).
+        """
         env = dict(os.environ if base is None else base)
         site = _site_packages(self.prefix)
-        paths = [str(_site_packages(self.interfaces)), str(site)]
+        paths = [*project_site_dirs(), str(_site_packages(self.interfaces)), str(site)]
         libs = [str(self.interfaces / "lib"), str(self.prefix / "lib")]
         libs += sorted(str(p) for p in site.glob("ros_*.libs"))
         for var, extra in (("PYTHONPATH", paths), ("LD_LIBRARY_PATH", libs)):
@@ -254,9 +266,11 @@ class Ros2Env:
             env[var] = os.pathsep.join([*extra, *old])
         env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(self.interfaces), str(self.prefix)])
         env["RMW_IMPLEMENTATION"] = RMW
-        env["ROS_DOMAIN_ID"] = str(domain_id)
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        env["ROS_LOCALHOST_ONLY"] = "1"  # older distributions
+        if domain_id is not None:
+            env["ROS_DOMAIN_ID"] = str(domain_id)
+        if loopback:
+            env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+            env["ROS_LOCALHOST_ONLY"] = "1"  # older distributions
         env["_ROS_WHEELS_BOOTSTRAP_COMPLETE"] = "1"  # the environment above replaces it
         if large_data:
             use_large_data_profile(env, self.prefix)
@@ -267,6 +281,54 @@ def default_env(root: Path) -> Ros2Env:
     """The prefix named by ``COMGRASP_ROS2_PREFIX``, else ``root/ros2``."""
     prefix = Path(os.environ.get(PREFIX_VAR) or root / "ros2")
     return Ros2Env(prefix=prefix, interfaces=prefix / "comgrasp_interfaces")
+
+
+def project_site_dirs() -> list[str]:
+    """The running interpreter's site-packages (the project's environment)."""
+    dirs = [*site.getsitepackages()]
+    if site.ENABLE_USER_SITE:
+        dirs.append(site.getusersitepackages())
+    return [d for d in dirs if Path(d).is_dir()]
+
+
+#: Set in a ``record --ros2`` process started again with a prefix (no second attempt).
+_REEXEC_VAR: Final = "_COMGRASP_ROS2_REEXEC"
+
+
+def find_prefix() -> Ros2Env | None:
+    """A prefix with the runtime and our interfaces: ``COMGRASP_ROS2_PREFIX``, else
+    ``build/ros2`` of the working directory, else of the source tree (``make ros2``)."""
+    roots = [Path.cwd() / "build", Path(__file__).resolve().parents[3] / "build"]
+    if os.environ.get(PREFIX_VAR):
+        roots = roots[:1]
+    for root in roots:
+        ros = default_env(root)
+        if ros.has_runtime() and ros.has_interfaces():
+            return ros
+    return None
+
+
+def rclpy_or_reexec(argv: Sequence[str]) -> None:
+    """Return when rclpy is importable; else start this command again with the prefix of
+    :func:`find_prefix` (``os.execve``: it does not return), or return when none exists
+    (the caller then says what is missing).
+
+    The dynamic loader reads ``LD_LIBRARY_PATH`` only at start, hence a new process rather
+    than ``sys.path`` edits. ``argv``: the command's arguments after the program name.
+    """
+    import importlib.util
+
+    if importlib.util.find_spec("rclpy") is not None or os.environ.get(_REEXEC_VAR):
+        return
+    ros = find_prefix()
+    if ros is None:
+        return
+    env = ros.environ(domain_id=None, loopback=False)
+    env[_REEXEC_VAR] = "1"
+    cmd = [sys.executable, "-c", "from comgrasp.cli import main; main()", *argv]
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execve(sys.executable, cmd, env)
 
 
 def interfaces_digest() -> str:
@@ -409,7 +471,10 @@ __all__ = [
     "build_interfaces",
     "create_env",
     "default_env",
+    "find_prefix",
     "interfaces_digest",
+    "project_site_dirs",
+    "rclpy_or_reexec",
     "use_large_data_profile",
     "write_fastdds_profile",
 ]
