@@ -191,6 +191,10 @@ def main() -> int:
         print(f"  publisher max lateness: {1000 * published.get('max_late_s', 0):.1f} ms")
         if published.get("publish_failed"):
             print(f"  publisher: {published['publish_failed']} TF publish calls failed")
+        rec_log.close()
+        for line in rec_log_path.read_text(errors="replace").splitlines():
+            if "Error]" in line or line.startswith(("QoS mismatch", "  note:")):
+                print(f"  recorder: {line.strip()}")
         result = {
             "bench": "ros2_load",
             "ratio": round(total_written / total_sent, 4) if total_sent else 0.0,

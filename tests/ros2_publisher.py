@@ -42,6 +42,7 @@ _NS = 1_000_000_000
 
 
 _LATCHED: set[str] = {wk.TOPIC_TF_STATIC}
+_BEST_EFFORT: set[str] = set()
 
 
 def _qos(topic: str) -> Any:
@@ -51,7 +52,9 @@ def _qos(topic: str) -> Any:
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=100,
-        reliability=ReliabilityPolicy.RELIABLE,
+        reliability=ReliabilityPolicy.BEST_EFFORT
+        if topic in _BEST_EFFORT
+        else ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
 
@@ -322,9 +325,11 @@ def main() -> int:
         p.add_argument("--go-file", default="")
         p.add_argument("--no-wait", action="store_true", help="publish without subscribers")
         p.add_argument("--latched", action="append", default=[], help="offer transient local")
+        p.add_argument("--best-effort", action="append", default=[], help="offer best effort")
         p.add_argument("--checkpoint", action="append", default=[], help="NAME=WHAT@TRIAL")
     args = parser.parse_args()
     _LATCHED.update(args.latched)
+    _BEST_EFFORT.update(args.best_effort)
 
     import rclpy
 

@@ -454,12 +454,13 @@ def _environ(ros2: Ros2Env) -> dict[str, str]:
     return env
 
 
-def _lab_file(tmp_path: Path, **trials: Any) -> Path:
+def _lab_file(tmp_path: Path, *, extra: dict[str, Any] | None = None, **trials: Any) -> Path:
     lab = tmp_path / "lab.yaml"
     data = {
         "session": {"config": {"seed": 7, "object_id": "bar_a", "strategy": "major-axis"}},
         "compression": "none",
         "trials": {"settle_s": 0.3, "idle_timeout_s": 2.0, **trials},
+        **(extra or {}),
     }
     lab.write_text(yaml.safe_dump(data), encoding="utf-8")
     return lab
@@ -909,7 +910,7 @@ def test_live_quirky_lab_puts_every_message_in_its_own_trial(
     env = _environ(ros2)
     out = tmp_path / "quirky"
     rec_log, pub_log = tmp_path / "recorder.log", tmp_path / "publisher.log"
-    lab = _lab_file(tmp_path, idle_timeout_s=3.0)
+    lab = _lab_file(tmp_path, extra={"topics_extra": [sc.JOINT_STATES]}, idle_timeout_s=3.0)
     procs.append(_start_recorder(env, lab, out, rec_log))
     script = sc.quirky_lab(tf_after_s=6.0)
     path = script.write(tmp_path / "lab.jsonl")
@@ -942,6 +943,10 @@ def test_live_quirky_lab_puts_every_message_in_its_own_trial(
     assert re.search(r"/comgrasp/outcome\s+received\s+4\s+written\s+4\s+dropped\s+0", log), log
     assert "trial_begin of trial (0, 3) again" in log
     assert re.search(r"^subscribed /comgrasp/outcome \[comgrasp_msgs/msg/GraspOutcome\]", log, re.M)
+    # a topic beyond the roles, subscribed once it appeared in the graph, recorded as sent
+    assert "subscribed /joint_states [sensor_msgs/msg/JointState]" in log
+    joints = stored["topics"][sc.JOINT_STATES]
+    assert joints["written"] > 0 and set(joints["dropped"]) <= {"outside any trial"}
 
 
 @pytest.mark.slow
@@ -985,3 +990,51 @@ def test_live_late_start_and_a_double_ctrl_c_lose_nothing_received(
     assert counts[wk.TOPIC_CLOUD_LIFT] == 1 and counts[wk.TOPIC_OUTCOME] == 1
     assert counts[wk.TOPIC_CANDIDATES] == 1
     assert "outcome of trial (0, 1)" in log and "was not recorded" in log
+
+
+@pytest.mark.slow
+def test_live_plain_record_command_finds_the_prefix_and_names_a_qos_mismatch(
+    ros2: Ros2Env, tmp_path: Path, procs: list[Any]
+) -> None:
+    """`comgrasp record --ros2` in a shell with no ROS 2 set up starts again with the
+    wheels' prefix (its numpy and pyyaml never ahead of the project's), and its start-up
+    lines name a publisher whose QoS cannot match and the topics nobody publishes."""
+    sc = _scenarios()
+    env = _environ(ros2)
+    script = sc.LabScript()
+    script.event(0.0, wk.EVENT_EPISODE_BEGIN, 0, checkpoint="hold")
+    outcome = rm.outcome_msg(
+        OutcomeRecord(0, 0, 0, 0, 0, 0, 0, 0, True, False, True, "stable", 1, 0, 0), stamp_ns=NS
+    )
+    script.add(0.0, wk.TOPIC_OUTCOME, wk.TYPE_OUTCOME, outcome)
+    path = script.write(tmp_path / "lab.jsonl")
+    report = tmp_path / "published.json"
+    args = ["script", str(path), "--no-wait", "--best-effort", wk.TOPIC_OUTCOME]
+    procs.append(_start_publisher(env, [*args, "--report", str(report)], tmp_path / "pub.log"))
+    _wait_for(lambda: Path(f"{report}.hold").exists(), 60, "the lab's publishers")
+    plain = {k: v for k, v in os.environ.items() if not k.startswith(("ROS_", "RMW_", "AMENT"))}
+    plain.pop("LD_LIBRARY_PATH", None)
+    plain.update(
+        PYTHONPATH=str(REPO / "src"),
+        COMGRASP_ROS2_PREFIX=str(ros2.prefix),
+        ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"],
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        PYTHONUNBUFFERED="1",
+    )
+    out, log = tmp_path / "plain", tmp_path / "recorder.log"
+    cmd = [sys.executable, "-c", "from comgrasp.cli import main; main()", "record", "--ros2"]
+    cmd += ["--config", str(_lab_file(tmp_path)), "--out", str(out), "--duration", "1"]
+    done = subprocess.run(
+        cmd, env=plain, stdout=log.open("wb"), stderr=subprocess.STDOUT, timeout=120
+    )
+    text = log.read_text()
+    assert done.returncode == 0, text[-3000:]
+    # named at start-up when discovery was quick, else as soon as the middleware reports it
+    assert re.search(r"QoS mismatch on /comgrasp/outcome: .*(best_effort|reliability)", text), text
+    assert "SHM Transport is not supported" not in text  # the receiver profile is valid
+    assert re.search(r"^subscribed /tf \[tf2_msgs/msg/TFMessage\].*: no publisher yet", text, re.M)
+    probe = "import numpy, yaml, rclpy; print(numpy.__file__); print(yaml.__file__)"
+    where = subprocess.run(
+        [sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True
+    ).stdout.split()
+    assert all(not p.startswith(str(ros2.prefix)) for p in where), where

@@ -41,6 +41,7 @@ class ThreadedFileStream:
         #: then takes milliseconds, not seconds, and a long recording does not fill memory
         self._sync_every = sync_every_bytes
         self._unsynced = 0
+        self._syncs = 0
         self._closed = False
         self._error: BaseException | None = None
         self._queue: queue.Queue[object] = queue.Queue(maxsize=MAX_PENDING_WRITES)
@@ -84,12 +85,17 @@ class ThreadedFileStream:
         if self._sync_every is None:
             return
         self._unsynced += written
-        if self._unsynced >= self._sync_every:
-            if hasattr(os, "posix_fadvise"):  # Linux: write-back starts, clean pages go
-                os.posix_fadvise(self._fd, 0, 0, os.POSIX_FADV_DONTNEED)
-            else:
-                os.fsync(self._fd)
-            self._unsynced = 0
+        if self._unsynced < self._sync_every:
+            return
+        self._unsynced = 0
+        self._syncs += 1
+        # every other time wait for the disk (what was written before is mostly on it by
+        # then), otherwise only start the write-back: the disk stays busy, the dirty data
+        # stays under two intervals, and the final fsync is short
+        if self._syncs % 2 == 0 or not hasattr(os, "posix_fadvise"):
+            os.fdatasync(self._fd)
+        else:  # Linux: write-back starts now, clean pages leave the page cache
+            os.posix_fadvise(self._fd, 0, 0, os.POSIX_FADV_DONTNEED)
 
     def _check(self) -> None:
         if self._error is not None:

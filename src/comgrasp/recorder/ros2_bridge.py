@@ -252,10 +252,11 @@ class _Subscriptions:
                 self.notices.put(f"matched {sub.topic}: {info.current_count} publisher(s)")
 
         def incompatible(info: Any) -> None:
+            policy = str(getattr(info.last_policy_kind, "name", info.last_policy_kind))
+            policy = policy.rsplit("_POLICY_", 1)[-1].lower()
             self.notices.put(
-                f"QoS mismatch on {sub.topic}: a publisher's QoS is incompatible with "
-                f"{sub.describe()} (policy {info.last_policy_kind}; {info.total_count} so far): "
-                "its messages will not arrive"
+                f"QoS mismatch on {sub.topic}: a publisher's {policy} is incompatible with "
+                f"{sub.describe()} ({info.total_count} so far): its messages will not arrive"
             )
 
         def lost(info: Any) -> None:

@@ -170,8 +170,9 @@ FASTDDS_PROFILE_VARS: Final = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAUL
 #: small messages (acknowledgements, discovery). Fast DDS touches every page of its segment
 #: at start-up, so the 512 MiB of a publisher's profile would be 512 MiB of the recorder's
 #: resident memory for nothing.
-RECEIVER_SEGMENT_BYTES: Final = 8 * 1024 * 1024
+RECEIVER_SEGMENT_BYTES: Final = 16 * 1024 * 1024
 _SEGMENT_TAG: Final = "<segment_size>536870912</segment_size>"
+_MAX_MESSAGE_TAG: Final = "<maxMessageSize>67108864</maxMessageSize>"
 
 
 def write_fastdds_profile(path: Path, *, segment_bytes: int | None = None) -> Path:
@@ -179,8 +180,11 @@ def write_fastdds_profile(path: Path, *, segment_bytes: int | None = None) -> Pa
     ``segment_bytes`` replaces its shared-memory segment size (a receiving participant)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     text = FASTDDS_LARGE_DATA_XML
-    if segment_bytes is not None:
-        text = text.replace(_SEGMENT_TAG, f"<segment_size>{int(segment_bytes)}</segment_size>")
+    if segment_bytes is not None:  # a message must fit its sender's segment
+        size = int(segment_bytes)
+        text = text.replace(_SEGMENT_TAG, f"<segment_size>{size}</segment_size>")
+        limit = min(size, 67108864)
+        text = text.replace(_MAX_MESSAGE_TAG, f"<maxMessageSize>{limit}</maxMessageSize>")
     tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
     tmp.write_text(text, encoding="utf-8")
     tmp.replace(path)
