@@ -303,3 +303,30 @@ def test_qos_overrides_from_a_file_and_extra_topics_in_the_lab_file(tmp_path: Pa
     lab.write_text("topics_extra: {regex: '('}\n", encoding="utf-8")
     with pytest.raises(RecorderError, match=r"topics_extra\.regex"):
         load_lab_config(lab)
+
+
+def test_a_second_stop_signal_hurries_and_a_third_interrupts() -> None:
+    """Ctrl-C once: stop (drain); twice: stop receiving, still write what was received;
+    three times: interrupt."""
+    import os
+    import signal
+    import threading
+
+    from comgrasp.recorder.ros2_bridge import _stop_on_signals
+
+    stop, hurry, names = threading.Event(), threading.Event(), []
+    with _stop_on_signals(stop, names, hurry) as poll:
+        for expected in (stop, hurry):
+            os.kill(os.getpid(), signal.SIGINT)
+            deadline = time.monotonic() + 5.0
+            while not expected.is_set() and time.monotonic() < deadline:
+                poll()
+                time.sleep(0.01)
+            assert expected.is_set()
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline:
+                poll()
+                time.sleep(0.01)
+    assert names == ["SIGINT"] * 3
