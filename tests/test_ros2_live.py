@@ -1023,16 +1023,16 @@ def test_live_plain_record_command_finds_the_prefix_and_names_a_qos_mismatch(
     )
     out, log = tmp_path / "plain", tmp_path / "recorder.log"
     cmd = [sys.executable, "-c", "from comgrasp.cli import main; main()", "record", "--ros2"]
-    cmd += ["--config", str(_lab_file(tmp_path)), "--out", str(out), "--duration", "1"]
-    done = subprocess.run(
-        cmd, env=plain, stdout=log.open("wb"), stderr=subprocess.STDOUT, timeout=120
-    )
-    text = log.read_text()
-    assert done.returncode == 0, text[-3000:]
+    cmd += ["--config", str(_lab_file(tmp_path)), "--out", str(out)]
+    rec = subprocess.Popen(cmd, env=plain, stdout=log.open("wb"), stderr=subprocess.STDOUT)
+    procs.append(rec)
     # named at start-up when discovery was quick, else as soon as the middleware reports it
-    assert re.search(r"QoS mismatch on /comgrasp/outcome: .*(best_effort|reliability)", text), text
-    assert "SHM Transport is not supported" not in text  # the receiver profile is valid
+    mismatch = re.compile(r"QoS mismatch on /comgrasp/outcome: .*(best_effort|reliability)")
+    _wait_for(lambda: mismatch.search(log.read_text()) is not None, 60, "the QoS mismatch line")
+    assert _stop(rec, signal.SIGINT, log) == 0, log.read_text()[-3000:]
+    text = log.read_text()
     assert re.search(r"^subscribed /tf \[tf2_msgs/msg/TFMessage\].*: no publisher yet", text, re.M)
+    assert "SHM Transport is not supported" not in text  # the receiver profile is valid
     probe = "import numpy, yaml, rclpy; print(numpy.__file__); print(yaml.__file__)"
     where = subprocess.run(
         [sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True
