@@ -330,3 +330,17 @@ def test_a_second_stop_signal_hurries_and_a_third_interrupts() -> None:
                 poll()
                 time.sleep(0.01)
     assert names == ["SIGINT"] * 3
+
+
+def test_the_bridges_file_stream_starts_write_back_every_interval(tmp_path: Path) -> None:
+    """Dirty pages stay few (so the fsync that finishes a trial is short): the stream
+    syncs or starts write-back once per ``sync_every_bytes`` written, whatever the writes."""
+    from comgrasp.recorder._threaded_stream import ThreadedFileStream
+
+    stream = ThreadedFileStream(tmp_path / "f", sync_every_bytes=1 << 20)
+    for _ in range(5):
+        stream.write_parts((b"\0" * (1 << 19), b"\1" * (1 << 19)))  # 1 MiB in two parts
+    stream.flush()
+    stream.close()
+    assert stream._syncs == 5 and stream._unsynced == 0
+    assert (tmp_path / "f").stat().st_size == 5 << 20

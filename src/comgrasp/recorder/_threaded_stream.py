@@ -61,8 +61,9 @@ class ThreadedFileStream:
                 try:
                     if self._error is None:
                         views = [memoryview(p).cast("B") for p in item.parts]
-                        self._write_all(views)
-                        self._maybe_sync(sum(v.nbytes for v in views))
+                        size = sum(v.nbytes for v in views)
+                        self._write_all(views)  # consumes ``views``
+                        self._maybe_sync(size)
                 finally:
                     if item.on_written is not None:
                         item.on_written()
