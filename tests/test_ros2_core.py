@@ -344,3 +344,19 @@ def test_the_bridges_file_stream_starts_write_back_every_interval(tmp_path: Path
     stream.close()
     assert stream._syncs == 5 and stream._unsynced == 0
     assert (tmp_path / "f").stat().st_size == 5 << 20
+
+
+def test_sequence_gaps_count_what_the_middleware_lost_while_one_publisher_sends() -> None:
+    from comgrasp.recorder.ros2_bridge import _SequenceGaps
+
+    gaps = _SequenceGaps()
+    gaps.publishers("tf", 1)
+    for seq in (1, 2, 5, 6, 9):
+        gaps.seen("tf", {"publication_sequence_number": seq})
+    assert gaps.take() == {"tf": 4} and gaps.take() == {}
+    gaps.publishers("tf", 2)  # two publishers interleave their numbers: no counting
+    for seq in (10, 3, 11, 4):
+        gaps.seen("tf", {"publication_sequence_number": seq})
+    assert gaps.take() == {}
+    gaps.seen("cloud_grasp", {"publication_sequence_number": 0})  # not numbered
+    assert not gaps.numbered("cloud_grasp") and gaps.numbered("tf")

@@ -203,6 +203,13 @@ class _SequenceGaps:
         self.single: dict[str, bool] = {}
         self._lost: dict[str, int] = {}
 
+    def publishers(self, role: str, count: int) -> None:
+        """The matched publishers of ``role`` now (from the middleware's matched event)."""
+        with self._lock:
+            self.single[role] = count == 1
+            if count != 1:
+                self._last.pop(role, None)  # numbers interleave: start again when one is left
+
     def seen(self, role: str, info: Any) -> None:
         """Called by the middleware's thread with each message's info."""
         seq = int(info.get("publication_sequence_number") or 0) if info else 0
@@ -248,6 +255,7 @@ class _Subscriptions:
         role = sub.role
 
         def matched(info: Any) -> None:
+            self.gaps.publishers(role, int(info.current_count))
             if getattr(info, "current_count_change", 0) > 0:
                 self.notices.put(f"matched {sub.topic}: {info.current_count} publisher(s)")
 
@@ -285,10 +293,6 @@ class _Subscriptions:
     def take_lost(self) -> dict[str, int]:
         """Losses since the last call, by role: sequence gaps where the middleware numbers
         its samples, else what its message-lost events reported."""
-        for role, handle in self.handles.items():
-            # a subscription being destroyed raises: keep the last answer
-            with contextlib.suppress(Exception):
-                self.gaps.single[role] = handle.get_publisher_count() == 1
         gaps = self.gaps.take()
         with self._lock:
             events, self.lost = dict(self.lost), {}
