@@ -213,8 +213,9 @@ def test_a_message_later_than_the_reorder_window_keeps_its_stamp_and_is_noted(
 ) -> None:
     script = quirky_lab()
     lines = script.sorted()
-    # one /tf message delivered 1 s late (a stalled publisher): past the 0.5 s window
-    index = next(i for i, line in enumerate(lines) if line[1] == wk.TOPIC_TF and line[0] > 0.5)
+    # one /tf message of the open trial 4 delivered 1 s late (a stalled publisher): past
+    # the 0.5 s window, still in its trial
+    index = next(i for i, line in enumerate(lines) if line[1] == wk.TOPIC_TF and line[0] > 2.5)
     t, topic, typename, data, _ = lines.pop(index)
     lines.append((t + 1.0, topic, typename, data, ""))
     late = LabScript(lines)
@@ -360,3 +361,29 @@ def test_sequence_gaps_count_what_the_middleware_lost_while_one_publisher_sends(
     assert gaps.take() == {}
     gaps.seen("cloud_grasp", {"publication_sequence_number": 0})  # not numbered
     assert not gaps.numbered("cloud_grasp") and gaps.numbered("tf")
+
+
+def test_a_cloud_that_arrives_after_its_trial_closed_is_not_given_to_the_next(
+    tmp_path: Path,
+) -> None:
+    """Trial 1's lift cloud delivered 1 s late (past the reorder window, after trial 2
+    began): it is counted and named, and trial 2 does not get a second lift cloud."""
+    lines = quirky_lab().sorted()
+    index = next(
+        i for i, line in enumerate(lines) if line[1] == wk.TOPIC_CLOUD_LIFT and line[0] > 0.5
+    )
+    t, topic, typename, data, _ = lines.pop(index)
+    lines.append((t + 1.0, topic, typename, data, ""))
+    out = tmp_path / "s"
+    core = _record(LabScript(lines), out)
+    session = open_session(out)
+    counts = [session.trial_file(k).topic_counts().get(wk.TOPIC_CLOUD_LIFT, 0) for k in range(4)]
+    assert counts == [1, 0, 1, 1]
+    assert any("arrived after that trial was closed" in p for p in core.stats.problems)
+    assert core.stats.counts("cloud_lift").dropped == {"no trial to place it in": 1}
+    assert session.trials["status"].to_list()[:4] == [
+        "complete",
+        "complete",
+        "incomplete",
+        "complete",
+    ]

@@ -277,6 +277,8 @@ class _Trial:
     last_stamp_ns: int
     roles: set[str] = field(default_factory=set)
     end: _End | None = None
+    #: The stamp the trial was closed with (once closed).
+    closed_ns: int | None = None
 
 
 def _stamp_of(role: str, msg: Any, fallback_ns: int) -> int:
@@ -350,6 +352,10 @@ class BridgeCore:
         self._between_bytes = 0
         self._unfiled: collections.Counter[str] = collections.Counter()  # latched, no file yet
         self._late_by_id: list[float] = []  # seconds after the lab's trial_end
+        self._too_late: collections.Counter[str] = collections.Counter()  # by topic
+        #: (begin, end) stamps of the last closed trials: a stream message stamped inside
+        #: one that arrives after it closed is that trial's, not the next one's
+        self._closed_spans: collections.deque[tuple[int, int]] = collections.deque(maxlen=64)
 
     def add_extra(self, sub: TopicSub) -> None:
         """Record a topic of ``topics_extra`` (found in the graph after start-up)."""
@@ -512,6 +518,12 @@ class BridgeCore:
                 f"trials.reorder_s = {self._rule.reorder_s:g} s behind later-stamped ones: "
                 "routed on arrival, their stamps kept as sent"
             )
+        if self._too_late:
+            listed = ", ".join(f"{t}: {n}" for t, n in sorted(self._too_late.items()))
+            self.stats.problem(
+                f"{sum(self._too_late.values())} message(s) stamped inside a trial arrived after "
+                f"that trial was closed and were not recorded ({listed})"
+            )
         if self._late_by_id:
             self.stats.problem(
                 f"{len(self._late_by_id)} message(s) arrived after their trial's trial_end and "
@@ -574,6 +586,10 @@ class BridgeCore:
     # routing ---------------------------------------------------------------------------------
 
     def _route(self, item: _Item, now_ns: int) -> None:
+        if self._stamped_in_closed_trial(item):
+            self._drop(item, DROP_UNPLACED)
+            self._too_late[self.stats.counts(item.role).topic] += 1
+            return
         trial = self._trial
         if trial is not None and trial.end is not None:
             if self._opens_next(item):
@@ -670,6 +686,20 @@ class BridgeCore:
             and self._trial.end is None
         ):
             self._set_end(self._trial, item.stamp_ns, aborted=False, detail="")
+
+    def _stamped_in_closed_trial(self, item: _Item) -> bool:
+        """A stream message (cloud, /tf, ...) stamped inside the last closed trial that
+        arrived after it closed (later than ``reorder_s``): it is that trial's, not the
+        next one's."""
+        if not self._closed_spans or item.role in _LATCHED_ROLES or item.role in KEYED_ROLES:
+            return False  # latched messages go on; actions, outcomes, events decide themselves
+        if self._rule.boundaries == "rule" and item.role == self._rule.begin_on:
+            return False
+        trial = self._trial
+        if trial is not None and item.stamp_ns >= trial.begin_ns:
+            return False
+        stamp = item.stamp_ns
+        return any(begin <= stamp < end for begin, end in reversed(self._closed_spans))
 
     def _hold_between(self, item: _Item) -> None:
         """Keep a message that arrived between trials for the next trial's file; bounded to
@@ -880,6 +910,8 @@ class BridgeCore:
             extra=extra or None,
         )
         self._trial = None
+        trial.closed_ns = max(stamp_ns, trial.begin_ns)
+        self._closed_spans.append((trial.begin_ns, trial.closed_ns))
         self._last_closed = trial
         if trial.key is not None:
             self._remember_closed(trial.key)
