@@ -1038,3 +1038,41 @@ def test_live_plain_record_command_finds_the_prefix_and_names_a_qos_mismatch(
         [sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True
     ).stdout.split()
     assert all(not p.startswith(str(ros2.prefix)) for p in where), where
+
+
+def test_core_keeps_a_late_outcome_in_its_trial_after_the_next_trial_began(
+    source_session: Path, tmp_path: Path
+) -> None:
+    """Trial 0's outcome delivered 0.6 s late: past the reorder window and after trial 1's
+    trial_begin (40 ms after trial 0's end). Routed by stamp alone it joined trial 1 and
+    trial 0 lacked /comgrasp/outcome ("trial 0: topics differ", the issue-15 flake); by its
+    trial id, within the grace window, it stays in trial 0."""
+    messages = _session_messages(source_session)
+    first = messages[0][2]
+    arrivals = []
+    delayed = False
+    for m in messages:
+        at = 10 * NS + (m[2] - first)
+        if m[0] == wk.TOPIC_OUTCOME and not delayed:
+            at, delayed = at + 600_000_000, True
+        arrivals.append((at, m))
+    arrivals.sort(key=lambda a: a[0])
+    out = tmp_path / "late"
+    roles = _role_by_topic()
+    config = lab_config_from_dict({"trials": {"settle_s": 0.3}})
+    with SessionRecorder(
+        out, config=open_session(source_session).config, compression="none"
+    ) as rec:
+        core = BridgeCore(rec, config)
+        now = arrivals[0][0]
+        for at, (topic, _, _, data) in arrivals:
+            while now + 10_000_000 < at:  # the recording loop ticks every few ms
+                now += 10_000_000
+                core.tick(now)
+            now = at
+            core.handle(roles[topic], data, now_ns=now)
+            core.tick(now)
+        core.tick(now + 3 * NS)
+        core.finish("end of test")
+    assert core.stats.trials_complete == 3, core.stats.problems
+    assert_same_trials(source_session, out, range(3))
