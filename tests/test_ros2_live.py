@@ -12,6 +12,7 @@ import contextlib
 import itertools
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -27,14 +28,17 @@ import pytest
 import yaml
 
 from comgrasp import wellknown as wk
+from comgrasp.analysis.mcap_scan import scan_file
 from comgrasp.analysis.session import TrialFile, open_session
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
 from comgrasp.recorder import ros_messages as rm
+from comgrasp.recorder.metadata_yaml import METADATA_FILE, read_index
 from comgrasp.recorder.ros2_bridge import BridgeCore
 from comgrasp.recorder.ros2_config import ROLES, lab_config_from_dict, load_lab_config
 from comgrasp.recorder.ros2_convert import cloud_views, decode
+from comgrasp.recorder.ros2_core import CUSTOM_ROS2_COUNTS
 from comgrasp.recorder.ros2_env import (
     Ros2Env,
     build_interfaces,
@@ -152,14 +156,20 @@ def trial_payloads(path: Path) -> dict[str, list[tuple[int, bytes]]]:
     return {topic: sorted(items) for topic, items in out.items()}
 
 
-def assert_same_trials(source: Path, recorded: Path, trials: range) -> None:
+def assert_same_trials(
+    source: Path, recorded: Path, trials: range, *, allow_partial: bool = False
+) -> None:
     """Every message of every listed trial is in the recording, byte for byte, none extra."""
     src, rec = open_session(source), open_session(recorded)
-    assert not rec.problems, rec.problems
+    problems = [p for p in rec.problems if not (allow_partial and ".partial" in p)]
+    assert not problems, problems
     for trial in trials:
         want = trial_payloads(src.trial_file(trial).path)
         got = trial_payloads(rec.trial_file(trial).path)
-        assert sorted(got) == sorted(want), f"trial {trial}: topics differ"
+        assert sorted(got) == sorted(want), (
+            f"trial {trial}: topics differ: missing {sorted(set(want) - set(got))}, "
+            f"extra {sorted(set(got) - set(want))}"
+        )
         for topic in want:
             assert len(got[topic]) == len(want[topic]), (
                 f"trial {trial} {topic}: {len(got[topic])} recorded, {len(want[topic])} sent"
@@ -444,12 +454,13 @@ def _environ(ros2: Ros2Env) -> dict[str, str]:
     return env
 
 
-def _lab_file(tmp_path: Path, **trials: Any) -> Path:
+def _lab_file(tmp_path: Path, *, extra: dict[str, Any] | None = None, **trials: Any) -> Path:
     lab = tmp_path / "lab.yaml"
     data = {
         "session": {"config": {"seed": 7, "object_id": "bar_a", "strategy": "major-axis"}},
         "compression": "none",
         "trials": {"settle_s": 0.3, "idle_timeout_s": 2.0, **trials},
+        **(extra or {}),
     }
     lab.write_text(yaml.safe_dump(data), encoding="utf-8")
     return lab
@@ -475,6 +486,36 @@ def _start_recorder(
 def _start_publisher(env: dict[str, str], args: list[str], log: Path) -> subprocess.Popen[bytes]:
     cmd = [sys.executable, str(PUBLISHER), *args]
     return subprocess.Popen(cmd, env=env, stdout=log.open("wb"), stderr=subprocess.STDOUT)
+
+
+def _matched(log: Path) -> set[str]:
+    """Topics the recorder said it matched a publisher on (its reader's side of the match)."""
+    text = log.read_text(encoding="utf-8", errors="replace") if log.exists() else ""
+    return set(re.findall(r"^matched (\S+):", text, re.MULTILINE))
+
+
+def _publish_when_matched(
+    env: dict[str, str], args: list[str], log: Path, rec_log: Path, topics: set[str]
+) -> subprocess.Popen[bytes]:
+    """Start the publisher, and let it publish once the recorder has matched every topic.
+
+    Best-effort data (the scene cloud, first of the session) is delivered only once the
+    recorder's reader has matched the writer; the publisher's own match count says nothing
+    of that side, so the start waits for the recorder's "matched" lines, not for a time.
+    """
+    go = log.with_suffix(".go")
+    pub = _start_publisher(env, [*args, "--go-file", str(go)], log)
+    _wait_for(
+        lambda: topics <= _matched(rec_log) or pub.poll() is not None,
+        60,
+        f"the recorder to match {sorted(topics - _matched(rec_log))}",
+    )
+    go.write_text("go", encoding="utf-8")
+    return pub
+
+
+def _published_topics(source: Path) -> set[str]:
+    return {m[0] for m in _session_messages(source) if m[0] in _RECORDED_TOPICS}
 
 
 def _wait_for(predicate: Any, timeout_s: float, what: str) -> None:
@@ -527,7 +568,8 @@ def test_live_replay_is_recorded_trial_by_trial(
     rec_log, pub_log = tmp_path / "recorder.log", tmp_path / "publisher.log"
     procs.append(_start_recorder(env, _lab_file(tmp_path), out, rec_log))
     report = tmp_path / "published.json"
-    pub = _start_publisher(env, ["replay", str(source_session), "--report", str(report)], pub_log)
+    args = ["replay", str(source_session), "--report", str(report)]
+    pub = _publish_when_matched(env, args, pub_log, rec_log, _published_topics(source_session))
     procs.append(pub)
     assert pub.wait(timeout=90) == 0, pub_log.read_text()[-3000:]
     _wait_for(lambda: _finished_trials(out) == 3, 20, "3 finished trials")
@@ -538,19 +580,42 @@ def test_live_replay_is_recorded_trial_by_trial(
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
 def test_live_signal_mid_trial_finishes_the_trial_marked(
     ros2: Ros2Env, source_session: Path, tmp_path: Path, procs: list[Any], signum: int
 ) -> None:
+    """SIGINT/SIGTERM: the trial in flight is closed as aborted, named after the signal.
+    SIGKILL about a second into the trial: its .partial file holds what had arrived (the
+    open file is flushed every flush_interval_s), so the kill does not lose all of it."""
     env = _environ(ros2)
     out = tmp_path / "stopped"
     rec_log, pub_log = tmp_path / "recorder.log", tmp_path / "publisher.log"
     procs.append(_start_recorder(env, _lab_file(tmp_path, idle_timeout_s=60.0), out, rec_log))
     report = tmp_path / "published.json"
     args = ["replay", str(source_session), "--hang-in-trial", "1", "--report", str(report)]
-    procs.append(_start_publisher(env, args, pub_log))
+    procs.append(
+        _publish_when_matched(env, args, pub_log, rec_log, _published_topics(source_session))
+    )
     _wait_for(lambda: Path(str(report) + ".paused").exists(), 60, "the publisher to pause")
     _wait_for(lambda: _finished_trials(out) == 1, 20, "trial 0 to finish")
+    if signum == signal.SIGKILL:
+        partial = out / "trial_000001.mcap.partial"
+
+        def flushed() -> bool:
+            if not partial.exists():
+                return False
+            return scan_file(partial).message_counts().get(wk.TOPIC_CLOUD_GRASP) == 1
+
+        _wait_for(flushed, 20, "trial 1's grasp cloud in its .partial file")
+        procs[0].kill()
+        procs[0].wait(timeout=10)
+        counts = scan_file(partial).message_counts()
+        want = trial_payloads(open_session(source_session).trial_file(1).path)
+        assert counts[wk.TOPIC_ACTION] == 1 and counts[wk.TOPIC_CLOUD_GRASP] == 1, counts
+        assert counts[wk.TOPIC_TF] == len(want[wk.TOPIC_TF]), counts
+        assert counts[wk.TOPIC_TRIAL_EVENT] >= 2, counts  # trial_begin, grasp_closed
+        assert_same_trials(source_session, out, range(1), allow_partial=True)
+        return
     time.sleep(1.0)
     assert _stop(procs[0], signum, rec_log) == 0, rec_log.read_text()[-3000:]
     session = open_session(out)
@@ -574,7 +639,7 @@ def test_live_lab_crash_mid_trial_leaves_a_marked_incomplete_trial(
     rec_log, pub_log = tmp_path / "recorder.log", tmp_path / "publisher.log"
     procs.append(_start_recorder(env, _lab_file(tmp_path, idle_timeout_s=1.5), out, rec_log))
     args = ["replay", str(source_session), "--die-in-trial", "2"]
-    pub = _start_publisher(env, args, pub_log)
+    pub = _publish_when_matched(env, args, pub_log, rec_log, _published_topics(source_session))
     procs.append(pub)
     assert pub.wait(timeout=90) == 9  # killed itself mid-trial, like a crashed node
     _wait_for(lambda: _finished_trials(out) == 3, 20, "the silent trial to be closed")
@@ -640,7 +705,8 @@ def test_live_twin_session_is_recorded_trial_by_trial(
     out = tmp_path / "live"
     rec_log, pub_log = tmp_path / "recorder.log", tmp_path / "publisher.log"
     procs.append(_start_recorder(env, _lab_file(tmp_path), out, rec_log))
-    pub = _start_publisher(env, ["replay", str(source), "--speed", "20"], pub_log)
+    args = ["replay", str(source), "--speed", "20"]
+    pub = _publish_when_matched(env, args, pub_log, rec_log, _published_topics(source))
     procs.append(pub)
     assert pub.wait(timeout=120) == 0, pub_log.read_text()[-3000:]
     n = open_session(source).trials.height
@@ -787,7 +853,7 @@ def test_no_message_is_held_longer_than_the_reorder_window(tmp_path: Path) -> No
         core.handle("detection", detection, now_ns=wall)  # no header: stamped on arrival
 
         def held_roles() -> set[str]:
-            return {entry[3].role for entry in core._held}
+            return {entry[-1].role for entry in core._held}
 
         for i in range(1, 101):  # 100 Hz for 1 s, stamps from a simulated clock near zero
             tf = Transform(wk.FRAME_BASE, wk.FRAME_TCP, (0.3, 0.0, 0.2), (0, 0, 0, 1), i * 10**7)
@@ -819,3 +885,194 @@ def test_stop_signals_set_stop_by_handler_or_poll_and_everything_is_restored() -
     assert stop.is_set() and names == ["SIGTERM"]
     assert signal.getsignal(signal.SIGTERM) == before_handler
     assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == before_mask
+
+
+# --------------------------------------------------------------------------------------------
+# Live: labs that are not the happy path (issue 19), scripted in tests/ros2_scenarios.py
+
+
+def _scenarios() -> Any:
+    sys.path.insert(0, str(PUBLISHER.parent))
+    try:
+        import ros2_scenarios
+    finally:
+        sys.path.pop(0)
+    return ros2_scenarios
+
+
+@pytest.mark.slow
+def test_live_quirky_lab_puts_every_message_in_its_own_trial(
+    ros2: Ros2Env, tmp_path: Path, procs: list[Any]
+) -> None:
+    """Late outcomes after the next trial's begin and action, a trial without an action, a
+    doubled trial_begin, an executor that dies while /tf goes on (cases 1, 2, 3, 10)."""
+    sc = _scenarios()
+    env = _environ(ros2)
+    out = tmp_path / "quirky"
+    rec_log, pub_log = tmp_path / "recorder.log", tmp_path / "publisher.log"
+    lab = _lab_file(tmp_path, extra={"topics_extra": [sc.JOINT_STATES]}, idle_timeout_s=3.0)
+    procs.append(_start_recorder(env, lab, out, rec_log))
+    script = sc.quirky_lab(tf_after_s=6.0)
+    path = script.write(tmp_path / "lab.jsonl")
+    pub = _publish_when_matched(env, ["script", str(path)], pub_log, rec_log, script.topics)
+    procs.append(pub)
+    assert pub.wait(timeout=90) == 0, pub_log.read_text()[-3000:]
+    _wait_for(lambda: _finished_trials(out) == 5, 30, "5 finished trials")
+    assert _stop(procs[0], signal.SIGINT, rec_log) == 0, rec_log.read_text()[-3000:]
+    log = rec_log.read_text()
+    session = open_session(out)
+    rows = session.trials.select("status", "action", "reward", "detail").to_dicts()
+    assert [r["status"] for r in rows] == [
+        "complete",
+        "complete",
+        "incomplete",
+        "complete",
+        "aborted",
+    ], (rows, log[-3000:])
+    assert [r["action"] for r in rows] == [0, 1, None, 3, 4]
+    assert [r["reward"] for r in rows] == [sc.reward_of(k) for k in range(4)] + [None]
+    assert rows[2]["detail"].startswith("no action received")
+    assert "no trial-protocol message" in rows[4]["detail"]
+    for k in range(4):
+        counts = session.trial_file(k).topic_counts()
+        assert counts[wk.TOPIC_OUTCOME] == 1 and counts[wk.TOPIC_CLOUD_LIFT] == 1, (k, counts)
+    # every loss is reported: none here, per topic, at the end and in the metadata
+    stored = json.loads(read_index(out / METADATA_FILE).custom_data[CUSTOM_ROS2_COUNTS])
+    outcome = stored["topics"][wk.TOPIC_OUTCOME]
+    assert (outcome["received"], outcome["written"], outcome["dropped"]) == (4, 4, {})
+    assert re.search(r"/comgrasp/outcome\s+received\s+4\s+written\s+4\s+dropped\s+0", log), log
+    assert "trial_begin of trial (0, 3) again" in log
+    assert re.search(r"^subscribed /comgrasp/outcome \[comgrasp_msgs/msg/GraspOutcome\]", log, re.M)
+    # a topic beyond the roles, subscribed once it appeared in the graph, recorded as sent
+    assert "subscribed /joint_states [sensor_msgs/msg/JointState]" in log
+    joints = stored["topics"][sc.JOINT_STATES]
+    assert joints["written"] > 0 and set(joints["dropped"]) <= {"outside any trial"}
+
+
+@pytest.mark.slow
+def test_live_late_start_and_a_double_ctrl_c_lose_nothing_received(
+    ros2: Ros2Env, tmp_path: Path, procs: list[Any]
+) -> None:
+    """Started mid-trial: nothing of that trial goes to the next; the latched candidate set
+    arrives (QoS adapted). Ctrl-C twice right after the lab's trial_end (acknowledged by the
+    recorder): everything received is written, and the trial the lab ended is complete."""
+    sc = _scenarios()
+    env = _environ(ros2)
+    out = tmp_path / "late"
+    rec_log, pub_log = tmp_path / "recorder.log", tmp_path / "publisher.log"
+    report = tmp_path / "published.json"
+    script, _ = sc.late_start_lab(checkpoint="mid1", end_checkpoint="ended")
+    path = script.write(tmp_path / "lab.jsonl")
+    args = ["script", str(path), "--no-wait", "--latched", wk.TOPIC_CANDIDATES]
+    pub = _start_publisher(env, [*args, "--report", str(report)], pub_log)
+    procs.append(pub)
+    _wait_for(lambda: Path(f"{report}.mid1").exists(), 60, "the lab to be in trial 1")
+    rec = _start_recorder(env, _lab_file(tmp_path, idle_timeout_s=30.0), out, rec_log)
+    procs.append(rec)
+    _wait_for(lambda: script.topics <= _matched(rec_log), 60, "the recorder to match the lab")
+    Path(f"{report}.mid1.go").write_text("go", encoding="utf-8")
+    _wait_for(lambda: Path(f"{report}.ended").exists(), 60, "trial 2's end, acknowledged")
+    rec.send_signal(signal.SIGINT)
+    _wait_for(lambda: "draining" in rec_log.read_text(), 20, "the first stop line")
+    rec.send_signal(signal.SIGINT)
+    assert rec.wait(timeout=60) == 0, rec_log.read_text()[-3000:]
+    log = rec_log.read_text()
+    assert re.search(r"draining \d+ messages \([\d.]+ MB\)", log), log[-2000:]
+    assert "stopping now: writing the" in log
+    assert "transient_local: every publisher is latched" in log
+    session = open_session(out)
+    rows = session.trials.select("status", "action", "reward", "detail").to_dicts()
+    assert rows == [{"status": "complete", "action": 2, "reward": sc.reward_of(2), "detail": ""}], (
+        rows,
+        log[-3000:],
+    )
+    counts = session.trial_file(0).topic_counts()
+    assert counts[wk.TOPIC_CLOUD_LIFT] == 1 and counts[wk.TOPIC_OUTCOME] == 1
+    assert counts[wk.TOPIC_CANDIDATES] == 1
+    assert "outcome of trial (0, 1)" in log and "was not recorded" in log
+
+
+@pytest.mark.slow
+def test_live_plain_record_command_finds_the_prefix_and_names_a_qos_mismatch(
+    ros2: Ros2Env, tmp_path: Path, procs: list[Any]
+) -> None:
+    """`comgrasp record --ros2` in a shell with no ROS 2 set up starts again with the
+    wheels' prefix (its numpy and pyyaml never ahead of the project's), and its start-up
+    lines name a publisher whose QoS cannot match and the topics nobody publishes."""
+    sc = _scenarios()
+    env = _environ(ros2)
+    script = sc.LabScript()
+    script.event(0.0, wk.EVENT_EPISODE_BEGIN, 0, checkpoint="hold")
+    outcome = rm.outcome_msg(
+        OutcomeRecord(0, 0, 0, 0, 0, 0, 0, 0, True, False, True, "stable", 1, 0, 0), stamp_ns=NS
+    )
+    script.add(0.0, wk.TOPIC_OUTCOME, wk.TYPE_OUTCOME, outcome)
+    path = script.write(tmp_path / "lab.jsonl")
+    report = tmp_path / "published.json"
+    args = ["script", str(path), "--no-wait", "--best-effort", wk.TOPIC_OUTCOME]
+    procs.append(_start_publisher(env, [*args, "--report", str(report)], tmp_path / "pub.log"))
+    _wait_for(lambda: Path(f"{report}.hold").exists(), 60, "the lab's publishers")
+    plain = {k: v for k, v in os.environ.items() if not k.startswith(("ROS_", "RMW_", "AMENT"))}
+    plain.pop("LD_LIBRARY_PATH", None)
+    plain.update(
+        PYTHONPATH=str(REPO / "src"),
+        COMGRASP_ROS2_PREFIX=str(ros2.prefix),
+        ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"],
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        PYTHONUNBUFFERED="1",
+    )
+    out, log = tmp_path / "plain", tmp_path / "recorder.log"
+    cmd = [sys.executable, "-c", "from comgrasp.cli import main; main()", "record", "--ros2"]
+    cmd += ["--config", str(_lab_file(tmp_path)), "--out", str(out)]
+    rec = subprocess.Popen(cmd, env=plain, stdout=log.open("wb"), stderr=subprocess.STDOUT)
+    procs.append(rec)
+    # named at start-up when discovery was quick, else as soon as the middleware reports it
+    mismatch = re.compile(r"QoS mismatch on /comgrasp/outcome: .*(best_effort|reliability)")
+    _wait_for(lambda: mismatch.search(log.read_text()) is not None, 60, "the QoS mismatch line")
+    assert _stop(rec, signal.SIGINT, log) == 0, log.read_text()[-3000:]
+    text = log.read_text()
+    assert re.search(r"^subscribed /tf \[tf2_msgs/msg/TFMessage\].*: no publisher yet", text, re.M)
+    assert "SHM Transport is not supported" not in text  # the receiver profile is valid
+    probe = "import numpy, yaml, rclpy; print(numpy.__file__); print(yaml.__file__)"
+    where = subprocess.run(
+        [sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True
+    ).stdout.split()
+    assert all(not p.startswith(str(ros2.prefix)) for p in where), where
+
+
+def test_core_keeps_a_late_outcome_in_its_trial_after_the_next_trial_began(
+    source_session: Path, tmp_path: Path
+) -> None:
+    """Trial 0's outcome delivered 0.6 s late: past the reorder window and after trial 1's
+    trial_begin (40 ms after trial 0's end). Routed by stamp alone it joined trial 1 and
+    trial 0 lacked /comgrasp/outcome ("trial 0: topics differ", the issue-15 flake); by its
+    trial id, within the grace window, it stays in trial 0."""
+    messages = _session_messages(source_session)
+    first = messages[0][2]
+    arrivals = []
+    delayed = False
+    for m in messages:
+        at = 10 * NS + (m[2] - first)
+        if m[0] == wk.TOPIC_OUTCOME and not delayed:
+            at, delayed = at + 600_000_000, True
+        arrivals.append((at, m))
+    arrivals.sort(key=lambda a: a[0])
+    out = tmp_path / "late"
+    roles = _role_by_topic()
+    config = lab_config_from_dict({"trials": {"settle_s": 0.3}})
+    with SessionRecorder(
+        out, config=open_session(source_session).config, compression="none"
+    ) as rec:
+        core = BridgeCore(rec, config)
+        now = arrivals[0][0]
+        for at, (topic, _, _, data) in arrivals:
+            while now + 10_000_000 < at:  # the recording loop ticks every few ms
+                now += 10_000_000
+                core.tick(now)
+            now = at
+            core.handle(roles[topic], data, now_ns=now)
+            core.tick(now)
+        core.tick(now + 3 * NS)
+        core.finish("end of test")
+    assert core.stats.trials_complete == 3, core.stats.problems
+    assert_same_trials(source_session, out, range(3))

@@ -9,6 +9,7 @@ learning replay, statistics and CoM estimates also serve imported logs.
 from __future__ import annotations
 
 import json
+import logging
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
@@ -31,6 +32,12 @@ OPTIONAL_COLUMNS: dict[str, tuple[pl.DataType, Any]] = {
 
 TABLE_SUFFIXES = (".parquet", ".csv")
 
+#: Trial statuses that took no (or no whole) part in learning: left out of every analysis.
+#: ``incomplete``: the lab ended the trial but a part (action, outcome) never arrived.
+SKIPPED_STATUSES = ("aborted", "incomplete")
+
+_log = logging.getLogger("comgrasp.analysis")
+
 
 @dataclass(frozen=True)
 class TrialSet:
@@ -45,6 +52,20 @@ class TrialSet:
     candidates: pl.DataFrame | None = None
     configs: dict[str, dict[str, Any]] = field(default_factory=dict)
     objects: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: Trials left out and why (also logged as warnings, which the CLI prints).
+    notes: tuple[str, ...] = ()
+
+
+def _incomplete_notes(df: pl.DataFrame, name: str) -> list[str]:
+    """One note per incomplete trial of a session (the analysis skips it)."""
+    if "status" not in df.columns or df.height == 0:
+        return []
+    bad = df.filter(pl.col("status") == "incomplete")
+    detail = bad["detail"] if "detail" in bad.columns else pl.Series([""] * bad.height)
+    return [
+        f"{name}: trial {trial} skipped: incomplete ({why or 'parts missing'})"
+        for trial, why in zip(bad["trial"].to_list(), detail.to_list(), strict=True)
+    ]
 
 
 def check_columns(
@@ -66,7 +87,7 @@ def has_outcome() -> pl.Expr:
         | pl.col("z_m").is_not_null()
         | ~pl.col("is_valid")
     )
-    return (pl.col("status").fill_null("complete") != "aborted") & measured
+    return ~pl.col("status").fill_null("complete").is_in(list(SKIPPED_STATUSES)) & measured
 
 
 #: Key of a parquet trials table's file metadata holding what the sessions carry beside
@@ -188,7 +209,8 @@ def load_session_set(sessions: Sequence[Any]) -> TrialSet:
     """Opened sessions as one checked TrialSet (trials, candidates, configs, objects)."""
     tables = [check_columns(s.trials, source=s.path, session=s.name) for s in sessions]
     trials = pl.concat(tables, how="diagonal_relaxed") if tables else pl.DataFrame()
-    return replace(session_extras(sessions), trials=trials)
+    notes = tuple(n for s in sessions for n in _incomplete_notes(s.trials, s.name))
+    return replace(session_extras(sessions), trials=trials, notes=notes)
 
 
 def _load_sessions(
@@ -233,6 +255,7 @@ def load_trials(paths: Iterable[str | Path]) -> TrialSet:
     cand_rows: list[dict[str, Any]] = []
     configs: dict[str, dict[str, Any]] = {}
     objects: dict[str, dict[str, Any]] = {}
+    notes: list[str] = []
     for p in path_list:
         if not p.exists():
             raise ImportDataError("no such file or directory", path=p)
@@ -245,6 +268,7 @@ def load_trials(paths: Iterable[str | Path]) -> TrialSet:
             continue
         if p.is_file() and p.suffix in TABLE_SUFFIXES:
             table = read_trialset(p)
+            notes.extend(_incomplete_notes(table.trials, p.stem))
             tables.append(table.trials)
             if table.candidates is not None:
                 cand_rows.extend(table.candidates.to_dicts())
@@ -256,11 +280,14 @@ def load_trials(paths: Iterable[str | Path]) -> TrialSet:
         cand_rows.extend(c)
         configs.update(extra.configs)
         objects.update(extra.objects)
+        notes.extend(extra.notes)
     if not tables:
         raise ImportDataError("no trials found", path=path_list[0])
     trials = pl.concat(tables, how="diagonal_relaxed")
     candidates = pl.DataFrame(cand_rows) if cand_rows else None
-    return TrialSet(trials, candidates, configs, objects)
+    for note in notes:
+        _log.warning("note: %s", note)
+    return TrialSet(trials, candidates, configs, objects, tuple(notes))
 
 
 def synthetic_trials(
@@ -338,6 +365,7 @@ def synthetic_trials(
 __all__ = [
     "OPTIONAL_COLUMNS",
     "REQUIRED_COLUMNS",
+    "SKIPPED_STATUSES",
     "TABLE_METADATA_KEY",
     "TABLE_SUFFIXES",
     "UNIT_RENAMES",

@@ -33,9 +33,15 @@ class _Parts:
 class ThreadedFileStream:
     """Exclusive-create a file and write to it from a background I/O thread."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, *, sync_every_bytes: int | None = None) -> None:
         self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         self._position = 0
+        #: start the write-back of what was written after this many bytes (and drop it from
+        #: the page cache), so that dirty pages stay few: the fsync that finishes the file
+        #: then takes milliseconds, not seconds, and a long recording does not fill memory
+        self._sync_every = sync_every_bytes
+        self._unsynced = 0
+        self._syncs = 0
         self._closed = False
         self._error: BaseException | None = None
         self._queue: queue.Queue[object] = queue.Queue(maxsize=MAX_PENDING_WRITES)
@@ -54,7 +60,10 @@ class ThreadedFileStream:
                 assert isinstance(item, _Parts)
                 try:
                     if self._error is None:
-                        self._write_all([memoryview(p).cast("B") for p in item.parts])
+                        views = [memoryview(p).cast("B") for p in item.parts]
+                        size = sum(v.nbytes for v in views)
+                        self._write_all(views)  # consumes ``views``
+                        self._maybe_sync(size)
                 finally:
                     if item.on_written is not None:
                         item.on_written()
@@ -72,6 +81,22 @@ class ThreadedFileStream:
                 views.pop(0)
             if views and written:
                 views[0] = views[0][written:]
+
+    def _maybe_sync(self, written: int) -> None:
+        if self._sync_every is None:
+            return
+        self._unsynced += written
+        if self._unsynced < self._sync_every:
+            return
+        self._unsynced = 0
+        self._syncs += 1
+        # every other time wait for the disk (what was written before is mostly on it by
+        # then), otherwise only start the write-back: the disk stays busy, the dirty data
+        # stays under two intervals, and the final fsync is short
+        if self._syncs % 2 == 0 or not hasattr(os, "posix_fadvise"):
+            os.fdatasync(self._fd)
+        else:  # Linux: write-back starts now, clean pages leave the page cache
+            os.posix_fadvise(self._fd, 0, 0, os.POSIX_FADV_DONTNEED)
 
     def _check(self) -> None:
         if self._error is not None:

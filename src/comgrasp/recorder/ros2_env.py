@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import site
 import subprocess
 import sys
 import tempfile
@@ -164,25 +165,53 @@ FASTDDS_LARGE_DATA_XML: Final = """<?xml version="1.0" encoding="UTF-8" ?>
 </dds>
 """
 FASTDDS_PROFILE_VARS: Final = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
+#: Shared-memory segment of a participant that only receives large data (the recorder): a
+#: reader takes each sample from the writer's segment, so its own segment only carries its
+#: small messages (acknowledgements, discovery). Fast DDS touches every page of its segment
+#: at start-up, so the 512 MiB of a publisher's profile would be 512 MiB of the recorder's
+#: resident memory for nothing.
+RECEIVER_SEGMENT_BYTES: Final = 16 * 1024 * 1024
+_SEGMENT_TAG: Final = "<segment_size>536870912</segment_size>"
+_MAX_MESSAGE_TAG: Final = "<maxMessageSize>67108864</maxMessageSize>"
 
 
-def write_fastdds_profile(path: Path) -> Path:
-    """Write :data:`FASTDDS_LARGE_DATA_XML` to ``path`` (atomically) and return it."""
+def write_fastdds_profile(path: Path, *, segment_bytes: int | None = None) -> Path:
+    """Write :data:`FASTDDS_LARGE_DATA_XML` to ``path`` (atomically) and return it;
+    ``segment_bytes`` replaces its shared-memory segment size (a receiving participant)."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    text = FASTDDS_LARGE_DATA_XML
+    if segment_bytes is not None:  # a message must fit its sender's segment
+        size = int(segment_bytes)
+        text = text.replace(_SEGMENT_TAG, f"<segment_size>{size}</segment_size>")
+        limit = min(size, 67108864)
+        text = text.replace(_MAX_MESSAGE_TAG, f"<maxMessageSize>{limit}</maxMessageSize>")
     tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
-    tmp.write_text(FASTDDS_LARGE_DATA_XML, encoding="utf-8")
+    tmp.write_text(text, encoding="utf-8")
     tmp.replace(path)
     return path
 
 
-def use_large_data_profile(env: dict[str, str], directory: Path) -> None:
-    """Point Fast DDS at the large-data profile unless the environment names one already."""
+def _is_our_large_profile(path: Path) -> bool:
+    try:
+        return path.read_text(encoding="utf-8") == FASTDDS_LARGE_DATA_XML
+    except OSError:
+        return False
+
+
+def use_large_data_profile(env: dict[str, str], directory: Path, *, receiver: bool = False) -> None:
+    """Point Fast DDS at the large-data profile unless the environment names one already;
+    ``receiver``: the profile of a participant that receives large data but sends none."""
     if env.get("RMW_IMPLEMENTATION", RMW) != RMW:
         return
-    if any(env.get(var) for var in FASTDDS_PROFILE_VARS):
-        return
+    named = [env[var] for var in FASTDDS_PROFILE_VARS if env.get(var)]
+    if named and not (receiver and all(_is_our_large_profile(Path(p)) for p in named)):
+        return  # the lab's own profile (ours, named for the lab's nodes, is swapped)
+    for var in FASTDDS_PROFILE_VARS:
+        env.pop(var, None)
+    name = "comgrasp_fastdds_receiver.xml" if receiver else "comgrasp_fastdds_large_data.xml"
+    segment = RECEIVER_SEGMENT_BYTES if receiver else None
     env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(
-        write_fastdds_profile(directory / "comgrasp_fastdds_large_data.xml")
+        write_fastdds_profile(directory / name, segment_bytes=segment)
     )
 
 
@@ -217,12 +246,23 @@ class Ros2Env:
         return stamp.is_file() and stamp.read_text(encoding="utf-8") == interfaces_digest()
 
     def environ(
-        self, *, domain_id: int, base: Mapping[str, str] | None = None, large_data: bool = True
+        self,
+        *,
+        domain_id: int | None,
+        base: Mapping[str, str] | None = None,
+        large_data: bool = True,
+        loopback: bool = True,
     ) -> dict[str, str]:
-        """Environment of a process that imports rclpy from this prefix, loopback only."""
+        """Environment of a process that imports rclpy from this prefix.
+
+        The running interpreter's own site-packages go first on ``PYTHONPATH``, so that the
+        prefix adds what is only there (rclpy, the message packages) and never shadows the
+        project's numpy, pyyaml or lark with its own copies. ``domain_id`` None keeps the
+        environment's; ``loopback`` limits discovery to this host (tests and benches).
+        """
         env = dict(os.environ if base is None else base)
         site = _site_packages(self.prefix)
-        paths = [str(_site_packages(self.interfaces)), str(site)]
+        paths = [*project_site_dirs(), str(_site_packages(self.interfaces)), str(site)]
         libs = [str(self.interfaces / "lib"), str(self.prefix / "lib")]
         libs += sorted(str(p) for p in site.glob("ros_*.libs"))
         for var, extra in (("PYTHONPATH", paths), ("LD_LIBRARY_PATH", libs)):
@@ -230,9 +270,11 @@ class Ros2Env:
             env[var] = os.pathsep.join([*extra, *old])
         env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(self.interfaces), str(self.prefix)])
         env["RMW_IMPLEMENTATION"] = RMW
-        env["ROS_DOMAIN_ID"] = str(domain_id)
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        env["ROS_LOCALHOST_ONLY"] = "1"  # older distributions
+        if domain_id is not None:
+            env["ROS_DOMAIN_ID"] = str(domain_id)
+        if loopback:
+            env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+            env["ROS_LOCALHOST_ONLY"] = "1"  # older distributions
         env["_ROS_WHEELS_BOOTSTRAP_COMPLETE"] = "1"  # the environment above replaces it
         if large_data:
             use_large_data_profile(env, self.prefix)
@@ -243,6 +285,54 @@ def default_env(root: Path) -> Ros2Env:
     """The prefix named by ``COMGRASP_ROS2_PREFIX``, else ``root/ros2``."""
     prefix = Path(os.environ.get(PREFIX_VAR) or root / "ros2")
     return Ros2Env(prefix=prefix, interfaces=prefix / "comgrasp_interfaces")
+
+
+def project_site_dirs() -> list[str]:
+    """The running interpreter's site-packages (the project's environment)."""
+    dirs = [*site.getsitepackages()]
+    if site.ENABLE_USER_SITE:
+        dirs.append(site.getusersitepackages())
+    return [d for d in dirs if Path(d).is_dir()]
+
+
+#: Set in a ``record --ros2`` process started again with a prefix (no second attempt).
+_REEXEC_VAR: Final = "_COMGRASP_ROS2_REEXEC"
+
+
+def find_prefix() -> Ros2Env | None:
+    """A prefix with the runtime and our interfaces: ``COMGRASP_ROS2_PREFIX``, else
+    ``build/ros2`` of the working directory, else of the source tree (``make ros2``)."""
+    roots = [Path.cwd() / "build", Path(__file__).resolve().parents[3] / "build"]
+    if os.environ.get(PREFIX_VAR):
+        roots = roots[:1]
+    for root in roots:
+        ros = default_env(root)
+        if ros.has_runtime() and ros.has_interfaces():
+            return ros
+    return None
+
+
+def rclpy_or_reexec(argv: Sequence[str]) -> None:
+    """Return when rclpy is importable; else start this command again with the prefix of
+    :func:`find_prefix` (``os.execve``: it does not return), or return when none exists
+    (the caller then says what is missing).
+
+    The dynamic loader reads ``LD_LIBRARY_PATH`` only at start, hence a new process rather
+    than ``sys.path`` edits. ``argv``: the command's arguments after the program name.
+    """
+    import importlib.util
+
+    if importlib.util.find_spec("rclpy") is not None or os.environ.get(_REEXEC_VAR):
+        return
+    ros = find_prefix()
+    if ros is None:
+        return
+    env = ros.environ(domain_id=None, loopback=False)
+    env[_REEXEC_VAR] = "1"
+    cmd = [sys.executable, "-c", "from comgrasp.cli import main; main()", *argv]
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execve(sys.executable, cmd, env)
 
 
 def interfaces_digest() -> str:
@@ -385,7 +475,10 @@ __all__ = [
     "build_interfaces",
     "create_env",
     "default_env",
+    "find_prefix",
     "interfaces_digest",
+    "project_site_dirs",
+    "rclpy_or_reexec",
     "use_large_data_profile",
     "write_fastdds_profile",
 ]
