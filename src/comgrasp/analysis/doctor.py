@@ -180,22 +180,11 @@ def _check_listing(path: Path, listing: _Listing, scans: dict[str, ScanResult]) 
 
 def _rebuilt_index(scans: dict[str, ScanResult]) -> dict[str, Any]:
     """metadata.yaml as the recorder writes it for these (intact) files, parsed."""
-    from comgrasp.recorder.metadata_yaml import FileInfo, SessionIndex
+    from comgrasp.recorder.metadata_yaml import SessionIndex, listing_of_scan
 
     index = SessionIndex()
     for name in sorted(scans):
-        scan = scans[name]
-        stamps = [m.log_time_ns for m in scan.messages]
-        counts: dict[str, tuple[str, str, int]] = {}
-        for m in scan.messages:
-            channel = scan.channels[m.channel_id]
-            schema = scan.schemas.get(channel.schema_id)
-            qos = channel.metadata.get("offered_qos_profiles", "")
-            typename, _, n = counts.get(channel.topic, (schema.name if schema else "", qos, 0))
-            counts[channel.topic] = (typename, qos, n + 1)
-        start = min(stamps, default=0)
-        info = FileInfo(name, start, max(stamps, default=0) - start, len(stamps))
-        index.add_file(info, counts)
+        index.add_file(*listing_of_scan(name, scans[name]))
     doc: dict[str, Any] = safe_yaml.loads(index.render())["rosbag2_bagfile_information"]
     return doc
 

@@ -71,6 +71,21 @@ class FileInfo:
             raise ValueError(msg)
 
 
+def listing_of_scan(name: str, scan: Any) -> tuple[FileInfo, dict[str, tuple[str, str, int]]]:
+    """The metadata.yaml entry of a scanned trial file (``analysis.mcap_scan.ScanResult``):
+    its span and count, and per topic (type, offered QoS, messages), as the writer lists it."""
+    stamps = [m.log_time_ns for m in scan.messages]
+    counts: dict[str, tuple[str, str, int]] = {}
+    for message in scan.messages:
+        channel = scan.channels[message.channel_id]
+        schema = scan.schemas.get(channel.schema_id)
+        qos = channel.metadata.get("offered_qos_profiles", "")
+        typename, _, n = counts.get(channel.topic, (schema.name if schema else "", qos, 0))
+        counts[channel.topic] = (typename, qos, n + 1)
+    start = min(stamps, default=0)
+    return FileInfo(name, start, max(stamps, default=0) - start, len(stamps)), counts
+
+
 @dataclass(slots=True)
 class SessionIndex:
     """The contents of metadata.yaml, updated after each finished trial."""

@@ -14,7 +14,7 @@ from typing import Final
 
 from comgrasp import wellknown as wk
 from comgrasp.errors import RecorderError
-from comgrasp.recorder.metadata_yaml import METADATA_FILE, FileInfo, SessionIndex
+from comgrasp.recorder.metadata_yaml import METADATA_FILE, SessionIndex, listing_of_scan
 
 #: Entries a session directory may hold: what the recorder, resume and doctor write.
 _OURS: Final = re.compile(
@@ -65,22 +65,7 @@ def adopt_finished_file(file: Path, index: SessionIndex) -> bool:
     scan = mcap_scan.scan_file(file)
     if not scan.ok:
         return False
-    stamps = [m.log_time_ns for m in scan.messages]
-    counts: dict[str, tuple[str, str, int]] = {}
-    for message in scan.messages:
-        channel = scan.channels[message.channel_id]
-        schema = scan.schemas.get(channel.schema_id)
-        qos = channel.metadata.get("offered_qos_profiles", "")
-        typename, _, n = counts.get(channel.topic, (schema.name if schema else "", qos, 0))
-        counts[channel.topic] = (typename, qos, n + 1)
-    start = min(stamps, default=0)
-    info = FileInfo(
-        path=file.name,
-        starting_time_ns=start,
-        duration_ns=max(stamps, default=0) - start,
-        message_count=len(stamps),
-    )
-    index.add_file(info, counts)
+    index.add_file(*listing_of_scan(file.name, scan))
     return True
 
 
