@@ -17,7 +17,8 @@ import numpy as np
 
 from comgrasp import wellknown as wk
 from comgrasp.recorder import ros_messages as rm
-from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+from comgrasp.records import ActionRecord, GraspCandidate, Pose, Transform
+from factories import outcome_record
 
 NS = 1_000_000_000
 BASE_NS = 1_700_000_000 * NS
@@ -116,22 +117,14 @@ def _action(trial: int, t: float, *, action: int, episode: int = 0) -> Any:
 
 def _outcome(trial: int, t: float, *, action: int, episode: int = 0) -> Any:
     """The outcome of the trial whose action was ``action`` (its reward tells them apart)."""
-    record = OutcomeRecord(
+    record = outcome_record(
         episode,
         trial,
         action,
-        2.0,
-        0.001,
-        2.0,
-        0.001,
-        2500,
-        True,
-        False,
-        True,
-        "stable",
-        reward_of(action),
-        0.0,
-        6.0,
+        delta_theta_deg=2.0,
+        delta_z_m=0.001,
+        n_lift=2500,
+        reward=reward_of(action),
     )
     return rm.outcome_msg(record, stamp_ns=stamp(t))
 

@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 from comgrasp.analysis.trial_tables import synthetic_trials
 from comgrasp.cli import app
 from comgrasp.errors import ImportDataError, ReplayError
+from factories import outcome_record
 
 runner = CliRunner()
 
@@ -175,7 +176,7 @@ def _record_session(path: Path) -> Path:
     from comgrasp.analysis.qlearning import QTable
     from comgrasp.analysis.reward import compute_reward
     from comgrasp.recorder import SessionRecorder
-    from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose
+    from comgrasp.records import ActionRecord, GraspCandidate, Pose
 
     offsets = (-0.04, -0.02, 0.0, 0.02, 0.04)
     cands = [
@@ -216,22 +217,18 @@ def _record_session(path: Path) -> Path:
             reward, regime = compute_reward(abs(pitch), dz, n_lift=4000)
             before, after = table.update(state, a, reward)
             rec.log_outcome(
-                OutcomeRecord(
+                outcome_record(
                     0,
                     idx,
                     a,
-                    pitch,
-                    dz,
-                    abs(pitch),
-                    dz,
-                    4000,
-                    True,
-                    regime == "drop",
-                    regime == "stable",
-                    regime,
-                    reward,
-                    before,
-                    after,
+                    delta_theta_deg=pitch,
+                    delta_z_m=dz,
+                    z_m=dz,
+                    n_lift=4000,
+                    regime=regime,
+                    reward=reward,
+                    q_before=before,
+                    q_after=after,
                 ),
                 stamp_ns=stamp + 2,
             )

@@ -23,6 +23,7 @@ from comgrasp.errors import ImportDataError
 from comgrasp.importers.bag import cloud_arrays, import_bag, read_boundaries
 from comgrasp.importers.topic_map import TopicMap, load_topic_map
 from comgrasp.msgs import typestore
+from factories import outcome_record
 from same_bytes import assert_same_trees
 
 FOREIGN = "lab_msgs/msg/GripperState"
@@ -344,7 +345,7 @@ def test_ros1_cloud_with_uint8_colour_fields(shared_bags: Path, tmp_path: Path) 
 
 def test_action_and_outcome_topics_feed_the_trials_table(tmp_path: Path) -> None:
     from comgrasp.recorder import ros_messages as rm
-    from comgrasp.records import ActionRecord, OutcomeRecord
+    from comgrasp.records import ActionRecord
 
     store = typestore()
     bag = tmp_path / "learn"
@@ -360,23 +361,7 @@ def test_action_and_outcome_topics_feed_the_trials_table(tmp_path: Path) -> None
                 "trial_begin", episode=0, trial=k, phase="train", detail="", stamp_ns=t0
             )
             act = ActionRecord(0, k, "train", "bar|yaw=0|off=0", k % 2, 0.3, False)
-            out = OutcomeRecord(
-                0,
-                k,
-                k % 2,
-                1.0,
-                0.001,
-                1.0,
-                0.001,
-                5000,
-                True,
-                False,
-                True,
-                "stable",
-                120.0,
-                0.0,
-                6.0,
-            )
+            out = outcome_record(0, k, k % 2, delta_theta_deg=1.0, delta_z_m=0.001, n_lift=5000)
             end = rm.event_msg(
                 "trial_end", episode=0, trial=k, phase="train", detail="", stamp_ns=t0 + S // 2
             )

@@ -23,7 +23,8 @@ from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
 from comgrasp.recorder import ros_messages as rm
 from comgrasp.recorder.buffer_pool import BufferPool
-from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+from comgrasp.records import ActionRecord, GraspCandidate, Pose, Transform
+from factories import outcome_record
 from same_bytes import assert_same_bytes, digest
 
 CONFIG: dict[str, Any] = {"seed": 7, "object_id": "bar_a", "strategy": wk.STRATEGY_MAJOR_AXIS}
@@ -116,22 +117,8 @@ def record_session(
                     wk.TOPIC_CLOUD_LIFT, points, frame_id=wk.FRAME_IN_HAND_OPTICAL, stamp_ns=ts + 5
                 )
                 rec.log_outcome(
-                    OutcomeRecord(
-                        ep,
-                        trial,
-                        k,
-                        -2.5,
-                        -0.001,
-                        2.5,
-                        0.001,
-                        1900,
-                        True,
-                        False,
-                        True,
-                        "stable",
-                        120.0,
-                        0.0,
-                        6.0,
+                    outcome_record(
+                        ep, trial, k, delta_theta_deg=-2.5, delta_z_m=-0.001, n_lift=1900
                     ),
                     stamp_ns=ts + 6,
                 )

@@ -48,6 +48,7 @@ from comgrasp.recorder.ros2_env import (
     remove_segments_since,
 )
 from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+from factories import outcome_record
 
 REPO = Path(__file__).resolve().parents[1]
 PUBLISHER = Path(__file__).with_name("ros2_publisher.py")
@@ -120,22 +121,8 @@ def write_source_session(path: Path, *, trials: int = 3, step_ns: int = 40_000_0
             )
             rec.log_event(wk.EVENT_LIFT_DONE, stamp_ns=t)
             t += step_ns
-            outcome = OutcomeRecord(
-                0,
-                k,
-                action,
-                2.0,
-                0.001,
-                2.0,
-                0.001,
-                2500,
-                True,
-                False,
-                True,
-                "stable",
-                120.0,
-                0.0,
-                6.0,
+            outcome = outcome_record(
+                0, k, action, delta_theta_deg=2.0, delta_z_m=0.001, n_lift=2500
             )
             rec.log_outcome(outcome, stamp_ns=t)
             t += step_ns
