@@ -41,6 +41,7 @@ from comgrasp.analysis.stability_params import (
     StabilityParams,
     stability_rng,
 )
+from comgrasp.numerics import matvec
 
 Vec3 = tuple[float, float, float]
 _NAN3: Final[Vec3] = (math.nan, math.nan, math.nan)
@@ -333,13 +334,6 @@ def _phase_clouds(
 # Axes and metrics ----------------------------------------------------------------------------
 
 
-def _mv(rotation: FloatArray, v: FloatArray) -> FloatArray:
-    """3 x 3 matrix times vector, elementwise (no BLAS: the same bits in every process)."""
-    return np.asarray(
-        rotation[:, 0] * v[0] + rotation[:, 1] * v[1] + rotation[:, 2] * v[2], dtype=np.float64
-    )
-
-
 def _vec3(v: FloatArray) -> Vec3:
     return (float(v[0]), float(v[1]), float(v[2]))
 
@@ -388,7 +382,7 @@ def _axis(
     centroid, normal = plane_normal(cloud)
     rotation = tcp_from_camera[:3, :3]
     translation = tcp_from_camera[:3, 3]
-    u = _mv(rotation.T.copy(), x_tcp)  # gripper x-axis in the optical frame
+    u = matvec(rotation.T.copy(), x_tcp)  # gripper x-axis in the optical frame
     a_tilde = u - float(np.sum(u * normal)) * normal
     norm = math.sqrt(float(np.sum(a_tilde * a_tilde)))
     if norm < 1e-9:
@@ -396,9 +390,9 @@ def _axis(
     a = a_tilde / norm
     start = centroid - half_length_m * a
     end = centroid + half_length_m * a
-    start_tcp = _mv(rotation, start) + translation
-    end_tcp = _mv(rotation, end) + translation
-    a_tcp = _mv(rotation, a)
+    start_tcp = matvec(rotation, start) + translation
+    end_tcp = matvec(rotation, end) + translation
+    a_tcp = matvec(rotation, a)
     pitch = pitch_deg_of_rotation(axis_pose_rotation(a_tcp))
     return _Axis(start_tcp, end_tcp, pitch, normal)
 
@@ -416,8 +410,8 @@ class _Face:
 def _face(points: FloatArray, tcp_from_camera: FloatArray) -> _Face:
     centroid, normal = plane_normal(points)
     rotation, translation = tcp_from_camera[:3, :3], tcp_from_camera[:3, 3]
-    n_tcp = _mv(rotation, normal)
-    c_tcp = _mv(rotation, centroid) + translation
+    n_tcp = matvec(rotation, normal)
+    c_tcp = matvec(rotation, centroid) + translation
     return _Face(points, n_tcp, float(np.sum(n_tcp * c_tcp)))
 
 
