@@ -1,6 +1,7 @@
 """Import a ROS 1 ``.bag``, ROS 2 sqlite3 or ROS 2 MCAP bag into a comgrasp session.
 
-rosbags' :class:`~rosbags.highlevel.AnyReader` reads the three formats. A
+rosbags' readers read the three formats (opened by :mod:`comgrasp.importers.bag_source`,
+which also builds service and action types and reads past a foreign ``metadata.yaml``). A
 :class:`~comgrasp.importers.topic_map.TopicMap` says which of the lab's topics are the
 in-hand and scene clouds, TF, trial events, actions and outcomes; trial windows come from
 the events, from a CSV of boundaries, or (neither given) span the whole bag.
@@ -39,11 +40,12 @@ from typing import Any, Final
 import numpy as np
 import numpy.typing as npt
 from rosbags.convert.converter import is_same_wireformat, migrate_bytes
-from rosbags.highlevel import AnyReader
-from rosbags.typesys import get_types_from_msg
+from rosbags.interfaces import MessageDefinitionFormat
 
 from comgrasp import wellknown as wk
 from comgrasp.errors import ComgraspError, ImportDataError, RecorderError
+from comgrasp.importers.bag_source import BagSource, open_bag
+from comgrasp.importers.bag_types import definition_types
 from comgrasp.importers.topic_map import TopicMap
 from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
@@ -280,7 +282,7 @@ def windows_from_events(events: Sequence[tuple[int, Any]], *, where: str) -> lis
 class _Converter:
     """Bag payload -> message object of our typestore (registering foreign types)."""
 
-    def __init__(self, reader: AnyReader) -> None:
+    def __init__(self, reader: BagSource) -> None:
         self.src = reader.typestore
         self.dst = typestore()
         self.is2 = reader.is2
@@ -294,7 +296,7 @@ class _Converter:
             return
         if msgtype not in self.dst.fielddefs:
             text, _ = self.src.generate_msgdef(msgtype, ros_version=2)
-            types = get_types_from_msg(text, msgtype)
+            types = definition_types(msgtype, MessageDefinitionFormat.MSG, text)
             new = {k: v for k, v in types.items() if k not in self.dst.fielddefs}
             # additive only: names our store already has keep their definition
             self.dst.register(new)
@@ -393,12 +395,6 @@ def _outcome_record(msg: Any, *, episode: int, trial: int) -> OutcomeRecord:
 
 # ---------------------------------------------------------------------------------------------
 # Import
-
-
-def _bag_paths(path: Path) -> list[Path]:
-    if not path.exists():
-        raise ImportDataError("no such bag", path=path)
-    return [path]
 
 
 def _storage(path: Path) -> str:
@@ -591,7 +587,7 @@ class _Writer:
             raise ImportDataError(f"{role} message at {stamp} ns: {err}", column=topic) from None
 
 
-def _windows(reader: AnyReader, conv: _Converter, tmap: TopicMap, path: Path) -> list[TrialWindow]:
+def _windows(reader: BagSource, conv: _Converter, tmap: TopicMap, path: Path) -> list[TrialWindow]:
     if tmap.boundaries is not None:
         return read_boundaries(tmap.boundaries)
     if tmap.trial_events is not None:
@@ -604,7 +600,7 @@ def _windows(reader: AnyReader, conv: _Converter, tmap: TopicMap, path: Path) ->
     return [TrialWindow(start_ns=int(reader.start_time), end_ns=int(reader.end_time))]
 
 
-def _connections(reader: AnyReader, tmap: TopicMap) -> list[Any]:
+def _connections(reader: BagSource, tmap: TopicMap) -> list[Any]:
     roles = tmap.role_of()
     return [
         c
@@ -613,12 +609,16 @@ def _connections(reader: AnyReader, tmap: TopicMap) -> list[Any]:
     ]
 
 
-def _expected_messages(reader: AnyReader, tmap: TopicMap) -> int:
-    """Messages the bag says its imported connections hold."""
-    return sum(int(c.msgcount) for c in _connections(reader, tmap))
+def _expected_messages(reader: BagSource, tmap: TopicMap) -> int:
+    """Messages the imported connections hold: the storage files' own count where known,
+    else what the bag's metadata lists."""
+    conns = _connections(reader, tmap)
+    if reader.storage_counts is not None:
+        return sum(reader.storage_counts.get(t, 0) for t in {c.topic for c in conns})
+    return sum(int(c.msgcount) for c in conns)
 
 
-def _iter_messages(reader: AnyReader, tmap: TopicMap) -> Iterator[tuple[str, str, int, bytes]]:
+def _iter_messages(reader: BagSource, tmap: TopicMap) -> Iterator[tuple[str, str, int, bytes]]:
     conns = _connections(reader, tmap)
     for conn, stamp, raw in reader.messages(connections=conns):
         yield conn.topic, conn.msgtype, int(stamp), raw
@@ -657,22 +657,25 @@ def import_bag(
         raise ImportDataError(str(err)) from None
     if staging.exists():
         shutil.rmtree(staging)
-    try:
-        reader = AnyReader(_bag_paths(src), default_typestore=typestore())
-        reader.open()
-    except ImportDataError:
-        raise
-    except Exception as err:  # rosbags raises many types on files that are not bags
-        text = " ".join(str(err).split())  # one line; a dumped schema is cut short
-        reason = f"{type(err).__name__}: {text[:160]}{'...' if len(text) > 160 else ''}"
-        raise ImportDataError(f"cannot open bag: {reason}", path=src) from None
-    if not reader.connections or reader.message_count == 0:
+    reader = open_bag(src, typestore())
+    held = (
+        sum(reader.storage_counts.values())
+        if reader.storage_counts is not None
+        else reader.message_count
+    )
+    if not reader.connections or held == 0:
         reader.close()
-        raise ImportDataError("the bag holds no messages; nothing to import", path=src)
+        why = "; ".join(reader.notes)
+        msg = "the bag holds no messages" + (f" it can decode ({why})" if why else "")
+        raise ImportDataError(msg + "; nothing to import", path=src)
     try:
         topics = {c.topic for c in reader.connections}
         types = {c.topic: c.msgtype for c in reader.connections}
         for topic, role in tmap.role_of().items():
+            if topic in reader.skipped:
+                why = reader.skipped[topic]
+                msg = f"topic {topic!r} of the map ({role}) cannot be decoded: {why}"
+                raise ImportDataError(msg, path=src)
             if role not in ("tf", "tf_static") and topic not in topics:
                 msg = f"topic {topic!r} of the map ({role}) is not in the bag"
                 raise ImportDataError(msg, path=src)
@@ -703,6 +706,7 @@ def import_bag(
             session_info={"name": target.name, "created_ns": 0, "source": SOURCE},
         ) as rec:
             writer = _Writer(rec, conv, tmap, windows)
+            writer.problems.extend(reader.notes)
             try:
                 expected = _expected_messages(reader, tmap)
                 for topic, msgtype, stamp, raw in _iter_messages(reader, tmap):

@@ -1,0 +1,281 @@
+"""Open a bag of any origin for import: every connection whose type can be built, and a count
+of what its storage really holds.
+
+rosbags' :class:`~rosbags.highlevel.AnyReader` refuses a whole bag when one embedded
+definition does not parse (a service event's ``.srv`` text with its ``---`` separator) or
+does not match its hash, and its rosbag2 directory reader pairs the topics of
+``metadata.yaml`` with the storage file's by topic, type *and* offered QoS: a
+``metadata.yaml`` rewritten by another rosbag2 version (QoS as the version 4-8 YAML string
+beside a version 9 list, or a storage file whose channels carry other profiles) pairs
+nothing, and the reader yields no message at all. Here the file readers are opened
+directly, each definition is parsed on its own (a bad one skips its topic, with a note), and
+a rosbag2 directory is checked against its storage files: when ``metadata.yaml`` would hide
+messages they hold, the storage files are read directly and the import says so.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Collection, Iterator
+from contextlib import suppress
+from dataclasses import dataclass, field
+from pathlib import Path, PurePath
+from typing import Any
+
+from rosbags.interfaces import Connection, MessageDefinitionFormat
+from rosbags.rosbag1 import Reader as Reader1
+from rosbags.rosbag2 import Reader as Reader2
+from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys.store import Typestore
+
+from comgrasp import safe_yaml
+from comgrasp.errors import ImportDataError
+from comgrasp.importers.bag_types import definition_types, has_parts
+
+_METADATA = "metadata.yaml"
+
+
+def _reason(err: BaseException, limit: int = 160) -> str:
+    """One line for an error of rosbags (which may dump a whole schema)."""
+    text = " ".join(str(err).split())
+    return f"{type(err).__name__}: {text[:limit]}{'...' if len(text) > limit else ''}"
+
+
+@dataclass
+class BagSource:
+    """The opened readers of one bag and the typestore built from its definitions."""
+
+    readers: list[Reader1 | Reader2]
+    is2: bool
+    typestore: Typestore
+    connections: list[Connection]
+    #: one line per thing the import must say: topics skipped, metadata not trusted
+    notes: list[str] = field(default_factory=list)
+    #: messages per topic the storage files themselves hold (None: not known)
+    storage_counts: dict[str, int] | None = None
+    #: topics left out, with why
+    skipped: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def message_count(self) -> int:
+        return sum(int(r.message_count) for r in self.readers)
+
+    @property
+    def start_time(self) -> int:
+        return min(int(r.start_time) for r in self.readers)
+
+    @property
+    def end_time(self) -> int:
+        return max(int(r.end_time) for r in self.readers)
+
+    def messages(
+        self, connections: Collection[Connection] = ()
+    ) -> Iterator[tuple[Connection, int, bytes]]:
+        """Messages of ``connections`` (all when empty) in time order over every reader."""
+        wanted = {id(c) for c in connections}
+        generators = []
+        for reader in self.readers:
+            mine = [c for c in reader.connections if not wanted or id(c) in wanted]
+            if mine:
+                generators.append(reader.messages(connections=mine))
+        yield from heapq.merge(*generators, key=lambda m: m[1])
+
+    def close(self) -> None:
+        for reader in self.readers:
+            with suppress(Exception):
+                reader.close()
+
+
+def _metadata(path: Path) -> dict[str, Any] | None:
+    """A rosbag2 directory's bag information, read in bounded time (aliases refused)."""
+    file = path / _METADATA
+    if not (path.is_dir() and file.is_file()):
+        return None
+    try:
+        doc = safe_yaml.load_file(file)
+    except (OSError, UnicodeDecodeError, safe_yaml.UnsafeYamlError) as err:
+        raise ImportDataError(f"cannot read its metadata.yaml: {_reason(err)}", path=path) from None
+    except Exception as err:  # a YAML syntax error
+        raise ImportDataError(f"metadata.yaml is no YAML: {_reason(err)}", path=path) from None
+    info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
+    if not isinstance(info, dict):
+        msg = "metadata.yaml holds no rosbag2_bagfile_information"
+        raise ImportDataError(msg, path=path)
+    return info
+
+
+def _storage_files(path: Path, info: dict[str, Any]) -> list[Path] | None:
+    """The storage files of a directory, when they can be read without its metadata.yaml."""
+    if str(info.get("compression_mode") or "").lower() not in ("", "none"):
+        return None  # compressed files or messages: only the directory reader decompresses
+    names = info.get("relative_file_paths")
+    if not isinstance(names, list) or not names:
+        return None
+    files = [path / PurePath(str(x)).name for x in names]
+    if not all(f.is_file() and f.suffix in (".mcap", ".db3") for f in files):
+        return None
+    return files
+
+
+def _paired(storage: Connection, listed: Collection[Connection]) -> bool:
+    """Whether rosbags' directory reader pairs a storage connection with a listed topic."""
+    return any(
+        c.topic == storage.topic
+        and c.msgtype == storage.msgtype
+        and c.ext == storage.ext
+        and (not storage.digest or not c.digest or c.digest == storage.digest)
+        for c in listed
+    )
+
+
+def _open_files(files: list[Path]) -> list[Reader2]:
+    readers: list[Reader2] = []
+    try:
+        for f in files:
+            reader = Reader2(f)
+            reader.open()
+            readers.append(reader)
+    except BaseException:
+        for r in readers:
+            r.close()
+        raise
+    return readers
+
+
+def _counts(readers: list[Reader2]) -> dict[str, int] | None:
+    """Messages per topic the storage files' own indexes or tables count."""
+    counts: dict[str, int] = {}
+    for reader in readers:
+        per_topic = sum(int(c.msgcount) for c in reader.connections)
+        if per_topic != int(reader.message_count):
+            return None  # an index without per-channel counts: not known
+        for c in reader.connections:
+            counts[c.topic] = counts.get(c.topic, 0) + int(c.msgcount)
+    return counts
+
+
+def _check_directory(path: Path, reader: Reader2, info: dict[str, Any], source: BagSource) -> None:
+    """Compare a rosbag2 directory with its storage files; read the files when they differ."""
+    files = _storage_files(path, info)
+    if files is None:
+        return
+    try:
+        direct = _open_files(files)
+    except Exception as err:  # the directory reader opened them; keep it and say so
+        source.notes.append(f"storage files not readable on their own ({_reason(err)})")
+        return
+    counts = _counts(direct)
+    hidden = sorted(
+        {
+            c.topic
+            for r in direct
+            for c in r.connections
+            if int(c.msgcount) > 0 and not _paired(c, reader.connections)
+        }
+    )
+    if not hidden:
+        for r in direct:
+            r.close()
+        source.storage_counts = counts
+        return
+    reader.close()
+    source.readers = list(direct)
+    source.storage_counts = counts
+    shown = ", ".join(hidden[:3]) + (f" and {len(hidden) - 3} more" if len(hidden) > 3 else "")
+    source.notes.append(
+        f"metadata.yaml (version {info.get('version', '?')}) does not describe {shown} as the "
+        "storage file does (offered QoS in another rosbag2 version's format?): read the "
+        "storage file directly"
+    )
+
+
+def _build_types(source: BagSource, default: Typestore) -> None:
+    """The typestore of the bag's own definitions, one connection at a time.
+
+    A type with no definition in the bag comes from ``default`` when it has it; a definition
+    that does not parse, or disagrees with the hash recorded beside it, drops its topics. A
+    service or action message rebuilt from its ``.srv`` / ``.action`` text is kept when the
+    hash differs (the hash covers rosidl's generated message, not that text), with a note.
+    """
+    types: dict[str, Any] = {}
+    digests: dict[str, str] = {}
+    rebuilt: set[str] = set()
+    bad: dict[str, str] = {}
+    for conn in source.connections:
+        if conn.msgdef.format == MessageDefinitionFormat.NONE or conn.msgtype in types:
+            continue
+        try:
+            types.update(definition_types(conn.msgtype, conn.msgdef.format, conn.msgdef.data))
+        except Exception as err:  # rosbags' parser raises several types
+            bad[conn.msgtype] = f"its definition does not parse ({_reason(err, 100)})"
+            continue
+        if conn.digest:
+            digests[conn.msgtype] = conn.digest
+        if conn.msgdef.format == MessageDefinitionFormat.MSG and has_parts(conn.msgdef.data):
+            rebuilt.add(conn.msgtype)
+    for name, fields in default.fielddefs.items():
+        types.setdefault(name, fields)
+    store = get_typestore(Stores.EMPTY)
+    store.register(types)
+    for msgtype, digest in digests.items():
+        try:
+            have = store.hash_rihs01(msgtype) if source.is2 else store.generate_msgdef(msgtype)[1]
+        except Exception as err:  # a definition that names a type it does not define
+            bad[msgtype] = f"its definition is incomplete ({_reason(err, 100)})"
+            continue
+        if have != digest and msgtype in rebuilt:
+            source.notes.append(
+                f"type {msgtype} rebuilt from its interface text; its recorded hash {digest} "
+                "is of rosidl's generated message and was not checked"
+            )
+        elif have != digest:
+            bad[msgtype] = f"its definition does not match the hash recorded with it ({digest})"
+    for msgtype, why in sorted(bad.items()):
+        topics = sorted({c.topic for c in source.connections if c.msgtype == msgtype})
+        source.skipped.update(dict.fromkeys(topics, f"type {msgtype}: {why}"))
+        source.notes.append(f"{', '.join(topics)}: type {msgtype} skipped: {why}")
+    source.connections = [c for c in source.connections if c.msgtype not in bad]
+    source.typestore = store
+
+
+def open_bag(path: Path, default: Typestore) -> BagSource:
+    """Open a ROS 1 ``.bag``, a rosbag2 directory or a bare ``.mcap`` / ``.db3`` file.
+
+    ImportDataError (one line) when it is no bag; notes on the result say what was skipped.
+    """
+    if not path.exists():
+        raise ImportDataError("no such bag", path=path)
+    info = _metadata(path)
+    is2 = path.suffix != ".bag"
+    notes: list[str] = []
+    try:
+        reader: Reader1 | Reader2 = Reader2(path) if is2 else Reader1(path)
+        reader.open()
+    except Exception as err:  # rosbags raises many types on files that are not bags
+        files = _storage_files(path, info) if info is not None else None
+        try:
+            direct = _open_files(files) if files else None
+        except Exception:  # the storage files are no better: report the first reason
+            direct = None
+        if direct is None:
+            raise ImportDataError(f"cannot open bag: {_reason(err)}", path=path) from None
+        notes.append(
+            f"metadata.yaml (version {info.get('version', '?') if info else '?'}) not readable "
+            f"({_reason(err, 100)}): read the storage file directly"
+        )
+        source = BagSource(list(direct), is2, get_typestore(Stores.EMPTY), [], notes)
+        source.storage_counts = _counts(direct)
+    else:
+        source = BagSource([reader], is2, get_typestore(Stores.EMPTY), [], notes)
+    try:
+        if info is not None and isinstance(reader, Reader2) and source.readers == [reader]:
+            _check_directory(path, reader, info, source)
+        source.connections = [c for r in source.readers for c in r.connections]
+        _build_types(source, default)
+    except BaseException:
+        source.close()
+        raise
+    return source
+
+
+__all__ = ["BagSource", "open_bag"]
