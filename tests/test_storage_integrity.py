@@ -83,7 +83,10 @@ def test_a_changed_trials_index_line_is_caught_and_ignored(session: Path) -> Non
     report = check_session(session)
     assert any(wk.TRIAL_INDEX_FILE in p and "CRC mismatch" in p for p in report.problems)
     assert not report.ok
-    assert open_session(session).trials.row(2, named=True)["reward"] == good
+    reread = open_session(session)
+    assert reread.trials.row(2, named=True)["reward"] == good
+    # the reader says so too (the trial is read from its own file instead)
+    assert any(wk.TRIAL_INDEX_FILE in p and "CRC" in p for p in reread.problems)
 
 
 def test_a_changed_config_copy_is_caught_and_another_copy_read(session: Path) -> None:

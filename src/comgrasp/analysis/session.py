@@ -783,19 +783,22 @@ class _DeferredTrialFile(TrialFile):
         return super().metadata_record(name, only=only)
 
 
-def _trial_index(directory: Path) -> dict[str, tuple[int, str]]:
-    """File name -> (size, trial record JSON) from the trial index (torn lines skipped)."""
+def _trial_index(directory: Path, problems: list[str]) -> dict[str, tuple[int, str]]:
+    """File name -> (size, trial record JSON) from the trial index (torn lines skipped; a
+    line failing its CRC is left out and named in ``problems``)."""
     path = directory / wk.TRIAL_INDEX_FILE
     try:
         text = path.read_text(encoding="utf-8")
     except OSError:
         return {}
     out: dict[str, tuple[int, str]] = {}
-    for line in text.splitlines():
+    for number, line in enumerate(text.splitlines(), start=1):
         try:
             entry = json.loads(line)
-            if crc_problem(entry) is not None:
-                continue  # a changed line: the file is read from its own (CRC-checked) record
+            if (why := crc_problem(entry)) is not None:
+                # a changed line: the file is read from its own (CRC-checked) record
+                problems.append(f"{path}: line {number}: {why}; that trial read from its file")
+                continue
             out[str(entry["file"])] = (int(entry["size"]), str(entry["record"]))
         except (ValueError, KeyError, TypeError, AttributeError):
             continue  # a crash mid-append tears at most the last line
@@ -1118,7 +1121,7 @@ def open_session(path: str | Path) -> Session:
                 problems.append(f"{p}: not listed in {METADATA_FILE} (unlisted trial file)")
     if not on_disk:
         raise SessionError("no trial files (trial_NNNNNN.mcap)", path=root)
-    index = _trial_index(root)
+    index = _trial_index(root, problems)
     files: list[TrialFile] = []
     for p in on_disk:
         entry = index.get(p.name)
