@@ -101,6 +101,7 @@ def test_a_type_without_definition_is_skipped_and_the_rest_imported(tmp_path: Pa
     result = import_bag(path, tmp_path / "out")
     assert "/chatter" in result.copied_topics
     assert any("/mystery" in p and "skipped" in p for p in result.problems)
+    assert (result.messages, result.skipped_messages) == (3, 3)  # written, not written
     info = open_session(tmp_path / "out").info()
     assert info["topics"]["/chatter"]["count"] == 3
     assert "/mystery" not in info["topics"]

@@ -92,6 +92,8 @@ def import_bag_cmd(
         typer.echo(f"types migrated to our definitions: {', '.join(result.migrated_types)}")
     if result.dropped_messages:
         typer.echo(f"{result.dropped_messages} message(s) after the last trial were not written")
+    if result.skipped_messages:
+        typer.echo(f"{result.skipped_messages} message(s) of skipped topics were not written")
     for line in result.problems:
         typer.echo(f"problem: {line}")
 

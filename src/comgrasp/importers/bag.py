@@ -97,9 +97,12 @@ class BagImportResult:
     registered_types: tuple[str, ...]
     dropped_messages: int
     problems: tuple[str, ...] = field(default=())
+    #: messages of topics skipped (type not decodable), named in ``problems``
+    skipped_messages: int = 0
 
     def __post_init__(self) -> None:
-        if self.trials < 0 or self.messages < 0 or self.dropped_messages < 0:
+        counts = (self.trials, self.messages, self.dropped_messages, self.skipped_messages)
+        if min(counts) < 0:
             msg = "counts must be non-negative"
             raise ValueError(msg)
 
@@ -426,6 +429,7 @@ class _Writer:
         self.in_hand: list[tuple[int, Any, str]] = []
         self.clouds = 0
         self.dropped = 0
+        self.skipped = 0
         self.problems: list[str] = []
         self.copied: set[str] = set()
         self.skipped_topics: set[str] = set()
@@ -530,8 +534,11 @@ class _Writer:
             self.dropped += 1
             return
         role = self.tmap.role_of().get(topic)
-        if role == "trial_events" or topic in self.skipped_topics:
+        if role == "trial_events":
             return  # events are consumed as boundaries; our own events replace them
+        if topic in self.skipped_topics:
+            self.skipped += 1
+            return
         try:
             msg = self.conv.message(raw, msgtype)
         except ImportDataError:
@@ -541,6 +548,7 @@ class _Writer:
             if role is not None:
                 raise ImportDataError(f"{msgtype} undecodable ({reason})", column=topic) from None
             self.skipped_topics.add(topic)
+            self.skipped += 1
             self.problems.append(f"{topic}: type {msgtype} cannot be decoded ({reason}); skipped")
             return
         stamp_msg = stamp
@@ -739,13 +747,14 @@ def import_bag(
     return BagImportResult(
         path=target,
         trials=writer.next,
-        messages=done - writer.dropped,
+        messages=done - writer.dropped - writer.skipped,
         clouds=writer.clouds,
         copied_topics=tuple(sorted(writer.copied)),
         migrated_types=tuple(conv.migrated),
         registered_types=tuple(conv.registered),
         dropped_messages=writer.dropped,
         problems=tuple(writer.problems),
+        skipped_messages=writer.skipped,
     )
 
 
