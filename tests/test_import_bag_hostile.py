@@ -345,3 +345,18 @@ def test_a_bag_read_short_of_its_storage_count_fails(
         import_bag(path, tmp_path / "out")
     assert "read 0 of the 4 messages" in _one_line(err)
     assert not (tmp_path / "out").exists()
+
+
+def test_a_rosbag2_directory_without_metadata_yaml_is_read_from_its_storage(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "bag"
+    _qos_bag(path, StoragePlugin.MCAP)
+    (path / "metadata.yaml").unlink()  # a recorder killed before it wrote the metadata
+    result = import_bag(path, tmp_path / "out")
+    assert result.messages == 4
+    assert any("no metadata.yaml" in p for p in result.problems)
+    (tmp_path / "nothing").mkdir()
+    with pytest.raises(ImportDataError) as err:
+        import_bag(tmp_path / "nothing", tmp_path / "out2")
+    assert "not a rosbag2 directory" in _one_line(err)

@@ -238,6 +238,28 @@ def _build_types(source: BagSource, default: Typestore) -> None:
     source.typestore = store
 
 
+def _without_metadata(path: Path, default: Typestore) -> BagSource:
+    """A rosbag2 directory without ``metadata.yaml``: its storage files, read directly."""
+    files = sorted(path.glob("*.mcap")) or sorted(path.glob("*.db3"))
+    if not files:
+        msg = "no metadata.yaml and no .mcap or .db3 storage file: not a rosbag2 directory"
+        raise ImportDataError(msg, path=path)
+    try:
+        direct = _open_files(files)
+    except Exception as err:  # rosbags raises many types on files that are not bags
+        raise ImportDataError(f"cannot open bag: {_reason(err)}", path=path) from None
+    note = f"no metadata.yaml: read its {len(files)} storage file(s) directly"
+    source = BagSource(list(direct), True, get_typestore(Stores.EMPTY), [], [note])
+    source.storage_counts = _counts(direct)
+    try:
+        source.connections = [c for r in source.readers for c in r.connections]
+        _build_types(source, default)
+    except BaseException:
+        source.close()
+        raise
+    return source
+
+
 def open_bag(path: Path, default: Typestore) -> BagSource:
     """Open a ROS 1 ``.bag``, a rosbag2 directory or a bare ``.mcap`` / ``.db3`` file.
 
@@ -248,6 +270,8 @@ def open_bag(path: Path, default: Typestore) -> BagSource:
     info = _metadata(path)
     is2 = path.suffix != ".bag"
     notes: list[str] = []
+    if path.is_dir() and info is None:  # no metadata.yaml (a crash before it was written)
+        return _without_metadata(path, default)
     try:
         reader: Reader1 | Reader2 = Reader2(path) if is2 else Reader1(path)
         reader.open()
