@@ -71,4 +71,17 @@ def test_import_never_destroys_its_input(tmp_path: Path) -> None:
     with pytest.raises(ImportDataError, match="not a comgrasp session"):
         import_bag(bag, user, overwrite=True)
     assert (user / "keep.txt").exists()
+    # a file as the output, with and without --overwrite: one line, the file kept
+    paper = tmp_path / "paper.txt"
+    paper.write_text("mine", encoding="utf-8")
+    for overwrite in (False, True):
+        result = runner.invoke(
+            app,
+            ["import", "bag", str(bag), "--out", str(paper)]
+            + (["--overwrite"] if overwrite else []),
+        )
+        err = result.exception  # the CLI's main prints it as one line
+        assert isinstance(err, ImportDataError), result.output
+        assert "not a session directory" in str(err) and len(str(err).splitlines()) == 1
+    assert paper.read_text(encoding="utf-8") == "mine"
     assert {p.name: p.read_bytes() for p in bag.iterdir()} == before

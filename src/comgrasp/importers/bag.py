@@ -652,6 +652,8 @@ def import_bag(
     ):
         msg = f"the output is, holds or lies inside the bag {src}; refusing to write it"
         raise ImportDataError(msg, path=target)
+    if (target.exists() or target.is_symlink()) and not target.is_dir():
+        raise ImportDataError("exists and is not a session directory", path=target)
     if target.exists() and any(target.iterdir()) and not overwrite:
         msg = "a session (or other files) already exists there; pass overwrite to replace it"
         raise ImportDataError(msg, path=target)
