@@ -85,3 +85,26 @@ def test_import_never_destroys_its_input(tmp_path: Path) -> None:
         assert "not a session directory" in str(err) and len(str(err).splitlines()) == 1
     assert paper.read_text(encoding="utf-8") == "mine"
     assert {p.name: p.read_bytes() for p in bag.iterdir()} == before
+
+
+@pytest.mark.slow  # three reports: ~8 s
+def test_report_overwrite_keeps_the_users_files_in_its_folders(tmp_path: Path) -> None:
+    session = record_session(tmp_path / "s", n_trials=2)
+    out = tmp_path / "rep"
+    (out / "figures").mkdir(parents=True)
+    (out / "tables").mkdir()
+    (out / "figures" / "my_photo.png").write_bytes(b"mine")
+    (out / "tables" / "my_notes.csv").write_bytes(b"mine")
+    for _ in range(2):
+        result = runner.invoke(app, ["report", str(session), "--out", str(out), "--overwrite"])
+        assert result.exit_code == 0, result.output
+    assert (out / "figures" / "my_photo.png").read_bytes() == b"mine"
+    assert (out / "tables" / "my_notes.csv").read_bytes() == b"mine"
+    # a figure an earlier report wrote (its report.md names it) and this one does not: removed
+    (out / "figures" / "gone.png").write_bytes(b"old")
+    with (out / "report.md").open("a", encoding="utf-8") as f:
+        f.write("\n![gone](figures/gone.png)\n")
+    result = runner.invoke(app, ["report", str(session), "--out", str(out), "--overwrite"])
+    assert result.exit_code == 0, result.output
+    assert not (out / "figures" / "gone.png").exists()
+    assert (out / "figures" / "my_photo.png").read_bytes() == b"mine"

@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -833,19 +834,30 @@ def report_html(report: Report) -> str:
     return "\n".join(out) + "\n"
 
 
+_REPORT_FILE = re.compile(r"\b(tables/[\w.-]+\.csv|figures/[\w.-]+\.(?:png|svg))\b")
+
+
+def _earlier_report_files(out: Path) -> set[Path]:
+    """The tables and figures the report already in ``out`` names (none without one)."""
+    try:
+        text = (out / "report.md").read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return set()
+    return {out / name for name in _REPORT_FILE.findall(text) if (out / name).is_file()}
+
+
 def write_report(report: Report, out_dir: str | Path) -> list[Path]:
     """Write report.md, report.html, provenance.json, tables/*.csv, figures/*.png and *.svg.
 
-    Stale CSV/PNG files of an earlier report in ``out_dir`` are removed first, so the folder
-    holds exactly this report.
+    Tables and figures an earlier report in ``out_dir`` wrote (its ``report.md`` names them)
+    and this one does not are removed, so the report's files are exactly this report's; any
+    other file in those folders is someone else's and stays.
     """
     out = Path(out_dir)
     try:
+        earlier = _earlier_report_files(out)
         (out / "tables").mkdir(parents=True, exist_ok=True)
         (out / "figures").mkdir(parents=True, exist_ok=True)
-        for sub, pattern in (("tables", "*.csv"), ("figures", "*.png"), ("figures", "*.svg")):
-            for old in (out / sub).glob(pattern):
-                old.unlink()
         files: dict[Path, bytes] = {
             out / "report.md": report_markdown(report).encode("utf-8"),
             out / "report.html": report_html(report).encode("utf-8"),
@@ -859,6 +871,8 @@ def write_report(report: Report, out_dir: str | Path) -> list[Path]:
             files[out / "figures" / f"{fig.name}.png"] = bytes(fig.png)
             if fig.svg:
                 files[out / "figures" / f"{fig.name}.svg"] = fig.svg
+        for stale in sorted(earlier - set(files)):
+            stale.unlink(missing_ok=True)
         for path in sorted(files):
             path.write_bytes(files[path])
     except OSError as err:
