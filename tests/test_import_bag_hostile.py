@@ -360,3 +360,20 @@ def test_a_rosbag2_directory_without_metadata_yaml_is_read_from_its_storage(
     with pytest.raises(ImportDataError) as err:
         import_bag(tmp_path / "nothing", tmp_path / "out2")
     assert "not a rosbag2 directory" in _one_line(err)
+
+
+def test_a_definition_that_contradicts_its_hash_skips_only_its_topic(tmp_path: Path) -> None:
+    path = tmp_path / "bag"
+    writer = Writer2(path, version=9)
+    writer.open()
+    chat = writer.add_connection("/chatter", "std_msgs/msg/String", typestore=STORE)
+    odd = writer.add_connection(
+        "/v", "lab_msgs/msg/V", msgdef="int32 a\n", rihs01="RIHS01_" + "ab" * 32
+    )
+    for i in range(2):
+        writer.write(chat, WALL_NS + i, _string("x"))
+        writer.write(odd, WALL_NS + i, b"\x00\x01\x00\x00\x07\x00\x00\x00")
+    writer.close()
+    result = import_bag(path, tmp_path / "out")
+    assert any("/v" in p and "hash" in p and "skipped" in p for p in result.problems)
+    assert open_session(tmp_path / "out").info()["topics"]["/chatter"]["count"] == 2
