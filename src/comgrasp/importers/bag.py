@@ -726,8 +726,8 @@ def import_bag(
                         progress(done, total)
                 if done != expected:  # never succeed on a bag read short
                     msg = (
-                        f"read {done} of the {expected} messages the bag lists (its "
-                        "metadata may be of another rosbag2 version); nothing imported"
+                        f"read {done} of the {expected} messages the bag holds (a damaged "
+                        "storage file, or metadata the reader misread); nothing imported"
                     )
                     raise ImportDataError(msg)
                 writer.finish()
