@@ -377,3 +377,15 @@ def test_a_definition_that_contradicts_its_hash_skips_only_its_topic(tmp_path: P
     result = import_bag(path, tmp_path / "out")
     assert any("/v" in p and "hash" in p and "skipped" in p for p in result.problems)
     assert open_session(tmp_path / "out").info()["topics"]["/chatter"]["count"] == 2
+
+
+def test_a_bag_holding_more_than_it_lists_is_imported_whole(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = tmp_path / "bag"
+    _qos_bag(path, StoragePlugin.MCAP)
+    # counts that undercount (metadata of a recorder killed before its last update)
+    monkeypatch.setattr(bag_module, "_expected_messages", lambda reader, tmap: 2)
+    result = import_bag(path, tmp_path / "out")
+    assert result.messages == 4
+    assert any("read 4 messages, the bag lists 2" in p for p in result.problems)

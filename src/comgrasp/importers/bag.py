@@ -724,7 +724,11 @@ def import_bag(
                     done += 1
                     if progress is not None and done % 64 == 0:
                         progress(done, total)
-                if done != expected:  # never succeed on a bag read short
+                if done > expected:  # metadata that undercounts: the messages are all here
+                    writer.problems.append(
+                        f"read {done} messages, the bag lists {expected}: its counts are low"
+                    )
+                elif done < expected:  # never succeed on a bag read short
                     msg = (
                         f"read {done} of the {expected} messages the bag holds (a damaged "
                         "storage file, or metadata the reader misread); nothing imported"
