@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -78,4 +81,34 @@ def test_record_resume_appends_episodes(tmp_path: Path) -> None:
     assert trials["trial"].to_list() == [0, 1]
     assert trials["episode"].to_list() == [0, 1]
     assert trials["start_ns"][1] > trials["end_ns"][0]
+    assert check_session(out).ok
+
+
+#: Child: ``comgrasp record`` killed by SIGKILL once the session exists, before any trial.
+KILLED_BEFORE_THE_FIRST_TRIAL = """
+import os, signal, sys
+from typer.testing import CliRunner
+import comgrasp.sim.cell as cell
+from comgrasp.cli import app
+
+cell._Loop.episode = lambda self, *a, **k: os.kill(os.getpid(), signal.SIGKILL)
+CliRunner().invoke(app, ["record", "--out", sys.argv[1], "--trials", "1", "--validate", "0"])
+"""
+
+
+@pytest.mark.slow
+def test_record_resume_of_a_session_killed_before_its_first_trial(tmp_path: Path) -> None:
+    out = tmp_path / "s"
+    proc = subprocess.run(
+        [sys.executable, "-c", KILLED_BEFORE_THE_FIRST_TRIAL, str(out)],
+        capture_output=True,
+        timeout=120,
+    )
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    assert not list(out.glob("trial_*"))  # the session exists, no trial finished
+    resumed = runner.invoke(
+        app, ["record", "--out", str(out), "--trials", "1", "--validate", "0", "--resume"]
+    )
+    assert resumed.exit_code == 0, resumed.output
+    assert open_session(out).trials["trial"].to_list() == [0]
     assert check_session(out).ok

@@ -813,7 +813,8 @@ def run_twin_session(
     episode and stamped after its last message, and their learner starts afresh.
     """
     first_episode, clock_ns = 0, 0
-    if resume and Path(out).is_dir():
+    # a session killed before its first trial finished has nothing to continue after
+    if resume and Path(out).is_dir() and any(Path(out).glob("trial_*.mcap")):
         from comgrasp.analysis.session import open_session
 
         previous = open_session(out)
