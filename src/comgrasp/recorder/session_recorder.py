@@ -270,7 +270,7 @@ class SessionRecorder:
             return incoming, SessionIndex(), 0
         msg = (
             f"{path}: a session (or other files) already exists there; refusing to overwrite it "
-            "(pass overwrite=True to replace it or resume=True to append trials)"
+            "(--overwrite / overwrite=True replaces it, --resume / resume=True appends trials)"
         )
         raise RecorderError(msg)
 
