@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 import struct
 from collections.abc import Iterator
@@ -174,3 +175,59 @@ def test_single_byte_flips_in_the_session_text_files(
         if _meaning_changed(name, data, bytes(flipped)):
             assert not check_session(session).ok, (at, bytes(flipped[at - 20 : at + 20]))
         assert _wrong_values(session, reference) == [], at
+
+
+def _digit_of_every_field(data: bytes) -> Iterator[tuple[str, int]]:
+    """(record.key:field, offset of one digit) for each field of each metadata record."""
+    for start in _records(data):
+        if data[start] != 0x0C:  # Metadata
+            continue
+        pos = start + 9
+        (n,) = struct.unpack_from("<I", data, pos)
+        name = data[pos + 4 : pos + 4 + n].decode()
+        pos += 4 + n
+        (size,) = struct.unpack_from("<I", data, pos)
+        pos, end = pos + 4, pos + 4 + size
+        while pos < end:
+            (n,) = struct.unpack_from("<I", data, pos)
+            key = data[pos + 4 : pos + 4 + n].decode()
+            pos += 4 + n
+            (n,) = struct.unpack_from("<I", data, pos)
+            value, at = data[pos + 4 : pos + 4 + n], pos + 4
+            pos = at + n
+            fields = list(re.finditer(rb'"(\w+)":-?(\d)', value))  # the JSON copy's fields
+            for m in fields or list(re.finditer(rb"\d", value))[:1]:
+                field = m.group(1).decode() if fields else key
+                yield f"{name}.{key}:{field}", at + m.start(m.lastindex or 0)
+
+
+def _flip_digit(data: bytes, at: int) -> bytes:
+    out = bytearray(data)
+    out[at] = ord("0") + (out[at] - ord("0") + 1) % 10
+    return bytes(out)
+
+
+def test_one_changed_digit_in_every_record_field_is_noticed(
+    original: Path, reference: dict[str, Any], tmp_path: Path
+) -> None:
+    """Each field of each metadata record and of a trials.jsonl line, one digit changed:
+    doctor calls it damaged, the reader says so and returns no changed value.
+
+    The first trial file is the victim: the reader takes the session records from it (a
+    changed copy in a later file is one the reader never needs; doctor still names it).
+    """
+    first = "trial_000000.mcap"
+    cases = [
+        (first, where, at) for where, at in _digit_of_every_field((original / first).read_bytes())
+    ]
+    line = (original / wk.TRIAL_INDEX_FILE).read_bytes()
+    cases += [
+        (wk.TRIAL_INDEX_FILE, m.group(1).decode(), m.start(2))
+        for m in re.finditer(rb'(\w+)\\?":\s?"?-?(\d)', line[: line.index(b"\n")])
+    ]
+    assert len(cases) > 60
+    for name, where, at in cases:
+        session = _fault(original, tmp_path, name, _flip_digit((original / name).read_bytes(), at))
+        assert not check_session(session).ok, where
+        assert open_session(session).problems, where
+        assert _wrong_values(session, reference) == [], where
