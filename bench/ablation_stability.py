@@ -30,6 +30,7 @@ from comgrasp.analysis.session_config import SessionConfig
 from comgrasp.analysis.stability_replay import replay_sessions
 from comgrasp.analysis.sweep import StabilityGrid, ablate
 from comgrasp.analysis.trial_tables import check_columns, load_trials
+from comgrasp.storage.layout import list_trial_files
 
 FIXTURES = Path(__file__).resolve().parents[1] / "datasets" / "fixtures"
 
@@ -76,7 +77,7 @@ def main() -> None:
 
     t0 = time.perf_counter()
     for s in sessions:
-        for f in sorted(s.glob("trial_*.mcap")):
+        for f in list_trial_files(s, partial=False):
             file_digest(f)
     t_hash = time.perf_counter() - t0
 

@@ -24,6 +24,7 @@ from comgrasp import wellknown as wk
 from comgrasp.analysis.session import open_session
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import ActionRecord, OutcomeRecord, Transform
+from comgrasp.storage.layout import list_trial_files
 
 S = 1_000_000_000
 TARGET = 50.0
@@ -82,7 +83,7 @@ def record(path: Path, *, n_trials: int, height: int, width: int) -> None:
 def full_read(path: Path) -> int:
     """Read every message of every trial file (CRCs checked); returns the payload bytes."""
     total = 0
-    for file in sorted(path.glob("trial_*.mcap")):
+    for file in list_trial_files(path, partial=False):
         with file.open("rb") as f:
             for _, _, message in make_reader(f, validate_crcs=True).iter_messages():
                 total += len(message.data)
@@ -109,7 +110,7 @@ def main() -> None:
         t0 = time.perf_counter()
         record(path, n_trials=n_trials, height=240, width=424)
         record_s = time.perf_counter() - t0
-        size = sum(p.stat().st_size for p in path.glob("trial_*.mcap"))
+        size = sum(p.stat().st_size for p in list_trial_files(path, partial=False))
         list_s = float("inf")
         for _ in range(3):
             t0 = time.perf_counter()

@@ -18,11 +18,11 @@ import lz4.frame
 import pytest
 from mcap.writer import CompressionType, Writer
 
-from comgrasp.analysis import mcap_scan
-from comgrasp.analysis.doctor import check_session
 from comgrasp.analysis.session import open_session
 from comgrasp.errors import ComgraspError, RecorderError
 from comgrasp.recorder import SessionRecorder
+from comgrasp.storage import mcap_scan
+from comgrasp.storage.doctor import check_session
 
 TIB = 1 << 40
 #: Peak Python allocation allowed while refusing a crafted file.

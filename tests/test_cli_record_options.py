@@ -7,10 +7,10 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from comgrasp.analysis.doctor import check_session
 from comgrasp.analysis.session import open_session
 from comgrasp.cli import app
 from comgrasp.errors import ComgraspError
+from comgrasp.storage.doctor import check_session
 
 runner = CliRunner()
 

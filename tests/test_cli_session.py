@@ -10,8 +10,8 @@ import polars as pl
 import pytest
 from typer.testing import CliRunner
 
-from comgrasp.analysis import mcap_scan
 from comgrasp.cli import app
+from comgrasp.storage import mcap_scan
 from test_session_reader import record_session
 
 runner = CliRunner()

@@ -25,10 +25,10 @@ import numpy as np
 import pytest
 import yaml
 
-from comgrasp import wellknown as wk
-from comgrasp.analysis.doctor import check_session
 from comgrasp.analysis.session import open_session
 from comgrasp.errors import ComgraspError
+from comgrasp.storage import layout
+from comgrasp.storage.doctor import check_session
 from test_session_reader import record_session
 
 pytestmark = pytest.mark.slow  # ~15 s of CPU in all: CI runs it
@@ -151,7 +151,7 @@ def test_single_byte_flips_in_a_trial_file(
 
 def _meaning_changed(name: str, old: bytes, new: bytes) -> bool:
     try:
-        if name == wk.TRIAL_INDEX_FILE:
+        if name == layout.TRIAL_INDEX_FILE:
             parse = [json.loads(line) for line in new.decode().splitlines() if line]
             base = [json.loads(line) for line in old.decode().splitlines() if line]
             strip = [{k: v for k, v in e.items() if k != "crc32"} for e in parse]
@@ -161,7 +161,7 @@ def _meaning_changed(name: str, old: bytes, new: bytes) -> bool:
         return True
 
 
-@pytest.mark.parametrize("name", [wk.TRIAL_INDEX_FILE, "metadata.yaml"])
+@pytest.mark.parametrize("name", [layout.TRIAL_INDEX_FILE, "metadata.yaml"])
 def test_single_byte_flips_in_the_session_text_files(
     original: Path, reference: dict[str, Any], tmp_path: Path, name: str
 ) -> None:

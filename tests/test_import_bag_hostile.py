@@ -17,11 +17,11 @@ from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.doctor import check_session
 from comgrasp.analysis.session import open_session
 from comgrasp.errors import ImportDataError
 from comgrasp.importers import bag as bag_module
 from comgrasp.importers.bag import import_bag
+from comgrasp.storage.doctor import check_session
 
 STORE = get_typestore(Stores.ROS2_HUMBLE)
 WALL_NS = 1_700_000_000_000_000_000

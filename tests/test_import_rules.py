@@ -1,7 +1,8 @@
 """Imports run one way (docs/architecture.md): a small AST check of which package imports which.
 
 Layers, bottom up: the shared contracts (``wellknown``, ``records``, ``errors``, ``transforms``,
-``numerics``, ...), then ``msgs`` and ``robot``, then ``grasping``, ``recorder``, ``analysis`` and
+``numerics``, ...), then ``msgs`` and ``robot``, then the storage layer (``storage``: the session
+layout, the MCAP writer and reader), then ``grasping``, ``recorder``, ``analysis`` and
 ``importers``, then the sources and edges (``sim``, ``reports``), then ``cli``. Nothing imports
 ``cli``; nothing below ``sim`` imports the simulator. ``KNOWN_BACK_EDGES`` lists the
 back-edges that still exist, each to be removed (issue: one home per concept); the test fails
@@ -21,23 +22,32 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "comgrasp"
 ALLOWED: dict[str, set[str]] = {
     "msgs": set(),
     "robot": set(),
+    "storage": {"msgs"},
     "grasping": {"robot"},
-    "recorder": {"msgs"},
-    "analysis": {"msgs", "grasping", "robot"},
-    "importers": {"msgs", "analysis", "grasping", "recorder"},
+    "recorder": {"msgs", "storage"},
+    "analysis": {"msgs", "storage", "grasping", "robot"},
+    "importers": {"msgs", "storage", "analysis", "grasping", "recorder"},
     "reports": {"analysis", "grasping", "msgs", "robot"},
     "sim": {"msgs", "robot", "grasping", "recorder", "analysis"},
-    "cli": {"msgs", "robot", "grasping", "recorder", "analysis", "importers", "reports", "sim"},
+    "cli": {
+        "msgs",
+        "robot",
+        "storage",
+        "grasping",
+        "recorder",
+        "analysis",
+        "importers",
+        "reports",
+        "sim",
+    },
 }
 PACKAGES = set(ALLOWED)
 
 #: Back-edges that still exist: (importing module, imported package).
 KNOWN_BACK_EDGES: set[tuple[str, str]] = {
     ("analysis/__init__.py", "reports"),  # the public API re-exports render_report
-    ("analysis/doctor.py", "recorder"),  # metadata.yaml and fingerprint rules (storage layer)
     ("analysis/trial_tables.py", "importers"),  # legacy CSV logs read in memory
     ("grasping/knowledge.py", "analysis"),  # exported grasps summarize sessions
-    ("recorder/ownership.py", "analysis"),  # the MCAP scanner tells our files (storage layer)
 }
 
 
@@ -85,7 +95,9 @@ def test_the_list_of_known_back_edges_only_shrinks() -> None:
     assert not gone, f"remove these from KNOWN_BACK_EDGES, they are gone: {gone}"
 
 
-@pytest.mark.parametrize("package", ["analysis", "grasping", "robot", "recorder", "reports"])
+@pytest.mark.parametrize(
+    "package", ["analysis", "grasping", "robot", "storage", "recorder", "reports"]
+)
 def test_nothing_below_the_sources_imports_the_simulator_or_the_cli(package: str) -> None:
     for module, target in _edges():
         if module.startswith(f"{package}/"):

@@ -17,13 +17,13 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis import mcap_scan
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
 from comgrasp.recorder import ros_messages as rm
 from comgrasp.recorder.buffer_pool import BufferPool
 from comgrasp.records import ActionRecord, GraspCandidate, Pose, Transform
+from comgrasp.storage import layout, mcap_scan
 from factories import outcome_record
 from same_bytes import assert_same_bytes, digest
 
@@ -204,9 +204,11 @@ def test_compiled_packing_gives_the_numpy_bytes_and_is_dense(
 def test_layout_and_metadata_yaml(session: Path) -> None:
     names = sorted(p.name for p in session.iterdir())
     assert names == ["metadata.yaml"] + [f"trial_{i:06d}.mcap" for i in range(4)] + [
-        wk.TRIAL_INDEX_FILE
+        layout.TRIAL_INDEX_FILE
     ]
-    index = [json.loads(line) for line in (session / wk.TRIAL_INDEX_FILE).read_text().splitlines()]
+    index = [
+        json.loads(line) for line in (session / layout.TRIAL_INDEX_FILE).read_text().splitlines()
+    ]
     assert [e["file"] for e in index] == [f"trial_{i:06d}.mcap" for i in range(4)]
     assert all(e["size"] == (session / e["file"]).stat().st_size for e in index)
     info = yaml.safe_load((session / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
@@ -344,7 +346,7 @@ def test_overwrite_replaces_only_after_first_trial(tmp_path: Path) -> None:
         assert digest(path / "trial_000001.mcap") == old  # old still in place
         rec.end_trial(stamp_ns=2)
         assert sorted(p.name for p in path.iterdir()) == sorted(
-            ["metadata.yaml", "trial_000000.mcap", wk.TRIAL_INDEX_FILE]
+            ["metadata.yaml", "trial_000000.mcap", layout.TRIAL_INDEX_FILE]
         )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
     # Overwrite that records nothing keeps the old session.

@@ -19,6 +19,7 @@ from rosbags.highlevel import AnyReader
 from comgrasp import wellknown as wk
 from comgrasp.errors import RecorderError
 from comgrasp.recorder import SessionRecorder
+from comgrasp.storage import layout
 
 #: Child process: records trials forever, printing "DONE <n>" after each end_trial and
 #: "INFLIGHT <n>" once the next trial's .partial file holds data; stdout is line buffered.
@@ -113,7 +114,7 @@ def test_sigkill_mid_trial_loses_only_the_trial_in_flight(tmp_path: Path) -> Non
     assert _listed(path) == done
     partial = f"trial_{n_done:06d}.mcap.partial"
     assert sorted(p.name for p in path.iterdir()) == sorted(
-        ["metadata.yaml", wk.TRIAL_INDEX_FILE, *done, partial]
+        ["metadata.yaml", layout.TRIAL_INDEX_FILE, *done, partial]
     )
     with AnyReader([path]) as reader:  # every listed file opens with its summary and reads back
         counts: dict[str, int] = {}
@@ -148,7 +149,7 @@ def test_sigint_sigterm_finish_the_trial_as_aborted(
         assert "KeyboardInterrupt" in err
     assert _listed(path) == ["trial_000000.mcap", "trial_000001.mcap"]
     assert sorted(p.name for p in path.iterdir()) == sorted(
-        ["metadata.yaml", wk.TRIAL_INDEX_FILE, "trial_000000.mcap", "trial_000001.mcap"]
+        ["metadata.yaml", layout.TRIAL_INDEX_FILE, "trial_000000.mcap", "trial_000001.mcap"]
     )
     row = _trial_row(path / "trial_000001.mcap")
     assert row["status"] == "aborted"
@@ -259,7 +260,7 @@ KILL_AT_RENAME = textwrap.dedent(
 
 
 def test_sigkill_at_the_rename_boundary_never_loses_the_finished_trial(tmp_path: Path) -> None:
-    from comgrasp.analysis.doctor import check_session
+    from comgrasp.storage.doctor import check_session
 
     path = tmp_path / "s"
     proc = subprocess.run(

@@ -15,14 +15,12 @@ from typing import Any
 import pytest
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.mcap_scan import scan_file
-from comgrasp.analysis.session import TrialFile, open_session
+from comgrasp.analysis.session import open_session
 from comgrasp.analysis.trial_tables import load_trials
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
 from comgrasp.recorder import ros_messages as rm
-from comgrasp.recorder.metadata_yaml import METADATA_FILE, read_index
 from comgrasp.recorder.ros2_config import (
     EXTRA_ROLE_PREFIX,
     TopicSub,
@@ -30,8 +28,11 @@ from comgrasp.recorder.ros2_config import (
     load_lab_config,
 )
 from comgrasp.recorder.ros2_core import CUSTOM_ROS2_COUNTS, BridgeCore, ReceiveCache
-from comgrasp.recorder.writer import PARTIAL_SUFFIX, trial_file_name
 from comgrasp.records import ActionRecord, Transform
+from comgrasp.storage.layout import METADATA_FILE, PARTIAL_SUFFIX, trial_file_name
+from comgrasp.storage.mcap_scan import scan_file
+from comgrasp.storage.metadata_yaml import read_index
+from comgrasp.storage.trial_file import TrialFile
 
 sys.path.insert(0, str(Path(__file__).parent))
 from ros2_scenarios import (

@@ -28,13 +28,11 @@ import pytest
 import yaml
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.mcap_scan import scan_file
-from comgrasp.analysis.session import TrialFile, open_session
+from comgrasp.analysis.session import open_session
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
 from comgrasp.recorder import ros_messages as rm
-from comgrasp.recorder.metadata_yaml import METADATA_FILE, read_index
 from comgrasp.recorder.ros2_bridge import BridgeCore
 from comgrasp.recorder.ros2_config import ROLES, lab_config_from_dict, load_lab_config
 from comgrasp.recorder.ros2_convert import cloud_views, decode
@@ -48,6 +46,10 @@ from comgrasp.recorder.ros2_env import (
     remove_segments_since,
 )
 from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+from comgrasp.storage.layout import METADATA_FILE
+from comgrasp.storage.mcap_scan import scan_file
+from comgrasp.storage.metadata_yaml import read_index
+from comgrasp.storage.trial_file import TrialFile
 from factories import outcome_record
 
 REPO = Path(__file__).resolve().parents[1]

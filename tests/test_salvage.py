@@ -12,11 +12,11 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis import mcap_scan
-from comgrasp.analysis.doctor import REPORT_FILE, check_session, recover_session
 from comgrasp.analysis.session import open_session
 from comgrasp.errors import SessionError
 from comgrasp.msgs import schema_text, typestore
+from comgrasp.storage import mcap_scan
+from comgrasp.storage.doctor import REPORT_FILE, check_session, recover_session
 from test_session_reader import grasp_cloud, record_session
 
 

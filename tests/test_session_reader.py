@@ -15,6 +15,7 @@ from comgrasp.analysis.session import TRIAL_SCHEMA, open_session, open_sessions,
 from comgrasp.errors import SessionError
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+from comgrasp.storage import layout
 from comgrasp.transforms import matrix_from_tq
 from same_bytes import assert_same_bytes
 
@@ -253,13 +254,13 @@ def test_candidates_and_messages(session_dir: Path) -> None:
 
 
 def test_listing_does_not_read_chunks(session_dir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from comgrasp.analysis import mcap_scan
-    from comgrasp.analysis import session as session_mod
+    from comgrasp.storage import mcap_scan
+    from comgrasp.storage import trial_file as trial_file_mod
 
     def no_chunks(*args: object, **kwargs: object) -> None:
         raise AssertionError("listing read a chunk")
 
-    monkeypatch.setattr(session_mod.TrialFile, "_read_chunk", no_chunks)
+    monkeypatch.setattr(trial_file_mod.TrialFile, "_read_chunk", no_chunks)
     monkeypatch.setattr(mcap_scan, "scan_file", no_chunks)
     s = open_session(session_dir)
     assert s.trials.height == 4
@@ -326,6 +327,6 @@ def test_listing_uses_the_trial_index_and_checks_it_against_the_files(tmp_path: 
         .equals(reference.filter(pl.col("trial") != 2).drop("status"))
     )
     # a torn last index line is ignored, not fatal
-    index = path / wk.TRIAL_INDEX_FILE
+    index = path / layout.TRIAL_INDEX_FILE
     index.write_text(index.read_text()[:-40])
     assert open_session(path).trials.height == reference.height

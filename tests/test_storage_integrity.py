@@ -16,10 +16,10 @@ import pytest
 from mcap.writer import CompressionType, Writer
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis import mcap_scan
-from comgrasp.analysis.doctor import check_session, recover_session
 from comgrasp.analysis.session import open_session
 from comgrasp.checksum import crc_problem, sealed
+from comgrasp.storage import layout, mcap_scan
+from comgrasp.storage.doctor import check_session, recover_session
 from test_session_reader import record_session
 
 
@@ -69,7 +69,7 @@ def test_a_changed_digit_in_a_trial_record_is_caught_and_never_read(session: Pat
     # listed from trials.jsonl (its own CRC holds): the recorded value
     assert open_session(session).trials.row(1, named=True)["reward"] == good
     # without the index the file's own record fails its CRC: rebuilt from the messages
-    (session / wk.TRIAL_INDEX_FILE).unlink()
+    (session / layout.TRIAL_INDEX_FILE).unlink()
     s = open_session(session)
     row = s.trials.row(1, named=True)
     assert row["reward"] == good and row["status"] == "salvaged"
@@ -79,9 +79,9 @@ def test_a_changed_digit_in_a_trial_record_is_caught_and_never_read(session: Pat
 def test_a_changed_trials_index_line_is_caught_and_ignored(session: Path) -> None:
     good = open_session(session).trials.row(2, named=True)["reward"]
     old = f'\\"reward\\":{good!r}'.encode()
-    _replace_once(session / wk.TRIAL_INDEX_FILE, old, old.replace(b":1", b":9"))
+    _replace_once(session / layout.TRIAL_INDEX_FILE, old, old.replace(b":1", b":9"))
     report = check_session(session)
-    assert any(wk.TRIAL_INDEX_FILE in p and "CRC mismatch" in p for p in report.problems)
+    assert any(layout.TRIAL_INDEX_FILE in p and "CRC mismatch" in p for p in report.problems)
     assert not report.ok
     assert open_session(session).trials.row(2, named=True)["reward"] == good
 

@@ -93,9 +93,5 @@ METADATA_CALIBRATION: Final = "comgrasp.calibration"  # robot and camera calibra
 METADATA_OBJECT: Final = "comgrasp.object"  # object id, mass, CoM (ground truth for the twin)
 METADATA_TRIAL: Final = "comgrasp.trial"  # per-file: episode, trial, phase of this file
 
-#: Listing index beside metadata.yaml: one JSON line per finished trial file (file, size, the
-#: ``comgrasp.trial`` record), appended after the file is durable; readers verify the size.
-TRIAL_INDEX_FILE: Final = "trials.jsonl"
-
 #: Prefix of attachment names holding object meshes: ``mesh/<object_id>.stl``.
 ATTACHMENT_MESH_PREFIX: Final = "mesh/"

@@ -103,9 +103,10 @@ def doctor(
     """Check every file of a session, CRCs included; optionally recover what can be saved."""
     from rich.progress import Progress
 
-    from comgrasp.analysis.doctor import check_session, recover_session
+    from comgrasp.storage.doctor import check_session, recover_session
+    from comgrasp.storage.layout import list_trial_files
 
-    n_files = sum(1 for _ in path.glob("trial_*.mcap*")) if path.is_dir() else 1
+    n_files = len(list_trial_files(path)) if path.is_dir() else 1
     with Progress(transient=True) as bar:
         task = bar.add_task("checking", total=n_files)
 

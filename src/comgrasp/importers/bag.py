@@ -47,8 +47,8 @@ from comgrasp.errors import ComgraspError, ImportDataError, RecorderError
 from comgrasp.importers.topic_map import TopicMap
 from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
-from comgrasp.recorder.ownership import refuse_unless_ours
 from comgrasp.records import ActionRecord, OutcomeRecord, Transform
+from comgrasp.storage.ownership import refuse_unless_ours
 
 Progress = Callable[[int, int], None]
 

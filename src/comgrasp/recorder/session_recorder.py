@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import re
 import shutil
 import signal
 import sys
@@ -27,17 +26,8 @@ from comgrasp.msgs import typestore
 from comgrasp.recorder import ros_messages as rm
 from comgrasp.recorder._fs import atomic_write_text
 from comgrasp.recorder.buffer_pool import BufferPool
-from comgrasp.recorder.fingerprint import (
-    FINGERPRINT_PARTS,
-    canonical_json,
-    fingerprint_parts,
-    metadata_map,
-)
-from comgrasp.recorder.metadata_yaml import METADATA_FILE, SessionIndex, read_index
-from comgrasp.recorder.ownership import adopt_finished_file, refuse_unless_ours
 from comgrasp.recorder.point_packing import warm_up_packing
 from comgrasp.recorder.writer import (
-    PARTIAL_SUFFIX,
     AttachCmd,
     AttachmentItem,
     BackgroundWriter,
@@ -45,7 +35,6 @@ from comgrasp.recorder.writer import (
     CustomDataCmd,
     MessageCmd,
     OpenTrialCmd,
-    trial_file_name,
 )
 from comgrasp.records import (
     OUTCOME_SUMMARY_FIELDS,
@@ -55,13 +44,20 @@ from comgrasp.records import (
     Pose,
     Transform,
 )
+from comgrasp.storage import layout
+from comgrasp.storage.fingerprint import (
+    FINGERPRINT_PARTS,
+    canonical_json,
+    fingerprint_parts,
+    metadata_map,
+)
+from comgrasp.storage.layout import METADATA_FILE
+from comgrasp.storage.metadata_yaml import SessionIndex, read_index
+from comgrasp.storage.ownership import adopt_finished_file, refuse_unless_ours
 
 P = ParamSpec("P")
 R = TypeVar("R")
 
-_TRIAL_FILE_RE = re.compile(r"^trial_(\d{6,})\.mcap$")
-#: Every file a trial index may live in: finished, unfinished, or set aside after a crash.
-_ANY_TRIAL_FILE_RE = re.compile(r"^trial_(\d{6,})\.mcap(\.partial(\.orphan)?)?$")
 _HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 #: GIL switch interval while recording. When the caller's thread waits for the GIL (after a
@@ -299,26 +295,26 @@ class SessionRecorder:
             raise RecorderError(msg)
         indices = []
         for info in index.files:
-            match = _TRIAL_FILE_RE.match(info.path)
-            if match is None:
+            number = layout.trial_number(info.path)
+            if number is None or layout.is_partial(info.path):
                 msg = f"{meta}: unexpected file name {info.path!r}"
                 raise RecorderError(msg)
-            indices.append(int(match.group(1)))
+            indices.append(number)
         listed = {info.path for info in index.files}
         for name in sorted(p.name for p in path.iterdir()):
-            match = _ANY_TRIAL_FILE_RE.match(name)
-            if match is None:
+            number = layout.trial_number(name, orphans=True)
+            if number is None:
                 continue
             # a file on disk counts even if metadata.yaml missed it (a crash between the
             # rename and the index update): its index is never reused
-            indices.append(int(match.group(1)))
-            if name.endswith(".mcap") and name not in listed:
+            indices.append(number)
+            if layout.is_trial_file(name, partial=False) and name not in listed:
                 adopt_finished_file(path / name, index)
         next_trial = max(indices) + 1 if indices else 0
         for name in sorted(p.name for p in path.iterdir()):
-            if name.endswith(PARTIAL_SUFFIX):  # left by a crash: kept for salvage, out of the way
+            if layout.is_partial(name):  # left by a crash: kept for salvage, out of the way
                 stale = path / name
-                orphan = stale.with_name(stale.name + ".orphan")
+                orphan = stale.with_name(layout.orphan_name(stale.name))
                 if not orphan.exists():
                     stale.rename(orphan)
         return path, index, next_trial
@@ -616,7 +612,7 @@ class SessionRecorder:
             "end_ns": end_ns,
             "status": status,
             "detail": detail,
-            "file": trial_file_name(trial),
+            "file": layout.trial_file_name(trial),
             "object_id": object_id,
             "strategy": strategy,
         }

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import json
 import os
 import queue
 import shutil
@@ -25,19 +24,15 @@ from typing import Literal
 from mcap.writer import CompressionType, Writer
 
 from comgrasp import wellknown as wk
-from comgrasp.checksum import sealed
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import schema_text
 from comgrasp.recorder._fs import append_line_durably, atomic_write_text, fsync_dir
 from comgrasp.recorder._threaded_stream import ThreadedFileStream
-from comgrasp.recorder.mcap_large import add_large_message, supports_large_messages
-from comgrasp.recorder.metadata_yaml import (
-    METADATA_FILE,
-    FileInfo,
-    SessionIndex,
-    offered_qos,
-)
-from comgrasp.wellknown import TRIAL_INDEX_FILE
+from comgrasp.storage.layout import METADATA_FILE, TRIAL_INDEX_FILE, partial_name, trial_file_name
+from comgrasp.storage.mcap_writer import add_large_message, supports_large_messages
+from comgrasp.storage.metadata_yaml import FileInfo, SessionIndex, offered_qos
+from comgrasp.storage.ownership import refuse_unless_ours
+from comgrasp.storage.trial_index import entry_line
 
 Compression = Literal["none", "lz4", "zstd"]
 Payload = bytes | memoryview
@@ -48,13 +43,6 @@ COMPRESSION_TYPES: Mapping[str, CompressionType] = {
     "lz4": CompressionType.LZ4,
     "zstd": CompressionType.ZSTD,
 }
-
-PARTIAL_SUFFIX = ".partial"
-
-
-def trial_file_name(trial: int) -> str:
-    """File name of a finished trial: ``trial_000042.mcap``."""
-    return f"trial_{trial:06d}.mcap"
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,7 +90,7 @@ class TrialFile:
         sync_every_bytes: int | None = None,
     ) -> None:
         self.final_path = final_path
-        self.partial_path = final_path.with_name(final_path.name + PARTIAL_SUFFIX)
+        self.partial_path = final_path.with_name(partial_name(final_path.name))
         for existing in (final_path, self.partial_path):
             if existing.exists() or existing.is_symlink():  # never written over
                 msg = f"{existing}: a trial file of that index exists; refusing to replace it"
@@ -538,16 +526,9 @@ class BackgroundWriter:
         self._index.add_file(info, counts)
         # The listing index beside metadata.yaml: one line per finished file, with its size, so
         # a reader lists trials without opening every file (and notices a changed file).
-        entry = sealed(
-            {
-                "file": info.path,
-                "size": (self.work_dir / info.path).stat().st_size,
-                "record": trial_record.get("json", ""),
-            }
-        )
-        append_line_durably(
-            self.work_dir / TRIAL_INDEX_FILE, json.dumps(entry, sort_keys=True, allow_nan=True)
-        )
+        size = (self.work_dir / info.path).stat().st_size
+        line = entry_line(info.path, size, trial_record.get("json", ""))
+        append_line_durably(self.work_dir / TRIAL_INDEX_FILE, line)
         atomic_write_text(self.work_dir / METADATA_FILE, self._index.render())
         self.trials_written += 1
         if self.work_dir != self.final_dir:
@@ -556,8 +537,6 @@ class BackgroundWriter:
 
     def _swap_in(self) -> None:
         """Replace an existing session (overwrite=True) only once the new one holds a trial."""
-        from comgrasp.recorder.ownership import refuse_unless_ours
-
         replaced = self.final_dir.with_name(self.final_dir.name + ".replaced")
         if replaced.exists() or replaced.is_symlink():
             refuse_unless_ours(replaced, what="delete")

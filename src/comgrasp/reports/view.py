@@ -136,7 +136,7 @@ def _finite_points(points: NDArray[np.float32]) -> NDArray[np.float32]:
 
 
 def _tf_messages(session: Any, trial: int) -> tuple[list[Transform], list[Transform]]:
-    from comgrasp.analysis.session import transforms_of
+    from comgrasp.msgs.convert import transforms_of
 
     static: list[Transform] = []
     dynamic: list[Transform] = []

@@ -6,6 +6,7 @@ Written as rosbag2 bag information version 6 (per-file info and ``custom_data``)
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,10 +17,10 @@ import yaml
 from comgrasp import safe_yaml
 from comgrasp import wellknown as wk
 from comgrasp.errors import RecorderError
+from comgrasp.storage.layout import METADATA_FILE
 
 #: rosbag2 bag information version written.
 ROSBAG2_VERSION = 6
-METADATA_FILE = "metadata.yaml"
 
 #: Offered QoS of latched topics (keep last 1, reliable, transient local), rosbag2 v4-v8 text.
 LATCHED_QOS = yaml.safe_dump(
@@ -71,15 +72,22 @@ class FileInfo:
             raise ValueError(msg)
 
 
-def listing_of_scan(name: str, scan: Any) -> tuple[FileInfo, dict[str, tuple[str, str, int]]]:
-    """The metadata.yaml entry of a scanned trial file (``analysis.mcap_scan.ScanResult``):
-    its span and count, and per topic (type, offered QoS, messages), as the writer lists it."""
+def listing_of_scan(
+    name: str, scan: Any, *, default_qos: bool = False
+) -> tuple[FileInfo, dict[str, tuple[str, str, int]]]:
+    """The metadata.yaml entry of a scanned trial file (``storage.mcap_scan.ScanResult``):
+    its span and count, and per topic (type, offered QoS, messages), as the writer lists it.
+
+    A channel without offered QoS is listed with none, or with :func:`offered_qos`'s default
+    for an unlatched topic when ``default_qos`` (doctor's recovered copies).
+    """
     stamps = [m.log_time_ns for m in scan.messages]
     counts: dict[str, tuple[str, str, int]] = {}
     for message in scan.messages:
         channel = scan.channels[message.channel_id]
         schema = scan.schemas.get(channel.schema_id)
-        qos = channel.metadata.get("offered_qos_profiles", "")
+        fallback = offered_qos(channel.topic, False) if default_qos else ""
+        qos = channel.metadata.get("offered_qos_profiles", fallback)
         typename, _, n = counts.get(channel.topic, (schema.name if schema else "", qos, 0))
         counts[channel.topic] = (typename, qos, n + 1)
     start = min(stamps, default=0)
@@ -150,6 +158,49 @@ class SessionIndex:
             width=1000,
         )
         return text
+
+
+_FILE_LIST = re.compile(r"^( *)relative_file_paths:[ \t]*\n((?:\1- [^\n]*\n)*)", re.MULTILINE)
+_EMPTY_FILE_LIST = re.compile(r"^ *relative_file_paths:[ \t]*\[\][ \t]*$", re.MULTILINE)
+_PLAIN_NAME = re.compile(r"^[A-Za-z0-9_.\-/]+$")
+
+
+def _fast_file_list(text: str) -> list[str] | None:
+    """``relative_file_paths`` of a block-style metadata.yaml without a YAML parse, or None.
+
+    metadata.yaml grows with every trial; a full YAML parse would dominate listing.
+    """
+    if "rosbag2_bagfile_information:" not in text:
+        return None
+    if _EMPTY_FILE_LIST.search(text):
+        return []
+    match = _FILE_LIST.search(text)
+    if match is None:
+        return None
+    names = [line.strip()[2:].strip() for line in match.group(2).splitlines()]
+    if not names or not all(_PLAIN_NAME.match(n) for n in names):
+        return None
+    return names
+
+
+def listed_files(directory: Path) -> tuple[list[str] | None, list[str]]:
+    """Files a session's metadata.yaml lists (None without one) and problems reading it."""
+    meta = directory / METADATA_FILE
+    if not meta.is_file():
+        return None, [f"{directory}: no {METADATA_FILE}"]
+    try:
+        text = meta.read_text(encoding="utf-8")
+    except OSError as err:
+        return None, [f"{meta}: unreadable ({err.strerror}); trial files found by name"]
+    fast = _fast_file_list(text)
+    if fast is not None:
+        return fast, []
+    try:
+        doc = safe_yaml.loads(text)
+        info = doc["rosbag2_bagfile_information"]
+        return [str(p) for p in info.get("relative_file_paths") or []], []
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
+        return None, [f"{meta}: unreadable ({type(err).__name__}); trial files found by name"]
 
 
 def read_index(path: Path) -> SessionIndex:

@@ -1,6 +1,6 @@
 """``comgrasp doctor``: check every file of a session (CRCs included) and recover what can be saved.
 
-Checking scans every record of every trial file (:mod:`comgrasp.analysis.mcap_scan`) and
+Checking scans every record of every trial file (:mod:`comgrasp.storage.mcap_scan`) and
 compares the files with ``metadata.yaml``. Recovery writes a new session directory holding a
 re-indexed copy of every salvageable message of every file (schemas, channels, metadata and
 attachments kept), a ``metadata.yaml`` listing them, and a report of what could not be saved.
@@ -20,13 +20,17 @@ from mcap.writer import CompressionType, Writer
 
 from comgrasp import safe_yaml
 from comgrasp import wellknown as wk
-from comgrasp.analysis import mcap_scan
-from comgrasp.analysis.mcap_scan import ScanResult
-from comgrasp.analysis.session import _TRIAL_FILE, METADATA_FILE, TrialFile, _row_from_messages
 from comgrasp.checksum import crc_problem
 from comgrasp.errors import SessionError
+from comgrasp.storage import layout, mcap_scan
+from comgrasp.storage.fingerprint import FINGERPRINT_PARTS, fingerprint_parts, metadata_map
+from comgrasp.storage.layout import METADATA_FILE, REPORT_FILE
+from comgrasp.storage.mcap_scan import ScanResult
+from comgrasp.storage.metadata_yaml import SessionIndex, listing_of_scan
+from comgrasp.storage.trial_file import TrialFile
+from comgrasp.storage.trial_index import UNREADABLE, parse_line
+from comgrasp.storage.trial_record import row_from_messages
 
-REPORT_FILE: Final = "doctor_report.json"
 _COMPRESSION: Final = {
     "": CompressionType.NONE,
     "lz4": CompressionType.LZ4,
@@ -102,7 +106,7 @@ def _session_files(path: Path) -> list[Path]:
         return [path]
     if not path.is_dir():
         raise SessionError("no such session directory or trial file", path=path)
-    files = sorted(p for p in path.iterdir() if p.is_file() and _TRIAL_FILE.match(p.name))
+    files = layout.list_trial_files(path)
     if not files:
         raise SessionError("no trial files (trial_NNNNNN.mcap)", path=path)
     return files
@@ -180,8 +184,6 @@ def _check_listing(path: Path, listing: _Listing, scans: dict[str, ScanResult]) 
 
 def _rebuilt_index(scans: dict[str, ScanResult]) -> dict[str, Any]:
     """metadata.yaml as the recorder writes it for these (intact) files, parsed."""
-    from comgrasp.recorder.metadata_yaml import SessionIndex, listing_of_scan
-
     index = SessionIndex()
     for name in sorted(scans):
         index.add_file(*listing_of_scan(name, scans[name]))
@@ -229,8 +231,6 @@ def _check_rebuilt(path: Path, scans: dict[str, ScanResult]) -> list[str]:
 
 
 def _check_custom_data(meta: Path, custom: Any, scans: dict[str, ScanResult]) -> list[str]:
-    from comgrasp.recorder.fingerprint import FINGERPRINT_PARTS, fingerprint_parts
-
     if not isinstance(custom, dict) or "comgrasp.fingerprint" not in custom:
         return []  # not written by our recorder (imported elsewhere)
     last = scans[max(scans)]
@@ -262,7 +262,7 @@ def _check_custom_data(meta: Path, custom: Any, scans: dict[str, ScanResult]) ->
 
 def _check_trial_index(path: Path, scans: dict[str, ScanResult]) -> list[str]:
     """trials.jsonl against the files: each line's CRC, size and trial record."""
-    index = path / wk.TRIAL_INDEX_FILE
+    index = path / layout.TRIAL_INDEX_FILE
     if not index.is_file():
         return []
     problems: list[str] = []
@@ -273,13 +273,12 @@ def _check_trial_index(path: Path, scans: dict[str, ScanResult]) -> list[str]:
             continue
         where = f"{index}: line {number}"
         try:
-            entry = json.loads(raw)
-            name, size, record = str(entry["file"]), int(entry["size"]), str(entry["record"])
-        except (ValueError, KeyError, TypeError) as err:
+            entry, problem = parse_line(raw)
+        except UNREADABLE as err:
             if not (torn_tail and number == len(lines)):
                 problems.append(f"{where}: unreadable ({type(err).__name__})")
             continue
-        problem = crc_problem(entry)
+        name, size, record = entry.file, entry.size, entry.record
         if problem is not None:
             problems.append(f"{where}: {problem}")
             continue
@@ -306,7 +305,7 @@ def _record_problems(path: Path, scan: ScanResult) -> list[str]:
 
 def _check_scan(path: Path, scan: ScanResult) -> FileCheck:
     problems = scan.problems()
-    if path.name.endswith(".partial"):
+    if layout.is_partial(path.name):
         problems.insert(0, f"{path}: unfinished trial file (.partial)")
     ours = scan.library.startswith("comgrasp")  # valid MCAP may lack a summary; ours never do
     if ours and scan.complete and not scan.summary_chunk_indexes and scan.chunks:
@@ -366,9 +365,9 @@ def _run(path: Path, *, out: Path | None, progress: Callable[[Path], None] | Non
         check = _check_scan(file, scan)
         check.problems.extend(_record_problems(file, scan))
         check.ok = check.ok and not check.problems
-        if not file.name.endswith(".partial"):
+        if not layout.is_partial(file.name):
             scans[file.name] = scan
-        if listed is not None and not file.name.endswith(".partial"):
+        if listed is not None and not layout.is_partial(file.name):
             if file.name not in listed:
                 check.problems.append(f"{file}: not listed in {METADATA_FILE}")
                 check.ok = False
@@ -400,7 +399,7 @@ def _run(path: Path, *, out: Path | None, progress: Callable[[Path], None] | Non
 
 def _recover_file(file: Path, scan: ScanResult, check: FileCheck, out: Path) -> Path | None:
     """Write the salvageable part of one file, re-indexed; None when nothing can be saved."""
-    name = file.name.removesuffix(".partial")
+    name = layout.finished_name(file.name)
     target = out / name
     if target.exists():
         check.problems.append(f"{file}: a finished {name} exists too; the salvaged copy is skipped")
@@ -457,22 +456,18 @@ def _salvaged_trial_record(
     """A ``comgrasp.trial`` record for a file that lost its own (status ``salvaged``)."""
     if any(m.name == wk.METADATA_TRIAL for m in kept):
         return None
-    from comgrasp.recorder.fingerprint import metadata_map
-
-    row = _row_from_messages(TrialFile(file))
-    match = _TRIAL_FILE.match(file.name)
-    if row.get("trial") is None and match:
-        row["trial"] = int(match.group(1))
+    row = row_from_messages(TrialFile(file))
+    number = layout.trial_number(file.name)
+    if row.get("trial") is None and number is not None:
+        row["trial"] = number
     row["status"] = "salvaged"
     row["detail"] = f"recovered by doctor; lost: {check.lost or 'nothing known'}"
-    row["file"] = file.name.removesuffix(".partial")
+    row["file"] = layout.finished_name(file.name)
     return metadata_map(row)
 
 
 def _write_index(source: Path, out: Path, recovered: list[tuple[Path, ScanResult]]) -> None:
     """metadata.yaml of the recovered session (custom data kept from the source)."""
-    from comgrasp.recorder.metadata_yaml import FileInfo, SessionIndex, offered_qos
-
     index = SessionIndex()
     meta = source / METADATA_FILE
     if source.is_dir() and meta.is_file():
@@ -483,24 +478,7 @@ def _write_index(source: Path, out: Path, recovered: list[tuple[Path, ScanResult
             pass
     for target, _ in sorted(recovered, key=lambda item: item[0].name):
         scan = mcap_scan.scan_file(target)
-        stamps = [m.log_time_ns for m in scan.messages]
-        start = min(stamps, default=0)
-        counts: dict[str, tuple[str, str, int]] = {}
-        for m in scan.messages:
-            channel = scan.channels[m.channel_id]
-            schema = scan.schemas.get(channel.schema_id)
-            qos = channel.metadata.get("offered_qos_profiles", offered_qos(channel.topic, False))
-            typename, _, n = counts.get(channel.topic, (schema.name if schema else "", qos, 0))
-            counts[channel.topic] = (typename, qos, n + 1)
-        index.add_file(
-            FileInfo(
-                path=target.name,
-                starting_time_ns=start,
-                duration_ns=max(stamps, default=0) - start,
-                message_count=len(stamps),
-            ),
-            counts,
-        )
+        index.add_file(*listing_of_scan(target.name, scan, default_qos=True))
     (out / METADATA_FILE).write_text(index.render(), encoding="utf-8")
 
 

@@ -8,20 +8,12 @@ rosbag2 one); anything else there is the user's and the command is refused.
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
-from typing import Final
 
-from comgrasp import wellknown as wk
 from comgrasp.errors import RecorderError
-from comgrasp.recorder.metadata_yaml import METADATA_FILE, SessionIndex, listing_of_scan
-
-#: Entries a session directory may hold: what the recorder, resume and doctor write.
-_OURS: Final = re.compile(
-    r"^(metadata\.yaml(\.tmp)?|"
-    + re.escape(wk.TRIAL_INDEX_FILE)
-    + r"|doctor_report\.json|trial_\d{6,}\.mcap(\.partial(\.orphan)?)?)$"
-)
+from comgrasp.storage import mcap_scan
+from comgrasp.storage.layout import METADATA_FILE, is_session_entry
+from comgrasp.storage.metadata_yaml import SessionIndex, listing_of_scan
 
 
 def foreign_entries(path: Path) -> list[str]:
@@ -30,7 +22,7 @@ def foreign_entries(path: Path) -> list[str]:
         return [path.name]
     foreign = []
     for entry in sorted(path.iterdir(), key=lambda p: p.name):
-        if entry.is_symlink() or not entry.is_file() or not _OURS.match(entry.name):
+        if entry.is_symlink() or not entry.is_file() or not is_session_entry(entry.name):
             foreign.append(entry.name)
     meta = path / METADATA_FILE
     if meta.is_file():
@@ -60,8 +52,6 @@ def adopt_finished_file(file: Path, index: SessionIndex) -> bool:
     Only a file that passes every check is listed; False leaves it as it is (unlisted, and
     its trial index is still never reused).
     """
-    from comgrasp.analysis import mcap_scan
-
     scan = mcap_scan.scan_file(file)
     if not scan.ok:
         return False

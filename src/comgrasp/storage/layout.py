@@ -1,0 +1,117 @@
+"""The session directory layout: every name a session directory holds, and how it is listed.
+
+A session is a rosbag2-style directory (docs/session-format.md): ``metadata.yaml``, one
+``trial_NNNNNN.mcap`` per finished trial, the ``trials.jsonl`` listing index, and, after a
+crash, the unfinished ``trial_NNNNNN.mcap.partial`` (renamed ``.partial.orphan`` on resume).
+The recorder, the reader, ``doctor`` and the ownership check all take these names from here.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import Final
+
+#: The rosbag2 bag information file.
+METADATA_FILE: Final = "metadata.yaml"
+#: Listing index beside metadata.yaml: one JSON line per finished trial file (file, size, the
+#: ``comgrasp.trial`` record), appended after the file is durable; readers verify the size.
+TRIAL_INDEX_FILE: Final = "trials.jsonl"
+#: The report ``doctor --recover`` writes into the recovered session.
+REPORT_FILE: Final = "doctor_report.json"
+#: Suffix of a trial file still being written (or cut by a crash).
+PARTIAL_SUFFIX: Final = ".partial"
+#: Suffix added to a crashed trial's ``.partial`` file when a session is resumed.
+ORPHAN_SUFFIX: Final = ".orphan"
+#: Suffix of a file being replaced atomically (``metadata.yaml.tmp``).
+TEMP_SUFFIX: Final = ".tmp"
+
+#: A trial file: finished, unfinished (.partial), or set aside after a crash (.partial.orphan).
+_TRIAL_NAME: Final = re.compile(r"^trial_(\d{6,})\.mcap(\.partial(\.orphan)?)?$")
+#: What a session directory may hold besides trial files.
+_SESSION_FILES: Final = (METADATA_FILE, METADATA_FILE + TEMP_SUFFIX, TRIAL_INDEX_FILE, REPORT_FILE)
+
+
+def trial_file_name(trial: int) -> str:
+    """File name of a finished trial: ``trial_000042.mcap``."""
+    return f"trial_{trial:06d}.mcap"
+
+
+def partial_name(name: str) -> str:
+    """The name a trial file has while it is written."""
+    return name + PARTIAL_SUFFIX
+
+
+def orphan_name(name: str) -> str:
+    """The name a crashed trial's ``.partial`` file is set aside under."""
+    return name + ORPHAN_SUFFIX
+
+
+def finished_name(name: str) -> str:
+    """The finished name of a trial file (``.partial`` dropped)."""
+    return name.removesuffix(PARTIAL_SUFFIX)
+
+
+def is_partial(name: str) -> bool:
+    """True for an unfinished trial file (``.partial``)."""
+    return name.endswith(PARTIAL_SUFFIX)
+
+
+def trial_number(name: str, *, orphans: bool = False) -> int | None:
+    """The trial index in a trial file name (finished or ``.partial``; ``.orphan`` on request)."""
+    match = _TRIAL_NAME.match(name)
+    if match is None or (match.group(3) and not orphans):
+        return None
+    return int(match.group(1))
+
+
+def is_trial_file(name: str, *, partial: bool = True) -> bool:
+    """True for a finished trial file name, and for a ``.partial`` one unless told not."""
+    match = _TRIAL_NAME.match(name)
+    return match is not None and not match.group(3) and (partial or not match.group(2))
+
+
+def is_session_entry(name: str) -> bool:
+    """True for a name the recorder, resume or doctor writes into a session directory."""
+    return name in _SESSION_FILES or _TRIAL_NAME.match(name) is not None
+
+
+def list_trial_files(directory: Path, *, partial: bool = True) -> list[Path]:
+    """Trial files of a directory in name order (``.partial`` ones too unless told not).
+
+    The directory listing's d_type tells files apart: no stat per file.
+    """
+    with os.scandir(directory) as entries:
+        return sorted(
+            directory / e.name
+            for e in entries
+            if is_trial_file(e.name, partial=partial) and e.is_file()
+        )
+
+
+def is_session_dir(path: Path) -> bool:
+    """True for a directory holding a metadata.yaml or a trial file."""
+    if (path / METADATA_FILE).is_file():
+        return True
+    return any(is_trial_file(p.name) for p in path.iterdir())
+
+
+__all__ = [
+    "METADATA_FILE",
+    "ORPHAN_SUFFIX",
+    "PARTIAL_SUFFIX",
+    "REPORT_FILE",
+    "TEMP_SUFFIX",
+    "TRIAL_INDEX_FILE",
+    "finished_name",
+    "is_partial",
+    "is_session_dir",
+    "is_session_entry",
+    "is_trial_file",
+    "list_trial_files",
+    "orphan_name",
+    "partial_name",
+    "trial_file_name",
+    "trial_number",
+]

@@ -1,0 +1,565 @@
+"""Reading one trial file: through its MCAP summary when it has one, else salvaged by a scan.
+
+Opening reads only the footer, the summary section and the metadata indexes (one read from
+the end of the file). Messages are read through the chunk indexes on demand, every chunk's
+CRC and header checked against its index. A file whose index is unusable (truncated, no
+summary, a CRC mismatch) is read by a linear scan (:mod:`comgrasp.storage.mcap_scan`) and
+what was lost is listed in ``problems``. This is the storage layer's reader, as rosbags'
+storage plugins are to its ``Reader``: it knows MCAP, not trials tables.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import zlib
+from collections.abc import Iterable, Iterator
+from functools import cached_property
+from pathlib import Path
+from typing import Any, Final
+
+from mcap.opcode import Opcode
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    MetadataIndex,
+    Schema,
+    Statistics,
+)
+
+from comgrasp import wellknown as wk
+from comgrasp.checksum import crc_problem
+from comgrasp.errors import SessionError
+from comgrasp.msgs import typestore
+from comgrasp.storage import mcap_scan
+from comgrasp.storage.mcap_scan import RECORD_PREFIX_SIZE, RawMessage, ScanResult
+
+_OP_METADATA_INDEX: Final = int(Opcode.METADATA_INDEX)
+_OP_CHUNK_INDEX: Final = int(Opcode.CHUNK_INDEX)
+_OP_STATISTICS: Final = int(Opcode.STATISTICS)
+_OP_SUMMARY_OFFSET: Final = int(Opcode.SUMMARY_OFFSET)
+
+
+def _iter_summary(data: bytes | memoryview) -> Iterator[tuple[int, memoryview]]:
+    """(opcode, body view) of the records of a summary section; ValueError if cut."""
+    view = memoryview(data)
+    unpack = struct.unpack_from
+    pos, end = 0, len(data)
+    while pos < end:
+        if end - pos < RECORD_PREFIX_SIZE:
+            msg = "summary record cut off"
+            raise ValueError(msg)
+        opcode, length = unpack("<BQ", data, pos)
+        start = pos + RECORD_PREFIX_SIZE
+        pos = start + length
+        if pos > end:
+            msg = "summary record overruns the summary"
+            raise ValueError(msg)
+        yield opcode, view[start:pos]
+
+
+def _summary_groups(
+    summary: bytes, summary_start: int, offsets_start: int
+) -> dict[int, memoryview] | None:
+    """Record groups of a summary by opcode, from its summary offset records (None if absent).
+
+    Each group's view starts at its first record (opcode byte included).
+    """
+    rel = offsets_start - summary_start
+    if offsets_start == 0 or not 0 <= rel <= len(summary):
+        return None
+    view = memoryview(summary)
+    groups: dict[int, memoryview] = {}
+    size = 26  # opcode, length, group opcode, group start, group length
+    region = view[rel:]
+    if len(region) % size:
+        return None
+    for opcode, length, group, start, length_g in struct.iter_unpack("<BQBQQ", region):
+        if opcode != _OP_SUMMARY_OFFSET or length != size - RECORD_PREFIX_SIZE:
+            return None
+        lo = start - summary_start
+        if not 0 <= lo <= lo + length_g <= rel:
+            msg = "summary offset outside the summary"
+            raise ValueError(msg)
+        groups[group] = view[lo : lo + length_g]
+    return groups
+
+
+class TrialFile:
+    """One MCAP trial file, opened through its summary or, failing that, salvaged by a scan."""
+
+    #: Bytes read from the end of a file in one go: trial record, summary and footer.
+    TAIL_READ_BYTES: Final = 32 * 1024
+
+    def __init__(self, path: Path, *, trial: int | None = None) -> None:
+        self.path = path
+        self.trial = trial
+        self.problems: list[str] = []
+        self._schemas: dict[int, Schema] = {}
+        self._channels: dict[int, Channel] = {}
+        self._statistics: Statistics | None = None
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._attachment_indexes: list[AttachmentIndex] = []
+        self.metadata_indexes: list[MetadataIndex] = []
+        self._summary_bytes = b""
+        self._summary_parsed = True
+        self._tail = b""
+        self._tail_start = 0
+        self.scan: ScanResult | None = None
+        self.partial = path.name.endswith(".partial")
+        self.size_bytes = 0
+        try:
+            reason = self._open_indexed()
+        except OSError as err:
+            raise SessionError(f"cannot read file: {err.strerror}", path=path) from None
+        if reason is not None:
+            self._salvage(reason)
+
+    # -- opening --------------------------------------------------------------------------
+
+    def _read(self, offset: int, length: int) -> bytes:
+        if offset < 0 or length < 0 or offset + length > self.size_bytes:
+            # an index entry claiming more than the file holds: refused before any read
+            raise SessionError(
+                f"index entry of {length} bytes at offset {offset} overruns the file "
+                f"({self.size_bytes} bytes)",
+                path=self.path,
+                trial=self.trial,
+                offset=offset,
+            )
+        if offset >= self._tail_start and offset + length <= self._tail_start + len(self._tail):
+            return self._tail[offset - self._tail_start : offset - self._tail_start + length]
+        with self.path.open("rb") as f:
+            f.seek(offset)
+            return f.read(length)
+
+    def _open_indexed(self) -> str | None:
+        """Read footer and summary in one read; None on success, else why the index is unusable."""
+        magic = mcap_scan.MAGIC
+        tail_size = mcap_scan.FOOTER_RECORD_SIZE + len(magic)
+        fd = os.open(self.path, os.O_RDONLY)
+        try:
+            self.size_bytes = os.fstat(fd).st_size
+            if self.partial:
+                return "unfinished trial file (.partial)"
+            if self.size_bytes < tail_size + len(magic):
+                return "file too short for an MCAP footer"
+            head = os.pread(fd, len(magic), 0)
+            self._tail_start = max(0, self.size_bytes - self.TAIL_READ_BYTES)
+            self._tail = os.pread(fd, self.size_bytes - self._tail_start, self._tail_start)
+        finally:
+            os.close(fd)
+        if head != magic:
+            return "bad or missing magic"
+        tail = self._tail[-tail_size:]
+        if not tail.endswith(magic) or tail[0] != Opcode.FOOTER:
+            return "no footer (file truncated or not finished)"
+        summary_start, offsets_start, summary_crc = struct.unpack_from(
+            "<QQI", tail, RECORD_PREFIX_SIZE
+        )
+        footer_at = self.size_bytes - tail_size
+        if summary_start == 0 or not len(magic) <= summary_start <= footer_at:
+            return "no summary section (unindexed file)"
+        summary = self._read(summary_start, footer_at - summary_start)
+        if summary_crc != 0:
+            computed = zlib.crc32(tail[: RECORD_PREFIX_SIZE + 16], zlib.crc32(summary))
+            if computed != summary_crc:
+                return "summary CRC mismatch"
+        self._summary_bytes = summary
+        self._summary_parsed = False
+        try:
+            groups = _summary_groups(summary, summary_start, offsets_start)
+            has_chunk_index = False
+            has_statistics = False
+            message_count = 0
+            if groups is None:  # no summary offsets: walk every summary record
+                for opcode, body in _iter_summary(summary):
+                    if opcode == _OP_METADATA_INDEX:
+                        self.metadata_indexes.append(mcap_scan.parse_metadata_index(bytes(body)))
+                    elif opcode == _OP_CHUNK_INDEX:
+                        has_chunk_index = True
+                    elif opcode == _OP_STATISTICS:
+                        has_statistics = True
+                        (message_count,) = struct.unpack_from("<Q", body, 0)
+            else:
+                for opcode, body in _iter_summary(groups.get(_OP_METADATA_INDEX, b"")):
+                    if opcode != _OP_METADATA_INDEX:
+                        msg = "summary offset of metadata indexes points elsewhere"
+                        raise ValueError(msg)
+                    self.metadata_indexes.append(mcap_scan.parse_metadata_index(bytes(body)))
+                has_chunk_index = len(groups.get(_OP_CHUNK_INDEX, b"")) > 0
+                stats = groups.get(_OP_STATISTICS, b"")
+                if len(stats) >= RECORD_PREFIX_SIZE + 8:
+                    has_statistics = True
+                    (message_count,) = struct.unpack_from("<Q", stats, RECORD_PREFIX_SIZE)
+            # messages outside chunks are reachable only by a scan (statistics say if any)
+            if not has_chunk_index and (message_count or not has_statistics):
+                return "summary has no chunk indexes (unindexed file)"
+        except (ValueError, struct.error) as err:
+            return f"unreadable summary ({err})"
+        return None
+
+    def _parse_summary(self) -> None:
+        """Parse the summary records other than metadata indexes (on first use)."""
+        if self._summary_parsed:
+            return
+        self._summary_parsed = True
+        parse = mcap_scan._parse_body
+        for opcode, view in _iter_summary(self._summary_bytes):
+            if opcode == _OP_METADATA_INDEX:
+                continue
+            body = bytes(view)
+            if opcode == Opcode.SCHEMA:
+                schema: Schema = parse(Schema.read, body, "schema")
+                self._schemas[schema.id] = schema
+            elif opcode == Opcode.CHANNEL:
+                channel: Channel = parse(Channel.read, body, "channel")
+                self._channels[channel.id] = channel
+            elif opcode == Opcode.STATISTICS:
+                self._statistics = parse(Statistics.read, body, "statistics")
+            elif opcode == Opcode.CHUNK_INDEX:
+                self._chunk_indexes.append(parse(ChunkIndex.read, body, "chunk index"))
+            elif opcode == Opcode.ATTACHMENT_INDEX:
+                self._attachment_indexes.append(
+                    parse(AttachmentIndex.read, body, "attachment index")
+                )
+
+    def _summary(self) -> None:
+        try:
+            self._parse_summary()
+        except ValueError as err:
+            raise SessionError(f"unreadable summary ({err})", path=self.path) from None
+
+    @property
+    def schemas(self) -> dict[int, Schema]:
+        """Schemas by id."""
+        self._summary()
+        return self._schemas
+
+    @property
+    def channels(self) -> dict[int, Channel]:
+        """Channels by id."""
+        self._summary()
+        return self._channels
+
+    @property
+    def statistics(self) -> Statistics | None:
+        """The summary's statistics record, if any."""
+        self._summary()
+        return self._statistics
+
+    @property
+    def chunk_indexes(self) -> list[ChunkIndex]:
+        """Chunk indexes of the summary."""
+        self._summary()
+        return self._chunk_indexes
+
+    @property
+    def attachment_indexes(self) -> list[AttachmentIndex]:
+        """Attachment indexes of the summary."""
+        self._summary()
+        return self._attachment_indexes
+
+    def _salvage(self, reason: str) -> None:
+        scan = mcap_scan.scan_file(self.path)
+        self.scan = scan
+        self._summary_parsed = True
+        self._schemas = dict(scan.schemas)
+        self._channels = dict(scan.channels)
+        if scan.ok:
+            if scan.library.startswith("comgrasp"):  # valid MCAP, but ours are always indexed
+                self.problems.append(f"{self.path}: {reason}; read by a linear scan, nothing lost")
+        else:
+            self.problems.append(f"{self.path}: {reason}; salvaged by a linear scan")
+            self.problems.extend(scan.problems())
+
+    @property
+    def salvaged(self) -> bool:
+        """True when this file was read by a linear scan instead of its index."""
+        return self.scan is not None
+
+    # -- metadata and attachments ---------------------------------------------------------
+
+    def metadata_record(self, name: str, *, only: str | None = None) -> dict[str, str] | None:
+        """The raw key/value map of the first metadata record of that name, or None.
+
+        With ``only`` the map may hold just that key (a fast path for listing).
+        """
+        if self.scan is not None:
+            for record in self.scan.metadata:
+                if record.name == name:
+                    problem = crc_problem(record.metadata)
+                    if problem is not None:
+                        raise SessionError(
+                            f"metadata record {name}: {problem}", path=self.path, trial=self.trial
+                        )
+                    return dict(record.metadata)
+            return None
+        for index in self.metadata_indexes:
+            if index.name == name:
+                body = self._read_indexed(index.offset, index.length, Opcode.METADATA)
+                try:
+                    entries = mcap_scan.parse_metadata_body(body)[1]
+                except ValueError as err:
+                    raise SessionError(str(err), path=self.path, offset=index.offset) from None
+                problem = crc_problem(entries)
+                if problem is not None:
+                    raise SessionError(
+                        f"metadata record {name}: {problem}",
+                        path=self.path,
+                        trial=self.trial,
+                        offset=index.offset,
+                    )
+                return entries
+        return None
+
+    def metadata_names(self) -> list[str]:
+        """Names of this file's metadata records, in file order."""
+        if self.scan is not None:
+            return [m.name for m in self.scan.metadata]
+        return [m.name for m in self.metadata_indexes]
+
+    def attachments(self) -> dict[str, Attachment]:
+        """Attachments by name."""
+        if self.scan is not None:
+            return {a.name: a for a in self.scan.attachments}
+        out: dict[str, Attachment] = {}
+        for index in self.attachment_indexes:
+            body = self._read_indexed(index.offset, index.length, Opcode.ATTACHMENT)
+            try:
+                att = mcap_scan.parse_attachment(body)
+            except ValueError as err:
+                raise SessionError(str(err), path=self.path, offset=index.offset) from None
+            out[att.name] = att
+        return out
+
+    def _read_indexed(self, offset: int, length: int, opcode: int) -> bytes:
+        record = self._read(offset, length)
+        if len(record) != length or length < RECORD_PREFIX_SIZE or record[0] != opcode:
+            raise SessionError(
+                f"index points at no {Opcode(opcode).name.lower()} record",
+                path=self.path,
+                trial=self.trial,
+                offset=offset,
+            )
+        (body_len,) = struct.unpack_from("<Q", record, 1)
+        if body_len != length - RECORD_PREFIX_SIZE:
+            raise SessionError(
+                "record length disagrees with its index", path=self.path, offset=offset
+            )
+        return record[RECORD_PREFIX_SIZE:]
+
+    # -- messages -------------------------------------------------------------------------
+
+    def _statistics_complete(self) -> bool:
+        """True when the summary's statistics name every channel they count.
+
+        Valid files may have no statistics, or channels only inside chunks (summaries are
+        optional); their counts then come from reading the messages.
+        """
+        stats = self.statistics
+        if stats is None:
+            return False
+        counted = sum(stats.channel_message_counts.values())
+        known = all(cid in self.channels for cid in stats.channel_message_counts)
+        return known and counted == stats.message_count
+
+    @cached_property
+    def _streamed(self) -> tuple[dict[str, int], dict[str, str], tuple[int, int] | None]:
+        """Counts per topic, type per topic and time range, from reading every message.
+
+        mcap's streaming reader (CRCs validated) does this; its seeking reader cannot read
+        files whose channels appear only inside chunks.
+        """
+        from mcap.reader import NonSeekingReader
+
+        counts: dict[str, int] = {}
+        types: dict[str, str] = {}
+        first, last = None, None
+        try:
+            with self.path.open("rb") as stream:
+                reader = NonSeekingReader(
+                    stream, validate_crcs=True, record_size_limit=max(self.size_bytes, 1)
+                )
+                for schema, channel, message in reader.iter_messages():
+                    counts[channel.topic] = counts.get(channel.topic, 0) + 1
+                    types.setdefault(channel.topic, schema.name if schema else "")
+                    t = message.log_time
+                    first = t if first is None else min(first, t)
+                    last = t if last is None else max(last, t)
+        except OSError as err:
+            raise SessionError(f"cannot read file: {err.strerror}", path=self.path) from None
+        except Exception as err:  # mcap raises several types on damaged files
+            raise SessionError(
+                f"unreadable messages ({type(err).__name__}: {err})".splitlines()[0],
+                path=self.path,
+                trial=self.trial,
+            ) from None
+        span = None if first is None or last is None else (first, last)
+        return counts, types, span
+
+    def topic_counts(self) -> dict[str, int]:
+        """Messages per topic, from the statistics (indexed) or the salvaged messages."""
+        if self.scan is not None:
+            return self.scan.message_counts()
+        if not self._statistics_complete():
+            return dict(self._streamed[0])
+        counts: dict[str, int] = {}
+        assert self.statistics is not None
+        for cid, n in self.statistics.channel_message_counts.items():
+            topic = self.channels[cid].topic
+            counts[topic] = counts.get(topic, 0) + n
+        return counts
+
+    def topic_types(self) -> dict[str, str]:
+        """Type name per topic (empty for schemaless channels)."""
+        if self.scan is None and not self._statistics_complete():
+            return dict(self._streamed[1])
+        return {
+            ch.topic: self.schemas[ch.schema_id].name if ch.schema_id in self.schemas else ""
+            for ch in self.channels.values()
+        }
+
+    def time_range_ns(self) -> tuple[int, int] | None:
+        """(first, last) log time of the file's messages, or None when it has none."""
+        if self.scan is not None:
+            stamps = [m.log_time_ns for m in self.scan.messages]
+            return (min(stamps), max(stamps)) if stamps else None
+        if self.statistics is None:
+            return self._streamed[2]
+        if self.statistics.message_count == 0:
+            return None
+        return self.statistics.message_start_time, self.statistics.message_end_time
+
+    def typename(self, channel: Channel) -> str:
+        """The ROS type name of a channel, from its schema."""
+        schema = self.schemas.get(channel.schema_id)
+        if schema is None:
+            raise SessionError(
+                f"channel {channel.topic!r} has no schema", path=self.path, trial=self.trial
+            )
+        return schema.name
+
+    def iter_raw(self, topics: Iterable[str] | None = None) -> Iterator[tuple[Channel, RawMessage]]:
+        """Messages of the given topics in log-time order, every chunk verified on the way."""
+        wanted = None if topics is None else set(topics)
+        if self.scan is not None:
+            found = [
+                (self.channels[m.channel_id], m)
+                for m in self.scan.messages
+                if wanted is None or self.channels[m.channel_id].topic in wanted
+            ]
+            found.sort(key=lambda cm: cm[1].log_time_ns)
+            yield from found
+            return
+        wanted_ids = (
+            None
+            if wanted is None
+            else {cid for cid, ch in self.channels.items() if ch.topic in wanted}
+        )
+        out: list[tuple[Channel, RawMessage]] = []
+        for index in self.chunk_indexes:
+            offsets = index.message_index_offsets
+            if wanted_ids is not None and offsets and not (set(offsets) & wanted_ids):
+                continue
+            for message in self._read_chunk(index):
+                if wanted_ids is None or message.channel_id in wanted_ids:
+                    channel = self.channels.get(message.channel_id)
+                    if channel is None:
+                        raise SessionError(
+                            f"message on unknown channel {message.channel_id}",
+                            path=self.path,
+                            trial=self.trial,
+                            offset=index.chunk_start_offset,
+                        )
+                    out.append((channel, message))
+        out.sort(key=lambda cm: cm[1].log_time_ns)
+        yield from out
+
+    def _read_chunk(self, index: ChunkIndex) -> list[RawMessage]:
+        offset = index.chunk_start_offset
+        record = self._read(offset, index.chunk_length)
+        try:
+            if len(record) != index.chunk_length or record[0] != Opcode.CHUNK:
+                msg = "chunk index points at no chunk record"
+                raise ValueError(msg)
+            (body_len,) = struct.unpack_from("<Q", record, 1)
+            if body_len != index.chunk_length - RECORD_PREFIX_SIZE:
+                msg = "chunk record length disagrees with its index"
+                raise ValueError(msg)
+            chunk: Chunk = mcap_scan.parse_chunk_record(record[RECORD_PREFIX_SIZE:])
+            if (
+                chunk.compression != index.compression
+                or chunk.uncompressed_size != index.uncompressed_size
+                or len(chunk.data) != index.compressed_size
+                or chunk.message_start_time != index.message_start_time
+                or chunk.message_end_time != index.message_end_time
+            ):
+                msg = "chunk header disagrees with its index"
+                raise ValueError(msg)
+            parsed = mcap_scan.parse_chunk(chunk, self.channels)
+            for schema in parsed.schemas:  # valid files may define them only in chunks
+                self._schemas.setdefault(schema.id, schema)
+            for channel in parsed.channels:
+                self._channels.setdefault(channel.id, channel)
+        except ValueError as err:
+            raise SessionError(
+                f"corrupt chunk: {err}", path=self.path, trial=self.trial, offset=offset
+            ) from None
+        return [mcap_scan._raw(m) for _, m in parsed.messages]
+
+    def decoded(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, object]]:
+        """(topic, log_time_ns, decoded message) in log-time order."""
+        store = typestore()
+        for channel, message in self.iter_raw(topics):
+            typename = self.typename(channel)
+            try:
+                msg = store.deserialize_cdr(message.data, typename)
+            except Exception as err:  # rosbags raises several types for bad CDR
+                raise SessionError(
+                    f"cannot decode {typename} on {channel.topic}: {err}",
+                    path=self.path,
+                    trial=self.trial,
+                ) from None
+            yield channel.topic, message.log_time_ns, msg
+
+
+class DeferredTrialFile(TrialFile):
+    """A finished trial file listed in the session's trial index: opened only when used.
+
+    Listing trials reads its ``comgrasp.trial`` record from the index line; anything else
+    (messages, clouds, TF, metadata) opens the file through its summary on first use.
+    """
+
+    def __init__(self, path: Path, *, trial: int | None, record_json: str) -> None:
+        self.__dict__.update(
+            path=path, trial=trial, partial=False, problems=[], _record_json=record_json
+        )
+
+    def __getattr__(self, name: str) -> Any:
+        state = self.__dict__
+        if name.startswith("__") or "_record_json" not in state:
+            raise AttributeError(name)
+        state.pop("_record_json")  # open it for real, once
+        trial, problems = state["trial"], state["problems"]
+        TrialFile.__init__(self, state["path"], trial=trial)
+        self.problems[:0] = problems
+        return getattr(self, name)
+
+    @property
+    def salvaged(self) -> bool:
+        """Deferred files are complete and indexed (their size matched the index)."""
+        return "_record_json" not in self.__dict__ and self.scan is not None
+
+    def metadata_record(self, name: str, *, only: str | None = None) -> dict[str, str] | None:
+        """The trial record straight from the index while the file is not open."""
+        record_json = self.__dict__.get("_record_json")
+        if name == wk.METADATA_TRIAL and record_json is not None:
+            return {"json": record_json}
+        return super().metadata_record(name, only=only)
+
+
+__all__ = ["DeferredTrialFile", "TrialFile"]

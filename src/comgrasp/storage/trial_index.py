@@ -1,0 +1,62 @@
+"""``trials.jsonl``: the listing index beside metadata.yaml, one sealed JSON line per trial file.
+
+Each line names a finished trial file, its size and its ``comgrasp.trial`` record, and is
+appended once the file is durable, so a reader lists trials without opening every file. A
+line carries its own CRC (:mod:`comgrasp.checksum`); a reader skips a changed line (the file
+is then read from its own CRC-checked record) and a crash mid-append tears at most the last
+line. The file is only ever appended to.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from comgrasp.checksum import crc_problem, sealed
+from comgrasp.storage.layout import TRIAL_INDEX_FILE
+
+#: What an unreadable line raises while it is parsed.
+UNREADABLE = (ValueError, KeyError, TypeError, AttributeError)
+
+
+@dataclass(frozen=True, slots=True)
+class IndexEntry:
+    """One line: a finished trial file, its size in bytes, its trial record's JSON."""
+
+    file: str
+    size: int
+    record: str
+
+
+def entry_line(file: str, size: int, record: str) -> str:
+    """The sealed JSON line (no newline) listing one finished trial file."""
+    entry = sealed({"file": file, "size": size, "record": record})
+    return json.dumps(entry, sort_keys=True, allow_nan=True)
+
+
+def parse_line(line: str | bytes) -> tuple[IndexEntry, str | None]:
+    """A line's entry and its CRC problem (None when intact); one of UNREADABLE if unreadable."""
+    raw = json.loads(line)
+    entry = IndexEntry(str(raw["file"]), int(raw["size"]), str(raw["record"]))
+    return entry, crc_problem(raw)
+
+
+def read_trial_index(directory: Path) -> dict[str, IndexEntry]:
+    """File name -> entry of the intact lines of a session's index (empty without one)."""
+    try:
+        text = (directory / TRIAL_INDEX_FILE).read_text(encoding="utf-8")
+    except OSError:
+        return {}
+    out: dict[str, IndexEntry] = {}
+    for line in text.splitlines():
+        try:
+            entry, problem = parse_line(line)
+        except UNREADABLE:
+            continue  # a crash mid-append tears at most the last line
+        if problem is None:  # a changed line: the file is read from its own record
+            out[entry.file] = entry
+    return out
+
+
+__all__ = ["UNREADABLE", "IndexEntry", "entry_line", "parse_line", "read_trial_index"]
