@@ -20,9 +20,10 @@ from comgrasp import wellknown as wk
 from comgrasp.analysis.session import open_session
 from comgrasp.cli import app
 from comgrasp.errors import ImportDataError
-from comgrasp.importers.bag import cloud_arrays, import_bag, read_boundaries
+from comgrasp.importers.bag import import_bag, read_boundaries
 from comgrasp.importers.topic_map import TopicMap, load_topic_map
 from comgrasp.msgs import typestore
+from comgrasp.msgs.pointcloud2 import cloud_of
 from factories import outcome_record
 from same_bytes import assert_same_trees
 
@@ -274,7 +275,7 @@ def test_topic_map_yaml_and_cli(lab_bag: Path, tmp_path: Path) -> None:
     assert "/lab/gripper" not in open_session(out).info()["topics"]
 
 
-def test_cloud_arrays_reads_big_endian_and_organized_clouds() -> None:
+def test_bag_clouds_read_big_endian_and_organized() -> None:
     store = typestore()
     xyz = np.arange(24, dtype=">f4").reshape(2, 4, 3)
     field = store.types["sensor_msgs/msg/PointField"]
@@ -289,17 +290,18 @@ def test_cloud_arrays_reads_big_endian_and_organized_clouds() -> None:
         data=np.frombuffer(xyz.tobytes(), np.uint8).copy(),
         is_dense=True,
     )
-    points, rgb = cloud_arrays(msg)
+    cloud = cloud_of(msg)
+    points, rgb = cloud.points, cloud.rgb
     assert points.shape == (2, 4, 3) and rgb is None
     np.testing.assert_array_equal(points, xyz.astype(np.float32))
     # rows padded to 56 bytes: the padding is skipped
     rows = np.zeros((2, 56), np.uint8)
     rows[:, :48] = np.frombuffer(xyz.tobytes(), np.uint8).reshape(2, 48)
     msg.row_step, msg.data = 56, rows.reshape(-1)
-    np.testing.assert_array_equal(cloud_arrays(msg)[0], xyz.astype(np.float32))
+    np.testing.assert_array_equal(cloud_of(msg).points, xyz.astype(np.float32))
     msg.data = rows.reshape(-1)[:60]
     with pytest.raises(ValueError, match="bytes"):
-        cloud_arrays(msg)
+        cloud_of(msg)
 
 
 # --- interop with bags written by others ------------------------------------------------------

@@ -31,11 +31,12 @@ from comgrasp import wellknown as wk
 from comgrasp.analysis.session import open_session
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import typestore
+from comgrasp.msgs.pointcloud2 import cloud_views
 from comgrasp.recorder import SessionRecorder
 from comgrasp.recorder import ros_messages as rm
 from comgrasp.recorder.ros2_bridge import BridgeCore
 from comgrasp.recorder.ros2_config import ROLES, lab_config_from_dict, load_lab_config
-from comgrasp.recorder.ros2_convert import cloud_views, decode
+from comgrasp.recorder.ros2_convert import decode
 from comgrasp.recorder.ros2_core import CUSTOM_ROS2_COUNTS
 from comgrasp.recorder.ros2_env import (
     Ros2Env,

@@ -9,7 +9,7 @@ damaged file is salvaged by a linear scan and what was lost is listed in ``Sessi
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any, Final, Literal
@@ -22,7 +22,8 @@ from comgrasp import wellknown as wk
 from comgrasp.analysis import trials_schema
 from comgrasp.analysis.tf_buffer import TfBuffer, TransformLookupError
 from comgrasp.errors import SessionError
-from comgrasp.msgs.convert import candidates_of, stamp_ns, transforms_of
+from comgrasp.msgs.convert import candidates_of, transforms_of
+from comgrasp.msgs.pointcloud2 import CloudMessage, cloud_of
 from comgrasp.records import GraspCandidate
 from comgrasp.storage import layout
 from comgrasp.storage.reader import open_trial_file, open_trial_files
@@ -34,52 +35,8 @@ from comgrasp.storage.trial_record import (
     row_from_record,
 )
 
-_POINTFIELD_FLOAT32: Final = 7
-
 #: Columns of ``Session.trials`` and their types: the one trials-table schema.
 TRIAL_SCHEMA: Final = trials_schema.SCHEMA
-
-
-@dataclass(frozen=True)
-class CloudMessage:
-    """A decoded point cloud: points (H, W, 3) or (N, 3) float32 with NaN holes, rgb or None."""
-
-    points: NDArray[np.float32]
-    rgb: NDArray[np.uint8] | None
-    frame_id: str
-    stamp_ns: int
-
-
-def cloud_of(msg: Any) -> CloudMessage:
-    """Points (and colours) of a decoded ``PointCloud2``; ValueError if not x, y, z float32."""
-    fields = {str(f.name): (int(f.offset), int(f.datatype), int(f.count)) for f in msg.fields}
-    for name, offset in (("x", 0), ("y", 4), ("z", 8)):
-        if fields.get(name, (None,))[0] != offset or fields[name][1] != _POINTFIELD_FLOAT32:
-            msg_text = f"cloud field {name!r} is not FLOAT32 at offset {offset}"
-            raise ValueError(msg_text)
-    if msg.is_bigendian:
-        msg_text = "big-endian clouds are not supported"
-        raise ValueError(msg_text)
-    height, width, step = int(msg.height), int(msg.width), int(msg.point_step)
-    n = height * width
-    raw = np.asarray(msg.data, dtype=np.uint8)
-    if step < 12 or raw.size != n * step:
-        msg_text = f"cloud data holds {raw.size} bytes, expected {n} points x {step}"
-        raise ValueError(msg_text)
-    rows = raw.reshape(n, step)
-    points: NDArray[np.float32] = (
-        np.ascontiguousarray(rows[:, :12]).view("<f4").astype(np.float32).reshape(n, 3)
-    )
-    rgb: NDArray[np.uint8] | None = None
-    if "rgb" in fields and fields["rgb"][0] == 12 and step >= 16:
-        packed = np.ascontiguousarray(rows[:, 12:16]).view("<u4").reshape(n)
-        rgb = np.stack(
-            [(packed >> 16) & 0xFF, (packed >> 8) & 0xFF, packed & 0xFF], axis=-1
-        ).astype(np.uint8)
-    if height > 1:
-        points = points.reshape(height, width, 3)
-        rgb = None if rgb is None else rgb.reshape(height, width, 3)
-    return CloudMessage(points, rgb, str(msg.header.frame_id), stamp_ns(msg.header))
 
 
 def _extra_column(name: str, values: list[Any]) -> pl.Series:
@@ -405,9 +362,7 @@ def write_trials(sessions: Sequence[Session], out: str | Path) -> Path:
 
 __all__ = [
     "TRIAL_SCHEMA",
-    "CloudMessage",
     "Session",
-    "cloud_of",
     "open_session",
     "open_sessions",
     "trials_table",

@@ -36,8 +36,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
-import numpy as np
-import numpy.typing as npt
 from rosbags.convert.converter import is_same_wireformat, migrate_bytes
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import get_types_from_msg
@@ -46,6 +44,7 @@ from comgrasp import wellknown as wk
 from comgrasp.errors import ComgraspError, ImportDataError, RecorderError
 from comgrasp.importers.topic_map import TopicMap
 from comgrasp.msgs import typestore
+from comgrasp.msgs.pointcloud2 import cloud_views
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import ActionRecord, OutcomeRecord, Transform
 from comgrasp.storage.ownership import refuse_unless_ours
@@ -53,7 +52,6 @@ from comgrasp.storage.ownership import refuse_unless_ours
 Progress = Callable[[int, int], None]
 
 SOURCE: Final = "bag"
-_POINTFIELD_DTYPES: Final = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
 _BEGIN: Final = frozenset({"trial_begin", "begin", "start", "trial_start"})
 _END: Final = frozenset({"trial_end", "trial_aborted", "end", "stop", "trial_stop"})
 
@@ -100,77 +98,6 @@ class BagImportResult:
         if self.trials < 0 or self.messages < 0 or self.dropped_messages < 0:
             msg = "counts must be non-negative"
             raise ValueError(msg)
-
-
-# ---------------------------------------------------------------------------------------------
-# Point clouds
-
-
-def cloud_arrays(
-    msg: Any,
-) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8] | None]:
-    """Points (H, W, 3) or (N, 3) float32 and rgb (same shape, uint8) of any PointCloud2.
-
-    Coordinates may be FLOAT32 or FLOAT64; colour a packed ``rgb``/``rgba`` field (float32 or
-    uint32 bits 0x00RRGGBB) or separate ``r``, ``g``, ``b`` fields. ValueError if x, y, z are
-    missing or the data is shorter than the header says.
-    """
-    by_name = {str(f.name): f for f in msg.fields}
-    for axis in ("x", "y", "z"):
-        if axis not in by_name:
-            raise ValueError(f"cloud has no {axis!r} field (fields: {sorted(by_name)})")
-    height, width = int(msg.height), int(msg.width)
-    step, row_step = int(msg.point_step), int(msg.row_step)
-    endian = ">" if msg.is_bigendian else "<"
-    names: list[str] = []
-    formats: list[str] = []
-    offsets: list[int] = []
-    colour = next((c for c in ("rgb", "rgba") if c in by_name), None)
-    wanted = ["x", "y", "z"] + ([colour] if colour else [c for c in "rgb" if c in by_name])
-    for name in wanted:
-        f = by_name[name]
-        code = _POINTFIELD_DTYPES.get(int(f.datatype))
-        if code is None:
-            raise ValueError(f"field {name!r} has unknown datatype {f.datatype}")
-        if int(f.offset) + np.dtype(code).itemsize > step:
-            raise ValueError(f"field {name!r} lies outside the {step}-byte point")
-        names.append(name)
-        formats.append(endian + code)
-        offsets.append(int(f.offset))
-    n = height * width
-    data = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
-    if n == 0:
-        return np.zeros((0, 3), np.float32), None
-    if row_step < width * step or data.size < (height - 1) * row_step + width * step:
-        raise ValueError(
-            f"cloud data has {data.size} bytes, {height} x {width} points of {step} need more"
-        )
-    dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": step})
-    if row_step == width * step:  # rows without padding: read the buffer in place
-        arr = np.frombuffer(np.ascontiguousarray(data), dtype=dtype, count=n)
-    else:
-        padded = np.zeros(height * row_step, np.uint8)
-        padded[: min(data.size, padded.size)] = data[: padded.size]
-        rows = np.ascontiguousarray(padded.reshape(height, row_step)[:, : width * step])
-        arr = np.frombuffer(rows, dtype=dtype, count=n)
-    points = np.stack([arr["x"], arr["y"], arr["z"]], axis=-1).astype(np.float32)
-    rgb: npt.NDArray[np.uint8] | None = None
-    if colour is not None:
-        packed = arr[colour]
-        bits = (
-            packed.astype(np.float32).view(np.uint32)
-            if packed.dtype.kind == "f"
-            else packed.astype(np.uint32)
-        )
-        rgb = np.stack([(bits >> 16) & 255, (bits >> 8) & 255, bits & 255], axis=-1).astype(
-            np.uint8
-        )
-    elif all(c in by_name for c in "rgb"):
-        rgb = np.stack([arr["r"], arr["g"], arr["b"]], axis=-1).astype(np.uint8)
-    if height > 1:
-        points = points.reshape(height, width, 3)
-        rgb = None if rgb is None else rgb.reshape(height, width, 3)
-    return points, rgb
 
 
 # ---------------------------------------------------------------------------------------------
@@ -511,12 +438,12 @@ class _Writer:
 
     def _cloud(self, topic: str, msg: Any, bag_ns: int, default_frame: str) -> None:
         try:
-            points, rgb = cloud_arrays(msg)
+            cloud = cloud_views(msg)  # log_cloud copies it once
         except ValueError as err:
             raise ImportDataError(f"cloud at {bag_ns} ns: {err}", column=topic) from None
         frame = _frame(str(msg.header.frame_id)) or default_frame
         stamp = self._session_ns(_stamp_ns(msg, bag_ns), bag_ns)
-        self.rec.log_cloud(topic, points, rgb=rgb, frame_id=frame, stamp_ns=stamp)
+        self.rec.log_cloud(topic, cloud.points, rgb=cloud.rgb, frame_id=frame, stamp_ns=stamp)
         self.clouds += 1
 
     def finish(self) -> None:
@@ -749,7 +676,6 @@ __all__ = [
     "SOURCE",
     "BagImportResult",
     "TrialWindow",
-    "cloud_arrays",
     "import_bag",
     "read_boundaries",
     "windows_from_events",

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any, Final
 
 from comgrasp import wellknown as wk
+from comgrasp.msgs.pointcloud2 import cloud_views
 from comgrasp.recorder import ros2_convert as cv
 from comgrasp.recorder.ros2_config import (
     CLOUD_ROLES,
@@ -969,7 +970,7 @@ class BridgeCore:
                     data = item.data if size == len(item.data) else memoryview(item.data)[:size]
                     rec.log_raw(topic, wk.TYPE_POINTCLOUD2, data, stamp_ns=stamp)
                 else:
-                    views = cv.cloud_views(msg)
+                    views = cloud_views(msg)
                     rec.log_cloud(
                         topic, views.points, frame_id=views.frame_id, stamp_ns=stamp, rgb=views.rgb
                     )
