@@ -102,3 +102,18 @@ def test_nothing_below_the_sources_imports_the_simulator_or_the_cli(package: str
     for module, target in _edges():
         if module.startswith(f"{package}/"):
             assert target not in {"sim", "cli"}, f"{module} imports comgrasp.{target}"
+
+
+def test_every_mcap_byte_goes_through_one_writer() -> None:
+    """Only the storage layer's MCAP writer builds mcap's ``Writer`` (issue: one writer)."""
+    users = []
+    for path in sorted(SRC.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = []
+            if isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            if any(n == "mcap.writer" or n.startswith("mcap.writer.") for n in names):
+                users.append(path.relative_to(SRC).as_posix())
+    assert sorted(set(users)) == ["storage/mcap_writer.py"]

@@ -16,12 +16,10 @@ import queue
 import shutil
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
-
-from mcap.writer import CompressionType, Writer
 
 from comgrasp import wellknown as wk
 from comgrasp.errors import RecorderError
@@ -29,7 +27,7 @@ from comgrasp.msgs import schema_text
 from comgrasp.recorder._fs import append_line_durably, atomic_write_text, fsync_dir
 from comgrasp.recorder._threaded_stream import ThreadedFileStream
 from comgrasp.storage.layout import METADATA_FILE, TRIAL_INDEX_FILE, partial_name, trial_file_name
-from comgrasp.storage.mcap_writer import add_large_message, supports_large_messages
+from comgrasp.storage.mcap_writer import McapWriter
 from comgrasp.storage.metadata_yaml import FileInfo, SessionIndex, offered_qos
 from comgrasp.storage.ownership import refuse_unless_ours
 from comgrasp.storage.trial_index import entry_line
@@ -37,12 +35,6 @@ from comgrasp.storage.trial_index import entry_line
 Compression = Literal["none", "lz4", "zstd"]
 Payload = bytes | memoryview
 Encoder = Callable[[], Payload]
-
-COMPRESSION_TYPES: Mapping[str, CompressionType] = {
-    "none": CompressionType.NONE,
-    "lz4": CompressionType.LZ4,
-    "zstd": CompressionType.ZSTD,
-}
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,17 +88,14 @@ class TrialFile:
                 msg = f"{existing}: a trial file of that index exists; refusing to replace it"
                 raise RecorderError(msg)
         self._stream = ThreadedFileStream(self.partial_path, sync_every_bytes=sync_every_bytes)
-        self._writer = Writer(
-            self._stream,  # type: ignore[arg-type]  # write/tell are all it uses
+        self._writer = McapWriter(
+            self._stream,  # write/tell are all it uses
+            compression=compression,
             chunk_size=chunk_size,
-            compression=COMPRESSION_TYPES[compression],
-            # covers every byte outside chunks (header, metadata records, message indexes)
-            enable_data_crcs=True,
+            profile=wk.PROFILE,
+            library=library,
+            large_messages=True,
         )
-        self._writer.start(profile=wk.PROFILE, library=library)
-        # uncompressed messages that would fill a chunk alone skip mcap's copies
-        zero_copy = compression == "none" and supports_large_messages(self._writer)
-        self._large_at = chunk_size if zero_copy else None
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._counts: dict[str, list[str | int]] = {}
@@ -121,11 +110,7 @@ class TrialFile:
     def attach(self, item: AttachmentItem) -> None:
         """Add an attachment record."""
         self._writer.add_attachment(
-            create_time=item.log_time_ns,
-            log_time=item.log_time_ns,
-            name=item.name,
-            media_type=item.media_type,
-            data=item.data,
+            item.log_time_ns, item.log_time_ns, item.name, item.media_type, item.data
         )
 
     def _channel(self, topic: str, typename: str, latched: bool) -> int:
@@ -135,17 +120,12 @@ class TrialFile:
         schema_id = self._schemas.get(typename)
         if schema_id is None:
             schema_id = self._writer.register_schema(
-                name=typename,
-                encoding=wk.SCHEMA_ENCODING,
-                data=schema_text(typename).encode("utf-8"),
+                typename, wk.SCHEMA_ENCODING, schema_text(typename).encode("utf-8")
             )
             self._schemas[typename] = schema_id
         qos = offered_qos(topic, latched)
         channel_id = self._writer.register_channel(
-            topic=topic,
-            message_encoding=wk.MESSAGE_ENCODING,
-            schema_id=schema_id,
-            metadata={"offered_qos_profiles": qos},
+            topic, wk.MESSAGE_ENCODING, schema_id, {"offered_qos_profiles": qos}
         )
         self._channels[topic] = channel_id
         self._counts[topic] = [typename, qos, 0]
@@ -171,25 +151,7 @@ class TrialFile:
             msg = f"topic {topic} already carries {known[0]}, cannot log {typename}"
             raise RecorderError(msg)
         channel_id = self._channel(topic, typename, latched)
-        view = memoryview(data)
-        if self._large_at is not None and view.nbytes >= self._large_at:
-            add_large_message(
-                self._writer,
-                channel_id=channel_id,
-                log_time=stamp_ns,
-                publish_time=stamp_ns,
-                data=view,
-                on_written=on_written,
-            )
-        else:
-            self._writer.add_message(
-                channel_id=channel_id,
-                log_time=stamp_ns,
-                data=data,  # type: ignore[arg-type]  # any buffer works: it is only written out
-                publish_time=stamp_ns,
-            )
-            if on_written is not None:  # the chunk builder holds its own copy
-                on_written()
+        self._writer.add_message(channel_id, stamp_ns, data, stamp_ns, on_written=on_written)
         count = self._counts[topic]
         count[2] = int(count[2]) + 1
         self._min_ns = stamp_ns if self._min_ns is None else min(self._min_ns, stamp_ns)
@@ -198,7 +160,7 @@ class TrialFile:
     def flush(self) -> None:
         """Close the chunk in progress and hand everything to the file (no fsync): what was
         logged so far survives a kill of the process in the ``.partial`` file."""
-        self._writer.flush()  # type: ignore[no-untyped-call]
+        self._writer.flush()
         self._stream.flush()
 
     def finish(
@@ -206,7 +168,7 @@ class TrialFile:
     ) -> tuple[FileInfo, dict[str, tuple[str, str, int]]]:
         """Write the trial record and summary, fsync, rename to the final name, fsync the dir."""
         self._writer.add_metadata(wk.METADATA_TRIAL, trial_record)
-        self._writer.finish()  # type: ignore[no-untyped-call]
+        self._writer.finish()
         self._stream.flush()
         os.fsync(self._stream.fileno())
         self._stream.close()

@@ -12,11 +12,10 @@ import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final
+from typing import Any
 
 import yaml
 from mcap.records import Metadata
-from mcap.writer import CompressionType, Writer
 
 from comgrasp import safe_yaml
 from comgrasp import wellknown as wk
@@ -26,16 +25,11 @@ from comgrasp.storage import layout, mcap_scan
 from comgrasp.storage.fingerprint import FINGERPRINT_PARTS, fingerprint_parts, metadata_map
 from comgrasp.storage.layout import METADATA_FILE, REPORT_FILE
 from comgrasp.storage.mcap_scan import ScanResult
+from comgrasp.storage.mcap_writer import COMPRESSION, McapWriter
 from comgrasp.storage.metadata_yaml import SessionIndex, listing_of_scan
 from comgrasp.storage.trial_file import TrialFile
 from comgrasp.storage.trial_index import UNREADABLE, parse_line
 from comgrasp.storage.trial_record import row_from_messages
-
-_COMPRESSION: Final = {
-    "": CompressionType.NONE,
-    "lz4": CompressionType.LZ4,
-    "zstd": CompressionType.ZSTD,
-}
 
 
 @dataclass
@@ -416,13 +410,13 @@ def _recover_file(file: Path, scan: ScanResult, check: FileCheck, out: Path) -> 
     trial_record = _salvaged_trial_record(file, scan, kept_metadata, check)
     compression = scan.chunks[0].compression if scan.chunks else "lz4"
     with target.open("wb") as stream:
-        writer = Writer(
+        writer = McapWriter(
             stream,
+            compression=compression if compression in COMPRESSION else "lz4",
             chunk_size=4 * 1024 * 1024,
-            compression=_COMPRESSION.get(compression, CompressionType.LZ4),
-            enable_data_crcs=True,  # so a later doctor sees flips outside chunks too
+            profile=scan.profile or wk.PROFILE,
+            library=scan.library or "comgrasp doctor",
         )
-        writer.start(profile=scan.profile or wk.PROFILE, library=scan.library or "comgrasp doctor")
         schema_ids = {
             sid: writer.register_schema(s.name, s.encoding, s.data)
             for sid, s in scan.schemas.items()
@@ -444,7 +438,7 @@ def _recover_file(file: Path, scan: ScanResult, check: FileCheck, out: Path) -> 
                 writer.add_metadata(meta.name, dict(meta.metadata))
         if trial_record is not None:
             writer.add_metadata(wk.METADATA_TRIAL, trial_record)
-        writer.finish()  # type: ignore[no-untyped-call]
+        writer.finish()
     check.recovered_to = target
     check.recovered_messages = len(scan.messages)
     return target

@@ -1,27 +1,32 @@
-"""Large uncompressed messages (clouds) written as their own MCAP chunk, without copying.
+"""The one MCAP writer: every MCAP byte comgrasp writes (the recorder, doctor's recovery).
 
-mcap's ``Writer.add_message`` copies a message into the chunk buffer, copies the chunk into
-a record and again into the output buffer, then takes zlib's CRC32: four passes over a
-6.5 MB D415 cloud, more than the disk write itself (bench/record.py). For a payload of at
-least ``chunk_size`` bytes, which the library would close into a chunk of its own anyway,
-:func:`add_large_message` closes the chunk in progress, then hands the stream the 80-byte
-chunk-and-message header and the payload itself, and registers the chunk index, message
-index and statistics exactly as ``Writer`` does, so the file is the same standard chunked,
-indexed, CRC-checked MCAP (CRC32 from :mod:`comgrasp.checksum`).
+:class:`McapWriter` is mcap's ``Writer`` set up as every comgrasp file is written: chunked,
+every index, data CRCs on (so a later ``doctor`` sees flips outside chunks too), started with
+the profile and library it is given.
 
-The writer's state is private (name-mangled) in mcap 1.x; :func:`supports_large_messages`
-checks that it is where this module expects, and the caller falls back to ``add_message``.
+With ``large_messages`` (the recorder, uncompressed), a message of at least ``chunk_size``
+bytes is written as its own chunk without copying. mcap's ``Writer.add_message`` copies a
+message into the chunk buffer, copies the chunk into a record and again into the output
+buffer, then takes zlib's CRC32: four passes over a 6.5 MB D415 cloud, more than the disk
+write itself (bench/record.py). For such a payload, which the library would close into a
+chunk of its own anyway, :func:`_add_large_message` closes the chunk in progress, then hands
+the stream the 80-byte chunk-and-message header and the payload itself, and registers the
+chunk index, message index and statistics exactly as ``Writer`` does, so the file is the same
+standard chunked, indexed, CRC-checked MCAP (CRC32 from :mod:`comgrasp.checksum`).
+
+The writer's state is private (name-mangled) in mcap 1.x; :func:`_supports_large_messages`
+checks that it is where this module expects, and the writer falls back to ``add_message``.
 """
 
 from __future__ import annotations
 
 import struct
-from collections.abc import Callable
-from typing import Any, Final
+from collections.abc import Callable, Mapping
+from typing import IO, Any, Final
 
 from mcap.data_stream import RecordBuilder
 from mcap.records import ChunkIndex, MessageIndex
-from mcap.writer import IndexType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from comgrasp.checksum import crc32
 
@@ -31,6 +36,13 @@ _OP_CHUNK: Final = 0x06
 _MESSAGE_HEADER: Final = struct.Struct("<BQHIQQ")
 #: opcode, record length, start, end, uncompressed size, CRC, compression "" , records length
 _CHUNK_HEADER: Final = struct.Struct("<BQQQQIIQ")
+#: Chunk compression by name ("" is how a file's chunk records name none).
+COMPRESSION: Final[Mapping[str, CompressionType]] = {
+    "none": CompressionType.NONE,
+    "": CompressionType.NONE,
+    "lz4": CompressionType.LZ4,
+    "zstd": CompressionType.ZSTD,
+}
 _STATE: Final = (
     "_Writer__chunk_builder",
     "_Writer__chunk_indices",
@@ -42,7 +54,7 @@ _STATE: Final = (
 )
 
 
-def supports_large_messages(writer: Writer) -> bool:
+def _supports_large_messages(writer: Writer) -> bool:
     """True when the installed mcap keeps the writer state this module updates, and the
     writer is set up as this module writes: chunked, every index, no data-section CRC."""
     w: Any = writer
@@ -56,7 +68,7 @@ def supports_large_messages(writer: Writer) -> bool:
     )
 
 
-def add_large_message(
+def _add_large_message(
     writer: Writer,
     *,
     channel_id: int,
@@ -140,4 +152,111 @@ def add_large_message(
     )
 
 
-__all__ = ["add_large_message", "supports_large_messages"]
+class McapWriter:
+    """An MCAP file being written: chunked, fully indexed, data CRCs on."""
+
+    def __init__(
+        self,
+        stream: IO[bytes] | Any,
+        *,
+        compression: str,
+        chunk_size: int,
+        profile: str,
+        library: str,
+        large_messages: bool = False,
+    ) -> None:
+        if compression not in COMPRESSION:
+            msg = f"unknown MCAP compression {compression!r} (one of {sorted(COMPRESSION)})"
+            raise ValueError(msg)
+        self._writer = Writer(
+            stream,
+            chunk_size=chunk_size,
+            compression=COMPRESSION[compression],
+            # covers every byte outside chunks (header, metadata records, message indexes)
+            enable_data_crcs=True,
+        )
+        self._writer.start(profile=profile, library=library)
+        # uncompressed messages that would fill a chunk alone skip mcap's copies
+        zero_copy = (
+            large_messages
+            and COMPRESSION[compression] == CompressionType.NONE
+            and _supports_large_messages(self._writer)
+        )
+        self._large_at = chunk_size if zero_copy else None
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        """Register a schema; its id."""
+        schema_id: int = self._writer.register_schema(name=name, encoding=encoding, data=data)
+        return schema_id
+
+    def register_channel(
+        self, topic: str, message_encoding: str, schema_id: int, metadata: Mapping[str, str]
+    ) -> int:
+        """Register a channel; its id."""
+        channel_id: int = self._writer.register_channel(
+            topic=topic,
+            message_encoding=message_encoding,
+            schema_id=schema_id,
+            metadata=dict(metadata),
+        )
+        return channel_id
+
+    def add_message(
+        self,
+        channel_id: int,
+        log_time: int,
+        data: bytes | memoryview,
+        publish_time: int,
+        sequence: int = 0,
+        *,
+        on_written: Callable[[], None] | None = None,
+    ) -> None:
+        """Add one message. ``on_written`` runs once ``data`` is no longer referenced (copied
+        into a chunk, or written to the file by the stream)."""
+        view = memoryview(data)
+        if self._large_at is not None and view.nbytes >= self._large_at and sequence == 0:
+            _add_large_message(
+                self._writer,
+                channel_id=channel_id,
+                log_time=log_time,
+                publish_time=publish_time,
+                data=view,
+                on_written=on_written,
+            )
+            return
+        self._writer.add_message(
+            channel_id=channel_id,
+            log_time=log_time,
+            data=data,  # type: ignore[arg-type]  # any buffer works: it is only written out
+            publish_time=publish_time,
+            sequence=sequence,
+        )
+        if on_written is not None:  # the chunk builder holds its own copy
+            on_written()
+
+    def add_attachment(
+        self, create_time: int, log_time: int, name: str, media_type: str, data: bytes
+    ) -> None:
+        """Add an attachment record."""
+        self._writer.add_attachment(
+            create_time=create_time,
+            log_time=log_time,
+            name=name,
+            media_type=media_type,
+            data=data,
+        )
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Add a metadata record."""
+        self._writer.add_metadata(name, dict(data))
+
+    def flush(self) -> None:
+        """Close the chunk in progress and hand it to the stream."""
+        self._writer.flush()  # type: ignore[no-untyped-call]
+
+    def finish(self) -> None:
+        """Write the summary section and the footer."""
+        self._writer.finish()  # type: ignore[no-untyped-call]
+
+
+__all__ = ["COMPRESSION", "McapWriter"]
