@@ -23,6 +23,7 @@ from comgrasp.errors import ComgraspError, RecorderError
 from comgrasp.recorder import SessionRecorder
 from comgrasp.storage import mcap_scan
 from comgrasp.storage.doctor import check_session
+from comgrasp.storage.trial_file import scan_file
 
 TIB = 1 << 40
 #: Peak Python allocation allowed while refusing a crafted file.
@@ -106,7 +107,7 @@ def test_a_zstd_chunk_claiming_a_tebibyte_is_refused(tmp_path: Path) -> None:
         struct.pack_into("<Q", data, at, TIB)
     path = tmp_path / "trial_000000.mcap"
     path.write_bytes(bytes(data))
-    scan, peak = _peak(lambda: mcap_scan.scan_file(path))
+    scan, peak = _peak(lambda: scan_file(path))
     assert "limit" in scan.stop_reason and peak < PEAK_LIMIT
     text, peak = _peak(lambda: _one_line_session_error(path))
     assert peak < PEAK_LIMIT and str(path) in text

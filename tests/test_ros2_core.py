@@ -30,9 +30,8 @@ from comgrasp.recorder.ros2_config import (
 from comgrasp.recorder.ros2_core import CUSTOM_ROS2_COUNTS, BridgeCore, ReceiveCache
 from comgrasp.records import ActionRecord, Transform
 from comgrasp.storage.layout import METADATA_FILE, PARTIAL_SUFFIX, trial_file_name
-from comgrasp.storage.mcap_scan import scan_file
 from comgrasp.storage.metadata_yaml import read_index
-from comgrasp.storage.trial_file import TrialFile
+from comgrasp.storage.trial_file import TrialFile, scan_file
 
 sys.path.insert(0, str(Path(__file__).parent))
 from ros2_scenarios import (

@@ -48,9 +48,8 @@ from comgrasp.recorder.ros2_env import (
 )
 from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
 from comgrasp.storage.layout import METADATA_FILE
-from comgrasp.storage.mcap_scan import scan_file
 from comgrasp.storage.metadata_yaml import read_index
-from comgrasp.storage.trial_file import TrialFile
+from comgrasp.storage.trial_file import TrialFile, scan_file
 from factories import outcome_record
 
 REPO = Path(__file__).resolve().parents[1]

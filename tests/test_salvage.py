@@ -17,6 +17,7 @@ from comgrasp.errors import SessionError
 from comgrasp.msgs import schema_text, typestore
 from comgrasp.storage import mcap_scan
 from comgrasp.storage.doctor import REPORT_FILE, check_session, recover_session
+from comgrasp.storage.trial_file import scan_file
 from test_session_reader import grasp_cloud, record_session
 
 
@@ -106,7 +107,7 @@ def test_truncated_uncompressed_chunk_says_which_messages_are_lost() -> None:
 
 def test_truncated_recorder_files_salvage_in_the_session(tmp_path: Path) -> None:
     path = record_session(tmp_path / "s", n_trials=3, chunk_size=1024, cloud_shape=(24, 32))
-    whole = mcap_scan.scan_file(path / "trial_000002.mcap")
+    whole = scan_file(path / "trial_000002.mcap")
     full = _payloads(whole)
     data = (path / "trial_000002.mcap").read_bytes()
     for cut in range(16, len(data), max(1, len(data) // 150)):
@@ -162,7 +163,7 @@ def test_flipped_byte_in_a_chunk_names_file_and_chunk_offset(
                 list(s.messages(1))
             assert err.value.path == target
             assert err.value.offset == chunk.offset, (at, str(err.value))
-            scan = mcap_scan.scan_file(target)
+            scan = scan_file(target)
             assert not scan.ok
             assert scan.stop_offset == chunk.offset or any(
                 off == chunk.offset for off, _, _ in scan.skipped
@@ -214,7 +215,7 @@ def test_doctor_recovers_a_partial_file_with_a_salvaged_trial_record(tmp_path: P
 def test_not_an_mcap_file_is_a_typed_error(tmp_path: Path) -> None:
     bogus = tmp_path / "trial_000000.mcap"
     bogus.write_bytes(b"hello world, not mcap at all" * 4)
-    scan = mcap_scan.scan_file(bogus)
+    scan = scan_file(bogus)
     assert scan.stop_offset == 0 and "magic" in scan.stop_reason
     with pytest.raises(SessionError, match="magic"):  # one file named alone: not a session
         open_session(bogus)
@@ -222,7 +223,7 @@ def test_not_an_mcap_file_is_a_typed_error(tmp_path: Path) -> None:
     assert any("magic" in p for p in s.problems)
     shutil.rmtree(tmp_path / "none", ignore_errors=True)
     with pytest.raises(SessionError, match="cannot read"):
-        mcap_scan.scan_file(tmp_path / "none.mcap")
+        scan_file(tmp_path / "none.mcap")
 
 
 def test_data_section_crc_catches_a_flip_outside_chunks() -> None:

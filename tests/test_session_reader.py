@@ -254,14 +254,13 @@ def test_candidates_and_messages(session_dir: Path) -> None:
 
 
 def test_listing_does_not_read_chunks(session_dir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from comgrasp.storage import mcap_scan
     from comgrasp.storage import trial_file as trial_file_mod
 
     def no_chunks(*args: object, **kwargs: object) -> None:
         raise AssertionError("listing read a chunk")
 
     monkeypatch.setattr(trial_file_mod.TrialFile, "_read_chunk", no_chunks)
-    monkeypatch.setattr(mcap_scan, "scan_file", no_chunks)
+    monkeypatch.setattr(trial_file_mod, "scan_file", no_chunks)
     s = open_session(session_dir)
     assert s.trials.height == 4
     assert s.info()["topics"][wk.TOPIC_CLOUD_GRASP]["count"] == 4

@@ -20,6 +20,7 @@ from comgrasp.analysis.session import open_session
 from comgrasp.checksum import crc_problem, sealed
 from comgrasp.storage import layout, mcap_scan
 from comgrasp.storage.doctor import check_session, recover_session
+from comgrasp.storage.trial_file import scan_file
 from test_session_reader import record_session
 
 
@@ -127,14 +128,14 @@ def test_recover_keeps_the_chunks_after_a_bad_record_outside_them(tmp_path: Path
     report = recover_session(session, tmp_path / "fixed")
     assert not report.ok
     assert report.files[0].recovered_messages == 10
-    fixed = mcap_scan.scan_file(tmp_path / "fixed" / "trial_000000.mcap")
+    fixed = scan_file(tmp_path / "fixed" / "trial_000000.mcap")
     assert fixed.ok and fixed.message_total == 10
 
 
 def test_zero_copy_chunks_are_in_the_data_section_crc(tmp_path: Path) -> None:
     # uncompressed clouds larger than a chunk bypass mcap's writer (zero-copy path)
     session = record_session(tmp_path / "s", n_trials=2, compression="none", chunk_size=1024)
-    scan = mcap_scan.scan_file(session / "trial_000000.mcap")
+    scan = scan_file(session / "trial_000000.mcap")
     assert scan.ok and any(c.message_count == 1 and c.compression == "" for c in scan.chunks)
     data = (session / "trial_000000.mcap").read_bytes()
     footer = mcap_scan.read_tail_summary(data)

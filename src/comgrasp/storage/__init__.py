@@ -8,7 +8,8 @@ import only the shared contracts and ``msgs``:
 - :mod:`~comgrasp.storage.trial_index`: the ``trials.jsonl`` listing index;
 - :mod:`~comgrasp.storage.fingerprint`: canonical JSON, metadata maps, the session fingerprint;
 - :mod:`~comgrasp.storage.mcap_writer`: the one MCAP writer every file we write goes through;
-- :mod:`~comgrasp.storage.mcap_scan`: the linear MCAP scanner (salvage, doctor);
+- :mod:`~comgrasp.storage.mcap_records`: MCAP record bodies, parsed strictly;
+- :mod:`~comgrasp.storage.mcap_scan`: the linear MCAP scan of a file's bytes (salvage, doctor);
 - :mod:`~comgrasp.storage.trial_file`: one trial file read through its index;
 - :mod:`~comgrasp.storage.trial_record`: a file's ``comgrasp.trial`` record;
 - :mod:`~comgrasp.storage.reader`: a session directory's trial files, listed and opened;

@@ -21,13 +21,13 @@ from comgrasp import safe_yaml
 from comgrasp import wellknown as wk
 from comgrasp.checksum import crc_problem
 from comgrasp.errors import SessionError
-from comgrasp.storage import layout, mcap_scan
+from comgrasp.storage import layout
 from comgrasp.storage.fingerprint import FINGERPRINT_PARTS, fingerprint_parts, metadata_map
 from comgrasp.storage.layout import METADATA_FILE, REPORT_FILE
 from comgrasp.storage.mcap_scan import ScanResult
 from comgrasp.storage.mcap_writer import COMPRESSION, McapWriter
 from comgrasp.storage.metadata_yaml import SessionIndex, listing_of_scan
-from comgrasp.storage.trial_file import TrialFile
+from comgrasp.storage.trial_file import TrialFile, scan_file
 from comgrasp.storage.trial_index import UNREADABLE, parse_line
 from comgrasp.storage.trial_record import row_from_messages
 
@@ -355,7 +355,7 @@ def _run(path: Path, *, out: Path | None, progress: Callable[[Path], None] | Non
     for file in files:
         if progress is not None:
             progress(file)
-        scan = mcap_scan.scan_file(file, resync=True)
+        scan = scan_file(file, resync=True)
         check = _check_scan(file, scan)
         check.problems.extend(_record_problems(file, scan))
         check.ok = check.ok and not check.problems
@@ -471,7 +471,7 @@ def _write_index(source: Path, out: Path, recovered: list[tuple[Path, ScanResult
         except (OSError, yaml.YAMLError, KeyError, TypeError):
             pass
     for target, _ in sorted(recovered, key=lambda item: item[0].name):
-        scan = mcap_scan.scan_file(target)
+        scan = scan_file(target)
         index.add_file(*listing_of_scan(target.name, scan, default_qos=True))
     (out / METADATA_FILE).write_text(index.render(), encoding="utf-8")
 

@@ -8,32 +8,28 @@ message indexes, attachment, data-section and summary CRCs) and stops at the fir
 incomplete record, reporting its byte offset and what is known to be lost.
 
 Everything it returns comes from records that were complete and passed their checks, so a
-salvaged file is always a clean prefix of what was written, never garbage.
+salvaged file is always a clean prefix of what was written, never garbage. The scan is pure
+(bytes in, :class:`ScanResult` out); :func:`comgrasp.storage.trial_file.scan_file` reads the
+file. Record bodies are parsed by :mod:`comgrasp.storage.mcap_records`.
 """
 
 from __future__ import annotations
 
 import struct
 from collections import Counter
-from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from io import BytesIO
 from pathlib import Path
-from typing import Any, Final
+from typing import Final
 
-from mcap.data_stream import ReadDataStream
-from mcap.exceptions import EndOfFile
 from mcap.opcode import Opcode
 from mcap.records import (
     Attachment,
     AttachmentIndex,
     Channel,
-    Chunk,
     ChunkIndex,
     DataEnd,
     Footer,
     Header,
-    Message,
     MessageIndex,
     Metadata,
     MetadataIndex,
@@ -43,15 +39,19 @@ from mcap.records import (
 )
 
 from comgrasp.checksum import crc32
-from comgrasp.errors import SessionError
+from comgrasp.storage.mcap_records import (
+    FOOTER_RECORD_SIZE,
+    MAGIC,
+    RECORD_PREFIX_SIZE,
+    RawMessage,
+    parse_attachment,
+    parse_body,
+    parse_chunk,
+    parse_chunk_header,
+    parse_message,
+    raw_message,
+)
 
-MAGIC: Final = b"\x89MCAP0\r\n"
-RECORD_PREFIX_SIZE: Final = 9  # opcode byte + uint64 length
-FOOTER_RECORD_SIZE: Final = RECORD_PREFIX_SIZE + 8 + 8 + 4
-MESSAGE_FIXED_SIZE: Final = 2 + 4 + 8 + 8
-#: Largest uncompressed chunk read (one 1280 x 720 cloud of 16-byte points is 15 MB).
-MAX_CHUNK_UNCOMPRESSED: Final = 256 * 1024 * 1024
-#: Opcodes 0x80-0xFF are user-defined and skipped; any other unknown opcode is corruption.
 _USER_OPCODE_MIN: Final = 0x80
 
 _DATA_OPCODES: Final = frozenset(
@@ -78,18 +78,6 @@ _SUMMARY_OPCODES: Final = frozenset(
         Opcode.FOOTER,
     }
 )
-_CHUNK_OPCODES: Final = frozenset({Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE})
-
-
-@dataclass(frozen=True, slots=True)
-class RawMessage:
-    """One message as stored: channel id, sequence, log and publish time (ns), CDR bytes."""
-
-    channel_id: int
-    sequence: int
-    log_time_ns: int
-    publish_time_ns: int
-    data: bytes
 
 
 @dataclass(frozen=True, slots=True)
@@ -182,256 +170,6 @@ class ScanResult:
         return lines
 
 
-# --------------------------------------------------------------------------------------------
-# Record bodies
-
-
-def _parse_body(
-    reader: Callable[[ReadDataStream], Any], body: bytes, what: str, *, exact: bool = False
-) -> Any:
-    """Parse one record body with mcap's reader; its fields must fit in the body.
-
-    Bytes after the last known field are padding that the MCAP specification tells readers
-    to skip (newer format versions may append fields). With ``exact`` (files we wrote, which
-    never pad) they are corruption: a grown record length is caught at that record.
-    """
-    stream = ReadDataStream(BytesIO(body))
-    try:
-        record = reader(stream)
-    except (struct.error, EndOfFile, UnicodeDecodeError, ValueError, OverflowError) as err:
-        msg = f"malformed {what} record ({type(err).__name__})"
-        raise ValueError(msg) from None
-    if stream.count > len(body) or (exact and stream.count != len(body)):
-        msg = f"malformed {what} record: fields take {stream.count} of {len(body)} bytes"
-        raise ValueError(msg)
-    return record
-
-
-def _string_at(body: bytes, pos: int) -> tuple[str, int]:
-    (n,) = struct.unpack_from("<I", body, pos)
-    start = pos + 4
-    if start + n > len(body):
-        msg = "string overruns its record"
-        raise ValueError(msg)
-    return body[start : start + n].decode("utf-8"), start + n
-
-
-def parse_metadata_index(body: bytes) -> MetadataIndex:
-    """A metadata index record body (fast path for listing), fields checked."""
-    try:
-        offset, length = struct.unpack_from("<QQ", body, 0)
-        name, end = _string_at(body, 16)
-    except (struct.error, UnicodeDecodeError) as err:
-        msg = f"malformed metadata index record ({type(err).__name__})"
-        raise ValueError(msg) from None
-    if end > len(body):
-        msg = "malformed metadata index record: fields overrun the record"
-        raise ValueError(msg)
-    return MetadataIndex(offset=offset, length=length, name=name)
-
-
-def parse_metadata_body(body: bytes, *, only: str | None = None) -> tuple[str, dict[str, str]]:
-    """Name and key/value map of a metadata record body (fast path), fields checked.
-
-    With ``only``, parsing stops at that key (listing needs only the ``json`` key, written first).
-    """
-    try:
-        name, pos = _string_at(body, 0)
-        (map_len,) = struct.unpack_from("<I", body, pos)
-        pos += 4
-        end = pos + map_len
-        if end > len(body):  # bytes after the map are padding (skipped)
-            msg = "malformed metadata record: map length overruns the record"
-            raise ValueError(msg)
-        out: dict[str, str] = {}
-        while pos < end:
-            key, pos = _string_at(body, pos)
-            value, pos = _string_at(body, pos)
-            out[key] = value
-            if key == only:
-                return name, out
-        if pos != end:
-            msg = "malformed metadata record: map overruns"
-            raise ValueError(msg)
-    except (struct.error, UnicodeDecodeError) as err:
-        msg = f"malformed metadata record ({type(err).__name__})"
-        raise ValueError(msg) from None
-    return name, out
-
-
-def _parse_chunk_header(body: bytes, *, exact: bool = False) -> Chunk:
-    """A chunk record body; its stated compressed size must fit (be exactly, with ``exact``)."""
-    chunk: Chunk = _parse_body(Chunk.read, body, "chunk")
-    size_at = 8 + 8 + 8 + 4 + 4 + len(chunk.compression.encode())
-    (stated,) = struct.unpack_from("<Q", body, size_at)
-    end = size_at + 8 + stated
-    if stated != len(chunk.data) or end > len(body) or (exact and end != len(body)):
-        msg = f"chunk states {stated} compressed bytes, the record holds {len(chunk.data)}"
-        raise ValueError(msg)
-    return chunk
-
-
-def _parse_message(body: bytes) -> Message:
-    if len(body) < MESSAGE_FIXED_SIZE:
-        msg = f"message record of {len(body)} bytes is shorter than its fixed fields"
-        raise ValueError(msg)
-    channel_id, sequence, log_time, publish_time = struct.unpack_from("<HIQQ", body, 0)
-    return Message(
-        channel_id=channel_id,
-        sequence=sequence,
-        log_time=log_time,
-        publish_time=publish_time,
-        data=bytes(body[MESSAGE_FIXED_SIZE:]),
-    )
-
-
-def parse_attachment(body: bytes, *, exact: bool = False) -> Attachment:
-    """An attachment record body, its CRC (over the fields before it) checked when set."""
-    attachment: Attachment = _parse_body(Attachment.read, body, "attachment", exact=exact)
-    crc_at = 8 + 8 + 4 + len(attachment.name.encode()) + 4
-    crc_at += len(attachment.media_type.encode()) + 8 + len(attachment.data)
-    (stored,) = struct.unpack_from("<I", body, crc_at)
-    if stored != 0:
-        computed = crc32(body[:crc_at])
-        if computed != stored:
-            msg = f"attachment CRC mismatch (stored {stored:#010x}, computed {computed:#010x})"
-            raise ValueError(msg)
-    return attachment
-
-
-def decompress_chunk(chunk: Chunk) -> bytes:
-    """Decompressed records of a chunk, with its uncompressed size and CRC checked.
-
-    The stated size is checked against :data:`MAX_CHUNK_UNCOMPRESSED` before anything is
-    allocated, and no decompressor may produce more than it: a chunk claiming (or inflating
-    to) a terabyte is an error, not an allocation.
-    """
-    if chunk.uncompressed_size > MAX_CHUNK_UNCOMPRESSED:
-        msg = (
-            f"chunk states {chunk.uncompressed_size} uncompressed bytes, over the "
-            f"{MAX_CHUNK_UNCOMPRESSED}-byte limit"
-        )
-        raise ValueError(msg)
-    if chunk.compression == "":
-        data = chunk.data
-    elif chunk.compression == "lz4":
-        import lz4.frame
-
-        try:
-            inflater = lz4.frame.LZ4FrameDecompressor()
-            data = inflater.decompress(chunk.data, max_length=chunk.uncompressed_size)
-            if not inflater.eof:
-                msg = f"lz4 chunk inflates past its stated {chunk.uncompressed_size} bytes"
-                raise ValueError(msg)
-        except ValueError:
-            raise
-        except Exception as err:  # lz4 raises RuntimeError on bad frames
-            msg = f"lz4 chunk does not decompress ({err})"
-            raise ValueError(msg) from None
-    elif chunk.compression == "zstd":
-        import zstandard
-
-        try:
-            declared = zstandard.frame_content_size(chunk.data)
-            if declared > chunk.uncompressed_size:  # -1: not declared
-                msg = f"zstd frame declares {declared} bytes, the chunk {chunk.uncompressed_size}"
-                raise ValueError(msg)
-            data = zstandard.ZstdDecompressor().decompress(  # 0 would mean "no limit"
-                chunk.data, max_output_size=max(1, chunk.uncompressed_size)
-            )
-        except zstandard.ZstdError as err:
-            msg = f"zstd chunk does not decompress ({err})"
-            raise ValueError(msg) from None
-    else:
-        msg = f"unknown chunk compression {chunk.compression!r}"
-        raise ValueError(msg)
-    if len(data) != chunk.uncompressed_size:
-        msg = (
-            f"chunk uncompressed size {len(data)} differs from the stored {chunk.uncompressed_size}"
-        )
-        raise ValueError(msg)
-    if chunk.uncompressed_crc != 0:
-        computed = crc32(data)
-        if computed != chunk.uncompressed_crc:
-            msg = (
-                f"chunk CRC mismatch (stored {chunk.uncompressed_crc:#010x}, "
-                f"computed {computed:#010x})"
-            )
-            raise ValueError(msg)
-    return data
-
-
-def iter_chunk_records(data: bytes) -> Iterator[tuple[int, int, bytes]]:
-    """(offset, opcode, body) of each record in decompressed chunk data; checks framing."""
-    view = memoryview(data)
-    pos = 0
-    end = len(data)
-    while pos < end:
-        if end - pos < RECORD_PREFIX_SIZE:
-            msg = f"chunk record at inner offset {pos} cut off"
-            raise ValueError(msg)
-        opcode = view[pos]
-        (length,) = struct.unpack_from("<Q", view, pos + 1)
-        if length > end - pos - RECORD_PREFIX_SIZE:
-            msg = f"chunk record at inner offset {pos} overruns the chunk"
-            raise ValueError(msg)
-        if opcode not in _CHUNK_OPCODES:
-            msg = f"unexpected opcode {opcode:#04x} inside a chunk at inner offset {pos}"
-            raise ValueError(msg)
-        start = pos + RECORD_PREFIX_SIZE
-        yield pos, opcode, bytes(view[start : start + length])
-        pos = start + length
-
-
-@dataclass
-class ParsedChunk:
-    """Records of one verified chunk: schemas, channels, messages with their inner offsets."""
-
-    schemas: list[Schema]
-    channels: list[Channel]
-    messages: list[tuple[int, Message]]
-
-
-def parse_chunk_record(body: bytes) -> Chunk:
-    """A chunk from its record body (after opcode and length), fields checked."""
-    return _parse_chunk_header(body)
-
-
-def parse_chunk(chunk: Chunk, known_channels: dict[int, Channel] | None = None) -> ParsedChunk:
-    """Decompress and verify one chunk: CRC, size, framing, time range, channel ids.
-
-    Raises ValueError saying what is wrong.
-    """
-    data = decompress_chunk(chunk)
-    schemas: list[Schema] = []
-    channels: list[Channel] = []
-    messages: list[tuple[int, Message]] = []
-    channel_ids = set(known_channels or ())
-    for inner, opcode, body in iter_chunk_records(data):
-        if opcode == Opcode.MESSAGE:
-            message = _parse_message(body)
-            if message.channel_id not in channel_ids:
-                msg = f"message at inner offset {inner} names unknown channel {message.channel_id}"
-                raise ValueError(msg)
-            messages.append((inner, message))
-        elif opcode == Opcode.CHANNEL:
-            channel: Channel = _parse_body(Channel.read, body, "channel")
-            channels.append(channel)
-            channel_ids.add(channel.id)
-        else:
-            schemas.append(_parse_body(Schema.read, body, "schema"))
-    if messages:
-        first = min(m.log_time for _, m in messages)
-        last = max(m.log_time for _, m in messages)
-        if (first, last) != (chunk.message_start_time, chunk.message_end_time):
-            msg = (
-                f"chunk time range [{chunk.message_start_time}, {chunk.message_end_time}] "
-                f"differs from its messages' [{first}, {last}]"
-            )
-            raise ValueError(msg)
-    return ParsedChunk(schemas, channels, messages)
-
-
 def _count_partial_uncompressed(
     body: bytes, channels: dict[int, Channel]
 ) -> tuple[dict[str, int], bool]:
@@ -462,7 +200,7 @@ def _count_partial_uncompressed(
             counts[local[cid].topic if cid in local else f"<channel {cid}>"] += 1
         elif opcode == Opcode.CHANNEL:
             try:
-                channel: Channel = _parse_body(Channel.read, inner, "channel")
+                channel: Channel = parse_body(Channel.read, inner, "channel")
             except ValueError:
                 break
             local[channel.id] = channel
@@ -511,7 +249,7 @@ def _summary_chunk_indexes(data: bytes) -> dict[int, ChunkIndex]:
             break
         if opcode == Opcode.CHUNK_INDEX:
             try:
-                index: ChunkIndex = _parse_body(ChunkIndex.read, body, "chunk index")
+                index: ChunkIndex = parse_body(ChunkIndex.read, body, "chunk index")
             except ValueError:
                 break
             out[index.chunk_start_offset] = index
@@ -542,10 +280,10 @@ def _verified_summary_records(data: bytes) -> tuple[dict[int, Schema], dict[int,
             (length,) = struct.unpack_from("<Q", summary, pos + 1)
             body = summary[pos + RECORD_PREFIX_SIZE : pos + RECORD_PREFIX_SIZE + length]
             if opcode == Opcode.SCHEMA:
-                schema: Schema = _parse_body(Schema.read, body, "schema")
+                schema: Schema = parse_body(Schema.read, body, "schema")
                 schemas[schema.id] = schema
             elif opcode == Opcode.CHANNEL:
-                channel: Channel = _parse_body(Channel.read, body, "channel")
+                channel: Channel = parse_body(Channel.read, body, "channel")
                 channels[channel.id] = channel
             pos += RECORD_PREFIX_SIZE + length
     except ValueError:
@@ -567,7 +305,7 @@ def _lost_from_indexes(
             (length,) = struct.unpack_from("<Q", data, offset + 1)
             body = data[offset + RECORD_PREFIX_SIZE : offset + RECORD_PREFIX_SIZE + length]
             try:
-                mi: MessageIndex = _parse_body(MessageIndex.read, body, "message index")
+                mi: MessageIndex = parse_body(MessageIndex.read, body, "message index")
             except ValueError:
                 return None
             topic = channels[cid].topic if cid in channels else f"<channel {cid}>"
@@ -651,7 +389,7 @@ def scan_bytes(
                 if opcode != Opcode.HEADER:
                     msg = f"first record is {name}, not a header"
                     raise ValueError(msg)
-                header: Header = _parse_body(Header.read, body, "header")
+                header: Header = parse_body(Header.read, body, "header")
                 result.profile, result.library = header.profile, header.library
                 exact = header.library.startswith("comgrasp")
                 first = False
@@ -666,9 +404,7 @@ def scan_bytes(
             if opcode == Opcode.MESSAGE_INDEX and skipped_chunk:
                 continue
             if opcode == Opcode.MESSAGE_INDEX:
-                mi: MessageIndex = _parse_body(
-                    MessageIndex.read, body, "message index", exact=exact
-                )
+                mi: MessageIndex = parse_body(MessageIndex.read, body, "message index", exact=exact)
                 for log_time, inner in mi.records:
                     if pending_index.get(inner) != (mi.channel_id, log_time):
                         msg = "message index names no such message in the preceding chunk"
@@ -677,7 +413,7 @@ def scan_bytes(
             pending_index = {}
             skipped_chunk = False
             if opcode == Opcode.CHUNK:
-                chunk = _parse_chunk_header(body, exact=exact)
+                chunk = parse_chunk_header(body, exact=exact)
                 parsed = parse_chunk(chunk, {**spare_channels, **result.channels})
                 for _, message in parsed.messages:  # channels defined in a lost chunk
                     spare = spare_channels.get(message.channel_id)
@@ -695,7 +431,7 @@ def scan_bytes(
                     pending_index[inner] = (message.channel_id, message.log_time)
                     result.message_total += 1
                     if keep_messages:
-                        result.messages.append(_raw(message))
+                        result.messages.append(raw_message(message))
                 pending_chunk = ChunkInfo(
                     offset=record_at,
                     record_length=pos - record_at,
@@ -707,27 +443,27 @@ def scan_bytes(
                 )
                 result.chunks.append(pending_chunk)
             elif opcode == Opcode.SCHEMA:
-                schema = _parse_body(Schema.read, body, "schema", exact=exact)
+                schema = parse_body(Schema.read, body, "schema", exact=exact)
                 if not in_summary:
                     result.schemas[schema.id] = schema
             elif opcode == Opcode.CHANNEL:
-                channel = _parse_body(Channel.read, body, "channel", exact=exact)
+                channel = parse_body(Channel.read, body, "channel", exact=exact)
                 if not in_summary:
                     result.channels[channel.id] = channel
             elif opcode == Opcode.MESSAGE:
-                message = _parse_message(body)
+                message = parse_message(body)
                 if message.channel_id not in result.channels:
                     msg = f"message names unknown channel {message.channel_id}"
                     raise ValueError(msg)
                 result.message_total += 1
                 if keep_messages:
-                    result.messages.append(_raw(message))
+                    result.messages.append(raw_message(message))
             elif opcode == Opcode.ATTACHMENT:
                 result.attachments.append(parse_attachment(body, exact=exact))
             elif opcode == Opcode.METADATA:
-                result.metadata.append(_parse_body(Metadata.read, body, "metadata", exact=exact))
+                result.metadata.append(parse_body(Metadata.read, body, "metadata", exact=exact))
             elif opcode == Opcode.DATA_END:
-                data_end: DataEnd = _parse_body(DataEnd.read, body, "data end", exact=exact)
+                data_end: DataEnd = parse_body(DataEnd.read, body, "data end", exact=exact)
                 if data_end.data_section_crc != 0:
                     computed = crc32(view[:record_at])
                     if computed != data_end.data_section_crc:
@@ -741,19 +477,19 @@ def scan_bytes(
                 in_summary = True
                 summary_start = pos
             elif opcode == Opcode.STATISTICS:
-                result.statistics = _parse_body(Statistics.read, body, "statistics", exact=exact)
+                result.statistics = parse_body(Statistics.read, body, "statistics", exact=exact)
             elif opcode == Opcode.CHUNK_INDEX:
                 result.summary_chunk_indexes.append(
-                    _parse_body(ChunkIndex.read, body, "chunk index", exact=exact)
+                    parse_body(ChunkIndex.read, body, "chunk index", exact=exact)
                 )
             elif opcode == Opcode.ATTACHMENT_INDEX:
-                _parse_body(AttachmentIndex.read, body, "attachment index", exact=exact)
+                parse_body(AttachmentIndex.read, body, "attachment index", exact=exact)
             elif opcode == Opcode.METADATA_INDEX:
-                _parse_body(MetadataIndex.read, body, "metadata index", exact=exact)
+                parse_body(MetadataIndex.read, body, "metadata index", exact=exact)
             elif opcode == Opcode.SUMMARY_OFFSET:
-                _parse_body(SummaryOffset.read, body, "summary offset", exact=exact)
+                parse_body(SummaryOffset.read, body, "summary offset", exact=exact)
             elif opcode == Opcode.FOOTER:
-                footer: Footer = _parse_body(Footer.read, body, "footer", exact=exact)
+                footer: Footer = parse_body(Footer.read, body, "footer", exact=exact)
                 if footer.summary_crc != 0:
                     computed = crc32(view[summary_start : pos - 4])
                     if computed != footer.summary_crc:
@@ -806,16 +542,6 @@ def scan_bytes(
             )
 
 
-def _raw(message: Message) -> RawMessage:
-    return RawMessage(
-        channel_id=message.channel_id,
-        sequence=message.sequence,
-        log_time_ns=message.log_time,
-        publish_time_ns=message.publish_time,
-        data=message.data,
-    )
-
-
 def _check_summary(result: ScanResult) -> None:
     """The summary must agree with the data section it indexes."""
     if result.summary_chunk_indexes:
@@ -835,36 +561,4 @@ def _check_summary(result: ScanResult) -> None:
         raise ValueError(msg)
 
 
-def scan_file(path: str | Path, *, keep_messages: bool = True, resync: bool = False) -> ScanResult:
-    """Linear scan of one MCAP file, stopping at the first bad or incomplete record.
-
-    With ``resync`` a corrupt chunk that the file's own summary indexes is skipped (its
-    messages counted as lost from their message indexes) and the scan goes on after it.
-    """
-    file_path = Path(path)
-    try:
-        data = file_path.read_bytes()
-    except OSError as err:
-        raise SessionError(f"cannot read file: {err.strerror}", path=file_path) from None
-    return scan_bytes(data, file_path, keep_messages=keep_messages, resync=resync)
-
-
-__all__ = [
-    "MAGIC",
-    "MAX_CHUNK_UNCOMPRESSED",
-    "ChunkInfo",
-    "LostData",
-    "ParsedChunk",
-    "RawMessage",
-    "ScanResult",
-    "decompress_chunk",
-    "iter_chunk_records",
-    "parse_attachment",
-    "parse_chunk",
-    "parse_chunk_record",
-    "parse_metadata_body",
-    "parse_metadata_index",
-    "read_tail_summary",
-    "scan_bytes",
-    "scan_file",
-]
+__all__ = ["ChunkInfo", "LostData", "ScanResult", "read_tail_summary", "scan_bytes"]

@@ -11,9 +11,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from comgrasp.errors import RecorderError
-from comgrasp.storage import mcap_scan
 from comgrasp.storage.layout import METADATA_FILE, is_session_entry
 from comgrasp.storage.metadata_yaml import SessionIndex, listing_of_scan
+from comgrasp.storage.trial_file import scan_file
 
 
 def foreign_entries(path: Path) -> list[str]:
@@ -52,7 +52,7 @@ def adopt_finished_file(file: Path, index: SessionIndex) -> bool:
     Only a file that passes every check is listed; False leaves it as it is (unlisted, and
     its trial index is still never reused).
     """
-    scan = mcap_scan.scan_file(file)
+    scan = scan_file(file)
     if not scan.ok:
         return False
     index.add_file(*listing_of_scan(file.name, scan))

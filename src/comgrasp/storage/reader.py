@@ -10,7 +10,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from comgrasp.errors import SessionError
-from comgrasp.storage import layout, mcap_scan
+from comgrasp.storage import layout
+from comgrasp.storage.mcap_records import MAGIC
 from comgrasp.storage.metadata_yaml import listed_files
 from comgrasp.storage.trial_file import DeferredTrialFile, TrialFile
 from comgrasp.storage.trial_index import read_trial_index
@@ -61,10 +62,10 @@ def _refuse_foreign_file(path: Path) -> None:
         return
     try:
         with path.open("rb") as f:
-            head = f.read(len(mcap_scan.MAGIC))
+            head = f.read(len(MAGIC))
     except OSError as err:
         raise SessionError(f"cannot read file: {err.strerror}", path=path) from None
-    if head == mcap_scan.MAGIC:
+    if head == MAGIC:
         return
     if path.name.endswith(".mcap"):
         raise SessionError("not an MCAP file (no MCAP magic) nor a session", path=path)

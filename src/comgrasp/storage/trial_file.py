@@ -34,8 +34,9 @@ from comgrasp import wellknown as wk
 from comgrasp.checksum import crc_problem
 from comgrasp.errors import SessionError
 from comgrasp.msgs import typestore
-from comgrasp.storage import mcap_scan
-from comgrasp.storage.mcap_scan import RECORD_PREFIX_SIZE, RawMessage, ScanResult
+from comgrasp.storage import mcap_records
+from comgrasp.storage.mcap_records import FOOTER_RECORD_SIZE, MAGIC, RECORD_PREFIX_SIZE, RawMessage
+from comgrasp.storage.mcap_scan import ScanResult, scan_bytes
 
 _OP_METADATA_INDEX: Final = int(Opcode.METADATA_INDEX)
 _OP_CHUNK_INDEX: Final = int(Opcode.CHUNK_INDEX)
@@ -88,6 +89,20 @@ def _summary_groups(
     return groups
 
 
+def scan_file(path: str | Path, *, keep_messages: bool = True, resync: bool = False) -> ScanResult:
+    """Linear scan of one MCAP file, stopping at the first bad or incomplete record.
+
+    With ``resync`` a corrupt chunk that the file's own summary indexes is skipped (its
+    messages counted as lost from their message indexes) and the scan goes on after it.
+    """
+    file_path = Path(path)
+    try:
+        data = file_path.read_bytes()
+    except OSError as err:
+        raise SessionError(f"cannot read file: {err.strerror}", path=file_path) from None
+    return scan_bytes(data, file_path, keep_messages=keep_messages, resync=resync)
+
+
 class TrialFile:
     """One MCAP trial file, opened through its summary or, failing that, salvaged by a scan."""
 
@@ -138,8 +153,8 @@ class TrialFile:
 
     def _open_indexed(self) -> str | None:
         """Read footer and summary in one read; None on success, else why the index is unusable."""
-        magic = mcap_scan.MAGIC
-        tail_size = mcap_scan.FOOTER_RECORD_SIZE + len(magic)
+        magic = MAGIC
+        tail_size = FOOTER_RECORD_SIZE + len(magic)
         fd = os.open(self.path, os.O_RDONLY)
         try:
             self.size_bytes = os.fstat(fd).st_size
@@ -178,7 +193,7 @@ class TrialFile:
             if groups is None:  # no summary offsets: walk every summary record
                 for opcode, body in _iter_summary(summary):
                     if opcode == _OP_METADATA_INDEX:
-                        self.metadata_indexes.append(mcap_scan.parse_metadata_index(bytes(body)))
+                        self.metadata_indexes.append(mcap_records.parse_metadata_index(bytes(body)))
                     elif opcode == _OP_CHUNK_INDEX:
                         has_chunk_index = True
                     elif opcode == _OP_STATISTICS:
@@ -189,7 +204,7 @@ class TrialFile:
                     if opcode != _OP_METADATA_INDEX:
                         msg = "summary offset of metadata indexes points elsewhere"
                         raise ValueError(msg)
-                    self.metadata_indexes.append(mcap_scan.parse_metadata_index(bytes(body)))
+                    self.metadata_indexes.append(mcap_records.parse_metadata_index(bytes(body)))
                 has_chunk_index = len(groups.get(_OP_CHUNK_INDEX, b"")) > 0
                 stats = groups.get(_OP_STATISTICS, b"")
                 if len(stats) >= RECORD_PREFIX_SIZE + 8:
@@ -207,7 +222,7 @@ class TrialFile:
         if self._summary_parsed:
             return
         self._summary_parsed = True
-        parse = mcap_scan._parse_body
+        parse = mcap_records.parse_body
         for opcode, view in _iter_summary(self._summary_bytes):
             if opcode == _OP_METADATA_INDEX:
                 continue
@@ -264,7 +279,7 @@ class TrialFile:
         return self._attachment_indexes
 
     def _salvage(self, reason: str) -> None:
-        scan = mcap_scan.scan_file(self.path)
+        scan = scan_file(self.path)
         self.scan = scan
         self._summary_parsed = True
         self._schemas = dict(scan.schemas)
@@ -302,7 +317,7 @@ class TrialFile:
             if index.name == name:
                 body = self._read_indexed(index.offset, index.length, Opcode.METADATA)
                 try:
-                    entries = mcap_scan.parse_metadata_body(body)[1]
+                    entries = mcap_records.parse_metadata_body(body)[1]
                 except ValueError as err:
                     raise SessionError(str(err), path=self.path, offset=index.offset) from None
                 problem = crc_problem(entries)
@@ -330,7 +345,7 @@ class TrialFile:
         for index in self.attachment_indexes:
             body = self._read_indexed(index.offset, index.length, Opcode.ATTACHMENT)
             try:
-                att = mcap_scan.parse_attachment(body)
+                att = mcap_records.parse_attachment(body)
             except ValueError as err:
                 raise SessionError(str(err), path=self.path, offset=index.offset) from None
             out[att.name] = att
@@ -490,7 +505,7 @@ class TrialFile:
             if body_len != index.chunk_length - RECORD_PREFIX_SIZE:
                 msg = "chunk record length disagrees with its index"
                 raise ValueError(msg)
-            chunk: Chunk = mcap_scan.parse_chunk_record(record[RECORD_PREFIX_SIZE:])
+            chunk: Chunk = mcap_records.parse_chunk_record(record[RECORD_PREFIX_SIZE:])
             if (
                 chunk.compression != index.compression
                 or chunk.uncompressed_size != index.uncompressed_size
@@ -500,7 +515,7 @@ class TrialFile:
             ):
                 msg = "chunk header disagrees with its index"
                 raise ValueError(msg)
-            parsed = mcap_scan.parse_chunk(chunk, self.channels)
+            parsed = mcap_records.parse_chunk(chunk, self.channels)
             for schema in parsed.schemas:  # valid files may define them only in chunks
                 self._schemas.setdefault(schema.id, schema)
             for channel in parsed.channels:
@@ -509,7 +524,7 @@ class TrialFile:
             raise SessionError(
                 f"corrupt chunk: {err}", path=self.path, trial=self.trial, offset=offset
             ) from None
-        return [mcap_scan._raw(m) for _, m in parsed.messages]
+        return [mcap_records.raw_message(m) for _, m in parsed.messages]
 
     def decoded(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, object]]:
         """(topic, log_time_ns, decoded message) in log-time order."""
@@ -562,4 +577,4 @@ class DeferredTrialFile(TrialFile):
         return super().metadata_record(name, only=only)
 
 
-__all__ = ["DeferredTrialFile", "TrialFile"]
+__all__ = ["DeferredTrialFile", "TrialFile", "scan_file"]
