@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import shutil
 import signal
 import sys
 import threading
@@ -24,7 +23,6 @@ from comgrasp import wellknown as wk
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import typestore
 from comgrasp.recorder import ros_messages as rm
-from comgrasp.recorder._fs import atomic_write_text
 from comgrasp.recorder.buffer_pool import BufferPool
 from comgrasp.recorder.point_packing import warm_up_packing
 from comgrasp.recorder.writer import (
@@ -46,14 +44,12 @@ from comgrasp.records import (
 )
 from comgrasp.storage import layout
 from comgrasp.storage.fingerprint import (
-    FINGERPRINT_PARTS,
     canonical_json,
     fingerprint_parts,
     metadata_map,
 )
-from comgrasp.storage.layout import METADATA_FILE
-from comgrasp.storage.metadata_yaml import SessionIndex, read_index
-from comgrasp.storage.ownership import adopt_finished_file, refuse_unless_ours
+from comgrasp.storage.metadata_yaml import custom_data
+from comgrasp.storage.session_dir import open_for_recording
 
 P = ParamSpec("P")
 R = TypeVar("R")
@@ -64,12 +60,6 @@ _HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 #: copy, after sleep) behind the writer thread, it waits up to this long; CPython's 5 ms
 #: default would put 5 ms stalls into a 30 Hz loop. Restored at close.
 RECORDING_SWITCH_INTERVAL_S = 0.0005
-
-#: Keys of custom_data in metadata.yaml.
-CUSTOM_FORMAT_VERSION = "comgrasp.format_version"
-CUSTOM_SOFTWARE_VERSION = "comgrasp.software_version"
-CUSTOM_SESSION = "comgrasp.session"
-CUSTOM_FINGERPRINT = "comgrasp.fingerprint"
 
 
 def _guarded(
@@ -189,8 +179,19 @@ class SessionRecorder:
         self._candidates: tuple[str, str, tuple[GraspCandidate, ...]] | None = None
         self._last_stamp_ns = 0
 
-        work_dir, index, self._next_trial = self._prepare_directory(overwrite, resume)
-        index.custom_data.update(self._custom_data())
+        work_dir, index, self._next_trial = open_for_recording(
+            self._path,
+            overwrite=overwrite,
+            resume=resume,
+            custom_data=custom_data(
+                format_version=wk.FORMAT_VERSION,
+                software_version=__version__,
+                session=self._name,
+                fingerprint=self._digests["session"],
+                digests=self._digests,
+            ),
+            digests=self._digests,
+        )
         session_record = {
             "format_version": wk.FORMAT_VERSION,
             "software_version": __version__,
@@ -205,8 +206,6 @@ class SessionRecorder:
             (wk.METADATA_CALIBRATION, metadata_map(self._calibration)),
             (wk.METADATA_OBJECT, metadata_map(self._object_info)),
         ]
-        if not (work_dir / METADATA_FILE).exists():
-            atomic_write_text(work_dir / METADATA_FILE, index.render())
         self._pool = BufferPool()  # cloud copies and encodings reuse their memory
         # load the compiled packing now: its first call costs ~0.4 s, which would otherwise
         # stall the writer thread (and, once the queue fills, the caller) at the first cloud
@@ -228,96 +227,6 @@ class SessionRecorder:
         self._previous_switch_interval_s = sys.getswitchinterval()
         if self._previous_switch_interval_s > RECORDING_SWITCH_INTERVAL_S:
             sys.setswitchinterval(RECORDING_SWITCH_INTERVAL_S)
-
-    # directory -------------------------------------------------------------------------------
-
-    def _custom_data(self) -> dict[str, str]:
-        data = {
-            CUSTOM_FORMAT_VERSION: wk.FORMAT_VERSION,
-            CUSTOM_SOFTWARE_VERSION: __version__,
-            CUSTOM_SESSION: self._name,
-            CUSTOM_FINGERPRINT: self._digests["session"],
-        }
-        for part in FINGERPRINT_PARTS:
-            data[f"{CUSTOM_FINGERPRINT}.{part}"] = self._digests[part]
-        return data
-
-    def _prepare_directory(self, overwrite: bool, resume: bool) -> tuple[Path, SessionIndex, int]:
-        path = self._path
-        if path.exists() and not path.is_dir():
-            msg = f"{path}: exists and is not a session directory"
-            raise RecorderError(msg)
-        exists = path.is_dir() and any(path.iterdir())
-        if not exists:
-            path.mkdir(parents=True, exist_ok=True)
-            return path, SessionIndex(), 0
-        if resume:
-            return self._resume_index(path)
-        if overwrite:
-            # only what we wrote is ever deleted: the session, and our own work directories
-            refuse_unless_ours(path, what="replace")
-            incoming = path.with_name(path.name + ".incoming")
-            for work in (incoming, path.with_name(path.name + ".replaced")):
-                if work.exists() or work.is_symlink():
-                    refuse_unless_ours(work, what="delete")
-            if incoming.exists():
-                shutil.rmtree(incoming)
-            incoming.mkdir()
-            return incoming, SessionIndex(), 0
-        msg = (
-            f"{path}: a session (or other files) already exists there; refusing to overwrite it "
-            "(pass overwrite=True to replace it or resume=True to append trials)"
-        )
-        raise RecorderError(msg)
-
-    def _resume_index(self, path: Path) -> tuple[Path, SessionIndex, int]:
-        meta = path / METADATA_FILE
-        if not meta.is_file():
-            msg = f"{path}: cannot resume, no {METADATA_FILE} (not a comgrasp session)"
-            raise RecorderError(msg)
-        index = read_index(meta)
-        stored = index.custom_data
-        if CUSTOM_FINGERPRINT not in stored:
-            msg = f"{meta}: cannot resume, no {CUSTOM_FINGERPRINT} in custom_data"
-            raise RecorderError(msg)
-        differs = [
-            part
-            for part in FINGERPRINT_PARTS
-            if stored.get(f"{CUSTOM_FINGERPRINT}.{part}") != self._digests[part]
-        ]
-        if differs or stored[CUSTOM_FINGERPRINT] != self._digests["session"]:
-            what = ", ".join(differs) or "fingerprint"
-            msg = (
-                f"{path}: cannot resume, the session was recorded with another {what} "
-                f"(fingerprint {stored[CUSTOM_FINGERPRINT][:12]}, "
-                f"now {self._digests['session'][:12]})"
-            )
-            raise RecorderError(msg)
-        indices = []
-        for info in index.files:
-            number = layout.trial_number(info.path)
-            if number is None or layout.is_partial(info.path):
-                msg = f"{meta}: unexpected file name {info.path!r}"
-                raise RecorderError(msg)
-            indices.append(number)
-        listed = {info.path for info in index.files}
-        for name in sorted(p.name for p in path.iterdir()):
-            number = layout.trial_number(name, orphans=True)
-            if number is None:
-                continue
-            # a file on disk counts even if metadata.yaml missed it (a crash between the
-            # rename and the index update): its index is never reused
-            indices.append(number)
-            if layout.is_trial_file(name, partial=False) and name not in listed:
-                adopt_finished_file(path / name, index)
-        next_trial = max(indices) + 1 if indices else 0
-        for name in sorted(p.name for p in path.iterdir()):
-            if layout.is_partial(name):  # left by a crash: kept for salvage, out of the way
-                stale = path / name
-                orphan = stale.with_name(layout.orphan_name(stale.name))
-                if not orphan.exists():
-                    stale.rename(orphan)
-        return path, index, next_trial
 
     # signals ---------------------------------------------------------------------------------
 
@@ -409,12 +318,7 @@ class SessionRecorder:
             self._restore_signal_handlers()
             if sys.getswitchinterval() == RECORDING_SWITCH_INTERVAL_S:
                 sys.setswitchinterval(self._previous_switch_interval_s)
-            try:
-                self._writer.stop()
-            finally:
-                work = self._writer.work_dir
-                if work != self._path and self._writer.trials_written == 0 and work.exists():
-                    shutil.rmtree(work)  # overwrite=True but nothing recorded: keep the old one
+            self._writer.stop()  # overwrite=True but nothing recorded: the old one is kept
 
     # properties ------------------------------------------------------------------------------
 

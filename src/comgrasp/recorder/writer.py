@@ -24,9 +24,15 @@ from typing import Literal
 from comgrasp import wellknown as wk
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import schema_text
-from comgrasp.recorder._fs import append_line_durably, atomic_write_text, fsync_dir
 from comgrasp.recorder._threaded_stream import ThreadedFileStream
-from comgrasp.storage.layout import METADATA_FILE, TRIAL_INDEX_FILE, partial_name, trial_file_name
+from comgrasp.storage.durable import append_line_durably, atomic_write_text, fsync_dir
+from comgrasp.storage.layout import (
+    METADATA_FILE,
+    TRIAL_INDEX_FILE,
+    partial_name,
+    replaced_dir,
+    trial_file_name,
+)
 from comgrasp.storage.mcap_writer import McapWriter
 from comgrasp.storage.metadata_yaml import FileInfo, SessionIndex, offered_qos
 from comgrasp.storage.ownership import refuse_unless_ours
@@ -345,13 +351,22 @@ class BackgroundWriter:
         return done.result
 
     def stop(self) -> None:
-        """Drain the queue and end the thread; re-raises a writer failure."""
-        if self._thread.is_alive():
-            done = _Done()
-            self._queue.put(StopCmd(done))
-            self._wait(done)
-            self._thread.join()
-        self.check()
+        """Drain the queue and end the thread; re-raises a writer failure.
+
+        A replacing recording (``overwrite``) that wrote no trial leaves the old session as it
+        was: its own work directory is removed.
+        """
+        try:
+            if self._thread.is_alive():
+                done = _Done()
+                self._queue.put(StopCmd(done))
+                self._wait(done)
+                self._thread.join()
+            self.check()
+        finally:
+            work = self.work_dir
+            if work != self.final_dir and self.trials_written == 0 and work.exists():
+                shutil.rmtree(work)
 
     def _wait(self, done: _Done) -> None:
         while not done.event.wait(0.05):
@@ -499,7 +514,7 @@ class BackgroundWriter:
 
     def _swap_in(self) -> None:
         """Replace an existing session (overwrite=True) only once the new one holds a trial."""
-        replaced = self.final_dir.with_name(self.final_dir.name + ".replaced")
+        replaced = replaced_dir(self.final_dir)
         if replaced.exists() or replaced.is_symlink():
             refuse_unless_ours(replaced, what="delete")
             shutil.rmtree(replaced)

@@ -4,6 +4,8 @@ Below both the recorder (which writes sessions) and the analysis (which reads th
 import only the shared contracts and ``msgs``:
 
 - :mod:`~comgrasp.storage.layout`: the directory layout (trial file names, suffixes, listing);
+- :mod:`~comgrasp.storage.session_dir`: a new, replacing or resumed recording's directory;
+- :mod:`~comgrasp.storage.durable`: fsync'd writes, atomic replacement, durable appends;
 - :mod:`~comgrasp.storage.metadata_yaml`: the rosbag2 ``metadata.yaml``;
 - :mod:`~comgrasp.storage.trial_index`: the ``trials.jsonl`` listing index;
 - :mod:`~comgrasp.storage.fingerprint`: canonical JSON, metadata maps, the session fingerprint;

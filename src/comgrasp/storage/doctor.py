@@ -22,11 +22,16 @@ from comgrasp import wellknown as wk
 from comgrasp.checksum import crc_problem
 from comgrasp.errors import SessionError
 from comgrasp.storage import layout
-from comgrasp.storage.fingerprint import FINGERPRINT_PARTS, fingerprint_parts, metadata_map
+from comgrasp.storage.fingerprint import fingerprint_parts, metadata_map
 from comgrasp.storage.layout import METADATA_FILE, REPORT_FILE
 from comgrasp.storage.mcap_scan import ScanResult
 from comgrasp.storage.mcap_writer import COMPRESSION, McapWriter
-from comgrasp.storage.metadata_yaml import SessionIndex, listing_of_scan
+from comgrasp.storage.metadata_yaml import (
+    CUSTOM_FINGERPRINT,
+    SessionIndex,
+    custom_data,
+    listing_of_scan,
+)
 from comgrasp.storage.trial_file import TrialFile, scan_file
 from comgrasp.storage.trial_index import UNREADABLE, parse_line
 from comgrasp.storage.trial_record import row_from_messages
@@ -225,7 +230,7 @@ def _check_rebuilt(path: Path, scans: dict[str, ScanResult]) -> list[str]:
 
 
 def _check_custom_data(meta: Path, custom: Any, scans: dict[str, ScanResult]) -> list[str]:
-    if not isinstance(custom, dict) or "comgrasp.fingerprint" not in custom:
+    if not isinstance(custom, dict) or CUSTOM_FINGERPRINT not in custom:
         return []  # not written by our recorder (imported elsewhere)
     last = scans[max(scans)]
     records = {}
@@ -233,20 +238,20 @@ def _check_custom_data(meta: Path, custom: Any, scans: dict[str, ScanResult]) ->
         if crc_problem(m.metadata) is None and "json" in m.metadata:
             records[m.name] = json.loads(m.metadata["json"])
     session = records.get(wk.METADATA_SESSION, {})
-    expected = {
-        "comgrasp.format_version": session.get("format_version"),
-        "comgrasp.software_version": session.get("software_version"),
-        "comgrasp.session": session.get("session"),
-        "comgrasp.fingerprint": session.get("fingerprint"),
-    }
+    digests = None
     if all(name in records for name in (wk.METADATA_CONFIG, wk.METADATA_CALIBRATION)):
         digests = fingerprint_parts(
             object_info=records.get(wk.METADATA_OBJECT, {}),
             calibration=records[wk.METADATA_CALIBRATION],
             config=records[wk.METADATA_CONFIG],
         )
-        for part in FINGERPRINT_PARTS:
-            expected[f"comgrasp.fingerprint.{part}"] = digests[part]
+    expected = custom_data(
+        format_version=session.get("format_version"),
+        software_version=session.get("software_version"),
+        session=session.get("session"),
+        fingerprint=session.get("fingerprint"),
+        digests=digests,
+    )
     return [
         f"{meta}: custom_data {key} disagrees with the session records"
         for key, value in expected.items()

@@ -26,6 +26,10 @@ PARTIAL_SUFFIX: Final = ".partial"
 ORPHAN_SUFFIX: Final = ".orphan"
 #: Suffix of a file being replaced atomically (``metadata.yaml.tmp``).
 TEMP_SUFFIX: Final = ".tmp"
+#: Sibling directory a replacing recording (``overwrite``) is written into until it holds a trial.
+INCOMING_SUFFIX: Final = ".incoming"
+#: Sibling directory the replaced session is moved to until the new one is in place.
+REPLACED_SUFFIX: Final = ".replaced"
 
 #: A trial file: finished, unfinished (.partial), or set aside after a crash (.partial.orphan).
 _TRIAL_NAME: Final = re.compile(r"^trial_(\d{6,})\.mcap(\.partial(\.orphan)?)?$")
@@ -51,6 +55,16 @@ def orphan_name(name: str) -> str:
 def finished_name(name: str) -> str:
     """The finished name of a trial file (``.partial`` dropped)."""
     return name.removesuffix(PARTIAL_SUFFIX)
+
+
+def incoming_dir(session: Path) -> Path:
+    """Where a recording that replaces ``session`` is written until it holds a trial."""
+    return session.with_name(session.name + INCOMING_SUFFIX)
+
+
+def replaced_dir(session: Path) -> Path:
+    """Where a replaced session waits while the new one is moved in."""
+    return session.with_name(session.name + REPLACED_SUFFIX)
 
 
 def is_partial(name: str) -> bool:
@@ -98,13 +112,16 @@ def is_session_dir(path: Path) -> bool:
 
 
 __all__ = [
+    "INCOMING_SUFFIX",
     "METADATA_FILE",
     "ORPHAN_SUFFIX",
     "PARTIAL_SUFFIX",
+    "REPLACED_SUFFIX",
     "REPORT_FILE",
     "TEMP_SUFFIX",
     "TRIAL_INDEX_FILE",
     "finished_name",
+    "incoming_dir",
     "is_partial",
     "is_session_dir",
     "is_session_entry",
@@ -112,6 +129,7 @@ __all__ = [
     "list_trial_files",
     "orphan_name",
     "partial_name",
+    "replaced_dir",
     "trial_file_name",
     "trial_number",
 ]

@@ -17,10 +17,17 @@ import yaml
 from comgrasp import safe_yaml
 from comgrasp import wellknown as wk
 from comgrasp.errors import RecorderError
+from comgrasp.storage.fingerprint import FINGERPRINT_PARTS
 from comgrasp.storage.layout import METADATA_FILE
 
 #: rosbag2 bag information version written.
 ROSBAG2_VERSION = 6
+
+#: Keys of custom_data: what ``ros2 bag info`` users see, and what resume and doctor check.
+CUSTOM_FORMAT_VERSION = "comgrasp.format_version"
+CUSTOM_SOFTWARE_VERSION = "comgrasp.software_version"
+CUSTOM_SESSION = "comgrasp.session"
+CUSTOM_FINGERPRINT = "comgrasp.fingerprint"
 
 #: Offered QoS of latched topics (keep last 1, reliable, transient local), rosbag2 v4-v8 text.
 LATCHED_QOS = yaml.safe_dump(
@@ -40,6 +47,28 @@ LATCHED_QOS = yaml.safe_dump(
     default_flow_style=False,
     sort_keys=True,
 ).strip()
+
+
+def custom_data(
+    *,
+    format_version: Any,
+    software_version: Any,
+    session: Any,
+    fingerprint: Any,
+    digests: Mapping[str, str] | None = None,
+) -> dict[str, Any]:
+    """The comgrasp entries of custom_data: format, software, session name, fingerprint and,
+    given the digests (:func:`~comgrasp.storage.fingerprint.fingerprint_parts`), each part's."""
+    data = {
+        CUSTOM_FORMAT_VERSION: format_version,
+        CUSTOM_SOFTWARE_VERSION: software_version,
+        CUSTOM_SESSION: session,
+        CUSTOM_FINGERPRINT: fingerprint,
+    }
+    if digests is not None:
+        for part in FINGERPRINT_PARTS:
+            data[f"{CUSTOM_FINGERPRINT}.{part}"] = digests[part]
+    return data
 
 
 def offered_qos(topic: str, latched: bool) -> str:
