@@ -28,7 +28,7 @@ ALLOWED: dict[str, set[str]] = {
     "analysis": {"msgs", "storage", "grasping", "robot"},
     "importers": {"msgs", "storage", "analysis", "grasping", "recorder"},
     "reports": {"analysis", "grasping", "msgs", "robot"},
-    "sim": {"msgs", "robot", "grasping", "recorder", "analysis"},
+    "sim": {"msgs", "storage", "robot", "grasping", "recorder", "analysis"},
     "cli": {
         "msgs",
         "robot",

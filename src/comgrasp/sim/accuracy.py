@@ -21,6 +21,7 @@ import polars as pl
 
 from comgrasp import wellknown as wk
 from comgrasp.analysis.stability import FLAG_OBJECT_ABSENT, UNTRUSTED_FACE_FLAGS
+from comgrasp.storage.layout import METADATA_FILE
 
 #: A measured trial off by more than this (deg) has measured another face than the one held.
 WRONG_FACE_DEG: Final = 10.0
@@ -91,7 +92,7 @@ def study_sessions(
         for object_id, strategy in objects:
             path = root / f"{object_id}_{strategy}_s{seed}"
             if path.exists():
-                if not (path / "metadata.yaml").exists():
+                if not (path / METADATA_FILE).exists():
                     msg = f"{path}: exists but holds no session; remove it or pick another dir"
                     raise FileExistsError(msg)
             elif record:

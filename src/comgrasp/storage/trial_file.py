@@ -35,6 +35,7 @@ from comgrasp.checksum import crc_problem
 from comgrasp.errors import SessionError
 from comgrasp.msgs import typestore
 from comgrasp.storage import mcap_records
+from comgrasp.storage.layout import is_partial
 from comgrasp.storage.mcap_records import FOOTER_RECORD_SIZE, MAGIC, RECORD_PREFIX_SIZE, RawMessage
 from comgrasp.storage.mcap_scan import ScanResult, scan_bytes
 
@@ -124,7 +125,7 @@ class TrialFile:
         self._tail = b""
         self._tail_start = 0
         self.scan: ScanResult | None = None
-        self.partial = path.name.endswith(".partial")
+        self.partial = is_partial(path.name)
         self.size_bytes = 0
         try:
             reason = self._open_indexed()
