@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import re
-import shutil
 import signal
 import sys
 import threading
@@ -25,19 +23,9 @@ from comgrasp import wellknown as wk
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import typestore
 from comgrasp.recorder import ros_messages as rm
-from comgrasp.recorder._fs import atomic_write_text
 from comgrasp.recorder.buffer_pool import BufferPool
-from comgrasp.recorder.fingerprint import (
-    FINGERPRINT_PARTS,
-    canonical_json,
-    fingerprint_parts,
-    metadata_map,
-)
-from comgrasp.recorder.metadata_yaml import METADATA_FILE, SessionIndex, read_index
-from comgrasp.recorder.ownership import adopt_finished_file, refuse_unless_ours
 from comgrasp.recorder.point_packing import warm_up_packing
 from comgrasp.recorder.writer import (
-    PARTIAL_SUFFIX,
     AttachCmd,
     AttachmentItem,
     BackgroundWriter,
@@ -45,7 +33,6 @@ from comgrasp.recorder.writer import (
     CustomDataCmd,
     MessageCmd,
     OpenTrialCmd,
-    trial_file_name,
 )
 from comgrasp.records import (
     OUTCOME_SUMMARY_FIELDS,
@@ -55,25 +42,24 @@ from comgrasp.records import (
     Pose,
     Transform,
 )
+from comgrasp.storage import layout
+from comgrasp.storage.fingerprint import (
+    canonical_json,
+    fingerprint_parts,
+    metadata_map,
+)
+from comgrasp.storage.metadata_yaml import custom_data
+from comgrasp.storage.session_dir import open_for_recording
 
 P = ParamSpec("P")
 R = TypeVar("R")
 
-_TRIAL_FILE_RE = re.compile(r"^trial_(\d{6,})\.mcap$")
-#: Every file a trial index may live in: finished, unfinished, or set aside after a crash.
-_ANY_TRIAL_FILE_RE = re.compile(r"^trial_(\d{6,})\.mcap(\.partial(\.orphan)?)?$")
 _HANDLED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 #: GIL switch interval while recording. When the caller's thread waits for the GIL (after a
 #: copy, after sleep) behind the writer thread, it waits up to this long; CPython's 5 ms
 #: default would put 5 ms stalls into a 30 Hz loop. Restored at close.
 RECORDING_SWITCH_INTERVAL_S = 0.0005
-
-#: Keys of custom_data in metadata.yaml.
-CUSTOM_FORMAT_VERSION = "comgrasp.format_version"
-CUSTOM_SOFTWARE_VERSION = "comgrasp.software_version"
-CUSTOM_SESSION = "comgrasp.session"
-CUSTOM_FINGERPRINT = "comgrasp.fingerprint"
 
 
 def _guarded(
@@ -193,8 +179,19 @@ class SessionRecorder:
         self._candidates: tuple[str, str, tuple[GraspCandidate, ...]] | None = None
         self._last_stamp_ns = 0
 
-        work_dir, index, self._next_trial = self._prepare_directory(overwrite, resume)
-        index.custom_data.update(self._custom_data())
+        work_dir, index, self._next_trial = open_for_recording(
+            self._path,
+            overwrite=overwrite,
+            resume=resume,
+            custom_data=custom_data(
+                format_version=wk.FORMAT_VERSION,
+                software_version=__version__,
+                session=self._name,
+                fingerprint=self._digests["session"],
+                digests=self._digests,
+            ),
+            digests=self._digests,
+        )
         session_record = {
             "format_version": wk.FORMAT_VERSION,
             "software_version": __version__,
@@ -209,8 +206,6 @@ class SessionRecorder:
             (wk.METADATA_CALIBRATION, metadata_map(self._calibration)),
             (wk.METADATA_OBJECT, metadata_map(self._object_info)),
         ]
-        if not (work_dir / METADATA_FILE).exists():
-            atomic_write_text(work_dir / METADATA_FILE, index.render())
         self._pool = BufferPool()  # cloud copies and encodings reuse their memory
         # load the compiled packing now: its first call costs ~0.4 s, which would otherwise
         # stall the writer thread (and, once the queue fills, the caller) at the first cloud
@@ -232,96 +227,6 @@ class SessionRecorder:
         self._previous_switch_interval_s = sys.getswitchinterval()
         if self._previous_switch_interval_s > RECORDING_SWITCH_INTERVAL_S:
             sys.setswitchinterval(RECORDING_SWITCH_INTERVAL_S)
-
-    # directory -------------------------------------------------------------------------------
-
-    def _custom_data(self) -> dict[str, str]:
-        data = {
-            CUSTOM_FORMAT_VERSION: wk.FORMAT_VERSION,
-            CUSTOM_SOFTWARE_VERSION: __version__,
-            CUSTOM_SESSION: self._name,
-            CUSTOM_FINGERPRINT: self._digests["session"],
-        }
-        for part in FINGERPRINT_PARTS:
-            data[f"{CUSTOM_FINGERPRINT}.{part}"] = self._digests[part]
-        return data
-
-    def _prepare_directory(self, overwrite: bool, resume: bool) -> tuple[Path, SessionIndex, int]:
-        path = self._path
-        if path.exists() and not path.is_dir():
-            msg = f"{path}: exists and is not a session directory"
-            raise RecorderError(msg)
-        exists = path.is_dir() and any(path.iterdir())
-        if not exists:
-            path.mkdir(parents=True, exist_ok=True)
-            return path, SessionIndex(), 0
-        if resume:
-            return self._resume_index(path)
-        if overwrite:
-            # only what we wrote is ever deleted: the session, and our own work directories
-            refuse_unless_ours(path, what="replace")
-            incoming = path.with_name(path.name + ".incoming")
-            for work in (incoming, path.with_name(path.name + ".replaced")):
-                if work.exists() or work.is_symlink():
-                    refuse_unless_ours(work, what="delete")
-            if incoming.exists():
-                shutil.rmtree(incoming)
-            incoming.mkdir()
-            return incoming, SessionIndex(), 0
-        msg = (
-            f"{path}: a session (or other files) already exists there; refusing to overwrite it "
-            "(pass overwrite=True to replace it or resume=True to append trials)"
-        )
-        raise RecorderError(msg)
-
-    def _resume_index(self, path: Path) -> tuple[Path, SessionIndex, int]:
-        meta = path / METADATA_FILE
-        if not meta.is_file():
-            msg = f"{path}: cannot resume, no {METADATA_FILE} (not a comgrasp session)"
-            raise RecorderError(msg)
-        index = read_index(meta)
-        stored = index.custom_data
-        if CUSTOM_FINGERPRINT not in stored:
-            msg = f"{meta}: cannot resume, no {CUSTOM_FINGERPRINT} in custom_data"
-            raise RecorderError(msg)
-        differs = [
-            part
-            for part in FINGERPRINT_PARTS
-            if stored.get(f"{CUSTOM_FINGERPRINT}.{part}") != self._digests[part]
-        ]
-        if differs or stored[CUSTOM_FINGERPRINT] != self._digests["session"]:
-            what = ", ".join(differs) or "fingerprint"
-            msg = (
-                f"{path}: cannot resume, the session was recorded with another {what} "
-                f"(fingerprint {stored[CUSTOM_FINGERPRINT][:12]}, "
-                f"now {self._digests['session'][:12]})"
-            )
-            raise RecorderError(msg)
-        indices = []
-        for info in index.files:
-            match = _TRIAL_FILE_RE.match(info.path)
-            if match is None:
-                msg = f"{meta}: unexpected file name {info.path!r}"
-                raise RecorderError(msg)
-            indices.append(int(match.group(1)))
-        listed = {info.path for info in index.files}
-        for name in sorted(p.name for p in path.iterdir()):
-            match = _ANY_TRIAL_FILE_RE.match(name)
-            if match is None:
-                continue
-            # a file on disk counts even if metadata.yaml missed it (a crash between the
-            # rename and the index update): its index is never reused
-            indices.append(int(match.group(1)))
-            if name.endswith(".mcap") and name not in listed:
-                adopt_finished_file(path / name, index)
-        next_trial = max(indices) + 1 if indices else 0
-        for name in sorted(p.name for p in path.iterdir()):
-            if name.endswith(PARTIAL_SUFFIX):  # left by a crash: kept for salvage, out of the way
-                stale = path / name
-                orphan = stale.with_name(stale.name + ".orphan")
-                if not orphan.exists():
-                    stale.rename(orphan)
-        return path, index, next_trial
 
     # signals ---------------------------------------------------------------------------------
 
@@ -413,12 +318,7 @@ class SessionRecorder:
             self._restore_signal_handlers()
             if sys.getswitchinterval() == RECORDING_SWITCH_INTERVAL_S:
                 sys.setswitchinterval(self._previous_switch_interval_s)
-            try:
-                self._writer.stop()
-            finally:
-                work = self._writer.work_dir
-                if work != self._path and self._writer.trials_written == 0 and work.exists():
-                    shutil.rmtree(work)  # overwrite=True but nothing recorded: keep the old one
+            self._writer.stop()  # overwrite=True but nothing recorded: the old one is kept
 
     # properties ------------------------------------------------------------------------------
 
@@ -616,7 +516,7 @@ class SessionRecorder:
             "end_ns": end_ns,
             "status": status,
             "detail": detail,
-            "file": trial_file_name(trial),
+            "file": layout.trial_file_name(trial),
             "object_id": object_id,
             "strategy": strategy,
         }

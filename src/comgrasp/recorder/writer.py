@@ -11,50 +11,36 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import json
 import os
 import queue
 import shutil
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from mcap.writer import CompressionType, Writer
-
 from comgrasp import wellknown as wk
-from comgrasp.checksum import sealed
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import schema_text
-from comgrasp.recorder._fs import append_line_durably, atomic_write_text, fsync_dir
 from comgrasp.recorder._threaded_stream import ThreadedFileStream
-from comgrasp.recorder.mcap_large import add_large_message, supports_large_messages
-from comgrasp.recorder.metadata_yaml import (
+from comgrasp.storage.durable import append_line_durably, atomic_write_text, fsync_dir
+from comgrasp.storage.layout import (
     METADATA_FILE,
-    FileInfo,
-    SessionIndex,
-    offered_qos,
+    TRIAL_INDEX_FILE,
+    partial_name,
+    replaced_dir,
+    trial_file_name,
 )
-from comgrasp.wellknown import TRIAL_INDEX_FILE
+from comgrasp.storage.mcap_writer import McapWriter
+from comgrasp.storage.metadata_yaml import FileInfo, SessionIndex, offered_qos
+from comgrasp.storage.ownership import refuse_unless_ours
+from comgrasp.storage.trial_index import entry_line
 
 Compression = Literal["none", "lz4", "zstd"]
 Payload = bytes | memoryview
 Encoder = Callable[[], Payload]
-
-COMPRESSION_TYPES: Mapping[str, CompressionType] = {
-    "none": CompressionType.NONE,
-    "lz4": CompressionType.LZ4,
-    "zstd": CompressionType.ZSTD,
-}
-
-PARTIAL_SUFFIX = ".partial"
-
-
-def trial_file_name(trial: int) -> str:
-    """File name of a finished trial: ``trial_000042.mcap``."""
-    return f"trial_{trial:06d}.mcap"
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,23 +88,20 @@ class TrialFile:
         sync_every_bytes: int | None = None,
     ) -> None:
         self.final_path = final_path
-        self.partial_path = final_path.with_name(final_path.name + PARTIAL_SUFFIX)
+        self.partial_path = final_path.with_name(partial_name(final_path.name))
         for existing in (final_path, self.partial_path):
             if existing.exists() or existing.is_symlink():  # never written over
                 msg = f"{existing}: a trial file of that index exists; refusing to replace it"
                 raise RecorderError(msg)
         self._stream = ThreadedFileStream(self.partial_path, sync_every_bytes=sync_every_bytes)
-        self._writer = Writer(
-            self._stream,  # type: ignore[arg-type]  # write/tell are all it uses
+        self._writer = McapWriter(
+            self._stream,  # write/tell are all it uses
+            compression=compression,
             chunk_size=chunk_size,
-            compression=COMPRESSION_TYPES[compression],
-            # covers every byte outside chunks (header, metadata records, message indexes)
-            enable_data_crcs=True,
+            profile=wk.PROFILE,
+            library=library,
+            large_messages=True,
         )
-        self._writer.start(profile=wk.PROFILE, library=library)
-        # uncompressed messages that would fill a chunk alone skip mcap's copies
-        zero_copy = compression == "none" and supports_large_messages(self._writer)
-        self._large_at = chunk_size if zero_copy else None
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._counts: dict[str, list[str | int]] = {}
@@ -133,11 +116,7 @@ class TrialFile:
     def attach(self, item: AttachmentItem) -> None:
         """Add an attachment record."""
         self._writer.add_attachment(
-            create_time=item.log_time_ns,
-            log_time=item.log_time_ns,
-            name=item.name,
-            media_type=item.media_type,
-            data=item.data,
+            item.log_time_ns, item.log_time_ns, item.name, item.media_type, item.data
         )
 
     def _channel(self, topic: str, typename: str, latched: bool) -> int:
@@ -147,17 +126,12 @@ class TrialFile:
         schema_id = self._schemas.get(typename)
         if schema_id is None:
             schema_id = self._writer.register_schema(
-                name=typename,
-                encoding=wk.SCHEMA_ENCODING,
-                data=schema_text(typename).encode("utf-8"),
+                typename, wk.SCHEMA_ENCODING, schema_text(typename).encode("utf-8")
             )
             self._schemas[typename] = schema_id
         qos = offered_qos(topic, latched)
         channel_id = self._writer.register_channel(
-            topic=topic,
-            message_encoding=wk.MESSAGE_ENCODING,
-            schema_id=schema_id,
-            metadata={"offered_qos_profiles": qos},
+            topic, wk.MESSAGE_ENCODING, schema_id, {"offered_qos_profiles": qos}
         )
         self._channels[topic] = channel_id
         self._counts[topic] = [typename, qos, 0]
@@ -183,25 +157,7 @@ class TrialFile:
             msg = f"topic {topic} already carries {known[0]}, cannot log {typename}"
             raise RecorderError(msg)
         channel_id = self._channel(topic, typename, latched)
-        view = memoryview(data)
-        if self._large_at is not None and view.nbytes >= self._large_at:
-            add_large_message(
-                self._writer,
-                channel_id=channel_id,
-                log_time=stamp_ns,
-                publish_time=stamp_ns,
-                data=view,
-                on_written=on_written,
-            )
-        else:
-            self._writer.add_message(
-                channel_id=channel_id,
-                log_time=stamp_ns,
-                data=data,  # type: ignore[arg-type]  # any buffer works: it is only written out
-                publish_time=stamp_ns,
-            )
-            if on_written is not None:  # the chunk builder holds its own copy
-                on_written()
+        self._writer.add_message(channel_id, stamp_ns, data, stamp_ns, on_written=on_written)
         count = self._counts[topic]
         count[2] = int(count[2]) + 1
         self._min_ns = stamp_ns if self._min_ns is None else min(self._min_ns, stamp_ns)
@@ -210,7 +166,7 @@ class TrialFile:
     def flush(self) -> None:
         """Close the chunk in progress and hand everything to the file (no fsync): what was
         logged so far survives a kill of the process in the ``.partial`` file."""
-        self._writer.flush()  # type: ignore[no-untyped-call]
+        self._writer.flush()
         self._stream.flush()
 
     def finish(
@@ -218,7 +174,7 @@ class TrialFile:
     ) -> tuple[FileInfo, dict[str, tuple[str, str, int]]]:
         """Write the trial record and summary, fsync, rename to the final name, fsync the dir."""
         self._writer.add_metadata(wk.METADATA_TRIAL, trial_record)
-        self._writer.finish()  # type: ignore[no-untyped-call]
+        self._writer.finish()
         self._stream.flush()
         os.fsync(self._stream.fileno())
         self._stream.close()
@@ -395,13 +351,22 @@ class BackgroundWriter:
         return done.result
 
     def stop(self) -> None:
-        """Drain the queue and end the thread; re-raises a writer failure."""
-        if self._thread.is_alive():
-            done = _Done()
-            self._queue.put(StopCmd(done))
-            self._wait(done)
-            self._thread.join()
-        self.check()
+        """Drain the queue and end the thread; re-raises a writer failure.
+
+        A replacing recording (``overwrite``) that wrote no trial leaves the old session as it
+        was: its own work directory is removed.
+        """
+        try:
+            if self._thread.is_alive():
+                done = _Done()
+                self._queue.put(StopCmd(done))
+                self._wait(done)
+                self._thread.join()
+            self.check()
+        finally:
+            work = self.work_dir
+            if work != self.final_dir and self.trials_written == 0 and work.exists():
+                shutil.rmtree(work)
 
     def _wait(self, done: _Done) -> None:
         while not done.event.wait(0.05):
@@ -538,16 +503,9 @@ class BackgroundWriter:
         self._index.add_file(info, counts)
         # The listing index beside metadata.yaml: one line per finished file, with its size, so
         # a reader lists trials without opening every file (and notices a changed file).
-        entry = sealed(
-            {
-                "file": info.path,
-                "size": (self.work_dir / info.path).stat().st_size,
-                "record": trial_record.get("json", ""),
-            }
-        )
-        append_line_durably(
-            self.work_dir / TRIAL_INDEX_FILE, json.dumps(entry, sort_keys=True, allow_nan=True)
-        )
+        size = (self.work_dir / info.path).stat().st_size
+        line = entry_line(info.path, size, trial_record.get("json", ""))
+        append_line_durably(self.work_dir / TRIAL_INDEX_FILE, line)
         atomic_write_text(self.work_dir / METADATA_FILE, self._index.render())
         self.trials_written += 1
         if self.work_dir != self.final_dir:
@@ -556,9 +514,7 @@ class BackgroundWriter:
 
     def _swap_in(self) -> None:
         """Replace an existing session (overwrite=True) only once the new one holds a trial."""
-        from comgrasp.recorder.ownership import refuse_unless_ours
-
-        replaced = self.final_dir.with_name(self.final_dir.name + ".replaced")
+        replaced = replaced_dir(self.final_dir)
         if replaced.exists() or replaced.is_symlink():
             refuse_unless_ours(replaced, what="delete")
             shutil.rmtree(replaced)
