@@ -26,10 +26,10 @@ import numpy as np
 import pytest
 import yaml
 
-from comgrasp import wellknown as wk
-from comgrasp.analysis.doctor import check_session
 from comgrasp.analysis.session import open_session
 from comgrasp.errors import ComgraspError
+from comgrasp.storage import layout
+from comgrasp.storage.doctor import check_session
 from test_session_reader import record_session
 
 pytestmark = pytest.mark.slow  # ~15 s of CPU in all: CI runs it
@@ -152,7 +152,7 @@ def test_single_byte_flips_in_a_trial_file(
 
 def _meaning_changed(name: str, old: bytes, new: bytes) -> bool:
     try:
-        if name == wk.TRIAL_INDEX_FILE:
+        if name == layout.TRIAL_INDEX_FILE:
             parse = [json.loads(line) for line in new.decode().splitlines() if line]
             base = [json.loads(line) for line in old.decode().splitlines() if line]
             strip = [{k: v for k, v in e.items() if k != "crc32"} for e in parse]
@@ -162,7 +162,7 @@ def _meaning_changed(name: str, old: bytes, new: bytes) -> bool:
         return True
 
 
-@pytest.mark.parametrize("name", [wk.TRIAL_INDEX_FILE, "metadata.yaml"])
+@pytest.mark.parametrize("name", [layout.TRIAL_INDEX_FILE, "metadata.yaml"])
 def test_single_byte_flips_in_the_session_text_files(
     original: Path, reference: dict[str, Any], tmp_path: Path, name: str
 ) -> None:
@@ -220,9 +220,9 @@ def test_one_changed_digit_in_every_record_field_is_noticed(
     cases = [
         (first, where, at) for where, at in _digit_of_every_field((original / first).read_bytes())
     ]
-    line = (original / wk.TRIAL_INDEX_FILE).read_bytes()
+    line = (original / layout.TRIAL_INDEX_FILE).read_bytes()
     cases += [
-        (wk.TRIAL_INDEX_FILE, m.group(1).decode(), m.start(2))
+        (layout.TRIAL_INDEX_FILE, m.group(1).decode(), m.start(2))
         for m in re.finditer(rb'(\w+)\\?":\s?"?-?(\d)', line[: line.index(b"\n")])
     ]
     assert len(cases) > 60

@@ -16,10 +16,11 @@ import pytest
 from mcap.writer import CompressionType, Writer
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis import mcap_scan
-from comgrasp.analysis.doctor import check_session, recover_session
 from comgrasp.analysis.session import open_session
 from comgrasp.checksum import crc_problem, sealed
+from comgrasp.storage import layout, mcap_scan
+from comgrasp.storage.doctor import check_session, recover_session
+from comgrasp.storage.trial_file import scan_file
 from test_session_reader import record_session
 
 
@@ -69,7 +70,7 @@ def test_a_changed_digit_in_a_trial_record_is_caught_and_never_read(session: Pat
     # listed from trials.jsonl (its own CRC holds): the recorded value
     assert open_session(session).trials.row(1, named=True)["reward"] == good
     # without the index the file's own record fails its CRC: rebuilt from the messages
-    (session / wk.TRIAL_INDEX_FILE).unlink()
+    (session / layout.TRIAL_INDEX_FILE).unlink()
     s = open_session(session)
     row = s.trials.row(1, named=True)
     assert row["reward"] == good and row["status"] == "salvaged"
@@ -79,14 +80,14 @@ def test_a_changed_digit_in_a_trial_record_is_caught_and_never_read(session: Pat
 def test_a_changed_trials_index_line_is_caught_and_ignored(session: Path) -> None:
     good = open_session(session).trials.row(2, named=True)["reward"]
     old = f'\\"reward\\":{good!r}'.encode()
-    _replace_once(session / wk.TRIAL_INDEX_FILE, old, old.replace(b":1", b":9"))
+    _replace_once(session / layout.TRIAL_INDEX_FILE, old, old.replace(b":1", b":9"))
     report = check_session(session)
-    assert any(wk.TRIAL_INDEX_FILE in p and "CRC mismatch" in p for p in report.problems)
+    assert any(layout.TRIAL_INDEX_FILE in p and "CRC mismatch" in p for p in report.problems)
     assert not report.ok
     reread = open_session(session)
     assert reread.trials.row(2, named=True)["reward"] == good
     # the reader says so too (the trial is read from its own file instead)
-    assert any(wk.TRIAL_INDEX_FILE in p and "CRC" in p for p in reread.problems)
+    assert any(layout.TRIAL_INDEX_FILE in p and "CRC" in p for p in reread.problems)
 
 
 def test_a_changed_config_copy_is_caught_and_another_copy_read(session: Path) -> None:
@@ -130,14 +131,14 @@ def test_recover_keeps_the_chunks_after_a_bad_record_outside_them(tmp_path: Path
     report = recover_session(session, tmp_path / "fixed")
     assert not report.ok
     assert report.files[0].recovered_messages == 10
-    fixed = mcap_scan.scan_file(tmp_path / "fixed" / "trial_000000.mcap")
+    fixed = scan_file(tmp_path / "fixed" / "trial_000000.mcap")
     assert fixed.ok and fixed.message_total == 10
 
 
 def test_zero_copy_chunks_are_in_the_data_section_crc(tmp_path: Path) -> None:
     # uncompressed clouds larger than a chunk bypass mcap's writer (zero-copy path)
     session = record_session(tmp_path / "s", n_trials=2, compression="none", chunk_size=1024)
-    scan = mcap_scan.scan_file(session / "trial_000000.mcap")
+    scan = scan_file(session / "trial_000000.mcap")
     assert scan.ok and any(c.message_count == 1 and c.compression == "" for c in scan.chunks)
     data = (session / "trial_000000.mcap").read_bytes()
     footer = mcap_scan.read_tail_summary(data)
