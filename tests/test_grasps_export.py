@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 from comgrasp import wellknown as wk
 from comgrasp.analysis.perception import pose_error
 from comgrasp.analysis.perception_params import PerceptionParams
-from comgrasp.analysis.perception_replay import (
+from comgrasp.analysis.scene_perception import (
     build_database,
     meshes_from_attachments,
     perceive_scene,

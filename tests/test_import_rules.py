@@ -2,7 +2,8 @@
 
 Layers, bottom up: the shared contracts (``wellknown``, ``records``, ``errors``, ``transforms``,
 ``numerics``, ...), then ``msgs`` and ``robot``, then ``grasping``, ``recorder``, ``analysis`` and
-``importers``, then the sources and edges (``sim``, ``reports``), then ``cli``. Nothing imports
+``importers``, then the episode protocol (``protocol``), then the sources and edges (``sim``,
+``reports``), then ``cli``. Nothing imports
 ``cli``; nothing below ``sim`` imports the simulator. ``KNOWN_BACK_EDGES`` lists the
 back-edges that still exist, each to be removed (issue: one home per concept); the test fails
 on any new one, and on a listed one that has gone (so the list only shrinks).
@@ -26,8 +27,19 @@ ALLOWED: dict[str, set[str]] = {
     "analysis": {"msgs", "grasping", "robot"},
     "importers": {"msgs", "analysis", "grasping", "recorder"},
     "reports": {"analysis", "grasping", "msgs", "robot"},
-    "sim": {"msgs", "robot", "grasping", "recorder", "analysis"},
-    "cli": {"msgs", "robot", "grasping", "recorder", "analysis", "importers", "reports", "sim"},
+    "protocol": {"msgs", "robot", "grasping", "recorder", "analysis"},
+    "sim": {"msgs", "robot", "grasping", "recorder", "analysis", "protocol"},
+    "cli": {
+        "msgs",
+        "robot",
+        "grasping",
+        "recorder",
+        "analysis",
+        "importers",
+        "protocol",
+        "reports",
+        "sim",
+    },
 }
 PACKAGES = set(ALLOWED)
 
@@ -85,7 +97,9 @@ def test_the_list_of_known_back_edges_only_shrinks() -> None:
     assert not gone, f"remove these from KNOWN_BACK_EDGES, they are gone: {gone}"
 
 
-@pytest.mark.parametrize("package", ["analysis", "grasping", "robot", "recorder", "reports"])
+@pytest.mark.parametrize(
+    "package", ["analysis", "grasping", "robot", "recorder", "protocol", "reports"]
+)
 def test_nothing_below_the_sources_imports_the_simulator_or_the_cli(package: str) -> None:
     for module, target in _edges():
         if module.startswith(f"{package}/"):

@@ -18,13 +18,13 @@ from typer.testing import CliRunner
 from comgrasp import wellknown as wk
 from comgrasp.analysis.perception import pose_error
 from comgrasp.analysis.perception_params import PerceptionParams
-from comgrasp.analysis.perception_replay import (
+from comgrasp.analysis.perception_replay import replay_perception
+from comgrasp.analysis.scene_perception import (
     SOURCE_GROUND_TRUTH,
     SOURCE_PERCEPTION,
     ScenePerception,
     build_database,
     meshes_from_attachments,
-    replay_perception,
 )
 from comgrasp.analysis.session import open_session
 from comgrasp.cli import app

@@ -1,60 +1,59 @@
-"""The twin's online learning loop: the xArm6 cell as a source for :class:`SessionRecorder`.
+"""The MuJoCo twin of the xArm6 cell: a :class:`~comgrasp.protocol.cell.Cell` for the protocol.
 
-As the thesis's stack ran it (seed file 000_9de0d789c8269500.txt, chapters 4-5): per episode
-the object is placed, the scene D455 sees it, candidates are generated and validated; per
-trial an epsilon-greedy choice from the Q-table is executed in MuJoCo, the in-hand D415 looks
-at grasp and at lift, the stability metrics, the reward and the Q update come from the very
-functions the offline replay uses, and everything goes to the recorder. After training, the
-validation phase executes only the action the seed's selection rule picks (5.2).
+The episode protocol (:mod:`comgrasp.protocol.episode`, the thesis's online loop, seed file
+000_9de0d789c8269500.txt, chapters 4-5) runs against :class:`TwinCell`: it places the object
+(the default spot or a seeded random one, put back with a small error each trial), renders the
+scene D455 and the in-hand D415, simulates the grasp and lift in MuJoCo and knows the ground
+truth (the object's pose, CoM, in-hand pitch and dz). :func:`run_twin_session` records one
+session with it through :class:`SessionRecorder`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final, Literal
+from typing import Any, Final
 
 import numpy as np
-import polars as pl
 from numpy.typing import NDArray
 
 from comgrasp import __version__
 from comgrasp import wellknown as wk
 from comgrasp.analysis.perception_params import PerceptionParams
-from comgrasp.analysis.perception_replay import (
-    SOURCE_GROUND_TRUTH,
+from comgrasp.analysis.policy import EpsilonSchedule
+from comgrasp.analysis.qlearning import QLearningParams
+from comgrasp.analysis.reward import RewardConstants
+from comgrasp.analysis.scene_perception import (
     SOURCE_PERCEPTION,
     ScenePerception,
     build_database,
     mesh_from_stl,
-    perceive_scene,
-    scene_base_from_camera,
 )
-from comgrasp.analysis.policy import EpsilonGreedyPolicy, EpsilonSchedule
-from comgrasp.analysis.qlearning import QLearningParams, QTable
-from comgrasp.analysis.reward import RewardConstants, compute_reward
-from comgrasp.analysis.stability import measure_stability
-from comgrasp.analysis.stability_params import FLOOR_FRAME_BASE, StabilityParams, stability_rng
-from comgrasp.analysis.stats import summarize
-from comgrasp.analysis.tf_buffer import TfBuffer
-from comgrasp.grasping.candidates import candidate_matrix
+from comgrasp.analysis.stability_params import StabilityParams
 from comgrasp.grasping.geometry import principal_axes
-from comgrasp.grasping.knowledge import ObjectGrasps, candidates_on_placement, key_of_candidate
-from comgrasp.grasping.state_keys import GRID_ACTION_SLOT, grid_key, major_axis_key
-from comgrasp.grasping.validation import CandidateCheck, CellValidator, plan_candidates
-from comgrasp.msgs import typestore
+from comgrasp.grasping.knowledge import ObjectGrasps
+from comgrasp.protocol.cell import Capture
+from comgrasp.protocol.episode import (
+    EpisodeProtocol,
+    ObjectKnowledge,
+    ProtocolSettings,
+    TrialLog,
+    check_pose_source,
+    check_strategy,
+    select_best,
+)
 from comgrasp.recorder import SessionRecorder
-from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+from comgrasp.records import GraspCandidate, Transform
 from comgrasp.robot import kinematics as kin
 from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.camera import grasp_scene_meshes, render_frame
 from comgrasp.sim.objects import ObjectSpec, catalogue, describe, get_object, write_stl
 from comgrasp.sim.physics import GraspExecution, PhysicsParams, execute_grasp
 from comgrasp.sim.realsense import CameraModel, realsense
-from comgrasp.transforms import invert, matrix_from_tq, tq_from_matrix
+from comgrasp.transforms import invert, matrix_from_tq
 
 FloatArray = NDArray[np.float64]
 
@@ -63,9 +62,8 @@ EPOCH_NS: Final = 1_700_000_000_000_000_000
 #: Gap between trials (re-placing the object, moving home), simulated.
 TRIAL_GAP_NS: Final = 2_000_000_000
 
-# Random streams, one per purpose: default_rng([seed, STREAM, ...]).
-STREAM_POLICY: Final = 11
-STREAM_CANDIDATES: Final = 12
+# Random streams of the twin, one per purpose: default_rng([seed, STREAM, ...]) (the protocol's
+# policy and candidate streams, 11 and 12, are in comgrasp.protocol.episode).
 STREAM_CAMERA: Final = 13
 STREAM_PLACEMENT: Final = 14
 STREAM_REPLACEMENT: Final = 15  # per-trial error of putting the object back
@@ -82,8 +80,6 @@ TWIN_POLICY: Final = EpsilonSchedule(epsilon=1.0, epsilon_decay=0.95, epsilon_mi
 #: The in-hand D415 clips beyond 0.30 m (realsense-ros ``clip_distance``): nothing past the
 #: stability ROI's 0.27 m is used, and the clipped clouds keep fixture sessions small.
 IN_HAND_CLIP_M: Final = 0.30
-#: Where the candidates are placed from: the perceived pose, or the simulator's ground truth.
-POSE_SOURCES: Final = (SOURCE_PERCEPTION, SOURCE_GROUND_TRUTH)
 
 
 def perception_meshes(spec: ObjectSpec, *, distractors: bool) -> dict[str, bytes]:
@@ -134,9 +130,7 @@ class TwinConfig:
     grasps: ObjectGrasps | None = None  # exported grasps: validate them only, no training
 
     def __post_init__(self) -> None:
-        if self.strategy not in (wk.STRATEGY_MAJOR_AXIS, wk.STRATEGY_GRID):
-            msg = f"strategy must be {wk.STRATEGY_MAJOR_AXIS!r} or {wk.STRATEGY_GRID!r}"
-            raise ValueError(msg)
+        check_strategy(self.strategy)
         for name in ("trials", "validate", "seed"):
             if getattr(self, name) < 0:
                 msg = f"{name} must be >= 0, got {getattr(self, name)}"
@@ -156,11 +150,7 @@ class TwinConfig:
         if self.compression not in ("none", "lz4", "zstd"):
             msg = f"compression must be none, lz4 or zstd, got {self.compression!r}"
             raise ValueError(msg)
-        if self.object_pose_source not in POSE_SOURCES:
-            msg = (
-                f"object_pose_source must be one of {POSE_SOURCES}, got {self.object_pose_source!r}"
-            )
-            raise ValueError(msg)
+        check_pose_source(self.object_pose_source)
         if self.grasps is not None:
             if self.grasps.object_id != self.object_id:
                 msg = f"the grasps are for {self.grasps.object_id!r}, the session's object is "
@@ -177,6 +167,21 @@ class TwinConfig:
             if self.grasps.selected is None:
                 msg = f"the grasps of {self.object_id!r} hold no selected grasp"
                 raise ValueError(msg)
+
+    def settings(self) -> ProtocolSettings:
+        """The constants the episode protocol learns with."""
+        return ProtocolSettings(
+            object_id=self.object_id,
+            strategy=self.strategy,
+            seed=self.seed,
+            policy=self.policy,
+            qlearning=self.qlearning,
+            reward=self.reward,
+            stability=self.stability,
+            perception=self.perception,
+            object_pose_source=self.object_pose_source,
+            grasps=self.grasps,
+        )
 
     def to_config(self) -> dict[str, Any]:
         """The session config (``comgrasp.config``): every constant and the seed."""
@@ -220,21 +225,6 @@ class TwinConfig:
             },
             **({} if self.grasps is None else {"grasps": self.grasps.to_dict()}),
         }
-
-
-@dataclass(frozen=True)
-class TrialLog:
-    """What one trial of the loop did (also the row of the end-of-session summary)."""
-
-    episode: int
-    trial: int
-    phase: str
-    action: int
-    explored: bool
-    candidate: GraspCandidate
-    outcome: OutcomeRecord
-    pitch_true_deg: float  # physics ground truth (NaN when not executed)
-    dz_true_m: float = math.nan  # truth of the seed's dz (NaN when not executed)
 
 
 @dataclass(frozen=True)
@@ -300,49 +290,8 @@ def _stamp(t_ns: int) -> int:
     return EPOCH_NS + t_ns
 
 
-def _in_hand_frame(
-    camera: CameraModel,
-    spec: ObjectSpec,
-    gripper: GripperGeometry,
-    base_from_tcp: FloatArray,
-    base_from_object: FloatArray,
-    opening_m: float,
-    tcp_from_camera: FloatArray,
-    rng: np.random.Generator,
-) -> NDArray[np.float32]:
-    """Depth-only in-hand cloud (the stability pipeline uses no colour)."""
-    meshes, _ = grasp_scene_meshes(
-        spec.mesh,
-        base_from_object,
-        table_z_m=kin.TABLE_Z_M,
-        gripper=gripper,
-        base_from_tcp=base_from_tcp,
-        opening_m=opening_m,
-    )
-    frame = render_frame(camera, base_from_tcp @ tcp_from_camera, meshes, rng)
-    return frame.points
-
-
 def _tf_at(q: FloatArray, stamp_ns: int) -> list[Transform]:
     return kin.tf_tree(q, stamp_ns)[1]
-
-
-def _lift_q(base_from_tcp_lift: FloatArray, q_grasp: FloatArray) -> FloatArray:
-    result = kin.ik(base_from_tcp_lift, q_grasp)
-    return np.asarray(result.q if result.success else q_grasp, dtype=np.float64)
-
-
-def _object_frame_grasp(
-    candidate: GraspCandidate, base_from_object: FloatArray
-) -> tuple[float, float, float]:
-    """Grasp point (x, y) and gripper yaw in the object frame: the grid CoM estimate needs them."""
-    object_from_tcp = invert(base_from_object) @ candidate_matrix(candidate.grasp)
-    x_axis = object_from_tcp[:3, 0]
-    return (
-        float(object_from_tcp[0, 3]),
-        float(object_from_tcp[1, 3]),
-        float(math.atan2(x_axis[1], x_axis[0])),
-    )
 
 
 def _com_in_perceived_frame(
@@ -356,446 +305,194 @@ def _com_in_perceived_frame(
     return float(com_est[0]), float(com_est[1])
 
 
-def _state_key(config: TwinConfig, candidate: GraspCandidate, reference_yaw: float) -> str:
-    if config.strategy == wk.STRATEGY_GRID:
-        return grid_key(
-            config.object_id,
-            reference_yaw,
-            candidate.cell_i,
-            candidate.cell_j,
-            candidate.nx,
-            candidate.ny,
-        )
-    return major_axis_key(config.object_id, reference_yaw)
+class TwinCell:
+    """The simulated cell: the twin's side of :class:`comgrasp.protocol.cell.Cell`.
 
+    The arm moves in MuJoCo in one run per grasp: :meth:`move_to` takes the SAFE and GRASP
+    targets, :meth:`close_gripper` simulates the descent, closure, lift and hold at once, and
+    :meth:`lift` and :meth:`open_gripper` step the cell's clock and state to the lift and the
+    end of that run. The clock is simulated (``EPOCH_NS`` + ``clock_ns``).
+    """
 
-def _nan3() -> tuple[float, float, float]:
-    return (math.nan, math.nan, math.nan)
-
-
-def _select_best(config: TwinConfig, logs: Sequence[TrialLog]) -> Any:
-    """a* by the seed's tie-aware rule over the training trials (stats.summarize)."""
-    train = [log for log in logs if log.phase == wk.PHASE_TRAIN]
-    if not train:
-        return None
-    table = pl.DataFrame(
-        {
-            "phase": [log.phase for log in train],
-            "status": ["complete"] * len(train),
-            "action": [log.action for log in train],
-            "cell_i": [log.candidate.cell_i for log in train],
-            "cell_j": [log.candidate.cell_j for log in train],
-            "is_valid": [log.candidate.is_valid for log in train],
-            "invalid_reason": [log.candidate.invalid_reason for log in train],
-            "regime": [log.outcome.regime for log in train],
-            "reward": [log.outcome.reward for log in train],
-            "delta_z_m": [log.outcome.delta_z_m for log in train],
-            "theta_deg": [log.outcome.theta_deg for log in train],
-            "z_m": [log.outcome.z_m for log in train],
-            "n_lift": [log.outcome.n_lift for log in train],
-        }
-    )
-    by: Literal["action", "cell"] = "cell" if config.strategy == wk.STRATEGY_GRID else "action"
-    return summarize(table, by=by, phase=wk.PHASE_TRAIN).best
-
-
-class _Loop:
-    """State of one running session (kept small: the recorder holds what is written)."""
-
-    def __init__(self, config: TwinConfig, recorder: SessionRecorder, progress: Progress | None):
+    def __init__(self, config: TwinConfig, *, clock_ns: int = 0) -> None:
         self.config = config
-        self.recorder = recorder
-        self.progress = progress
         self.spec = get_object(config.object_id)
-        self.gripper = GripperGeometry()
+        self._gripper = GripperGeometry()
         self.in_hand = in_hand_camera(config)
         self.scene = realsense("D455", *config.scene_resolution)
-        self.q_table = QTable(config.qlearning)
-        self.policy = EpsilonGreedyPolicy(
-            config.policy, rng=np.random.default_rng([config.seed, STREAM_POLICY])
-        )
-        static, _ = kin.tf_tree(kin.HOME_Q_RAD, _stamp(0))
-        self.static_tf = static
-        in_hand_tf = next(t for t in static if t.child == wk.FRAME_IN_HAND_OPTICAL)
-        # The replay reads this single static hop back from /tf_static: same bits online.
-        self.tcp_from_camera = matrix_from_tq(in_hand_tf.translation, in_hand_tf.rotation_xyzw)
-        self.clock_ns = 0
-        self.trial = 0
-        self.logs: list[TrialLog] = []
-        self.perceptions: list[ScenePerception] = []
-        # The database from the very STL bytes the session attaches: the replay rebuilds it.
-        meshes = perception_meshes(self.spec, distractors=config.distractors)
-        self.database = build_database(
-            {oid: mesh_from_stl(stl, name=oid) for oid, stl in meshes.items()},
-            params=config.perception,
-            seed=config.seed,
-        )
-        self.total = config.episodes * (config.trials + config.validate)
+        self.clock_ns = clock_ns
+        self._static, _ = kin.tf_tree(kin.HOME_Q_RAD, _stamp(0))
+        self.tcp_from_camera = self._tcp_from_camera()
+        self._episode = 0
+        self._placement = kin.default_placement()
+        self._q = np.asarray(kin.HOME_Q_RAD, dtype=np.float64)
+        self._reset_trial()
 
-    # -- episode ------------------------------------------------------------------------------
-    def episode(self, episode: int, n_train: int, n_validate: int) -> list[GraspCandidate]:
-        cfg, rec = self.config, self.recorder
-        base_from_object = placement_of(cfg, episode)  # ground truth: physics and cameras
-        rec.begin_episode(episode, stamp_ns=_stamp(self.clock_ns))
-        stamp = _stamp(self.clock_ns)
-        static = [dataclasses.replace(t, stamp_ns=stamp) for t in self.static_tf]
-        rec.log_tf(static, static=True)
-        rec.log_tf(_tf_at(kin.HOME_Q_RAD, stamp))
-        scene_rng = np.random.default_rng([cfg.seed, STREAM_CAMERA, episode, 1 << 20])
-        meshes, colours = grasp_scene_meshes(self.spec.mesh, base_from_object)
-        scene = render_frame(self.scene, kin.world_from_d455(), meshes, scene_rng, colours=colours)
-        rec.log_cloud(
-            wk.TOPIC_CLOUD_SCENE,
-            scene.points,
-            rgb=scene.rgb,
-            frame_id=wk.FRAME_SCENE_OPTICAL,
-            stamp_ns=stamp,
-        )
-        perceived = self._perceive(episode, scene.points, static, stamp)
-        base_from_object_est = (
-            base_from_object
-            if perceived.source == SOURCE_GROUND_TRUTH or perceived.base_from_object is None
-            else perceived.base_from_object
-        )
-        for topic, pose in (
-            (wk.TOPIC_OBJECT_POSE, base_from_object_est),
-            (wk.TOPIC_OBJECT_POSE_TRUE, base_from_object),
-        ):
-            t, q = tq_from_matrix(pose)
-            rec.log_pose(topic, Pose(t, q), frame_id=wk.FRAME_BASE, stamp_ns=stamp)
-        text = typestore().types[wk.TYPE_STRING](data=perceived.to_json())
-        rec.log_message(wk.TOPIC_DETECTION, wk.TYPE_STRING, text, stamp_ns=stamp, latched=True)
-        if cfg.grasps is None:
-            checks = plan_candidates(
-                cfg.strategy,
-                np.asarray(self.spec.mesh.vertices, dtype=np.float64),
-                np.asarray(self.spec.mesh.faces, dtype=np.int64),
-                base_from_object_est,
-                rng=np.random.default_rng([cfg.seed, STREAM_CANDIDATES, episode]),
-                gripper=self.gripper,
-            )
-        else:
-            checks = self._known_candidates(cfg.grasps, base_from_object_est)
-        candidates = [c.candidate for c in checks]
-        rec.log_candidates(
-            candidates, object_id=cfg.object_id, strategy=cfg.strategy, stamp_ns=stamp
-        )
-        reference_yaw = candidates[0].yaw_rad if candidates else 0.0
-        states = [_state_key(cfg, c, reference_yaw) for c in candidates]
-        poses = (base_from_object, base_from_object_est)
-        for _ in range(n_train):
-            self._trial(episode, wk.PHASE_TRAIN, checks, states, poses, forced=None)
-        if cfg.grasps is None:
-            best = _select_best(cfg, [log for log in self.logs if log.episode == episode])
-            forced = self._index_of(best, candidates)
-        else:
-            forced = self._best_known(cfg.grasps, candidates)
-        for _ in range(n_validate):
-            if forced is None:
-                break
-            self._trial(episode, wk.PHASE_VALIDATE, checks, states, poses, forced)
-        rec.end_episode(stamp_ns=_stamp(self.clock_ns))
-        return candidates
+    def _tcp_from_camera(self) -> FloatArray:
+        hop = next(t for t in self._static if t.child == wk.FRAME_IN_HAND_OPTICAL)
+        return matrix_from_tq(hop.translation, hop.rotation_xyzw)
 
-    def _perceive(
-        self,
-        episode: int,
-        scene_points: NDArray[np.float32],
-        static: Sequence[Transform],
-        stamp_ns: int,
-    ) -> ScenePerception:
-        """Perception on the recorded cloud, with the camera looked up in the recorded TF."""
+    def _reset_trial(self) -> None:
+        self._trial = 0
+        self._actual: FloatArray | None = None
+        self._targets: list[FloatArray] = []
+        self._execution: GraspExecution | None = None
+        self._at_lift = False
+        self._start_ns = 0
+        self._camera_rng: np.random.Generator | None = None
+
+    @property
+    def gripper(self) -> GripperGeometry:
+        """The twin's gripper (the model the candidates are validated against)."""
+        return self._gripper
+
+    def static_tf(self) -> list[Transform]:
+        """Mounts and cameras, from the kinematic tree at home."""
+        return list(self._static)
+
+    def read_tf(self) -> list[Transform]:
+        """The links at the current joint state, stamped now."""
+        return _tf_at(self._q, self.now_ns())
+
+    def now_ns(self) -> int:
+        """The simulated clock."""
+        return _stamp(self.clock_ns)
+
+    def begin_episode(self, episode: int) -> None:
+        """Place the object of the episode; the arm is at home."""
+        self._episode = episode
+        self._placement = placement_of(self.config, episode)
+        self._q = np.asarray(kin.HOME_Q_RAD, dtype=np.float64)
+
+    def object_truth(self) -> FloatArray:
+        """The episode's ``link_base_from_object`` (physics and cameras use it)."""
+        return self._placement
+
+    def scene_cloud(self) -> Capture:
+        """The D455 render of the table and the object (coloured), seeded per episode."""
         cfg = self.config
-        base_from_camera = scene_base_from_camera(TfBuffer([], static), stamp_ns)
-        perceived = perceive_scene(
-            scene_points,
-            base_from_camera=base_from_camera,
-            database=self.database,
-            params=cfg.perception,
-            seed=cfg.seed,
-            episode=episode,
-            object_id=cfg.object_id,
-        )
-        if perceived.source == SOURCE_PERCEPTION and cfg.object_pose_source == SOURCE_GROUND_TRUTH:
-            perceived = dataclasses.replace(
-                perceived,
-                source=SOURCE_GROUND_TRUTH,
-                reason=f"{perceived.reason}; candidates from the ground truth (configured)",
-            )
-        self.perceptions.append(perceived)
-        return perceived
+        rng = np.random.default_rng([cfg.seed, STREAM_CAMERA, self._episode, 1 << 20])
+        meshes, colours = grasp_scene_meshes(self.spec.mesh, self._placement)
+        frame = render_frame(self.scene, kin.world_from_d455(), meshes, rng, colours=colours)
+        return Capture(frame.points, wk.FRAME_SCENE_OPTICAL, self.now_ns(), rgb=frame.rgb)
 
-    def _known_candidates(
-        self, grasps: ObjectGrasps, base_from_object_est: FloatArray
-    ) -> list[CandidateCheck]:
-        """Exported grasps mapped through the perceived pose, checked on this placement."""
-        validator = CellValidator(
-            np.asarray(self.spec.mesh.vertices, dtype=np.float64),
-            np.asarray(self.spec.mesh.faces, dtype=np.int64),
-            base_from_object_est,
-            gripper=self.gripper,
-        )
-        return [validator.check(c) for c in candidates_on_placement(grasps, base_from_object_est)]
+    def begin_trial(self, episode: int, trial: int) -> FloatArray:
+        """Put the object back with the trial's small error; its pose is the trial's truth."""
+        self._reset_trial()
+        self._trial = trial
+        self._start_ns = self.now_ns()
+        self._actual = replaced_pose(self.config, self._placement, episode, trial)
+        self._camera_rng = np.random.default_rng([self.config.seed, STREAM_CAMERA, episode, trial])
+        return self._actual
 
-    def _best_known(self, grasps: ObjectGrasps, candidates: Sequence[GraspCandidate]) -> int | None:
-        """The best-ranked exported grasp that is valid here (a* unless it became invalid)."""
-        by_key = {key_of_candidate(c, self.config.strategy): c for c in candidates}
-        for g in grasps.ranked:
-            c = by_key.get(g.key)
-            if c is not None and c.is_valid:
-                return c.index
-        return None
+    def move_to(self, q_rad: FloatArray, base_from_tcp: FloatArray) -> None:
+        """Take a target (SAFE, then GRASP): the simulation runs when the gripper closes."""
+        self._q = np.asarray(q_rad, dtype=np.float64)
+        self._targets.append(np.asarray(base_from_tcp, dtype=np.float64))
 
-    def _index_of(self, best: Any, candidates: Sequence[GraspCandidate]) -> int | None:
-        if best is None:
-            return None
-        if self.config.strategy == wk.STRATEGY_GRID:
-            i, j = best
-            return next(
-                (c.index for c in candidates if (c.cell_i, c.cell_j) == (i, j) and c.is_valid),
-                None,
-            )
-        return int(best)
-
-    # -- trial --------------------------------------------------------------------------------
-    def _choose(self, states: Sequence[str], candidates: Sequence[GraspCandidate]) -> Any:
-        if self.config.strategy == wk.STRATEGY_GRID:
-            q_values = np.array([self.q_table.q(s, GRID_ACTION_SLOT) for s in states])
-            return q_values, self.policy.choose(q_values)
-        q_values = self.q_table.q_values(states[0])
-        allowed = [c.index for c in candidates if c.is_valid]
-        return q_values, self.policy.choose(q_values, allowed)
-
-    def _trial(
-        self,
-        episode: int,
-        phase: str,
-        checks: Sequence[CandidateCheck],
-        states: Sequence[str],
-        poses: tuple[FloatArray, FloatArray],
-        forced: int | None,
-    ) -> None:
-        cfg, rec = self.config, self.recorder
-        base_from_object, base_from_object_est = poses  # truth (physics), perceived (robot)
-        candidates = [c.candidate for c in checks]
-        start = _stamp(self.clock_ns)
-        trial = rec.begin_trial(episode=episode, phase=phase, stamp_ns=start)
-        if forced is None:
-            q_values, choice = self._choose(states, candidates)
-            index, epsilon, explored = choice.index, choice.epsilon, choice.explored
-        else:
-            q_values = (
-                np.array([self.q_table.q(s, GRID_ACTION_SLOT) for s in states])
-                if cfg.strategy == wk.STRATEGY_GRID
-                else self.q_table.q_values(states[0])
-            )
-            index, epsilon, explored = forced, 0.0, False
-        candidate = candidates[index]
-        state = states[index] if cfg.strategy == wk.STRATEGY_GRID else states[0]
-        slot = GRID_ACTION_SLOT if cfg.strategy == wk.STRATEGY_GRID else index
-        rec.log_action(
-            ActionRecord(
-                episode=episode,
-                trial=trial,
-                phase=phase,
-                state_key=state,
-                action=index,
-                epsilon=float(epsilon),
-                explored=bool(explored),
-                q_values=tuple(float(v) for v in q_values),
-            ),
-            stamp_ns=start,
-        )
-        extra: dict[str, Any] = dict(
-            zip(
-                ("grasp_x_obj_m", "grasp_y_obj_m", "grasp_yaw_obj_rad"),
-                _object_frame_grasp(candidate, base_from_object_est),
-                strict=True,
-            )
-        )
-        # The true CoM in the frame the candidates were placed in (the perceived one): a pose
-        # perceived turned by 180 degrees would otherwise flip the sign of the CoM's truth.
-        com_x, com_y = _com_in_perceived_frame(
-            self.spec.com_m, base_from_object, base_from_object_est
-        )
-        extra["com_x_obj_true_m"], extra["com_y_obj_true_m"] = com_x, com_y
-        if not candidate.is_valid:
-            reward, regime = compute_reward(
-                math.nan, math.nan, is_valid=False, constants=cfg.reward
-            )
-            q_before, q_after = self.q_table.update(state, slot, reward)
-            outcome = OutcomeRecord(
-                episode=episode,
-                trial=trial,
-                action=index,
-                delta_theta_deg=math.nan,
-                delta_z_m=math.nan,
-                theta_deg=math.nan,
-                z_m=math.nan,
-                n_lift=0,
-                valid=False,
-                drop=False,
-                stable=False,
-                regime=regime,
-                reward=reward,
-                q_before=q_before,
-                q_after=q_after,
-                flag="not_executed",
-            )
-            end = start + 1_000_000
-            rec.log_outcome(outcome, stamp_ns=end)
-            pitch_true, dz_true = math.nan, math.nan
-        else:
-            outcome, end, pitch_true, dz_true = self._execute(
-                episode, trial, index, checks[index], state, slot, base_from_object, start
-            )
-        extra["pitch_true_deg"] = pitch_true
-        extra["dz_true_m"] = dz_true
-        if cfg.grasps is not None:
-            known = cfg.grasps.grasp(key_of_candidate(candidate, cfg.strategy))
-            extra["grasp_rank"] = known.rank
-        rec.end_trial(stamp_ns=end, extra=extra)
-        self.clock_ns = end - EPOCH_NS + TRIAL_GAP_NS
-        self.logs.append(
-            TrialLog(
-                episode,
-                trial,
-                phase,
-                index,
-                bool(explored),
-                candidate,
-                outcome,
-                pitch_true,
-                dz_true,
-            )
-        )
-        self.trial += 1
-        if self.progress is not None:
-            self.progress(self.trial, self.total, f"{phase} trial {trial}: {outcome.regime}")
-
-    def _execute(
-        self,
-        episode: int,
-        trial: int,
-        index: int,
-        check: CandidateCheck,
-        state: str,
-        slot: int,
-        base_from_object: FloatArray,
-        start: int,
-    ) -> tuple[OutcomeRecord, int, float, float]:
-        cfg, rec = self.config, self.recorder
-        candidate = check.candidate
-        actual_pose = replaced_pose(cfg, base_from_object, episode, trial)
-        t, q = tq_from_matrix(actual_pose)
-        rec.log_pose(
-            wk.TOPIC_OBJECT_POSE_TRUE,
-            Pose(t, q),
-            frame_id=wk.FRAME_BASE,
-            stamp_ns=start,
-            latched=False,
-        )
-        execution: GraspExecution = execute_grasp(
+    def close_gripper(self) -> None:
+        """Simulate descent from SAFE to GRASP, closure, lift and hold in one MuJoCo run."""
+        if self._actual is None or len(self._targets) != 2:
+            msg = "the twin closes the gripper after begin_trial and moves to SAFE and GRASP"
+            raise RuntimeError(msg)
+        safe, grasp = self._targets
+        self._execution = execute_grasp(
             self.spec,
-            base_from_object=actual_pose,
-            base_from_tcp_safe=candidate_matrix(candidate.safe),
-            base_from_tcp_grasp=candidate_matrix(candidate.grasp),
-            params=cfg.physics,
+            base_from_object=self._actual,
+            base_from_tcp_safe=safe,
+            base_from_tcp_grasp=grasp,
+            params=self.config.physics,
             table_z_m=kin.TABLE_Z_M,
         )
-        grasp_stamp = start + execution.sim_time_ns_at_grasp
-        lift_stamp = start + execution.sim_time_ns_at_lift
-        end = start + execution.sim_time_ns_end
-        q_safe = np.asarray(check.q_safe, dtype=np.float64)
-        q_grasp = np.asarray(check.q_grasp, dtype=np.float64)
-        q_lift = _lift_q(execution.base_from_tcp_at_lift, q_grasp)
-        dynamic = [_tf_at(q_safe, start), _tf_at(q_grasp, grasp_stamp), _tf_at(q_lift, lift_stamp)]
-        for transforms in dynamic:
-            rec.log_tf(transforms)
-        # The replay looks the camera up in the recorded TF; the same buffer gives the same bits.
-        tf = TfBuffer([t for ts in dynamic for t in ts], self.static_tf)
-        base_from_camera_grasp = tf.lookup(wk.FRAME_BASE, wk.FRAME_IN_HAND_OPTICAL, grasp_stamp)
-        base_from_camera_lift = tf.lookup(wk.FRAME_BASE, wk.FRAME_IN_HAND_OPTICAL, lift_stamp)
-        camera_rng = np.random.default_rng([cfg.seed, STREAM_CAMERA, episode, trial])
-        acquisitions = (  # the in-hand D415 right after closing, then at the lift pose
-            (
-                execution.base_from_tcp_at_grasp,
-                execution.base_from_object_at_grasp,
-                execution.opening_m_at_grasp,
-                grasp_stamp,
-                wk.EVENT_GRASP_CLOSED,
-                wk.TOPIC_CLOUD_GRASP,
-            ),
-            (
-                execution.base_from_tcp_at_lift,
-                execution.base_from_object_at_lift,
-                execution.opening_m_at_lift,
-                lift_stamp,
-                wk.EVENT_LIFT_DONE,
-                wk.TOPIC_CLOUD_LIFT,
-            ),
+        self.clock_ns = self._start_ns - EPOCH_NS + self._execution.sim_time_ns_at_grasp
+
+    def _executed(self) -> GraspExecution:
+        if self._execution is None:
+            msg = "the twin has not closed the gripper in this trial"
+            raise RuntimeError(msg)
+        return self._execution
+
+    def lift(self) -> None:
+        """The lift of the simulated run: the arm where the physics put the TCP."""
+        execution = self._executed()
+        q_grasp = self._q  # the arm closed the gripper at GRASP
+        result = kin.ik(execution.base_from_tcp_at_lift, q_grasp)
+        self._q = np.asarray(result.q if result.success else q_grasp, dtype=np.float64)
+        self._at_lift = True
+        self.clock_ns = self._start_ns - EPOCH_NS + execution.sim_time_ns_at_lift
+
+    def open_gripper(self) -> None:
+        """Release after the hold: the end of the simulated run."""
+        self.clock_ns = self._start_ns - EPOCH_NS + self._executed().sim_time_ns_end
+
+    def in_hand_cloud(self) -> Capture:
+        """Depth-only D415 render at grasp or lift (the stability pipeline uses no colour)."""
+        execution = self._executed()
+        if self._camera_rng is None:
+            msg = "the twin looks in hand only within a trial"
+            raise RuntimeError(msg)
+        if self._at_lift:
+            base_from_tcp = execution.base_from_tcp_at_lift
+            base_from_obj = execution.base_from_object_at_lift
+            opening_m = execution.opening_m_at_lift
+        else:
+            base_from_tcp = execution.base_from_tcp_at_grasp
+            base_from_obj = execution.base_from_object_at_grasp
+            opening_m = execution.opening_m_at_grasp
+        meshes, _ = grasp_scene_meshes(
+            self.spec.mesh,
+            base_from_obj,
+            table_z_m=kin.TABLE_Z_M,
+            gripper=self._gripper,
+            base_from_tcp=base_from_tcp,
+            opening_m=opening_m,
         )
-        clouds = []
-        for base_from_tcp, base_from_obj, opening_m, stamp, event, topic in acquisitions:
-            points = _in_hand_frame(
-                self.in_hand,
-                self.spec,
-                self.gripper,
-                base_from_tcp,
-                base_from_obj,
-                opening_m,
-                self.tcp_from_camera,
-                camera_rng,
-            )
-            rec.log_event(event, stamp_ns=stamp)
-            rec.log_cloud(topic, points, frame_id=wk.FRAME_IN_HAND_OPTICAL, stamp_ns=stamp)
-            clouds.append(points)
-        grasp_points, lift_points = clouds
-        in_base = cfg.stability.floor_frame == FLOOR_FRAME_BASE
-        metrics = measure_stability(
-            grasp_points,
-            lift_points,
-            tcp_from_camera_grasp=self.tcp_from_camera,
-            tcp_from_camera_lift=self.tcp_from_camera,
-            params=cfg.stability,
-            rng=stability_rng(cfg.seed, episode, trial),
-            base_from_camera_grasp=base_from_camera_grasp if in_base else None,
-            base_from_camera_lift=base_from_camera_lift if in_base else None,
+        frame = render_frame(
+            self.in_hand, base_from_tcp @ self.tcp_from_camera, meshes, self._camera_rng
         )
-        reward, regime = compute_reward(
-            metrics.theta_deg,
-            metrics.z_m,
-            n_lift=metrics.n_lift,
-            is_valid=True,
-            constants=cfg.reward,
-            min_lift_points=cfg.stability.min_lift_points,
+        return Capture(frame.points, wk.FRAME_IN_HAND_OPTICAL, self.now_ns())
+
+    def trial_truth(self, base_from_object_est: FloatArray) -> dict[str, float]:
+        """The true CoM in the perceived frame, and the physics' pitch and dz (NaN if not run).
+
+        The CoM is given in the frame the candidates were placed in (the perceived one): a pose
+        perceived turned by 180 degrees would otherwise flip the sign of the CoM's truth.
+        """
+        com_x, com_y = _com_in_perceived_frame(
+            self.spec.com_m, self._placement, base_from_object_est
         )
-        q_before, q_after = self.q_table.update(state, slot, reward)
-        outcome = OutcomeRecord(
-            episode=episode,
-            trial=trial,
-            action=index,
-            delta_theta_deg=metrics.delta_theta_deg,
-            delta_z_m=metrics.delta_z_m,
-            theta_deg=metrics.theta_deg,
-            z_m=metrics.z_m,
-            n_lift=metrics.n_lift,
-            valid=True,
-            drop=regime == "drop",
-            stable=regime == "stable",
-            regime=regime,
-            reward=reward,
-            q_before=q_before,
-            q_after=q_after,
-            flag=metrics.flag,
-            grasp_axis_start=tuple(metrics.grasp_axis_start),  # type: ignore[arg-type]
-            grasp_axis_end=tuple(metrics.grasp_axis_end),  # type: ignore[arg-type]
-            lift_axis_start=tuple(metrics.lift_axis_start),  # type: ignore[arg-type]
-            lift_axis_end=tuple(metrics.lift_axis_end),  # type: ignore[arg-type]
-        )
-        rec.log_outcome(outcome, stamp_ns=end)
-        pitch_true = float(execution.pitch_in_hand_deg)
-        return outcome, end, pitch_true, true_delta_z_m(pitch_true, execution.slip_in_tcp_m)
+        pitch, dz = math.nan, math.nan
+        if self._execution is not None:
+            pitch = float(self._execution.pitch_in_hand_deg)
+            dz = true_delta_z_m(pitch, self._execution.slip_in_tcp_m)
+        return {
+            "com_x_obj_true_m": com_x,
+            "com_y_obj_true_m": com_y,
+            "pitch_true_deg": pitch,
+            "dz_true_m": dz,
+        }
+
+    def end_trial(self, end_ns: int) -> None:
+        """Re-placing the object and moving home take :data:`TRIAL_GAP_NS` of simulated time."""
+        self._reset_trial()
+        self.clock_ns = end_ns - EPOCH_NS + TRIAL_GAP_NS
+
+
+def knowledge_of(config: TwinConfig) -> ObjectKnowledge:
+    """The object's mesh and the perception database, from the STL bytes the session attaches
+    (the replay rebuilds the same database from them)."""
+    spec = get_object(config.object_id)
+    meshes = perception_meshes(spec, distractors=config.distractors)
+    database = build_database(
+        {oid: mesh_from_stl(stl, name=oid) for oid, stl in meshes.items()},
+        params=config.perception,
+        seed=config.seed,
+    )
+    return ObjectKnowledge(
+        np.asarray(spec.mesh.vertices, dtype=np.float64),
+        np.asarray(spec.mesh.faces, dtype=np.int64),
+        database,
+    )
 
 
 def run_twin_session(
@@ -852,13 +549,19 @@ def run_twin_session(
     ) as recorder:
         for object_id, stl in perception_meshes(spec, distractors=config.distractors).items():
             recorder.attach_mesh(object_id, stl)
-        loop = _Loop(config, recorder, progress)
-        loop.clock_ns = clock_ns
+        loop = EpisodeProtocol(
+            config.settings(),
+            TwinCell(config, clock_ns=clock_ns),
+            recorder,
+            knowledge_of(config),
+            total_trials=config.episodes * (config.trials + config.validate),
+            progress=progress,
+        )
         candidates: list[GraspCandidate] = []
         for episode in range(first_episode, first_episode + config.episodes):
             candidates = loop.episode(episode, config.trials, config.validate)
         path = recorder.path
-    best = _select_best(config, loop.logs)
+    best = select_best(config.strategy, loop.logs)
     if best is None and config.grasps is not None:
         best = config.grasps.selected
     return TwinSession(
