@@ -24,7 +24,7 @@ import pytest
 
 from comgrasp import numerics, transforms
 from comgrasp.analysis import clouds, stability, tf_buffer
-from comgrasp.analysis.stability_replay import replay_stability
+from comgrasp.analysis.stability_replay import remeasure_table
 from comgrasp.numeric_platform import numeric_platform
 from cpu_kinds import other_cpu_environment
 
@@ -101,10 +101,10 @@ def test_small_products_equal_numpy_within_rounding() -> None:
 REPLAY_SCRIPT = """
 import json, sys
 from pathlib import Path
-from comgrasp.analysis.stability_replay import replay_stability
+from comgrasp.analysis.stability_replay import remeasure_table
 from comgrasp.numeric_platform import numeric_platform
 sessions = [Path(p) for p in sys.argv[2:]]
-replay_stability(sessions, workers=1).write_parquet(sys.argv[1])
+remeasure_table(sessions, workers=1).write_parquet(sys.argv[1])
 print(json.dumps(numeric_platform()))
 """
 
@@ -131,7 +131,7 @@ def test_replay_gives_the_same_bits_on_an_emulated_other_cpu_kind(
     assert emulated["blas"] != here["blas"], "OPENBLAS_CORETYPE had no effect"
     assert not emulated["numpy_simd"], "NPY_DISABLE_CPU_FEATURES had no effect"
 
-    local = replay_stability(sessions, workers=1)
+    local = remeasure_table(sessions, workers=1)
     other = pl.read_parquet(out)
     assert local.height == other.height > 0
     for name in METRICS:

@@ -27,8 +27,8 @@ from comgrasp.analysis.stability_replay import (
     OUTPUT_SCHEMA,
     TrialTask,
     measure_trial,
+    remeasure_table,
     replay_sessions,
-    replay_stability,
     write_table,
 )
 from comgrasp.cli import app
@@ -144,7 +144,7 @@ def session_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def replayed(session_dir: Path) -> pl.DataFrame:
-    return replay_stability([session_dir])
+    return remeasure_table([session_dir])
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -180,27 +180,27 @@ def test_replay_rows_carry_metrics_and_flags(replayed: pl.DataFrame) -> None:
 
 
 def test_overrides_change_the_replay_not_the_online_columns(session_dir: Path) -> None:
-    changed = replay_stability([session_dir], stability=["axis_half_length_m=0.02"])
-    base = replay_stability([session_dir])
+    changed = remeasure_table([session_dir], stability=["axis_half_length_m=0.02"])
+    base = remeasure_table([session_dir])
     np.testing.assert_array_equal(changed["online_z_m"].to_numpy(), base["online_z_m"].to_numpy())
     assert changed.filter(pl.col("trial") == 3)["diff_z_m"].item() != 0.0
     with pytest.raises(ReplayError, match="ransac_threshold_m"):
-        replay_stability([session_dir], stability=["ransac_threshold_m=-0.003"])
+        remeasure_table([session_dir], stability=["ransac_threshold_m=-0.003"])
 
 
 def test_output_bytes_identical_across_runs_and_formats(session_dir: Path, tmp_path: Path) -> None:
     for suffix in (".parquet", ".csv"):
-        a = write_table(replay_stability([session_dir]), tmp_path / f"a{suffix}")
-        b = write_table(replay_stability([session_dir]), tmp_path / f"b{suffix}")
+        a = write_table(remeasure_table([session_dir]), tmp_path / f"a{suffix}")
+        b = write_table(remeasure_table([session_dir]), tmp_path / f"b{suffix}")
         assert_same_bytes(a, b)
     with pytest.raises(ReplayError, match="parquet"):
-        write_table(replay_stability([session_dir]), tmp_path / "x.json")
+        write_table(remeasure_table([session_dir]), tmp_path / "x.json")
 
 
 @pytest.mark.slow
 def test_workers_two_gives_the_same_bytes(session_dir: Path, tmp_path: Path) -> None:
-    one = write_table(replay_stability([session_dir], workers=1), tmp_path / "w1.parquet")
-    two = write_table(replay_stability([session_dir], workers=2), tmp_path / "w2.parquet")
+    one = write_table(remeasure_table([session_dir], workers=1), tmp_path / "w1.parquet")
+    two = write_table(remeasure_table([session_dir], workers=2), tmp_path / "w2.parquet")
     assert_same_bytes(one, two)
 
 
@@ -209,12 +209,12 @@ def test_dask_local_cluster_gives_the_same_bytes(session_dir: Path, tmp_path: Pa
     import importlib
 
     distributed: Any = importlib.import_module("distributed")  # untyped package
-    local = write_table(replay_stability([session_dir]), tmp_path / "local.parquet")
+    local = write_table(remeasure_table([session_dir]), tmp_path / "local.parquet")
     with distributed.LocalCluster(
         n_workers=2, processes=True, threads_per_worker=1, dashboard_address=":0"
     ) as cluster:
         seen: list[tuple[int, int]] = []
-        table = replay_stability(
+        table = remeasure_table(
             [session_dir],
             scheduler=cluster.scheduler_address,
             progress=lambda done, total: seen.append((done, total)),

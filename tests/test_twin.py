@@ -20,7 +20,7 @@ import pytest
 from comgrasp.analysis.ablation import replay_learning
 from comgrasp.analysis.reward import RewardConstants, compute_rewards
 from comgrasp.analysis.session import open_session
-from comgrasp.analysis.stability_replay import replay_stability
+from comgrasp.analysis.stability_replay import remeasure_table
 from comgrasp.numeric_platform import REPLAY_TOLERANCE_DEG, REPLAY_TOLERANCE_M
 from comgrasp.sim.cell import TwinConfig, TwinSession, run_twin_session
 from same_bytes import assert_same_trees, digest
@@ -159,7 +159,7 @@ def test_replay_of_the_fixtures_equals_online(
     """Bit for bit where the fixtures were made on this platform, else within the tolerance."""
     fixtures = sorted((repo_root / "datasets" / "fixtures").iterdir())
     assert fixtures, "datasets/fixtures/ is empty: run make fixtures"
-    table = replay_stability(fixtures, workers=1)
+    table = remeasure_table(fixtures, workers=1)
     measured = table.filter(pl.col("flag") != "missing_cloud")
     assert measured.height > 0
     same = not fixtures_platform_differences

@@ -404,7 +404,7 @@ def replay_sessions(
     return table.sort(["session", "episode", "trial"], nulls_last=True, maintain_order=True)
 
 
-def replay_stability(
+def remeasure_table(
     paths: Sequence[str | Path],
     *,
     stability: Sequence[str] = (),
@@ -414,7 +414,8 @@ def replay_stability(
     progress: Callable[[int, int], None] | None = None,
     cache: MeasureCache | None = None,
 ) -> pl.DataFrame:
-    """Open sessions (dirs, folders of sessions, or trial files) and replay them (a table)."""
+    """The re-measured trials of sessions at ``paths`` (dirs, folders of sessions, or trial
+    files) beside their online values: the table under ``pipeline.replay_stability``."""
     from comgrasp.analysis.session import open_sessions
 
     if not paths:
@@ -470,8 +471,8 @@ __all__ = [
     "TrialTask",
     "measure_trial",
     "open_trial_file",
+    "remeasure_table",
     "replay_sessions",
-    "replay_stability",
     "replay_trial_file",
     "replayed_trials",
     "session_config",
