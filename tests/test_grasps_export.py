@@ -17,6 +17,7 @@ import pytest
 from typer.testing import CliRunner
 
 from comgrasp import wellknown as wk
+from comgrasp.analysis.grasp_export import export_grasps
 from comgrasp.analysis.perception import pose_error
 from comgrasp.analysis.perception_params import PerceptionParams
 from comgrasp.analysis.scene_perception import (
@@ -34,7 +35,6 @@ from comgrasp.grasping.knowledge import (
     GraspKnowledge,
     ObjectGrasps,
     candidates_on_placement,
-    export_grasps,
     load_grasps,
     map_grasp,
     save_grasps,

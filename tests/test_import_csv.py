@@ -16,12 +16,12 @@ import pytest
 from polars.testing import assert_frame_equal
 from typer.testing import CliRunner
 
+from comgrasp.analysis.legacy_log import TOPIC_LEGACY_ROW, read_qtable_csv
 from comgrasp.analysis.session import open_session
 from comgrasp.analysis.trial_tables import load_trials
 from comgrasp.cli import app
 from comgrasp.errors import ImportDataError
 from comgrasp.importers import import_legacy_csv, is_legacy_csv, read_legacy_csv
-from comgrasp.importers.legacy_csv import TOPIC_LEGACY_ROW, read_qtable_csv
 from same_bytes import assert_same_trees
 
 DATA = Path(__file__).parent / "data" / "legacy"

@@ -45,10 +45,7 @@ PACKAGES = set(ALLOWED)
 
 #: Back-edges that still exist: (importing module, imported package).
 KNOWN_BACK_EDGES: set[tuple[str, str]] = {
-    ("analysis/__init__.py", "reports"),  # the public API re-exports render_report
     ("analysis/doctor.py", "recorder"),  # metadata.yaml and fingerprint rules (storage layer)
-    ("analysis/trial_tables.py", "importers"),  # legacy CSV logs read in memory
-    ("grasping/knowledge.py", "analysis"),  # exported grasps summarize sessions
     ("recorder/ownership.py", "analysis"),  # the MCAP scanner tells our files (storage layer)
 }
 

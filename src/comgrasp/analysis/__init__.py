@@ -4,7 +4,7 @@ The public API, one call chain from recordings to tables::
 
     from comgrasp.analysis import (
         open_session, load_trials, replay_stability, replay_learning, summarize, ablate,
-        estimate_com, render_report,
+        estimate_com,
     )
     ts = replay_stability(["sessions/bar_a_right"], stability=["sor_k=16"])   # TrialSet
     replays = replay_learning(ts, alpha=0.1)           # one LearningReplay per session
@@ -19,6 +19,9 @@ into a :class:`TrialSet`: ``trials`` (one row per trial), ``candidates``, ``conf
 ``regime`` / ``stable`` / ``drop`` / ``reward`` (eq. 4.2, reward units), ``q_before`` /
 ``q_after`` (the online Q), ``action`` / ``cell_i`` / ``cell_j`` (the choice). A replayed
 table adds ``online_<col>`` (the logged value) and ``diff_<col>`` (replay - online).
+
+Reports are made one layer up, from these tables: ``from comgrasp.reports import
+render_report``.
 
 Names are loaded on first use, so importing one submodule stays cheap.
 """
@@ -49,7 +52,6 @@ _EXPORTS: dict[str, str] = {
     "ablate": "comgrasp.analysis.sweep",
     "MeasureCache": "comgrasp.analysis.measure_cache",
     "trials_columns": "comgrasp.analysis.trials_schema",
-    "render_report": "comgrasp.reports.render",
 }
 #: Public names whose definition has another name in its module.
 _RENAMED: dict[str, str] = {
@@ -77,7 +79,6 @@ if TYPE_CHECKING:
     from comgrasp.analysis.trial_tables import TrialSet
     from comgrasp.analysis.trial_tables import write_trialset as write_table
     from comgrasp.analysis.trials_schema import describe as trials_columns
-    from comgrasp.reports.render import render_report
 
 
 def __getattr__(name: str) -> Any:
@@ -109,7 +110,6 @@ __all__ = [
     "load_trials",
     "open_session",
     "open_sessions",
-    "render_report",
     "replay_learning",
     "replay_stability",
     "summarize",

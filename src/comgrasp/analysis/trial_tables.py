@@ -19,6 +19,12 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from comgrasp.analysis.legacy_log import (
+    is_legacy_csv,
+    legacy_candidates_table,
+    legacy_trials_table,
+    read_legacy_csv,
+)
 from comgrasp.analysis.trials_schema import DEFAULTS, REQUIRED, SCHEMA, UNIT_RENAMES, validate
 from comgrasp.errors import ImportDataError, SessionError
 
@@ -223,20 +229,8 @@ def _load_sessions(
     return [ts.trials], rows, ts
 
 
-def _is_legacy_csv(path: Path) -> bool:
-    from comgrasp.importers.legacy_csv import is_legacy_csv
-
-    return is_legacy_csv(path)
-
-
 def _read_legacy(path: Path) -> TrialSet:
     """A legacy per-episode CSV (seed 4.2) mapped in memory, as its import would record it."""
-    from comgrasp.importers.legacy_csv import (
-        legacy_candidates_table,
-        legacy_trials_table,
-        read_legacy_csv,
-    )
-
     log = read_legacy_csv(path)
     trials = check_columns(legacy_trials_table(log), source=path, session=log.session)
     return TrialSet(trials, legacy_candidates_table(log), {log.session: dict(log.config)}, {})
@@ -245,7 +239,7 @@ def _read_legacy(path: Path) -> TrialSet:
 def load_trials(paths: Iterable[str | Path]) -> TrialSet:
     """Load every PATH (trial table file, session directory, folder of sessions, .mcap file).
 
-    A ``.csv`` in the legacy per-episode layout (comgrasp.importers.legacy_csv) is mapped
+    A ``.csv`` in the legacy per-episode layout (:mod:`comgrasp.analysis.legacy_log`) is mapped
     in memory exactly as ``comgrasp import csv`` would record it.
     """
     path_list = [Path(p) for p in paths]
@@ -259,7 +253,7 @@ def load_trials(paths: Iterable[str | Path]) -> TrialSet:
     for p in path_list:
         if not p.exists():
             raise ImportDataError("no such file or directory", path=p)
-        if p.is_file() and p.suffix.lower() == ".csv" and _is_legacy_csv(p):
+        if p.is_file() and p.suffix.lower() == ".csv" and is_legacy_csv(p):
             legacy = _read_legacy(p)
             tables.append(legacy.trials)
             if legacy.candidates is not None:

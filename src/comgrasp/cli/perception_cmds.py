@@ -94,8 +94,9 @@ def export(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out file."),
 ) -> None:
     """Write, per object, a* and the ranked valid grasps in the object (STL) frame."""
+    from comgrasp.analysis.grasp_export import export_grasps
     from comgrasp.cli.outputs import check_output
-    from comgrasp.grasping.knowledge import export_grasps, save_grasps
+    from comgrasp.grasping.knowledge import save_grasps
 
     check_output(out, overwrite=overwrite, inputs=paths)
 

@@ -1,4 +1,4 @@
-"""Grasp knowledge in the object (STL) frame: export from sessions, reuse on new placements.
+"""Grasp knowledge in the object (STL) frame: the file, and its reuse on new placements.
 
 The seed file 000_9de0d789c8269500.txt (4.4.5, 4.4.6) stores what was learned in the STL
 frame, so that a grasp found on one placement is reused on another through the current
@@ -6,23 +6,24 @@ STL-to-robot transform that perception gives. Here a grasp is ``object_from_tcp`
 inverse(``base_from_object`` as estimated in its episode) @ ``base_from_tcp`` of the
 candidate; on a new placement it becomes ``base_from_object_new @ object_from_tcp``. The
 selected grasp is a* by the seed's rule (5.2, :func:`comgrasp.analysis.stats.select_best`);
-the other valid ones are ranked by the same lexicographic key.
+the other valid ones are ranked by the same lexicographic key. Exporting them from sessions
+summarizes trials, so it lives with the analysis (:mod:`comgrasp.analysis.grasp_export`).
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final, Literal
+from typing import Any, Final
 
 import numpy as np
 from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
-from comgrasp.errors import ImportDataError, ReplayError
+from comgrasp.errors import ImportDataError
 from comgrasp.records import GraspCandidate, Pose
 from comgrasp.transforms import invert, matrix_from_tq, tq_from_matrix
 
@@ -147,7 +148,7 @@ class ObjectGrasps:
     @property
     def ranked(self) -> tuple[ObjectFrameGrasp, ...]:
         """The valid executed grasps, best first (a* first)."""
-        return tuple(sorted((g for g in self.grasps if g.rank is not None), key=_rank_of))
+        return tuple(sorted((g for g in self.grasps if g.rank is not None), key=rank_of))
 
     def grasp(self, key: Key) -> ObjectFrameGrasp:
         """The grasp of one key."""
@@ -184,7 +185,8 @@ class ObjectGrasps:
         )
 
 
-def _rank_of(g: ObjectFrameGrasp) -> int:
+def rank_of(g: ObjectFrameGrasp) -> int:
+    """Sort key of ranked grasps: rank 1 first, unranked ones last."""
     return g.rank if g.rank is not None else 1 << 30
 
 
@@ -351,118 +353,17 @@ def object_frame_grasp(
     )
 
 
-def _object_pose(session: Any, trial: int) -> FloatArray | None:
-    for _, _, msg in session.messages(trial, [wk.TOPIC_OBJECT_POSE]):
-        p, q = msg.pose.position, msg.pose.orientation
-        return matrix_from_tq(
-            (float(p.x), float(p.y), float(p.z)), (float(q.x), float(q.y), float(q.z), float(q.w))
-        )
-    return None
-
-
-def _episode_grasps(session: Any, strategy: str) -> dict[Key, tuple[GraspCandidate, FloatArray]]:
-    """Per key, the candidate of the first episode that has it (first valid one per cell)."""
-    import polars as pl
-
-    out: dict[Key, tuple[GraspCandidate, FloatArray]] = {}
-    trials = session.trials.drop_nulls("episode").sort("trial")
-    for episode in sorted(set(trials.get_column("episode").to_list())):
-        trial = int(trials.filter(pl.col("episode") == episode)["trial"].min())
-        pose = _object_pose(session, trial)
-        if pose is None:
-            continue
-        candidates = session.candidates(trial)
-        for c in sorted(candidates, key=lambda c: (not c.is_valid, c.index)):
-            out.setdefault(key_of_candidate(c, strategy), (c, pose))
-    return out
-
-
-def _pose_source(session: Any) -> str:
-    twin = session.config.get("twin")
-    if isinstance(twin, Mapping) and twin.get("object_pose_source"):
-        return str(twin["object_pose_source"])
-    return "recorded /object/pose"
-
-
-def export_grasps(paths: Iterable[str | Path]) -> GraspKnowledge:
-    """Object-frame grasps learned in the training trials of the sessions, per object.
-
-    Statistics and a* pool every session of an object; a key's pose comes from the first
-    session and episode that offered it, expressed in that episode's ``/object/pose`` (the
-    perceived pose in twin sessions). Raises ReplayError when nothing can be exported.
-    """
-    from comgrasp.analysis.session import open_sessions
-    from comgrasp.analysis.stats import selection_key, summarize
-    from comgrasp.analysis.trial_tables import load_trials
-
-    sessions = open_sessions(paths)
-    if not sessions:
-        raise ReplayError("no session given")
-    by_object: dict[str, list[Any]] = {}
-    for s in sessions:
-        object_id = str(s.config.get("object_id") or "")
-        if not object_id:
-            raise ReplayError(f"{s.path}: the session config names no object_id")
-        by_object.setdefault(object_id, []).append(s)
-    objects: dict[str, ObjectGrasps] = {}
-    for object_id, group in by_object.items():
-        strategies = {str(s.config.get("strategy")) for s in group}
-        if len(strategies) != 1:
-            raise ReplayError(f"{object_id}: sessions mix strategies {sorted(strategies)}")
-        strategy = strategies.pop()
-        loaded = load_trials([s.path for s in group])
-        by: Literal["action", "cell"] = "cell" if strategy == wk.STRATEGY_GRID else "action"
-        summary = summarize(
-            loaded.trials, by=by, phase=wk.PHASE_TRAIN, candidates=loaded.candidates
-        )
-        rows = {r.key: r for r in summary.rows}
-        executed = [r for r in summary.rows if r.valid and r.n > 0]
-        executed.sort(key=lambda r: r.key if isinstance(r.key, tuple) else (r.key, 0))
-        executed.sort(key=selection_key, reverse=True)  # stable: ties keep key order, as a*
-        rank = {r.key: i + 1 for i, r in enumerate(executed)}
-        poses: dict[Key, tuple[GraspCandidate, FloatArray]] = {}
-        for s in group:
-            for key, value in _episode_grasps(s, strategy).items():
-                poses.setdefault(key, value)
-        grasps = []
-        for key in sorted(poses, key=lambda k: k if isinstance(k, tuple) else (k, 0)):
-            candidate, pose = poses[key]
-            row = rows.get(key)
-            grasps.append(
-                object_frame_grasp(
-                    candidate,
-                    pose,
-                    key=key,
-                    rank=rank.get(key),
-                    stats={} if row is None else row.to_json(),
-                )
-            )
-        grasps.sort(key=_rank_of)
-        best = summary.best if summary.best in poses else None
-        info = group[0].metadata.get(wk.METADATA_OBJECT, {})
-        objects[object_id] = ObjectGrasps(
-            object_id=object_id,
-            strategy=strategy,
-            selected=best,
-            grasps=tuple(grasps),
-            geometry_id=str(info.get("geometry_id", "")),
-            sessions=tuple(s.name for s in group),
-            pose_source=", ".join(sorted({_pose_source(s) for s in group})),
-        )
-    return GraspKnowledge(objects)
-
-
 __all__ = [
     "GRASPS_FORMAT",
     "GraspKnowledge",
     "ObjectFrameGrasp",
     "ObjectGrasps",
     "candidates_on_placement",
-    "export_grasps",
     "key_of_candidate",
     "load_grasps",
     "map_grasp",
     "object_frame_grasp",
+    "rank_of",
     "save_grasps",
     "validation_grasps",
 ]

@@ -6,7 +6,7 @@ written through :class:`comgrasp.recorder.SessionRecorder` only.
 
 from __future__ import annotations
 
-from comgrasp.importers.legacy_csv import LegacyLog, is_legacy_csv, read_legacy_csv
+from comgrasp.analysis.legacy_log import LegacyLog, is_legacy_csv, read_legacy_csv
 from comgrasp.importers.legacy_session import ImportResult, import_legacy_csv
 
 __all__ = ["ImportResult", "LegacyLog", "import_legacy_csv", "is_legacy_csv", "read_legacy_csv"]

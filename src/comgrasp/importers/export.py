@@ -12,9 +12,9 @@ from pathlib import Path
 
 import polars as pl
 
+from comgrasp.analysis.legacy_log import is_legacy_csv, legacy_trials_table, read_legacy_csv
 from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, UNIT_RENAMES, read_table
 from comgrasp.errors import ImportDataError
-from comgrasp.importers.legacy_csv import is_legacy_csv, legacy_trials_table, read_legacy_csv
 
 
 def tidy_trials(table: pl.DataFrame) -> pl.DataFrame:

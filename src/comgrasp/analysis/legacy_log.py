@@ -5,9 +5,11 @@ grasp attempt with ``episode, object_id, action, grasp_offset, success, delta_z,
 delta_pitch, reward, pose_x .. pose_qw``; grid logs add ``cell_i, cell_j, nx, ny, is_valid``.
 Every row is checked before anything is built (:class:`~comgrasp.errors.ImportDataError`
 names file, line and column), then mapped to the records the recorder takes
-(:class:`LegacyTrial`). The importer writes those records through the recorder and
-:func:`legacy_trials_table` turns the very same records into the trials table, so a CSV
-used directly and its imported session give the same rows.
+(:class:`LegacyTrial`). The log is one more format of trial data, read here beside the
+trials tables and sessions (pure text to records, nothing written): the importer
+(:mod:`comgrasp.importers.legacy_session`, ``comgrasp import csv``) writes those records
+through the recorder and :func:`legacy_trials_table` turns the very same records into the
+trials table, so a CSV used directly and its imported session give the same rows.
 
 Units of the legacy columns: ``grasp_offset`` and ``delta_z`` in metres, ``delta_pitch`` in
 degrees (signed as logged; Theta = |delta_pitch|, Z = |delta_z|), pose in ``link_base``.
