@@ -253,7 +253,6 @@ def learning(
     ] = False,
 ) -> None:
     """Replay Q-learning over the logged trial sequence (off-policy re-evaluation)."""
-    import polars as pl
 
     from comgrasp.cli.outputs import check_output
 
@@ -261,55 +260,17 @@ def learning(
         check_output(out, overwrite=overwrite, inputs=paths)
 
     from comgrasp.analysis.ablation import replay_trialset
+    from comgrasp.analysis.q_history import learning_history
 
     ts = _load(paths, stability_set, reward_set)
     try:
         replays = replay_trialset(ts, alpha=alpha, gamma=gamma)
     except ValueError as err:
         raise ReplayError(str(err)) from None
-    history: list[dict[str, Any]] = []
-    q_rows: list[dict[str, Any]] = []
-    sessions: list[dict[str, Any]] = []
-    logged = ts.trials
-    for rep in replays:
-        seq, res = rep.sequence, rep.result
-        part = logged.filter(pl.col("session") == seq.session).sort("trial")
-        logged_after = dict(zip(part["trial"].to_list(), part["q_after"].to_list(), strict=True))
-        diffs: list[float] = []
-        for k, trial in enumerate(seq.trials.tolist()):
-            lq = logged_after.get(trial)
-            history.append(
-                {
-                    "session": seq.session,
-                    "trial": trial,
-                    "state": seq.states[int(seq.state_index[k])],
-                    "action": int(seq.slots[k]),
-                    "reward": float(res.rewards[k]),
-                    "q_before": float(res.q_before[k]),
-                    "q_after": float(res.q_after[k]),
-                    "logged_q_after": lq,
-                }
-            )
-            if lq is not None and not math.isnan(float(lq)):  # NaN: no logged Q (legacy CSV)
-                diffs.append(abs(float(lq) - float(res.q_after[k])))
-        rows = [{"session": seq.session, **r} for r in res.table.rows()]
-        q_rows.extend(rows)
-        best: Any = list(rep.best) if isinstance(rep.best, tuple) else rep.best
-        sessions.append(
-            {
-                "session": seq.session,
-                "strategy": seq.strategy,
-                "best": best,
-                "best_q": rep.best_q,
-                "alpha": res.table.params.alpha,
-                "gamma": res.table.params.gamma,
-                "bootstrap": res.table.params.bootstrap,
-                "trials": len(seq.trials),
-                "max_abs_diff_logged_q": max(diffs) if diffs else None,
-            }
-        )
+    done = learning_history(replays, ts.trials)
+    q_rows, sessions = list(done.q_table), list(done.sessions)
     if out is not None:
-        frame = pl.DataFrame(history, infer_schema_length=None)
+        frame = done.frame()
         if out.suffix == ".csv":
             frame.write_csv(out)
         else:

@@ -19,14 +19,22 @@ from typing import Any
 
 import numpy as np
 import polars as pl
-from numpy.typing import NDArray
 
 from comgrasp import __version__
-from comgrasp.analysis.ablation import LearningReplay, choice_values, replay_trialset
+from comgrasp.analysis.ablation import LearningReplay, replay_trialset
+from comgrasp.analysis.ablation_share import best_change_share, changed_fraction, share_grid
+from comgrasp.analysis.basin import (
+    axis_basin,
+    final_q,
+    grid_column_basin,
+    grid_geometry,
+    grid_shape,
+    strategy_rows,
+)
 from comgrasp.analysis.com import AxisComEstimate, GridComEstimate, com_from_trials, truth_xy
 from comgrasp.analysis.pipeline import load
-from comgrasp.analysis.reward import field_names
-from comgrasp.analysis.stats import Key, Summary, executed, mean_ci, summarize
+from comgrasp.analysis.q_history import max_logged_q_difference, q_curves
+from comgrasp.analysis.stats import Summary, executed, summarize
 from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, TrialSet
 from comgrasp.errors import ComgraspError, ReplayError
 from comgrasp.reports import figures as figs
@@ -126,11 +134,6 @@ def _check_trials(ts: TrialSet, names: str) -> pl.DataFrame:
         )
         raise ReplayError(msg)
     return done
-
-
-def _strategy_rows(trials: pl.DataFrame, grid: bool) -> pl.DataFrame:
-    is_grid = pl.col("strategy") == "grid"
-    return trials.filter(is_grid if grid else ~is_grid)
 
 
 def _candidates_of(ts: TrialSet, sessions: Sequence[str]) -> pl.DataFrame | None:
@@ -262,28 +265,6 @@ def _ties_text(summary: Summary, what: str) -> str:
 # -- learning --------------------------------------------------------------------------------
 
 
-def _choice_label(key: Key) -> str:
-    return f"({key[0]},{key[1]})" if isinstance(key, tuple) else f"a{key}"
-
-
-def q_curves(rep: LearningReplay) -> dict[str, NDArray[np.float64]]:
-    """Q of each choice (action or cell) after every replayed trial (step function)."""
-    seq, res = rep.sequence, rep.result
-    n = seq.slots.shape[0]
-    q_init = res.table.params.q_init
-    out: dict[str, NDArray[np.float64]] = {}
-    for key, s, a in zip(seq.choices, seq.choice_state, seq.choice_slot, strict=True):
-        hit = (seq.state_index == s) & (seq.slots == a)
-        curve = np.full(n, q_init)
-        current = q_init
-        for t in range(n):
-            if hit[t]:
-                current = float(res.q_after[t])
-            curve[t] = current
-        out[_choice_label(key)] = curve
-    return out
-
-
 def _learning_section(
     replays: Sequence[LearningReplay], trials: pl.DataFrame
 ) -> tuple[list[Block], list[dict[str, Any]]]:
@@ -300,15 +281,9 @@ def _learning_section(
             seq.session, seq.trials, phases, rep.result.rewards, q_curves(rep)
         )
         best = tabs.key_text(rep.best)
-        logged_of = dict(zip(part["trial"].to_list(), part["q_after"].to_list(), strict=True))
-        logged = np.array(
-            [np.nan if logged_of.get(int(t)) is None else logged_of[int(t)] for t in seq.trials]
-        )
-        diff = np.abs(rep.result.q_after - logged)
+        diff = max_logged_q_difference(rep, part)
         gap = (
-            f"max |replayed - logged Q| = {float(np.nanmax(diff)):.3g}"
-            if np.isfinite(diff).any()
-            else "no logged Q to compare"
+            "no logged Q to compare" if diff is None else f"max |replayed - logged Q| = {diff:.3g}"
         )
         caption = (
             f"Learning curves of {seq.session}: reward of each trial and Q of each "
@@ -356,29 +331,15 @@ def _basin_major(
     title: str,
     thresholds: tuple[float, float] = (5.0, 0.005),
 ) -> FigureBlock | None:
-    train = trials.filter((pl.col("phase") == "train") & pl.col("is_valid"))
-    keys = [r.key for r in summary.rows if r.valid and r.n > 0]
-    xs: list[float] = []
-    labels: list[str] = []
-    theta = []
-    z = []
-    for key in keys:
-        part = train.filter(pl.col("action") == key)
-        offs = part["grasp_offset"].drop_nulls().to_numpy()
-        if not part.height or not offs.size:
-            continue
-        xs.append(float(np.mean(offs)))
-        labels.append(f"a{key}")
-        theta.append(mean_ci(part["theta_deg"].fill_null(np.nan).to_numpy()))
-        z.append(mean_ci(part["z_m"].fill_null(np.nan).to_numpy()))
-    if not xs:
+    points = axis_basin(trials, summary)
+    if points is None:
         return None
     png = figs.basin_figure(
         title,
-        np.array(xs),
-        labels,
-        theta,
-        z,
+        points.x,
+        list(points.labels),
+        list(points.theta),
+        list(points.z),
         _axis_marks(est),
         theta_stab_deg=thresholds[0],
         z_stab_m=thresholds[1],
@@ -414,61 +375,6 @@ def _com_axis_figure(trials: pl.DataFrame, name: str, est: AxisComEstimate) -> F
 # -- grid ------------------------------------------------------------------------------------
 
 
-def _spacing(index: NDArray[np.float64], coord: NDArray[np.float64], n: int) -> tuple[float, float]:
-    """(lower edge, cell size) along one axis from per-trial cell indices and grasp coordinates.
-
-    Least squares of coord ≈ edge + (index + 0.5) * size over the trials (the samples jitter
-    around the cell centres, seed 4.1.2).
-    """
-    if np.unique(index).size < 2:
-        return float(np.mean(coord)) - 0.5, 1.0
-    a = np.column_stack([np.ones_like(index), index + 0.5])
-    (edge, size), *_ = np.linalg.lstsq(a, coord, rcond=None)
-    return float(edge), float(size)
-
-
-def _grid_geometry(
-    nx: int,
-    ny: int,
-    tri: NDArray[np.float64] | None,
-    obj: Mapping[str, Any],
-    trials: pl.DataFrame,
-) -> tuple[float, float, float, float, bool]:
-    """(x_min, y_min, cell_x, cell_y, metric) of the nx x ny grid over the footprint.
-
-    From the mesh (the grid generator's layout), else the object's bounds, else the logged
-    grasp points in the object frame; else cell-index units (``metric`` False).
-    """
-    if tri is not None:
-        from comgrasp.grasping.candidates import GridParams, grid_layout
-
-        verts = tri.reshape(-1, 3)
-        try:
-            layout = grid_layout(verts, GridParams(n_target_x=nx, n_target_y=ny))
-        except ValueError:
-            layout = None
-        if layout is not None and (layout.nx, layout.ny) == (nx, ny):
-            return layout.x_min, layout.y_min, layout.cell_x_m, layout.cell_y_m, True
-        lo, hi = verts[:, :2].min(axis=0), verts[:, :2].max(axis=0)
-        cx, cy = float(hi[0] - lo[0]) / nx, float(hi[1] - lo[1]) / ny
-        return float(lo[0]), float(lo[1]), cx, cy, True
-    bounds = obj.get("bounds_m")
-    if bounds is not None:
-        lo_b, hi_b = np.asarray(bounds[0], float), np.asarray(bounds[1], float)
-        cx, cy = float(hi_b[0] - lo_b[0]) / nx, float(hi_b[1] - lo_b[1]) / ny
-        return float(lo_b[0]), float(lo_b[1]), cx, cy, True
-    cols = ("cell_i", "cell_j", "grasp_x_obj_m", "grasp_y_obj_m")
-    if all(c in trials.columns for c in cols):
-        pts = trials.select(cols).drop_nulls().filter(pl.col("grasp_x_obj_m").is_not_nan())
-        if pts.height >= 2:
-            arr = pts.cast(pl.Float64).to_numpy()
-            x0, cx = _spacing(arr[:, 0], arr[:, 2], nx)
-            y0, cy = _spacing(arr[:, 1], arr[:, 3], ny)
-            if cx > 0 and cy > 0:
-                return x0, y0, cx, cy, True
-    return 0.0, 0.0, 1.0, 1.0, False
-
-
 def _grid_blocks(
     trials: pl.DataFrame,
     train: Summary,
@@ -480,22 +386,21 @@ def _grid_blocks(
     sessions = sorted(set(trials["session"].to_list()))
     name = sessions[0]
     part = trials.filter(pl.col("session") == name)
-    nx = int(part["nx"].fill_null(0).max() or 0)  # type: ignore[arg-type,unused-ignore]
-    ny = int(part["ny"].fill_null(0).max() or 0)  # type: ignore[arg-type,unused-ignore]
     keys: list[tuple[int, int]] = [r.key for r in train.rows if isinstance(r.key, tuple)]
-    if nx <= 0 or ny <= 0:
-        nx = max((k[0] for k in keys), default=0) + 1
-        ny = max((k[1] for k in keys), default=0) + 1
+    nx, ny = grid_shape(part, keys)
     extra = extras.get(name)
     obj = dict(extra.objects) if extra else {}
     mesh = object_mesh(extra.attachments, obj) if extra else None
     tri = None if mesh is None else mesh[1]
-    x0, y0, cx, cy, metric = _grid_geometry(nx, ny, tri, obj, part)
-    q_of: dict[Key, float] = {}
-    for rep in replays:
-        if rep.sequence.session == name:
-            values = choice_values(rep.sequence, rep.result)
-            q_of = {k: float(v) for k, v in zip(rep.sequence.choices, values, strict=True)}
+    geometry = grid_geometry(nx, ny, tri, obj, part)
+    x0, y0, cx, cy, metric = (
+        geometry.x_min,
+        geometry.y_min,
+        geometry.cell_x,
+        geometry.cell_y,
+        geometry.metric,
+    )
+    q_of = final_q(replays, name)
     cells = []
     for r in train.rows:
         if not isinstance(r.key, tuple):
@@ -537,29 +442,17 @@ def _grid_blocks(
         "the selected cell; star: CoM ground truth; cross: CoM estimate where identifiable."
     )
     blocks: list[Block] = [FigureBlock("grid_heatmap", caption, png)]
-    theta = []
-    z = []
-    xs: list[float] = []
-    labels: list[str] = []
-    train_trials = trials.filter((pl.col("phase") == "train") & pl.col("is_valid"))
-    for i in sorted({k[0] for k in keys}):
-        col = train_trials.filter(pl.col("cell_i") == i)
-        if not col.height:
-            continue
-        xs.append(x0 + (i + 0.5) * cx)
-        labels.append(f"i={i}")
-        theta.append(mean_ci(col["theta_deg"].fill_null(np.nan).to_numpy()))
-        z.append(mean_ci(col["z_m"].fill_null(np.nan).to_numpy()))
-    if xs:
+    points = grid_column_basin(trials, keys, geometry)
+    if points is not None:
         marks = figs.ComMarks(
             None if est_xy is None else est_xy[0], None, None if truth is None else truth[0]
         )
         png = figs.basin_figure(
             name,
-            np.array(xs),
-            labels,
-            theta,
-            z,
+            points.x,
+            list(points.labels),
+            list(points.theta),
+            list(points.z),
             marks,
             xlabel="cell centre x, object frame (mm)" if metric else "grid column i",
             x_scale=1000.0 if metric else 1.0,
@@ -577,25 +470,6 @@ def _grid_blocks(
 # -- ablation --------------------------------------------------------------------------------
 
 
-def ablation_summary(df: pl.DataFrame) -> tuple[list[str], pl.DataFrame]:
-    """The swept axes (at most two, in grid order) and the share of a* changes per value."""
-    if "differs" not in df.columns:
-        msg = "ablation table has no 'differs' column (write it with `comgrasp ablate`)"
-        raise ReplayError(msg)
-    candidates = [c for c in ("alpha", "gamma", *field_names()) if c in df.columns]
-    varying = [c for c in candidates if df[c].n_unique() > 1]
-    axes = (varying or candidates[:1] or ["config"])[:2]
-    summary = (
-        df.group_by(axes)
-        .agg(
-            pl.len().alias("configs"),
-            pl.col("differs").cast(pl.Float64).mean().alias("differs_share"),
-        )
-        .sort(axes)
-    )
-    return axes, summary
-
-
 def _ablation_blocks(path: Path) -> list[Block]:
     try:
         df = pl.read_parquet(path) if path.suffix == ".parquet" else pl.read_csv(path)
@@ -603,23 +477,15 @@ def _ablation_blocks(path: Path) -> list[Block]:
         raise ReplayError(f"{path}: cannot read the ablation table: {err}") from None
     if not df.height:
         raise ReplayError(f"{path}: the ablation table is empty")
-    axes, summary = ablation_summary(df)
+    axes, summary = best_change_share(df)
     table = tabs.ablation_table(summary, axes)
-    x_name = axes[0]
-    x_values = sorted(float(v) for v in summary[x_name].unique().to_list())
-    if len(axes) > 1:
-        y_name = axes[1]
-        y_values = sorted(float(v) for v in summary[y_name].unique().to_list())
-    else:
-        y_name, y_values = "(all)", [0.0]
-    share = np.full((len(y_values), len(x_values)), np.nan)
-    for row in summary.iter_rows(named=True):
-        c = x_values.index(float(row[x_name]))
-        r = y_values.index(float(row[y_name])) if len(axes) > 1 else 0
-        share[r, c] = float(row["differs_share"])
-    png = figs.ablation_heatmap_figure(x_name, x_values, y_name, y_values, share)
+    grid = share_grid(summary, axes)
+    x_name, y_name = grid.x_name, grid.y_name
+    png = figs.ablation_heatmap_figure(
+        x_name, list(grid.x_values), y_name, list(grid.y_values), grid.share
+    )
     n_cfg = int(df.height)
-    changed = float(np.mean(df["differs"].cast(pl.Float64).fill_null(0.0).to_numpy()))
+    changed = changed_fraction(df)
     text = (
         f"{n_cfg} configuration rows; a* differs from the logged settings' a* in "
         f"{100 * changed:.1f}% of them."
@@ -663,8 +529,8 @@ def build_report(
         Section("Sessions", (_session_header(ts, session_names),)),
         Section("Constants", (_constants_table(ts, session_names),)),
     ]
-    major = _strategy_rows(trials, grid=False)
-    grid = _strategy_rows(trials, grid=True)
+    major = strategy_rows(trials, grid=False)
+    grid = strategy_rows(trials, grid=True)
     summaries: dict[str, Summary] = {}
     if major.height:
         sess = sorted(set(major["session"].to_list()))
@@ -885,9 +751,7 @@ __all__ = [
     "Report",
     "ReportOptions",
     "Section",
-    "ablation_summary",
     "build_report",
-    "q_curves",
     "render_report",
     "report_html",
     "report_markdown",
