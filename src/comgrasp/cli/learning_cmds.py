@@ -334,7 +334,7 @@ def ablate(
     """
     from comgrasp.analysis.ablation import AblationGrid
     from comgrasp.analysis.measure_cache import MeasureCache, default_cache_dir
-    from comgrasp.analysis.sweep import StabilityGrid
+    from comgrasp.analysis.sweep import StabilityGrid, ablation_summary
     from comgrasp.analysis.sweep import ablate as run_sweep
     from comgrasp.analysis.trial_tables import TABLE_SUFFIXES
     from comgrasp.cli.outputs import check_output
@@ -371,7 +371,7 @@ def ablate(
         frame.write_csv(out)
     else:
         frame.write_parquet(out)
-    changed = int(frame["differs"].sum()) if frame.height else 0
+    changed = ablation_summary(frame)["changed"]
     typer.echo(
         f"{frame.height} rows ({stab.size} stability x {grid.size} configurations) -> {out}; "
         f"the selected action a* differs from the recorded a* in {changed} of {frame.height} rows"
