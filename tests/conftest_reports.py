@@ -17,8 +17,9 @@ from comgrasp.analysis.qlearning import QTable
 from comgrasp.analysis.reward import compute_reward
 from comgrasp.grasping.state_keys import GRID_ACTION_SLOT, grid_key, major_axis_key
 from comgrasp.recorder import SessionRecorder
-from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+from comgrasp.records import GraspCandidate, Pose, Transform
 from comgrasp.sim.objects import describe, get_object, write_stl
+from factories import action_record, outcome_record
 
 S = 1_000_000_000
 OBJECT_ID = "bar_a_left"
@@ -166,7 +167,15 @@ def record_session(path: Path, *, strategy: str = wk.STRATEGY_MAJOR_AXIS, seed: 
                 lever = com_x - cand.offset_m
             index = rec.begin_trial(episode=0, phase=phase, stamp_ns=t)
             rec.log_action(
-                ActionRecord(0, index, phase, state, action, 0.3, step % 4 == 0, (0.0,) * 5),
+                action_record(
+                    0,
+                    index,
+                    action,
+                    phase=phase,
+                    state_key=state,
+                    explored=step % 4 == 0,
+                    q_values=(0.0,) * 5,
+                ),
                 stamp_ns=t + 1,
             )
             grasp_pos = cand.grasp.position
@@ -200,18 +209,14 @@ def record_session(path: Path, *, strategy: str = wk.STRATEGY_MAJOR_AXIS, seed: 
             half = 0.05
             tilt = math.radians(0.0 if math.isnan(pitch) else pitch)
             rec.log_outcome(
-                OutcomeRecord(
-                    episode=0,
-                    trial=index,
-                    action=action,
+                outcome_record(
+                    0,
+                    index,
+                    action,
                     delta_theta_deg=pitch,
                     delta_z_m=dz,
-                    theta_deg=abs(pitch),
-                    z_m=abs(dz),
                     n_lift=n_lift,
                     valid=cand.is_valid,
-                    drop=regime == "drop",
-                    stable=regime == "stable",
                     regime=regime,
                     reward=reward,
                     q_before=before,

@@ -37,6 +37,7 @@ import numpy as np
 
 from comgrasp import wellknown as wk
 from comgrasp.msgs import typestore
+from factories import action_record, outcome_record
 
 _NS = 1_000_000_000
 
@@ -215,7 +216,7 @@ def script(args: argparse.Namespace, node: Any) -> dict[str, Any]:
 def load(args: argparse.Namespace, node: Any) -> dict[str, Any]:
     """A trial of D415 clouds (H x W, float32 xyz + rgb) at ``--cloud-hz`` and TF at ``--tf-hz``."""
     from comgrasp.recorder import ros_messages as rm
-    from comgrasp.records import ActionRecord, OutcomeRecord, Transform
+    from comgrasp.records import Transform
 
     rng = np.random.default_rng(0)
     points = rng.uniform(-0.1, 0.3, (args.height, args.width, 3)).astype(np.float32)
@@ -243,7 +244,7 @@ def load(args: argparse.Namespace, node: Any) -> dict[str, Any]:
     if args.report:
         Path(args.report + ".started").write_text("started", encoding="utf-8")
     pubs[wk.TOPIC_TRIAL_EVENT].publish(event(wk.EVENT_TRIAL_BEGIN, base_ns))
-    action = ActionRecord(0, 0, "train", "load|0|0", 0, 0.0, False)
+    action = action_record(0, 0, 0, state_key="load|0|0", epsilon=0.0)
     pubs[wk.TOPIC_ACTION].publish(
         bytes(rm.serialize(rm.action_msg(action, stamp_ns=base_ns + 1), wk.TYPE_ACTION))
     )
@@ -279,9 +280,7 @@ def load(args: argparse.Namespace, node: Any) -> dict[str, Any]:
             next_tf += tf_dt
         time.sleep(max(0.0, min(next_cloud, next_tf) - (time.monotonic() - t0)))
     end_ns = base_ns + int(args.seconds * _NS) + 2
-    outcome = OutcomeRecord(
-        0, 0, 0, 1.0, 0.001, 1.0, 0.001, 1, True, False, True, "stable", 120.0, 0.0, 6.0
-    )
+    outcome = outcome_record(0, 0, 0, delta_theta_deg=1.0, delta_z_m=0.001, n_lift=1)
     pubs[wk.TOPIC_OUTCOME].publish(
         bytes(rm.serialize(rm.outcome_msg(outcome, stamp_ns=end_ns - 1), wk.TYPE_OUTCOME))
     )

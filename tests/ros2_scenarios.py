@@ -17,23 +17,13 @@ import numpy as np
 
 from comgrasp import wellknown as wk
 from comgrasp.recorder import ros_messages as rm
-from comgrasp.records import ActionRecord, GraspCandidate, Pose, Transform
-from factories import outcome_record
+from comgrasp.records import Transform
+from factories import action_record, bar_candidates, outcome_record
 
 NS = 1_000_000_000
 BASE_NS = 1_700_000_000 * NS
 OBJECT = "bar_a"
-CANDIDATES = [
-    GraspCandidate(
-        index=i,
-        safe=Pose((0.3, 0.01 * i, 0.2)),
-        grasp=Pose((0.3, 0.01 * i, 0.1)),
-        yaw_rad=0.1,
-        is_valid=True,
-        offset_m=0.01 * (i - 2),
-    )
-    for i in range(5)
-]
+CANDIDATES = bar_candidates(invalid=())
 
 
 def reward_of(trial: int) -> float:
@@ -111,7 +101,7 @@ def _cloud(seed: int, t: float) -> bytes:
 
 
 def _action(trial: int, t: float, *, action: int, episode: int = 0) -> Any:
-    record = ActionRecord(episode, trial, wk.PHASE_TRAIN, f"{OBJECT}|0|0", action, 0.3, False)
+    record = action_record(episode, trial, action, phase=wk.PHASE_TRAIN, state_key=f"{OBJECT}|0|0")
     return rm.action_msg(record, stamp_ns=stamp(t))
 
 

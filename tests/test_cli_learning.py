@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from comgrasp.analysis.trial_tables import synthetic_trials
 from comgrasp.cli import app
 from comgrasp.errors import ImportDataError, ReplayError
-from factories import outcome_record
+from factories import action_record, outcome_record
 
 runner = CliRunner()
 
@@ -176,7 +176,7 @@ def _record_session(path: Path) -> Path:
     from comgrasp.analysis.qlearning import QTable
     from comgrasp.analysis.reward import compute_reward
     from comgrasp.recorder import SessionRecorder
-    from comgrasp.records import ActionRecord, GraspCandidate, Pose
+    from comgrasp.records import GraspCandidate, Pose
 
     offsets = (-0.04, -0.02, 0.0, 0.02, 0.04)
     cands = [
@@ -211,7 +211,7 @@ def _record_session(path: Path) -> Path:
             stamp = (t + 1) * 1_000_000_000
             a = t % 4
             idx = rec.begin_trial(episode=0, stamp_ns=stamp)
-            rec.log_action(ActionRecord(0, idx, "train", state, a, 0.3, False), stamp_ns=stamp + 1)
+            rec.log_action(action_record(0, idx, a, state_key=state), stamp_ns=stamp + 1)
             pitch = 400.0 * (0.01 - offsets[a]) + float(rng.normal(0, 0.5))
             dz = abs(pitch) * 1e-4
             reward, regime = compute_reward(abs(pitch), dz, n_lift=4000)

@@ -23,7 +23,7 @@ from comgrasp.errors import ImportDataError
 from comgrasp.importers.bag import cloud_arrays, import_bag, read_boundaries
 from comgrasp.importers.topic_map import TopicMap, load_topic_map
 from comgrasp.msgs import typestore
-from factories import outcome_record
+from factories import action_record, outcome_record
 from same_bytes import assert_same_trees
 
 FOREIGN = "lab_msgs/msg/GripperState"
@@ -345,7 +345,6 @@ def test_ros1_cloud_with_uint8_colour_fields(shared_bags: Path, tmp_path: Path) 
 
 def test_action_and_outcome_topics_feed_the_trials_table(tmp_path: Path) -> None:
     from comgrasp.recorder import ros_messages as rm
-    from comgrasp.records import ActionRecord
 
     store = typestore()
     bag = tmp_path / "learn"
@@ -360,7 +359,7 @@ def test_action_and_outcome_topics_feed_the_trials_table(tmp_path: Path) -> None
             begin = rm.event_msg(
                 "trial_begin", episode=0, trial=k, phase="train", detail="", stamp_ns=t0
             )
-            act = ActionRecord(0, k, "train", "bar|yaw=0|off=0", k % 2, 0.3, False)
+            act = action_record(0, k, k % 2, state_key="bar|yaw=0|off=0")
             out = outcome_record(0, k, k % 2, delta_theta_deg=1.0, delta_z_m=0.001, n_lift=5000)
             end = rm.event_msg(
                 "trial_end", episode=0, trial=k, phase="train", detail="", stamp_ns=t0 + S // 2

@@ -23,8 +23,8 @@ from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
 from comgrasp.recorder import ros_messages as rm
 from comgrasp.recorder.buffer_pool import BufferPool
-from comgrasp.records import ActionRecord, GraspCandidate, Pose, Transform
-from factories import outcome_record
+from comgrasp.records import GraspCandidate, Pose, Transform
+from factories import action_record, bar_candidates, outcome_record
 from same_bytes import assert_same_bytes, digest
 
 CONFIG: dict[str, Any] = {"seed": 7, "object_id": "bar_a", "strategy": wk.STRATEGY_MAJOR_AXIS}
@@ -35,18 +35,7 @@ S = 1_000_000_000
 
 
 def _candidates() -> list[GraspCandidate]:
-    return [
-        GraspCandidate(
-            index=i,
-            safe=Pose((0.3, 0.01 * i, 0.2)),
-            grasp=Pose((0.3, 0.01 * i, 0.1), (1.0, 0.0, 0.0, 0.0)),
-            yaw_rad=0.1,
-            is_valid=i != 4,
-            invalid_reason="" if i != 4 else "reach",
-            offset_m=0.01 * (i - 2),
-        )
-        for i in range(5)
-    ]
+    return bar_candidates(grasp_orientation_xyzw=(1.0, 0.0, 0.0, 0.0))
 
 
 def _cloud(seed: int, shape: tuple[int, ...]) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
@@ -98,7 +87,14 @@ def record_session(
                 ts = t0 + (k + 1) * S
                 trial = rec.begin_trial(episode=ep, stamp_ns=ts)
                 rec.log_action(
-                    ActionRecord(ep, trial, "train", "bar_a|0|0", k, 0.3, k == 1, (0.0,) * 5),
+                    action_record(
+                        ep,
+                        trial,
+                        k,
+                        state_key="bar_a|0|0",
+                        explored=k == 1,
+                        q_values=(0.0,) * 5,
+                    ),
                     stamp_ns=ts + 1,
                 )
                 points, rgb = _cloud(100 + trial, (12, 16, 3))
@@ -401,7 +397,7 @@ def test_exception_inside_with_aborts_trial(tmp_path: Path) -> None:
 def test_misuse_gets_clear_errors(tmp_path: Path) -> None:
     with SessionRecorder(tmp_path / "s", config=CONFIG) as rec:
         with pytest.raises(RecorderError, match="needs an open trial"):
-            rec.log_action(ActionRecord(0, 0, "train", "k", 0, 0.1, False), stamp_ns=1)
+            rec.log_action(action_record(0, 0, 0, epsilon=0.1), stamp_ns=1)
         with pytest.raises(RecorderError, match="open episode"):
             rec.begin_trial(episode=3, stamp_ns=1)
         rec.begin_episode(0, stamp_ns=0)

@@ -31,7 +31,8 @@ from comgrasp.recorder.ros2_config import (
 )
 from comgrasp.recorder.ros2_core import CUSTOM_ROS2_COUNTS, BridgeCore, ReceiveCache
 from comgrasp.recorder.writer import PARTIAL_SUFFIX, trial_file_name
-from comgrasp.records import ActionRecord, Transform
+from comgrasp.records import Transform
+from factories import action_record
 
 sys.path.insert(0, str(Path(__file__).parent))
 from ros2_scenarios import (
@@ -263,7 +264,7 @@ def test_the_open_trial_file_is_flushed_at_the_interval(tmp_path: Path) -> None:
     with SessionRecorder(out, config={}, compression="zstd", flush_interval_s=0.2) as rec:
         rec.begin_episode(0, stamp_ns=NS)
         rec.begin_trial(episode=0, stamp_ns=NS)
-        rec.log_action(ActionRecord(0, 0, "train", "k", 1, 0.3, False), stamp_ns=2 * NS)
+        rec.log_action(action_record(0, 0, 1), stamp_ns=2 * NS)
         partial = out / (trial_file_name(0) + PARTIAL_SUFFIX)
         deadline = time.monotonic() + 20
         counts: dict[str, int] = {}

@@ -47,8 +47,8 @@ from comgrasp.recorder.ros2_env import (
     fastdds_segments,
     remove_segments_since,
 )
-from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
-from factories import outcome_record
+from comgrasp.records import Pose, Transform
+from factories import action_record, bar_candidates, outcome_record
 
 REPO = Path(__file__).resolve().parents[1]
 PUBLISHER = Path(__file__).with_name("ros2_publisher.py")
@@ -71,18 +71,7 @@ def write_source_session(path: Path, *, trials: int = 3, step_ns: int = 40_000_0
     """One episode of ``trials`` trials with every topic the bridge records."""
     rng = np.random.default_rng(7)
     t = BASE_NS
-    cands = [
-        GraspCandidate(
-            index=i,
-            safe=Pose((0.3, 0.01 * i, 0.2)),
-            grasp=Pose((0.3, 0.01 * i, 0.1)),
-            yaw_rad=0.1,
-            is_valid=i != 4,
-            invalid_reason="" if i != 4 else "reach",
-            offset_m=0.01 * (i - 2),
-        )
-        for i in range(5)
-    ]
+    cands = bar_candidates()
     config = {"seed": 7, "object_id": "bar_a", "strategy": wk.STRATEGY_MAJOR_AXIS}
     with SessionRecorder(path, config=config, compression="none") as rec:
         static = Transform(wk.FRAME_TCP, wk.FRAME_IN_HAND_OPTICAL, (0, 0, 0.05), (0, 0, 0, 1), t)
@@ -99,7 +88,14 @@ def write_source_session(path: Path, *, trials: int = 3, step_ns: int = 40_000_0
             t += step_ns
             action = k % 4
             rec.log_action(
-                ActionRecord(0, k, "train", "bar_a|0|0", action, 0.3, k == 1, (0.0,) * 5),
+                action_record(
+                    0,
+                    k,
+                    action,
+                    state_key="bar_a|0|0",
+                    explored=k == 1,
+                    q_values=(0.0,) * 5,
+                ),
                 stamp_ns=t,
             )
             for j in range(3):
@@ -991,7 +987,8 @@ def test_live_plain_record_command_finds_the_prefix_and_names_a_qos_mismatch(
     script = sc.LabScript()
     script.event(0.0, wk.EVENT_EPISODE_BEGIN, 0, checkpoint="hold")
     outcome = rm.outcome_msg(
-        OutcomeRecord(0, 0, 0, 0, 0, 0, 0, 0, True, False, True, "stable", 1, 0, 0), stamp_ns=NS
+        outcome_record(0, 0, 0, delta_theta_deg=0, delta_z_m=0, n_lift=0, reward=1, q_after=0),
+        stamp_ns=NS,
     )
     script.add(0.0, wk.TOPIC_OUTCOME, wk.TYPE_OUTCOME, outcome)
     path = script.write(tmp_path / "lab.jsonl")

@@ -14,8 +14,9 @@ from comgrasp import wellknown as wk
 from comgrasp.analysis.session import TRIAL_SCHEMA, open_session, open_sessions, write_trials
 from comgrasp.errors import SessionError
 from comgrasp.recorder import SessionRecorder
-from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+from comgrasp.records import GraspCandidate, OutcomeRecord, Transform
 from comgrasp.transforms import matrix_from_tq
+from factories import action_record, bar_candidates, outcome_record
 from same_bytes import assert_same_bytes
 
 S = 1_000_000_000
@@ -31,18 +32,7 @@ MESH = b"solid bar\nendsolid bar\n"
 
 def candidates(n: int = 5) -> list[GraspCandidate]:
     """A major-axis candidate set; the last one is invalid (out of reach)."""
-    return [
-        GraspCandidate(
-            index=i,
-            safe=Pose((0.3, 0.01 * i, 0.2)),
-            grasp=Pose((0.3, 0.01 * i, 0.1)),
-            yaw_rad=0.0,
-            is_valid=i != n - 1,
-            invalid_reason="" if i != n - 1 else "reach",
-            offset_m=0.01 * (i - 2),
-        )
-        for i in range(n)
-    ]
+    return bar_candidates(n, yaw_rad=0.0, invalid=(n - 1,))
 
 
 def grasp_cloud(trial: int, shape: tuple[int, int] = (12, 16)) -> np.ndarray:
@@ -55,18 +45,13 @@ def grasp_cloud(trial: int, shape: tuple[int, int] = (12, 16)) -> np.ndarray:
 
 
 def outcome(trial: int, action: int) -> OutcomeRecord:
-    return OutcomeRecord(
-        episode=trial // 2,
-        trial=trial,
-        action=action,
+    return outcome_record(
+        trial // 2,
+        trial,
+        action,
         delta_theta_deg=-1.5 * trial,
         delta_z_m=0.001 * trial,
-        theta_deg=1.5 * trial,
-        z_m=0.001 * trial,
         n_lift=2000 + trial,
-        valid=True,
-        drop=False,
-        stable=trial % 2 == 0,
         regime="stable" if trial % 2 == 0 else "unstable",
         reward=120.0 - trial,
         q_before=float(trial),
@@ -110,13 +95,12 @@ def record_session(
             index = rec.begin_trial(episode=trial // 2, stamp_ns=t)
             action = trial % 4
             rec.log_action(
-                ActionRecord(
-                    episode=trial // 2,
-                    trial=index,
+                action_record(
+                    trial // 2,
+                    index,
+                    action,
                     phase=wk.PHASE_TRAIN,
                     state_key="bar_a|yaw=0|off=0",
-                    action=action,
-                    epsilon=0.3,
                     explored=trial % 3 == 0,
                     q_values=(0.0,) * 5,
                 ),

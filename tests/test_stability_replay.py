@@ -34,8 +34,9 @@ from comgrasp.analysis.stability_replay import (
 from comgrasp.cli import app
 from comgrasp.errors import ReplayError
 from comgrasp.recorder import SessionRecorder
-from comgrasp.records import ActionRecord, OutcomeRecord, Transform
+from comgrasp.records import Transform
 from comgrasp.transforms import matrix_from_tq, tq_from_matrix
+from factories import action_record, outcome_record
 from same_bytes import assert_same_bytes
 from test_stability import in_hand_cloud, tcp_from_camera
 
@@ -93,7 +94,7 @@ def _record(
                     wk.TOPIC_CLOUD_LIFT, lift, frame_id=wk.FRAME_IN_HAND_OPTICAL, stamp_ns=stamp + 2
                 )
             rec.log_action(
-                ActionRecord(episode, trial, "train", "bar_a|yaw=0|off=0", trial % 5, 0.3, False),
+                action_record(episode, trial, trial % 5, state_key="bar_a|yaw=0|off=0"),
                 stamp_ns=stamp + 3,
             )
             result = measure_stability(
@@ -111,18 +112,15 @@ def _record(
                 min_lift_points=params.min_lift_points,
             )
             rec.log_outcome(
-                OutcomeRecord(
-                    episode=episode,
-                    trial=trial,
-                    action=trial % 5,
+                outcome_record(
+                    episode,
+                    trial,
+                    trial % 5,
                     delta_theta_deg=result.delta_theta_deg,
                     delta_z_m=result.delta_z_m,
                     theta_deg=result.theta_deg,
                     z_m=result.z_m,
                     n_lift=result.n_lift,
-                    valid=True,
-                    drop=regime == "drop",
-                    stable=regime == "stable",
                     regime=regime,
                     reward=reward,
                     q_before=0.0,
