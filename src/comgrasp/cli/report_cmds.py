@@ -1,6 +1,6 @@
 """CLI: ``comgrasp report PATH... --out DIR [--ablation FILE]``.
 
-Thin: parse, call :func:`comgrasp.reports.render.render_report`, print what was written.
+Thin: parse, call :func:`comgrasp.reports.output.render_report`, print what was written.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ def report(
     from comgrasp.cli.outputs import check_output
     from comgrasp.cli.progress import progress
     from comgrasp.errors import ReplayError
-    from comgrasp.reports.render import ReportOptions, render_report
+    from comgrasp.reports.output import render_report
+    from comgrasp.reports.render import ReportOptions
 
     inputs = [*paths, *([ablation] if ablation is not None else [])]
     check_output(out, overwrite=overwrite, inputs=inputs, folder=True)

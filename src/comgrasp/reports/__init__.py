@@ -6,8 +6,9 @@ and figures/*.png; ``save_view`` / ``spawn_view`` build a rerun recording of a s
 
 from __future__ import annotations
 
+from comgrasp.reports.output import render_report, write_report
 from comgrasp.reports.provenance import Provenance, collect_provenance
-from comgrasp.reports.render import Report, ReportOptions, build_report, render_report, write_report
+from comgrasp.reports.render import Report, ReportOptions, build_report
 from comgrasp.reports.view import ViewSummary, save_view, spawn_view
 
 __all__ = [

@@ -9,9 +9,6 @@ the same bytes.
 
 from __future__ import annotations
 
-import base64
-import html
-import json
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +17,6 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from comgrasp import __version__
 from comgrasp.analysis.ablation import LearningReplay, replay_trialset
 from comgrasp.analysis.ablation_share import best_change_share, changed_fraction, share_grid
 from comgrasp.analysis.basin import (
@@ -35,10 +31,11 @@ from comgrasp.analysis.com import AxisComEstimate, GridComEstimate, com_from_tri
 from comgrasp.analysis.pipeline import load
 from comgrasp.analysis.q_history import max_logged_q_difference, q_curves
 from comgrasp.analysis.stats import Summary, executed, summarize
-from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, TrialSet
-from comgrasp.errors import ComgraspError, ReplayError
+from comgrasp.analysis.trial_tables import TrialSet
+from comgrasp.errors import ReplayError
 from comgrasp.reports import figures as figs
 from comgrasp.reports import tables as tabs
+from comgrasp.reports.inputs import SessionExtras, read_ablation_table, session_extras
 from comgrasp.reports.mesh import footprint_outline, object_mesh
 from comgrasp.reports.provenance import Provenance, collect_provenance, provenance_markdown
 
@@ -103,26 +100,6 @@ class Report:
 
 
 # -- inputs ----------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class _SessionExtras:
-    attachments: Mapping[str, bytes]
-    objects: Mapping[str, Any]
-
-
-def _session_extras(paths: Sequence[Path]) -> dict[str, _SessionExtras]:
-    """Attachments (meshes) of every session among ``paths`` (tables have none)."""
-    from comgrasp.analysis.session import open_sessions
-
-    dirs = [p for p in paths if not (p.is_file() and p.suffix in TABLE_SUFFIXES)]
-    if not dirs:
-        return {}
-    out: dict[str, _SessionExtras] = {}
-    for s in open_sessions(dirs):
-        obj = dict(s.metadata.get("comgrasp.object", {}))
-        out[s.name] = _SessionExtras(dict(s.attachments), obj)
-    return out
 
 
 def _check_trials(ts: TrialSet, names: str) -> pl.DataFrame:
@@ -379,7 +356,7 @@ def _grid_blocks(
     trials: pl.DataFrame,
     train: Summary,
     replays: Sequence[LearningReplay],
-    extras: Mapping[str, _SessionExtras],
+    extras: Mapping[str, SessionExtras],
     estimates: Mapping[str, AxisComEstimate | GridComEstimate],
     thresholds: tuple[float, float] = (5.0, 0.005),
 ) -> list[Block]:
@@ -470,13 +447,7 @@ def _grid_blocks(
 # -- ablation --------------------------------------------------------------------------------
 
 
-def _ablation_blocks(path: Path) -> list[Block]:
-    try:
-        df = pl.read_parquet(path) if path.suffix == ".parquet" else pl.read_csv(path)
-    except Exception as err:  # polars' read errors share no base
-        raise ReplayError(f"{path}: cannot read the ablation table: {err}") from None
-    if not df.height:
-        raise ReplayError(f"{path}: the ablation table is empty")
+def _ablation_blocks(df: pl.DataFrame) -> list[Block]:
     axes, summary = best_change_share(df)
     table = tabs.ablation_table(summary, axes)
     grid = share_grid(summary, axes)
@@ -521,7 +492,7 @@ def build_report(
     ts = load(path_list, stability=options.stability, reward=options.reward)
     names = ", ".join(sorted(set(ts.trials["session"].to_list())))
     trials = _check_trials(ts, names)
-    extras = _session_extras(path_list)
+    extras = session_extras(path_list)
     step("load")
 
     session_names = sorted(set(ts.trials["session"].to_list()))
@@ -586,7 +557,10 @@ def build_report(
         if not ablation_path.is_file():
             raise ReplayError(f"{ablation_path}: no such ablation table")
         sections.append(
-            Section("Reward and learning ablation", tuple(_ablation_blocks(ablation_path)))
+            Section(
+                "Reward and learning ablation",
+                tuple(_ablation_blocks(read_ablation_table(ablation_path))),
+            )
         )
     step("ablation")
 
@@ -606,154 +580,12 @@ def build_report(
     return Report(f"comgrasp report: {names}", tuple(sections), prov, all_tables, all_figs)
 
 
-# -- writing ---------------------------------------------------------------------------------
-
-_CSS = """
-body { font-family: 'DejaVu Sans', Arial, sans-serif; margin: 2em auto; max-width: 1200px;
-       color: #222; line-height: 1.4; }
-h1 { font-size: 1.5em; } h2 { font-size: 1.2em; border-bottom: 1px solid #ccc; }
-table { border-collapse: collapse; margin: 1em 0; font-size: 0.85em; }
-caption { caption-side: top; text-align: left; padding-bottom: 0.4em; }
-th, td { border: 1px solid #bbb; padding: 0.25em 0.5em; text-align: right; }
-td { white-space: nowrap; }
-th { background: #f0f0f0; } th[colspan] { text-align: center; }
-tr.invalid td { color: #999; font-style: italic; }
-tr.selected td { background: #e8f5e9; font-weight: bold; }
-figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
-figcaption { font-size: 0.85em; color: #444; }
-pre { background: #f7f7f7; padding: 0.5em; overflow-x: auto; }
-"""
-
-
-def _is_md_table(text: str) -> bool:
-    return text.startswith("| ")
-
-
-def _md_table_html(text: str) -> str:
-    """A small markdown table (the provenance block) as HTML."""
-    out: list[str] = []
-    for chunk in text.split("\n\n"):
-        lines = [ln for ln in chunk.splitlines() if ln.strip()]
-        if len(lines) < 2:
-            continue
-        head = [c.strip() for c in lines[0].strip("|").split("|")]
-        out.append('<table class="provenance"><thead><tr>')
-        out.append("".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr></thead><tbody>")
-        for ln in lines[2:]:
-            cells = [c.strip().strip("`") for c in ln.strip("|").split("|")]
-            out.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
-        out.append("</tbody></table>")
-    return "\n".join(out)
-
-
-def report_markdown(report: Report) -> str:
-    """report.md: figures referenced under figures/, tables inline, CSVs under tables/."""
-    lines = [f"# {report.title}", ""]
-    lines.append(
-        f"Made by comgrasp {__version__}. Numbers: `tables/*.csv`; figures: `figures/*.png` "
-        "(for print: `figures/*.svg`)."
-    )
-    for section in report.sections:
-        lines += ["", f"## {section.title}", ""]
-        for block in section.blocks:
-            if isinstance(block, tabs.ReportTable):
-                lines += [tabs.to_markdown(block), "", f"CSV: `tables/{block.name}.csv`", ""]
-            elif isinstance(block, FigureBlock):
-                lines += [f"![{block.name}](figures/{block.name}.png)", "", block.caption]
-                if block.svg:
-                    lines[-1] += f" (For print: `figures/{block.name}.svg`.)"
-                lines.append("")
-            else:
-                lines += [block, ""]
-    return "\n".join(lines).rstrip() + "\n"
-
-
-def report_html(report: Report) -> str:
-    """report.html: one file, images embedded as base64 data URIs, no external resources."""
-    esc = html.escape
-    out = [
-        "<!DOCTYPE html>",
-        '<html lang="en"><head><meta charset="utf-8">',
-        f"<title>{esc(report.title)}</title>",
-        f"<style>{_CSS}</style></head><body>",
-        f"<h1>{esc(report.title)}</h1>",
-        f"<p>Made by comgrasp {esc(__version__)}.</p>",
-    ]
-    for section in report.sections:
-        out.append(f"<h2>{esc(section.title)}</h2>")
-        for block in section.blocks:
-            if isinstance(block, tabs.ReportTable):
-                out.append(tabs.to_html(block))
-            elif isinstance(block, FigureBlock):
-                data = base64.b64encode(block.png).decode("ascii")
-                out.append(
-                    f'<figure id="fig-{block.name}"><img alt="{esc(block.name)}" '
-                    f'src="data:image/png;base64,{data}">'
-                    f"<figcaption>{esc(block.caption)}</figcaption></figure>"
-                )
-            elif _is_md_table(block):
-                out.append(_md_table_html(block))
-            else:
-                out.append(f"<p>{esc(block)}</p>")
-    out.append("</body></html>")
-    return "\n".join(out) + "\n"
-
-
-def write_report(report: Report, out_dir: str | Path) -> list[Path]:
-    """Write report.md, report.html, provenance.json, tables/*.csv, figures/*.png and *.svg.
-
-    Stale CSV/PNG files of an earlier report in ``out_dir`` are removed first, so the folder
-    holds exactly this report.
-    """
-    out = Path(out_dir)
-    try:
-        (out / "tables").mkdir(parents=True, exist_ok=True)
-        (out / "figures").mkdir(parents=True, exist_ok=True)
-        for sub, pattern in (("tables", "*.csv"), ("figures", "*.png"), ("figures", "*.svg")):
-            for old in (out / sub).glob(pattern):
-                old.unlink()
-        files: dict[Path, bytes] = {
-            out / "report.md": report_markdown(report).encode("utf-8"),
-            out / "report.html": report_html(report).encode("utf-8"),
-            out / "provenance.json": (
-                json.dumps(report.provenance.to_json(), indent=2, sort_keys=True) + "\n"
-            ).encode("utf-8"),
-        }
-        for table in report.tables:
-            files[out / "tables" / f"{table.name}.csv"] = tabs.to_csv_bytes(table)
-        for fig in report.figures:
-            files[out / "figures" / f"{fig.name}.png"] = bytes(fig.png)
-            if fig.svg:
-                files[out / "figures" / f"{fig.name}.svg"] = fig.svg
-        for path in sorted(files):
-            path.write_bytes(files[path])
-    except OSError as err:
-        raise ComgraspError(f"{out}: cannot write the report: {err}") from None
-    return sorted(files)
-
-
-def render_report(
-    paths: Sequence[str | Path],
-    out_dir: str | Path,
-    *,
-    ablation: str | Path | None = None,
-    options: ReportOptions | None = None,
-    progress: Progress | None = None,
-) -> list[Path]:
-    """Build the report of ``paths`` and write it to ``out_dir``; returns the files written."""
-    report = build_report(paths, ablation=ablation, options=options, progress=progress)
-    return write_report(report, out_dir)
-
-
 __all__ = [
+    "Block",
     "FigureBlock",
     "Progress",
     "Report",
     "ReportOptions",
     "Section",
     "build_report",
-    "render_report",
-    "report_html",
-    "report_markdown",
-    "write_report",
 ]

@@ -1,0 +1,159 @@
+"""Write a built report: report.md, a self-contained report.html, provenance.json,
+tables/*.csv and figures/*.png (and *.svg for print).
+
+:func:`render_report` is the entry point (what ``comgrasp report`` calls): build the report
+(:func:`comgrasp.reports.render.build_report`), then write it here. The text of both
+documents is made from the built report alone, so the same report gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+from comgrasp import __version__
+from comgrasp.errors import ComgraspError
+from comgrasp.reports import tables as tabs
+from comgrasp.reports.render import FigureBlock, Progress, Report, ReportOptions, build_report
+
+_CSS = """
+body { font-family: 'DejaVu Sans', Arial, sans-serif; margin: 2em auto; max-width: 1200px;
+       color: #222; line-height: 1.4; }
+h1 { font-size: 1.5em; } h2 { font-size: 1.2em; border-bottom: 1px solid #ccc; }
+table { border-collapse: collapse; margin: 1em 0; font-size: 0.85em; }
+caption { caption-side: top; text-align: left; padding-bottom: 0.4em; }
+th, td { border: 1px solid #bbb; padding: 0.25em 0.5em; text-align: right; }
+td { white-space: nowrap; }
+th { background: #f0f0f0; } th[colspan] { text-align: center; }
+tr.invalid td { color: #999; font-style: italic; }
+tr.selected td { background: #e8f5e9; font-weight: bold; }
+figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
+figcaption { font-size: 0.85em; color: #444; }
+pre { background: #f7f7f7; padding: 0.5em; overflow-x: auto; }
+"""
+
+
+def _is_md_table(text: str) -> bool:
+    return text.startswith("| ")
+
+
+def _md_table_html(text: str) -> str:
+    """A small markdown table (the provenance block) as HTML."""
+    out: list[str] = []
+    for chunk in text.split("\n\n"):
+        lines = [ln for ln in chunk.splitlines() if ln.strip()]
+        if len(lines) < 2:
+            continue
+        head = [c.strip() for c in lines[0].strip("|").split("|")]
+        out.append('<table class="provenance"><thead><tr>')
+        out.append("".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr></thead><tbody>")
+        for ln in lines[2:]:
+            cells = [c.strip().strip("`") for c in ln.strip("|").split("|")]
+            out.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
+        out.append("</tbody></table>")
+    return "\n".join(out)
+
+
+def report_markdown(report: Report) -> str:
+    """report.md: figures referenced under figures/, tables inline, CSVs under tables/."""
+    lines = [f"# {report.title}", ""]
+    lines.append(
+        f"Made by comgrasp {__version__}. Numbers: `tables/*.csv`; figures: `figures/*.png` "
+        "(for print: `figures/*.svg`)."
+    )
+    for section in report.sections:
+        lines += ["", f"## {section.title}", ""]
+        for block in section.blocks:
+            if isinstance(block, tabs.ReportTable):
+                lines += [tabs.to_markdown(block), "", f"CSV: `tables/{block.name}.csv`", ""]
+            elif isinstance(block, FigureBlock):
+                lines += [f"![{block.name}](figures/{block.name}.png)", "", block.caption]
+                if block.svg:
+                    lines[-1] += f" (For print: `figures/{block.name}.svg`.)"
+                lines.append("")
+            else:
+                lines += [block, ""]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def report_html(report: Report) -> str:
+    """report.html: one file, images embedded as base64 data URIs, no external resources."""
+    esc = html.escape
+    out = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>{esc(report.title)}</title>",
+        f"<style>{_CSS}</style></head><body>",
+        f"<h1>{esc(report.title)}</h1>",
+        f"<p>Made by comgrasp {esc(__version__)}.</p>",
+    ]
+    for section in report.sections:
+        out.append(f"<h2>{esc(section.title)}</h2>")
+        for block in section.blocks:
+            if isinstance(block, tabs.ReportTable):
+                out.append(tabs.to_html(block))
+            elif isinstance(block, FigureBlock):
+                data = base64.b64encode(block.png).decode("ascii")
+                out.append(
+                    f'<figure id="fig-{block.name}"><img alt="{esc(block.name)}" '
+                    f'src="data:image/png;base64,{data}">'
+                    f"<figcaption>{esc(block.caption)}</figcaption></figure>"
+                )
+            elif _is_md_table(block):
+                out.append(_md_table_html(block))
+            else:
+                out.append(f"<p>{esc(block)}</p>")
+    out.append("</body></html>")
+    return "\n".join(out) + "\n"
+
+
+def write_report(report: Report, out_dir: str | Path) -> list[Path]:
+    """Write report.md, report.html, provenance.json, tables/*.csv, figures/*.png and *.svg.
+
+    Stale CSV/PNG files of an earlier report in ``out_dir`` are removed first, so the folder
+    holds exactly this report.
+    """
+    out = Path(out_dir)
+    try:
+        (out / "tables").mkdir(parents=True, exist_ok=True)
+        (out / "figures").mkdir(parents=True, exist_ok=True)
+        for sub, pattern in (("tables", "*.csv"), ("figures", "*.png"), ("figures", "*.svg")):
+            for old in (out / sub).glob(pattern):
+                old.unlink()
+        files: dict[Path, bytes] = {
+            out / "report.md": report_markdown(report).encode("utf-8"),
+            out / "report.html": report_html(report).encode("utf-8"),
+            out / "provenance.json": (
+                json.dumps(report.provenance.to_json(), indent=2, sort_keys=True) + "\n"
+            ).encode("utf-8"),
+        }
+        for table in report.tables:
+            files[out / "tables" / f"{table.name}.csv"] = tabs.to_csv_bytes(table)
+        for fig in report.figures:
+            files[out / "figures" / f"{fig.name}.png"] = bytes(fig.png)
+            if fig.svg:
+                files[out / "figures" / f"{fig.name}.svg"] = fig.svg
+        for path in sorted(files):
+            path.write_bytes(files[path])
+    except OSError as err:
+        raise ComgraspError(f"{out}: cannot write the report: {err}") from None
+    return sorted(files)
+
+
+def render_report(
+    paths: Sequence[str | Path],
+    out_dir: str | Path,
+    *,
+    ablation: str | Path | None = None,
+    options: ReportOptions | None = None,
+    progress: Progress | None = None,
+) -> list[Path]:
+    """Build the report of ``paths`` and write it to ``out_dir``; returns the files written."""
+    report = build_report(paths, ablation=ablation, options=options, progress=progress)
+    return write_report(report, out_dir)
+
+
+__all__ = ["render_report", "report_html", "report_markdown", "write_report"]
