@@ -16,7 +16,8 @@ import pytest
 from polars.testing import assert_frame_equal
 from typer.testing import CliRunner
 
-from comgrasp.analysis.legacy_log import TOPIC_LEGACY_ROW, read_qtable_csv
+from comgrasp.analysis.legacy_files import read_qtable_csv
+from comgrasp.analysis.legacy_log import TOPIC_LEGACY_ROW
 from comgrasp.analysis.session import open_session
 from comgrasp.analysis.trial_tables import load_trials
 from comgrasp.cli import app

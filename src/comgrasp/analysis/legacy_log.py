@@ -5,8 +5,9 @@ grasp attempt with ``episode, object_id, action, grasp_offset, success, delta_z,
 delta_pitch, reward, pose_x .. pose_qw``; grid logs add ``cell_i, cell_j, nx, ny, is_valid``.
 Every row is checked before anything is built (:class:`~comgrasp.errors.ImportDataError`
 names file, line and column), then mapped to the records the recorder takes
-(:class:`LegacyTrial`). The log is one more format of trial data, read here beside the
-trials tables and sessions (pure text to records, nothing written): the importer
+(:class:`LegacyTrial`). The log is one more format of trial data, parsed here beside the
+trials tables and sessions (bytes to records, no file touched; the files are read by
+:mod:`comgrasp.analysis.legacy_files`): the importer
 (:mod:`comgrasp.importers.legacy_session`, ``comgrasp import csv``) writes those records
 through the recorder and :func:`legacy_trials_table` turns the very same records into the
 trials table, so a CSV used directly and its imported session give the same rows.
@@ -187,13 +188,9 @@ class LegacyLog:
 # Parsing
 
 
-def _read_text(path: Path) -> tuple[bytes, str]:
+def _decode(data: bytes, path: Path) -> str:
     try:
-        data = path.read_bytes()
-    except OSError as err:
-        raise ImportDataError(f"cannot read: {err.strerror}", path=path) from None
-    try:
-        return data, data.decode("utf-8-sig")
+        return data.decode("utf-8-sig")
     except UnicodeDecodeError as err:
         raise ImportDataError(f"not UTF-8 text ({err.reason})", path=path) from None
 
@@ -223,27 +220,6 @@ def _rows(path: Path, text: str) -> tuple[list[str], list[tuple[int, list[str]]]
             raise ImportDataError("duplicate column in the header", path=path, line=1, column=name)
         seen.add(name)
     return header, rows
-
-
-def header_columns(path: str | Path) -> list[str]:
-    """Normalized column names of a CSV file's first non-empty line ([] when unreadable)."""
-    try:
-        with Path(path).open("r", encoding="utf-8-sig", newline="") as f:
-            for cells in csv.reader(f):
-                if any(c.strip() for c in cells):
-                    return [c.strip().lower() for c in cells]
-    except (OSError, UnicodeDecodeError, csv.Error):
-        return []
-    return []
-
-
-def is_legacy_csv(path: str | Path) -> bool:
-    """True for a CSV in the seed's per-episode layout (not a comgrasp trials table)."""
-    p = Path(path)
-    if p.suffix.lower() != ".csv" or not p.is_file():
-        return False
-    cols = set(header_columns(p))
-    return set(BASE_COLUMNS) <= cols and "state_key" not in cols
 
 
 class _Cells:
@@ -594,16 +570,16 @@ def _int_text(text: str) -> str:
     return str(int(value)) if value == math.floor(value) and math.isfinite(value) else text
 
 
-def read_qtable_csv(path: str | Path) -> tuple[dict[str, tuple[float, ...]], bytes]:
-    """State key -> (Q0..Q4) of a legacy Q-table CSV, and the file's bytes.
+def parse_qtable_csv(data: bytes, *, path: Path) -> dict[str, tuple[float, ...]]:
+    """State key -> (Q0..Q4) of a legacy Q-table CSV's bytes (``path`` names it in errors).
 
     The key is the leading column(s): one column is taken as the key text; three
     (object_id, yaw_bin, offset_bin) or seven (+ i, j, nx, ny) become our canonical key
     (:mod:`comgrasp.grasping.state_keys`). A header is optional; repeated states (the grid
     node appends row-wise updates) keep the last row.
     """
-    p = Path(path)
-    data, text = _read_text(p)
+    p = path
+    text = _decode(data, p)
     reader = csv.reader(io.StringIO(text, newline=""))
     table: dict[str, tuple[float, ...]] = {}
     n = NUM_GRASP_ACTIONS
@@ -634,7 +610,7 @@ def read_qtable_csv(path: str | Path) -> tuple[dict[str, tuple[float, ...]], byt
         raise ImportDataError(f"malformed CSV: {err}", path=p, line=reader.line_num) from None
     if not table:
         raise ImportDataError("no Q-table rows", path=p)
-    return table, data
+    return table
 
 
 def _is_float(text: str) -> bool:
@@ -676,19 +652,21 @@ def legacy_config(
     }
 
 
-def read_legacy_csv(
-    path: str | Path,
+def parse_legacy_csv(
+    data: bytes,
     *,
+    path: Path,
     strategy: str | None = None,
-    qtable: str | Path | None = None,
+    qtable: tuple[Path, bytes] | None = None,
 ) -> LegacyLog:
-    """Parse and check a legacy per-episode CSV (and Q-table CSV); nothing is written.
+    """Parse and check a legacy per-episode CSV's bytes (and a Q-table CSV's, with its path).
 
-    ``strategy`` None picks grid when the grid columns are present. Raises ImportDataError
-    naming file, line and column for the first bad value.
+    ``path`` names the file in errors and in the config. ``strategy`` None picks grid when
+    the grid columns are present. Raises ImportDataError naming file, line and column for
+    the first bad value.
     """
-    p = Path(path)
-    data, text = _read_text(p)
+    p = path
+    text = _decode(data, p)
     header, raw_rows = _rows(p, text)
     cols = set(header)
     if strategy is None:
@@ -722,10 +700,9 @@ def read_legacy_csv(
             )
         )
     table = None
-    q_bytes = None
-    q_path = Path(qtable) if qtable is not None else None
-    if q_path is not None:
-        table, q_bytes = read_qtable_csv(q_path)
+    q_path, q_bytes = (None, None) if qtable is None else qtable
+    if q_path is not None and q_bytes is not None:
+        table = parse_qtable_csv(q_bytes, path=q_path)
     trials = _map_rows(checked, strategy, _extra_names(extras), table)
     config = legacy_config(
         path=p,
@@ -864,12 +841,10 @@ __all__ = [
     "LegacyLog",
     "LegacyTrial",
     "extra_column_name",
-    "header_columns",
-    "is_legacy_csv",
     "legacy_candidates_table",
     "legacy_config",
     "legacy_trials_table",
-    "read_legacy_csv",
-    "read_qtable_csv",
+    "parse_legacy_csv",
+    "parse_qtable_csv",
     "trial_row",
 ]

@@ -19,12 +19,8 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from comgrasp.analysis.legacy_log import (
-    is_legacy_csv,
-    legacy_candidates_table,
-    legacy_trials_table,
-    read_legacy_csv,
-)
+from comgrasp.analysis.legacy_files import is_legacy_csv, read_legacy_csv
+from comgrasp.analysis.legacy_log import legacy_candidates_table, legacy_trials_table
 from comgrasp.analysis.trials_schema import DEFAULTS, REQUIRED, SCHEMA, UNIT_RENAMES, validate
 from comgrasp.errors import ImportDataError, SessionError
 

@@ -42,7 +42,7 @@ def import_csv(
     """Import a legacy CSV log (and Q table) as a session; every row is checked first."""
     from rich.progress import Progress
 
-    from comgrasp.analysis.legacy_log import read_legacy_csv
+    from comgrasp.analysis.legacy_files import read_legacy_csv
     from comgrasp.importers.legacy_session import write_legacy_session
 
     if strategy not in (None, "major-axis", "grid"):

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import polars as pl
 
-from comgrasp.analysis.legacy_log import is_legacy_csv, legacy_trials_table, read_legacy_csv
+from comgrasp.analysis.legacy_files import is_legacy_csv, read_legacy_csv
+from comgrasp.analysis.legacy_log import legacy_trials_table
 from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, UNIT_RENAMES, read_table
 from comgrasp.errors import ImportDataError
 

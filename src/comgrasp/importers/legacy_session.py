@@ -15,11 +15,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from comgrasp import wellknown as wk
+from comgrasp.analysis.legacy_files import read_legacy_csv
 from comgrasp.analysis.legacy_log import (
     TOPIC_LEGACY_ROW,
     LegacyLog,
     extra_column_name,
-    read_legacy_csv,
 )
 from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
