@@ -259,14 +259,11 @@ def learning(
     if out is not None:
         check_output(out, overwrite=overwrite, inputs=paths)
 
-    from comgrasp.analysis.ablation import replay_trialset
+    from comgrasp.analysis.pipeline import replay_learning
     from comgrasp.analysis.q_history import learning_history
 
     ts = _load(paths, stability_set, reward_set)
-    try:
-        replays = replay_trialset(ts, alpha=alpha, gamma=gamma)
-    except ValueError as err:
-        raise ReplayError(str(err)) from None
+    replays = replay_learning(ts, alpha=alpha, gamma=gamma)
     done = learning_history(replays, ts.trials)
     q_rows, sessions = list(done.q_table), list(done.sessions)
     if out is not None:
