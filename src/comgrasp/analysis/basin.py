@@ -9,7 +9,7 @@ to the logged grasp points); the report draws what these functions return.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -56,20 +56,15 @@ def _train_valid(trials: pl.DataFrame) -> pl.DataFrame:
     return trials.filter((pl.col("phase") == "train") & pl.col("is_valid"))
 
 
-def axis_basin(trials: pl.DataFrame, summary: Summary) -> BasinPoints | None:
-    """Per executed action: the mean grasp offset along the major axis, Theta and Z."""
-    train = _train_valid(trials)
+def _basin(groups: Iterable[tuple[float, str, pl.DataFrame]]) -> BasinPoints | None:
+    """Theta and Z statistics of each (x, label, trials) group; None without any group."""
     xs: list[float] = []
     labels: list[str] = []
     theta: list[MetricSummary] = []
     z: list[MetricSummary] = []
-    for key in [r.key for r in summary.rows if r.valid and r.n > 0]:
-        part = train.filter(pl.col("action") == key)
-        offs = part["grasp_offset"].drop_nulls().to_numpy()
-        if not part.height or not offs.size:
-            continue
-        xs.append(float(np.mean(offs)))
-        labels.append(f"a{key}")
+    for x, label, part in groups:
+        xs.append(x)
+        labels.append(label)
         theta.append(mean_ci(part["theta_deg"].fill_null(np.nan).to_numpy()))
         z.append(mean_ci(part["z_m"].fill_null(np.nan).to_numpy()))
     if not xs:
@@ -77,26 +72,33 @@ def axis_basin(trials: pl.DataFrame, summary: Summary) -> BasinPoints | None:
     return BasinPoints(np.array(xs), tuple(labels), tuple(theta), tuple(z))
 
 
+def axis_basin(trials: pl.DataFrame, summary: Summary) -> BasinPoints | None:
+    """Per executed action: the mean grasp offset along the major axis, Theta and Z."""
+    train = _train_valid(trials)
+
+    def groups() -> Iterator[tuple[float, str, pl.DataFrame]]:
+        for key in [r.key for r in summary.rows if r.valid and r.n > 0]:
+            part = train.filter(pl.col("action") == key)
+            offs = part["grasp_offset"].drop_nulls().to_numpy()
+            if part.height and offs.size:
+                yield float(np.mean(offs)), f"a{key}", part
+
+    return _basin(groups())
+
+
 def grid_column_basin(
     trials: pl.DataFrame, keys: Sequence[tuple[int, int]], geometry: GridGeometry
 ) -> BasinPoints | None:
     """Per grid column i (pooled over j): the column centre's x, Theta and Z."""
     train = _train_valid(trials)
-    xs: list[float] = []
-    labels: list[str] = []
-    theta: list[MetricSummary] = []
-    z: list[MetricSummary] = []
-    for i in sorted({k[0] for k in keys}):
-        col = train.filter(pl.col("cell_i") == i)
-        if not col.height:
-            continue
-        xs.append(geometry.x_min + (i + 0.5) * geometry.cell_x)
-        labels.append(f"i={i}")
-        theta.append(mean_ci(col["theta_deg"].fill_null(np.nan).to_numpy()))
-        z.append(mean_ci(col["z_m"].fill_null(np.nan).to_numpy()))
-    if not xs:
-        return None
-    return BasinPoints(np.array(xs), tuple(labels), tuple(theta), tuple(z))
+
+    def groups() -> Iterator[tuple[float, str, pl.DataFrame]]:
+        for i in sorted({k[0] for k in keys}):
+            col = train.filter(pl.col("cell_i") == i)
+            if col.height:
+                yield geometry.x_min + (i + 0.5) * geometry.cell_x, f"i={i}", col
+
+    return _basin(groups())
 
 
 def grid_shape(trials: pl.DataFrame, keys: Sequence[tuple[int, int]]) -> tuple[int, int]:

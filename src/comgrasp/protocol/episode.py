@@ -34,7 +34,7 @@ from comgrasp.analysis.scene_perception import (
     perceive_scene,
     scene_base_from_camera,
 )
-from comgrasp.analysis.stability import measure_stability
+from comgrasp.analysis.stability import StabilityResult, measure_stability
 from comgrasp.analysis.stability_params import FLOOR_FRAME_BASE, StabilityParams, stability_rng
 from comgrasp.analysis.stats import summarize
 from comgrasp.analysis.tf_buffer import TfBuffer
@@ -184,6 +184,44 @@ def select_best(strategy: str, logs: Sequence[TrialLog]) -> Any:
     )
     by: Literal["action", "cell"] = "cell" if strategy == wk.STRATEGY_GRID else "action"
     return summarize(table, by=by, phase=wk.PHASE_TRAIN).best
+
+
+def outcome_of(
+    episode: int,
+    trial: int,
+    action: int,
+    metrics: StabilityResult | None,
+    regime: str,
+    reward: float,
+    q: tuple[float, float],
+) -> OutcomeRecord:
+    """The outcome record of a trial: its metrics, or NaN and ``not_executed`` (None: the
+    candidate was invalid and nothing ran)."""
+    measured: dict[str, Any] = {}
+    if metrics is not None:
+        measured = {
+            name: tuple(getattr(metrics, name))
+            for name in ("grasp_axis_start", "grasp_axis_end", "lift_axis_start", "lift_axis_end")
+        }
+    return OutcomeRecord(
+        episode=episode,
+        trial=trial,
+        action=action,
+        delta_theta_deg=math.nan if metrics is None else metrics.delta_theta_deg,
+        delta_z_m=math.nan if metrics is None else metrics.delta_z_m,
+        theta_deg=math.nan if metrics is None else metrics.theta_deg,
+        z_m=math.nan if metrics is None else metrics.z_m,
+        n_lift=0 if metrics is None else metrics.n_lift,
+        valid=metrics is not None,
+        drop=regime == "drop",
+        stable=regime == "stable",
+        regime=regime,
+        reward=reward,
+        q_before=q[0],
+        q_after=q[1],
+        flag="not_executed" if metrics is None else metrics.flag,
+        **measured,
+    )
 
 
 class EpisodeProtocol:
@@ -406,24 +444,7 @@ class EpisodeProtocol:
                 math.nan, math.nan, is_valid=False, constants=cfg.reward
             )
             q_before, q_after = self.q_table.update(state, slot, reward)
-            outcome = OutcomeRecord(
-                episode=episode,
-                trial=trial,
-                action=index,
-                delta_theta_deg=math.nan,
-                delta_z_m=math.nan,
-                theta_deg=math.nan,
-                z_m=math.nan,
-                n_lift=0,
-                valid=False,
-                drop=False,
-                stable=False,
-                regime=regime,
-                reward=reward,
-                q_before=q_before,
-                q_after=q_after,
-                flag="not_executed",
-            )
+            outcome = outcome_of(episode, trial, index, None, regime, reward, (q_before, q_after))
             end = start + NOT_EXECUTED_NS
             rec.log_outcome(outcome, stamp_ns=end)
         else:
@@ -534,28 +555,7 @@ class EpisodeProtocol:
             min_lift_points=cfg.stability.min_lift_points,
         )
         q_before, q_after = self.q_table.update(state, slot, reward)
-        outcome = OutcomeRecord(
-            episode=episode,
-            trial=trial,
-            action=index,
-            delta_theta_deg=metrics.delta_theta_deg,
-            delta_z_m=metrics.delta_z_m,
-            theta_deg=metrics.theta_deg,
-            z_m=metrics.z_m,
-            n_lift=metrics.n_lift,
-            valid=True,
-            drop=regime == "drop",
-            stable=regime == "stable",
-            regime=regime,
-            reward=reward,
-            q_before=q_before,
-            q_after=q_after,
-            flag=metrics.flag,
-            grasp_axis_start=tuple(metrics.grasp_axis_start),  # type: ignore[arg-type]
-            grasp_axis_end=tuple(metrics.grasp_axis_end),  # type: ignore[arg-type]
-            lift_axis_start=tuple(metrics.lift_axis_start),  # type: ignore[arg-type]
-            lift_axis_end=tuple(metrics.lift_axis_end),  # type: ignore[arg-type]
-        )
+        outcome = outcome_of(episode, trial, index, metrics, regime, reward, (q_before, q_after))
         rec.log_outcome(outcome, stamp_ns=done.end_ns)
         return outcome, done.end_ns
 
@@ -573,6 +573,7 @@ __all__ = [
     "check_pose_source",
     "check_strategy",
     "object_frame_grasp",
+    "outcome_of",
     "select_best",
     "state_key",
 ]
