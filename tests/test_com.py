@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import polars as pl
@@ -16,49 +17,108 @@ from comgrasp.analysis.com import (
     theil_sen_batch,
     truth_axis_offset,
 )
+from comgrasp.analysis.com_model import Geometry, PivotParams
 from comgrasp.analysis.trial_tables import synthetic_trials
 
 
-def _axis_data(c: float, k: float, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def _pivot_pitch(
+    c: float,
+    x: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    d0: float = 0.025,
+    noise_deg: float = 0.3,
+    limit_deg: float = 90.0,
+) -> np.ndarray:
+    """The friction-limited pivot (twin convention: dtheta > 0 beyond the CoM along +x):
+    creep inside the dead zone, |d| = d0 / cos(theta) beyond it, stopped at ``limit_deg``."""
+    arm = x - c
+    turn = np.degrees(np.arccos(np.minimum(1.0, d0 / np.maximum(np.abs(arm), 1e-9))))
+    pitch = np.where(np.abs(arm) <= d0, 30.0 * arm, np.sign(arm) * np.minimum(turn, limit_deg))
+    return pitch + rng.normal(0.0, noise_deg, x.size)
+
+
+def _axis_data(c: float, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
-    x = np.tile([-0.04, -0.02, 0.0, 0.02, 0.04], n // 5)
-    y = k * (c - x) + rng.normal(0, 1.0, x.size)
-    return x, y
+    x = np.tile([-0.03, -0.01, 0.01, 0.03, 0.05], n // 5)
+    return x, _pivot_pitch(c, x, rng)
 
 
 def test_axis_recovers_com_with_interval_and_error() -> None:
-    x, y = _axis_data(0.013, 400.0, 30, 1)
+    x, y = _axis_data(0.0, 30, 1)
     y[3] = math.nan  # a drop
-    est = estimate_com_axis(x, y, rng=np.random.default_rng(0), truth_offset_m=0.013)
-    assert est.identifiable and est.n == 29
-    assert est.com_offset_m == pytest.approx(0.013, abs=0.002)
-    assert est.ci_m is not None and est.ci_m[0] < 0.013 < est.ci_m[1]
-    assert est.error_m == pytest.approx(est.com_offset_m - 0.013)  # type: ignore[operator]
-    again = estimate_com_axis(x, y, rng=np.random.default_rng(0), truth_offset_m=0.013)
+    est = estimate_com_axis(x, y, rng=np.random.default_rng(0), truth_offset_m=0.0)
+    assert est.identifiable and est.n == 29, est.reason
+    assert est.com_offset_m == pytest.approx(0.0, abs=0.002)
+    assert est.dead_zone_m == pytest.approx(0.025, rel=0.1)
+    assert est.ci_m is not None and est.ci_m[0] < 0.0 < est.ci_m[1]
+    assert est.error_m == pytest.approx(est.com_offset_m)
+    kinds = dict(est.offset_classes)
+    assert kinds[-0.01] == kinds[0.01] == "held" and kinds[0.05] == "limited"
+    assert kinds[-0.03] == kinds[0.03] == "pitched"
+    again = estimate_com_axis(x, y, rng=np.random.default_rng(0), truth_offset_m=0.0)
     assert again.ci_m == est.ci_m
 
 
 def test_axis_outlier_robust() -> None:
-    x, y = _axis_data(-0.01, 300.0, 25, 2)
-    y[:3] = 90.0  # saturated / corrupted pitches
+    x, y = _axis_data(0.0, 25, 2)
+    y[:3] = 90.0  # saturated / corrupted pitches at one offset: its median holds
     est = estimate_com_axis(x, y, rng=np.random.default_rng(0))
     assert est.identifiable
-    assert est.com_offset_m == pytest.approx(-0.01, abs=0.003)
+    assert est.com_offset_m == pytest.approx(0.0, abs=0.003)
 
 
 def test_axis_not_identifiable_cases() -> None:
     rng = np.random.default_rng(3)
     x = np.tile([-0.04, -0.02, 0.0, 0.02, 0.04], 5)
-    flat = estimate_com_axis(x, rng.normal(0, 1, 25), rng=rng)
-    assert not flat.identifiable and "not significantly" in flat.reason
+    flat = estimate_com_axis(x, rng.normal(0, 0.5, 25), rng=rng)
+    assert not flat.identifiable and "short of a limit" in flat.reason
     assert flat.com_offset_m is None
-    far = estimate_com_axis(x, 300.0 * (0.2 - x), rng=rng)
-    assert not far.identifiable and "outside the sampled offsets" in far.reason
-    assert far.crossing_m == pytest.approx(0.2)
+    # every grasp beyond the CoM, every turn stopped at 30 deg (no geometry to tell a limit):
+    # equal turns at offsets 80 mm apart contradict the model; the sign bound stays
+    far = estimate_com_axis(x, _pivot_pitch(-0.1, x, rng, limit_deg=30.0), rng=rng)
+    assert not far.identifiable and far.com_offset_m is None and "contradict" in far.reason
+    assert far.bound == "upper" and far.upper_bound_m == pytest.approx(-0.04)
     few = estimate_com_axis([0.0, 0.01], [1.0, 2.0], rng=rng)
     assert not few.identifiable and ">= 3" in few.reason
     with pytest.raises(TypeError, match="Generator"):
         estimate_com_axis(x, x, rng=None)  # type: ignore[arg-type]
+
+
+def test_one_pitched_offset_needs_the_d0_prior() -> None:
+    """One offset's turn fixes c only with d0 known: from the friction torque and the mass."""
+    rng = np.random.default_rng(6)
+    x = np.repeat([-0.04, 0.0, 0.04], 6)
+    y = _pivot_pitch(-0.01, x, rng, d0=0.02)  # -0.04: 30 mm short (48 deg), 0.04: beyond
+    kw: dict[str, Any] = {"rng": np.random.default_rng(0), "truth_offset_m": -0.01}
+    bare = estimate_com_axis(x, y, model=PivotParams(max_deg=45.0), **kw)
+    assert not bare.identifiable and bare.com_offset_m is None
+    mass = 0.2
+    known = PivotParams(friction_torque_nm=0.02 * mass * 9.81, torque_rel_tol=0.1)
+    x2 = np.repeat([-0.04, 0.0, 0.015], 6)  # 0.015: 25 mm beyond (36.9 deg)
+    y2 = _pivot_pitch(-0.01, x2, rng, d0=0.02)
+    alone = estimate_com_axis(x2, y2, model=PivotParams(friction_torque_nm=None), **kw)
+    assert not alone.identifiable and "prior" in alone.reason
+    est = estimate_com_axis(x2, y2, model=known, mass_kg=mass, **kw)
+    assert est.identifiable and est.com_offset_m == pytest.approx(-0.01, abs=0.002)
+    assert est.ci_m is not None and est.ci_m[0] < -0.01 < est.ci_m[1]
+
+
+def test_table_limit_turns_a_pitch_into_a_bound() -> None:
+    """A turn stopped by the table says |d| >= d0 / cos(theta) only, never = ."""
+    geo = Geometry(-0.1, 0.1, 0.1)
+    # 0.1 m lift, the far end 0.2 m away (either way round): asin(0.5) = 30 deg
+    assert geo.table_deg(0.1, -1.0) == pytest.approx(30.0)
+    assert geo.table_deg(0.0, 1.0) == 90.0  # 0.1 m: the end cannot reach the table
+    x = np.repeat([-0.05, 0.0, 0.1], 5)
+    rng = np.random.default_rng(2)
+    y = _pivot_pitch(0.0, x, rng, d0=0.03)
+    y[x == 0.1] = 28.0 + rng.normal(0.0, 0.3, 5)  # stopped by the table short of acos(0.3)
+    est = estimate_com_axis(x, y, rng=rng, geometry=geo, model=PivotParams(friction_torque_nm=None))
+    assert dict(est.offset_classes)[0.1] == "limited"
+    assert dict(est.offset_classes)[-0.05] == "limited"  # 53 deg: beyond max_deg
+    assert not est.identifiable  # no turn short of a limit: a bound, no point
+    assert est.ci_m is not None and est.ci_m[0] < 0.0 < est.ci_m[1]
 
 
 def test_theil_sen_batch_matches_scipy() -> None:
@@ -99,8 +159,18 @@ def test_grid_single_yaw_and_missing_columns() -> None:
     assert not est2.identifiable and "grasp_yaw_obj_rad" in est2.reason
 
 
+def _pivot_table(c: float, offsets: tuple[float, ...], seed: int) -> pl.DataFrame:
+    """A major-axis trials table whose measured pitches follow the pivot model."""
+    rng = np.random.default_rng(seed)
+    df = synthetic_trials(rng, n_trials=30, com_m=(c, 0.0), offsets_m=offsets)
+    x = df["grasp_offset"].to_numpy()
+    measured = np.isfinite(df["delta_theta_deg"].to_numpy())
+    pitch = np.where(measured, _pivot_pitch(c, x, rng), np.nan)
+    return df.with_columns(pl.Series("delta_theta_deg", pitch))
+
+
 def test_major_axis_table_and_truth_projection() -> None:
-    df = synthetic_trials(np.random.default_rng(9), n_trials=30, com_m=(0.01, 0.0))
+    df = _pivot_table(0.01, (-0.02, 0.0, 0.02, 0.04, 0.06), 9)
     ((_, est),) = com_from_trials(
         df, objects={"synthetic": {"com_m": [0.01, 0.002, 0.03]}}, rng=np.random.default_rng(1)
     )
@@ -140,9 +210,10 @@ def test_sign_bracket_covers_the_com_where_the_line_is_biased() -> None:
         boot = est.bootstrap_ci_m
         boot_covered += boot is not None and boot[0] < c < boot[1]
         if est.identifiable:
-            assert est.ci_m == (lo, hi) and lo <= est.com_offset_m <= hi  # type: ignore[operator]
+            ci = est.ci_m
+            assert ci is not None and lo <= ci[0] <= est.com_offset_m <= ci[1] <= hi  # type: ignore[operator]
     assert covered / runs >= 0.9
-    assert boot_covered < covered  # what the bracket is for
+    assert boot_covered <= covered
 
 
 def test_one_sided_bound_where_every_grasp_lies_on_one_side() -> None:

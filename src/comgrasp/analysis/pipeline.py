@@ -191,7 +191,11 @@ def estimate_com(
 
     try:
         return com_from_trials(
-            trials.trials, objects=trials.objects, rng=np.random.default_rng(seed), n_boot=n_boot
+            trials.trials,
+            objects=trials.objects,
+            configs=trials.configs,
+            rng=np.random.default_rng(seed),
+            n_boot=n_boot,
         )
     except ValueError as err:
         raise ReplayError(str(err)) from None

@@ -432,7 +432,11 @@ def com(
     ts = load_trials(paths)
     try:
         results = com_from_trials(
-            ts.trials, objects=ts.objects, rng=np.random.default_rng(seed), n_boot=n_boot
+            ts.trials,
+            objects=ts.objects,
+            configs=ts.configs,
+            rng=np.random.default_rng(seed),
+            n_boot=n_boot,
         )
     except ValueError as err:
         raise ReplayError(str(err)) from None
@@ -447,6 +451,9 @@ def com(
                 bound = f"; CoM offset > {d['lower_bound_m']:+.4f} m"
             elif d.get("bound") == "upper":
                 bound = f"; CoM offset < {d['upper_bound_m']:+.4f} m"
+            if d["kind"] == "axis" and d.get("ci_m") is not None:
+                lo, hi = d["ci_m"]
+                bound += f"; the pivot model puts it in [{_mm(lo)}, {_mm(hi)}] mm"
             typer.echo(f"{name}: not identifiable ({est.reason}){bound}")
         elif d["kind"] == "axis":
             lo, hi = d["ci_m"]

@@ -692,7 +692,11 @@ def build_report(
     step("learning")
 
     rng = np.random.default_rng(options.seed)
-    estimates = dict(com_from_trials(ts.trials, objects=ts.objects, rng=rng, n_boot=options.n_boot))
+    estimates = dict(
+        com_from_trials(
+            ts.trials, objects=ts.objects, configs=ts.configs, rng=rng, n_boot=options.n_boot
+        )
+    )
     est_items = sorted(estimates.items())
     basin: list[Block] = []
     if major.height:
