@@ -106,10 +106,12 @@ def test_one_pitched_offset_needs_the_d0_prior() -> None:
 
 def test_table_limit_turns_a_pitch_into_a_bound() -> None:
     """A turn stopped by the table says |d| >= d0 / cos(theta) only, never = ."""
-    geo = Geometry(-0.1, 0.1, 0.1)
+    geo = Geometry.along_axis(-0.1, 0.1, 0.1)
     # 0.1 m lift, the far end 0.2 m away (either way round): asin(0.5) = 30 deg
-    assert geo.table_deg(0.1, -1.0) == pytest.approx(30.0)
-    assert geo.table_deg(0.0, 1.0) == 90.0  # 0.1 m: the end cannot reach the table
+    assert geo.table_deg(np.array([0.1]), np.array([-1.0])) == pytest.approx(30.0)
+    assert (
+        geo.table_deg(np.array([0.0]), np.array([1.0])) == 90.0
+    )  # 0.1 m: the end cannot reach the table
     x = np.repeat([-0.05, 0.0, 0.1], 5)
     rng = np.random.default_rng(2)
     y = _pivot_pitch(0.0, x, rng, d0=0.03)

@@ -177,4 +177,4 @@ def geometry_of(obj: dict[str, Any] | None, config: dict[str, Any] | None) -> Ge
     centroid = np.asarray((obj or {}).get("centroid_m", (0.0, 0.0, 0.0)), dtype=np.float64)
     corners = np.array([[(lo, hi)[k >> b & 1][b] for b in range(3)] for k in range(8)])
     along = np.sum((corners - centroid) * (axis / norm), axis=1)
-    return Geometry(float(along.min()), float(along.max()), float(lift))
+    return Geometry.along_axis(float(along.min()), float(along.max()), float(lift))

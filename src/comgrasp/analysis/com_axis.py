@@ -218,7 +218,7 @@ def estimate_com_axis(
         info["model_bounds_m"] = (lo, hi)
     if fit.point_m is None:
         return result(fit.reason)
-    point = fit.point_m
+    point = fit.point_m[0]
     ci = info.get("ci_m")
     if ci is not None:
         point = min(max(point, ci[0]), ci[1])

@@ -9,7 +9,9 @@ pitch then only says |d| >= d0 / cos(theta)), and at large turns the relation no
 the twin (above ``max_deg`` a pitch is a sign only). docs/stability.md, "CoM", has the check
 of this model against the twin's ground truth.
 
-Every distinct offset gives linear constraints on (c, d0), the CoM offset and the dead zone;
+Every distinct grasp (an offset on the axis, or a cell's point and gripper direction on the
+footprint: the arm is then (c - p) . x_g) gives linear constraints on (c, d0), the CoM and the
+dead zone;
 ``rel_tol`` and ``abs_tol_m`` are the model's error measured on the twin. The interval is the
 range of c over all (c, d0) that satisfy them (linear programs); the point is the L1 fit of
 the pitched offsets' equations, with a prior on d0 (from the friction torque and the mass)
@@ -66,22 +68,38 @@ class PivotParams:
 
 @dataclass(frozen=True, slots=True)
 class Geometry:
-    """What the table limit needs: the object's extent along the axis, relative to the
-    candidates' reference point (either way round: a pose perceived turned by 180 degrees
-    swaps the ends, so the longer reach is taken), and the lift height."""
+    """What the table limit and the CoM's bounds need: the corners of the object's extent
+    (along the axis: 1-D; on the footprint: 2-D) relative to the frame the grasps are given in,
+    each also turned by 180 degrees (a pose perceived the other way round swaps the ends, so
+    the longer reach is taken), and the lift height."""
 
-    axis_min_m: float
-    axis_max_m: float
+    corners_m: tuple[tuple[float, ...], ...]
     lift_height_m: float
 
-    def table_deg(self, offset_m: float, toward: float) -> float:
-        """Smallest turn at which an end on side ``toward`` (+1 / -1) meets the table."""
-        ends = (
-            (self.axis_max_m, -self.axis_min_m)
-            if toward > 0
-            else (-self.axis_min_m, self.axis_max_m)
-        )
-        reach = max(ends[0] - toward * offset_m, ends[1] - toward * offset_m)
+    @classmethod
+    def along_axis(cls, axis_min_m: float, axis_max_m: float, lift_height_m: float) -> Geometry:
+        """The extent [axis_min_m, axis_max_m] along the major axis."""
+        ends = (axis_min_m, axis_max_m, -axis_min_m, -axis_max_m)
+        return cls(tuple((e,) for e in ends), lift_height_m)
+
+    @classmethod
+    def footprint(
+        cls, x_m: tuple[float, float], y_m: tuple[float, float], lift_height_m: float
+    ) -> Geometry:
+        """The footprint box x_m x y_m (object frame)."""
+        box = [(x, y) for x in x_m for y in y_m]
+        return cls(tuple(box + [(-x, -y) for x, y in box]), lift_height_m)
+
+    def bounds(self) -> list[tuple[float, float]]:
+        """Per coordinate, the range of the corners: where a CoM can lie."""
+        arr = np.array(self.corners_m, dtype=np.float64)
+        return [(float(lo), float(hi)) for lo, hi in zip(arr.min(0), arr.max(0), strict=True)]
+
+    def table_deg(self, point_m: FloatArray, toward: FloatArray) -> float:
+        """Smallest turn at which the object's far end in direction ``toward`` (a unit vector
+        from the grasp ``point_m``) meets the table."""
+        arr = np.array(self.corners_m, dtype=np.float64)
+        reach = float(np.max(np.sum((arr - point_m) * toward, axis=1)))
         if reach <= self.lift_height_m:
             return 90.0
         return math.degrees(math.asin(self.lift_height_m / reach))
@@ -89,30 +107,35 @@ class Geometry:
 
 @dataclass(frozen=True, slots=True)
 class PivotFit:
-    """Interval, point and the classes of the offsets (``held``, ``pitched``, ``limited``)."""
+    """Box (per coordinate; None where unbounded), point, d0, the classes of the grasps
+    (``held``, ``pitched``, ``limited``) and the reason where there is no point."""
 
-    interval_m: tuple[float | None, float | None] | None
-    point_m: float | None
+    box_m: tuple[tuple[float | None, float | None], ...] | None
+    point_m: tuple[float, ...] | None
     dead_zone_m: float | None
     classes: tuple[str, ...]
     reason: str
 
+    @property
+    def interval_m(self) -> tuple[float | None, float | None] | None:
+        """The first coordinate's range (the axis estimate's interval)."""
+        return None if self.box_m is None else self.box_m[0]
+
 
 def classify(
     pitch_deg: FloatArray,
-    offsets: FloatArray,
+    points: FloatArray,
     toward: FloatArray,
     params: PivotParams,
     geometry: Geometry | None,
 ) -> list[str]:
     """``held`` (in the dead zone), ``pitched`` (|d| = d0 / cos), ``limited`` (a bound only)."""
     out = []
-    for p, x, s in zip(np.abs(pitch_deg), offsets, toward, strict=True):
+    for p, point, u in zip(np.abs(pitch_deg), points, toward, strict=True):
         if p <= params.held_deg:
             out.append("held")
         elif p > params.max_deg or (
-            geometry is not None
-            and p >= geometry.table_deg(float(x), float(s)) - params.table_margin_deg
+            geometry is not None and p >= geometry.table_deg(point, u) - params.table_margin_deg
         ):
             out.append("limited")
         else:
@@ -129,113 +152,140 @@ def fit_pivot(
     geometry: Geometry | None = None,
     mass_kg: float | None = None,
 ) -> PivotFit:
-    """Fit the pivot model to one median pitch per distinct offset (finite values only).
+    """Fit the pivot model to one median pitch per distinct offset on the axis.
 
     ``side_sign`` * pitch > 0 means the offset lies beyond the CoM (the CoM at smaller
     offsets). A point needs a pitched offset and either a second one or the d0 prior
     (``params.friction_torque_nm`` and ``mass_kg``).
     """
-    x = np.asarray(offsets, dtype=np.float64).ravel()
+    x = np.asarray(offsets, dtype=np.float64).reshape(-1, 1)
+    return fit_pivot_nd(
+        x,
+        np.ones_like(x),
+        pitch_deg,
+        side_sign=side_sign,
+        params=params,
+        geometry=geometry,
+        mass_kg=mass_kg,
+    )
+
+
+def fit_pivot_nd(
+    points_m: FloatArray,
+    directions: FloatArray,
+    pitch_deg: npt.ArrayLike,
+    *,
+    side_sign: float,
+    params: PivotParams,
+    geometry: Geometry | None = None,
+    mass_kg: float | None = None,
+) -> PivotFit:
+    """The pivot model for grasps at ``points_m`` (n, k) with unit gripper directions
+    ``directions`` (n, k): side_sign * pitch > 0 means (p - c) . g > 0 (the CoM behind)."""
+    pts = np.asarray(points_m, dtype=np.float64)
+    dirs = np.asarray(directions, dtype=np.float64)
     p = side_sign * np.asarray(pitch_deg, dtype=np.float64).ravel()
-    toward = -np.sign(p)  # from the grasp toward the CoM
-    classes = classify(p, x, toward, params, geometry)
+    k = pts.shape[1]
+    toward = -np.sign(p)[:, None] * dirs  # from the grasp toward the CoM
+    classes = classify(p, pts, toward, params, geometry)
     eps, tol = params.rel_tol, params.abs_tol_m
-    rows: list[tuple[float, float]] = []
+    rows: list[list[float]] = []
     rhs: list[float] = []
-    for xi, pi, si, kind in zip(x, np.abs(p), toward, classes, strict=True):
+    for point, u, g, pi, kind in zip(pts, toward, dirs, np.abs(p), classes, strict=True):
         sec = 1.0 / math.cos(math.radians(min(pi, params.max_deg)))
-        if kind == "held":  # |c - x| <= (1 + eps) d0
-            rows += [(1.0, -(1.0 + eps)), (-1.0, -(1.0 + eps))]
-            rhs += [xi + tol, -xi + tol]
-        elif kind == "pitched":  # (1 - eps) d0 sec <= s (c - x) <= (1 + eps) d0 sec
-            rows += [(si, -(1.0 + eps) * sec), (-si, (1.0 - eps) * sec)]
-            rhs += [si * xi + tol, -si * xi + tol]
-        else:  # s (c - x) >= (1 - eps) d0 sec(theta) (the turn was stopped, or is a sign only)
+        at = float(point @ u)
+        if kind == "held":  # |(c - p) . g| <= (1 + eps) d0
+            gp = float(point @ g)
+            rows += [[*g, -(1.0 + eps)], [*(-g), -(1.0 + eps)]]
+            rhs += [gp + tol, -gp + tol]
+        elif kind == "pitched":  # (1 - eps) d0 sec <= (c - p) . u <= (1 + eps) d0 sec
+            rows += [[*u, -(1.0 + eps) * sec], [*(-u), (1.0 - eps) * sec]]
+            rhs += [at + tol, -at + tol]
+        else:  # (c - p) . u >= (1 - eps) d0 sec(theta): the turn was stopped, or a sign only
             sec = sec if pi <= params.max_deg else 1.0
-            rows.append((-si, (1.0 - eps) * sec))
-            rhs.append(-si * xi + tol)
+            rows.append([*(-u), (1.0 - eps) * sec])
+            rhs.append(-at + tol)
     prior = None
     if params.friction_torque_nm is not None and mass_kg is not None and mass_kg > 0.0:
         d0p = params.friction_torque_nm / (mass_kg * G_MPS2)
         prior = (d0p, (d0p * (1.0 - params.torque_rel_tol), d0p * (1.0 + params.torque_rel_tol)))
     # The CoM lies on the object and the dead zone is no longer than it: the object's extent
-    # where known, else the sampled offsets widened by their span.
+    # where known, else the sampled grasps widened by their span.
     if geometry is not None:
-        c_bounds = (
-            min(geometry.axis_min_m, -geometry.axis_max_m),
-            max(geometry.axis_max_m, -geometry.axis_min_m),
-        )
+        c_bounds = geometry.bounds()
     else:
-        span = float(x.max() - x.min())
-        c_bounds = (float(x.min()) - span, float(x.max()) + span)
-    length = c_bounds[1] - c_bounds[0]
+        lo, hi = pts.min(0), pts.max(0)
+        span = float(np.max(hi - lo))
+        c_bounds = [(float(a) - span, float(b) + span) for a, b in zip(lo, hi, strict=True)]
+    length = max(b - a for a, b in c_bounds)
     d0_bounds = prior[1] if prior is not None else (0.0, length)
+    bounds = [*c_bounds, d0_bounds]
     a_ub, b_ub = np.array(rows, dtype=np.float64), np.array(rhs, dtype=np.float64)
-    ends: list[float | None] = []
-    for direction in (1.0, -1.0):
-        res = linprog(
-            [direction, 0.0],
-            A_ub=a_ub,
-            b_ub=b_ub,
-            bounds=[c_bounds, d0_bounds],
-            method="highs",
-        )
-        if res.status == 2:
-            return PivotFit(
-                None, None, None, tuple(classes), "the pitches contradict the pivot model"
-            )
-        ends.append(None if res.status == 3 else float(res.x[0]))
-    interval = (ends[0], ends[1])
-    pitched = [i for i, k in enumerate(classes) if k == "pitched"]
+    box: list[tuple[float | None, float | None]] = []
+    for axis in range(k):
+        ends: list[float | None] = []
+        for direction in (1.0, -1.0):
+            cost = np.zeros(k + 1)
+            cost[axis] = direction
+            res = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs")
+            if res.status == 2:
+                why = "the pitches contradict the pivot model"
+                return PivotFit(None, None, None, tuple(classes), why)
+            ends.append(None if res.status == 3 else float(res.x[axis]))
+        box.append((ends[0], ends[1]))
+    pitched = [i for i, kind in enumerate(classes) if kind == "pitched"]
     if not pitched:
-        why = "no offset pitched short of a limit: the magnitudes say nothing of the arm"
-        return PivotFit(interval, None, None, tuple(classes), why)
-    if prior is None and np.unique(x[pitched]).size < 2:
-        why = "one pitched offset and no d0 prior (friction torque, mass): (c, d0) not identifiable"
-        return PivotFit(interval, None, None, tuple(classes), why)
-    point, d0 = _l1_point(
-        x, np.abs(p), toward, pitched, a_ub, b_ub, (c_bounds, d0_bounds), prior, params
-    )
-    if point is None:
-        return PivotFit(interval, None, None, tuple(classes), "the L1 fit did not converge")
+        why = "no grasp pitched short of a limit: the magnitudes say nothing of the arm"
+        return PivotFit(tuple(box), None, None, tuple(classes), why)
+    rank = np.linalg.matrix_rank(dirs[pitched]) if k > 1 else 1
+    if rank < k:
+        why = "every pitched grasp had one gripper direction: the CoM is fixed along it only"
+        return PivotFit(tuple(box), None, None, tuple(classes), why)
+    distinct = np.unique(np.column_stack([pts[pitched], dirs[pitched]]), axis=0).shape[0]
+    if prior is None and distinct < k + 1:
+        why = "too few pitched grasps and no d0 prior (friction torque, mass): not identifiable"
+        return PivotFit(tuple(box), None, None, tuple(classes), why)
+    sol = _l1_point(pts, np.abs(p), toward, pitched, a_ub, b_ub, bounds, prior, params)
+    if sol is None:
+        return PivotFit(tuple(box), None, None, tuple(classes), "the L1 fit did not converge")
+    point, d0 = sol[:k], sol[k]
     edge = 1e-6 * max(length, 1e-3)
-    at_edge = min(point - c_bounds[0], c_bounds[1] - point) <= edge or (
-        prior is None and d0 is not None and d0_bounds[1] - d0 <= edge
-    )
-    if at_edge:
+    at_edge = any(min(v - a, b - v) <= edge for v, (a, b) in zip(point, c_bounds, strict=True))
+    if at_edge or (prior is None and d0_bounds[1] - d0 <= edge):
         why = "the fit runs to the edge of the object or of d0: the turns do not fix the arm"
-        return PivotFit(interval, None, None, tuple(classes), why)
-    return PivotFit(interval, point, d0, tuple(classes), "")
+        return PivotFit(tuple(box), None, None, tuple(classes), why)
+    return PivotFit(tuple(box), tuple(point), d0, tuple(classes), "")
 
 
 def _l1_point(
-    x: FloatArray,
+    pts: FloatArray,
     p: FloatArray,
     toward: FloatArray,
     pitched: list[int],
     a_ub: FloatArray,
     b_ub: FloatArray,
-    bounds: tuple[tuple[float, float], tuple[float, float]],
+    bounds: list[tuple[float, float]],
     prior: tuple[float, tuple[float, float]] | None,
     params: PivotParams,
-) -> tuple[float | None, float | None]:
-    """min sum |s (c - x) cos(theta) - d0| (+ |d0 - prior|) inside the constraints."""
+) -> list[float] | None:
+    """min sum |(c - p) . u cos(theta) - d0| (+ |d0 - prior|) inside the constraints."""
+    nk = pts.shape[1] + 1  # c, d0
     m = len(pitched) + (1 if prior is not None else 0)
-    nv = 2 + 2 * m  # c, d0, then (r+, r-) per term
+    nv = nk + 2 * m  # then (r+, r-) per term
     eq_rows, eq_rhs = [], []
     for j, i in enumerate(pitched):
         cos = math.cos(math.radians(min(p[i], params.max_deg)))
         row = np.zeros(nv)
-        row[0], row[1] = toward[i] * cos, -1.0
-        row[2 + 2 * j], row[3 + 2 * j] = -1.0, 1.0
+        row[: nk - 1], row[nk - 1] = toward[i] * cos, -1.0
+        row[nk + 2 * j], row[nk + 2 * j + 1] = -1.0, 1.0
         eq_rows.append(row)
-        eq_rhs.append(toward[i] * x[i] * cos)
+        eq_rhs.append(float(pts[i] @ toward[i]) * cos)
     if prior is not None:
         row = np.zeros(nv)
-        row[1], row[2 * m], row[2 * m + 1] = 1.0, -1.0, 1.0
+        row[nk - 1], row[nv - 2], row[nv - 1] = 1.0, -1.0, 1.0
         eq_rows.append(row)
         eq_rhs.append(prior[0])
-    cost = np.concatenate([[0.0, 0.0], np.ones(2 * m)])
+    cost = np.concatenate([np.zeros(nk), np.ones(2 * m)])
     a_full = np.hstack([a_ub, np.zeros((a_ub.shape[0], 2 * m))])
     res = linprog(
         cost,
@@ -247,8 +297,8 @@ def _l1_point(
         method="highs",
     )
     if res.status != 0:
-        return None, None
-    return float(res.x[0]), float(res.x[1])
+        return None
+    return [float(v) for v in res.x[:nk]]
 
 
 __all__ = [
@@ -259,4 +309,5 @@ __all__ = [
     "PivotParams",
     "classify",
     "fit_pivot",
+    "fit_pivot_nd",
 ]
