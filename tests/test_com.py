@@ -134,28 +134,46 @@ def test_theil_sen_batch_matches_scipy() -> None:
         assert intercept[b] == pytest.approx(res.intercept)
 
 
+def _grid_pivot(
+    com: tuple[float, float], seed: int, *, n: int = 48, d0: float = 0.015, cell_m: float = 0.025
+) -> pl.DataFrame:
+    """A grid trials table whose pitches follow the pivot model with arm (c - p) . x_g (the
+    twin's convention: the pitch has the arm's sign)."""
+    rng = np.random.default_rng(seed)
+    df = synthetic_trials(rng, n_trials=n, strategy="grid", com_m=com, cell_m=cell_m)
+    yaw = df["grasp_yaw_obj_rad"].to_numpy()
+    arm = (com[0] - df["grasp_x_obj_m"].to_numpy()) * np.cos(yaw) + (
+        com[1] - df["grasp_y_obj_m"].to_numpy()
+    ) * np.sin(yaw)
+    turn = np.degrees(np.arccos(np.minimum(1.0, d0 / np.maximum(np.abs(arm), 1e-9))))
+    pitch = np.where(np.abs(arm) <= d0, 30.0 * arm, np.sign(arm) * turn)
+    return df.with_columns(pl.Series("delta_theta_deg", pitch + rng.normal(0.0, 0.3, arm.size)))
+
+
 def test_grid_recovers_2d_com() -> None:
-    df = synthetic_trials(
-        np.random.default_rng(7), n_trials=48, strategy="grid", com_m=(0.012, -0.008), noise_deg=0.5
-    )
+    df = _grid_pivot((0.012, -0.008), 7)
     ((name, est),) = com_from_trials(
         df, objects={"synthetic": {"com_m": [0.012, -0.008, 0.02]}}, rng=np.random.default_rng(0)
     )
     assert name == "synthetic"
     d = est.to_json()
-    assert d["kind"] == "grid" and d["identifiable"]
+    assert d["kind"] == "grid" and d["identifiable"], d["reason"]
     cx, cy = d["com_xy_m"]
-    assert cx == pytest.approx(0.012, abs=0.002) and cy == pytest.approx(-0.008, abs=0.002)
-    assert d["ci_x_m"][0] < cx < d["ci_x_m"][1]
+    assert cx == pytest.approx(0.012, abs=0.003) and cy == pytest.approx(-0.008, abs=0.003)
+    assert d["ci_x_m"][0] <= 0.012 <= d["ci_x_m"][1] and d["ci_y_m"][0] <= -0.008 <= d["ci_y_m"][1]
     assert d["error_xy_m"] == pytest.approx([cx - 0.012, cy + 0.008])
+    assert d["region"] == "pivot model" and "pitched" in d["grasp_classes"]
 
 
 def test_grid_single_yaw_and_missing_columns() -> None:
     rng = np.random.default_rng(8)
     px, py = rng.uniform(-0.03, 0.03, 20), rng.uniform(-0.02, 0.02, 20)
-    pitch = 400 * (0.01 - px)
+    arm = 0.01 - px
+    turn = np.degrees(np.arccos(np.minimum(1.0, 0.015 / np.maximum(np.abs(arm), 1e-9))))
+    pitch = np.where(np.abs(arm) <= 0.015, 30.0 * arm, np.sign(arm) * turn)
     est = estimate_com_grid(px, py, np.zeros(20), pitch, rng=rng)
     assert not est.identifiable and "one gripper direction" in est.reason
+    assert est.ci_x_m is not None and est.ci_x_m[0] <= 0.01 <= est.ci_x_m[1]
     df = synthetic_trials(rng, n_trials=24, strategy="grid").drop("grasp_yaw_obj_rad")
     ((_, est2),) = com_from_trials(df, rng=rng)
     assert not est2.identifiable and "grasp_yaw_obj_rad" in est2.reason
@@ -242,16 +260,16 @@ def test_truth_follows_the_frame_the_candidates_were_placed_in() -> None:
     assert est.to_json()["truth_m"] == pytest.approx(-0.01)
 
 
-def test_grid_estimate_off_the_object_is_refused_and_the_interval_stays_on_it() -> None:
-    df = synthetic_trials(
-        np.random.default_rng(7), n_trials=48, strategy="grid", com_m=(0.012, -0.008), noise_deg=0.5
-    )
-    # an object record whose footprint lies away from where every pitch says the CoM is
+def test_grid_region_never_leaves_the_object() -> None:
+    """The region is clipped to the footprint; a footprint away from every pitch's CoM is
+    refused with the reason."""
+    df = _grid_pivot((0.012, -0.008), 7)
     tiny = {"com_m": [0.012, -0.008, 0.0], "bounds_m": [[-0.06, -0.06, 0], [-0.05, -0.05, 0]]}
     ((_, est),) = com_from_trials(df, objects={"synthetic": tiny}, rng=np.random.default_rng(0))
-    assert not est.identifiable and "on the object" in est.reason
-    wide = {**tiny, "bounds_m": [[-0.2, -0.2, 0.0], [0.2, 0.2, 0.0]]}
+    assert not est.identifiable and est.com_xy_m is None
+    assert "contradict" in est.reason or "on the object" in est.reason
+    wide = {**tiny, "bounds_m": [[-0.04, -0.03, 0.0], [0.04, 0.03, 0.0]]}
     ((_, ok),) = com_from_trials(df, objects={"synthetic": wide}, rng=np.random.default_rng(0))
     assert ok.identifiable and ok.ci_x_m is not None and ok.ci_y_m is not None
-    assert -0.2 <= ok.ci_x_m[0] <= 0.012 <= ok.ci_x_m[1] <= 0.2  # covers the truth, on the object
-    assert -0.2 <= ok.ci_y_m[0] <= -0.008 <= ok.ci_y_m[1] <= 0.2
+    assert -0.04 <= ok.ci_x_m[0] <= 0.012 <= ok.ci_x_m[1] <= 0.04  # covers the truth, on it
+    assert -0.03 <= ok.ci_y_m[0] <= -0.008 <= ok.ci_y_m[1] <= 0.03

@@ -112,6 +112,9 @@ def com_from_trials(
                     level=level,
                     truth_xy_m=truth_xy(obj, com_xy),
                     footprint_m=_footprint(obj),
+                    model=model,
+                    mass_kg=_mass(obj),
+                    lift_height_m=_lift(configs, name),
                 )
         else:
             offs = part.get_column("grasp_offset").cast(pl.Float64).fill_null(np.nan).to_numpy()
@@ -159,15 +162,20 @@ def _mass(obj: dict[str, Any] | None) -> float | None:
     return float(mass) if isinstance(mass, (int, float)) and mass > 0 else None
 
 
+def _lift(configs: dict[str, dict[str, Any]] | None, name: object) -> float | None:
+    twin = (configs or {}).get(str(name), {}).get("twin")
+    physics = twin.get("physics") if isinstance(twin, dict) else None
+    lift = physics.get("lift_height_m") if isinstance(physics, dict) else None
+    return float(lift) if isinstance(lift, (int, float)) and lift > 0 else None
+
+
 def geometry_of(obj: dict[str, Any] | None, config: dict[str, Any] | None) -> Geometry | None:
     """The table limit's geometry: the object record's ``bounds_m`` projected on its
     ``major_axis`` from ``centroid_m``, and the lift height of the session's config (the
     twin's ``physics.lift_height_m``). None where either is missing."""
-    twin = (config or {}).get("twin")
-    physics = twin.get("physics") if isinstance(twin, dict) else None
-    lift = physics.get("lift_height_m") if isinstance(physics, dict) else None
+    lift = _lift({"s": config} if config else None, "s")
     bounds = (obj or {}).get("bounds_m")
-    if not isinstance(lift, (int, float)) or lift <= 0 or not bounds:
+    if lift is None or not bounds:
         return None
     lo, hi = (np.asarray(b, dtype=np.float64) for b in bounds)
     axis = np.asarray((obj or {}).get("major_axis", (1.0, 0.0, 0.0)), dtype=np.float64)

@@ -18,6 +18,7 @@ import numpy.typing as npt
 from scipy import stats as sps
 
 from comgrasp.analysis.com_axis import _check_rng, _lst
+from comgrasp.analysis.com_model import Geometry, PivotParams, fit_pivot_nd
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -40,6 +41,11 @@ class GridComEstimate:
     level: float = 0.95
     truth_xy_m: tuple[float, float] | None = None
     error_xy_m: tuple[float, float] | None = None
+    #: The pivot model's dead zone at the fit, and how each distinct grasp entered the model.
+    dead_zone_m: float | None = None
+    grasp_classes: tuple[str, ...] = ()
+    #: Where the region comes from: "pivot model" or, where the model failed, "sign region".
+    region: str = ""
 
     def to_json(self) -> dict[str, Any]:
         """Plain dict for ``comgrasp com --json``."""
@@ -56,6 +62,9 @@ class GridComEstimate:
             "level": self.level,
             "truth_xy_m": _lst(self.truth_xy_m),
             "error_xy_m": _lst(self.error_xy_m),
+            "dead_zone_m": self.dead_zone_m,
+            "grasp_classes": list(self.grasp_classes),
+            "region": self.region,
         }
 
 
@@ -71,16 +80,21 @@ def estimate_com_grid(
     truth_xy_m: tuple[float, float] | None = None,
     footprint_m: tuple[tuple[float, float], tuple[float, float]] | None = None,
     sign_threshold_deg: float = 2.0,
+    model: PivotParams | None = None,
+    mass_kg: float | None = None,
+    lift_height_m: float | None = None,
 ) -> GridComEstimate:
-    """CoM (x, y) on the footprint from pitch ~ k ((c - p) . x_g), x_g = (cos yaw, sin yaw).
+    """CoM (x, y) on the footprint from the pivot model with arm (c - p) . x_g, x_g = (cos yaw,
+    sin yaw), fitted to the median pitch of each distinct grasp (point and direction).
 
-    Least squares of pitch on [x_g, -(p . x_g)] gives (k c, k). The interval is the 2-D sign
-    bracket (:func:`sign_region`): the box around the CoMs that every trial pitched by more
-    than ``sign_threshold_deg`` allows, inside ``footprint_m`` (((x_min, x_max), (y_min,
-    y_max)), object frame) when given. The point is the fit where the region allows it, else
-    the region's deepest point. Needs two or more gripper directions; an estimate off the
-    object, an empty region or an unbounded one is refused with the reason. ``rng`` and
-    ``n_boot`` are kept for the signature's sake (no bootstrap: it missed the dead zone's bias).
+    The region is the box of the CoMs the model allows (:func:`fit_pivot_nd`), inside
+    ``footprint_m`` (((x_min, x_max), (y_min, y_max)), object frame) when given, so never
+    wider than the object; where the model is contradicted, the sign region
+    (:func:`sign_region`) instead, with no point. ``k_deg_per_m`` / ``k_t``: the linear
+    torque fit pitch ~ k ((c - p) . x_g), kept as a diagnostic (its sign gives the side
+    convention where significant, else the twin's: pitch of the sign of the arm). A point
+    needs pitched grasps in two gripper directions (or one with the d0 prior, ``mass_kg``).
+    ``rng`` and ``n_boot`` are kept for the signature's sake.
     """
     _check_rng(rng)
     if n_boot < 10:
@@ -95,66 +109,99 @@ def estimate_com_grid(
     keep = np.isfinite(cols[0]) & np.isfinite(cols[1]) & np.isfinite(yaw) & np.isfinite(pitch)
     px, py, yaw, y = cols[0][keep], cols[1][keep], yaw[keep], pitch[keep]
     n = int(y.size)
+    info: dict[str, Any] = {"level": level, "truth_xy_m": truth_xy_m}
 
     def fail(reason: str, k: float | None = None, k_t: float | None = None) -> GridComEstimate:
-        return GridComEstimate(n, False, reason, None, None, None, k, k_t, level, truth_xy_m)
+        return GridComEstimate(n, False, reason, None, None, None, k, k_t, **info)
 
-    if n < 6:
-        # three unknowns: fewer than three residual degrees of freedom leave the bootstrap
-        # resampling an (almost) exact fit, whose interval collapses around any value
-        return fail(f"needs >= 6 trials with pose and measured pitch, has {n}")
+    if n < 3:
+        return fail(f"needs >= 3 trials with pose and measured pitch, has {n}")
+    k, k_t = _linear_k(px, py, yaw, y, level)
+    significant = k is not None and k_t is not None and abs(k_t) > _t_crit(n - 3, level)
+    side = -math.copysign(1.0, k) if significant and k is not None else -1.0
+    points, dirs, medians = _per_grasp(px, py, yaw, y)
+    geometry = None
+    if footprint_m is not None and lift_height_m is not None:
+        geometry = Geometry.footprint(footprint_m[0], footprint_m[1], lift_height_m)
+    fit = fit_pivot_nd(
+        points,
+        dirs,
+        medians,
+        side_sign=side,
+        params=model if model is not None else PivotParams(),
+        geometry=geometry,
+        mass_kg=mass_kg,
+        bounds_m=None if footprint_m is None else list(footprint_m),
+    )
+    info["grasp_classes"] = fit.classes
+    if fit.box_m is None:  # the model is contradicted: the signs alone
+        region = sign_region(
+            px, py, yaw, y, k_sign=-side, threshold_deg=sign_threshold_deg, footprint_m=footprint_m
+        )
+        if isinstance(region, str):
+            return fail(f"{fit.reason}; {region}", k, k_t)
+        info.update(region="sign region")
+        return GridComEstimate(n, False, fit.reason, None, region[0], region[1], k, k_t, **info)
+    box = [
+        _clip(b, None if footprint_m is None else footprint_m[i]) for i, b in enumerate(fit.box_m)
+    ]
+    ci_x, ci_y = box[0], box[1]
+    info.update(region="pivot model")
+    if fit.point_m is None or ci_x is None or ci_y is None:
+        reason = fit.reason or "the model leaves the CoM unbounded on the footprint"
+        return GridComEstimate(n, False, reason, None, ci_x, ci_y, k, k_t, **info)
+    c = (fit.point_m[0], fit.point_m[1])
+    err = None if truth_xy_m is None else (c[0] - truth_xy_m[0], c[1] - truth_xy_m[1])
+    return GridComEstimate(
+        n, True, "", c, ci_x, ci_y, k, k_t, error_xy_m=err, dead_zone_m=fit.dead_zone_m, **info
+    )
+
+
+def _clip(
+    ends: tuple[float | None, float | None], limits: tuple[float, float] | None
+) -> tuple[float, float] | None:
+    """A box side inside the footprint (None where unbounded and no footprint)."""
+    lo, hi = ends
+    if limits is not None:
+        lo = limits[0] if lo is None else max(lo, limits[0])
+        hi = limits[1] if hi is None else min(hi, limits[1])
+    return None if lo is None or hi is None else (lo, hi)
+
+
+def _per_grasp(
+    px: FloatArray, py: FloatArray, yaw: FloatArray, pitch: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """One (point, direction, median pitch) per distinct grasp (0.1 mm, 1 mrad)."""
+    key = np.column_stack([np.round(px * 1e4), np.round(py * 1e4), np.round(yaw * 1e3)])
+    _, inverse = np.unique(key, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    groups = range(int(inverse.max()) + 1)
+    points = np.array([[px[inverse == g].mean(), py[inverse == g].mean()] for g in groups])
+    angle = np.array([float(np.median(yaw[inverse == g])) for g in groups])
+    dirs = np.column_stack([np.cos(angle), np.sin(angle)])
+    medians = np.array([float(np.median(pitch[inverse == g])) for g in groups])
+    return points, dirs, medians
+
+
+def _t_crit(dof: int, level: float) -> float:
+    return float(sps.t.ppf(0.5 + level / 2.0, max(dof, 1)))
+
+
+def _linear_k(
+    px: FloatArray, py: FloatArray, yaw: FloatArray, y: FloatArray, level: float
+) -> tuple[float | None, float | None]:
+    """k and its t of the linear torque fit, None where the design is rank-deficient."""
     design = _grid_design(px, py, yaw)
     sol, _, rank, _ = np.linalg.lstsq(design, y, rcond=None)
-    if rank < 3:
-        return fail("all grasps share one gripper direction: the CoM is not identifiable in 2-D")
+    dof = y.size - 3
+    if rank < 3 or dof <= 0:
+        return None, None
     resid = y - design @ sol
-    dof = n - 3
-    s2 = float(resid @ resid) / dof if dof > 0 else math.nan
+    s2 = float(resid @ resid) / dof
     cov = s2 * np.linalg.inv(design.T @ design)
     k = float(sol[2])
     se_k = math.sqrt(cov[2, 2]) if cov[2, 2] > 0 else 0.0
-    k_t = k / se_k if se_k > 0 else (math.inf if k != 0 else 0.0)
-    t_crit = float(sps.t.ppf(0.5 + level / 2.0, max(dof, 1)))
-    if not abs(k_t) > t_crit:
-        return fail("pitch does not depend significantly on the grasp point (k ~ 0)", k, k_t)
-    c = (float(sol[0] / k), float(sol[1] / k))
-    region = sign_region(
-        px,
-        py,
-        yaw,
-        y,
-        k_sign=math.copysign(1.0, k),
-        threshold_deg=sign_threshold_deg,
-        footprint_m=footprint_m,
-    )
-    if isinstance(region, str):
-        return fail(region, k, k_t)
-    ci_x, ci_y, centre = region
-    if not (ci_x[0] <= c[0] <= ci_x[1] and ci_y[0] <= c[1] <= ci_y[1]):
-        c = centre  # the fit lies where the signs forbid: the region's deepest point instead
-    if footprint_m is not None:
-        for name, value, (lo, hi) in (("x", c[0], footprint_m[0]), ("y", c[1], footprint_m[1])):
-            if not (lo <= value <= hi):
-                return fail(
-                    f"estimate {name} = {value:+.4f} m lies off the object "
-                    f"[{lo:+.4f}, {hi:+.4f}] m",
-                    k,
-                    k_t,
-                )
-    err = None if truth_xy_m is None else (c[0] - truth_xy_m[0], c[1] - truth_xy_m[1])
-    return GridComEstimate(
-        n=n,
-        identifiable=True,
-        reason="",
-        com_xy_m=c,
-        ci_x_m=ci_x,
-        ci_y_m=ci_y,
-        k_deg_per_m=k,
-        k_t=k_t,
-        level=level,
-        truth_xy_m=truth_xy_m,
-        error_xy_m=err,
-    )
+    return k, (k / se_k if se_k > 0 else (math.inf if k != 0 else 0.0))
 
 
 def sign_region(

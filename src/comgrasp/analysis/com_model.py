@@ -179,9 +179,11 @@ def fit_pivot_nd(
     params: PivotParams,
     geometry: Geometry | None = None,
     mass_kg: float | None = None,
+    bounds_m: list[tuple[float, float]] | None = None,
 ) -> PivotFit:
     """The pivot model for grasps at ``points_m`` (n, k) with unit gripper directions
-    ``directions`` (n, k): side_sign * pitch > 0 means (p - c) . g > 0 (the CoM behind)."""
+    ``directions`` (n, k): side_sign * pitch > 0 means (p - c) . g > 0 (the CoM behind).
+    ``bounds_m``: where the CoM can lie, per coordinate (default: the geometry's extent)."""
     pts = np.asarray(points_m, dtype=np.float64)
     dirs = np.asarray(directions, dtype=np.float64)
     p = side_sign * np.asarray(pitch_deg, dtype=np.float64).ravel()
@@ -211,7 +213,9 @@ def fit_pivot_nd(
         prior = (d0p, (d0p * (1.0 - params.torque_rel_tol), d0p * (1.0 + params.torque_rel_tol)))
     # The CoM lies on the object and the dead zone is no longer than it: the object's extent
     # where known, else the sampled grasps widened by their span.
-    if geometry is not None:
+    if bounds_m is not None:
+        c_bounds = list(bounds_m)
+    elif geometry is not None:
         c_bounds = geometry.bounds()
     else:
         lo, hi = pts.min(0), pts.max(0)
