@@ -125,6 +125,7 @@ def com_from_trials(
                 n_boot=n_boot,
                 level=level,
                 truth_offset_m=truth_axis_offset(obj, com_xy),
+                side_sign=_axis_side(part),
                 model=model,
                 geometry=geometry_of(obj, (configs or {}).get(str(name))),
                 mass_kg=_mass(obj),
@@ -155,6 +156,22 @@ def _footprint(
         return None
     lo, hi = bounds
     return ((float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1])))
+
+
+def _axis_side(part: Any) -> float | None:
+    """The pitch convention along the axis from the gripper's direction where recorded: the
+    pitch has the sign of the arm (c - p) . x_g, so +1 (dtheta > 0 beyond the CoM) when the
+    gripper's x axis points along -offset (cos(yaw) < 0, the twin's), -1 when along it."""
+    import polars as pl
+
+    if "grasp_yaw_obj_rad" not in part.columns:
+        return None
+    yaw = part["grasp_yaw_obj_rad"].cast(pl.Float64).fill_null(np.nan).to_numpy()
+    yaw = yaw[np.isfinite(yaw)]
+    if not yaw.size:
+        return None
+    along = float(np.median(np.cos(yaw)))
+    return None if abs(along) < 0.5 else -float(np.sign(along))
 
 
 def _mass(obj: dict[str, Any] | None) -> float | None:

@@ -127,7 +127,7 @@ def estimate_com_axis(
     level: float = 0.95,
     truth_offset_m: float | None = None,
     sign_threshold_deg: float = 2.0,
-    side_sign: float = 1.0,
+    side_sign: float | None = None,
     model: PivotParams | None = None,
     geometry: Geometry | None = None,
     mass_kg: float | None = None,
@@ -138,10 +138,12 @@ def estimate_com_axis(
 
     Trials with NaN pitch (unmeasured: drops, flagged faces) or NaN offset are left out. A
     trial with |pitch| > ``sign_threshold_deg`` tells the CoM's side; which sign means which
-    side follows the Theil-Sen slope where it is significant, else ``side_sign`` (+1:
-    dtheta > 0 beyond the CoM along +offset, the twin's convention). ``crossing_m`` is the
-    Theil-Sen line's zero crossing, ``bootstrap_ci_m`` its percentile bootstrap (``n_boot``
-    draws from ``rng``): both kept for comparison, both biased by the dead zone.
+    side is ``side_sign`` (+1: dtheta > 0 beyond the CoM along +offset; the caller knows it
+    from the gripper's direction, :func:`comgrasp.analysis.com.com_from_trials`), else the
+    Theil-Sen slope's sign where it is significant, else +1 (the twin's convention).
+    ``crossing_m`` is the Theil-Sen line's zero crossing, ``bootstrap_ci_m`` its percentile
+    bootstrap (``n_boot`` draws from ``rng``): both kept for comparison, both biased by the
+    dead zone.
     ``level`` is reported; the model interval's width comes from the model's tolerance.
     """
     _check_rng(rng)
@@ -182,7 +184,10 @@ def estimate_com_axis(
         slope_deg_per_m=slope, slope_ci=slope_ci, intercept_deg=intercept, crossing_m=crossing
     )
     significant = slope_ci[0] > 0.0 or slope_ci[1] < 0.0
-    side = math.copysign(1.0, slope) if significant else side_sign
+    if side_sign is not None:
+        side = math.copysign(1.0, side_sign)
+    else:
+        side = math.copysign(1.0, slope) if significant else 1.0
     bracket = sign_bracket(x, y, threshold_deg=sign_threshold_deg, side_sign=side)
     bracket.pop("_pitches")
     lower, upper = bracket["lower_bound_m"], bracket["upper_bound_m"]

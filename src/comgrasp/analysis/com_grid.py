@@ -15,7 +15,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy import stats as sps
 
 from comgrasp.analysis.com_axis import _check_rng, _lst
 from comgrasp.analysis.com_model import Geometry, PivotParams, fit_pivot_nd
@@ -83,6 +82,7 @@ def estimate_com_grid(
     model: PivotParams | None = None,
     mass_kg: float | None = None,
     lift_height_m: float | None = None,
+    side_sign: float = -1.0,
 ) -> GridComEstimate:
     """CoM (x, y) on the footprint from the pivot model with arm (c - p) . x_g, x_g = (cos yaw,
     sin yaw), fitted to the median pitch of each distinct grasp (point and direction).
@@ -90,9 +90,11 @@ def estimate_com_grid(
     The region is the box of the CoMs the model allows (:func:`fit_pivot_nd`), inside
     ``footprint_m`` (((x_min, x_max), (y_min, y_max)), object frame) when given, so never
     wider than the object; where the model is contradicted, the sign region
-    (:func:`sign_region`) instead, with no point. ``k_deg_per_m`` / ``k_t``: the linear
-    torque fit pitch ~ k ((c - p) . x_g), kept as a diagnostic (its sign gives the side
-    convention where significant, else the twin's: pitch of the sign of the arm). A point
+    (:func:`sign_region`) instead, with no point. ``side_sign`` -1: the pitch has the sign of
+    the arm (c - p) . x_g, the stability pipeline's convention (dtheta = -phi about the TCP
+    y axis; the twin's truth follows it on every trial). ``k_deg_per_m`` / ``k_t``: the
+    linear torque fit pitch ~ k ((c - p) . x_g), a diagnostic only (a line through the dead
+    zone: its sign is not trusted to set the convention). A point
     needs pitched grasps in two gripper directions (or one with the d0 prior, ``mass_kg``).
     ``rng`` and ``n_boot`` are kept for the signature's sake.
     """
@@ -117,8 +119,7 @@ def estimate_com_grid(
     if n < 3:
         return fail(f"needs >= 3 trials with pose and measured pitch, has {n}")
     k, k_t = _linear_k(px, py, yaw, y, level)
-    significant = k is not None and k_t is not None and abs(k_t) > _t_crit(n - 3, level)
-    side = -math.copysign(1.0, k) if significant and k is not None else -1.0
+    side = math.copysign(1.0, side_sign)
     points, dirs, medians = _per_grasp(px, py, yaw, y)
     geometry = None
     if footprint_m is not None and lift_height_m is not None:
@@ -181,10 +182,6 @@ def _per_grasp(
     dirs = np.column_stack([np.cos(angle), np.sin(angle)])
     medians = np.array([float(np.median(pitch[inverse == g])) for g in groups])
     return points, dirs, medians
-
-
-def _t_crit(dof: int, level: float) -> float:
-    return float(sps.t.ppf(0.5 + level / 2.0, max(dof, 1)))
 
 
 def _linear_k(

@@ -33,7 +33,7 @@ FloatArray = npt.NDArray[np.float64]
 G_MPS2 = 9.81
 #: The twin gripper's friction torque about the grasp line (N m), measured on twin sessions
 #: of known CoM (seeds 21-23 of the study in docs/stability.md, none of the tests' seeds).
-TWIN_FRICTION_TORQUE_NM = 0.040
+TWIN_FRICTION_TORQUE_NM = 0.041
 
 
 @dataclass(frozen=True, slots=True)
