@@ -273,3 +273,46 @@ def test_grid_region_never_leaves_the_object() -> None:
     assert ok.identifiable and ok.ci_x_m is not None and ok.ci_y_m is not None
     assert -0.04 <= ok.ci_x_m[0] <= 0.012 <= ok.ci_x_m[1] <= 0.04  # covers the truth, on it
     assert -0.03 <= ok.ci_y_m[0] <= -0.008 <= ok.ci_y_m[1] <= 0.03
+
+
+def _twin_like_session(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """One simulated major-axis session with the twin's departures from the ideal pivot: d0
+    grows by up to 10 % with the turn, the far end stops the turn at the table, 25 trials
+    spread unevenly over five offsets, drops (NaN), 0.3 deg of noise."""
+    mass = float(rng.uniform(0.1, 0.2))
+    d0 = 0.041 / (mass * 9.81) * float(rng.uniform(0.9, 1.1))  # the torque known to 10 %
+    c = float(rng.uniform(-0.08, 0.08))
+    offsets = np.array([-0.1, -0.05, 0.0, 0.05, 0.1])
+    x = rng.choice(offsets, size=25, p=rng.dirichlet(np.ones(5)))
+    arm = np.abs(x - c)
+    turn = np.degrees(np.arccos(np.minimum(1.0, d0 / np.maximum(arm, 1e-9))))
+    turn = np.degrees(  # d0 grows with the turn
+        np.arccos(np.minimum(1.0, d0 * (1 + 0.1 * turn / 45) / np.maximum(arm, 1e-9)))
+    )
+    reach = 0.13 + np.where(x > c, x, -x)  # to the far end on the CoM's side
+    table = np.degrees(np.arcsin(np.minimum(1.0, 0.1 / reach)))
+    pitch = np.where(arm <= d0, 20.0 * (x - c), np.sign(x - c) * np.minimum(turn, table))
+    pitch = pitch + rng.normal(0.0, 0.3, x.size)
+    pitch[rng.random(x.size) < 0.1] = np.nan
+    return x, pitch, c, mass
+
+
+def test_calibration_on_a_fixed_set_of_simulated_sessions() -> None:
+    """The calibration check of docs/stability.md on simulated data: intervals cover the truth
+    on >= 90 % of 40 sessions; point estimates within 5 mm (median)."""
+    rng = np.random.default_rng(2024)
+    geometry = Geometry.along_axis(-0.13, 0.13, 0.1)
+    covered, bounded, errors = 0, 0, []
+    for _ in range(40):
+        x, pitch, c, mass = _twin_like_session(rng)
+        est = estimate_com_axis(
+            x, pitch, rng=rng, n_boot=20, truth_offset_m=c, geometry=geometry, mass_kg=mass
+        )
+        if est.model_bounds_m is not None:
+            lo, hi = est.model_bounds_m
+            bounded += 1
+            covered += (lo is None or lo <= c) and (hi is None or c <= hi)
+        if est.error_m is not None:
+            errors.append(abs(est.error_m))
+    assert bounded >= 30 and covered / bounded >= 0.9, (covered, bounded)
+    assert len(errors) >= 10 and float(np.median(errors)) <= 0.005, errors
