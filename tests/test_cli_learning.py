@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -138,7 +139,23 @@ def test_ablate_writes_parquet(tables: dict[str, Path], tmp_path: Path) -> None:
     assert {"best_action", "best_cell_i", "kendall_tau", "differs", "best_q"} <= set(frame.columns)
 
 
-def test_com_json(tables: dict[str, Path]) -> None:
+def test_com_json(tmp_path: Path) -> None:
+    # pitches from the friction-limited pivot the estimate models (docs/learning.md)
+    major = synthetic_trials(
+        np.random.default_rng(1), n_trials=30, session="bar_run", dead_zone_m=0.025
+    )
+    grid = synthetic_trials(
+        np.random.default_rng(7),
+        n_trials=48,
+        strategy="grid",
+        com_m=(0.012, -0.008),
+        session="tee_run",
+        dead_zone_m=0.015,
+        noise_deg=0.3,
+    )
+    tables = {"major": tmp_path / "major.parquet", "grid": tmp_path / "grid.csv"}
+    major.write_parquet(tables["major"])
+    grid.write_csv(tables["grid"])
     out = _json(["com", str(tables["major"]), str(tables["grid"]), "--json", "--n-boot", "200"])
     by = {s["session"]: s for s in out["sessions"]}
     assert by["bar_run"]["kind"] == "axis" and by["bar_run"]["identifiable"]
@@ -202,7 +219,8 @@ def _record_session(path: Path) -> Path:
             "strategy": wk.STRATEGY_MAJOR_AXIS,
             "qlearning": {"alpha": 0.05, "gamma": 0.95, "q_init": 0.0, "bootstrap": "same_state"},
         },
-        object_info={"object_id": "bar_a", "com_m": [0.01, 0.0, 0.02]},
+        # 167 g: the twin's friction torque gives d0 = 25 mm, the pivot below
+        object_info={"object_id": "bar_a", "com_m": [0.01, 0.0, 0.02], "mass_kg": 0.1672},
         session_info={"created_ns": 1},
     ) as rec:
         rec.begin_episode(0, stamp_ns=1)
@@ -212,7 +230,9 @@ def _record_session(path: Path) -> Path:
             a = t % 4
             idx = rec.begin_trial(episode=0, stamp_ns=stamp)
             rec.log_action(ActionRecord(0, idx, "train", state, a, 0.3, False), stamp_ns=stamp + 1)
-            pitch = 400.0 * (0.01 - offsets[a]) + float(rng.normal(0, 0.5))
+            arm = 0.01 - offsets[a]  # the friction-limited pivot, d0 = 25 mm
+            turn = math.degrees(math.acos(min(1.0, 0.025 / abs(arm))))
+            pitch = math.copysign(turn, arm) + float(rng.normal(0, 0.5))
             dz = abs(pitch) * 1e-4
             reward, regime = compute_reward(abs(pitch), dz, n_lift=4000)
             before, after = table.update(state, a, reward)

@@ -305,10 +305,13 @@ def synthetic_trials(
     k_deg_per_m: float = 400.0,
     noise_deg: float = 0.5,
     n_validate: int = 0,
+    dead_zone_m: float | None = None,
 ) -> pl.DataFrame:
     """A trials table with the reader's schema from a simple gravity-torque model.
 
-    Signed pitch = k (c - p) . x_g + noise; the logged reward, regime and Q come from this
+    Signed pitch = k (c - p) . x_g + noise; with ``dead_zone_m`` the friction-limited pivot
+    instead (docs/learning.md, "CoM estimates": creep of 20 deg/m inside the dead zone, the
+    turn acos(d0 / |arm|) beyond it); the logged reward, regime and Q come from this
     package's reward and Q-learning code (seed constants, alpha 0.05, gamma 0.95), so the
     table looks like a twin session. For tests, benchmarks and examples.
     """
@@ -341,7 +344,13 @@ def synthetic_trials(
             valid = True
             lever = com_m[0] - offsets_m[slot]
             row.update(cell_i=None, cell_j=None, nx=None, ny=None, grasp_offset=offsets_m[slot])
-        pitch = float(np.clip(k_deg_per_m * lever + rng.normal(0.0, noise_deg), -90.0, 90.0))
+        if dead_zone_m is None:
+            ideal = k_deg_per_m * lever
+        elif abs(lever) <= dead_zone_m:
+            ideal = 20.0 * lever
+        else:
+            ideal = math.copysign(math.degrees(math.acos(dead_zone_m / abs(lever))), lever)
+        pitch = float(np.clip(ideal + rng.normal(0.0, noise_deg), -90.0, 90.0))
         dz = float(abs(pitch) * 2e-4 * rng.uniform(0.5, 1.5) + rng.normal(0.0, 2e-4))
         n_lift = 5000
         if not valid:

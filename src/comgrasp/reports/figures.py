@@ -160,7 +160,7 @@ def _com_lines(ax: object, marks: ComMarks, scale: float = 1.0) -> None:
     assert isinstance(ax, Axes)
     if marks.interval is not None:
         lo, hi = marks.interval
-        ax.axvspan(scale * lo, scale * hi, color="#2ca02c", alpha=0.15, label="CoM 95% CI")
+        ax.axvspan(scale * lo, scale * hi, color="#2ca02c", alpha=0.15, label="CoM interval")
     if marks.estimate is not None:
         ax.axvline(scale * marks.estimate, color="#2ca02c", linewidth=1.5, label="CoM estimate")
     if marks.truth is not None:

@@ -405,8 +405,8 @@ def _com_axis_figure(trials: pl.DataFrame, name: str, est: AxisComEstimate) -> F
     )
     note = "" if est.identifiable else f" Not identifiable: {est.reason}."
     caption = (
-        f"CoM of {name} from the signed pitch: Theil-Sen line of Δθ against the grasp offset; "
-        f"its zero crossing is the CoM.{note}"
+        f"CoM of {name} from the signed pitch: Δθ against the grasp offset, the friction-pivot "
+        f"model's estimate and interval; the Theil-Sen line for comparison.{note}"
     )
     return FigureBlock(f"com_{_stem(name)}", caption, png)
 

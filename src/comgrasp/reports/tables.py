@@ -379,9 +379,10 @@ def com_table(estimates: Sequence[tuple[str, dict[str, Any]]]) -> ReportTable:
         "com",
         "CoM estimate",
         "CoM from the signed in-hand pitch (m; major axis: offset along the axis; grid: object "
-        "frame x, y), percentile-bootstrap 95% interval, against the ground truth when known.",
+        "frame x, y) by the friction-pivot model, its interval (grid: the box on the object), "
+        "against the ground truth when known.",
         _frame(data),
-        ("Session", "Kind", "N", "Estimate (m)", "95% CI (m)", "Truth (m)", "Error (m)", "Note"),
+        ("Session", "Kind", "N", "Estimate (m)", "Interval (m)", "Truth (m)", "Error (m)", "Note"),
         tuple(disp),
     )
 

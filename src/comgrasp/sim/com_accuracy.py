@@ -276,6 +276,31 @@ def _place(
     return out
 
 
+def markdown_model_check(check: pl.DataFrame) -> str:
+    """Per object and class: offsets, |pitch|, true |d| and implied d0 ranges, signs right."""
+    lines = [
+        "| object | class | offsets | \\|pitch\\| deg | true \\|d\\| mm "
+        "| d0 = \\|d\\| cos mm | sign right |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    grouped = check.group_by("object_id", "class").agg(
+        pl.len().alias("n"),
+        pl.col("pitch_deg").abs().min().alias("p0"),
+        pl.col("pitch_deg").abs().max().alias("p1"),
+        pl.col("arm_mm").min().alias("a0"),
+        pl.col("arm_mm").max().alias("a1"),
+        pl.col("d0_mm").min().alias("d0"),
+        pl.col("d0_mm").max().alias("d1"),
+        pl.col("side_ok").sum().alias("ok"),
+    )
+    for r in grouped.sort("object_id", "class").iter_rows(named=True):
+        lines.append(
+            f"| {r['object_id']} | {r['class']} | {r['n']} | {r['p0']:.1f}-{r['p1']:.1f} | "
+            f"{r['a0']:.1f}-{r['a1']:.1f} | {r['d0']:.1f}-{r['d1']:.1f} | {r['ok']}/{r['n']} |"
+        )
+    return "\n".join(lines)
+
+
 def markdown_table(table: pl.DataFrame) -> str:
     """The calibration table as a markdown table (mm, coverage as covered/with interval)."""
     head = (
@@ -303,6 +328,7 @@ __all__ = [
     "com_figures",
     "com_rows",
     "com_table",
+    "markdown_model_check",
     "markdown_table",
     "model_check",
 ]
