@@ -75,6 +75,11 @@ def com_study(
             median_astar_mm=round(float(astar["astar_mm"].median()), 1),  # type: ignore[arg-type]
             median_nearest_mm=round(float(astar["nearest_mm"].median()), 1),  # type: ignore[arg-type]
         )
+        other = astar.filter(astar["astar"] != astar["nearest"])
+        a_fig.update(
+            other_inside_d0=int((other["astar_arm_mm"] <= other["d0_prior_mm"]).sum()),
+            other=other.height,
+        )
     pitched = check.filter(check["class"] == "pitched")
     figures = {
         **ca.com_figures(table),
@@ -105,7 +110,9 @@ def com_study(
             f"seeds): a* is that cell in {a_fig.get('astar_is_nearest', 0)}; the nearest "
             f"cell was never tried in {a_fig.get('nearest_never_tried', 0)}; median distance "
             f"to the CoM {a_fig.get('median_astar_mm', '-')} mm (a*) and "
-            f"{a_fig.get('median_nearest_mm', '-')} mm (nearest valid cell).",
+            f"{a_fig.get('median_nearest_mm', '-')} mm (nearest valid cell). Where a* is "
+            f"another cell, its arm along the gripper lies inside the d0 prior in "
+            f"{a_fig.get('other_inside_d0', 0)} of {a_fig.get('other', 0)} sessions.",
             END,
         ]
     )

@@ -28,7 +28,7 @@ from comgrasp.analysis.com import (
     com_from_trials,
     geometry_of,
 )
-from comgrasp.analysis.com_model import G_MPS2, PivotParams, classify
+from comgrasp.analysis.com_model import G_MPS2, TWIN_FRICTION_TORQUE_NM, PivotParams, classify
 from comgrasp.analysis.trial_tables import TrialSet
 
 #: Columns of :func:`com_table`.
@@ -208,8 +208,9 @@ def com_figures(table: pl.DataFrame) -> dict[str, dict[str, Any]]:
 
 def astar_rows(paths: Sequence[str | Path]) -> pl.DataFrame:
     """Per grid session: a* (the seed's selection over the training trials), its distance to
-    the true CoM, and the nearest valid cell's (every valid candidate placed in the object
-    frame by the rigid map from the executed cells' base-frame to object-frame points)."""
+    the true CoM and its arm along the gripper's direction (against the d0 prior), and the
+    nearest valid cell's distance (every valid candidate placed in the object frame by the
+    rigid map from the executed cells' base-frame to object-frame points)."""
     from comgrasp.analysis.session import open_sessions, trials_table
     from comgrasp.analysis.stats import summarize
 
@@ -229,6 +230,7 @@ def astar_rows(paths: Sequence[str | Path]) -> pl.DataFrame:
                 pl.col("com_x_obj_true_m").mean(),
                 pl.col("com_y_obj_true_m").mean(),
                 pl.col("stable").mean().alias("success"),
+                pl.col("grasp_yaw_obj_rad").median().alias("yaw"),
             )
         )
         com = (float(cells["com_x_obj_true_m"].mean()), float(cells["com_y_obj_true_m"].mean()))  # type: ignore[arg-type]
@@ -239,6 +241,14 @@ def astar_rows(paths: Sequence[str | Path]) -> pl.DataFrame:
         dist = {k: math.hypot(p[0] - com[0], p[1] - com[1]) for k, p in placed.items()}
         nearest = min(dist, key=lambda k: dist[k]) if dist else None
         key = None if not isinstance(best, tuple) else (int(best[0]), int(best[1]))
+        arm = None
+        if key is not None and key in obj:
+            row = cells.filter((pl.col("cell_i") == key[0]) & (pl.col("cell_j") == key[1]))
+            yaw = float(row["yaw"][0])
+            dx, dy = com[0] - obj[key][0], com[1] - obj[key][1]
+            arm = 1000.0 * abs(dx * math.cos(yaw) + dy * math.sin(yaw))
+        mass = session.metadata.get("comgrasp.object", {}).get("mass_kg")
+        d0 = None if not mass else 1000.0 * TWIN_FRICTION_TORQUE_NM / (float(mass) * G_MPS2)
         rows.append(
             {
                 "session": session.name,
@@ -247,6 +257,8 @@ def astar_rows(paths: Sequence[str | Path]) -> pl.DataFrame:
                 "nearest": None if nearest is None else f"{nearest[0]},{nearest[1]}",
                 "nearest_mm": None if nearest is None else 1000.0 * dist[nearest],
                 "nearest_tried": nearest in obj,
+                "astar_arm_mm": arm,
+                "d0_prior_mm": d0,
                 "valid_cells": len(base),
                 "tried_cells": len(obj),
             }
