@@ -350,6 +350,7 @@ def test_report_from_a_trials_table(tmp_path: Path) -> None:
         session="syn",
         invalid_cells=((0, 0),),
         n_validate=3,
+        dead_zone_m=0.015,  # the friction-limited pivot the CoM estimate models
     )
     csv = tmp_path / "syn.csv"
     table.write_csv(csv)
