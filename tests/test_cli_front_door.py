@@ -195,7 +195,10 @@ def test_difference_messages_say_what_they_mean() -> None:
     assert "reproduces" in _q_difference(0.0, [])
 
 
-def test_com_speaks_millimetres_along_the_axis(tables: dict[str, Path]) -> None:
-    result = runner.invoke(app, ["com", str(tables["major"])])
+def test_com_speaks_millimetres_along_the_axis(tmp_path: Path) -> None:
+    # pitches from the friction-limited pivot the estimate models (docs/learning.md)
+    major = tmp_path / "major.parquet"
+    synthetic_trials(np.random.default_rng(1), n_trials=30, dead_zone_m=0.025).write_parquet(major)
+    result = runner.invoke(app, ["com", str(major)])
     assert result.exit_code == 0, result.output
     assert "CoM along the major axis" in result.output and " mm" in result.output
