@@ -423,7 +423,7 @@ def com(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the bootstrap generator.")] = 0,
     n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
 ) -> None:
-    """Centre-of-mass estimate per session with its sign-bracket interval (and error vs truth)."""
+    """Centre-of-mass estimate per session with its interval or bound (and error vs truth)."""
     import numpy as np
 
     from comgrasp.analysis.com import com_from_trials
@@ -464,13 +464,12 @@ def com(
             )
             typer.echo(
                 f"{name}: CoM along the major axis (from the candidates' reference point) "
-                f"{_mm(d['com_offset_m'])} mm, {100 * d['level']:.0f}% [{_mm(lo)}, {_mm(hi)}]"
+                f"{_mm(d['com_offset_m'])} mm, interval [{_mm(lo)}, {_mm(hi)}]"
                 f"{truth} (mm)"
             )
         else:
             x, y = d["com_xy_m"]
-            level = f"{100 * d['level']:.0f}%"
-            ci = f"{level} x [{_pair_mm(d['ci_x_m'])}], y [{_pair_mm(d['ci_y_m'])}]"
+            ci = f"region x [{_pair_mm(d['ci_x_m'])}], y [{_pair_mm(d['ci_y_m'])}]"
             truth = (
                 ""
                 if d["truth_xy_m"] is None
