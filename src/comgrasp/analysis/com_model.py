@@ -11,11 +11,12 @@ of this model against the twin's ground truth.
 
 Every distinct grasp (an offset on the axis, or a cell's point and gripper direction on the
 footprint: the arm is then (c - p) . x_g) gives linear constraints on (c, d0), the CoM and the
-dead zone;
-``rel_tol`` and ``abs_tol_m`` are the model's error measured on the twin. The interval is the
-range of c over all (c, d0) that satisfy them (linear programs); the point is the L1 fit of
-the pitched offsets' equations, with a prior on d0 (from the friction torque and the mass)
-where one is given. Seed file 000_9de0d789c8269500.txt, 4.3 and 5.2, for the basin itself.
+dead zone, widened by ``rel_tol`` and ``abs_tol_m``, the model's error measured on the twin.
+The interval is the range of c over all (c, d0) that satisfy them (linear programs); the
+point is the L1 fit of the pitched grasps' equations, with a prior on d0 (from the friction
+torque and the mass) where one is given. Not a likelihood: the tolerance is set so that the
+interval covers the twin's truth (docs/stability.md has the coverage). Seed file
+000_9de0d789c8269500.txt, 4.3 and 5.2, for the basin itself.
 """
 
 from __future__ import annotations
