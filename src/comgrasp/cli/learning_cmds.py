@@ -381,7 +381,7 @@ def com(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the bootstrap generator.")] = 0,
     n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
 ) -> None:
-    """Centre-of-mass estimate per session with its sign-bracket interval (and error vs truth)."""
+    """Centre-of-mass estimate per session with its interval or bound (and error vs truth)."""
     import numpy as np
 
     from comgrasp.analysis.com import com_from_trials
@@ -390,7 +390,11 @@ def com(
     ts = load_trials(paths)
     try:
         results = com_from_trials(
-            ts.trials, objects=ts.objects, rng=np.random.default_rng(seed), n_boot=n_boot
+            ts.trials,
+            objects=ts.objects,
+            configs=ts.configs,
+            rng=np.random.default_rng(seed),
+            n_boot=n_boot,
         )
     except ValueError as err:
         raise ReplayError(str(err)) from None
@@ -405,6 +409,9 @@ def com(
                 bound = f"; CoM offset > {d['lower_bound_m']:+.4f} m"
             elif d.get("bound") == "upper":
                 bound = f"; CoM offset < {d['upper_bound_m']:+.4f} m"
+            if d["kind"] == "axis" and d.get("ci_m") is not None:
+                lo, hi = d["ci_m"]
+                bound += f"; the pivot model puts it in [{_mm(lo)}, {_mm(hi)}] mm"
             typer.echo(f"{name}: not identifiable ({est.reason}){bound}")
         elif d["kind"] == "axis":
             lo, hi = d["ci_m"]
@@ -415,13 +422,12 @@ def com(
             )
             typer.echo(
                 f"{name}: CoM along the major axis (from the candidates' reference point) "
-                f"{_mm(d['com_offset_m'])} mm, {100 * d['level']:.0f}% [{_mm(lo)}, {_mm(hi)}]"
+                f"{_mm(d['com_offset_m'])} mm, interval [{_mm(lo)}, {_mm(hi)}]"
                 f"{truth} (mm)"
             )
         else:
             x, y = d["com_xy_m"]
-            level = f"{100 * d['level']:.0f}%"
-            ci = f"{level} x [{_pair_mm(d['ci_x_m'])}], y [{_pair_mm(d['ci_y_m'])}]"
+            ci = f"region x [{_pair_mm(d['ci_x_m'])}], y [{_pair_mm(d['ci_y_m'])}]"
             truth = (
                 ""
                 if d["truth_xy_m"] is None

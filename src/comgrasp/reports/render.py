@@ -343,8 +343,8 @@ def _com_axis_figure(trials: pl.DataFrame, name: str, est: AxisComEstimate) -> F
     )
     note = "" if est.identifiable else f" Not identifiable: {est.reason}."
     caption = (
-        f"CoM of {name} from the signed pitch: Theil-Sen line of Δθ against the grasp offset; "
-        f"its zero crossing is the CoM.{note}"
+        f"CoM of {name} from the signed pitch: Δθ against the grasp offset, the friction-pivot "
+        f"model's estimate and interval; the Theil-Sen line for comparison.{note}"
     )
     return FigureBlock(f"com_{_stem(name)}", caption, png)
 
@@ -529,7 +529,11 @@ def build_report(
     step("learning")
 
     rng = np.random.default_rng(options.seed)
-    estimates = dict(com_from_trials(ts.trials, objects=ts.objects, rng=rng, n_boot=options.n_boot))
+    estimates = dict(
+        com_from_trials(
+            ts.trials, objects=ts.objects, configs=ts.configs, rng=rng, n_boot=options.n_boot
+        )
+    )
     est_items = sorted(estimates.items())
     basin: list[Block] = []
     if major.height:
