@@ -3,7 +3,8 @@
 Layers, bottom up: the shared contracts (``wellknown``, ``records``, ``errors``, ``transforms``,
 ``numerics``, ...), then ``msgs`` and ``robot``, then the storage layer (``storage``: the session
 layout, the MCAP writer and reader), then ``grasping``, ``recorder``, ``analysis`` and
-``importers``, then the sources and edges (``sim``, ``reports``), then ``cli``. Nothing imports
+``importers``, then the episode protocol (``protocol``), then the sources and edges (``sim``,
+``reports``), then ``cli``. Nothing imports
 ``cli``; nothing below ``sim`` imports the simulator. ``KNOWN_BACK_EDGES`` lists the
 back-edges that still exist, each to be removed (issue: one home per concept); the test fails
 on any new one, and on a listed one that has gone (so the list only shrinks).
@@ -28,7 +29,8 @@ ALLOWED: dict[str, set[str]] = {
     "analysis": {"msgs", "storage", "grasping", "robot"},
     "importers": {"msgs", "storage", "analysis", "grasping", "recorder"},
     "reports": {"analysis", "grasping", "msgs", "robot"},
-    "sim": {"msgs", "storage", "robot", "grasping", "recorder", "analysis"},
+    "protocol": {"msgs", "storage", "robot", "grasping", "recorder", "analysis"},
+    "sim": {"msgs", "storage", "robot", "grasping", "recorder", "analysis", "protocol"},
     "cli": {
         "msgs",
         "robot",
@@ -37,6 +39,7 @@ ALLOWED: dict[str, set[str]] = {
         "recorder",
         "analysis",
         "importers",
+        "protocol",
         "reports",
         "sim",
     },
@@ -44,11 +47,7 @@ ALLOWED: dict[str, set[str]] = {
 PACKAGES = set(ALLOWED)
 
 #: Back-edges that still exist: (importing module, imported package).
-KNOWN_BACK_EDGES: set[tuple[str, str]] = {
-    ("analysis/__init__.py", "reports"),  # the public API re-exports render_report
-    ("analysis/trial_tables.py", "importers"),  # legacy CSV logs read in memory
-    ("grasping/knowledge.py", "analysis"),  # exported grasps summarize sessions
-}
+KNOWN_BACK_EDGES: set[tuple[str, str]] = set()
 
 
 def _imports(path: Path) -> set[str]:
@@ -96,7 +95,7 @@ def test_the_list_of_known_back_edges_only_shrinks() -> None:
 
 
 @pytest.mark.parametrize(
-    "package", ["analysis", "grasping", "robot", "storage", "recorder", "reports"]
+    "package", ["analysis", "grasping", "robot", "storage", "recorder", "protocol", "reports"]
 )
 def test_nothing_below_the_sources_imports_the_simulator_or_the_cli(package: str) -> None:
     for module, target in _edges():

@@ -253,63 +253,21 @@ def learning(
     ] = False,
 ) -> None:
     """Replay Q-learning over the logged trial sequence (off-policy re-evaluation)."""
-    import polars as pl
 
     from comgrasp.cli.outputs import check_output
 
     if out is not None:
         check_output(out, overwrite=overwrite, inputs=paths)
 
-    from comgrasp.analysis.ablation import replay_trialset
+    from comgrasp.analysis.pipeline import replay_learning
+    from comgrasp.analysis.q_history import learning_history
 
     ts = _load(paths, stability_set, reward_set)
-    try:
-        replays = replay_trialset(ts, alpha=alpha, gamma=gamma)
-    except ValueError as err:
-        raise ReplayError(str(err)) from None
-    history: list[dict[str, Any]] = []
-    q_rows: list[dict[str, Any]] = []
-    sessions: list[dict[str, Any]] = []
-    logged = ts.trials
-    for rep in replays:
-        seq, res = rep.sequence, rep.result
-        part = logged.filter(pl.col("session") == seq.session).sort("trial")
-        logged_after = dict(zip(part["trial"].to_list(), part["q_after"].to_list(), strict=True))
-        diffs: list[float] = []
-        for k, trial in enumerate(seq.trials.tolist()):
-            lq = logged_after.get(trial)
-            history.append(
-                {
-                    "session": seq.session,
-                    "trial": trial,
-                    "state": seq.states[int(seq.state_index[k])],
-                    "action": int(seq.slots[k]),
-                    "reward": float(res.rewards[k]),
-                    "q_before": float(res.q_before[k]),
-                    "q_after": float(res.q_after[k]),
-                    "logged_q_after": lq,
-                }
-            )
-            if lq is not None and not math.isnan(float(lq)):  # NaN: no logged Q (legacy CSV)
-                diffs.append(abs(float(lq) - float(res.q_after[k])))
-        rows = [{"session": seq.session, **r} for r in res.table.rows()]
-        q_rows.extend(rows)
-        best: Any = list(rep.best) if isinstance(rep.best, tuple) else rep.best
-        sessions.append(
-            {
-                "session": seq.session,
-                "strategy": seq.strategy,
-                "best": best,
-                "best_q": rep.best_q,
-                "alpha": res.table.params.alpha,
-                "gamma": res.table.params.gamma,
-                "bootstrap": res.table.params.bootstrap,
-                "trials": len(seq.trials),
-                "max_abs_diff_logged_q": max(diffs) if diffs else None,
-            }
-        )
+    replays = replay_learning(ts, alpha=alpha, gamma=gamma)
+    done = learning_history(replays, ts.trials)
+    q_rows, sessions = list(done.q_table), list(done.sessions)
     if out is not None:
-        frame = pl.DataFrame(history, infer_schema_length=None)
+        frame = done.frame()
         if out.suffix == ".csv":
             frame.write_csv(out)
         else:
@@ -373,7 +331,7 @@ def ablate(
     """
     from comgrasp.analysis.ablation import AblationGrid
     from comgrasp.analysis.measure_cache import MeasureCache, default_cache_dir
-    from comgrasp.analysis.sweep import StabilityGrid
+    from comgrasp.analysis.sweep import StabilityGrid, ablation_summary
     from comgrasp.analysis.sweep import ablate as run_sweep
     from comgrasp.analysis.trial_tables import TABLE_SUFFIXES
     from comgrasp.cli.outputs import check_output
@@ -410,7 +368,7 @@ def ablate(
         frame.write_csv(out)
     else:
         frame.write_parquet(out)
-    changed = int(frame["differs"].sum()) if frame.height else 0
+    changed = ablation_summary(frame)["changed"]
     typer.echo(
         f"{frame.height} rows ({stab.size} stability x {grid.size} configurations) -> {out}; "
         f"the selected action a* differs from the recorded a* in {changed} of {frame.height} rows"
@@ -423,7 +381,7 @@ def com(
     seed: Annotated[int, typer.Option("--seed", help="Seed of the bootstrap generator.")] = 0,
     n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
 ) -> None:
-    """Centre-of-mass estimate per session with its sign-bracket interval (and error vs truth)."""
+    """Centre-of-mass estimate per session with its interval or bound (and error vs truth)."""
     import numpy as np
 
     from comgrasp.analysis.com import com_from_trials
@@ -432,7 +390,11 @@ def com(
     ts = load_trials(paths)
     try:
         results = com_from_trials(
-            ts.trials, objects=ts.objects, rng=np.random.default_rng(seed), n_boot=n_boot
+            ts.trials,
+            objects=ts.objects,
+            configs=ts.configs,
+            rng=np.random.default_rng(seed),
+            n_boot=n_boot,
         )
     except ValueError as err:
         raise ReplayError(str(err)) from None
@@ -447,6 +409,9 @@ def com(
                 bound = f"; CoM offset > {d['lower_bound_m']:+.4f} m"
             elif d.get("bound") == "upper":
                 bound = f"; CoM offset < {d['upper_bound_m']:+.4f} m"
+            if d["kind"] == "axis" and d.get("ci_m") is not None:
+                lo, hi = d["ci_m"]
+                bound += f"; the pivot model puts it in [{_mm(lo)}, {_mm(hi)}] mm"
             typer.echo(f"{name}: not identifiable ({est.reason}){bound}")
         elif d["kind"] == "axis":
             lo, hi = d["ci_m"]
@@ -457,13 +422,12 @@ def com(
             )
             typer.echo(
                 f"{name}: CoM along the major axis (from the candidates' reference point) "
-                f"{_mm(d['com_offset_m'])} mm, {100 * d['level']:.0f}% [{_mm(lo)}, {_mm(hi)}]"
+                f"{_mm(d['com_offset_m'])} mm, interval [{_mm(lo)}, {_mm(hi)}]"
                 f"{truth} (mm)"
             )
         else:
             x, y = d["com_xy_m"]
-            level = f"{100 * d['level']:.0f}%"
-            ci = f"{level} x [{_pair_mm(d['ci_x_m'])}], y [{_pair_mm(d['ci_y_m'])}]"
+            ci = f"region x [{_pair_mm(d['ci_x_m'])}], y [{_pair_mm(d['ci_y_m'])}]"
             truth = (
                 ""
                 if d["truth_xy_m"] is None

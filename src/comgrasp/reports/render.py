@@ -9,10 +9,6 @@ the same bytes.
 
 from __future__ import annotations
 
-import base64
-import html
-import json
-import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,18 +16,26 @@ from typing import Any
 
 import numpy as np
 import polars as pl
-from numpy.typing import NDArray
 
-from comgrasp import __version__
-from comgrasp.analysis.ablation import LearningReplay, choice_values, replay_trialset
+from comgrasp.analysis.ablation import LearningReplay, replay_trialset
+from comgrasp.analysis.ablation_share import best_change_share, changed_fraction, share_grid
+from comgrasp.analysis.basin import (
+    axis_basin,
+    final_q,
+    grid_column_basin,
+    grid_geometry,
+    grid_shape,
+    strategy_rows,
+)
 from comgrasp.analysis.com import AxisComEstimate, GridComEstimate, com_from_trials, truth_xy
 from comgrasp.analysis.pipeline import load
-from comgrasp.analysis.reward import field_names
-from comgrasp.analysis.stats import Key, Summary, executed, mean_ci, summarize
-from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, TrialSet
-from comgrasp.errors import ComgraspError, ReplayError
+from comgrasp.analysis.q_history import max_logged_q_difference, q_curves
+from comgrasp.analysis.stats import Summary, executed, summarize
+from comgrasp.analysis.trial_tables import TrialSet
+from comgrasp.errors import ReplayError
 from comgrasp.reports import figures as figs
 from comgrasp.reports import tables as tabs
+from comgrasp.reports.inputs import SessionExtras, read_ablation_table, session_extras
 from comgrasp.reports.mesh import footprint_outline, object_mesh
 from comgrasp.reports.provenance import Provenance, collect_provenance, provenance_markdown
 
@@ -98,26 +102,6 @@ class Report:
 # -- inputs ----------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class _SessionExtras:
-    attachments: Mapping[str, bytes]
-    objects: Mapping[str, Any]
-
-
-def _session_extras(paths: Sequence[Path]) -> dict[str, _SessionExtras]:
-    """Attachments (meshes) of every session among ``paths`` (tables have none)."""
-    from comgrasp.analysis.session import open_sessions
-
-    dirs = [p for p in paths if not (p.is_file() and p.suffix in TABLE_SUFFIXES)]
-    if not dirs:
-        return {}
-    out: dict[str, _SessionExtras] = {}
-    for s in open_sessions(dirs):
-        obj = dict(s.metadata.get("comgrasp.object", {}))
-        out[s.name] = _SessionExtras(dict(s.attachments), obj)
-    return out
-
-
 def _check_trials(ts: TrialSet, names: str) -> pl.DataFrame:
     done = executed(ts.trials, None)
     if done.height == 0:
@@ -127,11 +111,6 @@ def _check_trials(ts: TrialSet, names: str) -> pl.DataFrame:
         )
         raise ReplayError(msg)
     return done
-
-
-def _strategy_rows(trials: pl.DataFrame, grid: bool) -> pl.DataFrame:
-    is_grid = pl.col("strategy") == "grid"
-    return trials.filter(is_grid if grid else ~is_grid)
 
 
 def _candidates_of(ts: TrialSet, sessions: Sequence[str]) -> pl.DataFrame | None:
@@ -263,28 +242,6 @@ def _ties_text(summary: Summary, what: str) -> str:
 # -- learning --------------------------------------------------------------------------------
 
 
-def _choice_label(key: Key) -> str:
-    return f"({key[0]},{key[1]})" if isinstance(key, tuple) else f"a{key}"
-
-
-def q_curves(rep: LearningReplay) -> dict[str, NDArray[np.float64]]:
-    """Q of each choice (action or cell) after every replayed trial (step function)."""
-    seq, res = rep.sequence, rep.result
-    n = seq.slots.shape[0]
-    q_init = res.table.params.q_init
-    out: dict[str, NDArray[np.float64]] = {}
-    for key, s, a in zip(seq.choices, seq.choice_state, seq.choice_slot, strict=True):
-        hit = (seq.state_index == s) & (seq.slots == a)
-        curve = np.full(n, q_init)
-        current = q_init
-        for t in range(n):
-            if hit[t]:
-                current = float(res.q_after[t])
-            curve[t] = current
-        out[_choice_label(key)] = curve
-    return out
-
-
 def _learning_section(
     replays: Sequence[LearningReplay], trials: pl.DataFrame
 ) -> tuple[list[Block], list[dict[str, Any]]]:
@@ -301,15 +258,9 @@ def _learning_section(
             seq.session, seq.trials, phases, rep.result.rewards, q_curves(rep)
         )
         best = tabs.key_text(rep.best)
-        logged_of = dict(zip(part["trial"].to_list(), part["q_after"].to_list(), strict=True))
-        logged = np.array(
-            [np.nan if logged_of.get(int(t)) is None else logged_of[int(t)] for t in seq.trials]
-        )
-        diff = np.abs(rep.result.q_after - logged)
+        diff = max_logged_q_difference(rep, part)
         gap = (
-            f"max |replayed - logged Q| = {float(np.nanmax(diff)):.3g}"
-            if np.isfinite(diff).any()
-            else "no logged Q to compare"
+            "no logged Q to compare" if diff is None else f"max |replayed - logged Q| = {diff:.3g}"
         )
         caption = (
             f"Learning curves of {seq.session}: reward of each trial and Q of each "
@@ -357,29 +308,15 @@ def _basin_major(
     title: str,
     thresholds: tuple[float, float] = (5.0, 0.005),
 ) -> FigureBlock | None:
-    train = trials.filter((pl.col("phase") == "train") & pl.col("is_valid"))
-    keys = [r.key for r in summary.rows if r.valid and r.n > 0]
-    xs: list[float] = []
-    labels: list[str] = []
-    theta = []
-    z = []
-    for key in keys:
-        part = train.filter(pl.col("action") == key)
-        offs = part["grasp_offset"].drop_nulls().to_numpy()
-        if not part.height or not offs.size:
-            continue
-        xs.append(float(np.mean(offs)))
-        labels.append(f"a{key}")
-        theta.append(mean_ci(part["theta_deg"].fill_null(np.nan).to_numpy()))
-        z.append(mean_ci(part["z_m"].fill_null(np.nan).to_numpy()))
-    if not xs:
+    points = axis_basin(trials, summary)
+    if points is None:
         return None
     png = figs.basin_figure(
         title,
-        np.array(xs),
-        labels,
-        theta,
-        z,
+        points.x,
+        list(points.labels),
+        list(points.theta),
+        list(points.z),
         _axis_marks(est),
         theta_stab_deg=thresholds[0],
         z_stab_m=thresholds[1],
@@ -406,8 +343,8 @@ def _com_axis_figure(trials: pl.DataFrame, name: str, est: AxisComEstimate) -> F
     )
     note = "" if est.identifiable else f" Not identifiable: {est.reason}."
     caption = (
-        f"CoM of {name} from the signed pitch: Theil-Sen line of Δθ against the grasp offset; "
-        f"its zero crossing is the CoM.{note}"
+        f"CoM of {name} from the signed pitch: Δθ against the grasp offset, the friction-pivot "
+        f"model's estimate and interval; the Theil-Sen line for comparison.{note}"
     )
     return FigureBlock(f"com_{_stem(name)}", caption, png)
 
@@ -415,88 +352,32 @@ def _com_axis_figure(trials: pl.DataFrame, name: str, est: AxisComEstimate) -> F
 # -- grid ------------------------------------------------------------------------------------
 
 
-def _spacing(index: NDArray[np.float64], coord: NDArray[np.float64], n: int) -> tuple[float, float]:
-    """(lower edge, cell size) along one axis from per-trial cell indices and grasp coordinates.
-
-    Least squares of coord ≈ edge + (index + 0.5) * size over the trials (the samples jitter
-    around the cell centres, seed 4.1.2).
-    """
-    if np.unique(index).size < 2:
-        return float(np.mean(coord)) - 0.5, 1.0
-    a = np.column_stack([np.ones_like(index), index + 0.5])
-    (edge, size), *_ = np.linalg.lstsq(a, coord, rcond=None)
-    return float(edge), float(size)
-
-
-def _grid_geometry(
-    nx: int,
-    ny: int,
-    tri: NDArray[np.float64] | None,
-    obj: Mapping[str, Any],
-    trials: pl.DataFrame,
-) -> tuple[float, float, float, float, bool]:
-    """(x_min, y_min, cell_x, cell_y, metric) of the nx x ny grid over the footprint.
-
-    From the mesh (the grid generator's layout), else the object's bounds, else the logged
-    grasp points in the object frame; else cell-index units (``metric`` False).
-    """
-    if tri is not None:
-        from comgrasp.grasping.candidates import GridParams, grid_layout
-
-        verts = tri.reshape(-1, 3)
-        try:
-            layout = grid_layout(verts, GridParams(n_target_x=nx, n_target_y=ny))
-        except ValueError:
-            layout = None
-        if layout is not None and (layout.nx, layout.ny) == (nx, ny):
-            return layout.x_min, layout.y_min, layout.cell_x_m, layout.cell_y_m, True
-        lo, hi = verts[:, :2].min(axis=0), verts[:, :2].max(axis=0)
-        cx, cy = float(hi[0] - lo[0]) / nx, float(hi[1] - lo[1]) / ny
-        return float(lo[0]), float(lo[1]), cx, cy, True
-    bounds = obj.get("bounds_m")
-    if bounds is not None:
-        lo_b, hi_b = np.asarray(bounds[0], float), np.asarray(bounds[1], float)
-        cx, cy = float(hi_b[0] - lo_b[0]) / nx, float(hi_b[1] - lo_b[1]) / ny
-        return float(lo_b[0]), float(lo_b[1]), cx, cy, True
-    cols = ("cell_i", "cell_j", "grasp_x_obj_m", "grasp_y_obj_m")
-    if all(c in trials.columns for c in cols):
-        pts = trials.select(cols).drop_nulls().filter(pl.col("grasp_x_obj_m").is_not_nan())
-        if pts.height >= 2:
-            arr = pts.cast(pl.Float64).to_numpy()
-            x0, cx = _spacing(arr[:, 0], arr[:, 2], nx)
-            y0, cy = _spacing(arr[:, 1], arr[:, 3], ny)
-            if cx > 0 and cy > 0:
-                return x0, y0, cx, cy, True
-    return 0.0, 0.0, 1.0, 1.0, False
-
-
 def _grid_blocks(
     trials: pl.DataFrame,
     train: Summary,
     replays: Sequence[LearningReplay],
-    extras: Mapping[str, _SessionExtras],
+    extras: Mapping[str, SessionExtras],
     estimates: Mapping[str, AxisComEstimate | GridComEstimate],
     thresholds: tuple[float, float] = (5.0, 0.005),
 ) -> list[Block]:
     sessions = sorted(set(trials["session"].to_list()))
     name = sessions[0]
     part = trials.filter(pl.col("session") == name)
-    nx = int(part["nx"].fill_null(0).max() or 0)  # type: ignore[arg-type,unused-ignore]
-    ny = int(part["ny"].fill_null(0).max() or 0)  # type: ignore[arg-type,unused-ignore]
     keys: list[tuple[int, int]] = [r.key for r in train.rows if isinstance(r.key, tuple)]
-    if nx <= 0 or ny <= 0:
-        nx = max((k[0] for k in keys), default=0) + 1
-        ny = max((k[1] for k in keys), default=0) + 1
+    nx, ny = grid_shape(part, keys)
     extra = extras.get(name)
     obj = dict(extra.objects) if extra else {}
     mesh = object_mesh(extra.attachments, obj) if extra else None
     tri = None if mesh is None else mesh[1]
-    x0, y0, cx, cy, metric = _grid_geometry(nx, ny, tri, obj, part)
-    q_of: dict[Key, float] = {}
-    for rep in replays:
-        if rep.sequence.session == name:
-            values = choice_values(rep.sequence, rep.result)
-            q_of = {k: float(v) for k, v in zip(rep.sequence.choices, values, strict=True)}
+    geometry = grid_geometry(nx, ny, tri, obj, part)
+    x0, y0, cx, cy, metric = (
+        geometry.x_min,
+        geometry.y_min,
+        geometry.cell_x,
+        geometry.cell_y,
+        geometry.metric,
+    )
+    q_of = final_q(replays, name)
     cells = []
     for r in train.rows:
         if not isinstance(r.key, tuple):
@@ -538,29 +419,17 @@ def _grid_blocks(
         "the selected cell; star: CoM ground truth; cross: CoM estimate where identifiable."
     )
     blocks: list[Block] = [FigureBlock("grid_heatmap", caption, png)]
-    theta = []
-    z = []
-    xs: list[float] = []
-    labels: list[str] = []
-    train_trials = trials.filter((pl.col("phase") == "train") & pl.col("is_valid"))
-    for i in sorted({k[0] for k in keys}):
-        col = train_trials.filter(pl.col("cell_i") == i)
-        if not col.height:
-            continue
-        xs.append(x0 + (i + 0.5) * cx)
-        labels.append(f"i={i}")
-        theta.append(mean_ci(col["theta_deg"].fill_null(np.nan).to_numpy()))
-        z.append(mean_ci(col["z_m"].fill_null(np.nan).to_numpy()))
-    if xs:
+    points = grid_column_basin(trials, keys, geometry)
+    if points is not None:
         marks = figs.ComMarks(
             None if est_xy is None else est_xy[0], None, None if truth is None else truth[0]
         )
         png = figs.basin_figure(
             name,
-            np.array(xs),
-            labels,
-            theta,
-            z,
+            points.x,
+            list(points.labels),
+            list(points.theta),
+            list(points.z),
             marks,
             xlabel="cell centre x, object frame (mm)" if metric else "grid column i",
             x_scale=1000.0 if metric else 1.0,
@@ -578,49 +447,16 @@ def _grid_blocks(
 # -- ablation --------------------------------------------------------------------------------
 
 
-def ablation_summary(df: pl.DataFrame) -> tuple[list[str], pl.DataFrame]:
-    """The swept axes (at most two, in grid order) and the share of a* changes per value."""
-    if "differs" not in df.columns:
-        msg = "ablation table has no 'differs' column (write it with `comgrasp ablate`)"
-        raise ReplayError(msg)
-    candidates = [c for c in ("alpha", "gamma", *field_names()) if c in df.columns]
-    varying = [c for c in candidates if df[c].n_unique() > 1]
-    axes = (varying or candidates[:1] or ["config"])[:2]
-    summary = (
-        df.group_by(axes)
-        .agg(
-            pl.len().alias("configs"),
-            pl.col("differs").cast(pl.Float64).mean().alias("differs_share"),
-        )
-        .sort(axes)
-    )
-    return axes, summary
-
-
-def _ablation_blocks(path: Path) -> list[Block]:
-    try:
-        df = pl.read_parquet(path) if path.suffix == ".parquet" else pl.read_csv(path)
-    except Exception as err:  # polars' read errors share no base
-        raise ReplayError(f"{path}: cannot read the ablation table: {err}") from None
-    if not df.height:
-        raise ReplayError(f"{path}: the ablation table is empty")
-    axes, summary = ablation_summary(df)
+def _ablation_blocks(df: pl.DataFrame) -> list[Block]:
+    axes, summary = best_change_share(df)
     table = tabs.ablation_table(summary, axes)
-    x_name = axes[0]
-    x_values = sorted(float(v) for v in summary[x_name].unique().to_list())
-    if len(axes) > 1:
-        y_name = axes[1]
-        y_values = sorted(float(v) for v in summary[y_name].unique().to_list())
-    else:
-        y_name, y_values = "(all)", [0.0]
-    share = np.full((len(y_values), len(x_values)), np.nan)
-    for row in summary.iter_rows(named=True):
-        c = x_values.index(float(row[x_name]))
-        r = y_values.index(float(row[y_name])) if len(axes) > 1 else 0
-        share[r, c] = float(row["differs_share"])
-    png = figs.ablation_heatmap_figure(x_name, x_values, y_name, y_values, share)
+    grid = share_grid(summary, axes)
+    x_name, y_name = grid.x_name, grid.y_name
+    png = figs.ablation_heatmap_figure(
+        x_name, list(grid.x_values), y_name, list(grid.y_values), grid.share
+    )
     n_cfg = int(df.height)
-    changed = float(np.mean(df["differs"].cast(pl.Float64).fill_null(0.0).to_numpy()))
+    changed = changed_fraction(df)
     text = (
         f"{n_cfg} configuration rows; a* differs from the logged settings' a* in "
         f"{100 * changed:.1f}% of them."
@@ -656,7 +492,7 @@ def build_report(
     ts = load(path_list, stability=options.stability, reward=options.reward)
     names = ", ".join(sorted(set(ts.trials["session"].to_list())))
     trials = _check_trials(ts, names)
-    extras = _session_extras(path_list)
+    extras = session_extras(path_list)
     step("load")
 
     session_names = sorted(set(ts.trials["session"].to_list()))
@@ -664,8 +500,8 @@ def build_report(
         Section("Sessions", (_session_header(ts, session_names),)),
         Section("Constants", (_constants_table(ts, session_names),)),
     ]
-    major = _strategy_rows(trials, grid=False)
-    grid = _strategy_rows(trials, grid=True)
+    major = strategy_rows(trials, grid=False)
+    grid = strategy_rows(trials, grid=True)
     summaries: dict[str, Summary] = {}
     if major.height:
         sess = sorted(set(major["session"].to_list()))
@@ -693,7 +529,11 @@ def build_report(
     step("learning")
 
     rng = np.random.default_rng(options.seed)
-    estimates = dict(com_from_trials(ts.trials, objects=ts.objects, rng=rng, n_boot=options.n_boot))
+    estimates = dict(
+        com_from_trials(
+            ts.trials, objects=ts.objects, configs=ts.configs, rng=rng, n_boot=options.n_boot
+        )
+    )
     est_items = sorted(estimates.items())
     basin: list[Block] = []
     if major.height:
@@ -721,7 +561,10 @@ def build_report(
         if not ablation_path.is_file():
             raise ReplayError(f"{ablation_path}: no such ablation table")
         sections.append(
-            Section("Reward and learning ablation", tuple(_ablation_blocks(ablation_path)))
+            Section(
+                "Reward and learning ablation",
+                tuple(_ablation_blocks(read_ablation_table(ablation_path))),
+            )
         )
     step("ablation")
 
@@ -741,169 +584,12 @@ def build_report(
     return Report(f"comgrasp report: {names}", tuple(sections), prov, all_tables, all_figs)
 
 
-# -- writing ---------------------------------------------------------------------------------
-
-_CSS = """
-body { font-family: 'DejaVu Sans', Arial, sans-serif; margin: 2em auto; max-width: 1200px;
-       color: #222; line-height: 1.4; }
-h1 { font-size: 1.5em; } h2 { font-size: 1.2em; border-bottom: 1px solid #ccc; }
-table { border-collapse: collapse; margin: 1em 0; font-size: 0.85em; }
-caption { caption-side: top; text-align: left; padding-bottom: 0.4em; }
-th, td { border: 1px solid #bbb; padding: 0.25em 0.5em; text-align: right; }
-td { white-space: nowrap; }
-th { background: #f0f0f0; } th[colspan] { text-align: center; }
-tr.invalid td { color: #999; font-style: italic; }
-tr.selected td { background: #e8f5e9; font-weight: bold; }
-figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
-figcaption { font-size: 0.85em; color: #444; }
-pre { background: #f7f7f7; padding: 0.5em; overflow-x: auto; }
-"""
-
-
-def _is_md_table(text: str) -> bool:
-    return text.startswith("| ")
-
-
-def _md_table_html(text: str) -> str:
-    """A small markdown table (the provenance block) as HTML."""
-    out: list[str] = []
-    for chunk in text.split("\n\n"):
-        lines = [ln for ln in chunk.splitlines() if ln.strip()]
-        if len(lines) < 2:
-            continue
-        head = [c.strip() for c in lines[0].strip("|").split("|")]
-        out.append('<table class="provenance"><thead><tr>')
-        out.append("".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr></thead><tbody>")
-        for ln in lines[2:]:
-            cells = [c.strip().strip("`") for c in ln.strip("|").split("|")]
-            out.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
-        out.append("</tbody></table>")
-    return "\n".join(out)
-
-
-def report_markdown(report: Report) -> str:
-    """report.md: figures referenced under figures/, tables inline, CSVs under tables/."""
-    lines = [f"# {report.title}", ""]
-    lines.append(
-        f"Made by comgrasp {__version__}. Numbers: `tables/*.csv`; figures: `figures/*.png` "
-        "(for print: `figures/*.svg`)."
-    )
-    for section in report.sections:
-        lines += ["", f"## {section.title}", ""]
-        for block in section.blocks:
-            if isinstance(block, tabs.ReportTable):
-                lines += [tabs.to_markdown(block), "", f"CSV: `tables/{block.name}.csv`", ""]
-            elif isinstance(block, FigureBlock):
-                lines += [f"![{block.name}](figures/{block.name}.png)", "", block.caption]
-                if block.svg:
-                    lines[-1] += f" (For print: `figures/{block.name}.svg`.)"
-                lines.append("")
-            else:
-                lines += [block, ""]
-    return "\n".join(lines).rstrip() + "\n"
-
-
-def report_html(report: Report) -> str:
-    """report.html: one file, images embedded as base64 data URIs, no external resources."""
-    esc = html.escape
-    out = [
-        "<!DOCTYPE html>",
-        '<html lang="en"><head><meta charset="utf-8">',
-        f"<title>{esc(report.title)}</title>",
-        f"<style>{_CSS}</style></head><body>",
-        f"<h1>{esc(report.title)}</h1>",
-        f"<p>Made by comgrasp {esc(__version__)}.</p>",
-    ]
-    for section in report.sections:
-        out.append(f"<h2>{esc(section.title)}</h2>")
-        for block in section.blocks:
-            if isinstance(block, tabs.ReportTable):
-                out.append(tabs.to_html(block))
-            elif isinstance(block, FigureBlock):
-                data = base64.b64encode(block.png).decode("ascii")
-                out.append(
-                    f'<figure id="fig-{block.name}"><img alt="{esc(block.name)}" '
-                    f'src="data:image/png;base64,{data}">'
-                    f"<figcaption>{esc(block.caption)}</figcaption></figure>"
-                )
-            elif _is_md_table(block):
-                out.append(_md_table_html(block))
-            else:
-                out.append(f"<p>{esc(block)}</p>")
-    out.append("</body></html>")
-    return "\n".join(out) + "\n"
-
-
-_REPORT_FILE = re.compile(r"\b(tables/[\w.-]+\.csv|figures/[\w.-]+\.(?:png|svg))\b")
-
-
-def _earlier_report_files(out: Path) -> set[Path]:
-    """The tables and figures the report already in ``out`` names (none without one)."""
-    try:
-        text = (out / "report.md").read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError):
-        return set()
-    return {out / name for name in _REPORT_FILE.findall(text) if (out / name).is_file()}
-
-
-def write_report(report: Report, out_dir: str | Path) -> list[Path]:
-    """Write report.md, report.html, provenance.json, tables/*.csv, figures/*.png and *.svg.
-
-    Tables and figures an earlier report in ``out_dir`` wrote (its ``report.md`` names them)
-    and this one does not are removed, so the report's files are exactly this report's; any
-    other file in those folders is someone else's and stays.
-    """
-    out = Path(out_dir)
-    try:
-        earlier = _earlier_report_files(out)
-        (out / "tables").mkdir(parents=True, exist_ok=True)
-        (out / "figures").mkdir(parents=True, exist_ok=True)
-        files: dict[Path, bytes] = {
-            out / "report.md": report_markdown(report).encode("utf-8"),
-            out / "report.html": report_html(report).encode("utf-8"),
-            out / "provenance.json": (
-                json.dumps(report.provenance.to_json(), indent=2, sort_keys=True) + "\n"
-            ).encode("utf-8"),
-        }
-        for table in report.tables:
-            files[out / "tables" / f"{table.name}.csv"] = tabs.to_csv_bytes(table)
-        for fig in report.figures:
-            files[out / "figures" / f"{fig.name}.png"] = bytes(fig.png)
-            if fig.svg:
-                files[out / "figures" / f"{fig.name}.svg"] = fig.svg
-        for stale in sorted(earlier - set(files)):
-            stale.unlink(missing_ok=True)
-        for path in sorted(files):
-            path.write_bytes(files[path])
-    except OSError as err:
-        raise ComgraspError(f"{out}: cannot write the report: {err}") from None
-    return sorted(files)
-
-
-def render_report(
-    paths: Sequence[str | Path],
-    out_dir: str | Path,
-    *,
-    ablation: str | Path | None = None,
-    options: ReportOptions | None = None,
-    progress: Progress | None = None,
-) -> list[Path]:
-    """Build the report of ``paths`` and write it to ``out_dir``; returns the files written."""
-    report = build_report(paths, ablation=ablation, options=options, progress=progress)
-    return write_report(report, out_dir)
-
-
 __all__ = [
+    "Block",
     "FigureBlock",
     "Progress",
     "Report",
     "ReportOptions",
     "Section",
-    "ablation_summary",
     "build_report",
-    "q_curves",
-    "render_report",
-    "report_html",
-    "report_markdown",
-    "write_report",
 ]

@@ -1,0 +1,318 @@
+"""The friction-limited pivot: what a pitch's magnitude says about the lever arm.
+
+A grasp at distance |d| from the CoM along the major axis holds while the pads' friction
+torque tau exceeds gravity's, m g |d| cos(theta): inside the dead zone |d| <= d0 = tau / (m g)
+the object stays (the pitch is the pads' creep, a degree or less); beyond it the object turns
+until m g |d| cos(theta) = tau, i.e. |d| = d0 / cos(theta). Two limits end that relation: the
+far end of the object meets the table (sin(theta) = lift height / distance to that end: the
+pitch then only says |d| >= d0 / cos(theta)), and at large turns the relation no longer fits
+the twin (above ``max_deg`` a pitch is a sign only). docs/stability.md, "CoM", has the check
+of this model against the twin's ground truth.
+
+Every distinct grasp (an offset on the axis, or a cell's point and gripper direction on the
+footprint: the arm is then (c - p) . x_g) gives linear constraints on (c, d0), the CoM and the
+dead zone, widened by ``rel_tol`` and ``abs_tol_m``, the model's error measured on the twin.
+The interval is the range of c over all (c, d0) that satisfy them (linear programs); the
+point is the L1 fit of the pitched grasps' equations, with a prior on d0 (from the friction
+torque and the mass) where one is given. Not a likelihood: the tolerance is set so that the
+interval covers the twin's truth (docs/stability.md has the coverage). Seed file
+000_9de0d789c8269500.txt, 4.3 and 5.2, for the basin itself.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.optimize import linprog
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Gravity (m/s^2) for d0 = tau / (m g).
+G_MPS2 = 9.81
+#: The twin gripper's friction torque about the grasp line (N m), measured on twin sessions
+#: of known CoM (seeds 21-23 of the study in docs/stability.md, none of the tests' seeds).
+TWIN_FRICTION_TORQUE_NM = 0.041
+
+
+@dataclass(frozen=True, slots=True)
+class PivotParams:
+    """Constants of the model and of its tolerance (degrees, metres, newton metres)."""
+
+    held_deg: float = 2.0
+    max_deg: float = 45.0
+    table_margin_deg: float = 5.0
+    rel_tol: float = 0.12
+    abs_tol_m: float = 0.002
+    friction_torque_nm: float | None = TWIN_FRICTION_TORQUE_NM
+    torque_rel_tol: float = 0.2
+
+    def __post_init__(self) -> None:
+        for name in ("held_deg", "max_deg", "table_margin_deg", "abs_tol_m", "torque_rel_tol"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                msg = f"PivotParams.{name} must be >= 0 and finite, got {value}"
+                raise ValueError(msg)
+        if not (0.0 <= self.rel_tol < 1.0):
+            msg = f"PivotParams.rel_tol must lie in [0, 1), got {self.rel_tol}"
+            raise ValueError(msg)
+        if not self.held_deg < self.max_deg < 90.0:
+            msg = f"PivotParams needs held_deg < max_deg < 90, got {self.held_deg}, {self.max_deg}"
+            raise ValueError(msg)
+        tau = self.friction_torque_nm
+        if tau is not None and not (math.isfinite(tau) and tau > 0.0):
+            msg = f"PivotParams.friction_torque_nm must be positive or None, got {tau}"
+            raise ValueError(msg)
+
+
+@dataclass(frozen=True, slots=True)
+class Geometry:
+    """What the table limit and the CoM's bounds need: the corners of the object's extent
+    (along the axis: 1-D; on the footprint: 2-D) relative to the frame the grasps are given in,
+    each also turned by 180 degrees (a pose perceived the other way round swaps the ends, so
+    the longer reach is taken), and the lift height."""
+
+    corners_m: tuple[tuple[float, ...], ...]
+    lift_height_m: float
+
+    @classmethod
+    def along_axis(cls, axis_min_m: float, axis_max_m: float, lift_height_m: float) -> Geometry:
+        """The extent [axis_min_m, axis_max_m] along the major axis."""
+        ends = (axis_min_m, axis_max_m, -axis_min_m, -axis_max_m)
+        return cls(tuple((e,) for e in ends), lift_height_m)
+
+    @classmethod
+    def footprint(
+        cls, x_m: tuple[float, float], y_m: tuple[float, float], lift_height_m: float
+    ) -> Geometry:
+        """The footprint box x_m x y_m (object frame)."""
+        box = [(x, y) for x in x_m for y in y_m]
+        return cls(tuple(box + [(-x, -y) for x, y in box]), lift_height_m)
+
+    def bounds(self) -> list[tuple[float, float]]:
+        """Per coordinate, the range of the corners: where a CoM can lie."""
+        arr = np.array(self.corners_m, dtype=np.float64)
+        return [(float(lo), float(hi)) for lo, hi in zip(arr.min(0), arr.max(0), strict=True)]
+
+    def table_deg(self, point_m: FloatArray, toward: FloatArray) -> float:
+        """Smallest turn at which the object's far end in direction ``toward`` (a unit vector
+        from the grasp ``point_m``) meets the table."""
+        arr = np.array(self.corners_m, dtype=np.float64)
+        reach = float(np.max(np.sum((arr - point_m) * toward, axis=1)))
+        if reach <= self.lift_height_m:
+            return 90.0
+        return math.degrees(math.asin(self.lift_height_m / reach))
+
+
+@dataclass(frozen=True, slots=True)
+class PivotFit:
+    """Box (per coordinate; None where unbounded), point, d0, the classes of the grasps
+    (``held``, ``pitched``, ``limited``) and the reason where there is no point."""
+
+    box_m: tuple[tuple[float | None, float | None], ...] | None
+    point_m: tuple[float, ...] | None
+    dead_zone_m: float | None
+    classes: tuple[str, ...]
+    reason: str
+
+    @property
+    def interval_m(self) -> tuple[float | None, float | None] | None:
+        """The first coordinate's range (the axis estimate's interval)."""
+        return None if self.box_m is None else self.box_m[0]
+
+
+def classify(
+    pitch_deg: FloatArray,
+    points: FloatArray,
+    toward: FloatArray,
+    params: PivotParams,
+    geometry: Geometry | None,
+) -> list[str]:
+    """``held`` (in the dead zone), ``pitched`` (|d| = d0 / cos), ``limited`` (a bound only)."""
+    out = []
+    for p, point, u in zip(np.abs(pitch_deg), points, toward, strict=True):
+        if p <= params.held_deg:
+            out.append("held")
+        elif p > params.max_deg or (
+            geometry is not None and p >= geometry.table_deg(point, u) - params.table_margin_deg
+        ):
+            out.append("limited")
+        else:
+            out.append("pitched")
+    return out
+
+
+def fit_pivot(
+    offsets: npt.ArrayLike,
+    pitch_deg: npt.ArrayLike,
+    *,
+    side_sign: float,
+    params: PivotParams,
+    geometry: Geometry | None = None,
+    mass_kg: float | None = None,
+) -> PivotFit:
+    """Fit the pivot model to one median pitch per distinct offset on the axis.
+
+    ``side_sign`` * pitch > 0 means the offset lies beyond the CoM (the CoM at smaller
+    offsets). A point needs a pitched offset and either a second one or the d0 prior
+    (``params.friction_torque_nm`` and ``mass_kg``).
+    """
+    x = np.asarray(offsets, dtype=np.float64).reshape(-1, 1)
+    return fit_pivot_nd(
+        x,
+        np.ones_like(x),
+        pitch_deg,
+        side_sign=side_sign,
+        params=params,
+        geometry=geometry,
+        mass_kg=mass_kg,
+    )
+
+
+def fit_pivot_nd(
+    points_m: FloatArray,
+    directions: FloatArray,
+    pitch_deg: npt.ArrayLike,
+    *,
+    side_sign: float,
+    params: PivotParams,
+    geometry: Geometry | None = None,
+    mass_kg: float | None = None,
+    bounds_m: list[tuple[float, float]] | None = None,
+) -> PivotFit:
+    """The pivot model for grasps at ``points_m`` (n, k) with unit gripper directions
+    ``directions`` (n, k): side_sign * pitch > 0 means (p - c) . g > 0 (the CoM behind).
+    ``bounds_m``: where the CoM can lie, per coordinate (default: the geometry's extent)."""
+    pts = np.asarray(points_m, dtype=np.float64)
+    dirs = np.asarray(directions, dtype=np.float64)
+    p = side_sign * np.asarray(pitch_deg, dtype=np.float64).ravel()
+    k = pts.shape[1]
+    toward = -np.sign(p)[:, None] * dirs  # from the grasp toward the CoM
+    classes = classify(p, pts, toward, params, geometry)
+    eps, tol = params.rel_tol, params.abs_tol_m
+    rows: list[list[float]] = []
+    rhs: list[float] = []
+    for point, u, g, pi, kind in zip(pts, toward, dirs, np.abs(p), classes, strict=True):
+        sec = 1.0 / math.cos(math.radians(min(pi, params.max_deg)))
+        at = float(point @ u)
+        if kind == "held":  # |(c - p) . g| <= (1 + eps) d0
+            gp = float(point @ g)
+            rows += [[*g, -(1.0 + eps)], [*(-g), -(1.0 + eps)]]
+            rhs += [gp + tol, -gp + tol]
+        elif kind == "pitched":  # (1 - eps) d0 sec <= (c - p) . u <= (1 + eps) d0 sec
+            rows += [[*u, -(1.0 + eps) * sec], [*(-u), (1.0 - eps) * sec]]
+            rhs += [at + tol, -at + tol]
+        else:  # (c - p) . u >= (1 - eps) d0 sec(theta): the turn was stopped, or a sign only
+            sec = sec if pi <= params.max_deg else 1.0
+            rows.append([*(-u), (1.0 - eps) * sec])
+            rhs.append(-at + tol)
+    prior = None
+    if params.friction_torque_nm is not None and mass_kg is not None and mass_kg > 0.0:
+        d0p = params.friction_torque_nm / (mass_kg * G_MPS2)
+        prior = (d0p, (d0p * (1.0 - params.torque_rel_tol), d0p * (1.0 + params.torque_rel_tol)))
+    # The CoM lies on the object and the dead zone is no longer than it: the object's extent
+    # where known, else the sampled grasps widened by their span.
+    if bounds_m is not None:
+        c_bounds = list(bounds_m)
+    elif geometry is not None:
+        c_bounds = geometry.bounds()
+    else:
+        lo, hi = pts.min(0), pts.max(0)
+        span = float(np.max(hi - lo))
+        c_bounds = [(float(a) - span, float(b) + span) for a, b in zip(lo, hi, strict=True)]
+    length = max(b - a for a, b in c_bounds)
+    d0_bounds = prior[1] if prior is not None else (0.0, length)
+    bounds = [*c_bounds, d0_bounds]
+    a_ub, b_ub = np.array(rows, dtype=np.float64), np.array(rhs, dtype=np.float64)
+    box: list[tuple[float | None, float | None]] = []
+    for axis in range(k):
+        ends: list[float | None] = []
+        for direction in (1.0, -1.0):
+            cost = np.zeros(k + 1)
+            cost[axis] = direction
+            res = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs")
+            if res.status == 2:
+                why = "the pitches contradict the pivot model"
+                return PivotFit(None, None, None, tuple(classes), why)
+            ends.append(None if res.status == 3 else float(res.x[axis]))
+        box.append((ends[0], ends[1]))
+    pitched = [i for i, kind in enumerate(classes) if kind == "pitched"]
+    if not pitched:
+        why = "no grasp pitched short of a limit: the magnitudes say nothing of the arm"
+        return PivotFit(tuple(box), None, None, tuple(classes), why)
+    rank = np.linalg.matrix_rank(dirs[pitched]) if k > 1 else 1
+    if rank < k:
+        why = "every pitched grasp had one gripper direction: the CoM is fixed along it only"
+        return PivotFit(tuple(box), None, None, tuple(classes), why)
+    distinct = np.unique(np.column_stack([pts[pitched], dirs[pitched]]), axis=0).shape[0]
+    if prior is None and distinct < k + 1:
+        why = "too few pitched grasps and no d0 prior (friction torque, mass): not identifiable"
+        return PivotFit(tuple(box), None, None, tuple(classes), why)
+    sol = _l1_point(pts, np.abs(p), toward, pitched, a_ub, b_ub, bounds, prior, params)
+    if sol is None:
+        return PivotFit(tuple(box), None, None, tuple(classes), "the L1 fit did not converge")
+    point, d0 = sol[:k], sol[k]
+    edge = 1e-6 * max(length, 1e-3)
+    at_edge = any(min(v - a, b - v) <= edge for v, (a, b) in zip(point, c_bounds, strict=True))
+    if at_edge or (prior is None and d0_bounds[1] - d0 <= edge):
+        why = "the fit runs to the edge of the object or of d0: the turns do not fix the arm"
+        return PivotFit(tuple(box), None, None, tuple(classes), why)
+    return PivotFit(tuple(box), tuple(point), d0, tuple(classes), "")
+
+
+def _l1_point(
+    pts: FloatArray,
+    p: FloatArray,
+    toward: FloatArray,
+    pitched: list[int],
+    a_ub: FloatArray,
+    b_ub: FloatArray,
+    bounds: list[tuple[float, float]],
+    prior: tuple[float, tuple[float, float]] | None,
+    params: PivotParams,
+) -> list[float] | None:
+    """min sum |(c - p) . u cos(theta) - d0| (+ |d0 - prior|) inside the constraints."""
+    nk = pts.shape[1] + 1  # c, d0
+    m = len(pitched) + (1 if prior is not None else 0)
+    nv = nk + 2 * m  # then (r+, r-) per term
+    eq_rows, eq_rhs = [], []
+    for j, i in enumerate(pitched):
+        cos = math.cos(math.radians(min(p[i], params.max_deg)))
+        row = np.zeros(nv)
+        row[: nk - 1], row[nk - 1] = toward[i] * cos, -1.0
+        row[nk + 2 * j], row[nk + 2 * j + 1] = -1.0, 1.0
+        eq_rows.append(row)
+        eq_rhs.append(float(pts[i] @ toward[i]) * cos)
+    if prior is not None:
+        row = np.zeros(nv)
+        row[nk - 1], row[nv - 2], row[nv - 1] = 1.0, -1.0, 1.0
+        eq_rows.append(row)
+        eq_rhs.append(prior[0])
+    cost = np.concatenate([np.zeros(nk), np.ones(2 * m)])
+    a_full = np.hstack([a_ub, np.zeros((a_ub.shape[0], 2 * m))])
+    res = linprog(
+        cost,
+        A_ub=a_full,
+        b_ub=b_ub,
+        A_eq=np.array(eq_rows),
+        b_eq=np.array(eq_rhs),
+        bounds=[*bounds, *([(0.0, None)] * (2 * m))],
+        method="highs",
+    )
+    if res.status != 0:
+        return None
+    return [float(v) for v in res.x[:nk]]
+
+
+__all__ = [
+    "G_MPS2",
+    "TWIN_FRICTION_TORQUE_NM",
+    "Geometry",
+    "PivotFit",
+    "PivotParams",
+    "classify",
+    "fit_pivot",
+    "fit_pivot_nd",
+]
