@@ -219,7 +219,7 @@ def _record_session(path: Path) -> Path:
             "strategy": wk.STRATEGY_MAJOR_AXIS,
             "qlearning": {"alpha": 0.05, "gamma": 0.95, "q_init": 0.0, "bootstrap": "same_state"},
         },
-        # 167 g: the twin's friction torque gives d0 = 25 mm, the pivot below
+        # not a twin session: no d0 prior, the two offsets that turned give (c, d0)
         object_info={"object_id": "bar_a", "com_m": [0.01, 0.0, 0.02], "mass_kg": 0.1672},
         session_info={"created_ns": 1},
     ) as rec:
@@ -230,8 +230,8 @@ def _record_session(path: Path) -> Path:
             a = t % 4
             idx = rec.begin_trial(episode=0, stamp_ns=stamp)
             rec.log_action(action_record(0, idx, a, state_key=state), stamp_ns=stamp + 1)
-            arm = 0.01 - offsets[a]  # the friction-limited pivot, d0 = 25 mm
-            turn = math.degrees(math.acos(min(1.0, 0.025 / abs(arm))))
+            arm = 0.01 - offsets[a]  # the friction-limited pivot, d0 = 9 mm
+            turn = math.degrees(math.acos(min(1.0, 0.009 / abs(arm))))
             pitch = math.copysign(turn, arm) + float(rng.normal(0, 0.5))
             dz = abs(pitch) * 1e-4
             reward, regime = compute_reward(abs(pitch), dz, n_lift=4000)

@@ -17,7 +17,7 @@ from comgrasp.analysis.com import (
     theil_sen_batch,
     truth_axis_offset,
 )
-from comgrasp.analysis.com_model import Geometry, PivotParams
+from comgrasp.analysis.com_model import G_MPS2, TWIN_FRICTION_TORQUE_NM, Geometry, PivotParams
 from comgrasp.analysis.trial_tables import synthetic_trials
 
 
@@ -102,6 +102,38 @@ def test_one_pitched_offset_needs_the_d0_prior() -> None:
     est = estimate_com_axis(x2, y2, model=known, mass_kg=mass, **kw)
     assert est.identifiable and est.com_offset_m == pytest.approx(-0.01, abs=0.002)
     assert est.ci_m is not None and est.ci_m[0] < -0.01 < est.ci_m[1]
+
+
+def test_the_twins_friction_prior_applies_to_twin_sessions_only() -> None:
+    """The d0 prior's friction torque was measured on the twin's gripper: a lab's session with the
+    same turns gets its interval from its own data and no point, a twin session the point."""
+    mass = 0.2
+    d0 = TWIN_FRICTION_TORQUE_NM / (mass * G_MPS2)  # 20.9 mm; offset -0.04 turns 33 deg
+    df = synthetic_trials(
+        np.random.default_rng(6), n_trials=18, com_m=(-0.015, 0.0), dead_zone_m=d0
+    )
+    objects = {"synthetic": {"mass_kg": mass}}
+
+    def estimate(configs: dict[str, dict[str, Any]] | None) -> Any:
+        ((_, est),) = com_from_trials(
+            df, objects=objects, configs=configs, rng=np.random.default_rng(0)
+        )
+        return est
+
+    lab = estimate({"synthetic": {"seed": 1}})
+    assert not lab.identifiable and "prior" in lab.reason and lab.ci_m is not None
+    measured = PivotParams(friction_torque_nm=TWIN_FRICTION_TORQUE_NM)
+    ((_, lab_measured),) = com_from_trials(
+        df,
+        objects=objects,
+        configs={"synthetic": {"seed": 1}},
+        model=measured,
+        rng=np.random.default_rng(0),
+    )
+    assert lab_measured.identifiable  # the lab passed its own gripper's torque
+    twin = estimate({"synthetic": {"twin": {"physics": {}}}})
+    assert twin.identifiable and twin.com_offset_m == pytest.approx(-0.015, abs=0.002)
+    assert twin.ci_m[0] < -0.015 < twin.ci_m[1]
 
 
 def test_table_limit_turns_a_pitch_into_a_bound() -> None:

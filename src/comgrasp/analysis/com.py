@@ -65,7 +65,8 @@ def com_from_trials(
 
     Grid sessions need the columns of :data:`GRID_COLUMNS`; without them the estimate says so.
     Major-axis sessions take the table limit from the object record and the session config
-    (:func:`geometry_of`) and the d0 prior from the record's ``mass_kg`` where present.
+    (:func:`geometry_of`) and, on twin sessions, the d0 prior from the record's ``mass_kg``
+    (:func:`_prior_mass`).
     """
     import polars as pl
 
@@ -113,7 +114,7 @@ def com_from_trials(
                     truth_xy_m=truth_xy(obj, com_xy),
                     footprint_m=_footprint(obj),
                     model=model,
-                    mass_kg=_mass(obj),
+                    mass_kg=_prior_mass(obj, configs, name, model),
                     lift_height_m=_lift(configs, name),
                 )
         else:
@@ -128,7 +129,7 @@ def com_from_trials(
                 side_sign=_axis_side(part),
                 model=model,
                 geometry=geometry_of(obj, (configs or {}).get(str(name))),
-                mass_kg=_mass(obj),
+                mass_kg=_prior_mass(obj, configs, name, model),
             )
         out.append((str(name), est))
     return out
@@ -174,7 +175,19 @@ def _axis_side(part: Any) -> float | None:
     return None if abs(along) < 0.5 else -float(np.sign(along))
 
 
-def _mass(obj: dict[str, Any] | None) -> float | None:
+def _prior_mass(
+    obj: dict[str, Any] | None,
+    configs: dict[str, dict[str, Any]] | None,
+    name: object,
+    model: PivotParams | None,
+) -> float | None:
+    """The object's mass for the d0 prior. The default prior's friction torque
+    (``TWIN_FRICTION_TORQUE_NM``) was measured on the twin's gripper and says nothing of a real
+    one: without a ``model`` from the caller, only twin sessions get it, and a lab's session is
+    estimated from its own turns."""
+    twin = isinstance((configs or {}).get(str(name), {}).get("twin"), dict)
+    if model is None and not twin:
+        return None
     mass = (obj or {}).get("mass_kg")
     return float(mass) if isinstance(mass, (int, float)) and mass > 0 else None
 
