@@ -88,10 +88,10 @@ def test_record_resume_appends_episodes(tmp_path: Path) -> None:
 KILLED_BEFORE_THE_FIRST_TRIAL = """
 import os, signal, sys
 from typer.testing import CliRunner
-import comgrasp.sim.cell as cell
 from comgrasp.cli import app
+from comgrasp.recorder import SessionRecorder
 
-cell._Loop.episode = lambda self, *a, **k: os.kill(os.getpid(), signal.SIGKILL)
+SessionRecorder.begin_episode = lambda self, *a, **k: os.kill(os.getpid(), signal.SIGKILL)
 CliRunner().invoke(app, ["record", "--out", sys.argv[1], "--trials", "1", "--validate", "0"])
 """
 
