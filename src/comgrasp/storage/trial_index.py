@@ -42,20 +42,24 @@ def parse_line(line: str | bytes) -> tuple[IndexEntry, str | None]:
     return entry, crc_problem(raw)
 
 
-def read_trial_index(directory: Path) -> dict[str, IndexEntry]:
-    """File name -> entry of the intact lines of a session's index (empty without one)."""
+def read_trial_index(directory: Path, problems: list[str] | None = None) -> dict[str, IndexEntry]:
+    """File name -> entry of the intact lines of a session's index (empty without one); a
+    line failing its CRC is left out and, given ``problems``, named there."""
+    path = directory / TRIAL_INDEX_FILE
     try:
-        text = (directory / TRIAL_INDEX_FILE).read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8")
     except OSError:
         return {}
     out: dict[str, IndexEntry] = {}
-    for line in text.splitlines():
+    for number, line in enumerate(text.splitlines(), start=1):
         try:
             entry, problem = parse_line(line)
         except UNREADABLE:
             continue  # a crash mid-append tears at most the last line
-        if problem is None:  # a changed line: the file is read from its own record
+        if problem is None:
             out[entry.file] = entry
+        elif problems is not None:  # a changed line: the file is read from its own record
+            problems.append(f"{path}: line {number}: {problem}; that trial read from its file")
     return out
 
 
