@@ -1,12 +1,21 @@
 """Import a ROS 1 ``.bag``, ROS 2 sqlite3 or ROS 2 MCAP bag into a comgrasp session.
 
-rosbags' readers read the three formats (opened by :mod:`comgrasp.importers.bag_source`,
-which also builds service and action types and reads past a foreign ``metadata.yaml``). A
-:class:`~comgrasp.importers.topic_map.TopicMap` says which of the lab's topics are the
-in-hand and scene clouds, TF, trial events, actions and outcomes; trial windows come from
-the events, from a CSV of boundaries, or (neither given) span the whole bag.
+The edge of the bag import: it checks the output, opens the bag, reads the boundaries file,
+stages the session and renames it into place, and says what it did. The work between is
+done by pure modules beside it:
 
-Conversions, decided here:
+- :mod:`comgrasp.importers.bag_source` opens rosbags' readers for the three formats (service
+  and action types built, a foreign ``metadata.yaml`` read past);
+- :mod:`comgrasp.importers.trial_windows` gives the trial windows: from the trial events of
+  the :class:`~comgrasp.importers.topic_map.TopicMap`, from a CSV of boundaries, or (neither
+  given) one window over the whole bag;
+- :mod:`comgrasp.importers.bag_records` turns payloads into messages of our typestore
+  (foreign types registered, differing ones migrated) and into TF, cloud and learning
+  records on the session's one clock;
+- :mod:`comgrasp.importers.bag_routing` routes each message into its trial through the
+  recorder.
+
+Conversions, decided there:
 
 - Mapped PointCloud2 topics become our cloud layout (x, y, z float32 [+ rgb], see
   docs/session-format.md) whatever their field layout (FLOAT64 coordinates, packed ``rgb`` /
@@ -27,59 +36,26 @@ Messages after the last trial window have no trial file to go into: they are cou
 
 from __future__ import annotations
 
-import csv
-import dataclasses
-import itertools
-import math
 import shutil
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
-from rosbags.convert.converter import is_same_wireformat, migrate_bytes
-from rosbags.interfaces import MessageDefinitionFormat
-
 from comgrasp import wellknown as wk
 from comgrasp.errors import ComgraspError, ImportDataError, RecorderError
+from comgrasp.importers.bag_records import MessageConverter
+from comgrasp.importers.bag_routing import TrialRouter
 from comgrasp.importers.bag_source import BagSource, open_bag
-from comgrasp.importers.bag_types import definition_types
 from comgrasp.importers.topic_map import TopicMap
+from comgrasp.importers.trial_windows import TrialWindow, parse_boundaries, windows_from_events
 from comgrasp.msgs import typestore
-from comgrasp.msgs.pointcloud2 import cloud_views
 from comgrasp.recorder import SessionRecorder
-from comgrasp.records import ActionRecord, OutcomeRecord, Transform
 from comgrasp.storage.ownership import refuse_unless_ours
 
 Progress = Callable[[int, int], None]
 
 SOURCE: Final = "bag"
-_BEGIN: Final = frozenset({"trial_begin", "begin", "start", "trial_start"})
-_END: Final = frozenset({"trial_end", "trial_aborted", "end", "stop", "trial_stop"})
-
-
-@dataclass(frozen=True)
-class TrialWindow:
-    """One trial's span on the bag clock, with what the boundaries say about it."""
-
-    start_ns: int
-    end_ns: int
-    episode: int = 0
-    phase: str = wk.PHASE_TRAIN
-    action: int | None = None
-    state_key: str = ""
-    aborted: bool = False
-
-    def __post_init__(self) -> None:
-        if self.start_ns < 0 or self.end_ns < self.start_ns:
-            msg = f"trial window [{self.start_ns}, {self.end_ns}] ns is empty or negative"
-            raise ValueError(msg)
-        if self.episode < 0:
-            msg = f"episode must be >= 0, got {self.episode}"
-            raise ValueError(msg)
-        if self.phase not in (wk.PHASE_TRAIN, wk.PHASE_VALIDATE):
-            msg = f"phase must be train or validate, got {self.phase!r}"
-            raise ValueError(msg)
 
 
 @dataclass(frozen=True)
@@ -105,226 +81,14 @@ class BagImportResult:
             raise ValueError(msg)
 
 
-# ---------------------------------------------------------------------------------------------
-# Trial boundaries
-
-
 def read_boundaries(path: str | Path) -> list[TrialWindow]:
-    """Trial windows of a CSV with ``start_ns, end_ns, episode, trial[, phase, action,
-    state_key]`` (header required), sorted by start; overlaps are an error."""
+    """Trial windows of a boundaries CSV file (see :func:`parse_boundaries`)."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as err:
         raise ImportDataError(f"cannot read trial boundaries: {err}", path=p) from None
-    reader = csv.DictReader(text.splitlines())
-    header = [h.strip().lower() for h in reader.fieldnames or []]
-    for col in ("start_ns", "end_ns", "episode", "trial"):
-        if col not in header:
-            raise ImportDataError("missing required column", path=p, line=1, column=col)
-    windows: list[tuple[int, int, TrialWindow]] = []
-    for line, raw in enumerate(reader, start=2):
-        row = {str(k).strip().lower(): (v or "").strip() for k, v in raw.items() if k is not None}
-        if not any(row.values()):
-            continue
-        values: dict[str, int] = {}
-        for col in ("start_ns", "end_ns", "episode", "trial"):
-            try:
-                values[col] = int(row[col])
-            except ValueError:
-                raise ImportDataError(
-                    f"not an integer: {row[col]!r}", path=p, line=line, column=col
-                ) from None
-        action: int | None = None
-        if row.get("action"):
-            try:
-                action = int(row["action"])
-            except ValueError:
-                raise ImportDataError(
-                    f"not an integer: {row['action']!r}", path=p, line=line, column="action"
-                ) from None
-        try:
-            window = TrialWindow(
-                start_ns=values["start_ns"],
-                end_ns=values["end_ns"],
-                episode=values["episode"],
-                phase=row.get("phase") or wk.PHASE_TRAIN,
-                action=action,
-                state_key=row.get("state_key", ""),
-            )
-        except ValueError as err:
-            raise ImportDataError(str(err), path=p, line=line) from None
-        windows.append((window.start_ns, line, window))
-    windows.sort(key=lambda w: (w[0], w[1]))
-    for (_, _, a), (_, line, b) in itertools.pairwise(windows):
-        if b.start_ns < a.end_ns:
-            msg = f"trial window starts at {b.start_ns} ns, before the previous ends ({a.end_ns})"
-            raise ImportDataError(msg, path=p, line=line, column="start_ns")
-    if not windows:
-        raise ImportDataError("no trial boundaries", path=p)
-    return [w for _, _, w in windows]
-
-
-def _event_name(msg: Any) -> str:
-    for attr in ("event", "data"):
-        value = getattr(msg, attr, None)
-        if isinstance(value, str):
-            return value.strip().lower()
-    return ""
-
-
-def windows_from_events(events: Sequence[tuple[int, Any]], *, where: str) -> list[TrialWindow]:
-    """Trial windows from (bag time ns, message) of a trial-event topic (begin ... end pairs)."""
-    out: list[TrialWindow] = []
-    begin: tuple[int, Any] | None = None
-    for stamp, msg in events:
-        name = _event_name(msg)
-        if name in _BEGIN:
-            if begin is not None:
-                msg_text = f"{where}: trial begin at {stamp} ns while a trial is open"
-                raise ImportDataError(msg_text)
-            begin = (stamp, msg)
-        elif name in _END:
-            if begin is None:
-                raise ImportDataError(f"{where}: trial end at {stamp} ns without a begin")
-            phase = str(getattr(begin[1], "phase", "") or wk.PHASE_TRAIN)
-            out.append(
-                TrialWindow(
-                    start_ns=begin[0],
-                    end_ns=stamp,
-                    episode=int(getattr(begin[1], "episode", 0) or 0),
-                    phase=phase if phase in (wk.PHASE_TRAIN, wk.PHASE_VALIDATE) else "train",
-                    aborted=name == "trial_aborted",
-                )
-            )
-            begin = None
-    if begin is not None:
-        raise ImportDataError(f"{where}: the last trial (begun at {begin[0]} ns) never ends")
-    if not out:
-        raise ImportDataError(f"{where}: no trial begin/end events")
-    return out
-
-
-# ---------------------------------------------------------------------------------------------
-# Message conversion
-
-
-class _Converter:
-    """Bag payload -> message object of our typestore (registering foreign types)."""
-
-    def __init__(self, reader: BagSource) -> None:
-        self.src = reader.typestore
-        self.dst = typestore()
-        self.is2 = reader.is2
-        self.cache: dict[str, object] = {}
-        self.same: dict[str, bool] = {}
-        self.registered: list[str] = []
-        self.migrated: list[str] = []
-
-    def prepare(self, msgtype: str) -> None:
-        if msgtype in self.same:
-            return
-        if msgtype not in self.dst.fielddefs:
-            text, _ = self.src.generate_msgdef(msgtype, ros_version=2)
-            types = definition_types(msgtype, MessageDefinitionFormat.MSG, text)
-            new = {k: v for k, v in types.items() if k not in self.dst.fielddefs}
-            # additive only: names our store already has keep their definition
-            self.dst.register(new)
-            self.registered.extend(sorted(new))
-        same = is_same_wireformat(self.src, self.dst, msgtype, msgtype)
-        self.same[msgtype] = same
-        if not same:
-            self.migrated.append(msgtype)
-
-    def message(self, raw: bytes | memoryview, msgtype: str) -> object:
-        self.prepare(msgtype)
-        if self.same[msgtype]:
-            cdr = raw if self.is2 else self.dst.ros1_to_cdr(raw, msgtype)
-        else:
-            cdr = migrate_bytes(
-                self.src,
-                self.dst,
-                msgtype,
-                msgtype,
-                self.cache,
-                raw,
-                src_is2=self.is2,
-                dst_is2=True,
-            )
-        return self.dst.deserialize_cdr(cdr, msgtype)
-
-
-#: Header stamps further than this from receive time are on another clock.
-_OTHER_CLOCK_NS = 3600 * 1_000_000_000
-
-
-def _stamp_ns(msg: Any, fallback: int) -> int:
-    header = getattr(msg, "header", None)
-    stamp = getattr(header, "stamp", None)
-    if stamp is None:
-        return fallback
-    ns = int(stamp.sec) * 1_000_000_000 + int(getattr(stamp, "nanosec", getattr(stamp, "nsec", 0)))
-    return ns if ns > 0 else fallback
-
-
-def _frame(name: str) -> str:
-    return name.lstrip("/")
-
-
-def _transforms(msg: Any, fallback_ns: int) -> list[Transform]:
-    out = []
-    for t in msg.transforms:
-        tr, rot = t.transform.translation, t.transform.rotation
-        out.append(
-            Transform(
-                parent=_frame(t.header.frame_id),
-                child=_frame(t.child_frame_id),
-                translation=(float(tr.x), float(tr.y), float(tr.z)),
-                rotation_xyzw=(float(rot.x), float(rot.y), float(rot.z), float(rot.w)),
-                stamp_ns=_stamp_ns(t, fallback_ns),
-            )
-        )
-    return out
-
-
-def _action_record(msg: Any, *, episode: int, trial: int, phase: str) -> ActionRecord:
-    return ActionRecord(
-        episode=episode,
-        trial=trial,
-        phase=phase,
-        state_key=str(getattr(msg, "state_key", "")),
-        action=int(msg.action),
-        epsilon=float(getattr(msg, "epsilon", math.nan)),
-        explored=bool(getattr(msg, "explored", False)),
-        q_values=tuple(float(v) for v in getattr(msg, "q_values", ())),
-    )
-
-
-def _outcome_record(msg: Any, *, episode: int, trial: int) -> OutcomeRecord:
-    nan = math.nan
-    g = getattr
-    return OutcomeRecord(
-        episode=episode,
-        trial=trial,
-        action=int(msg.action),
-        delta_theta_deg=float(g(msg, "delta_theta_deg", nan)),
-        delta_z_m=float(g(msg, "delta_z_m", nan)),
-        theta_deg=float(g(msg, "theta_deg", nan)),
-        z_m=float(g(msg, "z_m", nan)),
-        n_lift=int(g(msg, "n_lift", 0)),
-        valid=bool(g(msg, "valid", True)),
-        drop=bool(g(msg, "drop", False)),
-        stable=bool(g(msg, "stable", False)),
-        regime=str(g(msg, "regime", "")),
-        reward=float(g(msg, "reward", nan)),
-        q_before=float(g(msg, "q_before", nan)),
-        q_after=float(g(msg, "q_after", nan)),
-        flag=str(g(msg, "flag", "")),
-    )
-
-
-# ---------------------------------------------------------------------------------------------
-# Import
+    return parse_boundaries(text, path=p)
 
 
 def _storage(path: Path) -> str:
@@ -335,194 +99,9 @@ def _storage(path: Path) -> str:
     return "mcap"
 
 
-class _Writer:
-    """Walks the bag's messages in time order and drives the recorder trial by trial."""
-
-    def __init__(
-        self,
-        rec: SessionRecorder,
-        conv: _Converter,
-        tmap: TopicMap,
-        windows: Sequence[TrialWindow],
-    ) -> None:
-        self.rec = rec
-        self.conv = conv
-        self.tmap = tmap
-        self.windows = list(windows)
-        self.next = 0
-        self.open: TrialWindow | None = None
-        self.episode: int | None = None
-        self.trial = -1
-        self.in_hand: list[tuple[int, Any, str]] = []
-        self.clouds = 0
-        self.dropped = 0
-        self.skipped = 0
-        self.problems: list[str] = []
-        self.copied: set[str] = set()
-        self.skipped_topics: set[str] = set()
-        #: header stamp -> session time: bag receive time is the session's one clock
-        self.clock_offset_ns: int | None = None
-
-    def _session_ns(self, header_ns: int, bag_ns: int) -> int:
-        """A header stamp on the session's clock (the bag's receive time).
-
-        Header stamps of another clock (simulated time next to wall-clock receive time) are
-        shifted by one constant offset, measured on the first stamped message, so that TF and
-        cloud stamps keep their relative timing and share the time base of every other topic.
-        """
-        if self.clock_offset_ns is None:
-            gap = bag_ns - header_ns
-            self.clock_offset_ns = gap if abs(gap) > _OTHER_CLOCK_NS else 0
-            if self.clock_offset_ns:
-                self.problems.append(
-                    f"header stamps use another clock than the bag's receive time (simulated "
-                    f"time?), {gap / 1e9:.3f} s apart: shifted onto the receive time, the "
-                    "session's one time base"
-                )
-        return header_ns + self.clock_offset_ns
-
-    def _advance(self, stamp: int) -> None:
-        """Close the open trial when ``stamp`` is past its end; open the one it falls into."""
-        if self.open is not None and stamp > self.open.end_ns:
-            self._close()
-        while self.open is None and self.next < len(self.windows):
-            w = self.windows[self.next]
-            if stamp < w.start_ns:
-                break
-            self._begin(w)
-            if stamp > w.end_ns:  # a window without messages of its own
-                self._close()
-
-    def _begin(self, w: TrialWindow) -> None:
-        if self.episode != w.episode:
-            if self.episode is not None:
-                self.rec.end_episode(stamp_ns=w.start_ns)
-            self.rec.begin_episode(w.episode, stamp_ns=w.start_ns)
-            self.episode = w.episode
-        self.trial = self.rec.begin_trial(episode=w.episode, phase=w.phase, stamp_ns=w.start_ns)
-        self.open = w
-        self.next += 1
-        if w.action is not None:
-            self.rec.log_action(
-                ActionRecord(
-                    episode=w.episode,
-                    trial=self.trial,
-                    phase=w.phase,
-                    state_key=w.state_key,
-                    action=w.action,
-                    epsilon=math.nan,
-                    explored=False,
-                ),
-                stamp_ns=w.start_ns,
-            )
-
-    def _close(self) -> None:
-        w = self.open
-        assert w is not None
-        self._flush_in_hand()
-        detail = "trial_aborted event in the bag" if w.aborted else ""
-        self.rec.end_trial(stamp_ns=w.end_ns, aborted=w.aborted, detail=detail)
-        self.open = None
-
-    def _flush_in_hand(self) -> None:
-        clouds, self.in_hand = self.in_hand, []
-        if not clouds:
-            return
-        picks = [(clouds[0], wk.TOPIC_CLOUD_GRASP)]
-        if len(clouds) > 1:
-            picks.append((clouds[-1], wk.TOPIC_CLOUD_LIFT))
-        for (stamp, msg, _), topic in picks:
-            self._cloud(topic, msg, stamp, wk.FRAME_IN_HAND_OPTICAL)
-        for stamp, msg, source in clouds[1:-1]:
-            self.rec.log_message(source, wk.TYPE_POINTCLOUD2, msg, stamp_ns=stamp)
-
-    def _cloud(self, topic: str, msg: Any, bag_ns: int, default_frame: str) -> None:
-        try:
-            cloud = cloud_views(msg)  # log_cloud copies it once
-        except ValueError as err:
-            raise ImportDataError(f"cloud at {bag_ns} ns: {err}", column=topic) from None
-        frame = _frame(str(msg.header.frame_id)) or default_frame
-        stamp = self._session_ns(_stamp_ns(msg, bag_ns), bag_ns)
-        self.rec.log_cloud(topic, cloud.points, rgb=cloud.rgb, frame_id=frame, stamp_ns=stamp)
-        self.clouds += 1
-
-    def finish(self) -> None:
-        if self.open is not None:
-            self._close()
-        while self.next < len(self.windows):
-            self._begin(self.windows[self.next])
-            self._close()
-        if self.episode is not None and self.trial >= 0:
-            self.rec.end_episode(stamp_ns=self.windows[-1].end_ns)
-
-    def handle(self, topic: str, msgtype: str, stamp: int, raw: bytes | memoryview) -> None:
-        self._advance(stamp)
-        if self.open is None and self.next >= len(self.windows):
-            self.dropped += 1
-            return
-        role = self.tmap.role_of().get(topic)
-        if role == "trial_events":
-            return  # events are consumed as boundaries; our own events replace them
-        if topic in self.skipped_topics:
-            self.skipped += 1
-            return
-        try:
-            msg = self.conv.message(raw, msgtype)
-        except ImportDataError:
-            raise
-        except Exception as err:  # rosbags raises several types for unknown or bad types
-            reason = f"{type(err).__name__}: {err}".splitlines()[0]
-            if role is not None:
-                raise ImportDataError(f"{msgtype} undecodable ({reason})", column=topic) from None
-            self.skipped_topics.add(topic)
-            self.skipped += 1
-            self.problems.append(f"{topic}: type {msgtype} cannot be decoded ({reason}); skipped")
-            return
-        stamp_msg = stamp
-        if role in ("grasp_cloud", "lift_cloud", "scene_cloud") and msgtype == wk.TYPE_POINTCLOUD2:
-            target = {
-                "grasp_cloud": (wk.TOPIC_CLOUD_GRASP, wk.FRAME_IN_HAND_OPTICAL),
-                "lift_cloud": (wk.TOPIC_CLOUD_LIFT, wk.FRAME_IN_HAND_OPTICAL),
-                "scene_cloud": (wk.TOPIC_CLOUD_SCENE, wk.FRAME_SCENE_OPTICAL),
-            }[role]
-            self._cloud(target[0], msg, stamp, target[1])
-        elif role == "in_hand_cloud" and msgtype == wk.TYPE_POINTCLOUD2:
-            if self.open is None:
-                self.rec.log_message(topic, msgtype, msg, stamp_ns=stamp)
-            else:
-                self.in_hand.append((stamp, msg, topic))
-        elif role in ("tf", "tf_static") and hasattr(msg, "transforms"):  # tf2 or ROS 1 tf
-            transforms = [
-                dataclasses.replace(t, stamp_ns=self._session_ns(t.stamp_ns, stamp))
-                if t.stamp_ns != stamp
-                else t
-                for t in _transforms(msg, stamp)
-            ]
-            if transforms:
-                self.rec.log_tf(transforms, static=role == "tf_static")
-        elif role in ("action", "outcome"):
-            self._learning(role, msg, stamp_msg, topic)
-        else:
-            self.rec.log_message(topic, msgtype, msg, stamp_ns=stamp)
-            self.copied.add(topic)
-
-    def _learning(self, role: str, msg: Any, stamp: int, topic: str) -> None:
-        w = self.open
-        if w is None:
-            self.problems.append(f"{topic}: {role} at {stamp} ns outside any trial; skipped")
-            return
-        try:
-            if role == "action":
-                rec_a = _action_record(msg, episode=w.episode, trial=self.trial, phase=w.phase)
-                self.rec.log_action(rec_a, stamp_ns=stamp)
-            else:
-                rec_o = _outcome_record(msg, episode=w.episode, trial=self.trial)
-                self.rec.log_outcome(rec_o, stamp_ns=stamp)
-        except (AttributeError, TypeError, ValueError) as err:
-            raise ImportDataError(f"{role} message at {stamp} ns: {err}", column=topic) from None
-
-
-def _windows(reader: BagSource, conv: _Converter, tmap: TopicMap, path: Path) -> list[TrialWindow]:
+def _windows(
+    reader: BagSource, conv: MessageConverter, tmap: TopicMap, path: Path
+) -> list[TrialWindow]:
     if tmap.boundaries is not None:
         return read_boundaries(tmap.boundaries)
     if tmap.trial_events is not None:
@@ -621,7 +200,7 @@ def import_bag(
                     f"topic {topic!r} of the map ({role}) has type {types[topic]}, not PointCloud2"
                 )
                 raise ImportDataError(msg, path=src)
-        conv = _Converter(reader)
+        conv = MessageConverter(reader.typestore, is2=reader.is2)
         try:
             windows = _windows(reader, conv, tmap, src)
         except ValueError as err:
@@ -642,8 +221,7 @@ def import_bag(
             object_info={"object_id": tmap.object_id},
             session_info={"name": target.name, "created_ns": 0, "source": SOURCE},
         ) as rec:
-            writer = _Writer(rec, conv, tmap, windows)
-            writer.problems.extend(reader.notes)
+            writer = TrialRouter(rec, conv, tmap, windows, problems=reader.notes)
             try:
                 expected = _expected_messages(reader, tmap)
                 for topic, msgtype, stamp, raw in _iter_messages(reader, tmap):
@@ -679,7 +257,7 @@ def import_bag(
     staging.rename(target)
     return BagImportResult(
         path=target,
-        trials=writer.next,
+        trials=writer.trials,
         messages=done - writer.dropped - writer.skipped,
         clouds=writer.clouds,
         copied_topics=tuple(sorted(writer.copied)),
