@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import shutil
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,7 @@ from comgrasp.errors import ImportDataError
 from comgrasp.importers.bag import import_bag, read_boundaries
 from comgrasp.importers.topic_map import TopicMap, load_topic_map
 from comgrasp.msgs import typestore
+from comgrasp.msgs.convert import outcome_of
 from comgrasp.msgs.pointcloud2 import cloud_of
 from factories import action_record, outcome_record
 from same_bytes import assert_same_trees
@@ -362,7 +364,16 @@ def test_action_and_outcome_topics_feed_the_trials_table(tmp_path: Path) -> None
                 "trial_begin", episode=0, trial=k, phase="train", detail="", stamp_ns=t0
             )
             act = action_record(0, k, k % 2, state_key="bar|yaw=0|off=0")
-            out = outcome_record(0, k, k % 2, delta_theta_deg=1.0, delta_z_m=0.001, n_lift=5000)
+            out = outcome_record(
+                0,
+                k,
+                k % 2,
+                delta_theta_deg=1.0,
+                delta_z_m=0.001,
+                n_lift=5000,
+                grasp_axis_start=(0.0, 0.0, float(k)),
+                lift_axis_end=(0.5, 0.25, 0.125),
+            )
             end = rm.event_msg(
                 "trial_end", episode=0, trial=k, phase="train", detail="", stamp_ns=t0 + S // 2
             )
@@ -379,6 +390,13 @@ def test_action_and_outcome_topics_feed_the_trials_table(tmp_path: Path) -> None
     assert trials["action"].to_list() == [0, 1, 0]
     assert trials["reward"].to_list() == [120.0] * 3
     assert trials["state_key"].to_list() == ["bar|yaw=0|off=0"] * 3
+    session = open_session(tmp_path / "s")
+    for k in range(3):  # the fitted axes a GraspOutcome carries are kept, the rest stays NaN
+        (_, _, msg), *_ = list(session.messages(k, [wk.TOPIC_OUTCOME]))
+        outcome = outcome_of(msg)
+        assert outcome.grasp_axis_start == (0.0, 0.0, float(k))
+        assert outcome.lift_axis_end == (0.5, 0.25, 0.125)
+        assert all(math.isnan(v) for v in outcome.grasp_axis_end)
     audit = CliRunner().invoke(app, ["audit", str(tmp_path / "s")])
     assert audit.exit_code == 0, audit.output
 
