@@ -17,8 +17,9 @@ from typing import Any, Final, Literal
 from comgrasp import wellknown as wk
 from comgrasp.errors import ImportDataError
 
-_BEGIN: Final = frozenset({"trial_begin", "begin", "start", "trial_start"})
-_END: Final = frozenset({"trial_end", "trial_aborted", "end", "stop", "trial_stop"})
+#: event names a lab's trial-event topic may use: ours (wellknown) and the usual others
+_BEGIN: Final = frozenset({wk.EVENT_TRIAL_BEGIN, "begin", "start", "trial_start"})
+_END: Final = frozenset({wk.EVENT_TRIAL_END, wk.EVENT_TRIAL_ABORTED, "end", "stop", "trial_stop"})
 _REQUIRED: Final = ("start_ns", "end_ns", "episode", "trial")
 
 
@@ -125,8 +126,8 @@ def windows_from_events(events: Sequence[tuple[int, Any]], *, where: str) -> lis
                     start_ns=begin[0],
                     end_ns=stamp,
                     episode=int(getattr(begin[1], "episode", 0) or 0),
-                    phase=phase if phase in (wk.PHASE_TRAIN, wk.PHASE_VALIDATE) else "train",
-                    aborted=name == "trial_aborted",
+                    phase=phase if phase in (wk.PHASE_TRAIN, wk.PHASE_VALIDATE) else wk.PHASE_TRAIN,
+                    aborted=name == wk.EVENT_TRIAL_ABORTED,
                 )
             )
             begin = None
