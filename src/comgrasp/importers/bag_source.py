@@ -251,6 +251,11 @@ def _without_metadata(path: Path, default: Typestore) -> BagSource:
     note = f"no metadata.yaml: read its {len(files)} storage file(s) directly"
     source = BagSource(list(direct), True, get_typestore(Stores.EMPTY), [], [note])
     source.storage_counts = _counts(direct)
+    return _with_types(source, default)
+
+
+def _with_types(source: BagSource, default: Typestore) -> BagSource:
+    """``source`` with its connections and their typestore; its readers closed on failure."""
     try:
         source.connections = [c for r in source.readers for c in r.connections]
         _build_types(source, default)
@@ -291,15 +296,13 @@ def open_bag(path: Path, default: Typestore) -> BagSource:
         source.storage_counts = _counts(direct)
     else:
         source = BagSource([reader], is2, get_typestore(Stores.EMPTY), [], notes)
-    try:
-        if info is not None and isinstance(reader, Reader2) and source.readers == [reader]:
+    if info is not None and isinstance(reader, Reader2) and source.readers == [reader]:
+        try:
             _check_directory(path, reader, info, source)
-        source.connections = [c for r in source.readers for c in r.connections]
-        _build_types(source, default)
-    except BaseException:
-        source.close()
-        raise
-    return source
+        except BaseException:
+            source.close()
+            raise
+    return _with_types(source, default)
 
 
 __all__ = ["BagSource", "open_bag"]
