@@ -28,7 +28,9 @@ def test_check_output_rules(tmp_path: Path) -> None:
     check_output(tmp_path / "new.csv", overwrite=False)
     with pytest.raises(OutputError, match="pass --overwrite"):
         check_output(existing, overwrite=False)
-    check_output(existing, overwrite=True)
+    # --overwrite replaces only a file comgrasp wrote (tests/test_output_marks.py)
+    with pytest.raises(OutputError, match="not written by comgrasp"):
+        check_output(existing, overwrite=True)
     with pytest.raises(OutputError, match="input"):
         check_output(existing, overwrite=True, inputs=[existing])
     with pytest.raises(OutputError, match="input"):
@@ -48,9 +50,16 @@ def test_trials_refuses_to_replace_a_file_silently(tmp_path: Path) -> None:
     result = runner.invoke(app, ["trials", str(session), "--out", str(out)])
     assert isinstance(result.exception, ComgraspError) and "--overwrite" in str(result.exception)
     assert out.read_text(encoding="utf-8") == "my notes\n"
+    # not ours: --overwrite does not replace it either
     result = runner.invoke(app, ["trials", str(session), "--out", str(out), "--overwrite"])
-    assert result.exit_code == 0, result.output
-    assert out.read_text(encoding="utf-8").startswith("session,")
+    assert isinstance(result.exception, ComgraspError)
+    assert "not written by comgrasp" in str(result.exception)
+    assert out.read_text(encoding="utf-8") == "my notes\n"
+    ours = tmp_path / "trials.csv"
+    for extra in ([], ["--overwrite"]):
+        result = runner.invoke(app, ["trials", str(session), "--out", str(ours), *extra])
+        assert result.exit_code == 0, result.output
+    assert ours.read_text(encoding="utf-8").startswith("session,")
     inside = runner.invoke(app, ["trials", str(session), "--out", str(session / "t.csv")])
     assert isinstance(inside.exception, ComgraspError) and "input" in str(inside.exception)
     assert not (session / "t.csv").exists()

@@ -1,8 +1,9 @@
 """Output paths of commands: never an input, never an existing file without ``--overwrite``.
 
 A command's output replaces nothing silently: an existing output is refused unless the user
-passes ``--overwrite``, and an output that is (or holds, or lies inside) one of the command's
-inputs is refused always, since writing it would destroy what is being read.
+passes ``--overwrite`` and the file is one comgrasp wrote (:mod:`comgrasp.cli.output_marks`),
+and an output that is (or holds, or lies inside) one of the command's inputs is refused
+always, since writing it would destroy what is being read.
 """
 
 from __future__ import annotations
@@ -51,7 +52,16 @@ def check_output(
     elif out.is_dir():
         raise OutputError(f"{flag} {out}: is a folder, not a file")
     elif overwrite:
-        return
+        from comgrasp.cli.output_marks import not_ours
+
+        why = not_ours(out)
+        if why is None:
+            return
+        msg = (
+            f"{flag} {out}: exists and was not written by comgrasp ({why}); refusing to "
+            "replace it (remove it yourself or pick another path)"
+        )
+        raise OutputError(msg)
     raise OutputError(f"{flag} {out}: exists; pass --overwrite to replace it")
 
 
