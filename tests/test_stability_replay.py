@@ -4,6 +4,7 @@ deterministic output bytes across runs, worker counts and a Dask cluster, flags,
 from __future__ import annotations
 
 import math
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -242,6 +243,46 @@ def test_cli_replay_stability(session_dir: Path, tmp_path: Path) -> None:
     )
     assert bad.exit_code != 0 and not other.exists()
     assert isinstance(bad.exception, ReplayError) and "sor_k" in str(bad.exception)
+
+
+def _damage_a_chunk(trial_file: Path) -> int:
+    """Flip one byte inside the compressed data of the file's largest chunk; its offset."""
+    from comgrasp.storage.trial_file import TrialFile
+
+    index = max(TrialFile(trial_file).chunk_indexes, key=lambda c: c.chunk_length)
+    data = bytearray(trial_file.read_bytes())
+    data[index.chunk_start_offset + index.chunk_length - index.compressed_size // 2] ^= 0xFF
+    trial_file.write_bytes(bytes(data))
+    return int(index.chunk_start_offset)
+
+
+def test_damaged_trial_file_is_named_once_and_the_others_kept(
+    session_dir: Path, replayed: pl.DataFrame, tmp_path: Path
+) -> None:
+    copy = shutil.copytree(session_dir, tmp_path / "s")
+    victim = replayed.filter(pl.col("flag") == "").row(0, named=True)
+    offset = _damage_a_chunk(copy / str(victim["file"]))
+    out = tmp_path / "replay.parquet"
+    result = CliRunner().invoke(app, ["replay", "stability", str(copy), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    lines = [line for line in result.output.splitlines() if line.startswith("warning:")]
+    damaged = copy / str(victim["file"])
+    assert len(lines) == 2  # the damaged file, and the lift cloud the recording never had
+    (line,) = [line for line in lines if str(damaged) in line]
+    assert f"trial {victim['trial']}: grasp cloud: corrupt chunk" in line
+    assert f"offset {offset}" in line and "flagged missing_cloud" in line
+    table = pl.read_parquet(out)
+    row = table.filter(pl.col("trial") == victim["trial"]).row(0, named=True)
+    assert row["flag"] == FLAG_MISSING_CLOUD and math.isnan(row["theta_deg"])
+    others = table.filter(pl.col("trial") != victim["trial"])
+    before = replayed.filter(pl.col("trial") != victim["trial"])
+    for name in ("theta_deg", "z_m", "delta_theta_deg", "delta_z_m", "n_lift", "flag", "reward"):
+        for a, b in zip(others[name].to_list(), before[name].to_list(), strict=True):
+            assert _same(a, b), name
+    # an intact session warns about nothing but the trial that has no lift cloud
+    quiet: list[str] = []
+    replay_sessions([open_session(session_dir)], warn=quiet.append)
+    assert len(quiet) == 1 and "no lift cloud" in quiet[0]
 
 
 # The driver against an in-memory fake of the Session API -------------------------------------

@@ -50,6 +50,7 @@ def replay_stability(
     scheduler: str | None = None,
     progress: Progress | None = None,
     cache: MeasureCache | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> TrialSet:
     """Re-measure every trial's clouds and recompute its outcomes: a whole trials table.
 
@@ -58,7 +59,8 @@ def replay_stability(
     ``stability`` (``NAME=VALUE``) and scored with its reward constants updated by
     ``reward``. The result's configs hold the parameters in force, so writing it
     (:func:`comgrasp.analysis.trial_tables.write_trialset`) and reading it back gives the
-    same table to every consumer.
+    same table to every consumer. ``warn`` gets one line per damaged trial file (file,
+    trial, reason); that trial is flagged, the others are kept.
     """
     from comgrasp.analysis.session import Session, open_sessions
     from comgrasp.analysis.stability_replay import replay_sessions, session_config
@@ -81,6 +83,7 @@ def replay_stability(
         scheduler=scheduler,
         progress=progress,
         cache=cache,
+        warn=warn,
     )
     base = load_session_set(sessions)
     checked = check_columns(table, source=paths[0] if paths else sessions[0].path)

@@ -16,7 +16,7 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import as_completed as futures_as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final, Protocol
+from typing import TYPE_CHECKING, Any, Final, NamedTuple, Protocol
 
 import numpy as np
 import polars as pl
@@ -35,7 +35,7 @@ from comgrasp.analysis.stability import (
     unmeasured,
 )
 from comgrasp.analysis.stability_params import FLOOR_FRAME_BASE, StabilityParams, stability_rng
-from comgrasp.errors import ComgraspError, ReplayError
+from comgrasp.errors import ComgraspError, ReplayError, SessionError
 
 if TYPE_CHECKING:
     import numpy.typing as npt
@@ -103,15 +103,45 @@ def open_trial_file(path: str) -> TrialSource:
     return open_session(path)
 
 
+class TaskResult(NamedTuple):
+    """What one task gives back: the measurement and, for a damaged or unreadable trial file,
+    one line naming the file, the trial and what was wrong (None when the file read clean)."""
+
+    file: str
+    trial: int
+    result: StabilityResult
+    problem: str | None
+
+
+def _problem_line(task: TrialTask, reasons: Sequence[str]) -> str:
+    """``FILE, trial N: reason; reason``: the reader's texts without their repeated file name."""
+    texts: list[str] = []
+    for reason in reasons:
+        for lead in (f"{task.file}, trial {task.trial}, ", f"{task.file}, ", f"{task.file}: "):
+            if reason.startswith(lead):
+                reason = reason[len(lead) :]
+                break
+        texts.append(" ".join(reason.split()))
+    return f"{task.file}, trial {task.trial}: {'; '.join(texts)}"
+
+
+def _why(err: ComgraspError) -> str:
+    """The reader's reason without the file and trial the line names already."""
+    if isinstance(err, SessionError):
+        where = "" if err.offset is None else f" at offset {err.offset}"
+        return f"{err.reason}{where}"
+    return str(err)
+
+
 def _camera_cloud(
     source: TrialSource, trial: int, phase: str, *, need_base: bool
-) -> tuple[npt.NDArray[np.float32], np.ndarray, np.ndarray | None] | str:
+) -> tuple[npt.NDArray[np.float32], np.ndarray, np.ndarray | None] | tuple[str, str]:
     """Points, ``tcp_from_camera`` and (if needed) ``base_from_camera`` at the cloud's stamp,
-    or the flag saying what is missing."""
+    or the flag saying what is missing and the reader's reason."""
     try:
         msg = source.cloud_message(trial, phase)
-    except ComgraspError:
-        return FLAG_MISSING_CLOUD
+    except ComgraspError as err:
+        return FLAG_MISSING_CLOUD, f"{phase} cloud: {_why(err)}"
     frame = msg.frame_id or wk.FRAME_IN_HAND_OPTICAL
     stamp = int(msg.stamp_ns)
     try:
@@ -119,24 +149,25 @@ def _camera_cloud(
         base_from_camera = (
             np.asarray(source.tf(wk.FRAME_BASE, frame, stamp, trial=trial)) if need_base else None
         )
-    except ComgraspError:
-        return FLAG_MISSING_TF
+    except ComgraspError as err:
+        return FLAG_MISSING_TF, f"{phase} cloud's transform: {_why(err)}"
     return msg.points, tcp_from_camera.astype(np.float64), base_from_camera
 
 
-def measure_trial(source: TrialSource, task: TrialTask) -> StabilityResult:
-    """Measure one trial from an opened source; unreadable parts give a flagged result."""
+def _measure(source: TrialSource, task: TrialTask) -> tuple[StabilityResult, str | None]:
+    """The measurement and, when a part could not be read or measured, why."""
     if task.episode is None or task.episode < 0:
-        return unmeasured(FLAG_UNREADABLE)
+        return unmeasured(FLAG_UNREADABLE), None
     need_base = task.params.floor_frame == FLOOR_FRAME_BASE
     grasp = _camera_cloud(source, task.trial, "grasp", need_base=need_base)
     lift = _camera_cloud(source, task.trial, "lift", need_base=need_base)
-    for part in (grasp, lift):
-        if isinstance(part, str):
-            return unmeasured(part)
-    assert not isinstance(grasp, str) and not isinstance(lift, str)
+    if isinstance(grasp[0], str):
+        return unmeasured(grasp[0]), str(grasp[1])
+    if isinstance(lift[0], str):
+        return unmeasured(lift[0]), str(lift[1])
+    assert len(grasp) == 3 and len(lift) == 3
     try:
-        return measure_stability(
+        result = measure_stability(
             grasp[0],
             lift[0],
             tcp_from_camera_grasp=grasp[1],
@@ -146,22 +177,36 @@ def measure_trial(source: TrialSource, task: TrialTask) -> StabilityResult:
             base_from_camera_grasp=grasp[2],
             base_from_camera_lift=lift[2],
         )
-    except ValueError:
-        return unmeasured(FLAG_UNREADABLE)
+    except ValueError as err:
+        return unmeasured(FLAG_UNREADABLE), f"cannot measure the clouds: {err}"
+    return result, None
+
+
+def measure_trial(source: TrialSource, task: TrialTask) -> StabilityResult:
+    """Measure one trial from an opened source; unreadable parts give a flagged result."""
+    return _measure(source, task)[0]
 
 
 def replay_trial_file(
     task: TrialTask, opener: Callable[[str], TrialSource] = open_trial_file
-) -> tuple[str, int, StabilityResult]:
-    """Task body: open the trial's file, measure it; never raises for a bad file."""
+) -> TaskResult:
+    """Task body: open the trial's file, measure it; never raises for a bad file, but says
+    what was wrong with it (the reader's error, or the problems of a salvaged file)."""
     try:
         source = opener(task.file)
-    except (ComgraspError, OSError, ValueError):
-        return task.file, task.trial, unmeasured(FLAG_UNREADABLE)
+    except (ComgraspError, OSError, ValueError) as err:
+        why = _why(err) if isinstance(err, ComgraspError) else getattr(err, "strerror", None)
+        line = _problem_line(task, [f"cannot open: {why or err}"])
+        return TaskResult(task.file, task.trial, unmeasured(FLAG_UNREADABLE), line)
+    found = [str(p) for p in getattr(source, "problems", ())]
     try:
-        return task.file, task.trial, measure_trial(source, task)
-    except (ComgraspError, OSError):
-        return task.file, task.trial, unmeasured(FLAG_UNREADABLE)
+        result, why = _measure(source, task)
+    except (ComgraspError, OSError) as err:
+        result, why = unmeasured(FLAG_UNREADABLE), str(err)
+    reasons = [*found, *([] if why is None else [why])]
+    return TaskResult(
+        task.file, task.trial, result, _problem_line(task, reasons) if reasons else None
+    )
 
 
 # Driver --------------------------------------------------------------------------------------
@@ -213,7 +258,7 @@ def _tasks(session: SessionLike, params: StabilityParams, seed: int) -> list[Tri
 
 def _run_local(
     tasks: Sequence[TrialTask], workers: int, opener: Callable[[str], TrialSource]
-) -> Iterator[tuple[str, int, StabilityResult]]:
+) -> Iterator[TaskResult]:
     if workers <= 1:
         for task in tasks:
             yield replay_trial_file(task, opener)
@@ -227,7 +272,7 @@ def _run_local(
 
 def _run_dask(
     tasks: Sequence[TrialTask], scheduler: str, opener: Callable[[str], TrialSource]
-) -> Iterator[tuple[str, int, StabilityResult]]:
+) -> Iterator[TaskResult]:
     import importlib
 
     # distributed ships without type hints: hold it as Any rather than silence each call.
@@ -245,7 +290,7 @@ def _run_dask(
             for i, task in enumerate(tasks)
         ]
         for future in dist.as_completed(futures, loop=client.loop):
-            result: tuple[str, int, StabilityResult] = future.result()
+            result: TaskResult = future.result()
             future.release()
             yield result
     finally:
@@ -304,8 +349,11 @@ def _task_results(
     opener: Callable[[str], TrialSource],
     cache: MeasureCache | None,
     progress: Callable[[int, int], None] | None,
+    warn: Callable[[str], None] | None = None,
 ) -> dict[str, StabilityResult]:
-    """Measurements of every task by file: cached ones read, the others measured (and cached)."""
+    """Measurements of every task by file: cached ones read, the others measured (and cached
+    unless the file was damaged: a later run says so again). ``warn`` gets one line per
+    damaged or unreadable file, in task order."""
     results: dict[str, StabilityResult] = {}
     keys: dict[str, str] = {}
     todo: list[TrialTask] = []
@@ -333,12 +381,20 @@ def _task_results(
         if scheduler and todo
         else _run_local(todo, workers, opener)
     )
-    for file, _trial, result in stream:
+    problems: dict[str, str] = {}
+    for file, _trial, result, problem in stream:
         results[file] = result
-        if cache is not None and file in keys and result.flag != FLAG_UNREADABLE:
+        if problem is not None:
+            problems[file] = problem
+        elif cache is not None and file in keys and result.flag != FLAG_UNREADABLE:
             cache.put(keys[file], result)
         if progress is not None:
             progress(len(results), total)
+    if warn is not None:
+        for task in tasks:
+            if task.file in problems:
+                flag = results[task.file].flag or "no flag"
+                warn(f"{problems[task.file]} (trial flagged {flag}, the others kept)")
     return results
 
 
@@ -353,6 +409,7 @@ def replay_sessions(
     progress: Callable[[int, int], None] | None = None,
     opener: Callable[[str], TrialSource] = open_trial_file,
     cache: MeasureCache | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> pl.DataFrame:
     """Replay every trial of opened sessions into one whole trials table.
 
@@ -361,7 +418,8 @@ def replay_sessions(
     reward constants and ``min_lift_points`` of the recomputed outcomes. ``workers`` local
     processes (1: in this process), or ``scheduler`` (``tcp://host:port``) for a Dask
     cluster, one task per trial file; ``cache`` skips measurements done before. Rows sorted
-    by (session, episode, trial); the bytes do not depend on the engine.
+    by (session, episode, trial); the bytes do not depend on the engine. ``warn`` gets one
+    line per damaged trial file (file, trial, reason); its trial is flagged, the rest kept.
     """
     if workers < 1:
         msg = f"--workers must be >= 1, got {workers}"
@@ -387,6 +445,7 @@ def replay_sessions(
         opener=opener,
         cache=cache,
         progress=progress,
+        warn=warn,
     )
     frames: list[pl.DataFrame] = []
     for session, cfg, tasks in zip(sessions, configs, per_session, strict=True):

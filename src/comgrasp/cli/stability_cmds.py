@@ -44,6 +44,7 @@ def stability(
         raise ReplayError(f"{out}: output must end in .parquet or .csv")
     check_output(out, overwrite=overwrite, inputs=paths)
     store = None if cache is None else MeasureCache(cache)
+    damaged: list[str] = []
     with progress("replaying trials") as update:
         ts = replay_stability(
             paths,
@@ -53,7 +54,10 @@ def stability(
             scheduler=scheduler,
             progress=lambda done, total: update(done, total, None),
             cache=store,
+            warn=damaged.append,
         )
+    for line in damaged:  # after the bar: one line per damaged trial file
+        typer.echo(f"warning: {line}", err=True)
     target = write_trialset(ts, out)
     info = summary(ts.trials)
     flags = ", ".join(f"{k}: {v}" for k, v in info["flags"].items()) or "none"
