@@ -249,7 +249,7 @@ def learning(
         Path | None, typer.Option("--out", help="Write the Q history (.parquet/.csv).")
     ] = None,
     overwrite: Annotated[
-        bool, typer.Option("--overwrite", help="Replace an existing --out file.")
+        bool, typer.Option("--overwrite", help="Replace an --out file comgrasp wrote.")
     ] = False,
 ) -> None:
     """Replay Q-learning over the logged trial sequence (off-policy re-evaluation)."""
@@ -320,7 +320,7 @@ def ablate(
     cache: Cache = None,
     no_cache: NoCache = False,
     overwrite: Annotated[
-        bool, typer.Option("--overwrite", help="Replace an existing --out file.")
+        bool, typer.Option("--overwrite", help="Replace an --out file comgrasp wrote.")
     ] = False,
 ) -> None:
     """Sweep stability parameters, reward constants, alpha and gamma over every session.

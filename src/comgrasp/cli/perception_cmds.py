@@ -43,7 +43,9 @@ def perception(
         ..., help="Session directories, folders of sessions, or trial .mcap files."
     ),
     out: Path = typer.Option(..., "--out", help="Output table, .parquet or .csv."),  # noqa: B008
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out file."),
+    overwrite: bool = typer.Option(
+        False, "--overwrite", help="Replace an --out file comgrasp wrote."
+    ),
     assignments: list[str] = typer.Option(  # noqa: B008
         [], "--perception", help="Override a perception parameter, NAME=VALUE (repeatable)."
     ),
@@ -91,7 +93,9 @@ def export(
         ..., help="Session directories, folders of sessions, or trial .mcap files."
     ),
     out: Path = typer.Option(..., "--out", help="Output grasps file (.json)."),  # noqa: B008
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out file."),
+    overwrite: bool = typer.Option(
+        False, "--overwrite", help="Replace an --out file comgrasp wrote."
+    ),
 ) -> None:
     """Write, per object, a* and the ranked valid grasps in the object (STL) frame."""
     from comgrasp.analysis.grasp_export import export_grasps

@@ -69,7 +69,7 @@ def trials(
         ),
     ] = False,
     overwrite: Annotated[
-        bool, typer.Option("--overwrite", help="Replace an existing output file.")
+        bool, typer.Option("--overwrite", help="Replace an existing output file comgrasp wrote.")
     ] = False,
 ) -> None:
     """Write the trials of one or more sessions as one table (parquet or csv by suffix).

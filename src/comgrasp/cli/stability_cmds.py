@@ -17,7 +17,7 @@ def stability(
     ],
     out: Annotated[Path, typer.Option("--out", help="Output trials table, .parquet or .csv.")],
     overwrite: Annotated[
-        bool, typer.Option("--overwrite", help="Replace an existing --out file.")
+        bool, typer.Option("--overwrite", help="Replace an --out file comgrasp wrote.")
     ] = False,
     stability_set: Stability = None,
     reward_set: Reward = None,

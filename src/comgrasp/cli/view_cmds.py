@@ -21,7 +21,7 @@ def view(
         typer.Option("--save", help="Write a rerun .rrd file instead of spawning a viewer."),
     ] = None,
     overwrite: Annotated[
-        bool, typer.Option("--overwrite", help="Replace an existing --save file.")
+        bool, typer.Option("--overwrite", help="Replace a --save file comgrasp wrote.")
     ] = False,
 ) -> None:
     """Clouds at grasp and lift, the scene cloud, stability axes, TF, gripper, candidates
