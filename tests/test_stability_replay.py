@@ -20,6 +20,7 @@ from comgrasp.analysis.session import open_session
 from comgrasp.analysis.stability import (
     FLAG_MISSING_CLOUD,
     FLAG_MISSING_TF,
+    FLAG_NOT_EXECUTED,
     FLAG_OBJECT_ABSENT,
     measure_stability,
 )
@@ -37,6 +38,7 @@ from comgrasp.errors import ReplayError
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import Transform
 from comgrasp.transforms import matrix_from_tq, tq_from_matrix
+from conftest import FIXTURES
 from factories import action_record, outcome_record
 from same_bytes import assert_same_bytes
 from test_stability import in_hand_cloud, tcp_from_camera
@@ -403,3 +405,15 @@ def test_trials_are_streamed_one_source_at_a_time() -> None:
 
     table = replay_sessions([session], opener=opener)
     assert table.height == 20 and most == 0
+
+
+def test_an_invalid_candidates_trial_is_not_read_for_clouds() -> None:
+    """A grid session's not-executed trial has no clouds by design: the replay keeps its row,
+    reads nothing for it and says nothing about it (a warning there would cry wolf)."""
+    session = open_session(FIXTURES / "grid_hammer_a")
+    assert not session.trials.get_column("is_valid").all()
+    lines: list[str] = []
+    table = replay_sessions([session], warn=lines.append)
+    assert lines == []
+    skipped = table.filter(~pl.col("is_valid"))
+    assert skipped.height >= 1 and set(skipped.get_column("flag")) == {FLAG_NOT_EXECUTED}

@@ -41,6 +41,7 @@ from comgrasp.analysis.reward import (
     RewardConstants,
     compute_rewards,
 )
+from comgrasp.analysis.stability import FLAG_NOT_EXECUTED
 from comgrasp.errors import ImportDataError
 from comgrasp.grasping.state_keys import (
     GRID_ACTION_SLOT,
@@ -534,7 +535,7 @@ def _map_rows(
                     reward=math.nan if row.reward is None else row.reward,
                     q_before=math.nan,
                     q_after=q_after,
-                    flag="" if row.is_valid else "not_executed",
+                    flag="" if row.is_valid else FLAG_NOT_EXECUTED,
                 ),
                 extras=extras,
                 raw=row.raw,

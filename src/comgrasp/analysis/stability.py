@@ -56,6 +56,7 @@ FLAG_MISSING_TF: Final = "missing_tf"  # replay: no tcp_from_camera at the cloud
 FLAG_MISSING_CLOUD: Final = "missing_cloud"  # replay: the trial file lacks a phase's cloud
 FLAG_UNREADABLE: Final = "unreadable"  # replay: the trial file could not be read
 FLAG_OBJECT_ABSENT: Final = "object_absent"  # n_lift < min_lift_points
+FLAG_NOT_EXECUTED: Final = "not_executed"  # an invalid candidate: nothing was grasped
 # A held object's plane fit that cannot be trusted (docs/stability.md, "Wrong faces"):
 FLAG_AMBIGUOUS_PLANE: Final = "ambiguous_plane"  # a second face of comparable support
 FLAG_INCONSISTENT_FACE: Final = "inconsistent_face"  # no turn about the grasp line explains it
@@ -74,6 +75,7 @@ UNMEASURED_FLAGS: Final = (
     FLAG_MISSING_CLOUD,
     FLAG_UNREADABLE,
     FLAG_OBJECT_ABSENT,
+    FLAG_NOT_EXECUTED,
     FLAG_AMBIGUOUS_PLANE,
     FLAG_INCONSISTENT_FACE,
 )
@@ -610,6 +612,7 @@ __all__ = [
     "FLAG_MISSING_TF",
     "FLAG_NO_PLANE",
     "FLAG_OBJECT_ABSENT",
+    "FLAG_NOT_EXECUTED",
     "FLAG_TOO_FEW_POINTS",
     "FLAG_UNREADABLE",
     "STREAM_STABILITY",

@@ -29,6 +29,7 @@ from comgrasp.analysis.session_config import SessionConfig
 from comgrasp.analysis.stability import (
     FLAG_MISSING_CLOUD,
     FLAG_MISSING_TF,
+    FLAG_NOT_EXECUTED,
     FLAG_UNREADABLE,
     StabilityResult,
     measure_stability,
@@ -94,6 +95,9 @@ class TrialTask:
     episode: int | None
     seed: int
     params: StabilityParams
+    #: False for an invalid candidate's row: nothing was grasped, so there are no clouds to
+    #: read (and none is missing); its logged row stays as it is (:func:`replayed_trials`)
+    executed: bool = True
 
 
 def open_trial_file(path: str) -> TrialSource:
@@ -156,6 +160,8 @@ def _camera_cloud(
 
 def _measure(source: TrialSource, task: TrialTask) -> tuple[StabilityResult, str | None]:
     """The measurement and, when a part could not be read or measured, why."""
+    if not task.executed:
+        return unmeasured(FLAG_NOT_EXECUTED), None
     if task.episode is None or task.episode < 0:
         return unmeasured(FLAG_UNREADABLE), None
     need_base = task.params.floor_frame == FLOOR_FRAME_BASE
@@ -251,6 +257,7 @@ def _tasks(session: SessionLike, params: StabilityParams, seed: int) -> list[Tri
                 episode=None if episode is None else int(episode),
                 seed=seed,
                 params=params,
+                executed=row.get("is_valid") is not False,
             )
         )
     return tasks

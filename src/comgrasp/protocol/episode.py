@@ -34,7 +34,7 @@ from comgrasp.analysis.scene_perception import (
     perceive_scene,
     scene_base_from_camera,
 )
-from comgrasp.analysis.stability import StabilityResult, measure_stability
+from comgrasp.analysis.stability import FLAG_NOT_EXECUTED, StabilityResult, measure_stability
 from comgrasp.analysis.stability_params import FLOOR_FRAME_BASE, StabilityParams, stability_rng
 from comgrasp.analysis.stats import summarize
 from comgrasp.analysis.tf_buffer import TfBuffer
@@ -219,7 +219,7 @@ def outcome_of(
         reward=reward,
         q_before=q[0],
         q_after=q[1],
-        flag="not_executed" if metrics is None else metrics.flag,
+        flag=FLAG_NOT_EXECUTED if metrics is None else metrics.flag,
         **measured,
     )
 
