@@ -40,10 +40,15 @@ def _ry(phi_rad: float) -> npt.NDArray[np.float64]:
 
 
 def render(
-    faces: list[Face], *, phi_deg: float = 0.0, rng: np.random.Generator, noise: float = 0.005
+    faces: list[Face],
+    *,
+    phi_deg: float = 0.0,
+    rng: np.random.Generator,
+    noise: float = 0.005,
+    cam: npt.NDArray[np.float64] | None = None,
 ) -> npt.NDArray[np.float32]:
     """Organized 424 x 240 cloud (optical frame) of rectangles turned by phi about tcp y."""
-    cam_tcp = np.linalg.inv(tcp_from_camera())
+    cam_tcp = np.linalg.inv(tcp_from_camera() if cam is None else cam)
     r, t = cam_tcp[:3, :3], cam_tcp[:3, 3]
     turn = _ry(math.radians(phi_deg))
     u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
@@ -64,14 +69,21 @@ def render(
     return np.asarray(d * z[..., None], dtype=np.float32)
 
 
-def run(grasp: npt.ArrayLike, lift: npt.ArrayLike, estimator: str) -> StabilityResult:
-    cam = tcp_from_camera()
+def run(
+    grasp: npt.ArrayLike,
+    lift: npt.ArrayLike,
+    estimator: str,
+    *,
+    cam: npt.NDArray[np.float64] | None = None,
+    params: StabilityParams = OPTICAL,
+) -> StabilityResult:
+    cam = tcp_from_camera() if cam is None else cam
     return measure_stability(
         grasp,
         lift,
         tcp_from_camera_grasp=cam,
         tcp_from_camera_lift=cam,
-        params=dataclasses.replace(OPTICAL, estimator=estimator),
+        params=dataclasses.replace(params, estimator=estimator),
         rng=stability_rng(5, 0, 0),
     )
 
@@ -133,6 +145,52 @@ def test_one_face_in_view_is_measured_by_both_estimators(estimator: str, phi_deg
     r = run(grasp, lift, estimator)
     assert r.flag == ""
     assert abs(r.delta_theta_deg + phi_deg) < 0.5
+
+
+#: The twin's in-hand mount: camera 70 mm ahead of the TCP along link_tcp x, 190 mm above it.
+TWIN_CAM = np.eye(4)
+TWIN_CAM[:3, 3] = (0.07, 0.0, -0.19)
+#: A grasp 30 mm from the object's end, the palm hiding the top face below x = 21 mm: a strip
+#: of the top face (18 mm from the grasp line) and the end face (30 mm from it) are in view;
+#: at grasp the floor test keeps only the end face's upper 10 mm.
+END_TOP: Face = ((0.025, 0.0, -0.018), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 0.005, 0.02)
+END_CUT: Face = ((0.03, 0.0, -0.012), (0.0, 0.0, 1.0), (0.0, 1.0, 0.0), 0.006, 0.02)
+END_FULL: Face = ((0.03, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, 1.0, 0.0), 0.018, 0.02)
+#: Only a strip of the object is in view: the absence test's threshold scaled to it.
+END_PARAMS = dataclasses.replace(OPTICAL, min_lift_points=300)
+
+
+def test_an_end_face_that_continues_the_grasp_views_end_is_not_read_as_the_top() -> None:
+    """Near an object's end the lift's dominant plane is the end face, raised above the floor
+    cut, at a distance from the grasp line close to the top face's: the seed read it as the top
+    turned by 75 deg (the twin's hammer_a and tee_a_stem at cell (5, 1)). It continues the end
+    face the grasp view showed, so it is ambiguous; ``consistent`` measures the top strip."""
+    rng = np.random.default_rng(6)
+    grasp = render([END_TOP, END_CUT], rng=rng, cam=TWIN_CAM)
+    lift = render([END_TOP, END_FULL], phi_deg=5.0, rng=rng, cam=TWIN_CAM)
+    seed = run(grasp, lift, ESTIMATOR_SEED, cam=TWIN_CAM, params=END_PARAMS)
+    assert seed.flag == FLAG_AMBIGUOUS_PLANE
+    assert not seed.measured and seed.n_lift >= END_PARAMS.min_lift_points
+    consistent = run(grasp, lift, ESTIMATOR_CONSISTENT, cam=TWIN_CAM, params=END_PARAMS)
+    assert consistent.flag == ""
+    assert abs(consistent.delta_theta_deg + 5.0) < 3.0  # a 5 mm strip of the top in view
+    # the same clouds without the cross-face check: the end face read as the top, far off
+    loose = dataclasses.replace(END_PARAMS, ambiguity_angle_deg=90.0)
+    raw = run(grasp, lift, ESTIMATOR_SEED, cam=TWIN_CAM, params=loose)
+    assert raw.measured and abs(raw.delta_theta_deg + 5.0) > 45.0
+
+
+def test_a_top_face_that_dominates_near_the_end_is_still_measured() -> None:
+    """The control: the same end in view, but the top face dominates at lift and keeps its
+    distance better than the end face would; nothing is flagged."""
+    rng = np.random.default_rng(7)
+    top: Face = ((0.02, 0.0, -0.018), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 0.01, 0.02)
+    grasp = render([top, END_CUT], rng=rng, cam=TWIN_CAM)
+    lift = render([top, END_FULL], phi_deg=5.0, rng=rng, cam=TWIN_CAM)
+    for estimator in (ESTIMATOR_SEED, ESTIMATOR_CONSISTENT):
+        r = run(grasp, lift, estimator, cam=TWIN_CAM, params=END_PARAMS)
+        assert r.flag == "", estimator
+        assert abs(r.delta_theta_deg + 5.0) < 1.0, estimator
 
 
 def test_a_face_slipped_past_the_pads_is_inconsistent() -> None:

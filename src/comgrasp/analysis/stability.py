@@ -433,6 +433,36 @@ def _apart(a: _Face, b: _Face, params: StabilityParams) -> bool:
     return small >= params.ambiguity_ratio * large and angle >= params.ambiguity_angle_deg
 
 
+def _distance_change_m(a: _Face, b: _Face) -> float:
+    """Change of the unsigned distance to the grasp line from face ``a`` to face ``b``.
+
+    Unsigned because a face seen edge-on (an end face at right angles to the line of sight)
+    shows the camera no side, so the sign of its PCA normal, and of its offset, is noise.
+    """
+    return abs(abs(b.offset_m) - abs(a.offset_m))
+
+
+def _continues_rival(g_face: _Face, g_rival: _Face, chosen: _Face, params: StabilityParams) -> bool:
+    """Whether the lift face continues another face of the grasp view at least as well as
+    the measured grasp face: a second grasp face, ``ambiguity_angle_deg`` or more away, whose
+    distance to the grasp line the lift face keeps within ``face_tolerance_m`` and no worse
+    than the measured one's. A rigid turn keeps every face's distance, so the lift face is
+    then as likely the image of that face turned by a different angle (near an object's end,
+    top and end face lie at similar distances). The rival's support does not matter: the
+    floor test and the view cut how much of a face the grasp view shows, not whether it is
+    there."""
+    cos = min(1.0, abs(float(np.sum(g_rival.normal_tcp * g_face.normal_tcp))))
+    if math.degrees(math.acos(cos)) < params.ambiguity_angle_deg:
+        return False
+    dy = abs(abs(float(g_rival.normal_tcp[1])) - abs(float(chosen.normal_tcp[1])))
+    rival_change = _distance_change_m(g_rival, chosen)
+    return (
+        dy <= params.face_normal_tolerance
+        and rival_change <= params.face_tolerance_m
+        and rival_change <= _distance_change_m(g_face, chosen)
+    )
+
+
 def _choose_faces(
     grasp: _PhaseCloud,
     lift: _PhaseCloud,
@@ -464,6 +494,8 @@ def _choose_faces(
     for other in grasp.others:
         g_rival = _face(other, t_grasp)
         if _apart(g_rival, g_face, params) and _turn_explains(g_rival, chosen, params):
+            return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
+        if _continues_rival(g_face, g_rival, chosen, params):
             return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
     return grasp.points, chosen.points, ""
 
