@@ -180,6 +180,21 @@ def test_an_end_face_that_continues_the_grasp_views_end_is_not_read_as_the_top()
     assert raw.measured and abs(raw.delta_theta_deg + 5.0) > 45.0
 
 
+@pytest.mark.parametrize("phi_deg", [40.0, 45.0, 50.0])
+def test_an_end_face_the_grasp_view_hid_is_not_read_as_the_top(phi_deg: float) -> None:
+    """The grasp view shows only the top strip up to the object's end (the end face edge-on,
+    below the floor cut); turned by about 45 deg, top and end face look alike and the lift's
+    dominant plane, the end face, keeps the end's distance from the grasp line as well as the
+    top's (the twin's tee_a_stem at cell (5, 1)). The seed read it about 90 deg off."""
+    rng = np.random.default_rng(8)
+    grasp = render([END_TOP], rng=rng, cam=TWIN_CAM)
+    lift = render([END_TOP, END_FULL], phi_deg=phi_deg, rng=rng, cam=TWIN_CAM)
+    seed = run(grasp, lift, ESTIMATOR_SEED, cam=TWIN_CAM, params=END_PARAMS)
+    assert seed.flag == FLAG_AMBIGUOUS_PLANE and not seed.measured
+    consistent = run(grasp, lift, ESTIMATOR_CONSISTENT, cam=TWIN_CAM, params=END_PARAMS)
+    assert not consistent.measured or abs(consistent.delta_theta_deg + phi_deg) < 1.5
+
+
 def test_a_top_face_that_dominates_near_the_end_is_still_measured() -> None:
     """The control: the same end in view, but the top face dominates at lift and keeps its
     distance better than the end face would; nothing is flagged."""

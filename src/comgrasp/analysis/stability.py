@@ -463,12 +463,41 @@ def _continues_rival(g_face: _Face, g_rival: _Face, chosen: _Face, params: Stabi
     )
 
 
+def _end_distance_m(face: _Face, tcp_from_camera: FloatArray, x_tcp: FloatArray) -> float:
+    """Distance from the grasp line to the face's far edge along the seed's axis direction
+    (the gripper x-axis projected on the face): where the object ends, if the view does not
+    end first, an end face at right angles to this one would lie."""
+    n = face.normal_tcp
+    a = x_tcp - float(np.sum(x_tcp * n)) * n
+    norm = math.sqrt(float(np.sum(a * a)))
+    if norm < 1e-9:
+        return math.inf
+    a = a / norm
+    rotation, translation = tcp_from_camera[:3, :3], tcp_from_camera[:3, 3]
+    a_camera = matvec(rotation.T.copy(), a)
+    along = np.sum(face.points * a_camera, axis=1) + float(np.sum(translation * a))
+    return max(abs(float(along.max())), abs(float(along.min())))
+
+
+def _continues_end(g_face: _Face, end_m: float, chosen: _Face, params: StabilityParams) -> bool:
+    """Whether the lift face keeps the distance of the grasp face's far edge (an end face at
+    right angles, seen or not) within ``face_tolerance_m`` and no worse than the grasp face's
+    own: then a turn the other way, carrying the end face there, explains it as well. The end
+    face is a rival at right angles, so ``ambiguity_angle_deg = 90`` (the checks off) skips it
+    (a plane RANSAC finds is never exactly at right angles either)."""
+    if params.ambiguity_angle_deg >= 90.0:
+        return False
+    change = abs(abs(chosen.offset_m) - end_m)
+    return change <= params.face_tolerance_m and change <= _distance_change_m(g_face, chosen)
+
+
 def _choose_faces(
     grasp: _PhaseCloud,
     lift: _PhaseCloud,
     t_grasp: FloatArray,
     t_lift: FloatArray,
     params: StabilityParams,
+    x_tcp: FloatArray,
 ) -> tuple[FloatArray, FloatArray, str]:
     """The grasp and lift faces to measure, or the flag saying the fit cannot be trusted.
 
@@ -497,6 +526,8 @@ def _choose_faces(
             return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
         if _continues_rival(g_face, g_rival, chosen, params):
             return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
+    if _continues_end(g_face, _end_distance_m(g_face, t_grasp, x_tcp), chosen, params):
+        return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
     return grasp.points, chosen.points, ""
 
 
@@ -582,7 +613,7 @@ def measure_stability(
     if absent and flag not in UNMEASURED_FLAGS:
         flag = FLAG_OBJECT_ABSENT
     if not flag and not literal:
-        grasp_cloud, lift_cloud, flag = _choose_faces(grasp, lift, t_grasp, t_lift, params)
+        grasp_cloud, lift_cloud, flag = _choose_faces(grasp, lift, t_grasp, t_lift, params, x_tcp)
     if flag in UNMEASURED_FLAGS:
         # The lift cloud of an absent object may be a finger or noise: its numbers would look
         # measured, so none are given (docs/stability.md, "Flags").
