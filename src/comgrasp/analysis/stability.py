@@ -504,7 +504,9 @@ def _choose_faces(
     The seed's estimator measures the dominant plane of each phase and only checks it;
     ``consistent`` measures the lift plane that a turn about the grasp line explains best.
     Ambiguous: a rival face of comparable support, apart in angle, that the geometry
-    explains as well (so nothing tells the two apart).
+    explains as well (so nothing tells the two apart), or a lift face that keeps the
+    distance of another grasp face, or of the grasp face's far edge, at least as well as
+    the grasp face's own (docs/stability.md, "Near an object's end").
     """
     g_face = _face(grasp.points, t_grasp)
     candidates = [_face(p, t_lift) for p in (lift.points, *lift.others)]
