@@ -435,19 +435,80 @@ def _apart(a: _Face, b: _Face, params: StabilityParams) -> bool:
     return small >= params.ambiguity_ratio * large and angle >= params.ambiguity_angle_deg
 
 
+def _distance_change_m(a: _Face, b: _Face) -> float:
+    """Change of the unsigned distance to the grasp line from face ``a`` to face ``b``.
+
+    Unsigned because a face seen edge-on (an end face at right angles to the line of sight)
+    shows the camera no side, so the sign of its PCA normal, and of its offset, is noise.
+    """
+    return abs(abs(b.offset_m) - abs(a.offset_m))
+
+
+def _continues_rival(g_face: _Face, g_rival: _Face, chosen: _Face, params: StabilityParams) -> bool:
+    """Whether the lift face continues another face of the grasp view at least as well as
+    the measured grasp face: a second grasp face, ``ambiguity_angle_deg`` or more away, whose
+    distance to the grasp line the lift face keeps within ``face_tolerance_m`` and no worse
+    than the measured one's. A rigid turn keeps every face's distance, so the lift face is
+    then as likely the image of that face turned by a different angle (near an object's end,
+    top and end face lie at similar distances). The rival's support does not matter: the
+    floor test and the view cut how much of a face the grasp view shows, not whether it is
+    there."""
+    cos = min(1.0, abs(float(np.sum(g_rival.normal_tcp * g_face.normal_tcp))))
+    if math.degrees(math.acos(cos)) < params.ambiguity_angle_deg:
+        return False
+    dy = abs(abs(float(g_rival.normal_tcp[1])) - abs(float(chosen.normal_tcp[1])))
+    rival_change = _distance_change_m(g_rival, chosen)
+    return (
+        dy <= params.face_normal_tolerance
+        and rival_change <= params.face_tolerance_m
+        and rival_change <= _distance_change_m(g_face, chosen)
+    )
+
+
+def _end_distance_m(face: _Face, tcp_from_camera: FloatArray, x_tcp: FloatArray) -> float:
+    """Distance from the grasp line to the face's far edge along the seed's axis direction
+    (the gripper x-axis projected on the face): where the object ends, if the view does not
+    end first, an end face at right angles to this one would lie."""
+    n = face.normal_tcp
+    a = x_tcp - float(np.sum(x_tcp * n)) * n
+    norm = math.sqrt(float(np.sum(a * a)))
+    if norm < 1e-9:
+        return math.inf
+    a = a / norm
+    rotation, translation = tcp_from_camera[:3, :3], tcp_from_camera[:3, 3]
+    a_camera = matvec(rotation.T.copy(), a)
+    along = np.sum(face.points * a_camera, axis=1) + float(np.sum(translation * a))
+    return max(abs(float(along.max())), abs(float(along.min())))
+
+
+def _continues_end(g_face: _Face, end_m: float, chosen: _Face, params: StabilityParams) -> bool:
+    """Whether the lift face keeps the distance of the grasp face's far edge (an end face at
+    right angles, seen or not) within ``face_tolerance_m`` and no worse than the grasp face's
+    own: then a turn the other way, carrying the end face there, explains it as well. The end
+    face is a rival at right angles, so ``ambiguity_angle_deg = 90`` (the checks off) skips it
+    (a plane RANSAC finds is never exactly at right angles either)."""
+    if params.ambiguity_angle_deg >= 90.0:
+        return False
+    change = abs(abs(chosen.offset_m) - end_m)
+    return change <= params.face_tolerance_m and change <= _distance_change_m(g_face, chosen)
+
+
 def _choose_faces(
     grasp: _PhaseCloud,
     lift: _PhaseCloud,
     t_grasp: FloatArray,
     t_lift: FloatArray,
     params: StabilityParams,
+    x_tcp: FloatArray,
 ) -> tuple[FloatArray, FloatArray, str]:
     """The grasp and lift faces to measure, or the flag saying the fit cannot be trusted.
 
     The seed's estimator measures the dominant plane of each phase and only checks it;
     ``consistent`` measures the lift plane that a turn about the grasp line explains best.
     Ambiguous: a rival face of comparable support, apart in angle, that the geometry
-    explains as well (so nothing tells the two apart).
+    explains as well (so nothing tells the two apart), or a lift face that keeps the
+    distance of another grasp face, or of the grasp face's far edge, at least as well as
+    the grasp face's own (docs/stability.md, "Near an object's end").
     """
     g_face = _face(grasp.points, t_grasp)
     candidates = [_face(p, t_lift) for p in (lift.points, *lift.others)]
@@ -467,6 +528,10 @@ def _choose_faces(
         g_rival = _face(other, t_grasp)
         if _apart(g_rival, g_face, params) and _turn_explains(g_rival, chosen, params):
             return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
+        if _continues_rival(g_face, g_rival, chosen, params):
+            return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
+    if _continues_end(g_face, _end_distance_m(g_face, t_grasp, x_tcp), chosen, params):
+        return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
     return grasp.points, chosen.points, ""
 
 
@@ -552,7 +617,7 @@ def measure_stability(
     if absent and flag not in UNMEASURED_FLAGS:
         flag = FLAG_OBJECT_ABSENT
     if not flag and not literal:
-        grasp_cloud, lift_cloud, flag = _choose_faces(grasp, lift, t_grasp, t_lift, params)
+        grasp_cloud, lift_cloud, flag = _choose_faces(grasp, lift, t_grasp, t_lift, params, x_tcp)
     if flag in UNMEASURED_FLAGS:
         # The lift cloud of an absent object may be a finger or noise: its numbers would look
         # measured, so none are given (docs/stability.md, "Flags").
