@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePath
 from typing import Any
 
-from rosbags.interfaces import Connection, MessageDefinitionFormat
+from rosbags.interfaces import Connection, MessageDefinitionFormat, Nodetype
 from rosbags.rosbag1 import Reader as Reader1
 from rosbags.rosbag2 import Reader as Reader2
 from rosbags.typesys import Stores, get_typestore
@@ -189,6 +189,39 @@ def _check_directory(path: Path, reader: Reader2, info: dict[str, Any], source: 
     )
 
 
+def _named_types(desc: Any) -> Iterator[str]:
+    """The message types one field description names (itself, or its array's elements)."""
+    kind, detail = desc
+    if kind == Nodetype.NAME:
+        yield detail
+    elif kind in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+        yield from _named_types(detail[0])
+
+
+def _closure(names: list[str], own: dict[str, Any], default: Typestore) -> dict[str, Any]:
+    """The definitions of ``default`` that ``names`` need (themselves and every type their
+    fields name, transitively) and that the bag does not define itself (``own``). Registering
+    only these keeps opening a bag cheap: the whole default store is some 150 generated
+    classes, a fifth of a second per import."""
+    found: dict[str, Any] = {}
+    seen: set[str] = set()
+    todo = list(names)
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        fields = own.get(name)
+        if fields is None:
+            fields = default.fielddefs.get(name)
+            if fields is None:
+                continue
+            found[name] = fields
+        for _field, desc in fields[1]:
+            todo.extend(_named_types(desc))
+    return found
+
+
 def _build_types(source: BagSource, default: Typestore) -> None:
     """The typestore of the bag's own definitions, one connection at a time.
 
@@ -213,8 +246,8 @@ def _build_types(source: BagSource, default: Typestore) -> None:
             digests[conn.msgtype] = conn.digest
         if conn.msgdef.format == MessageDefinitionFormat.MSG and has_parts(conn.msgdef.data):
             rebuilt.add(conn.msgtype)
-    for name, fields in default.fielddefs.items():
-        types.setdefault(name, fields)
+    needed = [c.msgtype for c in source.connections if c.msgtype not in bad]
+    types.update(_closure(needed, types, default))
     store = get_typestore(Stores.EMPTY)
     store.register(types)
     for msgtype, digest in digests.items():
