@@ -21,13 +21,16 @@ from pathlib import Path
 from typing import Any
 
 from comgrasp.analysis.session import open_session
+from comgrasp.protocol import episode
 from comgrasp.recorder import SessionRecorder
 from comgrasp.sim import cell
 
+#: Where each stage's function is looked up at call time: the twin's Cell (physics,
+#: raycasting) and the episode protocol (metrics).
 STAGES = {
     "physics": (cell, "execute_grasp"),
     "raycasting": (cell, "render_frame"),
-    "metrics": (cell, "measure_stability"),
+    "metrics": (episode, "measure_stability"),
 }
 RECORDER_CALLS = ("log_cloud", "log_tf", "log_pose", "log_action", "log_outcome", "end_trial")
 
