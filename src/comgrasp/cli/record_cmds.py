@@ -311,39 +311,29 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
 
         if overwrite and resume:
             raise RecorderError("record: --overwrite and --resume exclude each other")
-        check_record_options(
-            strategy=strategy,
-            compression=compression,
-            trials=trials,
-            validate=validate,
-            episodes=episodes,
-            placement=placement,
-            epsilon=epsilon,
-            epsilon_decay=epsilon_decay,
-            epsilon_min=epsilon_min,
-            alpha=alpha,
-            gamma=gamma,
-            bootstrap=bootstrap,
-            training=grasps_file is None,
-        )
+        # the options both checked here and carried into the twin's config
+        options: dict[str, Any] = {
+            "strategy": strategy,
+            "compression": compression,
+            "trials": trials,
+            "validate": validate,
+            "episodes": episodes,
+            "placement": placement,
+            "epsilon": epsilon,
+            "epsilon_decay": epsilon_decay,
+            "epsilon_min": epsilon_min,
+            "alpha": alpha,
+            "gamma": gamma,
+            "bootstrap": bootstrap,
+        }
+        check_record_options(**options, training=grasps_file is None)
         from comgrasp.sim.cell import run_twin_session
 
         try:
             config = _twin_config(
+                **options,
                 object_id=object_id,
-                strategy=strategy,
-                trials=trials,
-                validate=validate,
                 seed=seed,
-                episodes=episodes,
-                placement=placement,
-                epsilon=epsilon,
-                epsilon_decay=epsilon_decay,
-                epsilon_min=epsilon_min,
-                alpha=alpha,
-                gamma=gamma,
-                bootstrap=bootstrap,
-                compression=compression,
                 stability_set=stability_set or [],
                 reward_set=reward_set or [],
                 grasps_file=grasps_file,
