@@ -142,6 +142,16 @@ def _joint_state(t: float) -> Any:
     )
 
 
+def quirky_expected() -> dict[str, list[Any]]:
+    """What a recorder must make of :func:`quirky_lab`, per trial: its status, action and
+    reward (trial 2 has no action, trial 4 is aborted by the idle timeout)."""
+    return {
+        "status": ["complete", "complete", "incomplete", "complete", "aborted"],
+        "action": [0, 1, None, 3, 4],
+        "reward": [reward_of(k) for k in range(4)] + [None],
+    }
+
+
 def quirky_lab(*, ids: bool = True, tf_after_s: float = 4.5) -> LabScript:
     """Five trials of a lab that is not the happy path (issue 19, cases 1, 2, 3 and 10).
 

@@ -41,6 +41,7 @@ from ros2_scenarios import (
     TYPE_JOINT_STATE,
     LabScript,
     late_start_lab,
+    quirky_expected,
     quirky_lab,
     reward_of,
     stamp,
@@ -111,15 +112,8 @@ def test_quirky_lab_every_message_in_its_own_trial(ids: bool, tmp_path: Path) ->
     core = _record(quirky_lab(ids=ids), out)
     session = open_session(out)
     rows = session.trials.select("trial", "status", "action", "reward", "detail").to_dicts()
-    assert [r["status"] for r in rows] == [
-        "complete",
-        "complete",
-        "incomplete",
-        "complete",
-        "aborted",
-    ], rows
-    assert [r["action"] for r in rows] == [0, 1, None, 3, 4]
-    assert [r["reward"] for r in rows] == [reward_of(k) for k in range(4)] + [None]
+    for column, values in quirky_expected().items():
+        assert [r[column] for r in rows] == values, rows
     assert rows[2]["detail"].startswith("no action received")
     assert "no trial-protocol message" in rows[4]["detail"]
     assert "stopped mid-trial" in rows[4]["detail"]

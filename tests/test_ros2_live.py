@@ -907,15 +907,8 @@ def test_live_quirky_lab_puts_every_message_in_its_own_trial(
     log = rec_log.read_text()
     session = open_session(out)
     rows = session.trials.select("status", "action", "reward", "detail").to_dicts()
-    assert [r["status"] for r in rows] == [
-        "complete",
-        "complete",
-        "incomplete",
-        "complete",
-        "aborted",
-    ], (rows, log[-3000:])
-    assert [r["action"] for r in rows] == [0, 1, None, 3, 4]
-    assert [r["reward"] for r in rows] == [sc.reward_of(k) for k in range(4)] + [None]
+    for column, values in sc.quirky_expected().items():
+        assert [r[column] for r in rows] == values, (rows, log[-3000:])
     assert rows[2]["detail"].startswith("no action received")
     assert "no trial-protocol message" in rows[4]["detail"]
     for k in range(4):
