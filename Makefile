@@ -12,13 +12,16 @@ APT_PACKAGES := libusb-1.0-0 libgl1 libgomp1 libegl1
 TEST_APT_PACKAGES := chromium fonts-dejavu-core
 DEMO_OUT ?= demo-out
 
-.PHONY: ros2 ros-msgs demo test test-system-deps lint typecheck pytest fixtures reports bench clean system-deps
+.PHONY: ros2 ros-msgs lock test-latest demo test test-system-deps lint typecheck pytest fixtures reports bench clean system-deps
 
-$(STAMP): pyproject.toml
+# Every package comes from the committed lock (lock/, written by `make lock`): exact versions,
+# hashes checked, installed by uv. pyproject.toml keeps the ranges for library installs.
+LOCKS := lock/project.txt lock/bootstrap.txt
+LATEST_VENV := .venv-latest
+
+$(STAMP): pyproject.toml $(LOCKS)
 	@bash scripts/ensure-system-deps.sh $(APT_PACKAGES)
-	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev,notebooks]'
+	PYTHON=$(PYTHON) bash scripts/install-env.sh $(VENV) locked
 	@touch $(STAMP)
 
 system-deps:
@@ -51,8 +54,21 @@ reports: $(STAMP)
 bench: $(STAMP)
 	for b in bench/*.py; do $(PY) $$b --quick || exit 1; done
 
+# Upgrade the lock on purpose (then check it: docs/install.md, "Upgrading the lock").
+lock: $(STAMP)
+	bash scripts/lock.sh
+
+# The scheduled drift check: the newest versions pyproject.toml allows, in their own venv,
+# through the same lint, type-check and suite. Not part of `make test`.
+test-latest:
+	@bash scripts/ensure-system-deps.sh $(APT_PACKAGES)
+	PYTHON=$(PYTHON) bash scripts/install-env.sh $(LATEST_VENV) latest
+	@touch $(LATEST_VENV)/.installed
+	$(LATEST_VENV)/bin/python scripts/lock_drift.py lock/project.txt
+	$(MAKE) --no-print-directory VENV=$(LATEST_VENV) test-system-deps lint typecheck pytest
+
 clean:
-	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(LATEST_VENV) $(DEMO_OUT) .pytest_cache .mypy_cache .ruff_cache
 
 ros-msgs: $(STAMP)
 	$(PY) -m comgrasp.msgs.ros_package ros/comgrasp_msgs

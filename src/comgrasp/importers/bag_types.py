@@ -103,9 +103,9 @@ def interface_types(msgtype: str, text: str) -> Typesdict:
         types.update(get_types_from_msg(event, alias))
         for key, value in _event_info_types().items():
             types.setdefault(key, value)
-    types = _rename(types, aliases)
-    types[msgtype] = types.pop(_internal(msgtype))
-    return types
+    renamed: Typesdict = _rename(types, aliases)
+    renamed[msgtype] = renamed.pop(_internal(msgtype))
+    return renamed
 
 
 def has_parts(text: str) -> bool:
