@@ -4,6 +4,10 @@
 set -euo pipefail
 cg=${COMGRASP:-.venv/bin/comgrasp}
 dest=${1:-datasets/fixtures}
+# numpy, OpenBLAS and numba set to the kernels every x86-64-v3 machine has, so a machine of
+# another CPU make can regenerate the same bytes (comgrasp.numeric_platform, docs/determinism.md)
+while IFS='=' read -r name value; do export "$name=$value"; done \
+  < <("$(dirname "$cg")/python" -m comgrasp.numeric_platform --fixture-env)
 mkdir -p "$dest"
 $cg record --sim --object bar_a_right --strategy major-axis --trials 18 --validate 3 --seed 3 \
   --out "$dest/major_axis_bar_a_right" --overwrite
@@ -12,7 +16,7 @@ $cg record --sim --object handle_b_right --strategy major-axis --trials 18 --val
   --out "$dest/major_axis_handle_b_right" --overwrite
 $cg record --sim --object hammer_a --strategy grid --trials 13 --validate 2 --seed 5 \
   --out "$dest/grid_hammer_a" --overwrite
-# the CPU kind and numeric libraries they were made with: byte-for-byte regeneration is
-# promised where these are the same (docs/determinism.md)
+# the CPU level and numeric libraries they were made with (under the settings above):
+# byte-for-byte regeneration is promised where these are the same (docs/determinism.md)
 "$(dirname "$cg")/python" -m comgrasp.numeric_platform > "$dest.platform.json"
 du -sh "$dest"/*

@@ -229,6 +229,7 @@ def test_scene_perception_round_trips_json(sessions: dict[str, TwinSession]) -> 
         ScenePerception(0, "x", SOURCE_PERCEPTION, "", None, (), ())
 
 
+@pytest.mark.fixture_bits
 def test_fixture_sessions_replay_bit_exact(fixtures_platform_differences: list[str]) -> None:
     """Bit for bit where the fixtures were made on this platform (docs/determinism.md).
 

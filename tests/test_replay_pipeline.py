@@ -307,6 +307,7 @@ def test_equal_stability_configurations_are_measured_once(
     assert frame.height == 2 and frame["best_q"][0] == frame["best_q"][1]
 
 
+@pytest.mark.fixture_bits
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["grid_hammer_a", "major_axis_bar_a_right"])
 def test_fixture_replayed_under_its_recorded_parameters_summarizes_like_the_session(

@@ -153,6 +153,7 @@ def test_same_arguments_give_the_same_bytes(tmp_path: Path) -> None:
     assert digest(other.path / "trial_000000.mcap") != digest(first)
 
 
+@pytest.mark.fixture_bits
 def test_replay_of_the_fixtures_equals_online(
     repo_root: Path, fixtures_platform_differences: list[str]
 ) -> None:
@@ -185,6 +186,7 @@ def test_replay_of_the_fixtures_equals_online(
                 np.testing.assert_allclose(g, w, rtol=0.0, atol=1e-6)
 
 
+@pytest.mark.fixture_bits
 @pytest.mark.slow
 def test_committed_fixtures_regenerate_byte_for_byte(
     repo_root: Path, tmp_path: Path, fixtures_platform_differences: list[str]

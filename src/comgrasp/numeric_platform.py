@@ -4,6 +4,13 @@ The twin's sessions are the same bytes only where this descriptor is the same (t
 docs/determinism.md); ``scripts/fixtures.sh`` stores it beside the committed fixtures so the
 tests know whether a byte-for-byte regeneration is promised on the machine they run on.
 ``python -m comgrasp.numeric_platform`` prints it as canonical JSON.
+
+The fixtures are made under :data:`FIXTURE_ENV`: numpy limited to its AVX2 targets, OpenBLAS
+on its Haswell kernels and numba compiling for a generic x86-64. Those three are what an
+environment variable can set, so any machine whose CPU has at least the fixtures' native
+instruction set (``native_isa``: what MuJoCo's and Embree's own dispatch see) can produce the
+fixtures' bits, whatever numpy, OpenBLAS and numba would pick on it by themselves.
+``python -m comgrasp.numeric_platform --fixture-env`` prints the variables as ``NAME=VALUE``.
 """
 
 from __future__ import annotations
@@ -12,12 +19,31 @@ import importlib.metadata
 import json
 import os
 import platform
+import sys
 from typing import Any
 
 #: Replayed stability metrics agree with the recorded ones within these on another platform
 #: (docs/determinism.md); on the same platform they are the same bits.
 REPLAY_TOLERANCE_DEG = 1e-9
 REPLAY_TOLERANCE_M = 1e-12
+
+#: The numeric settings the fixtures are made under (see the module's docstring). numpy >= 2.4
+#: names its AVX-512 group X86_V4 and ignores the older names; both are listed for older ones.
+FIXTURE_ENV: dict[str, str] = {
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR AVX512F AVX512CD AVX512_SKX "
+    "AVX512_CLX AVX512_CNL",
+    "OPENBLAS_CORETYPE": "Haswell",
+    "NUMBA_CPU_NAME": "generic",
+}
+
+#: x86-64 micro-architecture levels by the CPU features each needs (the psABI's table), highest
+#: first; the level is what the libraries that dispatch on their own (Embree in open3d, MuJoCo)
+#: can choose from, and no environment variable changes it.
+_X86_LEVELS: tuple[tuple[str, frozenset[str]], ...] = (
+    ("x86-64-v4", frozenset({"avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"})),
+    ("x86-64-v3", frozenset({"avx", "avx2", "bmi", "bmi2", "f16c", "fma", "lzcnt", "movbe"})),
+    ("x86-64-v2", frozenset({"cx16", "popcnt", "sse3", "sse4.1", "sse4.2", "ssse3"})),
+)
 
 #: Distributions whose compiled kernels produce the twin's numbers.
 _LIBRARIES = ("numpy", "scipy", "numba", "llvmlite", "mujoco", "open3d", "trimesh")
@@ -60,6 +86,26 @@ def _numba_cpu() -> str:
     return str(llvm.get_host_cpu_name())
 
 
+def native_isa() -> str:
+    """The CPU's instruction-set level (``x86-64-v3``, ...; the machine name elsewhere).
+
+    Read from LLVM's view of the host, which no environment variable of numpy, OpenBLAS or
+    numba changes; a level needs all the levels below it too.
+    """
+    machine = platform.machine()
+    if machine not in ("x86_64", "AMD64"):
+        return machine
+    import llvmlite.binding as llvm
+
+    have = {name.lstrip("+") for name, on in llvm.get_host_cpu_features().items() if on}
+    level = "x86-64"
+    for name, needs in reversed(_X86_LEVELS):  # lowest first: a level needs those below it
+        if not needs <= have:
+            break
+        level = name
+    return level
+
+
 def _version(dist: str) -> str:
     try:
         return importlib.metadata.version(dist)
@@ -79,6 +125,7 @@ def numeric_platform() -> dict[str, Any]:
         "numpy_simd": _numpy_simd(),
         "blas": _blas(),
         "numba_cpu": _numba_cpu(),
+        "native_isa": native_isa(),
         "libraries": {name: _version(name) for name in _LIBRARIES},
     }
 
@@ -93,8 +140,13 @@ def platform_differences(recorded: dict[str, Any], current: dict[str, Any]) -> l
     ]
 
 
-def main() -> None:
-    """Print the descriptor as canonical JSON (sorted keys, one line)."""
+def main(argv: list[str] | None = None) -> None:
+    """Print the descriptor as canonical JSON (sorted keys, one line), or ``--fixture-env``."""
+    args = sys.argv[1:] if argv is None else argv
+    if args == ["--fixture-env"]:
+        for name, value in FIXTURE_ENV.items():
+            print(f"{name}={value}")
+        return
     print(json.dumps(numeric_platform(), sort_keys=True))
 
 
