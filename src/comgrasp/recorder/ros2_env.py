@@ -493,8 +493,8 @@ if __name__ == "__main__":
 __all__ = [
     "BUILD_WHEELS",
     "FASTDDS_LARGE_DATA_XML",
-    "PREFIX_VAR",
     "LOCK",
+    "PREFIX_VAR",
     "RUNTIME_WHEELS",
     "Ros2Env",
     "build_interfaces",
