@@ -79,3 +79,7 @@ def test_readme_tour_runs_as_written(tmp_path: Path) -> None:
     ):
         assert (tmp_path / made).is_file(), made
     assert "session ok" in done.stdout
+    # the report shows the ablation the tour computed, of the session the tour recorded
+    report = (tmp_path / "report-out" / "report.md").read_text(encoding="utf-8")
+    assert "## Reward and learning ablation" in report
+    assert "Sessions swept: bar_a_right" in report

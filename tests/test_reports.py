@@ -9,6 +9,7 @@ import re
 import shutil
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -220,7 +221,126 @@ def test_html_is_self_contained(major_report: Path) -> None:
     embedded = {digest(base64.b64decode(src.split(",", 1)[1])) for src in images}
     assert embedded == {digest(p) for p in figures}
     assert "http://" not in text and "https://" not in text
-    assert '<table class="report-table" id="table-per_action">' in text
+    assert '<table class="report-table stacked" id="table-per_action">' in text
+
+
+def _html_table(text: str, name: str) -> ET.Element:
+    """One report table of report.html as an element tree (the writer escapes as XML)."""
+    start = text.index(f'id="table-{name}"')
+    start = text.rindex("<table", 0, start)
+    return ET.fromstring(text[start : text.index("</table>", start) + len("</table>")])
+
+
+def _css(text: str) -> str:
+    return text.split("<style>", 1)[1].split("</style>", 1)[0]
+
+
+def test_table_5_1_stacks_training_over_validation_in_html(major_report: Path) -> None:
+    """As wide as one part: the Training and Validation parts are row groups, one above the
+    other, under one header (side by side it was about 1,900 px wide)."""
+    table = _html_table((major_report / "report.html").read_text(), "per_action")
+    heads = [th.text for th in table.findall("./thead/tr/th")]
+    assert heads[:3] == ["Action", "Status", "N"] and len(heads) == 7
+    parts = table.findall("./tbody")
+    labels = [
+        "".join(th.itertext()) for p in parts for th in p.findall("./tr[@class='part-heading']/th")
+    ]
+    assert labels == ["Training", "Validation (a* only)"]
+    rows = [[r for r in p.findall("./tr") if r.get("class") != "part-heading"] for p in parts]
+    assert [len(r) for r in rows] == [5, 1]  # every action; validation of a* only
+    assert all(len(r.findall("./td")) == 7 for part in rows for r in part)
+    (validated,) = rows[1]
+    assert validated.get("class") == "selected"
+    assert "".join(validated.findall("./td")[2].itertext()) == "3"
+
+
+def test_every_html_table_scrolls_inside_its_own_box(major_report: Path) -> None:
+    text = (major_report / "report.html").read_text()
+    assert re.search(r"\.table-scroll \{[^}]*overflow-x: auto", _css(text))
+    tables = re.findall(r"(<div class=\"table-scroll\">\n)?<table", text)
+    assert tables and all(tables), "a table outside a scrolling box"
+
+
+def test_html_text_columns_are_left_aligned_numbers_right(major_report: Path) -> None:
+    text = (major_report / "report.html").read_text()
+    css = _css(text)
+    assert ".text { text-align: left; }" in css and ".num { text-align: right; }" in css
+    assert "text-align: right" not in css.split(".num {", 1)[0]  # no default right alignment
+    table = _html_table(text, "per_action")
+    heads = {th.text: th.get("class") for th in table.findall("./thead/tr/th")}
+    assert heads["Status"] == "text" and heads["N"] == "num"
+    for row in table.findall("./tbody/tr"):
+        cells = row.findall("./td")
+        if len(cells) == 7:
+            assert cells[1].get("class") == "text"  # status
+            assert cells[2].get("class") == "num"  # N
+            assert all(c.get("class") == "num" for c in cells[3:])  # numbers and dashes
+    q = _html_table(text, "qtable")
+    for row in q.findall("./tbody/tr"):
+        kinds = [c.get("class") for c in row.findall("./td")]
+        assert kinds == ["text", "text", "text", "num", "num"]  # session, placement, choice
+
+
+def test_results_come_before_the_constants_and_provenance(major_report: Path) -> None:
+    md = (major_report / "report.md").read_text()
+    html_text = (major_report / "report.html").read_text()
+    for headings in (
+        re.findall(r"^## (.+)$", md, flags=re.M),
+        re.findall(r"<h2>([^<]+)</h2>", html_text),
+    ):
+        assert headings[0] == "Sessions"
+        assert headings[-2:] == ["Constants", "Provenance"]
+        results = headings[1:-2]
+        assert "Major axis: per-action summary" in results
+        assert "Reward and learning ablation" in results
+
+
+def test_com_table_shows_millimetres(major_report: Path) -> None:
+    md = (major_report / "report.md").read_text()
+    com = md.split("**CoM estimate.**", 1)[1].split("CSV: `tables/com.csv`", 1)[0]
+    header = next(ln for ln in com.splitlines() if ln.startswith("| Session"))
+    assert "Truth (mm)" in header and "Estimate (mm)" in header
+    assert "(m)" not in header
+    row = pl.read_csv(major_report / "tables" / "com.csv").row(0, named=True)
+    assert f"| {1000 * row['truth_x_m']:.1f} |" in com  # the CSV keeps metres
+
+
+def test_figures_show_at_the_size_their_text_was_drawn_for(major_report: Path) -> None:
+    """Each image at half its 200-dpi pixels (100 CSS px per inch), so a figure's 8-9 pt
+    text reads at 11-12.5 px, as the page's own text."""
+    text = (major_report / "report.html").read_text()
+    shown = re.findall(r'<img alt="([^"]+)" width="(\d+)" height="(\d+)"', text)
+    assert len(shown) == len(re.findall(r"<img ", text))
+    assert sorted(name for name, _, _ in shown) == sorted(
+        p.stem for p in (major_report / "figures").glob("*.png")
+    )
+    for name, width, height in shown:
+        png = (major_report / "figures" / f"{name}.png").read_bytes()
+        w, h = int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
+        assert (int(width), int(height)) == (round(w / 2), round(h / 2)), name
+
+
+def test_learning_curves_mark_invalid_trials_apart(
+    grid_report: Path, sessions: dict[str, Path]
+) -> None:
+    trials = load_trials([sessions["grid"]]).trials
+    n_invalid = trials.filter(~pl.col("is_valid")).height
+    assert n_invalid > 0
+    md = (grid_report / "report.md").read_text()
+    assert f"Grey triangles: {n_invalid} trial(s) of an invalid choice (R_invalid" in md
+
+
+def test_ablation_section_names_the_swept_sessions(
+    major_report: Path, sessions: dict[str, Path], ablation_file: Path
+) -> None:
+    md = (major_report / "report.md").read_text()
+    assert "Sessions swept: major." in md
+    # an ablation of another session (the README's tour) is shown, and said to be one
+    other = build_report([sessions["grid"]], ablation=ablation_file, options=OPTIONS)
+    (section,) = [s for s in other.sections if s.title == "Reward and learning ablation"]
+    assert "Sessions swept: major (major: not among this report's sessions)." in str(
+        section.blocks[0]
+    )
 
 
 def test_pngs_carry_no_clock_or_version(major_report: Path) -> None:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from comgrasp import __version__
 from comgrasp.errors import ComgraspError
+from comgrasp.reports import figures as figs
 from comgrasp.reports import tables as tabs
 from comgrasp.reports.render import FigureBlock, Progress, Report, ReportOptions, build_report
 
@@ -24,14 +25,17 @@ _CSS = """
 body { font-family: 'DejaVu Sans', Arial, sans-serif; margin: 2em auto; max-width: 1200px;
        color: #222; line-height: 1.4; }
 h1 { font-size: 1.5em; } h2 { font-size: 1.2em; border-bottom: 1px solid #ccc; }
-table { border-collapse: collapse; margin: 1em 0; font-size: 0.85em; }
+.table-scroll { max-width: 100%; overflow-x: auto; margin: 1em 0; }
+table { border-collapse: collapse; font-size: 0.85em; }
 caption { caption-side: top; text-align: left; padding-bottom: 0.4em; }
-th, td { border: 1px solid #bbb; padding: 0.25em 0.5em; text-align: right; }
-td { white-space: nowrap; }
+th, td { border: 1px solid #bbb; padding: 0.25em 0.5em; vertical-align: top; }
+.text { text-align: left; } .num { text-align: right; }
+td.text, td.num span { white-space: nowrap; } td.wrap { white-space: normal; min-width: 14em; }
 th { background: #f0f0f0; } th[colspan] { text-align: center; }
+tr.part-heading th { text-align: left; background: #e4e4e4; }
 tr.invalid td { color: #999; font-style: italic; }
 tr.selected td { background: #e8f5e9; font-weight: bold; }
-figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
+figure { margin: 1em 0; } figure img { max-width: 100%; height: auto; border: 1px solid #ddd; }
 figcaption { font-size: 0.85em; color: #444; }
 pre { background: #f7f7f7; padding: 0.5em; overflow-x: auto; }
 """
@@ -41,6 +45,12 @@ def _is_md_table(text: str) -> bool:
     return text.startswith("| ")
 
 
+def _scrolling(table_html: str) -> str:
+    """A table in its own box that scrolls sideways when the table is wider than the page,
+    so the page itself never does."""
+    return f'<div class="table-scroll">\n{table_html}\n</div>'
+
+
 def _md_table_html(text: str) -> str:
     """A small markdown table (the provenance block) as HTML."""
     out: list[str] = []
@@ -48,14 +58,42 @@ def _md_table_html(text: str) -> str:
         lines = [ln for ln in chunk.splitlines() if ln.strip()]
         if len(lines) < 2:
             continue
-        head = [c.strip() for c in lines[0].strip("|").split("|")]
-        out.append('<table class="provenance"><thead><tr>')
-        out.append("".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr></thead><tbody>")
-        for ln in lines[2:]:
-            cells = [c.strip().strip("`") for c in ln.strip("|").split("|")]
-            out.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
-        out.append("</tbody></table>")
+        head = tuple(c.strip() for c in lines[0].strip("|").split("|"))
+        rows = [tuple(c.strip().strip("`") for c in ln.strip("|").split("|")) for ln in lines[2:]]
+        kinds = tabs.column_kinds(head, rows)
+        table = ['<table class="provenance"><thead><tr>']
+        table.append("".join(tabs.cell_html(h, k, "th") for h, k in zip(head, kinds, strict=True)))
+        table.append("</tr></thead><tbody>")
+        for row in rows:
+            cells = "".join(
+                tabs.cell_html(c, tabs.cell_kind(c, k)) for c, k in zip(row, kinds, strict=True)
+            )
+            table.append(f"<tr>{cells}</tr>")
+        table.append("</tbody></table>")
+        out.append(_scrolling("".join(table)))
     return "\n".join(out)
+
+
+def _png_size(png: bytes) -> tuple[int, int]:
+    """(width, height) in pixels from a PNG's IHDR chunk."""
+    if png[:8] != b"\x89PNG\r\n\x1a\n" or png[12:16] != b"IHDR":
+        msg = "not a PNG"
+        raise ValueError(msg)
+    return int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
+
+
+def _figure_html(block: FigureBlock) -> str:
+    """A figure at ``DISPLAY_SCALE`` of its pixels (100 CSS px per inch of the figure), so
+    its text shows at the size it was drawn for; narrower pages scale it down."""
+    esc = html.escape
+    width, height = _png_size(block.png)
+    shown_w, shown_h = round(width * figs.DISPLAY_SCALE), round(height * figs.DISPLAY_SCALE)
+    data = base64.b64encode(block.png).decode("ascii")
+    return (
+        f'<figure id="fig-{block.name}"><img alt="{esc(block.name)}" width="{shown_w}" '
+        f'height="{shown_h}" src="data:image/png;base64,{data}">'
+        f"<figcaption>{esc(block.caption)}</figcaption></figure>"
+    )
 
 
 def report_markdown(report: Report) -> str:
@@ -95,14 +133,9 @@ def report_html(report: Report) -> str:
         out.append(f"<h2>{esc(section.title)}</h2>")
         for block in section.blocks:
             if isinstance(block, tabs.ReportTable):
-                out.append(tabs.to_html(block))
+                out.append(_scrolling(tabs.to_html(block)))
             elif isinstance(block, FigureBlock):
-                data = base64.b64encode(block.png).decode("ascii")
-                out.append(
-                    f'<figure id="fig-{block.name}"><img alt="{esc(block.name)}" '
-                    f'src="data:image/png;base64,{data}">'
-                    f"<figcaption>{esc(block.caption)}</figcaption></figure>"
-                )
+                out.append(_figure_html(block))
             elif _is_md_table(block):
                 out.append(_md_table_html(block))
             else:

@@ -254,8 +254,9 @@ def _learning_section(
         part = trials.filter(pl.col("session") == seq.session)
         phase_of = dict(zip(part["trial"].to_list(), part["phase"].to_list(), strict=True))
         phases = [str(phase_of.get(int(t), "train")) for t in seq.trials]
+        invalid = [not bool(v) for v in seq.is_valid]
         png = figs.learning_curves_figure(
-            seq.session, seq.trials, phases, rep.result.rewards, q_curves(rep)
+            seq.session, seq.trials, phases, rep.result.rewards, q_curves(rep), invalid=invalid
         )
         best = tabs.key_text(rep.best)
         diff = max_logged_q_difference(rep, part)
@@ -265,10 +266,22 @@ def _learning_section(
         caption = (
             f"Learning curves of {seq.session}: reward of each trial and Q of each "
             f"action/cell after it (replay of the logged sequence with the logged settings; "
-            f"greedy choice {best}; {gap})."
+            f"greedy choice {best}; {gap}).{_invalid_note(invalid)}"
         )
         blocks.append(FigureBlock(f"learning_{_stem(seq.session)}", caption, png))
     return blocks, q_rows
+
+
+def _invalid_note(invalid: Sequence[bool]) -> str:
+    """What the reward panel does with invalid trials, when there are any."""
+    n = sum(invalid)
+    if not n:
+        return ""
+    return (
+        f" Grey triangles: {n} trial(s) of an invalid choice (R_invalid, no grasp); where "
+        "their reward lies outside the executed trials' range they are drawn at the edge of "
+        "the reward axis, off scale, so that they do not set it."
+    )
 
 
 def _stem(name: str) -> str:
@@ -415,8 +428,10 @@ def _grid_blocks(
     )
     where = "the object's footprint (grey: projected mesh)" if tri is not None else "the grid"
     caption = (
-        f"Success rate and final Q per cell of {name} over {where}; hatched: invalid; bold: "
-        "the selected cell; star: CoM ground truth; cross: CoM estimate where identifiable."
+        f"Success rate (upper) and final Q (lower) per cell of {name} over {where}; hatched: "
+        "invalid; light grey with a dash: not tried; bold: the selected cell; star: CoM ground "
+        "truth; cross: CoM estimate where identifiable. A label that does not fit its cell "
+        "shows the value only, or nothing (Table 5.2 has every number)."
     )
     blocks: list[Block] = [FigureBlock("grid_heatmap", caption, png)]
     points = grid_column_basin(trials, keys, geometry)
@@ -433,12 +448,14 @@ def _grid_blocks(
             marks,
             xlabel="cell centre x, object frame (mm)" if metric else "grid column i",
             x_scale=1000.0 if metric else 1.0,
+            x_span_m=(x0, x0 + nx * cx),
             theta_stab_deg=thresholds[0],
             z_stab_m=thresholds[1],
         )
         caption = (
             "Stability basin over the grid: mean Θ and Z per grid column i (pooled over j) "
-            f"against the column's x, with 95% intervals; CoM x (truth dashed). {_BASIN_NOTE}"
+            "against the column's x, with 95% intervals, over the grid's whole width; CoM x "
+            f"(truth dashed). {_BASIN_NOTE}"
         )
         blocks.append(FigureBlock("basin_grid", caption, png))
     return blocks
@@ -447,7 +464,21 @@ def _grid_blocks(
 # -- ablation --------------------------------------------------------------------------------
 
 
-def _ablation_blocks(df: pl.DataFrame) -> list[Block]:
+def _ablation_sessions(df: pl.DataFrame, report_sessions: Sequence[str]) -> str:
+    """Which sessions the ablation swept, and whether the report shows them."""
+    if "session" not in df.columns:
+        return ""
+    swept = sorted({str(v) for v in df["session"].drop_nulls().to_list()})
+    if not swept:
+        return ""
+    others = [s for s in swept if s not in set(report_sessions)]
+    text = f" Sessions swept: {', '.join(swept)}"
+    if others:
+        text += f" ({', '.join(others)}: not among this report's sessions)"
+    return text + "."
+
+
+def _ablation_blocks(df: pl.DataFrame, report_sessions: Sequence[str] = ()) -> list[Block]:
     axes, summary = best_change_share(df)
     table = tabs.ablation_table(summary, axes)
     grid = share_grid(summary, axes)
@@ -459,7 +490,7 @@ def _ablation_blocks(df: pl.DataFrame) -> list[Block]:
     changed = changed_fraction(df)
     text = (
         f"{n_cfg} configuration rows; a* differs from the logged settings' a* in "
-        f"{100 * changed:.1f}% of them."
+        f"{100 * changed:.1f}% of them.{_ablation_sessions(df, report_sessions)}"
     )
     caption = f"Share of configurations whose a* changes, over {x_name} and {y_name}."
     return [text, FigureBlock("ablation_heatmap", caption, png), table]
@@ -496,10 +527,7 @@ def build_report(
     step("load")
 
     session_names = sorted(set(ts.trials["session"].to_list()))
-    sections: list[Section] = [
-        Section("Sessions", (_session_header(ts, session_names),)),
-        Section("Constants", (_constants_table(ts, session_names),)),
-    ]
+    sections: list[Section] = [Section("Sessions", (_session_header(ts, session_names),))]
     major = strategy_rows(trials, grid=False)
     grid = strategy_rows(trials, grid=True)
     summaries: dict[str, Summary] = {}
@@ -563,10 +591,13 @@ def build_report(
         sections.append(
             Section(
                 "Reward and learning ablation",
-                tuple(_ablation_blocks(read_ablation_table(ablation_path))),
+                tuple(_ablation_blocks(read_ablation_table(ablation_path), session_names)),
             )
         )
     step("ablation")
+
+    # what the numbers came from closes the report, after the results it qualifies
+    sections.append(Section("Constants", (_constants_table(ts, session_names),)))
 
     inputs: list[Path] = [*path_list, *([ablation_path] if ablation_path else [])]
     params: dict[str, Any] = {

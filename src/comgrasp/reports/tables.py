@@ -12,6 +12,7 @@ from __future__ import annotations
 import html
 import io
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,7 +29,9 @@ class ReportTable:
     """One table: numbers for CSV, display strings for markdown/HTML.
 
     ``groups``: optional header groups over the display columns, as (label, span) pairs
-    whose spans add up to the number of columns (Table 5.1's Training / Validation).
+    whose spans add up to the number of columns (Table 5.1's Training / Validation). The
+    markdown puts them side by side; the HTML stacks parts with the same headers after an
+    unlabelled group of key columns (:func:`stacked_parts`), so the page stays narrow.
     """
 
     name: str
@@ -324,16 +327,28 @@ def state_parts(state: str) -> tuple[str, str]:
     return placement, cell
 
 
+def _mm(x: float | None) -> str:
+    """A length in metres shown in mm (0.1 mm: the estimates' resolution)."""
+    return fmt(None if x is None else 1000.0 * x, 1)
+
+
+def _mm_pair(xy: Sequence[float] | None) -> str:
+    return DASH if xy is None else f"({_mm(xy[0])}, {_mm(xy[1])})"
+
+
+def _mm_interval(ci: Sequence[float] | None) -> str:
+    return DASH if ci is None else f"[{_mm(ci[0])}, {_mm(ci[1])}]"
+
+
 def com_table(estimates: Sequence[tuple[str, dict[str, Any]]]) -> ReportTable:
-    """CoM estimates (``to_json`` of each) against the ground truth when known."""
+    """CoM estimates (``to_json`` of each) against the ground truth when known; shown in mm
+    as every length of the report (the CSV keeps metres)."""
     data: list[dict[str, Any]] = []
     disp: list[tuple[str, ...]] = []
     for session, est in estimates:
         if est["kind"] == "axis":
-            value = fmt(est["com_offset_m"], 4)
-            ci = est["ci_m"]
-            truth = fmt(est["truth_m"], 4)
-            err = fmt(est["error_m"], 4)
+            value, ci = _mm(est["com_offset_m"]), est["ci_m"]
+            truth, err = _mm(est["truth_m"]), _mm(est["error_m"])
             row: dict[str, Any] = {
                 "session": session,
                 "kind": "axis",
@@ -347,17 +362,13 @@ def com_table(estimates: Sequence[tuple[str, dict[str, Any]]]) -> ReportTable:
                 "truth_y_m": None,
                 "n": est["n"],
             }
-            ci_text = DASH if ci is None else f"[{fmt(ci[0], 4)}, {fmt(ci[1], 4)}]"
+            ci_text = _mm_interval(ci)
         else:
             xy, tr, er = est["com_xy_m"], est["truth_xy_m"], est["error_xy_m"]
-            value = DASH if xy is None else f"({fmt(xy[0], 4)}, {fmt(xy[1], 4)})"
-            truth = DASH if tr is None else f"({fmt(tr[0], 4)}, {fmt(tr[1], 4)})"
-            err = DASH if er is None else f"({fmt(er[0], 4)}, {fmt(er[1], 4)})"
+            value, truth, err = _mm_pair(xy), _mm_pair(tr), _mm_pair(er)
             cx, cy = est["ci_x_m"], est["ci_y_m"]
             ci_text = (
-                DASH
-                if cx is None or cy is None
-                else f"x [{fmt(cx[0], 4)}, {fmt(cx[1], 4)}], y [{fmt(cy[0], 4)}, {fmt(cy[1], 4)}]"
+                DASH if cx is None or cy is None else f"x {_mm_interval(cx)}, y {_mm_interval(cy)}"
             )
             row = {
                 "session": session,
@@ -378,11 +389,20 @@ def com_table(estimates: Sequence[tuple[str, dict[str, Any]]]) -> ReportTable:
     return ReportTable(
         "com",
         "CoM estimate",
-        "CoM from the signed in-hand pitch (m; major axis: offset along the axis; grid: object "
-        "frame x, y) by the friction-pivot model, its interval (grid: the box on the object), "
-        "against the ground truth when known.",
+        "CoM from the signed in-hand pitch (mm; major axis: offset along the axis; grid: "
+        "object frame x, y) by the friction-pivot model, its interval (grid: the box on the "
+        "object), against the ground truth when known. The CSV keeps metres.",
         _frame(data),
-        ("Session", "Kind", "N", "Estimate (m)", "Interval (m)", "Truth (m)", "Error (m)", "Note"),
+        (
+            "Session",
+            "Kind",
+            "N",
+            "Estimate (mm)",
+            "Interval (mm)",
+            "Truth (mm)",
+            "Error (mm)",
+            "Note",
+        ),
         tuple(disp),
     )
 
@@ -433,25 +453,154 @@ def to_markdown(table: ReportTable) -> str:
     return "\n".join(lines)
 
 
-def to_html(table: ReportTable) -> str:
-    """An HTML table with a caption and, where given, a row of header groups."""
+#: Cells that stand for a missing number: aligned as their column, never decide it.
+FILLERS = frozenset({DASH, "not executed"})
+_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?%?")
+#: What a numeric cell may hold besides numbers: signs, intervals, pairs, axis names.
+_NUMERIC_REST = frozenset(" ±[](),;xy")
+
+
+def is_numeric(text: str) -> bool:
+    """A number, ``mean ± SE [lo, hi]``, a pair or an interval: what reads right-aligned."""
+    if not any(ch.isdigit() for ch in text):
+        return False
+    return set(_NUMBER.sub("", text)) <= _NUMERIC_REST
+
+
+def column_kinds(header: Sequence[str], rows: Sequence[Sequence[str]]) -> tuple[str, ...]:
+    """``"num"`` or ``"text"`` per column: the kind most of its cells (fillers aside) are;
+    a column of fillers only is numeric (it stands for numbers not there)."""
+    kinds = []
+    for col in range(len(header)):
+        cells = [r[col] for r in rows if r[col] not in FILLERS]
+        numeric = sum(is_numeric(c) for c in cells)
+        kinds.append("num" if numeric * 2 > len(cells) or not cells else "text")
+    return tuple(kinds)
+
+
+def cell_kind(text: str, column: str) -> str:
+    """A cell's alignment: a filler follows its column; other cells follow what they hold
+    (a word in a column of numbers, such as a constant's value, is text)."""
+    if text in FILLERS:
+        return column
+    return "num" if is_numeric(text) else "text"
+
+
+#: Text cells longer than this wrap (a note); shorter ones stay on one line (a status).
+WRAP_TEXT_OVER = 32
+
+
+def _chunks(text: str) -> list[str]:
+    """A numeric cell's pieces that must not break inside: each interval with what it
+    qualifies (``mean ± SE`` | ``[lo, hi]``; ``x [..],`` | ``y [..]``)."""
+    out: list[str] = []
+    for part in re.split(r"(?<=\]), ", text):
+        if out:
+            out[-1] += ","
+        for chunk in re.split(r" (?=\[)", part):
+            if out and not any(ch.isdigit() for ch in out[-1]):
+                out[-1] += " " + chunk
+            else:
+                out.append(chunk)
+    return out
+
+
+def cell_html(text: str, kind: str, tag: str = "td") -> str:
+    """One cell, ``class="num"`` or ``"text"``. A data cell that is numeric is kept in
+    pieces that never break inside (:func:`_chunks`), so a narrow page wraps it only
+    between them; a long text cell (a note) wraps, a short one (a status) does not."""
     esc = html.escape
-    out = [f'<table class="report-table" id="table-{table.name}">']
-    out.append(f"<caption><b>{esc(table.title)}.</b> {esc(table.caption)}</caption>")
-    out.append("<thead>")
+    if tag != "td":
+        return f'<{tag} class="{kind}">{esc(text)}</{tag}>'
+    if kind != "num":
+        cls = "text wrap" if len(text) > WRAP_TEXT_OVER else "text"
+        return f'<td class="{cls}">{esc(text)}</td>'
+    inner = " ".join(f"<span>{esc(c)}</span>" for c in _chunks(text))
+    return f'<td class="num">{inner}</td>'
+
+
+def _row_class(row: Sequence[str]) -> str:
+    if any(c.startswith("invalid") for c in row):
+        return ' class="invalid"'
+    if any(c.startswith(("a* (selected)", "selected")) for c in row):
+        return ' class="selected"'
+    return ""
+
+
+def stacked_parts(table: ReportTable) -> tuple[int, list[tuple[str, list[int]]]] | None:
+    """(key columns, [(label, columns)]) when the table's header groups can be stacked: a
+    first unlabelled group of key columns, then two or more parts with the same headers
+    (Table 5.1's Training and Validation); None otherwise."""
+    if len(table.groups) < 3 or table.groups[0][0]:
+        return None
+    n_keys = table.groups[0][1]
+    parts: list[tuple[str, list[int]]] = []
+    start = n_keys
+    for label, span in table.groups[1:]:
+        parts.append((label, list(range(start, start + span))))
+        start += span
+    first = [table.header[c] for c in parts[0][1]]
+    if any([table.header[c] for c in cols] != first for _, cols in parts[1:]):
+        return None
+    return n_keys, parts
+
+
+def _stacked_html(table: ReportTable, n_keys: int, parts: list[tuple[str, list[int]]]) -> str:
+    """The parts one under the other, each a row group under its heading: as wide as one
+    part. The first part lists every row; a later one only rows with a value in it."""
+    kinds = column_kinds(table.header, table.rows)
+    keys = list(range(n_keys))
+    shared = keys + parts[0][1]
+    width = len(shared)
+    out = ["<thead><tr>"]
+    out.append("".join(cell_html(table.header[c], kinds[c], "th") for c in shared))
+    out.append("</tr></thead>")
+    for index, (label, cols) in enumerate(parts):
+        rows = [r for r in table.rows if index == 0 or any(r[c] not in FILLERS for c in cols)]
+        out.append('<tbody class="part">')
+        out.append(
+            f'<tr class="part-heading"><th colspan="{width}" scope="rowgroup">'
+            f"{html.escape(label)}</th></tr>"
+        )
+        for row in rows:
+            cells = "".join(cell_html(row[c], cell_kind(row[c], kinds[c])) for c in keys + cols)
+            out.append(f"<tr{_row_class(row)}>{cells}</tr>")
+        if not rows:
+            out.append(f'<tr><td class="text" colspan="{width}">{DASH}: no row</td></tr>')
+        out.append("</tbody>")
+    return "\n".join(out)
+
+
+def _side_by_side_html(table: ReportTable) -> str:
+    kinds = column_kinds(table.header, table.rows)
+    out = ["<thead>"]
     if table.groups:
-        cells = "".join(f'<th colspan="{span}">{esc(label)}</th>' for label, span in table.groups)
+        cells = "".join(
+            f'<th colspan="{span}">{html.escape(label)}</th>' for label, span in table.groups
+        )
         out.append(f"<tr>{cells}</tr>")
-    out.append("<tr>" + "".join(f"<th>{esc(h)}</th>" for h in table.header) + "</tr>")
+    header = "".join(cell_html(h, k, "th") for h, k in zip(table.header, kinds, strict=True))
+    out.append(f"<tr>{header}</tr>")
     out.append("</thead><tbody>")
     for row in table.rows:
-        cls = ""
-        if any(c.startswith("invalid") for c in row):
-            cls = ' class="invalid"'
-        elif any(c.startswith(("a* (selected)", "selected")) for c in row):
-            cls = ' class="selected"'
-        out.append(f"<tr{cls}>" + "".join(f"<td>{esc(c)}</td>" for c in row) + "</tr>")
-    out.append("</tbody></table>")
+        cells = "".join(cell_html(c, cell_kind(c, k)) for c, k in zip(row, kinds, strict=True))
+        out.append(f"<tr{_row_class(row)}>{cells}</tr>")
+    out.append("</tbody>")
+    return "\n".join(out)
+
+
+def to_html(table: ReportTable) -> str:
+    """An HTML table with a caption: text cells ``class="text"`` (left-aligned by the
+    report's CSS), numeric ones ``class="num"`` (right-aligned); header groups of parts with
+    the same headers (Table 5.1) stacked as row groups, so the table is as wide as one part;
+    other header groups as a row of headers above the columns."""
+    esc = html.escape
+    stacked = stacked_parts(table)
+    cls = "report-table stacked" if stacked else "report-table"
+    out = [f'<table class="{cls}" id="table-{table.name}">']
+    out.append(f"<caption><b>{esc(table.title)}.</b> {esc(table.caption)}</caption>")
+    out.append(_stacked_html(table, *stacked) if stacked else _side_by_side_html(table))
+    out.append("</table>")
     return "\n".join(out)
 
 
@@ -464,16 +613,22 @@ def to_csv_bytes(table: ReportTable) -> bytes:
 
 __all__ = [
     "DASH",
+    "FILLERS",
     "ReportTable",
     "ablation_table",
+    "cell_html",
+    "cell_kind",
+    "column_kinds",
     "com_table",
     "fmt",
     "fmt_metric",
     "fmt_success",
     "grid_table",
+    "is_numeric",
     "key_text",
     "per_action_table",
     "qtable_table",
+    "stacked_parts",
     "state_parts",
     "to_csv_bytes",
     "to_html",
