@@ -341,10 +341,12 @@ def test_overwrite_replaces_only_after_first_trial(tmp_path: Path) -> None:
         rec.begin_trial(episode=0, stamp_ns=1)
         assert digest(path / "trial_000001.mcap") == old  # old still in place
         rec.end_trial(stamp_ns=2)
+        # moved in with its lock, still held: no other writer until close
         assert sorted(p.name for p in path.iterdir()) == sorted(
-            ["metadata.yaml", "trial_000000.mcap", layout.TRIAL_INDEX_FILE]
+            ["metadata.yaml", "trial_000000.mcap", layout.TRIAL_INDEX_FILE, layout.LOCK_FILE]
         )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
+    assert not (path / layout.LOCK_FILE).exists()  # removed by a clean close
     # Overwrite that records nothing keeps the old session.
     before = {p.name: digest(p) for p in path.iterdir()}
     SessionRecorder(path, config=CONFIG, overwrite=True).close()

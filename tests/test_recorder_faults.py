@@ -113,8 +113,9 @@ def test_sigkill_mid_trial_loses_only_the_trial_in_flight(tmp_path: Path) -> Non
     done = [f"trial_{i:06d}.mcap" for i in range(n_done)]
     assert _listed(path) == done
     partial = f"trial_{n_done:06d}.mcap.partial"
+    # the lock file stays (stale: the kernel released the lock with the process)
     assert sorted(p.name for p in path.iterdir()) == sorted(
-        ["metadata.yaml", layout.TRIAL_INDEX_FILE, *done, partial]
+        ["metadata.yaml", layout.TRIAL_INDEX_FILE, *done, partial, layout.LOCK_FILE]
     )
     with AnyReader([path]) as reader:  # every listed file opens with its summary and reads back
         counts: dict[str, int] = {}

@@ -4,6 +4,7 @@ A session is a rosbag2-style directory with one finished MCAP file per trial. Th
 keeps the caller's side cheap (validate, copy arrays once, enqueue) and leaves everything
 else to :class:`~comgrasp.recorder.writer.BackgroundWriter`. A trial's file is durable when
 ``end_trial`` returns; a crash loses at most the ``.partial`` file of the trial in flight.
+From construction to ``close`` it holds the session's lock: one writer per session.
 """
 
 from __future__ import annotations
@@ -179,7 +180,7 @@ class SessionRecorder:
         self._candidates: tuple[str, str, tuple[GraspCandidate, ...]] | None = None
         self._last_stamp_ns = 0
 
-        work_dir, index, self._next_trial = open_for_recording(
+        self._recording = open_for_recording(
             self._path,
             overwrite=overwrite,
             resume=resume,
@@ -192,6 +193,25 @@ class SessionRecorder:
             ),
             digests=self._digests,
         )
+        try:
+            self._start(
+                info, compression, chunk_size, queue_size, flush_interval_s, sync_every_bytes
+            )
+        except BaseException:
+            self._recording.release()
+            raise
+
+    def _start(
+        self,
+        info: dict[str, Any],
+        compression: Literal["none", "lz4", "zstd"],
+        chunk_size: int,
+        queue_size: int,
+        flush_interval_s: float | None,
+        sync_every_bytes: int | None,
+    ) -> None:
+        """Start the writer thread and the signal handlers (the session is locked by now)."""
+        self._next_trial = self._recording.next_trial
         session_record = {
             "format_version": wk.FORMAT_VERSION,
             "software_version": __version__,
@@ -211,14 +231,14 @@ class SessionRecorder:
         # stall the writer thread (and, once the queue fills, the caller) at the first cloud
         warm_up_packing()
         self._writer = BackgroundWriter(
-            work_dir=work_dir,
+            work_dir=self._recording.work_dir,
             final_dir=self._path,
             compression=compression,
             chunk_size=chunk_size,
             queue_size=queue_size,
             library=f"comgrasp {__version__}",
             session_records=records,
-            index=index,
+            index=self._recording.index,
             flush_interval_s=flush_interval_s,
             sync_every_bytes=sync_every_bytes,
         )
@@ -318,7 +338,10 @@ class SessionRecorder:
             self._restore_signal_handlers()
             if sys.getswitchinterval() == RECORDING_SWITCH_INTERVAL_S:
                 sys.setswitchinterval(self._previous_switch_interval_s)
-            self._writer.stop()  # overwrite=True but nothing recorded: the old one is kept
+            try:
+                self._writer.stop()  # overwrite=True but nothing recorded: the old one is kept
+            finally:  # only once nothing more is written
+                self._recording.release(work_dir=self._writer.work_dir)
 
     # properties ------------------------------------------------------------------------------
 

@@ -5,6 +5,7 @@ import only the shared contracts and ``msgs``:
 
 - :mod:`~comgrasp.storage.layout`: the directory layout (trial file names, suffixes, listing);
 - :mod:`~comgrasp.storage.session_dir`: a new, replacing or resumed recording's directory;
+- :mod:`~comgrasp.storage.session_lock`: one writer per session (``flock`` on its lock file);
 - :mod:`~comgrasp.storage.durable`: fsync'd writes, atomic replacement, durable appends;
 - :mod:`~comgrasp.storage.metadata_yaml`: the rosbag2 ``metadata.yaml``;
 - :mod:`~comgrasp.storage.trial_index`: the ``trials.jsonl`` listing index;

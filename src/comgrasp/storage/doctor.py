@@ -4,6 +4,9 @@ Checking scans every record of every trial file (:mod:`comgrasp.storage.mcap_sca
 compares the files with ``metadata.yaml``. Recovery writes a new session directory holding a
 re-indexed copy of every salvageable message of every file (schemas, channels, metadata and
 attachments kept), a ``metadata.yaml`` listing them, and a report of what could not be saved.
+The recovered session is a session we write: it is made exclusively and locked while written
+(:mod:`~comgrasp.storage.session_lock`); the source is only read. A trial-named symbolic link
+or a file this process may not read is reported in one line, never read nor copied.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from comgrasp.storage.metadata_yaml import (
     custom_data,
     listing_of_scan,
 )
+from comgrasp.storage.session_lock import SessionLock, holds_entries, make_directory
 from comgrasp.storage.trial_file import TrialFile, scan_file
 from comgrasp.storage.trial_index import UNREADABLE, parse_line
 from comgrasp.storage.trial_record import row_from_messages
@@ -100,15 +104,17 @@ class DoctorReport:
         }
 
 
-def _session_files(path: Path) -> list[Path]:
+def _session_files(path: Path) -> tuple[list[Path], list[Path]]:
+    """The trial files to check, and the trial-named links (refused: never read)."""
     if path.is_file():
-        return [path]
+        return [path], []
     if not path.is_dir():
         raise SessionError("no such session directory or trial file", path=path)
-    files = layout.list_trial_files(path)
+    files, links = layout.scan_trial_files(path)
     if not files:
-        raise SessionError("no trial files (trial_NNNNNN.mcap)", path=path)
-    return files
+        why = f" it may read ({layout.refusal(links[0])})" if links else ""
+        raise SessionError(f"no trial files (trial_NNNNNN.mcap){why}", path=path)
+    return files, links
 
 
 @dataclass
@@ -265,7 +271,10 @@ def _check_trial_index(path: Path, scans: dict[str, ScanResult]) -> list[str]:
     if not index.is_file():
         return []
     problems: list[str] = []
-    lines = index.read_bytes().split(b"\n")
+    try:
+        lines = index.read_bytes().split(b"\n")
+    except OSError as err:
+        return [f"{index}: unreadable ({err.strerror})"]
     torn_tail = lines[-1] != b""  # a crash mid-append tears only the last line
     for number, raw in enumerate(lines, 1):
         if not raw:
@@ -274,7 +283,9 @@ def _check_trial_index(path: Path, scans: dict[str, ScanResult]) -> list[str]:
         try:
             entry, problem = parse_line(raw)
         except UNREADABLE as err:
-            if not (torn_tail and number == len(lines)):
+            if torn_tail and number == len(lines):  # kept; a resume ends it with a newline
+                problems.append(f"{where}: torn last line (cut by a crash mid-append)")
+            else:
                 problems.append(f"{where}: unreadable ({type(err).__name__})")
             continue
         name, size, record = entry.file, entry.size, entry.record
@@ -334,33 +345,55 @@ def check_session(
 def recover_session(
     path: str | Path, out: str | Path, *, progress: Callable[[Path], None] | None = None
 ) -> DoctorReport:
-    """Check a session and write a repaired, indexed copy of what can be saved into ``out``."""
+    """Check a session and write a repaired, indexed copy of what can be saved into ``out``.
+
+    ``out`` is made exclusively (or must be empty) and stays locked while it is written, so
+    two recoveries, or a recorder, never write into it at once.
+    """
     target = Path(out)
-    if target.exists() and (not target.is_dir() or any(target.iterdir())):
+    if (target.exists() or target.is_symlink()) and (not target.is_dir() or holds_entries(target)):
         raise SessionError("recovery target exists and is not empty", path=target)
-    return _run(Path(path), out=target, progress=progress)
+    make_directory(target)
+    with SessionLock.acquire(target):
+        if holds_entries(target):  # judged again under the lock: written meanwhile
+            raise SessionError("recovery target exists and is not empty", path=target)
+        return _run(Path(path), out=target, progress=progress)
 
 
 def _run(path: Path, *, out: Path | None, progress: Callable[[Path], None] | None) -> DoctorReport:
     report = DoctorReport(path=path)
-    files = _session_files(path)
+    files, links = _session_files(path)
     listing: _Listing | None = None
     if path.is_dir():
         listing, report.problems = _listed(path)
+    report.problems.extend(layout.refusal(link) for link in links)
     listed = None if listing is None else listing.counts
-    names = {p.name for p in files}
+    names = {p.name for p in [*files, *links]}  # a link is reported, not as missing
     scans: dict[str, ScanResult] = {}
     if listed is not None:
         for name in listed:
             if name not in names:
                 report.problems.append(f"{path / name}: listed in {METADATA_FILE} but missing")
     recovered: list[tuple[Path, ScanResult]] = []
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
+    unread = False
     for file in files:
         if progress is not None:
             progress(file)
-        scan = scan_file(file, resync=True)
+        try:
+            scan = scan_file(file, resync=True)
+        except SessionError as err:  # unreadable (permission): named, never copied
+            unreadable = FileCheck(
+                path=file,
+                size_bytes=0,
+                ok=False,
+                indexed=False,
+                messages=0,
+                chunks=0,
+                problems=[f"{err}; not read"],
+            )
+            report.files.append(unreadable)
+            unread = True
+            continue
         check = _check_scan(file, scan)
         check.problems.extend(_record_problems(file, scan))
         check.ok = check.ok and not check.problems
@@ -384,7 +417,7 @@ def _run(path: Path, *, out: Path | None, progress: Callable[[Path], None] | Non
     if path.is_dir():
         if listing is not None:
             report.problems.extend(_check_listing(path, listing, scans))
-            if not report.problems:
+            if not report.problems and not unread:  # the listing is rebuilt from every file
                 report.problems.extend(_check_rebuilt(path, scans))
         report.problems.extend(_check_trial_index(path, scans))
     if out is not None:

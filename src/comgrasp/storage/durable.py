@@ -1,4 +1,4 @@
-"""Durable file-system steps: fsync a file or directory, replace a file atomically."""
+"""Durable file-system steps: fsync a file or directory, replace a file atomically, append."""
 
 from __future__ import annotations
 
@@ -37,3 +37,25 @@ def append_line_durably(path: Path, line: str) -> None:
         stream.write(line.rstrip("\n") + "\n")
         stream.flush()
         os.fsync(stream.fileno())
+
+
+def end_torn_line(path: Path) -> bool:
+    """End a last line that a crash cut mid-append (no newline) with one; True if it did.
+
+    Run before the first append of a resumed session, so the next line is one of its own
+    instead of being joined to the torn bytes. Those bytes are kept, never cut away (a reader
+    names that line as torn): nothing written is ever dropped silently.
+    """
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_APPEND | os.O_CLOEXEC)
+    except FileNotFoundError:
+        return False
+    try:
+        size = os.fstat(fd).st_size
+        if size == 0 or os.pread(fd, 1, size - 1) == b"\n":
+            return False
+        os.write(fd, b"\n")
+        os.fsync(fd)
+        return True
+    finally:
+        os.close(fd)

@@ -2,8 +2,12 @@
 
 A session is a rosbag2-style directory (docs/session-format.md): ``metadata.yaml``, one
 ``trial_NNNNNN.mcap`` per finished trial, the ``trials.jsonl`` listing index, and, after a
-crash, the unfinished ``trial_NNNNNN.mcap.partial`` (renamed ``.partial.orphan`` on resume).
-The recorder, the reader, ``doctor`` and the ownership check all take these names from here.
+crash, the unfinished ``trial_NNNNNN.mcap.partial`` (renamed ``.partial.orphan`` on resume),
+and, while a writer holds it (or after a crash), the ``.comgrasp.lock`` file. The recorder, the
+reader, ``doctor`` and the ownership check all take these names from here.
+
+Only regular files count as trial files: a trial-named symbolic link may point into another
+session, so the listing refuses it (:func:`scan_trial_files`) and every reader reports it.
 """
 
 from __future__ import annotations
@@ -18,6 +22,9 @@ METADATA_FILE: Final = "metadata.yaml"
 #: Listing index beside metadata.yaml: one JSON line per finished trial file (file, size, the
 #: ``comgrasp.trial`` record), appended after the file is durable; readers verify the size.
 TRIAL_INDEX_FILE: Final = "trials.jsonl"
+#: The writers' lock file: whoever writes into the session holds ``flock`` on it (one writer
+#: per session, :mod:`~comgrasp.storage.session_lock`); it names the holder's pid.
+LOCK_FILE: Final = ".comgrasp.lock"
 #: The report ``doctor --recover`` writes into the recovered session.
 REPORT_FILE: Final = "doctor_report.json"
 #: Suffix of a trial file still being written (or cut by a crash).
@@ -34,7 +41,15 @@ REPLACED_SUFFIX: Final = ".replaced"
 #: A trial file: finished, unfinished (.partial), or set aside after a crash (.partial.orphan).
 _TRIAL_NAME: Final = re.compile(r"^trial_(\d{6,})\.mcap(\.partial(\.orphan)?)?$")
 #: What a session directory may hold besides trial files.
-_SESSION_FILES: Final = (METADATA_FILE, METADATA_FILE + TEMP_SUFFIX, TRIAL_INDEX_FILE, REPORT_FILE)
+_SESSION_FILES: Final = (
+    METADATA_FILE,
+    METADATA_FILE + TEMP_SUFFIX,
+    TRIAL_INDEX_FILE,
+    REPORT_FILE,
+    LOCK_FILE,
+)
+#: The problem a trial-named symbolic link is reported with (it is never read or copied).
+SYMLINK_PROBLEM: Final = "is a symbolic link; not read"
 
 
 def trial_file_name(trial: int) -> str:
@@ -91,17 +106,35 @@ def is_session_entry(name: str) -> bool:
     return name in _SESSION_FILES or _TRIAL_NAME.match(name) is not None
 
 
-def list_trial_files(directory: Path, *, partial: bool = True) -> list[Path]:
-    """Trial files of a directory in name order (``.partial`` ones too unless told not).
+def scan_trial_files(directory: Path, *, partial: bool = True) -> tuple[list[Path], list[Path]]:
+    """Trial files of a directory in name order (``.partial`` ones too unless told not), and
+    the trial-named symbolic links, which are refused: one may lead into another session,
+    whose trial it would pass off as one of this session's (see :func:`refusal`).
 
     The directory listing's d_type tells files apart: no stat per file.
     """
+    files: list[Path] = []
+    links: list[Path] = []
     with os.scandir(directory) as entries:
-        return sorted(
-            directory / e.name
-            for e in entries
-            if is_trial_file(e.name, partial=partial) and e.is_file()
-        )
+        for e in entries:
+            if not is_trial_file(e.name, partial=partial):
+                continue
+            if e.is_symlink():
+                links.append(directory / e.name)
+            elif e.is_file(follow_symlinks=False):
+                files.append(directory / e.name)
+    return sorted(files), sorted(links)
+
+
+def refusal(link: Path) -> str:
+    """The problem line of a refused trial-named symbolic link (never read, never copied)."""
+    return f"{link}: {SYMLINK_PROBLEM}"
+
+
+def list_trial_files(directory: Path, *, partial: bool = True) -> list[Path]:
+    """Trial files of a directory in name order (``.partial`` ones too unless told not);
+    symbolic links are left out (:func:`scan_trial_files` names them)."""
+    return scan_trial_files(directory, partial=partial)[0]
 
 
 def is_session_dir(path: Path) -> bool:
@@ -113,11 +146,13 @@ def is_session_dir(path: Path) -> bool:
 
 __all__ = [
     "INCOMING_SUFFIX",
+    "LOCK_FILE",
     "METADATA_FILE",
     "ORPHAN_SUFFIX",
     "PARTIAL_SUFFIX",
     "REPLACED_SUFFIX",
     "REPORT_FILE",
+    "SYMLINK_PROBLEM",
     "TEMP_SUFFIX",
     "TRIAL_INDEX_FILE",
     "finished_name",
@@ -129,7 +164,9 @@ __all__ = [
     "list_trial_files",
     "orphan_name",
     "partial_name",
+    "refusal",
     "replaced_dir",
+    "scan_trial_files",
     "trial_file_name",
     "trial_number",
 ]

@@ -2,11 +2,14 @@
 
 A finished file whose ``trials.jsonl`` line still matches its size is listed from that line
 and opened only when used; any other file is opened through its own summary (or salvaged).
-What does not add up (a listed file missing, a file not listed) is reported, never fatal.
+What does not add up (a listed file missing, a file not listed) is reported, never fatal. A
+trial-named symbolic link (it may lead into another session) and a file this process may not
+read are each reported in one line and left out, never read.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from comgrasp.errors import SessionError
@@ -28,18 +31,29 @@ def open_trial_files(directory: Path) -> tuple[list[TrialFile], list[str]]:
     if not directory.is_dir():
         raise SessionError("no such session directory or trial file", path=directory)
     listed, problems = listed_files(directory)
-    on_disk = layout.list_trial_files(directory)
+    try:
+        on_disk, links = layout.scan_trial_files(directory)
+    except OSError as err:
+        raise SessionError(f"cannot list the directory: {err.strerror}", path=directory) from None
     names = {p.name for p in on_disk}
+    refused_names = {p.name for p in links}
     meta = layout.METADATA_FILE
     if listed is not None:
         for name in listed:
-            if name not in names:
+            if name not in names and name not in refused_names:
                 problems.append(f"{directory / name}: listed in {meta} but missing")
         for p in on_disk:
             if p.name not in listed and not layout.is_partial(p.name):
                 problems.append(f"{p}: not listed in {meta} (unlisted trial file)")
+    # each left out in one line: a link (it may lead into another session), an unreadable file
+    readable = [p for p in on_disk if os.access(p, os.R_OK)]
+    left_out = [layout.refusal(p) for p in links]
+    left_out += [unreadable(p) for p in sorted(set(on_disk) - set(readable))]
+    problems.extend(left_out)
+    on_disk = readable
     if not on_disk:
-        raise SessionError("no trial files (trial_NNNNNN.mcap)", path=directory)
+        why = f" it may read ({left_out[0]})" if left_out else ""
+        raise SessionError(f"no trial files (trial_NNNNNN.mcap){why}", path=directory)
     index = read_trial_index(directory, problems)
     files: list[TrialFile] = []
     for p in on_disk:
@@ -51,6 +65,11 @@ def open_trial_files(directory: Path) -> tuple[list[TrialFile], list[str]]:
             files.append(TrialFile(p, trial=trial))
     files.sort(key=lambda tf: (tf.trial if tf.trial is not None else -1, tf.partial))
     return files, problems
+
+
+def unreadable(path: Path) -> str:
+    """The problem line of a trial file this process may not read (left out, not fatal)."""
+    return f"{path}: cannot read file (permission denied); not read"
 
 
 def _refuse_foreign_file(path: Path) -> None:
@@ -76,4 +95,4 @@ def _refuse_foreign_file(path: Path) -> None:
     )
 
 
-__all__ = ["open_trial_file", "open_trial_files"]
+__all__ = ["open_trial_file", "open_trial_files", "unreadable"]
