@@ -3,6 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Final
+
+#: Why a session path is refused when it is neither a trial file nor a directory.
+NO_SESSION: Final = "no such session directory or trial file"
+#: Why an input path (session, trial table, legacy log) is refused when it does not exist.
+NO_SUCH_PATH: Final = "no such file or directory"
+#: Why a bag to import is refused when it does not exist.
+NO_BAG: Final = "no such bag"
 
 
 class ComgraspError(Exception):

@@ -1,4 +1,5 @@
-"""Format constants of a comgrasp session: version, topics, types, metadata and attachment names.
+"""Format constants of a comgrasp session: version, topics, types, metadata and attachment names,
+and the suffixes of the trial tables made from sessions.
 
 The analysis side imports this module without pulling in the recorder.
 """
@@ -95,3 +96,7 @@ METADATA_TRIAL: Final = "comgrasp.trial"  # per-file: episode, trial, phase of t
 
 #: Prefix of attachment names holding object meshes: ``mesh/<object_id>.stl``.
 ATTACHMENT_MESH_PREFIX: Final = "mesh/"
+
+# Trial tables ---------------------------------------------------------------------------------
+#: Suffixes of the tables read like a session (``comgrasp trials``, ``replay stability``).
+TABLE_SUFFIXES: Final = (".parquet", ".csv")

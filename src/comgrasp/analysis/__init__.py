@@ -40,7 +40,7 @@ _EXPORTS: dict[str, str] = {
     "write_table": "comgrasp.analysis.trial_tables",
     "SessionConfig": "comgrasp.analysis.session_config",
     "StabilityParams": "comgrasp.analysis.stability_params",
-    "RewardConstants": "comgrasp.analysis.reward",
+    "RewardConstants": "comgrasp.analysis.reward_constants",
     "QLearningParams": "comgrasp.analysis.qlearning",
     "load_trials": "comgrasp.analysis.pipeline",
     "replay_stability": "comgrasp.analysis.pipeline",
@@ -71,7 +71,7 @@ if TYPE_CHECKING:
     )
     from comgrasp.analysis.pipeline import load as load_trials
     from comgrasp.analysis.qlearning import QLearningParams
-    from comgrasp.analysis.reward import RewardConstants
+    from comgrasp.analysis.reward_constants import RewardConstants
     from comgrasp.analysis.session import Session, open_session, open_sessions
     from comgrasp.analysis.session_config import SessionConfig
     from comgrasp.analysis.stability_params import StabilityParams

@@ -8,13 +8,15 @@ are documented in docs/stability.md.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Any, Final
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, Final
 
 from comgrasp.assignments import split_assignments
+
+if TYPE_CHECKING:
+    import numpy as np
 
 #: Stream constant of the stability pipeline's generator (see docs/architecture.md).
 STREAM_STABILITY: Final = 43
@@ -90,12 +92,12 @@ class StabilityParams:
                     msg = f"{f.name} must be a string, got {value!r}"
                     raise ValueError(msg)
             elif f.name in _INT_FIELDS:
-                if isinstance(value, bool) or not isinstance(value, int | np.integer):
+                if not _is_integer(value):
                     msg = f"{f.name} must be an integer, got {value!r}"
                     raise ValueError(msg)
                 object.__setattr__(self, f.name, int(value))
             else:
-                if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+                if not _is_number(value):
                     msg = f"{f.name} must be a number, got {value!r}"
                     raise ValueError(msg)
                 if not math.isfinite(float(value)):
@@ -223,8 +225,30 @@ def field_names() -> tuple[str, ...]:
     return tuple(f.name for f in fields(StabilityParams))
 
 
+def _is_numpy(value: object, kind: str) -> bool:
+    """Whether ``value`` is a numpy scalar of ``kind`` ("integer", "floating"), without importing
+    numpy: such a value exists only once numpy is imported. The CLI names these parameters in
+    its help, which must not pay for numpy."""
+    np = sys.modules.get("numpy")
+    return np is not None and isinstance(value, getattr(np, kind))
+
+
+def _is_integer(value: object) -> bool:
+    """An int or numpy integer (not a bool)."""
+    return not isinstance(value, bool) and (isinstance(value, int) or _is_numpy(value, "integer"))
+
+
+def _is_number(value: object) -> bool:
+    """An int, float or numpy floating point number (not a bool)."""
+    return not isinstance(value, bool) and (
+        isinstance(value, int | float) or _is_numpy(value, "floating")
+    )
+
+
 def stability_rng(seed: int, episode: int, trial: int) -> np.random.Generator:
     """The generator of one trial's stability measurement, rebuilt identically by the replay."""
+    import numpy as np  # here only: the parameters above serve the CLI's help without numpy
+
     for label, value in (("seed", seed), ("episode", episode), ("trial", trial)):
         if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
             msg = f"{label} must be a non-negative integer, got {value!r}"

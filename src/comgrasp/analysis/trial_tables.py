@@ -22,7 +22,8 @@ import polars as pl
 from comgrasp.analysis.legacy_files import is_legacy_csv, read_legacy_csv
 from comgrasp.analysis.legacy_log import legacy_candidates_table, legacy_trials_table
 from comgrasp.analysis.trials_schema import DEFAULTS, REQUIRED, SCHEMA, UNIT_RENAMES, validate
-from comgrasp.errors import ImportDataError, SessionError
+from comgrasp.errors import NO_SUCH_PATH, ImportDataError, SessionError
+from comgrasp.wellknown import TABLE_SUFFIXES
 
 #: Columns every trial table must have, with their polars types (see trials_schema).
 REQUIRED_COLUMNS: dict[str, pl.DataType] = {n: SCHEMA[n]() for n in REQUIRED}
@@ -31,8 +32,6 @@ REQUIRED_COLUMNS: dict[str, pl.DataType] = {n: SCHEMA[n]() for n in REQUIRED}
 OPTIONAL_COLUMNS: dict[str, tuple[pl.DataType, Any]] = {
     n: (t(), DEFAULTS.get(n)) for n, t in SCHEMA.items() if n not in REQUIRED
 }
-
-TABLE_SUFFIXES = (".parquet", ".csv")
 
 #: Trial statuses that took no (or no whole) part in learning: left out of every analysis.
 #: ``incomplete``: the lab ended the trial but a part (action, outcome) never arrived.
@@ -248,7 +247,7 @@ def load_trials(paths: Iterable[str | Path]) -> TrialSet:
     notes: list[str] = []
     for p in path_list:
         if not p.exists():
-            raise ImportDataError("no such file or directory", path=p)
+            raise ImportDataError(NO_SUCH_PATH, path=p)
         if p.is_file() and p.suffix.lower() == ".csv" and is_legacy_csv(p):
             legacy = _read_legacy(p)
             tables.append(legacy.trials)

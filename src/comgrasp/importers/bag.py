@@ -52,6 +52,7 @@ from comgrasp.importers.trial_windows import TrialWindow, parse_boundaries, wind
 from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
 from comgrasp.storage.ownership import refuse_unless_ours
+from comgrasp.wording import counted
 
 Progress = Callable[[int, int], None]
 
@@ -231,12 +232,13 @@ def import_bag(
                         progress(done, total)
                 if done > expected:  # metadata that undercounts: the messages are all here
                     writer.problems.append(
-                        f"read {done} messages, the bag lists {expected}: its counts are low"
+                        f"read {counted(done, 'message')}, the bag lists {expected}: "
+                        "its counts are low"
                     )
                 elif done < expected:  # never succeed on a bag read short
                     msg = (
-                        f"read {done} of the {expected} messages the bag holds (a damaged "
-                        "storage file, or metadata the reader misread); nothing imported"
+                        f"read {done} of the {counted(expected, 'message')} the bag holds "
+                        "(a damaged storage file, or metadata the reader misread); nothing imported"
                     )
                     raise ImportDataError(msg)
                 writer.finish()

@@ -29,7 +29,7 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
 from comgrasp import safe_yaml
-from comgrasp.errors import ImportDataError
+from comgrasp.errors import NO_BAG, ImportDataError
 from comgrasp.importers.bag_types import definition_types, has_parts
 
 _METADATA = "metadata.yaml"
@@ -304,7 +304,7 @@ def open_bag(path: Path, default: Typestore) -> BagSource:
     ImportDataError (one line) when it is no bag; notes on the result say what was skipped.
     """
     if not path.exists():
-        raise ImportDataError("no such bag", path=path)
+        raise ImportDataError(NO_BAG, path=path)
     info = _metadata(path)
     is2 = path.suffix != ".bag"
     notes: list[str] = []

@@ -15,7 +15,7 @@ import polars as pl
 from comgrasp.analysis.legacy_files import is_legacy_csv, read_legacy_csv
 from comgrasp.analysis.legacy_log import legacy_trials_table
 from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, UNIT_RENAMES, read_table
-from comgrasp.errors import ImportDataError
+from comgrasp.errors import NO_SUCH_PATH, ImportDataError
 
 
 def tidy_trials(table: pl.DataFrame) -> pl.DataFrame:
@@ -32,7 +32,7 @@ def collect_trials(paths: Iterable[str | Path]) -> pl.DataFrame:
     for item in paths:
         p = Path(item)
         if not p.exists():
-            raise ImportDataError("no such file or directory", path=p)
+            raise ImportDataError(NO_SUCH_PATH, path=p)
         if is_legacy_csv(p):
             frames.append(legacy_trials_table(read_legacy_csv(p)))
         elif p.is_file() and p.suffix.lower() in TABLE_SUFFIXES:

@@ -22,6 +22,7 @@ import polars as pl
 from comgrasp import wellknown as wk
 from comgrasp.analysis.stability import FLAG_OBJECT_ABSENT, UNTRUSTED_FACE_FLAGS
 from comgrasp.storage.layout import METADATA_FILE
+from comgrasp.wording import counted
 
 #: A measured trial off by more than this (deg) has measured another face than the one held.
 WRONG_FACE_DEG: Final = 10.0
@@ -238,7 +239,7 @@ def run_study(
     results = []
     for estimator in estimators:
         if progress is not None:
-            progress(f"replaying {len(chosen)} sessions with estimator {estimator!r}")
+            progress(f"replaying {counted(len(chosen), 'session')} with estimator {estimator!r}")
         results.append(
             measure_accuracy(chosen, estimator=estimator, overrides=overrides, workers=workers)
         )

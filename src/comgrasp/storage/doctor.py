@@ -20,7 +20,7 @@ from mcap.records import Metadata
 from comgrasp import safe_yaml
 from comgrasp import wellknown as wk
 from comgrasp.checksum import crc_problem
-from comgrasp.errors import SessionError
+from comgrasp.errors import NO_SESSION, SessionError
 from comgrasp.storage import layout
 from comgrasp.storage.fingerprint import fingerprint_parts, metadata_map
 from comgrasp.storage.layout import METADATA_FILE, REPORT_FILE
@@ -35,6 +35,7 @@ from comgrasp.storage.metadata_yaml import (
 from comgrasp.storage.trial_file import TrialFile, scan_file
 from comgrasp.storage.trial_index import UNREADABLE, parse_line
 from comgrasp.storage.trial_record import row_from_messages
+from comgrasp.wording import counted
 
 
 @dataclass
@@ -104,7 +105,7 @@ def _session_files(path: Path) -> list[Path]:
     if path.is_file():
         return [path]
     if not path.is_dir():
-        raise SessionError("no such session directory or trial file", path=path)
+        raise SessionError(NO_SESSION, path=path)
     files = layout.list_trial_files(path)
     if not files:
         raise SessionError("no trial files (trial_NNNNNN.mcap)", path=path)
@@ -170,14 +171,16 @@ def _check_listing(path: Path, listing: _Listing, scans: dict[str, ScanResult]) 
             )
         if complete and counts.get(topic, 0) != n:
             problems.append(
-                f"{meta}: topic {topic} listed with {n} messages, the files hold "
+                f"{meta}: topic {topic} listed with {counted(n, 'message')}, the files hold "
                 f"{counts.get(topic, 0)}"
             )
     for topic in sorted(set(types) - set(listing.topics)):
         problems.append(f"{meta}: topic {topic} of the files is not listed")
     total = sum(counts.values())
     if complete and listing.total is not None and listing.total != total:
-        problems.append(f"{meta}: lists {listing.total} messages, the files hold {total}")
+        problems.append(
+            f"{meta}: lists {counted(listing.total, 'message')}, the files hold {total}"
+        )
     return problems
 
 
@@ -372,7 +375,7 @@ def _run(path: Path, *, out: Path | None, progress: Callable[[Path], None] | Non
                 check.ok = False
             elif listed[file.name] >= 0 and scan.ok and listed[file.name] != scan.message_total:
                 check.problems.append(
-                    f"{file}: {METADATA_FILE} counts {listed[file.name]} messages, "
+                    f"{file}: {METADATA_FILE} counts {counted(listed[file.name], 'message')}, "
                     f"the file holds {scan.message_total}"
                 )
                 check.ok = False

@@ -51,6 +51,7 @@ from comgrasp.storage.mcap_records import (
     parse_message,
     raw_message,
 )
+from comgrasp.wording import counted
 
 _USER_OPCODE_MIN: Final = 0x80
 
@@ -556,7 +557,8 @@ def _check_summary(result: ScanResult) -> None:
     stats = result.statistics
     if stats is not None and stats.message_count != result.message_total:
         msg = (
-            f"summary counts {stats.message_count} messages, the file holds {result.message_total}"
+            f"summary counts {counted(stats.message_count, 'message')}, "
+            f"the file holds {result.message_total}"
         )
         raise ValueError(msg)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from comgrasp.errors import SessionError
+from comgrasp.errors import NO_SESSION, SessionError
 from comgrasp.storage import layout
 from comgrasp.storage.mcap_records import MAGIC
 from comgrasp.storage.metadata_yaml import listed_files
@@ -26,7 +26,7 @@ def open_trial_file(path: Path) -> TrialFile:
 def open_trial_files(directory: Path) -> tuple[list[TrialFile], list[str]]:
     """The trial files of a session directory in trial order, and the listing's problems."""
     if not directory.is_dir():
-        raise SessionError("no such session directory or trial file", path=directory)
+        raise SessionError(NO_SESSION, path=directory)
     listed, problems = listed_files(directory)
     on_disk = layout.list_trial_files(directory)
     names = {p.name for p in on_disk}
