@@ -14,7 +14,7 @@ import pytest
 import rerun as rr
 
 from comgrasp import wellknown as wk
-from comgrasp.errors import SessionError
+from comgrasp.errors import ComgraspError, SessionError
 from comgrasp.records import Transform
 from comgrasp.reports.view import (
     TRIAL_TIMELINE,
@@ -136,6 +136,25 @@ def test_cli_view_without_display_saves_and_says_so(session: Path, tmp_path: Pat
 def test_unknown_trial_is_a_session_error(session: Path, tmp_path: Path) -> None:
     with pytest.raises(SessionError, match="no trial 99"):
         save_view(session, tmp_path / "x.rrd", trial=99)
+
+
+def test_a_failed_save_leaves_no_file_and_keeps_the_old_one(session: Path, tmp_path: Path) -> None:
+    """A view that fails (unknown trial, unreadable session) writes nothing: no empty or
+    partial .rrd, no folder made for it, and a file it was to replace stays as it was."""
+    with pytest.raises(SessionError, match="no trial 99"):
+        save_view(session, tmp_path / "new" / "deeper" / "x.rrd", trial=99)
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file")
+    with pytest.raises(ComgraspError):
+        save_view(junk, tmp_path / "junk.rrd")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["junk.mcap"]
+    old = tmp_path / "old.rrd"
+    save_view(session, old, trial=2)
+    before = old.read_bytes()
+    with pytest.raises(SessionError, match="no trial 99"):
+        save_view(session, old, trial=99)
+    assert old.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["junk.mcap", "old.rrd"]
 
 
 def test_frame_tree_paths_follow_tf() -> None:

@@ -12,6 +12,7 @@ timeline ``trial`` (the trial index: step trial by trial) beside ``session_time`
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 from collections.abc import Iterable, Mapping, Sequence
@@ -401,23 +402,52 @@ def _stream(session_path: Path, trial: int | None) -> Any:
     return rr.RecordingStream("comgrasp", recording_id=rid, send_properties=False)
 
 
+def _missing_folders(folder: Path) -> list[Path]:
+    """The folders of ``folder`` (itself and its parents) that do not exist, deepest first."""
+    missing: list[Path] = []
+    while not folder.exists() and folder != folder.parent:
+        missing.append(folder)
+        folder = folder.parent
+    return missing
+
+
 def save_view(
     session_path: str | Path, out: str | Path, *, trial: int | None = None
 ) -> ViewSummary:
-    """Write the view of a session (or one trial) to an .rrd file."""
+    """Write the view of a session (or one trial) to an .rrd file.
+
+    The recording is written under a hidden temporary name beside ``out`` and renamed to
+    ``out`` once complete: a view that fails (an unknown trial, an unreadable session, Ctrl-C)
+    leaves no partial file, no folder it made, and an existing ``out`` as it was.
+    """
     path = Path(session_path)
     out_path = Path(out)
     if out_path.suffix != ".rrd":
         raise ComgraspError(f"{out_path}: the recording file must end in .rrd")
+    made = _missing_folders(out_path.parent)
+    partial = out_path.with_name(f".{out_path.name}.{os.getpid()}.{os.urandom(4).hex()}.partial")
     rec = _stream(path, trial)
     try:
-        out_path.parent.mkdir(parents=True, exist_ok=True)
-        rec.save(out_path)
-    except (OSError, RuntimeError) as err:
-        raise ComgraspError(f"{out_path}: cannot write the recording: {err}") from None
-    summary = log_session_view(path, rec, trial=trial)
-    rec.flush()
-    rec.disconnect()
+        try:
+            out_path.parent.mkdir(parents=True, exist_ok=True)
+            rec.save(partial)
+        except (OSError, RuntimeError) as err:
+            raise ComgraspError(f"{out_path}: cannot write the recording: {err}") from None
+        summary = log_session_view(path, rec, trial=trial)
+        rec.flush()
+        rec.disconnect()
+        try:
+            partial.replace(out_path)
+        except OSError as err:
+            raise ComgraspError(f"{out_path}: cannot write the recording: {err}") from None
+    except BaseException:
+        with contextlib.suppress(Exception):
+            rec.disconnect()
+        partial.unlink(missing_ok=True)
+        for folder in made:
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        raise
     return summary
 
 
