@@ -92,4 +92,4 @@ def test_cli_json_and_exit_code() -> None:
 def test_summary_shows_flag_count() -> None:
     result = runner.invoke(app, ["summary", str(DATA / "grid_episodes.csv"), "--by", "cell"])
     assert result.exit_code == 0, result.output
-    assert "audit: 2 train trial(s) flagged" in result.output
+    assert "audit: 2 train trials flagged" in result.output

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -202,3 +203,186 @@ def test_com_speaks_millimetres_along_the_axis(tmp_path: Path) -> None:
     result = runner.invoke(app, ["com", str(major)])
     assert result.exit_code == 0, result.output
     assert "CoM along the major axis" in result.output and " mm" in result.output
+
+
+# The first minute of a new user: quick answers, no stray blank line, plurals, command order --
+
+#: Where the code under test lives: child processes import it, whatever their working folder.
+SRC = Path(__file__).resolve().parents[1] / "src"
+FIXTURES = Path(__file__).resolve().parents[1] / "datasets" / "fixtures"
+#: Modules that take seconds to import; a refused invocation must not wait for any of them.
+HEAVY = ("numpy", "polars", "scipy", "pandas", "pyarrow", "open3d", "mujoco", "dask", "rerun")
+
+#: Child: run ``main()`` on argv, then write which HEAVY (and whether typer) got imported.
+PROBE = """
+import json, sys
+report, heavy, argv = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3:]
+sys.argv = ["comgrasp", *argv]
+from comgrasp.cli import main
+code = 0
+try:
+    main()
+except SystemExit as stop:
+    code = stop.code if isinstance(stop.code, int) else 1
+loaded = sorted(name for name in heavy if name in sys.modules)
+with open(report, "w") as f:
+    json.dump({"code": code, "heavy": loaded, "typer": "typer" in sys.modules}, f)
+"""
+
+
+def _env() -> dict[str, str]:
+    return {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")]),
+    }
+
+
+def _probe(
+    args: list[str], tmp_path: Path
+) -> tuple[dict[str, Any], subprocess.CompletedProcess[str]]:
+    report = tmp_path / "probe.json"
+    done = subprocess.run(
+        [sys.executable, "-c", PROBE, str(report), json.dumps(HEAVY), *args],
+        capture_output=True,
+        text=True,
+        check=False,
+        env=_env(),
+        cwd=tmp_path,
+    )
+    assert report.is_file(), done.stderr
+    return json.loads(report.read_text()), done
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["summary", "missing"], "missing: no such file or directory"),
+        (["summary", "missing", "--by", "bogus"], "--by must be 'action' or 'cell'"),
+        (["record", "--trials", "-3", "--out", "new"], "--trials -3: must be at least 1"),
+        (["info", "missing"], "missing: no such session directory or trial file"),
+        (["com", "missing"], "missing: no such file or directory"),
+        (["replay", "stability", "missing", "--out", "x.parquet"], "missing: no such session"),
+        (["replay", "learning", "missing"], "missing: no such file or directory"),
+        (["ablate", "missing", "--out", "x.parquet"], "missing: no such file or directory"),
+        (["ablate", "missing", "--out", "x.txt"], "x.txt: output must end in .parquet"),
+        (["report", "missing", "--out", "rep"], "missing: no such file or directory"),
+        (["view", "missing", "--save", "v.rrd"], "missing: no such session directory"),
+        (["trials", "missing", "--out", "t.csv"], "missing: no such session directory"),
+        (["doctor", "missing"], "missing: no such session directory"),
+        (["audit", "missing"], "missing: no such file or directory"),
+        (["import", "csv", "missing.csv", "-o", "s"], "missing.csv: cannot read: No such file"),
+        (["import", "bag", "missing.bag", "-o", "s"], "missing.bag: no such bag"),
+        (["sim", "accuracy", "missing"], "missing: no such session directory"),
+        (["replay", "perception", "missing", "--out", "p.csv"], "missing: no such session"),
+        (["grasps", "export", "missing", "--out", "g.json"], "missing: no such session"),
+    ],
+)
+def test_a_refused_invocation_answers_before_the_heavy_imports(
+    args: list[str], says: str, tmp_path: Path
+) -> None:
+    """Arguments are checked before numpy, open3d, mujoco, dask...: the refusal is at once,
+    one line naming the file or flag, and nothing is left behind."""
+    probe, done = _probe(args, tmp_path)
+    assert probe["code"] == 2 and probe["heavy"] == [], (probe, done.stderr)
+    lines = done.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and says in lines[0], lines
+    assert done.stdout == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["probe.json"]
+
+
+def test_help_and_version_import_nothing_heavy_and_version_not_even_typer(tmp_path: Path) -> None:
+    from comgrasp import __version__
+
+    helped, done = _probe(["--help"], tmp_path)
+    assert helped["code"] == 0 and helped["heavy"] == [], helped
+    assert "record" in done.stdout
+    version, done = _probe(["--version"], tmp_path)
+    assert version == {"code": 0, "heavy": [], "typer": False}
+    assert done.stdout == f"comgrasp {__version__}\n"
+    module = subprocess.run(
+        [sys.executable, "-m", "comgrasp.cli", "--version"],
+        capture_output=True,
+        text=True,
+        check=False,
+        env=_env(),
+    )
+    assert module.returncode == 0 and module.stdout == f"comgrasp {__version__}\n"
+
+
+def test_importing_the_app_imports_no_heavy_module(tmp_path: Path) -> None:
+    code = (
+        "import json, sys, typer; from comgrasp.cli import app; typer.main.get_command(app); "
+        f"print(json.dumps(sorted(n for n in {list(HEAVY)!r} if n in sys.modules)))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=_env()
+    )
+    assert json.loads(done.stdout) == []
+
+
+def test_help_lists_the_commands_in_workflow_order() -> None:
+    import re
+
+    result = runner.invoke(app, ["--help"], terminal_width=100)
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    start = next(i for i, line in enumerate(lines) if "Commands" in line)
+    names = [m.group(1) for line in lines[start:] if (m := re.match(r"│ ([\w-]+) ", line))]
+    workflow = ["record", "info", "summary", "replay", "ablate", "com", "report", "view"]
+    assert names[: len(workflow)] == workflow
+    assert {"trials", "doctor", "audit", "sim", "import", "grasps"} <= set(names[len(workflow) :])
+
+
+@pytest.mark.skipif(not FIXTURES.is_dir(), reason="no fixture sessions (make fixtures)")
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["info", "{major}"],
+        ["summary", "{major}"],
+        ["summary", "{grid}"],
+        ["com", "{major}"],
+        ["doctor", "{major}"],
+        ["audit", "{major}"],
+        ["replay", "learning", "{major}"],
+        ["trials", "{major}", "--out", "{tmp}/t.csv"],
+        ["sim", "objects"],
+    ],
+)
+def test_no_command_opens_its_output_with_a_blank_line(args: list[str], tmp_path: Path) -> None:
+    """Piped or logged output starts with its first line of content (a transient progress bar
+    off a terminal used to leave an empty line first, on stdout or before an error)."""
+    names = {
+        "major": str(FIXTURES / "major_axis_bar_a_right"),
+        "grid": str(FIXTURES / "grid_hammer_a"),
+        "tmp": str(tmp_path),
+    }
+    argv = [a.format(**names) for a in args]
+    done = subprocess.run(
+        [*MAIN, *argv], capture_output=True, text=True, check=False, env=_env(), cwd=tmp_path
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip(), done.stderr
+    assert done.stdout.splitlines()[0].strip(), done.stdout[:200]
+    assert not done.stderr.startswith("\n"), done.stderr[:200]
+
+
+def test_a_transient_bar_off_a_terminal_writes_nothing() -> None:
+    from rich.console import Console
+
+    from comgrasp.cli.progress import transient_bar
+
+    out = io.StringIO()
+    with transient_bar(console=Console(file=out)) as bar:
+        bar.add_task("working", total=2)
+    assert out.getvalue() == ""
+
+
+def test_counts_read_in_the_right_number(tmp_path: Path) -> None:
+    from comgrasp.wording import counted
+
+    assert counted(1, "episode") == "1 episode" and counted(0, "episode") == "0 episodes"
+    assert counted(2, "entity", "entities") == "2 entities"
+    if FIXTURES.is_dir():  # the fixture sessions hold one episode each
+        result = runner.invoke(app, ["info", str(FIXTURES / "major_axis_bar_a_right")])
+        assert result.exit_code == 0, result.output
+        assert "in 1 episode " in result.output and "1 episodes" not in result.output

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -112,3 +113,79 @@ def test_record_resume_of_a_session_killed_before_its_first_trial(tmp_path: Path
     assert resumed.exit_code == 0, resumed.output
     assert open_session(out).trials["trial"].to_list() == [0]
     assert check_session(out).ok
+
+
+def _help_text(command: str) -> str:
+    """The help of ``command`` as one line of words (rich's boxes and wrapping removed)."""
+    result = runner.invoke(app, [command, "--help"])
+    assert result.exit_code == 0, result.output
+    return " ".join(result.output.replace("│", " ").split())
+
+
+def test_record_help_says_stability_and_reward_set_what_is_recorded() -> None:
+    """``record --stability`` sets the online measurement (it is no replay); the help says so,
+    while the analysis commands keep their re-measuring help."""
+    text = _help_text("record")
+    assert "measured with it while recording" in text and "re-measures" not in text
+    assert "recomputes regime and reward" not in text and "use it while recording" in text
+    assert "sor_k" in text and "r_drop" in text  # every name still listed
+    assert "re-measures the clouds" in _help_text("summary")
+
+
+FIXTURES = Path(__file__).resolve().parents[1] / "datasets" / "fixtures"
+
+
+@pytest.mark.skipif(not FIXTURES.is_dir(), reason="no fixture sessions (make fixtures)")
+@pytest.mark.parametrize(
+    ("name", "strategy", "object_id"),
+    [
+        ("major_axis_bar_a_right", "major-axis", "bar_a_right"),
+        ("grid_hammer_a", "grid", "hammer_a"),
+    ],
+)
+def test_record_closing_table_fits_80_columns(name: str, strategy: str, object_id: str) -> None:
+    """The table ``record`` ends with is read in an 80-column terminal: its title and header
+    need no more (nothing wrapped, nothing cut to an ellipsis)."""
+    from types import SimpleNamespace
+
+    from rich.console import Console
+    from rich.measure import Measurement
+
+    from comgrasp.cli.record_cmds import _summary_table
+
+    session = SimpleNamespace(
+        path=FIXTURES / name, config=SimpleNamespace(strategy=strategy, object_id=object_id)
+    )
+    table = _summary_table(session)
+    wide = Console(width=200)
+    assert Measurement.get(wide, wide.options, table).maximum <= 80
+    narrow = Console(width=80, record=True)
+    narrow.print(table)
+    lines = narrow.export_text().splitlines()
+    assert object_id in lines[0] and "…" not in "\n".join(lines)
+    header = " ".join(" ".join(lines[1:3]).split())
+    assert "key valid N success reward" in header and "validated" in header
+
+
+@pytest.mark.slow
+def test_record_prints_its_table_first_and_counts_in_the_right_number(tmp_path: Path) -> None:
+    """Piped, ``record`` opens with its closing table's title (no blank line left by the
+    progress bar) and ends with "1 trial", not "1 trials"."""
+    src = Path(__file__).resolve().parents[1] / "src"
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(src), os.environ.get("PYTHONPATH", "")]),
+    }
+    record = ["record", "--out", str(tmp_path / "s"), "--trials", "1", "--validate", "0"]
+    done = subprocess.run(
+        [sys.executable, "-m", "comgrasp.cli", *record],
+        capture_output=True,
+        text=True,
+        check=False,
+        env=env,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert "training per action" in lines[0], done.stdout
+    assert any(line.startswith("1 trial -> ") for line in lines), done.stdout

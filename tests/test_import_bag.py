@@ -273,7 +273,7 @@ def test_topic_map_yaml_and_cli(lab_bag: Path, tmp_path: Path) -> None:
     ]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
-    assert "2 trial(s)" in result.output
+    assert "2 trials, " in result.output
     assert "/lab/gripper" not in open_session(out).info()["topics"]
 
 

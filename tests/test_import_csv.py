@@ -194,7 +194,7 @@ def test_cli_import_summary_learning_and_stability_replay(tmp_path: Path) -> Non
     args = ["import", "csv", str(MAJOR), "--qtable", str(QTABLE), "--out", str(out)]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
-    assert "10 trials in 1 episode(s)" in result.output
+    assert "10 trials in 1 episode from" in result.output
     summary = runner.invoke(app, ["summary", str(MAJOR), "--json"])
     assert summary.exit_code == 0, summary.output
     data = json.loads(summary.output)
@@ -234,7 +234,7 @@ def test_tidy_export_has_units_and_loads_in_pandas_and_polars(tmp_path: Path) ->
         args = ["trials", str(tmp_path / "s"), str(MAJOR), "--units", "--out", str(out)]
         result = runner.invoke(app, args)
         assert result.exit_code == 0, result.output
-        assert "17 trials from 2 session(s)" in result.output
+        assert "17 trials from 2 sessions" in result.output
         frame = pl.read_parquet(out) if suffix == ".parquet" else pl.read_csv(out)
         assert "grasp_offset_m" in frame.columns and "grasp_offset" not in frame.columns
         for col in ("theta_deg", "z_m", "delta_theta_deg", "delta_z_m", "start_ns", "end_ns"):

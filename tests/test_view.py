@@ -157,6 +157,23 @@ def test_a_failed_save_leaves_no_file_and_keeps_the_old_one(session: Path, tmp_p
     assert sorted(p.name for p in tmp_path.iterdir()) == ["junk.mcap", "old.rrd"]
 
 
+def test_cli_view_that_fails_says_why_in_one_line_and_leaves_no_file(
+    session: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "views" / "v.rrd"
+    run = [sys.executable, "-c", "from comgrasp.cli import main; main()", "view"]
+    done = subprocess.run(
+        [*run, str(session), "--trial", "99", "--save", str(out)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 2 and done.stdout == ""
+    lines = done.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "no trial 99" in lines[0]
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_frame_tree_paths_follow_tf() -> None:
     tree = FrameTree(
         [
@@ -188,7 +205,7 @@ def test_cli_view_saves_an_rrd(session: Path, tmp_path: Path) -> None:
         check=False,
     )
     assert done.returncode == 0, done.stderr
-    assert "1 trial(s)" in done.stdout
+    assert done.stdout.startswith("1 trial, ")
     assert {c.entity_path for c in _chunks(out)} >= {"/world/link_base/clouds/grasp"}
 
 

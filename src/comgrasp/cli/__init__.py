@@ -1,143 +1,48 @@
 """The ``comgrasp`` command: one typer app, thin. Each command module parses, calls one
 function of the package and prints; no logic lives here.
 
-Command modules register themselves through ``register(app, groups)``, where ``groups``
-holds the shared sub-apps (``replay``, ``sim``, ``import``).
+The app is built in :mod:`comgrasp.cli.root` on first use of ``app`` (or ``groups``), so that
+``comgrasp --version`` answers without importing typer. Command modules import only light
+things at module level and the heavy ones (numpy, open3d, mujoco, dask) inside the command,
+after its arguments are checked: a refused invocation answers at once.
 """
 
 from __future__ import annotations
 
-import importlib
-from typing import Annotated, Any
+import sys
+from typing import TYPE_CHECKING, Any
 
-import typer
-from typer.core import TyperArgument, TyperGroup, TyperOption
+if TYPE_CHECKING:
+    import typer
 
+    app: typer.Typer
+    groups: dict[str, typer.Typer]
 
-class _Group(TyperGroup):
-    """The root group: tidies the help of every command before click runs (see _tidy_help)."""
-
-    def main(self, *args: Any, **kwargs: Any) -> Any:
-        _tidy_help(self)
-        return super().main(*args, **kwargs)
+#: Names served by :mod:`comgrasp.cli.root`, built on first access.
+_LAZY = ("app", "groups")
 
 
-app = typer.Typer(
-    name="comgrasp",
-    cls=_Group,
-    help="Record grasp-stability experiments into MCAP and analyse them offline.",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-)
-groups: dict[str, typer.Typer] = {
-    "replay": typer.Typer(help="Recompute metrics and learning offline.", no_args_is_help=True),
-    "sim": typer.Typer(help="The digital twin of the xArm6 cell.", no_args_is_help=True),
-}
-for _name, _group in groups.items():
-    app.add_typer(_group, name=_name)
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        msg = f"module 'comgrasp.cli' has no attribute {name!r}"
+        raise AttributeError(msg)
+    from comgrasp.cli import root
 
-#: Command modules, each with ``register(app, groups)``.
-_COMMAND_MODULES = (
-    "comgrasp.cli.session_cmds",
-    "comgrasp.cli.learning_cmds",
-    "comgrasp.cli.stability_cmds",
-    "comgrasp.cli.sim_cmds",
-    "comgrasp.cli.record_cmds",
-    "comgrasp.cli.report_cmds",
-    "comgrasp.cli.view_cmds",
-    "comgrasp.cli.import_cmds",
-    "comgrasp.cli.perception_cmds",
-)
-
-
-def _print_version(value: bool) -> None:
-    if value:
-        from comgrasp import __version__
-
-        typer.echo(f"comgrasp {__version__}")
-        raise typer.Exit
-
-
-@app.callback()
-def _root(
-    version: Annotated[
-        bool,
-        typer.Option(
-            "--version",
-            is_eager=True,
-            expose_value=False,
-            callback=_print_version,
-            help="Print the version and exit.",
-        ),
-    ] = False,
-) -> None:
-    """comgrasp: grasp-stability recording and offline analysis."""
-
-
-#: What the help shows for a value of each Python type (typer's default is ``<list[Path]>``).
-_METAVARS: dict[str, str] = {
-    "str": "TEXT",
-    "int": "INTEGER",
-    "float": "NUMBER",
-    "Path": "PATH",
-    "bool": "BOOLEAN",
-}
-
-
-def _metavar(param: TyperOption) -> str:
-    """An upper-case metavar in click's usual style: PATH, NUMBER, TEXT (repeatable options
-    say so in their help)."""
-    label = param.bare_type()
-    if label.startswith("list[") and label.endswith("]"):
-        label = label[len("list[") : -1]
-    word = _METAVARS.get(label, label.upper() if label.isidentifier() else "VALUE")
-    return f"{word}..." if param.nargs > 1 else word
-
-
-def _tidy_param(param: Any) -> None:
-    if isinstance(param, TyperOption):
-        if param.is_flag:
-            param.metavar = ""
-        elif param.metavar is None:
-            param.metavar = _metavar(param)
-    elif isinstance(param, TyperArgument) and param.metavar is None and param.name:
-        param.metavar = param.name.upper()
-        # the argument's name already says what it is; no type column beside it
-        param.display_type_rich = lambda ctx: None  # type: ignore[method-assign]
-
-
-def _tidy_help(command: Any) -> None:
-    """Replace typer's ``<bool>``/``<list[Path]>`` type column: flags show nothing, values an
-    upper-case metavar (PATH, NUMBER), arguments their name in upper case. Idempotent."""
-    if getattr(command, "_comgrasp_tidy", False):
-        return
-    help_option = command.get_help_option(command.context_class(command))
-    for param in [*command.params, *([help_option] if help_option is not None else [])]:
-        _tidy_param(param)
-    command._comgrasp_tidy = True
-    for sub in getattr(command, "commands", {}).values():
-        _tidy_help(sub)
-
-
-def _register_all() -> None:
-    for module_name in _COMMAND_MODULES:
-        module = importlib.import_module(module_name)
-        module.register(app, groups)
-
-
-_register_all()
+    value = getattr(root, name)
+    globals()[name] = value
+    return value
 
 
 def main() -> None:
     """Console-script entry point; turns comgrasp's own errors into one clear line."""
-    from comgrasp.errors import ComgraspError
+    if sys.argv[1:] == ["--version"]:  # the one answer that needs neither typer nor the commands
+        from comgrasp import __version__
 
-    try:
-        app()
-    except ComgraspError as err:
-        typer.echo(f"error: {err}", err=True)
-        raise SystemExit(2) from None
+        print(f"comgrasp {__version__}")
+        return
+    from comgrasp.cli.root import run
+
+    run()
 
 
 __all__ = ["app", "main"]

@@ -1,6 +1,7 @@
 """CLI: ``import csv`` and ``import bag`` (bring existing data in) and ``audit``.
 
-Thin: parse, call :mod:`comgrasp.importers` / :mod:`comgrasp.analysis.audit`, print.
+Thin: parse, call :mod:`comgrasp.importers` / :mod:`comgrasp.analysis.audit`, print. The
+importers and the analysis are imported inside each command, once its arguments are checked.
 """
 
 from __future__ import annotations
@@ -12,7 +13,9 @@ from typing import Annotated, Any
 
 import typer
 
+from comgrasp.cli.inputs import require_bag, require_inputs, require_readable
 from comgrasp.errors import ImportDataError
+from comgrasp.wording import counted
 
 _PATHS_HELP = "Sessions, folders of sessions, .mcap files, trial tables or legacy CSV logs."
 
@@ -40,15 +43,15 @@ def import_csv(
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT.")] = False,
 ) -> None:
     """Import a legacy CSV log (and Q table) as a session; every row is checked first."""
-    from rich.progress import Progress
-
-    from comgrasp.analysis.legacy_files import read_legacy_csv
-    from comgrasp.importers.legacy_session import write_legacy_session
-
     if strategy not in (None, "major-axis", "grid"):
         raise ImportDataError(f"--strategy must be major-axis or grid, got {strategy!r}")
+    require_readable([episodes, *([qtable] if qtable is not None else [])])
+    from comgrasp.analysis.legacy_files import read_legacy_csv
+    from comgrasp.cli.progress import transient_bar
+    from comgrasp.importers.legacy_session import write_legacy_session
+
     log = read_legacy_csv(episodes, strategy=strategy, qtable=qtable)
-    with Progress(transient=True) as bar:
+    with transient_bar() as bar:
         task = bar.add_task("importing trials", total=len(log.trials))
 
         def step(done: int, total: int) -> None:
@@ -56,7 +59,8 @@ def import_csv(
 
         result = write_legacy_session(log, out, overwrite=overwrite, progress=step)
     typer.echo(
-        f"{result.trials} trials in {result.episodes} episode(s) from {episodes} -> {result.path}"
+        f"{counted(result.trials, 'trial')} in {counted(result.episodes, 'episode')} "
+        f"from {episodes} -> {result.path}"
     )
 
 
@@ -69,13 +73,13 @@ def import_bag_cmd(
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT.")] = False,
 ) -> None:
     """Import a bag: map the lab's cloud, TF and trial topics; copy the other topics."""
-    from rich.progress import Progress
-
+    require_bag(path)
+    from comgrasp.cli.progress import transient_bar
     from comgrasp.importers.bag import import_bag
     from comgrasp.importers.topic_map import load_topic_map
 
     tmap = load_topic_map(map_file) if map_file is not None else None
-    with Progress(transient=True) as bar:
+    with transient_bar() as bar:
         task = bar.add_task("importing messages", total=None)
 
         def step(done: int, total: int) -> None:
@@ -83,17 +87,20 @@ def import_bag_cmd(
 
         result = import_bag(path, out, topic_map=tmap, overwrite=overwrite, progress=step)
     typer.echo(
-        f"{result.trials} trial(s), {result.messages} messages ({result.clouds} clouds, "
-        f"{len(result.copied_topics)} topics copied) from {path} -> {result.path}"
+        f"{counted(result.trials, 'trial')}, {counted(result.messages, 'message')} "
+        f"({counted(result.clouds, 'cloud')}, {counted(len(result.copied_topics), 'topic')} "
+        f"copied) from {path} -> {result.path}"
     )
     if result.registered_types:
         typer.echo(f"types registered from the bag: {', '.join(result.registered_types)}")
     if result.migrated_types:
         typer.echo(f"types migrated to our definitions: {', '.join(result.migrated_types)}")
     if result.dropped_messages:
-        typer.echo(f"{result.dropped_messages} message(s) after the last trial were not written")
+        typer.echo(
+            f"{counted(result.dropped_messages, 'message')} after the last trial not written"
+        )
     if result.skipped_messages:
-        typer.echo(f"{result.skipped_messages} message(s) of skipped topics were not written")
+        typer.echo(f"{counted(result.skipped_messages, 'message')} of skipped topics not written")
     for line in result.problems:
         typer.echo(f"problem: {line}")
 
@@ -109,11 +116,12 @@ def audit(
 
     Exit code 0 when every trial agrees, 1 when some are flagged.
     """
+    if not (reward_tol >= 0 and math.isfinite(reward_tol)):
+        raise ImportDataError(f"--reward-tol must be a non-negative number, got {reward_tol}")
+    require_inputs(paths)
     from comgrasp.analysis.audit import audit_trials
     from comgrasp.analysis.trial_tables import load_trials
 
-    if not (reward_tol >= 0 and math.isfinite(reward_tol)):
-        raise ImportDataError(f"--reward-tol must be a non-negative number, got {reward_tol}")
     ts = load_trials(paths)
     result = audit_trials(ts.trials, configs=ts.configs, reward_atol=reward_tol)
     if as_json:
@@ -143,7 +151,7 @@ def audit(
                     str(row["reasons"]),
                 )
             console.print(table)
-        console.print(f"{result.n_flagged} of {result.trials.height} trials flagged")
+        console.print(f"{result.n_flagged} of {counted(result.trials.height, 'trial')} flagged")
     if not result.clean:
         raise typer.Exit(1)
 

@@ -1,6 +1,8 @@
 """CLI: ``summary``, ``ablate``, ``com`` and ``replay learning`` over sessions and trial tables.
 
-Thin: parse, call :mod:`comgrasp.analysis` (trial_tables, stats, ablation, com), print.
+Thin: parse, call :mod:`comgrasp.analysis` (trial_tables, stats, ablation, com), print. The
+analysis (numpy, polars, dask) is imported inside each command, once its arguments are
+checked: a refused invocation answers at once.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from typing import Annotated, Any
 
 import typer
 
+from comgrasp.cli.inputs import require_inputs, require_sessions
 from comgrasp.cli.param_options import (
     Cache,
     NoCache,
@@ -21,6 +24,8 @@ from comgrasp.cli.param_options import (
     StabilitySweep,
 )
 from comgrasp.errors import ReplayError
+from comgrasp.wellknown import TABLE_SUFFIXES
+from comgrasp.wording import counted
 
 _PATHS_HELP = "Session directories, folders of sessions, .mcap files or trial tables."
 
@@ -58,6 +63,15 @@ def _floats(text: str, what: str) -> list[float]:
         return [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
         raise ReplayError(f"{what}: not a comma-separated list of numbers: {text!r}") from None
+
+
+def _require(paths: list[Path], stability: list[str] | None) -> None:
+    """Refuse a missing input before the analysis loads, as :func:`_load` would refuse it: a
+    re-measurement (``--stability``) reads sessions, a plain load any input."""
+    if stability:
+        require_sessions(paths)
+    else:
+        require_inputs(paths)
 
 
 def _load(paths: list[Path], stability: list[str] | None, reward: list[str] | None) -> Any:
@@ -104,12 +118,13 @@ def summary(
 ) -> None:
     """Per-action / per-cell statistics with SE and CIs (as the seed's Table 5.1), a* and the
     actions that cannot be told apart from it."""
-    from comgrasp.analysis.stats import summarize
-
     if by not in (None, "action", "cell"):
         raise ReplayError(f"--by must be 'action' or 'cell', got {by!r}")
     if phase not in (None, "train", "validate"):
         raise ReplayError(f"--phase must be 'train' or 'validate', got {phase!r}")
+    _require(paths, stability_set)
+    from comgrasp.analysis.stats import summarize
+
     ts = _load(paths, stability_set, reward_set)
     if ts.trials.height == 0:
         raise ReplayError(f"{', '.join(map(str, paths))}: no trials to summarize")
@@ -134,8 +149,8 @@ def summary(
     )
     if flagged:
         typer.echo(
-            f"audit: {flagged} {first} trial(s) flagged: logged reward or success disagrees "
-            "with the metrics (see comgrasp audit)"
+            f"audit: {counted(flagged, f'{first} trial')} flagged: logged reward or success "
+            "disagrees with the metrics (see comgrasp audit)"
         )
     else:
         typer.echo(f"audit: no {first} trial flagged")
@@ -258,7 +273,7 @@ def learning(
 
     if out is not None:
         check_output(out, overwrite=overwrite, inputs=paths)
-
+    _require(paths, stability_set)
     from comgrasp.analysis.pipeline import replay_learning
     from comgrasp.analysis.q_history import learning_history
 
@@ -284,7 +299,8 @@ def learning(
     changed += [*(stability_set or []), *(reward_set or [])]
     for s in sessions:
         typer.echo(
-            f"{s['session']}: {s['trials']} trials, alpha={s['alpha']}, gamma={s['gamma']}, "
+            f"{s['session']}: {counted(s['trials'], 'trial')}, "
+            f"alpha={s['alpha']}, gamma={s['gamma']}, "
             f"best={s['best']} (Q={_fmt(s['best_q'], '.4f')}), "
             + _q_difference(s["max_abs_diff_logged_q"], changed)
         )
@@ -329,22 +345,25 @@ def ablate(
     file content, parameters and software version); the reward / learning sweep runs
     vectorized per session. One row per configuration and session.
     """
-    from comgrasp.analysis.ablation import AblationGrid
-    from comgrasp.analysis.measure_cache import MeasureCache, default_cache_dir
-    from comgrasp.analysis.sweep import StabilityGrid, ablation_summary
-    from comgrasp.analysis.sweep import ablate as run_sweep
-    from comgrasp.analysis.trial_tables import TABLE_SUFFIXES
     from comgrasp.cli.outputs import check_output
-    from comgrasp.cli.progress import progress
 
     if out.suffix.lower() not in TABLE_SUFFIXES:
         raise ReplayError(f"{out}: output must end in .parquet or .csv")
     check_output(out, overwrite=overwrite, inputs=paths)
+    alphas, gammas = _floats(alpha, "--alpha"), _floats(gamma, "--gamma")
+    rewards = _parse_sets(reward_sweep, "--reward")
+    require_inputs(paths)
+    from comgrasp.analysis.ablation import AblationGrid
+    from comgrasp.analysis.measure_cache import MeasureCache, default_cache_dir
+    from comgrasp.analysis.sweep import StabilityGrid, ablation_summary
+    from comgrasp.analysis.sweep import ablate as run_sweep
+    from comgrasp.cli.progress import progress
+
     try:
         grid = AblationGrid(
-            alpha=tuple(_floats(alpha, "--alpha")),
-            gamma=tuple(_floats(gamma, "--gamma")),
-            reward={k: tuple(v) for k, v in _parse_sets(reward_sweep, "--reward").items()},
+            alpha=tuple(alphas),
+            gamma=tuple(gammas),
+            reward={k: tuple(v) for k, v in rewards.items()},
         )
         stab = StabilityGrid.parse(stability_sweep or [])
     except ValueError as err:
@@ -370,8 +389,9 @@ def ablate(
         frame.write_parquet(out)
     changed = ablation_summary(frame)["changed"]
     typer.echo(
-        f"{frame.height} rows ({stab.size} stability x {grid.size} configurations) -> {out}; "
-        f"the selected action a* differs from the recorded a* in {changed} of {frame.height} rows"
+        f"{counted(frame.height, 'row')} ({stab.size} stability x {grid.size} configurations) "
+        f"-> {out}; the selected action a* differs from the recorded a* in {changed} of "
+        f"{counted(frame.height, 'row')}"
     )
 
 
@@ -382,6 +402,7 @@ def com(
     n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
 ) -> None:
     """Centre-of-mass estimate per session with its interval or bound (and error vs truth)."""
+    require_inputs(paths)
     import numpy as np
 
     from comgrasp.analysis.com import com_from_trials

@@ -1,5 +1,8 @@
 """The ``--stability NAME=VALUE`` and ``--reward NAME=VALUE`` options, one definition for every
-command (record, replay stability, replay learning, summary, ablate, report)."""
+command (record, replay stability, replay learning, summary, ablate, report).
+
+Their help names every parameter, read from numpy-free modules: ``--help`` stays quick.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from comgrasp.analysis.reward import field_names as reward_names
+from comgrasp.analysis.reward_constants import field_names as reward_names
 from comgrasp.analysis.stability_params import field_names as stability_names
 
 _STABILITY_HELP = (
@@ -22,8 +25,27 @@ _REWARD_HELP = (
     + "."
 )
 
+#: ``record`` measures every trial online: the values set what is recorded, not a replay.
+_RECORD_STABILITY_HELP = (
+    "Stability parameter NAME=VALUE (repeatable): every trial's in-hand clouds are measured "
+    "with it while recording; the trial's regime, reward and Q update follow from that "
+    "measurement, and the session's config records it (a replay uses it by default). Names: "
+    + ", ".join(stability_names())
+    + "."
+)
+_RECORD_REWARD_HELP = (
+    "Reward constant NAME=VALUE (repeatable): every trial's regime and reward, and so what "
+    "the learner learns, use it while recording; the session's config records it. Names: "
+    + ", ".join(reward_names())
+    + "."
+)
+
 Stability = Annotated[list[str] | None, typer.Option("--stability", help=_STABILITY_HELP)]
 Reward = Annotated[list[str] | None, typer.Option("--reward", help=_REWARD_HELP)]
+RecordStability = Annotated[
+    list[str] | None, typer.Option("--stability", help=_RECORD_STABILITY_HELP)
+]
+RecordReward = Annotated[list[str] | None, typer.Option("--reward", help=_RECORD_REWARD_HELP)]
 StabilitySweep = Annotated[
     list[str] | None,
     typer.Option(
@@ -53,4 +75,13 @@ Cache = Annotated[
 NoCache = Annotated[bool, typer.Option("--no-cache", help="Measure everything afresh.")]
 
 
-__all__ = ["Cache", "NoCache", "Reward", "RewardSweep", "Stability", "StabilitySweep"]
+__all__ = [
+    "Cache",
+    "NoCache",
+    "RecordReward",
+    "RecordStability",
+    "Reward",
+    "RewardSweep",
+    "Stability",
+    "StabilitySweep",
+]

@@ -1,16 +1,28 @@
 """``comgrasp replay perception`` and ``comgrasp grasps export``: scene perception offline,
-and the learned grasps in the object (STL) frame."""
+and the learned grasps in the object (STL) frame.
+
+Rich and the analysis are imported inside the commands, after the arguments are checked.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
-console = Console()
+from comgrasp.wording import counted
+
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.table import Table
+
+
+def _console() -> Console:
+    """The console of the command's output (stdout)."""
+    from rich.console import Console
+
+    return Console()
 
 
 def _mm(value: Any) -> str:
@@ -22,6 +34,8 @@ def _deg(value: Any) -> str:
 
 
 def _summary_table(title: str, by: str, rows: list[dict[str, Any]]) -> Table:
+    from rich.table import Table
+
     table = Table(title=title)
     for col in (by, "N", "found", "mean dt (mm)", "max dt (mm)", "mean dR (deg)", "max dR (deg)"):
         table.add_column(col, justify="right")
@@ -54,20 +68,23 @@ def perception(
     ),
 ) -> None:
     """Recompute the detections from the recorded scene clouds; errors against ground truth."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
-
-    from comgrasp.analysis.perception_replay import replay_perception, write_table
+    from comgrasp.cli.inputs import require_sessions
     from comgrasp.cli.outputs import check_output
 
     check_output(out, overwrite=overwrite, inputs=paths)
+    require_sessions(paths)
+    from rich.progress import BarColumn, MofNCompleteColumn, TimeElapsedColumn
 
-    with Progress(
+    from comgrasp.analysis.perception_replay import replay_perception, write_table
+    from comgrasp.cli.progress import transient_bar
+
+    console = _console()
+    with transient_bar(
         "[progress.description]{task.description}",
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
         console=console,
-        transient=True,
     ) as bar:
         task = bar.add_task("replaying perception", total=None)
 
@@ -85,7 +102,7 @@ def perception(
         typer.echo("no recorded detections to compare with")
     else:
         typer.echo(f"replay equals the recorded detections bit for bit: {'yes' if exact else 'no'}")
-    typer.echo(f"{result.detections.height} detections -> {target}")
+    typer.echo(f"{counted(result.detections.height, 'detection')} -> {target}")
 
 
 def export(
@@ -98,14 +115,19 @@ def export(
     ),
 ) -> None:
     """Write, per object, a* and the ranked valid grasps in the object (STL) frame."""
-    from comgrasp.analysis.grasp_export import export_grasps
+    from comgrasp.cli.inputs import require_sessions
     from comgrasp.cli.outputs import check_output
-    from comgrasp.grasping.knowledge import save_grasps
 
     check_output(out, overwrite=overwrite, inputs=paths)
 
     if out.suffix.lower() != ".json":
         raise typer.BadParameter(f"--out {out}: use a .json file")
+    require_sessions(paths)
+    from rich.table import Table
+
+    from comgrasp.analysis.grasp_export import export_grasps
+    from comgrasp.grasping.knowledge import save_grasps
+
     knowledge = export_grasps(paths)
     target = save_grasps(knowledge, out)
     table = Table(title="exported grasps (object frame)")
@@ -124,7 +146,7 @@ def export(
             *xyz,
             "-" if rate is None else f"{100.0 * float(rate):.0f}%",
         )
-    console.print(table)
+    _console().print(table)
     typer.echo(f"wrote {target}")
 
 

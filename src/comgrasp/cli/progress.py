@@ -12,7 +12,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import TextIO
+from typing import Any, TextIO
 
 #: ``update(done, total, step)``: ``total`` None while unknown, ``step`` a short phase name.
 Update = Callable[[int, int | None, str | None], None]
@@ -128,4 +128,15 @@ def progress(
         yield update
 
 
-__all__ = ["LineProgress", "Update", "progress"]
+def transient_bar(*columns: Any, console: Any = None) -> Any:
+    """A transient rich ``Progress`` (default columns unless given) that draws only on a
+    terminal: elsewhere rich would end it with a blank line, which would then open the
+    command's output (or precede its error). ``console`` defaults to stdout."""
+    from rich.console import Console
+    from rich.progress import Progress
+
+    out = Console() if console is None else console
+    return Progress(*columns, console=out, transient=True, disable=not out.is_terminal)
+
+
+__all__ = ["LineProgress", "Update", "progress", "transient_bar"]

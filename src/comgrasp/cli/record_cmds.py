@@ -1,21 +1,32 @@
-"""``comgrasp record``: record a session from the twin (``--sim``, the default source)."""
+"""``comgrasp record``: record a session from the twin (``--sim``, the default source).
+
+Rich, the twin and the analysis are imported inside the functions, after the options are
+checked: a refused option answers before any of them loads.
+"""
 
 from __future__ import annotations
 
 import os
 import sys
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
 from comgrasp import wellknown as wk
-from comgrasp.cli.param_options import Reward, Stability
+from comgrasp.cli.param_options import RecordReward, RecordStability
+from comgrasp.wording import counted
 
-console = Console()
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.table import Table
+
+
+def _console() -> Console:
+    """The console of the command's output (stdout)."""
+    from rich.console import Console
+
+    return Console()
 
 
 def _twin_config(**kwargs: Any) -> Any:
@@ -130,8 +141,26 @@ def check_record_options(
         bad("--gamma", gamma, "must lie in [0, 1]")
 
 
+#: Columns of the closing table: short, two-line where a unit follows, so that the table is
+#: at most 80 columns wide even with the longest invalid reason (``collision_object``).
+_SUMMARY_COLUMNS = (
+    "key",
+    "valid",
+    "N",
+    "success",
+    "reward",
+    "Δz\n(mm)",
+    "|Δpitch|\n(deg)",
+    "validated",
+)
+
+
 def _summary_table(session: Any) -> Table:
-    """One screen: per candidate, how often it ran, how it went, and its final Q."""
+    """One screen: per candidate, how often it ran, how it went (training means, in the units
+    of ``comgrasp summary``) and how its validation went."""
+    from rich import box
+    from rich.table import Table
+
     from comgrasp.analysis.stats import summarize
     from comgrasp.analysis.trial_tables import load_trials
 
@@ -142,10 +171,15 @@ def _summary_table(session: Any) -> Table:
     summary = summarize(loaded.trials, by=by, phase=wk.PHASE_TRAIN, candidates=loaded.candidates)
     validation = summarize(loaded.trials, by=by, phase=wk.PHASE_VALIDATE)
     val_rows = {row.key: row for row in validation.rows}
-    table = Table(title=f"{session.path.name}: {session.config.object_id} ({by})")
-    for col in ("key", "valid", "N", "success", "mean R", "mean dz (mm)", "mean pitch (deg)"):
-        table.add_column(col, justify="right")
-    table.add_column("validation", justify="right")
+    table = Table(
+        title=f"{session.config.object_id}: training per {by} (* = a*)",
+        box=box.SIMPLE_HEAD,
+        padding=(0, 1),
+        collapse_padding=True,
+        show_edge=False,
+    )
+    for col in _SUMMARY_COLUMNS:
+        table.add_column(col, justify="right", no_wrap=True)
     for row in summary.rows:
         star = " *" if row.key == summary.best else ""
         val = val_rows.get(row.key)
@@ -170,21 +204,26 @@ def _record_ros2(
     """``record --ros2``: the bridge records until Ctrl-C/SIGTERM (or --duration)."""
     if lab_config is None:
         raise typer.BadParameter("--ros2 needs --config LAB.yaml (see examples/lab.yaml)")
+    from rich.progress import TextColumn, TimeElapsedColumn
+
+    from comgrasp.cli.progress import transient_bar
     from comgrasp.recorder.ros2_bridge import BridgeStats, record_ros2, teardown_hung
     from comgrasp.recorder.ros2_config import load_lab_config
     from comgrasp.recorder.ros2_env import rclpy_or_reexec
 
     config = load_lab_config(lab_config)
     rclpy_or_reexec(sys.argv[1:])  # no ROS 2 sourced: the wheels' prefix (make ros2), if any
+    console = _console()
     columns = (TextColumn("{task.description}"), TimeElapsedColumn())
     try:
-        with Progress(*columns, console=console, transient=True) as bar:
+        with transient_bar(*columns, console=console) as bar:
             task = bar.add_task("waiting for messages", total=None)
 
             def progress(stats: BridgeStats) -> None:
                 text = (
-                    f"recording {out.name}: {stats.received_total} messages, "
-                    f"{stats.dropped_total} dropped, {stats.trials_complete} trials done, "
+                    f"recording {out.name}: {counted(stats.received_total, 'message')}, "
+                    f"{stats.dropped_total} dropped, "
+                    f"{counted(stats.trials_complete, 'trial')} done, "
                     f"{stats.trials_incomplete} incomplete, {stats.trials_aborted} aborted"
                 )
                 bar.update(task, description=text)
@@ -199,8 +238,9 @@ def _record_ros2(
             )
         console.print(
             f"{stats.trials_complete} complete, {stats.trials_incomplete} incomplete and "
-            f"{stats.trials_aborted} aborted trials -> {out} ({stats.received_total} messages "
-            f"received, {stats.dropped_total} not written; stopped by {stats.stopped_by})"
+            f"{counted(stats.trials_aborted, 'aborted trial')} -> {out} "
+            f"({counted(stats.received_total, 'message')} received, {stats.dropped_total} not "
+            f"written; stopped by {stats.stopped_by})"
         )
         for line in stats.table():
             console.print(f"  {line}", markup=False, highlight=False, soft_wrap=True)
@@ -265,8 +305,8 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
         compression: Annotated[
             str, typer.Option("--compression", help="none | lz4 | zstd")
         ] = "zstd",
-        stability_set: Stability = None,
-        reward_set: Reward = None,
+        stability_set: RecordStability = None,
+        reward_set: RecordReward = None,
         overwrite: Annotated[
             bool,
             typer.Option("--overwrite", help="Replace an existing session (only a session)."),
@@ -340,13 +380,18 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
             )
         except (ValueError, KeyError, TypeError) as err:  # unknown names, bad values
             raise RecorderError(f"record: {_as_flags(str(err))}".splitlines()[0]) from None
+        from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
+
+        from comgrasp.cli.progress import transient_bar
+
         columns = (
             TextColumn("{task.description}"),
             BarColumn(),
             MofNCompleteColumn(),
             TimeElapsedColumn(),
         )
-        with Progress(*columns, console=console, transient=True) as bar:
+        console = _console()
+        with transient_bar(*columns, console=console) as bar:
             task = bar.add_task(
                 "recording", total=config.episodes * (config.trials + config.validate)
             )
@@ -360,6 +405,7 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
         console.print(_summary_table(session))
         truth = session.spec.com_m
         console.print(
-            f"{len(session.trials)} trials -> {session.path}; validated: {session.best}; "
+            f"{counted(len(session.trials), 'trial')} -> {session.path}; "
+            f"validated: {session.best}; "
             f"true CoM (object frame): [{truth[0]:.4f}, {truth[1]:.4f}, {truth[2]:.4f}] m"
         )

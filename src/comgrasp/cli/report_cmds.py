@@ -1,6 +1,7 @@
 """CLI: ``comgrasp report PATH... --out DIR [--ablation FILE]``.
 
-Thin: parse, call :func:`comgrasp.reports.output.render_report`, print what was written.
+Thin: parse, call :func:`comgrasp.reports.output.render_report`, print what was written. The
+report's modules (numpy, matplotlib, the analysis) are imported after the arguments are checked.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from typing import Annotated
 import typer
 
 from comgrasp.cli.param_options import Reward, Stability
+from comgrasp.wording import counted
 
 _PATHS_HELP = "Session directories, folders of sessions, .mcap files or trial tables."
 
@@ -31,14 +33,17 @@ def report(
     ] = False,
 ) -> None:
     """Write report.md, a self-contained report.html, tables/*.csv and figures/*.png."""
+    from comgrasp.cli.inputs import require_inputs
     from comgrasp.cli.outputs import check_output
+
+    inputs = [*paths, *([ablation] if ablation is not None else [])]
+    check_output(out, overwrite=overwrite, inputs=inputs, folder=True)
+    require_inputs(paths)
     from comgrasp.cli.progress import progress
     from comgrasp.errors import ReplayError
     from comgrasp.reports.output import render_report
     from comgrasp.reports.render import ReportOptions
 
-    inputs = [*paths, *([ablation] if ablation is not None else [])]
-    check_output(out, overwrite=overwrite, inputs=inputs, folder=True)
     try:
         options = ReportOptions(
             seed=seed,
@@ -56,7 +61,7 @@ def report(
             options=options,
             progress=lambda step, done, total: update(done, total, step),
         )
-    typer.echo(f"wrote {len(files)} files to {out} (open {out / 'report.html'})")
+    typer.echo(f"wrote {counted(len(files), 'file')} to {out} (open {out / 'report.html'})")
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:

@@ -1,4 +1,7 @@
-"""Session commands: ``info`` (what a session holds), ``trials`` (the table), ``doctor``."""
+"""Session commands: ``info`` (what a session holds), ``trials`` (the table), ``doctor``.
+
+The readers are imported inside each command, after a missing path has been refused.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +10,9 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+
+from comgrasp.cli.inputs import require_inputs, require_sessions
+from comgrasp.wording import counted
 
 
 def _human_bytes(n: int) -> str:
@@ -26,8 +32,8 @@ def _print_info(info: dict[str, Any]) -> None:
     console.print(f"[bold]{info['name']}[/bold]  {info['path']}")
     console.print(
         f"format {info['format_version']}  software {info['software_version']}  "
-        f"{info['trials']} trials in {info['episodes']} episodes  "
-        f"{info['files']} files, {_human_bytes(info['size_bytes'])}  "
+        f"{counted(info['trials'], 'trial')} in {counted(info['episodes'], 'episode')}  "
+        f"{counted(info['files'], 'file')}, {_human_bytes(info['size_bytes'])}  "
         f"duration {info['duration_s']:.3f} s"
     )
     statuses = ", ".join(f"{k}: {v}" for k, v in info["status"].items())
@@ -46,6 +52,7 @@ def info(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Format version, trials, episodes, topics with counts and types, size, duration, problems."""
+    require_sessions([path])
     from comgrasp.analysis.session import open_session
 
     summary = open_session(path).info()
@@ -76,21 +83,24 @@ def trials(
 
     Trial tables and legacy CSV logs are accepted too (read as ``summary`` reads them).
     """
-    from comgrasp.analysis.session import open_sessions, trials_table, write_trials
     from comgrasp.cli.outputs import check_output
 
     check_output(out, overwrite=overwrite, inputs=paths)
     if not units and all(not (p.is_file() and p.suffix.lower() == ".csv") for p in paths):
+        require_sessions(paths)
+        from comgrasp.analysis.session import open_sessions, trials_table, write_trials
+
         sessions = open_sessions(paths)
         write_trials(sessions, out)
         n = trials_table(sessions).height
-        typer.echo(f"{n} trials from {len(sessions)} session(s) -> {out}")
+        typer.echo(f"{counted(n, 'trial')} from {counted(len(sessions), 'session')} -> {out}")
         return
+    require_inputs(paths)
     from comgrasp.importers.export import write_tidy_trials
 
     table = write_tidy_trials(paths, out, units=units)
     n_sessions = table["session"].n_unique() if table.height else 0
-    typer.echo(f"{table.height} trials from {n_sessions} session(s) -> {out}")
+    typer.echo(f"{counted(table.height, 'trial')} from {counted(n_sessions, 'session')} -> {out}")
 
 
 def doctor(
@@ -101,13 +111,13 @@ def doctor(
     ] = None,
 ) -> None:
     """Check every file of a session, CRCs included; optionally recover what can be saved."""
-    from rich.progress import Progress
-
+    require_sessions([path])
+    from comgrasp.cli.progress import transient_bar
     from comgrasp.storage.doctor import check_session, recover_session
     from comgrasp.storage.layout import list_trial_files
 
     n_files = len(list_trial_files(path)) if path.is_dir() else 1
-    with Progress(transient=True) as bar:
+    with transient_bar() as bar:
         task = bar.add_task("checking", total=n_files)
 
         def step(file: Path) -> None:
@@ -119,14 +129,14 @@ def doctor(
             report = recover_session(path, recover, progress=step)
     for check in report.files:
         verdict = "ok" if check.ok else "DAMAGED"
-        counts = f"{check.messages} messages, {check.chunks} chunks"
+        counts = f"{counted(check.messages, 'message')}, {counted(check.chunks, 'chunk')}"
         typer.echo(f"{check.path.name}: {verdict} ({counts})")
     for line in report.all_problems():
         typer.echo(f"problem: {line}")
     if report.recovered is not None:
         saved = sum(f.recovered_messages for f in report.files)
         unsaved = [f.path.name for f in report.files if f.recovered_to is None]
-        typer.echo(f"recovered {saved} messages into {report.recovered}")
+        typer.echo(f"recovered {counted(saved, 'message')} into {report.recovered}")
         if unsaved:
             typer.echo(f"not recovered: {', '.join(unsaved)}")
     if report.ok:

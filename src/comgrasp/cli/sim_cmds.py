@@ -1,5 +1,8 @@
 """Commands of the digital twin: ``comgrasp sim objects`` (the object set) and ``comgrasp sim
-accuracy`` (the stability measurement against the twin's ground truth)."""
+accuracy`` (the stability measurement against the twin's ground truth).
+
+The twin (mujoco, open3d) is imported inside each command, once its arguments are checked.
+"""
 
 from __future__ import annotations
 
@@ -58,10 +61,17 @@ def accuracy(
     as_json: Annotated[bool, typer.Option("--json", help="Print the tables as JSON.")] = False,
 ) -> None:
     """Stability measurement vs the twin's truth: per object, median and p95 errors, flags."""
-    from comgrasp.sim.accuracy import format_table, run_study
+    from comgrasp.cli.inputs import require_sessions
 
     try:
         seed_list = [int(s) for s in seeds.split(",") if s.strip()]
+    except ValueError as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    require_sessions(paths or [])
+    from comgrasp.sim.accuracy import format_table, run_study
+
+    try:
         results = run_study(
             paths=paths or [],
             sessions_dir=sessions,

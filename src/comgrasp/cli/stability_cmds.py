@@ -1,4 +1,8 @@
-"""``comgrasp replay stability``: re-measure recorded trials into a whole trials table."""
+"""``comgrasp replay stability``: re-measure recorded trials into a whole trials table.
+
+The replay (numpy, open3d, dask) is imported inside the command, after its arguments are
+checked.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +12,7 @@ from typing import Annotated
 import typer
 
 from comgrasp.cli.param_options import Cache, Reward, Stability
+from comgrasp.wording import counted
 
 
 def stability(
@@ -32,17 +37,21 @@ def stability(
     reward: the output is a trials table (the columns of ``comgrasp trials``) plus
     ``online_*`` and ``diff_*`` columns, read by summary, replay learning, ablate, report,
     com and audit like a session."""
-    from comgrasp.analysis.measure_cache import MeasureCache
-    from comgrasp.analysis.pipeline import replay_stability
-    from comgrasp.analysis.stability_replay import summary
-    from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, write_trialset
+    from comgrasp.cli.inputs import require_sessions
     from comgrasp.cli.outputs import check_output
-    from comgrasp.cli.progress import progress
     from comgrasp.errors import ReplayError
+    from comgrasp.wellknown import TABLE_SUFFIXES
 
     if out.suffix.lower() not in TABLE_SUFFIXES:
         raise ReplayError(f"{out}: output must end in .parquet or .csv")
     check_output(out, overwrite=overwrite, inputs=paths)
+    require_sessions(paths)
+    from comgrasp.analysis.measure_cache import MeasureCache
+    from comgrasp.analysis.pipeline import replay_stability
+    from comgrasp.analysis.stability_replay import summary
+    from comgrasp.analysis.trial_tables import write_trialset
+    from comgrasp.cli.progress import progress
+
     store = None if cache is None else MeasureCache(cache)
     damaged: list[str] = []
     with progress("replaying trials") as update:
@@ -61,7 +70,7 @@ def stability(
     target = write_trialset(ts, out)
     info = summary(ts.trials)
     flags = ", ".join(f"{k}: {v}" for k, v in info["flags"].items()) or "none"
-    typer.echo(f"{info['trials']} trials, {info['measured']} measured; flags: {flags}")
+    typer.echo(f"{counted(info['trials'], 'trial')}, {info['measured']} measured; flags: {flags}")
     typer.echo(
         _comparison(
             info["max_abs_diff_theta_deg"],

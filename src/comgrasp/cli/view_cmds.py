@@ -1,6 +1,7 @@
 """CLI: ``comgrasp view PATH [--trial N] [--save FILE.rrd]``.
 
 Thin: parse, call :mod:`comgrasp.reports.view` (save an .rrd or spawn a rerun viewer), print.
+The view's modules (numpy, rerun) are imported once the arguments are checked.
 """
 
 from __future__ import annotations
@@ -9,6 +10,8 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+
+from comgrasp.wording import counted
 
 
 def view(
@@ -30,28 +33,31 @@ def view(
     Without --save and without a display (no DISPLAY / WAYLAND_DISPLAY, e.g. over ssh), the
     view is saved to a new SESSION.rrd in the working folder instead, and the command says so.
     """
-    from rich.progress import Progress, SpinnerColumn, TextColumn
-
+    from comgrasp.cli.inputs import require_sessions
     from comgrasp.cli.outputs import check_output
-    from comgrasp.reports.view import fallback_recording_path, has_display, save_view, spawn_view
 
     if save is not None:
         check_output(save, overwrite=overwrite, inputs=[path], flag="--save")
-    elif not has_display():
+    require_sessions([path])
+    from rich.progress import SpinnerColumn, TextColumn
+
+    from comgrasp.cli.progress import transient_bar
+    from comgrasp.reports.view import fallback_recording_path, has_display, save_view, spawn_view
+
+    if save is None and not has_display():
         save = fallback_recording_path(path, trial)
         typer.echo(
             f"no display to open the rerun viewer on (DISPLAY is not set): saving the view to "
             f"{save} instead; open it with `rerun {save}` where there is a display",
             err=True,
         )
-    with Progress(
-        SpinnerColumn(), TextColumn("{task.description}"), transient=True, console=_stderr()
-    ) as bar:
+    with transient_bar(SpinnerColumn(), TextColumn("{task.description}"), console=_stderr()) as bar:
         bar.add_task(f"building the 3-D view of {path.name}", total=None)
         summary = save_view(path, save, trial=trial) if save else spawn_view(path, trial=trial)
     where = str(save) if save else "the rerun viewer"
     typer.echo(
-        f"{len(summary.trials)} trial(s), {len(summary.entities)} entities, "
+        f"{counted(len(summary.trials), 'trial')}, "
+        f"{counted(len(summary.entities), 'entity', 'entities')}, "
         f"timelines {', '.join(summary.timelines)} -> {where}"
     )
 
