@@ -12,7 +12,11 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
+
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.progress import Progress
 
 #: ``update(done, total, step)``: ``total`` None while unknown, ``step`` a short phase name.
 Update = Callable[[int, int | None, str | None], None]
@@ -128,7 +132,7 @@ def progress(
         yield update
 
 
-def transient_bar(*columns: Any, console: Any = None) -> Any:
+def transient_bar(*columns: Any, console: Console | None = None) -> Progress:
     """A transient rich ``Progress`` (default columns unless given) that draws only on a
     terminal: elsewhere rich would end it with a blank line, which would then open the
     command's output (or precede its error). ``console`` defaults to stdout."""

@@ -7,11 +7,14 @@ The view's modules (numpy, rerun) are imported once the arguments are checked.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from comgrasp.wording import counted
+
+if TYPE_CHECKING:
+    from rich.console import Console
 
 
 def view(
@@ -62,7 +65,7 @@ def view(
     )
 
 
-def _stderr() -> Any:
+def _stderr() -> Console:
     from rich.console import Console
 
     return Console(stderr=True)
