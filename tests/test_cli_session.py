@@ -85,7 +85,10 @@ def test_info_names_a_truncated_file(session_dir: Path, tmp_path: Path) -> None:
     victim = copy / "trial_000002.mcap"
     victim.write_bytes(victim.read_bytes()[:-100])
     result = runner.invoke(app, ["info", str(copy), "--json"])
-    assert result.exit_code == 0, result.output
+    assert result.exit_code == 1, result.output  # a problem listed is a failure
     info = json.loads(result.output)
     assert info["status"] == {"complete": 2, "salvaged": 1}
     assert any("trial_000002.mcap" in p and "truncated" in p for p in info["problems"])
+    assert [(d["trial"], Path(d["file"]).name) for d in info["damaged_trials"]] == [
+        (2, "trial_000002.mcap")
+    ]

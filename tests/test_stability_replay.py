@@ -34,7 +34,7 @@ from comgrasp.analysis.stability_replay import (
     write_table,
 )
 from comgrasp.cli import app
-from comgrasp.errors import ReplayError
+from comgrasp.errors import DamagedSessionError, ReplayError
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import Transform
 from comgrasp.transforms import matrix_from_tq, tq_from_matrix
@@ -264,18 +264,28 @@ def test_damaged_trial_file_is_named_once_and_the_others_kept(
     copy = shutil.copytree(session_dir, tmp_path / "s")
     victim = replayed.filter(pl.col("flag") == "").row(0, named=True)
     offset = _damage_a_chunk(copy / str(victim["file"]))
+    damaged = copy / str(victim["file"])
     out = tmp_path / "replay.parquet"
-    result = CliRunner().invoke(app, ["replay", "stability", str(copy), "--out", str(out)])
+    # refused: a corrupt chunk is damage, not a measurement to flag and count
+    refused = CliRunner().invoke(app, ["replay", "stability", str(copy), "--out", str(out)])
+    assert refused.exit_code != 0 and not out.exists()
+    assert isinstance(refused.exception, DamagedSessionError)
+    (hit,) = refused.exception.damaged
+    assert hit.file == damaged and hit.trial == victim["trial"]
+    assert f"trial {victim['trial']}: grasp cloud: corrupt chunk" in hit.line()
+    assert f"offset {offset}" in hit.line()
+    args = ["replay", "stability", str(copy), "--out", str(out), "--allow-damaged"]
+    result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     lines = [line for line in result.output.splitlines() if line.startswith("warning:")]
-    damaged = copy / str(victim["file"])
-    assert len(lines) == 2  # the damaged file, and the lift cloud the recording never had
-    (line,) = [line for line in lines if str(damaged) in line]
-    assert f"trial {victim['trial']}: grasp cloud: corrupt chunk" in line
-    assert f"offset {offset}" in line and "flagged missing_cloud" in line
+    assert len(lines) == 1  # only the lift cloud the recording never had: not damage
+    assert "no lift cloud" in lines[0] and str(damaged) not in lines[0]
+    assert f"trial {victim['trial']} ({damaged.name})" in result.output  # said missing
     table = pl.read_parquet(out)
     row = table.filter(pl.col("trial") == victim["trial"]).row(0, named=True)
-    assert row["flag"] == FLAG_MISSING_CLOUD and math.isnan(row["theta_deg"])
+    assert row["status"] == "damaged" and "corrupt chunk" in row["detail"]
+    assert row["flag"] == "unreadable" and math.isnan(row["theta_deg"])
+    assert row["reward"] is None  # not scored as a drop
     others = table.filter(pl.col("trial") != victim["trial"])
     before = replayed.filter(pl.col("trial") != victim["trial"])
     for name in ("theta_deg", "z_m", "delta_theta_deg", "delta_z_m", "n_lift", "flag", "reward"):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 
@@ -33,6 +35,54 @@ class SessionError(ComgraspError):
             parts.append(f"offset {offset}")
         where = ", ".join(parts)
         super().__init__(f"{where}: {reason}" if where else reason)
+
+
+class DamagedFileError(SessionError):
+    """A trial file's bytes are damaged (cut short, a corrupt chunk or record, a failed CRC).
+
+    Raised by the storage reader where it finds the damage, so a caller can tell a damaged
+    file from an intact one that lacks a message (an aborted trial has no lift cloud).
+    """
+
+
+@dataclass(frozen=True, slots=True)
+class DamagedTrial:
+    """A trial whose file is missing or damaged: left out of an analysis only when allowed."""
+
+    session: str
+    file: Path
+    trial: int | None
+    reason: str
+
+    def line(self) -> str:
+        """``FILE, trial N: reason``: the one line a user is shown."""
+        trial = "trial ?" if self.trial is None else f"trial {self.trial}"
+        return f"{self.file}, {trial}: {self.reason}"
+
+    def to_json(self) -> dict[str, object]:
+        """Plain dict for ``--json`` outputs."""
+        return {
+            "session": self.session,
+            "file": str(self.file),
+            "trial": self.trial,
+            "reason": self.reason,
+        }
+
+
+class DamagedSessionError(SessionError):
+    """Sessions hold trials whose files are missing or damaged, and leaving them out was not
+    allowed (``allow_damaged=True``; on the command line ``--allow-damaged``).
+
+    ``damaged`` names each trial (file, trial, reason); computing from the others without
+    saying so would give numbers from fewer trials than the user believes.
+    """
+
+    def __init__(self, damaged: Sequence[DamagedTrial]) -> None:
+        self.damaged = tuple(damaged)
+        n = len(self.damaged)
+        super().__init__(f"{n} trial(s) with a missing or damaged file")
+        lines = "; ".join(d.line() for d in self.damaged)
+        self.args = (f"{self.reason}: {lines} (allow_damaged=True leaves them out)",)
 
 
 class RecorderError(ComgraspError):

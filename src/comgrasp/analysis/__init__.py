@@ -8,17 +8,22 @@ The public API, one call chain from recordings to tables::
     )
     ts = replay_stability(["sessions/bar_a_right"], stability=["sor_k=16"])   # TrialSet
     replays = replay_learning(ts, alpha=0.1)           # one LearningReplay per session
-    table = summarize(ts, by="action")                 # Table 5.1 numbers, a* and its ties
+    table = summarize(ts)                              # Table 5.1 numbers, a* and its ties
+    table.to_polars()                                  # the same as a table (dz in mm)
 
 ``load_trials`` reads session directories, folders of sessions, trial ``.mcap`` files,
 trials tables (``comgrasp trials``, ``comgrasp replay stability --out``) and legacy CSV logs
-into a :class:`TrialSet`: ``trials`` (one row per trial), ``candidates``, ``configs`` and
-``objects`` per session. The trials columns, their types and units are listed by
-:func:`trials_columns`; the main ones: ``theta_deg`` (Theta = |dtheta|, deg), ``z_m``
-(Z = |dz|, m), ``delta_theta_deg`` / ``delta_z_m`` (signed), ``n_lift`` (lift-cloud points),
-``regime`` / ``stable`` / ``drop`` / ``reward`` (eq. 4.2, reward units), ``q_before`` /
-``q_after`` (the online Q), ``action`` / ``cell_i`` / ``cell_j`` (the choice). A replayed
-table adds ``online_<col>`` (the logged value) and ``diff_<col>`` (replay - online).
+(one path, or a list) into a :class:`TrialSet`: ``trials`` (one row per trial),
+``candidates``, ``configs`` and ``objects`` per session. A trial whose file is missing or
+damaged raises :class:`comgrasp.errors.DamagedSessionError` naming each; with
+``allow_damaged=True`` those trials are left out and listed in ``TrialSet.missing``. The
+trials columns, their types and units are listed by :func:`trials_columns`; the main ones:
+``theta_deg`` (Theta = |dtheta|, deg), ``z_m`` (Z = |dz|, m), ``delta_theta_deg`` /
+``delta_z_m`` (signed), ``n_lift`` (lift-cloud points), ``regime`` / ``stable`` / ``drop`` /
+``reward`` (eq. 4.2, reward units), ``q_before`` / ``q_after`` (the online Q), ``action`` /
+``cell_i`` / ``cell_j`` (the choice). A replayed table adds ``online_<col>`` (the logged
+value) and ``diff_<col>`` (replay - online). The notebooks find their sessions with
+:func:`notebook_sessions`.
 
 Reports are made one layer up, from these tables: ``from comgrasp.reports import
 render_report``.
@@ -52,6 +57,7 @@ _EXPORTS: dict[str, str] = {
     "ablate": "comgrasp.analysis.sweep",
     "MeasureCache": "comgrasp.analysis.measure_cache",
     "trials_columns": "comgrasp.analysis.trials_schema",
+    "notebook_sessions": "comgrasp.analysis.notebook_paths",
 }
 #: Public names whose definition has another name in its module.
 _RENAMED: dict[str, str] = {
@@ -63,6 +69,7 @@ _RENAMED: dict[str, str] = {
 if TYPE_CHECKING:
     from comgrasp.analysis.ablation import AblationGrid
     from comgrasp.analysis.measure_cache import MeasureCache
+    from comgrasp.analysis.notebook_paths import notebook_sessions
     from comgrasp.analysis.pipeline import (
         estimate_com,
         replay_learning,
@@ -108,6 +115,7 @@ __all__ = [
     "ablate",
     "estimate_com",
     "load_trials",
+    "notebook_sessions",
     "open_session",
     "open_sessions",
     "replay_learning",

@@ -256,6 +256,29 @@ def replay_learning(
 # ---------------------------------------------------------------------------- the sweep --
 
 
+def parse_values(text: str, what: str) -> list[float]:
+    """``"V1,V2,..."`` as floats (the grammar of ``--alpha``, ``--gamma`` and each
+    ``NAME=V1,V2``); ValueError naming ``what`` and the text when one is not a number."""
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        msg = f"{what}: not a comma-separated list of numbers: {text!r}"
+        raise ValueError(msg) from None
+
+
+def parse_sweep(items: Sequence[str] | None, option: str) -> dict[str, list[float]]:
+    """``NAME=V1,V2`` items (``--reward`` of ``comgrasp ablate``) as {name: [values]};
+    ValueError naming ``option`` and the malformed item."""
+    out: dict[str, list[float]] = {}
+    for item in items or []:
+        name, sep, values = item.partition("=")
+        if not sep or not name.strip() or not values.strip():
+            msg = f"{option} expects NAME=VALUE[,VALUE...], got {item!r}"
+            raise ValueError(msg)
+        out[name.strip()] = parse_values(values, f"{option} {name.strip()}")
+    return out
+
+
 @dataclass(frozen=True)
 class AblationGrid:
     """Values to sweep: the Cartesian product of alpha, gamma and reward constants."""
@@ -263,6 +286,34 @@ class AblationGrid:
     alpha: tuple[float, ...] = (0.05,)
     gamma: tuple[float, ...] = (0.95,)
     reward: Mapping[str, tuple[float, ...]] | None = None
+
+    @classmethod
+    def parse(
+        cls,
+        *,
+        alpha: str | Sequence[float] | None = None,
+        gamma: str | Sequence[float] | None = None,
+        reward: Sequence[str] | None = None,
+    ) -> AblationGrid:
+        """A grid from the strings of ``comgrasp ablate``: ``alpha="0.01,0.05"``,
+        ``reward=["r_drop=-500,-1000"]`` (numbers are taken as they are); ValueError names
+        the bad item. Unset values keep the defaults."""
+
+        def values(v: str | Sequence[float] | None, what: str, default: tuple[float, ...]) -> Any:
+            if v is None:
+                return default
+            if isinstance(v, str):
+                return tuple(parse_values(v, what))
+            return tuple(float(x) for x in v)
+
+        if isinstance(reward, str):
+            reward = [reward]
+        sweep = {k: tuple(v) for k, v in parse_sweep(reward, "--reward").items()}
+        return cls(
+            alpha=values(alpha, "--alpha", cls.alpha),
+            gamma=values(gamma, "--gamma", cls.gamma),
+            reward=sweep or None,
+        )
 
     def __post_init__(self) -> None:
         if not self.alpha or not self.gamma:
@@ -740,6 +791,8 @@ __all__ = [
     "ablate_trialset",
     "choice_values",
     "kendall_tau_b",
+    "parse_sweep",
+    "parse_values",
     "replay_learning",
     "replay_sequence",
     "replay_trialset",

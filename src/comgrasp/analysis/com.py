@@ -33,16 +33,175 @@ from comgrasp.analysis.com_model import Geometry, PivotParams
 #: frame the candidates were placed in), metres.
 TRUTH_COLUMNS = ("com_x_obj_true_m", "com_y_obj_true_m")
 
+#: The estimates' reasons in plain words, for people: each technical phrase (also kept in
+#: the JSON and the report's CoM table) and what it means.
+PLAIN_REASONS: dict[str, str] = {
+    "no grasp pitched short of a limit: the magnitudes say nothing of the arm": (
+        "every grasp either held the object level or let it tip until it touched the table, "
+        "so how far it tipped does not tell how far the CoM is from the grasp"
+    ),
+    "the fit runs to the edge of the object or of d0: the turns do not fix the arm": (
+        "the best fit puts the CoM at the very end of the object, so the tilts do not pin "
+        "down where it is"
+    ),
+    "every pitched grasp had one gripper direction: the CoM is fixed along it only": (
+        "every grasp that tilted the object had the gripper pointing the same way, so the "
+        "CoM is located along that direction only"
+    ),
+    "too few pitched grasps and no d0 prior (friction torque, mass): not identifiable": (
+        "too few grasps tilted the object to locate the CoM without knowing the object's "
+        "mass and the gripper's friction"
+    ),
+    "the pitches contradict the pivot model": (
+        "the measured tilts contradict each other: no single CoM position explains them all"
+    ),
+    "pitch signs disagree about the side of the CoM": (
+        "the tilts disagree about which side of the grasps the CoM is on"
+    ),
+    "the L1 fit did not converge": "the fit did not converge",
+}
+
+
+def plain_reason(reason: str) -> str:
+    """An estimate's reason with its technical phrases in plain words."""
+    for technical, plain in PLAIN_REASONS.items():
+        reason = reason.replace(technical, plain)
+    return reason
+
+
+def _mm(x_m: float | None) -> str:
+    """Metres as signed millimetres to 0.1 mm ("+0.0", never "-0.0")."""
+    if x_m is None:
+        return "-"
+    mm = round(1000.0 * x_m, 1)
+    return f"{mm + 0.0:+.1f}"
+
+
+def _frame_text(obj: dict[str, Any] | None) -> str:
+    """Where an axis estimate's numbers are measured from, in the object frame."""
+    centroid = (obj or {}).get("centroid_m")
+    axis = np.asarray((obj or {}).get("major_axis", (1.0, 0.0, 0.0)), dtype=np.float64)
+    norm = float(np.sqrt(np.sum(axis * axis))) if axis.shape == (3,) else 0.0
+    if centroid is None or norm == 0.0:
+        return (
+            "along the object's major axis, from the candidates' reference point (the "
+            "object's centroid; its place in the object frame is not recorded here)"
+        )
+    c = [float(v) for v in centroid]
+    unit = axis / norm
+    if abs(unit[0]) > 0.99:
+        along = "the object frame's x axis" + ("" if unit[0] > 0 else " (pointing to -x)")
+        return (
+            f"along the object's major axis ({along}), from the candidates' reference point "
+            f"at x = {_mm(c[0])} mm of the object frame"
+        )
+    return (
+        f"along the object's major axis (direction ({unit[0]:.2f}, {unit[1]:.2f}, "
+        f"{unit[2]:.2f}) of the object frame), from the candidates' reference point at "
+        f"(x, y) = ({_mm(c[0])}, {_mm(c[1])}) mm of the object frame"
+    )
+
+
+def _truth_text(has: bool, twin: bool, where: str, error: str | None) -> str:
+    if not has:
+        return "the true CoM is not known (no twin ground truth, no CoM in the object record)"
+    source = "the twin's ground truth" if twin else "the object record"
+    tail = "" if error is None else f", error {error} (estimate - truth)"
+    return f"true CoM ({source}): {where}{tail}"
+
+
+def describe_estimate(
+    name: str,
+    est: AxisComEstimate | GridComEstimate,
+    *,
+    obj: dict[str, Any] | None = None,
+    config: dict[str, Any] | None = None,
+) -> str:
+    """What ``comgrasp com`` prints for one session: the estimate in mm, the frame its
+    numbers are in, and the truth where it is known, in plain words."""
+    twin = isinstance((config or {}).get("twin"), dict)
+    if isinstance(est, AxisComEstimate):
+        frame = f"Positions in mm {_frame_text(obj)}."
+        truth = _truth_text(
+            est.truth_m is not None,
+            twin,
+            f"{_mm(est.truth_m)} mm",
+            None if est.error_m is None else f"{_mm(est.error_m)} mm",
+        )
+        if est.identifiable:
+            ci = (
+                ""
+                if est.ci_m is None
+                else f" (interval {_mm(est.ci_m[0])} to {_mm(est.ci_m[1])} mm)"
+            )
+            at = f"{_mm(est.com_offset_m)} mm{ci}"
+            return f"{name}: CoM along the major axis at {at}; {truth}. {frame}"
+        found: list[str] = []
+        if est.bound == "lower":
+            found.append(
+                f"the directions of the tilts put the CoM above {_mm(est.lower_bound_m)} mm"
+            )
+        elif est.bound == "upper":
+            found.append(
+                f"the directions of the tilts put the CoM below {_mm(est.upper_bound_m)} mm"
+            )
+        elif est.bound == "two-sided":
+            found.append(
+                f"the directions of the tilts put the CoM between {_mm(est.lower_bound_m)} mm "
+                f"and {_mm(est.upper_bound_m)} mm"
+            )
+        if est.ci_m is not None:
+            found.append(f"the pivot model allows {_mm(est.ci_m[0])} to {_mm(est.ci_m[1])} mm")
+        known = "; ".join(found)
+        known = f" What is known: {known}." if known else ""
+        return (
+            f"{name}: CoM along the major axis not located: {plain_reason(est.reason)}."
+            f"{known} {truth[0].upper()}{truth[1:]}. {frame}"
+        )
+
+    def pair(p: tuple[float, float] | None) -> str:
+        return "-" if p is None else f"({_mm(p[0])}, {_mm(p[1])}) mm"
+
+    def span(p: tuple[float, float] | None) -> str:
+        return "-" if p is None else f"{_mm(p[0])} to {_mm(p[1])} mm"
+
+    frame = "Positions in mm of the object frame (the frame the candidates were placed in)."
+    truth = _truth_text(
+        est.truth_xy_m is not None,
+        twin,
+        pair(est.truth_xy_m),
+        None if est.error_xy_m is None else pair(est.error_xy_m),
+    )
+    region = ""
+    if est.ci_x_m is not None and est.ci_y_m is not None:
+        region = f"x {span(est.ci_x_m)}, y {span(est.ci_y_m)}"
+    if est.identifiable:
+        where = f" (region {region})" if region else ""
+        return f"{name}: CoM (x, y) at {pair(est.com_xy_m)}{where}; {truth}. {frame}"
+    known = (
+        f" What is known: it lies within x {span(est.ci_x_m)}, y {span(est.ci_y_m)}."
+        if region
+        else ""
+    )
+    return (
+        f"{name}: CoM (x, y) not located: {plain_reason(est.reason)}.{known} "
+        f"{truth[0].upper()}{truth[1:]}. {frame}"
+    )
+
+
 __all__ = [
     "GRID_COLUMNS",
+    "PLAIN_REASONS",
     "TRUTH_COLUMNS",
     "AxisComEstimate",
     "GridComEstimate",
     "PivotParams",
     "com_from_trials",
+    "describe_estimate",
     "estimate_com_axis",
     "estimate_com_grid",
     "geometry_of",
+    "plain_reason",
     "sign_bracket",
     "sign_region",
     "theil_sen_batch",

@@ -10,10 +10,11 @@ table (``comgrasp replay stability --out``) are read alike, and ``--stability`` 
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import polars as pl
 
@@ -23,11 +24,14 @@ from comgrasp.analysis.session_config import SessionConfig
 from comgrasp.analysis.trial_tables import (
     TABLE_SUFFIXES,
     TrialSet,
+    as_paths,
     check_columns,
     load_session_set,
     load_trials,
+    refuse_damaged,
+    without_trials,
 )
-from comgrasp.errors import ReplayError
+from comgrasp.errors import DamagedTrial, ReplayError
 
 if TYPE_CHECKING:
     from comgrasp.analysis.ablation import LearningReplay
@@ -42,7 +46,7 @@ def _is_table(path: Path) -> bool:
 
 
 def replay_stability(
-    sources: Iterable[str | Path | Any],
+    sources: str | os.PathLike[str] | Any | Iterable[str | os.PathLike[str] | Any],
     *,
     stability: Sequence[str] = (),
     reward: Sequence[str] = (),
@@ -51,21 +55,28 @@ def replay_stability(
     progress: Progress | None = None,
     cache: MeasureCache | None = None,
     warn: Callable[[str], None] | None = None,
+    allow_damaged: bool = False,
 ) -> TrialSet:
     """Re-measure every trial's clouds and recompute its outcomes: a whole trials table.
 
     ``sources``: session directories, folders of sessions, trial ``.mcap`` files or opened
-    sessions. Each session is measured with its recorded stability parameters updated by
-    ``stability`` (``NAME=VALUE``) and scored with its reward constants updated by
-    ``reward``. The result's configs hold the parameters in force, so writing it
+    sessions (one alone, or several). Each session is measured with its recorded stability
+    parameters updated by ``stability`` (``NAME=VALUE``) and scored with its reward constants
+    updated by ``reward``. The result's configs hold the parameters in force, so writing it
     (:func:`comgrasp.analysis.trial_tables.write_trialset`) and reading it back gives the
-    same table to every consumer. ``warn`` gets one line per damaged trial file (file,
-    trial, reason); that trial is flagged, the others are kept.
+    same table to every consumer. ``warn`` gets one line per trial that could not be
+    measured from an intact file (no lift cloud, say); that trial is flagged, the others kept.
+
+    A trial whose file is missing or damaged (found on opening, or while its clouds are
+    read) raises :class:`~comgrasp.errors.DamagedSessionError` naming each, unless
+    ``allow_damaged``: then those trials are left out and listed in ``missing``.
     """
     from comgrasp.analysis.session import Session, open_sessions
     from comgrasp.analysis.stability_replay import replay_sessions, session_config
 
-    items = list(sources)
+    items: list[Any] = (
+        [sources] if isinstance(sources, str | os.PathLike | Session) else list(sources)
+    )
     if not items:
         raise ReplayError("no session given")
     sessions: list[Any] = [s for s in items if isinstance(s, Session)]
@@ -75,7 +86,10 @@ def replay_stability(
             msg = f"{p}: a trials table holds no clouds; --stability needs session directories"
             raise ReplayError(msg)
     sessions.extend(open_sessions(paths))
+    opened: list[DamagedTrial] = [d for s in sessions for d in getattr(s, "damaged", ())]
+    refuse_damaged(opened, allow_damaged=allow_damaged)  # before hours of measuring
     configs = [session_config(s, stability, reward) for s in sessions]
+    found: list[DamagedTrial] = []
     table = replay_sessions(
         sessions,
         configs=configs,
@@ -84,11 +98,24 @@ def replay_stability(
         progress=progress,
         cache=cache,
         warn=warn,
+        skip=[str(d.file) for d in opened],
+        damaged=found.append,
     )
+    refuse_damaged(found, allow_damaged=allow_damaged)
     base = load_session_set(sessions)
-    checked = check_columns(table, source=paths[0] if paths else sessions[0].path)
+    checked = check_columns(
+        without_trials(table, found), source=paths[0] if paths else sessions[0].path
+    )
     by_name = {s.name: cfg.to_dict() for s, cfg in zip(sessions, configs, strict=True)}
-    return TrialSet(checked, base.candidates, by_name, base.objects)
+    missing = sorted([*opened, *found], key=lambda d: (d.session, d.trial or -1, str(d.file)))
+    return TrialSet(
+        checked,
+        base.candidates,
+        by_name,
+        base.objects,
+        missing=tuple(missing),
+        sources=(*paths, *(Path(s.path) for s in items if isinstance(s, Session))),
+    )
 
 
 def with_reward(ts: TrialSet, reward: Sequence[str]) -> TrialSet:
@@ -109,7 +136,7 @@ def with_reward(ts: TrialSet, reward: Sequence[str]) -> TrialSet:
 
 
 def load(
-    paths: Iterable[str | Path],
+    paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
     *,
     stability: Sequence[str] = (),
     reward: Sequence[str] = (),
@@ -117,9 +144,16 @@ def load(
     scheduler: str | None = None,
     progress: Progress | None = None,
     cache: MeasureCache | None = None,
+    allow_damaged: bool = False,
 ) -> TrialSet:
-    """What every consumer reads: the trials of ``paths`` under the given overrides."""
-    path_list = [Path(p) for p in paths]
+    """What every consumer reads: the trials of ``paths`` (one path, or several) under the
+    given overrides.
+
+    A trial whose file is missing or damaged raises
+    :class:`~comgrasp.errors.DamagedSessionError` naming each, unless ``allow_damaged``:
+    then those trials are left out and listed in the result's ``missing``.
+    """
+    path_list = as_paths(paths)
     if stability:
         return replay_stability(
             path_list,
@@ -129,8 +163,9 @@ def load(
             scheduler=scheduler,
             progress=progress,
             cache=cache,
+            allow_damaged=allow_damaged,
         )
-    return with_reward(load_trials(path_list), reward)
+    return with_reward(load_trials(path_list, allow_damaged=allow_damaged), reward)
 
 
 def replay_learning(
@@ -156,27 +191,56 @@ def replay_learning(
         raise ReplayError(str(err)) from None
 
 
+def grouping(trials: pl.DataFrame, by: str | None = None) -> Literal["action", "cell"]:
+    """``by`` checked against the sessions' strategies; None follows the strategy (grid
+    sessions by cell, major-axis ones by action), since a grid session's actions are all
+    slot 0 and grouping it by action would pool every cell into one row."""
+    if by not in (None, "action", "cell"):
+        raise ReplayError(f"by must be 'action' or 'cell', got {by!r}")
+    strategies = (
+        set(trials["strategy"].drop_nulls().unique().to_list())
+        if "strategy" in trials.columns
+        else set()
+    )
+    if by is None:
+        if len(strategies) > 1:
+            raise ReplayError(
+                f"sessions of several strategies ({', '.join(sorted(strategies))}): "
+                "summarize them separately or choose the grouping (by=, --by)"
+            )
+        return "cell" if strategies == {"grid"} else "action"
+    if by == "cell" and strategies and "grid" not in strategies:
+        raise ReplayError(
+            "grouping by cell (--by cell) needs a grid session; these are "
+            f"{', '.join(sorted(strategies))} sessions (group them by action)"
+        )
+    return "cell" if by == "cell" else "action"
+
+
 def summarize(
     trials: TrialSet | pl.DataFrame,
     *,
-    by: str = "action",
+    by: str | None = None,
     phase: str = "train",
 ) -> Summary:
-    """The seed's Table 5.1 / 5.2 numbers per action (``by="action"``) or cell (``"cell"``).
+    """The seed's Table 5.1 / 5.2 numbers per action (``by="action"``) or cell (``"cell"``);
+    by default grid sessions by cell and major-axis sessions by action.
 
     Each row: N trials, successes and rate with a Wilson 95% interval, mean reward with SE
     and a 95% interval (reward units), mean dz (m) and mean Theta (deg); ``best`` is a* and
     ``indistinguishable`` the keys whose interval overlaps it. A TrialSet also brings the
-    candidates (never-executed actions show with N = 0). The statistics are of the trials
-    as given: logged, or re-measured by :func:`replay_stability`.
+    candidates (never-executed actions show with N = 0) and its ``missing`` trials (left
+    out, damaged files). The statistics are of the trials as given: logged, or re-measured
+    by :func:`replay_stability`. ``Summary.to_polars()`` gives the rows as a table.
     """
     from comgrasp.analysis.stats import summarize as table_summary
 
-    if by not in ("action", "cell"):
-        raise ReplayError(f"by must be 'action' or 'cell', got {by!r}")
+    table = trials.trials if isinstance(trials, TrialSet) else trials
+    group = grouping(table, by)
     if isinstance(trials, TrialSet):
-        return table_summary(trials.trials, by=by, phase=phase, candidates=trials.candidates)  # type: ignore[arg-type]
-    return table_summary(trials, by=by, phase=phase)  # type: ignore[arg-type]
+        out = table_summary(table, by=group, phase=phase, candidates=trials.candidates)
+        return replace(out, missing=trials.missing)
+    return table_summary(table, by=group, phase=phase)
 
 
 def estimate_com(
@@ -206,6 +270,7 @@ def estimate_com(
 
 __all__ = [
     "estimate_com",
+    "grouping",
     "load",
     "replay_learning",
     "replay_stability",

@@ -4,6 +4,8 @@ of each trial on demand.
 Trial files are opened by the storage layer (:mod:`comgrasp.storage.reader`): listing trials
 reads, per file, only its index (or its ``trials.jsonl`` line), never a cloud payload; a
 damaged file is salvaged by a linear scan and what was lost is listed in ``Session.problems``.
+A trial whose file is missing or lost data is also named in ``Session.damaged``: every
+analysis refuses it unless told to leave it out (``allow_damaged``).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from numpy.typing import NDArray
 from comgrasp import wellknown as wk
 from comgrasp.analysis import trials_schema
 from comgrasp.analysis.tf_buffer import TfBuffer, TransformLookupError
-from comgrasp.errors import SessionError
+from comgrasp.errors import DamagedTrial, SessionError
 from comgrasp.msgs.convert import candidates_of, transforms_of
 from comgrasp.msgs.pointcloud2 import CloudMessage, cloud_of
 from comgrasp.records import GraspCandidate
@@ -66,6 +68,14 @@ def _empty_trials() -> pl.DataFrame:
     return pl.DataFrame(schema=TRIAL_SCHEMA)
 
 
+def _without_file(line: str, path: Path) -> str:
+    """A reader's problem line without the file name it starts with (the caller names it)."""
+    for lead in (f"{path}: ", f"{path}, "):
+        if line.startswith(lead):
+            return line[len(lead) :]
+    return line
+
+
 # --------------------------------------------------------------------------------------------
 # The session
 
@@ -82,16 +92,25 @@ class Session:
             ``comgrasp.config``, ``comgrasp.calibration``, ``comgrasp.object``).
         name: the session name (its directory name); path: its directory.
         problems: what could not be read (one line each, naming the file).
+        damaged: the trials whose file is missing or lost data (file, trial, reason); their
+            rows, where any survived, are salvaged and must not be taken at face value.
 
     Clouds, TF and messages are read on demand: :meth:`cloud`, :meth:`tf`,
     :meth:`candidates`, :meth:`messages`.
     """
 
-    def __init__(self, path: Path, files: list[TrialFile], problems: list[str]) -> None:
+    def __init__(
+        self,
+        path: Path,
+        files: list[TrialFile],
+        problems: list[str],
+        missing: Sequence[tuple[Path, str]] = (),
+    ) -> None:
         self.path = path
         self._files = files
         self._by_trial: dict[int, TrialFile] = {}
         self._tf_buffers: dict[Path, TfBuffer] = {}
+        self._rebuilt: dict[Path, str] = {}
         self.problems = list(problems)
         for index, tf in enumerate(files):
             self.problems.extend(tf.problems)
@@ -107,6 +126,31 @@ class Session:
         for tf in self._files:
             if tf.trial is not None:
                 self._by_trial.setdefault(tf.trial, tf)
+        self.damaged = self._damaged(missing)
+
+    def __repr__(self) -> str:
+        """One line: name, trials, episodes, strategy, path and damage (no arrays)."""
+        episodes = self.trials["episode"].drop_nulls().n_unique() if self.trials.height else 0
+        strategy = self.config.get("strategy")
+        kind = f", {strategy}" if strategy else ""
+        hurt = f", {len(self.damaged)} damaged trial file(s)" if self.damaged else ""
+        return (
+            f"<Session {self.name!r}: {self.trials.height} trials in {episodes} "
+            f"episode(s){kind}{hurt}; {self.path}>"
+        )
+
+    def _damaged(self, missing: Sequence[tuple[Path, str]]) -> list[DamagedTrial]:
+        """Trials whose file is missing, lost data in a salvage, or had its record changed."""
+        out = [DamagedTrial(self.name, p, layout.trial_number(p.name), why) for p, why in missing]
+        for tf in self._files:
+            reasons: list[str] = []
+            if tf.salvaged and tf.scan is not None and not tf.scan.ok:
+                reasons.extend(_without_file(line, tf.path) for line in tf.problems)
+            if tf.path in self._rebuilt:
+                reasons.append(self._rebuilt[tf.path])
+            if reasons:
+                out.append(DamagedTrial(self.name, tf.path, tf.trial, "; ".join(reasons)))
+        return sorted(out, key=lambda d: (-1 if d.trial is None else d.trial, str(d.file)))
 
     @property
     def trial_files(self) -> list[Path]:
@@ -160,6 +204,7 @@ class Session:
                 raw = tf.metadata_record(wk.METADATA_TRIAL, only="json")
             except SessionError as err:  # a changed record: rebuilt from the messages
                 self.problems.append(f"{err}; trial row rebuilt from its messages")
+                self._rebuilt[tf.path] = f"{err.reason}; trial row rebuilt from its messages"
                 raw = None
             row = row_from_record(decode_record_map(raw), TRIAL_SCHEMA) if raw is not None else {}
             if raw is None or row.get("trial") is None:
@@ -310,6 +355,7 @@ class Session:
             "duration_s": (end - start) / 1e9,
             "topics": dict(sorted(topics.items())),
             "problems": list(self.problems),
+            "damaged_trials": [d.to_json() for d in self.damaged],
         }
 
 
@@ -322,8 +368,9 @@ def open_session(path: str | Path) -> Session:
     root = Path(path)
     if root.is_file():
         return Session(root, [open_trial_file(root)], [])
-    files, problems = open_trial_files(root)
-    return Session(root, files, problems)
+    missing: list[tuple[Path, str]] = []
+    files, problems = open_trial_files(root, missing)
+    return Session(root, files, problems, missing)
 
 
 def open_sessions(paths: Iterable[str | Path]) -> list[Session]:
@@ -348,16 +395,32 @@ def trials_table(sessions: Sequence[Session]) -> pl.DataFrame:
     return pl.concat([s.trials for s in sessions], how="diagonal_relaxed")
 
 
-def write_trials(sessions: Sequence[Session], out: str | Path) -> Path:
+def sessions_trialset(sessions: Sequence[Session], *, allow_damaged: bool = False) -> Any:
+    """Every trial of opened sessions (aborted ones too, unchecked) with what the sessions
+    carry beside them: the TrialSet ``comgrasp trials`` writes. Trials of damaged files
+    raise :class:`~comgrasp.errors.DamagedSessionError` unless ``allow_damaged``; then
+    they are left out and listed in ``missing``."""
+    from comgrasp.analysis.trial_tables import refuse_damaged, session_extras, without_trials
+
+    missing = [d for s in sessions for d in s.damaged]
+    refuse_damaged(missing, allow_damaged=allow_damaged)
+    kept = [without_trials(s.trials, s.damaged) for s in sessions]
+    trials = pl.concat(kept, how="diagonal_relaxed") if kept else _empty_trials()
+    return replace(session_extras(sessions), trials=trials, missing=tuple(missing))
+
+
+def write_trials(
+    sessions: Sequence[Session], out: str | Path, *, allow_damaged: bool = False
+) -> Path:
     """Write the trials table as parquet or csv by suffix (deterministic bytes); a parquet
-    file also carries the sessions' configs, objects and candidates."""
-    from comgrasp.analysis.trial_tables import session_extras, write_trialset
+    file also carries the sessions' configs, objects and candidates. A trial left out with
+    ``allow_damaged`` is one row with status ``damaged`` and the reason in ``detail``."""
+    from comgrasp.analysis.trial_tables import write_trialset
 
     target = Path(out)
     if target.suffix.lower() not in (".parquet", ".csv"):
         raise SessionError("output must end in .parquet or .csv", path=target)
-    extra = session_extras(sessions)
-    return write_trialset(replace(extra, trials=trials_table(sessions)), target)
+    return write_trialset(sessions_trialset(sessions, allow_damaged=allow_damaged), target)
 
 
 __all__ = [
@@ -365,6 +428,7 @@ __all__ = [
     "Session",
     "open_session",
     "open_sessions",
+    "sessions_trialset",
     "trials_table",
     "write_trials",
 ]

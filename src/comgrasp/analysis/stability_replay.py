@@ -11,7 +11,7 @@ sorted by (session, episode, trial), so the output bytes do not depend on the en
 from __future__ import annotations
 
 import multiprocessing
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import as_completed as futures_as_completed
 from dataclasses import dataclass
@@ -36,7 +36,13 @@ from comgrasp.analysis.stability import (
     unmeasured,
 )
 from comgrasp.analysis.stability_params import FLOOR_FRAME_BASE, StabilityParams, stability_rng
-from comgrasp.errors import ComgraspError, ReplayError, SessionError
+from comgrasp.errors import (
+    ComgraspError,
+    DamagedFileError,
+    DamagedTrial,
+    ReplayError,
+    SessionError,
+)
 
 if TYPE_CHECKING:
     import numpy.typing as npt
@@ -109,16 +115,22 @@ def open_trial_file(path: str) -> TrialSource:
 
 class TaskResult(NamedTuple):
     """What one task gives back: the measurement and, for a damaged or unreadable trial file,
-    one line naming the file, the trial and what was wrong (None when the file read clean)."""
+    one line naming the file, the trial and what was wrong (None when the file read clean).
+
+    ``damaged``: the file itself is damaged or unreadable (not merely lacking a message, as
+    an aborted trial lacks its lift cloud); ``reason`` is the problem without file and trial.
+    """
 
     file: str
     trial: int
     result: StabilityResult
     problem: str | None
+    damaged: bool = False
+    reason: str = ""
 
 
-def _problem_line(task: TrialTask, reasons: Sequence[str]) -> str:
-    """``FILE, trial N: reason; reason``: the reader's texts without their repeated file name."""
+def _reasons_text(task: TrialTask, reasons: Sequence[str]) -> str:
+    """``reason; reason``: the reader's texts without their repeated file name."""
     texts: list[str] = []
     for reason in reasons:
         for lead in (f"{task.file}, trial {task.trial}, ", f"{task.file}, ", f"{task.file}: "):
@@ -126,7 +138,12 @@ def _problem_line(task: TrialTask, reasons: Sequence[str]) -> str:
                 reason = reason[len(lead) :]
                 break
         texts.append(" ".join(reason.split()))
-    return f"{task.file}, trial {task.trial}: {'; '.join(texts)}"
+    return "; ".join(texts)
+
+
+def _problem_line(task: TrialTask, reasons: Sequence[str]) -> str:
+    """``FILE, trial N: reason; reason``: the reader's texts without their repeated file name."""
+    return f"{task.file}, trial {task.trial}: {_reasons_text(task, reasons)}"
 
 
 def _why(err: ComgraspError) -> str:
@@ -137,15 +154,25 @@ def _why(err: ComgraspError) -> str:
     return str(err)
 
 
+class _Missing(NamedTuple):
+    """What a cloud read lacked: the flag, the reader's reason, and whether the file's bytes
+    were damaged (:class:`~comgrasp.errors.DamagedFileError`) or merely lacked the part."""
+
+    flag: str
+    why: str
+    damaged: bool
+
+
 def _camera_cloud(
     source: TrialSource, trial: int, phase: str, *, need_base: bool
-) -> tuple[npt.NDArray[np.float32], np.ndarray, np.ndarray | None] | tuple[str, str]:
+) -> tuple[npt.NDArray[np.float32], np.ndarray, np.ndarray | None] | _Missing:
     """Points, ``tcp_from_camera`` and (if needed) ``base_from_camera`` at the cloud's stamp,
-    or the flag saying what is missing and the reader's reason."""
+    or what is missing."""
     try:
         msg = source.cloud_message(trial, phase)
     except ComgraspError as err:
-        return FLAG_MISSING_CLOUD, f"{phase} cloud: {_why(err)}"
+        hurt = isinstance(err, DamagedFileError)
+        return _Missing(FLAG_MISSING_CLOUD, f"{phase} cloud: {_why(err)}", hurt)
     frame = msg.frame_id or wk.FRAME_IN_HAND_OPTICAL
     stamp = int(msg.stamp_ns)
     try:
@@ -154,24 +181,32 @@ def _camera_cloud(
             np.asarray(source.tf(wk.FRAME_BASE, frame, stamp, trial=trial)) if need_base else None
         )
     except ComgraspError as err:
-        return FLAG_MISSING_TF, f"{phase} cloud's transform: {_why(err)}"
+        hurt = isinstance(err, DamagedFileError)
+        return _Missing(FLAG_MISSING_TF, f"{phase} cloud's transform: {_why(err)}", hurt)
     return msg.points, tcp_from_camera.astype(np.float64), base_from_camera
 
 
 def _measure(source: TrialSource, task: TrialTask) -> tuple[StabilityResult, str | None]:
     """The measurement and, when a part could not be read or measured, why."""
+    result, why, _ = _measure_checked(source, task)
+    return result, why
+
+
+def _measure_checked(
+    source: TrialSource, task: TrialTask
+) -> tuple[StabilityResult, str | None, bool]:
+    """:func:`_measure`, and whether what could not be read was damaged bytes."""
     if not task.executed:
-        return unmeasured(FLAG_NOT_EXECUTED), None
+        return unmeasured(FLAG_NOT_EXECUTED), None, False
     if task.episode is None or task.episode < 0:
-        return unmeasured(FLAG_UNREADABLE), None
+        return unmeasured(FLAG_UNREADABLE), None, False
     need_base = task.params.floor_frame == FLOOR_FRAME_BASE
     grasp = _camera_cloud(source, task.trial, "grasp", need_base=need_base)
+    if isinstance(grasp, _Missing):
+        return unmeasured(grasp.flag), grasp.why, grasp.damaged
     lift = _camera_cloud(source, task.trial, "lift", need_base=need_base)
-    if isinstance(grasp[0], str):
-        return unmeasured(grasp[0]), str(grasp[1])
-    if isinstance(lift[0], str):
-        return unmeasured(lift[0]), str(lift[1])
-    assert len(grasp) == 3 and len(lift) == 3
+    if isinstance(lift, _Missing):
+        return unmeasured(lift.flag), lift.why, lift.damaged
     try:
         result = measure_stability(
             grasp[0],
@@ -184,8 +219,8 @@ def _measure(source: TrialSource, task: TrialTask) -> tuple[StabilityResult, str
             base_from_camera_lift=lift[2],
         )
     except ValueError as err:
-        return unmeasured(FLAG_UNREADABLE), f"cannot measure the clouds: {err}"
-    return result, None
+        return unmeasured(FLAG_UNREADABLE), f"cannot measure the clouds: {err}", False
+    return result, None, False
 
 
 def measure_trial(source: TrialSource, task: TrialTask) -> StabilityResult:
@@ -202,16 +237,28 @@ def replay_trial_file(
         source = opener(task.file)
     except (ComgraspError, OSError, ValueError) as err:
         why = _why(err) if isinstance(err, ComgraspError) else getattr(err, "strerror", None)
-        line = _problem_line(task, [f"cannot open: {why or err}"])
-        return TaskResult(task.file, task.trial, unmeasured(FLAG_UNREADABLE), line)
+        reasons = [f"cannot open: {why or err}"]
+        return TaskResult(
+            task.file,
+            task.trial,
+            unmeasured(FLAG_UNREADABLE),
+            _problem_line(task, reasons),
+            damaged=True,
+            reason=_reasons_text(task, reasons),
+        )
     found = [str(p) for p in getattr(source, "problems", ())]
     try:
-        result, why = _measure(source, task)
+        result, why, hurt = _measure_checked(source, task)
     except (ComgraspError, OSError) as err:
-        result, why = unmeasured(FLAG_UNREADABLE), str(err)
+        result, why, hurt = unmeasured(FLAG_UNREADABLE), str(err), True
     reasons = [*found, *([] if why is None else [why])]
     return TaskResult(
-        task.file, task.trial, result, _problem_line(task, reasons) if reasons else None
+        task.file,
+        task.trial,
+        result,
+        _problem_line(task, reasons) if reasons else None,
+        damaged=bool(getattr(source, "damaged", ())) or hurt,  # lost data, not a note
+        reason=_reasons_text(task, reasons),
     )
 
 
@@ -241,10 +288,23 @@ def session_seed(session: SessionLike) -> int:
     return seed
 
 
-def _tasks(session: SessionLike, params: StabilityParams, seed: int) -> list[TrialTask]:
+def _kept_trials(session: SessionLike, skip: Collection[str]) -> pl.DataFrame:
+    """The session's trials without the rows of the files in ``skip`` (full paths)."""
+    if not skip or "file" not in session.trials.columns:
+        return session.trials
+    wanted = {str(f) for f in skip}
+    names = sorted(p.name for p in session.trial_files if str(p) in wanted)
+    if not names:
+        return session.trials
+    return session.trials.filter(~pl.col("file").is_in(names).fill_null(False))
+
+
+def _tasks(
+    session: SessionLike, params: StabilityParams, seed: int, skip: Collection[str] = ()
+) -> list[TrialTask]:
     files = {p.name: p for p in session.trial_files}
     tasks: list[TrialTask] = []
-    for row in session.trials.iter_rows(named=True):
+    for row in _kept_trials(session, skip).iter_rows(named=True):
         name = row.get("file")
         path = files.get(str(name)) if name is not None else None
         if path is None:
@@ -357,10 +417,12 @@ def _task_results(
     cache: MeasureCache | None,
     progress: Callable[[int, int], None] | None,
     warn: Callable[[str], None] | None = None,
+    damaged: Callable[[TaskResult], None] | None = None,
 ) -> dict[str, StabilityResult]:
     """Measurements of every task by file: cached ones read, the others measured (and cached
     unless the file was damaged: a later run says so again). ``warn`` gets one line per
-    damaged or unreadable file, in task order."""
+    damaged or unreadable file, in task order; with ``damaged``, a file whose bytes are
+    damaged goes there instead of to ``warn``."""
     results: dict[str, StabilityResult] = {}
     keys: dict[str, str] = {}
     todo: list[TrialTask] = []
@@ -388,20 +450,25 @@ def _task_results(
         if scheduler and todo
         else _run_local(todo, workers, opener)
     )
-    problems: dict[str, str] = {}
-    for file, _trial, result, problem in stream:
+    problems: dict[str, TaskResult] = {}
+    for done in stream:
+        file, result = done.file, done.result
         results[file] = result
-        if problem is not None:
-            problems[file] = problem
+        if done.problem is not None:
+            problems[file] = done
         elif cache is not None and file in keys and result.flag != FLAG_UNREADABLE:
             cache.put(keys[file], result)
         if progress is not None:
             progress(len(results), total)
-    if warn is not None:
-        for task in tasks:
-            if task.file in problems:
-                flag = results[task.file].flag or "no flag"
-                warn(f"{problems[task.file]} (trial flagged {flag}, the others kept)")
+    for task in tasks:
+        hit = problems.get(task.file)
+        if hit is None or hit.problem is None:
+            continue
+        if damaged is not None and hit.damaged:
+            damaged(hit)
+        elif warn is not None:
+            flag = results[task.file].flag or "no flag"
+            warn(f"{hit.problem} (trial flagged {flag}, the others kept)")
     return results
 
 
@@ -417,6 +484,8 @@ def replay_sessions(
     opener: Callable[[str], TrialSource] = open_trial_file,
     cache: MeasureCache | None = None,
     warn: Callable[[str], None] | None = None,
+    skip: Collection[str] = (),
+    damaged: Callable[[DamagedTrial], None] | None = None,
 ) -> pl.DataFrame:
     """Replay every trial of opened sessions into one whole trials table.
 
@@ -426,7 +495,11 @@ def replay_sessions(
     processes (1: in this process), or ``scheduler`` (``tcp://host:port``) for a Dask
     cluster, one task per trial file; ``cache`` skips measurements done before. Rows sorted
     by (session, episode, trial); the bytes do not depend on the engine. ``warn`` gets one
-    line per damaged trial file (file, trial, reason); its trial is flagged, the rest kept.
+    line per trial file that could not be measured (file, trial, reason); its trial is
+    flagged, the rest kept. ``skip``: trial files (full paths) the caller leaves out:
+    neither read nor in the table. ``damaged``: where given, gets each trial whose file's
+    bytes turned out damaged while its clouds were read (instead of ``warn``), so the
+    caller can refuse or leave it out.
     """
     if workers < 1:
         msg = f"--workers must be >= 1, got {workers}"
@@ -436,9 +509,17 @@ def replay_sessions(
     all_tasks: list[TrialTask] = []
     per_session: list[list[TrialTask]] = []
     seen: set[str] = set()
+    names: dict[str, str] = {}  # trial file -> its session's name
+
+    def on_damaged(found: TaskResult) -> None:
+        if damaged is not None:
+            name = names.get(found.file, "")
+            damaged(DamagedTrial(name, Path(found.file), found.trial, found.reason))
+
     for session, cfg in zip(sessions, configs, strict=True):
-        tasks = _tasks(session, cfg.stability, session_seed(session))
+        tasks = _tasks(session, cfg.stability, session_seed(session), skip)
         for task in tasks:
+            names[task.file] = session.name
             if task.file in seen:
                 msg = f"{task.file}: trial file given twice"
                 raise ReplayError(msg)
@@ -453,10 +534,12 @@ def replay_sessions(
         cache=cache,
         progress=progress,
         warn=warn,
+        damaged=on_damaged if damaged is not None else None,
     )
     frames: list[pl.DataFrame] = []
     for session, cfg, tasks in zip(sessions, configs, per_session, strict=True):
-        trials = session.trials.with_columns(pl.lit(session.name).alias("session"))
+        kept = _kept_trials(session, skip)
+        trials = kept.with_columns(pl.lit(session.name).alias("session"))
         frames.append(replayed_trials(trials, [results[t.file] for t in tasks], cfg))
     if not frames:
         return pl.DataFrame(schema=OUTPUT_SCHEMA)

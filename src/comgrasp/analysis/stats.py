@@ -23,7 +23,7 @@ import polars as pl
 from scipy import stats as sps
 
 from comgrasp.analysis.reward import REGIME_STABLE, REGIMES, compute_rewards
-from comgrasp.errors import ReplayError
+from comgrasp.errors import DamagedTrial, ReplayError
 
 Key = int | tuple[int, int]
 By = Literal["action", "cell"]
@@ -125,13 +125,32 @@ def _pair(p: tuple[float, float] | None) -> list[float] | None:
 
 @dataclass(frozen=True, slots=True)
 class Summary:
-    """Rows per key, the chosen a* and the keys that cannot be told apart from it."""
+    """Rows per key, the chosen a* and the keys that cannot be told apart from it.
+
+    ``missing``: trials left out because their file is missing or damaged (empty unless
+    the caller allowed it); the statistics are of the other trials.
+    """
 
     by: By
     phase: str | None
     rows: tuple[GroupStats, ...]
     best: Key | None
     indistinguishable: tuple[Key, ...]
+    missing: tuple[DamagedTrial, ...] = ()
+
+    def __repr__(self) -> str:
+        """One line: grouping, phase, keys, trials, a* and its ties (no arrays)."""
+
+        def text(key: Key | None) -> str:
+            return "none" if key is None else str(key)
+
+        ties = ", ".join(text(k) for k in self.indistinguishable) or "none"
+        lost = f"; {len(self.missing)} trial(s) missing (damaged files)" if self.missing else ""
+        return (
+            f"<Summary by {self.by} ({self.phase or 'every phase'}): {len(self.rows)} "
+            f"{self.by}s, {sum(r.n for r in self.rows)} trials, a* = {text(self.best)}, "
+            f"cannot be told apart from a*: {ties}{lost}>"
+        )
 
     def to_json(self) -> dict[str, Any]:
         """The object ``comgrasp summary --json`` prints."""
@@ -145,7 +164,64 @@ class Summary:
             "best": k(self.best),
             "indistinguishable": [k(x) for x in self.indistinguishable],
             "rows": [r.to_json() for r in self.rows],
+            "missing_trials": [m.to_json() for m in self.missing],
         }
+
+    def to_polars(self) -> pl.DataFrame:
+        """One row per key, units in the column names (dz in mm, pitch in deg): the table a
+        notebook shows. ``best`` / ``indistinguishable`` mark a* and its ties; a value not
+        measured is null."""
+        key_cols: dict[str, list[Any]]
+        if self.by == "cell":
+            key_cols = {
+                "cell_i": [r.key[0] if isinstance(r.key, tuple) else None for r in self.rows],
+                "cell_j": [r.key[1] if isinstance(r.key, tuple) else None for r in self.rows],
+            }
+        else:
+            key_cols = {"action": [r.key for r in self.rows]}
+
+        def pick(values: list[Any]) -> list[Any]:
+            return [
+                None if v is None or (isinstance(v, float) and math.isnan(v)) else v for v in values
+            ]
+
+        def scaled(m: list[MetricSummary], attr: str, scale: float) -> list[Any]:
+            return pick([None if getattr(x, attr) is None else scale * getattr(x, attr) for x in m])
+
+        def ends(pairs: list[tuple[float, float] | None], i: int, scale: float = 1.0) -> list[Any]:
+            return pick([None if p is None else scale * p[i] for p in pairs])
+
+        rows = self.rows
+        ties = set(self.indistinguishable)
+        data: dict[str, list[Any]] = {
+            **key_cols,
+            "n": [r.n for r in rows],
+            "valid": [r.valid for r in rows],
+            "invalid_reason": [r.invalid_reason for r in rows],
+            "successes": [r.successes for r in rows],
+            "success_rate": pick([r.success_rate for r in rows]),
+            "success_wilson95_lo": ends([r.success_wilson95 for r in rows], 0),
+            "success_wilson95_hi": ends([r.success_wilson95 for r in rows], 1),
+            "reward_mean": scaled([r.reward for r in rows], "mean", 1.0),
+            "reward_se": scaled([r.reward for r in rows], "se", 1.0),
+            "reward_ci95_lo": ends([r.reward.ci95 for r in rows], 0),
+            "reward_ci95_hi": ends([r.reward.ci95 for r in rows], 1),
+            "dz_mean_mm": scaled([r.dz for r in rows], "mean", 1000.0),
+            "dz_se_mm": scaled([r.dz for r in rows], "se", 1000.0),
+            "dpitch_mean_deg": scaled([r.dpitch for r in rows], "mean", 1.0),
+            "dpitch_se_deg": scaled([r.dpitch for r in rows], "se", 1.0),
+            "best": [r.key == self.best for r in rows],
+            "indistinguishable": [r.key in ties for r in rows],
+        }
+        types: dict[str, Any] = {"valid": pl.Boolean, "invalid_reason": pl.String}
+        types.update(dict.fromkeys(("best", "indistinguishable"), pl.Boolean))
+        types.update(dict.fromkeys((*key_cols, "n", "successes"), pl.Int64))
+        schema = {c: types.get(c, pl.Float64) for c in data}
+        return pl.DataFrame(data, schema=schema)
+
+    def to_pandas(self) -> Any:
+        """:meth:`to_polars` as a pandas DataFrame (needs pandas and pyarrow)."""
+        return self.to_polars().to_pandas()
 
 
 def _neg_inf_if_none(x: float | None) -> float:

@@ -12,9 +12,10 @@ changed, Kendall tau of the ranking.
 from __future__ import annotations
 
 import itertools
+import os
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,9 +25,18 @@ from comgrasp.analysis.ablation import AblationGrid, ablate_trialset
 from comgrasp.analysis.measure_cache import MeasureCache
 from comgrasp.analysis.session_config import SessionConfig
 from comgrasp.analysis.stability_params import StabilityParams, field_names
-from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, TrialSet, check_columns, load_trials
+from comgrasp.analysis.trial_tables import (
+    TABLE_SUFFIXES,
+    TrialSet,
+    as_paths,
+    check_columns,
+    load_trials,
+    missing_item,
+    refuse_damaged,
+    without_trials,
+)
 from comgrasp.assignments import split_assignments
-from comgrasp.errors import ReplayError
+from comgrasp.errors import DamagedTrial, ReplayError
 
 Progress = Callable[[str, int, int], None]
 
@@ -91,18 +101,63 @@ def _stability_columns(frame: pl.DataFrame, index: int, params: StabilityParams)
     return frame.with_columns(cols)
 
 
+def _sweep_grids(
+    grid: AblationGrid | None,
+    stability: StabilityGrid | Sequence[str] | str | None,
+    alpha: str | Sequence[float] | None,
+    gamma: str | Sequence[float] | None,
+    reward: Sequence[str] | str,
+) -> tuple[AblationGrid, StabilityGrid | None]:
+    """The two grids from either objects or the CLI's strings (one grammar for both)."""
+    try:
+        if grid is None:
+            grid = AblationGrid.parse(alpha=alpha, gamma=gamma, reward=reward or None)
+        elif alpha is not None or gamma is not None or reward:
+            msg = "give either grid= or alpha/gamma/reward strings, not both"
+            raise ReplayError(msg)
+        if isinstance(stability, str):
+            stability = [stability]
+        if stability is not None and not isinstance(stability, StabilityGrid):
+            stability = StabilityGrid.parse(list(stability))
+    except ValueError as err:
+        raise ReplayError(str(err)) from None
+    return grid, stability
+
+
+def _with_missing(frame: pl.DataFrame, missing: Sequence[DamagedTrial]) -> pl.DataFrame:
+    """A ``missing_trials`` column (the trials left out of each session, as
+    ``SESSION trial N (FILE)`` joined by "; ", "" for none) when any trial was left out; the
+    column is absent otherwise."""
+    if not missing or not frame.height:
+        return frame
+    by_session: dict[str, list[str]] = {}
+    for m in missing:
+        by_session.setdefault(m.session, []).append(missing_item(m))
+    text = {k: "; ".join(v) for k, v in by_session.items()}
+    col = pl.col("session").replace_strict(text, default="", return_dtype=pl.String)
+    return frame.with_columns(col.alias("missing_trials"))
+
+
 def ablate(
-    paths: Sequence[str | Path],
-    grid: AblationGrid,
-    stability: StabilityGrid | None = None,
+    source: TrialSet | str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
+    grid: AblationGrid | None = None,
+    stability: StabilityGrid | Sequence[str] | str | None = None,
     *,
+    alpha: str | Sequence[float] | None = None,
+    gamma: str | Sequence[float] | None = None,
+    reward: Sequence[str] | str = (),
     workers: int = 1,
     scheduler: str | None = None,
     cache: MeasureCache | None = None,
     progress: Progress | None = None,
     timings: dict[str, float] | None = None,
+    allow_damaged: bool = False,
 ) -> pl.DataFrame:
     """One row per (session, stability configuration, reward/learning configuration).
+
+    ``source``: a TrialSet (``load_trials``), one path or several. The sweep is ``grid`` and
+    ``stability``, or the strings of ``comgrasp ablate``: ``alpha="0.01,0.05"``,
+    ``reward=["r_drop=-500,-1000"]``, ``stability=["sor_k=8,16"]``.
 
     Columns: every swept parameter (alpha, gamma, each reward constant, each stability
     parameter), ``stability_config``, the best action (or cell) and its Q, the recorded
@@ -110,11 +165,20 @@ def ablate(
     stability values the recorded metrics are used (tables accepted); with them the clouds
     of every session are re-measured (session directories only, all recorded with the same
     stability parameters). ``timings`` (if given) accumulates seconds per phase: ``load``,
-    ``measure`` (cache look-ups included), ``sweep``.
+    ``measure`` (cache look-ups included), ``sweep``. Trials whose file is missing or
+    damaged raise :class:`~comgrasp.errors.DamagedSessionError` unless ``allow_damaged``
+    (or the TrialSet already left them out); then a ``missing_trials`` column names them.
     """
+    grid, stability = _sweep_grids(grid, stability, alpha, gamma, reward)
     clock = timings if timings is not None else {}
     t0 = time.perf_counter()
-    recorded = load_trials(paths)
+    if isinstance(source, TrialSet):
+        recorded = source
+        allow_damaged = allow_damaged or bool(source.missing)
+        paths: list[Path] = list(source.sources)
+    else:
+        paths = as_paths(source)
+        recorded = load_trials(paths, allow_damaged=allow_damaged)
     names = recorded.trials.get_column("session").unique(maintain_order=True).to_list()
     configs = {
         str(n): SessionConfig.from_mapping(recorded.configs.get(str(n)), source=f"session {n}")
@@ -131,7 +195,11 @@ def ablate(
             _stability_columns(frame.filter(pl.col("session") == n), 0, configs[str(n)].stability)
             for n in names
         ]
-        return _ordered(pl.concat(parts, how="diagonal_relaxed"))
+        return _with_missing(_ordered(pl.concat(parts, how="diagonal_relaxed")), recorded.missing)
+    if not paths:
+        msg = "a stability sweep re-measures clouds: give session directories (this TrialSet "
+        msg += "does not say where it was read from)"
+        raise ReplayError(msg)
     for p in paths:
         path = Path(p)
         if path.is_file() and path.suffix.lower() in TABLE_SUFFIXES:
@@ -148,6 +216,11 @@ def ablate(
     t0 = time.perf_counter()
     sessions = open_sessions(paths)
     _tick(clock, "load", t0)
+    opened = [d for s in sessions for d in s.damaged]
+    refuse_damaged(opened, allow_damaged=allow_damaged)
+    skip = [str(d.file) for d in opened]
+    missing: dict[tuple[str, str], DamagedTrial] = {(d.session, str(d.file)): d for d in opened}
+    missing.update({(d.session, str(d.file)): d for d in recorded.missing})
     frames: list[pl.DataFrame] = []
     done_tables: dict[StabilityParams, pl.DataFrame] = {}  # "0.003" and "3e-3": one pass
     for index, params in enumerate(variants):
@@ -160,14 +233,21 @@ def ablate(
         t0 = time.perf_counter()
         table = done_tables.get(params)
         if table is None:
-            table = done_tables[params] = replay_sessions(
+            found: list[DamagedTrial] = []
+            table = replay_sessions(
                 sessions,
                 configs=cfgs,
                 workers=workers,
                 scheduler=scheduler,
                 cache=cache,
                 progress=measured,
+                skip=skip,
+                damaged=found.append,
             )
+            refuse_damaged(found, allow_damaged=allow_damaged)
+            missing.update({(d.session, str(d.file)): d for d in found})
+            skip.extend(str(d.file) for d in found)  # read once, named once
+            table = done_tables[params] = without_trials(table, list(missing.values()))
         _tick(clock, "measure", t0)
         t0 = time.perf_counter()
         trials = check_columns(table, source=Path(paths[0]))
@@ -177,12 +257,15 @@ def ablate(
             {s.name: c.to_dict() for s, c in zip(sessions, cfgs, strict=True)},
             recorded.objects,
         )
-        frame = ablate_trialset(remeasured, grid, baseline=recorded)
+        # the baseline without exactly the trials the re-measurement lacks
+        baseline = replace(recorded, trials=without_trials(recorded.trials, list(missing.values())))
+        frame = ablate_trialset(remeasured, grid, baseline=baseline)
         frames.append(_stability_columns(frame, index, params))
         _tick(clock, "sweep", t0)
         if progress is not None:
             progress("sweeping", index + 1, len(variants))
-    return _ordered(pl.concat(frames, how="diagonal_relaxed"))
+    lost = sorted(missing.values(), key=lambda d: (d.session, d.trial or -1, str(d.file)))
+    return _with_missing(_ordered(pl.concat(frames, how="diagonal_relaxed")), lost)
 
 
 def _tick(clock: dict[str, float], phase: str, start: float) -> None:

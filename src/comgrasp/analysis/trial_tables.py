@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -22,7 +23,7 @@ import polars as pl
 from comgrasp.analysis.legacy_files import is_legacy_csv, read_legacy_csv
 from comgrasp.analysis.legacy_log import legacy_candidates_table, legacy_trials_table
 from comgrasp.analysis.trials_schema import DEFAULTS, REQUIRED, SCHEMA, UNIT_RENAMES, validate
-from comgrasp.errors import ImportDataError, SessionError
+from comgrasp.errors import DamagedSessionError, DamagedTrial, ImportDataError, SessionError
 
 #: Columns every trial table must have, with their polars types (see trials_schema).
 REQUIRED_COLUMNS: dict[str, pl.DataType] = {n: SCHEMA[n]() for n in REQUIRED}
@@ -34,9 +35,13 @@ OPTIONAL_COLUMNS: dict[str, tuple[pl.DataType, Any]] = {
 
 TABLE_SUFFIXES = (".parquet", ".csv")
 
+#: Status of a written table's row standing for a trial whose file is missing or damaged
+#: (left out at the user's request): ``detail`` says why, ``flag`` is ``unreadable``.
+STATUS_DAMAGED = "damaged"
+
 #: Trial statuses that took no (or no whole) part in learning: left out of every analysis.
 #: ``incomplete``: the lab ended the trial but a part (action, outcome) never arrived.
-SKIPPED_STATUSES = ("aborted", "incomplete")
+SKIPPED_STATUSES = ("aborted", "incomplete", STATUS_DAMAGED)
 
 _log = logging.getLogger("comgrasp.analysis")
 
@@ -56,6 +61,124 @@ class TrialSet:
     objects: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: Trials left out and why (also logged as warnings, which the CLI prints).
     notes: tuple[str, ...] = ()
+    #: Trials left out because their file is missing or damaged (only where the caller
+    #: allowed it, ``allow_damaged=True``): file, trial and reason of each.
+    missing: tuple[DamagedTrial, ...] = ()
+    #: The paths the trials were read from (a stability sweep re-opens them for the clouds).
+    sources: tuple[Path, ...] = ()
+
+    def __repr__(self) -> str:
+        """One line: how many trials of how many sessions, and what is missing."""
+        names = (
+            self.trials.get_column("session").unique(maintain_order=True).to_list()
+            if "session" in self.trials.columns
+            else []
+        )
+        shown = ", ".join(str(n) for n in names[:3]) + (", ..." if len(names) > 3 else "")
+        lost = f"; {len(self.missing)} trial(s) missing (damaged files)" if self.missing else ""
+        return (
+            f"<TrialSet: {self.trials.height} trials of {len(names)} session(s)"
+            f"{f' ({shown})' if shown else ''}{lost}>"
+        )
+
+
+def as_paths(paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]]) -> list[Path]:
+    """One path (str or Path) or several as a list of Paths: ``load_trials("sessions/x")``
+    must not read the string as a sequence of one-letter paths."""
+    if isinstance(paths, str | os.PathLike):
+        return [Path(paths)]
+    return [Path(p) for p in paths]
+
+
+def refuse_damaged(missing: Sequence[DamagedTrial], *, allow_damaged: bool) -> None:
+    """The one rule: trials with a missing or damaged file stop an analysis (a
+    :class:`~comgrasp.errors.DamagedSessionError` naming each) unless the caller allowed
+    leaving them out; then each is logged as a warning and the result lists them."""
+    if not missing:
+        return
+    if not allow_damaged:
+        raise DamagedSessionError(missing)
+    for item in missing:
+        _log.warning("left out: %s", item.line())
+
+
+def missing_item(m: DamagedTrial) -> str:
+    """``SESSION trial N (FILE)``: one missing trial as every output names it."""
+    return f"{m.session} trial {'?' if m.trial is None else m.trial} ({m.file.name})"
+
+
+def missing_note(missing: Sequence[DamagedTrial] | Sequence[str]) -> str:
+    """The sentence every output carries when trials were left out ("" when none): how
+    many, and which (session, trial, file; or the items as :func:`missing_item` gives
+    them), so no one takes the numbers for all trials."""
+    if not missing:
+        return ""
+    items = [m if isinstance(m, str) else missing_item(m) for m in missing]
+    n = len(items)
+    which = (
+        f"{n} trials left out because their files are"
+        if n > 1
+        else "1 trial left out because its file is"
+    )
+    return f"missing trials: {which} missing or damaged: {'; '.join(items)}"
+
+
+def without_trials(trials: pl.DataFrame, missing: Sequence[DamagedTrial]) -> pl.DataFrame:
+    """``trials`` without the rows of the ``missing`` trials (matched by session and file)."""
+    if not missing or trials.height == 0 or "file" not in trials.columns:
+        return trials
+    drop = pl.DataFrame(
+        {"session": [m.session for m in missing], "file": [m.file.name for m in missing]},
+        schema={"session": pl.String, "file": pl.String},
+    )
+    return trials.join(drop, on=["session", "file"], how="anti", nulls_equal=False)
+
+
+def damaged_rows(missing: Sequence[DamagedTrial]) -> pl.DataFrame:
+    """One trials-table row per missing trial, as a written table carries them: status
+    ``damaged``, the reason in ``detail``, flag ``unreadable`` and every metric NaN (not
+    measured), so pandas and polars users see what is missing and why."""
+    from comgrasp.analysis.stability import FLAG_UNREADABLE
+    from comgrasp.analysis.trials_schema import MEASURED, build_row, frame
+
+    rows = []
+    for m in missing:
+        row = build_row(
+            {
+                "session": m.session,
+                "trial": m.trial,
+                "status": STATUS_DAMAGED,
+                "detail": m.reason,
+                "flag": FLAG_UNREADABLE,
+                "file": m.file.name,
+            }
+        )
+        row.update({n: math.nan for n in MEASURED if SCHEMA[n] is pl.Float64})
+        rows.append(row)
+    return frame(rows)
+
+
+def _split_damaged(df: pl.DataFrame, path: Path) -> tuple[pl.DataFrame, tuple[DamagedTrial, ...]]:
+    """A read table's rows of missing trials (status ``damaged``) apart from the others."""
+    if "status" not in df.columns or df.get_column("status").dtype != pl.String:
+        return df, ()
+    hit = pl.col("status") == STATUS_DAMAGED
+    bad = df.filter(hit)
+    if bad.height == 0:
+        return df, ()
+    out = []
+    for row in bad.iter_rows(named=True):
+        trial = row.get("trial")
+        session = str(row.get("session") or path.stem)
+        out.append(
+            DamagedTrial(
+                session,
+                Path(session) / str(row.get("file") or "?"),  # the session's file, as named
+                None if trial is None else int(trial),
+                str(row.get("detail") or "file missing or damaged"),
+            )
+        )
+    return df.filter(~hit.fill_null(False)), tuple(out)
 
 
 def _incomplete_notes(df: pl.DataFrame, name: str) -> list[str]:
@@ -127,20 +250,27 @@ def write_trialset(ts: TrialSet, out: str | Path) -> Path:
     if suffix not in TABLE_SUFFIXES:
         raise ImportDataError(f"output must end in {' or '.join(TABLE_SUFFIXES)}", path=target)
     target.parent.mkdir(parents=True, exist_ok=True)
+    trials = ts.trials
+    if ts.missing:  # the trials left out travel with the table, one row each
+        trials = pl.concat([trials, damaged_rows(ts.missing)], how="diagonal_relaxed")
+        trials = trials.sort(["session", "trial"], nulls_last=True, maintain_order=True)
     if suffix == ".parquet":
-        ts.trials.write_parquet(
+        trials.write_parquet(
             target,
             compression="zstd",
             statistics=True,
             metadata={TABLE_METADATA_KEY: _metadata_json(ts)},
         )
     else:
-        ts.trials.write_csv(target, float_precision=None)
+        trials.write_csv(target, float_precision=None)
     return target
 
 
 def read_trialset(path: str | Path) -> TrialSet:
-    """Read one .parquet/.csv trials table, checked, with what its file metadata carries."""
+    """Read one .parquet/.csv trials table, checked, with what its file metadata carries.
+
+    Rows of trials the table's writer left out (status ``damaged``) come back as
+    ``missing``, not as trials."""
     p = Path(path)
     meta: str | None = None
     try:
@@ -159,7 +289,8 @@ def read_trialset(path: str | Path) -> TrialSet:
     except Exception as err:  # polars' parse errors share no base
         raise ImportDataError(f"cannot parse: {err}", path=p) from None
     cands, configs, objects = _from_metadata(meta, p)
-    return TrialSet(check_columns(df, source=p), cands, configs, objects)
+    df, missing = _split_damaged(df, p)
+    return TrialSet(check_columns(df, source=p), cands, configs, objects, missing=missing)
 
 
 def read_table(path: str | Path) -> pl.DataFrame:
@@ -208,11 +339,21 @@ def session_extras(sessions: Sequence[Any]) -> TrialSet:
 
 
 def load_session_set(sessions: Sequence[Any]) -> TrialSet:
-    """Opened sessions as one checked TrialSet (trials, candidates, configs, objects)."""
-    tables = [check_columns(s.trials, source=s.path, session=s.name) for s in sessions]
+    """Opened sessions as one checked TrialSet (trials, candidates, configs, objects).
+
+    The trials of damaged files (``Session.damaged``) are left out and listed in
+    ``missing``; whether that is allowed is the caller's to decide
+    (:func:`refuse_damaged`)."""
+    missing = tuple(d for s in sessions for d in getattr(s, "damaged", ()))
+    tables = [
+        check_columns(
+            without_trials(s.trials, getattr(s, "damaged", ())), source=s.path, session=s.name
+        )
+        for s in sessions
+    ]
     trials = pl.concat(tables, how="diagonal_relaxed") if tables else pl.DataFrame()
     notes = tuple(n for s in sessions for n in _incomplete_notes(s.trials, s.name))
-    return replace(session_extras(sessions), trials=trials, notes=notes)
+    return replace(session_extras(sessions), trials=trials, notes=notes, missing=missing)
 
 
 def _load_sessions(
@@ -232,13 +373,21 @@ def _read_legacy(path: Path) -> TrialSet:
     return TrialSet(trials, legacy_candidates_table(log), {log.session: dict(log.config)}, {})
 
 
-def load_trials(paths: Iterable[str | Path]) -> TrialSet:
-    """Load every PATH (trial table file, session directory, folder of sessions, .mcap file).
+def load_trials(
+    paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
+    *,
+    allow_damaged: bool = False,
+) -> TrialSet:
+    """Load every PATH (trial table file, session directory, folder of sessions, .mcap file);
+    one path may be given alone.
 
     A ``.csv`` in the legacy per-episode layout (:mod:`comgrasp.analysis.legacy_log`) is mapped
-    in memory exactly as ``comgrasp import csv`` would record it.
+    in memory exactly as ``comgrasp import csv`` would record it. A trial whose file is
+    missing or damaged (or that a table says was left out) raises
+    :class:`~comgrasp.errors.DamagedSessionError` naming each, unless ``allow_damaged``:
+    then those trials are left out and listed in ``missing``.
     """
-    path_list = [Path(p) for p in paths]
+    path_list = as_paths(paths)
     if not path_list:
         raise ImportDataError("no input path given")
     tables: list[pl.DataFrame] = []
@@ -246,6 +395,7 @@ def load_trials(paths: Iterable[str | Path]) -> TrialSet:
     configs: dict[str, dict[str, Any]] = {}
     objects: dict[str, dict[str, Any]] = {}
     notes: list[str] = []
+    missing: list[DamagedTrial] = []
     for p in path_list:
         if not p.exists():
             raise ImportDataError("no such file or directory", path=p)
@@ -264,6 +414,7 @@ def load_trials(paths: Iterable[str | Path]) -> TrialSet:
                 cand_rows.extend(table.candidates.to_dicts())
             configs.update(table.configs)
             objects.update(table.objects)
+            missing.extend(table.missing)
             continue
         t, c, extra = _load_sessions([p])
         tables.extend(t)
@@ -271,13 +422,17 @@ def load_trials(paths: Iterable[str | Path]) -> TrialSet:
         configs.update(extra.configs)
         objects.update(extra.objects)
         notes.extend(extra.notes)
+        missing.extend(extra.missing)
+    refuse_damaged(missing, allow_damaged=allow_damaged)
     if not tables:
         raise ImportDataError("no trials found", path=path_list[0])
     trials = pl.concat(tables, how="diagonal_relaxed")
     candidates = pl.DataFrame(cand_rows) if cand_rows else None
     for note in notes:
         _log.warning("note: %s", note)
-    return TrialSet(trials, candidates, configs, objects, tuple(notes))
+    return TrialSet(
+        trials, candidates, configs, objects, tuple(notes), tuple(missing), tuple(path_list)
+    )
 
 
 def synthetic_trials(
@@ -365,17 +520,24 @@ __all__ = [
     "OPTIONAL_COLUMNS",
     "REQUIRED_COLUMNS",
     "SKIPPED_STATUSES",
+    "STATUS_DAMAGED",
     "TABLE_METADATA_KEY",
     "TABLE_SUFFIXES",
     "UNIT_RENAMES",
     "TrialSet",
+    "as_paths",
     "check_columns",
+    "damaged_rows",
     "has_outcome",
     "load_session_set",
     "load_trials",
+    "missing_item",
+    "missing_note",
     "read_table",
     "read_trialset",
+    "refuse_damaged",
     "session_extras",
     "synthetic_trials",
+    "without_trials",
     "write_trialset",
 ]

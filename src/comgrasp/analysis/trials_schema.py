@@ -66,7 +66,13 @@ COLUMNS: Final[tuple[Column, ...]] = (
     Column("regime", pl.String, "", "'stable', 'unstable', 'drop' or 'invalid'"),
     Column("flag", pl.String, "", "why a metric could not be measured ('' when measured)"),
     Column("valid", pl.Boolean, "", "outcome record: the candidate was valid and executed"),
-    Column("status", pl.String, "", "'complete', 'aborted' or 'salvaged'"),
+    Column(
+        "status",
+        pl.String,
+        "",
+        "'complete', 'aborted', 'incomplete', 'salvaged'; 'damaged': a written table's row "
+        "for a trial left out because its file is missing or damaged (why: detail)",
+    ),
     Column("detail", pl.String, "", "free text of the trial's end event"),
     Column("file", pl.String, "", "trial file (or source line) the row comes from"),
 )

@@ -129,12 +129,33 @@ def _register_all() -> None:
 _register_all()
 
 
+def _takes_allow_damaged() -> bool:
+    """Whether the command on the command line has ``--allow-damaged`` (the hint names it
+    only where it exists)."""
+    import sys
+
+    command: Any = typer.main.get_command(app)
+    for word in sys.argv[1:]:
+        sub = getattr(command, "commands", {}).get(word)
+        if sub is None:
+            break
+        command = sub
+    return any("--allow-damaged" in getattr(p, "opts", ()) for p in command.params)
+
+
 def main() -> None:
-    """Console-script entry point; turns comgrasp's own errors into one clear line."""
-    from comgrasp.errors import ComgraspError
+    """Console-script entry point; turns comgrasp's own errors into one clear line (damaged
+    trials: one ``problem:`` line each, then the error)."""
+    from comgrasp.errors import ComgraspError, DamagedSessionError
 
     try:
         app()
+    except DamagedSessionError as err:
+        for item in err.damaged:
+            typer.echo(f"problem: {item.line()}", err=True)
+        hint = "; --allow-damaged computes without them" if _takes_allow_damaged() else ""
+        typer.echo(f"error: {err.reason}{hint}", err=True)
+        raise SystemExit(2) from None
     except ComgraspError as err:
         typer.echo(f"error: {err}", err=True)
         raise SystemExit(2) from None

@@ -12,6 +12,7 @@ from typing import Annotated, Any
 
 import typer
 
+from comgrasp.cli.param_options import AllowDamaged
 from comgrasp.errors import ImportDataError
 
 _PATHS_HELP = "Sessions, folders of sessions, .mcap files, trial tables or legacy CSV logs."
@@ -104,6 +105,7 @@ def audit(
     reward_tol: Annotated[
         float, typer.Option("--reward-tol", help="Absolute tolerance on the reward.")
     ] = 1e-6,
+    allow_damaged: AllowDamaged = False,
 ) -> None:
     """Recompute each trial's reward and success from its metrics; list disagreeing trials.
 
@@ -114,10 +116,11 @@ def audit(
 
     if not (reward_tol >= 0 and math.isfinite(reward_tol)):
         raise ImportDataError(f"--reward-tol must be a non-negative number, got {reward_tol}")
-    ts = load_trials(paths)
+    ts = load_trials(paths, allow_damaged=allow_damaged)
     result = audit_trials(ts.trials, configs=ts.configs, reward_atol=reward_tol)
     if as_json:
-        typer.echo(json.dumps(_clean(result.to_json()), sort_keys=True, allow_nan=False))
+        doc = {**result.to_json(), "missing_trials": [m.to_json() for m in ts.missing]}
+        typer.echo(json.dumps(_clean(doc), sort_keys=True, allow_nan=False))
     else:
         from rich.console import Console
         from rich.table import Table
@@ -144,6 +147,10 @@ def audit(
                 )
             console.print(table)
         console.print(f"{result.n_flagged} of {result.trials.height} trials flagged")
+        if ts.missing:
+            from comgrasp.analysis.trial_tables import missing_note
+
+            typer.echo(missing_note(ts.missing))
     if not result.clean:
         raise typer.Exit(1)
 

@@ -13,6 +13,7 @@ from typing import Annotated, Any
 import typer
 
 from comgrasp.cli.param_options import (
+    AllowDamaged,
     Cache,
     NoCache,
     Reward,
@@ -42,30 +43,17 @@ def _echo_json(obj: Any) -> None:
     typer.echo(json.dumps(_clean(obj), sort_keys=True, allow_nan=False))
 
 
-def _parse_sets(sets: list[str] | None, option: str) -> dict[str, list[float]]:
-    """``NAME=V1,V2`` options to {name: [values]}; ReplayError on malformed ones."""
-    out: dict[str, list[float]] = {}
-    for item in sets or []:
-        name, sep, values = item.partition("=")
-        if not sep or not name.strip() or not values.strip():
-            raise ReplayError(f"{option} expects NAME=VALUE[,VALUE...], got {item!r}")
-        out[name.strip()] = _floats(values, f"{option} {name.strip()}")
-    return out
-
-
-def _floats(text: str, what: str) -> list[float]:
-    try:
-        return [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise ReplayError(f"{what}: not a comma-separated list of numbers: {text!r}") from None
-
-
-def _load(paths: list[Path], stability: list[str] | None, reward: list[str] | None) -> Any:
+def _load(
+    paths: list[Path],
+    stability: list[str] | None,
+    reward: list[str] | None,
+    allow_damaged: bool = False,
+) -> Any:
     """The trials of ``paths`` under the overrides; a progress bar while clouds are measured."""
     from comgrasp.analysis.pipeline import load
 
     if not stability:
-        return load(paths, reward=reward or [])
+        return load(paths, reward=reward or [], allow_damaged=allow_damaged)
     from comgrasp.cli.progress import progress
 
     with progress("re-measuring trials") as update:
@@ -74,7 +62,17 @@ def _load(paths: list[Path], stability: list[str] | None, reward: list[str] | No
             stability=stability,
             reward=reward or [],
             progress=lambda done, total: update(done, total, None),
+            allow_damaged=allow_damaged,
         )
+
+
+def _echo_missing(missing: Any) -> None:
+    """The line saying which trials were left out (nothing when none was)."""
+    from comgrasp.analysis.trial_tables import missing_note
+
+    note = missing_note(missing)
+    if note:
+        typer.echo(note)
 
 
 def _fmt(x: float | None, spec: str = ".4g") -> str:
@@ -101,24 +99,27 @@ def summary(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     stability_set: Stability = None,
     reward_set: Reward = None,
+    allow_damaged: AllowDamaged = False,
 ) -> None:
     """Per-action / per-cell statistics with SE and CIs (as the seed's Table 5.1), a* and the
     actions that cannot be told apart from it."""
+    from comgrasp.analysis.pipeline import grouping
     from comgrasp.analysis.stats import summarize
 
     if by not in (None, "action", "cell"):
         raise ReplayError(f"--by must be 'action' or 'cell', got {by!r}")
     if phase not in (None, "train", "validate"):
         raise ReplayError(f"--phase must be 'train' or 'validate', got {phase!r}")
-    ts = _load(paths, stability_set, reward_set)
+    ts = _load(paths, stability_set, reward_set, allow_damaged)
     if ts.trials.height == 0:
         raise ReplayError(f"{', '.join(map(str, paths))}: no trials to summarize")
-    group = _grouping(ts.trials, by)
+    group = grouping(ts.trials, by)
     first = phase or "train"
     result = summarize(ts.trials, by=group, phase=first, candidates=ts.candidates)
     flagged = _audit_flagged(ts, first)
     if as_json:
-        _echo_json({**result.to_json(), "audit_flagged": flagged})
+        missing = [m.to_json() for m in ts.missing]
+        _echo_json({**result.to_json(), "audit_flagged": flagged, "missing_trials": missing})
         return
     parts = [(first, result)]
     if phase is None:
@@ -139,28 +140,7 @@ def summary(
         )
     else:
         typer.echo(f"audit: no {first} trial flagged")
-
-
-def _grouping(trials: Any, by: str | None) -> Any:
-    """``--by`` checked against the sessions' strategies; the default follows the strategy."""
-    strategies = (
-        set(trials["strategy"].drop_nulls().unique().to_list())
-        if "strategy" in trials.columns
-        else set()
-    )
-    if by is None:
-        if len(strategies) > 1:
-            raise ReplayError(
-                f"sessions of several strategies ({', '.join(sorted(strategies))}): "
-                "summarize them separately or pass --by"
-            )
-        return "cell" if strategies == {"grid"} else "action"
-    if by == "cell" and strategies and "grid" not in strategies:
-        raise ReplayError(
-            "--by cell needs a grid session; these are "
-            f"{', '.join(sorted(strategies))} sessions (group them --by action)"
-        )
-    return by
+    _echo_missing(ts.missing)
 
 
 def _key_text(key: Any) -> str:
@@ -251,6 +231,7 @@ def learning(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace an --out file comgrasp wrote.")
     ] = False,
+    allow_damaged: AllowDamaged = False,
 ) -> None:
     """Replay Q-learning over the logged trial sequence (off-policy re-evaluation)."""
 
@@ -262,7 +243,7 @@ def learning(
     from comgrasp.analysis.pipeline import replay_learning
     from comgrasp.analysis.q_history import learning_history
 
-    ts = _load(paths, stability_set, reward_set)
+    ts = _load(paths, stability_set, reward_set, allow_damaged)
     replays = replay_learning(ts, alpha=alpha, gamma=gamma)
     done = learning_history(replays, ts.trials)
     q_rows, sessions = list(done.q_table), list(done.sessions)
@@ -278,7 +259,10 @@ def learning(
             if len(sessions) == 1
             else {s["session"]: s["best"] for s in sessions}
         )
-        _echo_json({"best": top_best, "q_table": q_rows, "sessions": sessions})
+        missing = [m.to_json() for m in ts.missing]
+        _echo_json(
+            {"best": top_best, "q_table": q_rows, "sessions": sessions, "missing_trials": missing}
+        )
         return
     changed = [f"alpha={alpha}"] * (alpha is not None) + [f"gamma={gamma}"] * (gamma is not None)
     changed += [*(stability_set or []), *(reward_set or [])]
@@ -290,6 +274,7 @@ def learning(
         )
     for r in q_rows:
         typer.echo(f"  {r['state']}  a={r['action']}  Q={r['q']:.4f}  visits={r['visits']}")
+    _echo_missing(ts.missing)
 
 
 def _q_difference(diff: float | None, changed: list[str]) -> str:
@@ -322,6 +307,7 @@ def ablate(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace an --out file comgrasp wrote.")
     ] = False,
+    allow_damaged: AllowDamaged = False,
 ) -> None:
     """Sweep stability parameters, reward constants, alpha and gamma over every session.
 
@@ -341,11 +327,7 @@ def ablate(
         raise ReplayError(f"{out}: output must end in .parquet or .csv")
     check_output(out, overwrite=overwrite, inputs=paths)
     try:
-        grid = AblationGrid(
-            alpha=tuple(_floats(alpha, "--alpha")),
-            gamma=tuple(_floats(gamma, "--gamma")),
-            reward={k: tuple(v) for k, v in _parse_sets(reward_sweep, "--reward").items()},
-        )
+        grid = AblationGrid.parse(alpha=alpha, gamma=gamma, reward=reward_sweep)
         stab = StabilityGrid.parse(stability_sweep or [])
     except ValueError as err:
         raise ReplayError(str(err)) from None
@@ -360,6 +342,7 @@ def ablate(
                 scheduler=scheduler,
                 cache=store,
                 progress=lambda step, done, total: update(done, total, step),
+                allow_damaged=allow_damaged,
             )
         except ValueError as err:
             raise ReplayError(str(err)) from None
@@ -373,6 +356,12 @@ def ablate(
         f"{frame.height} rows ({stab.size} stability x {grid.size} configurations) -> {out}; "
         f"the selected action a* differs from the recorded a* in {changed} of {frame.height} rows"
     )
+    if "missing_trials" in frame.columns:
+        from comgrasp.analysis.trial_tables import missing_note
+
+        texts = frame.get_column("missing_trials").unique(maintain_order=True).to_list()
+        items = [item for text in texts if text for item in str(text).split("; ")]
+        typer.echo(f"{missing_note(items)} (column missing_trials)")
 
 
 def com(
@@ -380,14 +369,16 @@ def com(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the bootstrap generator.")] = 0,
     n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
+    allow_damaged: AllowDamaged = False,
 ) -> None:
-    """Centre-of-mass estimate per session with its interval or bound (and error vs truth)."""
+    """Centre-of-mass estimate per session in mm, the frame its numbers are in, and the
+    truth where the twin knows it (--json: metres, as stored)."""
     import numpy as np
 
-    from comgrasp.analysis.com import com_from_trials
+    from comgrasp.analysis.com import com_from_trials, describe_estimate
     from comgrasp.analysis.trial_tables import load_trials
 
-    ts = load_trials(paths)
+    ts = load_trials(paths, allow_damaged=allow_damaged)
     try:
         results = com_from_trials(
             ts.trials,
@@ -398,52 +389,21 @@ def com(
         )
     except ValueError as err:
         raise ReplayError(str(err)) from None
-    if as_json:
-        _echo_json({"sessions": [{"session": n, **e.to_json()} for n, e in results]})
+    texts = [
+        describe_estimate(name, est, obj=ts.objects.get(name), config=ts.configs.get(name))
+        for name, est in results
+    ]
+    if as_json:  # metres, as stored; "text": what the plain output says, in mm
+        missing = [m.to_json() for m in ts.missing]
+        sessions = [
+            {"session": n, **e.to_json(), "text": t}
+            for (n, e), t in zip(results, texts, strict=True)
+        ]
+        _echo_json({"sessions": sessions, "missing_trials": missing})
         return
-    for name, est in results:
-        d = est.to_json()
-        if not est.identifiable:
-            bound = ""
-            if d.get("bound") == "lower":
-                bound = f"; CoM offset > {d['lower_bound_m']:+.4f} m"
-            elif d.get("bound") == "upper":
-                bound = f"; CoM offset < {d['upper_bound_m']:+.4f} m"
-            if d["kind"] == "axis" and d.get("ci_m") is not None:
-                lo, hi = d["ci_m"]
-                bound += f"; the pivot model puts it in [{_mm(lo)}, {_mm(hi)}] mm"
-            typer.echo(f"{name}: not identifiable ({est.reason}){bound}")
-        elif d["kind"] == "axis":
-            lo, hi = d["ci_m"]
-            truth = (
-                ""
-                if d["truth_m"] is None
-                else f"; true {_mm(d['truth_m'])}, error {_mm(d['error_m'])}"
-            )
-            typer.echo(
-                f"{name}: CoM along the major axis (from the candidates' reference point) "
-                f"{_mm(d['com_offset_m'])} mm, interval [{_mm(lo)}, {_mm(hi)}]"
-                f"{truth} (mm)"
-            )
-        else:
-            x, y = d["com_xy_m"]
-            ci = f"region x [{_pair_mm(d['ci_x_m'])}], y [{_pair_mm(d['ci_y_m'])}]"
-            truth = (
-                ""
-                if d["truth_xy_m"] is None
-                else f"; true ({_pair_mm(d['truth_xy_m'])}), error ({_pair_mm(d['error_xy_m'])})"
-            )
-            typer.echo(
-                f"{name}: CoM (x, y) in the object frame ({_mm(x)}, {_mm(y)}) mm, {ci}{truth} (mm)"
-            )
-
-
-def _mm(x_m: float | None) -> str:
-    return "-" if x_m is None else f"{1000 * x_m:+.1f}"
-
-
-def _pair_mm(p: list[float] | None) -> str:
-    return "-, -" if p is None else f"{_mm(p[0])}, {_mm(p[1])}"
+    for text in texts:
+        typer.echo(text)
+    _echo_missing(ts.missing)
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:

@@ -51,6 +51,22 @@ Cache = Annotated[
     ),
 ]
 NoCache = Annotated[bool, typer.Option("--no-cache", help="Measure everything afresh.")]
+AllowDamaged = Annotated[
+    bool,
+    typer.Option(
+        "--allow-damaged",
+        help="Compute without the trials whose file is missing or damaged (each is named, "
+        "and the output says they are missing) instead of refusing.",
+    ),
+]
 
 
-__all__ = ["Cache", "NoCache", "Reward", "RewardSweep", "Stability", "StabilitySweep"]
+__all__ = [
+    "AllowDamaged",
+    "Cache",
+    "NoCache",
+    "Reward",
+    "RewardSweep",
+    "Stability",
+    "StabilitySweep",
+]

@@ -1,6 +1,7 @@
 """CLI: ``comgrasp report PATH... --out DIR [--ablation FILE]``.
 
-Thin: parse, call :func:`comgrasp.reports.output.render_report`, print what was written.
+Thin: parse, build and write the report (:func:`comgrasp.reports.output.render_report` in
+two steps, so the trials it left out can be named), print what was written.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from comgrasp.cli.param_options import Reward, Stability
+from comgrasp.cli.param_options import AllowDamaged, Reward, Stability
 
 _PATHS_HELP = "Session directories, folders of sessions, .mcap files or trial tables."
 
@@ -29,13 +30,14 @@ def report(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Write into a folder that is not empty.")
     ] = False,
+    allow_damaged: AllowDamaged = False,
 ) -> None:
     """Write report.md, a self-contained report.html, tables/*.csv and figures/*.png."""
     from comgrasp.cli.outputs import check_output
     from comgrasp.cli.progress import progress
     from comgrasp.errors import ReplayError
-    from comgrasp.reports.output import render_report
-    from comgrasp.reports.render import ReportOptions
+    from comgrasp.reports.output import write_report
+    from comgrasp.reports.render import ReportOptions, build_report
 
     inputs = [*paths, *([ablation] if ablation is not None else [])]
     check_output(out, overwrite=overwrite, inputs=inputs, folder=True)
@@ -45,18 +47,21 @@ def report(
             n_boot=n_boot,
             stability=tuple(stability_set or ()),
             reward=tuple(reward_set or ()),
+            allow_damaged=allow_damaged,
         )
     except ValueError as err:
         raise ReplayError(str(err)) from None
     with progress("report") as update:
-        files = render_report(
+        built = build_report(
             paths,
-            out,
             ablation=ablation,
             options=options,
             progress=lambda step, done, total: update(done, total, step),
         )
+        files = write_report(built, out)
     typer.echo(f"wrote {len(files)} files to {out} (open {out / 'report.html'})")
+    if built.missing_note:
+        typer.echo(f"{built.missing_note} (the report's Sessions section says so)")
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:

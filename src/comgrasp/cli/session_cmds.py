@@ -8,6 +8,8 @@ from typing import Annotated, Any
 
 import typer
 
+from comgrasp.cli.param_options import AllowDamaged
+
 
 def _human_bytes(n: int) -> str:
     size = float(n)
@@ -45,7 +47,10 @@ def info(
     path: Annotated[Path, typer.Argument(help="Session directory or trial .mcap file.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
-    """Format version, trials, episodes, topics with counts and types, size, duration, problems."""
+    """Format version, trials, episodes, topics with counts and types, size, duration, problems.
+
+    Exit code 0 when nothing is wrong, 1 when a problem is listed.
+    """
     from comgrasp.analysis.session import open_session
 
     summary = open_session(path).info()
@@ -53,6 +58,8 @@ def info(
         typer.echo(json.dumps(summary, sort_keys=True))
     else:
         _print_info(summary)
+    if summary["problems"]:
+        raise typer.Exit(1)
 
 
 def trials(
@@ -71,26 +78,38 @@ def trials(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace an existing output file comgrasp wrote.")
     ] = False,
+    allow_damaged: AllowDamaged = False,
 ) -> None:
     """Write the trials of one or more sessions as one table (parquet or csv by suffix).
 
-    Trial tables and legacy CSV logs are accepted too (read as ``summary`` reads them).
+    Trial tables and legacy CSV logs are accepted too (read as ``summary`` reads them). A
+    trial left out with --allow-damaged is one row with status ``damaged`` and the reason.
     """
-    from comgrasp.analysis.session import open_sessions, trials_table, write_trials
+    from comgrasp.analysis.session import open_sessions, sessions_trialset
+    from comgrasp.analysis.trial_tables import STATUS_DAMAGED, missing_note, write_trialset
     from comgrasp.cli.outputs import check_output
 
     check_output(out, overwrite=overwrite, inputs=paths)
     if not units and all(not (p.is_file() and p.suffix.lower() == ".csv") for p in paths):
         sessions = open_sessions(paths)
-        write_trials(sessions, out)
-        n = trials_table(sessions).height
+        written = sessions_trialset(sessions, allow_damaged=allow_damaged)
+        write_trialset(written, out)
+        n = written.trials.height
         typer.echo(f"{n} trials from {len(sessions)} session(s) -> {out}")
+        if written.missing:
+            typer.echo(f"{missing_note(written.missing)} (rows with status {STATUS_DAMAGED!r})")
         return
     from comgrasp.importers.export import write_tidy_trials
 
-    table = write_tidy_trials(paths, out, units=units)
+    table = write_tidy_trials(paths, out, units=units, allow_damaged=allow_damaged)
+    lost = table.filter(table["status"] == STATUS_DAMAGED) if table.height else table
     n_sessions = table["session"].n_unique() if table.height else 0
-    typer.echo(f"{table.height} trials from {n_sessions} session(s) -> {out}")
+    typer.echo(f"{table.height - lost.height} trials from {n_sessions} session(s) -> {out}")
+    if lost.height:
+        items = [
+            f"{r['session']} trial {r['trial']} ({r['file']})" for r in lost.iter_rows(named=True)
+        ]
+        typer.echo(f"{missing_note(items)} (rows with status {STATUS_DAMAGED!r})")
 
 
 def doctor(

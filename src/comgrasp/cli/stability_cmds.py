@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from comgrasp.cli.param_options import Cache, Reward, Stability
+from comgrasp.cli.param_options import AllowDamaged, Cache, Reward, Stability
 
 
 def stability(
@@ -27,15 +27,17 @@ def stability(
         typer.Option("--scheduler", help="Dask scheduler address (tcp://host:port); else local."),
     ] = None,
     cache: Cache = None,
+    allow_damaged: AllowDamaged = False,
 ) -> None:
     """Re-measure each trial from its raw clouds and TF and recompute regime, stable, drop and
     reward: the output is a trials table (the columns of ``comgrasp trials``) plus
     ``online_*`` and ``diff_*`` columns, read by summary, replay learning, ablate, report,
-    com and audit like a session."""
+    com and audit like a session. A trial left out with --allow-damaged is one row with
+    status ``damaged`` and the reason."""
     from comgrasp.analysis.measure_cache import MeasureCache
     from comgrasp.analysis.pipeline import replay_stability
     from comgrasp.analysis.stability_replay import summary
-    from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, write_trialset
+    from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, missing_note, write_trialset
     from comgrasp.cli.outputs import check_output
     from comgrasp.cli.progress import progress
     from comgrasp.errors import ReplayError
@@ -55,6 +57,7 @@ def stability(
             progress=lambda done, total: update(done, total, None),
             cache=store,
             warn=damaged.append,
+            allow_damaged=allow_damaged,
         )
     for line in damaged:  # after the bar: one line per damaged trial file
         typer.echo(f"warning: {line}", err=True)
@@ -69,6 +72,8 @@ def stability(
             [*(stability_set or []), *(reward_set or [])],
         )
     )
+    if ts.missing:
+        typer.echo(f"{missing_note(ts.missing)} (rows with status 'damaged' in {target.name})")
     typer.echo(f"wrote {target}")
 
 

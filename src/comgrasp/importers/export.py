@@ -14,8 +14,14 @@ import polars as pl
 
 from comgrasp.analysis.legacy_files import is_legacy_csv, read_legacy_csv
 from comgrasp.analysis.legacy_log import legacy_trials_table
-from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, UNIT_RENAMES, read_table
-from comgrasp.errors import ImportDataError
+from comgrasp.analysis.trial_tables import (
+    TABLE_SUFFIXES,
+    UNIT_RENAMES,
+    damaged_rows,
+    read_trialset,
+    refuse_damaged,
+)
+from comgrasp.errors import DamagedTrial, ImportDataError
 
 
 def tidy_trials(table: pl.DataFrame) -> pl.DataFrame:
@@ -24,11 +30,16 @@ def tidy_trials(table: pl.DataFrame) -> pl.DataFrame:
     return table.rename(renames) if renames else table
 
 
-def collect_trials(paths: Iterable[str | Path]) -> pl.DataFrame:
-    """Every trial of every PATH in one table (sessions keep aborted trials)."""
-    from comgrasp.analysis.session import open_sessions, trials_table
+def collect_trials(paths: Iterable[str | Path], *, allow_damaged: bool = False) -> pl.DataFrame:
+    """Every trial of every PATH in one table (sessions keep aborted trials).
+
+    Trials whose file is missing or damaged raise
+    :class:`~comgrasp.errors.DamagedSessionError` unless ``allow_damaged``; then each is one
+    row with status ``damaged`` and the reason in ``detail`` (no metric: NaN)."""
+    from comgrasp.analysis.session import open_sessions, sessions_trialset
 
     frames: list[pl.DataFrame] = []
+    missing: list[DamagedTrial] = []
     for item in paths:
         p = Path(item)
         if not p.exists():
@@ -36,23 +47,34 @@ def collect_trials(paths: Iterable[str | Path]) -> pl.DataFrame:
         if is_legacy_csv(p):
             frames.append(legacy_trials_table(read_legacy_csv(p)))
         elif p.is_file() and p.suffix.lower() in TABLE_SUFFIXES:
-            frames.append(read_table(p))
+            table = read_trialset(p)
+            frames.append(table.trials)
+            missing.extend(table.missing)
         else:
-            frames.append(trials_table(open_sessions([p])))
+            ts = sessions_trialset(open_sessions([p]), allow_damaged=True)
+            frames.append(ts.trials)
+            missing.extend(ts.missing)
     if not frames:
         raise ImportDataError("no input path given")
+    refuse_damaged(missing, allow_damaged=allow_damaged)
+    if missing:
+        frames.append(damaged_rows(missing))
     return pl.concat(frames, how="diagonal_relaxed")
 
 
 def write_tidy_trials(
-    paths: Iterable[str | Path], out: str | Path, *, units: bool = True
+    paths: Iterable[str | Path],
+    out: str | Path,
+    *,
+    units: bool = True,
+    allow_damaged: bool = False,
 ) -> pl.DataFrame:
     """Write the trials of PATHs to ``out`` (.parquet or .csv by suffix); returns the table."""
     target = Path(out)
     suffix = target.suffix.lower()
     if suffix not in TABLE_SUFFIXES:
         raise ImportDataError("output must end in .parquet or .csv", path=target)
-    table = collect_trials(paths)
+    table = collect_trials(paths, allow_damaged=allow_damaged)
     if units:
         table = tidy_trials(table)
     target.parent.mkdir(parents=True, exist_ok=True)

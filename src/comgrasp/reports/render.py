@@ -31,7 +31,7 @@ from comgrasp.analysis.com import AxisComEstimate, GridComEstimate, com_from_tri
 from comgrasp.analysis.pipeline import load
 from comgrasp.analysis.q_history import max_logged_q_difference, q_curves
 from comgrasp.analysis.stats import Summary, executed, summarize
-from comgrasp.analysis.trial_tables import TrialSet
+from comgrasp.analysis.trial_tables import TrialSet, missing_note
 from comgrasp.errors import ReplayError
 from comgrasp.reports import figures as figs
 from comgrasp.reports import tables as tabs
@@ -52,6 +52,9 @@ class ReportOptions:
     n_boot: int = 1000
     stability: tuple[str, ...] = ()
     reward: tuple[str, ...] = ()
+    #: Leave out the trials whose file is missing or damaged (the report says which)
+    #: instead of refusing to report on the sessions.
+    allow_damaged: bool = False
 
     def __post_init__(self) -> None:
         if self.n_boot < 10:
@@ -97,6 +100,8 @@ class Report:
     provenance: Provenance
     tables: tuple[tabs.ReportTable, ...] = field(default=())
     figures: tuple[FigureBlock, ...] = field(default=())
+    #: The note on trials left out (damaged files), "" when none was.
+    missing_note: str = ""
 
 
 # -- inputs ----------------------------------------------------------------------------------
@@ -489,15 +494,27 @@ def build_report(
         if progress is not None:
             progress(name, done, len(steps))
 
-    ts = load(path_list, stability=options.stability, reward=options.reward)
+    ts = load(
+        path_list,
+        stability=options.stability,
+        reward=options.reward,
+        allow_damaged=options.allow_damaged,
+    )
     names = ", ".join(sorted(set(ts.trials["session"].to_list())))
     trials = _check_trials(ts, names)
     extras = session_extras(path_list)
     step("load")
 
     session_names = sorted(set(ts.trials["session"].to_list()))
+    missing = missing_note(ts.missing)
     sections: list[Section] = [
-        Section("Sessions", (_session_header(ts, session_names),)),
+        Section(
+            "Sessions",
+            (
+                _session_header(ts, session_names),
+                *([f"{missing[0].upper()}{missing[1:]}."] if missing else []),
+            ),
+        ),
         Section("Constants", (_constants_table(ts, session_names),)),
     ]
     major = strategy_rows(trials, grid=False)
@@ -581,7 +598,8 @@ def build_report(
 
     all_tables = tuple(b for s in sections for b in s.blocks if isinstance(b, tabs.ReportTable))
     all_figs = tuple(b for s in sections for b in s.blocks if isinstance(b, FigureBlock))
-    return Report(f"comgrasp report: {names}", tuple(sections), prov, all_tables, all_figs)
+    title = f"comgrasp report: {names}"
+    return Report(title, tuple(sections), prov, all_tables, all_figs, missing)
 
 
 __all__ = [

@@ -23,24 +23,44 @@ def open_trial_file(path: Path) -> TrialFile:
     return TrialFile(path, trial=layout.trial_number(path.name))
 
 
-def open_trial_files(directory: Path) -> tuple[list[TrialFile], list[str]]:
-    """The trial files of a session directory in trial order, and the listing's problems."""
+def open_trial_files(
+    directory: Path, missing: list[tuple[Path, str]] | None = None
+) -> tuple[list[TrialFile], list[str]]:
+    """The trial files of a session directory in trial order, and the listing's problems.
+
+    ``missing`` (if given) gets (path, reason) of every trial file that metadata.yaml or
+    trials.jsonl lists but the directory lacks: a trial the session recorded and lost.
+    """
     if not directory.is_dir():
         raise SessionError("no such session directory or trial file", path=directory)
     listed, problems = listed_files(directory)
     on_disk = layout.list_trial_files(directory)
     names = {p.name for p in on_disk}
     meta = layout.METADATA_FILE
+    lost: dict[str, list[str]] = {}
     if listed is not None:
         for name in listed:
             if name not in names:
                 problems.append(f"{directory / name}: listed in {meta} but missing")
+                lost.setdefault(name, []).append(meta)
         for p in on_disk:
             if p.name not in listed and not layout.is_partial(p.name):
                 problems.append(f"{p}: not listed in {meta} (unlisted trial file)")
+    index = read_trial_index(directory, problems)
+    for name in index:
+        if name not in names and layout.is_trial_file(name, partial=False):
+            if name not in lost:
+                problems.append(
+                    f"{directory / name}: listed in {layout.TRIAL_INDEX_FILE} but missing"
+                )
+            lost.setdefault(name, []).append(layout.TRIAL_INDEX_FILE)
+    if missing is not None:
+        for name in sorted(lost):
+            missing.append(
+                (directory / name, f"file missing (listed in {' and '.join(lost[name])})")
+            )
     if not on_disk:
         raise SessionError("no trial files (trial_NNNNNN.mcap)", path=directory)
-    index = read_trial_index(directory, problems)
     files: list[TrialFile] = []
     for p in on_disk:
         trial = layout.trial_number(p.name)

@@ -32,7 +32,7 @@ from mcap.records import (
 
 from comgrasp import wellknown as wk
 from comgrasp.checksum import crc_problem
-from comgrasp.errors import SessionError
+from comgrasp.errors import DamagedFileError
 from comgrasp.msgs import typestore
 from comgrasp.storage import mcap_records
 from comgrasp.storage.layout import is_partial
@@ -100,7 +100,7 @@ def scan_file(path: str | Path, *, keep_messages: bool = True, resync: bool = Fa
     try:
         data = file_path.read_bytes()
     except OSError as err:
-        raise SessionError(f"cannot read file: {err.strerror}", path=file_path) from None
+        raise DamagedFileError(f"cannot read file: {err.strerror}", path=file_path) from None
     return scan_bytes(data, file_path, keep_messages=keep_messages, resync=resync)
 
 
@@ -130,7 +130,7 @@ class TrialFile:
         try:
             reason = self._open_indexed()
         except OSError as err:
-            raise SessionError(f"cannot read file: {err.strerror}", path=path) from None
+            raise DamagedFileError(f"cannot read file: {err.strerror}", path=path) from None
         if reason is not None:
             self._salvage(reason)
 
@@ -139,7 +139,7 @@ class TrialFile:
     def _read(self, offset: int, length: int) -> bytes:
         if offset < 0 or length < 0 or offset + length > self.size_bytes:
             # an index entry claiming more than the file holds: refused before any read
-            raise SessionError(
+            raise DamagedFileError(
                 f"index entry of {length} bytes at offset {offset} overruns the file "
                 f"({self.size_bytes} bytes)",
                 path=self.path,
@@ -247,7 +247,7 @@ class TrialFile:
         try:
             self._parse_summary()
         except ValueError as err:
-            raise SessionError(f"unreadable summary ({err})", path=self.path) from None
+            raise DamagedFileError(f"unreadable summary ({err})", path=self.path) from None
 
     @property
     def schemas(self) -> dict[int, Schema]:
@@ -309,7 +309,7 @@ class TrialFile:
                 if record.name == name:
                     problem = crc_problem(record.metadata)
                     if problem is not None:
-                        raise SessionError(
+                        raise DamagedFileError(
                             f"metadata record {name}: {problem}", path=self.path, trial=self.trial
                         )
                     return dict(record.metadata)
@@ -320,10 +320,10 @@ class TrialFile:
                 try:
                     entries = mcap_records.parse_metadata_body(body)[1]
                 except ValueError as err:
-                    raise SessionError(str(err), path=self.path, offset=index.offset) from None
+                    raise DamagedFileError(str(err), path=self.path, offset=index.offset) from None
                 problem = crc_problem(entries)
                 if problem is not None:
-                    raise SessionError(
+                    raise DamagedFileError(
                         f"metadata record {name}: {problem}",
                         path=self.path,
                         trial=self.trial,
@@ -348,14 +348,14 @@ class TrialFile:
             try:
                 att = mcap_records.parse_attachment(body)
             except ValueError as err:
-                raise SessionError(str(err), path=self.path, offset=index.offset) from None
+                raise DamagedFileError(str(err), path=self.path, offset=index.offset) from None
             out[att.name] = att
         return out
 
     def _read_indexed(self, offset: int, length: int, opcode: int) -> bytes:
         record = self._read(offset, length)
         if len(record) != length or length < RECORD_PREFIX_SIZE or record[0] != opcode:
-            raise SessionError(
+            raise DamagedFileError(
                 f"index points at no {Opcode(opcode).name.lower()} record",
                 path=self.path,
                 trial=self.trial,
@@ -363,7 +363,7 @@ class TrialFile:
             )
         (body_len,) = struct.unpack_from("<Q", record, 1)
         if body_len != length - RECORD_PREFIX_SIZE:
-            raise SessionError(
+            raise DamagedFileError(
                 "record length disagrees with its index", path=self.path, offset=offset
             )
         return record[RECORD_PREFIX_SIZE:]
@@ -407,9 +407,9 @@ class TrialFile:
                     first = t if first is None else min(first, t)
                     last = t if last is None else max(last, t)
         except OSError as err:
-            raise SessionError(f"cannot read file: {err.strerror}", path=self.path) from None
+            raise DamagedFileError(f"cannot read file: {err.strerror}", path=self.path) from None
         except Exception as err:  # mcap raises several types on damaged files
-            raise SessionError(
+            raise DamagedFileError(
                 f"unreadable messages ({type(err).__name__}: {err})".splitlines()[0],
                 path=self.path,
                 trial=self.trial,
@@ -454,7 +454,7 @@ class TrialFile:
         """The ROS type name of a channel, from its schema."""
         schema = self.schemas.get(channel.schema_id)
         if schema is None:
-            raise SessionError(
+            raise DamagedFileError(
                 f"channel {channel.topic!r} has no schema", path=self.path, trial=self.trial
             )
         return schema.name
@@ -485,7 +485,7 @@ class TrialFile:
                 if wanted_ids is None or message.channel_id in wanted_ids:
                     channel = self.channels.get(message.channel_id)
                     if channel is None:
-                        raise SessionError(
+                        raise DamagedFileError(
                             f"message on unknown channel {message.channel_id}",
                             path=self.path,
                             trial=self.trial,
@@ -522,7 +522,7 @@ class TrialFile:
             for channel in parsed.channels:
                 self._channels.setdefault(channel.id, channel)
         except ValueError as err:
-            raise SessionError(
+            raise DamagedFileError(
                 f"corrupt chunk: {err}", path=self.path, trial=self.trial, offset=offset
             ) from None
         return [mcap_records.raw_message(m) for _, m in parsed.messages]
@@ -535,7 +535,7 @@ class TrialFile:
             try:
                 msg = store.deserialize_cdr(message.data, typename)
             except Exception as err:  # rosbags raises several types for bad CDR
-                raise SessionError(
+                raise DamagedFileError(
                     f"cannot decode {typename} on {channel.topic}: {err}",
                     path=self.path,
                     trial=self.trial,
