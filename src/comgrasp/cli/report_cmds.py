@@ -1,7 +1,8 @@
 """CLI: ``comgrasp report PATH... --out DIR [--ablation FILE]``.
 
-Thin: parse, call :func:`comgrasp.reports.output.render_report`, print what was written. The
-report's modules (numpy, matplotlib, the analysis) are imported after the arguments are checked.
+Thin: parse, build and write the report (:func:`comgrasp.reports.output.render_report` in
+two steps, so the trials it left out can be named), print what was written. The report's
+modules (numpy, matplotlib, the analysis) are imported after the arguments are checked.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-from comgrasp.cli.param_options import Reward, Stability
+from comgrasp.cli.param_options import AllowDamaged, Reward, Stability
 from comgrasp.wording import counted
 
 _PATHS_HELP = "Session directories, folders of sessions, .mcap files or trial tables."
@@ -31,6 +32,7 @@ def report(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Write into a folder that is not empty.")
     ] = False,
+    allow_damaged: AllowDamaged = False,
 ) -> None:
     """Write report.md, a self-contained report.html, tables/*.csv and figures/*.png."""
     from comgrasp.cli.inputs import require_inputs
@@ -41,8 +43,8 @@ def report(
     require_inputs(paths)
     from comgrasp.cli.progress import progress
     from comgrasp.errors import ReplayError
-    from comgrasp.reports.output import render_report
-    from comgrasp.reports.render import ReportOptions
+    from comgrasp.reports.output import write_report
+    from comgrasp.reports.render import ReportOptions, build_report
 
     try:
         options = ReportOptions(
@@ -50,18 +52,21 @@ def report(
             n_boot=n_boot,
             stability=tuple(stability_set or ()),
             reward=tuple(reward_set or ()),
+            allow_damaged=allow_damaged,
         )
     except ValueError as err:
         raise ReplayError(str(err)) from None
     with progress("report") as update:
-        files = render_report(
+        built = build_report(
             paths,
-            out,
             ablation=ablation,
             options=options,
             progress=lambda step, done, total: update(done, total, step),
         )
+        files = write_report(built, out)
     typer.echo(f"wrote {counted(len(files), 'file')} to {out} (open {out / 'report.html'})")
+    if built.missing_note:
+        typer.echo(f"{built.missing_note} (the report's Sessions section says so)")
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:

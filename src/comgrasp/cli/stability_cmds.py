@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from comgrasp.cli.param_options import Cache, Reward, Stability
+from comgrasp.cli.param_options import AllowDamaged, Cache, Reward, Stability
 from comgrasp.wording import counted
 
 
@@ -32,11 +32,13 @@ def stability(
         typer.Option("--scheduler", help="Dask scheduler address (tcp://host:port); else local."),
     ] = None,
     cache: Cache = None,
+    allow_damaged: AllowDamaged = False,
 ) -> None:
     """Re-measure each trial from its raw clouds and TF and recompute regime, stable, drop and
     reward: the output is a trials table (the columns of ``comgrasp trials``) plus
     ``online_*`` and ``diff_*`` columns, read by summary, replay learning, ablate, report,
-    com and audit like a session."""
+    com and audit like a session. A trial left out with --allow-damaged is one row with
+    status ``damaged`` and the reason."""
     from comgrasp.cli.inputs import require_sessions
     from comgrasp.cli.outputs import check_output
     from comgrasp.errors import ReplayError
@@ -49,7 +51,7 @@ def stability(
     from comgrasp.analysis.measure_cache import MeasureCache
     from comgrasp.analysis.pipeline import replay_stability
     from comgrasp.analysis.stability_replay import summary
-    from comgrasp.analysis.trial_tables import write_trialset
+    from comgrasp.analysis.trial_tables import missing_note, write_trialset
     from comgrasp.cli.progress import progress
 
     store = None if cache is None else MeasureCache(cache)
@@ -64,6 +66,7 @@ def stability(
             progress=lambda done, total: update(done, total, None),
             cache=store,
             warn=damaged.append,
+            allow_damaged=allow_damaged,
         )
     for line in damaged:  # after the bar: one line per damaged trial file
         typer.echo(f"warning: {line}", err=True)
@@ -78,6 +81,8 @@ def stability(
             [*(stability_set or []), *(reward_set or [])],
         )
     )
+    if ts.missing:
+        typer.echo(f"{missing_note(ts.missing)} (rows with status 'damaged' in {target.name})")
     typer.echo(f"wrote {target}")
 
 

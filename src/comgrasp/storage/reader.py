@@ -26,8 +26,14 @@ def open_trial_file(path: Path) -> TrialFile:
     return TrialFile(path, trial=layout.trial_number(path.name))
 
 
-def open_trial_files(directory: Path) -> tuple[list[TrialFile], list[str]]:
-    """The trial files of a session directory in trial order, and the listing's problems."""
+def open_trial_files(
+    directory: Path, missing: list[tuple[Path, str]] | None = None
+) -> tuple[list[TrialFile], list[str]]:
+    """The trial files of a session directory in trial order, and the listing's problems.
+
+    ``missing`` (if given) gets (path, reason) of every trial file that metadata.yaml or
+    trials.jsonl lists but the directory lacks: a trial the session recorded and lost.
+    """
     if not directory.is_dir():
         raise SessionError(NO_SESSION, path=directory)
     listed, problems = listed_files(directory)
@@ -38,23 +44,43 @@ def open_trial_files(directory: Path) -> tuple[list[TrialFile], list[str]]:
     names = {p.name for p in on_disk}
     refused_names = {p.name for p in links}
     meta = layout.METADATA_FILE
+    lost: dict[str, list[str]] = {}
     if listed is not None:
         for name in listed:
             if name not in names and name not in refused_names:
                 problems.append(f"{directory / name}: listed in {meta} but missing")
+                lost.setdefault(name, []).append(meta)
         for p in on_disk:
             if p.name not in listed and not layout.is_partial(p.name):
                 problems.append(f"{p}: not listed in {meta} (unlisted trial file)")
-    # each left out in one line: a link (it may lead into another session), an unreadable file
+    # each left out in one line: a link (it may lead into another session), an unreadable file;
+    # its trial is one the session recorded and cannot read: missing as well
     readable = [p for p in on_disk if os.access(p, os.R_OK)]
-    left_out = [layout.refusal(p) for p in links]
-    left_out += [unreadable(p) for p in sorted(set(on_disk) - set(readable))]
-    problems.extend(left_out)
+    left_out = [(p, layout.refusal(p)) for p in links]
+    left_out += [(p, unreadable(p)) for p in sorted(set(on_disk) - set(readable))]
+    problems.extend(line for _, line in left_out)
     on_disk = readable
-    if not on_disk:
-        why = f" it may read ({left_out[0]})" if left_out else ""
-        raise SessionError(f"no trial files (trial_NNNNNN.mcap){why}", path=directory)
     index = read_trial_index(directory, problems)
+    for name in index:
+        if name not in names and layout.is_trial_file(name, partial=False):
+            if name not in lost and name not in refused_names:
+                problems.append(
+                    f"{directory / name}: listed in {layout.TRIAL_INDEX_FILE} but missing"
+                )
+            lost.setdefault(name, []).append(layout.TRIAL_INDEX_FILE)
+    if missing is not None:
+        for name in sorted(lost):
+            if name in refused_names:
+                continue
+            missing.append(
+                (directory / name, f"file missing (listed in {' and '.join(lost[name])})")
+            )
+        for p, line in left_out:
+            missing.append((p, line.removeprefix(f"{p}: ")))
+        missing.sort(key=lambda item: item[0].name)
+    if not on_disk:
+        why = f" it may read ({left_out[0][1]})" if left_out else ""
+        raise SessionError(f"no trial files (trial_NNNNNN.mcap){why}", path=directory)
     files: list[TrialFile] = []
     for p in on_disk:
         trial = layout.trial_number(p.name)
