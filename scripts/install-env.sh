@@ -22,9 +22,14 @@ fi
 case $mode in
   locked)
     # sync: packages the lock does not name are removed, so an old venv becomes the tested one
-    "$uv" pip sync --quiet --python "$py" --require-hashes lock/project.txt
+    # --compile-bytecode: the .pyc files are written once here, as pip does, so no command
+    # compiles typer, numpy or comgrasp anew (Python may be told not to write its cache)
+    "$uv" pip sync --quiet --python "$py" --require-hashes --compile-bytecode lock/project.txt
     "$uv" pip install --quiet --python "$py" --no-deps --no-build-isolation -e . ;;
   latest)
-    "$uv" pip install --quiet --python "$py" --upgrade --resolution highest -e '.[dev,notebooks]' ;;
+    "$uv" pip install --quiet --python "$py" --upgrade --resolution highest --compile-bytecode \
+      -e '.[dev,notebooks]' ;;
   *) echo "install-env.sh: mode must be 'locked' or 'latest', not '$mode'" >&2; exit 2 ;;
 esac
+# comgrasp itself is installed editable: its own modules are compiled beside the sources
+"$py" -m compileall -q -j 0 src > /dev/null

@@ -327,7 +327,7 @@ def test_help_lists_the_commands_in_workflow_order() -> None:
     assert result.exit_code == 0, result.output
     lines = result.output.splitlines()
     start = next(i for i, line in enumerate(lines) if "Commands" in line)
-    names = [m.group(1) for line in lines[start:] if (m := re.match(r"│ ([\w-]+) ", line))]
+    names = [m.group(1) for line in lines[start:] if (m := re.match(r"(?:│ |  )([\w-]+) ", line))]
     workflow = ["record", "info", "summary", "replay", "ablate", "com", "report", "view"]
     assert names[: len(workflow)] == workflow
     assert {"trials", "doctor", "audit", "sim", "import", "grasps"} <= set(names[len(workflow) :])

@@ -118,14 +118,14 @@ def summary(
 ) -> None:
     """Per-action / per-cell statistics with SE and CIs (as the seed's Table 5.1), a* and the
     actions that cannot be told apart from it."""
-    from comgrasp.analysis.pipeline import grouping
-    from comgrasp.analysis.stats import summarize
-
     if by not in (None, "action", "cell"):
         raise ReplayError(f"--by must be 'action' or 'cell', got {by!r}")
     if phase not in (None, "train", "validate"):
         raise ReplayError(f"--phase must be 'train' or 'validate', got {phase!r}")
     _require(paths, stability_set)
+    from comgrasp.analysis.pipeline import grouping
+    from comgrasp.analysis.stats import summarize
+
     ts = _load(paths, stability_set, reward_set, allow_damaged)
     if ts.trials.height == 0:
         raise ReplayError(f"{', '.join(map(str, paths))}: no trials to summarize")

@@ -7,7 +7,13 @@ holds the shared sub-apps (``replay``, ``sim``, ``import``).
 from __future__ import annotations
 
 import importlib
+import os
 from typing import Annotated, Any
+
+# Plain help and usage errors unless the user asks for typer's rich ones (TYPER_USE_RICH=1):
+# rich's help renderer imports markdown and syntax highlighting, which would double the time
+# `comgrasp --help` takes to answer. Read by typer when it is first imported, so set here.
+os.environ.setdefault("TYPER_USE_RICH", "0")
 
 import typer
 from typer.core import TyperArgument, TyperGroup, TyperOption
@@ -47,6 +53,8 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # wide enough that each command's one-line help is not cut to a few words
+    context_settings={"max_content_width": 110},
 )
 groups: dict[str, typer.Typer] = {
     "replay": typer.Typer(help="Recompute metrics and learning offline.", no_args_is_help=True),
