@@ -25,7 +25,7 @@ import comgrasp
 from comgrasp import wellknown as wk
 from comgrasp.analysis.session import open_session
 from comgrasp.cli import app
-from comgrasp.errors import ComgraspError, RecorderError
+from comgrasp.errors import ComgraspError, DamagedSessionError, RecorderError
 from comgrasp.recorder import SessionRecorder
 from comgrasp.storage import layout
 from comgrasp.storage.doctor import check_session, recover_session
@@ -341,13 +341,17 @@ def test_a_symlinked_trial_file_is_read_by_no_reader(tmp_path: Path) -> None:
     assert problem in opened.problems
     # the CLI's readers
     info = runner.invoke(app, ["info", str(session), "--json"])
-    assert info.exit_code == 0, info.output
+    assert info.exit_code == 1, info.output  # it lists a problem
     summary = json.loads(info.output)
     assert summary["trials"] == 1 and problem in summary["problems"]
     table = tmp_path / "t.csv"
     listed = runner.invoke(app, ["trials", str(session), "--out", str(table)])
+    # a trial it cannot read: refused (main() turns the error into problem lines and exit 2)
+    assert isinstance(listed.exception, DamagedSessionError) and not table.exists()
+    listed = runner.invoke(app, ["trials", str(session), "--out", str(table), "--allow-damaged"])
     assert listed.exit_code == 0, listed.output
-    assert len(table.read_text().splitlines()) == 2  # header and trial 0
+    rows = table.read_text().splitlines()
+    assert len(rows) == 3 and "damaged" in rows[2]  # header, trial 0, trial 1 named as left out
     # doctor, and doctor --recover, which copies nothing of it
     report = check_session(session)
     assert not report.ok and problem in report.all_problems()
@@ -491,7 +495,7 @@ def test_an_unreadable_trial_file_is_one_problem_line(tmp_path: Path) -> None:
         info = subprocess.run(
             [*prefix, *CLI, "info", str(session), "--json"], capture_output=True, text=True, env=ENV
         )
-        assert info.returncode == 0, info.stderr
+        assert info.returncode == 1, info.stderr  # it lists a problem
         summary = json.loads(info.stdout)
         assert summary["trials"] == 2
         assert summary["problems"] == [f"{victim}: cannot read file (permission denied); not read"]
