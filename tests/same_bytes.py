@@ -14,6 +14,8 @@ from pathlib import Path
 
 from mcap.stream_reader import StreamReader
 
+from comgrasp.owner_mark import MARK_FILE, SIDECAR_SUFFIX
+
 
 def digest(data: bytes | Path) -> str:
     """sha256 of bytes or of a file's contents."""
@@ -56,10 +58,30 @@ def assert_same_bytes(a: bytes | Path, b: bytes | Path, what: str = "") -> None:
         raise AssertionError(f"{label}: {first_difference(raw_a, raw_b)}")
 
 
-def assert_same_trees(a: Path, b: Path, what: str = "") -> None:
-    """The same file names under two folders, each file byte-for-byte the same."""
+def is_owner_mark(name: str) -> bool:
+    """Whether a file name is one of comgrasp's ownership marks (comgrasp.owner_mark)."""
+    base = name.rsplit("/", 1)[-1]
+    return base == MARK_FILE or (base.startswith(".") and base.endswith(SIDECAR_SUFFIX))
+
+
+def without_new_marks(fresh: dict[str, bytes], kept: dict[str, bytes]) -> dict[str, bytes]:
+    """``fresh`` less the ownership marks ``kept`` lacks: what was committed before marks
+    existed compares with a regeneration that has them (a mark only restates the files)."""
+    return {n: d for n, d in fresh.items() if n in kept or not is_owner_mark(n)}
+
+
+def assert_same_trees(a: Path, b: Path, what: str = "", *, new_marks_ok: bool = False) -> None:
+    """The same file names under two folders, each file byte-for-byte the same.
+
+    With ``new_marks_ok``, ownership marks in ``b`` that ``a`` (committed before marks
+    existed) lacks are left out.
+    """
     names_a = sorted(p.name for p in a.iterdir())
-    names_b = sorted(p.name for p in b.iterdir())
+    names_b = sorted(
+        p.name
+        for p in b.iterdir()
+        if not (new_marks_ok and is_owner_mark(p.name) and not (a / p.name).exists())
+    )
     if names_a != names_b:
         raise AssertionError(f"{what or a.name}: files differ: {names_a} vs {names_b}")
     for name in names_a:

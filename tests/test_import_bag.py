@@ -406,5 +406,125 @@ def test_bag_import_is_deterministic(lab_bag: Path, tmp_path: Path) -> None:
     for out in (a, b):
         import_bag(lab_bag, out, topic_map=MAP)
     names = sorted(p.name for p in a.iterdir())
-    assert names == ["metadata.yaml", "trial_000000.mcap", "trial_000001.mcap", "trials.jsonl"]
+    assert names == [
+        ".comgrasp-owner.json",
+        "metadata.yaml",
+        "trial_000000.mcap",
+        "trial_000001.mcap",
+        "trials.jsonl",
+    ]
     assert_same_trees(a, b)
+
+
+# Bags that store no definitions: each distribution rosbags knows is tried until one fits ----
+
+RANGE = "sensor_msgs/msg/Range"
+
+
+def _bag_without_definitions(path: Path, items: list[tuple[str, str, bytes]]) -> Path:
+    """A sqlite3 rosbag2 bag of ``(topic, type, payload)`` whose definitions are removed, as
+    bags of ROS 2 releases before rosbag2's schema 4 have none."""
+    import contextlib
+    import sqlite3
+
+    humble = get_typestore(Stores.ROS2_HUMBLE)
+    with Writer2(path, version=8, storage_plugin=StoragePlugin.SQLITE3) as w:
+        conns: dict[str, Any] = {}
+        for k, (topic, typ, raw) in enumerate(items):
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, typ, typestore=humble)
+            w.write(conns[topic], S + k * S // 10, raw)
+    with contextlib.closing(sqlite3.connect(next(path.glob("*.db3")))) as db:
+        db.execute("DELETE FROM message_definitions")
+        db.commit()
+    return path
+
+
+def _range_bytes(store: Any, k: int) -> bytes:
+    fields = {n for n, _ in store.fielddefs[RANGE][1]}
+    extra = {"variance": 0.25} if "variance" in fields else {}
+    msg = store.types[RANGE](
+        header=_header(store, S + k, "sonar"),
+        radiation_type=0,
+        field_of_view=0.5,
+        min_range=0.02,
+        max_range=4.0,
+        range=1.0 + k,
+        **extra,
+    )
+    return bytes(store.serialize_cdr(msg, RANGE))
+
+
+def test_types_without_definition_are_read_with_the_distribution_that_fits(
+    tmp_path: Path,
+) -> None:
+    jazzy, humble = get_typestore(Stores.ROS2_JAZZY), get_typestore(Stores.ROS2_HUMBLE)
+    items = []
+    for k in range(4):
+        # recorded on Jazzy: its Range has a variance Humble's lacks (4 bytes more)
+        items.append(("/sonar", RANGE, _range_bytes(jazzy, k)))
+        items.append(("/chatter", "std_msgs/msg/String", _string_bytes(humble, f"hi {k}")))
+        # no definition fits: 8 bytes after the string
+        items.append(("/odd", "std_msgs/msg/String", _string_bytes(humble, "x") + bytes(8)))
+    bag = _bag_without_definitions(tmp_path / "bag", items)
+    result = import_bag(bag, tmp_path / "s")
+    assert (result.messages, result.skipped_messages) == (8, 4)  # /odd's four: not written
+    notes = {p.split(":", 1)[0]: p for p in result.problems if p.startswith("/")}
+    assert set(notes) == {"/sonar", "/chatter", "/odd"}
+    assert notes["/sonar"] == (
+        f"/sonar: the bag stores no definition of {RANGE}; read with the ROS 2 Iron definition "
+        "(it fits all 4 sampled messages; ROS 2 Humble: message 1 of 4 leaves 4 bytes unread; "
+        "4 more did not fit)"
+    )
+    assert notes["/chatter"].endswith("read with the ROS 2 Humble definition (comgrasp's default)")
+    # /odd shares its type with /chatter: the definition that fits /chatter is kept, /odd skipped
+    assert notes["/odd"].endswith("(message 1 of 4 leaves 8 bytes unread); skipped")
+    assert all(len(p.splitlines()) == 1 for p in result.problems)
+    session = open_session(tmp_path / "s")
+    ranges = [msg.range for _, _, msg in session.messages(0, ["/sonar"])]
+    assert ranges == [1.0, 2.0, 3.0, 4.0]  # migrated onto our (Humble) Range: variance dropped
+    assert RANGE in result.migrated_types
+    assert "/odd" not in session.info()["topics"]
+
+
+def test_a_definition_fits_only_what_it_reads_exactly() -> None:
+    from comgrasp.importers.bag_types import misfit, ros2_distributions
+
+    humble, jazzy = get_typestore(Stores.ROS2_HUMBLE), get_typestore(Stores.ROS2_JAZZY)
+    assert Stores.ROS2_HUMBLE in ros2_distributions()
+    assert Stores.ROS2_JAZZY in ros2_distributions()
+    assert misfit(humble, RANGE, _range_bytes(humble, 0)) is None
+    assert misfit(jazzy, RANGE, _range_bytes(jazzy, 0)) is None
+    assert misfit(humble, RANGE, _range_bytes(jazzy, 0)) == "leaves 4 bytes unread"
+    short = misfit(jazzy, RANGE, _range_bytes(humble, 0))  # the variance is missing
+    assert short is not None and short.startswith("does not deserialize (")
+    text = _string_bytes(humble, "abc")  # 4 + 4 + 4 bytes: no padding
+    assert misfit(humble, "std_msgs/msg/String", text) is None
+    padded = _string_bytes(humble, "ab")  # 4 + 4 + 3 bytes, one zero to reach 12
+    assert misfit(humble, "std_msgs/msg/String", padded + b"\0") is None
+    assert misfit(humble, "std_msgs/msg/String", padded + b"\1") == "leaves 1 bytes unread"
+    assert misfit(humble, "std_msgs/msg/String", b"\x00") == "not a CDR payload"
+
+
+def _string_bytes(store: Any, text: str) -> bytes:
+    return bytes(
+        store.serialize_cdr(store.types["std_msgs/msg/String"](data=text), "std_msgs/msg/String")
+    )
+
+
+def _talker_bags(root: Path) -> list[Path]:
+    """rosbag2's own ``talker`` test bags (sqlite3 and MCAP) where the shared data has them."""
+    data = root.parent
+    return sorted({p.parent for p in data.rglob("talker*") if p.suffix in (".db3", ".mcap")})
+
+
+def test_rosbag2_talker_bags_import_every_message(shared_bags: Path, tmp_path: Path) -> None:
+    bags = _talker_bags(shared_bags)
+    if not bags:
+        pytest.skip(f"rosbag2's talker test bags are not under {shared_bags.parent}")
+    for k, bag in enumerate(bags):
+        src = shutil.copytree(bag, tmp_path / f"bag{k}")  # sqlite may write -wal/-shm
+        result = import_bag(src, tmp_path / f"s{k}")
+        assert result.skipped_messages == 0, result.problems
+        assert result.messages == 20 == _message_count(src), bag
+        assert not [p for p in result.problems if "/rosout" in p and "skipped" in p]

@@ -250,5 +250,5 @@ def test_import_is_deterministic(tmp_path: Path) -> None:
     for out in (a, b):
         import_legacy_csv(GRID, out)
     names = sorted(p.name for p in a.iterdir())
-    assert names == sorted(p.name for p in b.iterdir()) and len(names) == 9  # + trials.jsonl
+    assert names == sorted(p.name for p in b.iterdir()) and len(names) == 10  # + trials.jsonl, mark
     assert_same_trees(a, b)

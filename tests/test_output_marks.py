@@ -1,21 +1,26 @@
 """``--overwrite`` replaces only what comgrasp wrote: every single-file output, each format.
 
 For each command and format, our own earlier output is replaced, and a user's file of the same
-name survives ``--overwrite`` byte for byte with a one-line refusal naming it.
+name survives ``--overwrite`` byte for byte with a one-line refusal naming it: a file of the
+user's own, and a copy of our output the user annotated (judged by the mark beside the file,
+never by its name, columns or format key).
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import polars as pl
 import pytest
 from typer.testing import CliRunner
 
+from comgrasp.analysis.trials_schema import COLUMNS
 from comgrasp.cli import app
-from comgrasp.cli.output_marks import DETECTION_COLUMNS, HISTORY_COLUMNS, not_ours
-from comgrasp.cli.outputs import OutputError, check_output
+from comgrasp.cli.output_marks import not_ours
+from comgrasp.cli.outputs import OutputError, check_output, mark_output
 from comgrasp.errors import ComgraspError
+from comgrasp.owner_mark import sidecar_of
 from conftest import FIXTURES
 from test_session_reader import record_session
 
@@ -60,6 +65,22 @@ def _user_file(path: Path) -> bytes:
     return path.read_bytes()
 
 
+def _annotate(path: Path) -> bytes:
+    """What a user does to our output: a column (or key) of notes added, saved in place."""
+    if path.suffix == ".json":
+        doc = json.loads(path.read_bytes())
+        doc["notes"] = "keep me"
+        path.write_text(json.dumps(doc))
+    else:
+        read = pl.read_parquet if path.suffix == ".parquet" else pl.read_csv
+        table = read(path).with_columns(pl.lit("keep me").alias("note"))
+        if path.suffix == ".parquet":
+            table.write_parquet(path)
+        else:
+            table.write_csv(path)
+    return path.read_bytes()
+
+
 @pytest.fixture(scope="module")
 def session(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return record_session(tmp_path_factory.mktemp("marks") / "s", n_trials=2)
@@ -77,19 +98,29 @@ def test_overwrite_replaces_our_output_and_keeps_the_users(
     if "{f}" in command and not FIXTURE.is_dir():
         pytest.skip("no fixture sessions")
     ours = tmp_path / f"ours{suffix}"
+    marks = []
     for extra in ((), ("--overwrite",)):
         result = _run(command, session, ours, *extra)
         assert result.exit_code == 0, result.output  # type: ignore[attr-defined]
         assert not_ours(ours) is None
-    user = tmp_path / f"notes{suffix}"
-    before = _user_file(user)
-    result = _run(command, session, user, "--overwrite")
-    err = result.exception  # type: ignore[attr-defined]
-    assert isinstance(err, ComgraspError), result.output  # type: ignore[attr-defined]
-    text = str(err)
-    assert "was not written by comgrasp" in text and str(user) in text
-    assert len(text.splitlines()) == 1
-    assert user.read_bytes() == before
+        if suffix != ".rrd":
+            marks.append(sidecar_of(ours).read_bytes())
+    assert len(set(marks)) <= 1  # the same output, the same mark: nothing random in it
+    users = [tmp_path / f"notes{suffix}"]
+    befores = [_user_file(users[0])]
+    if suffix != ".rrd":  # our own output, annotated by the user: no longer ours
+        users.append(ours)
+        befores.append(_annotate(ours))
+    for user, before in zip(users, befores, strict=True):
+        result = _run(command, session, user, "--overwrite")
+        err = result.exception  # type: ignore[attr-defined]
+        assert isinstance(err, ComgraspError), result.output  # type: ignore[attr-defined]
+        text = str(err)
+        assert "was not written by comgrasp" in text and str(user) in text
+        assert len(text.splitlines()) == 1
+        assert user.read_bytes() == before
+    if suffix != ".rrd":
+        assert "its bytes changed since comgrasp wrote it" in str(err)
 
 
 def test_each_format_names_why_a_file_is_not_ours(tmp_path: Path) -> None:
@@ -109,15 +140,42 @@ def test_each_format_names_why_a_file_is_not_ours(tmp_path: Path) -> None:
         with pytest.raises(OutputError, match="refusing to replace it"):
             check_output(tmp_path / name, overwrite=True)
         assert (tmp_path / name).read_bytes() == data
-    # the tables we write, by their columns; a trials table's extra columns are fine
-    pl.DataFrame({c: [1] for c in HISTORY_COLUMNS}).write_csv(tmp_path / "q.csv")
-    pl.DataFrame({c: [1] for c in DETECTION_COLUMNS}).write_parquet(tmp_path / "d.parquet")
-    pl.DataFrame({c: [1] for c in (*HISTORY_COLUMNS, "x")}).write_csv(tmp_path / "q2.csv")
-    assert not_ours(tmp_path / "q.csv") is None
-    assert not_ours(tmp_path / "d.parquet") is None
-    assert not_ours(tmp_path / "q2.csv")
+    # a user's table with exactly the columns comgrasp writes, a grasps file with our format
+    # key: neither carries a mark, neither is ours
+    pl.DataFrame({c.name: [None] for c in COLUMNS}).write_csv(tmp_path / "trials.csv")
+    pl.DataFrame({c.name: [None] for c in COLUMNS}).write_parquet(tmp_path / "trials.parquet")
     (tmp_path / "g.json").write_text('{"format": "comgrasp.grasps/1", "objects": {}}')
-    assert not_ours(tmp_path / "g.json") is None
+    for name in ("trials.csv", "trials.parquet", "g.json"):
+        assert not_ours(tmp_path / name) == (
+            f"it carries no comgrasp mark (no .{name}.comgrasp-owner.json beside it)"
+        )
+    # marked: ours while unchanged
+    mark_output(tmp_path / "trials.csv")
+    assert not_ours(tmp_path / "trials.csv") is None
+    with (tmp_path / "trials.csv").open("a") as f:
+        f.write("1,2,3\n")
+    assert "its bytes changed since comgrasp wrote it" in str(not_ours(tmp_path / "trials.csv"))
+    # a mark edited by hand, or a mark of another file, marks nothing
+    mark_output(tmp_path / "g.json")
+    sidecar = sidecar_of(tmp_path / "g.json")
+    sidecar.write_text(sidecar.read_text().replace("g.json", "h.json"))
+    assert "not a comgrasp mark (its id is not the one derived" in str(
+        not_ours(tmp_path / "g.json")
+    )
+    sidecar.write_bytes(sidecar_of(tmp_path / "trials.csv").read_bytes())
+    assert not_ours(tmp_path / "g.json") == ".g.json.comgrasp-owner.json marks another file"
     # a link to our own file is not replaced through
-    (tmp_path / "link.csv").symlink_to(tmp_path / "q.csv")
-    assert not_ours(tmp_path / "link.csv") == "it is a symbolic link"
+    mark_output(tmp_path / "trials.parquet")
+    (tmp_path / "link.parquet").symlink_to(tmp_path / "trials.parquet")
+    assert not_ours(tmp_path / "link.parquet") == "it is a symbolic link"
+
+
+def test_a_mark_never_replaces_a_file_of_the_users(session: Path, tmp_path: Path) -> None:
+    out = tmp_path / "t.csv"
+    sidecar = sidecar_of(out)
+    sidecar.write_bytes(b"my notes")
+    result = runner.invoke(app, ["trials", str(session), "--out", str(out)])
+    err = result.exception
+    assert isinstance(err, OutputError), result.output
+    assert str(sidecar) in str(err) and len(str(err).splitlines()) == 1
+    assert sidecar.read_bytes() == b"my notes" and not out.exists()

@@ -199,9 +199,9 @@ def test_compiled_packing_gives_the_numpy_bytes_and_is_dense(
 
 def test_layout_and_metadata_yaml(session: Path) -> None:
     names = sorted(p.name for p in session.iterdir())
-    assert names == ["metadata.yaml"] + [f"trial_{i:06d}.mcap" for i in range(4)] + [
-        layout.TRIAL_INDEX_FILE
-    ]
+    assert names == [layout.OWNER_FILE, "metadata.yaml"] + [
+        f"trial_{i:06d}.mcap" for i in range(4)
+    ] + [layout.TRIAL_INDEX_FILE]
     index = [
         json.loads(line) for line in (session / layout.TRIAL_INDEX_FILE).read_text().splitlines()
     ]
@@ -342,7 +342,7 @@ def test_overwrite_replaces_only_after_first_trial(tmp_path: Path) -> None:
         assert digest(path / "trial_000001.mcap") == old  # old still in place
         rec.end_trial(stamp_ns=2)
         assert sorted(p.name for p in path.iterdir()) == sorted(
-            ["metadata.yaml", "trial_000000.mcap", layout.TRIAL_INDEX_FILE]
+            [layout.OWNER_FILE, "metadata.yaml", "trial_000000.mcap", layout.TRIAL_INDEX_FILE]
         )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
     # Overwrite that records nothing keeps the old session.

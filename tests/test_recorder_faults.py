@@ -114,7 +114,7 @@ def test_sigkill_mid_trial_loses_only_the_trial_in_flight(tmp_path: Path) -> Non
     assert _listed(path) == done
     partial = f"trial_{n_done:06d}.mcap.partial"
     assert sorted(p.name for p in path.iterdir()) == sorted(
-        ["metadata.yaml", layout.TRIAL_INDEX_FILE, *done, partial]
+        [layout.OWNER_FILE, "metadata.yaml", layout.TRIAL_INDEX_FILE, *done, partial]
     )
     with AnyReader([path]) as reader:  # every listed file opens with its summary and reads back
         counts: dict[str, int] = {}
@@ -149,7 +149,13 @@ def test_sigint_sigterm_finish_the_trial_as_aborted(
         assert "KeyboardInterrupt" in err
     assert _listed(path) == ["trial_000000.mcap", "trial_000001.mcap"]
     assert sorted(p.name for p in path.iterdir()) == sorted(
-        ["metadata.yaml", layout.TRIAL_INDEX_FILE, "trial_000000.mcap", "trial_000001.mcap"]
+        [
+            layout.OWNER_FILE,
+            "metadata.yaml",
+            layout.TRIAL_INDEX_FILE,
+            "trial_000000.mcap",
+            "trial_000001.mcap",
+        ]
     )
     row = _trial_row(path / "trial_000001.mcap")
     assert row["status"] == "aborted"

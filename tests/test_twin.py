@@ -217,4 +217,9 @@ def test_committed_fixtures_regenerate_byte_for_byte(
         p.name for p in fresh_root.iterdir()
     )
     for session in sorted(committed.iterdir()):
-        assert_same_trees(session, fresh_root / session.name, f"{session.name} (run make fixtures)")
+        assert_same_trees(
+            session,
+            fresh_root / session.name,
+            f"{session.name} (run make fixtures)",
+            new_marks_ok=True,
+        )

@@ -254,7 +254,7 @@ def learning(
 ) -> None:
     """Replay Q-learning over the logged trial sequence (off-policy re-evaluation)."""
 
-    from comgrasp.cli.outputs import check_output
+    from comgrasp.cli.outputs import check_output, mark_output
 
     if out is not None:
         check_output(out, overwrite=overwrite, inputs=paths)
@@ -272,6 +272,7 @@ def learning(
             frame.write_csv(out)
         else:
             frame.write_parquet(out)
+        mark_output(out)
     if as_json:
         top_best: Any = (
             sessions[0]["best"]
@@ -334,7 +335,7 @@ def ablate(
     from comgrasp.analysis.sweep import StabilityGrid, ablation_summary
     from comgrasp.analysis.sweep import ablate as run_sweep
     from comgrasp.analysis.trial_tables import TABLE_SUFFIXES
-    from comgrasp.cli.outputs import check_output
+    from comgrasp.cli.outputs import check_output, mark_output
     from comgrasp.cli.progress import progress
 
     if out.suffix.lower() not in TABLE_SUFFIXES:
@@ -368,6 +369,7 @@ def ablate(
         frame.write_csv(out)
     else:
         frame.write_parquet(out)
+    mark_output(out)
     changed = ablation_summary(frame)["changed"]
     typer.echo(
         f"{frame.height} rows ({stab.size} stability x {grid.size} configurations) -> {out}; "

@@ -1,9 +1,11 @@
 """Output paths of commands: never an input, never an existing file without ``--overwrite``.
 
 A command's output replaces nothing silently: an existing output is refused unless the user
-passes ``--overwrite`` and the file is one comgrasp wrote (:mod:`comgrasp.cli.output_marks`),
-and an output that is (or holds, or lies inside) one of the command's inputs is refused
-always, since writing it would destroy what is being read.
+passes ``--overwrite`` and the file is one comgrasp wrote, unchanged since
+(:mod:`comgrasp.cli.output_marks`), and an output that is (or holds, or lies inside) one of
+the command's inputs is refused always, since writing it would destroy what is being read.
+A table or grasps file gets its mark beside it once written (:func:`mark_output`); the place
+of that mark must be free or hold one of ours.
 """
 
 from __future__ import annotations
@@ -32,7 +34,9 @@ def check_output(
 ) -> None:
     """OutputError unless ``out`` may be written (see the module docstring).
 
-    ``folder`` outputs (a report) are refused when they exist and are not empty.
+    ``folder`` outputs (a report) are refused when they exist and are not empty, unless
+    ``overwrite``: then the report itself replaces only files its own mark lists
+    (:func:`comgrasp.reports.output.write_report`).
     """
     target = out.resolve()
     for source in inputs:
@@ -43,6 +47,8 @@ def check_output(
             msg = f"{flag} {out}: is, holds or lies inside the input {source}; refusing to write it"
             raise OutputError(msg)
     if not (out.exists() or out.is_symlink()):
+        if not folder:
+            _check_mark_place(out, flag)
         return
     if folder:
         if not out.is_dir():
@@ -65,4 +71,29 @@ def check_output(
     raise OutputError(f"{flag} {out}: exists; pass --overwrite to replace it")
 
 
-__all__ = ["OutputError", "check_output"]
+def _check_mark_place(out: Path, flag: str) -> None:
+    """OutputError when the place of ``out``'s sidecar mark holds a file that is no mark."""
+    from comgrasp.cli.output_marks import SIDECAR_SUFFIXES
+    from comgrasp.owner_mark import sidecar_of, sidecar_problem
+
+    if out.suffix.lower() not in SIDECAR_SUFFIXES:
+        return
+    why = sidecar_problem(out)
+    if why is not None:
+        msg = (
+            f"{flag} {out}: its mark would replace {sidecar_of(out)}, which comgrasp did not "
+            f"write ({why}); refusing to write it"
+        )
+        raise OutputError(msg)
+
+
+def mark_output(out: Path) -> None:
+    """Mark a table or grasps file a command just wrote as comgrasp's (its sidecar)."""
+    from comgrasp.cli.output_marks import SIDECAR_SUFFIXES
+    from comgrasp.owner_mark import mark_file
+
+    if out.suffix.lower() in SIDECAR_SUFFIXES and out.is_file():
+        mark_file(out)
+
+
+__all__ = ["OutputError", "check_output", "mark_output"]

@@ -57,7 +57,7 @@ def perception(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from comgrasp.analysis.perception_replay import replay_perception, write_table
-    from comgrasp.cli.outputs import check_output
+    from comgrasp.cli.outputs import check_output, mark_output
 
     check_output(out, overwrite=overwrite, inputs=paths)
 
@@ -76,6 +76,7 @@ def perception(
 
         result = replay_perception(paths, sets=assignments, objects_dir=objects, progress=report)
     target = write_table(result.detections, out)
+    mark_output(target)
     console.print(_summary_table("per object", "object_id", result.by_object.to_dicts()))
     console.print(_summary_table("per stage", "stage", result.by_stage.to_dicts()))
     for problem in result.problems:
@@ -99,7 +100,7 @@ def export(
 ) -> None:
     """Write, per object, a* and the ranked valid grasps in the object (STL) frame."""
     from comgrasp.analysis.grasp_export import export_grasps
-    from comgrasp.cli.outputs import check_output
+    from comgrasp.cli.outputs import check_output, mark_output
     from comgrasp.grasping.knowledge import save_grasps
 
     check_output(out, overwrite=overwrite, inputs=paths)
@@ -108,6 +109,7 @@ def export(
         raise typer.BadParameter(f"--out {out}: use a .json file")
     knowledge = export_grasps(paths)
     target = save_grasps(knowledge, out)
+    mark_output(target)
     table = Table(title="exported grasps (object frame)")
     for col in ("object", "strategy", "a*", "ranked", "x (mm)", "y (mm)", "z (mm)", "success"):
         table.add_column(col, justify="right")

@@ -27,7 +27,11 @@ def report(
     stability_set: Stability = None,
     reward_set: Reward = None,
     overwrite: Annotated[
-        bool, typer.Option("--overwrite", help="Write into a folder that is not empty.")
+        bool,
+        typer.Option(
+            "--overwrite",
+            help="Write into a folder that is not empty, replacing only an earlier report's files.",
+        ),
     ] = False,
 ) -> None:
     """Write report.md, a self-contained report.html, tables/*.csv and figures/*.png."""

@@ -77,18 +77,20 @@ def trials(
     Trial tables and legacy CSV logs are accepted too (read as ``summary`` reads them).
     """
     from comgrasp.analysis.session import open_sessions, trials_table, write_trials
-    from comgrasp.cli.outputs import check_output
+    from comgrasp.cli.outputs import check_output, mark_output
 
     check_output(out, overwrite=overwrite, inputs=paths)
     if not units and all(not (p.is_file() and p.suffix.lower() == ".csv") for p in paths):
         sessions = open_sessions(paths)
         write_trials(sessions, out)
+        mark_output(out)
         n = trials_table(sessions).height
         typer.echo(f"{n} trials from {len(sessions)} session(s) -> {out}")
         return
     from comgrasp.importers.export import write_tidy_trials
 
     table = write_tidy_trials(paths, out, units=units)
+    mark_output(out)
     n_sessions = table["session"].n_unique() if table.height else 0
     typer.echo(f"{table.height} trials from {n_sessions} session(s) -> {out}")
 

@@ -36,7 +36,7 @@ def stability(
     from comgrasp.analysis.pipeline import replay_stability
     from comgrasp.analysis.stability_replay import summary
     from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, write_trialset
-    from comgrasp.cli.outputs import check_output
+    from comgrasp.cli.outputs import check_output, mark_output
     from comgrasp.cli.progress import progress
     from comgrasp.errors import ReplayError
 
@@ -59,6 +59,7 @@ def stability(
     for line in damaged:  # after the bar: one line per damaged trial file
         typer.echo(f"warning: {line}", err=True)
     target = write_trialset(ts, out)
+    mark_output(target)
     info = summary(ts.trials)
     flags = ", ".join(f"{k}: {v}" for k, v in info["flags"].items()) or "none"
     typer.echo(f"{info['trials']} trials, {info['measured']} measured; flags: {flags}")

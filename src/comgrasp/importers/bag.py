@@ -49,7 +49,7 @@ from comgrasp.importers.bag_routing import TrialRouter
 from comgrasp.importers.bag_source import BagSource, open_bag
 from comgrasp.importers.topic_map import TopicMap
 from comgrasp.importers.trial_windows import TrialWindow, parse_boundaries, windows_from_events
-from comgrasp.msgs import typestore
+from comgrasp.msgs import DISTRIBUTION, typestore
 from comgrasp.recorder import SessionRecorder
 from comgrasp.storage.ownership import refuse_unless_ours
 
@@ -173,7 +173,7 @@ def import_bag(
         raise ImportDataError(str(err)) from None
     if staging.exists():
         shutil.rmtree(staging)
-    reader = open_bag(src, typestore())
+    reader = open_bag(src, typestore(), distribution=DISTRIBUTION)
     held = (
         sum(reader.storage_counts.values())
         if reader.storage_counts is not None
@@ -255,6 +255,12 @@ def import_bag(
         refuse_unless_ours(target, what="replace")  # still ours after the import?
         shutil.rmtree(target)
     staging.rename(target)
+    roles = tmap.role_of()
+    unread = sum(  # topics left out when the bag was opened (no definition fits them)
+        n
+        for topic, n in reader.skipped_counts.items()
+        if topic not in tmap.exclude and (tmap.copy_unmapped or topic in roles)
+    )
     return BagImportResult(
         path=target,
         trials=writer.trials,
@@ -265,7 +271,7 @@ def import_bag(
         registered_types=tuple(conv.registered),
         dropped_messages=writer.dropped,
         problems=tuple(writer.problems),
-        skipped_messages=writer.skipped,
+        skipped_messages=writer.skipped + unread,
     )
 
 

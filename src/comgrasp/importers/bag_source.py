@@ -11,6 +11,11 @@ nothing, and the reader yields no message at all. Here the file readers are open
 directly, each definition is parsed on its own (a bad one skips its topic, with a note), and
 a rosbag2 directory is checked against its storage files: when ``metadata.yaml`` would hide
 messages they hold, the storage files are read directly and the import says so.
+
+A type the bag stores no definition of is read with the definitions of the distribution
+that fits its recorded bytes: comgrasp's own (ROS 2 Humble) first, then each ROS 2
+distribution the installed rosbags knows, oldest first, until one reads every message of a
+sample exactly (:func:`~comgrasp.importers.bag_types.misfit`); one note per topic names it.
 """
 
 from __future__ import annotations
@@ -19,8 +24,9 @@ import heapq
 from collections.abc import Collection, Iterator
 from contextlib import suppress
 from dataclasses import dataclass, field
+from itertools import islice
 from pathlib import Path, PurePath
-from typing import Any
+from typing import Any, Final
 
 from rosbags.interfaces import Connection, MessageDefinitionFormat, Nodetype
 from rosbags.rosbag1 import Reader as Reader1
@@ -30,9 +36,18 @@ from rosbags.typesys.store import Typestore
 
 from comgrasp import safe_yaml
 from comgrasp.errors import ImportDataError
-from comgrasp.importers.bag_types import definition_types, has_parts
+from comgrasp.importers.bag_types import (
+    definition_types,
+    distribution_label,
+    distribution_store,
+    has_parts,
+    ros2_distributions,
+    sample_misfit,
+)
 
 _METADATA = "metadata.yaml"
+#: Messages per type a definition must read exactly to be taken for a bag that stores none.
+SAMPLE_MESSAGES: Final = 32
 
 
 def _reason(err: BaseException, limit: int = 160) -> str:
@@ -55,6 +70,8 @@ class BagSource:
     storage_counts: dict[str, int] | None = None
     #: topics left out, with why
     skipped: dict[str, str] = field(default_factory=dict)
+    #: messages of each topic left out (the storage's count where known)
+    skipped_counts: dict[str, int] = field(default_factory=dict)
 
     @property
     def message_count(self) -> int:
@@ -222,10 +239,119 @@ def _closure(names: list[str], own: dict[str, Any], default: Typestore) -> dict[
     return found
 
 
-def _build_types(source: BagSource, default: Typestore) -> None:
+def _candidates(default: Typestore, distribution: Stores | None) -> Iterator[tuple[str, Typestore]]:
+    """The definitions to try for a type the bag does not define, in order, with their name."""
+    own = distribution_label(distribution) if distribution is not None else "default"
+    yield own, default
+    for store in ros2_distributions():
+        if store != distribution:
+            yield distribution_label(store), distribution_store(store)
+
+
+def _sample(source: BagSource, topic: str) -> list[bytes]:
+    """The first :data:`SAMPLE_MESSAGES` payloads of one topic."""
+    conns = [c for c in source.connections if c.topic == topic]
+    return [bytes(raw) for _, _, raw in islice(source.messages(conns), SAMPLE_MESSAGES)]
+
+
+def _fitting_types(
+    source: BagSource,
+    own: dict[str, Any],
+    default: Typestore,
+    distribution: Stores | None,
+    bad: dict[str, str],
+) -> dict[str, Any]:
+    """Definitions for the types of a rosbag2 bag that stores none: per type, the first
+    candidate (:func:`_candidates`) that reads a sample of every topic's messages exactly,
+    else the one that fits the most topics (the others are skipped).
+
+    One note per topic says which definition was taken and why. A type no candidate fits on
+    any topic goes into ``bad``; a type without messages, or that no candidate defines, is
+    left to the default (as before). One typestore holds one definition per name, so a
+    candidate whose dependencies differ from those already taken for another type is passed.
+    """
+    chosen: dict[str, Any] = {}
+    own_label = next(_candidates(default, distribution))[0]
+    undefined = sorted(
+        {
+            c.msgtype
+            for c in source.connections
+            if c.msgdef.format == MessageDefinitionFormat.NONE
+            and c.msgtype not in own
+            and c.msgtype not in bad
+        }
+    )
+    for msgtype in undefined:
+        topics = sorted({c.topic for c in source.connections if c.msgtype == msgtype})
+        samples = {t: sample for t in topics if (sample := _sample(source, t))}
+        if not samples:
+            continue
+        tried: list[tuple[str, dict[str, str]]] = []  # per candidate: topic -> why it misfits
+        best: tuple[str, dict[str, Any], dict[str, str]] | None = None
+        for label, store in _candidates(default, distribution):
+            if msgtype not in store.fielddefs:
+                continue
+            defs = _closure([msgtype], own, store)
+            clash = next((k for k in sorted(defs) if k in chosen and chosen[k] != defs[k]), None)
+            if clash is not None:
+                differs = f"its {clash} differs from the one another type was read with"
+                tried.append((label, dict.fromkeys(samples, differs)))
+                continue
+            misfits = {
+                t: why for t, s in samples.items() if (why := sample_misfit(store, msgtype, s))
+            }
+            tried.append((label, misfits))
+            if len(misfits) < len(samples) and (best is None or len(misfits) < len(best[2])):
+                best = (label, defs, misfits)
+            if not misfits:
+                break
+        if best is None:
+            if tried:
+                bad[msgtype] = (
+                    "the bag stores no definition of it and none of the distributions rosbags "
+                    f"knows fits its messages ({_misfits(tried, next(iter(samples)))})"
+                )
+            continue
+        label, defs, misfits = best
+        chosen.update(defs)
+        before = tried[: [t[0] for t in tried].index(label)]
+        for topic, sample in samples.items():
+            if topic in misfits:
+                why = (
+                    f"type {msgtype}: the bag stores no definition of it and the {label} one, "
+                    f"taken for its other topics, does not fit ({misfits[topic]})"
+                )
+                source.skipped[topic] = why
+                source.notes.append(f"{topic}: {why}; skipped")
+                continue
+            if label == own_label:
+                detail = "comgrasp's default"
+            elif before:
+                detail = f"it fits all {len(sample)} sampled messages; {_misfits(before, topic)}"
+            else:
+                detail = "the first that defines it"
+            source.notes.append(
+                f"{topic}: the bag stores no definition of {msgtype}; read with the {label} "
+                f"definition ({detail})"
+            )
+    return chosen
+
+
+def _misfits(tried: list[tuple[str, dict[str, str]]], topic: str) -> str:
+    """``ROS 2 Humble: message 1 of 10 leaves 4 bytes unread; 3 more did not fit``: why the
+    first candidate tried did not fit ``topic``, and how many others did not either."""
+    reasons = [(label, m[topic]) for label, m in tried if topic in m]
+    if not reasons:
+        return "none fits"
+    (label, why), *others = reasons
+    return f"{label}: {why}" + (f"; {len(others)} more did not fit" if others else "")
+
+
+def _build_types(source: BagSource, default: Typestore, distribution: Stores | None = None) -> None:
     """The typestore of the bag's own definitions, one connection at a time.
 
-    A type with no definition in the bag comes from ``default`` when it has it; a definition
+    A type with no definition in a rosbag2 bag comes from the first distribution that fits
+    its messages (:func:`_fitting_types`), else from ``default`` when it has it; a definition
     that does not parse, or disagrees with the hash recorded beside it, drops its topics. A
     service or action message rebuilt from its ``.srv`` / ``.action`` text is kept when the
     hash differs (the hash covers rosidl's generated message, not that text), with a note.
@@ -246,6 +372,8 @@ def _build_types(source: BagSource, default: Typestore) -> None:
             digests[conn.msgtype] = conn.digest
         if conn.msgdef.format == MessageDefinitionFormat.MSG and has_parts(conn.msgdef.data):
             rebuilt.add(conn.msgtype)
+    if source.is2:
+        types.update(_fitting_types(source, types, default, distribution, bad))
     needed = [c.msgtype for c in source.connections if c.msgtype not in bad]
     types.update(_closure(needed, types, default))
     store = get_typestore(Stores.EMPTY)
@@ -267,11 +395,20 @@ def _build_types(source: BagSource, default: Typestore) -> None:
         topics = sorted({c.topic for c in source.connections if c.msgtype == msgtype})
         source.skipped.update(dict.fromkeys(topics, f"type {msgtype}: {why}"))
         source.notes.append(f"{', '.join(topics)}: type {msgtype} skipped: {why}")
-    source.connections = [c for c in source.connections if c.msgtype not in bad]
+    known = source.storage_counts
+    for conn in source.connections:
+        if conn.topic not in source.skipped:
+            continue
+        if known is not None:
+            source.skipped_counts[conn.topic] = known.get(conn.topic, 0)
+        else:
+            n = source.skipped_counts.get(conn.topic, 0) + int(conn.msgcount)
+            source.skipped_counts[conn.topic] = n
+    source.connections = [c for c in source.connections if c.topic not in source.skipped]
     source.typestore = store
 
 
-def _without_metadata(path: Path, default: Typestore) -> BagSource:
+def _without_metadata(path: Path, default: Typestore, distribution: Stores | None) -> BagSource:
     """A rosbag2 directory without ``metadata.yaml``: its storage files, read directly."""
     files = sorted(path.glob("*.mcap")) or sorted(path.glob("*.db3"))
     if not files:
@@ -284,24 +421,26 @@ def _without_metadata(path: Path, default: Typestore) -> BagSource:
     note = f"no metadata.yaml: read its {len(files)} storage file(s) directly"
     source = BagSource(list(direct), True, get_typestore(Stores.EMPTY), [], [note])
     source.storage_counts = _counts(direct)
-    return _with_types(source, default)
+    return _with_types(source, default, distribution)
 
 
-def _with_types(source: BagSource, default: Typestore) -> BagSource:
+def _with_types(source: BagSource, default: Typestore, distribution: Stores | None) -> BagSource:
     """``source`` with its connections and their typestore; its readers closed on failure."""
     try:
         source.connections = [c for r in source.readers for c in r.connections]
-        _build_types(source, default)
+        _build_types(source, default, distribution)
     except BaseException:
         source.close()
         raise
     return source
 
 
-def open_bag(path: Path, default: Typestore) -> BagSource:
+def open_bag(path: Path, default: Typestore, *, distribution: Stores | None = None) -> BagSource:
     """Open a ROS 1 ``.bag``, a rosbag2 directory or a bare ``.mcap`` / ``.db3`` file.
 
-    ImportDataError (one line) when it is no bag; notes on the result say what was skipped.
+    ``default`` holds the definitions tried first for types the bag does not define, those
+    of ``distribution`` (not tried again among the others). ImportDataError (one line) when
+    it is no bag; notes on the result say what was skipped and which definitions were taken.
     """
     if not path.exists():
         raise ImportDataError("no such bag", path=path)
@@ -309,7 +448,7 @@ def open_bag(path: Path, default: Typestore) -> BagSource:
     is2 = path.suffix != ".bag"
     notes: list[str] = []
     if path.is_dir() and info is None:  # no metadata.yaml (a crash before it was written)
-        return _without_metadata(path, default)
+        return _without_metadata(path, default, distribution)
     try:
         reader: Reader1 | Reader2 = Reader2(path) if is2 else Reader1(path)
         reader.open()
@@ -335,7 +474,7 @@ def open_bag(path: Path, default: Typestore) -> BagSource:
         except BaseException:
             source.close()
             raise
-    return _with_types(source, default)
+    return _with_types(source, default, distribution)
 
 
 __all__ = ["BagSource", "open_bag"]

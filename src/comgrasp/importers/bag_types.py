@@ -9,16 +9,26 @@ parsed as the message rosbag2 generates for it (``Name_Request`` / ``Name_Respon
 ``Name_Goal`` / ``Name_Result`` / ``Name_Feedback``) and a service event is assembled the way
 ``rosidl`` defines it: ``service_msgs/msg/ServiceEventInfo info``, ``Name_Request[<=1]
 request``, ``Name_Response[<=1] response``.
+
+A rosbag2 bag may store no definition at all (sqlite3 bags before rosbag2's schema 4). Its
+messages were serialized with the definitions of the distribution that recorded them, which
+differ between distributions for some types (``sensor_msgs/msg/Range`` gained ``variance``
+in Iron). :func:`ros2_distributions` lists the distributions the installed rosbags knows and
+:func:`misfit` says whether one definition reads a recorded message exactly: every byte
+consumed, nothing read past the end, at most the zero padding CDR serializers add to reach a
+multiple of four.
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from functools import cache
 from typing import Any, Final
 
 from rosbags.interfaces import MessageDefinitionFormat
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
 
 #: rosbag2's delimiter between the definitions of a ros2msg / ros2idl schema.
 DELIMITER: Final = "=" * 80
@@ -136,10 +146,72 @@ def definition_types(msgtype: str, fmt: MessageDefinitionFormat, text: str) -> T
     return types
 
 
+#: The CDR encapsulation headers rosbag2 payloads start with (plain CDR, big or little endian).
+_CDR_HEADERS: Final = (b"\x00\x00", b"\x00\x01")
+
+
+def ros2_distributions() -> tuple[Stores, ...]:
+    """The ROS 2 distributions whose message definitions the installed rosbags carries, oldest
+    first (its ``Stores`` order; ``LATEST`` is an alias of the newest and left out)."""
+    return tuple(s for s in Stores if s.value.startswith("ros2_"))
+
+
+def distribution_label(store: Stores) -> str:
+    """``ROS 2 Humble`` for ``Stores.ROS2_HUMBLE``: how a note names a distribution."""
+    return "ROS 2 " + store.value.removeprefix("ros2_").title()
+
+
+@cache
+def distribution_store(store: Stores) -> Typestore:
+    """rosbags' typestore of one distribution, built once (read only: never registered into)."""
+    return get_typestore(store)
+
+
+def misfit(store: Typestore, typename: str, raw: bytes | memoryview) -> str | None:
+    """Why ``store``'s definition of ``typename`` does not read the CDR message ``raw`` exactly
+    (None when it does).
+
+    rosbags' own check accepts up to three bytes left over whatever they hold; here a
+    message fits only when the deserializer's end position is the payload's end, or the
+    payload is padded with zeros from there to a multiple of four bytes.
+    """
+    data = memoryview(raw).cast("B")
+    if len(data) < 4 or bytes(data[:2]) not in _CDR_HEADERS:
+        return "not a CDR payload"
+    msgdef = store.get_msgdef(typename)
+    read = msgdef.deserialize_cdr_le if data[1] else msgdef.deserialize_cdr_be
+    try:
+        _, end = read(data[4:], 0, msgdef.cls, store)
+    except Exception as err:  # generated code raises struct, numpy and decoding errors
+        text = " ".join(str(err).split())
+        return f"does not deserialize ({text[:80] or type(err).__name__})"
+    left = len(data) - 4 - int(end)
+    if left < 0:
+        return f"reads {-left} bytes past the end"
+    padding = left < 4 and len(data) % 4 == 0 and not any(data[len(data) - left :])
+    if left and not padding:
+        return f"leaves {left} bytes unread"
+    return None
+
+
+def sample_misfit(store: Typestore, typename: str, sample: Sequence[bytes]) -> str | None:
+    """The first message of ``sample`` that ``store``'s definition does not fit, and why."""
+    for k, raw in enumerate(sample):
+        why = misfit(store, typename, raw)
+        if why is not None:
+            return f"message {k + 1} of {len(sample)} {why}"
+    return None
+
+
 __all__ = [
     "DELIMITER",
     "DefinitionError",
     "definition_types",
+    "distribution_label",
+    "distribution_store",
     "has_parts",
     "interface_types",
+    "misfit",
+    "ros2_distributions",
+    "sample_misfit",
 ]

@@ -17,6 +17,10 @@ if TYPE_CHECKING:
 
 PACKAGE = "comgrasp_msgs"
 
+#: The ROS 2 distribution whose standard definitions the typestore carries (the session
+#: format's, docs/session-format.md).
+DISTRIBUTION = Stores.ROS2_HUMBLE
+
 #: Our message names, in dependency order.
 MESSAGE_NAMES: tuple[str, ...] = (
     "TrialEvent",
@@ -38,7 +42,7 @@ def msg_text(name: str) -> str:
 @cache
 def typestore() -> Typestore:
     """A ROS 2 Humble typestore with the comgrasp types registered (cached, do not mutate)."""
-    store = get_typestore(Stores.ROS2_HUMBLE)
+    store = get_typestore(DISTRIBUTION)
     types = {}
     for name in MESSAGE_NAMES:
         types.update(get_types_from_msg(msg_text(name), f"{PACKAGE}/msg/{name}"))
@@ -52,4 +56,4 @@ def schema_text(typename: str) -> str:
     return text
 
 
-__all__ = ["MESSAGE_NAMES", "PACKAGE", "msg_text", "schema_text", "typestore"]
+__all__ = ["DISTRIBUTION", "MESSAGE_NAMES", "PACKAGE", "msg_text", "schema_text", "typestore"]

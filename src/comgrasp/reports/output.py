@@ -1,22 +1,30 @@
 """Write a built report: report.md, a self-contained report.html, provenance.json,
-tables/*.csv and figures/*.png (and *.svg for print).
+tables/*.csv and figures/*.png (and *.svg for print), and the report's mark.
 
 :func:`render_report` is the entry point (what ``comgrasp report`` calls): build the report
 (:func:`comgrasp.reports.render.build_report`), then write it here. The text of both
 documents is made from the built report alone, so the same report gives the same bytes.
+
+The folder's ``.comgrasp-owner.json`` (:mod:`comgrasp.owner_mark`) lists every file the report
+wrote with its sha256. A later report replaces, or removes when it no longer writes them,
+only files listed there whose bytes are still the listed ones; any other file in the folder
+is someone else's and is never replaced or removed (the report is refused when it would have
+to replace one). Its id is derived from that list, so the same report gives the same mark.
 """
 
 from __future__ import annotations
 
 import base64
+import hashlib
 import html
 import json
-import re
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Final
 
 from comgrasp import __version__
 from comgrasp.errors import ComgraspError
+from comgrasp.owner_mark import KIND_REPORT, MARK_FILE, Mark, files_mark, read_mark, write_mark
 from comgrasp.reports import tables as tabs
 from comgrasp.reports.render import FigureBlock, Progress, Report, ReportOptions, build_report
 
@@ -111,50 +119,102 @@ def report_html(report: Report) -> str:
     return "\n".join(out) + "\n"
 
 
-_REPORT_FILE = re.compile(r"\b(tables/[\w.-]+\.csv|figures/[\w.-]+\.(?:png|svg))\b")
+#: The files every report writes, whatever its sections.
+REPORT_FILES: Final = ("report.md", "report.html", "provenance.json")
+_FOLDERS: Final = ("tables", "figures")
 
 
-def _earlier_report_files(out: Path) -> set[Path]:
-    """The tables and figures the report already in ``out`` names (none without one)."""
-    try:
-        text = (out / "report.md").read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError):
-        return set()
-    return {out / name for name in _REPORT_FILE.findall(text) if (out / name).is_file()}
+def _earlier_mark(out: Path) -> Mark | None:
+    """The mark of the report already in ``out`` (None without one); ComgraspError when a
+    file of that name is there and is no report's mark (someone else's: never replaced)."""
+    path = out / MARK_FILE
+    if not (path.exists() or path.is_symlink()):
+        return None
+    mark, why = read_mark(path)
+    if mark is not None and mark.kind == KIND_REPORT:
+        return mark
+    if mark is not None:
+        why = f"it marks a comgrasp {mark.kind}"
+    msg = f"{path}: not the mark of a comgrasp report ({why}); refusing to replace it"
+    raise ComgraspError(msg)
+
+
+def _refuse_foreign(out: Path, names: list[str], mark: Mark | None) -> None:
+    """ComgraspError naming the first of ``names`` that exists in ``out`` and is not an
+    unchanged file of the earlier report (its mark lists it with its present bytes)."""
+    for folder in _FOLDERS:
+        if (out / folder).is_symlink() or (out / folder).is_file():
+            msg = f"{out / folder}: is not a folder of a report; refusing to write into it"
+            raise ComgraspError(msg)
+    foreign = [
+        name
+        for name in names
+        if ((out / name).exists() or (out / name).is_symlink())
+        and (mark is None or not mark.owns(out, name))
+    ]
+    if foreign:
+        more = f"; {len(foreign) - 1} more such file(s)" if len(foreign) > 1 else ""
+        why = "no report mark" if mark is None else f"changed or not listed in its {MARK_FILE}"
+        msg = (
+            f"{out / foreign[0]}: exists and was not written by a comgrasp report ({why}{more}); "
+            "refusing to replace it (remove it yourself or pick another folder)"
+        )
+        raise ComgraspError(msg)
+
+
+def check_report_folder(out_dir: str | Path) -> None:
+    """Refuse, before a report is built, a folder whose files it would have to replace and
+    that are not an earlier report's (the files every report writes; the rest is checked
+    when the report is written)."""
+    out = Path(out_dir)
+    if out.is_dir():
+        _refuse_foreign(out, list(REPORT_FILES), _earlier_mark(out))
 
 
 def write_report(report: Report, out_dir: str | Path) -> list[Path]:
-    """Write report.md, report.html, provenance.json, tables/*.csv, figures/*.png and *.svg.
+    """Write report.md, report.html, provenance.json, tables/*.csv, figures/*.png and *.svg,
+    and the folder's mark listing them.
 
-    Tables and figures an earlier report in ``out_dir`` wrote (its ``report.md`` names them)
-    and this one does not are removed, so the report's files are exactly this report's; any
-    other file in those folders is someone else's and stays.
+    Files the earlier report in ``out_dir`` wrote (its mark lists them, unchanged) and this
+    one does not are removed, so the report's files are exactly this report's; any other file
+    is someone else's and stays, and one this report would have to replace is refused.
     """
     out = Path(out_dir)
+    files: dict[str, bytes] = {
+        "report.md": report_markdown(report).encode("utf-8"),
+        "report.html": report_html(report).encode("utf-8"),
+        "provenance.json": (
+            json.dumps(report.provenance.to_json(), indent=2, sort_keys=True) + "\n"
+        ).encode("utf-8"),
+    }
+    for table in report.tables:
+        files[f"tables/{table.name}.csv"] = tabs.to_csv_bytes(table)
+    for fig in report.figures:
+        files[f"figures/{fig.name}.png"] = bytes(fig.png)
+        if fig.svg:
+            files[f"figures/{fig.name}.svg"] = fig.svg
+    digests = {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
     try:
-        earlier = _earlier_report_files(out)
-        (out / "tables").mkdir(parents=True, exist_ok=True)
-        (out / "figures").mkdir(parents=True, exist_ok=True)
-        files: dict[Path, bytes] = {
-            out / "report.md": report_markdown(report).encode("utf-8"),
-            out / "report.html": report_html(report).encode("utf-8"),
-            out / "provenance.json": (
-                json.dumps(report.provenance.to_json(), indent=2, sort_keys=True) + "\n"
-            ).encode("utf-8"),
-        }
-        for table in report.tables:
-            files[out / "tables" / f"{table.name}.csv"] = tabs.to_csv_bytes(table)
-        for fig in report.figures:
-            files[out / "figures" / f"{fig.name}.png"] = bytes(fig.png)
-            if fig.svg:
-                files[out / "figures" / f"{fig.name}.svg"] = fig.svg
-        for stale in sorted(earlier - set(files)):
-            stale.unlink(missing_ok=True)
-        for path in sorted(files):
-            path.write_bytes(files[path])
+        earlier = _earlier_mark(out) if out.is_dir() else None
+        _refuse_foreign(out, sorted(files), earlier)
+        old = earlier.files if earlier is not None else ()
+        stale = sorted(
+            {p for p, _ in old if p not in files and earlier is not None and earlier.owns(out, p)}
+        )
+        for folder in _FOLDERS:
+            (out / folder).mkdir(parents=True, exist_ok=True)
+        # until every file is written the mark lists their old and new bytes: a run cut
+        # short between two files leaves every file recognised as the report's
+
+        write_mark(out / MARK_FILE, files_mark(KIND_REPORT, [*old, *digests.items()]))
+        for name in sorted(files):
+            (out / name).write_bytes(files[name])
+        for name in stale:
+            (out / name).unlink(missing_ok=True)
+        write_mark(out / MARK_FILE, files_mark(KIND_REPORT, digests))
     except OSError as err:
         raise ComgraspError(f"{out}: cannot write the report: {err}") from None
-    return sorted(files)
+    return sorted(out / name for name in files)
 
 
 def render_report(
@@ -165,9 +225,21 @@ def render_report(
     options: ReportOptions | None = None,
     progress: Progress | None = None,
 ) -> list[Path]:
-    """Build the report of ``paths`` and write it to ``out_dir``; returns the files written."""
+    """Build the report of ``paths`` and write it to ``out_dir``; returns the files written.
+
+    A folder holding files the report would replace that are not an earlier report's is
+    refused before the report is built.
+    """
+    check_report_folder(out_dir)
     report = build_report(paths, ablation=ablation, options=options, progress=progress)
     return write_report(report, out_dir)
 
 
-__all__ = ["render_report", "report_html", "report_markdown", "write_report"]
+__all__ = [
+    "REPORT_FILES",
+    "check_report_folder",
+    "render_report",
+    "report_html",
+    "report_markdown",
+    "write_report",
+]

@@ -3,7 +3,8 @@
 Checking scans every record of every trial file (:mod:`comgrasp.storage.mcap_scan`) and
 compares the files with ``metadata.yaml``. Recovery writes a new session directory holding a
 re-indexed copy of every salvageable message of every file (schemas, channels, metadata and
-attachments kept), a ``metadata.yaml`` listing them, and a report of what could not be saved.
+attachments kept), a ``metadata.yaml`` listing them, a report of what could not be saved, and
+the session mark (the source's fingerprint), so that the copy is a session comgrasp wrote.
 """
 
 from __future__ import annotations
@@ -479,6 +480,9 @@ def _write_index(source: Path, out: Path, recovered: list[tuple[Path, ScanResult
         scan = scan_file(target)
         index.add_file(*listing_of_scan(target.name, scan, default_qos=True))
     (out / METADATA_FILE).write_text(index.render(), encoding="utf-8")
+    from comgrasp.storage.ownership import write_session_mark  # ownership reads with doctor
+
+    write_session_mark(out, index.custom_data.get(CUSTOM_FINGERPRINT, ""))
 
 
 __all__ = ["REPORT_FILE", "DoctorReport", "FileCheck", "check_session", "recover_session"]

@@ -1,8 +1,9 @@
 """The session directory layout: every name a session directory holds, and how it is listed.
 
 A session is a rosbag2-style directory (docs/session-format.md): ``metadata.yaml``, one
-``trial_NNNNNN.mcap`` per finished trial, the ``trials.jsonl`` listing index, and, after a
-crash, the unfinished ``trial_NNNNNN.mcap.partial`` (renamed ``.partial.orphan`` on resume).
+``trial_NNNNNN.mcap`` per finished trial, the ``trials.jsonl`` listing index, the ownership
+mark ``.comgrasp-owner.json`` and, after a crash, the unfinished ``trial_NNNNNN.mcap.partial``
+(renamed ``.partial.orphan`` on resume).
 The recorder, the reader, ``doctor`` and the ownership check all take these names from here.
 """
 
@@ -13,11 +14,15 @@ import re
 from pathlib import Path
 from typing import Final
 
+from comgrasp.owner_mark import MARK_FILE
+
 #: The rosbag2 bag information file.
 METADATA_FILE: Final = "metadata.yaml"
 #: Listing index beside metadata.yaml: one JSON line per finished trial file (file, size, the
 #: ``comgrasp.trial`` record), appended after the file is durable; readers verify the size.
 TRIAL_INDEX_FILE: Final = "trials.jsonl"
+#: The mark that says comgrasp wrote the session (:mod:`comgrasp.owner_mark`).
+OWNER_FILE: Final = MARK_FILE
 #: The report ``doctor --recover`` writes into the recovered session.
 REPORT_FILE: Final = "doctor_report.json"
 #: Suffix of a trial file still being written (or cut by a crash).
@@ -34,7 +39,14 @@ REPLACED_SUFFIX: Final = ".replaced"
 #: A trial file: finished, unfinished (.partial), or set aside after a crash (.partial.orphan).
 _TRIAL_NAME: Final = re.compile(r"^trial_(\d{6,})\.mcap(\.partial(\.orphan)?)?$")
 #: What a session directory may hold besides trial files.
-_SESSION_FILES: Final = (METADATA_FILE, METADATA_FILE + TEMP_SUFFIX, TRIAL_INDEX_FILE, REPORT_FILE)
+_SESSION_FILES: Final = (
+    METADATA_FILE,
+    METADATA_FILE + TEMP_SUFFIX,
+    TRIAL_INDEX_FILE,
+    REPORT_FILE,
+    OWNER_FILE,
+    OWNER_FILE + TEMP_SUFFIX,
+)
 
 
 def trial_file_name(trial: int) -> str:
@@ -115,6 +127,7 @@ __all__ = [
     "INCOMING_SUFFIX",
     "METADATA_FILE",
     "ORPHAN_SUFFIX",
+    "OWNER_FILE",
     "PARTIAL_SUFFIX",
     "REPLACED_SUFFIX",
     "REPORT_FILE",

@@ -1,9 +1,10 @@
 """Where a recording goes: a new session directory, a replacement, or a resumed session.
 
-A new recording gets an empty directory. One that replaces a session (``overwrite``) is
-written into a sibling work directory and moved in once it holds a trial
-(:meth:`~comgrasp.recorder.writer.BackgroundWriter`); only a directory holding nothing but
-what we write is ever replaced or deleted (:mod:`~comgrasp.storage.ownership`). A resumed
+A new recording gets an empty directory, marked as the session of its fingerprint
+(:func:`~comgrasp.storage.ownership.write_session_mark`). One that replaces a session
+(``overwrite``) is written into a sibling work directory and moved in once it holds a trial
+(:meth:`~comgrasp.recorder.writer.BackgroundWriter`); only a session comgrasp wrote is ever
+replaced or deleted (:mod:`~comgrasp.storage.ownership`). A resumed
 session must carry the same fingerprint; its trial indexes are never reused, a finished file
 that metadata.yaml missed is listed, and a crashed trial's ``.partial`` is set aside as
 ``.partial.orphan`` (kept for salvage).
@@ -21,7 +22,11 @@ from comgrasp.storage.durable import atomic_write_text
 from comgrasp.storage.fingerprint import FINGERPRINT_PARTS
 from comgrasp.storage.layout import METADATA_FILE
 from comgrasp.storage.metadata_yaml import CUSTOM_FINGERPRINT, SessionIndex, read_index
-from comgrasp.storage.ownership import adopt_finished_file, refuse_unless_ours
+from comgrasp.storage.ownership import (
+    adopt_finished_file,
+    refuse_unless_ours,
+    write_session_mark,
+)
 
 
 def open_for_recording(
@@ -34,7 +39,8 @@ def open_for_recording(
 ) -> tuple[Path, SessionIndex, int]:
     """The directory to write into, its metadata.yaml contents, and the next trial index.
 
-    metadata.yaml (with ``custom_data``) is written now unless the directory has one.
+    metadata.yaml (with ``custom_data``) is written now unless the directory has one, then
+    the session mark (a resumed session recorded before marks existed gets one too).
     """
     work_dir, index, next_trial = _prepare(
         path, overwrite=overwrite, resume=resume, digests=digests
@@ -42,6 +48,7 @@ def open_for_recording(
     index.custom_data.update(custom_data)
     if not (work_dir / METADATA_FILE).exists():
         atomic_write_text(work_dir / METADATA_FILE, index.render())
+    write_session_mark(work_dir, digests["session"])
     return work_dir, index, next_trial
 
 
