@@ -259,6 +259,28 @@ def test_sessions_recorded_before_marks_stay_replaceable_only_when_intact(
     assert (session / "trial_000000.mcap").read_bytes().endswith(b"appended")
 
 
+def test_a_work_directory_left_before_its_mark_is_cleared(tmp_path: Path) -> None:
+    """A replacing recording cut short between locking its work directory and marking it
+    leaves that directory holding only the lock file: nothing of anyone's, so the next
+    ``--overwrite`` removes it (one holding anything else is still refused)."""
+    session = record_session(tmp_path / "s", n_trials=2)
+    incoming = layout.incoming_dir(session)
+    incoming.mkdir()
+    (incoming / layout.LOCK_FILE).write_text("123 host\n")
+    assert not_our_session(incoming) is None
+    with SessionRecorder(session, config={"seed": 3}, overwrite=True) as rec:
+        rec.begin_episode(0, stamp_ns=0)
+        rec.begin_trial(episode=0, stamp_ns=1)
+        rec.end_trial(stamp_ns=2)
+    assert not incoming.exists() and len(layout.list_trial_files(session)) == 1
+    incoming.mkdir()
+    (incoming / layout.LOCK_FILE).write_text("123 host\n")
+    (incoming / "notes.txt").write_text("mine")
+    with pytest.raises(RecorderError, match="not a comgrasp session directory"):
+        SessionRecorder(session, config={"seed": 3}, overwrite=True)
+    assert (incoming / "notes.txt").read_text() == "mine"
+
+
 def test_doctors_recovered_session_is_marked_and_replaceable(tmp_path: Path) -> None:
     from comgrasp.storage.doctor import recover_session
 

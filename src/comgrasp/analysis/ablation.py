@@ -32,6 +32,7 @@ from comgrasp.analysis.reward import (
 )
 from comgrasp.analysis.session_config import SessionConfig
 from comgrasp.analysis.stats import Key
+from comgrasp.analysis.sweep_grammar import parse_sweep, parse_values
 from comgrasp.analysis.trial_tables import TrialSet, has_outcome
 from comgrasp.errors import ReplayError
 from comgrasp.grasping.state_keys import GRID_ACTION_SLOT
@@ -263,6 +264,34 @@ class AblationGrid:
     alpha: tuple[float, ...] = (0.05,)
     gamma: tuple[float, ...] = (0.95,)
     reward: Mapping[str, tuple[float, ...]] | None = None
+
+    @classmethod
+    def parse(
+        cls,
+        *,
+        alpha: str | Sequence[float] | None = None,
+        gamma: str | Sequence[float] | None = None,
+        reward: Sequence[str] | None = None,
+    ) -> AblationGrid:
+        """A grid from the strings of ``comgrasp ablate``: ``alpha="0.01,0.05"``,
+        ``reward=["r_drop=-500,-1000"]`` (numbers are taken as they are); ValueError names
+        the bad item. Unset values keep the defaults."""
+
+        def values(v: str | Sequence[float] | None, what: str, default: tuple[float, ...]) -> Any:
+            if v is None:
+                return default
+            if isinstance(v, str):
+                return tuple(parse_values(v, what))
+            return tuple(float(x) for x in v)
+
+        if isinstance(reward, str):
+            reward = [reward]
+        sweep = {k: tuple(v) for k, v in parse_sweep(reward, "--reward").items()}
+        return cls(
+            alpha=values(alpha, "--alpha", cls.alpha),
+            gamma=values(gamma, "--gamma", cls.gamma),
+            reward=sweep or None,
+        )
 
     def __post_init__(self) -> None:
         if not self.alpha or not self.gamma:
@@ -740,6 +769,8 @@ __all__ = [
     "ablate_trialset",
     "choice_values",
     "kendall_tau_b",
+    "parse_sweep",
+    "parse_values",
     "replay_learning",
     "replay_sequence",
     "replay_trialset",

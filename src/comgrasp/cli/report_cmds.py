@@ -1,6 +1,9 @@
 """CLI: ``comgrasp report PATH... --out DIR [--ablation FILE]``.
 
-Thin: parse, call :func:`comgrasp.reports.output.render_report`, print what was written.
+Thin: parse, check the folder, build and write the report
+(:func:`comgrasp.reports.output.render_report` in steps, so the trials it left out can be
+named), print what was written. The report's modules (numpy, matplotlib, the analysis) are
+imported after the arguments are checked.
 """
 
 from __future__ import annotations
@@ -10,7 +13,8 @@ from typing import Annotated
 
 import typer
 
-from comgrasp.cli.param_options import Reward, Stability
+from comgrasp.cli.param_options import AllowDamaged, Reward, Stability
+from comgrasp.wording import counted
 
 _PATHS_HELP = "Session directories, folders of sessions, .mcap files or trial tables."
 
@@ -33,34 +37,43 @@ def report(
             help="Write into a folder that is not empty, replacing only an earlier report's files.",
         ),
     ] = False,
+    allow_damaged: AllowDamaged = False,
 ) -> None:
     """Write report.md, a self-contained report.html, tables/*.csv and figures/*.png."""
+    from comgrasp.cli.inputs import require_inputs
     from comgrasp.cli.outputs import check_output
-    from comgrasp.cli.progress import progress
-    from comgrasp.errors import ReplayError
-    from comgrasp.reports.output import render_report
-    from comgrasp.reports.render import ReportOptions
 
     inputs = [*paths, *([ablation] if ablation is not None else [])]
     check_output(out, overwrite=overwrite, inputs=inputs, folder=True)
+    require_inputs(paths)
+    from comgrasp.cli.progress import progress
+    from comgrasp.errors import ReplayError
+    from comgrasp.reports.output import check_report_folder, write_report
+    from comgrasp.reports.render import ReportOptions, build_report
+
+    # before the report is built: a folder whose files are not an earlier report's is refused
+    check_report_folder(out)
     try:
         options = ReportOptions(
             seed=seed,
             n_boot=n_boot,
             stability=tuple(stability_set or ()),
             reward=tuple(reward_set or ()),
+            allow_damaged=allow_damaged,
         )
     except ValueError as err:
         raise ReplayError(str(err)) from None
     with progress("report") as update:
-        files = render_report(
+        built = build_report(
             paths,
-            out,
             ablation=ablation,
             options=options,
             progress=lambda step, done, total: update(done, total, step),
         )
-    typer.echo(f"wrote {len(files)} files to {out} (open {out / 'report.html'})")
+        files = write_report(built, out)
+    typer.echo(f"wrote {counted(len(files), 'file')} to {out} (open {out / 'report.html'})")
+    if built.missing_note:
+        typer.echo(f"{built.missing_note} (the report's Sessions section says so)")
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:

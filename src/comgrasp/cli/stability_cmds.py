@@ -1,4 +1,8 @@
-"""``comgrasp replay stability``: re-measure recorded trials into a whole trials table."""
+"""``comgrasp replay stability``: re-measure recorded trials into a whole trials table.
+
+The replay (numpy, open3d, dask) is imported inside the command, after its arguments are
+checked.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +11,8 @@ from typing import Annotated
 
 import typer
 
-from comgrasp.cli.param_options import Cache, Reward, Stability
+from comgrasp.cli.param_options import AllowDamaged, Cache, Reward, Stability
+from comgrasp.wording import counted
 
 
 def stability(
@@ -27,22 +32,28 @@ def stability(
         typer.Option("--scheduler", help="Dask scheduler address (tcp://host:port); else local."),
     ] = None,
     cache: Cache = None,
+    allow_damaged: AllowDamaged = False,
 ) -> None:
     """Re-measure each trial from its raw clouds and TF and recompute regime, stable, drop and
     reward: the output is a trials table (the columns of ``comgrasp trials``) plus
     ``online_*`` and ``diff_*`` columns, read by summary, replay learning, ablate, report,
-    com and audit like a session."""
-    from comgrasp.analysis.measure_cache import MeasureCache
-    from comgrasp.analysis.pipeline import replay_stability
-    from comgrasp.analysis.stability_replay import summary
-    from comgrasp.analysis.trial_tables import TABLE_SUFFIXES, write_trialset
+    com and audit like a session. A trial left out with --allow-damaged is one row with
+    status ``damaged`` and the reason."""
+    from comgrasp.cli.inputs import require_sessions
     from comgrasp.cli.outputs import check_output, mark_output
-    from comgrasp.cli.progress import progress
     from comgrasp.errors import ReplayError
+    from comgrasp.wellknown import TABLE_SUFFIXES
 
     if out.suffix.lower() not in TABLE_SUFFIXES:
         raise ReplayError(f"{out}: output must end in .parquet or .csv")
     check_output(out, overwrite=overwrite, inputs=paths)
+    require_sessions(paths)
+    from comgrasp.analysis.measure_cache import MeasureCache
+    from comgrasp.analysis.pipeline import replay_stability
+    from comgrasp.analysis.stability_replay import summary
+    from comgrasp.analysis.trial_tables import missing_note, write_trialset
+    from comgrasp.cli.progress import progress
+
     store = None if cache is None else MeasureCache(cache)
     damaged: list[str] = []
     with progress("replaying trials") as update:
@@ -55,6 +66,7 @@ def stability(
             progress=lambda done, total: update(done, total, None),
             cache=store,
             warn=damaged.append,
+            allow_damaged=allow_damaged,
         )
     for line in damaged:  # after the bar: one line per damaged trial file
         typer.echo(f"warning: {line}", err=True)
@@ -62,7 +74,7 @@ def stability(
     mark_output(target)
     info = summary(ts.trials)
     flags = ", ".join(f"{k}: {v}" for k, v in info["flags"].items()) or "none"
-    typer.echo(f"{info['trials']} trials, {info['measured']} measured; flags: {flags}")
+    typer.echo(f"{counted(info['trials'], 'trial')}, {info['measured']} measured; flags: {flags}")
     typer.echo(
         _comparison(
             info["max_abs_diff_theta_deg"],
@@ -70,6 +82,8 @@ def stability(
             [*(stability_set or []), *(reward_set or [])],
         )
     )
+    if ts.missing:
+        typer.echo(f"{missing_note(ts.missing)} (rows with status 'damaged' in {target.name})")
     typer.echo(f"wrote {target}")
 
 

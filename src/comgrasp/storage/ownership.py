@@ -5,6 +5,8 @@ recorder's work directories (``<out>.incoming``, ``<out>.replaced``) are removed
 Names prove nothing (a user's folder may hold a ``metadata.yaml`` and a ``trial_000000.mcap``),
 so a directory qualifies only when every entry in it is one the recorder writes and
 
+- it holds nothing but (at most) a lock file: made and locked by a recording cut short before
+  anything was written into it; or
 - it carries the session mark (:data:`~comgrasp.storage.layout.OWNER_FILE`, written when the
   session is created, :func:`write_session_mark`) naming the fingerprint its
   ``metadata.yaml`` records; or
@@ -24,7 +26,13 @@ from typing import Any
 from comgrasp import safe_yaml
 from comgrasp.errors import RecorderError, SessionError
 from comgrasp.owner_mark import KIND_SESSION, read_mark, session_mark, write_mark
-from comgrasp.storage.layout import METADATA_FILE, OWNER_FILE, is_session_entry, list_trial_files
+from comgrasp.storage.layout import (
+    LOCK_FILE,
+    METADATA_FILE,
+    OWNER_FILE,
+    is_session_entry,
+    list_trial_files,
+)
 from comgrasp.storage.metadata_yaml import CUSTOM_FINGERPRINT, SessionIndex, listing_of_scan
 from comgrasp.storage.trial_file import scan_file
 
@@ -122,6 +130,8 @@ def not_our_session(path: Path) -> str | None:
             f" and {len(foreign) - 5} more" if len(foreign) > 5 else ""
         )
         return f"it holds {shown}"
+    if all(entry.name == LOCK_FILE for entry in path.iterdir()):
+        return None  # made, locked, never written into (a crash before its mark): nothing to lose
     mark = path / OWNER_FILE
     if mark.exists() or mark.is_symlink():
         return _marked_problem(path)
