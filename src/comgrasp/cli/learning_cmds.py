@@ -251,7 +251,7 @@ def learning(
 ) -> None:
     """Replay Q-learning over the logged trial sequence (off-policy re-evaluation)."""
 
-    from comgrasp.cli.outputs import check_output
+    from comgrasp.cli.outputs import check_output, mark_output
 
     if out is not None:
         check_output(out, overwrite=overwrite, inputs=paths)
@@ -269,6 +269,7 @@ def learning(
             frame.write_csv(out)
         else:
             frame.write_parquet(out)
+        mark_output(out)
     if as_json:
         top_best: Any = (
             sessions[0]["best"]
@@ -332,7 +333,7 @@ def ablate(
     file content, parameters and software version); the reward / learning sweep runs
     vectorized per session. One row per configuration and session.
     """
-    from comgrasp.cli.outputs import check_output
+    from comgrasp.cli.outputs import check_output, mark_output
 
     if out.suffix.lower() not in TABLE_SUFFIXES:
         raise ReplayError(f"{out}: output must end in .parquet or .csv")
@@ -374,6 +375,7 @@ def ablate(
         frame.write_csv(out)
     else:
         frame.write_parquet(out)
+    mark_output(out)
     changed = ablation_summary(frame)["changed"]
     typer.echo(
         f"{counted(frame.height, 'row')} ({stab.size} stability x {grid.size} configurations) "

@@ -69,7 +69,7 @@ def perception(
 ) -> None:
     """Recompute the detections from the recorded scene clouds; errors against ground truth."""
     from comgrasp.cli.inputs import require_sessions
-    from comgrasp.cli.outputs import check_output
+    from comgrasp.cli.outputs import check_output, mark_output
 
     check_output(out, overwrite=overwrite, inputs=paths)
     require_sessions(paths)
@@ -93,6 +93,7 @@ def perception(
 
         result = replay_perception(paths, sets=assignments, objects_dir=objects, progress=report)
     target = write_table(result.detections, out)
+    mark_output(target)
     console.print(_summary_table("per object", "object_id", result.by_object.to_dicts()))
     console.print(_summary_table("per stage", "stage", result.by_stage.to_dicts()))
     for problem in result.problems:
@@ -116,7 +117,7 @@ def export(
 ) -> None:
     """Write, per object, a* and the ranked valid grasps in the object (STL) frame."""
     from comgrasp.cli.inputs import require_sessions
-    from comgrasp.cli.outputs import check_output
+    from comgrasp.cli.outputs import check_output, mark_output
 
     check_output(out, overwrite=overwrite, inputs=paths)
 
@@ -130,6 +131,7 @@ def export(
 
     knowledge = export_grasps(paths)
     target = save_grasps(knowledge, out)
+    mark_output(target)
     table = Table(title="exported grasps (object frame)")
     for col in ("object", "strategy", "a*", "ranked", "x (mm)", "y (mm)", "z (mm)", "success"):
         table.add_column(col, justify="right")

@@ -1,8 +1,9 @@
 """CLI: ``comgrasp report PATH... --out DIR [--ablation FILE]``.
 
-Thin: parse, build and write the report (:func:`comgrasp.reports.output.render_report` in
-two steps, so the trials it left out can be named), print what was written. The report's
-modules (numpy, matplotlib, the analysis) are imported after the arguments are checked.
+Thin: parse, check the folder, build and write the report
+(:func:`comgrasp.reports.output.render_report` in steps, so the trials it left out can be
+named), print what was written. The report's modules (numpy, matplotlib, the analysis) are
+imported after the arguments are checked.
 """
 
 from __future__ import annotations
@@ -30,7 +31,11 @@ def report(
     stability_set: Stability = None,
     reward_set: Reward = None,
     overwrite: Annotated[
-        bool, typer.Option("--overwrite", help="Write into a folder that is not empty.")
+        bool,
+        typer.Option(
+            "--overwrite",
+            help="Write into a folder that is not empty, replacing only an earlier report's files.",
+        ),
     ] = False,
     allow_damaged: AllowDamaged = False,
 ) -> None:
@@ -43,9 +48,11 @@ def report(
     require_inputs(paths)
     from comgrasp.cli.progress import progress
     from comgrasp.errors import ReplayError
-    from comgrasp.reports.output import write_report
+    from comgrasp.reports.output import check_report_folder, write_report
     from comgrasp.reports.render import ReportOptions, build_report
 
+    # before the report is built: a folder whose files are not an earlier report's is refused
+    check_report_folder(out)
     try:
         options = ReportOptions(
             seed=seed,

@@ -91,7 +91,7 @@ def trials(
     Trial tables and legacy CSV logs are accepted too (read as ``summary`` reads them). A
     trial left out with --allow-damaged is one row with status ``damaged`` and the reason.
     """
-    from comgrasp.cli.outputs import check_output
+    from comgrasp.cli.outputs import check_output, mark_output
 
     check_output(out, overwrite=overwrite, inputs=paths)
     if not units and all(not (p.is_file() and p.suffix.lower() == ".csv") for p in paths):
@@ -101,7 +101,7 @@ def trials(
 
         sessions = open_sessions(paths)
         written = sessions_trialset(sessions, allow_damaged=allow_damaged)
-        write_trialset(written, out)
+        mark_output(write_trialset(written, out))
         n = written.trials.height
         typer.echo(f"{counted(n, 'trial')} from {counted(len(sessions), 'session')} -> {out}")
         if written.missing:
@@ -112,6 +112,7 @@ def trials(
     from comgrasp.importers.export import write_tidy_trials
 
     table = write_tidy_trials(paths, out, units=units, allow_damaged=allow_damaged)
+    mark_output(out)
     lost = table.filter(table["status"] == STATUS_DAMAGED) if table.height else table
     n_sessions = table["session"].n_unique() if table.height else 0
     n_written = table.height - lost.height

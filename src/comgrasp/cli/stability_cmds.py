@@ -40,7 +40,7 @@ def stability(
     com and audit like a session. A trial left out with --allow-damaged is one row with
     status ``damaged`` and the reason."""
     from comgrasp.cli.inputs import require_sessions
-    from comgrasp.cli.outputs import check_output
+    from comgrasp.cli.outputs import check_output, mark_output
     from comgrasp.errors import ReplayError
     from comgrasp.wellknown import TABLE_SUFFIXES
 
@@ -71,6 +71,7 @@ def stability(
     for line in damaged:  # after the bar: one line per damaged trial file
         typer.echo(f"warning: {line}", err=True)
     target = write_trialset(ts, out)
+    mark_output(target)
     info = summary(ts.trials)
     flags = ", ".join(f"{k}: {v}" for k, v in info["flags"].items()) or "none"
     typer.echo(f"{counted(info['trials'], 'trial')}, {info['measured']} measured; flags: {flags}")

@@ -1,10 +1,11 @@
 """The session directory layout: every name a session directory holds, and how it is listed.
 
 A session is a rosbag2-style directory (docs/session-format.md): ``metadata.yaml``, one
-``trial_NNNNNN.mcap`` per finished trial, the ``trials.jsonl`` listing index, and, after a
-crash, the unfinished ``trial_NNNNNN.mcap.partial`` (renamed ``.partial.orphan`` on resume),
-and, while a writer holds it (or after a crash), the ``.comgrasp.lock`` file. The recorder, the
-reader, ``doctor`` and the ownership check all take these names from here.
+``trial_NNNNNN.mcap`` per finished trial, the ``trials.jsonl`` listing index, the ownership
+mark ``.comgrasp-owner.json``, the unfinished ``trial_NNNNNN.mcap.partial`` after a crash
+(renamed ``.partial.orphan`` on resume), and, while a writer holds it (or after a crash), the
+``.comgrasp.lock`` file. The recorder, the reader, ``doctor`` and the ownership check all take
+these names from here.
 
 Only regular files count as trial files: a trial-named symbolic link may point into another
 session, so the listing refuses it (:func:`scan_trial_files`) and every reader reports it.
@@ -17,11 +18,15 @@ import re
 from pathlib import Path
 from typing import Final
 
+from comgrasp.owner_mark import MARK_FILE
+
 #: The rosbag2 bag information file.
 METADATA_FILE: Final = "metadata.yaml"
 #: Listing index beside metadata.yaml: one JSON line per finished trial file (file, size, the
 #: ``comgrasp.trial`` record), appended after the file is durable; readers verify the size.
 TRIAL_INDEX_FILE: Final = "trials.jsonl"
+#: The mark that says comgrasp wrote the session (:mod:`comgrasp.owner_mark`).
+OWNER_FILE: Final = MARK_FILE
 #: The writers' lock file: whoever writes into the session holds ``flock`` on it (one writer
 #: per session, :mod:`~comgrasp.storage.session_lock`); it names the holder's pid.
 LOCK_FILE: Final = ".comgrasp.lock"
@@ -46,6 +51,8 @@ _SESSION_FILES: Final = (
     METADATA_FILE + TEMP_SUFFIX,
     TRIAL_INDEX_FILE,
     REPORT_FILE,
+    OWNER_FILE,
+    OWNER_FILE + TEMP_SUFFIX,
     LOCK_FILE,
 )
 #: The problem a trial-named symbolic link is reported with (it is never read or copied).
@@ -149,6 +156,7 @@ __all__ = [
     "LOCK_FILE",
     "METADATA_FILE",
     "ORPHAN_SUFFIX",
+    "OWNER_FILE",
     "PARTIAL_SUFFIX",
     "REPLACED_SUFFIX",
     "REPORT_FILE",

@@ -6,10 +6,12 @@ directory holds and writes it. A missing directory is made with an exclusive ``m
 directory holds is judged only once it is locked, so of two recordings racing on one new
 directory one proceeds and the other is refused (naming the holder's pid).
 
-A new recording gets an empty directory. One that replaces a session (``overwrite``) is
-written into a sibling work directory (locked too) and moved in once it holds a trial
-(:meth:`~comgrasp.recorder.writer.BackgroundWriter`); only a directory holding nothing but
-what we write is ever replaced or deleted (:mod:`~comgrasp.storage.ownership`). A resumed
+A new recording gets an empty directory, marked (while locked, once its metadata.yaml is
+written) as the session of its fingerprint
+(:func:`~comgrasp.storage.ownership.write_session_mark`). One that replaces a session
+(``overwrite``) is written into a sibling work directory (locked and marked too) and moved in
+once it holds a trial (:meth:`~comgrasp.recorder.writer.BackgroundWriter`); only a session
+comgrasp wrote is ever replaced or deleted (:mod:`~comgrasp.storage.ownership`). A resumed
 session must carry the same fingerprint; its trial indexes are never reused, a finished file
 that metadata.yaml missed is listed, a crashed trial's ``.partial`` is set aside as
 ``.partial.orphan`` (kept for salvage), and a ``trials.jsonl`` line torn by a crash is ended
@@ -30,7 +32,11 @@ from comgrasp.storage.durable import atomic_write_text, end_torn_line
 from comgrasp.storage.fingerprint import FINGERPRINT_PARTS
 from comgrasp.storage.layout import METADATA_FILE
 from comgrasp.storage.metadata_yaml import CUSTOM_FINGERPRINT, SessionIndex, read_index
-from comgrasp.storage.ownership import adopt_finished_file, refuse_unless_ours
+from comgrasp.storage.ownership import (
+    adopt_finished_file,
+    refuse_unless_ours,
+    write_session_mark,
+)
 from comgrasp.storage.session_lock import (
     SessionLock,
     busy_message,
@@ -72,8 +78,10 @@ def open_for_recording(
 ) -> Recording:
     """Lock the session and return where to write, metadata.yaml's contents, the next trial.
 
-    metadata.yaml (with ``custom_data``) is written now unless the directory has one. The
-    caller releases the locks (:meth:`Recording.release`) once its writer is done.
+    metadata.yaml (with ``custom_data``) is written now unless the directory has one, then
+    the session mark (a resumed session recorded before marks existed gets one too), both
+    while the lock is held. The caller releases the locks (:meth:`Recording.release`) once
+    its writer is done; on failure they are released here.
     """
     recording = _prepare(path, overwrite=overwrite, resume=resume, digests=digests)
     try:
@@ -84,6 +92,11 @@ def open_for_recording(
                 atomic_write_text(meta, recording.index.render())
             except OSError as err:
                 raise RecorderError(f"{meta}: cannot write ({reason_of(err)})") from None
+        mark = recording.work_dir / layout.OWNER_FILE
+        try:
+            write_session_mark(recording.work_dir, digests["session"])
+        except OSError as err:
+            raise RecorderError(f"{mark}: cannot write ({reason_of(err)})") from None
     except BaseException:
         recording.release()
         raise
