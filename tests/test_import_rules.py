@@ -28,7 +28,7 @@ ALLOWED: dict[str, set[str]] = {
     "recorder": {"msgs", "storage"},
     "analysis": {"msgs", "storage", "grasping", "robot"},
     "importers": {"msgs", "storage", "analysis", "grasping", "recorder"},
-    "reports": {"analysis", "grasping", "msgs", "robot"},
+    "reports": {"analysis", "grasping", "msgs", "robot", "storage"},
     "protocol": {"msgs", "storage", "robot", "grasping", "recorder", "analysis"},
     "sim": {"msgs", "storage", "robot", "grasping", "recorder", "analysis", "protocol"},
     "cli": {

@@ -15,6 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from comgrasp.errors import ComgraspError
+from comgrasp.owner_mark import MARK_FILE, SIDECAR_SUFFIX
+from comgrasp.storage.layout import LOCK_FILE
 
 #: Packages whose versions change the bytes of a report (figures, tables).
 SOFTWARE_PACKAGES = ("comgrasp", "numpy", "polars", "matplotlib", "scipy")
@@ -86,11 +88,18 @@ def sha256_file(path: Path) -> str:
     return digest.hexdigest()
 
 
+def _is_bookkeeping(path: Path) -> bool:
+    """comgrasp's ownership marks and the writers' lock file: they say who wrote the data and
+    who writes it now, not what it holds, so a copy without them has the same provenance."""
+    name = path.name
+    return name in (MARK_FILE, LOCK_FILE) or name.endswith(SIDECAR_SUFFIX)
+
+
 def digest_input(path: str | Path) -> InputDigest:
-    """Hash one input (a file, or every file below a directory, in sorted order)."""
+    """Hash one input (a file, or every data file below a directory, in sorted order)."""
     root = Path(path)
     if root.is_dir():
-        found = sorted(p for p in root.rglob("*") if p.is_file())
+        found = sorted(p for p in root.rglob("*") if p.is_file() and not _is_bookkeeping(p))
         named = [(p.relative_to(root).as_posix(), p) for p in found]
     elif root.is_file():
         named = [(root.name, root)]
