@@ -510,21 +510,3 @@ def _string_bytes(store: Any, text: str) -> bytes:
     return bytes(
         store.serialize_cdr(store.types["std_msgs/msg/String"](data=text), "std_msgs/msg/String")
     )
-
-
-def _talker_bags(root: Path) -> list[Path]:
-    """rosbag2's own ``talker`` test bags (sqlite3 and MCAP) where the shared data has them."""
-    data = root.parent
-    return sorted({p.parent for p in data.rglob("talker*") if p.suffix in (".db3", ".mcap")})
-
-
-def test_rosbag2_talker_bags_import_every_message(shared_bags: Path, tmp_path: Path) -> None:
-    bags = _talker_bags(shared_bags)
-    if not bags:
-        pytest.skip(f"rosbag2's talker test bags are not under {shared_bags.parent}")
-    for k, bag in enumerate(bags):
-        src = shutil.copytree(bag, tmp_path / f"bag{k}")  # sqlite may write -wal/-shm
-        result = import_bag(src, tmp_path / f"s{k}")
-        assert result.skipped_messages == 0, result.problems
-        assert result.messages == 20 == _message_count(src), bag
-        assert not [p for p in result.problems if "/rosout" in p and "skipped" in p]

@@ -21,6 +21,7 @@ from comgrasp.analysis.ablation import AblationGrid, ablate_trialset
 from comgrasp.analysis.stats import summarize
 from comgrasp.analysis.trial_tables import load_trials
 from comgrasp.errors import ComgraspError, ImportDataError
+from comgrasp.owner_mark import MARK_FILE
 from comgrasp.recorder import SessionRecorder
 from comgrasp.reports import ReportOptions, build_report, render_report
 from comgrasp.reports.mesh import footprint_outline, parse_stl
@@ -359,7 +360,9 @@ def test_provenance_hashes_inputs_and_names_no_machine_path(
     session_dir = sessions["major"]
     files = {f["name"]: f["sha256"] for f in prov["inputs"][0]["files"]}
     assert set(files) == {
-        p.relative_to(session_dir).as_posix() for p in session_dir.rglob("*") if p.is_file()
+        p.relative_to(session_dir).as_posix()
+        for p in session_dir.rglob("*")
+        if p.is_file() and p.name != MARK_FILE  # the data, not comgrasp's ownership mark
     }
     for name, want in files.items():
         assert hashlib.sha256((session_dir / name).read_bytes()).hexdigest() == want
