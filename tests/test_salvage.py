@@ -107,7 +107,7 @@ def test_truncated_uncompressed_chunk_says_which_messages_are_lost() -> None:
 
 def test_truncated_recorder_files_salvage_in_the_session(tmp_path: Path) -> None:
     path = record_session(tmp_path / "s", n_trials=3, chunk_size=1024, cloud_shape=(24, 32))
-    whole = scan_file(path / "trial_000002.mcap")
+    whole = scan_file(path / "trial_000002.mcap", keep_messages=True)
     full = _payloads(whole)
     data = (path / "trial_000002.mcap").read_bytes()
     for cut in range(16, len(data), max(1, len(data) // 150)):

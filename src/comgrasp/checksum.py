@@ -7,6 +7,7 @@ on both the recording and the reading side of every chunk.
 from __future__ import annotations
 
 import json
+import json.encoder
 from collections.abc import Mapping
 from typing import Any
 
@@ -17,13 +18,33 @@ except ImportError:  # pragma: no cover - isal is a dependency; zlib gives the s
 
 #: Key of the CRC that seals a metadata value map or a trial-index line.
 CRC_KEY = "crc32"
+#: The canonical JSON the CRC covers (one encoder, made once: listing seals every line).
+_CANONICAL = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=True)
+#: How that encoder spells a string (ASCII, escaped).
+_string = json.encoder.encode_basestring_ascii
+
+
+def _canonical(body: Mapping[str, Any]) -> str:
+    """``body`` as canonical JSON (sorted keys, no spaces); a flat map of strings and integers
+    (every metadata map, every index line) is spelled directly, as the encoder would."""
+    parts = []
+    for key in sorted(body):
+        value = body[key]
+        if type(value) is str:
+            parts.append(f"{_string(key)}:{_string(value)}")
+        elif type(value) is int:
+            parts.append(f"{_string(key)}:{value}")
+        else:
+            return _CANONICAL.encode(body)
+    return "{" + ",".join(parts) + "}"
 
 
 def seal_crc(entries: Mapping[str, Any]) -> str:
     """CRC-32 (8 hex digits) of the canonical JSON of ``entries`` without their CRC key."""
     body = {k: v for k, v in entries.items() if k != CRC_KEY}
-    text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=True)
-    return f"{crc32(text.encode('utf-8')):08x}"
+    if not all(type(k) is str for k in body):
+        return f"{crc32(_CANONICAL.encode(body).encode('utf-8')):08x}"
+    return f"{crc32(_canonical(body).encode('utf-8')):08x}"
 
 
 def sealed(entries: Mapping[str, Any]) -> dict[str, Any]:

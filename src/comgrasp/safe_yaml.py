@@ -8,6 +8,7 @@ one linear pass over its events, and oversized files are refused before parsing.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any, Final
 
@@ -32,13 +33,23 @@ def loads(text: str) -> Any:
     return yaml.load(text, Loader=_LOADER)  # a safe loader, aliases refused above
 
 
-def load_file(path: Path) -> Any:
-    """The document in a YAML file, size and aliases checked first (OSError passes through)."""
-    size = path.stat().st_size
-    if size > MAX_YAML_BYTES:
-        msg = f"YAML file of {size} bytes exceeds the {MAX_YAML_BYTES}-byte limit"
+def load_file(path: Path, *, max_bytes: int = MAX_YAML_BYTES) -> Any:
+    """The document in a YAML file, size and aliases checked first (OSError passes through).
+
+    No more than ``max_bytes`` are ever read, even from a file that grows meanwhile.
+    """
+    return loads(read_text(path, max_bytes=max_bytes))
+
+
+def read_text(path: Path, *, max_bytes: int = MAX_YAML_BYTES) -> str:
+    """A YAML file's text, refused (UnsafeYamlError naming the limit) past ``max_bytes``."""
+    with path.open("rb") as stream:
+        size = os.fstat(stream.fileno()).st_size
+        data = stream.read(max_bytes + 1) if size <= max_bytes else b""
+    if size > max_bytes or len(data) > max_bytes:
+        msg = f"YAML file of {max(size, len(data))} bytes exceeds the {max_bytes}-byte limit"
         raise UnsafeYamlError(msg)
-    return loads(path.read_text(encoding="utf-8"))
+    return data.decode("utf-8")
 
 
-__all__ = ["MAX_YAML_BYTES", "UnsafeYamlError", "load_file", "loads"]
+__all__ = ["MAX_YAML_BYTES", "UnsafeYamlError", "load_file", "loads", "read_text"]

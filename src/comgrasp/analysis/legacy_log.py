@@ -41,7 +41,6 @@ from comgrasp.analysis.reward import (
     RewardConstants,
     compute_rewards,
 )
-from comgrasp.analysis.stability import FLAG_NOT_EXECUTED
 from comgrasp.errors import ImportDataError
 from comgrasp.grasping.state_keys import (
     GRID_ACTION_SLOT,
@@ -469,6 +468,10 @@ def _map_rows(
     extra_columns: Sequence[str],
     qtable: Mapping[str, tuple[float, ...]] | None,
 ) -> tuple[LegacyTrial, ...]:
+    # here, not at the top: the measuring module brings numba and scipy, which listing a
+    # session (every loader imports this module) never needs
+    from comgrasp.analysis.stability import FLAG_NOT_EXECUTED
+
     constants = RewardConstants()
     episode_cands = _episode_candidates(rows, strategy)
     episode_yaw: dict[int, float] = {}

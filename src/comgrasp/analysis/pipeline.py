@@ -17,7 +17,6 @@ from typing import TYPE_CHECKING, Any
 
 import polars as pl
 
-from comgrasp.analysis.measure_cache import MeasureCache
 from comgrasp.analysis.outcomes import derive_outcomes
 from comgrasp.analysis.session_config import SessionConfig
 from comgrasp.analysis.trial_tables import (
@@ -29,9 +28,10 @@ from comgrasp.analysis.trial_tables import (
 )
 from comgrasp.errors import ReplayError
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the cache brings the measuring code (numba, scipy): only when used
     from comgrasp.analysis.ablation import LearningReplay
     from comgrasp.analysis.com import AxisComEstimate, GridComEstimate
+    from comgrasp.analysis.measure_cache import MeasureCache
     from comgrasp.analysis.stats import Summary
 
 Progress = Callable[[int, int], None]

@@ -151,7 +151,7 @@ class Session:
         return {}
 
     def _build_trials(self) -> pl.DataFrame:
-        rows: list[dict[str, Any]] = []
+        rows: list[tuple[dict[str, Any], dict[str, Any]]] = []  # (schema row, its extras)
         extra_names: set[str] = set()
         default_object = self.config.get("object_id")
         default_strategy = self.config.get("strategy")
@@ -161,7 +161,8 @@ class Session:
             except SessionError as err:  # a changed record: rebuilt from the messages
                 self.problems.append(f"{err}; trial row rebuilt from its messages")
                 raw = None
-            row = row_from_record(decode_record_map(raw), TRIAL_SCHEMA) if raw is not None else {}
+            record = decode_record_map(raw) if raw is not None else None  # decoded once
+            row = row_from_record(record, TRIAL_SCHEMA) if record is not None else {}
             if raw is None or row.get("trial") is None:
                 fallback = row_from_messages(tf)
                 row = {**fallback, **{k: v for k, v in row.items() if v is not None}}
@@ -184,15 +185,16 @@ class Session:
             row["session"] = self.name
             row["file"] = tf.path.name
             out = trials_schema.build_row(row)
-            extra = extra_of(decode_record_map(raw)) if raw is not None else {}
+            extra = extra_of(record) if record is not None else {}
             extra_names.update(name for name in extra if name not in out)
-            rows.append({**extra, **out})
+            rows.append((out, extra))
         if not rows:
             return _empty_trials()
-        table = trials_schema.frame(rows)
+        rows.sort(key=lambda r: r[0]["trial"])  # stable, and cheaper than sorting the table
+        table = trials_schema.frame([out for out, _ in rows])
         for name in sorted(extra_names):
-            table = table.with_columns(_extra_column(name, [r.get(name) for r in rows]))
-        return table.sort("trial")
+            table = table.with_columns(_extra_column(name, [extra.get(name) for _, extra in rows]))
+        return table
 
     # -- per-trial access -----------------------------------------------------------------
 

@@ -162,13 +162,20 @@ def coerce(value: Any, dtype: type[pl.DataType]) -> Any:
 
 def build_row(values: Mapping[str, Any]) -> dict[str, Any]:
     """One trials-table row: every schema column (None when absent) in its Python type."""
-    return {name: coerce(values.get(name), dtype) for name, dtype in SCHEMA.items()}
+    out = {name: values.get(name) for name in SCHEMA}
+    for name, value in out.items():
+        dtype = SCHEMA[name]
+        if value is not None and type(value) is not _PY[dtype]:  # most are typed already
+            out[name] = coerce(value, dtype)
+    return out
 
 
 def frame(rows: list[dict[str, Any]]) -> pl.DataFrame:
     """Rows built by :func:`build_row` as a table with the schema (empty rows allowed)."""
     if not rows:
         return pl.DataFrame(schema=SCHEMA)
+    if all(r.keys() == SCHEMA.keys() for r in rows):  # build_row's rows: taken as they are
+        return pl.DataFrame(rows, schema=SCHEMA, orient="row")
     return pl.DataFrame([{c: r.get(c) for c in SCHEMA} for r in rows], schema=SCHEMA, orient="row")
 
 

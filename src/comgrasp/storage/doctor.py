@@ -1,16 +1,20 @@
 """``comgrasp doctor``: check every file of a session (CRCs included) and recover what can be saved.
 
 Checking scans every record of every trial file (:mod:`comgrasp.storage.mcap_scan`) and
-compares the files with ``metadata.yaml``. Recovery writes a new session directory holding a
-re-indexed copy of every salvageable message of every file (schemas, channels, metadata and
-attachments kept), a ``metadata.yaml`` listing them, and a report of what could not be saved.
+compares the files with ``metadata.yaml`` and ``trials.jsonl``. Recovery writes a new session
+directory holding a re-indexed copy of every salvageable message of every file (schemas,
+channels, metadata and attachments kept), a ``metadata.yaml`` listing them, and a report of
+what could not be saved. Files are read in bounded pieces and messages are never held: the
+check counts them, recovery scans a damaged file again and writes each verified chunk's
+messages as it goes; a file over a size limit is a problem naming the file and the limit.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,16 +28,18 @@ from comgrasp.errors import SessionError
 from comgrasp.storage import layout
 from comgrasp.storage.fingerprint import fingerprint_parts, metadata_map
 from comgrasp.storage.layout import METADATA_FILE, REPORT_FILE
-from comgrasp.storage.mcap_scan import ScanResult
+from comgrasp.storage.mcap_records import RawMessage
+from comgrasp.storage.mcap_scan import ScanResult, read_attachment
 from comgrasp.storage.mcap_writer import COMPRESSION, McapWriter
 from comgrasp.storage.metadata_yaml import (
     CUSTOM_FINGERPRINT,
     SessionIndex,
     custom_data,
     listing_of_scan,
+    load_metadata,
 )
-from comgrasp.storage.trial_file import TrialFile, scan_file
-from comgrasp.storage.trial_index import UNREADABLE, parse_line
+from comgrasp.storage.trial_file import TrialFile, open_source, scan_file
+from comgrasp.storage.trial_index import UNREADABLE, iter_lines, line_limit_problem, parse_line
 from comgrasp.storage.trial_record import row_from_messages
 
 
@@ -126,7 +132,7 @@ def _listed(path: Path) -> tuple[_Listing | None, list[str]]:
     if not meta.is_file():
         return None, [f"{path}: no {METADATA_FILE}"]
     try:
-        info = safe_yaml.load_file(meta)["rosbag2_bagfile_information"]
+        info = load_metadata(meta)["rosbag2_bagfile_information"]
         counts = {str(p): -1 for p in info.get("relative_file_paths") or []}
         for f in info.get("files") or []:
             counts[str(f["path"])] = int(f.get("message_count", -1))
@@ -210,7 +216,7 @@ def _check_rebuilt(path: Path, scans: dict[str, ScanResult]) -> list[str]:
     if not scans or not all(scan.ok for scan in scans.values()):
         return []  # damage is reported per file; the listing cannot be rebuilt
     try:
-        stored = safe_yaml.load_file(meta)["rosbag2_bagfile_information"]
+        stored = load_metadata(meta)["rosbag2_bagfile_information"]
         if not isinstance(stored, dict):
             raise TypeError
     except (OSError, yaml.YAMLError, KeyError, TypeError):
@@ -260,35 +266,44 @@ def _check_custom_data(meta: Path, custom: Any, scans: dict[str, ScanResult]) ->
 
 
 def _check_trial_index(path: Path, scans: dict[str, ScanResult]) -> list[str]:
-    """trials.jsonl against the files: each line's CRC, size and trial record."""
+    """trials.jsonl against the files: each line's CRC, size and trial record, read a line at
+    a time (a line over the limit is a problem, never read whole)."""
     index = path / layout.TRIAL_INDEX_FILE
     if not index.is_file():
         return []
     problems: list[str] = []
-    lines = index.read_bytes().split(b"\n")
-    torn_tail = lines[-1] != b""  # a crash mid-append tears only the last line
-    for number, raw in enumerate(lines, 1):
-        if not raw:
-            continue
-        where = f"{index}: line {number}"
-        try:
-            entry, problem = parse_line(raw)
-        except UNREADABLE as err:
-            if not (torn_tail and number == len(lines)):
-                problems.append(f"{where}: unreadable ({type(err).__name__})")
-            continue
-        name, size, record = entry.file, entry.size, entry.record
-        if problem is not None:
-            problems.append(f"{where}: {problem}")
-            continue
-        scan = scans.get(name)
-        if scan is None:
-            continue  # a missing file is reported against metadata.yaml
-        if size != scan.file_size:
-            problems.append(f"{where}: says {name} holds {size} bytes, it holds {scan.file_size}")
-        own = next((m for m in scan.metadata if m.name == wk.METADATA_TRIAL), None)
-        if own is not None and own.metadata.get("json") != record:
-            problems.append(f"{where}: trial record differs from the one in {name}")
+    try:
+        for number, raw, whole, size in iter_lines(index):
+            if raw is None:
+                problems.append(line_limit_problem(index, number, size))
+            elif raw:
+                problems.extend(_check_index_line(f"{index}: line {number}", raw, whole, scans))
+    except OSError as err:
+        problems.append(f"{index}: unreadable ({err.strerror})")
+    return problems
+
+
+def _check_index_line(
+    where: str, raw: bytes, whole: bool, scans: dict[str, ScanResult]
+) -> list[str]:
+    """One line of trials.jsonl against the file it names."""
+    try:
+        entry, problem = parse_line(raw)
+    except UNREADABLE as err:
+        # a crash mid-append tears only the last line (no newline after it)
+        return [f"{where}: unreadable ({type(err).__name__})"] if whole else []
+    if problem is not None:
+        return [f"{where}: {problem}"]
+    name, size, record = entry.file, entry.size, entry.record
+    scan = scans.get(name)
+    if scan is None:
+        return []  # a missing file is reported against metadata.yaml
+    problems = []
+    if size != scan.file_size:
+        problems.append(f"{where}: says {name} holds {size} bytes, it holds {scan.file_size}")
+    own = next((m for m in scan.metadata if m.name == wk.METADATA_TRIAL), None)
+    if own is not None and own.metadata.get("json") != record:
+        problems.append(f"{where}: trial record differs from the one in {name}")
     return problems
 
 
@@ -300,6 +315,15 @@ def _record_problems(path: Path, scan: ScanResult) -> list[str]:
         if problem is not None:
             problems.append(f"{path}: metadata record {record.name}: {problem}")
     return problems
+
+
+def _trimmed(scan: ScanResult) -> ScanResult:
+    """What the checks after a file's own need of its scan (channels, counts, its trial
+    record): checking many files holds one file's records at a time, not every file's."""
+    trial = [m for m in scan.metadata if m.name == wk.METADATA_TRIAL][:1]
+    return replace(
+        scan, metadata=trial, attachments=[], chunks=[], summary_chunk_indexes=[], messages=[]
+    )
 
 
 def _check_scan(path: Path, scan: ScanResult) -> FileCheck:
@@ -365,6 +389,9 @@ def _run(path: Path, *, out: Path | None, progress: Callable[[Path], None] | Non
         check.problems.extend(_record_problems(file, scan))
         check.ok = check.ok and not check.problems
         if not layout.is_partial(file.name):
+            if scans:  # the later checks need all of the last file's records, of others less
+                last = max(scans)
+                scans[last] = _trimmed(scans[last])
             scans[file.name] = scan
         if listed is not None and not layout.is_partial(file.name):
             if file.name not in listed:
@@ -380,7 +407,7 @@ def _run(path: Path, *, out: Path | None, progress: Callable[[Path], None] | Non
         if out is not None:
             written = _recover_file(file, scan, check, out)
             if written is not None:
-                recovered.append((written, scan))
+                recovered.append((written, _trimmed(scan)))
     if path.is_dir():
         if listing is not None:
             report.problems.extend(_check_listing(path, listing, scans))
@@ -403,11 +430,11 @@ def _recover_file(file: Path, scan: ScanResult, check: FileCheck, out: Path) -> 
     if target.exists():
         check.problems.append(f"{file}: a finished {name} exists too; the salvaged copy is skipped")
         return None
-    if not scan.messages and not scan.metadata:
+    if not scan.message_total and not scan.metadata:
         check.problems.append(f"{file}: nothing salvageable")
         return None
     if scan.ok and check.indexed:
-        target.write_bytes(file.read_bytes())
+        shutil.copyfile(file, target)  # copied in pieces, never read whole
         check.recovered_to = target
         check.recovered_messages = scan.message_total
         return target
@@ -432,12 +459,28 @@ def _recover_file(file: Path, scan: ScanResult, check: FileCheck, out: Path) -> 
             )
             for cid, c in scan.channels.items()
         }
-        for m in scan.messages:
-            writer.add_message(
-                channel_ids[m.channel_id], m.log_time_ns, m.data, m.publish_time_ns, m.sequence
-            )
-        for att in scan.attachments:
-            writer.add_attachment(att.create_time, att.log_time, att.name, att.media_type, att.data)
+        written = 0
+
+        def write(batch: list[RawMessage]) -> None:
+            """Each verified chunk's messages as the second scan reaches them (none held)."""
+            nonlocal written
+            for m in batch:
+                cid = channel_ids.get(m.channel_id)
+                if cid is not None:  # None only if the file changed since it was checked
+                    writer.add_message(cid, m.log_time_ns, m.data, m.publish_time_ns, m.sequence)
+                    written += 1
+
+        scan_file(file, resync=True, sink=write)
+        with open_source(file) as source:  # one at a time: the scan held none
+            for ref in scan.attachments:
+                try:
+                    att = read_attachment(source, ref)
+                except ValueError as err:
+                    check.problems.append(f"{file}: offset {ref.offset}: {err}; not recovered")
+                    continue
+                writer.add_attachment(
+                    att.create_time, att.log_time, att.name, att.media_type, att.data
+                )
         for meta in kept_metadata:  # a record failing its CRC is left out (rebuilt below)
             if meta.name != wk.METADATA_TRIAL or trial_record is None:
                 writer.add_metadata(meta.name, dict(meta.metadata))
@@ -445,7 +488,7 @@ def _recover_file(file: Path, scan: ScanResult, check: FileCheck, out: Path) -> 
             writer.add_metadata(wk.METADATA_TRIAL, trial_record)
         writer.finish()
     check.recovered_to = target
-    check.recovered_messages = len(scan.messages)
+    check.recovered_messages = written
     return target
 
 
@@ -471,7 +514,7 @@ def _write_index(source: Path, out: Path, recovered: list[tuple[Path, ScanResult
     meta = source / METADATA_FILE
     if source.is_dir() and meta.is_file():
         try:
-            info = safe_yaml.load_file(meta)["rosbag2_bagfile_information"]
+            info = load_metadata(meta)["rosbag2_bagfile_information"]
             index.custom_data = {str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}
         except (OSError, yaml.YAMLError, KeyError, TypeError):
             pass

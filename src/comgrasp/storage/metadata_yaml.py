@@ -10,7 +10,7 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import yaml
 
@@ -22,6 +22,9 @@ from comgrasp.storage.layout import METADATA_FILE
 
 #: rosbag2 bag information version written.
 ROSBAG2_VERSION = 6
+#: Largest metadata.yaml read: a listed trial file takes some 300 bytes, so this lists over
+#: 25,000 (a YAML parse takes many times a file's size in memory, so none larger is parsed).
+MAX_METADATA_BYTES: Final = 8 * 1024 * 1024
 
 #: Keys of custom_data: what ``ros2 bag info`` users see, and what resume and doctor check.
 CUSTOM_FORMAT_VERSION = "comgrasp.format_version"
@@ -110,17 +113,17 @@ def listing_of_scan(
     A channel without offered QoS is listed with none, or with :func:`offered_qos`'s default
     for an unlatched topic when ``default_qos`` (doctor's recovered copies).
     """
-    stamps = [m.log_time_ns for m in scan.messages]
     counts: dict[str, tuple[str, str, int]] = {}
-    for message in scan.messages:
-        channel = scan.channels[message.channel_id]
+    for cid, n_channel in scan.channel_counts.items():  # in order of first appearance
+        channel = scan.channels[cid]
         schema = scan.schemas.get(channel.schema_id)
         fallback = offered_qos(channel.topic, False) if default_qos else ""
         qos = channel.metadata.get("offered_qos_profiles", fallback)
         typename, _, n = counts.get(channel.topic, (schema.name if schema else "", qos, 0))
-        counts[channel.topic] = (typename, qos, n + 1)
-    start = min(stamps, default=0)
-    return FileInfo(name, start, max(stamps, default=0) - start, len(stamps)), counts
+        counts[channel.topic] = (typename, qos, n + n_channel)
+    span = scan.time_range_ns()
+    start, last = span if span is not None else (0, 0)
+    return FileInfo(name, start, last - start, scan.message_total), counts
 
 
 @dataclass(slots=True)
@@ -201,9 +204,17 @@ def _fast_file_list(text: str) -> list[str] | None:
     """
     if "rosbag2_bagfile_information:" not in text:
         return None
-    if _EMPTY_FILE_LIST.search(text):
+    # the key's lines, found by str.find: a regex search would try every offset of the text
+    starts = []
+    at = text.find("relative_file_paths:")
+    while at >= 0:
+        line = text.rfind("\n", 0, at) + 1
+        if not text[line:at].strip(" "):
+            starts.append(line)
+        at = text.find("relative_file_paths:", at + 1)
+    if any(_EMPTY_FILE_LIST.match(text, line) for line in starts):
         return []
-    match = _FILE_LIST.search(text)
+    match = next((m for m in (_FILE_LIST.match(text, line) for line in starts) if m), None)
     if match is None:
         return None
     names = [line.strip()[2:].strip() for line in match.group(2).splitlines()]
@@ -212,15 +223,23 @@ def _fast_file_list(text: str) -> list[str] | None:
     return names
 
 
+def load_metadata(path: Path) -> Any:
+    """A metadata.yaml parsed, no larger than :data:`MAX_METADATA_BYTES` (else
+    ``safe_yaml.UnsafeYamlError`` naming the limit; OSError passes through)."""
+    return safe_yaml.load_file(path, max_bytes=MAX_METADATA_BYTES)
+
+
 def listed_files(directory: Path) -> tuple[list[str] | None, list[str]]:
     """Files a session's metadata.yaml lists (None without one) and problems reading it."""
     meta = directory / METADATA_FILE
     if not meta.is_file():
         return None, [f"{directory}: no {METADATA_FILE}"]
     try:
-        text = meta.read_text(encoding="utf-8")
+        text = safe_yaml.read_text(meta, max_bytes=MAX_METADATA_BYTES)
     except OSError as err:
         return None, [f"{meta}: unreadable ({err.strerror}); trial files found by name"]
+    except (safe_yaml.UnsafeYamlError, UnicodeDecodeError) as err:
+        return None, [f"{meta}: unreadable ({err}); trial files found by name"]
     fast = _fast_file_list(text)
     if fast is not None:
         return fast, []
@@ -235,7 +254,7 @@ def listed_files(directory: Path) -> tuple[list[str] | None, list[str]]:
 def read_index(path: Path) -> SessionIndex:
     """Parse a session's metadata.yaml (for resume); RecorderError naming the file if bad."""
     try:
-        doc = safe_yaml.load_file(path)
+        doc = load_metadata(path)
         info = doc["rosbag2_bagfile_information"]
         index = SessionIndex(
             custom_data={str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}

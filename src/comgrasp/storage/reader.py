@@ -40,7 +40,7 @@ def open_trial_files(directory: Path) -> tuple[list[TrialFile], list[str]]:
                 problems.append(f"{p}: not listed in {meta} (unlisted trial file)")
     if not on_disk:
         raise SessionError("no trial files (trial_NNNNNN.mcap)", path=directory)
-    index = read_trial_index(directory, problems)
+    index = read_trial_index(directory, problems, names=names)
     files: list[TrialFile] = []
     for p in on_disk:
         trial = layout.trial_number(p.name)

@@ -2,20 +2,25 @@
 
 Opening reads only the footer, the summary section and the metadata indexes (one read from
 the end of the file). Messages are read through the chunk indexes on demand, every chunk's
-CRC and header checked against its index. A file whose index is unusable (truncated, no
-summary, a CRC mismatch) is read by a linear scan (:mod:`comgrasp.storage.mcap_scan`) and
-what was lost is listed in ``problems``. This is the storage layer's reader, as rosbags'
+CRC and header checked against its index, a chunk at a time and in log-time order. A file
+whose index is unusable (truncated, no summary, a CRC mismatch) is read by a linear scan
+(:mod:`comgrasp.storage.mcap_scan`) and what was lost is listed in ``problems``; its
+messages are read by scanning it again, not held. What one file's reading may hold is its
+:class:`~comgrasp.storage.mcap_records.Budget`: every claimed length is checked against the
+file and the budget before it is read. This is the storage layer's reader, as rosbags'
 storage plugins are to its ``Reader``: it knows MCAP, not trials tables.
 """
 
 from __future__ import annotations
 
+import heapq
 import os
 import struct
 import zlib
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from functools import cached_property
 from pathlib import Path
+from types import TracebackType
 from typing import Any, Final
 
 from mcap.opcode import Opcode
@@ -23,7 +28,6 @@ from mcap.records import (
     Attachment,
     AttachmentIndex,
     Channel,
-    Chunk,
     ChunkIndex,
     MetadataIndex,
     Schema,
@@ -36,8 +40,19 @@ from comgrasp.errors import SessionError
 from comgrasp.msgs import typestore
 from comgrasp.storage import mcap_records
 from comgrasp.storage.layout import is_partial
-from comgrasp.storage.mcap_records import FOOTER_RECORD_SIZE, MAGIC, RECORD_PREFIX_SIZE, RawMessage
-from comgrasp.storage.mcap_scan import ScanResult, scan_bytes
+from comgrasp.storage.mcap_records import (
+    DEFAULT_BUDGET,
+    FOOTER_RECORD_SIZE,
+    MAGIC,
+    RECORD_PREFIX_SIZE,
+    Budget,
+    OverBudget,
+    RawMessage,
+    Tally,
+    over_limit,
+    read_exact,
+)
+from comgrasp.storage.mcap_scan import MessageSink, ScanResult, read_attachment, scan_source
 
 _OP_METADATA_INDEX: Final = int(Opcode.METADATA_INDEX)
 _OP_CHUNK_INDEX: Final = int(Opcode.CHUNK_INDEX)
@@ -90,18 +105,87 @@ def _summary_groups(
     return groups
 
 
-def scan_file(path: str | Path, *, keep_messages: bool = True, resync: bool = False) -> ScanResult:
-    """Linear scan of one MCAP file, stopping at the first bad or incomplete record.
+class FileSource:
+    """A file read by offset in pieces the caller bounds (never whole)."""
 
-    With ``resync`` a corrupt chunk that the file's own summary indexes is skipped (its
-    messages counted as lost from their message indexes) and the scan goes on after it.
+    def __init__(self, path: Path) -> None:
+        self._fd = os.open(path, os.O_RDONLY)
+        try:
+            self._size = os.fstat(self._fd).st_size
+        except OSError:
+            os.close(self._fd)
+            raise
+
+    @property
+    def size(self) -> int:
+        """Bytes in the file when it was opened."""
+        return self._size
+
+    def pread(self, offset: int, length: int) -> bytes:
+        """Up to ``length`` bytes at ``offset`` (fewer at the end of the file)."""
+        return os.pread(self._fd, length, offset)
+
+    def close(self) -> None:
+        """Close the file (idempotent)."""
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+    def __enter__(self) -> FileSource:
+        return self
+
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        value: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def open_source(path: Path) -> FileSource:
+    """The file as a :class:`FileSource`; SessionError naming it when it cannot be read."""
+    try:
+        return FileSource(path)
+    except OSError as err:
+        raise SessionError(f"cannot read file: {err.strerror}", path=path) from None
+
+
+def scan_file(
+    path: str | Path,
+    *,
+    keep_messages: bool = False,
+    resync: bool = False,
+    budget: Budget = DEFAULT_BUDGET,
+    sink: MessageSink | None = None,
+    keep: Callable[[Channel], bool] | None = None,
+    hold: int | None = None,
+) -> ScanResult:
+    """Linear scan of one MCAP file, read in bounded pieces, stopping at the first bad or
+    incomplete record.
+
+    Messages are verified and counted, not held: ``sink`` receives each verified chunk's
+    messages (those of the channels ``keep`` selects), and ``keep_messages`` holds them all
+    in the result (small files and tests only: it is bounded by nothing but the file);
+    ``hold`` bounds what is passed on (:func:`~comgrasp.storage.mcap_scan.scan_source`). With
+    ``resync`` a corrupt chunk that the file's own summary indexes is skipped (its messages
+    counted as lost from their message indexes) and the scan goes on after it.
     """
     file_path = Path(path)
-    try:
-        data = file_path.read_bytes()
-    except OSError as err:
-        raise SessionError(f"cannot read file: {err.strerror}", path=file_path) from None
-    return scan_bytes(data, file_path, keep_messages=keep_messages, resync=resync)
+    with open_source(file_path) as source:
+        try:
+            return scan_source(
+                source,
+                file_path,
+                keep_messages=keep_messages,
+                resync=resync,
+                budget=budget,
+                sink=sink,
+                keep=keep,
+                hold=hold,
+            )
+        except OSError as err:
+            raise SessionError(f"cannot read file: {err.strerror}", path=file_path) from None
 
 
 class TrialFile:
@@ -109,10 +193,17 @@ class TrialFile:
 
     #: Bytes read from the end of a file in one go: trial record, summary and footer.
     TAIL_READ_BYTES: Final = 32 * 1024
+    #: Bytes read at once for a small indexed record elsewhere (and the records after it).
+    WINDOW_READ_BYTES: Final = 32 * 1024
+    #: Largest summary section kept from opening (a larger one is read again when used).
+    SUMMARY_KEEP_BYTES: Final = 64 * 1024
 
-    def __init__(self, path: Path, *, trial: int | None = None) -> None:
+    def __init__(
+        self, path: Path, *, trial: int | None = None, budget: Budget = DEFAULT_BUDGET
+    ) -> None:
         self.path = path
         self.trial = trial
+        self.budget = budget
         self.problems: list[str] = []
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
@@ -121,9 +212,11 @@ class TrialFile:
         self._attachment_indexes: list[AttachmentIndex] = []
         self.metadata_indexes: list[MetadataIndex] = []
         self._summary_bytes = b""
+        self._summary_span: tuple[int, int, int, bytes] = (0, 0, 0, b"")
         self._summary_parsed = True
         self._tail = b""
         self._tail_start = 0
+        self._window: tuple[int, bytes] = (0, b"")
         self.scan: ScanResult | None = None
         self.partial = is_partial(path.name)
         self.size_bytes = 0
@@ -136,21 +229,33 @@ class TrialFile:
 
     # -- opening --------------------------------------------------------------------------
 
-    def _read(self, offset: int, length: int) -> bytes:
-        if offset < 0 or length < 0 or offset + length > self.size_bytes:
-            # an index entry claiming more than the file holds: refused before any read
+    def _check_extent(self, offset: int, length: int, size: int | None = None) -> None:
+        """An index entry claiming more than the file holds is refused before any read."""
+        size = self.size_bytes if size is None else size
+        if offset < 0 or length < 0 or offset + length > size:
             raise SessionError(
                 f"index entry of {length} bytes at offset {offset} overruns the file "
-                f"({self.size_bytes} bytes)",
+                f"({size} bytes)",
                 path=self.path,
                 trial=self.trial,
                 offset=offset,
             )
-        if offset >= self._tail_start and offset + length <= self._tail_start + len(self._tail):
-            return self._tail[offset - self._tail_start : offset - self._tail_start + length]
+
+    def _read(self, offset: int, length: int) -> bytes:
+        """Bytes of an indexed record: from the tail read at opening, or from a small window
+        read once for neighbouring records (the session records lie side by side)."""
+        self._check_extent(offset, length)
+        for start, data in ((self._tail_start, self._tail), self._window):
+            if start <= offset and offset + length <= start + len(data):
+                return data[offset - start : offset - start + length]
+        size = max(length, min(self.WINDOW_READ_BYTES, self.size_bytes - offset))
         with self.path.open("rb") as f:
             f.seek(offset)
-            return f.read(length)
+            data = f.read(size)
+        if size == length:
+            return data
+        self._window = (offset, data)  # small: kept for the next record
+        return data[:length]
 
     def _open_indexed(self) -> str | None:
         """Read footer and summary in one read; None on success, else why the index is unusable."""
@@ -179,12 +284,23 @@ class TrialFile:
         footer_at = self.size_bytes - tail_size
         if summary_start == 0 or not len(magic) <= summary_start <= footer_at:
             return "no summary section (unindexed file)"
+        if footer_at - summary_start > self.budget.records_bytes:
+            return over_limit(
+                "summary section", footer_at - summary_start, self.budget.records_bytes
+            )
         summary = self._read(summary_start, footer_at - summary_start)
         if summary_crc != 0:
             computed = zlib.crc32(tail[: RECORD_PREFIX_SIZE + 16], zlib.crc32(summary))
             if computed != summary_crc:
                 return "summary CRC mismatch"
-        self._summary_bytes = summary
+        # kept when small (a trial file's is a few kB), else read again, CRC and all, when used
+        self._summary_span = (
+            summary_start,
+            len(summary),
+            summary_crc,
+            tail[: RECORD_PREFIX_SIZE + 16],
+        )
+        self._summary_bytes = summary if len(summary) <= self.SUMMARY_KEEP_BYTES else b""
         self._summary_parsed = False
         try:
             groups = _summary_groups(summary, summary_start, offsets_start)
@@ -216,7 +332,32 @@ class TrialFile:
                 return "summary has no chunk indexes (unindexed file)"
         except (ValueError, struct.error) as err:
             return f"unreadable summary ({err})"
+        self._keep_tail_records()
         return None
+
+    def _keep_tail_records(self) -> None:
+        """Keep of the tail only the metadata records it holds (the trial record): an open
+        file costs its records, not the whole read."""
+        start, end = self._tail_start, self._tail_start + len(self._tail)
+        held = [(ix.offset, ix.offset + ix.length) for ix in self.metadata_indexes]
+        held = [(a, b) for a, b in held if start <= a and b <= end]
+        if not held:
+            self._tail, self._tail_start = b"", 0
+            return
+        lo, hi = min(a for a, _ in held), max(b for _, b in held)
+        self._tail = self._tail[lo - start : hi - start]
+        self._tail_start = lo
+
+    def _summary_section(self) -> bytes:
+        """The summary section: kept from opening, or read again and its CRC checked again."""
+        if self._summary_bytes:
+            return self._summary_bytes
+        start, length, crc, footer_fields = self._summary_span
+        summary = self._read(start, length)
+        if crc != 0 and zlib.crc32(footer_fields, zlib.crc32(summary)) != crc:
+            msg = "summary CRC mismatch (the file changed since it was opened)"
+            raise ValueError(msg)
+        return summary
 
     def _parse_summary(self) -> None:
         """Parse the summary records other than metadata indexes (on first use)."""
@@ -224,7 +365,7 @@ class TrialFile:
             return
         self._summary_parsed = True
         parse = mcap_records.parse_body
-        for opcode, view in _iter_summary(self._summary_bytes):
+        for opcode, view in _iter_summary(self._summary_section()):
             if opcode == _OP_METADATA_INDEX:
                 continue
             body = bytes(view)
@@ -280,7 +421,7 @@ class TrialFile:
         return self._attachment_indexes
 
     def _salvage(self, reason: str) -> None:
-        scan = scan_file(self.path)
+        scan = scan_file(self.path, budget=self.budget)
         self.scan = scan
         self._summary_parsed = True
         self._schemas = dict(scan.schemas)
@@ -339,20 +480,35 @@ class TrialFile:
         return [m.name for m in self.metadata_indexes]
 
     def attachments(self) -> dict[str, Attachment]:
-        """Attachments by name."""
-        if self.scan is not None:
-            return {a.name: a for a in self.scan.attachments}
+        """Attachments by name (together no more than the budget's payload)."""
         out: dict[str, Attachment] = {}
+        tally = Tally(self.budget)
+        if self.scan is not None:  # salvaged: read again where the scan found them
+            with open_source(self.path) as source:
+                for ref in self.scan.attachments:
+                    try:
+                        tally.keep_payload(ref.size, "attachments")
+                        out[ref.name] = read_attachment(source, ref)
+                    except ValueError as err:
+                        raise SessionError(str(err), path=self.path, offset=ref.offset) from None
+            return out
         for index in self.attachment_indexes:
             body = self._read_indexed(index.offset, index.length, Opcode.ATTACHMENT)
             try:
                 att = mcap_records.parse_attachment(body)
+                tally.keep_payload(len(att.data), "attachments")
             except ValueError as err:
                 raise SessionError(str(err), path=self.path, offset=index.offset) from None
             out[att.name] = att
         return out
 
     def _read_indexed(self, offset: int, length: int, opcode: int) -> bytes:
+        self._check_extent(offset, length)
+        limit = self.budget.record_limit(opcode)
+        if length - RECORD_PREFIX_SIZE > limit:  # refused before any read
+            what = f"{Opcode(opcode).name.lower()} record"
+            reason = over_limit(what, length - RECORD_PREFIX_SIZE, limit)
+            raise SessionError(reason, path=self.path, trial=self.trial, offset=offset)
         record = self._read(offset, length)
         if len(record) != length or length < RECORD_PREFIX_SIZE or record[0] != opcode:
             raise SessionError(
@@ -387,35 +543,23 @@ class TrialFile:
     def _streamed(self) -> tuple[dict[str, int], dict[str, str], tuple[int, int] | None]:
         """Counts per topic, type per topic and time range, from reading every message.
 
-        mcap's streaming reader (CRCs validated) does this; its seeking reader cannot read
-        files whose channels appear only inside chunks.
+        A linear scan (every CRC checked, nothing held) does this: valid files may lack
+        statistics, or define channels only inside chunks.
         """
-        from mcap.reader import NonSeekingReader
-
-        counts: dict[str, int] = {}
-        types: dict[str, str] = {}
-        first, last = None, None
-        try:
-            with self.path.open("rb") as stream:
-                reader = NonSeekingReader(
-                    stream, validate_crcs=True, record_size_limit=max(self.size_bytes, 1)
-                )
-                for schema, channel, message in reader.iter_messages():
-                    counts[channel.topic] = counts.get(channel.topic, 0) + 1
-                    types.setdefault(channel.topic, schema.name if schema else "")
-                    t = message.log_time
-                    first = t if first is None else min(first, t)
-                    last = t if last is None else max(last, t)
-        except OSError as err:
-            raise SessionError(f"cannot read file: {err.strerror}", path=self.path) from None
-        except Exception as err:  # mcap raises several types on damaged files
+        scan = scan_file(self.path, budget=self.budget)
+        if not scan.ok:
+            where = scan.stop_offset if scan.stop_offset is not None else scan.skipped[0][0]
+            reason = scan.stop_reason or scan.skipped[0][1]
             raise SessionError(
-                f"unreadable messages ({type(err).__name__}: {err})".splitlines()[0],
-                path=self.path,
-                trial=self.trial,
-            ) from None
-        span = None if first is None or last is None else (first, last)
-        return counts, types, span
+                f"unreadable messages ({reason})", path=self.path, trial=self.trial, offset=where
+            )
+        counts = scan.message_counts()
+        types: dict[str, str] = {}
+        for channel in scan.channels.values():
+            if channel.topic in counts:
+                schema = scan.schemas.get(channel.schema_id)
+                types.setdefault(channel.topic, schema.name if schema else "")
+        return counts, types, scan.time_range_ns()
 
     def topic_counts(self) -> dict[str, int]:
         """Messages per topic, from the statistics (indexed) or the salvaged messages."""
@@ -442,8 +586,7 @@ class TrialFile:
     def time_range_ns(self) -> tuple[int, int] | None:
         """(first, last) log time of the file's messages, or None when it has none."""
         if self.scan is not None:
-            stamps = [m.log_time_ns for m in self.scan.messages]
-            return (min(stamps), max(stamps)) if stamps else None
+            return self.scan.time_range_ns()
         if self.statistics is None:
             return self._streamed[2]
         if self.statistics.message_count == 0:
@@ -460,72 +603,157 @@ class TrialFile:
         return schema.name
 
     def iter_raw(self, topics: Iterable[str] | None = None) -> Iterator[tuple[Channel, RawMessage]]:
-        """Messages of the given topics in log-time order, every chunk verified on the way."""
+        """Messages of the given topics in log-time order, every chunk verified on the way.
+
+        Chunks are read one at a time as the time order reaches them, so only the messages of
+        chunks overlapping in time are held together (no more than the budget's payload).
+        """
         wanted = None if topics is None else set(topics)
         if self.scan is not None:
-            found = [
-                (self.channels[m.channel_id], m)
-                for m in self.scan.messages
-                if wanted is None or self.channels[m.channel_id].topic in wanted
-            ]
-            found.sort(key=lambda cm: cm[1].log_time_ns)
-            yield from found
+            yield from self._salvaged_raw(wanted)
             return
         wanted_ids = (
             None
             if wanted is None
             else {cid for cid, ch in self.channels.items() if ch.topic in wanted}
         )
-        out: list[tuple[Channel, RawMessage]] = []
-        for index in self.chunk_indexes:
-            offsets = index.message_index_offsets
-            if wanted_ids is not None and offsets and not (set(offsets) & wanted_ids):
-                continue
-            for message in self._read_chunk(index):
-                if wanted_ids is None or message.channel_id in wanted_ids:
-                    channel = self.channels.get(message.channel_id)
-                    if channel is None:
+        indexes = [
+            index
+            for index in self.chunk_indexes
+            if wanted_ids is None
+            or not index.message_index_offsets
+            or set(index.message_index_offsets) & wanted_ids
+        ]
+        # ties in log time keep file order, then chunk order (a stable sort of all of them)
+        order = sorted(range(len(indexes)), key=lambda k: (indexes[k].message_start_time, k))
+        heap: list[tuple[int, int, int, Channel, RawMessage]] = []
+        held = 0
+        limit = self.budget.payload_bytes
+        loaded = 0
+        tally = Tally(self.budget)  # one pass over the file: one inflation budget
+        with open_source(self.path) as source:
+            while loaded < len(order) or heap:
+                while loaded < len(order) and (
+                    not heap or indexes[order[loaded]].message_start_time <= heap[0][0]
+                ):
+                    k = order[loaded]
+                    loaded += 1
+                    index = indexes[k]
+                    messages = self._read_chunk(source, index, wanted_ids, tally, limit - held)
+                    for seq, message in enumerate(messages):
+                        channel = self.channels.get(message.channel_id)
+                        if channel is None:
+                            raise SessionError(
+                                f"message on unknown channel {message.channel_id}",
+                                path=self.path,
+                                trial=self.trial,
+                                offset=index.chunk_start_offset,
+                            )
+                        heapq.heappush(heap, (message.log_time_ns, k, seq, channel, message))
+                        held += len(message.data)
+                    if held > limit:
+                        what = "messages of chunks overlapping in time"
                         raise SessionError(
-                            f"message on unknown channel {message.channel_id}",
+                            over_limit(what, held, limit),
                             path=self.path,
                             trial=self.trial,
                             offset=index.chunk_start_offset,
                         )
-                    out.append((channel, message))
-        out.sort(key=lambda cm: cm[1].log_time_ns)
-        yield from out
+                if heap:
+                    _, _, _, channel, message = heapq.heappop(heap)
+                    held -= len(message.data)
+                    yield channel, message
 
-    def _read_chunk(self, index: ChunkIndex) -> list[RawMessage]:
-        offset = index.chunk_start_offset
-        record = self._read(offset, index.chunk_length)
+    def _salvaged_raw(self, wanted: set[str] | None) -> Iterator[tuple[Channel, RawMessage]]:
+        """A salvaged file's messages: scanned again (nothing was held), sorted by log time.
+
+        What is wanted is held until the scan ends (no more than the budget's payload).
+        """
+        found: list[RawMessage] = []
         try:
-            if len(record) != index.chunk_length or record[0] != Opcode.CHUNK:
+            scan = scan_file(
+                self.path,
+                budget=self.budget,
+                sink=found.extend,
+                keep=lambda channel: wanted is None or channel.topic in wanted,
+                hold=self.budget.payload_bytes,
+            )
+        except OverBudget as err:
+            raise SessionError(
+                over_limit("messages of a salvaged file", err.size, err.limit),
+                path=self.path,
+                trial=self.trial,
+            ) from None
+        found.sort(key=lambda m: m.log_time_ns)
+        for message in found:
+            yield scan.channels[message.channel_id], message
+
+    def _read_chunk(
+        self,
+        source: FileSource,
+        index: ChunkIndex,
+        wanted_ids: set[int] | None,
+        tally: Tally,
+        allowance: int,
+    ) -> list[RawMessage]:
+        """The messages of one indexed chunk on the wanted channels (all when None), after the
+        chunk's header matched its index and the whole chunk passed its checks; SessionError
+        before their data would pass ``allowance`` bytes."""
+        offset = index.chunk_start_offset
+        length = index.chunk_length
+        self._check_extent(offset, length, source.size)
+        try:
+            if length < RECORD_PREFIX_SIZE:
                 msg = "chunk index points at no chunk record"
                 raise ValueError(msg)
-            (body_len,) = struct.unpack_from("<Q", record, 1)
-            if body_len != index.chunk_length - RECORD_PREFIX_SIZE:
+            opcode, body_len = struct.unpack("<BQ", read_exact(source, offset, RECORD_PREFIX_SIZE))
+            if opcode != Opcode.CHUNK:
+                msg = "chunk index points at no chunk record"
+                raise ValueError(msg)
+            if body_len != length - RECORD_PREFIX_SIZE:
                 msg = "chunk record length disagrees with its index"
                 raise ValueError(msg)
-            chunk: Chunk = mcap_records.parse_chunk_record(record[RECORD_PREFIX_SIZE:])
+            header = mcap_records.read_chunk_header(
+                source, offset + RECORD_PREFIX_SIZE, body_len, self.budget
+            )
             if (
-                chunk.compression != index.compression
-                or chunk.uncompressed_size != index.uncompressed_size
-                or len(chunk.data) != index.compressed_size
-                or chunk.message_start_time != index.message_start_time
-                or chunk.message_end_time != index.message_end_time
+                header.compression != index.compression
+                or header.uncompressed_size != index.uncompressed_size
+                or header.compressed_size != index.compressed_size
+                or header.message_start_time != index.message_start_time
+                or header.message_end_time != index.message_end_time
             ):
                 msg = "chunk header disagrees with its index"
                 raise ValueError(msg)
-            parsed = mcap_records.parse_chunk(chunk, self.channels)
-            for schema in parsed.schemas:  # valid files may define them only in chunks
+            records = mcap_records.read_chunk(
+                source,
+                header,
+                tally,
+                self.channels,
+                keep=(lambda _c: True) if wanted_ids is None else (lambda c: c.id in wanted_ids),
+                allowance=allowance,
+            )
+            tally.keep_payload(records.schema_bytes, "schemas")
+            tally.keep_record(records.channel_bytes, "channels")
+            for schema in records.schemas:  # valid files may define them only in chunks
                 self._schemas.setdefault(schema.id, schema)
-            for channel in parsed.channels:
+            for channel in records.channels:
                 self._channels.setdefault(channel.id, channel)
         except ValueError as err:
             raise SessionError(
                 f"corrupt chunk: {err}", path=self.path, trial=self.trial, offset=offset
             ) from None
-        return [mcap_records.raw_message(m) for _, m in parsed.messages]
+        except OverBudget as err:
+            what = "messages of chunks overlapping in time"
+            raise SessionError(
+                over_limit(what, err.size + (self.budget.payload_bytes - allowance), err.limit),
+                path=self.path,
+                trial=self.trial,
+                offset=offset,
+            ) from None
+        except OSError as err:
+            raise SessionError(f"cannot read file: {err.strerror}", path=self.path) from None
+        return records.kept
 
     def decoded(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, object]]:
         """(topic, log_time_ns, decoded message) in log-time order."""
@@ -578,4 +806,4 @@ class DeferredTrialFile(TrialFile):
         return super().metadata_record(name, only=only)
 
 
-__all__ = ["DeferredTrialFile", "TrialFile", "scan_file"]
+__all__ = ["DeferredTrialFile", "FileSource", "TrialFile", "open_source", "scan_file"]

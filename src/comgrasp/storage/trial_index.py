@@ -4,20 +4,30 @@ Each line names a finished trial file, its size and its ``comgrasp.trial`` recor
 appended once the file is durable, so a reader lists trials without opening every file. A
 line carries its own CRC (:mod:`comgrasp.checksum`); a reader skips a changed line (the file
 is then read from its own CRC-checked record) and a crash mid-append tears at most the last
-line. The file is only ever appended to.
+line. The file is only ever appended to. It is read a line at a time, each line no longer
+than :data:`MAX_LINE_BYTES` (a longer one is named and skipped, never read whole).
 """
 
 from __future__ import annotations
 
 import json
+import os
+from collections.abc import Collection, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO, Final
 
 from comgrasp.checksum import crc_problem, sealed
 from comgrasp.storage.layout import TRIAL_INDEX_FILE
 
 #: What an unreadable line raises while it is parsed.
 UNREADABLE = (ValueError, KeyError, TypeError, AttributeError)
+#: Longest line read: a line holds one trial record, some 1.5 kB.
+MAX_LINE_BYTES: Final = 1024 * 1024
+#: Most bytes of lines kept while listing (the records of some 40,000 trials); files beyond
+#: are read from their own records.
+MAX_KEPT_BYTES: Final = 64 * 1024 * 1024
+_SKIP_BYTES: Final = 1024 * 1024
 
 
 @dataclass(frozen=True, slots=True)
@@ -42,25 +52,99 @@ def parse_line(line: str | bytes) -> tuple[IndexEntry, str | None]:
     return entry, crc_problem(raw)
 
 
-def read_trial_index(directory: Path, problems: list[str] | None = None) -> dict[str, IndexEntry]:
+def iter_lines(
+    path: Path, *, limit: int = MAX_LINE_BYTES
+) -> Iterator[tuple[int, bytes | None, bool, int]]:
+    """(number, line without its newline, whether a newline ended it, its size) of each line
+    of an index file, read a line at a time; a line over ``limit`` bytes comes as None (it
+    is passed over in pieces, never held). OSError passes through."""
+    with path.open("rb") as stream:
+        number = 0
+        while True:
+            line = stream.readline(limit + 1)
+            if not line:
+                return
+            number += 1
+            whole = line.endswith(b"\n")
+            if whole or len(line) <= limit:
+                content = line[:-1] if whole else line
+                yield number, content, whole, len(content)
+                continue
+            size, whole = _skip_line(stream)
+            yield number, None, whole, len(line) + size
+
+
+def _skip_line(stream: BinaryIO) -> tuple[int, bool]:
+    """Pass over the rest of a line in pieces: (its bytes, not counting the newline; whether
+    a newline ended it). The stream is left at the next line."""
+    size = 0
+    while True:
+        piece = stream.read(_SKIP_BYTES)
+        if not piece:
+            return size, False
+        end = piece.find(b"\n")
+        if end >= 0:
+            stream.seek(end + 1 - len(piece), os.SEEK_CUR)
+            return size + end, True
+        size += len(piece)
+
+
+def line_limit_problem(path: Path, number: int, size: int) -> str:
+    """The one wording of an over-long line: file, line, size and the limit."""
+    return (
+        f"{path}: line {number}: {size} bytes, over the {MAX_LINE_BYTES}-byte limit of one "
+        "line; skipped"
+    )
+
+
+def read_trial_index(
+    directory: Path,
+    problems: list[str] | None = None,
+    *,
+    names: Collection[str] | None = None,
+) -> dict[str, IndexEntry]:
     """File name -> entry of the intact lines of a session's index (empty without one); a
-    line failing its CRC is left out and, given ``problems``, named there."""
+    line failing its CRC or over the line limit is left out and, given ``problems``, named
+    there. With ``names``, only lines of those files are kept."""
     path = directory / TRIAL_INDEX_FILE
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError:
-        return {}
     out: dict[str, IndexEntry] = {}
-    for number, line in enumerate(text.splitlines(), start=1):
-        try:
-            entry, problem = parse_line(line)
-        except UNREADABLE:
-            continue  # a crash mid-append tears at most the last line
-        if problem is None:
-            out[entry.file] = entry
-        elif problems is not None:  # a changed line: the file is read from its own record
-            problems.append(f"{path}: line {number}: {problem}; that trial read from its file")
+    kept = 0
+    try:
+        for number, line, _, size in iter_lines(path):
+            if line is None:
+                if problems is not None:
+                    problems.append(line_limit_problem(path, number, size))
+                continue
+            try:
+                entry, problem = parse_line(line)
+            except UNREADABLE:
+                continue  # a crash mid-append tears at most the last line
+            if names is not None and entry.file not in names:
+                continue
+            if problem is None:
+                kept += size
+                if kept > MAX_KEPT_BYTES:
+                    if problems is not None:
+                        problems.append(
+                            f"{path}: lines past line {number - 1} are over the "
+                            f"{MAX_KEPT_BYTES}-byte limit kept; those trials read from their files"
+                        )
+                    break
+                out[entry.file] = entry
+            elif problems is not None:  # a changed line: the file is read from its own record
+                problems.append(f"{path}: line {number}: {problem}; that trial read from its file")
+    except OSError:
+        return out
     return out
 
 
-__all__ = ["UNREADABLE", "IndexEntry", "entry_line", "parse_line", "read_trial_index"]
+__all__ = [
+    "MAX_LINE_BYTES",
+    "UNREADABLE",
+    "IndexEntry",
+    "entry_line",
+    "iter_lines",
+    "line_limit_problem",
+    "parse_line",
+    "read_trial_index",
+]

@@ -73,10 +73,10 @@ def extra_of(record: Mapping[str, Any]) -> dict[str, Any]:
 
 def row_from_record(record: Mapping[str, Any], columns: Iterable[str]) -> dict[str, Any]:
     """The given columns of a trial record (aliases and nested maps looked up)."""
-    out: dict[str, Any] = {}
-    for col in columns:
-        value = record.get(col)
-        out[col] = _lookup(record, col) if value is None or isinstance(value, dict) else value
+    out = {col: record.get(col) for col in columns}  # the common case: the column by name
+    for col, value in out.items():
+        if value is None or isinstance(value, dict):
+            out[col] = _lookup(record, col)
     return out
 
 
