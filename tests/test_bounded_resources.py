@@ -496,3 +496,18 @@ def test_an_oversized_metadata_yaml_is_named_before_it_is_parsed(
     opened = open_session(session)
     assert opened.trials.height == 3
     assert any(where in p and "limit" in p for p in opened.problems)
+
+
+def test_a_scan_keeps_attachments_as_places_and_reads_them_again(
+    small_session: Path, tmp_path: Path
+) -> None:
+    from comgrasp.storage.trial_file import TrialFile
+    from test_session_reader import MESH
+
+    data = (small_session / "trial_000000.mcap").read_bytes()
+    cut = tmp_path / "trial_000000.mcap.partial"
+    cut.write_bytes(data[: len(data) - 200])  # summary and footer gone: salvaged by a scan
+    tf = TrialFile(cut, trial=0)
+    assert tf.scan is not None and [a.name for a in tf.scan.attachments] == ["mesh/bar_a.stl"]
+    assert not hasattr(tf.scan.attachments[0], "data")  # the scan holds no payload
+    assert tf.attachments()["mesh/bar_a.stl"].data == MESH

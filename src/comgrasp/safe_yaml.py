@@ -45,7 +45,9 @@ def read_text(path: Path, *, max_bytes: int = MAX_YAML_BYTES) -> str:
     """A YAML file's text, refused (UnsafeYamlError naming the limit) past ``max_bytes``."""
     with path.open("rb") as stream:
         size = os.fstat(stream.fileno()).st_size
-        data = stream.read(max_bytes + 1) if size <= max_bytes else b""
+        data = stream.read(size + 1) if size <= max_bytes else b""
+        if len(data) > size:  # it grew meanwhile: read on, never past the limit
+            data += stream.read(max_bytes + 1 - len(data))
     if size > max_bytes or len(data) > max_bytes:
         msg = f"YAML file of {max(size, len(data))} bytes exceeds the {max_bytes}-byte limit"
         raise UnsafeYamlError(msg)

@@ -11,7 +11,6 @@ The indexed reader (:mod:`comgrasp.storage.trial_file`) and the linear scan
 
 from __future__ import annotations
 
-import io
 import struct
 from array import array
 from bisect import bisect_left
@@ -26,7 +25,6 @@ from mcap.opcode import Opcode
 from mcap.records import (
     Attachment,
     Channel,
-    Message,
     MetadataIndex,
     Schema,
 )
@@ -265,20 +263,6 @@ def parse_metadata_body(body: bytes, *, only: str | None = None) -> tuple[str, d
         msg = f"malformed metadata record ({type(err).__name__})"
         raise ValueError(msg) from None
     return name, out
-
-
-def parse_message(body: bytes) -> Message:
-    if len(body) < MESSAGE_FIXED_SIZE:
-        msg = f"message record of {len(body)} bytes is shorter than its fixed fields"
-        raise ValueError(msg)
-    channel_id, sequence, log_time, publish_time = struct.unpack_from("<HIQQ", body, 0)
-    return Message(
-        channel_id=channel_id,
-        sequence=sequence,
-        log_time=log_time,
-        publish_time=publish_time,
-        data=bytes(body[MESSAGE_FIXED_SIZE:]),
-    )
 
 
 def parse_attachment(body: bytes, *, exact: bool = False) -> Attachment:
@@ -523,7 +507,7 @@ class ChunkStream:
             out = self._pull(n)
         elif n >= PIECE_BYTES:
             # inflated in pieces into one buffer of n bytes, which becomes the result: one copy
-            whole = io.BytesIO()
+            whole = BytesIO()
             whole.seek(n - 1)
             whole.write(b"\0")
             whole.seek(0)
@@ -583,9 +567,9 @@ class ChunkRecords:
     #: Messages per channel id, in order of first appearance.
     counts: dict[int, int] = field(default_factory=dict)
     message_count: int = 0
-    #: Bytes of the channel and schema records parsed (what keeping them costs).
-    channel_bytes: int = 0
-    schema_bytes: int = 0
+    #: Body bytes of each channel and schema record by id (what keeping one costs).
+    channel_bytes: dict[int, int] = field(default_factory=dict)
+    schema_bytes: dict[int, int] = field(default_factory=dict)
     first_log_ns: int | None = None
     last_log_ns: int | None = None
     offsets: array[int] = field(default_factory=lambda: array("Q"))
@@ -616,7 +600,7 @@ def read_chunk(
     out = ChunkRecords()
     here: dict[int, Channel] = {}
     size = header.uncompressed_size
-    pos = kept = 0
+    pos = kept = parsed = 0
     first = last = None
     while pos < size:
         if size - pos < RECORD_PREFIX_SIZE:
@@ -657,18 +641,24 @@ def read_chunk(
                 out.log_times.append(log_time)
         else:
             limit = budget.record_limit(opcode)
+            name = "channel" if opcode == Opcode.CHANNEL else "schema"
             if length > limit:
-                name = "channel" if opcode == Opcode.CHANNEL else "schema"
                 raise ValueError(over_limit(f"{name} record", length, limit))
+            if opcode == Opcode.CHANNEL:  # parsed maps, held until the chunk has passed
+                parsed += length
+                if parsed > budget.records_bytes:
+                    what = "channel records of one chunk"
+                    raise ValueError(over_limit(what, parsed, budget.records_bytes))
             body = stream.read(length)
             if opcode == Opcode.CHANNEL:
                 channel = parse_body(Channel.read, body, "channel")
                 out.channels.append(channel)
-                out.channel_bytes += length
+                out.channel_bytes[channel.id] = length
                 here[channel.id] = channel
             else:
-                out.schemas.append(parse_body(Schema.read, body, "schema"))
-                out.schema_bytes += length
+                schema = parse_body(Schema.read, body, "schema")
+                out.schemas.append(schema)
+                out.schema_bytes[schema.id] = length
         pos += RECORD_PREFIX_SIZE + length
     stream.finish()
     out.message_count = sum(out.counts.values())
@@ -717,16 +707,6 @@ def message_index_count(head: bytes, length: int) -> int | None:
     return int(records_length) // 16
 
 
-def raw_message(message: Message) -> RawMessage:
-    return RawMessage(
-        channel_id=message.channel_id,
-        sequence=message.sequence,
-        log_time_ns=message.log_time,
-        publish_time_ns=message.publish_time,
-        data=message.data,
-    )
-
-
 __all__ = [
     "CHUNK_COMPRESSIONS",
     "DEFAULT_BUDGET",
@@ -754,10 +734,8 @@ __all__ = [
     "over_limit",
     "parse_attachment",
     "parse_body",
-    "parse_message",
     "parse_metadata_body",
     "parse_metadata_index",
-    "raw_message",
     "read_chunk",
     "read_chunk_header",
     "read_exact",

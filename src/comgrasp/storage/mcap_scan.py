@@ -639,11 +639,13 @@ def scan_source(
                             result.schemas.setdefault(
                                 spare.schema_id, spare_schemas[spare.schema_id]
                             )
-                tally.keep_payload(records.schema_bytes, "schemas")
-                tally.keep_record(records.channel_bytes, "channels")
                 for schema in records.schemas:
+                    if schema.id not in result.schemas:  # kept once per id: counted once
+                        tally.keep_payload(records.schema_bytes[schema.id], "schemas")
                     result.schemas[schema.id] = schema
                 for channel in records.channels:
+                    if channel.id not in result.channels:
+                        tally.keep_record(records.channel_bytes[channel.id], "channels")
                     result.channels[channel.id] = channel
                 result._count(records.counts, records.first_log_ns, records.last_log_ns)
                 emit(records.kept)
@@ -664,13 +666,15 @@ def scan_source(
                 body = body_of(opcode, body_at, length, name)
                 schema = parse_body(Schema.read, body, "schema", exact=exact)
                 if not in_summary:
-                    tally.keep_payload(len(body), "schemas")
+                    if schema.id not in result.schemas:
+                        tally.keep_payload(len(body), "schemas")
                     result.schemas[schema.id] = schema
             elif opcode == Opcode.CHANNEL:
                 body = body_of(opcode, body_at, length, name)
                 channel = parse_body(Channel.read, body, "channel", exact=exact)
                 if not in_summary:
-                    tally.keep_record(len(body), "channels")
+                    if channel.id not in result.channels:
+                        tally.keep_record(len(body), "channels")
                     result.channels[channel.id] = channel
             elif opcode == Opcode.MESSAGE:
                 if length < MESSAGE_FIXED_SIZE:

@@ -733,12 +733,14 @@ class TrialFile:
                 keep=(lambda _c: True) if wanted_ids is None else (lambda c: c.id in wanted_ids),
                 allowance=allowance,
             )
-            tally.keep_payload(records.schema_bytes, "schemas")
-            tally.keep_record(records.channel_bytes, "channels")
             for schema in records.schemas:  # valid files may define them only in chunks
-                self._schemas.setdefault(schema.id, schema)
+                if schema.id not in self._schemas:  # kept once per id: counted once
+                    tally.keep_payload(records.schema_bytes[schema.id], "schemas")
+                    self._schemas[schema.id] = schema
             for channel in records.channels:
-                self._channels.setdefault(channel.id, channel)
+                if channel.id not in self._channels:
+                    tally.keep_record(records.channel_bytes[channel.id], "channels")
+                    self._channels[channel.id] = channel
         except ValueError as err:
             raise SessionError(
                 f"corrupt chunk: {err}", path=self.path, trial=self.trial, offset=offset
