@@ -30,6 +30,8 @@ def _canonical(body: Mapping[str, Any]) -> str:
     parts = []
     for key in sorted(body):
         value = body[key]
+        if type(key) is not str:
+            return _CANONICAL.encode(body)
         if type(value) is str:
             parts.append(f"{_string(key)}:{_string(value)}")
         elif type(value) is int:
@@ -42,8 +44,6 @@ def _canonical(body: Mapping[str, Any]) -> str:
 def seal_crc(entries: Mapping[str, Any]) -> str:
     """CRC-32 (8 hex digits) of the canonical JSON of ``entries`` without their CRC key."""
     body = {k: v for k, v in entries.items() if k != CRC_KEY}
-    if not all(type(k) is str for k in body):
-        return f"{crc32(_CANONICAL.encode(body).encode('utf-8')):08x}"
     return f"{crc32(_canonical(body).encode('utf-8')):08x}"
 
 

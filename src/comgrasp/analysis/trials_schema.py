@@ -160,13 +160,19 @@ def coerce(value: Any, dtype: type[pl.DataType]) -> Any:
         return None
 
 
+#: (column, polars type, Python type) in schema order: what :func:`build_row` walks.
+_TYPED: Final = tuple((name, dtype, _PY[dtype]) for name, dtype in SCHEMA.items())
+
+
 def build_row(values: Mapping[str, Any]) -> dict[str, Any]:
     """One trials-table row: every schema column (None when absent) in its Python type."""
-    out = {name: values.get(name) for name in SCHEMA}
-    for name, value in out.items():
-        dtype = SCHEMA[name]
-        if value is not None and type(value) is not _PY[dtype]:  # most are typed already
-            out[name] = coerce(value, dtype)
+    get = values.get
+    out = {}
+    for name, dtype, py in _TYPED:
+        value = get(name)
+        if value is not None and type(value) is not py:  # most are typed already
+            value = coerce(value, dtype)
+        out[name] = value
     return out
 
 

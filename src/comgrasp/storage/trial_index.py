@@ -47,7 +47,7 @@ def entry_line(file: str, size: int, record: str) -> str:
 
 def parse_line(line: str | bytes) -> tuple[IndexEntry, str | None]:
     """A line's entry and its CRC problem (None when intact); one of UNREADABLE if unreadable."""
-    raw = json.loads(line)
+    raw = json.loads(line.decode("utf-8") if isinstance(line, bytes) else line)
     entry = IndexEntry(str(raw["file"]), int(raw["size"]), str(raw["record"]))
     return entry, crc_problem(raw)
 

@@ -73,10 +73,13 @@ def extra_of(record: Mapping[str, Any]) -> dict[str, Any]:
 
 def row_from_record(record: Mapping[str, Any], columns: Iterable[str]) -> dict[str, Any]:
     """The given columns of a trial record (aliases and nested maps looked up)."""
-    out = {col: record.get(col) for col in columns}  # the common case: the column by name
-    for col, value in out.items():
-        if value is None or isinstance(value, dict):
-            out[col] = _lookup(record, col)
+    get = record.get
+    out = {}
+    for col in columns:
+        value = get(col)  # the common case: the column by its name, even when null
+        if (value is None and col not in record) or isinstance(value, dict):
+            value = _lookup(record, col)  # (the name comes first among its aliases)
+        out[col] = value
     return out
 
 
