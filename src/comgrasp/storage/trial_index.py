@@ -28,6 +28,8 @@ MAX_LINE_BYTES: Final = 1024 * 1024
 #: are read from their own records.
 MAX_KEPT_BYTES: Final = 64 * 1024 * 1024
 _SKIP_BYTES: Final = 1024 * 1024
+#: An index file up to this size is read in one go (some 2,500 trials' lines).
+_WHOLE_BYTES: Final = 4 * 1024 * 1024
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,9 +58,17 @@ def iter_lines(
     path: Path, *, limit: int = MAX_LINE_BYTES
 ) -> Iterator[tuple[int, bytes | None, bool, int]]:
     """(number, line without its newline, whether a newline ended it, its size) of each line
-    of an index file, read a line at a time; a line over ``limit`` bytes comes as None (it
-    is passed over in pieces, never held). OSError passes through."""
+    of an index file, read a line at a time (a small file in one read); a line over
+    ``limit`` bytes comes as None (it is passed over in pieces, never held). OSError passes
+    through."""
     with path.open("rb") as stream:
+        size = os.fstat(stream.fileno()).st_size
+        if size <= _WHOLE_BYTES:
+            data = stream.read(size + 1)
+            if len(data) <= size:  # else it grew meanwhile: read it a line at a time
+                yield from _split(data, limit)
+                return
+            stream.seek(0)
         number = 0
         while True:
             line = stream.readline(limit + 1)
@@ -72,6 +82,16 @@ def iter_lines(
                 continue
             size, whole = _skip_line(stream)
             yield number, None, whole, len(line) + size
+
+
+def _split(data: bytes, limit: int) -> Iterator[tuple[int, bytes | None, bool, int]]:
+    """:func:`iter_lines` of a file read whole."""
+    lines = data.split(b"\n")
+    last = lines.pop()  # what follows the last newline: nothing, unless the tail is torn
+    for number, line in enumerate(lines, 1):
+        yield number, line if len(line) <= limit else None, True, len(line)
+    if last:
+        yield len(lines) + 1, last if len(last) <= limit else None, False, len(last)
 
 
 def _skip_line(stream: BinaryIO) -> tuple[int, bool]:
