@@ -166,15 +166,28 @@ def coerce(value: Any, dtype: type[pl.DataType]) -> Any:
         return None
 
 
+#: (column, polars type, Python type) in schema order: what :func:`build_row` walks.
+_TYPED: Final = tuple((name, dtype, _PY[dtype]) for name, dtype in SCHEMA.items())
+
+
 def build_row(values: Mapping[str, Any]) -> dict[str, Any]:
     """One trials-table row: every schema column (None when absent) in its Python type."""
-    return {name: coerce(values.get(name), dtype) for name, dtype in SCHEMA.items()}
+    get = values.get
+    out = {}
+    for name, dtype, py in _TYPED:
+        value = get(name)
+        if value is not None and type(value) is not py:  # most are typed already
+            value = coerce(value, dtype)
+        out[name] = value
+    return out
 
 
 def frame(rows: list[dict[str, Any]]) -> pl.DataFrame:
     """Rows built by :func:`build_row` as a table with the schema (empty rows allowed)."""
     if not rows:
         return pl.DataFrame(schema=SCHEMA)
+    if all(r.keys() == SCHEMA.keys() for r in rows):  # build_row's rows: taken as they are
+        return pl.DataFrame(rows, schema=SCHEMA, orient="row")
     return pl.DataFrame([{c: r.get(c) for c in SCHEMA} for r in rows], schema=SCHEMA, orient="row")
 
 

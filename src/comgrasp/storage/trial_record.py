@@ -73,10 +73,13 @@ def extra_of(record: Mapping[str, Any]) -> dict[str, Any]:
 
 def row_from_record(record: Mapping[str, Any], columns: Iterable[str]) -> dict[str, Any]:
     """The given columns of a trial record (aliases and nested maps looked up)."""
-    out: dict[str, Any] = {}
+    get = record.get
+    out = {}
     for col in columns:
-        value = record.get(col)
-        out[col] = _lookup(record, col) if value is None or isinstance(value, dict) else value
+        value = get(col)  # the common case: the column by its name, even when null
+        if (value is None and col not in record) or isinstance(value, dict):
+            value = _lookup(record, col)  # (the name comes first among its aliases)
+        out[col] = value
     return out
 
 
