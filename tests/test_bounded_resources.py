@@ -344,7 +344,11 @@ def test_a_bomb_chunk_costs_every_reader_little_memory(
             s.cloud(1, "grasp")
         except ComgraspError as err:
             print("refused:", err)
-        load_trials([sys.argv[1]])
+        try:  # a damaged trial file: refused unless allowed, then left out
+            load_trials([sys.argv[1]])
+        except ComgraspError as err:
+            print("refused:", err)
+        load_trials([sys.argv[1]], allow_damaged=True)
         result = CliRunner().invoke(app, ["info", "--json", sys.argv[1]])
         print("info exit", result.exit_code)
         """,
@@ -352,7 +356,7 @@ def test_a_bomb_chunk_costs_every_reader_little_memory(
     )
     assert peak < PEAK_RSS_MB, peak
     victim = str(session / "trial_000001.mcap")
-    assert "3 rows" in out and "info exit 0" in out
+    assert "3 rows" in out and "info exit 1" in out  # it lists the problem
     assert any(victim in line and "limit" in line for line in out.splitlines()), out
 
 
