@@ -86,7 +86,8 @@ def replay_stability(
             msg = f"{p}: a trials table holds no clouds; --stability needs session directories"
             raise ReplayError(msg)
     sessions.extend(open_sessions(paths))
-    opened: list[DamagedTrial] = [d for s in sessions for d in getattr(s, "damaged", ())]
+    base = load_session_set(sessions)  # candidates, objects; reading them may find damage
+    opened: list[DamagedTrial] = list(base.missing)
     refuse_damaged(opened, allow_damaged=allow_damaged)  # before hours of measuring
     configs = [session_config(s, stability, reward) for s in sessions]
     found: list[DamagedTrial] = []
@@ -102,7 +103,6 @@ def replay_stability(
         damaged=found.append,
     )
     refuse_damaged(found, allow_damaged=allow_damaged)
-    base = load_session_set(sessions)
     checked = check_columns(
         without_trials(table, found), source=paths[0] if paths else sessions[0].path
     )

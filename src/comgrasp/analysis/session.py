@@ -11,6 +11,7 @@ analysis refuses it unless told to leave it out (``allow_damaged``).
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import replace
 from functools import cached_property
 from pathlib import Path
@@ -23,7 +24,7 @@ from numpy.typing import NDArray
 from comgrasp import wellknown as wk
 from comgrasp.analysis import trials_schema
 from comgrasp.analysis.tf_buffer import TfBuffer, TransformLookupError
-from comgrasp.errors import DamagedTrial, SessionError
+from comgrasp.errors import DamagedFileError, DamagedTrial, SessionError
 from comgrasp.msgs.convert import candidates_of, transforms_of
 from comgrasp.msgs.pointcloud2 import CloudMessage, cloud_of
 from comgrasp.records import GraspCandidate
@@ -110,10 +111,13 @@ class Session:
         self._files = files
         self._by_trial: dict[int, TrialFile] = {}
         self._tf_buffers: dict[Path, TfBuffer] = {}
-        self._rebuilt: dict[Path, str] = {}
-        self.problems = list(problems)
+        #: Why a file is damaged beyond what its salvage lost: a changed trial record, a
+        #: name that disagrees with its record, a bad chunk found while reading it.
+        self._hurt: dict[Path, list[str]] = {}
+        self._listing = list(problems)
+        self._notes: list[str] = []
+        self._missing = list(missing)
         for index, tf in enumerate(files):
-            self.problems.extend(tf.problems)
             if tf.trial is None:
                 tf.trial = index
         self.metadata = self._read_metadata()
@@ -126,7 +130,6 @@ class Session:
         for tf in self._files:
             if tf.trial is not None:
                 self._by_trial.setdefault(tf.trial, tf)
-        self.damaged = self._damaged(missing)
 
     def __repr__(self) -> str:
         """One line: name, trials, episodes, strategy, path and damage (no arrays)."""
@@ -139,18 +142,47 @@ class Session:
             f"episode(s){kind}{hurt}; {self.path}>"
         )
 
-    def _damaged(self, missing: Sequence[tuple[Path, str]]) -> list[DamagedTrial]:
-        """Trials whose file is missing, lost data in a salvage, or had its record changed."""
+    @property
+    def problems(self) -> list[str]:
+        """What could not be read, one line each naming the file: the listing's, each trial
+        file's (those opened since the session was, too) and the session's own."""
+        return [*self._listing, *(line for tf in self._files for line in tf.problems), *self._notes]
+
+    @property
+    def damaged(self) -> list[DamagedTrial]:
+        """Trials whose file is missing, lost data in a salvage, had its record changed or
+        renamed, or was found damaged while read (so far: reading more may find more)."""
+        missing = self._missing
         out = [DamagedTrial(self.name, p, layout.trial_number(p.name), why) for p, why in missing]
         for tf in self._files:
             reasons: list[str] = []
             if tf.salvaged and tf.scan is not None and not tf.scan.ok:
                 reasons.extend(_without_file(line, tf.path) for line in tf.problems)
-            if tf.path in self._rebuilt:
-                reasons.append(self._rebuilt[tf.path])
+            reasons.extend(self._hurt.get(tf.path, ()))
             if reasons:
-                out.append(DamagedTrial(self.name, tf.path, tf.trial, "; ".join(reasons)))
+                named = layout.trial_number(tf.path.name, orphans=True)
+                trial = tf.trial if named is None else named
+                out.append(DamagedTrial(self.name, tf.path, trial, "; ".join(reasons)))
         return sorted(out, key=lambda d: (-1 if d.trial is None else d.trial, str(d.file)))
+
+    def found_damaged(self, err: SessionError, path: Path | None = None) -> None:
+        """Name a trial file found damaged while it was read (a bad chunk, a changed record):
+        its trial is damaged from now on, whatever its index row says."""
+        where = err.path if path is None else path
+        if where is None:
+            return
+        reasons = self._hurt.setdefault(where, [])
+        if err.reason not in reasons:
+            reasons.append(err.reason)
+
+    @contextmanager
+    def _reading(self, tf: TrialFile) -> Iterator[None]:
+        """Whatever damage reading ``tf`` finds is also noted in :attr:`damaged`."""
+        try:
+            yield
+        except DamagedFileError as err:
+            self.found_damaged(err, tf.path)
+            raise
 
     @property
     def trial_files(self) -> list[Path]:
@@ -166,24 +198,48 @@ class Session:
         return tf
 
     def _read_metadata(self) -> dict[str, dict[str, Any]]:
-        """Session records from the first file whose copies all pass their CRCs.
+        """Each session record from the first file holding an intact copy of it.
 
-        Every trial file carries the session records, so a damaged copy costs nothing.
+        Every trial file carries the session records, so a damaged copy costs nothing: a
+        copy that fails its CRC is read from the next file (the file is named damaged), and
+        files that lost data in a salvage (which may lack records) are read last.
         """
+        out: dict[str, dict[str, Any]] = {}
+        wanted: set[str] = set()
+        lossy: list[TrialFile] = []
         for tf in self._files:
-            names = [n for n in tf.metadata_names() if n != wk.METADATA_TRIAL]
-            if names:
-                out: dict[str, dict[str, Any]] = {}
-                try:
-                    for name in names:
-                        raw = tf.metadata_record(name)
-                        if raw is not None:
-                            out[name] = decode_record_map(raw)
-                except SessionError as err:
-                    self.problems.append(f"{err}; session records read from another file")
-                    continue
-                return out
-        return {}
+            if out and wanted <= set(out):
+                break
+            try:
+                names = [n for n in tf.metadata_names() if n != wk.METADATA_TRIAL]
+            except DamagedFileError as err:
+                self.found_damaged(err, tf.path)
+                continue
+            if tf.salvaged and tf.scan is not None and not tf.scan.ok:
+                lossy.append(tf)
+                continue
+            self._read_records(tf, names, out)
+            wanted.update(names)
+        for tf in lossy:
+            if not out or not wanted <= set(out):
+                names = [n for n in tf.metadata_names() if n != wk.METADATA_TRIAL]
+                self._read_records(tf, names, out)
+                wanted.update(names)
+        return out
+
+    def _read_records(self, tf: TrialFile, names: list[str], out: dict[str, Any]) -> None:
+        """The records ``names`` of ``tf`` not yet in ``out``, each whose copy is intact."""
+        for name in names:
+            if name in out:
+                continue
+            try:
+                raw = tf.metadata_record(name)
+            except SessionError as err:
+                self._notes.append(f"{err}; session records read from another file")
+                self.found_damaged(err, tf.path)
+                continue
+            if raw is not None:
+                out[name] = decode_record_map(raw)
 
     @cached_property
     def attachments(self) -> dict[str, bytes]:
@@ -203,8 +259,10 @@ class Session:
             try:
                 raw = tf.metadata_record(wk.METADATA_TRIAL, only="json")
             except SessionError as err:  # a changed record: rebuilt from the messages
-                self.problems.append(f"{err}; trial row rebuilt from its messages")
-                self._rebuilt[tf.path] = f"{err.reason}; trial row rebuilt from its messages"
+                self._notes.append(f"{err}; trial row rebuilt from its messages")
+                self._hurt.setdefault(tf.path, []).append(
+                    f"{err.reason}; trial row rebuilt from its messages"
+                )
                 raw = None
             row = row_from_record(decode_record_map(raw), TRIAL_SCHEMA) if raw is not None else {}
             if raw is None or row.get("trial") is None:
@@ -213,9 +271,9 @@ class Session:
             if row.get("trial") is None:
                 row["trial"] = tf.trial
             elif tf.trial is not None and int(row["trial"]) != tf.trial:
-                self.problems.append(
-                    f"{tf.path}: file name says trial {tf.trial}, its record says {row['trial']}"
-                )
+                why = f"file name says trial {tf.trial}, its record says {row['trial']}"
+                self._notes.append(f"{tf.path}: {why}")
+                self._hurt.setdefault(tf.path, []).append(why)  # two files may claim one trial
             tf.trial = int(row["trial"])
             row.setdefault("object_id", None)
             if row.get("object_id") is None:
@@ -245,7 +303,13 @@ class Session:
         self, trial: int, topics: Sequence[str] | None = None
     ) -> Iterator[tuple[str, int, object]]:
         """(topic, log_time_ns, decoded message) of one trial's file, in log-time order."""
-        return self.trial_file(trial).decoded(topics)
+        tf = self.trial_file(trial)  # an unknown trial is refused at once
+
+        def read() -> Iterator[tuple[str, int, object]]:
+            with self._reading(tf):
+                yield from tf.decoded(topics)
+
+        return read()
 
     def cloud_message(self, trial: int, phase: str) -> CloudMessage:
         """The cloud of one trial and phase (grasp, lift, scene) with colours, frame and stamp."""
@@ -254,11 +318,12 @@ class Session:
             known = ", ".join(wk.CLOUD_TOPIC_BY_PHASE)
             raise SessionError(f"unknown cloud phase {phase!r} (one of {known})", trial=trial)
         for tf in self._cloud_files(trial, phase):
-            for _, _, msg in tf.decoded([topic]):
-                try:
-                    return cloud_of(msg)
-                except ValueError as err:
-                    raise SessionError(str(err), path=tf.path, trial=trial) from None
+            with self._reading(tf):
+                for _, _, msg in tf.decoded([topic]):
+                    try:
+                        return cloud_of(msg)
+                    except ValueError as err:
+                        raise SessionError(str(err), path=tf.path, trial=trial) from None
         raise SessionError(
             f"no {phase} cloud on {topic}", path=self.trial_file(trial).path, trial=trial
         )
@@ -297,7 +362,8 @@ class Session:
         tf_file = self.trial_file(trial)
         buffer = self._tf_buffers.get(tf_file.path)
         if buffer is None:
-            buffer = self._tf_buffers[tf_file.path] = _tf_buffer_of(tf_file)
+            with self._reading(tf_file):
+                buffer = self._tf_buffers[tf_file.path] = _tf_buffer_of(tf_file)
         return buffer
 
     def _trial_at(self, stamp_ns: int) -> int:
@@ -402,11 +468,12 @@ def sessions_trialset(sessions: Sequence[Session], *, allow_damaged: bool = Fals
     they are left out and listed in ``missing``."""
     from comgrasp.analysis.trial_tables import refuse_damaged, session_extras, without_trials
 
+    extras = session_extras(sessions)  # reading the candidates may find damage: first
     missing = [d for s in sessions for d in s.damaged]
     refuse_damaged(missing, allow_damaged=allow_damaged)
     kept = [without_trials(s.trials, s.damaged) for s in sessions]
     trials = pl.concat(kept, how="diagonal_relaxed") if kept else _empty_trials()
-    return replace(session_extras(sessions), trials=trials, missing=tuple(missing))
+    return replace(extras, trials=trials, missing=tuple(missing))
 
 
 def write_trials(

@@ -304,17 +304,26 @@ def read_table(path: str | Path) -> pl.DataFrame:
 
 
 def _candidate_rows(session: Any) -> list[dict[str, Any]]:
+    """The candidate set of each episode, from the first of its trial files (in trial order)
+    that is not damaged and carries one: the set is latched, so every file of an episode
+    holds a copy. A file found damaged on the way is named in ``session.damaged``."""
     rows: list[dict[str, Any]] = []
     trials: pl.DataFrame = session.trials
     if trials.height == 0:
         return rows
-    firsts = trials.group_by("episode", maintain_order=True).agg(pl.col("trial").min())
-    for episode, trial in firsts.iter_rows():
-        try:
-            cands = session.candidates(int(trial))
-        except SessionError:
-            continue
-        for c in cands:
+    known = trials.filter(pl.col("episode").is_not_null() & pl.col("trial").is_not_null())
+    by_episode = known.sort("trial").group_by("episode", maintain_order=True).agg(pl.col("trial"))
+    for episode, episode_trials in by_episode.iter_rows():
+        cands = None
+        for trial in episode_trials:
+            if _is_damaged(session, int(trial)):
+                continue
+            try:
+                cands = session.candidates(int(trial))
+            except SessionError:  # damaged (the session names it from now on), or none
+                continue  # logged in this file: the next file of the episode holds a copy
+            break
+        for c in cands or ():
             rows.append(
                 {
                     "session": session.name,
@@ -327,6 +336,18 @@ def _candidate_rows(session: Any) -> list[dict[str, Any]]:
                 }
             )
     return rows
+
+
+def _is_damaged(session: Any, trial: int) -> bool:
+    """Whether the file of ``trial`` is one of the session's damaged ones (read last, never
+    for what the intact files hold)."""
+    damaged = {d.file for d in getattr(session, "damaged", ())}
+    if not damaged:
+        return False
+    try:
+        return bool(session.trial_file(trial).path in damaged)
+    except SessionError:
+        return True
 
 
 def session_extras(sessions: Sequence[Any]) -> TrialSet:
@@ -349,6 +370,7 @@ def load_session_set(sessions: Sequence[Any]) -> TrialSet:
     The trials of damaged files (``Session.damaged``) are left out and listed in
     ``missing``; whether that is allowed is the caller's to decide
     (:func:`refuse_damaged`)."""
+    extras = session_extras(sessions)  # reading the candidates may find damage: first
     missing = tuple(d for s in sessions for d in getattr(s, "damaged", ()))
     tables = [
         check_columns(
@@ -358,7 +380,7 @@ def load_session_set(sessions: Sequence[Any]) -> TrialSet:
     ]
     trials = pl.concat(tables, how="diagonal_relaxed") if tables else pl.DataFrame()
     notes = tuple(n for s in sessions for n in _incomplete_notes(s.trials, s.name))
-    return replace(session_extras(sessions), trials=trials, notes=notes, missing=missing)
+    return replace(extras, trials=trials, notes=notes, missing=missing)
 
 
 def _load_sessions(

@@ -131,6 +131,7 @@ def audit(
         typer.echo(json.dumps(_clean(doc), sort_keys=True, allow_nan=False))
     else:
         from rich.console import Console
+        from rich.markup import escape
         from rich.table import Table
 
         console = Console()
@@ -144,7 +145,7 @@ def audit(
                     if row["cell_i"] is not None and row["cell_i"] >= 0
                     else str(row["action"])
                 )
-                table.add_row(
+                cells = (
                     str(row["session"]),
                     f"{row['trial']} ({row['file']})",
                     key,
@@ -153,6 +154,7 @@ def audit(
                     f"{row['logged_success']} -> {row['recomputed_success']}",
                     str(row["reasons"]),
                 )
+                table.add_row(*(escape(c) for c in cells))  # names from files: not markup
             console.print(table)
         console.print(f"{result.n_flagged} of {counted(result.trials.height, 'trial')} flagged")
         if ts.missing:

@@ -211,8 +211,9 @@ def _print_summary(parts: list[tuple[str, Any]], by: str, *, best: Any) -> None:
             console.print(table)
         else:
             console.print(f"{titles[name]}: no trials")
-    for why, keys in reasons.items():
-        console.print(f"invalid ({why}), not executed: {', '.join(keys)}", highlight=False)
+    for why, keys in reasons.items():  # the reason comes from a file: not rich markup
+        line = f"invalid ({why}), not executed: {', '.join(keys)}"
+        console.print(line, markup=False, highlight=False)
     console.print(
         "* = a*; means ± SE (SE from 2 trials on); -: not measured; "
         "reward 95% t-intervals: --json or the report",

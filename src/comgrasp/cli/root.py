@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import os
+from collections.abc import Sequence
 from typing import Annotated, Any
 
 # Plain help and usage errors unless the user asks for typer's rich ones (TYPER_USE_RICH=1):
@@ -155,13 +156,12 @@ def _register_all() -> None:
 _register_all()
 
 
-def _takes_allow_damaged() -> bool:
-    """Whether the command on the command line has ``--allow-damaged`` (the hint names it
-    only where it exists)."""
-    import sys
-
-    command: Any = typer.main.get_command(app)
-    for word in sys.argv[1:]:
+def _takes_allow_damaged(args: Sequence[str], command: Any = None) -> bool:
+    """Whether the command named by ``args`` has ``--allow-damaged`` (the hint names it only
+    where it exists)."""
+    if command is None:
+        command = typer.main.get_command(app)
+    for word in args:
         sub = getattr(command, "commands", {}).get(word)
         if sub is None:
             break
@@ -169,17 +169,31 @@ def _takes_allow_damaged() -> bool:
     return any("--allow-damaged" in getattr(p, "opts", ()) for p in command.params)
 
 
-def run() -> None:
-    """Run the app on ``sys.argv``; comgrasp's own errors become one clear line (exit 2), a
-    damaged session one ``problem:`` line per trial, then the error."""
+def run(args: Sequence[str] | None = None, *, command: Any = None) -> None:
+    """Run the app on ``args`` (default: ``sys.argv``); comgrasp's own errors become one clear
+    line (exit 2), a damaged session one ``problem:`` line per trial, then the error.
+
+    ``command``: the click command built from ``app`` (``typer.main.get_command``), for a
+    caller that runs many command lines in one process and builds it once.
+    """
+    import sys
+
     from comgrasp.errors import ComgraspError, DamagedSessionError
 
+    words = list(sys.argv[1:] if args is None else args)
     try:
-        app()
+        if command is None:
+            app(args=args)
+        else:
+            command.main(args=words, prog_name="comgrasp")
     except DamagedSessionError as err:
         for item in err.damaged:
             typer.echo(f"problem: {item.line()}", err=True)
-        hint = "; --allow-damaged computes without them" if _takes_allow_damaged() else ""
+        hint = (
+            "; --allow-damaged computes without them"
+            if _takes_allow_damaged(words, command)
+            else ""
+        )
         typer.echo(f"error: {err.reason}{hint}", err=True)
         raise SystemExit(2) from None
     except ComgraspError as err:

@@ -25,27 +25,51 @@ def _human_bytes(n: int) -> str:
     return f"{n} B"
 
 
+def _problem_lines(info: dict[str, Any]) -> list[str]:
+    """One line per damaged trial (``FILE, trial N: reason``), then every other problem: a
+    file's own problem lines are already in its trial's reason."""
+    lines: list[str] = []
+    covered: list[tuple[str, str]] = []
+    for hit in info["damaged_trials"]:
+        trial = "?" if hit["trial"] is None else hit["trial"]
+        lines.append(f"{hit['file']}, trial {trial}: {hit['reason']}")
+        covered.append((str(hit["file"]), str(hit["reason"])))
+    for line in info["problems"]:
+        said = any(
+            line.startswith((f"{file}: ", f"{file}, ")) and line[len(file) + 2 :] in reason
+            for file, reason in covered
+        )
+        if not said:
+            lines.append(line)
+    return lines
+
+
 def _print_info(info: dict[str, Any]) -> None:
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     console = Console()
-    console.print(f"[bold]{info['name']}[/bold]  {info['path']}")
+    # names, paths, topics and reasons come from files: never read as rich markup
+    console.print(f"[bold]{escape(info['name'])}[/bold]  {escape(info['path'])}")
     console.print(
         f"format {info['format_version']}  software {info['software_version']}  "
         f"{counted(info['trials'], 'trial')} in {counted(info['episodes'], 'episode')}  "
         f"{counted(info['files'], 'file')}, {_human_bytes(info['size_bytes'])}  "
-        f"duration {info['duration_s']:.3f} s"
+        f"duration {info['duration_s']:.3f} s",
+        markup=False,
     )
     statuses = ", ".join(f"{k}: {v}" for k, v in info["status"].items())
     if statuses:
-        console.print(f"trials by status: {statuses}")
+        console.print(f"trials by status: {statuses}", markup=False)
     table = Table("topic", "type", "messages")
     for topic, entry in info["topics"].items():
-        table.add_row(topic, entry["type"], str(entry["count"]))
+        table.add_row(escape(str(topic)), escape(str(entry["type"])), str(entry["count"]))
     console.print(table)
-    for line in info["problems"]:
-        console.print(f"[yellow]problem:[/yellow] {line}", markup=True, highlight=False)
+    for line in _problem_lines(info):
+        console.print(  # one line each, however long: grep finds file, trial and reason
+            f"[yellow]problem:[/yellow] {escape(line)}", highlight=False, soft_wrap=True
+        )
 
 
 def info(
@@ -54,7 +78,8 @@ def info(
 ) -> None:
     """Format version, trials, episodes, topics with counts and types, size, duration, problems.
 
-    Exit code 0 when nothing is wrong, 1 when a problem is listed.
+    Exit code 0 when nothing is wrong, 1 when a problem is listed (one line per damaged
+    trial: file, trial and reason).
     """
     require_sessions([path])
     from comgrasp.analysis.session import open_session
@@ -64,7 +89,7 @@ def info(
         typer.echo(json.dumps(summary, sort_keys=True))
     else:
         _print_info(summary)
-    if summary["problems"]:
+    if summary["problems"] or summary["damaged_trials"]:
         raise typer.Exit(1)
 
 

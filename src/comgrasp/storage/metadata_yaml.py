@@ -221,12 +221,19 @@ def listed_files(directory: Path) -> tuple[list[str] | None, list[str]]:
         text = meta.read_text(encoding="utf-8")
     except OSError as err:
         return None, [f"{meta}: unreadable ({err.strerror}); trial files found by name"]
+    except UnicodeDecodeError as err:  # one flipped high bit: a problem, never a crash
+        return None, [
+            f"{meta}: unreadable (not UTF-8 at byte {err.start}); trial files found by name"
+        ]
     fast = _fast_file_list(text)
     if fast is not None:
         return fast, []
     try:
         doc = safe_yaml.loads(text)
         info = doc["rosbag2_bagfile_information"]
+        if not isinstance(info, dict):  # cut after its top key, or not a mapping at all
+            msg = "rosbag2_bagfile_information is not a mapping"
+            raise TypeError(msg)
         return [str(p) for p in info.get("relative_file_paths") or []], []
     except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
         return None, [f"{meta}: unreadable ({type(err).__name__}); trial files found by name"]

@@ -47,7 +47,9 @@ def open_trial_files(
     lost: dict[str, list[str]] = {}
     if listed is not None:
         for name in listed:
-            if name not in names and name not in refused_names:
+            if not layout.is_trial_file(name, partial=False):  # a changed byte, not a trial
+                problems.append(f"{directory / meta}: lists {name!r}, not a trial file name")
+            elif name not in names and name not in refused_names:
                 problems.append(f"{directory / name}: listed in {meta} but missing")
                 lost.setdefault(name, []).append(meta)
         for p in on_disk:
