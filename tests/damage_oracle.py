@@ -41,6 +41,7 @@ from typing import Any, Final
 import numpy as np
 
 from comgrasp import wellknown as wk
+from comgrasp.owner_mark import MARK_FILE
 
 #: Seed of every generator here: the same run draws the same changes.
 SEED: Final = 20_261_222
@@ -58,8 +59,6 @@ COM_OFFSET_M: Final = 0.004
 #: A D415-like in-hand camera at a quarter of 424 x 240: a few thousand points per cloud.
 W, H = 106, 60
 FX, FY, CX, CY = 333.0 / 4, 330.0 / 4, 211.5 / 4, 119.5 / 4
-#: The ownership mark a session may hold (written here when the recorder writes none).
-MARK_FILE: Final = ".comgrasp-owner.json"
 
 
 def _tcp_from_camera() -> np.ndarray:
@@ -192,12 +191,7 @@ def record_session(path: Path) -> Path:
             )
             rec.end_trial(stamp_ns=t + 30)
         rec.end_episode(stamp_ns=t + 40)
-    mark = path / MARK_FILE
-    if not mark.exists():  # what an ownership mark holds: its format, kind, id and basis
-        basis = hashlib.sha256((path / "metadata.yaml").read_bytes()).hexdigest()
-        doc = {"basis": basis, "files": [], "format": "comgrasp.owner/1", "kind": "session"}
-        doc["id"] = hashlib.sha256(basis.encode()).hexdigest()[:32]
-        mark.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    assert (path / MARK_FILE).is_file(), "the recorder marks the sessions it writes"
     return path
 
 
@@ -579,7 +573,8 @@ def _report_content(folder: Path) -> list[tuple[str, str]]:
     out = []
     for path in sorted(folder.rglob("*")):
         rel = path.relative_to(folder).as_posix()
-        if not path.is_file() or rel in ("provenance.json", "report.html"):
+        # provenance.json and the mark (the sha256 of every file written) hash the inputs
+        if not path.is_file() or rel in ("provenance.json", "report.html", MARK_FILE):
             continue
         data = path.read_bytes()
         if rel == "report.md":
