@@ -42,6 +42,7 @@ import numpy as np
 
 from comgrasp import wellknown as wk
 from comgrasp.owner_mark import MARK_FILE
+from test_stability import in_hand_cloud, tcp_from_camera
 
 #: Seed of every generator here: the same run draws the same changes.
 SEED: Final = 20_261_222
@@ -57,34 +58,7 @@ TRIALS: Final = ((0, 2), (0, 0), (0, 1), (1, 2), (1, 3))
 STATE_KEY: Final = "bar_a|yaw=0|off=0"
 COM_OFFSET_M: Final = 0.004
 #: A D415-like in-hand camera at a quarter of 424 x 240: a few thousand points per cloud.
-W, H = 106, 60
-FX, FY, CX, CY = 333.0 / 4, 330.0 / 4, 211.5 / 4, 119.5 / 4
-
-
-def _tcp_from_camera() -> np.ndarray:
-    m = np.eye(4)
-    m[:3, 3] = (0.0, 0.03, -0.21)
-    return m
-
-
-def _bar_cloud(rng: np.random.Generator, pitch_rad: float = 0.0, slip_m: float = 0.0) -> Any:
-    """Organized cloud of a held bar's top face (optical frame), pitched about the grasp axis."""
-    cam_tcp = np.linalg.inv(_tcp_from_camera())
-    c, s = math.cos(pitch_rad), math.sin(pitch_rad)
-    ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-    r, t = cam_tcp[:3, :3], cam_tcp[:3, 3]
-    origin = r @ (ry @ np.array([0.0, 0.0, -0.01 + slip_m])) + t
-    ex, ey, n = (r @ (ry @ v) for v in np.eye(3))
-    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-    d = np.stack([(u - CX) / FX, (v - CY) / FY, np.ones_like(u)], axis=-1)
-    depth = (origin @ n) / (d @ n)
-    q = d * depth[..., None] - origin
-    hit = (np.abs(q @ ex) <= 0.09) & (np.abs(q @ ey) <= 0.018) & (depth > 0)
-    z = np.where(hit, depth, np.nan)
-    z = z + 0.005 * z * z * rng.standard_normal(z.shape)
-    z[z < 0.16] = np.nan
-    z[rng.random(z.shape) < 0.03] = np.nan
-    return np.asarray(d * z[..., None], dtype=np.float32)
+INTRINSICS: Final = (106, 60, 333.0 / 4, 330.0 / 4, 211.5 / 4, 119.5 / 4)
 
 
 def record_session(path: Path) -> Path:
@@ -119,7 +93,7 @@ def record_session(path: Path) -> Path:
         )
         for i in range(5)
     ]
-    translation, quat = tq_from_matrix(_tcp_from_camera())
+    translation, quat = tq_from_matrix(tcp_from_camera())
     mount = Transform(wk.FRAME_TCP, wk.FRAME_IN_HAND_OPTICAL, translation, quat, 0)
     tcp_cam = matrix_from_tq(translation, quat)
     rng = np.random.default_rng(SEED)
@@ -152,7 +126,10 @@ def record_session(path: Path) -> Path:
                 stamp_ns=t + 1,
             )
             pitch = math.radians(400.0 * (COM_OFFSET_M - 0.01 * (action - 2)))
-            grasp, lift = _bar_cloud(rng), _bar_cloud(rng, pitch, 0.0005 * trial)
+            grasp = in_hand_cloud(rng=rng, intrinsics=INTRINSICS)
+            lift = in_hand_cloud(
+                rng=rng, pitch_rad=pitch, slip_m=0.0005 * trial, intrinsics=INTRINSICS
+            )
             optical = wk.FRAME_IN_HAND_OPTICAL
             rec.log_cloud(wk.TOPIC_CLOUD_GRASP, grasp, frame_id=optical, stamp_ns=t + 10)
             rec.log_cloud(wk.TOPIC_CLOUD_LIFT, lift, frame_id=optical, stamp_ns=t + 20)

@@ -62,8 +62,10 @@ def in_hand_cloud(
     half_y_m: float = 0.018,
     top_z_m: float = -0.01,
     background_z_m: float | None = None,
+    intrinsics: tuple[int, int, float, float, float, float] = (W, H, FX, FY, CX, CY),
 ) -> npt.NDArray[np.float32]:
-    """Organized 424 x 240 D415-like cloud of a held bar's top face (optical frame).
+    """Organized 424 x 240 D415-like cloud of a held bar's top face (optical frame); other
+    ``intrinsics`` (width, height, fx, fy, cx, cy) give a smaller or larger camera.
 
     The face is a rectangle at ``top_z_m`` in link_tcp, slipped by ``slip_m`` along tcp z and
     rotated by ``pitch_rad`` about the grasp axis (tcp y, through the TCP); depth noise
@@ -77,8 +79,9 @@ def in_hand_cloud(
     r, t = cam_tcp[:3, :3], cam_tcp[:3, 3]
     origin = r @ (ry @ np.array([0.0, 0.0, top_z_m + slip_m])) + t
     ex, ey, n = (r @ (ry @ v) for v in np.eye(3))
-    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-    d = np.stack([(u - CX) / FX, (v - CY) / FY, np.ones_like(u)], axis=-1)
+    w, h, fx, fy, cx, cy = intrinsics
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    d = np.stack([(u - cx) / fx, (v - cy) / fy, np.ones_like(u)], axis=-1)
     depth = (origin @ n) / (d @ n)
     q = d * depth[..., None] - origin
     hit = (np.abs(q @ ex) <= half_x_m) & (np.abs(q @ ey) <= half_y_m) & (depth > 0)
