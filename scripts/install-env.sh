@@ -28,7 +28,7 @@ case $mode in
     "$uv" pip install --quiet --python "$py" --no-deps --no-build-isolation -e . ;;
   latest)
     "$uv" pip install --quiet --python "$py" --upgrade --resolution highest --compile-bytecode \
-      -e '.[dev,notebooks]' ;;
+      -e '.[dev,notebooks,lab]' ;;
   *) echo "install-env.sh: mode must be 'locked' or 'latest', not '$mode'" >&2; exit 2 ;;
 esac
 # comgrasp itself is installed editable: its own modules are compiled beside the sources
