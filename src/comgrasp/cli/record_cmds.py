@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 import typer
 
 from comgrasp import wellknown as wk
+from comgrasp.cli.catalog_option import CatalogDir, require_catalog
 from comgrasp.cli.param_options import RecordReward, RecordStability
 from comgrasp.wording import counted
 
@@ -53,6 +54,14 @@ def _twin_config(**kwargs: Any) -> Any:
         reward = RewardConstants().with_values(**parse_reward(kwargs.pop("reward_set")))
     except ValueError as err:
         raise ValueError(f"--reward: {err}") from None
+    from comgrasp.catalog import open_catalog
+
+    catalog = open_catalog(kwargs.pop("catalog", None))
+    filled = kwargs.pop("filled", None)
+    entry = catalog.entry(kwargs["object_id"])  # unknown names: one line listing the known
+    if filled is not None:
+        filled = entry.check_filled([f for f in filled.split(",") if f])
+    kwargs.update(catalog=catalog, filled=filled)
     grasps_file = kwargs.pop("grasps_file", None)
     if grasps_file is not None:  # validation of exported grasps only: no training trials
         from comgrasp.grasping.knowledge import validation_grasps
@@ -274,8 +283,15 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
             bool, typer.Option("--sim/--no-sim", help="Record from the digital twin.")
         ] = True,
         object_id: Annotated[
-            str, typer.Option("--object", help="Object id (comgrasp sim objects).")
+            str, typer.Option("--object", help="Object id (comgrasp objects list).")
         ] = "bar_a_center",
+        catalog: CatalogDir = None,
+        filled: Annotated[
+            str | None,
+            typer.Option(
+                "--filled", help="Slots holding a slug, comma-separated (default: the entry's)."
+            ),
+        ] = None,
         strategy: Annotated[
             str, typer.Option("--strategy", help="major-axis | grid")
         ] = wk.STRATEGY_MAJOR_AXIS,
@@ -367,6 +383,7 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
             "bootstrap": bootstrap,
         }
         check_record_options(**options, training=grasps_file is None)
+        require_catalog(catalog)
         from comgrasp.sim.cell import run_twin_session
 
         try:
@@ -377,6 +394,8 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
                 stability_set=stability_set or [],
                 reward_set=reward_set or [],
                 grasps_file=grasps_file,
+                catalog=catalog,
+                filled=filled,
             )
         except (ValueError, KeyError, TypeError) as err:  # unknown names, bad values
             raise RecorderError(f"record: {_as_flags(str(err))}".splitlines()[0]) from None

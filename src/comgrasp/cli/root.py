@@ -75,6 +75,7 @@ _COMMAND_MODULES = (
     "comgrasp.cli.view_cmds",
     "comgrasp.cli.import_cmds",
     "comgrasp.cli.perception_cmds",
+    "comgrasp.cli.object_cmds",
 )
 
 

@@ -12,6 +12,7 @@ from typing import Annotated
 
 import typer
 
+from comgrasp.cli.catalog_option import CatalogDir, require_catalog
 from comgrasp.cli.param_options import Stability
 
 
@@ -19,11 +20,14 @@ def objects(
     as_json: Annotated[
         bool, typer.Option("--json", help="Print every object's ground truth as JSON.")
     ] = False,
+    catalog: CatalogDir = None,
 ) -> None:
-    """List the twin's objects: one id at the start of each line, then a short description."""
+    """List the catalogue in use: one id at the start of each line, then a short description."""
+    require_catalog(catalog)
+    from comgrasp.catalog import open_catalog
     from comgrasp.sim.objects import catalogue, describe
 
-    details = [describe(spec) for spec in catalogue().values()]
+    details = [describe(spec) for spec in catalogue(open_catalog(catalog)).values()]
     if as_json:
         typer.echo(json.dumps(details, indent=2, sort_keys=True))
         return

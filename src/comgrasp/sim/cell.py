@@ -50,7 +50,8 @@ from comgrasp.records import GraspCandidate, Transform
 from comgrasp.robot import kinematics as kin
 from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.camera import grasp_scene_meshes, render_frame
-from comgrasp.sim.objects import ObjectSpec, catalogue, describe, get_object, write_stl
+from comgrasp.catalog import Catalog, object_record
+from comgrasp.sim.objects import ObjectSpec, describe, write_stl
 from comgrasp.sim.physics import GraspExecution, PhysicsParams, execute_grasp
 from comgrasp.sim.realsense import CameraModel, realsense
 from comgrasp.transforms import invert, matrix_from_tq
@@ -82,15 +83,18 @@ TWIN_POLICY: Final = EpsilonSchedule(epsilon=1.0, epsilon_decay=0.95, epsilon_mi
 IN_HAND_CLIP_M: Final = 0.30
 
 
-def perception_meshes(spec: ObjectSpec, *, distractors: bool) -> dict[str, bytes]:
+def perception_meshes(
+    spec: ObjectSpec, *, distractors: bool, catalog: Catalog | None = None
+) -> dict[str, bytes]:
     """STL bytes of the perception database, attached to the session as ``mesh/<id>.stl``.
 
     The session's object under its id and, with ``distractors``, one mesh per other geometry
-    of the catalogue (weight configurations of one geometry look alike, so only one each).
+    of the catalogue in use (weight configurations of one geometry look alike, so only one
+    each).
     """
     out = {spec.object_id: write_stl(spec)}
     if distractors:
-        for other in catalogue().values():
+        for other in (catalog or Catalog(None)).geometry_specs().values():
             geometry = other.geometry_id or other.object_id
             if geometry != (spec.geometry_id or spec.object_id) and geometry not in out:
                 out[geometry] = write_stl(other)
@@ -128,6 +132,10 @@ class TwinConfig:
     object_pose_source: str = SOURCE_PERCEPTION  # "perception" | "ground_truth"
     distractors: bool = True  # other catalogue geometries in the perception database
     grasps: ObjectGrasps | None = None  # exported grasps: validate them only, no training
+    #: slots holding a slug (None: the catalogue entry's default); recorded when given
+    filled: tuple[str, ...] | None = None
+    #: the catalogue the object is looked up in (None: the built-ins); not part of the config
+    catalog: Catalog | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         check_strategy(self.strategy)
@@ -167,6 +175,14 @@ class TwinConfig:
             if self.grasps.selected is None:
                 msg = f"the grasps of {self.object_id!r} hold no selected grasp"
                 raise ValueError(msg)
+
+    def object_catalog(self) -> Catalog:
+        """The catalogue in use (the built-ins when none was given)."""
+        return self.catalog if self.catalog is not None else Catalog(None)
+
+    def object_spec(self) -> ObjectSpec:
+        """The session's object with its slots filled as configured."""
+        return self.object_catalog().spec(self.object_id, self.filled)
 
     def settings(self) -> ProtocolSettings:
         """The constants the episode protocol learns with."""
@@ -220,10 +236,15 @@ class TwinConfig:
                 "order": "pruned",
                 "distractors": self.distractors,
                 "database": sorted(
-                    perception_meshes(get_object(self.object_id), distractors=self.distractors)
+                    perception_meshes(
+                        self.object_spec(),
+                        distractors=self.distractors,
+                        catalog=self.object_catalog(),
+                    )
                 ),
             },
             **({} if self.grasps is None else {"grasps": self.grasps.to_dict()}),
+            **({} if self.filled is None else {"filled": list(self.filled)}),
         }
 
 
@@ -316,7 +337,8 @@ class TwinCell:
 
     def __init__(self, config: TwinConfig, *, clock_ns: int = 0) -> None:
         self.config = config
-        self.spec = get_object(config.object_id)
+        self.spec = config.object_spec()
+        self._collision_cache = config.object_catalog().cache_dir()
         self._gripper = GripperGeometry()
         self.in_hand = in_hand_camera(config)
         self.scene = realsense("D455", *config.scene_resolution)
@@ -403,6 +425,7 @@ class TwinCell:
             base_from_tcp_grasp=grasp,
             params=self.config.physics,
             table_z_m=kin.TABLE_Z_M,
+            collision_cache=self._collision_cache,
         )
         self.clock_ns = self._start_ns - EPOCH_NS + self._execution.sim_time_ns_at_grasp
 
@@ -481,8 +504,10 @@ class TwinCell:
 def knowledge_of(config: TwinConfig) -> ObjectKnowledge:
     """The object's mesh and the perception database, from the STL bytes the session attaches
     (the replay rebuilds the same database from them)."""
-    spec = get_object(config.object_id)
-    meshes = perception_meshes(spec, distractors=config.distractors)
+    spec = config.object_spec()
+    meshes = perception_meshes(
+        spec, distractors=config.distractors, catalog=config.object_catalog()
+    )
     database = build_database(
         {oid: mesh_from_stl(stl, name=oid) for oid, stl in meshes.items()},
         params=config.perception,
@@ -493,6 +518,17 @@ def knowledge_of(config: TwinConfig) -> ObjectKnowledge:
         np.asarray(spec.mesh.faces, dtype=np.int64),
         database,
     )
+
+
+def with_object_friction(config: TwinConfig) -> TwinConfig:
+    """The config with the catalogue entry's friction defaults in its physics (recorded)."""
+    friction = config.object_catalog().entry(config.object_id).friction
+    if not friction:
+        return config
+    physics = dataclasses.replace(
+        config.physics, **{f"friction_{k}": float(v) for k, v in friction.items()}
+    )
+    return dataclasses.replace(config, physics=physics)
 
 
 def run_twin_session(
@@ -519,10 +555,12 @@ def run_twin_session(
         first_episode = int(episodes.max()) + 1 if len(episodes) else 0  # type: ignore[arg-type]
         end_ns = int(previous.info()["end_ns"])
         clock_ns = max(0, end_ns - EPOCH_NS + TRIAL_GAP_NS)
-    spec = get_object(config.object_id)
+    config = with_object_friction(config)
+    spec = config.object_spec()
     object_info = describe(spec)
     object_info["object_id"] = spec.object_id
     object_info["source"] = "twin ground truth"
+    object_info["catalog_entry"] = object_record(spec, config.object_catalog())
     # The major axis and centroid the candidates are placed along: offsets are measured from
     # this centroid, so the CoM's offset along the axis is what the CoM estimate is judged by.
     axes = principal_axes(
@@ -548,7 +586,10 @@ def run_twin_session(
         overwrite=overwrite,
         resume=resume,
     ) as recorder:
-        for object_id, stl in perception_meshes(spec, distractors=config.distractors).items():
+        meshes = perception_meshes(
+            spec, distractors=config.distractors, catalog=config.object_catalog()
+        )
+        for object_id, stl in meshes.items():
             recorder.attach_mesh(object_id, stl)
         loop = EpisodeProtocol(
             config.settings(),

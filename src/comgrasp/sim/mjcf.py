@@ -1,9 +1,10 @@
 """MJCF text of one grasp scene: table, the object as a free body, the mocap-driven gripper.
 
-The object collides as a union of boxes from a voxelization of its STL (MuJoCo would collide a
-mesh as its convex hull, which fills the inside corner of a T, L or hammer; convex
-decomposition is not available offline). Slots open at the top are filled column-wise, as the
-inserted weights fill them. The body carries the object's true mass, CoM and full inertia.
+A built-in object collides as a union of boxes from a voxelization of its STL (MuJoCo would
+collide a mesh as its convex hull, which fills the inside corner of a T, L or hammer); slots
+open at the top are filled column-wise, as the inserted weights fill them. A catalogue object
+collides as the convex pieces of :mod:`comgrasp.sim.collision` (mesh assets). The body carries
+the object's true mass, CoM and full inertia.
 """
 
 from __future__ import annotations
@@ -165,8 +166,13 @@ def scene_xml(
     weld_timeconst_s: float,
     impratio: float,
     noslip_iterations: int = 0,
+    hulls: tuple[FloatArray, ...] = (),
 ) -> str:
-    """MJCF of the grasp scene; object and gripper poses are set at run time (qpos, mocap)."""
+    """MJCF of the grasp scene; object and gripper poses are set at run time (qpos, mocap).
+
+    The object collides as ``boxes``, or as the convex ``hulls`` (vertices, object frame) of
+    :mod:`comgrasp.sim.collision`.
+    """
     inertia = np.asarray(inertia_kgm2, dtype=np.float64)
     full = _fmt(
         inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2]
@@ -179,6 +185,19 @@ def scene_xml(
         f'rgba="0.8 0.5 0.2 1"/>'
         for n, b in enumerate(boxes)
     )
+    hull_geoms = "\n".join(
+        f'      <geom name="object_hull_{n}" type="mesh" mesh="object_hull_{n}" '
+        f'friction="{table_friction}" condim="3" rgba="0.8 0.5 0.2 1"/>'
+        for n in range(len(hulls))
+    )
+    object_geoms = "\n".join(g for g in (object_geoms, hull_geoms) if g)
+    assets = ""
+    if hulls:
+        meshes = "\n".join(
+            f'    <mesh name="object_hull_{n}" vertex="{_fmt(*np.asarray(v).ravel())}"/>'
+            for n, v in enumerate(hulls)
+        )
+        assets = f"  <asset>\n{meshes}\n  </asset>\n"
     palm, finger_left, finger_right = gripper.boxes(gripper.stroke_m)
     half_travel = gripper.stroke_m / 2.0
     fingers = []
@@ -199,7 +218,7 @@ def scene_xml(
   <compiler angle="radian" inertiafromgeom="auto" autolimits="true"/>
   <option timestep="{timestep_s!r}" gravity="0 0 -9.81" integrator="implicitfast"
           cone="elliptic" impratio="{impratio!r}" noslip_iterations="{noslip_iterations}"/>
-  <worldbody>
+{assets}  <worldbody>
     <geom name="table" type="box" pos="0 0 {table_z_m - 0.025!r}" size="1.0 1.0 0.025"
           friction="{table_friction}" condim="3" priority="1" rgba="0.6 0.6 0.6 1"/>
     <body name="tcp_target" mocap="true"/>

@@ -11,12 +11,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
 from comgrasp.robot.gripper import GripperGeometry
+from comgrasp.catalog.spec import COLLISION_BOXES
+from comgrasp.sim.collision import convex_pieces
 from comgrasp.sim.mjcf import collision_boxes, scene_xml
 from comgrasp.sim.objects import ObjectSpec
 from comgrasp.transforms import invert, matrix_from_quat, quat_from_matrix
@@ -197,11 +200,23 @@ def clear_model_cache() -> None:
 
 
 def build_model(
-    spec: ObjectSpec, params: PhysicsParams, *, table_z_m: float = 0.0
+    spec: ObjectSpec,
+    params: PhysicsParams,
+    *,
+    table_z_m: float = 0.0,
+    collision_cache: Path | None = None,
 ) -> mujoco.MjModel:
-    """Compiled MuJoCo model of the grasp scene for ``spec`` (cached by its MJCF text)."""
-    boxes = collision_boxes(spec.mesh, pitch_m=params.voxel_pitch_m)
+    """Compiled MuJoCo model of the grasp scene for ``spec`` (cached by its MJCF text).
+
+    The object collides as voxel boxes (``spec.collision`` ``boxes``, the built-ins) or as
+    convex pieces (``convex``: cached in ``collision_cache``, beside the catalogue).
+    """
+    if spec.collision == COLLISION_BOXES:
+        boxes, hulls = collision_boxes(spec.mesh, pitch_m=params.voxel_pitch_m), ()
+    else:
+        boxes, hulls = (), convex_pieces(spec, collision_cache)
     xml = scene_xml(
+        hulls=hulls,
         object_name=spec.object_id,
         boxes=boxes,
         mass_kg=spec.mass_kg,
@@ -313,6 +328,7 @@ def execute_grasp(
     base_from_tcp_grasp: FloatArray,
     params: PhysicsParams,
     table_z_m: float = 0.0,
+    collision_cache: Path | None = None,
 ) -> GraspExecution:
     """Simulate one grasp: open gripper at SAFE, descend to GRASP, close, lift, hold.
 
@@ -324,7 +340,9 @@ def execute_grasp(
     if not math.isfinite(table_z_m):
         msg = f"table_z_m must be finite, got {table_z_m}"
         raise ValueError(msg)
-    scene = _Scene(build_model(spec, params, table_z_m=table_z_m))
+    scene = _Scene(
+        build_model(spec, params, table_z_m=table_z_m, collision_cache=collision_cache)
+    )
     model, data = scene.model, scene.data
     stroke = params.gripper.stroke_m
     dt = params.timestep_s
