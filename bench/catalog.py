@@ -11,7 +11,6 @@ baseline measured in the same run: the same 25-trial record of the built-in bar_
 from __future__ import annotations
 
 import argparse
-import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -33,8 +32,7 @@ def main() -> None:
     run_twin_session(TwinConfig(object_id="bar_a_center", trials=25, validate=0, seed=7),
                      root / "baseline", overwrite=True)  # fmt: skip
     baseline = time.perf_counter() - t0
-    folder = root / "catalog"
-    shutil.rmtree(folder, ignore_errors=True)
+    folder = Path(tempfile.mkdtemp(prefix="catalog-", dir=root))  # fresh: no cached pieces
     t0 = time.perf_counter()
     catalog = make_catalog(folder, root / "stl")  # objects add of three fresh STLs
     run_twin_session(

@@ -21,17 +21,19 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "comgrasp"
 
 #: What each package may import besides the shared contracts (top-level modules).
 ALLOWED: dict[str, set[str]] = {
+    "catalog": set(),
     "msgs": set(),
     "robot": set(),
-    "storage": {"msgs"},
-    "grasping": {"robot"},
-    "recorder": {"msgs", "storage"},
-    "analysis": {"msgs", "storage", "grasping", "robot"},
-    "importers": {"msgs", "storage", "analysis", "grasping", "recorder"},
-    "reports": {"analysis", "grasping", "msgs", "robot", "storage"},
-    "protocol": {"msgs", "storage", "robot", "grasping", "recorder", "analysis"},
-    "sim": {"msgs", "storage", "robot", "grasping", "recorder", "analysis", "protocol"},
+    "storage": {"catalog", "msgs"},
+    "grasping": {"catalog", "robot"},
+    "recorder": {"catalog", "msgs", "storage"},
+    "analysis": {"catalog", "msgs", "storage", "grasping", "robot"},
+    "importers": {"catalog", "msgs", "storage", "analysis", "grasping", "recorder"},
+    "reports": {"catalog", "analysis", "grasping", "msgs", "robot", "storage"},
+    "protocol": {"catalog", "msgs", "storage", "robot", "grasping", "recorder", "analysis"},
+    "sim": {"catalog", "msgs", "storage", "robot", "grasping", "recorder", "analysis", "protocol"},
     "cli": {
+        "catalog",
         "msgs",
         "robot",
         "storage",

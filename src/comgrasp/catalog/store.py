@@ -52,7 +52,7 @@ def mesh_of_stl(data: bytes, *, units: str, where: str) -> trimesh.Trimesh:
         raise CatalogError(f"{where}: the STL holds no triangles")
     scale = {"m": 1.0, "mm": 0.001}[units]
     if scale != 1.0:
-        mesh.apply_scale(scale)
+        mesh.apply_scale(scale)  # type: ignore[no-untyped-call]
     check_mesh(mesh, units=units, where=where)
     return mesh
 
@@ -246,9 +246,7 @@ class Catalog:
     def spec(self, name: str, filled: Sequence[str] | None = None) -> ObjectSpec:
         """The physical object ``name`` with ``filled`` slots (default: the entry's)."""
         entry = self.entry(name)
-        return build_spec(
-            entry, self.mesh(name), filled=filled, stl_sha256=self.stl_sha256(name)
-        )
+        return build_spec(entry, self.mesh(name), filled=filled, stl_sha256=self.stl_sha256(name))
 
     def find_sha256(self, digest: str) -> CatalogEntry | None:
         """The first entry whose STL has this SHA-256 (a session's mesh found by hash)."""

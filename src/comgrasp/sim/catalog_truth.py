@@ -57,9 +57,11 @@ def wedge_mesh() -> trimesh.Trimesh:
 def cylinder_mesh() -> trimesh.Trimesh:
     """A 240 mm long, 28 mm thick cylinder along x lying on the table (m)."""
     mesh = trimesh.creation.cylinder(radius=0.014, height=0.240, sections=48)
-    mesh.apply_transform(trimesh.transformations.rotation_matrix(math.pi / 2.0, [0, 1, 0]))
+    turn = np.eye(4)
+    turn[:3, :3] = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]  # pi/2 about y
+    mesh.apply_transform(turn)
     mesh.apply_translation((0.0, 0.0, 0.014))
-    return mesh
+    return mesh  # type: ignore[no-any-return]
 
 
 def notched_mesh() -> trimesh.Trimesh:
@@ -70,7 +72,10 @@ def notched_mesh() -> trimesh.Trimesh:
     boss.apply_translation((0.085, 0.01, 0.015))
     notch = trimesh.creation.box((0.05, 0.05, 0.02))
     notch.apply_translation((-0.04, 0.0, 0.03))
-    return trimesh.boolean.difference([trimesh.boolean.union([bar, boss]), notch])
+    part: trimesh.Trimesh = trimesh.boolean.difference(
+        [trimesh.boolean.union([bar, boss]), notch]
+    )
+    return part
 
 
 _MESHES: Final = {"wedge": wedge_mesh, "cylinder": cylinder_mesh, "notched": notched_mesh}

@@ -33,6 +33,7 @@ from comgrasp.analysis.scene_perception import (
     mesh_from_stl,
 )
 from comgrasp.analysis.stability_params import StabilityParams
+from comgrasp.catalog import Catalog, object_record
 from comgrasp.grasping.geometry import principal_axes
 from comgrasp.grasping.knowledge import ObjectGrasps
 from comgrasp.protocol.cell import Capture
@@ -50,7 +51,6 @@ from comgrasp.records import GraspCandidate, Transform
 from comgrasp.robot import kinematics as kin
 from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.camera import grasp_scene_meshes, render_frame
-from comgrasp.catalog import Catalog, object_record
 from comgrasp.sim.objects import ObjectSpec, describe, write_stl
 from comgrasp.sim.physics import GraspExecution, PhysicsParams, execute_grasp
 from comgrasp.sim.realsense import CameraModel, realsense
@@ -525,9 +525,8 @@ def with_object_friction(config: TwinConfig) -> TwinConfig:
     friction = config.object_catalog().entry(config.object_id).friction
     if not friction:
         return config
-    physics = dataclasses.replace(
-        config.physics, **{f"friction_{k}": float(v) for k, v in friction.items()}
-    )
+    values: dict[str, Any] = {f"friction_{k}": float(v) for k, v in friction.items()}
+    physics = dataclasses.replace(config.physics, **values)
     return dataclasses.replace(config, physics=physics)
 
 

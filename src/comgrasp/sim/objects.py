@@ -36,7 +36,9 @@ def get_object(object_id: str, catalog: Catalog | None = None) -> ObjectSpec:
     return (catalog or Catalog(None)).spec(object_id)
 
 
-def weight_slots(object_id: str, catalog: Catalog | None = None) -> tuple[tuple[WeightSlot, bool], ...]:
+def weight_slots(
+    object_id: str, catalog: Catalog | None = None
+) -> tuple[tuple[WeightSlot, bool], ...]:
     """The slots of an object's geometry and whether each holds a slug."""
     entry = (catalog or Catalog(None)).entry(object_id)
     return tuple((slot, slot.name in entry.filled) for slot in entry.slots)

@@ -17,8 +17,8 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.catalog.spec import COLLISION_BOXES
+from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.collision import convex_pieces
 from comgrasp.sim.mjcf import collision_boxes, scene_xml
 from comgrasp.sim.objects import ObjectSpec
@@ -211,8 +211,9 @@ def build_model(
     The object collides as voxel boxes (``spec.collision`` ``boxes``, the built-ins) or as
     convex pieces (``convex``: cached in ``collision_cache``, beside the catalogue).
     """
+    hulls: tuple[NDArray[np.float64], ...] = ()
     if spec.collision == COLLISION_BOXES:
-        boxes, hulls = collision_boxes(spec.mesh, pitch_m=params.voxel_pitch_m), ()
+        boxes = collision_boxes(spec.mesh, pitch_m=params.voxel_pitch_m)
     else:
         boxes, hulls = (), convex_pieces(spec, collision_cache)
     xml = scene_xml(
@@ -340,9 +341,7 @@ def execute_grasp(
     if not math.isfinite(table_z_m):
         msg = f"table_z_m must be finite, got {table_z_m}"
         raise ValueError(msg)
-    scene = _Scene(
-        build_model(spec, params, table_z_m=table_z_m, collision_cache=collision_cache)
-    )
+    scene = _Scene(build_model(spec, params, table_z_m=table_z_m, collision_cache=collision_cache))
     model, data = scene.model, scene.data
     stroke = params.gripper.stroke_m
     dt = params.timestep_s
