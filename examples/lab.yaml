@@ -10,6 +10,9 @@ session:
     reward: {r_drop: -1000.0, r_base: 35.0}
     qlearning: {alpha: 0.05, gamma: 0.95}
   object: {object_id: bar_a, mass_kg: 0.21}
+  # or by catalogue entry (comgrasp objects add): the same object record a twin session has
+  # object: {entry: bar_a_center, filled: [center]}
+  # catalog: objects/             # the catalogue folder, relative to this file (or COMGRASP_OBJECTS)
   calibration: {tcp_from_camera: [0.0, 0.0, 0.05, 0.0, 0.0, 0.0, 1.0]}
 
 compression: none                 # none | lz4 | zstd (inside the MCAP chunks); none keeps up

@@ -232,3 +232,49 @@ def test_a_twin_session_records_the_catalogue_entry(tmp_path: Path) -> None:
     truth = opened.trials["com_x_obj_true_m"].to_list()
     assert all(abs(abs(v) - 0.02) < 0.005 for v in truth)
     assert describe(catalog.spec("bar_x"))["mass_kg"] == pytest.approx(0.2)
+
+
+def test_a_session_without_its_mesh_finds_it_in_the_catalogue_by_hash(tmp_path: Path) -> None:
+    from comgrasp.reports.mesh import object_mesh, with_catalog_mesh
+
+    cat = tmp_path / "cat"
+    code, out = _add(["bar_x", "--stl", str(_bar_stl(tmp_path / "bar.stl")), "--mass-kg", "0.2",
+                      "--com-m", "0,0,0.015", "--catalog", str(cat)])  # fmt: skip
+    assert code == 0, out
+    catalog = Catalog(cat)
+    info = {"object_id": "bar_x", "catalog_entry": object_record(catalog.spec("bar_x"), catalog)}
+    found = object_mesh(with_catalog_mesh({}, info, cat), info)
+    assert found is not None and found[0] == "mesh/bar_x.stl"
+    assert np.allclose(found[1].reshape(-1, 3).max(axis=0), [0.1, 0.015, 0.03], atol=1e-6)
+    with pytest.raises(CatalogError, match=info["catalog_entry"]["stl_sha256"]):
+        with_catalog_mesh({}, info, None)  # the built-ins alone do not hold it
+    assert with_catalog_mesh({"mesh/a.stl": b"x"}, info, None) == {"mesh/a.stl": b"x"}
+
+
+def test_the_lab_file_names_the_object_by_catalogue_entry(tmp_path: Path) -> None:
+    from comgrasp.errors import RecorderError
+    from comgrasp.recorder.ros2_config import load_lab_config
+
+    cat = tmp_path / "objects"
+    code, out = _add(["bar_w", "--stl", str(_bar_stl(tmp_path / "bar.stl")), "--mass-kg", "0.10",
+                      "--slot", "w:-0.07,0,0.015:0.15:0.008:0.02:z", "--catalog", str(cat)])  # fmt: skip
+    assert code == 0, out
+    lab = tmp_path / "lab.yaml"
+    lab.write_text("session:\n  catalog: objects\n  object: {entry: bar_w, filled: [w]}\n")
+    config = load_lab_config(lab)
+    twin_like = Catalog(cat).spec("bar_w", ["w"])
+    assert config.object_info["catalog_entry"] == object_record(twin_like, Catalog(cat))
+    assert config.object_info["com_m"] == pytest.approx(list(twin_like.com_m))
+    assert config.session_config["object_id"] == "bar_w"
+    lab.write_text("session:\n  catalog: objects\n  object: {entry: bar_w, filled: [nope]}\n")
+    with pytest.raises(RecorderError, match=r"lab\.yaml: .*no slot nope"):
+        load_lab_config(lab)
+
+
+def test_record_refuses_an_unknown_object_before_writing(tmp_path: Path) -> None:
+    result = CliRunner().invoke(
+        app, ["record", "--sim", "--object", "nope", "--out", str(tmp_path / "s"), "--trials", "1"]
+    )
+    assert result.exit_code != 0
+    assert "unknown object 'nope'" in str(result.exception) + result.output
+    assert not (tmp_path / "s").exists()

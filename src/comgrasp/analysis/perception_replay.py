@@ -62,6 +62,19 @@ def meshes_from_folder(directory: str | Path) -> dict[str, trimesh.Trimesh]:
     return out
 
 
+def meshes_from_catalog(catalog: Any, object_id: str) -> dict[str, trimesh.Trimesh]:
+    """One mesh per geometry of a catalogue (``--catalog``), the session's object under its
+    id, as the online database has them (float32 STL bytes in metres)."""
+    from comgrasp.catalog.spec import stl_bytes
+
+    own = catalog.entry(object_id).geometry_id if object_id in catalog.names() else None
+    out: dict[str, trimesh.Trimesh] = {}
+    for geometry, spec in catalog.geometry_specs().items():
+        key = object_id if geometry == own else geometry
+        out[key] = mesh_from_stl(stl_bytes(spec.mesh, key), name=key)
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # Replay
 
@@ -148,6 +161,7 @@ def _replay_session(
     sets: Sequence[str],
     objects: Mapping[str, trimesh.Trimesh] | None,
     problems: list[str],
+    catalog: Any = None,
 ) -> list[dict[str, Any]]:
     path = session.path
     config = session.config
@@ -159,6 +173,8 @@ def _replay_session(
     if order not in ("pruned", "literal"):
         raise ReplayError(f"{path}: unknown perception order {order!r} in the session config")
     seed = int(config.get("seed", 0) or 0)
+    if objects is None and catalog is not None:
+        objects = meshes_from_catalog(catalog, str(config.get("object_id") or ""))
     if objects is None:
         try:
             meshes = meshes_from_attachments(session.attachments, recorded_ids)
@@ -275,11 +291,13 @@ def replay_perception(
     sets: Sequence[str] = (),
     objects_dir: str | Path | None = None,
     progress: Progress | None = None,
+    catalog_dir: str | Path | None = None,
 ) -> PerceptionReplay:
     """Recompute every episode's detections from the recorded scene clouds and TF.
 
     ``sets`` are ``NAME=VALUE`` overrides of the recorded :class:`PerceptionParams`;
-    ``objects_dir`` replaces the session's STL attachments as the database. A session that
+    ``objects_dir`` (a folder of STLs) or ``catalog_dir`` (an object catalogue, one mesh per
+    geometry) replaces the session's STL attachments as the database. A session that
     cannot be read raises :class:`SessionError`; an episode without a scene cloud or TF is
     skipped and listed in ``problems``.
     """
@@ -289,10 +307,17 @@ def replay_perception(
     if not sessions:
         raise ReplayError("no session given")
     objects = None if objects_dir is None else meshes_from_folder(objects_dir)
+    catalog = None
+    if catalog_dir is not None:
+        from comgrasp.catalog import open_catalog
+
+        catalog = open_catalog(catalog_dir)
     problems: list[str] = []
     rows: list[dict[str, Any]] = []
     for done, session in enumerate(sessions):
-        rows.extend(_replay_session(session, sets=sets, objects=objects, problems=problems))
+        rows.extend(
+            _replay_session(session, sets=sets, objects=objects, problems=problems, catalog=catalog)
+        )
         if progress is not None:
             progress(done + 1, len(sessions), session.name)
     table = pl.DataFrame(rows, schema=_ROW_SCHEMA, orient="row")

@@ -16,6 +16,7 @@ from comgrasp.catalog.store import (
     check_record,
     object_record,
     open_catalog,
+    record_mesh_stl,
 )
 
 __all__ = [
@@ -29,4 +30,5 @@ __all__ = [
     "check_record",
     "object_record",
     "open_catalog",
+    "record_mesh_stl",
 ]

@@ -324,7 +324,15 @@ def check_record(record: Any, catalog: Catalog, *, where: str) -> CatalogEntry:
     )
 
 
+def record_mesh_stl(record: Any, catalog: Catalog, *, where: str) -> tuple[str, bytes]:
+    """(entry name, STL bytes in metres) of the object a session's record names, found by
+    the STL's hash; CatalogError naming the hash when the catalogue does not hold it."""
+    entry = check_record(record, catalog, where=where)
+    return entry.name, stl_bytes(catalog.mesh(entry.name), entry.name)
+
+
 __all__ = [
+    "record_mesh_stl",
     "CACHE_DIR",
     "CATALOG_ENV",
     "EXTENT_RANGE_M",

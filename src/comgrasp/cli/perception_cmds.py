@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
+from comgrasp.cli.catalog_option import require_catalog
 from comgrasp.wording import counted
 
 if TYPE_CHECKING:
@@ -66,6 +67,9 @@ def perception(
     objects: Path | None = typer.Option(  # noqa: B008
         None, "--objects", help="Folder of STL files as the database (default: the session's)."
     ),
+    catalog: Path | None = typer.Option(  # noqa: B008
+        None, "--catalog", help="An object catalogue as the database (one mesh per geometry)."
+    ),
 ) -> None:
     """Recompute the detections from the recorded scene clouds; errors against ground truth."""
     from comgrasp.cli.inputs import require_sessions
@@ -73,6 +77,9 @@ def perception(
 
     check_output(out, overwrite=overwrite, inputs=paths)
     require_sessions(paths)
+    require_catalog(catalog)
+    if objects is not None and catalog is not None:
+        raise typer.BadParameter("--objects and --catalog exclude each other")
     from rich.progress import BarColumn, MofNCompleteColumn, TimeElapsedColumn
 
     from comgrasp.analysis.perception_replay import replay_perception, write_table
@@ -91,7 +98,9 @@ def perception(
         def report(done: int, total: int, what: str) -> None:
             bar.update(task, completed=done, total=total, description=what)
 
-        result = replay_perception(paths, sets=assignments, objects_dir=objects, progress=report)
+        result = replay_perception(
+            paths, sets=assignments, objects_dir=objects, progress=report, catalog_dir=catalog
+        )
     target = write_table(result.detections, out)
     mark_output(target)
     console.print(_summary_table("per object", "object_id", result.by_object.to_dicts()))

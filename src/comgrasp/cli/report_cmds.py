@@ -13,6 +13,7 @@ from typing import Annotated
 
 import typer
 
+from comgrasp.cli.catalog_option import CatalogDir, require_catalog
 from comgrasp.cli.param_options import AllowDamaged, Reward, Stability
 from comgrasp.wording import counted
 
@@ -38,6 +39,7 @@ def report(
         ),
     ] = False,
     allow_damaged: AllowDamaged = False,
+    catalog: CatalogDir = None,
 ) -> None:
     """Write report.md, a self-contained report.html, tables/*.csv and figures/*.png."""
     from comgrasp.cli.inputs import require_inputs
@@ -46,6 +48,7 @@ def report(
     inputs = [*paths, *([ablation] if ablation is not None else [])]
     check_output(out, overwrite=overwrite, inputs=inputs, folder=True)
     require_inputs(paths)
+    require_catalog(catalog)
     from comgrasp.cli.progress import progress
     from comgrasp.errors import ReplayError
     from comgrasp.reports.output import check_report_folder, write_report
@@ -69,6 +72,7 @@ def report(
             ablation=ablation,
             options=options,
             progress=lambda step, done, total: update(done, total, step),
+            catalog=catalog,
         )
         files = write_report(built, out)
     typer.echo(f"wrote {counted(len(files), 'file')} to {out} (open {out / 'report.html'})")

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from comgrasp.cli.catalog_option import CatalogDir, require_catalog
 from comgrasp.wording import counted
 
 if TYPE_CHECKING:
@@ -29,6 +30,7 @@ def view(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace a --save file comgrasp wrote.")
     ] = False,
+    catalog: CatalogDir = None,
 ) -> None:
     """Clouds at grasp and lift, the scene cloud, stability axes, TF, gripper, candidates
     coloured by Q with a legend, mesh: in rerun, one recording with one trial timeline.
@@ -42,6 +44,7 @@ def view(
     if save is not None:
         check_output(save, overwrite=overwrite, inputs=[path], flag="--save")
     require_sessions([path])
+    require_catalog(catalog)
     from rich.progress import SpinnerColumn, TextColumn
 
     from comgrasp.cli.progress import transient_bar
@@ -56,7 +59,11 @@ def view(
         )
     with transient_bar(SpinnerColumn(), TextColumn("{task.description}"), console=_stderr()) as bar:
         bar.add_task(f"building the 3-D view of {path.name}", total=None)
-        summary = save_view(path, save, trial=trial) if save else spawn_view(path, trial=trial)
+        summary = (
+            save_view(path, save, trial=trial, catalog=catalog)
+            if save
+            else spawn_view(path, trial=trial, catalog=catalog)
+        )
     where = str(save) if save else "the rerun viewer"
     typer.echo(
         f"{counted(len(summary.trials), 'trial')}, "

@@ -428,6 +428,29 @@ def _apply_overrides(
     return out
 
 
+def catalog_object(obj: Mapping[str, Any], catalog: Any, base_dir: Path | None) -> dict[str, Any]:
+    """``session.object: {entry: NAME, filled: [...]}``: the object record of a catalogue entry
+    (the same ``comgrasp.object`` a twin session has, with ``catalog_entry``); other keys of
+    ``obj`` are kept. ``catalog`` is ``session.catalog`` (relative to the lab file), else
+    ``$COMGRASP_OBJECTS``, else the built-ins."""
+    from comgrasp.catalog import object_record, open_catalog
+    from comgrasp.catalog.describe import describe
+
+    folder = None if catalog is None else Path(str(catalog))
+    if folder is not None and not folder.is_absolute() and base_dir is not None:
+        folder = base_dir / folder
+    cat = open_catalog(folder)
+    filled = obj.get("filled")
+    if filled is not None and not isinstance(filled, list):
+        msg = "session.object.filled must be a list of slot names"
+        raise ValueError(msg)
+    spec = cat.spec(str(obj["entry"]), None if filled is None else [str(f) for f in filled])
+    info = describe(spec)
+    info["catalog_entry"] = object_record(spec, cat)
+    info.update({k: v for k, v in obj.items() if k not in ("entry", "filled")})
+    return info
+
+
 def lab_config_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None) -> LabConfig:
     """Build a :class:`LabConfig` from the parsed YAML; ValueError says which key is wrong.
 
@@ -460,7 +483,7 @@ def lab_config_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = Non
         if key in trials_in:
             trials_in[key] = float(trials_in[key])
     session = _mapping(data.get("session"), "session")
-    known_session = {"name", "config", "object", "calibration"}
+    known_session = {"name", "config", "object", "calibration", "catalog"}
     if set(session) - known_session:
         msg = f"session: unknown keys {sorted(set(session) - known_session)}"
         raise ValueError(msg)
@@ -471,11 +494,16 @@ def lab_config_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = Non
         raise ValueError(msg)
     domain = ros.get("domain_id")
     name = session.get("name")
+    object_info = dict(_mapping(session.get("object"), "session.object"))
+    session_config = dict(_mapping(session.get("config"), "session.config"))
+    if "entry" in object_info:  # the object by catalogue entry, as a twin session has it
+        object_info = catalog_object(object_info, session.get("catalog"), base_dir)
+        session_config.setdefault("object_id", object_info["object_id"])
     return LabConfig(
         topics=tuple(s for s in subs if s is not None),
         trials=TrialRule(**trials_in),
-        session_config=dict(_mapping(session.get("config"), "session.config")),
-        object_info=dict(_mapping(session.get("object"), "session.object")),
+        session_config=session_config,
+        object_info=object_info,
         calibration=dict(_mapping(session.get("calibration"), "session.calibration")),
         session_name=None if name is None else str(name),
         compression=data.get("compression", DEFAULT_COMPRESSION),

@@ -18,6 +18,7 @@ from comgrasp import wellknown as wk
 from comgrasp.analysis.session import open_sessions
 from comgrasp.analysis.trial_tables import TABLE_SUFFIXES
 from comgrasp.errors import ReplayError
+from comgrasp.reports.mesh import with_catalog_mesh
 
 
 @dataclass(frozen=True)
@@ -28,15 +29,18 @@ class SessionExtras:
     objects: Mapping[str, Any]
 
 
-def session_extras(paths: Sequence[Path]) -> dict[str, SessionExtras]:
-    """Attachments (meshes) of every session among ``paths`` (tables have none)."""
+def session_extras(
+    paths: Sequence[Path], catalog: str | Path | None = None
+) -> dict[str, SessionExtras]:
+    """Attachments (meshes) of every session among ``paths`` (tables have none); a session
+    attaching no mesh gets its object's from the catalogue, by hash."""
     dirs = [p for p in paths if not (p.is_file() and p.suffix in TABLE_SUFFIXES)]
     if not dirs:
         return {}
     out: dict[str, SessionExtras] = {}
     for s in open_sessions(dirs):
         obj = dict(s.metadata.get(wk.METADATA_OBJECT, {}))
-        out[s.name] = SessionExtras(dict(s.attachments), obj)
+        out[s.name] = SessionExtras(dict(with_catalog_mesh(s.attachments, obj, catalog)), obj)
     return out
 
 

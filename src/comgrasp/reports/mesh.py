@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -71,6 +72,27 @@ def footprint_outline(tri: NDArray[np.float64], *, tol_m: float = 1e-6) -> NDArr
     return out
 
 
+def with_catalog_mesh(
+    attachments: Mapping[str, bytes],
+    object_info: Mapping[str, Any] | None,
+    catalog_dir: str | Path | None = None,
+) -> Mapping[str, bytes]:
+    """The session's attachments, with its object's mesh from the catalogue when the session
+    attaches none (a lab session): found by the STL hash its ``catalog_entry`` records;
+    CatalogError naming the hash when the catalogue (``catalog_dir``, ``$COMGRASP_OBJECTS``
+    or the built-ins) does not hold it."""
+    if any(n.startswith(ATTACHMENT_MESH_PREFIX) for n in attachments):
+        return attachments
+    record = (object_info or {}).get("catalog_entry")
+    if not isinstance(record, Mapping):
+        return attachments
+    from comgrasp.catalog import open_catalog, record_mesh_stl
+
+    object_id = str((object_info or {}).get("object_id") or record.get("name"))
+    _, stl = record_mesh_stl(dict(record), open_catalog(catalog_dir), where=f"object {object_id}")
+    return {**attachments, f"{ATTACHMENT_MESH_PREFIX}{object_id}.stl": stl}
+
+
 def object_mesh(
     attachments: Mapping[str, bytes], object_info: Mapping[str, Any] | None
 ) -> tuple[str, NDArray[np.float64]] | None:
@@ -91,4 +113,4 @@ def object_mesh(
     return (name, tri) if tri.shape[0] else None
 
 
-__all__ = ["footprint_outline", "object_mesh", "parse_stl"]
+__all__ = ["footprint_outline", "object_mesh", "parse_stl", "with_catalog_mesh"]

@@ -510,8 +510,10 @@ def build_report(
     ablation: str | Path | None = None,
     options: ReportOptions | None = None,
     progress: Progress | None = None,
+    catalog: str | Path | None = None,
 ) -> Report:
-    """Compute every table and figure of the report of ``paths`` (sessions or tables)."""
+    """Compute every table and figure of the report of ``paths`` (sessions or tables);
+    ``catalog``: where a session attaching no mesh finds its object's (by hash)."""
     options = options if options is not None else ReportOptions()
     path_list = sorted({Path(p) for p in paths}, key=lambda p: p.as_posix())
     if not path_list:
@@ -533,7 +535,7 @@ def build_report(
     )
     names = ", ".join(sorted(set(ts.trials["session"].to_list())))
     trials = _check_trials(ts, names)
-    extras = session_extras(path_list)
+    extras = session_extras(path_list, catalog)
     step("load")
 
     session_names = sorted(set(ts.trials["session"].to_list()))

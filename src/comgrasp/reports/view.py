@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from comgrasp import wellknown as wk
 from comgrasp.errors import ComgraspError, SessionError
 from comgrasp.records import GraspCandidate, Transform
-from comgrasp.reports.mesh import object_mesh
+from comgrasp.reports.mesh import object_mesh, with_catalog_mesh
 
 #: Colours (RGBA) of valid and invalid candidates.
 VALID_RGBA = (46, 160, 67, 255)
@@ -198,7 +198,11 @@ def _log_transform(rr: Any, rec: Any, tree: FrameTree, tf: Transform, *, static:
 
 
 def log_session_view(
-    session_path: str | Path, rec: Any, *, trial: int | None = None
+    session_path: str | Path,
+    rec: Any,
+    *,
+    trial: int | None = None,
+    catalog: str | Path | None = None,
 ) -> ViewSummary:
     """Log a session (or one trial) into the rerun RecordingStream ``rec``."""
     import rerun as rr
@@ -241,7 +245,8 @@ def log_session_view(
             entities.add(tree.path(tf.child))
 
     object_entity, poses = _object_entity(session, tree, shown)
-    mesh = object_mesh(session.attachments, session.metadata.get(wk.METADATA_OBJECT, {}))
+    object_info = session.metadata.get(wk.METADATA_OBJECT, {})
+    mesh = object_mesh(with_catalog_mesh(session.attachments, object_info, catalog), object_info)
     if mesh is not None:
         _, tri = mesh
         verts = tri.reshape(-1, 3)
@@ -412,7 +417,11 @@ def _missing_folders(folder: Path) -> list[Path]:
 
 
 def save_view(
-    session_path: str | Path, out: str | Path, *, trial: int | None = None
+    session_path: str | Path,
+    out: str | Path,
+    *,
+    trial: int | None = None,
+    catalog: str | Path | None = None,
 ) -> ViewSummary:
     """Write the view of a session (or one trial) to an .rrd file.
 
@@ -433,7 +442,7 @@ def save_view(
             rec.save(partial)
         except (OSError, RuntimeError) as err:
             raise ComgraspError(f"{out_path}: cannot write the recording: {err}") from None
-        summary = log_session_view(path, rec, trial=trial)
+        summary = log_session_view(path, rec, trial=trial, catalog=catalog)
         rec.flush()
         rec.disconnect()
         try:
@@ -451,7 +460,9 @@ def save_view(
     return summary
 
 
-def spawn_view(session_path: str | Path, *, trial: int | None = None) -> ViewSummary:
+def spawn_view(
+    session_path: str | Path, *, trial: int | None = None, catalog: str | Path | None = None
+) -> ViewSummary:
     """Start a rerun viewer and send the view of a session (or one trial) to it."""
     path = Path(session_path)
     rec = _stream(path, trial)
@@ -459,7 +470,7 @@ def spawn_view(session_path: str | Path, *, trial: int | None = None) -> ViewSum
         rec.spawn()
     except (OSError, RuntimeError) as err:
         raise ComgraspError(f"cannot start the rerun viewer: {err}") from None
-    summary = log_session_view(path, rec, trial=trial)
+    summary = log_session_view(path, rec, trial=trial, catalog=catalog)
     rec.flush()
     return summary
 

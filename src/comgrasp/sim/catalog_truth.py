@@ -72,9 +72,7 @@ def notched_mesh() -> trimesh.Trimesh:
     boss.apply_translation((0.085, 0.01, 0.015))
     notch = trimesh.creation.box((0.05, 0.05, 0.02))
     notch.apply_translation((-0.04, 0.0, 0.03))
-    part: trimesh.Trimesh = trimesh.boolean.difference(
-        [trimesh.boolean.union([bar, boss]), notch]
-    )
+    part: trimesh.Trimesh = trimesh.boolean.difference([trimesh.boolean.union([bar, boss]), notch])
     return part
 
 

@@ -8,13 +8,11 @@ catalogue; a lab's folder of entries is layered over it.
 
 from __future__ import annotations
 
-from typing import Any
-
 from comgrasp.catalog import Catalog, ObjectSpec, UnknownObjectError, WeightSlot, open_catalog
 from comgrasp.catalog.builtin import DEFAULT_GRID_OBJECT, DEFAULT_MAJOR_AXIS_OBJECT, builtin_ids
 from comgrasp.catalog.shapes import Box, Rect, box_mesh, box_union_mesh, hex_bar_mesh, prism_mesh
+from comgrasp.catalog.describe import describe
 from comgrasp.catalog.spec import BODY_DENSITY_KG_M3, STEEL_DENSITY_KG_M3, stl_bytes
-from comgrasp.wellknown import ATTACHMENT_MESH_PREFIX
 
 
 def catalogue(catalog: Catalog | None = None) -> dict[str, ObjectSpec]:
@@ -42,39 +40,6 @@ def weight_slots(
     """The slots of an object's geometry and whether each holds a slug."""
     entry = (catalog or Catalog(None)).entry(object_id)
     return tuple((slot, slot.name in entry.filled) for slot in entry.slots)
-
-
-def describe(spec: ObjectSpec) -> dict[str, Any]:
-    """Ground truth of an object as plain JSON-able values (session metadata, ``--json``)."""
-    lo, hi = spec.mesh.bounds
-    slots = []
-    for slot in spec.slots:
-        filled = slot.name in spec.weights
-        slots.append(
-            {
-                "slot": slot.name,
-                "centre_m": [float(v) for v in slot.centre_m],
-                "radius_m": slot.radius_m,
-                "length_m": slot.length_m,
-                "axis": slot.axis,
-                "filled": filled,
-                "mass_kg": slot.slug_density_kg_m3 * slot.volume_m3 if filled else 0.0,
-            }
-        )
-    return {
-        "object_id": spec.object_id,
-        "family": spec.family,
-        "geometry_id": spec.geometry_id,
-        "description": spec.description,
-        "mass_kg": spec.mass_kg,
-        "com_m": [float(v) for v in spec.com_m],
-        "inertia_kgm2": [[float(v) for v in row] for row in spec.inertia_kgm2],
-        "dimensions_m": [float(v) for v in (hi - lo)],
-        "bounds_m": [[float(v) for v in lo], [float(v) for v in hi]],
-        "body_density_kg_m3": spec.body_density_kg_m3,
-        "weights": slots,
-        "mesh": f"{ATTACHMENT_MESH_PREFIX}{spec.object_id}.stl",
-    }
 
 
 def write_stl(spec: ObjectSpec) -> bytes:
