@@ -257,7 +257,8 @@ def test_the_lab_file_names_the_object_by_catalogue_entry(tmp_path: Path) -> Non
 
     cat = tmp_path / "objects"
     code, out = _add(["bar_w", "--stl", str(_bar_stl(tmp_path / "bar.stl")), "--mass-kg", "0.10",
-                      "--slot", "w:-0.07,0,0.015:0.15:0.008:0.02:z", "--catalog", str(cat)])  # fmt: skip
+                      "--slot", "w:-0.07,0,0.015:0.15:0.008:0.02:z",
+                      "--catalog", str(cat)])  # fmt: skip
     assert code == 0, out
     lab = tmp_path / "lab.yaml"
     lab.write_text("session:\n  catalog: objects\n  object: {entry: bar_w, filled: [w]}\n")

@@ -332,7 +332,6 @@ def record_mesh_stl(record: Any, catalog: Catalog, *, where: str) -> tuple[str, 
 
 
 __all__ = [
-    "record_mesh_stl",
     "CACHE_DIR",
     "CATALOG_ENV",
     "EXTENT_RANGE_M",
@@ -345,5 +344,6 @@ __all__ = [
     "mesh_of_stl",
     "object_record",
     "open_catalog",
+    "record_mesh_stl",
     "sha256_hex",
 ]

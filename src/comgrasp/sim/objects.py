@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from comgrasp.catalog import Catalog, ObjectSpec, UnknownObjectError, WeightSlot, open_catalog
 from comgrasp.catalog.builtin import DEFAULT_GRID_OBJECT, DEFAULT_MAJOR_AXIS_OBJECT, builtin_ids
-from comgrasp.catalog.shapes import Box, Rect, box_mesh, box_union_mesh, hex_bar_mesh, prism_mesh
 from comgrasp.catalog.describe import describe
+from comgrasp.catalog.shapes import Box, Rect, box_mesh, box_union_mesh, hex_bar_mesh, prism_mesh
 from comgrasp.catalog.spec import BODY_DENSITY_KG_M3, STEEL_DENSITY_KG_M3, stl_bytes
 
 
