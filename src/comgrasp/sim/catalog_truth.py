@@ -154,6 +154,8 @@ def truth_table(paths: Sequence[Path]) -> pl.DataFrame:
                 "sessions": c.height,
                 "stable_trials": int(acc["stable"].sum()) if acc.height else 0,
                 "median_dtheta_err_stable_deg": _first(acc, "median_dtheta_err_stable_deg"),
+                "measured_trials": int(acc["measured"].sum()) if acc.height else 0,
+                "median_dtheta_err_deg": _first(acc, "median_dtheta_err_deg"),
                 "wrong_face_unflagged": int(acc["wrong_face"].sum()) if acc.height else 0,
                 "com_covered": int(c["covered"].fill_null(False).sum()),
                 "com_with_interval": int(c["covered"].is_not_null().sum()),
@@ -180,14 +182,16 @@ def markdown(table: pl.DataFrame) -> str:
     """The table as docs/twin.md shows it."""
     head = (
         "| object | strategy | sessions | stable trials | median dtheta err, stable (deg) | "
-        "unflagged wrong faces | CoM interval covers | CoM error (mm) | identified | "
-        "max pose error (mm / deg) |\n|---|---|---|---|---|---|---|---|---|---|"
+        "measured trials | median dtheta err, all (deg) | unflagged wrong faces | "
+        "CoM interval covers | CoM error (mm) | identified | max pose error (mm / deg) |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|"
     )
     lines = [head]
     for r in table.iter_rows(named=True):
         lines.append(
             f"| {r['object_id']} | {r['strategy']} | {r['sessions']} | {r['stable_trials']} | "
-            f"{r['median_dtheta_err_stable_deg']:.3f} | {r['wrong_face_unflagged']} | "
+            f"{r['median_dtheta_err_stable_deg']:.3f} | {r['measured_trials']} | "
+            f"{r['median_dtheta_err_deg']:.3f} | {r['wrong_face_unflagged']} | "
             f"{r['com_covered']}/{r['com_with_interval']} | {r['com_error_mm']:.1f} | "
             f"{r['identified']}/{r['episodes']} | "
             f"{r['max_pose_error_mm']:.2f} / {r['max_pose_error_deg']:.2f} |"
