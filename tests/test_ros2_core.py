@@ -40,6 +40,7 @@ from ros2_scenarios import (
     NS,
     TYPE_JOINT_STATE,
     LabScript,
+    default_ids_lab,
     late_start_lab,
     quirky_expected,
     quirky_lab,
@@ -376,9 +377,77 @@ def test_a_cloud_that_arrives_after_its_trial_closed_is_not_given_to_the_next(
     assert counts == [1, 0, 1, 1]
     assert any("arrived after that trial was closed" in p for p in core.stats.problems)
     assert core.stats.counts("cloud_lift").dropped == {"no trial to place it in": 1}
-    assert session.trials["status"].to_list()[:4] == [
-        "complete",
-        "complete",
-        "incomplete",
-        "complete",
-    ]
+    rows = session.trials.select("status", "detail", "lacks").to_dicts()
+    # trial 1 lost its lift cloud: not complete, and it says so (issue 26)
+    assert [r["status"] for r in rows[:4]] == ["complete", "incomplete", "incomplete", "complete"]
+    assert rows[1]["detail"].startswith("no lift cloud received") and rows[1]["lacks"] == (
+        "lift cloud"
+    )
+
+
+def test_outcome_ids_left_at_zero_fall_back_to_stamps_with_one_note(tmp_path: Path) -> None:
+    """A learning node leaves the outcome's ids at (0, 0), trials numbered from 0: trial 0's
+    outcome matches by chance, which must not make the role trusted; the next mismatch puts
+    outcomes on stamps (one note) and every trial keeps its own outcome."""
+    out = tmp_path / "s"
+    core = _record(default_ids_lab(), out)
+    rows = open_session(out).trials.select("status", "action", "reward").to_dicts()
+    assert rows == [
+        {"status": "complete", "action": k, "reward": reward_of(k)} for k in range(5)
+    ], core.stats.problems
+    outcome = core.stats.counts("outcome")
+    assert (outcome.received, outcome.written, outcome.dropped_total) == (5, 5, 0)
+    notes = [p for p in core.stats.problems if "repeat or stay at a default" in p]
+    assert len(notes) == 1 and notes[0].startswith("outcomes'"), core.stats.problems
+    # the actions' ids changed with the trials: they stay placed by id, without a note
+    assert not any(p.startswith("actions'") for p in core.stats.problems)
+
+
+def test_ids_are_trusted_only_once_they_changed_with_the_trials(tmp_path: Path) -> None:
+    """With ids that match two trials the role is placed by id; an id that matched one
+    trial only (the default (0, 0)) leaves it on stamps."""
+    out = tmp_path / "s"
+    core = _record(default_ids_lab(trials=2), out)
+    assert "action" in core._trusted and "outcome" not in core._trusted
+
+
+def test_a_trial_without_tf_or_with_a_lost_cloud_is_not_complete(tmp_path: Path) -> None:
+    """No /tf over grasp and lift, or a cloud the cache refused while the trial was open:
+    status incomplete, the reason and the lacking parts named, and the analysis skips it."""
+    out = tmp_path / "s"
+    _record(default_ids_lab(trials=2, tf=False), out)
+    rows = open_session(out).trials.select("status", "detail", "lacks").to_dicts()
+    assert [r["status"] for r in rows] == ["incomplete", "incomplete"]
+    assert rows[0]["lacks"] == "/tf over the grasp, /tf over the lift", rows[0]
+    loaded = load_trials([out])
+    from comgrasp.analysis.trial_tables import has_outcome
+
+    assert loaded.trials.filter(has_outcome()).height == 0  # kept as rows, never used
+    assert any("trial 0 skipped: incomplete (no /tf over the grasp" in n for n in loaded.notes)
+
+    lossy = tmp_path / "lossy"
+    config = lab_config_from_dict({"trials": {"settle_s": 0.3}})
+    roles = {s.topic: s.role for s in config.topics}
+    with SessionRecorder(lossy, config={}, compression="none") as rec:
+        core = BridgeCore(rec, config, cache=ReceiveCache(1))
+        now = T0
+        for t, topic, _, data, _ in default_ids_lab(trials=2).sorted():
+            now = T0 + round(t * NS)
+            if topic == wk.TOPIC_CLOUD_GRASP and t > 0.5:  # trial 1's grasp cloud is refused
+                core.cache.add(10)  # the cache holds something: the cloud is refused
+                assert not core.cache.admit("cloud_grasp", len(data))
+                core.cache.release(10)
+                core.count_refused()
+                continue
+            core.handle(roles[topic], data, now_ns=now)
+            core.tick(now)
+        for i in range(60):
+            core.tick(now + i * NS // 10)
+        core.finish("end of test")
+    rows = open_session(lossy).trials.select("status", "detail", "lost").to_dicts()
+    assert [r["status"] for r in rows] == ["complete", "incomplete"], rows
+    assert rows[1]["detail"] == (
+        "no grasp cloud received (waited 0.5 s after the end); "
+        f"lost 1 message(s) ({wk.TOPIC_CLOUD_GRASP}: 1 cache full)"
+    )
+    assert rows[1]["lost"] == 1

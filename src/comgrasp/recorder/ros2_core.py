@@ -42,6 +42,7 @@ from comgrasp.recorder.ros2_config import (
     TopicSub,
 )
 from comgrasp.recorder.session_recorder import SessionRecorder
+from comgrasp.recorder.trial_parts import TrialParts
 
 _NS_PER_S: Final = 1_000_000_000
 #: Roles the recorder latches per episode: held while no episode is open, logged after it opens.
@@ -239,6 +240,10 @@ class _Item:
     stamp_ns: int
     data: bytes | memoryview = b""
     arrived_ns: int = 0
+    #: a marker of messages lost on arrival (``lost`` of them, for ``reason``), routed in
+    #: arrival order so that the trial open when they arrived is the one that lost them
+    lost: int = 0
+    reason: str = ""
 
     @property
     def nbytes(self) -> int:
@@ -276,10 +281,15 @@ class _Trial:
     episode: int
     begin_ns: int
     last_stamp_ns: int
-    roles: set[str] = field(default_factory=set)
+    parts: TrialParts = field(default_factory=TrialParts)
     end: _End | None = None
     #: The stamp the trial was closed with (once closed).
     closed_ns: int | None = None
+
+    @property
+    def roles(self) -> set[str]:
+        """Roles written into the trial's file so far."""
+        return self.parts.roles
 
 
 def _stamp_of(role: str, msg: Any, fallback_ns: int) -> int:
@@ -342,7 +352,12 @@ class BridgeCore:
         self._closed_order: collections.deque[Key] = collections.deque()
         self._last_closed: _Trial | None = None
         self._ids_unique = self._rule.assign != "stamp"
-        self._trusted: set[str] = set()  # roles whose ids have matched the trial events'
+        self._trusted: set[str] = set()  # roles whose ids have changed with the trials
+        #: per role, the trials (lab ids) its ids matched while that trial was open
+        self._matched: dict[str, set[Key]] = collections.defaultdict(set)
+        #: per role, the lab ids of the messages written into a trial (a repeat is noticed)
+        self._placed_keys: dict[str, set[Key]] = collections.defaultdict(set)
+        self._by_stamp: set[str] = set()  # roles whose ids repeat or stay at a default
         self._last_protocol_ns = 0
         self._now_ns = 0
         self._source_ns = 0
@@ -354,6 +369,8 @@ class BridgeCore:
         self._unfiled: collections.Counter[str] = collections.Counter()  # latched, no file yet
         self._late_by_id: list[float] = []  # seconds after the lab's trial_end
         self._too_late: collections.Counter[str] = collections.Counter()  # by topic
+        #: messages lost while no trial was open: (topic, reason) -> count
+        self._lost_between: collections.Counter[tuple[str, str]] = collections.Counter()
         #: (begin, end) stamps of the last closed trials: a stream message stamped inside
         #: one that arrives after it closed is that trial's, not the next one's
         self._closed_spans: collections.deque[tuple[int, int]] = collections.deque(maxlen=64)
@@ -406,13 +423,16 @@ class BridgeCore:
             self.cache.release(len(data))
             self.stats.bad += 1
             counts.drop(DROP_BAD)
+            self._lost_on_arrival(role, DROP_BAD, 1)
             self.stats.problem(f"{role}: {err}")
             return
-        self._arrivals += 1
-        item = _Item(role, msg, stamp, data, now_ns)
-        heapq.heappush(self._held, (stamp, self._arrivals, item))
-        self._arrival_order.append((now_ns, self._arrivals))
+        self._enqueue(_Item(role, msg, stamp, data, now_ns), now_ns)
         self._release(now_ns)
+
+    def _enqueue(self, item: _Item, now_ns: int) -> None:
+        self._arrivals += 1
+        heapq.heappush(self._held, (item.stamp_ns, self._arrivals, item))
+        self._arrival_order.append((now_ns, self._arrivals))
 
     def admit(self, role: str, data: bytes | memoryview, *, now_ns: int) -> None:
         """:meth:`handle` for callers that do not admit bytes themselves (tests, replays):
@@ -428,9 +448,30 @@ class BridgeCore:
             counts = self.stats.counts(role)
             counts.received += n
             counts.drop(DROP_CACHE, n)
+            self._lost_on_arrival(role, DROP_CACHE, n)
         for role, n in (lost or {}).items():
             self.stats.counts(role).drop(DROP_TRANSPORT, n)
+            self._lost_on_arrival(role, DROP_TRANSPORT, n)
         self.stats.cache_peak_bytes = max(self.stats.cache_peak_bytes, self.cache.peak_bytes)
+
+    def _lost_on_arrival(self, role: str, reason: str, n: int) -> None:
+        """Messages lost as they arrived: a marker waits in the reorder buffer like a message
+        (stamped with the source's latest stamp), so that the trial open at their arrival,
+        not the one routing has reached, is the one that lost them."""
+        stamp = self._source_ns or self._now_ns
+        self._enqueue(_Item(role, None, stamp, lost=n, reason=reason), self._now_ns)
+
+    def _lost_in_trial(self, role: str, reason: str, n: int, stamp_ns: int | None = None) -> None:
+        """A loss while a trial is open is that trial's: it cannot count as complete. One
+        between trials is noted (it may have been the next trial's first message)."""
+        topic = self.stats.counts(role).topic
+        trial = self._trial
+        if trial is not None and (
+            trial.end is None or stamp_ns is None or stamp_ns <= trial.end.stamp_ns
+        ):
+            trial.parts.lost[(topic, reason)] += n
+        else:
+            self._lost_between[(topic, reason)] += n
 
     def _release(self, now_ns: int | None) -> None:
         """Route what is due (everything when ``now_ns`` is None), in stamp order.
@@ -480,6 +521,7 @@ class BridgeCore:
     def finish(self, reason: str) -> None:
         """End of recording: route everything, close an ended trial as the lab ended it (a
         missing part makes it incomplete), the trial in flight as aborted; count the rest."""
+        self.count_refused()
         self._release(None)
         if self._trial is not None and self._trial.end is not None:
             self._close_ended()
@@ -531,6 +573,15 @@ class BridgeCore:
                 f"were placed by trial id (up to {max(self._late_by_id):.3f} s late)"
             )
         self.count_refused()
+        self._release(None)
+        if self._lost_between:
+            listed = ", ".join(
+                f"{topic}: {n} {why}" for (topic, why), n in sorted(self._lost_between.items())
+            )
+            self.stats.problem(
+                f"{sum(self._lost_between.values())} message(s) were lost while no trial was "
+                f"open ({listed})"
+            )
         self._rec.set_custom_data(CUSTOM_ROS2_COUNTS, self.counts_json())
 
     def counts_json(self) -> str:
@@ -540,16 +591,62 @@ class BridgeCore:
     # assignment ------------------------------------------------------------------------------
 
     def _by_id(self, item: _Item) -> Key | None:
-        """The lab's id of a keyed message when ids decide its trial, else None (by stamp)."""
-        if item.role not in KEYED_ROLES or not self._ids_unique:
+        """The lab's id of a keyed message when ids decide its trial, else None (by stamp).
+
+        ``assign: auto`` trusts a role's ids only once they have matched two different
+        trials while open (ids that change with the trials); until then, and for good after
+        they contradict the trials (:meth:`_ids_contradict`), stamps decide.
+        """
+        role = item.role
+        if role not in KEYED_ROLES or not self._ids_unique or role in self._by_stamp:
             return None
-        if self._rule.assign == "id" or item.role in self._trusted:
-            return item.key
+        key = item.key
+        if self._rule.assign == "id":
+            return key
         trial = self._trial
-        if trial is not None and trial.key is not None and item.key == trial.key:
-            self._trusted.add(item.role)  # the lab fills this role's ids: rely on them
-            return item.key
-        return None
+        open_key = trial.key if trial is not None else None
+        if open_key is not None and key == open_key and key not in self._placed_keys[role]:
+            self._matched_open(role, open_key)
+            return key
+        why = self._ids_contradict(item, open_key)
+        if why:
+            self._by_stamp.add(role)
+            self._trusted.discard(role)
+            what = "milestone events" if role == "trial_event" else f"{role}s"
+            self.stats.problem(
+                f"{what}' trial ids repeat or stay at a default ({why}): {what} are placed by "
+                "stamp from here on"
+            )
+            return None
+        return key if role in self._trusted else None
+
+    def _matched_open(self, role: str, key: Key) -> None:
+        """A role's id matched the open trial's: trusted once this happened for two trials."""
+        matched = self._matched[role]
+        matched.add(key)
+        if len(matched) >= 2:
+            self._trusted.add(role)
+
+    def _ids_contradict(self, item: _Item, open_key: Key | None) -> str:
+        """Why ``item``'s id cannot be its trial's, or "" when it may be (a later trial's, or
+        a late message of a closed one whose role has not used that id yet).
+
+        An action or outcome whose id this role already used, or a message of an untrusted
+        role naming a closed or earlier trial than the open one, says the ids repeat or stay
+        at a default (a node that leaves them at 0 matches trial (0, 0) by chance)."""
+        key = item.key
+        if key is None or (open_key is None and not self._closed_keys):
+            return ""
+        if item.role in IN_TRIAL_ROLES and key in self._placed_keys[item.role]:
+            return f"{item.role} of trial {key} again, a trial already given one"
+        if item.role in self._trusted:
+            return ""
+        if open_key is not None and key < open_key:
+            return f"{item.role} of trial {key} while trial {open_key} is open"
+        if key in self._closed_keys:
+            where = f"trial {open_key} is open" if open_key is not None else "no trial is open"
+            return f"{item.role} of the closed trial {key} while {where}"
+        return ""
 
     def _end_due(self, trial: _Trial, now_ns: int) -> bool:
         end = trial.end
@@ -559,15 +656,17 @@ class BridgeCore:
         return not self._missing_late(trial) or now_ns >= end.grace_until_ns
 
     def _missing(self, trial: _Trial) -> list[str]:
-        """Required parts the trial lacks (none for a trial the lab aborted)."""
+        """Parts the trial lacks (:class:`TrialParts`; none for a trial the lab aborted)."""
         if trial.end is not None and trial.end.aborted:
             return []
-        return [r for r in REQUIRED_PARTS if r in self._subscribed and r not in trial.roles]
+        return trial.parts.missing(self._subscribed, REQUIRED_PARTS)
 
     def _missing_late(self, trial: _Trial) -> bool:
         """The ended trial lacks its outcome, the part that comes after the end (a learning
         node publishes it once the executor is done) and is worth the grace window."""
-        return "outcome" in self._missing(trial) and self._grace_ns > 0
+        if self._grace_ns <= 0 or "outcome" not in self._subscribed or "outcome" in trial.roles:
+            return False
+        return trial.end is None or not trial.end.aborted
 
     def _belongs_to_ended(self, item: _Item, trial: _Trial) -> bool:
         """Whether a message routed after the lab's end of ``trial`` is still its own."""
@@ -587,6 +686,9 @@ class BridgeCore:
     # routing ---------------------------------------------------------------------------------
 
     def _route(self, item: _Item, now_ns: int) -> None:
+        if item.lost:
+            self._lost_in_trial(item.role, item.reason, item.lost, item.stamp_ns)
+            return
         if self._stamped_in_closed_trial(item):
             self._drop(item, DROP_UNPLACED)
             self._too_late[self.stats.counts(item.role).topic] += 1
@@ -842,12 +944,21 @@ class BridgeCore:
         assert trial is not None and trial.end is not None
         end = trial.end
         missing = self._missing(trial)
-        if end.aborted or not missing:
+        lost = "" if end.aborted else trial.parts.lost_text()
+        if end.aborted or not (missing or lost):
             self._close(trial, end.stamp_ns, aborted=end.aborted, detail=end.detail)
         else:
             waited = (self._now_ns - end.arrived_ns) / _NS_PER_S
-            reason = f"no {' and no '.join(missing)} received (waited {waited:.1f} s after the end)"
-            self._close(trial, end.stamp_ns, incomplete=True, detail=reason)
+            reasons = []
+            if missing:
+                reasons.append(
+                    f"no {' and no '.join(missing)} received (waited {waited:.1f} s after the end)"
+                )
+            if lost:
+                reasons.append(lost)
+            self._close(
+                trial, end.stamp_ns, incomplete=True, detail="; ".join(reasons), lacks=missing
+            )
         held, self._after_end = self._after_end, []
         for item in held:
             self._route(item, self._now_ns)
@@ -894,15 +1005,21 @@ class BridgeCore:
         aborted: bool = False,
         incomplete: bool = False,
         detail: str = "",
+        lacks: Iterable[str] = (),
     ) -> None:
         extra: dict[str, Any] = {}
+        lacking = list(lacks)
         if "candidates" in self._subscribed and not self._episode_has_candidates:
-            lacks = (
+            note = (
                 "no candidate set for this episode (published before the recorder started? "
                 "set topics.candidates.durability: transient_local for a latched publisher)"
             )
-            extra["lacks"] = "candidates"
-            detail = f"{detail}; {lacks}" if detail else lacks
+            lacking.append("candidates")
+            detail = f"{detail}; {note}" if detail else note
+        if trial.parts.lost:
+            extra["lost"] = sum(trial.parts.lost.values())
+        if lacking:
+            extra["lacks"] = ", ".join(lacking)
         self._rec.end_trial(
             stamp_ns=max(stamp_ns, trial.begin_ns),
             aborted=aborted,
@@ -960,6 +1077,7 @@ class BridgeCore:
                 transforms = cv.transforms_of(msg)
                 if not transforms:
                     counts.drop(DROP_BAD)
+                    self._lost_in_trial(role, DROP_BAD, 1)
                     self.stats.problem(f"{role}: empty TFMessage at {stamp} ns")
                     return
                 rec.log_tf(transforms, static=role == "tf_static")
@@ -993,7 +1111,10 @@ class BridgeCore:
             elif role == "action":
                 rec.log_action(cv.action_of(msg), stamp_ns=stamp)
             elif role == "outcome":
-                rec.log_outcome(cv.outcome_of(msg), stamp_ns=stamp)
+                outcome = cv.outcome_of(msg)
+                rec.log_outcome(outcome, stamp_ns=stamp)
+                if self._trial is not None:
+                    self._trial.parts.executed = bool(outcome.valid)
             elif role == "detection":
                 rec.log_message(
                     ROLES[role].session_topic,
@@ -1007,6 +1128,7 @@ class BridgeCore:
         except ValueError as err:
             self.stats.bad += 1
             counts.drop(DROP_BAD)
+            self._lost_in_trial(role, DROP_BAD, 1)
             self.stats.problem(f"{role} at {stamp} ns: {err}")
             return
         trial = self._trial
@@ -1014,10 +1136,9 @@ class BridgeCore:
             self._unfiled[role] += 1  # latched: written once the next trial's file opens
             return
         trial.last_stamp_ns = max(trial.last_stamp_ns, stamp)
-        if role in IN_TRIAL_ROLES:
-            trial.roles.add(role)
-            if item.key is not None and item.key == trial.key:
-                self._trusted.add(role)
+        trial.parts.saw(role, stamp, event=item.event)
+        if role in IN_TRIAL_ROLES and item.key is not None:
+            self._placed_keys[role].add(item.key)
         counts.written += 1
 
 
