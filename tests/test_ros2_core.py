@@ -193,6 +193,13 @@ def test_recorder_started_mid_trial_attaches_nothing_stray(tmp_path: Path) -> No
     notes = " | ".join(core.stats.problems)
     assert "trial_end of trial (0, 1)" in notes and "outcome of trial (0, 1)" in notes
     assert core.stats.counts("outcome").dropped == {"no trial to place it in": 1}
+    # what the episode published before the start is named per topic (the latched
+    # candidate set arrived)
+    missed = core.stats.missed_before_start
+    assert sorted(missed) == sorted(
+        [wk.TOPIC_CLOUD_SCENE, wk.TOPIC_OBJECT_POSE, wk.TOPIC_DETECTION]
+    )
+    assert f"nothing received for it on {', '.join(missed)}" in notes
 
 
 def test_a_trial_without_candidates_is_marked_as_lacking_them(tmp_path: Path) -> None:
@@ -451,3 +458,70 @@ def test_a_trial_without_tf_or_with_a_lost_cloud_is_not_complete(tmp_path: Path)
         f"lost 1 message(s) ({wk.TOPIC_CLOUD_GRASP}: 1 cache full)"
     )
     assert rows[1]["lost"] == 1
+
+
+def test_a_stop_that_does_not_wait_names_every_trial_it_abandons(tmp_path: Path) -> None:
+    """A third Ctrl-C at 1.0 s: trial 0 ended by the lab and open (its outcome still in the
+    reorder window), trial 1 begun and ended, trial 2 begun (in the backlog, not yet
+    routed): each is named, with the messages left per topic."""
+    config = lab_config_from_dict({"trials": {"settle_s": 0.3}})
+    roles = {s.topic: s.role for s in config.topics}
+    lines = default_ids_lab(trials=3).sorted()
+    with SessionRecorder(tmp_path / "s", config={}, compression="none") as rec:
+        core = BridgeCore(rec, config)
+        for t, topic, _, data, _ in lines:
+            if t <= 1.0:
+                core.handle(roles[topic], data, now_ns=T0 + round(t * NS))
+                core.tick(T0 + round(t * NS))
+        backlog = [(roles[topic], data) for t, topic, _, data, _ in lines if 1.0 < t <= 1.35]
+        said = core.abandoned(backlog)
+    assert said[:3] == [
+        "trial (0, 0): the lab had ended it; its file is closed as aborted, without what was "
+        "still to be written",
+        "trial (0, 1): began and was ended by the lab; not recorded (in the backlog)",
+        "trial (0, 2): began; not recorded (in the backlog)",
+    ]
+    assert said[3].endswith(")") and f"{wk.TOPIC_OUTCOME}: 2" in said[3], said
+
+
+def test_the_recorder_removes_only_its_own_shared_memory_left_by_a_crash(tmp_path: Path) -> None:
+    """A ledger of a recorder that died names its segments: the next start removes them,
+    except one whose lock a live process holds; segments of other processes stay."""
+    import fcntl
+    import subprocess
+
+    from comgrasp.recorder.dds_shm import SegmentLedger
+
+    shm, ledgers = tmp_path / "shm", tmp_path / "ledgers"
+    shm.mkdir()
+    ledgers.mkdir()
+    names = ["fastdds_00000000000000aa", "fastdds_00000000000000bb", "fastdds_00000000000000cc"]
+    for name in names:
+        (shm / name).write_bytes(b"x" * 1000)
+        (shm / f"{name}_el").write_bytes(b"")
+    (shm / "fastdds_port7000").write_bytes(b"p")
+    gone = subprocess.Popen(["true"])  # a pid that has ended
+    gone.wait()
+    (ledgers / f"{gone.pid}.json").write_text(
+        json.dumps({"pid": gone.pid, "segments": [*names[:2], f"{names[0]}_el", f"{names[1]}_el"]})
+    )
+    said: list[str] = []
+    with (shm / f"{names[1]}_el").open("rb") as held:  # bb's owner still runs
+        fcntl.flock(held, fcntl.LOCK_EX)
+        ledger = SegmentLedger(shm_dir=shm, ledgers=ledgers)
+        freed = ledger.sweep(said.append)
+    left = sorted(p.name for p in shm.iterdir())
+    assert left == [
+        "fastdds_00000000000000bb",
+        "fastdds_00000000000000bb_el",
+        "fastdds_00000000000000cc",
+        "fastdds_00000000000000cc_el",
+        "fastdds_port7000",
+    ]
+    assert freed == 1000 and "pid" in said[0] and not list(ledgers.iterdir())
+    # this process's own segments: claimed after the participant exists, removed at the end
+    (shm / "fastdds_00000000000000dd").write_bytes(b"y")
+    ledger.claim()
+    assert json.loads(ledger.path.read_text())["segments"] == ["fastdds_00000000000000dd"]
+    assert ledger.release() == 1 and not ledger.path.exists()
+    assert (shm / "fastdds_00000000000000cc").exists()

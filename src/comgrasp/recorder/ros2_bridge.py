@@ -34,8 +34,9 @@ from types import FrameType
 from typing import Any, Final
 
 from comgrasp.errors import RecorderError
+from comgrasp.recorder.dds_shm import SegmentLedger
 from comgrasp.recorder.ros2_config import EXTRA_ROLE_PREFIX, LabConfig, TopicSub
-from comgrasp.recorder.ros2_core import BridgeCore, BridgeStats, ReceiveCache
+from comgrasp.recorder.ros2_core import CUSTOM_ROS2_COUNTS, BridgeCore, BridgeStats, ReceiveCache
 from comgrasp.recorder.ros2_env import use_large_data_profile
 from comgrasp.recorder.session_recorder import SessionRecorder
 
@@ -397,85 +398,96 @@ def record_ros2(
     context: Any = None
     node: Any = None
     stats = BridgeStats()
+    ledger = SegmentLedger()
     try:
         with recorder, _stop_on_signals(stop, signals, hurry) as poll_signals:
-            core = BridgeCore(recorder, config, cache=cache)
-            stats = core.stats
-            context = rclpy.Context()
-            init_kwargs: dict[str, Any] = {
-                "context": context,
-                "signal_handler_options": signals_mod.SignalHandlerOptions.NO,
-            }
-            if config.domain_id is not None:
-                init_kwargs["domain_id"] = config.domain_id
-            rclpy.init(**init_kwargs)
-            node = rclpy.create_node(config.node_name, context=context)
-            executor = executors.SingleThreadedExecutor(context=context)
-            spinner: threading.Thread | None = None
-
-            taken = [0]  # messages the middleware handed over (read by the final drain)
-
-            gaps = _SequenceGaps()
-
-            def callback_for(role: str) -> Callable[[Any, Any], None]:
-                def callback(data: bytes, info: Any) -> None:
-                    taken[0] += 1
-                    gaps.seen(role, info)
-                    if cache.admit(role, len(data)):
-                        inbox.put((role, data, time.time_ns()))
-
-                return callback
-
-            halt = threading.Event()
-
-            def spin() -> None:
-                while not halt.is_set() and context.ok():
-                    executor.spin_once(timeout_sec=0.05)
-
-            subs = _Subscriptions(node, callback_for, say, gaps=gaps)
+            core: BridgeCore | None = None
             try:
-                _wait_for_publishers(node, [s.topic for s in config.topics], config.discovery_s)
-                for sub in config.topics:
-                    subs.subscribe(sub, classes[sub.role])
-                scan = _ExtraScan(node, config, subs, core)
-                scan.run()
-                executor.add_node(node)
-                spinner = threading.Thread(target=spin, name="comgrasp-ros2", daemon=True)
-                spinner.start()
-                if ready is not None:
-                    ready()
+                core = BridgeCore(recorder, config, cache=cache)
+                stats = core.stats
+                context = rclpy.Context()
+                init_kwargs: dict[str, Any] = {
+                    "context": context,
+                    "signal_handler_options": signals_mod.SignalHandlerOptions.NO,
+                }
+                if config.domain_id is not None:
+                    init_kwargs["domain_id"] = config.domain_id
+                ledger.sweep(say)  # what an earlier recorder's crash left in /dev/shm
+                rclpy.init(**init_kwargs)
+                node = rclpy.create_node(config.node_name, context=context)
+                ledger.claim()
+                executor = executors.SingleThreadedExecutor(context=context)
+                spinner: threading.Thread | None = None
 
-                def housekeeping() -> None:
-                    scan.maybe_run()
-                    _notices(subs, core, say)
+                taken = [0]  # messages the middleware handed over (read by the final drain)
 
-                _loop(
-                    core,
-                    inbox,
-                    _Stopping(stop, hurry, signals, say),
-                    duration_s,
-                    progress,
-                    poll_signals,
-                    housekeeping=housekeeping,
-                )
-            finally:
-                halt.set()
-                if spinner is not None:
-                    spinner.join(timeout=2.0)
-                if spinner is None or not spinner.is_alive():
-                    _take_delivered(executor, taken)
-                with contextlib.suppress(Exception):
-                    executor.shutdown(timeout_sec=2.0)
-            # what the callbacks had already queued belongs to the session
-            _drain(core, inbox)
-            _notices(subs, core, say)
-            core.stats.stopped_by = signals[0] if signals else "duration"
-            reason = f"{signals[0]} received" if signals else "recording stopped (duration)"
-            core.finish(reason)
+                gaps = _SequenceGaps()
+
+                def callback_for(role: str) -> Callable[[Any, Any], None]:
+                    def callback(data: bytes, info: Any) -> None:
+                        taken[0] += 1
+                        gaps.seen(role, info)
+                        if cache.admit(role, len(data)):
+                            inbox.put((role, data, time.time_ns()))
+
+                    return callback
+
+                halt = threading.Event()
+
+                def spin() -> None:
+                    while not halt.is_set() and context.ok():
+                        executor.spin_once(timeout_sec=0.05)
+
+                subs = _Subscriptions(node, callback_for, say, gaps=gaps)
+                try:
+                    _wait_for_publishers(node, [s.topic for s in config.topics], config.discovery_s)
+                    for sub in config.topics:
+                        subs.subscribe(sub, classes[sub.role])
+                    scan = _ExtraScan(node, config, subs, core)
+                    scan.run()
+                    executor.add_node(node)
+                    spinner = threading.Thread(target=spin, name="comgrasp-ros2", daemon=True)
+                    spinner.start()
+                    if ready is not None:
+                        ready()
+
+                    def housekeeping() -> None:
+                        scan.maybe_run()
+                        _notices(subs, core, say)
+
+                    _loop(
+                        core,
+                        inbox,
+                        _Stopping(stop, hurry, signals, say),
+                        duration_s,
+                        progress,
+                        poll_signals,
+                        housekeeping=housekeeping,
+                    )
+                finally:
+                    halt.set()
+                    if spinner is not None:
+                        spinner.join(timeout=2.0)
+                    if spinner is None or not spinner.is_alive():
+                        _take_delivered(executor, taken)
+                    with contextlib.suppress(Exception):
+                        executor.shutdown(timeout_sec=2.0)
+                # what the callbacks had already queued belongs to the session
+                _drain(core, inbox)
+                _notices(subs, core, say)
+                core.stats.stopped_by = signals[0] if signals else "duration"
+                reason = f"{signals[0]} received" if signals else "recording stopped (duration)"
+                core.finish(reason)
+            except KeyboardInterrupt:
+                if core is not None:
+                    _name_abandoned(core, inbox, recorder, say)
+                raise
     finally:
         # the session is closed and durable here, whatever the middleware does next
         if context is not None:
             _tear_down(node, context, stats)
+            if not stats.teardown_hung:
+                ledger.release()
     if progress is not None:
         progress(stats)
     return stats
@@ -608,6 +620,30 @@ def teardown_hung() -> bool:
     (``os._exit``), since the interpreter's exit would run the hung middleware's destructors.
     """
     return _TEARDOWN_HUNG.is_set()
+
+
+def _name_abandoned(
+    core: BridgeCore,
+    inbox: queue.SimpleQueue[tuple[str, bytes, int]],
+    recorder: SessionRecorder,
+    say: Callable[[str], None],
+) -> None:
+    """A third stop signal: say which trials are not recorded (finished trial files are on
+    disk), and keep the same lines in the session's notes."""
+    backlog = []
+    while True:
+        try:
+            role, data, _ = inbox.get_nowait()
+        except queue.Empty:
+            break
+        backlog.append((role, data))
+    lines = core.abandoned(backlog)
+    say("interrupted: trial files already finished are kept; not recorded:")
+    for line in lines or ["nothing (every trial received was finished)"]:
+        say(f"  {line}")
+        core.stats.problem(f"interrupted (third stop signal): {line}")
+    with contextlib.suppress(Exception):
+        recorder.set_custom_data(CUSTOM_ROS2_COUNTS, core.counts_json())
 
 
 def _drain(core: BridgeCore, inbox: queue.SimpleQueue[tuple[str, bytes, int]]) -> None:

@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 import collections
+import contextlib
 import heapq
 import json
 import threading
@@ -49,6 +50,9 @@ _NS_PER_S: Final = 1_000_000_000
 EPISODE_LATCHED_ROLES: Final = frozenset({"candidates", "object_pose", "detection"})
 #: Roles the session writer repeats into later trial files (never held between trials).
 _LATCHED_ROLES: Final = EPISODE_LATCHED_ROLES | {"tf_static"}
+#: Roles a lab publishes once per episode, before its trials (a recorder started later
+#: cannot receive them from a volatile publisher).
+_EPISODE_LEVEL_ROLES: Final = frozenset({"candidates", "cloud_scene", "object_pose", "detection"})
 #: Roles whose message, outside a trial, starts a new episode in ``rule`` mode.
 _EPISODE_ROLES: Final = frozenset({"candidates", "cloud_scene"})
 _PHASES: Final = frozenset({wk.PHASE_TRAIN, wk.PHASE_VALIDATE})
@@ -124,6 +128,9 @@ class BridgeStats:
     cache_peak_bytes: int = 0
     #: The middleware did not shut down in time; the process should exit without finalizers.
     teardown_hung: bool = False
+    #: Topics published before the recorder started (in the episode it joined) and never
+    #: received.
+    missed_before_start: list[str] = field(default_factory=list)
 
     def counts(self, role: str) -> TopicCounts:
         """The counts of ``role`` (created on first use, named after the role)."""
@@ -188,6 +195,7 @@ class BridgeStats:
             "notes": [*self.problems]
             + ([f"... and {self.problems_dropped} more"] if self.problems_dropped else []),
             "stopped_by": self.stopped_by,
+            "missed_before_start": list(self.missed_before_start),
         }
 
 
@@ -347,6 +355,9 @@ class BridgeCore:
         self._episode_trials = 0
         self._episode_has_candidates = False
         self._next_episode = 0
+        self._episodes_begun = 0
+        self._joined_episode = False  # the first episode began before the recorder started
+        self._episode_roles: set[str] = set()
         self._trial: _Trial | None = None
         self._closed_keys: set[Key] = set()
         self._closed_order: collections.deque[Key] = collections.deque()
@@ -583,6 +594,52 @@ class BridgeCore:
                 f"open ({listed})"
             )
         self._rec.set_custom_data(CUSTOM_ROS2_COUNTS, self.counts_json())
+
+    def abandoned(self, backlog: Iterable[tuple[str, bytes | memoryview]] = ()) -> list[str]:
+        """What a stop that does not wait (a third Ctrl-C) leaves unrecorded, one line each:
+        the open trial (its file is closed as aborted), every trial whose events are still
+        held or in ``backlog`` (received, not yet routed: (role, CDR)), and the messages
+        left per topic. Trial files already finished are on disk and not listed."""
+        events: dict[Key, list[str]] = {}
+        left: collections.Counter[str] = collections.Counter()
+        held = [i for _, _, i in self._held if not i.lost]
+        held += [*self._after_end, *self._for_trial, *self._for_episode, *self._between]
+        for item in held:
+            left[self.stats.counts(item.role).topic] += 1
+            if item.role == "trial_event" and item.event in _BOUNDARY_EVENTS and item.key:
+                events.setdefault(item.key, []).append(item.event)
+        for role, data in backlog:
+            left[self.stats.counts(role).topic] += 1
+            if role != "trial_event":
+                continue
+            with contextlib.suppress(ValueError, AttributeError):
+                msg = cv.decode(data, wk.TYPE_TRIAL_EVENT)
+                if str(msg.event) in _BOUNDARY_EVENTS:
+                    key = (int(msg.episode), int(msg.trial))
+                    events.setdefault(key, []).append(str(msg.event))
+        lines = []
+        trial = self._trial
+        if trial is not None:
+            seen = events.pop(trial.key, []) if trial.key is not None else []
+            ended = trial.end is not None or wk.EVENT_TRIAL_END in seen
+            label = trial.key if trial.key is not None else f"of episode {trial.episode}"
+            lines.append(
+                f"trial {label}: {'the lab had ended it; ' if ended else ''}its file is closed "
+                "as aborted, without what was still to be written"
+            )
+        for key, seen in sorted(events.items()):
+            what = {
+                wk.EVENT_TRIAL_BEGIN: "began",
+                wk.EVENT_TRIAL_END: "was ended by the lab",
+                wk.EVENT_TRIAL_ABORTED: "was aborted by the lab",
+            }
+            done = [what[e] for e in what if e in seen]
+            if done:
+                lines.append(f"trial {key}: {' and '.join(done)}; not recorded (in the backlog)")
+        if left:
+            listed = ", ".join(f"{topic}: {n}" for topic, n in sorted(left.items()))
+            lines.append(f"{sum(left.values())} message(s) received and not written ({listed})")
+        return lines
 
     def counts_json(self) -> str:
         """The per-topic counts and notes as metadata.yaml keeps them."""
@@ -851,7 +908,7 @@ class BridgeCore:
                 self._close(trial, item.stamp_ns, aborted=True, detail="episode_begin during trial")
             if self._episode is not None:
                 self._rec.end_episode(stamp_ns=item.stamp_ns)
-            self._begin_episode(int(msg.episode), item.stamp_ns)
+            self._begin_episode(int(msg.episode), item.stamp_ns, by_event=True)
             self._count_written(item.role)
         elif event == wk.EVENT_TRIAL_BEGIN:
             if trial is not None:
@@ -965,11 +1022,14 @@ class BridgeCore:
 
     # recorder calls --------------------------------------------------------------------------
 
-    def _begin_episode(self, episode: int, stamp_ns: int) -> None:
+    def _begin_episode(self, episode: int, stamp_ns: int, *, by_event: bool = False) -> None:
         self._rec.begin_episode(episode, stamp_ns=stamp_ns)
         self._episode = episode
         self._episode_trials = 0
         self._episode_has_candidates = False
+        self._episode_roles = set()
+        self._episodes_begun += 1
+        self._joined_episode = self._episodes_begun == 1 and not by_event
         self._next_episode = episode + 1
         held, self._for_episode = self._for_episode, []
         for item in held:
@@ -1028,6 +1088,8 @@ class BridgeCore:
             extra=extra or None,
         )
         self._trial = None
+        if self._joined_episode:
+            self._note_missed_before_start(trial.episode)
         trial.closed_ns = max(stamp_ns, trial.begin_ns)
         self._closed_spans.append((trial.begin_ns, trial.closed_ns))
         self._last_closed = trial
@@ -1040,6 +1102,25 @@ class BridgeCore:
         else:
             self.stats.trials_complete += 1
         self._rec.set_custom_data(CUSTOM_ROS2_COUNTS, self.counts_json())
+
+    def _note_missed_before_start(self, episode: int) -> None:
+        """The recorder joined an episode already begun: name, per topic, what that
+        episode published before its first trial and the recorder never received."""
+        self._joined_episode = False
+        missed = [
+            self.stats.counts(role).topic
+            for role in sorted(_EPISODE_LEVEL_ROLES & self._subscribed)
+            if role not in self._episode_roles
+        ]
+        if not missed:
+            return
+        self.stats.missed_before_start.extend(missed)
+        self.stats.problem(
+            f"the recorder started after episode {episode} began: nothing received for it on "
+            f"{', '.join(missed)} (published before the start? a volatile publisher's earlier "
+            "messages cannot be received; a transient_local one delivers its last on "
+            "subscription)"
+        )
 
     def _remember_closed(self, key: Key) -> None:
         if key not in self._closed_keys:
@@ -1131,6 +1212,8 @@ class BridgeCore:
             self._lost_in_trial(role, DROP_BAD, 1)
             self.stats.problem(f"{role} at {stamp} ns: {err}")
             return
+        if role in _EPISODE_LEVEL_ROLES:
+            self._episode_roles.add(role)
         trial = self._trial
         if trial is None:
             self._unfiled[role] += 1  # latched: written once the next trial's file opens
