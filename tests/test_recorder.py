@@ -486,15 +486,17 @@ def _raw_messages(path: Path, *, seeking: bool) -> list[tuple[str, int, bytes]]:
         ]
 
 
-def test_large_uncompressed_messages_are_standard_indexed_chunks(tmp_path: Path) -> None:
-    """Clouds of at least chunk_size go out as their own chunk without copies: same file content.
+@pytest.mark.parametrize("compression", ["none", "lz4"])
+def test_large_messages_are_standard_indexed_chunks(tmp_path: Path, compression: str) -> None:
+    """Clouds of at least chunk_size go out as their own chunk without copies (lz4: one
+    frame compressed from the payload's buffer): same file content.
 
     Every reader sees what the library's own chunking gives: mcap's indexed and linear readers
     (CRCs checked), our scanner (indexes, time ranges, CRCs) and rosbags; a flipped payload
     byte is caught by the chunk CRC.
     """
-    record_session(tmp_path / "copied", compression="none", episodes=1, chunk_size=1 << 30)
-    record_session(tmp_path / "direct", compression="none", episodes=1, chunk_size=256)
+    record_session(tmp_path / "copied", compression=compression, episodes=1, chunk_size=1 << 30)
+    record_session(tmp_path / "direct", compression=compression, episodes=1, chunk_size=256)
     for name in ("trial_000000.mcap", "trial_000001.mcap"):
         copied, direct = tmp_path / "copied" / name, tmp_path / "direct" / name
         want = _raw_messages(copied, seeking=True)
@@ -512,11 +514,12 @@ def test_large_uncompressed_messages_are_standard_indexed_chunks(tmp_path: Path)
         }
         clouds = [c for c in summary.chunk_indexes if set(c.message_index_offsets) <= cloud_ids]
         assert len(clouds) == 2  # the grasp and the lift cloud, a chunk each
+        assert {c.compression for c in clouds} == {"" if compression == "none" else compression}
         assert summary.statistics.message_count == len(want)
         assert summary.statistics.chunk_count == len(summary.chunk_indexes)
         data = bytearray(direct.read_bytes())
         data[clouds[0].chunk_start_offset + clouds[0].chunk_length - 100] ^= 0xFF
-        with pytest.raises(Exception, match=r"(?i)crc"):
+        with pytest.raises(Exception, match=r"(?i)crc|lz4|frame|decompress"):
             _raw_messages_of(bytes(data))
     with AnyReader([tmp_path / "direct"]) as reader:
         direct_msgs = sorted((c.topic, t, bytes(raw)) for c, t, raw in reader.messages())

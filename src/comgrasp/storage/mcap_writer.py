@@ -4,15 +4,18 @@
 every index, data CRCs on (so a later ``doctor`` sees flips outside chunks too), started with
 the profile and library it is given.
 
-With ``large_messages`` (the recorder, uncompressed), a message of at least ``chunk_size``
-bytes is written as its own chunk without copying. mcap's ``Writer.add_message`` copies a
+With ``large_messages`` (the recorder, uncompressed or lz4), a message of at least
+``chunk_size`` bytes is written as its own chunk without copying (lz4: compressed in one
+pass straight from the caller's buffer). mcap's ``Writer.add_message`` copies a
 message into the chunk buffer, copies the chunk into a record and again into the output
 buffer, then takes zlib's CRC32: four passes over a 6.5 MB D415 cloud, more than the disk
 write itself (bench/record.py). For such a payload, which the library would close into a
 chunk of its own anyway, :func:`_add_large_message` closes the chunk in progress, then hands
 the stream the 80-byte chunk-and-message header and the payload itself, and registers the
 chunk index, message index and statistics exactly as ``Writer`` does, so the file is the same
-standard chunked, indexed, CRC-checked MCAP (CRC32 from :mod:`comgrasp.checksum`).
+standard chunked, indexed, CRC-checked MCAP (CRC32 from :mod:`comgrasp.checksum`). With lz4
+the chunk's records are one LZ4 frame, as mcap writes it (``lz4.frame``), compressed from the
+header and the payload in turn, never joined.
 
 The writer's state is private (name-mangled) in mcap 1.x; :func:`_supports_large_messages`
 checks that it is where this module expects, and the writer falls back to ``add_message``.
@@ -24,6 +27,7 @@ import struct
 from collections.abc import Callable, Mapping
 from typing import IO, Any, Final
 
+import lz4.frame
 from mcap.data_stream import RecordBuilder
 from mcap.records import ChunkIndex, MessageIndex
 from mcap.writer import CompressionType, IndexType, Writer
@@ -36,6 +40,8 @@ _OP_CHUNK: Final = 0x06
 _MESSAGE_HEADER: Final = struct.Struct("<BQHIQQ")
 #: opcode, record length, start, end, uncompressed size, CRC, compression "" , records length
 _CHUNK_HEADER: Final = struct.Struct("<BQQQQIIQ")
+#: the same up to the CRC; then the compression name and the records' length follow
+_CHUNK_HEAD: Final = struct.Struct("<BQQQQI")
 #: Chunk compression by name ("" is how a file's chunk records name none).
 COMPRESSION: Final[Mapping[str, CompressionType]] = {
     "none": CompressionType.NONE,
@@ -76,8 +82,10 @@ def _add_large_message(
     publish_time: int,
     data: memoryview,
     on_written: Callable[[], None] | None = None,
+    compression: str = "",
 ) -> None:
-    """Write one message as a single-message uncompressed chunk; ``data`` is not copied.
+    """Write one message as a single-message chunk; ``data`` is not copied (``"lz4"``: it
+    is compressed straight from the buffer, which is free again when this returns).
 
     The stream keeps ``data`` by reference until it is written, so it must not change;
     ``on_written`` runs when the stream no longer needs it.
@@ -103,15 +111,31 @@ def _add_large_message(
     )
     records_size = len(records_head) + size
     crc = crc32(data, crc32(records_head))
-    chunk_header = _CHUNK_HEADER.pack(
-        _OP_CHUNK,
-        8 + 8 + 8 + 4 + 4 + 8 + records_size,
-        log_time,
-        log_time,
-        records_size,
-        crc,
-        0,
-        records_size,
+    body: tuple[bytes | memoryview, ...] = (records_head, data)
+    if compression == "lz4":
+        packer = lz4.frame.LZ4FrameCompressor(content_checksum=False)
+        body = (
+            packer.begin(records_size) + packer.compress(records_head),
+            packer.compress(data),
+            packer.flush(),
+        )
+        if on_written is not None:  # the compressed copy is what the stream keeps
+            on_written()
+            on_written = None
+    stored = sum(len(part) for part in body)
+    name = compression.encode()
+    chunk_header = (
+        _CHUNK_HEAD.pack(
+            _OP_CHUNK,
+            8 + 8 + 8 + 4 + 4 + len(name) + 8 + stored,
+            log_time,
+            log_time,
+            records_size,
+            crc,
+        )
+        + struct.pack("<I", len(name))
+        + name
+        + struct.pack("<Q", stored)
     )
     index = RecordBuilder()
     MessageIndex(channel_id=channel_id, records=[(log_time, len(pending))]).write(index)
@@ -119,7 +143,7 @@ def _add_large_message(
     w._Writer__flush()
     stream = w._Writer__stream
     chunk_start = stream.tell()
-    parts = (chunk_header + records_head, data, index_record)
+    parts = (chunk_header + body[0], *body[1:], index_record)
     if w._Writer__enable_data_crcs:  # the data-section CRC covers what bypasses the writer too
         data_crc = w._Writer__data_section_crc
         for part in parts:
@@ -133,7 +157,7 @@ def _add_large_message(
             stream.write(part)
         if on_written is not None:
             on_written()
-    chunk_length = len(chunk_header) + records_size
+    chunk_length = len(chunk_header) + stored
     index_start = chunk_start + chunk_length
     index_length = len(index_record)
     stats.chunk_count += 1
@@ -145,8 +169,8 @@ def _add_large_message(
             chunk_length=chunk_length,
             message_index_offsets={channel_id: index_start},
             message_index_length=index_length,
-            compression="",
-            compressed_size=records_size,
+            compression=compression,
+            compressed_size=stored,
             uncompressed_size=records_size,
         )
     )
@@ -176,13 +200,15 @@ class McapWriter:
             enable_data_crcs=True,
         )
         self._writer.start(profile=profile, library=library)
-        # uncompressed messages that would fill a chunk alone skip mcap's copies
+        # messages that would fill a chunk alone skip mcap's copies (uncompressed or lz4)
+        kind = COMPRESSION[compression]
         zero_copy = (
             large_messages
-            and COMPRESSION[compression] == CompressionType.NONE
+            and kind in (CompressionType.NONE, CompressionType.LZ4)
             and _supports_large_messages(self._writer)
         )
         self._large_at = chunk_size if zero_copy else None
+        self._large_compression = "lz4" if kind == CompressionType.LZ4 else ""
 
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
         """Register a schema; its id."""
@@ -222,6 +248,7 @@ class McapWriter:
                 publish_time=publish_time,
                 data=view,
                 on_written=on_written,
+                compression=self._large_compression,
             )
             return
         self._writer.add_message(
