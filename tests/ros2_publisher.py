@@ -214,8 +214,17 @@ def script(args: argparse.Namespace, node: Any) -> dict[str, Any]:
     return {"published": dict(counts)}
 
 
+#: The third camera of ``load --third-camera`` (a 640x480 stream the lab records too).
+THIRD_CAMERA = "/camera3/points"
+
+
 def load(args: argparse.Namespace, node: Any) -> dict[str, Any]:
-    """A trial of D415 clouds (H x W, float32 xyz + rgb) at ``--cloud-hz`` and TF at ``--tf-hz``."""
+    """A trial of D415 clouds (H x W, float32 xyz + rgb) at ``--cloud-hz`` and TF at ``--tf-hz``.
+
+    ``--trial-s S``: trials of S seconds (ids (0, k) from 0, 0.2 s apart) instead of one, the
+    D415 on the grasp topic for the first half of each and on the lift topic for the second;
+    ``--third-camera``: a 640x480 cloud on :data:`THIRD_CAMERA` at the same rate.
+    """
     from comgrasp.recorder import ros_messages as rm
     from comgrasp.records import Transform
 
@@ -227,29 +236,56 @@ def load(args: argparse.Namespace, node: Any) -> dict[str, Any]:
         rm.cloud_cdr(rm.copy_cloud(points, rgb), frame_id=wk.FRAME_IN_HAND_OPTICAL, stamp_ns=1)
     )
     cameras = [wk.TOPIC_CLOUD_GRASP, wk.TOPIC_CLOUD_LIFT][: args.cameras]
+    trial_s = float(args.trial_s)
+    if trial_s > 0:
+        cameras = [wk.TOPIC_CLOUD_GRASP, wk.TOPIC_CLOUD_LIFT]  # one D415, two moments
+    third = None
+    if args.third_camera:
+        pts3 = rng.uniform(-0.1, 0.3, (480, 640, 3)).astype(np.float32)
+        rgb3 = rng.integers(0, 255, (480, 640, 3), dtype=np.uint8)
+        third = bytearray(rm.cloud_cdr(rm.copy_cloud(pts3, rgb3), frame_id="camera3", stamp_ns=1))
     topics = {
         wk.TOPIC_TRIAL_EVENT: wk.TYPE_TRIAL_EVENT,
         wk.TOPIC_ACTION: wk.TYPE_ACTION,
         wk.TOPIC_OUTCOME: wk.TYPE_OUTCOME,
         wk.TOPIC_TF: wk.TYPE_TFMESSAGE,
         **dict.fromkeys(cameras, wk.TYPE_POINTCLOUD2),
+        **({THIRD_CAMERA: wk.TYPE_POINTCLOUD2} if third is not None else {}),
     }
     pubs = {t: node.create_publisher(_msg_class(ty), t, _qos(t)) for t, ty in topics.items()}
     _wait_for_subscribers(pubs, args)
 
-    def event(name: str, stamp_ns: int) -> bytes:
-        msg = rm.event_msg(name, episode=0, trial=0, phase="train", detail="", stamp_ns=stamp_ns)
+    def event(name: str, stamp_ns: int, trial: int = 0) -> bytes:
+        msg = rm.event_msg(
+            name, episode=0, trial=trial, phase="train", detail="", stamp_ns=stamp_ns
+        )
         return bytes(rm.serialize(msg, wk.TYPE_TRIAL_EVENT))
+
+    def begin(trial: int, stamp_ns: int) -> None:
+        pubs[wk.TOPIC_TRIAL_EVENT].publish(event(wk.EVENT_TRIAL_BEGIN, stamp_ns, trial))
+        action = action_record(0, trial, trial % 5, state_key="load|0|0", epsilon=0.0)
+        pubs[wk.TOPIC_ACTION].publish(
+            bytes(rm.serialize(rm.action_msg(action, stamp_ns=stamp_ns + 1), wk.TYPE_ACTION))
+        )
+        counts[wk.TOPIC_ACTION] += 1
+        counts[wk.TOPIC_TRIAL_EVENT] += 1
+
+    def end(trial: int, stamp_ns: int) -> None:
+        outcome = outcome_record(
+            0, trial, trial % 5, delta_theta_deg=1.0, delta_z_m=0.001, n_lift=1
+        )
+        pubs[wk.TOPIC_OUTCOME].publish(
+            bytes(rm.serialize(rm.outcome_msg(outcome, stamp_ns=stamp_ns - 1), wk.TYPE_OUTCOME))
+        )
+        counts[wk.TOPIC_OUTCOME] += 1
+        pubs[wk.TOPIC_TRIAL_EVENT].publish(event(wk.EVENT_TRIAL_END, stamp_ns, trial))
+        counts[wk.TOPIC_TRIAL_EVENT] += 1
 
     counts: Counter[str] = Counter()
     if args.report:
         Path(args.report + ".started").write_text("started", encoding="utf-8")
-    pubs[wk.TOPIC_TRIAL_EVENT].publish(event(wk.EVENT_TRIAL_BEGIN, base_ns))
-    action = action_record(0, 0, 0, state_key="load|0|0", epsilon=0.0)
-    pubs[wk.TOPIC_ACTION].publish(
-        bytes(rm.serialize(rm.action_msg(action, stamp_ns=base_ns + 1), wk.TYPE_ACTION))
-    )
-    counts[wk.TOPIC_ACTION] += 1
+    begin(0, base_ns)
+    trial, in_trial = 0, True
     t0 = time.monotonic()
     next_cloud = next_tf = 0.0
     cloud_dt, tf_dt = 1.0 / args.cloud_hz, 1.0 / args.tf_hz
@@ -260,13 +296,30 @@ def load(args: argparse.Namespace, node: Any) -> dict[str, Any]:
         if now >= args.seconds:
             break
         stamp_ns = base_ns + int(now * _NS) + 1
+        if trial_s > 0:  # trials of trial_s seconds, 0.2 s apart
+            start_s = trial * (trial_s + 0.2)
+            if in_trial and now >= start_s + trial_s:
+                end(trial, stamp_ns)
+                in_trial = False
+            elif not in_trial and now >= start_s + trial_s + 0.2:
+                trial += 1
+                begin(trial, stamp_ns)
+                in_trial = True
         if now >= next_cloud:
             late_s = max(late_s, now - next_cloud)
             sec, nsec = divmod(stamp_ns, _NS)
             cloud[4:12] = struct.pack("<iI", sec, nsec)  # header stamp behind the CDR header
-            for camera in cameras:
+            live = cameras
+            if trial_s > 0:
+                second_half = now - trial * (trial_s + 0.2) >= trial_s / 2
+                live = [cameras[1] if second_half else cameras[0]] if in_trial else []
+            for camera in live:
                 pubs[camera].publish(bytes(cloud))
                 counts[camera] += 1
+            if third is not None:
+                third[4:12] = struct.pack("<iI", sec, nsec)
+                pubs[THIRD_CAMERA].publish(bytes(third))
+                counts[THIRD_CAMERA] += 1
             next_cloud += cloud_dt
         if now >= next_tf:
             tf = Transform(wk.FRAME_BASE, wk.FRAME_TCP, (0.3, 0.0, 0.2), (0, 0, 0, 1), stamp_ns)
@@ -280,14 +333,8 @@ def load(args: argparse.Namespace, node: Any) -> dict[str, Any]:
                 counts[wk.TOPIC_TF] += 1
             next_tf += tf_dt
         time.sleep(max(0.0, min(next_cloud, next_tf) - (time.monotonic() - t0)))
-    end_ns = base_ns + int(args.seconds * _NS) + 2
-    outcome = outcome_record(0, 0, 0, delta_theta_deg=1.0, delta_z_m=0.001, n_lift=1)
-    pubs[wk.TOPIC_OUTCOME].publish(
-        bytes(rm.serialize(rm.outcome_msg(outcome, stamp_ns=end_ns - 1), wk.TYPE_OUTCOME))
-    )
-    counts[wk.TOPIC_OUTCOME] += 1
-    pubs[wk.TOPIC_TRIAL_EVENT].publish(event(wk.EVENT_TRIAL_END, end_ns))
-    counts[wk.TOPIC_TRIAL_EVENT] += 2
+    if in_trial:
+        end(trial, base_ns + int(args.seconds * _NS) + 2)
     if args.report:
         Path(args.report + ".ended").write_text(str(time.time()), encoding="utf-8")
     return {"published": dict(counts), "max_late_s": late_s, "publish_failed": failed}
@@ -318,6 +365,8 @@ def main() -> int:
     ld.add_argument("--width", type=int, default=848)
     ld.add_argument("--height", type=int, default=480)
     ld.add_argument("--cameras", type=int, default=1, choices=(1, 2))
+    ld.add_argument("--trial-s", type=float, default=0.0, help="trials of this length")
+    ld.add_argument("--third-camera", action="store_true", help="a 640x480 stream beside")
     for p in (rep, sc, ld):
         p.add_argument("--report", default="")
         p.add_argument("--wait-s", type=float, default=30.0)

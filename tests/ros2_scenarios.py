@@ -259,12 +259,19 @@ def late_start_lab(*, checkpoint: str = "", end_checkpoint: str = "") -> tuple[L
     return script, start_at
 
 
-def default_ids_lab(*, trials: int = 5, tf: bool = True) -> LabScript:
+def default_ids_lab(
+    *,
+    trials: int = 5,
+    tf: bool = True,
+    begin: str = wk.EVENT_TRIAL_BEGIN,
+    end: str = wk.EVENT_TRIAL_END,
+) -> LabScript:
     """A lab numbering trials from 0 whose learning node leaves the outcome's ids at their
     defaults (0, 0): trial 0's outcome matches by chance, the others do not (issue 26).
 
     Each outcome comes 0.15 s after its trial_end, before the next trial_begin; ``tf=False``
-    publishes no /tf (every trial then lacks it).
+    publishes no /tf (every trial then lacks it); ``begin``/``end``: the lab's names of the
+    trial boundaries (``start``/``stop`` in labs whose bags import with them).
     """
     script = LabScript()
     script.event(0.0, wk.EVENT_EPISODE_BEGIN, 0)
@@ -274,7 +281,7 @@ def default_ids_lab(*, trials: int = 5, tf: bool = True) -> LabScript:
     script.add(0.02, wk.TOPIC_CANDIDATES, wk.TYPE_CANDIDATE_ARRAY, cands)
     for k in range(trials):
         start = 0.1 + 0.6 * k
-        script.event(start, wk.EVENT_TRIAL_BEGIN, k)
+        script.event(start, begin, k)
         script.add(
             start + 0.03, wk.TOPIC_ACTION, wk.TYPE_ACTION, _action(k, start + 0.03, action=k)
         )
@@ -284,7 +291,7 @@ def default_ids_lab(*, trials: int = 5, tf: bool = True) -> LabScript:
             start + 0.2, wk.TOPIC_CLOUD_LIFT, wk.TYPE_POINTCLOUD2, _cloud(10 + k, start + 0.2)
         )
         script.event(start + 0.2, wk.EVENT_LIFT_DONE, k)
-        script.event(start + 0.3, wk.EVENT_TRIAL_END, k)
+        script.event(start + 0.3, end, k)
         outcome = _outcome(0, start + 0.45, action=k)  # ids left at (0, 0)
         script.add(start + 0.45, wk.TOPIC_OUTCOME, wk.TYPE_OUTCOME, outcome)
     t = 0.0

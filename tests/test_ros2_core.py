@@ -27,7 +27,7 @@ from comgrasp.recorder.ros2_config import (
     lab_config_from_dict,
     load_lab_config,
 )
-from comgrasp.recorder.ros2_core import CUSTOM_ROS2_COUNTS, BridgeCore, ReceiveCache
+from comgrasp.recorder.ros2_core import CUSTOM_ROS2_COUNTS, DROP_UNPLACED, BridgeCore, ReceiveCache
 from comgrasp.records import Transform
 from comgrasp.storage.layout import METADATA_FILE, PARTIAL_SUFFIX, trial_file_name
 from comgrasp.storage.metadata_yaml import read_index
@@ -153,9 +153,14 @@ def test_quirky_lab_every_message_in_its_own_trial(ids: bool, tmp_path: Path) ->
 
 def test_without_ids_or_grace_the_late_outcomes_go_astray(tmp_path: Path) -> None:
     """The failure the issue measured: by stamp alone and without a grace window, each
-    outcome lands in the next trial. Kept as a contrast, so that the test above means it."""
+    outcome lands in the next trial. Kept as a contrast, so that the test above means it.
+    Without streams (/tf, joint states): a stream still short of a trial's end would hold
+    the trial open, and the late outcome would find it."""
     out = tmp_path / "s"
-    _record(quirky_lab(ids=True), out, assign="stamp", outcome_grace_s=0.0)
+    lines = [
+        line for line in quirky_lab(ids=True).sorted() if line[1] not in (wk.TOPIC_TF, JOINT_STATES)
+    ]
+    _record(LabScript(lines), out, assign="stamp", outcome_grace_s=0.0)
     rewards = open_session(out).trials["reward"].to_list()
     assert rewards != [reward_of(k) for k in range(4)] + [None]
 
@@ -525,3 +530,47 @@ def test_the_recorder_removes_only_its_own_shared_memory_left_by_a_crash(tmp_pat
     assert json.loads(ledger.path.read_text())["segments"] == ["fastdds_00000000000000dd"]
     assert ledger.release() == 1 and not ledger.path.exists()
     assert (shm / "fastdds_00000000000000cc").exists()
+
+
+def test_start_and_stop_events_bound_trials_live_as_in_a_bag_import(tmp_path: Path) -> None:
+    """A lab naming its boundaries ``start``/``stop``: live, the core records the same
+    trials as with trial_begin/trial_end, and the bag import's windows of the same events
+    are those trials' spans (one vocabulary, recorder/trial_vocabulary.py)."""
+    from comgrasp.importers.trial_windows import windows_from_events
+
+    script = default_ids_lab(trials=3, begin="start", end="stop")
+    out = tmp_path / "s"
+    core = _record(script, out)
+    trials = open_session(out).trials
+    assert trials["status"].to_list() == ["complete"] * 3, core.stats.problems
+    assert trials["reward"].to_list() == [reward_of(k) for k in range(3)]
+    store = typestore()
+    events = [
+        (stamp(t), store.deserialize_cdr(data, wk.TYPE_TRIAL_EVENT))
+        for t, topic, _, data, _ in script.sorted()
+        if topic == wk.TOPIC_TRIAL_EVENT
+    ]
+    windows = windows_from_events(events, where="lab")
+    assert [(w.start_ns, w.end_ns) for w in windows] == list(
+        zip(trials["start_ns"].to_list(), trials["end_ns"].to_list(), strict=True)
+    )
+
+
+def test_tf_handed_over_late_under_load_stays_in_its_trial(tmp_path: Path) -> None:
+    """A loaded machine: from 0.35 s on the middleware hands /tf over 1.2 s late (in
+    order), after the trial's end and the next trial's begin. Each trial waits until /tf
+    has passed its end, so every /tf stamped inside a trial is in that trial's file."""
+    lines = [
+        (t + 1.2 if topic == wk.TOPIC_TF and t >= 0.35 else t, topic, typename, data, mark)
+        for t, topic, typename, data, mark in default_ids_lab(trials=3).sorted()
+    ]
+    out = tmp_path / "s"
+    core = _record(LabScript(lines), out)
+    session = open_session(out)
+    assert session.trials["status"].to_list() == ["complete"] * 3, core.stats.problems
+    tf = core.stats.counts("tf")
+    assert DROP_UNPLACED not in tf.dropped, tf.dropped
+    for k in range(3):
+        start, end = 0.1 + 0.6 * k, 0.1 + 0.6 * k + 0.3
+        want = sum(1 for t, topic, *_ in lines if topic == wk.TOPIC_TF and start + 1.2 <= t <= end)
+        assert session.trial_file(k).topic_counts()[wk.TOPIC_TF] >= want

@@ -928,6 +928,33 @@ def test_live_quirky_lab_puts_every_message_in_its_own_trial(
 
 
 @pytest.mark.slow
+def test_live_start_stop_events_and_outcome_ids_left_at_zero(
+    ros2: Ros2Env, tmp_path: Path, procs: list[Any]
+) -> None:
+    """A lab that names its boundaries start/stop (as its bags import) and whose learning
+    node leaves the outcome ids at (0, 0), numbering trials from 0 (issue 26): every trial
+    complete with its own outcome, one note that outcomes are placed by stamp."""
+    sc = _scenarios()
+    env = _environ(ros2)
+    out = tmp_path / "defaults"
+    rec_log, pub_log = tmp_path / "recorder.log", tmp_path / "publisher.log"
+    procs.append(_start_recorder(env, _lab_file(tmp_path, idle_timeout_s=5.0), out, rec_log))
+    script = sc.default_ids_lab(trials=4, begin="start", end="stop")
+    path = script.write(tmp_path / "lab.jsonl")
+    pub = _publish_when_matched(env, ["script", str(path)], pub_log, rec_log, script.topics)
+    procs.append(pub)
+    assert pub.wait(timeout=90) == 0, pub_log.read_text()[-3000:]
+    _wait_for(lambda: _finished_trials(out) == 4, 30, "4 finished trials")
+    assert _stop(procs[0], signal.SIGINT, rec_log) == 0, rec_log.read_text()[-3000:]
+    log = rec_log.read_text()
+    rows = open_session(out).trials.select("status", "action", "reward").to_dicts()
+    assert rows == [
+        {"status": "complete", "action": k, "reward": sc.reward_of(k)} for k in range(4)
+    ], (rows, log[-3000:])
+    assert log.count("trial ids repeat or stay at a default") == 1, log[-3000:]
+
+
+@pytest.mark.slow
 def test_live_late_start_and_a_double_ctrl_c_lose_nothing_received(
     ros2: Ros2Env, tmp_path: Path, procs: list[Any]
 ) -> None:

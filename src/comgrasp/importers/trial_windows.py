@@ -16,10 +16,8 @@ from typing import Any, Final, Literal
 
 from comgrasp import wellknown as wk
 from comgrasp.errors import ImportDataError
+from comgrasp.recorder.trial_vocabulary import BEGIN_EVENTS, END_EVENTS, canonical_event
 
-#: event names a lab's trial-event topic may use: ours (wellknown) and the usual others
-_BEGIN: Final = frozenset({wk.EVENT_TRIAL_BEGIN, "begin", "start", "trial_start"})
-_END: Final = frozenset({wk.EVENT_TRIAL_END, wk.EVENT_TRIAL_ABORTED, "end", "stop", "trial_stop"})
 _REQUIRED: Final = ("start_ns", "end_ns", "episode", "trial")
 
 
@@ -99,10 +97,12 @@ def parse_boundaries(text: str, *, path: Path) -> list[TrialWindow]:
 
 
 def _event_name(msg: Any) -> str:
+    """The canonical event of a TrialEvent-like or std_msgs/String message (the lab file's
+    vocabulary, :mod:`comgrasp.recorder.trial_vocabulary`)."""
     for attr in ("event", "data"):
         value = getattr(msg, attr, None)
         if isinstance(value, str):
-            return value.strip().lower()
+            return canonical_event(value)
     return ""
 
 
@@ -112,12 +112,12 @@ def windows_from_events(events: Sequence[tuple[int, Any]], *, where: str) -> lis
     begin: tuple[int, Any] | None = None
     for stamp, msg in events:
         name = _event_name(msg)
-        if name in _BEGIN:
+        if name in BEGIN_EVENTS:
             if begin is not None:
                 msg_text = f"{where}: trial begin at {stamp} ns while a trial is open"
                 raise ImportDataError(msg_text)
             begin = (stamp, msg)
-        elif name in _END:
+        elif name in END_EVENTS:
             if begin is None:
                 raise ImportDataError(f"{where}: trial end at {stamp} ns without a begin")
             phase = str(getattr(begin[1], "phase", "") or wk.PHASE_TRAIN)

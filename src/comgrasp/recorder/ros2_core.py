@@ -44,6 +44,7 @@ from comgrasp.recorder.ros2_config import (
 )
 from comgrasp.recorder.session_recorder import SessionRecorder
 from comgrasp.recorder.trial_parts import TrialParts
+from comgrasp.recorder.trial_vocabulary import BOUNDARY_EVENTS, canonical_event
 
 _NS_PER_S: Final = 1_000_000_000
 #: Roles the recorder latches per episode: held while no episode is open, logged after it opens.
@@ -56,15 +57,15 @@ _EPISODE_LEVEL_ROLES: Final = frozenset({"candidates", "cloud_scene", "object_po
 #: Roles whose message, outside a trial, starts a new episode in ``rule`` mode.
 _EPISODE_ROLES: Final = frozenset({"candidates", "cloud_scene"})
 _PHASES: Final = frozenset({wk.PHASE_TRAIN, wk.PHASE_VALIDATE})
-_BOUNDARY_EVENTS: Final = frozenset(
-    {
-        wk.EVENT_EPISODE_BEGIN,
-        wk.EVENT_TRIAL_BEGIN,
-        wk.EVENT_TRIAL_END,
-        wk.EVENT_TRIAL_ABORTED,
-        wk.EVENT_EPISODE_END,
-    }
-)
+_BOUNDARY_EVENTS: Final = BOUNDARY_EVENTS
+#: A stream (a role that delivered at least this many messages, the last one less than
+#: ``_STREAM_QUIET_S`` ago: /tf, a camera at rate) keeps an ended trial open until it has
+#: delivered a message stamped after the end.
+_STREAM_MIN_MESSAGES: Final = 3
+_STREAM_QUIET_S: Final = 2.0
+#: Longest such wait after the lab's end, beyond ``settle_s`` (a recorder lagging that much
+#: behind its subscriptions closes the trial and counts what comes later).
+_STREAM_WAIT_S: Final = 10.0
 #: Most notes kept verbatim in the stats (the count goes on).
 _MAX_PROBLEMS: Final = 50
 #: Lab trial ids remembered as closed (a late message for one of them cannot be placed).
@@ -266,7 +267,8 @@ class _Item:
 
     @property
     def event(self) -> str:
-        return str(self.msg.event) if self.role == "trial_event" else ""
+        """The canonical event (``start`` is ``trial_begin``, as in a bag import)."""
+        return canonical_event(str(self.msg.event)) if self.role == "trial_event" else ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -385,6 +387,12 @@ class BridgeCore:
         #: (begin, end) stamps of the last closed trials: a stream message stamped inside
         #: one that arrives after it closed is that trial's, not the next one's
         self._closed_spans: collections.deque[tuple[int, int]] = collections.deque(maxlen=64)
+        #: per role, the latest stamp routed: DDS orders each topic, so a stream whose mark
+        #: passed a trial's end has delivered everything it stamped inside that trial
+        self._routed_mark: dict[str, int] = {}
+        self._routed_at: dict[str, int] = {}  # per role, the arrival of the last one routed
+        self._routed_count: collections.Counter[str] = collections.Counter()
+        self._stream_wait_ns = int(max(_STREAM_WAIT_S, self._rule.settle_s) * _NS_PER_S)
 
     def add_extra(self, sub: TopicSub) -> None:
         """Record a topic of ``topics_extra`` (found in the graph after start-up)."""
@@ -514,9 +522,12 @@ class BridgeCore:
         if trial is None:
             return
         if trial.end is not None:
-            if self._end_due(trial, now_ns):
-                self._close_ended()
-            return
+            if not self._end_due(trial, now_ns):
+                return
+            self._close_ended()  # the next trial may have begun from what it held back
+            trial = self._trial
+            if trial is None or trial.end is not None:
+                return
         if self._last_protocol_ns and now_ns - self._last_protocol_ns > self._idle_ns:
             idle_s = (now_ns - self._last_protocol_ns) / _NS_PER_S
             self._close(
@@ -614,9 +625,10 @@ class BridgeCore:
                 continue
             with contextlib.suppress(ValueError, AttributeError):
                 msg = cv.decode(data, wk.TYPE_TRIAL_EVENT)
-                if str(msg.event) in _BOUNDARY_EVENTS:
+                event = canonical_event(str(msg.event))
+                if event in _BOUNDARY_EVENTS:
                     key = (int(msg.episode), int(msg.trial))
-                    events.setdefault(key, []).append(str(msg.event))
+                    events.setdefault(key, []).append(event)
         lines = []
         trial = self._trial
         if trial is not None:
@@ -708,9 +720,26 @@ class BridgeCore:
     def _end_due(self, trial: _Trial, now_ns: int) -> bool:
         end = trial.end
         assert end is not None
-        if now_ns < end.settle_until_ns:
+        if now_ns < end.settle_until_ns or self._streams_behind(trial):
             return False
         return not self._missing_late(trial) or now_ns >= end.grace_until_ns
+
+    def _streams_behind(self, trial: _Trial) -> bool:
+        """An ended trial's stream (/tf, a camera at rate) has not yet delivered a message
+        stamped after the end, and the wait for it (``_STREAM_WAIT_S``) is not over: under
+        load the middleware hands topics over late and unevenly, so its trial waits."""
+        end = trial.end
+        if end is None or end.aborted or self._now_ns >= end.arrived_ns + self._stream_wait_ns:
+            return False
+        marks, seen = self._routed_mark, self._routed_at
+        quiet_ns = max(int(_STREAM_QUIET_S * _NS_PER_S), self._settle_ns + self._reorder_ns)
+        return any(
+            n >= _STREAM_MIN_MESSAGES
+            and marks.get(role, 0) <= end.stamp_ns
+            and self._now_ns - seen.get(role, 0) < quiet_ns
+            for role, n in self._routed_count.items()
+            if role not in KEYED_ROLES and role in self._subscribed | set(self._extra)
+        )
 
     def _missing(self, trial: _Trial) -> list[str]:
         """Parts the trial lacks (:class:`TrialParts`; none for a trial the lab aborted)."""
@@ -746,6 +775,10 @@ class BridgeCore:
         if item.lost:
             self._lost_in_trial(item.role, item.reason, item.lost, item.stamp_ns)
             return
+        if item.stamp_ns > self._routed_mark.get(item.role, 0):
+            self._routed_mark[item.role] = item.stamp_ns
+        self._routed_at[item.role] = item.arrived_ns or now_ns
+        self._routed_count[item.role] += 1
         if self._stamped_in_closed_trial(item):
             self._drop(item, DROP_UNPLACED)
             self._too_late[self.stats.counts(item.role).topic] += 1
@@ -754,7 +787,7 @@ class BridgeCore:
         if trial is not None and trial.end is not None:
             if self._opens_next(item):
                 self._check_ids_repeat(item, trial)
-                if self._missing_late(trial):
+                if self._missing_late(trial) or self._streams_behind(trial):
                     self._after_end.append(item)  # the ended trial waits for its outcome
                     return
                 self._close_ended()  # ended and complete: the next trial may begin
@@ -802,7 +835,11 @@ class BridgeCore:
         trial.end = _End(
             end.stamp_ns, end.aborted, end.detail, end.arrived_ns, settle, end.grace_until_ns
         )
-        if not self._missing_late(trial) and any(self._opens_next(i) for i in self._after_end):
+        if (
+            not self._missing_late(trial)
+            and not self._streams_behind(trial)
+            and any(self._opens_next(i) for i in self._after_end)
+        ):
             self._close_ended()  # complete, and the next trial is waiting: no need to settle
 
     def _place(self, item: _Item) -> None:

@@ -34,6 +34,8 @@ class TrialParts:
     #: stamp of each in-hand cloud role and milestone event, the first one received
     moments: dict[str, int] = field(default_factory=dict)
     tf_stamps: list[int] = field(default_factory=list)
+    #: messages written, by role
+    counts: collections.Counter[str] = field(default_factory=collections.Counter)
     #: the outcome's ``valid``: False for a candidate never executed (no clouds, no
     #: motion, penalized), None while no outcome was received
     executed: bool | None = None
@@ -43,6 +45,7 @@ class TrialParts:
     def saw(self, role: str, stamp_ns: int, *, event: str = "") -> None:
         """Note a message written into the trial file."""
         self.roles.add(role)
+        self.counts[role] += 1
         if role == "tf":
             bisect.insort(self.tf_stamps, stamp_ns)
         name = event or role
