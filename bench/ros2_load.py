@@ -30,6 +30,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -64,6 +65,35 @@ def _peak_rss_mb(pid: int) -> float:
         if line.startswith("VmHWM:"):
             return int(line.split()[1]) / 1024
     return float("nan")
+
+
+class _RssSampler:
+    """Peak anonymous and shared-memory resident sizes of a process, sampled every 0.1 s
+    (VmHWM is their sum's peak: the pages of a publisher's Fast DDS segment the recorder
+    reads count as its shared memory)."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.peak: dict[str, float] = {"RssAnon": 0.0, "RssShmem": 0.0, "RssFile": 0.0}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.1):
+            try:
+                text = Path(f"/proc/{self.pid}/status").read_text()
+            except OSError:
+                return
+            for line in text.splitlines():
+                key, _, value = line.partition(":")
+                if key in self.peak:
+                    self.peak[key] = max(self.peak[key], int(value.split()[0]) / 1024)
+
+    def stop(self) -> dict[str, float]:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+        return {k: round(v) for k, v in self.peak.items()}
 
 
 def _index(out: Path) -> dict[str, Any] | None:
@@ -139,6 +169,7 @@ def main() -> int:
         rec_log_path = work / "recorder.log"
         rec_log = rec_log_path.open("wb")
         recorder = subprocess.Popen(rec_cmd, env=env, stdout=rec_log, stderr=subprocess.STDOUT)
+        sampler = _RssSampler(recorder.pid)
         report = work / "published.json"
         pub_cmd = [sys.executable, str(PUBLISHER), "load", "--seconds", str(seconds)]
         pub_cmd += ["--cloud-hz", str(args.cloud_hz), "--tf-hz", str(args.tf_hz)]
@@ -164,6 +195,7 @@ def main() -> int:
         wall_s = time.monotonic() - t_start
         cpu_s = _cpu_s(recorder.pid) - cpu_start
         peak_mb = _peak_rss_mb(recorder.pid)
+        rss_parts = sampler.stop()
         publisher.wait(timeout=60)
         if publisher.returncode != 0 or not report.exists():
             err = publisher.stderr.read().decode() if publisher.stderr else ""
@@ -217,7 +249,14 @@ def main() -> int:
             f"  recorder peak memory: {peak_mb:.0f} MB "
             f"(cache peak {recorded.get('cache_peak_mb')} MB)"
         )
+        print(
+            f"  of which (peaks, sampled): anonymous {rss_parts['RssAnon']} MB, shared memory "
+            f"{rss_parts['RssShmem']} MB, files {rss_parts['RssFile']} MB"
+        )
         print(f"  trial file finished {finish_lag_s:.2f} s after the trial's end")
+        lags = recorded.get("finish_lag_s", [])
+        if lags:
+            print(f"  per trial, file finished after trial_end: max {max(lags):.2f} s")
         print(f"  publisher max lateness: {1000 * published.get('max_late_s', 0):.1f} ms")
         if published.get("publish_failed"):
             print(f"  publisher: {published['publish_failed']} TF publish calls failed")
@@ -237,6 +276,8 @@ def main() -> int:
             "dropped_reported": total_dropped,
             "silent": total_silent,
             "peak_rss_mb": round(peak_mb),
+            "peak_rss_parts_mb": rss_parts,
+            "trial_finish_lag_max_s": max(recorded.get("finish_lag_s", []), default=None),
             "finish_lag_s": round(finish_lag_s, 2),
             "publish_failed": published.get("publish_failed", 0),
             "recorder_cpu_share_of_one_core": round(share, 3),

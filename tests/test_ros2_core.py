@@ -574,3 +574,24 @@ def test_tf_handed_over_late_under_load_stays_in_its_trial(tmp_path: Path) -> No
         start, end = 0.1 + 0.6 * k, 0.1 + 0.6 * k + 0.3
         want = sum(1 for t, topic, *_ in lines if topic == wk.TOPIC_TF and start + 1.2 <= t <= end)
         assert session.trial_file(k).topic_counts()[wk.TOPIC_TF] >= want
+
+
+def test_a_trial_file_finished_late_says_its_lag(tmp_path: Path) -> None:
+    """A recorder 3 s behind (its wall clock ahead of the arrivals it routes): the lag of
+    each finished trial is kept, and said live when over 2 s."""
+    config = lab_config_from_dict({"trials": {"settle_s": 0.3}})
+    roles = {s.topic: s.role for s in config.topics}
+    now = [T0]
+    said: list[str] = []
+    with SessionRecorder(tmp_path / "s", config={}, compression="none") as rec:
+        core = BridgeCore(rec, config, clock=lambda: now[0] + 3 * NS, say=said.append)
+        for t, topic, _, data, _ in default_ids_lab(trials=2).sorted():
+            now[0] = T0 + round(t * NS)
+            core.handle(roles[topic], data, now_ns=now[0])
+            core.tick(now[0])
+        for i in range(40):
+            now[0] += NS // 10
+            core.tick(now[0])
+        core.finish("end of test")
+    assert len(core.stats.finish_lag_s) == 2 and min(core.stats.finish_lag_s) > 3.0
+    assert len(said) == 2 and said[0].startswith("trial (0, 0): file finished 3.")

@@ -14,7 +14,10 @@ rclpy is imported lazily, so comgrasp works without it.
 Stopping: the first SIGINT/SIGTERM prints what is still to be written and keeps taking what
 DDS already delivered for a moment; a second stops receiving at once but still writes every
 message received; a trial the lab had ended is closed as it ended, the trial in flight as
-aborted with the signal's name (a marked trial file, never a half-written one).
+aborted with the signal's name (a marked trial file, never a half-written one); a third
+names every trial it abandons (finished trial files stay). The Fast DDS segments the
+participant creates are removed at the end, or by the next start after a crash
+(:mod:`comgrasp.recorder.dds_shm`).
 """
 
 from __future__ import annotations
@@ -403,7 +406,7 @@ def record_ros2(
         with recorder, _stop_on_signals(stop, signals, hurry) as poll_signals:
             core: BridgeCore | None = None
             try:
-                core = BridgeCore(recorder, config, cache=cache)
+                core = BridgeCore(recorder, config, cache=cache, clock=time.time_ns, say=say)
                 stats = core.stats
                 context = rclpy.Context()
                 init_kwargs: dict[str, Any] = {

@@ -24,7 +24,7 @@ import contextlib
 import heapq
 import json
 import threading
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any, Final
 
@@ -66,6 +66,9 @@ _STREAM_QUIET_S: Final = 2.0
 #: Longest such wait after the lab's end, beyond ``settle_s`` (a recorder lagging that much
 #: behind its subscriptions closes the trial and counts what comes later).
 _STREAM_WAIT_S: Final = 10.0
+#: A trial file finished later than this after the lab's trial_end is said (the machine is
+#: busy; the recorder is behind its subscriptions).
+FINISH_LAG_S: Final = 2.0
 #: Most notes kept verbatim in the stats (the count goes on).
 _MAX_PROBLEMS: Final = 50
 #: Lab trial ids remembered as closed (a late message for one of them cannot be placed).
@@ -132,6 +135,8 @@ class BridgeStats:
     #: Topics published before the recorder started (in the episode it joined) and never
     #: received.
     missed_before_start: list[str] = field(default_factory=list)
+    #: Per trial the lab ended, seconds from its trial_end's arrival to its finished file.
+    finish_lag_s: list[float] = field(default_factory=list)
 
     def counts(self, role: str) -> TopicCounts:
         """The counts of ``role`` (created on first use, named after the role)."""
@@ -197,6 +202,7 @@ class BridgeStats:
             + ([f"... and {self.problems_dropped} more"] if self.problems_dropped else []),
             "stopped_by": self.stopped_by,
             "missed_before_start": list(self.missed_before_start),
+            "finish_lag_s": list(self.finish_lag_s[-_MAX_PROBLEMS:]),
         }
 
 
@@ -331,8 +337,15 @@ class BridgeCore:
         *,
         cache: ReceiveCache | None = None,
         extra: Iterable[TopicSub] = (),
+        clock: Callable[[], int] | None = None,
+        say: Callable[[str], None] | None = None,
     ) -> None:
+        """``clock``: wall time in ns (live: ``time.time_ns``), to time how long after the
+        lab's trial_end a trial file is finished; ``say``: prints that lag live when it is
+        over ``FINISH_LAG_S``."""
         self._rec = recorder
+        self._clock = clock
+        self._say = say
         self._config = config
         self._rule = config.trials
         self._settle_ns = int(self._rule.settle_s * _NS_PER_S)
@@ -1124,6 +1137,8 @@ class BridgeCore:
             detail=detail,
             extra=extra or None,
         )
+        if trial.end is not None and self._clock is not None:
+            self._note_finish_lag(trial, (self._clock() - trial.end.arrived_ns) / _NS_PER_S)
         self._trial = None
         if self._joined_episode:
             self._note_missed_before_start(trial.episode)
@@ -1139,6 +1154,19 @@ class BridgeCore:
         else:
             self.stats.trials_complete += 1
         self._rec.set_custom_data(CUSTOM_ROS2_COUNTS, self.counts_json())
+
+    def _note_finish_lag(self, trial: _Trial, lag_s: float) -> None:
+        """Keep how long after the lab's trial_end its file was finished; say it when late."""
+        self.stats.finish_lag_s.append(round(lag_s, 3))
+        if lag_s > FINISH_LAG_S:
+            label = trial.key if trial.key is not None else f"of episode {trial.episode}"
+            line = (
+                f"trial {label}: file finished {lag_s:.1f} s after the lab's trial_end (the "
+                "recorder is behind its subscriptions: a busy machine?)"
+            )
+            self.stats.problem(line)
+            if self._say is not None:
+                self._say(line)
 
     def _note_missed_before_start(self, episode: int) -> None:
         """The recorder joined an episode already begun: name, per topic, what that
