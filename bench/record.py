@@ -11,6 +11,9 @@ Three runs on the same synthetic 848 x 480 XYZ float32 + RGB clouds:
 Each run is done twice, with glibc's default allocator and after
 ``comgrasp.recorder.tuning.tune_allocator()`` (the recommended set-up of a recording process);
 the JSON's main figures are the tuned ones, the ``default_alloc_*`` keys the others.
+``--busy N`` runs N busy processes (a Python spin loop each) beside the measurement, the
+contended workstation of a lab (issue 26); the JSON says how many (``busy``) and the load
+average when the run began.
 Prints its figures; the last line is one JSON object.
 """
 
@@ -20,6 +23,8 @@ import argparse
 import json
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -158,12 +163,25 @@ def main() -> None:
     """Measure with glibc's default allocator, then after ``tune_allocator()``; print both."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="fewer clouds (< 30 s)")
+    parser.add_argument("--busy", type=int, default=0, help="busy processes beside it")
     args = parser.parse_args()
+    load_at_start = os.getloadavg()[0]
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.busy)]
+    try:
+        _run(args, load_at_start)
+    finally:
+        for proc in busy:
+            proc.kill()
+            proc.wait()
+
+
+def _run(args: argparse.Namespace, load_at_start: float) -> None:
+    """The measurement itself (beside ``args.busy`` busy processes)."""
     n = 40 if args.quick else 200
     n_paced = 150 if args.quick else 600
     rounds = 3 if args.quick else 5
     print(f"cloud: {HEIGHT}x{WIDTH} XYZ float32 + RGB, 16 B/point, {n} clouds per run")
-    print("targets: ratio >= 0.8, lz4 >= 30 clouds/s, p99 block < 2 ms")
+    print("targets: ratio >= 0.85, lz4 >= 30 clouds/s, p99 block < 2 ms")
     default = measure(n, n_paced, rounds)
     report("default allocator", default)
     tuned_ok = tune_allocator()
@@ -175,7 +193,7 @@ def main() -> None:
                 "bench": "record",
                 "ratio": round(tuned["ratio"], 3),
                 "ratio_range": [round(tuned["ratio_min"], 3), round(tuned["ratio_max"], 3)],
-                "target": 0.8,
+                "target": 0.85,
                 "lz4_clouds_per_s": round(tuned["lz4_clouds_per_s"], 1),
                 "lz4_target": 30,
                 "p99_block_ms": round(tuned["p99_block_ms"], 3),
@@ -186,6 +204,8 @@ def main() -> None:
                 "default_alloc_lz4_clouds_per_s": round(default["lz4_clouds_per_s"], 1),
                 "default_alloc_p99_block_ms": round(default["p99_block_ms"], 3),
                 "clouds": n,
+                "busy": args.busy,
+                "load_avg_at_start": round(load_at_start, 2),
             }
         )
     )
