@@ -487,6 +487,26 @@ def test_a_stop_that_does_not_wait_names_every_trial_it_abandons(tmp_path: Path)
         "trial (0, 2): began; not recorded (in the backlog)",
     ]
     assert said[3].endswith(")") and f"{wk.TOPIC_OUTCOME}: 2" in said[3], said
+    # the bridge says the same lines and keeps them in the session's notes (its inbox of
+    # received messages is the backlog)
+    import queue
+
+    from comgrasp.recorder.ros2_bridge import _name_abandoned
+
+    with SessionRecorder(tmp_path / "t", config={}, compression="none") as rec:
+        core = BridgeCore(rec, config)
+        for t, topic, _, data, _ in lines:
+            if t <= 1.0:
+                core.handle(roles[topic], data, now_ns=T0 + round(t * NS))
+        inbox: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()
+        for role, data in backlog:
+            inbox.put((role, data, 0))
+        printed: list[str] = []
+        _name_abandoned(core, inbox, rec, printed.append)
+    assert printed[0].startswith("interrupted: trial files already finished are kept")
+    assert "  trial (0, 2): began; not recorded (in the backlog)" in printed
+    stored = json.loads(read_index(tmp_path / "t" / METADATA_FILE).custom_data[CUSTOM_ROS2_COUNTS])
+    assert any("third stop signal" in n and "(0, 2)" in n for n in stored["notes"])
 
 
 def test_the_recorder_removes_only_its_own_shared_memory_left_by_a_crash(tmp_path: Path) -> None:
@@ -589,7 +609,7 @@ def test_a_trial_file_finished_late_says_its_lag(tmp_path: Path) -> None:
             now[0] = T0 + round(t * NS)
             core.handle(roles[topic], data, now_ns=now[0])
             core.tick(now[0])
-        for i in range(40):
+        for _ in range(40):
             now[0] += NS // 10
             core.tick(now[0])
         core.finish("end of test")
