@@ -191,6 +191,14 @@ def main() -> int:
         while index is None and time.monotonic() < t_end + 300 and recorder.poll() is None:
             time.sleep(0.02)
             index = _index(out)
+        if args.contention:  # every trial's file, before the stop (at most 60 s more)
+            publisher.wait(timeout=60)
+            trials = json.loads(report.read_text())["published"].get(wk.TOPIC_TRIAL_EVENT, 0) // 2
+            while time.monotonic() < t_end + 60 and recorder.poll() is None:
+                index = _index(out) or {}
+                if len(index.get("relative_file_paths") or []) >= trials:
+                    break
+                time.sleep(0.1)
         finish_lag_s = time.monotonic() - t_end
         wall_s = time.monotonic() - t_start
         cpu_s = _cpu_s(recorder.pid) - cpu_start
