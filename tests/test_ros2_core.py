@@ -132,6 +132,7 @@ def test_quirky_lab_every_message_in_its_own_trial(ids: bool, tmp_path: Path) ->
     outcome = core.stats.counts("outcome")
     assert (outcome.received, outcome.written, outcome.dropped_total) == (4, 4, 0)
     assert core.stats.counts("action").written == 4
+    assert core.cache.used_bytes == 0  # every byte received left the cache, written or not
     # the candidate set keeps its frame
     cands = session.trial_file(0).path
     frames = {
@@ -198,6 +199,7 @@ def test_recorder_started_mid_trial_attaches_nothing_stray(tmp_path: Path) -> No
     notes = " | ".join(core.stats.problems)
     assert "trial_end of trial (0, 1)" in notes and "outcome of trial (0, 1)" in notes
     assert core.stats.counts("outcome").dropped == {"no trial to place it in": 1}
+    assert core.cache.used_bytes == 0
     # what the episode published before the start is named per topic (the latched
     # candidate set arrived)
     missed = core.stats.missed_before_start
@@ -413,6 +415,8 @@ def test_outcome_ids_left_at_zero_fall_back_to_stamps_with_one_note(tmp_path: Pa
     assert len(notes) == 1 and notes[0].startswith("outcomes'"), core.stats.problems
     # the actions' ids changed with the trials: they stay placed by id, without a note
     assert not any(p.startswith("actions'") for p in core.stats.problems)
+    # bytes logged as received left the receive cache once written, every one of them
+    assert core.cache.used_bytes == 0 and core.cache.peak_bytes > 0
 
 
 def test_ids_are_trusted_only_once_they_changed_with_the_trials(tmp_path: Path) -> None:

@@ -57,6 +57,13 @@ SYNC_EVERY_BYTES: Final = 64 * 1024 * 1024
 DRAIN_MAX_S: Final = 5.0
 #: How often topics of ``topics_extra`` are looked for in the ROS graph.
 EXTRA_SCAN_S: Final = 1.0
+#: Types whose messages are MB each (clouds, images): the middleware's queue of such a topic
+#: is memory beside ``max_cache_mb`` (depth x size: 100 x 4.9 MB for a 640x480 cloud), so
+#: its depth is capped here; what it cannot hold is counted as lost in transport.
+LARGE_TYPES: Final = frozenset(
+    {"sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage"}
+)
+LARGE_DEPTH: Final = 4
 
 # --------------------------------------------------------------------------------------------
 # The rclpy node
@@ -256,6 +263,9 @@ class _Subscriptions:
         events = importlib.import_module("rclpy.event_handler")
         offered = _publishers(self.node, sub.topic)
         sub, why = _adapt(sub, offered)
+        if sub.spec.typename in LARGE_TYPES and sub.depth > LARGE_DEPTH:
+            sub = replace(sub, depth=LARGE_DEPTH)
+            why += f" (depth {LARGE_DEPTH}: large messages queue in the recorder's cache)"
         role = sub.role
 
         def matched(info: Any) -> None:

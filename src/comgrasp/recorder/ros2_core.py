@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import functools
 import heapq
 import json
 import threading
@@ -951,6 +952,8 @@ class BridgeCore:
     def _on_event(self, item: _Item, now_ns: int) -> None:
         msg = item.msg
         event, detail = item.event, str(msg.detail)
+        if event in _BOUNDARY_EVENTS:  # the recorder writes its own event: the bytes are done
+            self.cache.release(item.nbytes)
         key = item.key
         trial = self._trial
         if event == wk.EVENT_EPISODE_BEGIN:
@@ -1208,20 +1211,26 @@ class BridgeCore:
         self.stats.problem(f"{what}{key} at {item.stamp_ns} ns was not recorded: {why}")
 
     def _log(self, item: _Item) -> None:
-        self.cache.release(item.nbytes)
+        """Hand one message to the recorder. Bytes logged as received stay in :attr:`cache`
+        until the writer no longer needs them (the cache bounds what is queued for disk
+        too); the rest leave it here (the recorder copies or encodes them)."""
         role, msg, stamp = item.role, item.msg, item.stamp_ns
         counts = self.stats.counts(role)
         rec = self._rec
+        done = functools.partial(self.cache.release, item.nbytes)
+        raw = False
         try:
             if role in self._extra:
                 sub = self._extra[role]
                 if _is_little_endian_cdr(item.data):
-                    rec.log_raw(sub.topic, sub.typename, item.data, stamp_ns=stamp)
+                    raw = True
+                    rec.log_raw(sub.topic, sub.typename, item.data, stamp_ns=stamp, on_done=done)
                 else:
                     rec.log_message(sub.topic, sub.typename, msg, stamp_ns=stamp)
             elif role in ("tf", "tf_static"):
                 transforms = cv.transforms_of(msg)
                 if not transforms:
+                    done()
                     counts.drop(DROP_BAD)
                     self._lost_in_trial(role, DROP_BAD, 1)
                     self.stats.problem(f"{role}: empty TFMessage at {stamp} ns")
@@ -1232,7 +1241,8 @@ class BridgeCore:
                 size = cv.session_layout_size(msg, item.data)
                 if size is not None:  # already in the session's layout: keep the bytes
                     data = item.data if size == len(item.data) else memoryview(item.data)[:size]
-                    rec.log_raw(topic, wk.TYPE_POINTCLOUD2, data, stamp_ns=stamp)
+                    raw = True
+                    rec.log_raw(topic, wk.TYPE_POINTCLOUD2, data, stamp_ns=stamp, on_done=done)
                 else:
                     views = cloud_views(msg)
                     rec.log_cloud(
@@ -1272,11 +1282,15 @@ class BridgeCore:
             elif role == "trial_event":  # a milestone, as the lab sent it (trial, phase, ...)
                 rec.log_message(wk.TOPIC_TRIAL_EVENT, wk.TYPE_TRIAL_EVENT, msg, stamp_ns=stamp)
         except ValueError as err:
+            if not raw:
+                done()
             self.stats.bad += 1
             counts.drop(DROP_BAD)
             self._lost_in_trial(role, DROP_BAD, 1)
             self.stats.problem(f"{role} at {stamp} ns: {err}")
             return
+        if not raw:
+            done()
         if role in _EPISODE_LEVEL_ROLES:
             self._episode_roles.add(role)
         trial = self._trial

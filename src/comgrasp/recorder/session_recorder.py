@@ -101,6 +101,10 @@ def _encode_cloud(
     return data
 
 
+def _call_done(on_done: Callable[[], None], _payload: object) -> None:
+    on_done()
+
+
 def _check_stamp(stamp_ns: int) -> int:
     if isinstance(stamp_ns, bool) or not isinstance(stamp_ns, int) or stamp_ns < 0:
         msg = f"stamp_ns must be a non-negative int (ns), got {stamp_ns!r}"
@@ -732,11 +736,14 @@ class SessionRecorder:
         *,
         stamp_ns: int,
         latched: bool = False,
+        on_done: Callable[[], None] | None = None,
     ) -> None:
         """Log CDR bytes as received (bridges): no decode, no re-encode, one copy at most.
 
         The caller vouches that ``data`` is a little-endian CDR ``typename`` laid out as the
         session format requires (e.g. a PointCloud2 with fields x, y, z[, rgb] at 0, 4, 8[, 12]).
+        ``on_done`` runs once no file needs the bytes any more (written, or copied into a
+        chunk): a bridge's receive cache counts them until then.
         """
         self._check_open()
         stamp_ns = self._stamp(stamp_ns)
@@ -751,5 +758,6 @@ class SessionRecorder:
                 encode=functools.partial(_identity, payload),
                 stamp_ns=stamp_ns,
                 latched=latched,
+                recycle=None if on_done is None else functools.partial(_call_done, on_done),
             )
         )
