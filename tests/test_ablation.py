@@ -213,3 +213,37 @@ def test_invalid_rows_of_a_major_axis_log_earn_no_r_invalid() -> None:
     )
     grid_seq = sequence_from_trials(grid)
     assert (~grid_seq.is_valid).any()  # the grid keeps its invalid cells: they earn R_invalid
+
+
+def test_both_baselines_are_named_and_agree_across_routes(major: pl.DataFrame) -> None:
+    """The logged and the replayed learning come out under their own names, and the same
+    whether the re-measured trials arrive as a replayed table (online_* columns beside) or
+    with the recorded trials as the baseline (the --stability route)."""
+    from comgrasp.analysis.ablation import ablate_trialset
+    from comgrasp.analysis.trial_tables import TrialSet
+
+    # a "re-measurement" that tips a few trials: other metrics, other rewards
+    shift = np.where(np.arange(major.height) % 3 == 0, 25.0, 0.0)
+    theta = pl.Series(major["theta_deg"].to_numpy() + shift)
+    remeasured = major.with_columns(theta.alias("theta_deg"))
+    from comgrasp.analysis.reward import compute_rewards
+
+    rewards, _ = compute_rewards(
+        remeasured["theta_deg"].to_numpy(),
+        remeasured["z_m"].to_numpy(),
+        n_lift=remeasured["n_lift"].cast(pl.Float64).to_numpy(),
+        is_valid=remeasured["is_valid"].to_numpy(),
+    )
+    remeasured = remeasured.with_columns(pl.Series("reward", rewards))
+    online = [pl.col(n).alias(f"online_{n}") for n in ("theta_deg", "z_m", "n_lift", "reward")]
+    table = remeasured.with_columns(major.select(online).get_columns())
+    grid = AblationGrid(alpha=(0.05, 0.5), gamma=(0.95,))
+    by_table = ablate_trialset(TrialSet(table), grid)
+    by_route = ablate_trialset(TrialSet(remeasured), grid, baseline=TrialSet(major))
+    names = ["logged_best_action", "logged_best_q", "differs_from_logged", "kendall_tau_logged"]
+    names += [n.replace("logged", "replayed") for n in names]
+    assert by_table.select(names).equals(by_route.select(names))
+    # the logged learning is the recorded trials' own replay; the replayed one the table's
+    logged_only = ablate_trialset(TrialSet(major), grid)
+    assert by_table["logged_best_q"].equals(logged_only["replayed_best_q"])
+    assert not by_table["logged_best_q"].equals(by_table["replayed_best_q"])

@@ -11,6 +11,8 @@ import pytest
 from scipy import stats as sps
 
 from comgrasp.analysis.com import (
+    AxisComEstimate,
+    GridComEstimate,
     com_from_trials,
     estimate_com_axis,
     estimate_com_grid,
@@ -348,3 +350,104 @@ def test_calibration_on_a_fixed_set_of_simulated_sessions() -> None:
             errors.append(abs(est.error_m))
     assert bounded >= 30 and covered / bounded >= 0.9, (covered, bounded)
     assert len(errors) >= 10 and float(np.median(errors)) <= 0.005, errors
+
+
+#: Grid tee_a, twin seed 41 (the recorded training trials with a measured pitch: grasp x, y,
+#: yaw in the object frame, dtheta): cell (4, 3) sits 15.8 mm from the CoM, inside the dead
+#: zone, and creeps ~2.2 deg, past the fixed held line of 2 deg.
+TEE_41 = (
+    (0.08499, 0.03714, -1.5708, 1.34503),
+    (0.045, 0.01635, -3.14159, -2.15102),
+    (0.045, 0.01635, -3.14159, -1.85059),
+    (0.045, 0.01635, -3.14159, -2.44197),
+    (0.045, 0.01635, -3.14159, -2.2687),
+    (0.045, 0.01635, -3.14159, -2.16183),
+    (0.045, 0.01635, -3.14159, -2.09547),
+    (0.045, 0.01635, -3.14159, -1.64728),
+    (0.045, 0.01635, -3.14159, -2.47311),
+)
+TEE_41_TRUTH = (0.06080, 0.02221)
+
+
+def _tee_41(rule: str) -> GridComEstimate:
+    from comgrasp.analysis.com_model import PivotParams
+
+    cols = np.array(TEE_41).T
+    return estimate_com_grid(
+        cols[0],
+        cols[1],
+        cols[2],
+        cols[3],
+        rng=np.random.default_rng(0),
+        truth_xy_m=TEE_41_TRUTH,
+        footprint_m=((-0.11, 0.11), (-0.08, 0.08)),
+        model=PivotParams(held_rule=rule),
+        mass_kg=0.12955,
+        lift_height_m=0.1,
+    )
+
+
+def test_the_held_line_from_the_sessions_creep_covers_grid_tee_a_seed_41() -> None:
+    fixed, evidence = _tee_41("fixed"), _tee_41("evidence")
+    assert fixed.ci_x_m is not None and evidence.ci_x_m is not None
+    # the fixed 2-degree line reads the creeping cell as a pivot at d0: the region misses
+    assert not fixed.ci_x_m[0] <= TEE_41_TRUTH[0] <= fixed.ci_x_m[1]
+    # from the session's own creep (1.35 deg held elsewhere) it stays held: covered
+    assert evidence.grasp_classes == ("held", "held")
+    assert evidence.ci_x_m[0] <= TEE_41_TRUTH[0] <= evidence.ci_x_m[1]
+    assert evidence.ci_y_m is not None
+    assert evidence.ci_y_m[0] <= TEE_41_TRUTH[1] <= evidence.ci_y_m[1]
+
+
+def test_held_threshold_rules() -> None:
+    from comgrasp.analysis.com_model import PivotParams, held_ceiling_deg, held_threshold
+
+    fixed, evidence = PivotParams(), PivotParams(held_rule="evidence")
+    assert held_threshold([1.35, 2.16, 30.0], fixed) == 2.0
+    assert held_threshold([1.35, 2.16, 30.0], evidence) == pytest.approx(2.16)
+    # bars: held 0-1.1 deg, pivots from 15 deg: the line stays where it was
+    assert held_threshold([0.3, 1.1, 15.0, 32.0], evidence) == 2.0
+    # nothing clearly held: no creep to go by
+    assert held_threshold([3.0, 12.0], evidence) == 2.0
+    # creep may continue, never past the turn a held class cannot contradict (26.8 deg)
+    assert held_ceiling_deg(fixed) == pytest.approx(26.77, abs=0.01)
+    assert held_threshold([1.9, 3.5, 6.0, 11.0, 21.0, 40.0], evidence) == pytest.approx(21.0)
+    with pytest.raises(ValueError, match="held_rule"):
+        PivotParams(held_rule="adaptive")
+
+
+def test_every_axis_figure_has_its_object_frame_place_and_a_reversal_is_said() -> None:
+    from comgrasp.analysis.com import axis_reversed, describe_estimate
+
+    obj = {"centroid_m": [0.0291, 0.0, 0.01], "major_axis": [1.0, 0.0, 0.0]}
+    est = AxisComEstimate(
+        n=6,
+        identifiable=False,
+        reason="no grasp pitched short of a limit: the magnitudes say nothing of the arm",
+        ci_m=(-0.0353, 0.0353),
+        truth_m=0.0137,
+        lower_bound_m=-0.1041,
+        bound="lower",
+    )
+    own = {**obj, "com_m": [0.0428, 0.0, 0.01]}
+    text = describe_estimate("s", est, obj=own, config={"twin": {}})
+    assert "+13.7 mm (object frame x = +42.8 mm)" in text
+    assert "-35.3 to +35.3 mm (object frame x = -6.2 mm to +64.4 mm)" in text
+    assert "above -104.1 mm (object frame x = -75.0 mm)" in text
+    assert axis_reversed(est, own) is False and "turned by 180" not in text
+    # handle_b_right as perception turned it: the truth in the perceived frame is the
+    # record's CoM turned by 180 degrees about the object frame's origin
+    turned = AxisComEstimate(n=6, identifiable=False, reason="", truth_m=-0.0428 - 0.0291)
+    assert axis_reversed(turned, own) is True
+    assert "turned by 180 degrees" in describe_estimate("s", turned, obj=own)
+    assert axis_reversed(turned, obj) is None  # no record CoM: cannot tell
+    # no interval: the evidence is listed (offsets, classes, measured trials)
+    bare = AxisComEstimate(
+        n=4,
+        identifiable=False,
+        reason="needs trials at >= 2 distinct offsets",
+        offset_classes=((0.02, "held"),),
+    )
+    assert "Evidence: 4 measured trial(s) at 1 offset(s) (+20.0 mm held)" in describe_estimate(
+        "s", bare, obj=obj
+    )

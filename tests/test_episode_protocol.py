@@ -234,3 +234,24 @@ def test_the_same_cell_and_seed_give_the_same_sequence(tmp_path: Path) -> None:
 def test_a_cell_without_ground_truth_needs_perception(tmp_path: Path) -> None:
     with pytest.raises(ProtocolError, match="no ground truth"):
         _run(tmp_path, FakeCell(truth=False), _settings(), n_train=1, n_validate=0)
+
+
+def test_the_identify_policy_finds_the_grasp_at_the_com_and_replays(tmp_path: Path) -> None:
+    """``policy identify`` brackets the CoM by the pitch signs, exploits the grasp nearest
+    it (validated by the seed's rule), logs no random choice, and re-makes every choice
+    when re-run on the recorded outcomes."""
+    from comgrasp.analysis.policy_identify import IdentifyParams, replay_session_choices
+
+    settings = _settings(exploration="identify")
+    protocol = _run(tmp_path, FakeCell(), settings, n_train=8, n_validate=2)
+    logs = protocol.logs
+    placement = kin.default_placement()
+    valid = [log.candidate for log in logs if log.candidate.is_valid]
+    at_com = min(valid, key=lambda c: abs(object_frame_grasp(c, placement)[0] - COM_X_M))
+    assert [log.action for log in logs[-2:]] == [at_com.index] * 2  # validated
+    assert [log.explored for log in logs[-3:]] == [False] * 3  # exploiting by then
+    session = open_session(tmp_path / "s")
+    assert replay_session_choices(session, IdentifyParams()) == (8, 8)
+    assert session.trials["epsilon"].to_list() == [0.0] * 10
+    with pytest.raises(ValueError, match="major axis"):
+        _settings(exploration="identify", strategy=wk.STRATEGY_GRID)

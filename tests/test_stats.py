@@ -58,6 +58,8 @@ def test_wilson_known_values() -> None:
     lo, hi = wilson_interval(0, 5)
     assert lo == 0.0 and hi == pytest.approx(0.4345, abs=1e-4)
     assert wilson_interval(5, 5)[1] == 1.0
+    # where the formula leaves rounding (5.6e-17 at 0 of 3), the exact ends
+    assert wilson_interval(0, 3)[0] == 0.0 and wilson_interval(3, 3)[1] == 1.0
     with pytest.raises(ValueError, match="successes"):
         wilson_interval(3, 2)
 

@@ -483,6 +483,7 @@ def ablate_sequence(
     progress: Progress | None = None,
     baseline: SessionSequence | None = None,
     baseline_min_lift_points: int | None = None,
+    logged: SessionSequence | None = None,
 ) -> pl.DataFrame:
     """Every configuration of ``grid`` on one session: a*, its Q, change and tau vs baseline.
 
@@ -490,6 +491,12 @@ def ablate_sequence(
     replayed as an extra column of the same vectorized pass and compared with all others;
     with ``baseline`` (the recorded sequence, when ``seq`` was re-measured under other
     stability parameters) it is replayed on that sequence instead.
+
+    Both baselines are also reported under their own names, whatever the route: ``logged_*``
+    (the learning on the recorded metrics: ``baseline``, else ``logged``, the online values a
+    replayed table carries, else ``seq`` itself) and ``replayed_*`` (the learning replayed
+    on ``seq`` with the recorded parameters), each with ``differs_from_*`` and
+    ``kendall_tau_*``.
     """
     params = params if params is not None else QLearningParams()
     base = base_constants if base_constants is not None else RewardConstants()
@@ -531,6 +538,18 @@ def ablate_sequence(
         values[start:stop] = chosen[lead:]
         if progress is not None:
             progress(stop, n_cfg)
+    replayed_vals = base_vals
+    if baseline is not None:  # the recorded parameters on the re-measured sequence
+        mlp = baseline_min_lift_points if baseline_min_lift_points is not None else min_lift_points
+        q1 = sweep_sequence(seq, base_cfg, **{**kw, "min_lift_points": mlp})
+        replayed_vals = q1[seq.choice_state, seq.choice_slot, 0].copy()
+    logged_vals = base_vals
+    if baseline is None and logged is not None:
+        if logged.choices != seq.choices:
+            msg = f"session {seq.session}: the logged trials choose among other keys"
+            raise ReplayError(msg)
+        q2 = sweep_sequence(logged, base_cfg, **kw)
+        logged_vals = q2[logged.choice_state, logged.choice_slot, 0].copy()
     base_best = int(np.argmax(base_vals)) if base_vals.size else -1
     if values.shape[1]:
         best_idx = np.argmax(values, axis=1)
@@ -554,7 +573,26 @@ def ablate_sequence(
         "differs": np.asarray(best_idx != base_best, dtype=bool),
         "kendall_tau": taus,
     }
+    for name, vals in (("logged", logged_vals), ("replayed", replayed_vals)):
+        data.update(_baseline_columns(seq, name, vals, values, best_idx))
     return pl.DataFrame(data)
+
+
+def _baseline_columns(
+    seq: SessionSequence, name: str, base: FloatArray, values: FloatArray, best_idx: Any
+) -> dict[str, Any]:
+    """``NAME_best*``, ``NAME_best_q``, ``differs_from_NAME``, ``kendall_tau_NAME`` of one
+    baseline's final Q per choice against every configuration's."""
+    n_cfg = values.shape[0]
+    best = int(np.argmax(base)) if base.size else -1
+    key = seq.choices[best] if best >= 0 else None
+    taus = kendall_tau_b(values, base) if values.shape[1] else np.full(n_cfg, np.nan)
+    return {
+        **_key_columns(seq.strategy, [key] * n_cfg, f"{name}_best"),
+        f"{name}_best_q": np.full(n_cfg, base[best] if best >= 0 else np.nan),
+        f"differs_from_{name}": np.asarray(best_idx != best, dtype=bool),
+        f"kendall_tau_{name}": taus,
+    }
 
 
 def _ablate_one(
@@ -565,6 +603,7 @@ def _ablate_one(
     min_lift_points: int,
     baseline: SessionSequence | None = None,
     baseline_min_lift_points: int | None = None,
+    logged: SessionSequence | None = None,
 ) -> pl.DataFrame:
     return ablate_sequence(
         seq,
@@ -574,6 +613,7 @@ def _ablate_one(
         min_lift_points=min_lift_points,
         baseline=baseline,
         baseline_min_lift_points=baseline_min_lift_points,
+        logged=logged,
     )
 
 
@@ -589,6 +629,7 @@ def run_ablation(
     progress: Progress | None = None,
     baseline: Mapping[str, SessionSequence] | None = None,
     baseline_min_lift_points: int | None = None,
+    logged: Mapping[str, SessionSequence] | None = None,
 ) -> pl.DataFrame:
     """Ablation of every session in ``trials``; locally, or spread over a Dask cluster.
 
@@ -596,7 +637,9 @@ def run_ablation(
     logged constants; default the seed's). ``scheduler``: address of a running Dask scheduler
     (``tcp://host:port``); sessions are mapped over its workers, results are identical.
     ``baseline``: per session, the recorded sequence the baseline is replayed on (when
-    ``trials`` were re-measured). ``progress(done, total)`` counts sessions.
+    ``trials`` were re-measured). ``logged``: per session, the sequence of the online
+    metrics (a replayed table's ``online_*`` columns) for the ``logged_*`` columns.
+    ``progress(done, total)`` counts sessions.
     """
     seqs = sequences_from_trials(trials, candidates=candidates)
 
@@ -608,6 +651,9 @@ def run_ablation(
     def args(seq: SessionSequence) -> tuple[Any, ...]:
         ref = None if baseline is None else baseline.get(seq.session)
         return (seq, grid, params, base_of(seq.session), min_lift_points, ref)
+
+    def logged_of(seq: SessionSequence) -> SessionSequence | None:
+        return None if logged is None else logged.get(seq.session)
 
     total = len(seqs)
     frames: list[pl.DataFrame] = []
@@ -623,12 +669,13 @@ def run_ablation(
                     min_lift_points,
                     ref,
                     baseline_min_lift_points,
+                    logged_of(seq),
                 )
             )
             if progress is not None:
                 progress(done, total)
     else:
-        jobs = [(*args(seq), baseline_min_lift_points) for seq in seqs]
+        jobs = [(*args(seq), baseline_min_lift_points, logged_of(seq)) for seq in seqs]
         frames = _run_distributed(jobs, scheduler, progress)
     return pl.concat(frames, how="diagonal_relaxed") if frames else pl.DataFrame()
 
@@ -739,6 +786,10 @@ def ablate_trialset(
         part = trial_set.trials.filter(pl.col("session") == name)
         refs: dict[str, SessionSequence] | None = None
         ref_mlp: int | None = None
+        online = online_trials(part)
+        logged = None
+        if baseline is None and online is not None:
+            logged = {name: sequence_from_trials(online, candidates=trial_set.candidates)}
         if baseline is not None:
             ref_cfg = session_config(baseline.configs.get(name), name)
             ref_trials = baseline.trials.filter(pl.col("session") == name)
@@ -756,9 +807,23 @@ def ablate_trialset(
                 progress=progress,
                 baseline=refs,
                 baseline_min_lift_points=ref_mlp,
+                logged=logged,
             )
         )
     return pl.concat(frames, how="diagonal_relaxed") if frames else pl.DataFrame()
+
+
+#: The columns a replayed table keeps of the online trial (``online_NAME``) that learning reads.
+_ONLINE_LEARNING = ("theta_deg", "z_m", "n_lift", "reward")
+
+
+def online_trials(trials: pl.DataFrame) -> pl.DataFrame | None:
+    """A replayed table's trials with the online (logged) metrics and rewards put back in
+    place of the replayed ones; None for a table that is not a replay (it is the log)."""
+    names = [f"online_{n}" for n in _ONLINE_LEARNING]
+    if not all(n in trials.columns for n in names):
+        return None
+    return trials.with_columns([pl.col(f"online_{n}").alias(n) for n in _ONLINE_LEARNING])
 
 
 __all__ = [
@@ -769,6 +834,7 @@ __all__ = [
     "ablate_trialset",
     "choice_values",
     "kendall_tau_b",
+    "online_trials",
     "parse_sweep",
     "parse_values",
     "replay_learning",

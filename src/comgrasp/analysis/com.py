@@ -110,6 +110,71 @@ def _truth_text(has: bool, twin: bool, where: str, error: str | None) -> str:
     return f"true CoM ({source}): {where}{tail}"
 
 
+def _axis_geometry(obj: dict[str, Any] | None) -> tuple[Any, Any] | None:
+    """(centroid, unit major axis) of an object record, None where not recorded."""
+    centroid = (obj or {}).get("centroid_m")
+    axis = np.asarray((obj or {}).get("major_axis", (1.0, 0.0, 0.0)), dtype=np.float64)
+    norm = float(np.sqrt(np.sum(axis * axis))) if axis.shape == (3,) else 0.0
+    if centroid is None or norm == 0.0:
+        return None
+    return np.asarray(centroid, dtype=np.float64), axis / norm
+
+
+def _in_object(offset_m: float | None, obj: dict[str, Any] | None) -> str:
+    """An offset along the axis as its place in the object frame, e.g. "x = +42.8 mm"."""
+    geo = _axis_geometry(obj)
+    if offset_m is None or geo is None:
+        return ""
+    point = geo[0] + offset_m * geo[1]
+    if abs(float(geo[1][0])) > 0.99:
+        return f"x = {_mm(float(point[0]))} mm"
+    return f"(x, y) = ({_mm(float(point[0]))}, {_mm(float(point[1]))}) mm"
+
+
+def _at(offset_m: float | None, obj: dict[str, Any] | None) -> str:
+    """Signed mm along the axis with the object-frame place beside it."""
+    where = _in_object(offset_m, obj)
+    return f"{_mm(offset_m)} mm" + (f" (object frame {where})" if where else "")
+
+
+def _span_at(ends: tuple[float, float], obj: dict[str, Any] | None) -> str:
+    lo, hi = _in_object(ends[0], obj), _in_object(ends[1], obj)
+    frame = f" (object frame {lo} to {hi.split('= ')[-1]})" if lo and hi else ""
+    return f"{_mm(ends[0])} to {_mm(ends[1])} mm{frame}"
+
+
+def axis_reversed(
+    est: AxisComEstimate | GridComEstimate, obj: dict[str, Any] | None
+) -> bool | None:
+    """Whether the frame the candidates were placed in (the perceived pose) is the object's
+    own turned by 180 degrees: the truth in the perceived frame (the trials' truth columns)
+    against the record's own CoM. None where either is unknown or the CoM is too near the
+    reference point (within 1 mm) to tell."""
+    own = (obj or {}).get("com_m")
+    if own is None:
+        return None
+    if isinstance(est, AxisComEstimate):
+        geo = _axis_geometry(obj)
+        if est.truth_m is None or geo is None:
+            return None
+        t = (geo[0] + est.truth_m * geo[1])[:2]
+    elif est.truth_xy_m is not None:
+        t = np.asarray(est.truth_xy_m, dtype=np.float64)
+    else:
+        return None
+    o = np.asarray(own, dtype=np.float64)[:2]
+    if float(np.hypot(*o)) < 1e-3:  # at the origin: a turn moves nothing
+        return None
+    return float(np.hypot(*(t + o))) < float(np.hypot(*(t - o)))
+
+
+_REVERSED = (
+    " The perceived pose is the object's own turned by 180 degrees: the axis (and the object "
+    "frame above) points the other way than the object record's, so its signs are reversed "
+    "against the record's CoM; the truth above is given in the perceived frame."
+)
+
+
 def describe_estimate(
     name: str,
     est: AxisComEstimate | GridComEstimate,
@@ -118,45 +183,43 @@ def describe_estimate(
     config: dict[str, Any] | None = None,
 ) -> str:
     """What ``comgrasp com`` prints for one session: the estimate in mm, the frame its
-    numbers are in, and the truth where it is known, in plain words."""
+    numbers are in with each figure's place in the object frame beside it, the truth where
+    it is known, and whether the perceived axis is reversed, in plain words."""
     twin = isinstance((config or {}).get("twin"), dict)
+    reversed_note = _REVERSED if axis_reversed(est, obj) else ""
     if isinstance(est, AxisComEstimate):
         frame = f"Positions in mm {_frame_text(obj)}."
         truth = _truth_text(
             est.truth_m is not None,
             twin,
-            f"{_mm(est.truth_m)} mm",
+            _at(est.truth_m, obj),
             None if est.error_m is None else f"{_mm(est.error_m)} mm",
         )
         if est.identifiable:
-            ci = (
-                ""
-                if est.ci_m is None
-                else f" (interval {_mm(est.ci_m[0])} to {_mm(est.ci_m[1])} mm)"
-            )
-            at = f"{_mm(est.com_offset_m)} mm{ci}"
-            return f"{name}: CoM along the major axis at {at}; {truth}. {frame}"
+            ci = "" if est.ci_m is None else f" (interval {_span_at(est.ci_m, obj)})"
+            at = f"{_at(est.com_offset_m, obj)}{ci}"
+            return f"{name}: CoM along the major axis at {at}; {truth}. {frame}{reversed_note}"
         found: list[str] = []
         if est.bound == "lower":
             found.append(
-                f"the directions of the tilts put the CoM above {_mm(est.lower_bound_m)} mm"
+                f"the directions of the tilts put the CoM above {_at(est.lower_bound_m, obj)}"
             )
         elif est.bound == "upper":
             found.append(
-                f"the directions of the tilts put the CoM below {_mm(est.upper_bound_m)} mm"
+                f"the directions of the tilts put the CoM below {_at(est.upper_bound_m, obj)}"
             )
         elif est.bound == "two-sided":
             found.append(
-                f"the directions of the tilts put the CoM between {_mm(est.lower_bound_m)} mm "
-                f"and {_mm(est.upper_bound_m)} mm"
+                f"the directions of the tilts put the CoM between {_at(est.lower_bound_m, obj)} "
+                f"and {_at(est.upper_bound_m, obj)}"
             )
         if est.ci_m is not None:
-            found.append(f"the pivot model allows {_mm(est.ci_m[0])} to {_mm(est.ci_m[1])} mm")
+            found.append(f"the pivot model allows {_span_at(est.ci_m, obj)}")
         known = "; ".join(found)
         known = f" What is known: {known}." if known else ""
         return (
             f"{name}: CoM along the major axis not located: {plain_reason(est.reason)}."
-            f"{known} {truth[0].upper()}{truth[1:]}. {frame}"
+            f"{known}{_evidence(est)} {truth[0].upper()}{truth[1:]}. {frame}{reversed_note}"
         )
 
     def pair(p: tuple[float, float] | None) -> str:
@@ -177,7 +240,7 @@ def describe_estimate(
         region = f"x {span(est.ci_x_m)}, y {span(est.ci_y_m)}"
     if est.identifiable:
         where = f" (region {region})" if region else ""
-        return f"{name}: CoM (x, y) at {pair(est.com_xy_m)}{where}; {truth}. {frame}"
+        return f"{name}: CoM (x, y) at {pair(est.com_xy_m)}{where}; {truth}. {frame}{reversed_note}"
     known = (
         f" What is known: it lies within x {span(est.ci_x_m)}, y {span(est.ci_y_m)}."
         if region
@@ -185,8 +248,18 @@ def describe_estimate(
     )
     return (
         f"{name}: CoM (x, y) not located: {plain_reason(est.reason)}.{known} "
-        f"{truth[0].upper()}{truth[1:]}. {frame}"
+        f"{truth[0].upper()}{truth[1:]}. {frame}{reversed_note}"
     )
+
+
+def _evidence(est: AxisComEstimate) -> str:
+    """Which offsets the estimate rests on and how (for the case without an interval)."""
+    if est.ci_m is not None:
+        return ""
+    if not est.offset_classes:
+        return f" Evidence: {est.n} measured trial(s), no distinct offset to fit."
+    items = ", ".join(f"{_mm(x)} mm {kind}" for x, kind in est.offset_classes)
+    return f" Evidence: {est.n} measured trial(s) at {len(est.offset_classes)} offset(s) ({items})."
 
 
 __all__ = [
@@ -196,6 +269,7 @@ __all__ = [
     "AxisComEstimate",
     "GridComEstimate",
     "PivotParams",
+    "axis_reversed",
     "com_from_trials",
     "describe_estimate",
     "estimate_com_axis",
@@ -219,15 +293,24 @@ def com_from_trials(
     level: float = 0.95,
     configs: dict[str, dict[str, Any]] | None = None,
     model: PivotParams | None = None,
+    held_rule: str | None = None,
 ) -> list[tuple[str, AxisComEstimate | GridComEstimate]]:
     """One CoM estimate per session of a polars trials table (valid, executed training trials).
 
     Grid sessions need the columns of :data:`GRID_COLUMNS`; without them the estimate says so.
     Major-axis sessions take the table limit from the object record and the session config
     (:func:`geometry_of`) and, on twin sessions, the d0 prior from the record's ``mass_kg``
-    (:func:`_prior_mass`).
+    (:func:`_prior_mass`). ``held_rule``: the held / pitched line of the model
+    (:data:`comgrasp.analysis.com_model.HELD_RULES`; None: the model's own), without making
+    the model the caller's (the d0 prior stays the twin's only).
     """
+    import dataclasses
+
     import polars as pl
+
+    fit_model = model
+    if held_rule is not None:
+        fit_model = dataclasses.replace(model or PivotParams(), held_rule=held_rule)
 
     from comgrasp.analysis.trial_tables import has_outcome
 
@@ -272,7 +355,7 @@ def com_from_trials(
                     level=level,
                     truth_xy_m=truth_xy(obj, com_xy),
                     footprint_m=_footprint(obj),
-                    model=model,
+                    model=fit_model,
                     mass_kg=_prior_mass(obj, configs, name, model),
                     lift_height_m=_lift(configs, name),
                 )
@@ -286,7 +369,7 @@ def com_from_trials(
                 level=level,
                 truth_offset_m=truth_axis_offset(obj, com_xy),
                 side_sign=_axis_side(part),
-                model=model,
+                model=fit_model,
                 geometry=geometry_of(obj, (configs or {}).get(str(name))),
                 mass_kg=_prior_mass(obj, configs, name, model),
             )

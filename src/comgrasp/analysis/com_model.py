@@ -37,6 +37,10 @@ G_MPS2 = 9.81
 TWIN_FRICTION_TORQUE_NM = 0.041
 
 
+#: The rules :class:`PivotParams` draws the held / pitched line by.
+HELD_RULES = ("fixed", "evidence")
+
+
 @dataclass(frozen=True, slots=True)
 class PivotParams:
     """Constants of the model and of its tolerance (degrees, metres, newton metres)."""
@@ -48,8 +52,20 @@ class PivotParams:
     abs_tol_m: float = 0.002
     friction_torque_nm: float | None = TWIN_FRICTION_TORQUE_NM
     torque_rel_tol: float = 0.2
+    #: How the held / pitched line is drawn: ``fixed`` (at ``held_deg``) or ``evidence``
+    #: (:func:`held_threshold`: from the creep this session's clearly held grasps show).
+    held_rule: str = "fixed"
+    #: ``evidence``: a grasp within this factor of the largest creep already counted as
+    #: held continues the creep (creep grows smoothly with the arm; a pivot jumps).
+    creep_ratio: float = 2.0
 
     def __post_init__(self) -> None:
+        if self.held_rule not in HELD_RULES:
+            msg = f"PivotParams.held_rule must be one of {HELD_RULES}, got {self.held_rule!r}"
+            raise ValueError(msg)
+        if not (math.isfinite(self.creep_ratio) and self.creep_ratio >= 1.0):
+            msg = f"PivotParams.creep_ratio must be >= 1 and finite, got {self.creep_ratio}"
+            raise ValueError(msg)
         for name in ("held_deg", "max_deg", "table_margin_deg", "abs_tol_m", "torque_rel_tol"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -123,6 +139,38 @@ class PivotFit:
         return None if self.box_m is None else self.box_m[0]
 
 
+def held_ceiling_deg(params: PivotParams) -> float:
+    """The largest turn a held classification can never contradict the model at: a grasp
+    pitched by theta sits at |d| = d0 / cos(theta), inside the held constraint |d| <=
+    (1 + rel_tol) d0 while cos(theta) >= 1 / (1 + rel_tol). Calling such a grasp held loses
+    its magnitude, never the truth; calling a creeping held grasp pitched puts it at the
+    dead zone's edge, which is what misses the truth."""
+    return math.degrees(math.acos(1.0 / (1.0 + params.rel_tol)))
+
+
+def held_threshold(pitch_deg: npt.ArrayLike, params: PivotParams) -> float:
+    """The |pitch| at or below which a grasp counts as held, for these grasps' pitches.
+
+    ``fixed``: ``held_deg``. ``evidence``: from the session's own grasps: starting from the
+    creep of the clearly held ones (|pitch| <= ``held_deg``), each larger |pitch| within
+    ``creep_ratio`` times the largest creep so far joins the creep, up to
+    :func:`held_ceiling_deg`; with no clearly held grasp the line stays at ``held_deg``."""
+    if params.held_rule == "fixed":
+        return params.held_deg
+    values = np.sort(np.abs(np.asarray(pitch_deg, dtype=np.float64)))
+    values = values[np.isfinite(values)]
+    held = values[values <= params.held_deg]
+    if not held.size:
+        return params.held_deg
+    line, creep = params.held_deg, float(held.max())
+    ceiling = min(held_ceiling_deg(params), params.max_deg)
+    for v in values[values > params.held_deg]:
+        if v > ceiling or v > params.creep_ratio * max(creep, 1e-9):
+            break
+        line = creep = float(v)
+    return line
+
+
 def classify(
     pitch_deg: FloatArray,
     points: FloatArray,
@@ -132,8 +180,9 @@ def classify(
 ) -> list[str]:
     """``held`` (in the dead zone), ``pitched`` (|d| = d0 / cos), ``limited`` (a bound only)."""
     out = []
+    line = held_threshold(pitch_deg, params)
     for p, point, u in zip(np.abs(pitch_deg), points, toward, strict=True):
-        if p <= params.held_deg:
+        if p <= line:
             out.append("held")
         elif p > params.max_deg or (
             geometry is not None and p >= geometry.table_deg(point, u) - params.table_margin_deg
@@ -308,6 +357,7 @@ def _l1_point(
 
 __all__ = [
     "G_MPS2",
+    "HELD_RULES",
     "TWIN_FRICTION_TORQUE_NM",
     "Geometry",
     "PivotFit",
@@ -315,4 +365,6 @@ __all__ = [
     "classify",
     "fit_pivot",
     "fit_pivot_nd",
+    "held_ceiling_deg",
+    "held_threshold",
 ]

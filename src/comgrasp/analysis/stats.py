@@ -68,7 +68,10 @@ def mean_ci(values: npt.ArrayLike, *, level: float = 0.95, min_n: int = 3) -> Me
 
 
 def wilson_interval(successes: int, n: int, *, level: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (well behaved at 0%, 100% and small N)."""
+    """Wilson score interval of a binomial proportion (well behaved at 0%, 100% and small N).
+
+    At 0 successes the lower end is exactly 0 and at n successes the upper end exactly 1 (the
+    formula's centre - half cancels there only up to rounding, e.g. 5.6e-17)."""
     if n <= 0 or not (0 <= successes <= n):
         msg = f"need 0 <= successes <= n and n > 0, got successes={successes}, n={n}"
         raise ValueError(msg)
@@ -77,7 +80,9 @@ def wilson_interval(successes: int, n: int, *, level: float = 0.95) -> tuple[flo
     z2n = z * z / n
     centre = (p + z2n / 2.0) / (1.0 + z2n)
     half = z * math.sqrt(p * (1.0 - p) / n + z2n / (4.0 * n)) / (1.0 + z2n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)
+    hi = 1.0 if successes == n else min(1.0, centre + half)
+    return (lo, hi)
 
 
 @dataclass(frozen=True, slots=True)

@@ -264,6 +264,10 @@ def learning(
     replays = replay_learning(ts, alpha=alpha, gamma=gamma)
     done = learning_history(replays, ts.trials)
     q_rows, sessions = list(done.q_table), list(done.sessions)
+    remade = _policy_choices(paths, ts.configs)
+    for s in sessions:
+        if s["session"] in remade:
+            s["policy_choices"] = dict(zip(("remade", "of"), remade[s["session"]], strict=True))
     if out is not None:
         frame = done.frame()
         if out.suffix == ".csv":
@@ -291,9 +295,37 @@ def learning(
             f"best={s['best']} (Q={_fmt(s['best_q'], '.4f')}), "
             + _q_difference(s["max_abs_diff_logged_q"], changed)
         )
+        if s["session"] in remade:
+            same, total = remade[s["session"]]
+            typer.echo(
+                f"  policy identify re-run on the logged outcomes: {same} of "
+                f"{counted(total, 'training choice')} re-made"
+                + ("" if same == total else " (the policy or its inputs changed)")
+            )
     for r in q_rows:
         typer.echo(f"  {r['state']}  a={r['action']}  Q={r['q']:.4f}  visits={r['visits']}")
     _echo_missing(ts.missing)
+
+
+def _policy_choices(paths: list[Path], configs: dict[str, Any]) -> dict[str, tuple[int, int]]:
+    """Per session directory recorded with ``policy identify``: (re-made, choices) of the
+    policy re-run on its logged outcomes (tables hold no candidate offsets: left out)."""
+    from comgrasp.analysis.policy_identify import params_of, replay_session_choices
+
+    wanted = {n for n, c in configs.items() if params_of(c.get("policy")) is not None}
+    if not wanted:
+        return {}
+    from comgrasp.analysis.session import open_session
+
+    out: dict[str, tuple[int, int]] = {}
+    for path in paths:
+        if not path.is_dir():
+            continue
+        session = open_session(path)
+        params = params_of(session.config.get("policy"))
+        if session.name in wanted and params is not None:
+            out[session.name] = replay_session_choices(session, params)
+    return out
 
 
 def _q_difference(diff: float | None, changed: list[str]) -> str:
@@ -396,10 +428,21 @@ def com(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the bootstrap generator.")] = 0,
     n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
+    held_rule: Annotated[
+        str,
+        typer.Option(
+            "--held-rule",
+            help="fixed (held at |pitch| <= 2 deg) | evidence (from this session's creep).",
+        ),
+    ] = "fixed",
     allow_damaged: AllowDamaged = False,
 ) -> None:
     """Centre-of-mass estimate per session in mm, the frame its numbers are in, and the
     truth where the twin knows it (--json: metres, as stored)."""
+    from comgrasp.analysis.com_model import HELD_RULES
+
+    if held_rule not in HELD_RULES:
+        raise ReplayError(f"--held-rule {held_rule!r}: must be one of {', '.join(HELD_RULES)}")
     require_inputs(paths)
     import numpy as np
 
@@ -414,6 +457,7 @@ def com(
             configs=ts.configs,
             rng=np.random.default_rng(seed),
             n_boot=n_boot,
+            held_rule=None if held_rule == "fixed" else held_rule,
         )
     except ValueError as err:
         raise ReplayError(str(err)) from None

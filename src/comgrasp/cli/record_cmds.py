@@ -59,8 +59,14 @@ def _twin_config(**kwargs: Any) -> Any:
 
         known = validation_grasps(grasps_file, kwargs["object_id"])
         kwargs.update(grasps=known, strategy=known.strategy, trials=0)
+    exploration = kwargs.pop("policy_name", "epsilon_greedy")
     return TwinConfig(
-        policy=policy, qlearning=qlearning, stability=stability, reward=reward, **kwargs
+        policy=policy,
+        qlearning=qlearning,
+        stability=stability,
+        reward=reward,
+        exploration=exploration,
+        **kwargs,
     )
 
 
@@ -105,6 +111,8 @@ def check_record_options(
     gamma: float,
     bootstrap: str,
     training: bool = True,
+    policy_name: str = "epsilon_greedy",
+    state_yaw_bins: str = "floor",
 ) -> None:
     """Refuse bad ``record`` options at once (RecorderError, one line naming the flag).
 
@@ -120,6 +128,8 @@ def check_record_options(
         "--compression": (compression, ("none", "lz4", "zstd")),
         "--placement": (placement, ("default", "random")),
         "--bootstrap": (bootstrap, ("same_state", "terminal")),
+        "--policy": (policy_name, ("epsilon_greedy", "identify")),
+        "--state-yaw-bins": (state_yaw_bins, ("floor", "centred")),
     }
     for flag, (choice, allowed) in choices.items():
         if choice not in allowed:
@@ -135,6 +145,8 @@ def check_record_options(
             bad(flag, value, "must lie in [0, 1]")
     if not 0.0 < epsilon_decay <= 1.0:
         bad("--epsilon-decay", epsilon_decay, "must lie in (0, 1]")
+    if policy_name == "identify" and strategy != wk.STRATEGY_MAJOR_AXIS:
+        bad("--policy", policy_name, "chooses offsets along the major axis: --strategy major-axis")
     if not 0.0 < alpha <= 1.0:
         bad("--alpha", alpha, "must lie in (0, 1]")
     if not 0.0 <= gamma <= 1.0:
@@ -339,6 +351,18 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
                 help="Validate exported grasps (comgrasp grasps export) on new placements.",
             ),
         ] = None,
+        policy_name: Annotated[
+            str,
+            typer.Option(
+                "--policy",
+                help="epsilon_greedy (the seed's) | identify (bisects the CoM, then exploits; "
+                "major-axis).",
+            ),
+        ] = "epsilon_greedy",
+        state_yaw_bins: Annotated[
+            str,
+            typer.Option("--state-yaw-bins", help="floor (the seed's 45-degree bins) | centred."),
+        ] = "floor",
     ) -> None:
         """Record a session: candidates, epsilon-greedy trials, validation of the best action."""
         if ros2:
@@ -365,6 +389,8 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
             "alpha": alpha,
             "gamma": gamma,
             "bootstrap": bootstrap,
+            "policy_name": policy_name,
+            "state_yaw_bins": state_yaw_bins,
         }
         check_record_options(**options, training=grasps_file is None)
         from comgrasp.sim.cell import run_twin_session

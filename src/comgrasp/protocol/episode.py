@@ -25,6 +25,14 @@ from comgrasp import wellknown as wk
 from comgrasp.analysis.perception import ObjectModel
 from comgrasp.analysis.perception_params import PerceptionParams
 from comgrasp.analysis.policy import EpsilonGreedyPolicy, EpsilonSchedule
+from comgrasp.analysis.policy_identify import (
+    POLICIES,
+    POLICY_EPSILON_GREEDY,
+    POLICY_IDENTIFY,
+    IdentifyParams,
+    Observation,
+)
+from comgrasp.analysis.policy_identify import choose as identify_choose
 from comgrasp.analysis.qlearning import QLearningParams, QTable
 from comgrasp.analysis.reward import RewardConstants, compute_reward
 from comgrasp.analysis.scene_perception import (
@@ -41,7 +49,13 @@ from comgrasp.analysis.tf_buffer import TfBuffer
 from comgrasp.errors import ComgraspError
 from comgrasp.grasping.candidates import candidate_matrix
 from comgrasp.grasping.knowledge import ObjectGrasps, candidates_on_placement, key_of_candidate
-from comgrasp.grasping.state_keys import GRID_ACTION_SLOT, grid_key, major_axis_key
+from comgrasp.grasping.state_keys import (
+    GRID_ACTION_SLOT,
+    YAW_BINS_FLOOR,
+    check_yaw_bins,
+    grid_key,
+    major_axis_key,
+)
 from comgrasp.grasping.validation import CandidateCheck, CellValidator, plan_candidates
 from comgrasp.msgs import typestore
 from comgrasp.protocol.cell import Capture, Cell
@@ -93,10 +107,22 @@ class ProtocolSettings:
     perception: PerceptionParams
     object_pose_source: str = SOURCE_PERCEPTION
     grasps: ObjectGrasps | None = None  # exported grasps: validate them only
+    #: The exploration: the seed's epsilon-greedy, or ``identify``
+    #: (:mod:`comgrasp.analysis.policy_identify`, major-axis only) with ``identify``'s params.
+    exploration: str = POLICY_EPSILON_GREEDY
+    identify: IdentifyParams = dataclasses.field(default_factory=IdentifyParams)
+    state_yaw_bins: str = YAW_BINS_FLOOR  # grasping.state_keys: "floor" (seed) | "centred"
 
     def __post_init__(self) -> None:
         check_strategy(self.strategy)
         check_pose_source(self.object_pose_source)
+        check_yaw_bins(self.state_yaw_bins)
+        if self.exploration not in POLICIES:
+            msg = f"policy must be one of {POLICIES}, got {self.exploration!r}"
+            raise ValueError(msg)
+        if self.exploration == POLICY_IDENTIFY and self.strategy != wk.STRATEGY_MAJOR_AXIS:
+            msg = "policy identify chooses offsets along the major axis: strategy major-axis"
+            raise ValueError(msg)
 
 
 @dataclass(frozen=True, eq=False)
@@ -156,8 +182,9 @@ def state_key(settings: ProtocolSettings, candidate: GraspCandidate, reference_y
             candidate.cell_j,
             candidate.nx,
             candidate.ny,
+            yaw_bins=settings.state_yaw_bins,
         )
-    return major_axis_key(settings.object_id, reference_yaw)
+    return major_axis_key(settings.object_id, reference_yaw, yaw_bins=settings.state_yaw_bins)
 
 
 def select_best(strategy: str, logs: Sequence[TrialLog]) -> Any:
@@ -410,7 +437,9 @@ class EpisodeProtocol:
         start = cell.now_ns()
         trial = rec.begin_trial(episode=episode, phase=phase, stamp_ns=start)
         q_values = self._q_values(states)
-        if forced is None:
+        if forced is None and cfg.exploration == POLICY_IDENTIFY:
+            index, epsilon, explored = self._identify(episode, candidates, base_from_object_est)
+        elif forced is None:
             allowed = None if grid else [c.index for c in candidates if c.is_valid]
             choice = self.policy.choose(q_values, allowed)
             index, epsilon, explored = choice.index, choice.epsilon, choice.explored
@@ -472,6 +501,26 @@ class EpisodeProtocol:
         self.trial += 1
         if self.progress is not None:
             self.progress(self.trial, self.total, f"{phase} trial {trial}: {outcome.regime}")
+
+    def _identify(
+        self, episode: int, candidates: Sequence[GraspCandidate], base_from_object: FloatArray
+    ) -> tuple[int, float, bool]:
+        """The identify policy's choice from this episode's training outcomes so far: the
+        pitch signed by the gripper's direction along the axis (com._axis_side's rule)."""
+        allowed = [c.index for c in candidates if c.is_valid]
+        if not allowed:
+            msg = f"episode {episode}: no valid candidate to choose from"
+            raise ProtocolError(msg)
+        yaw = object_frame_grasp(candidates[allowed[0]], base_from_object)[2]
+        side = 1.0 if abs(math.cos(yaw)) < 0.5 else -math.copysign(1.0, math.cos(yaw))
+        seen = [
+            Observation(log.action, side * log.outcome.delta_theta_deg)
+            for log in self.logs
+            if log.episode == episode and log.phase == wk.PHASE_TRAIN and log.outcome.valid
+        ]
+        offsets = [c.offset_m for c in candidates]
+        pick = identify_choose(offsets, allowed, seen, self.settings.identify)
+        return pick.index, 0.0, pick.step != "exploit"
 
     def _motion(self, episode: int, trial: int, check: CandidateCheck, start: int) -> _Executed:
         """SAFE, GRASP, close, look, lift, look, release: the cell's readings of one grasp."""

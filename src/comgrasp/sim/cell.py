@@ -24,6 +24,7 @@ from comgrasp import __version__
 from comgrasp import wellknown as wk
 from comgrasp.analysis.perception_params import PerceptionParams
 from comgrasp.analysis.policy import EpsilonSchedule
+from comgrasp.analysis.policy_identify import POLICY_EPSILON_GREEDY, IdentifyParams
 from comgrasp.analysis.qlearning import QLearningParams
 from comgrasp.analysis.reward import RewardConstants
 from comgrasp.analysis.scene_perception import (
@@ -35,6 +36,7 @@ from comgrasp.analysis.scene_perception import (
 from comgrasp.analysis.stability_params import StabilityParams
 from comgrasp.grasping.geometry import principal_axes
 from comgrasp.grasping.knowledge import ObjectGrasps
+from comgrasp.grasping.state_keys import YAW_BINS_FLOOR
 from comgrasp.protocol.cell import Capture
 from comgrasp.protocol.episode import (
     EpisodeProtocol,
@@ -128,6 +130,9 @@ class TwinConfig:
     object_pose_source: str = SOURCE_PERCEPTION  # "perception" | "ground_truth"
     distractors: bool = True  # other catalogue geometries in the perception database
     grasps: ObjectGrasps | None = None  # exported grasps: validate them only, no training
+    exploration: str = POLICY_EPSILON_GREEDY  # "epsilon_greedy" (seed) | "identify"
+    identify: IdentifyParams = field(default_factory=IdentifyParams)
+    state_yaw_bins: str = YAW_BINS_FLOOR  # "floor" (seed) | "centred"
 
     def __post_init__(self) -> None:
         check_strategy(self.strategy)
@@ -151,6 +156,7 @@ class TwinConfig:
             msg = f"compression must be none, lz4 or zstd, got {self.compression!r}"
             raise ValueError(msg)
         check_pose_source(self.object_pose_source)
+        self.settings()  # the protocol's own checks (policy, yaw bins) at once
         if self.grasps is not None:
             if self.grasps.object_id != self.object_id:
                 msg = f"the grasps are for {self.grasps.object_id!r}, the session's object is "
@@ -181,6 +187,9 @@ class TwinConfig:
             perception=self.perception,
             object_pose_source=self.object_pose_source,
             grasps=self.grasps,
+            exploration=self.exploration,
+            identify=self.identify,
+            state_yaw_bins=self.state_yaw_bins,
         )
 
     def to_config(self) -> dict[str, Any]:
@@ -197,7 +206,7 @@ class TwinConfig:
             "placement": self.placement,
             "placement_jitter_m": self.placement_jitter_m,
             "placement_jitter_deg": self.placement_jitter_deg,
-            "policy": dataclasses.asdict(self.policy),
+            "policy": self._policy_config(),
             "qlearning": {
                 "alpha": self.qlearning.alpha,
                 "gamma": self.qlearning.gamma,
@@ -224,7 +233,17 @@ class TwinConfig:
                 ),
             },
             **({} if self.grasps is None else {"grasps": self.grasps.to_dict()}),
+            # written only where not the seed's, so the seed's configs keep their bytes
+            **({} if self.state_yaw_bins == YAW_BINS_FLOOR else {"state_yaw_bins": "centred"}),
         }
+
+    def _policy_config(self) -> dict[str, Any]:
+        """The config's ``policy``: the epsilon schedule, plus the name and parameters of
+        any other exploration (absent: the seed's epsilon-greedy)."""
+        out: dict[str, Any] = dataclasses.asdict(self.policy)
+        if self.exploration != POLICY_EPSILON_GREEDY:
+            out = {"name": self.exploration, **out, **self.identify.to_dict()}
+        return out
 
 
 @dataclass(frozen=True)
