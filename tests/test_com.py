@@ -81,8 +81,17 @@ def test_axis_not_identifiable_cases() -> None:
     far = estimate_com_axis(x, _pivot_pitch(-0.1, x, rng, limit_deg=30.0), rng=rng)
     assert not far.identifiable and far.com_offset_m is None and "contradict" in far.reason
     assert far.bound == "upper" and far.upper_bound_m == pytest.approx(-0.04)
-    few = estimate_com_axis([0.0, 0.01], [1.0, 2.0], rng=rng)
-    assert not few.identifiable and ">= 3" in few.reason
+    few = estimate_com_axis([0.0], [1.0], rng=rng)
+    assert not few.identifiable and ">= 2" in few.reason
+    # with the object's extent, a contradicted model still leaves the signs' interval on it
+    geo = Geometry.along_axis(-0.15, 0.15, 0.1)
+    on = estimate_com_axis(x, _pivot_pitch(-0.1, x, rng, limit_deg=30.0), rng=rng, geometry=geo)
+    assert "contradict" in on.reason and on.interval_source == "sign bracket"
+    assert on.ci_m == pytest.approx((-0.15, -0.04))
+    assert on.to_json()["interval_source"] == "sign bracket"
+    # two measured trials at two offsets: an interval, never nothing
+    two = estimate_com_axis([-0.04, 0.04], [-20.0, 20.0], rng=rng, geometry=geo)
+    assert two.ci_m is not None and two.ci_m[0] < 0.0 < two.ci_m[1]
     with pytest.raises(TypeError, match="Generator"):
         estimate_com_axis(x, x, rng=None)  # type: ignore[arg-type]
 

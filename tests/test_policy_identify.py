@@ -67,3 +67,16 @@ def test_replay_and_config() -> None:
     assert actions[-1] == 2 and len(set(actions)) < 5
     assert params_of({"name": "identify", "held_deg": 3.0, "repeats": 1}) == IdentifyParams(3.0, 1)
     assert params_of({"epsilon": 1.0}) is None
+
+
+def test_the_session_config_names_a_non_default_policy_and_yaw_bins_only() -> None:
+    from comgrasp.sim.cell import TwinConfig
+
+    seed = TwinConfig().to_config()
+    assert "name" not in seed["policy"] and "state_yaw_bins" not in seed  # the seed's bytes
+    cfg = TwinConfig(exploration="identify", state_yaw_bins="centred").to_config()
+    assert cfg["policy"]["name"] == "identify" and cfg["state_yaw_bins"] == "centred"
+    assert params_of(cfg["policy"]) == IdentifyParams()
+    assert TwinConfig(state_yaw_bins="centred").settings().state_yaw_bins == "centred"
+    with pytest.raises(ValueError, match="major axis"):
+        TwinConfig(exploration="identify", strategy="grid")

@@ -214,7 +214,12 @@ def describe_estimate(
                 f"and {_at(est.upper_bound_m, obj)}"
             )
         if est.ci_m is not None:
-            found.append(f"the pivot model allows {_span_at(est.ci_m, obj)}")
+            who = (
+                "the pivot model allows"
+                if est.interval_source == "pivot model"
+                else "the pivot model is contradicted; the tilts' directions on the object allow"
+            )
+            found.append(f"{who} {_span_at(est.ci_m, obj)}")
         known = "; ".join(found)
         known = f" What is known: {known}." if known else ""
         return (

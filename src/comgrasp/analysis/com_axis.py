@@ -9,7 +9,7 @@ one-sided bound where only one side pitched. The Theil-Sen line of pitch against
 (``crossing_m``, its bootstrap ``bootstrap_ci_m``) is kept for comparison: a line through a
 dead zone is biased, and its bootstrap measures sampling noise, not that bias.
 
-Not identifiable (no point, a reason instead) with fewer than 3 measured trials or 2
+Not identifiable (no point, a reason instead) with fewer than 2 measured trials or 2
 offsets, when the pitch signs disagree, when no offset pitched short of a limit (held or
 stopped by the table: the magnitudes say nothing of the arm), or with one pitched offset and
 no d0 prior. docs/stability.md, "CoM", has the calibration against the twin.
@@ -60,6 +60,9 @@ class AxisComEstimate:
     model_bounds_m: tuple[float | None, float | None] | None = None
     dead_zone_m: float | None = None
     offset_classes: tuple[tuple[float, str], ...] = ()
+    #: Where ``ci_m`` comes from: the pivot model, or (the model contradicted) the sign
+    #: bracket inside the object's extent.
+    interval_source: str = "pivot model"
 
     def to_json(self) -> dict[str, Any]:
         """Plain dict for ``comgrasp com --json``."""
@@ -74,6 +77,9 @@ class AxisComEstimate:
             "reason": self.reason,
             "com_offset_m": self.com_offset_m,
             "ci_m": _lst(self.ci_m),
+            **(
+                {} if self.interval_source == "pivot model" else {"interval_source": "sign bracket"}
+            ),
             "model_bounds_m": None if self.model_bounds_m is None else list(self.model_bounds_m),
             "dead_zone_m": self.dead_zone_m,
             "offset_classes": [[x, k] for x, k in self.offset_classes],
@@ -172,8 +178,8 @@ def estimate_com_axis(
             fields["error_m"] = point - truth_offset_m
         return AxisComEstimate(identifiable=point is not None, reason=reason, **fields)
 
-    if n < 3:
-        return result(f"needs >= 3 trials with a measured pitch, has {n}")
+    if n < 2:
+        return result(f"needs >= 2 trials with a measured pitch, has {n}")
     if np.unique(x).size < 2:
         return result("needs trials at >= 2 distinct offsets")
     res = sps.theilslopes(y, x, alpha=level)
@@ -221,6 +227,14 @@ def estimate_com_axis(
         if lo is not None and hi is not None:
             info["ci_m"] = (lo, hi)
         info["model_bounds_m"] = (lo, hi)
+    if "ci_m" not in info and geometry is not None:
+        # the model is contradicted: the signs alone, inside the object's extent
+        ext = geometry.bounds()[0]
+        lo = ext[0] if lower is None else max(lower, ext[0])
+        hi = ext[1] if upper is None else min(upper, ext[1])
+        if lo < hi and (lower is not None or upper is not None):
+            info["ci_m"] = (lo, hi)
+            info["interval_source"] = "sign bracket"
     if fit.point_m is None:
         return result(fit.reason)
     point = fit.point_m[0]

@@ -234,11 +234,31 @@ def _split_plane(
     if fit is None:
         empty = roi_points[:0]
         return empty, roi_points, FLAG_NO_PLANE
-    inliers = roi_points[fit.inliers]
-    outliers = roi_points[~fit.inliers]
+    mask = fit.inliers
+    if params.refit_slab_m > 0.0:
+        mask = refit_slab(roi_points, fit.coefficients, params.refit_slab_m)
+    inliers = roi_points[mask]
+    outliers = roi_points[~mask]
     if len(inliers) < params.min_plane_points:
         return inliers, outliers, FLAG_NO_PLANE
     return inliers, outliers, ""
+
+
+def refit_slab(
+    points: FloatArray, coefficients: tuple[float, float, float, float], slab_m: float
+) -> npt.NDArray[np.bool_]:
+    """Inliers of the plane refitted (least squares) to the points within ``slab_m`` of a
+    first plane, selected again within ``slab_m`` of the refit: a face seen at a steep turn
+    carries a fringe of edge points inside the 3 mm slab that tilts the first plane."""
+    normal = np.asarray(coefficients[:3], dtype=np.float64)
+    near = np.abs(points @ normal + coefficients[3]) <= slab_m
+    if np.count_nonzero(near) < 3:
+        return near
+    sel = points[near]
+    centre = sel.mean(axis=0)
+    _, _, vt = np.linalg.svd(sel - centre, full_matrices=False)
+    refit = vt[2]
+    return np.asarray(np.abs((points - centre) @ refit) <= slab_m, dtype=np.bool_)
 
 
 def _phase_plane(

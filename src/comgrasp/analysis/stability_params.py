@@ -83,6 +83,11 @@ class StabilityParams:
     ambiguity_ratio: float = 0.5
     #: ...when the two normals are at least this far apart.
     ambiguity_angle_deg: float = 20.0
+    #: Not in the seed: > 0 refits each phase's plane on the points within this distance
+    #: of the first RANSAC plane (a tighter slab after the first pass; docs/stability.md,
+    #: "Strongly turned trials"); 0, the default, is the seed's single pass. Stored in a
+    #: config only where set, so the seed's configs keep their bytes.
+    refit_slab_m: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -167,6 +172,10 @@ class StabilityParams:
                 f"ambiguity_angle_deg must be in (0, 90], got {self.ambiguity_angle_deg}",
             ),
             (
+                self.refit_slab_m >= 0.0,
+                f"refit_slab_m must be >= 0 (0: off), got {self.refit_slab_m}",
+            ),
+            (
                 self.sor_scope in SOR_SCOPES,
                 f"sor_scope must be one of {list(SOR_SCOPES)}, got {self.sor_scope!r}",
             ),
@@ -176,8 +185,12 @@ class StabilityParams:
                 raise ValueError(msg)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain dict of every field (what the session config stores under ``stability``)."""
-        return asdict(self)
+        """Plain dict of every field (what the session config stores under ``stability``);
+        the settings beyond the seed (``refit_slab_m``) only where they are set."""
+        out = asdict(self)
+        if out["refit_slab_m"] == 0.0:
+            del out["refit_slab_m"]
+        return out
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any] | None) -> StabilityParams:
