@@ -13,11 +13,12 @@ import argparse
 import json
 import math
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 from rich.progress import Progress
 
-from comgrasp.sim.policy_study import run_study, summary
+from comgrasp.sim.policy_study import SessionOutcome, run_study, summary
 
 #: The full protocol: 5 major-axis objects x 10 seeds no test or document uses.
 OBJECTS = ("bar_a_left", "bar_a_right", "handle_b_left", "handle_b_right", "hammer_a")
@@ -31,6 +32,7 @@ def main() -> None:
     parser.add_argument("--objects", default=",".join(OBJECTS))
     parser.add_argument("--seeds", default=f"{SEEDS[0]}-{SEEDS[-1]}", help="A-B or a,b,c")
     parser.add_argument("--out", type=Path, default=None, help="JSON lines per session")
+    parser.add_argument("--plot", type=Path, default=None, help="PNG: sessions reached by trial")
     args = parser.parse_args()
     objects = ["bar_a_left"] if args.quick else args.objects.split(",")
     if args.quick:
@@ -56,12 +58,47 @@ def main() -> None:
     table = summary(outcomes)
     for policy, entry in table.items():
         print(policy, json.dumps(entry))
-    eg = table["epsilon_greedy"]["median_trials_to_best"]
-    idf = table["identify"]["median_trials_to_best"]
-    ratio = eg / idf if math.isfinite(eg) and math.isfinite(idf) and idf > 0 else math.nan
-    print(f"trials to a validated a* (median): epsilon-greedy {eg}, identify {idf}")
-    print(f"ratio epsilon-greedy / identify: {ratio:.2f}")
-    print(json.dumps({"bench": "policy", "ratio": ratio, "summary": table}))
+    ratios = {}
+    for what in ("trials_to_best", "trials_to_separated"):
+        eg = table["epsilon_greedy"][f"median_{what}"]
+        idf = table["identify"][f"median_{what}"]
+        ok = math.isfinite(eg) and math.isfinite(idf) and idf > 0
+        ratios[what] = eg / idf if ok else math.nan
+        print(f"{what} (median): epsilon-greedy {eg}, identify {idf}")
+    ratio = ratios["trials_to_best"]
+    print(f"ratio epsilon-greedy / identify (trials to a validated a*): {ratio:.2f}")
+    print(f"ratio, a* also told apart from its ties: {ratios['trials_to_separated']:.2f}")
+    if args.plot is not None:
+        _plot(outcomes, args.plot)
+    print(json.dumps({"bench": "policy", "ratio": ratio, "ratios": ratios, "summary": table}))
+
+
+def _plot(outcomes: Sequence[SessionOutcome], path: Path) -> None:
+    """Share of sessions whose a* is the nearest-CoM candidate (validated; and told apart
+    from its ties) after each number of training trials, per policy."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), sharey=True)
+    titles = ("a* nearest the CoM, validated", "... and told apart from its ties")
+    for ax, what, title in zip(
+        axes, ("trials_to_best", "trials_to_separated"), titles, strict=True
+    ):
+        for policy, style in (("epsilon_greedy", "--"), ("identify", "-")):
+            got = [getattr(o, what) for o in outcomes if o.policy == policy]
+            xs = list(range(26))
+            ys = [sum(c is not None and c <= x for c in got) / max(len(got), 1) for x in xs]
+            ax.step(xs, ys, style, where="post", label=policy.replace("_", "-"))
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("training trials")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("share of sessions")
+    axes[0].legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -262,7 +262,14 @@ def _evidence(est: AxisComEstimate) -> str:
     if est.ci_m is not None:
         return ""
     if not est.offset_classes:
-        return f" Evidence: {est.n} measured trial(s), no distinct offset to fit."
+        span = est.offset_range_m
+        if est.n == 0 or span is None:
+            return " Evidence: no trial with a measured pitch."
+        if span[0] == span[1]:
+            where = f"all at one offset, {_mm(span[0])} mm"
+        else:
+            where = f"at offsets from {_mm(span[0])} to {_mm(span[1])} mm"
+        return f" Evidence: {est.n} measured trial(s), {where}."
     items = ", ".join(f"{_mm(x)} mm {kind}" for x, kind in est.offset_classes)
     return f" Evidence: {est.n} measured trial(s) at {len(est.offset_classes)} offset(s) ({items})."
 

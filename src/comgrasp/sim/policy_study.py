@@ -34,6 +34,8 @@ class SessionOutcome:
     seed: int
     policy: str
     trials_to_best: int | None
+    #: ... and told apart from every other tried candidate (no Wilson overlap, seed 5.2)
+    trials_to_separated: int | None
     width_mm: dict[int, float]
     covered: dict[int, bool | None]
     success_rate: float
@@ -47,6 +49,7 @@ class SessionOutcome:
             "seed": self.seed,
             "policy": self.policy,
             "trials_to_best": self.trials_to_best,
+            "trials_to_separated": self.trials_to_separated,
             "width_mm": {str(k): v for k, v in self.width_mm.items()},
             "covered": {str(k): v for k, v in self.covered.items()},
             "success_rate": self.success_rate,
@@ -109,10 +112,12 @@ def analyse(path: Path, object_id: str, seed: int, policy: str) -> SessionOutcom
         if truth is None or not valid
         else min(valid, key=lambda c: abs(c["offset_m"] - truth))["action"]
     )
-    bests: list[Any] = [
-        summarize(train.head(t), by="action", phase="train").best
-        for t in range(1, train.height + 1)
-    ]
+    bests: list[Any] = []
+    alone: list[bool] = []
+    for t in range(1, train.height + 1):
+        stats = summarize(train.head(t), by="action", phase="train")
+        bests.append(stats.best)
+        alone.append(not stats.indistinguishable)
     final = None if not bests or bests[-1] is None else int(bests[-1])
     val = trials.filter(pl.col("phase") == "validate")
     validated = val.height > 0 and _share_stable(val) >= VALIDATED_SHARE
@@ -122,9 +127,15 @@ def analyse(path: Path, object_id: str, seed: int, policy: str) -> SessionOutcom
         while t > 0 and bests[t - 1] == nearest:
             t -= 1
         reached = t + 1
+    separated: int | None = None
+    if reached is not None and alone[-1]:
+        t = len(bests)
+        while t > 0 and bests[t - 1] == nearest and alone[t - 1]:
+            t -= 1
+        separated = t + 1
     success = _share_stable(train) if train.height else math.nan
     return SessionOutcome(
-        object_id, seed, policy, reached, widths, covered, success, nearest, final
+        object_id, seed, policy, reached, separated, widths, covered, success, nearest, final
     )
 
 
@@ -161,14 +172,17 @@ def summary(outcomes: Sequence[SessionOutcome]) -> dict[str, dict[str, Any]]:
     out: dict[str, dict[str, Any]] = {}
     for policy in dict.fromkeys(o.policy for o in outcomes):
         rows = [o for o in outcomes if o.policy == policy]
-        counts = sorted(math.inf if o.trials_to_best is None else o.trials_to_best for o in rows)
-        med = float(np.median(counts)) if counts else math.nan
-        entry: dict[str, Any] = {
-            "sessions": len(rows),
-            "median_trials_to_best": med,
-            "reached": sum(o.trials_to_best is not None for o in rows),
-            "success_rate": float(np.mean([o.success_rate for o in rows])),
-        }
+        entry: dict[str, Any] = {"sessions": len(rows)}
+        for what in ("trials_to_best", "trials_to_separated"):
+            got = [getattr(o, what) for o in rows]
+            counts = sorted(math.inf if c is None else c for c in got)
+            entry[f"median_{what}"] = float(np.median(counts)) if counts else math.nan
+            entry[f"reached_{what}"] = sum(c is not None for c in got)
+        entry.update(
+            {
+                "success_rate": float(np.mean([o.success_rate for o in rows])),
+            }
+        )
         for n in CHECKPOINTS:
             judged = [o.covered[n] for o in rows if o.covered[n] is not None]
             widths = [o.width_mm[n] for o in rows if math.isfinite(o.width_mm[n])]
