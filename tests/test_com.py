@@ -418,9 +418,14 @@ def test_held_threshold_rules() -> None:
     assert held_threshold([0.3, 1.1, 15.0, 32.0], evidence) == 2.0
     # nothing clearly held: no creep to go by
     assert held_threshold([3.0, 12.0], evidence) == 2.0
-    # creep may continue, never past the turn a held class cannot contradict (26.8 deg)
+    # grid tee_a seed 7001: 23.5 mm from the CoM (d0 ~35 mm) crept 2.44 deg, the pivots 24+
+    assert held_threshold([0.0, 0.42, 2.44, 24.49, 34.24], evidence) == pytest.approx(2.44)
+    # no gap of at least creep_ratio between creep and pivot: the line stays
+    assert held_threshold([1.9, 3.5, 6.0, 11.0, 21.0, 40.0], evidence) == 2.0
+    # never past the turn a held class cannot contradict (26.8 deg)
     assert held_ceiling_deg(fixed) == pytest.approx(26.77, abs=0.01)
-    assert held_threshold([1.9, 3.5, 6.0, 11.0, 21.0, 40.0], evidence) == pytest.approx(21.0)
+    assert held_threshold([1.0, 2.5, 26.0], evidence) == pytest.approx(2.5)
+    assert held_threshold([1.0, 20.0, 30.0, 40.0], evidence) == 2.0
     with pytest.raises(ValueError, match="held_rule"):
         PivotParams(held_rule="adaptive")
 

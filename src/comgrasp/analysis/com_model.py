@@ -55,8 +55,8 @@ class PivotParams:
     #: How the held / pitched line is drawn: ``fixed`` (at ``held_deg``) or ``evidence``
     #: (:func:`held_threshold`: from the creep this session's clearly held grasps show).
     held_rule: str = "fixed"
-    #: ``evidence``: a grasp within this factor of the largest creep already counted as
-    #: held continues the creep (creep grows smoothly with the arm; a pivot jumps).
+    #: ``evidence``: the smallest ratio between consecutive |pitch| values that counts as
+    #: the gap between creep and pivot (:func:`held_threshold`).
     creep_ratio: float = 2.0
 
     def __post_init__(self) -> None:
@@ -151,10 +151,14 @@ def held_ceiling_deg(params: PivotParams) -> float:
 def held_threshold(pitch_deg: npt.ArrayLike, params: PivotParams) -> float:
     """The |pitch| at or below which a grasp counts as held, for these grasps' pitches.
 
-    ``fixed``: ``held_deg``. ``evidence``: from the session's own grasps: starting from the
-    creep of the clearly held ones (|pitch| <= ``held_deg``), each larger |pitch| within
-    ``creep_ratio`` times the largest creep so far joins the creep, up to
-    :func:`held_ceiling_deg`; with no clearly held grasp the line stays at ``held_deg``."""
+    ``fixed``: ``held_deg``. ``evidence``: from the session's own grasps. Creep and pivot
+    are told apart by a gap: a held grasp creeps a few degrees at most, growing smoothly as
+    the arm nears d0, while a pivot settles at acos(d0 / |d|), already 8 deg at 1 % beyond
+    d0. Above the largest clearly held |pitch| (<= ``held_deg``), the line goes to the
+    lower end of the widest gap (by ratio, at least ``creep_ratio``) between consecutive
+    |pitch| values up to :func:`held_ceiling_deg` (the ceiling itself closing the list);
+    never below ``held_deg``. Without a clearly held grasp, or without such a gap, it stays
+    at ``held_deg``."""
     if params.held_rule == "fixed":
         return params.held_deg
     values = np.sort(np.abs(np.asarray(pitch_deg, dtype=np.float64)))
@@ -162,12 +166,14 @@ def held_threshold(pitch_deg: npt.ArrayLike, params: PivotParams) -> float:
     held = values[values <= params.held_deg]
     if not held.size:
         return params.held_deg
-    line, creep = params.held_deg, float(held.max())
     ceiling = min(held_ceiling_deg(params), params.max_deg)
-    for v in values[values > params.held_deg]:
-        if v > ceiling or v > params.creep_ratio * max(creep, 1e-9):
-            break
-        line = creep = float(v)
+    steps = [float(held.max()), *(float(v) for v in values if params.held_deg < v <= ceiling)]
+    steps.append(ceiling)
+    best_ratio, line = params.creep_ratio, params.held_deg
+    for low, high in zip(steps[:-1], steps[1:], strict=True):
+        ratio = high / max(low, 1e-3)
+        if ratio > best_ratio:
+            best_ratio, line = ratio, max(params.held_deg, low)
     return line
 
 

@@ -3,7 +3,7 @@
 docs/stability.md, "Strongly turned trials": at true turns of 25-60 degrees the seed's
 estimator errs by 2-3 degrees; this re-measures exactly those trials of recorded twin
 sessions under other stability settings (e.g. ``refit_slab_m=0.0015``) and reports the
-error |dtheta - truth| per setting and the trials it loses (unmeasured). Run as
+error |dtheta - (-pitch_true_deg)| per setting and the trials it loses (unmeasured). Run as
 ``python -m comgrasp.sim.turned_study SETTING... -- SESSION...``.
 """
 
@@ -56,8 +56,8 @@ def turned_errors(
             params = session_params(session, list(setting))
             task = TrialTask(file, int(trial), int(episode), session_seed(session), params)
             got = replay_trial_file(task).result.delta_theta_deg
-            if math.isfinite(got):
-                errors.append(abs(got - truth))
+            if math.isfinite(got):  # dtheta's truth is -pitch_true_deg (sim.accuracy)
+                errors.append(abs(got + truth))
             else:
                 lost += 1
         e = np.asarray(errors)
