@@ -21,6 +21,7 @@ interval covers the twin's truth (docs/stability.md has the coverage). Seed file
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -170,7 +171,7 @@ def held_threshold(pitch_deg: npt.ArrayLike, params: PivotParams) -> float:
     steps = [float(held.max()), *(float(v) for v in values if params.held_deg < v <= ceiling)]
     steps.append(ceiling)
     best_ratio, line = params.creep_ratio, params.held_deg
-    for low, high in zip(steps[:-1], steps[1:], strict=True):
+    for low, high in itertools.pairwise(steps):
         ratio = high / max(low, 1e-3)
         if ratio > best_ratio:
             best_ratio, line = ratio, max(params.held_deg, low)
