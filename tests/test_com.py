@@ -416,8 +416,11 @@ def test_held_threshold_rules() -> None:
     assert held_threshold([1.35, 2.16, 30.0], evidence) == pytest.approx(2.16)
     # bars: held 0-1.1 deg, pivots from 15 deg: the line stays where it was
     assert held_threshold([0.3, 1.1, 15.0, 32.0], evidence) == 2.0
-    # nothing clearly held: no creep to go by
-    assert held_threshold([3.0, 12.0], evidence) == 2.0
+    # grid hammer_a seed 7006: nothing below 2 deg, a 2.17 deg creep 17 mm from the CoM and
+    # one turn of 46 deg: the gap still tells creep from pivot
+    assert held_threshold([2.17, 46.47], evidence) == pytest.approx(2.17)
+    # a small gap is no evidence: the line stays
+    assert held_threshold([8.0, 14.0, 22.0], evidence) == 2.0
     # grid tee_a seed 7001: 23.5 mm from the CoM (d0 ~35 mm) crept 2.44 deg, the pivots 24+
     assert held_threshold([0.0, 0.42, 2.44, 24.49, 34.24], evidence) == pytest.approx(2.44)
     # no gap of at least creep_ratio between creep and pivot: the line stays

@@ -155,23 +155,24 @@ def held_threshold(pitch_deg: npt.ArrayLike, params: PivotParams) -> float:
     ``fixed``: ``held_deg``. ``evidence``: from the session's own grasps. Creep and pivot
     are told apart by a gap: a held grasp creeps a few degrees at most, growing smoothly as
     the arm nears d0, while a pivot settles at acos(d0 / |d|), already 8 deg at 1 % beyond
-    d0. Above the largest clearly held |pitch| (<= ``held_deg``), the line goes to the
-    lower end of the widest gap (by ratio, at least ``creep_ratio``) between consecutive
-    |pitch| values up to :func:`held_ceiling_deg` (the ceiling itself closing the list);
-    never below ``held_deg``. Without a clearly held grasp, or without such a gap, it stays
-    at ``held_deg``."""
+    d0. Over the consecutive |pitch| values from the smallest up to
+    :func:`held_ceiling_deg` (the ceiling itself closing the list), the line goes to the
+    lower end of the widest gap by ratio that ends above ``held_deg``, if that ratio is at
+    least ``creep_ratio``; never below ``held_deg``. Below the ceiling a held class cannot contradict the model, so a
+    line drawn too high loses a magnitude, never the truth."""
     if params.held_rule == "fixed":
         return params.held_deg
     values = np.sort(np.abs(np.asarray(pitch_deg, dtype=np.float64)))
     values = values[np.isfinite(values)]
-    held = values[values <= params.held_deg]
-    if not held.size:
-        return params.held_deg
     ceiling = min(held_ceiling_deg(params), params.max_deg)
-    steps = [float(held.max()), *(float(v) for v in values if params.held_deg < v <= ceiling)]
+    steps = [float(v) for v in values if v <= ceiling]
+    if not steps:
+        return params.held_deg
     steps.append(ceiling)
     best_ratio, line = params.creep_ratio, params.held_deg
     for low, high in itertools.pairwise(steps):
+        if high <= params.held_deg:  # a line there would be held_deg anyway
+            continue
         ratio = high / max(low, 1e-3)
         if ratio > best_ratio:
             best_ratio, line = ratio, max(params.held_deg, low)
