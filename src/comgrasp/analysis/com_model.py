@@ -158,8 +158,8 @@ def held_threshold(pitch_deg: npt.ArrayLike, params: PivotParams) -> float:
     d0. Over the consecutive |pitch| values from the smallest up to
     :func:`held_ceiling_deg` (the ceiling itself closing the list), the line goes to the
     lower end of the widest gap by ratio that ends above ``held_deg``, if that ratio is at
-    least ``creep_ratio``; never below ``held_deg``. Below the ceiling a held class cannot contradict the model, so a
-    line drawn too high loses a magnitude, never the truth."""
+    least ``creep_ratio``; never below ``held_deg``. Below the ceiling a held class cannot
+    contradict the model, so a line drawn too high loses a magnitude, never the truth."""
     if params.held_rule == "fixed":
         return params.held_deg
     values = np.sort(np.abs(np.asarray(pitch_deg, dtype=np.float64)))
