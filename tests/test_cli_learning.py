@@ -162,6 +162,10 @@ def test_com_json(tmp_path: Path) -> None:
     assert by["tee_run"]["kind"] == "grid" and by["tee_run"]["identifiable"]
     text = runner.invoke(app, ["com", str(tables["major"])])
     assert text.exit_code == 0 and "CoM along the major axis" in text.stdout
+    same = runner.invoke(app, ["com", str(tables["major"]), "--held-rule", "evidence"])
+    assert same.exit_code == 0 and "CoM along the major axis" in same.stdout
+    bad = runner.invoke(app, ["com", str(tables["major"]), "--held-rule", "loose"])
+    assert isinstance(bad.exception, ReplayError) and "--held-rule" in str(bad.exception)
 
 
 def test_bad_inputs_are_typed_errors(tables: dict[str, Path], tmp_path: Path) -> None:

@@ -439,10 +439,9 @@ def com(
 ) -> None:
     """Centre-of-mass estimate per session in mm, the frame its numbers are in, and the
     truth where the twin knows it (--json: metres, as stored)."""
-    from comgrasp.analysis.com_model import HELD_RULES
-
-    if held_rule not in HELD_RULES:
-        raise ReplayError(f"--held-rule {held_rule!r}: must be one of {', '.join(HELD_RULES)}")
+    rules = ("fixed", "evidence")  # com_model.HELD_RULES, checked before numpy is loaded
+    if held_rule not in rules:
+        raise ReplayError(f"--held-rule {held_rule!r}: must be one of {', '.join(rules)}")
     require_inputs(paths)
     import numpy as np
 
