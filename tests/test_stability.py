@@ -151,7 +151,11 @@ def test_bad_parameters_are_errors_naming_the_field(change: dict[str, object], w
 def test_dict_round_trip_and_unknown_keys() -> None:
     p = StabilityParams(sor_k=12, split="literal")
     assert StabilityParams.from_dict(p.to_dict()) == p
-    assert set(p.to_dict()) == set(field_names())
+    # every field, except a setting beyond the seed left at its default (the seed's bytes)
+    assert set(p.to_dict()) == set(field_names()) - {"refit_slab_m"}
+    refit = StabilityParams(refit_slab_m=0.001)
+    assert set(refit.to_dict()) == set(field_names())
+    assert StabilityParams.from_dict(refit.to_dict()) == refit
     with pytest.raises(ValueError, match="ransac_iters"):
         StabilityParams.from_dict({"ransac_iters": 10})
 
