@@ -21,6 +21,7 @@ interval covers the twin's truth (docs/stability.md has the coverage). Seed file
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -37,6 +38,10 @@ G_MPS2 = 9.81
 TWIN_FRICTION_TORQUE_NM = 0.041
 
 
+#: The rules :class:`PivotParams` draws the held / pitched line by.
+HELD_RULES = ("fixed", "evidence")
+
+
 @dataclass(frozen=True, slots=True)
 class PivotParams:
     """Constants of the model and of its tolerance (degrees, metres, newton metres)."""
@@ -48,8 +53,20 @@ class PivotParams:
     abs_tol_m: float = 0.002
     friction_torque_nm: float | None = TWIN_FRICTION_TORQUE_NM
     torque_rel_tol: float = 0.2
+    #: How the held / pitched line is drawn: ``fixed`` (at ``held_deg``) or ``evidence``
+    #: (:func:`held_threshold`: from the creep this session's clearly held grasps show).
+    held_rule: str = "fixed"
+    #: ``evidence``: the smallest ratio between consecutive |pitch| values that counts as
+    #: the gap between creep and pivot (:func:`held_threshold`).
+    creep_ratio: float = 2.0
 
     def __post_init__(self) -> None:
+        if self.held_rule not in HELD_RULES:
+            msg = f"PivotParams.held_rule must be one of {HELD_RULES}, got {self.held_rule!r}"
+            raise ValueError(msg)
+        if not (math.isfinite(self.creep_ratio) and self.creep_ratio >= 1.0):
+            msg = f"PivotParams.creep_ratio must be >= 1 and finite, got {self.creep_ratio}"
+            raise ValueError(msg)
         for name in ("held_deg", "max_deg", "table_margin_deg", "abs_tol_m", "torque_rel_tol"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -123,6 +140,45 @@ class PivotFit:
         return None if self.box_m is None else self.box_m[0]
 
 
+def held_ceiling_deg(params: PivotParams) -> float:
+    """The largest turn a held classification can never contradict the model at: a grasp
+    pitched by theta sits at |d| = d0 / cos(theta), inside the held constraint |d| <=
+    (1 + rel_tol) d0 while cos(theta) >= 1 / (1 + rel_tol). Calling such a grasp held loses
+    its magnitude, never the truth; calling a creeping held grasp pitched puts it at the
+    dead zone's edge, which is what misses the truth."""
+    return math.degrees(math.acos(1.0 / (1.0 + params.rel_tol)))
+
+
+def held_threshold(pitch_deg: npt.ArrayLike, params: PivotParams) -> float:
+    """The |pitch| at or below which a grasp counts as held, for these grasps' pitches.
+
+    ``fixed``: ``held_deg``. ``evidence``: from the session's own grasps. Creep and pivot
+    are told apart by a gap: a held grasp creeps a few degrees at most, growing smoothly as
+    the arm nears d0, while a pivot settles at acos(d0 / |d|), already 8 deg at 1 % beyond
+    d0. Over the consecutive |pitch| values from the smallest up to
+    :func:`held_ceiling_deg` (the ceiling itself closing the list), the line goes to the
+    lower end of the widest gap by ratio that ends above ``held_deg``, if that ratio is at
+    least ``creep_ratio``; never below ``held_deg``. Below the ceiling a held class cannot
+    contradict the model, so a line drawn too high loses a magnitude, never the truth."""
+    if params.held_rule == "fixed":
+        return params.held_deg
+    values = np.sort(np.abs(np.asarray(pitch_deg, dtype=np.float64)))
+    values = values[np.isfinite(values)]
+    ceiling = min(held_ceiling_deg(params), params.max_deg)
+    steps = [float(v) for v in values if v <= ceiling]
+    if not steps:
+        return params.held_deg
+    steps.append(ceiling)
+    best_ratio, line = params.creep_ratio, params.held_deg
+    for low, high in itertools.pairwise(steps):
+        if high <= params.held_deg:  # a line there would be held_deg anyway
+            continue
+        ratio = high / max(low, 1e-3)
+        if ratio > best_ratio:
+            best_ratio, line = ratio, max(params.held_deg, low)
+    return line
+
+
 def classify(
     pitch_deg: FloatArray,
     points: FloatArray,
@@ -132,8 +188,9 @@ def classify(
 ) -> list[str]:
     """``held`` (in the dead zone), ``pitched`` (|d| = d0 / cos), ``limited`` (a bound only)."""
     out = []
+    line = held_threshold(pitch_deg, params)
     for p, point, u in zip(np.abs(pitch_deg), points, toward, strict=True):
-        if p <= params.held_deg:
+        if p <= line:
             out.append("held")
         elif p > params.max_deg or (
             geometry is not None and p >= geometry.table_deg(point, u) - params.table_margin_deg
@@ -308,6 +365,7 @@ def _l1_point(
 
 __all__ = [
     "G_MPS2",
+    "HELD_RULES",
     "TWIN_FRICTION_TORQUE_NM",
     "Geometry",
     "PivotFit",
@@ -315,4 +373,6 @@ __all__ = [
     "classify",
     "fit_pivot",
     "fit_pivot_nd",
+    "held_ceiling_deg",
+    "held_threshold",
 ]
