@@ -138,8 +138,8 @@ class PlaneFit:
         return int(np.count_nonzero(self.inliers))
 
 
-def _plane_distances(points: FloatArray, normal: FloatArray, d: float) -> FloatArray:
-    # Elementwise (no BLAS): identical bits for any thread count.
+def plane_distances(points: FloatArray, normal: FloatArray, d: float) -> FloatArray:
+    """|n . p + d| per point, elementwise (no BLAS): identical bits for any thread count."""
     return np.asarray(
         np.abs(points[:, 0] * normal[0] + points[:, 1] * normal[1] + points[:, 2] * normal[2] + d),
         dtype=np.float64,
@@ -240,7 +240,7 @@ def fit_plane_ransac(
         return None
     normal = normals[best_index]
     d = float(ds[best_index])
-    inliers = _plane_distances(points, normal, d) <= threshold_m
+    inliers = plane_distances(points, normal, d) <= threshold_m
     if refine and np.count_nonzero(inliers) >= 3:
         centroid, _, vectors = pca(points[inliers])
         refined = vectors[:, 0]
@@ -248,7 +248,7 @@ def fit_plane_ransac(
             refined = -refined
         normal = refined
         d = -float(np.sum(normal * centroid))
-        inliers = _plane_distances(points, normal, d) <= threshold_m
+        inliers = plane_distances(points, normal, d) <= threshold_m
     coeffs = (float(normal[0]), float(normal[1]), float(normal[2]), d)
     return PlaneFit(
         coefficients=coeffs, inliers=np.asarray(inliers, dtype=bool), iterations_run=run
@@ -295,6 +295,7 @@ __all__ = [
     "floor_mask",
     "mean_knn_distances",
     "pca",
+    "plane_distances",
     "plane_normal",
     "roi_mask",
     "statistical_outlier_mask",

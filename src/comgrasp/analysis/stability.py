@@ -28,6 +28,8 @@ from comgrasp.analysis.clouds import (
     canonical_permutation,
     fit_plane_ransac,
     floor_mask,
+    pca,
+    plane_distances,
     plane_normal,
     roi_mask,
     statistical_outlier_mask,
@@ -41,7 +43,7 @@ from comgrasp.analysis.stability_params import (
     StabilityParams,
     stability_rng,
 )
-from comgrasp.numerics import matvec
+from comgrasp.numerics import dot, matvec
 
 Vec3 = tuple[float, float, float]
 _NAN3: Final[Vec3] = (math.nan, math.nan, math.nan)
@@ -250,15 +252,15 @@ def refit_slab(
     """Inliers of the plane refitted (least squares) to the points within ``slab_m`` of a
     first plane, selected again within ``slab_m`` of the refit: a face seen at a steep turn
     carries a fringe of edge points inside the 3 mm slab that tilts the first plane."""
+    # elementwise sums and the 3 x 3 eigensolver of comgrasp.numerics (no BLAS or LAPACK):
+    # the same bits on every CPU kind, like the rest of the measurement
     normal = np.asarray(coefficients[:3], dtype=np.float64)
-    near = np.abs(points @ normal + coefficients[3]) <= slab_m
+    near = plane_distances(points, normal, float(coefficients[3])) <= slab_m
     if np.count_nonzero(near) < 3:
         return near
-    sel = points[near]
-    centre = sel.mean(axis=0)
-    _, _, vt = np.linalg.svd(sel - centre, full_matrices=False)
-    refit = vt[2]
-    return np.asarray(np.abs((points - centre) @ refit) <= slab_m, dtype=np.bool_)
+    centre, _, vectors = pca(points[near])
+    refit = np.ascontiguousarray(vectors[:, 0])
+    return np.asarray(plane_distances(points, refit, -dot(centre, refit)) <= slab_m, dtype=np.bool_)
 
 
 def _phase_plane(
