@@ -21,6 +21,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from comgrasp.errors import ComgraspError
 from comgrasp.records import Transform
 from comgrasp.robot.gripper import GripperGeometry
 
@@ -35,6 +36,21 @@ class Capture:
     frame_id: str
     stamp_ns: int
     rgb: NDArray[np.uint8] | None = None
+
+
+class TrialAborted(ComgraspError):
+    """A cell cut the trial short (a refused motion, a controller error, a lost camera).
+
+    The protocol records the trial as aborted with this reason (nothing is measured, Q is not
+    updated) and, when ``stop_session`` is true, stops: the finished trials are kept.
+    """
+
+    stop_session: bool = True
+
+    @property
+    def reason(self) -> str:
+        """The one line the trial's ``detail`` carries."""
+        return str(self)
 
 
 class Cell(Protocol):
@@ -106,4 +122,4 @@ class Cell(Protocol):
         ...
 
 
-__all__ = ["Capture", "Cell"]
+__all__ = ["Capture", "Cell", "TrialAborted"]

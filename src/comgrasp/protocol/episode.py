@@ -44,7 +44,7 @@ from comgrasp.grasping.knowledge import ObjectGrasps, candidates_on_placement, k
 from comgrasp.grasping.state_keys import GRID_ACTION_SLOT, grid_key, major_axis_key
 from comgrasp.grasping.validation import CandidateCheck, CellValidator, plan_candidates
 from comgrasp.msgs import typestore
-from comgrasp.protocol.cell import Capture, Cell
+from comgrasp.protocol.cell import Capture, Cell, TrialAborted
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
 from comgrasp.transforms import invert, matrix_from_tq, tq_from_matrix
@@ -258,6 +258,7 @@ class EpisodeProtocol:
         self.trial = 0
         self.logs: list[TrialLog] = []
         self.perceptions: list[ScenePerception] = []
+        self.aborted: list[tuple[int, str]] = []  # (trial, reason) of trials a cell cut short
 
     # -- episode ------------------------------------------------------------------------------
     def episode(self, episode: int, n_train: int, n_validate: int) -> list[GraspCandidate]:
@@ -448,7 +449,13 @@ class EpisodeProtocol:
             end = start + NOT_EXECUTED_NS
             rec.log_outcome(outcome, stamp_ns=end)
         else:
-            outcome, end = self._execute(episode, trial, index, checks[index], state, slot, start)
+            try:
+                outcome, end = self._execute(
+                    episode, trial, index, checks[index], state, slot, start
+                )
+            except TrialAborted as abort:  # nothing measured, Q unchanged
+                self._aborted(trial, abort, extra)
+                return
         truth = dict(cell.trial_truth(base_from_object_est))
         extra.update(truth)
         if cfg.grasps is not None:
@@ -472,6 +479,18 @@ class EpisodeProtocol:
         self.trial += 1
         if self.progress is not None:
             self.progress(self.trial, self.total, f"{phase} trial {trial}: {outcome.regime}")
+
+    def _aborted(self, trial: int, abort: TrialAborted, extra: dict[str, Any]) -> None:
+        """Record the trial as aborted with the cell's reason; stop when the cell says so."""
+        end = self.cell.now_ns()
+        self.recorder.end_trial(stamp_ns=end, aborted=True, detail=abort.reason, extra=extra)
+        self.aborted.append((trial, abort.reason))
+        self.trial += 1
+        if self.progress is not None:
+            self.progress(self.trial, self.total, f"trial {trial}: aborted")
+        if abort.stop_session:
+            raise abort
+        self.cell.end_trial(end)
 
     def _motion(self, episode: int, trial: int, check: CandidateCheck, start: int) -> _Executed:
         """SAFE, GRASP, close, look, lift, look, release: the cell's readings of one grasp."""
