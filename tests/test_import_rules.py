@@ -27,10 +27,12 @@ ALLOWED: dict[str, set[str]] = {
     "grasping": {"robot"},
     "recorder": {"msgs", "storage"},
     "analysis": {"msgs", "storage", "grasping", "robot"},
-    "importers": {"msgs", "storage", "analysis", "grasping", "recorder"},
+    "importers": {"msgs", "storage", "analysis", "grasping", "recorder", "lab"},
     "reports": {"analysis", "grasping", "msgs", "robot", "storage"},
     "protocol": {"msgs", "storage", "robot", "grasping", "recorder", "analysis"},
     "sim": {"msgs", "storage", "robot", "grasping", "recorder", "analysis", "protocol"},
+    # the real cell; sim only for the built-in objects until the lab catalogue replaces them
+    "lab": {"msgs", "storage", "robot", "grasping", "recorder", "analysis", "protocol", "sim"},
     "cli": {
         "msgs",
         "robot",
@@ -39,6 +41,7 @@ ALLOWED: dict[str, set[str]] = {
         "recorder",
         "analysis",
         "importers",
+        "lab",
         "protocol",
         "reports",
         "sim",

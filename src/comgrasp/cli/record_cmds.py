@@ -339,8 +339,31 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
                 help="Validate exported grasps (comgrasp grasps export) on new placements.",
             ),
         ] = None,
+        cell: Annotated[
+            str,
+            typer.Option("--cell", help="twin | xarm (the real arm, with --config LAB.yaml)."),
+        ] = "twin",
+        arm: Annotated[
+            str | None,
+            typer.Option("--arm", help="--cell xarm: the arm's address (overrides the lab file)."),
+        ] = None,
+        dry_run: Annotated[
+            bool,
+            typer.Option("--dry-run", help="--cell xarm: plan and check every motion, move none."),
+        ] = False,
+        yes: Annotated[
+            bool,
+            typer.Option("--yes", help="--cell xarm: do not ask before the first motion."),
+        ] = False,
     ) -> None:
         """Record a session: candidates, epsilon-greedy trials, validation of the best action."""
+        if cell != "twin":  # the real cell (comgrasp.cli.lab_cmds)
+            from comgrasp.cli.lab_cmds import record_cell
+
+            record_cell(
+                cell, out, lab_config, arm=arm, dry_run=dry_run, yes=yes, overwrite=overwrite
+            )
+            return
         if ros2:
             _record_ros2(out, lab_config, duration=duration, overwrite=overwrite)
             return

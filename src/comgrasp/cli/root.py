@@ -74,6 +74,7 @@ _COMMAND_MODULES = (
     "comgrasp.cli.report_cmds",
     "comgrasp.cli.view_cmds",
     "comgrasp.cli.import_cmds",
+    "comgrasp.cli.lab_cmds",
     "comgrasp.cli.perception_cmds",
 )
 

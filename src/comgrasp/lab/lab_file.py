@@ -93,6 +93,7 @@ class LabConfig:
     lift_m: float = DEFAULT_LIFT_M
     home_deg: tuple[float, ...] = tuple(math.degrees(float(v)) for v in kin.HOME_Q_RAD)
     operator_replaces: bool = True  # ask the operator to put the object back each trial
+    connect_timeout_s: float = 5.0
 
     def home_rad(self) -> FloatArray:
         return np.radians(np.asarray(self.home_deg, dtype=np.float64))
@@ -122,6 +123,7 @@ class LabConfig:
         lim = self.limits
         return {
             "address": self.address,
+            "connect_timeout_s": self.connect_timeout_s,
             "joint_speed_deg_s": lim.joint_speed_deg_s,
             "joint_acc_deg_s2": lim.joint_acc_deg_s2,
             "tcp_speed_mm_s": lim.tcp_speed_mm_s,
@@ -252,6 +254,9 @@ def load_lab_file(path: Path) -> LabConfig:
     top = _Reader(path, "", data)
     arm = top.sub("arm")
     address = str(arm.get("address", kind=(str, int)))
+    connect_timeout_s = arm.get("connect_timeout_s", 5.0, float)
+    if not 0.0 < connect_timeout_s <= 60.0:
+        raise arm.fail("connect_timeout_s", f"must lie in (0, 60] s, got {connect_timeout_s}")
     base = SafetyLimits()
     try:
         limits = SafetyLimits(
@@ -328,6 +333,7 @@ def load_lab_file(path: Path) -> LabConfig:
         lift_m=lift_m,
         home_deg=home,
         operator_replaces=replaces,
+        connect_timeout_s=connect_timeout_s,
     )
 
 

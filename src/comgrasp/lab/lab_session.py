@@ -63,7 +63,6 @@ from comgrasp.protocol.episode import (
 )
 from comgrasp.recorder import SessionRecorder
 from comgrasp.robot import kinematics as kin
-from comgrasp.sim.cell import perception_meshes
 from comgrasp.sim.objects import ObjectSpec, write_stl
 
 Progress = Callable[[int, int, str], None]
@@ -100,7 +99,7 @@ def _settings(config: LabConfig, spec: ObjectSpec) -> ProtocolSettings:
 
 def _knowledge(spec: ObjectSpec, settings: ProtocolSettings) -> ObjectKnowledge:
     """The object's mesh and a database of it alone (the lab knows what lies on the table)."""
-    meshes = perception_meshes(spec, distractors=False)
+    meshes = {spec.object_id: write_stl(spec)}  # the bytes the session attaches
     database = build_database(
         {oid: mesh_from_stl(stl, name=oid) for oid, stl in meshes.items()},
         params=settings.perception,
@@ -201,8 +200,8 @@ def stop_on_interrupt(driver: XArmDriver) -> Iterator[None]:
         pass
     try:
         yield
-    finally:
-        if installed:
+    finally:  # unless the handler before already put back its own (the recorder on SIGINT)
+        if installed and signal.getsignal(signal.SIGINT) is handler:
             signal.signal(signal.SIGINT, previous)
 
 
@@ -211,8 +210,10 @@ def _connected_cell(
     stack: ExitStack,
     arm_factory: ArmFactory | None,
     confirm: Confirm | None,
+    api: Any = None,
 ) -> tuple[XArmDriver, RealSenseStream, RealSenseStream]:
-    api = connect_arm(config.address, arm_factory)
+    if api is None:
+        api = connect_arm(config.address, arm_factory, timeout_s=config.connect_timeout_s)
     driver = XArmDriver(api, config.limits, config.gripper, address=config.address, confirm=confirm)
     stack.callback(driver.disconnect)
     in_hand = stack.enter_context(open_camera(config.in_hand, "in-hand D415"))
@@ -229,16 +230,23 @@ def run_lab_session(
     operator: Callable[[str], None] | None = None,
     overwrite: bool = False,
     progress: Progress | None = None,
+    api: Any = None,
 ) -> LabResult:
-    """Record one session on the cell; a fault before the first trial leaves no session."""
+    """Record one session on the cell; a fault before the first trial leaves no session.
+
+    ``api``: an ``XArmAPI`` already connected (:func:`connect_arm`), else one is connected.
+    """
     spec = lab_object(config.object_name)
     settings = _settings(config, spec)
     knowledge = _knowledge(spec, settings)
     s = config.session
     with ExitStack() as stack:
-        driver, in_hand, scene = _connected_cell(config, stack, arm_factory, confirm)
+        driver, in_hand, scene = _connected_cell(config, stack, arm_factory, confirm, api)
         driver.prepare()
         cell = XArmCell(config, driver, in_hand, scene, operator=operator)
+        # the first motion (confirmed by the operator) before anything is written: a "no"
+        # leaves no session behind
+        cell.home("home before the session")
         calibration = {
             "robot": {"model": "xArm6", "dh_rows_mm": [list(r) for r in kin.DH_ROWS_MM]},
             "tcp_offset_m": kin.TCP_OFFSET_M,
@@ -278,7 +286,7 @@ def run_lab_session(
                 stopped_by = fault.reason
             path = recorder.path
         if stopped_by == "done":
-            cell._home("home at the end of the session")
+            cell.home("home at the end of the session")
     return LabResult(
         path=Path(path),
         trials=tuple(loop.logs),
@@ -300,7 +308,7 @@ class PlannedTrial:
 
 
 def plan_lab_session(
-    config: LabConfig, *, arm_factory: ArmFactory | None = None
+    config: LabConfig, *, arm_factory: ArmFactory | None = None, api: Any = None
 ) -> tuple[str, list[PlannedTrial]]:
     """``--dry-run``: read the arm and the scene, plan and check every motion; move nothing.
 
@@ -310,7 +318,7 @@ def plan_lab_session(
     settings = _settings(config, spec)
     knowledge = _knowledge(spec, settings)
     with ExitStack() as stack:
-        driver, _, scene = _connected_cell(config, stack, arm_factory, None)
+        driver, _, scene = _connected_cell(config, stack, arm_factory, None, api)
         q_now = driver.joints_rad()  # read only: nothing is enabled, nothing moves
         capture = scene.capture()
         stamp = time.time_ns()

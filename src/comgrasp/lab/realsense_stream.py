@@ -131,6 +131,17 @@ def _pick(
     return None
 
 
+def recorded_streams(path: Path) -> list[str]:
+    """The streams a recording holds, as ``Depth 424x240 z16 @ 30`` (CameraError if unreadable)."""
+    import pyrealsense2 as rs
+
+    try:
+        device = rs.context().load_device(str(path))
+    except RuntimeError as err:
+        raise CameraError(f"{path}: not a readable RealSense recording ({err})") from None
+    return [_describe(p) for s in device.query_sensors() for p in s.get_stream_profiles()]
+
+
 class _Playback:
     """A recording's sensors started with callbacks into bounded queues (no frame dropped)."""
 
@@ -367,4 +378,5 @@ __all__ = [
     "StreamSettings",
     "extrinsic_matrix",
     "intrinsics_of",
+    "recorded_streams",
 ]

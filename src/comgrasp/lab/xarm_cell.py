@@ -110,14 +110,15 @@ class XArmCell:
     def _moving(self) -> None:
         self._at_rest_ns = None
 
-    def _home(self, what: str) -> None:
+    def home(self, what: str) -> None:
+        """A checked joint motion to the lab's home pose."""
         self._moving()
         home = self.config.home_rad()
         self.driver.move_joints(home, kin.base_from_tcp(home), what)
 
     def begin_episode(self, episode: int) -> None:
         """Home, then the operator places the object."""
-        self._home(f"home before episode {episode}")
+        self.home(f"home before episode {episode}")
         self._ask(f"episode {episode}: place {self.config.object_name} on the table")
 
     def object_truth(self) -> None:
@@ -171,7 +172,7 @@ class XArmCell:
 
     def end_trial(self, end_ns: int) -> None:
         """Home (the released object lies on the table for the operator)."""
-        self._home(f"home after trial {self._trial}")
+        self.home(f"home after trial {self._trial}")
 
 
 def pose_text(base_from_tcp: FloatArray) -> str:

@@ -19,10 +19,13 @@ driver is the only code that calls it:
 from __future__ import annotations
 
 import contextlib
+import io
+import logging
 import math
-from collections.abc import Callable, Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import Any, Final, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -337,25 +340,66 @@ class XArmDriver:
             self.api.disconnect()
 
 
-def connect_arm(address: str, factory: Callable[..., Any] | None = None) -> Any:
+def _sdk_factory() -> Callable[..., Any]:
+    """``XArmAPI``, imported without the version line the SDK prints on import."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        from xarm.wrapper import XArmAPI
+    return cast(Callable[..., Any], XArmAPI)
+
+
+@contextlib.contextmanager
+def _quiet_sdk(quiet: bool) -> Iterator[None]:
+    """The SDK logs every failed call of a connection attempt to stdout: hush it meanwhile."""
+    if not quiet:
+        yield
+        return
+    from xarm.core.utils.log import logger
+
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    ok = False
+    try:
+        yield
+        ok = True
+    finally:
+        if ok:  # a failed attempt may go on logging in its thread: stay quiet then
+            logger.setLevel(level)
+
+
+def connect_arm(
+    address: str, factory: Callable[..., Any] | None = None, *, timeout_s: float = 5.0
+) -> Any:
     """An ``XArmAPI`` connected to ``address``; ArmFault in one line when nothing answers.
 
-    The SDK raises a bare Exception (after its 1 s socket timeout) when no controller answers:
-    it becomes ``arm ADDRESS: no controller answers (...)``, and the half-made API is closed.
+    The SDK raises a bare Exception when no socket opens, and may retry for many seconds
+    when something accepts the connection but is no controller: the attempt runs in a thread
+    given ``timeout_s``, after which the half-made API is closed and the address named.
     """
-    if factory is None:
-        from xarm.wrapper import XArmAPI
+    sdk = factory is None
+    make = _sdk_factory() if factory is None else factory
+    api = make(address, is_radian=False, do_not_open=True)
+    failure: list[BaseException] = []
 
-        factory = XArmAPI
-    api = factory(address, is_radian=False, do_not_open=True)
-    try:
-        api.connect()
-    except Exception as err:  # the SDK's own: Exception('connect socket failed')
-        with contextlib.suppress(Exception):
-            api.disconnect()
-        raise ArmFault(f"arm {address}: no controller answers ({err})") from None
-    if not api.connected:
-        raise ArmFault(f"arm {address}: no controller answers")
+    def attempt() -> None:
+        try:
+            api.connect()
+        except Exception as err:  # the SDK's own: Exception('connect socket failed')
+            failure.append(err)
+
+    with _quiet_sdk(sdk):
+        worker = threading.Thread(target=attempt, name=f"xarm-connect {address}", daemon=True)
+        worker.start()
+        worker.join(timeout_s)
+        answered = not worker.is_alive() and not failure and bool(api.connected)
+        if not answered:
+            with contextlib.suppress(Exception):
+                api.disconnect()
+            why = (
+                f"no controller answered within {timeout_s:g} s"
+                if worker.is_alive()
+                else f"no controller answers ({failure[0] if failure else 'not connected'})"
+            )
+            raise ArmFault(f"arm {address}: {why}")
     return api
 
 
