@@ -13,6 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import math
+
 import numpy as np
 import yaml
 
@@ -30,6 +32,8 @@ from comgrasp.transforms import tq_from_matrix
 OBJECT = "bar_a_center"
 IN_HAND = realsense("D415", 424, 240, clip_distance_m=0.30)
 SCENE = realsense("D455", 424, 240)
+#: The in-hand pitch at lift of the rehearsal's trials lies in +-this (seeded per trial).
+MAX_PITCH_DEG = 8.0
 
 
 def intrinsics_of_model(camera: CameraModel) -> DepthIntrinsics:
@@ -76,11 +80,21 @@ def in_hand_frames(n_trials: int, seed: int = 0) -> list[np.ndarray]:
     frames = []
     for trial in range(n_trials):
         rng = np.random.default_rng([seed, 2, trial])
+        # in hand the bar turns about the grasp line (link_tcp y) by a few degrees at lift
+        pitch = math.radians(float(rng.uniform(0.0, 2.0 * MAX_PITCH_DEG)) - MAX_PITCH_DEG)
+        turn = np.eye(4)
+        turn[[0, 0, 2, 2], [0, 2, 0, 2]] = [
+            math.cos(pitch),
+            math.sin(pitch),
+            -math.sin(pitch),
+            math.cos(pitch),
+        ]
         for lift_m in (0.0, 0.10):
             tcp = grasp.copy()
             tcp[2, 3] += lift_m
             obj = placement.copy()
-            obj[2, 3] += lift_m
+            if lift_m:
+                obj = tcp @ turn @ np.linalg.inv(grasp) @ placement
             meshes, _ = grasp_scene_meshes(
                 spec.mesh, obj, gripper=GripperGeometry(), base_from_tcp=tcp, opening_m=width
             )
@@ -112,11 +126,14 @@ def lab_document(in_hand: str, scene: str, *, trials: int, validate: int) -> dic
     }
 
 
-def make_rehearsal(folder: Path, *, trials: int = 3, validate: int = 1) -> Rehearsal:
-    """Write the recordings and the lab file into ``folder``."""
+def make_rehearsal(
+    folder: Path, *, trials: int = 3, validate: int = 1, recorded_trials: int | None = None
+) -> Rehearsal:
+    """Write the recordings and the lab file into ``folder`` (in-hand frames for
+    ``recorded_trials`` trials, by default all of them)."""
     folder.mkdir(parents=True, exist_ok=True)
     scene_points, scene_rgb = scene_frame()
-    in_hand = in_hand_frames(trials + validate)
+    in_hand = in_hand_frames(trials + validate if recorded_trials is None else recorded_trials)
     scene_path, in_hand_path = folder / "scene.db3", folder / "in_hand.db3"
     write_recording(
         scene_path,

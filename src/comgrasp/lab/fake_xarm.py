@@ -29,6 +29,7 @@ class FakeFaults:
     error_code: int = 31  # Collision Caused Abnormal Current
     drop_at_motion: int | None = None  # the connection is gone from this motion on
     joint_limit_at_motion: int | None = None  # the controller refuses this motion (-7)
+    refuse_motions: frozenset[int] = frozenset()  # ... and these (-7)
     gripper_stuck: bool = False  # the gripper reports the same position whatever it is told
     warn_code: int = 0  # a warning the controller keeps reporting
     refuse_connect: bool = False  # no controller answers at the address
@@ -134,7 +135,7 @@ class FakeXArmAPI:
             return -1
         if self._error:
             return 1
-        if f.joint_limit_at_motion == n:
+        if f.joint_limit_at_motion == n or n in f.refuse_motions:
             return -7
         if self.motion_s:
             time.sleep(self.motion_s)
