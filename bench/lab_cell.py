@@ -79,9 +79,7 @@ def main() -> None:
         rehearsal_s = time.perf_counter() - t0
         config = load_lab_file(lab_file)
         t0 = time.perf_counter()
-        result = lab_session.run_lab_session(
-            config, folder / "session", arm_factory=FakeXArmAPI
-        )
+        result = lab_session.run_lab_session(config, folder / "session", arm_factory=FakeXArmAPI)
         session_s = time.perf_counter() - t0
     n = len(result.trials) + len(result.aborted)
     overhead_ms = 1000.0 * (spent["cell"] - spent["fake"]) / n

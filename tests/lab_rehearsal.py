@@ -10,10 +10,9 @@ played-back cameras see one consistent cell. Shared by the tests and ``bench/lab
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
-
-import math
 
 import numpy as np
 import yaml

@@ -9,7 +9,6 @@ handler is left behind.
 from __future__ import annotations
 
 import math
-import os
 import signal
 import threading
 from pathlib import Path
@@ -83,7 +82,7 @@ def test_summary_replay_and_report_read_the_session(lab_session: Path, tmp_path:
 
 
 def _open_files() -> int:
-    return len(os.listdir("/proc/self/fd"))
+    return sum(1 for _ in Path("/proc/self/fd").iterdir())
 
 
 def test_a_hundred_aborted_trials_leave_no_thread_file_or_handler(tmp_path: Path) -> None:

@@ -166,3 +166,13 @@ def test_import_realsense_refuses_what_is_no_recording(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(bogus) in err[0] and "not a readable RealSense recording" in err[0]
     assert not (tmp_path / "s").exists()
+
+
+def test_a_bag_that_is_no_realsense_recording_is_named(
+    shared_bags: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """librealsense reads the older ROS 1 ``.bag`` recordings too; another bag is refused."""
+    bag = shared_bags / "ros_numpy_test.bag"
+    assert cli(["import", "realsense", str(bag), "--out", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {bag}: not a readable RealSense recording") and "\n" not in err

@@ -256,3 +256,10 @@ def test_dry_run_plans_every_candidate_and_moves_nothing(
     printed = capsys.readouterr().out
     assert printed.startswith("dry run (nothing moves): arm 192.168.1.208")
     assert "3 of 5 candidates pass every check" in printed and not out.exists()
+
+
+def test_the_example_lab_file_is_a_valid_one(repo_root: Path) -> None:
+    config = load_lab_file(repo_root / "examples" / "xarm-lab.yaml")
+    assert (config.in_hand.stream.width, config.in_hand.stream.height) == (424, 240)
+    assert config.in_hand.serial and config.scene.serial and config.hand_eye.source
+    assert config.limits.joint_violation(config.home_deg) is None

@@ -139,7 +139,9 @@ class SafetyLimits:
         for j, ((lo, hi), (alo, ahi)) in enumerate(
             zip(self.joint_limits_deg, kin.JOINT_LIMITS_RAD, strict=True), start=1
         ):
-            if not (math.degrees(alo) - 1e-9 <= lo < hi <= math.degrees(ahi) + 1e-9):
+            if not (
+                math.degrees(alo) - 0.01 <= lo < hi <= math.degrees(ahi) + 0.01
+            ):  # rad rounding
                 msg = f"joint {j} limits [{lo}, {hi}] deg: must lie inside the arm's "
                 msg += f"[{math.degrees(alo):.1f}, {math.degrees(ahi):.1f}]"
                 raise ValueError(msg)
