@@ -263,3 +263,19 @@ def test_the_example_lab_file_is_a_valid_one(repo_root: Path) -> None:
     assert (config.in_hand.stream.width, config.in_hand.stream.height) == (424, 240)
     assert config.in_hand.serial and config.scene.serial and config.hand_eye.source
     assert config.limits.joint_violation(config.home_deg) is None
+
+
+def test_a_motion_whose_path_leaves_the_box_is_refused() -> None:
+    """Both ends inside, the joint-space path outside: refused before anything is sent."""
+    home = np.asarray(kin.HOME_Q_RAD, dtype=np.float64)
+    turned = home.copy()
+    turned[0] = math.radians(170.0)  # base turned round: the TCP sweeps out to y = +370 mm
+    box = SafetyLimits(workspace_mm=((-700, 700), (-100, 200), (5, 600)))
+    driver, api = _driver(box)
+    driver.check_target(turned, None, "turn")  # the end alone is inside
+    with pytest.raises(
+        MotionRefused,
+        match=r"turn refused on the way \(\d+%\): turn: TCP y = 2\d\d.\d mm is outside",
+    ):
+        driver.move_joints(turned, None, "turn")
+    assert api.log.motions == 0

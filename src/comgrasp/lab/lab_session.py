@@ -357,12 +357,15 @@ def plan_lab_session(
             ("SAFE", np.asarray(check.q_safe), candidate_matrix(c.safe)),
             ("GRASP", np.asarray(check.q_grasp), candidate_matrix(c.grasp)),
         )
+        q_at = q_now
         for name, q, pose in steps:
             try:
                 driver.check_target(q, pose, name)
+                driver.check_path(q_at, q, name)
                 motions.append(f"{name} {pose_text(pose)}")
             except MotionRefused as err:
                 reason = reason or err.reason
+            q_at = q
         lifted = candidate_matrix(c.grasp)
         lifted[2, 3] += config.lift_m
         why = config.limits.workspace_violation(1000.0 * lifted[:3, 3], "lift")

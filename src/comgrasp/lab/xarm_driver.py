@@ -7,8 +7,9 @@ driver is the only code that calls it:
 
 - speed and acceleration are capped by the lab file (a lab file asking more is refused);
 - each joint target is checked against the joint limits and its TCP pose (forward kinematics
-  of the target, and the pose the planner meant) against the workspace box before it is sent:
-  outside is refused (:class:`MotionRefused`), never clipped;
+  of the target, and the pose the planner meant) against the workspace box before it is sent,
+  and so is the TCP along the way (the controller interpolates the joints linearly): outside
+  is refused (:class:`MotionRefused`), never clipped;
 - after every call the code is read, and the controller's error and warning codes
   (``get_err_warn_code``): an error stops the arm (``emergency_stop``) and aborts the trial
   with the code and the SDK's meaning of it (:class:`ControllerFault`); a lost connection
@@ -59,6 +60,8 @@ MAX_JOINT_SPEED_DEG_S: Final = 180.0
 MAX_JOINT_ACC_DEG_S2: Final = 1145.0
 MAX_TCP_SPEED_MM_S: Final = 1000.0
 MAX_TCP_ACC_MM_S2: Final = 50000.0
+#: A joint motion's path is checked against the workspace at least every this many degrees.
+PATH_STEP_DEG: Final = 2.0
 
 
 class ArmFault(TrialAborted):
@@ -240,6 +243,18 @@ class XArmDriver:
         if why is not None:
             raise MotionRefused(f"{what} refused: {why}")
 
+    def check_path(self, q_from: FloatArray, q_to: FloatArray, what: str) -> None:
+        """Refuse a joint motion whose TCP leaves the box on the way (the controller moves the
+        joints linearly: the path is sampled every few degrees after its start)."""
+        q0 = np.asarray(q_from, dtype=np.float64)
+        q1 = np.asarray(q_to, dtype=np.float64)
+        steps = max(2, math.ceil(math.degrees(float(np.max(np.abs(q1 - q0)))) / PATH_STEP_DEG))
+        for t in np.linspace(0.0, 1.0, steps + 1)[1:]:
+            reached = kin.base_from_tcp(q0 + t * (q1 - q0))
+            why = self.limits.workspace_violation(1000.0 * reached[:3, 3], what)
+            if why is not None:
+                raise MotionRefused(f"{what} refused on the way ({100 * t:.0f}%): {why}")
+
     def _first_motion(self, what: str) -> None:
         if not self.moved and self._confirm is not None and not self._confirm(what):
             raise SessionDeclined(
@@ -273,6 +288,7 @@ class XArmDriver:
     def move_joints(self, q_rad: FloatArray, base_from_tcp: FloatArray | None, what: str) -> None:
         """A checked joint motion at the capped speed, waited for."""
         self.check_target(q_rad, base_from_tcp, what)
+        self.check_path(self.joints_rad(), q_rad, what)
         self._first_motion(what)
         code = self.api.set_servo_angle(
             angle=[math.degrees(float(v)) for v in q_rad],
