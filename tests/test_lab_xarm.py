@@ -14,13 +14,13 @@ import signal
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 import yaml
 
 from comgrasp.analysis.session import open_session
-from comgrasp.lab import fake_xarm
 from comgrasp.lab.fake_xarm import FakeFaults, FakeXArmAPI, fake_factory
 from comgrasp.lab.lab_file import LabFileError, load_lab_file
 from comgrasp.lab.lab_session import plan_lab_session, run_lab_session
@@ -226,7 +226,6 @@ def test_dry_run_plans_every_candidate_and_moves_nothing(
     rehearsal: Path,
     tmp_path: Path,
     capsys: pytest.CaptureFixture[str],
-    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     made: list[FakeXArmAPI] = []
 
@@ -239,7 +238,6 @@ def test_dry_run_plans_every_candidate_and_moves_nothing(
     assert [p.valid for p in plans] == [True, True, True, False, False]
     assert all(any(m.startswith("GRASP [") for m in p.motions) for p in plans if p.valid)
     assert made[0].log.motions == 0 and "motion_enable" not in made[0].log.calls
-    monkeypatch.setattr(fake_xarm, "_default_faults", None, raising=False)
     from comgrasp.cli import lab_cmds
 
     out = tmp_path / "never"
@@ -279,3 +277,51 @@ def test_a_motion_whose_path_leaves_the_box_is_refused() -> None:
     ):
         driver.move_joints(turned, None, "turn")
     assert api.log.motions == 0
+
+
+def test_every_motion_goes_at_the_capped_speed_and_warnings_are_reported(
+    rehearsal: Path, tmp_path: Path
+) -> None:
+    made: list[FakeXArmAPI] = []
+
+    def factory(*args: object, **kwargs: object) -> FakeXArmAPI:
+        made.append(FakeXArmAPI(*args, faults=FakeFaults(warn_code=11), **kwargs))
+        return made[0]
+
+    config = load_lab_file(rehearsal)
+    result = run_lab_session(config, tmp_path / "s", arm_factory=factory)
+    lim = config.limits
+    caps = {
+        "set_servo_angle": (lim.joint_speed_deg_s, lim.joint_acc_deg_s2),
+        "set_position": (lim.tcp_speed_mm_s, lim.tcp_acc_mm_s2),
+    }
+    assert len(made[0].log.speeds) == made[0].log.motions > 10
+    assert all((speed, acc) == caps[call] for call, speed, acc in made[0].log.speeds)
+    assert result.warnings and "warning 11 (Current controller cache is full)" in result.warnings[0]
+
+
+def test_record_cell_prints_the_session_and_exits_1_on_a_fault(
+    rehearsal: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import typer
+
+    from comgrasp.cli import lab_cmds
+
+    run: dict[str, Any] = {"arm": None, "dry_run": False, "yes": True, "overwrite": False}
+    lab_cmds.record_cell("xarm", tmp_path / "ok", rehearsal, arm_factory=fake_factory(), **run)
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith("5 trials of 5 finished, 0 aborted ->") and last.endswith(
+        "stopped: done"
+    )
+    with pytest.raises(typer.Exit) as stopped:
+        lab_cmds.record_cell(
+            "xarm",
+            tmp_path / "bad",
+            rehearsal,
+            arm_factory=fake_factory(FakeFaults(error_at_motion=4)),
+            **run,
+        )
+    assert stopped.value.exit_code == 1
+    out = capsys.readouterr().out
+    assert "aborted: trial 0: arm 192.168.1.208: controller error 31" in out
+    assert _statuses(tmp_path / "bad") == ["aborted"]

@@ -42,6 +42,7 @@ class FakeLog:
     calls: list[str] = field(default_factory=list)
     motions: int = 0
     stops: int = 0
+    speeds: list[tuple[str, float, float]] = field(default_factory=list)  # (call, speed, mvacc)
 
 
 class FakeXArmAPI:
@@ -158,6 +159,7 @@ class FakeXArmAPI:
         radius=None,
         **kwargs,
     ):
+        self.log.speeds.append(("set_servo_angle", speed, mvacc))
         fault = self._motion("set_servo_angle")
         if fault is not None:
             return fault
@@ -184,6 +186,7 @@ class FakeXArmAPI:
         timeout=None,
         **kwargs,
     ):
+        self.log.speeds.append(("set_position", speed, mvacc))
         fault = self._motion("set_position")
         if fault is not None:
             return fault

@@ -128,7 +128,8 @@ class XArmCell:
         try:
             frame = stream.capture()
         except CameraError as err:
-            raise CameraLost(f"trial {self._trial}: {err}") from None
+            where = f"trial {self._trial}: " if self._trial >= 0 else ""
+            raise CameraLost(f"{where}{err}") from None
         # Motions are waited for: the arm has not moved since the last joint reading, so the
         # cloud is stamped with it (the TF lookup of the stability metrics never extrapolates).
         stamp = self._at_rest_ns if self._at_rest_ns is not None else self.now_ns()
@@ -173,6 +174,7 @@ class XArmCell:
     def end_trial(self, end_ns: int) -> None:
         """Home (the released object lies on the table for the operator)."""
         self.home(f"home after trial {self._trial}")
+        self._trial = -1
 
 
 def pose_text(base_from_tcp: FloatArray) -> str:
