@@ -325,3 +325,14 @@ def test_record_cell_prints_the_session_and_exits_1_on_a_fault(
     out = capsys.readouterr().out
     assert "aborted: trial 0: arm 192.168.1.208: controller error 31" in out
     assert _statuses(tmp_path / "bad") == ["aborted"]
+
+
+def test_the_twins_options_are_refused_with_the_real_cell(
+    rehearsal: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = ["record", "--cell", "xarm", "--config", str(rehearsal), "--out", str(tmp_path / "s")]
+    assert cli([*args, "--trials", "3"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        "error: record --cell xarm: --trials is the twin's; the lab file's session section sets it"
+    )
+    assert not (tmp_path / "s").exists()

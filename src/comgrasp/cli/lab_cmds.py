@@ -17,6 +17,23 @@ from comgrasp.errors import ImportDataError, RecorderError
 from comgrasp.wording import counted
 
 CELLS = ("twin", "xarm")
+#: ``record`` options that mean something to the real cell (the rest are the twin's: the
+#: session's constants come from the lab file's ``session`` section).
+CELL_OPTIONS = frozenset({"out", "cell", "lab_config", "arm", "dry_run", "yes", "overwrite"})
+
+
+def _refuse_twin_options(ctx: Any) -> None:
+    """A twin-only option typed with ``--cell xarm`` is refused, never silently ignored."""
+    if ctx is None:
+        return
+    for param in ctx.command.params:
+        name = param.name or ""
+        source = ctx.get_parameter_source(name)
+        if name in CELL_OPTIONS or getattr(source, "name", "") != "COMMANDLINE":
+            continue
+        flag = param.opts[0] if getattr(param, "opts", None) else name
+        msg = f"record --cell xarm: {flag} is the twin's; the lab file's session section sets it"
+        raise RecorderError(msg)
 
 
 def _say(line: str) -> None:
@@ -50,10 +67,15 @@ def record_cell(
     yes: bool,
     overwrite: bool,
     arm_factory: Any = None,
+    context: Any = None,
 ) -> None:
-    """``record --cell xarm --config LAB.yaml``: record on the arm, or ``--dry-run`` plan only."""
+    """``record --cell xarm --config LAB.yaml``: record on the arm, or ``--dry-run`` plan only.
+
+    ``context``: the click context of ``record``, to refuse the twin's options typed with it.
+    """
     if cell not in CELLS:
         raise RecorderError(f"record: --cell {cell!r}: must be one of {', '.join(CELLS)}")
+    _refuse_twin_options(context)
     if lab_config is None:
         raise RecorderError("record --cell xarm needs --config LAB.yaml (examples/xarm-lab.yaml)")
     from comgrasp.lab.lab_file import load_lab_file

@@ -269,6 +269,7 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
 
     @app.command("record")
     def record(
+        ctx: typer.Context,
         out: Annotated[Path, typer.Option("--out", help="New session directory.")],
         sim: Annotated[
             bool, typer.Option("--sim/--no-sim", help="Record from the digital twin.")
@@ -361,7 +362,14 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
             from comgrasp.cli.lab_cmds import record_cell
 
             record_cell(
-                cell, out, lab_config, arm=arm, dry_run=dry_run, yes=yes, overwrite=overwrite
+                cell,
+                out,
+                lab_config,
+                arm=arm,
+                dry_run=dry_run,
+                yes=yes,
+                overwrite=overwrite,
+                context=ctx,
             )
             return
         if ros2:
