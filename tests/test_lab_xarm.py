@@ -336,3 +336,16 @@ def test_the_twins_options_are_refused_with_the_real_cell(
         "error: record --cell xarm: --trials is the twin's; the lab file's session section sets it"
     )
     assert not (tmp_path / "s").exists()
+
+
+def test_an_error_from_before_is_refused_not_cleared(rehearsal: Path, tmp_path: Path) -> None:
+    made: list[FakeXArmAPI] = []
+
+    def factory(*args: object, **kwargs: object) -> FakeXArmAPI:
+        made.append(FakeXArmAPI(*args, faults=FakeFaults(error_at_start=22), **kwargs))
+        return made[0]
+
+    with pytest.raises(ArmFault, match=r"reports error 22 \(Self-Collision Error\) from before"):
+        run_lab_session(load_lab_file(rehearsal), tmp_path / "s", arm_factory=factory)
+    assert "clean_error" not in made[0].log.calls and made[0].log.motions == 0
+    assert not (tmp_path / "s").exists() and made[0].log.calls[-1] == "disconnect"

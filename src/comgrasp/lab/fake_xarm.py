@@ -33,6 +33,7 @@ class FakeFaults:
     gripper_stuck: bool = False  # the gripper reports the same position whatever it is told
     warn_code: int = 0  # a warning the controller keeps reporting
     refuse_connect: bool = False  # no controller answers at the address
+    error_at_start: int = 0  # the controller already has this error when the session starts
 
 
 @dataclass
@@ -55,7 +56,7 @@ class FakeXArmAPI:
         self.motion_s: float = float(kwargs.pop("motion_s", 0.0))
         self.log = FakeLog()
         self._connected = False
-        self._error = 0
+        self._error = self.faults.error_at_start
         self._angles_deg = [math.degrees(float(v)) for v in kin.HOME_Q_RAD]
         self._gripper = 850.0
         self._gripper_speed = 0.0

@@ -278,12 +278,15 @@ def load_lab_file(path: Path) -> LabConfig:
         raise arm.fail("home_deg", why)
     arm.done()
     g = top.sub("gripper", {})
-    gripper = GripperSettings(
-        open_pos=g.get("open_pos", 850.0, float),
-        closed_pos=g.get("closed_pos", 0.0, float),
-        speed=g.get("speed", 1500.0, float),
-        min_travel=g.get("min_travel", 20.0, float),
-    )
+    try:
+        gripper = GripperSettings(
+            open_pos=g.get("open_pos", 850.0, float),
+            closed_pos=g.get("closed_pos", 0.0, float),
+            speed=g.get("speed", 1500.0, float),
+            min_travel=g.get("min_travel", 20.0, float),
+        )
+    except ValueError as err:
+        raise LabFileError(f"{path}: gripper: {err}") from None
     g.done()
     cams = top.sub("cameras")
     in_hand = _camera(

@@ -13,9 +13,12 @@ depth pixels through the stream's own extrinsics (:func:`colour_on_depth`).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import queue
+import signal
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -39,6 +42,23 @@ _END_OF_FILE_MS = 200
 
 class CameraError(DepthStreamError):
     """A camera or recording that gives no usable frame (named, with the reason)."""
+
+
+@contextlib.contextmanager
+def signals_to_python() -> Iterator[None]:
+    """Start librealsense's threads with Ctrl-C and SIGTERM blocked in them.
+
+    A thread inherits the signal mask of the thread that makes it: made in here, librealsense's
+    threads never receive a Ctrl-C, so the kernel hands it to a Python thread (whose handler
+    stops the arm and closes the trial) instead of interrupting a librealsense call, which may
+    end the process (abort).
+    """
+    handled = {signal.SIGINT, signal.SIGTERM}
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, handled)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 @dataclass(frozen=True)
@@ -136,7 +156,8 @@ def recorded_streams(path: Path) -> list[str]:
     import pyrealsense2 as rs
 
     try:
-        device = rs.context().load_device(str(path))
+        with signals_to_python():
+            device = rs.context().load_device(str(path))
     except RuntimeError as err:
         raise CameraError(f"{path}: not a readable RealSense recording ({err})") from None
     return [_describe(p) for s in device.query_sensors() for p in s.get_stream_profiles()]
@@ -203,10 +224,19 @@ class _Playback:
         return bool(self.playback.current_status() == self._rs.playback_status.stopped)
 
     def close(self) -> None:
+        """Pause the player, let its callbacks return, then stop and close the sensors."""
         self._closed.set()
-        for sensor in self._started:
-            sensor.stop()
-            sensor.close()
+        if self._started and not self.stopped():
+            with contextlib.suppress(RuntimeError):
+                self.playback.pause()
+        for q in (self.depth_queue, self.colour_queue):
+            with contextlib.suppress(queue.Empty):
+                while True:
+                    q.get_nowait()
+        with signals_to_python():
+            for sensor in self._started:
+                sensor.stop()
+                sensor.close()
         self._started.clear()
 
 
@@ -239,14 +269,16 @@ class RealSenseStream:
             if not recording.is_file():
                 raise CameraError(f"{self.source}: no such recording")
             try:
-                self._playback = _Playback(recording, settings, self.source)
+                with signals_to_python():
+                    self._playback = _Playback(recording, settings, self.source)
             except RuntimeError as err:
                 raise CameraError(f"{self.source}: not a readable recording ({err})") from None
             device = self._playback.device
             depth_profile = self._playback.depth_profile
             colour_profile = self._playback.colour_profile
         else:
-            device, depth_profile, colour_profile = self._start_live(str(serial))
+            with signals_to_python():
+                device, depth_profile, colour_profile = self._start_live(str(serial))
         self.depth_unit_m = float(device.first_depth_sensor().get_depth_scale())
         self.intrinsics = intrinsics_of(depth_profile)
         self.serial = str(device.get_info(rs.camera_info.serial_number))
@@ -379,4 +411,5 @@ __all__ = [
     "extrinsic_matrix",
     "intrinsics_of",
     "recorded_streams",
+    "signals_to_python",
 ]

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from comgrasp.lab.depth_cloud import DepthIntrinsics
-from comgrasp.lab.realsense_stream import CameraError
+from comgrasp.lab.realsense_stream import CameraError, signals_to_python
 
 #: Frame period written into the recording (30 fps).
 FRAME_PERIOD_MS = 1000.0 / 30.0
@@ -48,6 +49,23 @@ def write_recording(
 
     if path.suffix != ".db3":
         raise CameraError(f"{path}: librealsense records .db3 files only")
+    with signals_to_python():
+        return _write(
+            rs, path, depth_frames, intrinsics, depth_unit_m, serial, name, colour_frames, skip
+        )
+
+
+def _write(
+    rs: Any,
+    path: Path,
+    depth_frames: Iterable[NDArray[np.uint16]],
+    intrinsics: DepthIntrinsics,
+    depth_unit_m: float,
+    serial: str,
+    name: str,
+    colour_frames: Iterable[NDArray[np.uint8]] | None,
+    skip: Iterable[int],
+) -> int:
     device = rs.software_device()
     device.register_info(rs.camera_info.serial_number, serial)
     device.register_info(rs.camera_info.name, name)

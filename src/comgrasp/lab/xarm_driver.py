@@ -177,6 +177,15 @@ class GripperSettings:
     #: closing must move the jaws at least this far, or the gripper did not close
     min_travel: float = 20.0
 
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.closed_pos < self.open_pos <= 850.0:
+            msg = f"need 0 <= closed_pos < open_pos <= 850, got {self.closed_pos}, {self.open_pos}"
+            raise ValueError(msg)
+        if not (0.0 < self.speed <= 5000.0 and 0.0 < self.min_travel < self.open_pos):
+            msg = f"speed in (0, 5000] and min_travel in (0, open_pos), got {self.speed}, "
+            msg += f"{self.min_travel}"
+            raise ValueError(msg)
+
 
 Confirm = Callable[[str], bool]
 
@@ -264,10 +273,19 @@ class XArmDriver:
 
     # -- the SDK's calls ----------------------------------------------------------------------
     def prepare(self) -> None:
-        """Clear, enable, position mode, ready; the lab's acceleration caps; gripper enabled."""
+        """Enable, position mode, ready; the lab's acceleration caps; gripper enabled.
+
+        A controller error found at the start is refused, not cleared: someone must look.
+        """
         api = self.api
+        read, codes = api.get_err_warn_code()
+        if read == 0 and int(codes[0]):
+            error = int(codes[0])
+            msg = f"arm {self.address}: the controller reports error {error} "
+            msg += f"({controller_error_text(error)}) from before; check the arm, clear the error "
+            msg += "(UFactory Studio), then start again"
+            raise ArmFault(msg)  # never cleared unseen: a collision or limit error means a look
         self._check("clean_warn", api.clean_warn())
-        self._check("clean_error", api.clean_error())
         self._check("motion_enable", api.motion_enable(enable=True))
         self._check("set_mode", api.set_mode(0))
         self._check("set_state", api.set_state(state=0))
