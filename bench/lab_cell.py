@@ -100,6 +100,7 @@ def main() -> None:
                 "fake_ms_per_trial": round(1000.0 * spent["fake"] / n, 2),
                 "baseline_ms_per_trial": round(rest_ms, 2),
                 "ratio": round(overhead_ms / rest_ms, 3),
+                "target": {"overhead_ms_per_trial": 50.0, "session_s_for_30_trials": 60.0},
                 "stopped_by": result.stopped_by,
             }
         )
