@@ -85,6 +85,7 @@ def _open_files() -> int:
     return sum(1 for _ in Path("/proc/self/fd").iterdir())
 
 
+@pytest.mark.slow
 def test_a_hundred_aborted_trials_leave_no_thread_file_or_handler(tmp_path: Path) -> None:
     lab_file = make_rehearsal(tmp_path / "lab", trials=100, validate=0, recorded_trials=1).lab_file
     config = load_lab_file(lab_file)
