@@ -55,6 +55,9 @@ calibration:                      # required; parent_from_child, metres, quatern
     source: "ArUco board on the table, 2026-12-01 (replace with yours)"
 
 object: bar_a_center              # required: the catalogue's name of what lies on the table
+# object: {entry: my_part, filled: [left]}   # or an entry with the slots that hold a slug
+# catalog: objects                 # the lab's catalogue folder (relative to this file; else
+#                                  # $COMGRASP_OBJECTS, else the built-ins): comgrasp objects add
 
 session:
   seed: 0

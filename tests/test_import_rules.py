@@ -21,19 +21,31 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "comgrasp"
 
 #: What each package may import besides the shared contracts (top-level modules).
 ALLOWED: dict[str, set[str]] = {
+    "catalog": set(),
     "msgs": set(),
     "robot": set(),
-    "storage": {"msgs"},
-    "grasping": {"robot"},
-    "recorder": {"msgs", "storage"},
-    "analysis": {"msgs", "storage", "grasping", "robot"},
-    "importers": {"msgs", "storage", "analysis", "grasping", "recorder", "lab"},
-    "reports": {"analysis", "grasping", "msgs", "robot", "storage"},
-    "protocol": {"msgs", "storage", "robot", "grasping", "recorder", "analysis"},
-    "sim": {"msgs", "storage", "robot", "grasping", "recorder", "analysis", "protocol"},
-    # the real cell; sim only for the built-in objects until the lab catalogue replaces them
-    "lab": {"msgs", "storage", "robot", "grasping", "recorder", "analysis", "protocol", "sim"},
+    "storage": {"catalog", "msgs"},
+    "grasping": {"catalog", "robot"},
+    "recorder": {"catalog", "msgs", "storage"},
+    "analysis": {"catalog", "msgs", "storage", "grasping", "robot"},
+    "importers": {"catalog", "msgs", "storage", "analysis", "grasping", "recorder", "lab"},
+    "reports": {"catalog", "analysis", "grasping", "msgs", "robot", "storage"},
+    "protocol": {"catalog", "msgs", "storage", "robot", "grasping", "recorder", "analysis"},
+    "sim": {"catalog", "msgs", "storage", "robot", "grasping", "recorder", "analysis", "protocol"},
+    # the real cell; sim only for the object's mesh and physical record (sim.objects)
+    "lab": {
+        "catalog",
+        "msgs",
+        "storage",
+        "robot",
+        "grasping",
+        "recorder",
+        "analysis",
+        "protocol",
+        "sim",
+    },
     "cli": {
+        "catalog",
         "msgs",
         "robot",
         "storage",

@@ -64,6 +64,38 @@ def test_the_session_is_the_twins_format_without_the_truth(
     config = open_session(lab_session).config
     assert config["source"] == "xarm" and config["lab"]["hand_eye"]["source"]
     assert loaded.candidates.height == 5  # the candidate set is in the session
+    # the same object record as a twin session of that catalogue entry
+    lab_entry = open_session(lab_session).metadata["comgrasp.object"]["catalog_entry"]
+    twin_entry = open_session(twin).metadata["comgrasp.object"]["catalog_entry"]
+    assert lab_entry == twin_entry and lab_entry["name"] == "bar_a_center"
+
+
+def test_the_lab_file_names_an_entry_of_its_own_catalogue(tmp_path: Path) -> None:
+    import yaml
+
+    from comgrasp.catalog import open_catalog
+    from comgrasp.catalog.add import add_object
+    from comgrasp.lab.objects import lab_object, lab_object_record
+
+    rehearsal = make_rehearsal(tmp_path / "lab", trials=1, validate=0)
+    builtin = open_catalog(None).spec("bar_a_center")
+    stl = tmp_path / "bar.stl"
+    builtin.mesh.export(stl)
+    add_object(tmp_path / "lab" / "objects", "lab_bar", stl=stl, mass_kg=0.25,
+               com_m=(0.02, 0.0, 0.015), units="m")  # fmt: skip
+    document = yaml.safe_load(rehearsal.lab_file.read_text(encoding="utf-8"))
+    document["object"] = {"entry": "lab_bar"}
+    document["catalog"] = "objects"  # relative to the lab file
+    rehearsal.lab_file.write_text(yaml.safe_dump(document), encoding="utf-8")
+    config = load_lab_file(rehearsal.lab_file)
+    spec = lab_object(config)
+    assert spec.object_id == "lab_bar" and spec.mass_kg == pytest.approx(0.25)
+    record = lab_object_record(config, spec)
+    assert record["name"] == "lab_bar" and not record["builtin"]
+    document["object"] = {"entry": "no_such_part"}
+    rehearsal.lab_file.write_text(yaml.safe_dump(document), encoding="utf-8")
+    with pytest.raises(Exception, match="no_such_part"):
+        lab_object(load_lab_file(rehearsal.lab_file))
 
 
 def test_summary_replay_and_report_read_the_session(lab_session: Path, tmp_path: Path) -> None:

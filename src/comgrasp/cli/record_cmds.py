@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 import typer
 
 from comgrasp import wellknown as wk
+from comgrasp.cli.catalog_option import CatalogDir, require_catalog
 from comgrasp.cli.param_options import RecordReward, RecordStability
 from comgrasp.wording import counted
 
@@ -53,14 +54,28 @@ def _twin_config(**kwargs: Any) -> Any:
         reward = RewardConstants().with_values(**parse_reward(kwargs.pop("reward_set")))
     except ValueError as err:
         raise ValueError(f"--reward: {err}") from None
+    from comgrasp.catalog import open_catalog
+
+    catalog = open_catalog(kwargs.pop("catalog", None))
+    filled = kwargs.pop("filled", None)
+    entry = catalog.entry(kwargs["object_id"])  # unknown names: one line listing the known
+    if filled is not None:
+        filled = entry.check_filled([f for f in filled.split(",") if f])
+    kwargs.update(catalog=catalog, filled=filled)
     grasps_file = kwargs.pop("grasps_file", None)
     if grasps_file is not None:  # validation of exported grasps only: no training trials
         from comgrasp.grasping.knowledge import validation_grasps
 
         known = validation_grasps(grasps_file, kwargs["object_id"])
         kwargs.update(grasps=known, strategy=known.strategy, trials=0)
+    exploration = kwargs.pop("policy_name", "epsilon_greedy")
     return TwinConfig(
-        policy=policy, qlearning=qlearning, stability=stability, reward=reward, **kwargs
+        policy=policy,
+        qlearning=qlearning,
+        stability=stability,
+        reward=reward,
+        exploration=exploration,
+        **kwargs,
     )
 
 
@@ -105,6 +120,8 @@ def check_record_options(
     gamma: float,
     bootstrap: str,
     training: bool = True,
+    policy_name: str = "epsilon_greedy",
+    state_yaw_bins: str = "floor",
 ) -> None:
     """Refuse bad ``record`` options at once (RecorderError, one line naming the flag).
 
@@ -120,6 +137,8 @@ def check_record_options(
         "--compression": (compression, ("none", "lz4", "zstd")),
         "--placement": (placement, ("default", "random")),
         "--bootstrap": (bootstrap, ("same_state", "terminal")),
+        "--policy": (policy_name, ("epsilon_greedy", "identify")),
+        "--state-yaw-bins": (state_yaw_bins, ("floor", "centred")),
     }
     for flag, (choice, allowed) in choices.items():
         if choice not in allowed:
@@ -135,6 +154,8 @@ def check_record_options(
             bad(flag, value, "must lie in [0, 1]")
     if not 0.0 < epsilon_decay <= 1.0:
         bad("--epsilon-decay", epsilon_decay, "must lie in (0, 1]")
+    if policy_name == "identify" and strategy != wk.STRATEGY_MAJOR_AXIS:
+        bad("--policy", policy_name, "chooses offsets along the major axis: --strategy major-axis")
     if not 0.0 < alpha <= 1.0:
         bad("--alpha", alpha, "must lie in (0, 1]")
     if not 0.0 <= gamma <= 1.0:
@@ -275,8 +296,15 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
             bool, typer.Option("--sim/--no-sim", help="Record from the digital twin.")
         ] = True,
         object_id: Annotated[
-            str, typer.Option("--object", help="Object id (comgrasp sim objects).")
+            str, typer.Option("--object", help="Object id (comgrasp objects list).")
         ] = "bar_a_center",
+        catalog: CatalogDir = None,
+        filled: Annotated[
+            str | None,
+            typer.Option(
+                "--filled", help="Slots holding a slug, comma-separated (default: the entry's)."
+            ),
+        ] = None,
         strategy: Annotated[
             str, typer.Option("--strategy", help="major-axis | grid")
         ] = wk.STRATEGY_MAJOR_AXIS,
@@ -356,6 +384,18 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
             bool,
             typer.Option("--yes", help="--cell xarm: do not ask before the first motion."),
         ] = False,
+        policy_name: Annotated[
+            str,
+            typer.Option(
+                "--policy",
+                help="epsilon_greedy (the seed's) | identify (bisects the CoM, then exploits; "
+                "major-axis).",
+            ),
+        ] = "epsilon_greedy",
+        state_yaw_bins: Annotated[
+            str,
+            typer.Option("--state-yaw-bins", help="floor (the seed's 45-degree bins) | centred."),
+        ] = "floor",
     ) -> None:
         """Record a session: candidates, epsilon-greedy trials, validation of the best action."""
         if cell != "twin":  # the real cell (comgrasp.cli.lab_cmds)
@@ -396,8 +436,11 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
             "alpha": alpha,
             "gamma": gamma,
             "bootstrap": bootstrap,
+            "policy_name": policy_name,
+            "state_yaw_bins": state_yaw_bins,
         }
         check_record_options(**options, training=grasps_file is None)
+        require_catalog(catalog)
         from comgrasp.sim.cell import run_twin_session
 
         try:
@@ -408,6 +451,8 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
                 stability_set=stability_set or [],
                 reward_set=reward_set or [],
                 grasps_file=grasps_file,
+                catalog=catalog,
+                filled=filled,
             )
         except (ValueError, KeyError, TypeError) as err:  # unknown names, bad values
             raise RecorderError(f"record: {_as_flags(str(err))}".splitlines()[0]) from None

@@ -76,6 +76,7 @@ _COMMAND_MODULES = (
     "comgrasp.cli.import_cmds",
     "comgrasp.cli.lab_cmds",
     "comgrasp.cli.perception_cmds",
+    "comgrasp.cli.object_cmds",
 )
 
 

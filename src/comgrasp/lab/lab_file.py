@@ -94,6 +94,11 @@ class LabConfig:
     home_deg: tuple[float, ...] = tuple(math.degrees(float(v)) for v in kin.HOME_Q_RAD)
     operator_replaces: bool = True  # ask the operator to put the object back each trial
     connect_timeout_s: float = 5.0
+    #: slots holding a slug (None: the catalogue entry's default)
+    object_filled: tuple[str, ...] | None = None
+    #: the lab's object catalogue (``catalog:``, relative to the lab file), else
+    #: ``$COMGRASP_OBJECTS``, else the built-ins
+    catalog: Path | None = None
 
     def home_rad(self) -> FloatArray:
         return np.radians(np.asarray(self.home_deg, dtype=np.float64))
@@ -181,6 +186,21 @@ class _Reader:
         unknown = sorted(set(self.data) - self.seen)
         if unknown:
             raise self.fail(unknown[0], f"unknown key (known: {sorted(self.seen)})")
+
+
+def _object(top: _Reader) -> tuple[str, tuple[str, ...] | None]:
+    """``object: NAME`` or ``object: {entry: NAME, filled: [slot, ...]}`` (a catalogue entry,
+    as the ROS 2 lab file names it)."""
+    value = top.get("object", kind=(str, dict))
+    if isinstance(value, str):
+        return value, None
+    obj = top.sub("object")
+    name = obj.get("entry", kind=str)
+    filled = obj.get("filled", None, list)
+    obj.done()
+    if filled is not None and not all(isinstance(v, str) for v in filled):
+        raise obj.fail("filled", f"a list of slot names, got {filled!r}")
+    return name, None if filled is None else tuple(filled)
 
 
 def _numbers(r: _Reader, key: str, n: int, default: Any = ...) -> tuple[float, ...]:
@@ -301,7 +321,9 @@ def load_lab_file(path: Path) -> LabConfig:
     hand_eye = _calibration(cal.sub("hand_eye"))
     scene_cal = _calibration(cal.sub("scene_camera"))
     cal.done()
-    object_name = top.get("object", kind=str)
+    object_name, object_filled = _object(top)
+    catalog_value = top.get("catalog", None, str)
+    catalog = None if catalog_value is None else path.parent / Path(catalog_value)
     s = top.sub("session", {})
     session = LabSession(
         seed=s.get("seed", 0, int),
@@ -332,6 +354,8 @@ def load_lab_file(path: Path) -> LabConfig:
         hand_eye=hand_eye,
         scene_camera=scene_cal,
         object_name=object_name,
+        object_filled=object_filled,
+        catalog=catalog,
         session=session,
         lift_m=lift_m,
         home_deg=home,

@@ -38,11 +38,13 @@ from comgrasp.analysis.scene_perception import (
 )
 from comgrasp.analysis.stability_params import StabilityParams
 from comgrasp.analysis.tf_buffer import TfBuffer
+from comgrasp.catalog import ObjectSpec
+from comgrasp.catalog.spec import stl_bytes
 from comgrasp.grasping.candidates import candidate_matrix
 from comgrasp.grasping.geometry import principal_axes
 from comgrasp.grasping.validation import plan_candidates
 from comgrasp.lab.lab_file import CameraSettings, LabConfig
-from comgrasp.lab.objects import lab_object
+from comgrasp.lab.objects import lab_object, lab_object_record
 from comgrasp.lab.realsense_stream import RealSenseStream
 from comgrasp.lab.xarm_cell import XArmCell, lab_static_tf, pose_text
 from comgrasp.lab.xarm_driver import (
@@ -63,7 +65,6 @@ from comgrasp.protocol.episode import (
 )
 from comgrasp.recorder import SessionRecorder
 from comgrasp.robot import kinematics as kin
-from comgrasp.sim.objects import ObjectSpec, write_stl
 
 Progress = Callable[[int, int, str], None]
 ArmFactory = Callable[..., Any]
@@ -99,7 +100,9 @@ def _settings(config: LabConfig, spec: ObjectSpec) -> ProtocolSettings:
 
 def _knowledge(spec: ObjectSpec, settings: ProtocolSettings) -> ObjectKnowledge:
     """The object's mesh and a database of it alone (the lab knows what lies on the table)."""
-    meshes = {spec.object_id: write_stl(spec)}  # the bytes the session attaches
+    meshes = {
+        spec.object_id: stl_bytes(spec.mesh, spec.object_id)
+    }  # the bytes the session attaches
     database = build_database(
         {oid: mesh_from_stl(stl, name=oid) for oid, stl in meshes.items()},
         params=settings.perception,
@@ -144,8 +147,9 @@ def session_config(config: LabConfig, settings: ProtocolSettings) -> dict[str, A
     }
 
 
-def object_info(spec: ObjectSpec) -> dict[str, Any]:
-    """What the session says of its object: geometry and the axis, no truth (not measured)."""
+def object_info(spec: ObjectSpec, catalog_entry: dict[str, Any]) -> dict[str, Any]:
+    """What the session says of its object: geometry, the axis and the catalogue entry it
+    used (the lab's stated mass and CoM or slots); no truth columns (nothing measured)."""
     lo, hi = spec.mesh.bounds
     axes = principal_axes(
         np.asarray(spec.mesh.vertices, dtype=np.float64),
@@ -159,7 +163,8 @@ def object_info(spec: ObjectSpec) -> dict[str, Any]:
         "centroid_m": [float(v) for v in axes.centroid],
         "major_axis": [float(v) for v in axes.major_axis],
         "mesh": f"mesh/{spec.object_id}.stl",
-        "source": "lab catalogue entry (geometry only; its CoM is what the session measures)",
+        "source": "lab catalogue entry (its CoM is what the session measures)",
+        "catalog_entry": catalog_entry,
     }
 
 
@@ -236,7 +241,7 @@ def run_lab_session(
 
     ``api``: an ``XArmAPI`` already connected (:func:`connect_arm`), else one is connected.
     """
-    spec = lab_object(config.object_name)
+    spec = lab_object(config)
     settings = _settings(config, spec)
     knowledge = _knowledge(spec, settings)
     s = config.session
@@ -259,14 +264,14 @@ def run_lab_session(
         recorder = SessionRecorder(
             out,
             config=session_config(config, settings),
-            object_info=object_info(spec),
+            object_info=object_info(spec, lab_object_record(config, spec)),
             calibration=calibration,
             session_info={"source": "xarm", "created_ns": time.time_ns()},
             compression=s.compression,  # type: ignore[arg-type]
             overwrite=overwrite,
         )
         with recorder, stop_on_interrupt(driver):
-            recorder.attach_mesh(spec.object_id, write_stl(spec))
+            recorder.attach_mesh(spec.object_id, stl_bytes(spec.mesh, spec.object_id))
             loop = EpisodeProtocol(
                 settings,
                 cell,
@@ -314,7 +319,7 @@ def plan_lab_session(
 
     Returns a header line (the arm's state, the perception) and one plan per candidate.
     """
-    spec = lab_object(config.object_name)
+    spec = lab_object(config)
     settings = _settings(config, spec)
     knowledge = _knowledge(spec, settings)
     with ExitStack() as stack:

@@ -20,10 +20,12 @@
 from __future__ import annotations
 
 import collections
+import contextlib
+import functools
 import heapq
 import json
 import threading
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any, Final
 
@@ -42,24 +44,32 @@ from comgrasp.recorder.ros2_config import (
     TopicSub,
 )
 from comgrasp.recorder.session_recorder import SessionRecorder
+from comgrasp.recorder.trial_parts import TrialParts
+from comgrasp.recorder.trial_vocabulary import BOUNDARY_EVENTS, canonical_event
 
 _NS_PER_S: Final = 1_000_000_000
 #: Roles the recorder latches per episode: held while no episode is open, logged after it opens.
 EPISODE_LATCHED_ROLES: Final = frozenset({"candidates", "object_pose", "detection"})
 #: Roles the session writer repeats into later trial files (never held between trials).
 _LATCHED_ROLES: Final = EPISODE_LATCHED_ROLES | {"tf_static"}
+#: Roles a lab publishes once per episode, before its trials (a recorder started later
+#: cannot receive them from a volatile publisher).
+_EPISODE_LEVEL_ROLES: Final = frozenset({"candidates", "cloud_scene", "object_pose", "detection"})
 #: Roles whose message, outside a trial, starts a new episode in ``rule`` mode.
 _EPISODE_ROLES: Final = frozenset({"candidates", "cloud_scene"})
 _PHASES: Final = frozenset({wk.PHASE_TRAIN, wk.PHASE_VALIDATE})
-_BOUNDARY_EVENTS: Final = frozenset(
-    {
-        wk.EVENT_EPISODE_BEGIN,
-        wk.EVENT_TRIAL_BEGIN,
-        wk.EVENT_TRIAL_END,
-        wk.EVENT_TRIAL_ABORTED,
-        wk.EVENT_EPISODE_END,
-    }
-)
+_BOUNDARY_EVENTS: Final = BOUNDARY_EVENTS
+#: A stream (a role that delivered at least this many messages, the last one less than
+#: ``_STREAM_QUIET_S`` ago: /tf, a camera at rate) keeps an ended trial open until it has
+#: delivered a message stamped after the end.
+_STREAM_MIN_MESSAGES: Final = 3
+_STREAM_QUIET_S: Final = 2.0
+#: Longest such wait after the lab's end, beyond ``settle_s`` (a recorder lagging that much
+#: behind its subscriptions closes the trial and counts what comes later).
+_STREAM_WAIT_S: Final = 10.0
+#: A trial file finished later than this after the lab's trial_end is said (the machine is
+#: busy; the recorder is behind its subscriptions).
+FINISH_LAG_S: Final = 2.0
 #: Most notes kept verbatim in the stats (the count goes on).
 _MAX_PROBLEMS: Final = 50
 #: Lab trial ids remembered as closed (a late message for one of them cannot be placed).
@@ -123,6 +133,11 @@ class BridgeStats:
     cache_peak_bytes: int = 0
     #: The middleware did not shut down in time; the process should exit without finalizers.
     teardown_hung: bool = False
+    #: Topics published before the recorder started (in the episode it joined) and never
+    #: received.
+    missed_before_start: list[str] = field(default_factory=list)
+    #: Per trial the lab ended, seconds from its trial_end's arrival to its finished file.
+    finish_lag_s: list[float] = field(default_factory=list)
 
     def counts(self, role: str) -> TopicCounts:
         """The counts of ``role`` (created on first use, named after the role)."""
@@ -187,6 +202,8 @@ class BridgeStats:
             "notes": [*self.problems]
             + ([f"... and {self.problems_dropped} more"] if self.problems_dropped else []),
             "stopped_by": self.stopped_by,
+            "missed_before_start": list(self.missed_before_start),
+            "finish_lag_s": list(self.finish_lag_s[-_MAX_PROBLEMS:]),
         }
 
 
@@ -239,6 +256,10 @@ class _Item:
     stamp_ns: int
     data: bytes | memoryview = b""
     arrived_ns: int = 0
+    #: a marker of messages lost on arrival (``lost`` of them, for ``reason``), routed in
+    #: arrival order so that the trial open when they arrived is the one that lost them
+    lost: int = 0
+    reason: str = ""
 
     @property
     def nbytes(self) -> int:
@@ -253,7 +274,8 @@ class _Item:
 
     @property
     def event(self) -> str:
-        return str(self.msg.event) if self.role == "trial_event" else ""
+        """The canonical event (``start`` is ``trial_begin``, as in a bag import)."""
+        return canonical_event(str(self.msg.event)) if self.role == "trial_event" else ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -276,10 +298,15 @@ class _Trial:
     episode: int
     begin_ns: int
     last_stamp_ns: int
-    roles: set[str] = field(default_factory=set)
+    parts: TrialParts = field(default_factory=TrialParts)
     end: _End | None = None
     #: The stamp the trial was closed with (once closed).
     closed_ns: int | None = None
+
+    @property
+    def roles(self) -> set[str]:
+        """Roles written into the trial's file so far."""
+        return self.parts.roles
 
 
 def _stamp_of(role: str, msg: Any, fallback_ns: int) -> int:
@@ -311,8 +338,15 @@ class BridgeCore:
         *,
         cache: ReceiveCache | None = None,
         extra: Iterable[TopicSub] = (),
+        clock: Callable[[], int] | None = None,
+        say: Callable[[str], None] | None = None,
     ) -> None:
+        """``clock``: wall time in ns (live: ``time.time_ns``), to time how long after the
+        lab's trial_end a trial file is finished; ``say``: prints that lag live when it is
+        over ``FINISH_LAG_S``."""
         self._rec = recorder
+        self._clock = clock
+        self._say = say
         self._config = config
         self._rule = config.trials
         self._settle_ns = int(self._rule.settle_s * _NS_PER_S)
@@ -337,12 +371,20 @@ class BridgeCore:
         self._episode_trials = 0
         self._episode_has_candidates = False
         self._next_episode = 0
+        self._episodes_begun = 0
+        self._joined_episode = False  # the first episode began before the recorder started
+        self._episode_roles: set[str] = set()
         self._trial: _Trial | None = None
         self._closed_keys: set[Key] = set()
         self._closed_order: collections.deque[Key] = collections.deque()
         self._last_closed: _Trial | None = None
         self._ids_unique = self._rule.assign != "stamp"
-        self._trusted: set[str] = set()  # roles whose ids have matched the trial events'
+        self._trusted: set[str] = set()  # roles whose ids have changed with the trials
+        #: per role, the trials (lab ids) its ids matched while that trial was open
+        self._matched: dict[str, set[Key]] = collections.defaultdict(set)
+        #: per role, the lab ids of the messages written into a trial (a repeat is noticed)
+        self._placed_keys: dict[str, set[Key]] = collections.defaultdict(set)
+        self._by_stamp: set[str] = set()  # roles whose ids repeat or stay at a default
         self._last_protocol_ns = 0
         self._now_ns = 0
         self._source_ns = 0
@@ -354,9 +396,17 @@ class BridgeCore:
         self._unfiled: collections.Counter[str] = collections.Counter()  # latched, no file yet
         self._late_by_id: list[float] = []  # seconds after the lab's trial_end
         self._too_late: collections.Counter[str] = collections.Counter()  # by topic
+        #: messages lost while no trial was open: (topic, reason) -> count
+        self._lost_between: collections.Counter[tuple[str, str]] = collections.Counter()
         #: (begin, end) stamps of the last closed trials: a stream message stamped inside
         #: one that arrives after it closed is that trial's, not the next one's
         self._closed_spans: collections.deque[tuple[int, int]] = collections.deque(maxlen=64)
+        #: per role, the latest stamp routed: DDS orders each topic, so a stream whose mark
+        #: passed a trial's end has delivered everything it stamped inside that trial
+        self._routed_mark: dict[str, int] = {}
+        self._routed_at: dict[str, int] = {}  # per role, the arrival of the last one routed
+        self._routed_count: collections.Counter[str] = collections.Counter()
+        self._stream_wait_ns = int(max(_STREAM_WAIT_S, self._rule.settle_s) * _NS_PER_S)
 
     def add_extra(self, sub: TopicSub) -> None:
         """Record a topic of ``topics_extra`` (found in the graph after start-up)."""
@@ -406,13 +456,16 @@ class BridgeCore:
             self.cache.release(len(data))
             self.stats.bad += 1
             counts.drop(DROP_BAD)
+            self._lost_on_arrival(role, DROP_BAD, 1)
             self.stats.problem(f"{role}: {err}")
             return
-        self._arrivals += 1
-        item = _Item(role, msg, stamp, data, now_ns)
-        heapq.heappush(self._held, (stamp, self._arrivals, item))
-        self._arrival_order.append((now_ns, self._arrivals))
+        self._enqueue(_Item(role, msg, stamp, data, now_ns), now_ns)
         self._release(now_ns)
+
+    def _enqueue(self, item: _Item, now_ns: int) -> None:
+        self._arrivals += 1
+        heapq.heappush(self._held, (item.stamp_ns, self._arrivals, item))
+        self._arrival_order.append((now_ns, self._arrivals))
 
     def admit(self, role: str, data: bytes | memoryview, *, now_ns: int) -> None:
         """:meth:`handle` for callers that do not admit bytes themselves (tests, replays):
@@ -428,9 +481,30 @@ class BridgeCore:
             counts = self.stats.counts(role)
             counts.received += n
             counts.drop(DROP_CACHE, n)
+            self._lost_on_arrival(role, DROP_CACHE, n)
         for role, n in (lost or {}).items():
             self.stats.counts(role).drop(DROP_TRANSPORT, n)
+            self._lost_on_arrival(role, DROP_TRANSPORT, n)
         self.stats.cache_peak_bytes = max(self.stats.cache_peak_bytes, self.cache.peak_bytes)
+
+    def _lost_on_arrival(self, role: str, reason: str, n: int) -> None:
+        """Messages lost as they arrived: a marker waits in the reorder buffer like a message
+        (stamped with the source's latest stamp), so that the trial open at their arrival,
+        not the one routing has reached, is the one that lost them."""
+        stamp = self._source_ns or self._now_ns
+        self._enqueue(_Item(role, None, stamp, lost=n, reason=reason), self._now_ns)
+
+    def _lost_in_trial(self, role: str, reason: str, n: int, stamp_ns: int | None = None) -> None:
+        """A loss while a trial is open is that trial's: it cannot count as complete. One
+        between trials is noted (it may have been the next trial's first message)."""
+        topic = self.stats.counts(role).topic
+        trial = self._trial
+        if trial is not None and (
+            trial.end is None or stamp_ns is None or stamp_ns <= trial.end.stamp_ns
+        ):
+            trial.parts.lost[(topic, reason)] += n
+        else:
+            self._lost_between[(topic, reason)] += n
 
     def _release(self, now_ns: int | None) -> None:
         """Route what is due (everything when ``now_ns`` is None), in stamp order.
@@ -462,9 +536,12 @@ class BridgeCore:
         if trial is None:
             return
         if trial.end is not None:
-            if self._end_due(trial, now_ns):
-                self._close_ended()
-            return
+            if not self._end_due(trial, now_ns):
+                return
+            self._close_ended()  # the next trial may have begun from what it held back
+            trial = self._trial
+            if trial is None or trial.end is not None:
+                return
         if self._last_protocol_ns and now_ns - self._last_protocol_ns > self._idle_ns:
             idle_s = (now_ns - self._last_protocol_ns) / _NS_PER_S
             self._close(
@@ -480,6 +557,7 @@ class BridgeCore:
     def finish(self, reason: str) -> None:
         """End of recording: route everything, close an ended trial as the lab ended it (a
         missing part makes it incomplete), the trial in flight as aborted; count the rest."""
+        self.count_refused()
         self._release(None)
         if self._trial is not None and self._trial.end is not None:
             self._close_ended()
@@ -531,7 +609,63 @@ class BridgeCore:
                 f"were placed by trial id (up to {max(self._late_by_id):.3f} s late)"
             )
         self.count_refused()
+        self._release(None)
+        if self._lost_between:
+            listed = ", ".join(
+                f"{topic}: {n} {why}" for (topic, why), n in sorted(self._lost_between.items())
+            )
+            self.stats.problem(
+                f"{sum(self._lost_between.values())} message(s) were lost while no trial was "
+                f"open ({listed})"
+            )
         self._rec.set_custom_data(CUSTOM_ROS2_COUNTS, self.counts_json())
+
+    def abandoned(self, backlog: Iterable[tuple[str, bytes | memoryview]] = ()) -> list[str]:
+        """What a stop that does not wait (a third Ctrl-C) leaves unrecorded, one line each:
+        the open trial (its file is closed as aborted), every trial whose events are still
+        held or in ``backlog`` (received, not yet routed: (role, CDR)), and the messages
+        left per topic. Trial files already finished are on disk and not listed."""
+        events: dict[Key, list[str]] = {}
+        left: collections.Counter[str] = collections.Counter()
+        held = [i for _, _, i in self._held if not i.lost]
+        held += [*self._after_end, *self._for_trial, *self._for_episode, *self._between]
+        for item in held:
+            left[self.stats.counts(item.role).topic] += 1
+            if item.role == "trial_event" and item.event in _BOUNDARY_EVENTS and item.key:
+                events.setdefault(item.key, []).append(item.event)
+        for role, data in backlog:
+            left[self.stats.counts(role).topic] += 1
+            if role != "trial_event":
+                continue
+            with contextlib.suppress(ValueError, AttributeError):
+                msg = cv.decode(data, wk.TYPE_TRIAL_EVENT)
+                event = canonical_event(str(msg.event))
+                if event in _BOUNDARY_EVENTS:
+                    key = (int(msg.episode), int(msg.trial))
+                    events.setdefault(key, []).append(event)
+        lines = []
+        trial = self._trial
+        if trial is not None:
+            seen = events.pop(trial.key, []) if trial.key is not None else []
+            ended = trial.end is not None or wk.EVENT_TRIAL_END in seen
+            label = trial.key if trial.key is not None else f"of episode {trial.episode}"
+            lines.append(
+                f"trial {label}: {'the lab had ended it; ' if ended else ''}its file is closed "
+                "as aborted, without what was still to be written"
+            )
+        for key, seen in sorted(events.items()):
+            what = {
+                wk.EVENT_TRIAL_BEGIN: "began",
+                wk.EVENT_TRIAL_END: "was ended by the lab",
+                wk.EVENT_TRIAL_ABORTED: "was aborted by the lab",
+            }
+            done = [what[e] for e in what if e in seen]
+            if done:
+                lines.append(f"trial {key}: {' and '.join(done)}; not recorded (in the backlog)")
+        if left:
+            listed = ", ".join(f"{topic}: {n}" for topic, n in sorted(left.items()))
+            lines.append(f"{sum(left.values())} message(s) received and not written ({listed})")
+        return lines
 
     def counts_json(self) -> str:
         """The per-topic counts and notes as metadata.yaml keeps them."""
@@ -540,34 +674,99 @@ class BridgeCore:
     # assignment ------------------------------------------------------------------------------
 
     def _by_id(self, item: _Item) -> Key | None:
-        """The lab's id of a keyed message when ids decide its trial, else None (by stamp)."""
-        if item.role not in KEYED_ROLES or not self._ids_unique:
+        """The lab's id of a keyed message when ids decide its trial, else None (by stamp).
+
+        ``assign: auto`` trusts a role's ids only once they have matched two different
+        trials while open (ids that change with the trials); until then, and for good after
+        they contradict the trials (:meth:`_ids_contradict`), stamps decide.
+        """
+        role = item.role
+        if role not in KEYED_ROLES or not self._ids_unique or role in self._by_stamp:
             return None
-        if self._rule.assign == "id" or item.role in self._trusted:
-            return item.key
+        key = item.key
+        if self._rule.assign == "id":
+            return key
         trial = self._trial
-        if trial is not None and trial.key is not None and item.key == trial.key:
-            self._trusted.add(item.role)  # the lab fills this role's ids: rely on them
-            return item.key
-        return None
+        open_key = trial.key if trial is not None else None
+        if open_key is not None and key == open_key and key not in self._placed_keys[role]:
+            self._matched_open(role, open_key)
+            return key
+        why = self._ids_contradict(item, open_key)
+        if why:
+            self._by_stamp.add(role)
+            self._trusted.discard(role)
+            what = "milestone events" if role == "trial_event" else f"{role}s"
+            self.stats.problem(
+                f"{what}' trial ids repeat or stay at a default ({why}): {what} are placed by "
+                "stamp from here on"
+            )
+            return None
+        return key if role in self._trusted else None
+
+    def _matched_open(self, role: str, key: Key) -> None:
+        """A role's id matched the open trial's: trusted once this happened for two trials."""
+        matched = self._matched[role]
+        matched.add(key)
+        if len(matched) >= 2:
+            self._trusted.add(role)
+
+    def _ids_contradict(self, item: _Item, open_key: Key | None) -> str:
+        """Why ``item``'s id cannot be its trial's, or "" when it may be (a later trial's, or
+        a late message of a closed one whose role has not used that id yet).
+
+        An action or outcome whose id this role already used, or a message of an untrusted
+        role naming a closed or earlier trial than the open one, says the ids repeat or stay
+        at a default (a node that leaves them at 0 matches trial (0, 0) by chance)."""
+        key = item.key
+        if key is None or (open_key is None and not self._closed_keys):
+            return ""
+        if item.role in IN_TRIAL_ROLES and key in self._placed_keys[item.role]:
+            return f"{item.role} of trial {key} again, a trial already given one"
+        if item.role in self._trusted:
+            return ""
+        if open_key is not None and key < open_key:
+            return f"{item.role} of trial {key} while trial {open_key} is open"
+        if key in self._closed_keys:
+            where = f"trial {open_key} is open" if open_key is not None else "no trial is open"
+            return f"{item.role} of the closed trial {key} while {where}"
+        return ""
 
     def _end_due(self, trial: _Trial, now_ns: int) -> bool:
         end = trial.end
         assert end is not None
-        if now_ns < end.settle_until_ns:
+        if now_ns < end.settle_until_ns or self._streams_behind(trial):
             return False
         return not self._missing_late(trial) or now_ns >= end.grace_until_ns
 
+    def _streams_behind(self, trial: _Trial) -> bool:
+        """An ended trial's stream (/tf, a camera at rate) has not yet delivered a message
+        stamped after the end, and the wait for it (``_STREAM_WAIT_S``) is not over: under
+        load the middleware hands topics over late and unevenly, so its trial waits."""
+        end = trial.end
+        if end is None or end.aborted or self._now_ns >= end.arrived_ns + self._stream_wait_ns:
+            return False
+        marks, seen = self._routed_mark, self._routed_at
+        quiet_ns = max(int(_STREAM_QUIET_S * _NS_PER_S), self._settle_ns + self._reorder_ns)
+        return any(
+            n >= _STREAM_MIN_MESSAGES
+            and marks.get(role, 0) <= end.stamp_ns
+            and self._now_ns - seen.get(role, 0) < quiet_ns
+            for role, n in self._routed_count.items()
+            if role not in KEYED_ROLES and role in self._subscribed | set(self._extra)
+        )
+
     def _missing(self, trial: _Trial) -> list[str]:
-        """Required parts the trial lacks (none for a trial the lab aborted)."""
+        """Parts the trial lacks (:class:`TrialParts`; none for a trial the lab aborted)."""
         if trial.end is not None and trial.end.aborted:
             return []
-        return [r for r in REQUIRED_PARTS if r in self._subscribed and r not in trial.roles]
+        return trial.parts.missing(self._subscribed, REQUIRED_PARTS)
 
     def _missing_late(self, trial: _Trial) -> bool:
         """The ended trial lacks its outcome, the part that comes after the end (a learning
         node publishes it once the executor is done) and is worth the grace window."""
-        return "outcome" in self._missing(trial) and self._grace_ns > 0
+        if self._grace_ns <= 0 or "outcome" not in self._subscribed or "outcome" in trial.roles:
+            return False
+        return trial.end is None or not trial.end.aborted
 
     def _belongs_to_ended(self, item: _Item, trial: _Trial) -> bool:
         """Whether a message routed after the lab's end of ``trial`` is still its own."""
@@ -587,6 +786,13 @@ class BridgeCore:
     # routing ---------------------------------------------------------------------------------
 
     def _route(self, item: _Item, now_ns: int) -> None:
+        if item.lost:
+            self._lost_in_trial(item.role, item.reason, item.lost, item.stamp_ns)
+            return
+        if item.stamp_ns > self._routed_mark.get(item.role, 0):
+            self._routed_mark[item.role] = item.stamp_ns
+        self._routed_at[item.role] = item.arrived_ns or now_ns
+        self._routed_count[item.role] += 1
         if self._stamped_in_closed_trial(item):
             self._drop(item, DROP_UNPLACED)
             self._too_late[self.stats.counts(item.role).topic] += 1
@@ -595,7 +801,7 @@ class BridgeCore:
         if trial is not None and trial.end is not None:
             if self._opens_next(item):
                 self._check_ids_repeat(item, trial)
-                if self._missing_late(trial):
+                if self._missing_late(trial) or self._streams_behind(trial):
                     self._after_end.append(item)  # the ended trial waits for its outcome
                     return
                 self._close_ended()  # ended and complete: the next trial may begin
@@ -643,7 +849,11 @@ class BridgeCore:
         trial.end = _End(
             end.stamp_ns, end.aborted, end.detail, end.arrived_ns, settle, end.grace_until_ns
         )
-        if not self._missing_late(trial) and any(self._opens_next(i) for i in self._after_end):
+        if (
+            not self._missing_late(trial)
+            and not self._streams_behind(trial)
+            and any(self._opens_next(i) for i in self._after_end)
+        ):
             self._close_ended()  # complete, and the next trial is waiting: no need to settle
 
     def _place(self, item: _Item) -> None:
@@ -742,6 +952,8 @@ class BridgeCore:
     def _on_event(self, item: _Item, now_ns: int) -> None:
         msg = item.msg
         event, detail = item.event, str(msg.detail)
+        if event in _BOUNDARY_EVENTS:  # the recorder writes its own event: the bytes are done
+            self.cache.release(item.nbytes)
         key = item.key
         trial = self._trial
         if event == wk.EVENT_EPISODE_BEGIN:
@@ -749,7 +961,7 @@ class BridgeCore:
                 self._close(trial, item.stamp_ns, aborted=True, detail="episode_begin during trial")
             if self._episode is not None:
                 self._rec.end_episode(stamp_ns=item.stamp_ns)
-            self._begin_episode(int(msg.episode), item.stamp_ns)
+            self._begin_episode(int(msg.episode), item.stamp_ns, by_event=True)
             self._count_written(item.role)
         elif event == wk.EVENT_TRIAL_BEGIN:
             if trial is not None:
@@ -842,23 +1054,35 @@ class BridgeCore:
         assert trial is not None and trial.end is not None
         end = trial.end
         missing = self._missing(trial)
-        if end.aborted or not missing:
+        lost = "" if end.aborted else trial.parts.lost_text()
+        if end.aborted or not (missing or lost):
             self._close(trial, end.stamp_ns, aborted=end.aborted, detail=end.detail)
         else:
             waited = (self._now_ns - end.arrived_ns) / _NS_PER_S
-            reason = f"no {' and no '.join(missing)} received (waited {waited:.1f} s after the end)"
-            self._close(trial, end.stamp_ns, incomplete=True, detail=reason)
+            reasons = []
+            if missing:
+                reasons.append(
+                    f"no {' and no '.join(missing)} received (waited {waited:.1f} s after the end)"
+                )
+            if lost:
+                reasons.append(lost)
+            self._close(
+                trial, end.stamp_ns, incomplete=True, detail="; ".join(reasons), lacks=missing
+            )
         held, self._after_end = self._after_end, []
         for item in held:
             self._route(item, self._now_ns)
 
     # recorder calls --------------------------------------------------------------------------
 
-    def _begin_episode(self, episode: int, stamp_ns: int) -> None:
+    def _begin_episode(self, episode: int, stamp_ns: int, *, by_event: bool = False) -> None:
         self._rec.begin_episode(episode, stamp_ns=stamp_ns)
         self._episode = episode
         self._episode_trials = 0
         self._episode_has_candidates = False
+        self._episode_roles = set()
+        self._episodes_begun += 1
+        self._joined_episode = self._episodes_begun == 1 and not by_event
         self._next_episode = episode + 1
         held, self._for_episode = self._for_episode, []
         for item in held:
@@ -894,15 +1118,21 @@ class BridgeCore:
         aborted: bool = False,
         incomplete: bool = False,
         detail: str = "",
+        lacks: Iterable[str] = (),
     ) -> None:
         extra: dict[str, Any] = {}
+        lacking = list(lacks)
         if "candidates" in self._subscribed and not self._episode_has_candidates:
-            lacks = (
+            note = (
                 "no candidate set for this episode (published before the recorder started? "
                 "set topics.candidates.durability: transient_local for a latched publisher)"
             )
-            extra["lacks"] = "candidates"
-            detail = f"{detail}; {lacks}" if detail else lacks
+            lacking.append("candidates")
+            detail = f"{detail}; {note}" if detail else note
+        if trial.parts.lost:
+            extra["lost"] = sum(trial.parts.lost.values())
+        if lacking:
+            extra["lacks"] = ", ".join(lacking)
         self._rec.end_trial(
             stamp_ns=max(stamp_ns, trial.begin_ns),
             aborted=aborted,
@@ -910,7 +1140,11 @@ class BridgeCore:
             detail=detail,
             extra=extra or None,
         )
+        if trial.end is not None and self._clock is not None:
+            self._note_finish_lag(trial, (self._clock() - trial.end.arrived_ns) / _NS_PER_S)
         self._trial = None
+        if self._joined_episode:
+            self._note_missed_before_start(trial.episode)
         trial.closed_ns = max(stamp_ns, trial.begin_ns)
         self._closed_spans.append((trial.begin_ns, trial.closed_ns))
         self._last_closed = trial
@@ -923,6 +1157,38 @@ class BridgeCore:
         else:
             self.stats.trials_complete += 1
         self._rec.set_custom_data(CUSTOM_ROS2_COUNTS, self.counts_json())
+
+    def _note_finish_lag(self, trial: _Trial, lag_s: float) -> None:
+        """Keep how long after the lab's trial_end its file was finished; say it when late."""
+        self.stats.finish_lag_s.append(round(lag_s, 3))
+        if lag_s > FINISH_LAG_S:
+            label = trial.key if trial.key is not None else f"of episode {trial.episode}"
+            line = (
+                f"trial {label}: file finished {lag_s:.1f} s after the lab's trial_end (the "
+                "recorder is behind its subscriptions: a busy machine?)"
+            )
+            self.stats.problem(line)
+            if self._say is not None:
+                self._say(line)
+
+    def _note_missed_before_start(self, episode: int) -> None:
+        """The recorder joined an episode already begun: name, per topic, what that
+        episode published before its first trial and the recorder never received."""
+        self._joined_episode = False
+        missed = [
+            self.stats.counts(role).topic
+            for role in sorted(_EPISODE_LEVEL_ROLES & self._subscribed)
+            if role not in self._episode_roles
+        ]
+        if not missed:
+            return
+        self.stats.missed_before_start.extend(missed)
+        self.stats.problem(
+            f"the recorder started after episode {episode} began: nothing received for it on "
+            f"{', '.join(missed)} (published before the start? a volatile publisher's earlier "
+            "messages cannot be received; a transient_local one delivers its last on "
+            "subscription)"
+        )
 
     def _remember_closed(self, key: Key) -> None:
         if key not in self._closed_keys:
@@ -945,21 +1211,28 @@ class BridgeCore:
         self.stats.problem(f"{what}{key} at {item.stamp_ns} ns was not recorded: {why}")
 
     def _log(self, item: _Item) -> None:
-        self.cache.release(item.nbytes)
+        """Hand one message to the recorder. Bytes logged as received stay in :attr:`cache`
+        until the writer no longer needs them (the cache bounds what is queued for disk
+        too); the rest leave it here (the recorder copies or encodes them)."""
         role, msg, stamp = item.role, item.msg, item.stamp_ns
         counts = self.stats.counts(role)
         rec = self._rec
+        done = functools.partial(self.cache.release, item.nbytes)
+        raw = False
         try:
             if role in self._extra:
                 sub = self._extra[role]
                 if _is_little_endian_cdr(item.data):
-                    rec.log_raw(sub.topic, sub.typename, item.data, stamp_ns=stamp)
+                    raw = True
+                    rec.log_raw(sub.topic, sub.typename, item.data, stamp_ns=stamp, on_done=done)
                 else:
                     rec.log_message(sub.topic, sub.typename, msg, stamp_ns=stamp)
             elif role in ("tf", "tf_static"):
                 transforms = cv.transforms_of(msg)
                 if not transforms:
+                    done()
                     counts.drop(DROP_BAD)
+                    self._lost_in_trial(role, DROP_BAD, 1)
                     self.stats.problem(f"{role}: empty TFMessage at {stamp} ns")
                     return
                 rec.log_tf(transforms, static=role == "tf_static")
@@ -968,7 +1241,8 @@ class BridgeCore:
                 size = cv.session_layout_size(msg, item.data)
                 if size is not None:  # already in the session's layout: keep the bytes
                     data = item.data if size == len(item.data) else memoryview(item.data)[:size]
-                    rec.log_raw(topic, wk.TYPE_POINTCLOUD2, data, stamp_ns=stamp)
+                    raw = True
+                    rec.log_raw(topic, wk.TYPE_POINTCLOUD2, data, stamp_ns=stamp, on_done=done)
                 else:
                     views = cloud_views(msg)
                     rec.log_cloud(
@@ -993,7 +1267,10 @@ class BridgeCore:
             elif role == "action":
                 rec.log_action(cv.action_of(msg), stamp_ns=stamp)
             elif role == "outcome":
-                rec.log_outcome(cv.outcome_of(msg), stamp_ns=stamp)
+                outcome = cv.outcome_of(msg)
+                rec.log_outcome(outcome, stamp_ns=stamp)
+                if self._trial is not None:
+                    self._trial.parts.executed = bool(outcome.valid)
             elif role == "detection":
                 rec.log_message(
                     ROLES[role].session_topic,
@@ -1005,19 +1282,25 @@ class BridgeCore:
             elif role == "trial_event":  # a milestone, as the lab sent it (trial, phase, ...)
                 rec.log_message(wk.TOPIC_TRIAL_EVENT, wk.TYPE_TRIAL_EVENT, msg, stamp_ns=stamp)
         except ValueError as err:
+            if not raw:
+                done()
             self.stats.bad += 1
             counts.drop(DROP_BAD)
+            self._lost_in_trial(role, DROP_BAD, 1)
             self.stats.problem(f"{role} at {stamp} ns: {err}")
             return
+        if not raw:
+            done()
+        if role in _EPISODE_LEVEL_ROLES:
+            self._episode_roles.add(role)
         trial = self._trial
         if trial is None:
             self._unfiled[role] += 1  # latched: written once the next trial's file opens
             return
         trial.last_stamp_ns = max(trial.last_stamp_ns, stamp)
-        if role in IN_TRIAL_ROLES:
-            trial.roles.add(role)
-            if item.key is not None and item.key == trial.key:
-                self._trusted.add(role)
+        trial.parts.saw(role, stamp, event=item.event)
+        if role in IN_TRIAL_ROLES and item.key is not None:
+            self._placed_keys[role].add(item.key)
         counts.written += 1
 
 
