@@ -102,6 +102,10 @@ def _bad_cases(tmp_path: Path) -> list[tuple[list[str], str]]:
          "no such STL"),
         (["bar_a_center", "--stl", str(good), "--mass-kg", "0.2", "--com-m", "0,0,0.015"],
          "taken by a built-in"),
+        (["..", "--stl", str(good), "--mass-kg", "0.2", "--com-m", "0,0,0.015"],
+         "starting with a letter"),
+        ([".cache", "--stl", str(good), "--mass-kg", "0.2", "--com-m", "0,0,0.015"],
+         "starting with a letter"),
     ]]  # fmt: skip
 
 
@@ -143,6 +147,10 @@ def test_an_stl_changed_after_add_or_since_a_session_is_named(tmp_path: Path) ->
     _bar_stl(cat / "bar_x.stl", length_m=0.21)  # edited in place
     with pytest.raises(CatalogError, match=r"bar_x\.yaml: bar_x\.stl changed since"):
         Catalog(cat).spec("bar_x")
+    with pytest.raises(
+        CatalogError, match=f"changed since the session used it .*{record['stl_sha256']}"
+    ):
+        check_record(record, Catalog(cat), where="s")  # the entry's own hash is not the file's
     (cat / "bar_x.stl").unlink()
     with pytest.raises(CatalogError, match="cannot be read"):
         Catalog(cat).spec("bar_x")
@@ -279,3 +287,34 @@ def test_record_refuses_an_unknown_object_before_writing(tmp_path: Path) -> None
     assert result.exit_code != 0
     assert "unknown object 'nope'" in str(result.exception) + result.output
     assert not (tmp_path / "s").exists()
+
+
+def test_grasps_export_checks_the_object_against_the_catalogue(tmp_path: Path) -> None:
+    from comgrasp.sim.cell import TwinConfig, run_twin_session
+
+    cat = tmp_path / "cat"
+    code, out = _add(["bar_x", "--stl", str(_bar_stl(tmp_path / "bar.stl")), "--mass-kg", "0.2",
+                      "--com-m", "0.02,0,0.015", "--catalog", str(cat)])  # fmt: skip
+    assert code == 0, out
+    session = run_twin_session(
+        TwinConfig(object_id="bar_x", trials=2, validate=0, seed=212, catalog=Catalog(cat),
+                   distractors=False),
+        tmp_path / "s",
+    ).path  # fmt: skip
+    sha = Catalog(cat).stl_sha256("bar_x")
+    good = tmp_path / "g.json"
+    done = CliRunner().invoke(
+        app, ["grasps", "export", str(session), "--out", str(good), "--catalog", str(cat)]
+    )
+    assert done.exit_code == 0, done.output
+    assert "bar_x" in json.loads(good.read_text())["objects"]
+    # the lab reprints the part longer: the session's grasps are not in its frame any more
+    _bar_stl(cat / "bar_x.stl", length_m=0.21)
+    bad = tmp_path / "b.json"
+    for env in ({}, {"COMGRASP_OBJECTS": str(cat)}):
+        args = ["grasps", "export", str(session), "--out", str(bad)]
+        done = CliRunner().invoke(app, args + ([] if env else ["--catalog", str(cat)]), env=env)
+        assert isinstance(done.exception, CatalogError), done.output  # the CLI: exit 2
+        text = str(done.exception)
+        assert len(text.splitlines()) == 1 and sha in text and str(session) in text, text
+        assert not bad.exists()

@@ -66,16 +66,39 @@ def _pose_source(session: Any) -> str:
     return "recorded /object/pose"
 
 
-def export_grasps(paths: Iterable[str | Path]) -> GraspKnowledge:
+def _check_object_mesh(session: Any, catalog_dir: str | Path | None) -> None:
+    """The grasps are in the frame of the session's STL: it must be attached to the session
+    or be in the catalogue by the hash the session records (CatalogError naming the hash when
+    it is absent or changed). With a catalogue given, every recorded entry is checked."""
+    info = session.metadata.get(wk.METADATA_OBJECT, {})
+    record = info.get("catalog_entry") if isinstance(info, Mapping) else None
+    if not isinstance(record, Mapping):
+        return  # a session older than the catalogue: its attachments are all there is
+    attached = any(n.startswith(wk.ATTACHMENT_MESH_PREFIX) for n in session.attachments)
+    if attached and catalog_dir is None:
+        return
+    from comgrasp.catalog import check_record, open_catalog
+
+    check_record(dict(record), open_catalog(catalog_dir), where=str(session.path))
+
+
+def export_grasps(
+    paths: Iterable[str | Path], *, catalog_dir: str | Path | None = None
+) -> GraspKnowledge:
     """Object-frame grasps learned in the training trials of the sessions, per object.
 
     Statistics and a* pool every session of an object; a key's pose comes from the first
     session and episode that offered it, expressed in that episode's ``/object/pose`` (the
-    perceived pose in twin sessions). Raises ReplayError when nothing can be exported.
+    perceived pose in twin sessions). ``catalog_dir`` (else ``$COMGRASP_OBJECTS`` and the
+    built-ins, for a session that attaches no mesh) must hold each session's object by the
+    STL hash it recorded. Raises ReplayError when nothing can be exported, CatalogError when
+    a session's object is not in the catalogue or its STL changed.
     """
     sessions = open_sessions(paths)
     if not sessions:
         raise ReplayError("no session given")
+    for s in sessions:
+        _check_object_mesh(s, catalog_dir)
     by_object: dict[str, list[Any]] = {}
     for s in sessions:
         object_id = str(s.config.get("object_id") or "")

@@ -216,8 +216,12 @@ def _entry(data: Any, source: str) -> CatalogEntry:
         msg = f"format must be {ENTRY_FORMAT_NAME!r}, got {data.get('format')!r}"
         raise ValueError(msg)
     name = str(data.get("name") or "")
-    if not name or not all(c.isalnum() or c in "_-." for c in name):
-        msg = f"name must be letters, digits, '_', '-' or '.', got {name!r}"
+    # a leading '.' would make the entry's files hidden ones (".." gives "...yaml")
+    if not name or not name[0].isalnum() or not all(c.isalnum() or c in "_-." for c in name):
+        msg = (
+            "name must be letters, digits, '_', '-' or '.', starting with a letter or digit, "
+            f"got {name!r}"
+        )
         raise ValueError(msg)
     stl = str(data.get("stl") or "")
     if not stl:

@@ -311,9 +311,13 @@ def check_record(record: Any, catalog: Catalog, *, where: str) -> CatalogEntry:
         raise CatalogError(f"{where}: the session records no catalogue entry for its object")
     digest = str(record["stl_sha256"])
     found = catalog.find_sha256(digest)
-    if found is not None:
-        return found
     name = str(record.get("name", ""))
+    if found is not None and (
+        catalog.is_builtin(found.name) or catalog.stl_sha256(found.name) == digest
+    ):
+        return found
+    if found is not None:  # the entry says the hash, its STL was edited in place since
+        name = found.name
     if name in catalog.names():
         raise CatalogError(
             f"{where}: the STL of {name!r} changed since the session used it (the session's "

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from comgrasp.cli.catalog_option import require_catalog
+from comgrasp.cli.catalog_option import CatalogDir, require_catalog
 from comgrasp.wording import counted
 
 if TYPE_CHECKING:
@@ -123,6 +123,7 @@ def export(
     overwrite: bool = typer.Option(
         False, "--overwrite", help="Replace an --out file comgrasp wrote."
     ),
+    catalog: CatalogDir = None,
 ) -> None:
     """Write, per object, a* and the ranked valid grasps in the object (STL) frame."""
     from comgrasp.cli.inputs import require_sessions
@@ -133,12 +134,13 @@ def export(
     if out.suffix.lower() != ".json":
         raise typer.BadParameter(f"--out {out}: use a .json file")
     require_sessions(paths)
+    require_catalog(catalog)
     from rich.table import Table
 
     from comgrasp.analysis.grasp_export import export_grasps
     from comgrasp.grasping.knowledge import save_grasps
 
-    knowledge = export_grasps(paths)
+    knowledge = export_grasps(paths, catalog_dir=catalog)
     target = save_grasps(knowledge, out)
     mark_output(target)
     table = Table(title="exported grasps (object frame)")
