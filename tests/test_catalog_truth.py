@@ -57,12 +57,20 @@ def test_pose_error_of_the_concave_part_is_below_2_mm(table: dict[str, Any]) -> 
     assert table["notched"]["max_pose_error_mm"] < 2.0
 
 
-@pytest.mark.xfail(strict=True, reason="ICP slides along the wedge and the cylinder (3.7-3.9 mm)")
+@pytest.mark.xfail(
+    strict=True,
+    reason="point-to-point ICP on the 4 mm voxel model locks one voxel off along the long axis "
+    "on seed 101 (3.7-3.9 mm; docs/twin.md)",
+)
 def test_pose_error_of_the_long_shapes_is_below_2_mm(table: dict[str, Any]) -> None:
     assert all(table[n]["max_pose_error_mm"] < 2.0 for n in ("wedge", "cylinder"))
 
 
-@pytest.mark.xfail(strict=True, reason="one 35 deg pitch of the notched part measured 11 deg off")
+@pytest.mark.xfail(
+    strict=True,
+    reason="the seed's grasp plane straddles the notch's step (tilted 9 deg), which no face "
+    "check sees (docs/twin.md)",
+)
 def test_no_unflagged_wrong_face_on_the_concave_part(table: dict[str, Any]) -> None:
     assert table["notched"]["wrong_face_unflagged"] == 0
     assert not math.isnan(table["notched"]["median_dtheta_err_deg"])
