@@ -212,6 +212,9 @@ def test_a_concave_part_collides_as_cached_convex_pieces(tmp_path: Path) -> None
     collision._MEMORY.clear()
     again = collision.convex_pieces(spec, Catalog(cat).cache_dir())
     assert all(np.array_equal(a, b) for a, b in zip(pieces, again, strict=True))
+    collision._MEMORY.clear()  # a second fresh decomposition writes the same bytes
+    collision.convex_pieces(spec, tmp_path / "other_cache")
+    assert (tmp_path / "other_cache" / cached[0].name).read_bytes() == cached[0].read_bytes()
     held = _grasp(spec, 0.01, Catalog(cat).cache_dir())
     assert not held.dropped  # the pads find the part's surface, not its hull's
 
