@@ -311,6 +311,12 @@ def test_grasps_export_checks_the_object_against_the_catalogue(tmp_path: Path) -
     )
     assert done.exit_code == 0, done.output
     assert "bar_x" in json.loads(good.read_text())["objects"]
+    (tmp_path / "other").mkdir()  # a catalogue without bar_x: the session's own mesh serves
+    done = CliRunner().invoke(
+        app, ["grasps", "export", str(session), "--out", str(tmp_path / "o.json"),
+              "--catalog", str(tmp_path / "other")],
+    )  # fmt: skip
+    assert done.exit_code == 0, done.output
     # the lab reprints the part longer: the session's grasps are not in its frame any more
     _bar_stl(cat / "bar_x.stl", length_m=0.21)
     bad = tmp_path / "b.json"

@@ -69,7 +69,8 @@ def _pose_source(session: Any) -> str:
 def _check_object_mesh(session: Any, catalog_dir: str | Path | None) -> None:
     """The grasps are in the frame of the session's STL: it must be attached to the session
     or be in the catalogue by the hash the session records (CatalogError naming the hash when
-    it is absent or changed). With a catalogue given, every recorded entry is checked."""
+    it is absent or changed). With a catalogue given, an entry of the session's object name
+    must still have the session's STL: a later validation run takes the catalogue's."""
     info = session.metadata.get(wk.METADATA_OBJECT, {})
     record = info.get("catalog_entry") if isinstance(info, Mapping) else None
     if not isinstance(record, Mapping):
@@ -79,7 +80,10 @@ def _check_object_mesh(session: Any, catalog_dir: str | Path | None) -> None:
         return
     from comgrasp.catalog import check_record, open_catalog
 
-    check_record(dict(record), open_catalog(catalog_dir), where=str(session.path))
+    catalog = open_catalog(catalog_dir)
+    if attached and str(record.get("name", "")) not in catalog.names():
+        return  # the session holds its mesh, and the catalogue knows no other under its name
+    check_record(dict(record), catalog, where=str(session.path))
 
 
 def export_grasps(
