@@ -6,8 +6,10 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import polars as pl
 import pytest
 import trimesh
 from typer.testing import CliRunner
@@ -327,3 +329,45 @@ def test_grasps_export_checks_the_object_against_the_catalogue(tmp_path: Path) -
         text = str(done.exception)
         assert len(text.splitlines()) == 1 and sha in text and str(session) in text, text
         assert not bad.exists()
+
+
+class _WithoutMeshes:
+    """A session as a lab records it: no mesh attached, only the catalogue entry."""
+
+    def __init__(self, session: Any) -> None:
+        self._session = session
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._session, name)
+
+    @property
+    def attachments(self) -> dict[str, bytes]:
+        return {k: v for k, v in self._session.attachments.items() if not k.startswith("mesh/")}
+
+
+def test_replay_perception_finds_a_lab_sessions_mesh_by_hash(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import comgrasp.analysis.session as session_module
+    from comgrasp.analysis.perception_replay import replay_perception
+    from comgrasp.sim.cell import TwinConfig, run_twin_session
+
+    cat = tmp_path / "cat"
+    code, out = _add(["bar_x", "--stl", str(_bar_stl(tmp_path / "bar.stl")), "--mass-kg", "0.2",
+                      "--com-m", "0.02,0,0.015", "--catalog", str(cat)])  # fmt: skip
+    assert code == 0, out
+    path = run_twin_session(
+        TwinConfig(object_id="bar_x", trials=1, validate=0, seed=213, catalog=Catalog(cat),
+                   distractors=False),
+        tmp_path / "s",
+    ).path  # fmt: skip
+    lab = _WithoutMeshes(session_module.open_session(path))
+    monkeypatch.setattr(session_module, "open_sessions", lambda paths: [lab])
+    monkeypatch.delenv("COMGRASP_OBJECTS", raising=False)
+    sha = Catalog(cat).stl_sha256("bar_x")
+    with pytest.raises(CatalogError, match=sha):  # the built-ins alone do not hold it
+        replay_perception([path])
+    monkeypatch.setenv("COMGRASP_OBJECTS", str(cat))
+    found = replay_perception([path]).detections.filter(pl.col("selected"))
+    assert found["object_id"].to_list() == ["bar_x"]
+    assert found["translation_error_m"][0] < 0.004

@@ -151,6 +151,25 @@ def _recorded_settings(config: Mapping[str, Any]) -> tuple[dict[str, Any], list[
     )
 
 
+def _meshes_by_record(session: Any) -> dict[str, trimesh.Trimesh]:
+    """A session that attaches no mesh (a lab's): its object's mesh from the catalogue in use
+    (``$COMGRASP_OBJECTS`` over the built-ins), found by the STL hash it records; one line
+    naming the hash when the catalogue does not hold it."""
+    from comgrasp.catalog import open_catalog, record_mesh_stl
+
+    info = session.metadata.get(wk.METADATA_OBJECT, {})
+    record = info.get("catalog_entry") if isinstance(info, Mapping) else None
+    if not isinstance(record, Mapping):
+        msg = (
+            f"{session.path}: the session attaches no mesh and records no catalogue entry; "
+            "pass --objects DIR or --catalog DIR"
+        )
+        raise ReplayError(msg)
+    object_id = str(session.config.get("object_id") or record.get("name") or "")
+    _, stl = record_mesh_stl(dict(record), open_catalog(None), where=str(session.path))
+    return {object_id: mesh_from_stl(stl, name=object_id)}
+
+
 def _canonical(values: Any) -> str:
     return json.dumps(values, sort_keys=True)
 
@@ -175,6 +194,10 @@ def _replay_session(
     seed = int(config.get("seed", 0) or 0)
     if objects is None and catalog is not None:
         objects = meshes_from_catalog(catalog, str(config.get("object_id") or ""))
+    if objects is None and not any(
+        n.startswith(wk.ATTACHMENT_MESH_PREFIX) for n in session.attachments
+    ):
+        objects = _meshes_by_record(session)
     if objects is None:
         try:
             meshes = meshes_from_attachments(session.attachments, recorded_ids)
