@@ -217,6 +217,15 @@ def test_a_concave_part_collides_as_cached_convex_pieces(tmp_path: Path) -> None
     collision._MEMORY.clear()  # a second fresh decomposition writes the same bytes
     collision.convex_pieces(spec, tmp_path / "other_cache")
     assert (tmp_path / "other_cache" / cached[0].name).read_bytes() == cached[0].read_bytes()
+    # a damaged cache file (one vertex changed, its checksum not) is decomposed again, not used
+    damaged = (
+        cached[0].read_text(encoding="utf-8").replace("[", "[9.0, ", 3).replace("[9.0, ", "[", 2)
+    )
+    cached[0].write_text(damaged, encoding="utf-8")
+    collision._MEMORY.clear()
+    healed = collision.convex_pieces(spec, Catalog(cat).cache_dir())
+    assert all(np.array_equal(a, b) for a, b in zip(pieces, healed, strict=True))
+    assert cached[0].read_bytes() == (tmp_path / "other_cache" / cached[0].name).read_bytes()
     held = _grasp(spec, 0.01, Catalog(cat).cache_dir())
     assert not held.dropped  # the pads find the part's surface, not its hull's
 

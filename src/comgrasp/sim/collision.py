@@ -3,14 +3,17 @@
 MuJoCo collides a mesh geom as its convex hull, which would fill the inside corner of a
 concave part; a concave object therefore collides as the convex pieces of a V-HACD
 decomposition (``trimesh.decomposition.convex_decomposition``, the ``vhacdx`` backend). It
-takes seconds, so the pieces are cached beside the catalogue, keyed by the STL's SHA-256 and
-the decomposition's parameters; a convex object needs none. The built-in objects keep their
+takes seconds, so the pieces are cached beside the catalogue, keyed by the STL's SHA-256, the
+decomposition's parameters and vhacdx's version; a convex object needs none. A cache file
+carries the SHA-256 of its pieces: one that is damaged or edited is decomposed again (the
+same pieces), never used. The built-in objects keep their
 voxel boxes (:mod:`comgrasp.sim.mjcf`), so their sessions keep their bits.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import json
 import os
 from pathlib import Path
@@ -36,7 +39,7 @@ VHACD_PARAMS: Final[dict[str, Any]] = {
     "asyncACD": False,
 }
 #: Version of the cache files' layout.
-_CACHE_FORMAT: Final = "comgrasp.collision/1"
+_CACHE_FORMAT: Final = "comgrasp.collision/2"
 _MEMORY: dict[str, tuple[FloatArray, ...]] = {}
 
 
@@ -44,7 +47,13 @@ def _key(spec: ObjectSpec) -> str:
     digest = hashlib.sha256()
     digest.update((spec.stl_sha256 or mesh_key(spec.mesh)).encode("ascii"))
     digest.update(json.dumps(VHACD_PARAMS, sort_keys=True).encode("ascii"))
+    digest.update(importlib.metadata.version("vhacdx").encode("ascii"))
     return digest.hexdigest()
+
+
+def _pieces_sha256(pieces: list[Any]) -> str:
+    """The checksum a cache file carries over its pieces (as written, canonical JSON)."""
+    return hashlib.sha256(json.dumps(pieces).encode("ascii")).hexdigest()
 
 
 def is_convex(mesh: trimesh.Trimesh) -> bool:
@@ -92,6 +101,9 @@ def _read(path: Path) -> tuple[FloatArray, ...] | None:
         return None  # absent or damaged: decompose again
     if not isinstance(data, dict) or data.get("format") != _CACHE_FORMAT:
         return None
+    pieces = data.get("pieces")
+    if not isinstance(pieces, list) or data.get("sha256") != _pieces_sha256(pieces):
+        return None  # damaged or edited: decompose again
     try:
         return tuple(np.asarray(p, dtype=np.float64).reshape(-1, 3) for p in data["pieces"])
     except (KeyError, TypeError, ValueError):
@@ -101,10 +113,13 @@ def _read(path: Path) -> tuple[FloatArray, ...] | None:
 def _write(path: Path, pieces: tuple[FloatArray, ...]) -> None:
     """Write the cache file through a rename (a reader never sees half of it)."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    listed = [p.tolist() for p in pieces]
     data = {
         "format": _CACHE_FORMAT,
         "vhacd": VHACD_PARAMS,
-        "pieces": [p.tolist() for p in pieces],
+        "vhacdx": importlib.metadata.version("vhacdx"),
+        "pieces": listed,
+        "sha256": _pieces_sha256(listed),
     }
     tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
     tmp.write_text(json.dumps(data, sort_keys=True), encoding="utf-8")
