@@ -6,8 +6,10 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import polars as pl
 import pytest
 import trimesh
 from typer.testing import CliRunner
@@ -102,6 +104,10 @@ def _bad_cases(tmp_path: Path) -> list[tuple[list[str], str]]:
          "no such STL"),
         (["bar_a_center", "--stl", str(good), "--mass-kg", "0.2", "--com-m", "0,0,0.015"],
          "taken by a built-in"),
+        (["..", "--stl", str(good), "--mass-kg", "0.2", "--com-m", "0,0,0.015"],
+         "starting with a letter"),
+        ([".cache", "--stl", str(good), "--mass-kg", "0.2", "--com-m", "0,0,0.015"],
+         "starting with a letter"),
     ]]  # fmt: skip
 
 
@@ -143,6 +149,10 @@ def test_an_stl_changed_after_add_or_since_a_session_is_named(tmp_path: Path) ->
     _bar_stl(cat / "bar_x.stl", length_m=0.21)  # edited in place
     with pytest.raises(CatalogError, match=r"bar_x\.yaml: bar_x\.stl changed since"):
         Catalog(cat).spec("bar_x")
+    with pytest.raises(
+        CatalogError, match=f"changed since the session used it .*{record['stl_sha256']}"
+    ):
+        check_record(record, Catalog(cat), where="s")  # the entry's own hash is not the file's
     (cat / "bar_x.stl").unlink()
     with pytest.raises(CatalogError, match="cannot be read"):
         Catalog(cat).spec("bar_x")
@@ -204,6 +214,18 @@ def test_a_concave_part_collides_as_cached_convex_pieces(tmp_path: Path) -> None
     collision._MEMORY.clear()
     again = collision.convex_pieces(spec, Catalog(cat).cache_dir())
     assert all(np.array_equal(a, b) for a, b in zip(pieces, again, strict=True))
+    collision._MEMORY.clear()  # a second fresh decomposition writes the same bytes
+    collision.convex_pieces(spec, tmp_path / "other_cache")
+    assert (tmp_path / "other_cache" / cached[0].name).read_bytes() == cached[0].read_bytes()
+    # a damaged cache file (one vertex changed, its checksum not) is decomposed again, not used
+    damaged = (
+        cached[0].read_text(encoding="utf-8").replace("[", "[9.0, ", 3).replace("[9.0, ", "[", 2)
+    )
+    cached[0].write_text(damaged, encoding="utf-8")
+    collision._MEMORY.clear()
+    healed = collision.convex_pieces(spec, Catalog(cat).cache_dir())
+    assert all(np.array_equal(a, b) for a, b in zip(pieces, healed, strict=True))
+    assert cached[0].read_bytes() == (tmp_path / "other_cache" / cached[0].name).read_bytes()
     held = _grasp(spec, 0.01, Catalog(cat).cache_dir())
     assert not held.dropped  # the pads find the part's surface, not its hull's
 
@@ -279,3 +301,82 @@ def test_record_refuses_an_unknown_object_before_writing(tmp_path: Path) -> None
     assert result.exit_code != 0
     assert "unknown object 'nope'" in str(result.exception) + result.output
     assert not (tmp_path / "s").exists()
+
+
+def test_grasps_export_checks_the_object_against_the_catalogue(tmp_path: Path) -> None:
+    from comgrasp.sim.cell import TwinConfig, run_twin_session
+
+    cat = tmp_path / "cat"
+    code, out = _add(["bar_x", "--stl", str(_bar_stl(tmp_path / "bar.stl")), "--mass-kg", "0.2",
+                      "--com-m", "0.02,0,0.015", "--catalog", str(cat)])  # fmt: skip
+    assert code == 0, out
+    session = run_twin_session(
+        TwinConfig(object_id="bar_x", trials=2, validate=0, seed=212, catalog=Catalog(cat),
+                   distractors=False),
+        tmp_path / "s",
+    ).path  # fmt: skip
+    sha = Catalog(cat).stl_sha256("bar_x")
+    good = tmp_path / "g.json"
+    done = CliRunner().invoke(
+        app, ["grasps", "export", str(session), "--out", str(good), "--catalog", str(cat)]
+    )
+    assert done.exit_code == 0, done.output
+    assert "bar_x" in json.loads(good.read_text())["objects"]
+    (tmp_path / "other").mkdir()  # a catalogue without bar_x: the session's own mesh serves
+    done = CliRunner().invoke(
+        app, ["grasps", "export", str(session), "--out", str(tmp_path / "o.json"),
+              "--catalog", str(tmp_path / "other")],
+    )  # fmt: skip
+    assert done.exit_code == 0, done.output
+    # the lab reprints the part longer: the session's grasps are not in its frame any more
+    _bar_stl(cat / "bar_x.stl", length_m=0.21)
+    bad = tmp_path / "b.json"
+    for env in ({}, {"COMGRASP_OBJECTS": str(cat)}):
+        args = ["grasps", "export", str(session), "--out", str(bad)]
+        done = CliRunner().invoke(app, args + ([] if env else ["--catalog", str(cat)]), env=env)
+        assert isinstance(done.exception, CatalogError), done.output  # the CLI: exit 2
+        text = str(done.exception)
+        assert len(text.splitlines()) == 1 and sha in text and str(session) in text, text
+        assert not bad.exists()
+
+
+class _WithoutMeshes:
+    """A session as a lab records it: no mesh attached, only the catalogue entry."""
+
+    def __init__(self, session: Any) -> None:
+        self._session = session
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._session, name)
+
+    @property
+    def attachments(self) -> dict[str, bytes]:
+        return {k: v for k, v in self._session.attachments.items() if not k.startswith("mesh/")}
+
+
+def test_replay_perception_finds_a_lab_sessions_mesh_by_hash(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import comgrasp.analysis.session as session_module
+    from comgrasp.analysis.perception_replay import replay_perception
+    from comgrasp.sim.cell import TwinConfig, run_twin_session
+
+    cat = tmp_path / "cat"
+    code, out = _add(["bar_x", "--stl", str(_bar_stl(tmp_path / "bar.stl")), "--mass-kg", "0.2",
+                      "--com-m", "0.02,0,0.015", "--catalog", str(cat)])  # fmt: skip
+    assert code == 0, out
+    path = run_twin_session(
+        TwinConfig(object_id="bar_x", trials=1, validate=0, seed=213, catalog=Catalog(cat),
+                   distractors=False),
+        tmp_path / "s",
+    ).path  # fmt: skip
+    lab = _WithoutMeshes(session_module.open_session(path))
+    monkeypatch.setattr(session_module, "open_sessions", lambda paths: [lab])
+    monkeypatch.delenv("COMGRASP_OBJECTS", raising=False)
+    sha = Catalog(cat).stl_sha256("bar_x")
+    with pytest.raises(CatalogError, match=sha):  # the built-ins alone do not hold it
+        replay_perception([path])
+    monkeypatch.setenv("COMGRASP_OBJECTS", str(cat))
+    found = replay_perception([path]).detections.filter(pl.col("selected"))
+    assert found["object_id"].to_list() == ["bar_x"]
+    assert found["translation_error_m"][0] < 0.004
