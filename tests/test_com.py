@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -468,3 +469,133 @@ def test_every_axis_figure_has_its_object_frame_place_and_a_reversal_is_said() -
     assert "Evidence: 4 measured trial(s) at 1 offset(s) (+20.0 mm held)" in describe_estimate(
         "s", bare, obj=obj
     )
+
+
+#: Grid tee_a, twin seed 7009 (recorded training trials with a measured pitch: grasp x, y, yaw
+#: in the object frame, dtheta): the two turns with the gripper at -90 deg (24.2 and 18.0
+#: deg) sit 52 and 41 mm from the CoM, an apparent d0 of 48 and 39 mm, beyond the d0 prior's
+#: 32 mm + 20 %: the CoM is below the grasp line, so the apparent d0 grows with the turn.
+TEE_7009 = (
+    *[(0.06519, 0.02278, -3.14159, v) for v in (0.31773, 0.29282, 0.38001, 0.36208, 0.32831)],
+    (0.07755, -0.02978, -1.57080, -24.23368),
+    (0.02120, 0.00696, -3.14159, -13.79837),
+    *[(0.06519, 0.02278, -3.14159, v) for v in (0.05146, 0.28707, 0.39400, 0.36697, 0.25962)],
+    (0.08989, 0.06336, -1.57080, 17.96069),
+    *[(0.06519, 0.02278, -3.14159, v) for v in (0.31556, 0.35032, 0.29912, 0.23582, 0.44687)],
+    (0.06519, 0.02278, -3.14159, 0.37604),
+    (0.06519, 0.02278, -3.14159, 0.21260),
+)
+TEE_7009_TRUTH = (0.060849, 0.022370)
+
+
+def _tee_7009(height_rule: str, height_m: float | None = 0.03) -> GridComEstimate:
+    from comgrasp.analysis.com_model import PivotParams
+
+    cols = np.array(TEE_7009).T
+    return estimate_com_grid(
+        cols[0],
+        cols[1],
+        cols[2],
+        cols[3],
+        rng=np.random.default_rng(0),
+        truth_xy_m=TEE_7009_TRUTH,
+        footprint_m=((-0.11, 0.11), (-0.08, 0.08)),
+        model=PivotParams(held_rule="evidence", height_rule=height_rule),
+        mass_kg=0.12955,
+        lift_height_m=0.1,
+        height_m=height_m,
+    )
+
+
+def _covers(est: GridComEstimate, truth: tuple[float, float]) -> bool:
+    assert est.ci_x_m is not None and est.ci_y_m is not None
+    return bool(
+        est.ci_x_m[0] <= truth[0] <= est.ci_x_m[1] and est.ci_y_m[0] <= truth[1] <= est.ci_y_m[1]
+    )
+
+
+def test_the_fitted_grasp_height_covers_grid_tee_a_seed_7009() -> None:
+    flat, fitted = _tee_7009("none"), _tee_7009("fit")
+    # the seed's lever (d0 within the prior's 20 %) puts the CoM too near the -90 deg turns:
+    # a point 15 x 4 mm wide that misses the truth in y
+    assert flat.identifiable and not _covers(flat, TEE_7009_TRUTH)
+    # the grasp line's height above the CoM, fitted from the turns within the object's 30 mm
+    assert fitted.identifiable and _covers(fitted, TEE_7009_TRUTH)
+    assert fitted.grasp_classes == flat.grasp_classes == ("pitched", "held", "pitched", "pitched")
+    assert fitted.ci_x_m is not None and fitted.ci_y_m is not None
+    # still a region, not the footprint (220 x 160 mm)
+    assert fitted.ci_x_m[1] - fitted.ci_x_m[0] < 0.04 and fitted.ci_y_m[1] - fitted.ci_y_m[0] < 0.03
+    # without the object's height there is no height term: the seed's lever
+    unknown = _tee_7009("fit", height_m=None)
+    assert unknown.ci_x_m == flat.ci_x_m and unknown.ci_y_m == flat.ci_y_m
+
+
+def test_the_height_term_on_the_axis_follows_a_pendulum() -> None:
+    from comgrasp.analysis.com_model import Geometry, PivotParams, fit_pivot
+
+    # CoM at 0, d0 = 30 mm, grasp line 25 mm above the CoM: |d| cos(t) = d0 + h sin(t)
+    d0, h = 0.030, 0.025
+    offsets, pitches = [], []
+    for theta in (8.0, 20.0, 32.0):
+        t = np.radians(theta)
+        d = (d0 + h * np.sin(t)) / np.cos(t)
+        offsets += [d, -d]
+        pitches += [theta, -theta]
+    geometry = Geometry.along_axis(-0.12, 0.12, 0.1, height_m=0.03)
+    tight = PivotParams(rel_tol=0.02, abs_tol_m=0.0005, friction_torque_nm=None)
+    flat = fit_pivot(offsets, pitches, side_sign=1.0, params=tight, geometry=geometry)
+    fitted = fit_pivot(
+        offsets,
+        pitches,
+        side_sign=1.0,
+        params=PivotParams(
+            rel_tol=0.02, abs_tol_m=0.0005, friction_torque_nm=None, height_rule="fit"
+        ),
+        geometry=geometry,
+    )
+    # one d0 cannot explain turns that grow faster than 1 / cos: the seed's lever refuses
+    assert flat.box_m is None and "contradict" in flat.reason
+    assert fitted.interval_m is not None and fitted.point_m is not None
+    lo, hi = fitted.interval_m
+    assert lo is not None and hi is not None and lo <= 0.0 <= hi
+    assert abs(fitted.point_m[0]) < 0.002
+    assert fitted.dead_zone_m == pytest.approx(d0, abs=0.002)
+    with pytest.raises(ValueError, match="height_rule"):
+        PivotParams(height_rule="free")
+
+
+def test_the_height_stays_zero_where_the_turns_do_not_need_it() -> None:
+    from comgrasp.analysis.com_model import Geometry, PivotParams, fit_pivot
+
+    # one turn short of a limit and the d0 prior leave the height free; the turn the seed's
+    # lever explains (h = 0): the fitted height stays 0, the point with it
+    mass = 0.169
+    d0 = 0.041 / (mass * 9.81)
+    com = 0.0037
+    offsets = [0.0, 0.03, 0.06]
+    pitches = [0.5, float(np.degrees(np.arccos(d0 / (0.03 - com)))), 60.0]
+    geometry = Geometry.along_axis(-0.12, 0.12, 0.3, height_m=0.03)
+    kwargs = {"side_sign": 1.0, "geometry": geometry, "mass_kg": mass}
+    flat = fit_pivot(offsets, pitches, params=PivotParams(), **kwargs)
+    fitted = fit_pivot(offsets, pitches, params=PivotParams(height_rule="fit"), **kwargs)
+    assert flat.point_m is not None and fitted.point_m is not None
+    assert fitted.point_m[0] == pytest.approx(flat.point_m[0], abs=1e-6)
+    # the box only widens: the seed's lever is the height 0 inside it
+    (flo, fhi), (glo, ghi) = flat.interval_m or (None, None), fitted.interval_m or (None, None)
+    assert glo is not None and flo is not None and glo <= flo
+    assert ghi is not None and fhi is not None and ghi >= fhi
+
+
+def test_com_cli_takes_the_height_rule(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from comgrasp.cli import app
+    from comgrasp.errors import ReplayError
+
+    table = tmp_path / "bar.parquet"
+    synthetic_trials(np.random.default_rng(3), n_trials=24, com_m=(-0.01, 0.0)).write_parquet(table)
+    runner = CliRunner()
+    fit = runner.invoke(app, ["com", str(table), "--held-rule", "evidence", "--height-rule", "fit"])
+    assert fit.exit_code == 0 and "CoM along the major axis" in fit.stdout
+    bad = runner.invoke(app, ["com", str(table), "--height-rule", "tall"])
+    assert isinstance(bad.exception, ReplayError) and "--height-rule" in str(bad.exception)

@@ -306,6 +306,7 @@ def com_from_trials(
     configs: dict[str, dict[str, Any]] | None = None,
     model: PivotParams | None = None,
     held_rule: str | None = None,
+    height_rule: str | None = None,
 ) -> list[tuple[str, AxisComEstimate | GridComEstimate]]:
     """One CoM estimate per session of a polars trials table (valid, executed training trials).
 
@@ -314,7 +315,9 @@ def com_from_trials(
     (:func:`geometry_of`) and, on twin sessions, the d0 prior from the record's ``mass_kg``
     (:func:`_prior_mass`). ``held_rule``: the held / pitched line of the model
     (:data:`comgrasp.analysis.com_model.HELD_RULES`; None: the model's own), without making
-    the model the caller's (the d0 prior stays the twin's only).
+    the model the caller's (the d0 prior stays the twin's only); ``height_rule`` likewise
+    (:data:`comgrasp.analysis.com_model.HEIGHT_RULES`: ``fit`` fits the grasp line's height
+    above the CoM within the object record's height).
     """
     import dataclasses
 
@@ -322,7 +325,9 @@ def com_from_trials(
 
     fit_model = model
     if held_rule is not None:
-        fit_model = dataclasses.replace(model or PivotParams(), held_rule=held_rule)
+        fit_model = dataclasses.replace(fit_model or PivotParams(), held_rule=held_rule)
+    if height_rule is not None:
+        fit_model = dataclasses.replace(fit_model or PivotParams(), height_rule=height_rule)
 
     from comgrasp.analysis.trial_tables import has_outcome
 
@@ -370,6 +375,7 @@ def com_from_trials(
                     model=fit_model,
                     mass_kg=_prior_mass(obj, configs, name, model),
                     lift_height_m=_lift(configs, name),
+                    height_m=_height(obj),
                 )
         else:
             offs = part.get_column("grasp_offset").cast(pl.Float64).fill_null(np.nan).to_numpy()
@@ -446,6 +452,15 @@ def _prior_mass(
     return float(mass) if isinstance(mass, (int, float)) and mass > 0 else None
 
 
+def _height(obj: dict[str, Any] | None) -> float | None:
+    """The object's height (its record's ``bounds_m`` z extent), None where unknown."""
+    bounds = (obj or {}).get("bounds_m")
+    if not bounds or len(bounds[0]) < 3 or len(bounds[1]) < 3:
+        return None
+    height = float(bounds[1][2]) - float(bounds[0][2])
+    return height if height > 0 else None
+
+
 def _lift(configs: dict[str, dict[str, Any]] | None, name: object) -> float | None:
     twin = (configs or {}).get(str(name), {}).get("twin")
     physics = twin.get("physics") if isinstance(twin, dict) else None
@@ -469,4 +484,7 @@ def geometry_of(obj: dict[str, Any] | None, config: dict[str, Any] | None) -> Ge
     centroid = np.asarray((obj or {}).get("centroid_m", (0.0, 0.0, 0.0)), dtype=np.float64)
     corners = np.array([[(lo, hi)[k >> b & 1][b] for b in range(3)] for k in range(8)])
     along = np.sum((corners - centroid) * (axis / norm), axis=1)
-    return Geometry.along_axis(float(along.min()), float(along.max()), float(lift))
+    height = float(hi[2] - lo[2])
+    return Geometry.along_axis(
+        float(along.min()), float(along.max()), float(lift), height if height > 0 else None
+    )

@@ -83,6 +83,7 @@ def estimate_com_grid(
     mass_kg: float | None = None,
     lift_height_m: float | None = None,
     side_sign: float = -1.0,
+    height_m: float | None = None,
 ) -> GridComEstimate:
     """CoM (x, y) on the footprint from the pivot model with arm (c - p) . x_g, x_g = (cos yaw,
     sin yaw), fitted to the median pitch of each distinct grasp (point and direction).
@@ -96,7 +97,9 @@ def estimate_com_grid(
     linear torque fit pitch ~ k ((c - p) . x_g), a diagnostic only (a line through the dead
     zone: its sign is not trusted to set the convention). A point
     needs pitched grasps in two gripper directions (or one with the d0 prior, ``mass_kg``).
-    ``rng`` and ``n_boot`` are kept for the signature's sake.
+    ``height_m``: the object's height, the bound of the grasp height the model fits under
+    ``PivotParams(height_rule="fit")``. ``rng`` and ``n_boot`` are kept for the signature's
+    sake.
     """
     _check_rng(rng)
     if n_boot < 10:
@@ -133,6 +136,7 @@ def estimate_com_grid(
         geometry=geometry,
         mass_kg=mass_kg,
         bounds_m=None if footprint_m is None else list(footprint_m),
+        height_m=height_m,
     )
     info["grasp_classes"] = fit.classes
     if fit.box_m is None:  # the model is contradicted: the signs alone

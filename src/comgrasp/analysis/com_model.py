@@ -40,6 +40,12 @@ TWIN_FRICTION_TORQUE_NM = 0.041
 
 #: The rules :class:`PivotParams` draws the held / pitched line by.
 HELD_RULES = ("fixed", "evidence")
+#: Whether the model lets the CoM lie off the grasp line's height (:class:`PivotParams`).
+HEIGHT_RULES = ("none", "fit")
+#: The point fit's cost per metre of grasp height, against 1 per metre of residual: the
+#: height the turns need, no more (a free height would leave the point wherever the L1
+#: program's vertex falls).
+HEIGHT_COST = 1e-3
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,10 +65,18 @@ class PivotParams:
     #: ``evidence``: the smallest ratio between consecutive |pitch| values that counts as
     #: the gap between creep and pivot (:func:`held_threshold`).
     creep_ratio: float = 2.0
+    #: ``none``: the CoM on the grasp line's height (the seed's lever, |d| cos(theta) = d0).
+    #: ``fit``: a height h of the grasp line above the CoM, one per session, fitted with c and
+    #: d0 within the object's height (|d| cos(theta) = d0 + h sin(theta): a pendulum's turn
+    #: grows the apparent d0 with the turn), so the turns' spread sets the tolerance.
+    height_rule: str = "none"
 
     def __post_init__(self) -> None:
         if self.held_rule not in HELD_RULES:
             msg = f"PivotParams.held_rule must be one of {HELD_RULES}, got {self.held_rule!r}"
+            raise ValueError(msg)
+        if self.height_rule not in HEIGHT_RULES:
+            msg = f"PivotParams.height_rule must be one of {HEIGHT_RULES}, got {self.height_rule!r}"
             raise ValueError(msg)
         if not (math.isfinite(self.creep_ratio) and self.creep_ratio >= 1.0):
             msg = f"PivotParams.creep_ratio must be >= 1 and finite, got {self.creep_ratio}"
@@ -93,20 +107,32 @@ class Geometry:
 
     corners_m: tuple[tuple[float, ...], ...]
     lift_height_m: float
+    #: The object's height (its record's z extent), the bound on the fitted grasp height.
+    height_m: float | None = None
 
     @classmethod
-    def along_axis(cls, axis_min_m: float, axis_max_m: float, lift_height_m: float) -> Geometry:
+    def along_axis(
+        cls,
+        axis_min_m: float,
+        axis_max_m: float,
+        lift_height_m: float,
+        height_m: float | None = None,
+    ) -> Geometry:
         """The extent [axis_min_m, axis_max_m] along the major axis."""
         ends = (axis_min_m, axis_max_m, -axis_min_m, -axis_max_m)
-        return cls(tuple((e,) for e in ends), lift_height_m)
+        return cls(tuple((e,) for e in ends), lift_height_m, height_m)
 
     @classmethod
     def footprint(
-        cls, x_m: tuple[float, float], y_m: tuple[float, float], lift_height_m: float
+        cls,
+        x_m: tuple[float, float],
+        y_m: tuple[float, float],
+        lift_height_m: float,
+        height_m: float | None = None,
     ) -> Geometry:
         """The footprint box x_m x y_m (object frame)."""
         box = [(x, y) for x in x_m for y in y_m]
-        return cls(tuple(box + [(-x, -y) for x, y in box]), lift_height_m)
+        return cls(tuple(box + [(-x, -y) for x, y in box]), lift_height_m, height_m)
 
     def bounds(self) -> list[tuple[float, float]]:
         """Per coordinate, the range of the corners: where a CoM can lie."""
@@ -238,10 +264,13 @@ def fit_pivot_nd(
     geometry: Geometry | None = None,
     mass_kg: float | None = None,
     bounds_m: list[tuple[float, float]] | None = None,
+    height_m: float | None = None,
 ) -> PivotFit:
     """The pivot model for grasps at ``points_m`` (n, k) with unit gripper directions
     ``directions`` (n, k): side_sign * pitch > 0 means (p - c) . g > 0 (the CoM behind).
-    ``bounds_m``: where the CoM can lie, per coordinate (default: the geometry's extent)."""
+    ``bounds_m``: where the CoM can lie, per coordinate (default: the geometry's extent).
+    ``height_m``: the object's height, the bound on |h| under ``height_rule="fit"`` (the
+    grasp line and the CoM both lie on the object); None: no height term."""
     pts = np.asarray(points_m, dtype=np.float64)
     dirs = np.asarray(directions, dtype=np.float64)
     p = side_sign * np.asarray(pitch_deg, dtype=np.float64).ravel()
@@ -249,21 +278,30 @@ def fit_pivot_nd(
     toward = -np.sign(p)[:, None] * dirs  # from the grasp toward the CoM
     classes = classify(p, pts, toward, params, geometry)
     eps, tol = params.rel_tol, params.abs_tol_m
+    if height_m is None and geometry is not None:
+        height_m = geometry.height_m
+    h_max = height_m if params.height_rule == "fit" and height_m is not None else 0.0
     rows: list[list[float]] = []
     rhs: list[float] = []
     for point, u, g, pi, kind in zip(pts, toward, dirs, np.abs(p), classes, strict=True):
-        sec = 1.0 / math.cos(math.radians(min(pi, params.max_deg)))
+        rad = math.radians(min(pi, params.max_deg))
+        sec, tan = 1.0 / math.cos(rad), math.tan(rad)
         at = float(point @ u)
-        if kind == "held":  # |(c - p) . g| <= (1 + eps) d0
+        if kind == "held":  # |(c - p) . g| <= (1 + eps) (d0 + h_max tan(theta)), h at its bound
             gp = float(point @ g)
-            rows += [[*g, -(1.0 + eps)], [*(-g), -(1.0 + eps)]]
-            rhs += [gp + tol, -gp + tol]
-        elif kind == "pitched":  # (1 - eps) d0 sec <= (c - p) . u <= (1 + eps) d0 sec
-            rows += [[*u, -(1.0 + eps) * sec], [*(-u), (1.0 - eps) * sec]]
+            rows += [[*g, -(1.0 + eps), 0.0], [*(-g), -(1.0 + eps), 0.0]]
+            slack = tol + (1.0 + eps) * h_max * tan
+            rhs += [gp + slack, -gp + slack]
+        elif kind == "pitched":  # (1 - eps) (d0 sec + h tan) <= (c - p) . u <= (1 + eps) (...)
+            rows += [
+                [*u, -(1.0 + eps) * sec, -(1.0 + eps) * tan],
+                [*(-u), (1.0 - eps) * sec, (1.0 - eps) * tan],
+            ]
             rhs += [at + tol, -at + tol]
-        else:  # (c - p) . u >= (1 - eps) d0 sec(theta): the turn was stopped, or a sign only
-            sec = sec if pi <= params.max_deg else 1.0
-            rows.append([*(-u), (1.0 - eps) * sec])
+        else:  # (c - p) . u >= (1 - eps) (d0 sec + h tan): the turn was stopped, or a sign only
+            if pi > params.max_deg:
+                sec, tan = 1.0, 0.0
+            rows.append([*(-u), (1.0 - eps) * sec, (1.0 - eps) * tan])
             rhs.append(-at + tol)
     prior = None
     if params.friction_torque_nm is not None and mass_kg is not None and mass_kg > 0.0:
@@ -281,13 +319,15 @@ def fit_pivot_nd(
         c_bounds = [(float(a) - span, float(b) + span) for a, b in zip(lo, hi, strict=True)]
     length = max(b - a for a, b in c_bounds)
     d0_bounds = prior[1] if prior is not None else (0.0, length)
-    bounds = [*c_bounds, d0_bounds]
+    # h >= 0: the grasp line at or above the CoM (a top grasp; every turn on the calibration
+    # objects grows the apparent d0 with the turn, none shrinks it)
+    bounds = [*c_bounds, d0_bounds, (0.0, h_max)]
     a_ub, b_ub = np.array(rows, dtype=np.float64), np.array(rhs, dtype=np.float64)
     box: list[tuple[float | None, float | None]] = []
     for axis in range(k):
         ends: list[float | None] = []
         for direction in (1.0, -1.0):
-            cost = np.zeros(k + 1)
+            cost = np.zeros(k + 2)
             cost[axis] = direction
             res = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs")
             if res.status == 2:
@@ -304,13 +344,13 @@ def fit_pivot_nd(
         why = "every pitched grasp had one gripper direction: the CoM is fixed along it only"
         return PivotFit(tuple(box), None, None, tuple(classes), why)
     distinct = np.unique(np.column_stack([pts[pitched], dirs[pitched]]), axis=0).shape[0]
-    if prior is None and distinct < k + 1:
+    if prior is None and distinct < k + 1 + (1 if h_max > 0.0 else 0):
         why = "too few pitched grasps and no d0 prior (friction torque, mass): not identifiable"
         return PivotFit(tuple(box), None, None, tuple(classes), why)
     sol = _l1_point(pts, np.abs(p), toward, pitched, a_ub, b_ub, bounds, prior, params)
     if sol is None:
         return PivotFit(tuple(box), None, None, tuple(classes), "the L1 fit did not converge")
-    point, d0 = sol[:k], sol[k]
+    point, d0 = sol[:k], sol[k]  # sol[k + 1]: the fitted height, within the object's
     edge = 1e-6 * max(length, 1e-3)
     at_edge = any(min(v - a, b - v) <= edge for v, (a, b) in zip(point, c_bounds, strict=True))
     if at_edge or (prior is None and d0_bounds[1] - d0 <= edge):
@@ -330,24 +370,28 @@ def _l1_point(
     prior: tuple[float, tuple[float, float]] | None,
     params: PivotParams,
 ) -> list[float] | None:
-    """min sum |(c - p) . u cos(theta) - d0| (+ |d0 - prior|) inside the constraints."""
-    nk = pts.shape[1] + 1  # c, d0
+    """min sum |(c - p) . u cos(theta) - d0 - h sin(theta)| (+ |d0 - prior|) + HEIGHT_COST h
+    inside the constraints (h pinned to 0 by its bounds unless the height is fitted)."""
+    k = pts.shape[1]
+    nk = k + 2  # c, d0, h
     m = len(pitched) + (1 if prior is not None else 0)
     nv = nk + 2 * m  # then (r+, r-) per term
     eq_rows, eq_rhs = [], []
     for j, i in enumerate(pitched):
-        cos = math.cos(math.radians(min(p[i], params.max_deg)))
+        rad = math.radians(min(p[i], params.max_deg))
         row = np.zeros(nv)
-        row[: nk - 1], row[nk - 1] = toward[i] * cos, -1.0
+        row[:k], row[k], row[k + 1] = toward[i] * math.cos(rad), -1.0, -math.sin(rad)
         row[nk + 2 * j], row[nk + 2 * j + 1] = -1.0, 1.0
         eq_rows.append(row)
-        eq_rhs.append(float(pts[i] @ toward[i]) * cos)
+        eq_rhs.append(float(pts[i] @ toward[i]) * math.cos(rad))
     if prior is not None:
         row = np.zeros(nv)
-        row[nk - 1], row[nv - 2], row[nv - 1] = 1.0, -1.0, 1.0
+        row[k], row[nv - 2], row[nv - 1] = 1.0, -1.0, 1.0
         eq_rows.append(row)
         eq_rhs.append(prior[0])
-    cost = np.concatenate([np.zeros(nk), np.ones(2 * m)])
+    # the smallest height the turns need: h costs a thousandth of a residual, so it only
+    # grows where the residuals shrink with it (otherwise the seed's lever, h = 0)
+    cost = np.concatenate([np.zeros(k + 1), [HEIGHT_COST], np.ones(2 * m)])
     a_full = np.hstack([a_ub, np.zeros((a_ub.shape[0], 2 * m))])
     res = linprog(
         cost,
@@ -365,6 +409,8 @@ def _l1_point(
 
 __all__ = [
     "G_MPS2",
+    "HEIGHT_COST",
+    "HEIGHT_RULES",
     "HELD_RULES",
     "TWIN_FRICTION_TORQUE_NM",
     "Geometry",

@@ -435,6 +435,14 @@ def com(
             help="fixed (held at |pitch| <= 2 deg) | evidence (from this session's creep).",
         ),
     ] = "fixed",
+    height_rule: Annotated[
+        str,
+        typer.Option(
+            "--height-rule",
+            help="none (the CoM on the grasp line's height) | fit (the grasp line's height "
+            "above the CoM fitted from this session's turns, within the object's height).",
+        ),
+    ] = "none",
     allow_damaged: AllowDamaged = False,
 ) -> None:
     """Centre-of-mass estimate per session in mm, the frame its numbers are in, and the
@@ -442,6 +450,9 @@ def com(
     rules = ("fixed", "evidence")  # com_model.HELD_RULES, checked before numpy is loaded
     if held_rule not in rules:
         raise ReplayError(f"--held-rule {held_rule!r}: must be one of {', '.join(rules)}")
+    heights = ("none", "fit")  # com_model.HEIGHT_RULES
+    if height_rule not in heights:
+        raise ReplayError(f"--height-rule {height_rule!r}: must be one of {', '.join(heights)}")
     require_inputs(paths)
     import numpy as np
 
@@ -457,6 +468,7 @@ def com(
             rng=np.random.default_rng(seed),
             n_boot=n_boot,
             held_rule=None if held_rule == "fixed" else held_rule,
+            height_rule=None if height_rule == "none" else height_rule,
         )
     except ValueError as err:
         raise ReplayError(str(err)) from None
