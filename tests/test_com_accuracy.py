@@ -7,7 +7,13 @@ import math
 import polars as pl
 import pytest
 
-from comgrasp.sim.com_accuracy import _place, com_figures, com_table, markdown_table
+from comgrasp.sim.com_accuracy import (
+    _place,
+    com_figures,
+    com_table,
+    markdown_table,
+    rule_figures,
+)
 
 
 def test_table_counts_points_errors_and_coverage() -> None:
@@ -47,3 +53,23 @@ def test_cells_are_placed_by_the_rigid_map_of_the_tried_ones() -> None:
     placed = _place(base, tried)
     assert placed[(2, 2)] == pytest.approx(to_obj(base[(2, 2)]), abs=1e-12)
     assert _place(base, {(0, 0): tried[(0, 0)]}) == {(0, 0): tried[(0, 0)]}
+
+
+def test_rule_figures_size_every_region_not_the_points_only() -> None:
+    rows = pl.DataFrame(
+        {
+            "session": ["g1", "g2", "g3", "g4"],
+            "strategy": ["grid"] * 4,
+            "point": [True, False, False, False],
+            "error_mm": [5.0, None, None, None],
+            "covered": [True, False, True, None],
+            "width_mm": [20.0, 60.0, 160.0, None],
+            "area_mm2": [300.0, 2400.0, 16000.0, None],
+        }
+    )
+    grid = rule_figures(rows)["grid"]
+    assert (grid["with_interval"], grid["covered"], grid["points"]) == (3, 2, 1)
+    assert grid["median_width_mm"] == pytest.approx(60.0)  # over the three regions
+    assert grid["median_area_mm2"] == pytest.approx(2400.0)
+    assert grid["misses"] == ["g2"]
+    assert grid["median_abs_error_mm"] == grid["max_abs_error_mm"] == pytest.approx(5.0)

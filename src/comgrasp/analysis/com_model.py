@@ -159,6 +159,8 @@ class PivotFit:
     dead_zone_m: float | None
     classes: tuple[str, ...]
     reason: str
+    #: The grasp line's height above the CoM at the point (``height_rule="fit"``), else None.
+    height_m: float | None = None
 
     @property
     def interval_m(self) -> tuple[float | None, float | None] | None:
@@ -350,13 +352,14 @@ def fit_pivot_nd(
     sol = _l1_point(pts, np.abs(p), toward, pitched, a_ub, b_ub, bounds, prior, params)
     if sol is None:
         return PivotFit(tuple(box), None, None, tuple(classes), "the L1 fit did not converge")
-    point, d0 = sol[:k], sol[k]  # sol[k + 1]: the fitted height, within the object's
+    point, d0 = sol[:k], sol[k]
     edge = 1e-6 * max(length, 1e-3)
     at_edge = any(min(v - a, b - v) <= edge for v, (a, b) in zip(point, c_bounds, strict=True))
     if at_edge or (prior is None and d0_bounds[1] - d0 <= edge):
         why = "the fit runs to the edge of the object or of d0: the turns do not fix the arm"
         return PivotFit(tuple(box), None, None, tuple(classes), why)
-    return PivotFit(tuple(box), tuple(point), d0, tuple(classes), "")
+    height = sol[k + 1] if h_max > 0.0 else None
+    return PivotFit(tuple(box), tuple(point), d0, tuple(classes), "", height)
 
 
 def _l1_point(

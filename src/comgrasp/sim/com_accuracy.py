@@ -9,7 +9,10 @@ object frame):
   :mod:`comgrasp.analysis.com_model` and the measurement of ``TWIN_FRICTION_TORQUE_NM``);
 - :func:`com_rows` / :func:`com_table`: per session and per object, the point estimates, their
   error, whether the interval (or bound) covers the truth and how wide it is;
-- :func:`astar_rows`: per grid session, how far a* and the nearest valid cell lie from the CoM.
+- :func:`astar_rows`: per grid session, how far a* and the nearest valid cell lie from the CoM;
+- :func:`rule_figures`: per strategy, what a model setting (``held_rule``, ``height_rule``)
+  buys and costs: coverage, point estimates and the size of every region, not of the points'
+  only (docs/stability.md, "The held line on seeds the fit never saw").
 """
 
 from __future__ import annotations
@@ -123,7 +126,13 @@ def _axis_row(est: AxisComEstimate) -> dict[str, Any]:
         covered = (lo is None or lo <= t) and (hi is None or t <= hi)
     width = None if lo is None or hi is None else 1000.0 * (hi - lo)
     err = None if est.error_m is None else 1000.0 * abs(est.error_m)
-    return {"error_mm": err, "covered": covered, "width_mm": width, "bound": est.bound}
+    return {
+        "error_mm": err,
+        "covered": covered,
+        "width_mm": width,
+        "bound": est.bound,
+        "area_mm2": None,
+    }
 
 
 def _grid_row(est: GridComEstimate) -> dict[str, Any]:
@@ -131,9 +140,18 @@ def _grid_row(est: GridComEstimate) -> dict[str, Any]:
     covered = None
     if t is not None and bx is not None and by is not None:
         covered = bx[0] <= t[0] <= bx[1] and by[0] <= t[1] <= by[1]
-    width = None if bx is None or by is None else 1000.0 * max(bx[1] - bx[0], by[1] - by[0])
+    width = area = None
+    if bx is not None and by is not None:
+        width = 1000.0 * max(bx[1] - bx[0], by[1] - by[0])
+        area = 1e6 * (bx[1] - bx[0]) * (by[1] - by[0])
     err = None if est.error_xy_m is None else 1000.0 * math.hypot(*est.error_xy_m)
-    return {"error_mm": err, "covered": covered, "width_mm": width, "bound": est.region}
+    return {
+        "error_mm": err,
+        "covered": covered,
+        "width_mm": width,
+        "bound": est.region,
+        "area_mm2": area,
+    }
 
 
 def com_rows(ts: TrialSet, *, model: PivotParams | None = None, rng_seed: int = 0) -> pl.DataFrame:
@@ -161,7 +179,37 @@ def com_rows(ts: TrialSet, *, model: PivotParams | None = None, rng_seed: int = 
                 **part,
             }
         )
-    return pl.DataFrame(rows, schema_overrides={"error_mm": pl.Float64, "width_mm": pl.Float64})
+    floats = {"error_mm": pl.Float64, "width_mm": pl.Float64, "area_mm2": pl.Float64}
+    return pl.DataFrame(rows, schema_overrides=floats)
+
+
+def rule_figures(rows: pl.DataFrame) -> dict[str, dict[str, Any]]:
+    """Per strategy of :func:`com_rows`' rows: sessions with a region (or bound) against the
+    truth, how many cover it, the point estimates and their median / max error, and the
+    median width (grid: the longer side of the box) and area (grid only, mm^2) over every
+    two-sided region, not the points' only: the figures that show whether a looser model
+    buys coverage with regions too wide to use. None where nothing was measured."""
+    out: dict[str, dict[str, Any]] = {}
+
+    def median(values: pl.Series) -> float | None:
+        values = values.drop_nulls()
+        return float(values.median()) if values.len() else None  # type: ignore[arg-type]
+
+    for strategy in sorted(rows["strategy"].unique().to_list()):
+        part = rows.filter(pl.col("strategy") == strategy)
+        judged = part.filter(pl.col("covered").is_not_null())
+        errors = part["error_mm"].drop_nulls()
+        out[str(strategy)] = {
+            "with_interval": judged.height,
+            "covered": int(judged["covered"].sum()),
+            "points": int(part["point"].sum()),
+            "median_abs_error_mm": median(part["error_mm"]),
+            "max_abs_error_mm": float(errors.max()) if errors.len() else None,  # type: ignore[arg-type]
+            "median_width_mm": median(judged["width_mm"]),
+            "median_area_mm2": median(judged["area_mm2"]),
+            "misses": judged.filter(~pl.col("covered"))["session"].to_list(),
+        }
+    return out
 
 
 def _summary(strategy: str, object_id: str, part: pl.DataFrame) -> dict[str, Any]:
@@ -343,4 +391,5 @@ __all__ = [
     "markdown_model_check",
     "markdown_table",
     "model_check",
+    "rule_figures",
 ]
