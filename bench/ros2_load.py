@@ -68,9 +68,11 @@ def _peak_rss_mb(pid: int) -> float:
 
 
 class _RssSampler:
-    """Peak anonymous and shared-memory resident sizes of a process, sampled every 0.1 s
-    (VmHWM is their sum's peak: the pages of a publisher's Fast DDS segment the recorder
-    reads count as its shared memory)."""
+    """Peak anonymous, shared-memory and file resident sizes of a process, sampled every
+    0.1 s. The figure held against the limit is VmHWM, the kernel's peak of their sum: the
+    pages of Fast DDS segments mapped into the recorder (its own, and the pages of a
+    publisher's segment it reads clouds from) count, as they do in ``top``'s RES, although
+    the publisher's pages are the publisher's memory and the machine holds them once."""
 
     def __init__(self, pid: int) -> None:
         self.pid = pid
@@ -155,6 +157,7 @@ def main() -> int:
     env = ros.environ(domain_id=200 + os.getpid() % 30)
     env["PYTHONPATH"] = os.pathsep.join([str(REPO / "src"), env["PYTHONPATH"]])
 
+    load_before = os.getloadavg()
     segments_before = fastdds_segments()
     work = Path(tempfile.mkdtemp(prefix="comgrasp-ros2-load-"))
     recorder: subprocess.Popen[bytes] | None = None
@@ -254,8 +257,9 @@ def main() -> int:
         share = cpu_s / wall_s if wall_s > 0 else float("nan")
         print(f"  recorder CPU: {cpu_s:.1f} s over {wall_s:.1f} s = {100 * share:.0f}% of one core")
         print(
-            f"  recorder peak memory: {peak_mb:.0f} MB "
-            f"(cache peak {recorded.get('cache_peak_mb')} MB)"
+            f"  recorder peak memory: {peak_mb:.0f} MB (cache peak {recorded.get('cache_peak_mb')}"
+            f" MB, of which {recorded.get('cache_reserved_mb')} MB reserved for the "
+            "middleware's queues of large topics)"
         )
         print(
             f"  of which (peaks, sampled): anonymous {rss_parts['RssAnon']} MB, shared memory "
@@ -285,15 +289,20 @@ def main() -> int:
             "silent": total_silent,
             "peak_rss_mb": round(peak_mb),
             "peak_rss_parts_mb": rss_parts,
+            "cache_peak_mb": recorded.get("cache_peak_mb"),
+            "cache_reserved_mb": recorded.get("cache_reserved_mb"),
             "trial_finish_lag_max_s": max(recorded.get("finish_lag_s", []), default=None),
             "finish_lag_s": round(finish_lag_s, 2),
             "publish_failed": published.get("publish_failed", 0),
             "recorder_cpu_share_of_one_core": round(share, 3),
             "cores": os.cpu_count(),
+            "load_average_before": [round(x, 2) for x in load_before],
+            "load_average_after": [round(x, 2) for x in os.getloadavg()],
         }
         if args.contention:
             result |= _contention_figures(out, recorded, sent, in_files, config.max_cache_mb)
             result["peak_rss_limit_mb"] = config.max_cache_mb + RSS_ALLOWANCE_MB
+            result["peak_rss_within_limit"] = peak_mb < result["peak_rss_limit_mb"]
             print(
                 f"  contention: protocol lost {result['protocol_lost']}, /tf lost "
                 f"{result['tf_lost']}, trials {result['trial_status']}; peak RSS "

@@ -5,15 +5,18 @@ strided passes over the 6.5 MB output, and ``is_dense`` needs one more over the 
 was the recorder's largest cost after the disk itself. One numba loop writes each record once
 and notes any NaN on the way. Words are stored in the host's byte order, so the kernels are
 used on little-endian hosts only (``COMPILED_PACKING``); elsewhere ``ros_messages`` keeps its
-numpy path.
+numpy path. numba is imported and the kernels loaded at their first use (or
+:func:`warm_up_packing`): they cost the process about 100 MB resident, which a live
+recording of clouds already in the session's layout never needs.
 """
 
 from __future__ import annotations
 
+import functools
 import sys
-from typing import Final
+from collections.abc import Callable
+from typing import Any, Final
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -55,9 +58,20 @@ def _copy_words_py(xyz: NDArray[np.uint32], out: NDArray[np.uint32]) -> bool:
     return has_nan
 
 
-_is_nan_word = numba.njit(cache=True, nogil=True, inline="always")(_is_nan_word_py)
-_pack_rgb_records = numba.njit(cache=True, nogil=True)(_pack_rgb_records_py)
-_copy_words = numba.njit(cache=True, nogil=True)(_copy_words_py)
+#: The kernels call this by its global name: the compiled one once :func:`_kernels` ran.
+_is_nan_word: Any = _is_nan_word_py
+
+
+@functools.cache
+def _kernels() -> tuple[Callable[..., bool], Callable[..., bool]]:
+    """The compiled (pack_rgb_records, copy_words), from numba's cache or compiled now."""
+    global _is_nan_word
+    import numba
+
+    _is_nan_word = numba.njit(cache=True, nogil=True, inline="always")(_is_nan_word_py)
+    pack = numba.njit(cache=True, nogil=True)(_pack_rgb_records_py)
+    copy = numba.njit(cache=True, nogil=True)(_copy_words_py)
+    return pack, copy
 
 
 def pack_records(
@@ -72,13 +86,14 @@ def pack_records(
         msg = f"out must be {step * n} bytes, 4-byte aligned, for {n} points; got {out.size}"
         raise ValueError(msg)
     words = out.view(np.uint32)
+    pack, copy = _kernels()
     if rgb is None:
-        return bool(_copy_words(xyz, words))
+        return bool(copy(xyz, words))
     colour = np.ascontiguousarray(rgb, dtype=np.uint8).reshape(-1)
     if colour.size != xyz.size:
         msg = f"{colour.size // 3} colours for {n} points"
         raise ValueError(msg)
-    return bool(_pack_rgb_records(xyz, colour, words))
+    return bool(pack(xyz, colour, words))
 
 
 def warm_up_packing() -> None:

@@ -38,6 +38,7 @@ from typing import Any, Final
 
 from comgrasp.errors import RecorderError
 from comgrasp.recorder.dds_shm import SegmentLedger
+from comgrasp.recorder.malloc_limits import limit_malloc
 from comgrasp.recorder.ros2_config import EXTRA_ROLE_PREFIX, LabConfig, TopicSub
 from comgrasp.recorder.ros2_core import CUSTOM_ROS2_COUNTS, BridgeCore, BridgeStats, ReceiveCache
 from comgrasp.recorder.ros2_env import use_large_data_profile
@@ -251,6 +252,7 @@ class _Subscriptions:
     node: Any
     callback_for: Callable[[str], Callable[[Any, Any], None]]
     say: Callable[[str], None]
+    cache: ReceiveCache | None = None
     gaps: _SequenceGaps = field(default_factory=_SequenceGaps)
     subs: dict[str, TopicSub] = field(default_factory=dict)
     handles: dict[str, Any] = field(default_factory=dict)
@@ -263,9 +265,12 @@ class _Subscriptions:
         events = importlib.import_module("rclpy.event_handler")
         offered = _publishers(self.node, sub.topic)
         sub, why = _adapt(sub, offered)
-        if sub.spec.typename in LARGE_TYPES and sub.depth > LARGE_DEPTH:
-            sub = replace(sub, depth=LARGE_DEPTH)
-            why += f" (depth {LARGE_DEPTH}: large messages queue in the recorder's cache)"
+        if sub.spec.typename in LARGE_TYPES:
+            if sub.depth > LARGE_DEPTH:
+                sub = replace(sub, depth=LARGE_DEPTH)
+                why += f" (depth {LARGE_DEPTH}: large messages queue in the recorder's cache)"
+            if self.cache is not None:  # the middleware's queue counts against max_cache_mb
+                self.cache.set_queue_depth(sub.role, sub.depth)
         role = sub.role
 
         def matched(info: Any) -> None:
@@ -381,6 +386,8 @@ def record_ros2(
     ``say`` prints the subscribe lines, middleware notices and stop messages (stdout).
     """
     say = say or _default_say
+    # before the middleware's threads exist: memory then follows the receive cache
+    say(limit_malloc().describe())
     if config.fastdds_large_data:
         env = dict(os.environ)
         use_large_data_profile(env, Path(tempfile.gettempdir()), receiver=True)
@@ -407,6 +414,8 @@ def record_ros2(
         queue_size=WRITER_QUEUE,
         flush_interval_s=config.flush_interval_s,
         sync_every_bytes=SYNC_EVERY_BYTES,
+        # clouds in the session's layout are logged as received: no packing, no numba
+        warm_up=False,
     )
     context: Any = None
     node: Any = None
@@ -451,7 +460,7 @@ def record_ros2(
                     while not halt.is_set() and context.ok():
                         executor.spin_once(timeout_sec=0.05)
 
-                subs = _Subscriptions(node, callback_for, say, gaps=gaps)
+                subs = _Subscriptions(node, callback_for, say, cache=cache, gaps=gaps)
                 try:
                     _wait_for_publishers(node, [s.topic for s in config.topics], config.discovery_s)
                     for sub in config.topics:

@@ -129,8 +129,11 @@ class BridgeStats:
     #: Notes beyond the first ``_MAX_PROBLEMS`` (counted, not kept).
     problems_dropped: int = 0
     stopped_by: str = ""
-    #: Peak bytes received and not yet handed to the session writer.
+    #: Peak bytes received and not yet written, plus what is reserved for the middleware's
+    #: queues of large topics (:class:`ReceiveCache`).
     cache_peak_bytes: int = 0
+    #: Of ``max_cache_mb``, what the middleware's queues of large topics may hold.
+    cache_reserved_bytes: int = 0
     #: The middleware did not shut down in time; the process should exit without finalizers.
     teardown_hung: bool = False
     #: Topics published before the recorder started (in the episode it joined) and never
@@ -199,6 +202,7 @@ class BridgeStats:
             },
             "undecodable": self.bad,
             "cache_peak_mb": round(self.cache_peak_bytes / 1e6, 1),
+            "cache_reserved_mb": round(self.cache_reserved_bytes / 1e6, 1),
             "notes": [*self.problems]
             + ([f"... and {self.problems_dropped} more"] if self.problems_dropped else []),
             "stopped_by": self.stopped_by,
@@ -211,7 +215,13 @@ class ReceiveCache:
     """Bytes received and not yet handed to the session writer, bounded like rosbag2's
     ``max_cache_size``: beyond the limit a bulk message (cloud, /tf, extra topic) is refused
     and counted; the trial protocol's small messages are always taken. Thread-safe: the
-    middleware's callbacks admit, the routing thread releases."""
+    middleware's callbacks admit, the routing thread releases.
+
+    The middleware's own queue of a topic of large messages is memory of the process too:
+    for a topic given a queue depth (:meth:`set_queue_depth`), ``(depth + 1)`` times its
+    largest message so far (the queue and the copy being handed over) is reserved from the
+    limit, so that ``max_cache_mb`` bounds what the middleware and the recorder hold together.
+    """
 
     def __init__(self, limit_bytes: int | None) -> None:
         self.limit_bytes = limit_bytes
@@ -219,23 +229,43 @@ class ReceiveCache:
         self.used_bytes = 0
         self.peak_bytes = 0
         self._dropped: collections.Counter[str] = collections.Counter()
+        self._depth: dict[str, int] = {}
+        self._reserved: dict[str, int] = {}
+        self.reserved_bytes = 0
+
+    def set_queue_depth(self, role: str, depth: int) -> None:
+        """The middleware queues up to ``depth`` messages of ``role`` for the recorder."""
+        with self._lock:
+            self._depth[role] = max(int(depth), 0)
+
+    def _reserve(self, role: str, nbytes: int) -> None:
+        depth = self._depth.get(role)
+        if depth is None:
+            return
+        want = (depth + 1) * nbytes
+        had = self._reserved.get(role, 0)
+        if want > had:
+            self._reserved[role] = want
+            self.reserved_bytes += want - had
 
     def admit(self, role: str, nbytes: int) -> bool:
         """Take a message of ``nbytes`` (True), or refuse it when the cache is full."""
         with self._lock:
-            full = self.limit_bytes is not None and self.used_bytes + nbytes > self.limit_bytes
+            self._reserve(role, nbytes)
+            limit = self.limit_bytes
+            full = limit is not None and self.used_bytes + nbytes + self.reserved_bytes > limit
             if full and self.used_bytes > 0 and role not in ESSENTIAL_ROLES:
                 self._dropped[role] += 1
                 return False
             self.used_bytes += nbytes
-            self.peak_bytes = max(self.peak_bytes, self.used_bytes)
+            self.peak_bytes = max(self.peak_bytes, self.used_bytes + self.reserved_bytes)
             return True
 
     def add(self, nbytes: int) -> None:
         """Take a message whatever the limit (one already received)."""
         with self._lock:
             self.used_bytes += nbytes
-            self.peak_bytes = max(self.peak_bytes, self.used_bytes)
+            self.peak_bytes = max(self.peak_bytes, self.used_bytes + self.reserved_bytes)
 
     def release(self, nbytes: int) -> None:
         """Give back the bytes of a message written, held no longer, or dropped."""
@@ -486,6 +516,7 @@ class BridgeCore:
             self.stats.counts(role).drop(DROP_TRANSPORT, n)
             self._lost_on_arrival(role, DROP_TRANSPORT, n)
         self.stats.cache_peak_bytes = max(self.stats.cache_peak_bytes, self.cache.peak_bytes)
+        self.stats.cache_reserved_bytes = self.cache.reserved_bytes
 
     def _lost_on_arrival(self, role: str, reason: str, n: int) -> None:
         """Messages lost as they arrived: a marker waits in the reorder buffer like a message
@@ -1246,8 +1277,14 @@ class BridgeCore:
                 else:
                     views = cloud_views(msg)
                     rec.log_cloud(
-                        topic, views.points, frame_id=views.frame_id, stamp_ns=stamp, rgb=views.rgb
+                        topic,
+                        views.points,
+                        frame_id=views.frame_id,
+                        stamp_ns=stamp,
+                        rgb=views.rgb,
+                        on_done=done,  # its copy stays counted until written
                     )
+                    raw = True
             elif role == "object_pose":
                 rec.log_pose(
                     ROLES[role].session_topic,

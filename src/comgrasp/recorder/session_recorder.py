@@ -105,6 +105,13 @@ def _call_done(on_done: Callable[[], None], _payload: object) -> None:
     on_done()
 
 
+def _recycle_then(
+    recycle: Callable[[object], None], on_done: Callable[[], None], payload: object
+) -> None:
+    recycle(payload)
+    on_done()
+
+
 def _check_stamp(stamp_ns: int) -> int:
     if isinstance(stamp_ns, bool) or not isinstance(stamp_ns, int) or stamp_ns < 0:
         msg = f"stamp_ns must be a non-negative int (ns), got {stamp_ns!r}"
@@ -135,7 +142,11 @@ class SessionRecorder:
         chunk_size: int = 4 * 1024 * 1024,
         flush_interval_s: float | None = None,
         sync_every_bytes: int | None = None,
+        warm_up: bool = True,
     ) -> None:
+        """``warm_up``: load the compiled cloud packing now (False: at the first cloud
+        :meth:`log_cloud` encodes; a bridge whose clouds arrive ready for :meth:`log_raw`
+        never pays its memory)."""
         if compression not in ("none", "lz4", "zstd"):
             msg = f"compression must be none, lz4 or zstd, got {compression!r}"
             raise RecorderError(msg)
@@ -152,6 +163,7 @@ class SessionRecorder:
             msg = f"sync_every_bytes must be >= 1 or None, got {sync_every_bytes}"
             raise RecorderError(msg)
         self._path = Path(path)
+        self._warm_up = warm_up
         self._config = dict(config)
         self._object_info = dict(object_info or {})
         self._calibration = dict(calibration or {})
@@ -233,7 +245,8 @@ class SessionRecorder:
         self._pool = BufferPool()  # cloud copies and encodings reuse their memory
         # load the compiled packing now: its first call costs ~0.4 s, which would otherwise
         # stall the writer thread (and, once the queue fills, the caller) at the first cloud
-        warm_up_packing()
+        if self._warm_up:
+            warm_up_packing()
         self._writer = BackgroundWriter(
             work_dir=self._recording.work_dir,
             final_dir=self._path,
@@ -584,10 +597,13 @@ class SessionRecorder:
         frame_id: str,
         stamp_ns: int,
         rgb: Any | None = None,
+        on_done: Callable[[], None] | None = None,
     ) -> None:
         """Log a cloud (float32 (H, W, 3) organized or (N, 3), NaN holes; rgb uint8 alike).
 
-        The arrays are copied before this returns, so the caller may reuse them.
+        The arrays are copied before this returns, so the caller may reuse them. ``on_done``
+        runs once the copy and its encoding are written (a bridge's receive cache counts
+        the cloud's bytes until then).
         """
         self._check_open()
         stamp_ns = self._stamp(stamp_ns)
@@ -604,7 +620,9 @@ class SessionRecorder:
                     _encode_cloud, cloud, frame_id=frame_id, stamp_ns=stamp_ns, pool=self._pool
                 ),
                 stamp_ns=stamp_ns,
-                recycle=self._pool.give_view,
+                recycle=self._pool.give_view
+                if on_done is None
+                else functools.partial(_recycle_then, self._pool.give_view, on_done),
             )
         )
 
