@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import weakref
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -14,7 +16,7 @@ from mcap.reader import make_reader
 
 from comgrasp import wellknown as wk
 from comgrasp.recorder import SessionRecorder
-from comgrasp.recorder.ros2_core import ReceiveCache
+from comgrasp.recorder.ros2_core import ReceiveCache, _one_by_one
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
@@ -36,6 +38,23 @@ def test_the_middlewares_queue_of_a_large_topic_is_reserved_from_the_limit() -> 
     assert cache.reserved_bytes == 60
     assert not cache.admit("tf", 1)
     assert cache.admit("outcome", 1)  # the protocol's messages are never refused
+
+
+class _Cloud:
+    """Stands for a held message (bytes cannot be weakly referenced)."""
+
+
+def test_a_backlog_is_let_go_message_by_message() -> None:
+    # measured: a trial's backlog (clouds held between trials or after its end) stayed
+    # alive until the last was written, 300 MB beyond what the cache counted
+    backlog: list[Any] = [_Cloud() for _ in range(4)]
+    alive = [weakref.ref(c) for c in backlog]
+    gone = []
+    for item in _one_by_one(backlog):  # not enumerate: its reused tuple keeps the last item
+        assert backlog == []
+        del item
+        gone.append(True)
+        assert [r() is None for r in alive] == gone + [False] * (4 - len(gone))
 
 
 def test_a_cloud_copied_by_log_cloud_stays_counted_until_written(tmp_path: Path) -> None:

@@ -25,7 +25,7 @@ import functools
 import heapq
 import json
 import threading
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Final
 
@@ -306,6 +306,17 @@ class _Item:
     def event(self) -> str:
         """The canonical event (``start`` is ``trial_begin``, as in a bag import)."""
         return canonical_event(str(self.msg.event)) if self.role == "trial_event" else ""
+
+
+def _one_by_one(items: list[_Item] | collections.deque[_Item]) -> Iterator[_Item]:
+    """Each of ``items`` in order, forgotten before the next is handed out (``items`` is
+    emptied): a message held back (between trials, after a trial's end) leaves memory once
+    the writer is done with it, not once the whole backlog is, since the cache counts its
+    bytes only until then."""
+    pending = collections.deque(items)
+    items.clear()
+    while pending:
+        yield pending.popleft()
 
 
 @dataclass(frozen=True, slots=True)
@@ -1101,7 +1112,7 @@ class BridgeCore:
                 trial, end.stamp_ns, incomplete=True, detail="; ".join(reasons), lacks=missing
             )
         held, self._after_end = self._after_end, []
-        for item in held:
+        for item in _one_by_one(held):
             self._route(item, self._now_ns)
 
     # recorder calls --------------------------------------------------------------------------
@@ -1116,7 +1127,7 @@ class BridgeCore:
         self._joined_episode = self._episodes_begun == 1 and not by_event
         self._next_episode = episode + 1
         held, self._for_episode = self._for_episode, []
-        for item in held:
+        for item in _one_by_one(held):
             self._log(item)
 
     def _begin_trial(self, key: Key | None, phase: str, stamp_ns: int) -> None:
@@ -1129,10 +1140,10 @@ class BridgeCore:
         self._unfiled.clear()
         between, self._between = self._between, collections.deque()
         self._between_bytes = 0
-        for item in between:
+        for item in _one_by_one(between):
             self._log(item)
         held, self._for_trial = self._for_trial, []
-        for item in held:
+        for item in _one_by_one(held):
             by_id = self._by_id(item)
             if by_id is None or by_id == key:
                 self._log(item)
