@@ -1,6 +1,6 @@
 """What bounds the live recorder's memory: the receive cache counts the middleware's queues of
-large topics, cloud copies stay counted until written, glibc maps large buffers one by one,
-and numba is loaded only when a cloud needs packing (issue 26, item 4)."""
+large topics, a held-back backlog is let go message by message, cloud copies stay counted
+until written, and numba is loaded only when a cloud needs packing (issue 26, item 4)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pytest
 from mcap.reader import make_reader
 
 from comgrasp import wellknown as wk
@@ -93,31 +92,3 @@ def _run(code: str) -> str:
 def test_the_live_recorder_imports_no_numba() -> None:
     code = "import sys, comgrasp.recorder.ros2_bridge; print('numba' in sys.modules)"
     assert _run(code) == "False"
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
-def test_limit_malloc_maps_large_buffers_one_by_one() -> None:
-    # glibc raises its mmap threshold after a large free (dynamic threshold): the next
-    # buffers of that size land in a heap arena and their holes stay resident
-    code = """
-import ctypes
-from comgrasp.recorder.malloc_limits import limit_malloc
-
-class Info(ctypes.Structure):
-    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks",
-        "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")]
-
-libc = ctypes.CDLL("libc.so.6")
-libc.mallinfo2.restype = Info
-limits = limit_malloc()
-assert limits.applied, limits
-first = bytearray(8 << 20)
-del first  # would raise the threshold to 8 MiB without the limits
-before = libc.mallinfo2().hblkhd
-buffer = bytearray(4 << 20)
-during = libc.mallinfo2().hblkhd
-del buffer
-after = libc.mallinfo2().hblkhd
-print(during - before >= 4 << 20, after - before < 1 << 20)
-"""
-    assert _run(code) == "True True"

@@ -38,7 +38,6 @@ from typing import Any, Final
 
 from comgrasp.errors import RecorderError
 from comgrasp.recorder.dds_shm import SegmentLedger
-from comgrasp.recorder.malloc_limits import limit_malloc
 from comgrasp.recorder.ros2_config import EXTRA_ROLE_PREFIX, LabConfig, TopicSub
 from comgrasp.recorder.ros2_core import CUSTOM_ROS2_COUNTS, BridgeCore, BridgeStats, ReceiveCache
 from comgrasp.recorder.ros2_env import use_large_data_profile
@@ -386,8 +385,6 @@ def record_ros2(
     ``say`` prints the subscribe lines, middleware notices and stop messages (stdout).
     """
     say = say or _default_say
-    # before the middleware's threads exist: memory then follows the receive cache
-    say(limit_malloc().describe())
     if config.fastdds_large_data:
         env = dict(os.environ)
         use_large_data_profile(env, Path(tempfile.gettempdir()), receiver=True)
