@@ -58,8 +58,9 @@ DRAIN_MAX_S: Final = 5.0
 #: How often topics of ``topics_extra`` are looked for in the ROS graph.
 EXTRA_SCAN_S: Final = 1.0
 #: Types whose messages are MB each (clouds, images): the middleware's queue of such a topic
-#: is memory beside ``max_cache_mb`` (depth x size: 100 x 4.9 MB for a 640x480 cloud), so
-#: its depth is capped here; what it cannot hold is counted as lost in transport.
+#: is memory too (depth x size: 100 x 4.9 MB for a 640x480 cloud), so its depth is capped
+#: here and reserved from ``max_cache_mb`` (:meth:`ReceiveCache.set_queue_depth`); what it
+#: cannot hold is counted as lost in transport.
 LARGE_TYPES: Final = frozenset(
     {"sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage"}
 )
