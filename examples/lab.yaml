@@ -17,8 +17,10 @@ session:
 
 compression: none                 # none | lz4 | zstd (inside the MCAP chunks); none keeps up
                                   # with two D415s on two cores, zstd not with one
-max_cache_mb: 512                 # received, not yet written: beyond it clouds, /tf and extra
-                                  # topics are dropped and counted (never silently)
+max_cache_mb: 512                 # received or queued in the middleware, not yet written (the
+                                  # large topics' queues reserved from it): beyond it clouds,
+                                  # /tf and extra topics are dropped and named per trial; the
+                                  # recorder's peak RSS stays under this + 300 MB
 flush_interval_s: 0.5             # the open trial's .partial is flushed this often (SIGKILL)
 # qos_overrides: qos.yaml         # {topic or role: {reliability, durability, depth}}, as
                                   # ros2 bag record --qos-profile-overrides-path reads
