@@ -58,8 +58,9 @@ DRAIN_MAX_S: Final = 5.0
 #: How often topics of ``topics_extra`` are looked for in the ROS graph.
 EXTRA_SCAN_S: Final = 1.0
 #: Types whose messages are MB each (clouds, images): the middleware's queue of such a topic
-#: is memory beside ``max_cache_mb`` (depth x size: 100 x 4.9 MB for a 640x480 cloud), so
-#: its depth is capped here; what it cannot hold is counted as lost in transport.
+#: is memory too (depth x size: 100 x 4.9 MB for a 640x480 cloud), so its depth is capped
+#: here and reserved from ``max_cache_mb`` (:meth:`ReceiveCache.set_queue_depth`); what it
+#: cannot hold is counted as lost in transport.
 LARGE_TYPES: Final = frozenset(
     {"sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage"}
 )
@@ -251,6 +252,7 @@ class _Subscriptions:
     node: Any
     callback_for: Callable[[str], Callable[[Any, Any], None]]
     say: Callable[[str], None]
+    cache: ReceiveCache | None = None
     gaps: _SequenceGaps = field(default_factory=_SequenceGaps)
     subs: dict[str, TopicSub] = field(default_factory=dict)
     handles: dict[str, Any] = field(default_factory=dict)
@@ -263,9 +265,12 @@ class _Subscriptions:
         events = importlib.import_module("rclpy.event_handler")
         offered = _publishers(self.node, sub.topic)
         sub, why = _adapt(sub, offered)
-        if sub.spec.typename in LARGE_TYPES and sub.depth > LARGE_DEPTH:
-            sub = replace(sub, depth=LARGE_DEPTH)
-            why += f" (depth {LARGE_DEPTH}: large messages queue in the recorder's cache)"
+        if sub.spec.typename in LARGE_TYPES:
+            if sub.depth > LARGE_DEPTH:
+                sub = replace(sub, depth=LARGE_DEPTH)
+                why += f" (depth {LARGE_DEPTH}: large messages queue in the recorder's cache)"
+            if self.cache is not None:  # the middleware's queue counts against max_cache_mb
+                self.cache.set_queue_depth(sub.role, sub.depth)
         role = sub.role
 
         def matched(info: Any) -> None:
@@ -407,6 +412,8 @@ def record_ros2(
         queue_size=WRITER_QUEUE,
         flush_interval_s=config.flush_interval_s,
         sync_every_bytes=SYNC_EVERY_BYTES,
+        # clouds in the session's layout are logged as received: no packing, no numba
+        warm_up=False,
     )
     context: Any = None
     node: Any = None
@@ -451,7 +458,7 @@ def record_ros2(
                     while not halt.is_set() and context.ok():
                         executor.spin_once(timeout_sec=0.05)
 
-                subs = _Subscriptions(node, callback_for, say, gaps=gaps)
+                subs = _Subscriptions(node, callback_for, say, cache=cache, gaps=gaps)
                 try:
                     _wait_for_publishers(node, [s.topic for s in config.topics], config.discovery_s)
                     for sub in config.topics:
