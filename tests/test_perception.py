@@ -385,3 +385,13 @@ def test_catalogue_objects_when_available() -> None:
         dets = [d for d in detect(cloud, base_from_camera, db) if d.status == STATUS_FOUND]
         assert [d.object_id for d in dets] == [key]
         assert_pose(dets[0], true, model_of(db, key))
+
+
+def test_surface_refinement_is_off_by_default_and_leaves_the_recorded_params() -> None:
+    assert PARAMS.surface_iterations == 0
+    assert "surface_iterations" not in PARAMS.to_dict()  # sessions keep their config bytes
+    on = PARAMS.with_values(surface_iterations=10)
+    assert PerceptionParams.from_dict(on.to_dict()) == on
+    assert PerceptionParams.from_dict(PARAMS.to_dict()) == PARAMS
+    with pytest.raises(ValueError, match="surface_iterations"):
+        PARAMS.with_values(surface_iterations=-1)

@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from comgrasp.analysis.perception_params import PerceptionParams
+from comgrasp.numerics import eigh_symmetric3, matvec
 from comgrasp.transforms import invert
 
 FloatArray = NDArray[np.float64]
@@ -696,6 +697,81 @@ def _rest_on_table(
     return invert(base_from_table @ pose)
 
 
+#: Directions of the planar point-to-plane system weaker than this share of the strongest are
+#: left where they are (a long side seen without its end face does not pin the length).
+_SURFACE_MIN_EIGEN_SHARE = 1e-4
+
+
+def _surface_scene(mesh: trimesh.Trimesh) -> Any:
+    """Embree BVH of the mesh triangles (open3d), for closest-point queries."""
+    tensor: Any = o3d.core.Tensor  # the stubs demand dtype and device; numpy input sets both
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        tensor(np.asarray(mesh.vertices, dtype=np.float32)),
+        tensor(np.asarray(mesh.faces, dtype=np.uint32)),
+    )
+    return scene
+
+
+def _refine_on_surface(
+    source: FloatArray,
+    model: ObjectModel,
+    object_from_base: FloatArray,
+    plane: _Plane,
+    params: PerceptionParams,
+) -> FloatArray:
+    """Point-to-plane refinement of x, y and yaw (in the table plane) against the mesh surface.
+
+    ICP on the voxelized model matches against a 4 mm lattice in the object frame, and along a
+    long object whose only the one end face pins the length, its cost has a dip at every voxel
+    step. Closest points on the triangles (open3d's Embree BVH, one thread) make the cost smooth.
+    Each step is a Gauss-Newton step in the table plane about the matched points' centroid; a
+    direction the view does not constrain (its eigenvalue under ``_SURFACE_MIN_EIGEN_SHARE``
+    of the largest) is left unchanged. Stops after ``surface_iterations`` steps or when a step
+    moves the object less than ``surface_tolerance_m``. Sums are numpy's fixed-order pairwise
+    sums, the 3 x 3 solve the CPU-independent Jacobi solver, so the result does not depend on
+    a BLAS kernel.
+    """
+    base_from_table = _base_from_table(plane)
+    pose = invert(base_from_table) @ invert(object_from_base)  # table_from_object
+    in_table = _transform(invert(base_from_table), source)
+    scene = _surface_scene(model.mesh)
+    face_normals = np.asarray(model.mesh.face_normals, dtype=np.float64)
+    tensor: Any = o3d.core.Tensor
+    for _ in range(params.surface_iterations):
+        in_object = _transform(invert(pose), in_table)
+        hit = scene.compute_closest_points(tensor(in_object.astype(np.float32)), nthreads=1)
+        closest = hit["points"].numpy().astype(np.float64)
+        faces = hit["primitive_ids"].numpy().astype(np.int64)
+        ok = np.sqrt(np.sum(np.square(in_object - closest), axis=1)) <= params.inlier_distance_m
+        if int(ok.sum()) < 10:
+            break
+        c = _transform(pose, closest[ok])  # closest surface points, table frame
+        n = face_normals[faces[ok]] @ pose[:3, :3].T
+        r = np.sum(n * (in_table[ok] - c), axis=1)
+        centre = np.array([np.mean(c[:, 0]), np.mean(c[:, 1])])
+        arm = c[:, :2] - centre
+        length = math.sqrt(float(np.mean(np.sum(np.square(arm), axis=1)))) or 1.0
+        jac = np.stack([(arm[:, 0] * n[:, 1] - arm[:, 1] * n[:, 0]) / length, n[:, 0], n[:, 1]])
+        a = np.array([[float(np.sum(jac[i] * jac[j])) for j in range(3)] for i in range(3)])
+        b = np.array([float(np.sum(jac[i] * r)) for i in range(3)])
+        values, vectors = eigh_symmetric3(a)
+        if not (np.all(np.isfinite(values)) and values[2] > 0.0):
+            break
+        keep = values > _SURFACE_MIN_EIGEN_SHARE * values[2]
+        coeffs = np.where(keep, matvec(vectors.T, b) / np.where(keep, values, 1.0), 0.0)
+        step = matvec(vectors, coeffs)
+        angle = float(step[0]) / length
+        move = _rot_z(angle)
+        move[:2, 3] = centre + step[1:] - move[:2, :2] @ centre
+        pose = move @ pose
+        if math.hypot(float(step[1]), float(step[2])) + abs(float(step[0])) < (
+            params.surface_tolerance_m
+        ):
+            break
+    return invert(base_from_table @ pose)
+
+
 @dataclass(frozen=True, eq=False)
 class _View:
     """What the camera saw, indexed by ray: for visibility tests of a posed model."""
@@ -1016,8 +1092,14 @@ def _match_cluster(
     winner = ranked[0]
     model_by_id = {m.object_id: m for m in database}
     fit, stage = best_fit[winner.object_id]
-    base_from_object = invert(fit.object_from_base)
     model = model_by_id[winner.object_id]
+    ranked_fit = fit  # the pose the candidates were ranked on
+    if params.surface_iterations > 0:
+        surface = _refine_on_surface(cluster.points_m, model, fit.object_from_base, plane, params)
+        refined = _evaluate(surface, cluster, model, plane, view, params)
+        if _accepts(refined, params)[0]:
+            fit = refined
+    base_from_object = invert(fit.object_from_base)
     rivals = [s for s in ranked[1:] if s.score >= winner.score - params.ambiguity_margin]
     alternatives: list[FloatArray] = [base_from_object @ s for s in model.symmetries]
     near = []
@@ -1025,7 +1107,7 @@ def _match_cluster(
         other_pose = invert(other.object_from_base)
         if (
             _accepts(other, params)[0]
-            and other.score >= fit.score - params.ambiguity_margin
+            and other.score >= ranked_fit.score - params.ambiguity_margin
             and all(_distinct(other_pose, p, params) for p in [base_from_object, *alternatives])
         ):
             near.append(other_pose)

@@ -85,6 +85,10 @@ class PerceptionParams:
     upright_tolerance_deg: float = 20.0  # the object's z must stay this close to the table normal
     rest_on_table: bool = True  # final pose: z on the table normal, table face on the plane
     symmetry_rmse_m: float = 0.0015  # a model maps onto itself under a rotation within this
+    # The selected fit, refined against the mesh surface (not the voxel lattice); 0: off (the
+    # default: it fixes the long catalogue shapes but moves some built-ins, docs/perception.md).
+    surface_iterations: int = 0  # point-to-plane steps on the mesh's closest points, at most
+    surface_tolerance_m: float = 1e-6  # converged when a step moves the object less than this
     alternative_rotation_deg: float = 10.0  # poses further apart than this are distinct
 
     def __post_init__(self) -> None:
@@ -111,6 +115,7 @@ class PerceptionParams:
             "max_rmse_m",
             "symmetry_rmse_m",
             "icp_relative_tolerance",
+            "surface_tolerance_m",
         )
         for name in positive:
             value = float(getattr(self, name))
@@ -135,6 +140,7 @@ class PerceptionParams:
             "fpfh_max_nn": 3,
             "ransac_max_iterations": 1,
             "ransac_batch": 1,
+            "surface_iterations": 0,
         }
         for name, low in minimum_ints.items():
             value = getattr(self, name)
@@ -162,8 +168,9 @@ class PerceptionParams:
                 raise ValueError(msg)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-ready dict of every field (what the session config stores)."""
-        out = asdict(self)
+        """Plain JSON-ready dict (what the session config stores): every field, except a field
+        added later that holds its ``ADDED_LATER`` value, so sessions keep their bytes."""
+        out = {k: v for k, v in asdict(self).items() if ADDED_LATER.get(k, _UNSET) != v}
         out["roi_min_m"] = list(self.roi_min_m)
         out["roi_max_m"] = list(self.roi_max_m)
         return out
@@ -179,13 +186,22 @@ class PerceptionParams:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any] | None) -> PerceptionParams:
-        """Build from a config mapping (e.g. ``config["perception"]``); unknown keys raise."""
+        """Build from a config mapping (e.g. ``config["perception"]``); unknown keys raise.
+
+        A field missing from it takes its default; ``ADDED_LATER`` defaults reproduce what
+        sessions recorded before the field existed did.
+        """
         return cls().with_values(**dict(values or {}))
 
     def replace_from_strings(self, assignments: list[str] | tuple[str, ...]) -> PerceptionParams:
         """A copy with ``NAME=VALUE`` assignments applied (the CLI's ``--perception``)."""
         raw = split_assignments(assignments, known=field_names(), what="perception")
         return self.with_values(**{name: _parse(name, text) for name, text in raw.items()})
+
+
+#: Fields added after sessions were recorded, with the value that reproduces those sessions.
+ADDED_LATER: Final[dict[str, Any]] = {"surface_iterations": 0, "surface_tolerance_m": 1e-6}
+_UNSET: Final = object()
 
 
 def field_names() -> tuple[str, ...]:
