@@ -60,7 +60,8 @@ def test_pose_error_of_the_concave_part_is_below_2_mm(table: dict[str, Any]) -> 
 @pytest.mark.xfail(
     strict=True,
     reason="point-to-point ICP on the 4 mm voxel model locks one voxel off along the long axis "
-    "on seed 101 (3.7-3.9 mm; docs/twin.md)",
+    "on seed 101 (3.7-3.9 mm; docs/twin.md); surface_iterations=10 meets it but is off by "
+    "default (it worsens a built-in, docs/perception.md)",
 )
 def test_pose_error_of_the_long_shapes_is_below_2_mm(table: dict[str, Any]) -> None:
     assert all(table[n]["max_pose_error_mm"] < 2.0 for n in ("wedge", "cylinder"))

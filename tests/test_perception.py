@@ -395,3 +395,26 @@ def test_surface_refinement_is_off_by_default_and_leaves_the_recorded_params() -
     assert PerceptionParams.from_dict(PARAMS.to_dict()) == PARAMS
     with pytest.raises(ValueError, match="surface_iterations"):
         PARAMS.with_values(surface_iterations=-1)
+
+
+def test_surface_refinement_pins_a_long_cylinder_at_the_lattice_aligned_spot() -> None:
+    """On the 4 mm voxel model the cost dips every voxel along a long shape (here 2.6 mm off
+    without the refinement, docs/twin.md); against the mesh surface the selected fit lands
+    within 2 mm / 1 deg, with the same decision, and the same bits on a rerun."""
+    from comgrasp.sim.catalog_truth import cylinder_mesh
+
+    cylinder = cylinder_mesh()
+    db = build_object_database(
+        {"cylinder": cylinder, **OBJECTS}, params=PARAMS, rng=np.random.default_rng(0)
+    )
+    true = placement(0.40, 0.0, 0.0)  # the twin's default spot, voxel grids aligned
+    cloud, base_from_camera = render([(cylinder, true)], seed=102)
+    on = PARAMS.with_values(surface_iterations=10)
+    (off,) = detect(cloud, base_from_camera, db)
+    runs = [detect(cloud, base_from_camera, db, params=on) for _ in range(2)]
+    assert [d.to_dict() for d in runs[0]] == [d.to_dict() for d in runs[1]]
+    (det,) = runs[0]
+    assert det.decision == off.decision == ("found", "cylinder")
+    assert det.base_from_object is not None
+    dt, dr = pose_error(det.base_from_object, true, model_of(db, "cylinder").symmetries)
+    assert dt < 0.002 and dr < 1.0, (dt, dr)

@@ -720,17 +720,17 @@ def _refine_on_surface(
     plane: _Plane,
     params: PerceptionParams,
 ) -> FloatArray:
-    """Point-to-plane refinement of x, y and yaw (in the table plane) against the mesh surface.
+    """Refine x, y and yaw (in the table plane) on the distance to the mesh surface.
 
-    ICP on the voxelized model matches against a 4 mm lattice in the object frame, and along a
-    long object whose only the one end face pins the length, its cost has a dip at every voxel
-    step. Closest points on the triangles (open3d's Embree BVH, one thread) make the cost smooth.
-    Each step is a Gauss-Newton step in the table plane about the matched points' centroid; a
-    direction the view does not constrain (its eigenvalue under ``_SURFACE_MIN_EIGEN_SHARE``
-    of the largest) is left unchanged. Stops after ``surface_iterations`` steps or when a step
-    moves the object less than ``surface_tolerance_m``. Sums are numpy's fixed-order pairwise
-    sums, the 3 x 3 solve the CPU-independent Jacobi solver, so the result does not depend on
-    a BLAS kernel.
+    ICP on the voxelized model matches against a 4 mm lattice in the object frame; along a
+    long object whose length only the one visible end face pins, that cost dips at every voxel
+    step. The distance to the triangles (closest points from open3d's Embree BVH, one thread)
+    has no lattice. Each step is a Gauss-Newton step on the inliers' distances (point to plane
+    where the closest point is inside a face, point to edge beyond it), about their centroid; a
+    direction the view does not constrain (eigenvalue under ``_SURFACE_MIN_EIGEN_SHARE`` of the
+    largest) is left unchanged. At most ``surface_iterations`` steps, fewer once a step moves
+    the object less than ``surface_tolerance_m``. The normal equations are summed by numpy's
+    fixed-order pairwise sums and solved by the CPU-independent Jacobi solver, not LAPACK.
     """
     base_from_table = _base_from_table(plane)
     pose = invert(base_from_table) @ invert(object_from_base)  # table_from_object
@@ -743,11 +743,21 @@ def _refine_on_surface(
         hit = scene.compute_closest_points(tensor(in_object.astype(np.float32)), nthreads=1)
         closest = hit["points"].numpy().astype(np.float64)
         faces = hit["primitive_ids"].numpy().astype(np.int64)
-        ok = np.sqrt(np.sum(np.square(in_object - closest), axis=1)) <= params.inlier_distance_m
+        offset = in_object - closest
+        dist = np.sqrt(np.sum(np.square(offset), axis=1))
+        ok = dist <= params.inlier_distance_m
         if int(ok.sum()) < 10:
             break
+        # The distance's gradient: along the offset (beyond an edge it points at the edge, so
+        # a face's rim pins the sliding along it), the face normal where the point is on it.
+        apart = dist[ok] > 1e-6
+        grad = np.where(
+            apart[:, None],
+            offset[ok] / np.where(apart, dist[ok], 1.0)[:, None],
+            face_normals[faces[ok]],
+        )
         c = _transform(pose, closest[ok])  # closest surface points, table frame
-        n = face_normals[faces[ok]] @ pose[:3, :3].T
+        n = grad @ pose[:3, :3].T
         r = np.sum(n * (in_table[ok] - c), axis=1)
         centre = np.array([np.mean(c[:, 0]), np.mean(c[:, 1])])
         arm = c[:, :2] - centre
