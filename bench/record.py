@@ -14,6 +14,15 @@ the JSON's main figures are the tuned ones, the ``default_alloc_*`` keys the oth
 ``--busy N`` runs N busy processes (a Python spin loop each) beside the measurement, the
 contended workstation of a lab (issue 26); the JSON says how many (``busy``) and the load
 average when the run began.
+Fairness: both sides write the same 16 B/point records (the recorder adds a few hundred
+bytes of MCAP framing per cloud and its summary) and both end with the data on disk: the
+baseline fsyncs once; the recorder's figure also covers what makes a trial durable and
+findable (its fsync, the rename, directory fsyncs, ``trials.jsonl`` and ``metadata.yaml``) and
+the write-back it starts while recording (``sync_every_bytes``, on by default), which is more
+syncing, never less. The outputs of one run are deleted and the file system synced
+(``os.sync``) before the next run starts, outside the timed span, so that neither side's
+fsync also pays for the journal commit and the discards of the other side's deleted file.
+
 Prints its figures; the last line is one JSON object.
 """
 
@@ -67,6 +76,7 @@ def baseline(directory: Path, blobs: list[bytes]) -> float:
         os.fsync(stream.fileno())
     elapsed = time.perf_counter() - t0
     path.unlink()
+    os.sync()  # the deletion's journal commit and discards, outside the next timed run
     return elapsed
 
 
@@ -123,8 +133,10 @@ def measure(n: int, n_paced: int, rounds: int) -> dict[str, float]:
             none_s, _ = record(directory, f"none{r}", clouds, n, compression="none", paced=False)
             pairs.append((raw_s, none_s))
             shutil.rmtree(directory / f"none{r}")
+            os.sync()
         ratios = sorted(raw / none for raw, none in pairs)
         raw_s, none_s = sorted(pairs, key=lambda p: p[0] / p[1])[len(pairs) // 2]
+        os.sync()
         lz4_s, _ = record(directory, "lz4", clouds, n, compression="lz4", paced=False)
         _, blocks = record(directory, "paced", clouds, n_paced, compression="lz4", paced=True)
     block_ms = np.asarray(blocks[WARMUP_CALLS:]) * 1e3  # steady state: first calls fault pages

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import struct
+import zlib
 from pathlib import Path
 
 import pytest
@@ -17,7 +18,7 @@ from mcap.writer import CompressionType, Writer
 
 from comgrasp import wellknown as wk
 from comgrasp.analysis.session import open_session
-from comgrasp.checksum import crc_problem, sealed
+from comgrasp.checksum import crc32, crc32_combine, crc_problem, sealed
 from comgrasp.storage import layout, mcap_scan
 from comgrasp.storage.doctor import check_session, recover_session
 from comgrasp.storage.trial_file import scan_file
@@ -133,6 +134,17 @@ def test_recover_keeps_the_chunks_after_a_bad_record_outside_them(tmp_path: Path
     assert report.files[0].recovered_messages == 10
     fixed = scan_file(tmp_path / "fixed" / "trial_000000.mcap")
     assert fixed.ok and fixed.message_total == 10
+
+
+def test_joined_crc_is_the_crc_of_the_joined_bytes() -> None:
+    # the zero-copy writer joins a cloud's chunk CRC into the data-section CRC without a
+    # second pass; zlib over the joined bytes is the reference
+    if crc32_combine is None:
+        pytest.skip("no ISA-L: the writer takes the second pass")
+    head, body = b"\x06chunk header" * 3, bytes(range(256)) * 4099
+    assert crc32_combine(crc32(head, 12345), crc32(body), len(body)) == zlib.crc32(
+        head + body, 12345
+    )
 
 
 def test_zero_copy_chunks_are_in_the_data_section_crc(tmp_path: Path) -> None:

@@ -8,13 +8,23 @@ from __future__ import annotations
 
 import json
 import json.encoder
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
+_combine: Callable[[int, int, int], int] | None
 try:
     from isal.isal_zlib import crc32
+    from isal.isal_zlib import crc32_combine as _isal_combine
+
+    _combine = _isal_combine
 except ImportError:  # pragma: no cover - isal is a dependency; zlib gives the same values
     from zlib import crc32
+
+    _combine = None
+
+#: ``crc32_combine(crc(a), crc(b), len(b)) == crc(a + b)`` without reading ``b`` again (the
+#: recorder's data-section CRC reuses its chunk's CRC of a cloud); None without ISA-L.
+crc32_combine = _combine
 
 #: Key of the CRC that seals a metadata value map or a trial-index line.
 CRC_KEY = "crc32"
@@ -69,4 +79,4 @@ def crc_problem(entries: Mapping[str, Any]) -> str | None:
     return None
 
 
-__all__ = ["CRC_KEY", "crc32", "crc_problem", "seal_crc", "sealed"]
+__all__ = ["CRC_KEY", "crc32", "crc32_combine", "crc_problem", "seal_crc", "sealed"]

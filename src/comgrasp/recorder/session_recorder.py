@@ -17,7 +17,7 @@ import threading
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from types import FrameType, TracebackType
-from typing import Any, Concatenate, Literal, ParamSpec, TypeVar
+from typing import Any, Concatenate, Final, Literal, ParamSpec, TypeVar
 
 from comgrasp import __version__
 from comgrasp import wellknown as wk
@@ -119,6 +119,12 @@ def _check_stamp(stamp_ns: int) -> int:
     return stamp_ns
 
 
+#: The open trial file's write-back starts every this many bytes (every other time it is
+#: waited for): the disk writes while the next clouds are encoded, dirty pages stay few, and
+#: ``end_trial``'s fsync waits for a tail of the file, not all of it (bench/record.py).
+DEFAULT_SYNC_EVERY_BYTES: Final = 16 * 1024 * 1024
+
+
 class SessionRecorder:
     """Context manager that records one session: episodes, trials and their messages.
 
@@ -141,12 +147,14 @@ class SessionRecorder:
         queue_size: int = 64,
         chunk_size: int = 4 * 1024 * 1024,
         flush_interval_s: float | None = None,
-        sync_every_bytes: int | None = None,
+        sync_every_bytes: int | None = DEFAULT_SYNC_EVERY_BYTES,
         warm_up: bool = True,
     ) -> None:
-        """``warm_up``: load the compiled cloud packing now (False: at the first cloud
-        :meth:`log_cloud` encodes; a bridge whose clouds arrive ready for :meth:`log_raw`
-        never pays its memory)."""
+        """``sync_every_bytes``: start the write-back of the open trial file this often (None:
+        only when it is finished), so the disk works while clouds are encoded and the fsync
+        that ends a trial waits for little. ``warm_up``: load the compiled cloud packing now
+        (False: at the first cloud :meth:`log_cloud` encodes; a bridge whose clouds arrive
+        ready for :meth:`log_raw` never pays its memory)."""
         if compression not in ("none", "lz4", "zstd"):
             msg = f"compression must be none, lz4 or zstd, got {compression!r}"
             raise RecorderError(msg)

@@ -32,7 +32,7 @@ from mcap.data_stream import RecordBuilder
 from mcap.records import ChunkIndex, MessageIndex
 from mcap.writer import CompressionType, IndexType, Writer
 
-from comgrasp.checksum import crc32
+from comgrasp.checksum import crc32, crc32_combine
 
 _OP_MESSAGE: Final = 0x05
 _OP_CHUNK: Final = 0x06
@@ -146,8 +146,14 @@ def _add_large_message(
     parts = (chunk_header + body[0], *body[1:], index_record)
     if w._Writer__enable_data_crcs:  # the data-section CRC covers what bypasses the writer too
         data_crc = w._Writer__data_section_crc
-        for part in parts:
-            data_crc = crc32(part, data_crc)
+        if compression == "" and crc32_combine is not None:
+            # the stored records are the ones ``crc`` covers: join that CRC to the header's
+            # instead of reading the 6.5 MB payload a second time
+            data_crc = crc32_combine(crc32(chunk_header, data_crc), crc, records_size)
+            data_crc = crc32(index_record, data_crc)
+        else:
+            for part in parts:
+                data_crc = crc32(part, data_crc)
         w._Writer__data_section_crc = data_crc
     write_parts = getattr(stream, "write_parts", None)
     if write_parts is not None:  # ThreadedFileStream: one writev, no joined copy
