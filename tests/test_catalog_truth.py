@@ -67,11 +67,8 @@ def test_pose_error_of_the_long_shapes_is_below_2_mm(table: dict[str, Any]) -> N
     assert all(table[n]["max_pose_error_mm"] < 2.0 for n in ("wedge", "cylinder"))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the seed's grasp plane straddles the notch's step (tilted 9 deg), which no face "
-    "check sees (docs/twin.md)",
-)
 def test_no_unflagged_wrong_face_on_the_concave_part(table: dict[str, Any]) -> None:
+    """The seed's grasp plane straddling the notch's step (seed 102, trial 2, tilted 9 deg)
+    is flagged (docs/stability.md, "Two parallel strips"), not counted as measured."""
     assert table["notched"]["wrong_face_unflagged"] == 0
     assert not math.isnan(table["notched"]["median_dtheta_err_deg"])

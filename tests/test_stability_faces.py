@@ -240,3 +240,37 @@ def test_estimator_and_tolerances_are_validated() -> None:
             StabilityParams(**change)  # type: ignore[arg-type]
     assert StabilityParams().estimator == ESTIMATOR_SEED
     assert StabilityParams().floor_frame == "link_base"
+
+
+#: A top face and a floor 10 mm lower and parallel, 40 mm apart along the gripper x axis (a
+#: notched part): one plane tilted 7 deg holds both within the 3 mm slab, more points than
+#: either face, so the seed's RANSAC keeps it (the catalogue's notched part, docs/twin.md).
+STRIP_TOP: Face = ((-0.05, 0.0, -0.008), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 0.02, 0.014)
+STRIP_FLOOR: Face = ((0.03, 0.0, 0.002), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 0.02, 0.014)
+#: The control: the same two strips coplanar, one face cut in two (a notch, a finger).
+STRIP_SAME: Face = ((0.03, 0.0, -0.008), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), 0.02, 0.014)
+
+
+@pytest.mark.parametrize("estimator", [ESTIMATOR_SEED, ESTIMATOR_CONSISTENT])
+def test_a_plane_straddling_two_parallel_strips_is_ambiguous(estimator: str) -> None:
+    rng = np.random.default_rng(9)
+    grasp = render([STRIP_TOP, STRIP_FLOOR], rng=rng)
+    lift = render([TOP], phi_deg=-20.0, rng=rng)
+    r = run(grasp, lift, estimator)
+    assert r.flag == FLAG_AMBIGUOUS_PLANE and not r.measured
+    # without the checks the straddle's tilt is read as a turn: several degrees off
+    raw = run(grasp, lift, estimator, params=dataclasses.replace(OPTICAL, ambiguity_angle_deg=90.0))
+    assert raw.measured and abs(raw.delta_theta_deg - 20.0) > 5.0
+    # the same step at lift (the top turned, the floor still in view) is flagged as well
+    lift_step = render([STRIP_TOP, STRIP_FLOOR], phi_deg=-20.0, rng=rng)
+    assert run(render([TOP], rng=rng), lift_step, estimator).flag == FLAG_AMBIGUOUS_PLANE
+
+
+@pytest.mark.parametrize("estimator", [ESTIMATOR_SEED, ESTIMATOR_CONSISTENT])
+def test_one_face_cut_in_two_strips_is_measured(estimator: str) -> None:
+    rng = np.random.default_rng(9)
+    grasp = render([STRIP_TOP, STRIP_SAME], rng=rng)
+    lift = render([STRIP_TOP, STRIP_SAME], phi_deg=-20.0, rng=rng)
+    r = run(grasp, lift, estimator)
+    assert r.flag == ""
+    assert abs(r.delta_theta_deg - 20.0) < 0.5

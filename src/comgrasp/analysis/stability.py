@@ -515,6 +515,53 @@ def _continues_end(g_face: _Face, end_m: float, chosen: _Face, params: Stability
     return change <= params.face_tolerance_m and change <= _distance_change_m(g_face, chosen)
 
 
+def _straddles(
+    points: FloatArray, tcp_from_camera: FloatArray, x_tcp: FloatArray, params: StabilityParams
+) -> bool:
+    """Whether a face's inliers are two parallel strips (e.g. a top face and a notch floor
+    below it) that one plane, tilted between them, straddles (docs/stability.md, "Two parallel
+    strips"). The inliers are split at the widest gap of their positions along the seed's axis
+    (the gripper x-axis projected on the plane: the direction whose slope is the pitch), each
+    side keeping at least ``ambiguity_ratio`` of the other's support; each side gets its own
+    plane. Flagged when the two sides are more parallel to each other than to the joint plane
+    (one face bent at an edge is the opposite: the joint plane lies between two sides at an
+    angle) and lie farther apart than ``ransac_threshold_m`` along their normal, so no single
+    face of the slab can hold both. Two parts of one face (a view cut by a notch or a finger)
+    are coplanar: their distance is the depth noise."""
+    n = len(points)
+    if params.ambiguity_angle_deg >= 90.0 or n < 6:
+        return False
+    _, normal = plane_normal(points)
+    u = matvec(tcp_from_camera[:3, :3].T.copy(), x_tcp)  # gripper x-axis, optical frame
+    a = u - float(np.sum(u * normal)) * normal
+    a_norm = math.sqrt(float(np.sum(a * a)))
+    if a_norm < 1e-9:
+        return False
+    a = a / a_norm
+    along = points[:, 0] * a[0] + points[:, 1] * a[1] + points[:, 2] * a[2]
+    order = np.argsort(along, kind="stable")
+    sorted_along = along[order]
+    ratio = params.ambiguity_ratio
+    fewest = max(3, math.ceil(n * ratio / (1.0 + ratio)))
+    if n - fewest < fewest:
+        return False
+    # gap after sorted position i, for i in [fewest - 1, n - fewest - 1]
+    gaps = sorted_along[fewest : n - fewest + 1] - sorted_along[fewest - 1 : n - fewest]
+    split = fewest + int(np.argmax(gaps))
+    centre_a, _, vectors_a = pca(points[order[:split]])
+    centre_b, _, vectors_b = pca(points[order[split:]])
+    normal_a = vectors_a[:, 0]
+    normal_b = vectors_b[:, 0]
+    if dot(normal_a, normal_b) < 0.0:
+        normal_b = -normal_b
+    between = min(1.0, abs(dot(normal_a, normal_b)))
+    mean = normal_a + normal_b
+    mean = mean / math.sqrt(float(np.sum(mean * mean)))
+    tilt = min(1.0, abs(float(np.sum(mean * normal))))
+    distance = abs(float(np.sum(mean * (centre_b - centre_a))))
+    return distance > params.ransac_threshold_m and math.acos(between) < math.acos(tilt)
+
+
 def _choose_faces(
     grasp: _PhaseCloud,
     lift: _PhaseCloud,
@@ -530,7 +577,8 @@ def _choose_faces(
     Ambiguous: a rival face of comparable support, apart in angle, that the geometry
     explains as well (so nothing tells the two apart), or a lift face that keeps the
     distance of another grasp face, or of the grasp face's far edge, at least as well as
-    the grasp face's own (docs/stability.md, "Near an object's end").
+    the grasp face's own (docs/stability.md, "Near an object's end"), or a grasp or lift
+    plane that straddles two parallel strips (docs/stability.md, "Two parallel strips").
     """
     g_face = _face(grasp.points, t_grasp)
     candidates = [_face(p, t_lift) for p in (lift.points, *lift.others)]
@@ -553,6 +601,10 @@ def _choose_faces(
         if _continues_rival(g_face, g_rival, chosen, params):
             return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
     if _continues_end(g_face, _end_distance_m(g_face, t_grasp, x_tcp), chosen, params):
+        return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
+    if _straddles(grasp.points, t_grasp, x_tcp, params) or _straddles(
+        chosen.points, t_lift, x_tcp, params
+    ):
         return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
     return grasp.points, chosen.points, ""
 
