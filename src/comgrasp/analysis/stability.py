@@ -429,6 +429,8 @@ class _Face:
     points: FloatArray
     normal_tcp: FloatArray
     offset_m: float
+    #: The PCA normal in the optical frame (n_z >= 0).
+    normal_camera: FloatArray
 
 
 def _face(points: FloatArray, tcp_from_camera: FloatArray) -> _Face:
@@ -436,7 +438,7 @@ def _face(points: FloatArray, tcp_from_camera: FloatArray) -> _Face:
     rotation, translation = tcp_from_camera[:3, :3], tcp_from_camera[:3, 3]
     n_tcp = matvec(rotation, normal)
     c_tcp = matvec(rotation, centroid) + translation
-    return _Face(points, n_tcp, float(np.sum(n_tcp * c_tcp)))
+    return _Face(points, n_tcp, float(np.sum(n_tcp * c_tcp)), normal)
 
 
 def _turn_explains(grasp: _Face, lift: _Face, params: StabilityParams) -> bool:
@@ -516,7 +518,7 @@ def _continues_end(g_face: _Face, end_m: float, chosen: _Face, params: Stability
 
 
 def _straddles(
-    points: FloatArray, tcp_from_camera: FloatArray, x_tcp: FloatArray, params: StabilityParams
+    face: _Face, tcp_from_camera: FloatArray, x_tcp: FloatArray, params: StabilityParams
 ) -> bool:
     """Whether a face's inliers are two parallel strips (e.g. a top face and a notch floor
     below it) that one plane, tilted between them, straddles (docs/stability.md, "Two parallel
@@ -528,10 +530,11 @@ def _straddles(
     angle) and lie farther apart than ``ransac_threshold_m`` along their normal, so no single
     face of the slab can hold both. Two parts of one face (a view cut by a notch or a finger)
     are coplanar: their distance is the depth noise."""
+    points = face.points
     n = len(points)
     if params.ambiguity_angle_deg >= 90.0 or n < 6:
         return False
-    _, normal = plane_normal(points)
+    normal = face.normal_camera
     u = matvec(tcp_from_camera[:3, :3].T.copy(), x_tcp)  # gripper x-axis, optical frame
     a = u - float(np.sum(u * normal)) * normal
     a_norm = math.sqrt(float(np.sum(a * a)))
@@ -539,17 +542,20 @@ def _straddles(
         return False
     a = a / a_norm
     along = points[:, 0] * a[0] + points[:, 1] * a[1] + points[:, 2] * a[2]
-    order = np.argsort(along, kind="stable")
-    sorted_along = along[order]
     ratio = params.ambiguity_ratio
     fewest = max(3, math.ceil(n * ratio / (1.0 + ratio)))
     if n - fewest < fewest:
         return False
-    # gap after sorted position i, for i in [fewest - 1, n - fewest - 1]
-    gaps = sorted_along[fewest : n - fewest + 1] - sorted_along[fewest - 1 : n - fewest]
+    # sorted values only (the same whatever the sort's kind): the gap after the i-th
+    # smallest position, i in [fewest, n - fewest], leaves each side >= fewest points
+    ranked = np.sort(along)
+    gaps = ranked[fewest : n - fewest + 1] - ranked[fewest - 1 : n - fewest]
     split = fewest + int(np.argmax(gaps))
-    centre_a, _, vectors_a = pca(points[order[:split]])
-    centre_b, _, vectors_b = pca(points[order[split:]])
+    side = along < 0.5 * (float(ranked[split - 1]) + float(ranked[split]))
+    if not 3 <= np.count_nonzero(side) <= n - 3:
+        return False
+    centre_a, _, vectors_a = pca(points[side])
+    centre_b, _, vectors_b = pca(points[~side])
     normal_a = vectors_a[:, 0]
     normal_b = vectors_b[:, 0]
     if dot(normal_a, normal_b) < 0.0:
@@ -602,9 +608,7 @@ def _choose_faces(
             return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
     if _continues_end(g_face, _end_distance_m(g_face, t_grasp, x_tcp), chosen, params):
         return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
-    if _straddles(grasp.points, t_grasp, x_tcp, params) or _straddles(
-        chosen.points, t_lift, x_tcp, params
-    ):
+    if _straddles(g_face, t_grasp, x_tcp, params) or _straddles(chosen, t_lift, x_tcp, params):
         return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
     return grasp.points, chosen.points, ""
 
