@@ -429,6 +429,8 @@ class _Face:
     points: FloatArray
     normal_tcp: FloatArray
     offset_m: float
+    #: The PCA normal in the optical frame (n_z >= 0).
+    normal_camera: FloatArray
 
 
 def _face(points: FloatArray, tcp_from_camera: FloatArray) -> _Face:
@@ -436,7 +438,7 @@ def _face(points: FloatArray, tcp_from_camera: FloatArray) -> _Face:
     rotation, translation = tcp_from_camera[:3, :3], tcp_from_camera[:3, 3]
     n_tcp = matvec(rotation, normal)
     c_tcp = matvec(rotation, centroid) + translation
-    return _Face(points, n_tcp, float(np.sum(n_tcp * c_tcp)))
+    return _Face(points, n_tcp, float(np.sum(n_tcp * c_tcp)), normal)
 
 
 def _turn_explains(grasp: _Face, lift: _Face, params: StabilityParams) -> bool:
@@ -515,6 +517,57 @@ def _continues_end(g_face: _Face, end_m: float, chosen: _Face, params: Stability
     return change <= params.face_tolerance_m and change <= _distance_change_m(g_face, chosen)
 
 
+def _straddles(
+    face: _Face, tcp_from_camera: FloatArray, x_tcp: FloatArray, params: StabilityParams
+) -> bool:
+    """Whether a face's inliers are two parallel strips (e.g. a top face and a notch floor
+    below it) that one plane, tilted between them, straddles (docs/stability.md, "Two parallel
+    strips"). The inliers are split at the widest gap of their positions along the seed's axis
+    (the gripper x-axis projected on the plane: the direction whose slope is the pitch), each
+    side keeping at least ``ambiguity_ratio`` of the other's support; each side gets its own
+    plane. Flagged when the two sides are more parallel to each other than to the joint plane
+    (one face bent at an edge is the opposite: the joint plane lies between two sides at an
+    angle) and lie farther apart than ``ransac_threshold_m`` along their normal, so no single
+    face of the slab can hold both. Two parts of one face (a view cut by a notch or a finger)
+    are coplanar: their distance is the depth noise."""
+    points = face.points
+    n = len(points)
+    if params.ambiguity_angle_deg >= 90.0 or n < 6:
+        return False
+    normal = face.normal_camera
+    u = matvec(tcp_from_camera[:3, :3].T.copy(), x_tcp)  # gripper x-axis, optical frame
+    a = u - float(np.sum(u * normal)) * normal
+    a_norm = math.sqrt(float(np.sum(a * a)))
+    if a_norm < 1e-9:
+        return False
+    a = a / a_norm
+    along = points[:, 0] * a[0] + points[:, 1] * a[1] + points[:, 2] * a[2]
+    ratio = params.ambiguity_ratio
+    fewest = max(3, math.ceil(n * ratio / (1.0 + ratio)))
+    if n - fewest < fewest:
+        return False
+    # sorted values only (the same whatever the sort's kind): the gap after the i-th
+    # smallest position, i in [fewest, n - fewest], leaves each side >= fewest points
+    ranked = np.sort(along)
+    gaps = ranked[fewest : n - fewest + 1] - ranked[fewest - 1 : n - fewest]
+    split = fewest + int(np.argmax(gaps))
+    side = along < 0.5 * (float(ranked[split - 1]) + float(ranked[split]))
+    if not 3 <= np.count_nonzero(side) <= n - 3:
+        return False
+    centre_a, _, vectors_a = pca(points[side])
+    centre_b, _, vectors_b = pca(points[~side])
+    normal_a = vectors_a[:, 0]
+    normal_b = vectors_b[:, 0]
+    if dot(normal_a, normal_b) < 0.0:
+        normal_b = -normal_b
+    between = min(1.0, abs(dot(normal_a, normal_b)))
+    mean = normal_a + normal_b
+    mean = mean / math.sqrt(float(np.sum(mean * mean)))
+    tilt = min(1.0, abs(float(np.sum(mean * normal))))
+    distance = abs(float(np.sum(mean * (centre_b - centre_a))))
+    return distance > params.ransac_threshold_m and math.acos(between) < math.acos(tilt)
+
+
 def _choose_faces(
     grasp: _PhaseCloud,
     lift: _PhaseCloud,
@@ -530,7 +583,8 @@ def _choose_faces(
     Ambiguous: a rival face of comparable support, apart in angle, that the geometry
     explains as well (so nothing tells the two apart), or a lift face that keeps the
     distance of another grasp face, or of the grasp face's far edge, at least as well as
-    the grasp face's own (docs/stability.md, "Near an object's end").
+    the grasp face's own (docs/stability.md, "Near an object's end"), or a grasp or lift
+    plane that straddles two parallel strips (docs/stability.md, "Two parallel strips").
     """
     g_face = _face(grasp.points, t_grasp)
     candidates = [_face(p, t_lift) for p in (lift.points, *lift.others)]
@@ -553,6 +607,8 @@ def _choose_faces(
         if _continues_rival(g_face, g_rival, chosen, params):
             return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
     if _continues_end(g_face, _end_distance_m(g_face, t_grasp, x_tcp), chosen, params):
+        return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
+    if _straddles(g_face, t_grasp, x_tcp, params) or _straddles(chosen, t_lift, x_tcp, params):
         return grasp.points, chosen.points, FLAG_AMBIGUOUS_PLANE
     return grasp.points, chosen.points, ""
 
