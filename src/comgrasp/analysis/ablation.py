@@ -13,7 +13,7 @@ grid = argmax over cells of the slot-0 Q of each cell's state; ties -> lowest in
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
@@ -36,9 +36,9 @@ from comgrasp.analysis.sweep_grammar import parse_sweep, parse_values
 from comgrasp.analysis.trial_tables import TrialSet, has_outcome
 from comgrasp.errors import ReplayError
 from comgrasp.grasping.state_keys import GRID_ACTION_SLOT
+from comgrasp.progress_types import DoneTotalProgress
 
 FloatArray = npt.NDArray[np.float64]
-Progress = Callable[[int, int], None]
 
 
 @dataclass(frozen=True)
@@ -480,7 +480,7 @@ def ablate_sequence(
     base_constants: RewardConstants | None = None,
     min_lift_points: int = MIN_LIFT_POINTS,
     chunk_size: int | None = None,
-    progress: Progress | None = None,
+    progress: DoneTotalProgress | None = None,
     baseline: SessionSequence | None = None,
     baseline_min_lift_points: int | None = None,
     logged: SessionSequence | None = None,
@@ -626,7 +626,7 @@ def run_ablation(
     candidates: pl.DataFrame | None = None,
     min_lift_points: int = MIN_LIFT_POINTS,
     scheduler: str | None = None,
-    progress: Progress | None = None,
+    progress: DoneTotalProgress | None = None,
     baseline: Mapping[str, SessionSequence] | None = None,
     baseline_min_lift_points: int | None = None,
     logged: Mapping[str, SessionSequence] | None = None,
@@ -681,7 +681,7 @@ def run_ablation(
 
 
 def _run_distributed(
-    jobs: list[tuple[Any, ...]], scheduler: str, progress: Progress | None
+    jobs: list[tuple[Any, ...]], scheduler: str, progress: DoneTotalProgress | None
 ) -> list[pl.DataFrame]:
     try:
         from distributed import Client, as_completed
@@ -773,7 +773,7 @@ def ablate_trialset(
     *,
     baseline: TrialSet | None = None,
     scheduler: str | None = None,
-    progress: Progress | None = None,
+    progress: DoneTotalProgress | None = None,
 ) -> pl.DataFrame:
     """:func:`run_ablation` of each session under its own config (Q-learning settings, reward
     constants, ``min_lift_points``) as its baseline. ``baseline``: the recorded trials when

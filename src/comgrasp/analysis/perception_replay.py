@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
@@ -34,10 +34,10 @@ from comgrasp.analysis.scene_perception import (
     perceive_scene,
 )
 from comgrasp.errors import ReplayError, SessionError
+from comgrasp.progress_types import DoneTotalLabelProgress
 from comgrasp.transforms import matrix_from_tq
 
 FloatArray = NDArray[np.float64]
-Progress = Callable[[int, int, str], None]
 
 # ---------------------------------------------------------------------------------------------
 # Object database from a folder (``--objects``)
@@ -313,7 +313,7 @@ def replay_perception(
     *,
     sets: Sequence[str] = (),
     objects_dir: str | Path | None = None,
-    progress: Progress | None = None,
+    progress: DoneTotalLabelProgress | None = None,
     catalog_dir: str | Path | None = None,
 ) -> PerceptionReplay:
     """Recompute every episode's detections from the recorded scene clouds and TF.

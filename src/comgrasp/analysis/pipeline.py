@@ -31,14 +31,13 @@ from comgrasp.analysis.trial_tables import (
     without_trials,
 )
 from comgrasp.errors import DamagedTrial, ReplayError
+from comgrasp.progress_types import DoneTotalProgress
 
 if TYPE_CHECKING:  # the cache brings the measuring code (numba, scipy): only when used
     from comgrasp.analysis.ablation import LearningReplay
     from comgrasp.analysis.com import AxisComEstimate, GridComEstimate
     from comgrasp.analysis.measure_cache import MeasureCache
     from comgrasp.analysis.stats import Summary
-
-Progress = Callable[[int, int], None]
 
 
 def _is_table(path: Path) -> bool:
@@ -52,7 +51,7 @@ def replay_stability(
     reward: Sequence[str] = (),
     workers: int = 1,
     scheduler: str | None = None,
-    progress: Progress | None = None,
+    progress: DoneTotalProgress | None = None,
     cache: MeasureCache | None = None,
     warn: Callable[[str], None] | None = None,
     allow_damaged: bool = False,
@@ -142,7 +141,7 @@ def load(
     reward: Sequence[str] = (),
     workers: int = 1,
     scheduler: str | None = None,
-    progress: Progress | None = None,
+    progress: DoneTotalProgress | None = None,
     cache: MeasureCache | None = None,
     allow_damaged: bool = False,
 ) -> TrialSet:

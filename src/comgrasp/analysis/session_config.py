@@ -24,7 +24,7 @@ from comgrasp.assignments import split_assignments
 from comgrasp.errors import ReplayError
 
 #: Key of a parquet trials table's file metadata that holds {session: config}.
-TABLE_METADATA_KEY: Final = "comgrasp.configs"
+PARQUET_CONFIGS_KEY: Final = "comgrasp.configs"
 
 
 def qlearning_names() -> tuple[str, ...]:
@@ -147,7 +147,7 @@ def configs_from_json(text: str | bytes | None) -> dict[str, dict[str, Any]]:
 
 
 __all__ = [
-    "TABLE_METADATA_KEY",
+    "PARQUET_CONFIGS_KEY",
     "SessionConfig",
     "configs_from_json",
     "configs_to_json",

@@ -14,7 +14,7 @@ from __future__ import annotations
 import itertools
 import os
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -37,8 +37,7 @@ from comgrasp.analysis.trial_tables import (
 )
 from comgrasp.assignments import split_assignments
 from comgrasp.errors import DamagedTrial, ReplayError
-
-Progress = Callable[[str, int, int], None]
+from comgrasp.progress_types import LabelDoneTotalProgress
 
 
 @dataclass(frozen=True)
@@ -149,7 +148,7 @@ def ablate(
     workers: int = 1,
     scheduler: str | None = None,
     cache: MeasureCache | None = None,
-    progress: Progress | None = None,
+    progress: LabelDoneTotalProgress | None = None,
     timings: dict[str, float] | None = None,
     allow_damaged: bool = False,
 ) -> pl.DataFrame:

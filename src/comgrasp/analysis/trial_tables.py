@@ -222,7 +222,7 @@ def has_outcome() -> pl.Expr:
 
 #: Key of a parquet trials table's file metadata holding what the sessions carry beside
 #: their trials (configs, objects, candidates), so a table file reads back as its sessions.
-TABLE_METADATA_KEY = "comgrasp.trialset"
+PARQUET_TRIALSET_KEY = "comgrasp.trialset"
 
 
 def _metadata_json(ts: TrialSet) -> str:
@@ -241,7 +241,7 @@ def _from_metadata(text: str | None, path: Path) -> tuple[Any, dict[str, Any], d
         rows = payload.get("candidates")
         cands = pl.DataFrame(rows, infer_schema_length=None) if rows else None
     except (ValueError, TypeError, AttributeError) as err:
-        msg = f"unreadable {TABLE_METADATA_KEY} metadata ({type(err).__name__})"
+        msg = f"unreadable {PARQUET_TRIALSET_KEY} metadata ({type(err).__name__})"
         raise ImportDataError(msg, path=path) from None
     return cands, configs, objects
 
@@ -264,7 +264,7 @@ def write_trialset(ts: TrialSet, out: str | Path) -> Path:
             target,
             compression="zstd",
             statistics=True,
-            metadata={TABLE_METADATA_KEY: _metadata_json(ts)},
+            metadata={PARQUET_TRIALSET_KEY: _metadata_json(ts)},
         )
     else:
         trials.write_csv(target, float_precision=None)
@@ -281,7 +281,7 @@ def read_trialset(path: str | Path) -> TrialSet:
     try:
         if p.suffix == ".parquet":
             df = pl.read_parquet(p)
-            meta = pl.read_parquet_metadata(p).get(TABLE_METADATA_KEY)
+            meta = pl.read_parquet_metadata(p).get(PARQUET_TRIALSET_KEY)
         elif p.suffix == ".csv":
             df = pl.read_csv(p, infer_schema_length=None)
         else:
@@ -545,10 +545,10 @@ def synthetic_trials(
 
 __all__ = [
     "OPTIONAL_COLUMNS",
+    "PARQUET_TRIALSET_KEY",
     "REQUIRED_COLUMNS",
     "SKIPPED_STATUSES",
     "STATUS_DAMAGED",
-    "TABLE_METADATA_KEY",
     "TABLE_SUFFIXES",
     "UNIT_RENAMES",
     "TrialSet",

@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 
-from comgrasp.catalog.entry import CatalogEntry, CatalogError, entry_yaml
+from comgrasp.catalog.entry import CatalogEntry, CatalogError, entry_from_mapping, entry_yaml
 from comgrasp.catalog.spec import COLLISION_CONVEX, ObjectSpec, WeightSlot
 from comgrasp.catalog.store import Catalog, build_spec, mesh_of_stl, sha256_hex
 
@@ -47,8 +47,6 @@ def add_object(
 ) -> tuple[Path, ObjectSpec]:
     """Check and write ``folder/name.yaml`` (and the STL beside it); CatalogError, with
     nothing written, when the STL, the mass, the CoM or a slot is wrong or a file exists."""
-    from comgrasp.catalog.entry import entry_from_mapping
-
     if folder.exists() and not folder.is_dir():
         raise CatalogError(f"{folder}: the object catalogue is not a folder")
     target = folder / f"{name}.yaml"

@@ -28,7 +28,7 @@ from comgrasp.grasping.geometry import (
     yaw_of,
 )
 from comgrasp.records import GraspCandidate, Pose
-from comgrasp.transforms import apply, quat_from_matrix, rpy_matrix
+from comgrasp.transforms import apply, matrix_from_tq, quat_from_matrix, rpy_matrix
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -265,8 +265,6 @@ def grid_candidates(
 
 def candidate_matrix(pose: Pose) -> FloatArray:
     """4 x 4 ``link_base_from_tcp`` of a candidate pose."""
-    from comgrasp.transforms import matrix_from_tq
-
     return matrix_from_tq(pose.position, pose.orientation_xyzw)
 
 

@@ -37,7 +37,7 @@ Messages after the last trial window have no trial file to go into: they are cou
 from __future__ import annotations
 
 import shutil
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
@@ -50,11 +50,10 @@ from comgrasp.importers.bag_source import BagSource, open_bag
 from comgrasp.importers.topic_map import TopicMap
 from comgrasp.importers.trial_windows import TrialWindow, parse_boundaries, windows_from_events
 from comgrasp.msgs import DISTRIBUTION, typestore
+from comgrasp.progress_types import DoneTotalProgress
 from comgrasp.recorder import SessionRecorder
 from comgrasp.storage.ownership import refuse_unless_ours
 from comgrasp.wording import counted
-
-Progress = Callable[[int, int], None]
 
 SOURCE: Final = "bag"
 
@@ -145,7 +144,7 @@ def import_bag(
     *,
     topic_map: TopicMap | None = None,
     overwrite: bool = False,
-    progress: Progress | None = None,
+    progress: DoneTotalProgress | None = None,
 ) -> BagImportResult:
     """Import one bag (ROS 1 file, ROS 2 sqlite3 or MCAP directory) as a session at ``out``."""
     src = Path(path)

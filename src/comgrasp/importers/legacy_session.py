@@ -10,7 +10,6 @@ stability replay marks these trials ``missing_cloud``. The Q table, when given, 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,11 +21,10 @@ from comgrasp.analysis.legacy_log import (
     extra_column_name,
 )
 from comgrasp.msgs import typestore
+from comgrasp.progress_types import DoneTotalProgress
 from comgrasp.recorder import SessionRecorder
 
 TYPE_STRING = "std_msgs/msg/String"
-
-Progress = Callable[[int, int], None]
 
 
 @dataclass(frozen=True)
@@ -49,7 +47,7 @@ def write_legacy_session(
     out: str | Path,
     *,
     overwrite: bool = False,
-    progress: Progress | None = None,
+    progress: DoneTotalProgress | None = None,
 ) -> ImportResult:
     """Record a parsed legacy log into ``out`` (one trial file per row)."""
     string_type = typestore().types[TYPE_STRING]
@@ -111,7 +109,7 @@ def import_legacy_csv(
     qtable: str | Path | None = None,
     strategy: str | None = None,
     overwrite: bool = False,
-    progress: Progress | None = None,
+    progress: DoneTotalProgress | None = None,
 ) -> ImportResult:
     """Check every row of a legacy CSV (and Q table), then write the session; nothing on error."""
     log = read_legacy_csv(path, strategy=strategy, qtable=qtable)

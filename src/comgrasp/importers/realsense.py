@@ -13,7 +13,6 @@ recording numbered but never delivered are counted and reported.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,6 +22,7 @@ from comgrasp import wellknown as wk
 from comgrasp.errors import ImportDataError
 from comgrasp.lab.depth_cloud import DepthIntrinsics, DepthStreamError
 from comgrasp.lab.realsense_stream import RealSenseStream, StreamSettings, recorded_streams
+from comgrasp.progress_types import DoneProgress
 from comgrasp.recorder import SessionRecorder
 
 #: Where the clouds go: the session's cloud topics by role, with their optical frame.
@@ -31,7 +31,6 @@ ROLES = {
     "grasp": (wk.TOPIC_CLOUD_GRASP, wk.FRAME_IN_HAND_OPTICAL),
     "lift": (wk.TOPIC_CLOUD_LIFT, wk.FRAME_IN_HAND_OPTICAL),
 }
-Progress = Callable[[int], None]
 
 
 @dataclass(frozen=True)
@@ -66,7 +65,7 @@ def import_realsense(
     role: str = "scene",
     into: bool = False,
     overwrite: bool = False,
-    progress: Progress | None = None,
+    progress: DoneProgress | None = None,
 ) -> RealSenseImport:
     """Write the recording's clouds into a new session at ``out`` (or append to it: ``into``)."""
     if role not in ROLES:

@@ -54,6 +54,7 @@ from comgrasp.lab.xarm_driver import (
     XArmDriver,
     connect_arm,
 )
+from comgrasp.progress_types import DoneTotalLabelProgress
 from comgrasp.protocol.cell import TrialAborted
 from comgrasp.protocol.episode import (
     STREAM_CANDIDATES,
@@ -66,7 +67,6 @@ from comgrasp.protocol.episode import (
 from comgrasp.recorder import SessionRecorder
 from comgrasp.robot import kinematics as kin
 
-Progress = Callable[[int, int, str], None]
 ArmFactory = Callable[..., Any]
 
 #: Exploration of a lab session: the twin's (start random, decay slowly; seed 5.2.1).
@@ -234,7 +234,7 @@ def run_lab_session(
     confirm: Confirm | None = None,
     operator: Callable[[str], None] | None = None,
     overwrite: bool = False,
-    progress: Progress | None = None,
+    progress: DoneTotalLabelProgress | None = None,
     api: Any = None,
 ) -> LabResult:
     """Record one session on the cell; a fault before the first trial leaves no session.

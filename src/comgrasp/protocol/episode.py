@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Final, Literal
 
@@ -58,13 +58,13 @@ from comgrasp.grasping.state_keys import (
 )
 from comgrasp.grasping.validation import CandidateCheck, CellValidator, plan_candidates
 from comgrasp.msgs import typestore
+from comgrasp.progress_types import DoneTotalLabelProgress
 from comgrasp.protocol.cell import Capture, Cell, TrialAborted
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
 from comgrasp.transforms import invert, matrix_from_tq, tq_from_matrix
 
 FloatArray = NDArray[np.float64]
-Progress = Callable[[int, int, str], None]
 
 # Random streams of the protocol: default_rng([seed, STREAM, ...]) (the cell has its own).
 STREAM_POLICY: Final = 11
@@ -266,7 +266,7 @@ class EpisodeProtocol:
         knowledge: ObjectKnowledge,
         *,
         total_trials: int = 0,
-        progress: Progress | None = None,
+        progress: DoneTotalLabelProgress | None = None,
     ) -> None:
         self.settings = settings
         self.cell = cell

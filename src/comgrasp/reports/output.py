@@ -26,9 +26,10 @@ from typing import Final
 from comgrasp import __version__
 from comgrasp.errors import ComgraspError
 from comgrasp.owner_mark import KIND_REPORT, MARK_FILE, Mark, files_mark, read_mark, write_mark
+from comgrasp.progress_types import LabelDoneTotalProgress
 from comgrasp.reports import figures as figs
 from comgrasp.reports import tables as tabs
-from comgrasp.reports.render import FigureBlock, Progress, Report, ReportOptions, build_report
+from comgrasp.reports.render import FigureBlock, Report, ReportOptions, build_report
 
 _CSS = """
 body { font-family: 'DejaVu Sans', Arial, sans-serif; margin: 2em auto; max-width: 1200px;
@@ -257,7 +258,7 @@ def render_report(
     *,
     ablation: str | Path | None = None,
     options: ReportOptions | None = None,
-    progress: Progress | None = None,
+    progress: LabelDoneTotalProgress | None = None,
 ) -> list[Path]:
     """Build the report of ``paths`` and write it to ``out_dir``; returns the files written.
 

@@ -9,7 +9,7 @@ the same bytes.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,14 +33,12 @@ from comgrasp.analysis.q_history import max_logged_q_difference, q_curves
 from comgrasp.analysis.stats import Summary, executed, summarize
 from comgrasp.analysis.trial_tables import TrialSet, missing_note
 from comgrasp.errors import ReplayError
+from comgrasp.progress_types import LabelDoneTotalProgress
 from comgrasp.reports import figures as figs
 from comgrasp.reports import tables as tabs
 from comgrasp.reports.inputs import SessionExtras, read_ablation_table, session_extras
 from comgrasp.reports.mesh import footprint_outline, object_mesh
 from comgrasp.reports.provenance import Provenance, collect_provenance, provenance_markdown
-
-#: ``progress(step, done, total)``: called after each step of :func:`build_report`.
-Progress = Callable[[str, int, int], None]
 
 
 @dataclass(frozen=True, slots=True)
@@ -509,11 +507,12 @@ def build_report(
     *,
     ablation: str | Path | None = None,
     options: ReportOptions | None = None,
-    progress: Progress | None = None,
+    progress: LabelDoneTotalProgress | None = None,
     catalog: str | Path | None = None,
 ) -> Report:
     """Compute every table and figure of the report of ``paths`` (sessions or tables);
-    ``catalog``: where a session attaching no mesh finds its object's (by hash)."""
+    ``catalog``: where a session attaching no mesh finds its object's (by hash);
+    ``progress(step, done, total)`` is called after each step."""
     options = options if options is not None else ReportOptions()
     path_list = sorted({Path(p) for p in paths}, key=lambda p: p.as_posix())
     if not path_list:
@@ -640,7 +639,6 @@ def build_report(
 __all__ = [
     "Block",
     "FigureBlock",
-    "Progress",
     "Report",
     "ReportOptions",
     "Section",

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
 from comgrasp.records import Transform
-from comgrasp.transforms import invert, look_at, rpy_matrix, tq_from_matrix
+from comgrasp.transforms import invert, look_at, matrix_from_tq, rpy_matrix, tq_from_matrix
 
 FloatArray = NDArray[np.float64]
 
@@ -364,8 +364,6 @@ def tf_tree(
 
 def compose_chain(transforms: list[Transform], target: str, source: str) -> FloatArray:
     """``target_from_source`` from a list of transforms (tests and tools; tree, no cycles)."""
-    from comgrasp.transforms import matrix_from_tq
-
     parent_of = {t.child: t for t in transforms}
 
     def to_root(frame: str) -> list[str]:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
@@ -38,6 +37,7 @@ from comgrasp.catalog import Catalog, object_record
 from comgrasp.grasping.geometry import principal_axes
 from comgrasp.grasping.knowledge import ObjectGrasps
 from comgrasp.grasping.state_keys import YAW_BINS_FLOOR
+from comgrasp.progress_types import DoneTotalLabelProgress
 from comgrasp.protocol.cell import Capture
 from comgrasp.protocol.episode import (
     EpisodeProtocol,
@@ -71,7 +71,6 @@ STREAM_CAMERA: Final = 13
 STREAM_PLACEMENT: Final = 14
 STREAM_REPLACEMENT: Final = 15  # per-trial error of putting the object back
 
-Progress = Callable[[int, int, str], None]
 
 #: The stability parameters of the twin: the defaults (the seed's, with the floor test read in
 #: link_base: the table lies inside the seed's optical ROI at grasp time and would win the
@@ -555,7 +554,7 @@ def run_twin_session(
     *,
     overwrite: bool = False,
     resume: bool = False,
-    progress: Progress | None = None,
+    progress: DoneTotalLabelProgress | None = None,
 ) -> TwinSession:
     """Record one twin session into ``out`` (a new session directory) and return what it did.
 
