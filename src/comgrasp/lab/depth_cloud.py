@@ -4,19 +4,20 @@ A RealSense depth frame is uint16 counts of ``depth_units`` metres; 0 means no d
 pixel (u, v) with depth z deprojects through the stream's pinhole intrinsics as
 ``x = (u - ppx) / fx * z``, ``y = (v - ppy) / fy * z`` (librealsense's
 ``rs2_deproject_pixel_to_point`` for a stream without distortion, which is what D4xx depth
-streams report), the layout the twin renders (:func:`comgrasp.sim.camera.pixel_rays`):
-(H, W, 3) float32 in the depth optical frame, NaN where there is no depth.
+streams report), through the same ray grid as the twin's cameras
+(:func:`comgrasp.pinhole.pixel_rays`): (H, W, 3) float32 in the depth optical frame, NaN
+where there is no depth.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
+from comgrasp import pinhole
 from comgrasp.errors import ComgraspError
 
 #: Distortion models whose zero coefficients mean a plain pinhole (librealsense's names).
@@ -69,17 +70,10 @@ class DepthIntrinsics:
         }
 
 
-@lru_cache(maxsize=16)
 def _rays(intrinsics: DepthIntrinsics) -> NDArray[np.float32]:
-    """Per-pixel rays with z = 1, computed in float64 and stored as float32 like the twin's."""
-    u = (np.arange(intrinsics.width, dtype=np.float64) - intrinsics.ppx) / intrinsics.fx
-    v = (np.arange(intrinsics.height, dtype=np.float64) - intrinsics.ppy) / intrinsics.fy
-    rays = np.empty((intrinsics.height, intrinsics.width, 3), dtype=np.float32)
-    rays[..., 0] = u[np.newaxis, :]
-    rays[..., 1] = v[:, np.newaxis]
-    rays[..., 2] = 1.0
-    rays.setflags(write=False)
-    return rays
+    """Per-pixel rays with z = 1: the twin's own grid (:func:`comgrasp.pinhole.pixel_rays`)."""
+    i = intrinsics
+    return pinhole.pixel_rays(i.width, i.height, i.fx, i.fy, i.ppx, i.ppy)
 
 
 def cloud_from_depth(

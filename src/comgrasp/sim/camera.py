@@ -19,6 +19,7 @@ import open3d as o3d
 import trimesh
 from numpy.typing import NDArray
 
+from comgrasp import pinhole
 from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.realsense import CameraModel
 from comgrasp.transforms import invert, look_at
@@ -66,17 +67,11 @@ class RenderedFrame:
         return float(np.mean(np.isfinite(self.points[..., 2])))
 
 
-@lru_cache(maxsize=16)
 def pixel_rays(camera: CameraModel) -> NDArray[np.float32]:
     """Ray directions (H, W, 3) with z = 1 of every pixel, so a ray's hit distance is its z."""
-    u = (np.arange(camera.width, dtype=np.float64) - camera.cx) / camera.fx
-    v = (np.arange(camera.height, dtype=np.float64) - camera.cy) / camera.fy
-    rays = np.empty((camera.height, camera.width, 3), dtype=np.float32)
-    rays[..., 0] = u[np.newaxis, :]
-    rays[..., 1] = v[:, np.newaxis]
-    rays[..., 2] = 1.0
-    rays.setflags(write=False)
-    return rays
+    return pinhole.pixel_rays(
+        camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy
+    )
 
 
 @lru_cache(maxsize=16)
