@@ -10,9 +10,10 @@ import polars as pl
 import pytest
 from typer.testing import CliRunner
 
-from comgrasp.analysis.audit import audit_trials
-from comgrasp.analysis.trial_tables import load_trials, synthetic_trials
+from comgrasp.analysis.statistics.audit import audit_trials
+from comgrasp.analysis.synthetic import synthetic_trials
 from comgrasp.cli import app
+from comgrasp.dataset.load import load
 
 DATA = Path(__file__).parent / "data" / "legacy"
 runner = CliRunner()
@@ -27,7 +28,7 @@ def clean_table(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_clean_table_is_clean(clean_table: Path) -> None:
-    ts = load_trials([clean_table])
+    ts = load([clean_table])
     result = audit_trials(ts.trials, configs=ts.configs)
     assert result.trials.height == 30 and result.clean
     result_cli = runner.invoke(app, ["audit", str(clean_table)])
@@ -36,7 +37,7 @@ def test_clean_table_is_clean(clean_table: Path) -> None:
 
 
 def test_drifted_rewards_are_flagged_with_file_and_line() -> None:
-    ts = load_trials([DATA / "grid_episodes.csv"])
+    ts = load([DATA / "grid_episodes.csv"])
     result = audit_trials(ts.trials, configs=ts.configs)
     flagged = result.flagged
     assert flagged["trial"].to_list() == [0, 5]
@@ -68,7 +69,7 @@ def test_success_flag_disagreement_and_tolerance(clean_table: Path) -> None:
 
 
 def test_logged_constants_are_used(clean_table: Path) -> None:
-    ts = load_trials([clean_table])
+    ts = load([clean_table])
     name = ts.trials["session"][0]
     changed = {name: {"reward": {"r_stable_bonus": 60.0}}}  # only stable rewards change
     result = audit_trials(ts.trials, configs=changed)

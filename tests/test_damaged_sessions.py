@@ -20,7 +20,7 @@ import polars as pl
 import pytest
 
 from comgrasp.analysis import load_trials, replay_stability, summarize
-from comgrasp.analysis.session import open_session
+from comgrasp.dataset.session import open_session
 from comgrasp.errors import DamagedSessionError
 from test_session_reader import record_session
 

@@ -18,18 +18,18 @@ from typer.testing import CliRunner
 
 from comgrasp import wellknown as wk
 from comgrasp.analysis.grasp_export import export_grasps
-from comgrasp.analysis.perception import pose_error
-from comgrasp.analysis.perception_params import PerceptionParams
-from comgrasp.analysis.scene_perception import (
+from comgrasp.analysis.perception.fit import pose_error
+from comgrasp.analysis.perception.params import PerceptionParams
+from comgrasp.analysis.perception.scene import (
     build_database,
     meshes_from_attachments,
     perceive_scene,
 )
-from comgrasp.analysis.session import open_session
-from comgrasp.analysis.stats import selection_key, summarize
-from comgrasp.analysis.tf_buffer import TfBuffer
-from comgrasp.analysis.trial_tables import load_trials
+from comgrasp.analysis.statistics.stats import selection_key, summarize
 from comgrasp.cli import app
+from comgrasp.dataset.load import load
+from comgrasp.dataset.session import open_session
+from comgrasp.dataset.tf_buffer import TfBuffer
 from comgrasp.errors import ImportDataError
 from comgrasp.grasping.knowledge import (
     GraspKnowledge,
@@ -60,7 +60,7 @@ def knowledge() -> GraspKnowledge:
 
 def test_selected_grasp_follows_the_seed_rule(knowledge: GraspKnowledge) -> None:
     obj = knowledge.object("bar_a_right")
-    loaded = load_trials([FIXTURE])
+    loaded = load([FIXTURE])
     summary = summarize(
         loaded.trials, by="action", phase=wk.PHASE_TRAIN, candidates=loaded.candidates
     )

@@ -16,11 +16,11 @@ import pytest
 from polars.testing import assert_frame_equal
 from typer.testing import CliRunner
 
-from comgrasp.analysis.legacy_files import read_qtable_csv
-from comgrasp.analysis.legacy_log import TOPIC_LEGACY_ROW
-from comgrasp.analysis.session import open_session
-from comgrasp.analysis.trial_tables import load_trials
 from comgrasp.cli import app
+from comgrasp.dataset.legacy_files import read_qtable_csv
+from comgrasp.dataset.legacy_log import TOPIC_LEGACY_ROW
+from comgrasp.dataset.load import load
+from comgrasp.dataset.session import open_session
 from comgrasp.errors import ImportDataError
 from comgrasp.importers import import_legacy_csv, is_legacy_csv, read_legacy_csv
 from same_bytes import assert_same_trees
@@ -97,8 +97,8 @@ def test_import_writes_one_trial_per_row_with_config_and_qtable(tmp_path: Path) 
 @pytest.mark.parametrize("source", [MAJOR, GRID], ids=["major-axis", "grid"])
 def test_direct_use_equals_the_imported_session(source: Path, tmp_path: Path) -> None:
     import_legacy_csv(source, tmp_path / "s")
-    imported = load_trials([tmp_path / "s"])
-    direct = load_trials([source])
+    imported = load([tmp_path / "s"])
+    direct = load([source])
     _compare(imported.trials, direct.trials.select(imported.trials.columns))
     assert imported.candidates is not None and direct.candidates is not None
     assert_frame_equal(
@@ -107,7 +107,7 @@ def test_direct_use_equals_the_imported_session(source: Path, tmp_path: Path) ->
 
 
 def test_grid_rows_keep_cells_invalid_rows_and_extras() -> None:
-    trials = load_trials([GRID]).trials
+    trials = load([GRID]).trials
     assert trials["state_key"][0] == "tee|yaw=45|off=0|i=0|j=0|nx=4|ny=3"
     assert trials["is_valid"].to_list() == [True, False, False, True, True, True, True]
     assert trials["phase"].to_list()[-1] == "validate"
@@ -115,7 +115,7 @@ def test_grid_rows_keep_cells_invalid_rows_and_extras() -> None:
     assert invalid["regime"].to_list() == ["invalid", "invalid"]
     assert invalid["reward"].is_nan().to_list() == [True, False]  # empty reward kept empty
     assert trials["legacy_action"].to_list() == ["0", "1", "2", "3", "3", "3", "3"]
-    assert load_trials([MAJOR]).trials["operator"].to_list()[-1] == "ben"
+    assert load([MAJOR]).trials["operator"].to_list()[-1] == "ben"
 
 
 def test_bom_crlf_and_column_order_do_not_matter(tmp_path: Path) -> None:
@@ -127,7 +127,7 @@ def test_bom_crlf_and_column_order_do_not_matter(tmp_path: Path) -> None:
         MAJOR, tmp_path / "major_axis_episodes.csv", bom=True, crlf=True, edit=shuffle
     )
     assert variant.read_bytes().startswith(b"\xef\xbb\xbf") and b"\r\n" in variant.read_bytes()
-    _compare(load_trials([MAJOR]).trials, load_trials([variant]).trials)
+    _compare(load([MAJOR]).trials, load([variant]).trials)
 
 
 @pytest.mark.parametrize(
@@ -242,7 +242,7 @@ def test_tidy_export_has_units_and_loads_in_pandas_and_polars(tmp_path: Path) ->
         if suffix == ".parquet":
             assert len(pd.read_parquet(out)) == 17
         # the export reads back as a trials table
-        assert load_trials([out]).trials.height == 17
+        assert load([out]).trials.height == 17
 
 
 def test_import_is_deterministic(tmp_path: Path) -> None:

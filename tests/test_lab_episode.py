@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import open_session
-from comgrasp.analysis.trial_tables import load_trials
+from comgrasp.dataset.load import load
+from comgrasp.dataset.session import open_session
 from comgrasp.lab.fake_xarm import FakeFaults, fake_factory
 from comgrasp.lab.lab_file import load_lab_file
 from comgrasp.lab.lab_session import run_lab_session
@@ -53,7 +53,7 @@ def test_the_session_is_the_twins_format_without_the_truth(
     twin_topics = set(open_session(twin).info()["topics"])
     assert lab_topics == twin_topics - {wk.TOPIC_OBJECT_POSE_TRUE}
     assert _tf_edges(lab_session, 0) == _tf_edges(twin, 0)
-    loaded = load_trials([lab_session])
+    loaded = load([lab_session])
     trials = loaded.trials
     assert trials.height == 8 and set(trials["status"]) == {"complete"}
     assert trials["phase"].to_list() == ["train"] * 6 + ["validate"] * 2

@@ -14,18 +14,23 @@ import polars as pl
 import pytest
 from typer.testing import CliRunner
 
-from comgrasp.analysis import trials_schema
-from comgrasp.analysis.ablation import AblationGrid, replay_trialset
-from comgrasp.analysis.audit import audit_trials
-from comgrasp.analysis.measure_cache import MeasureCache
-from comgrasp.analysis.pipeline import load, replay_stability
-from comgrasp.analysis.session import open_session
-from comgrasp.analysis.session_config import SessionConfig
-from comgrasp.analysis.stability_params import StabilityParams
-from comgrasp.analysis.stats import summarize
-from comgrasp.analysis.sweep import StabilityGrid, ablate
-from comgrasp.analysis.trial_tables import TrialSet, load_trials, synthetic_trials, write_trialset
+from comgrasp.analysis.learning.ablation import AblationGrid, replay_trialset
+from comgrasp.analysis.learning.sweep import StabilityGrid, ablate
+from comgrasp.analysis.pipeline import load_trials, replay_stability
+from comgrasp.analysis.stability.measure_cache import MeasureCache
+from comgrasp.analysis.statistics.audit import audit_trials
+from comgrasp.analysis.statistics.stats import summarize
+from comgrasp.analysis.synthetic import synthetic_trials
 from comgrasp.cli import app
+from comgrasp.dataset import schema as trials_schema
+from comgrasp.dataset.load import load
+from comgrasp.dataset.session import open_session
+from comgrasp.dataset.session_config import SessionConfig
+from comgrasp.dataset.stability_params import StabilityParams
+from comgrasp.dataset.trialset import (
+    TrialSet,
+    write_trialset,
+)
 from comgrasp.errors import ImportDataError, ReplayError
 from test_stability_replay import TRIALS, _record
 
@@ -50,7 +55,7 @@ def replay_file(session_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> 
 
 
 def _summary(paths: list[Path], **kw: Any) -> dict[str, Any]:
-    ts = load(paths, **kw)
+    ts = load_trials(paths, **kw)
     return summarize(ts.trials, by="action", candidates=ts.candidates).to_json()
 
 
@@ -69,10 +74,10 @@ def test_replay_with_recorded_params_gives_the_sessions_summary(
 ) -> None:
     assert _summary([replay_file]) == _summary([session_dir])
     # learning on the table: the logged Q of the session come back (rewards equal)
-    (rep,) = replay_trialset(load_trials([replay_file]))
-    (ref,) = replay_trialset(load_trials([session_dir]))
+    (rep,) = replay_trialset(load([replay_file]))
+    (ref,) = replay_trialset(load([session_dir]))
     assert rep.result.q_after.tolist() == ref.result.q_after.tolist()
-    assert audit_trials(load_trials([replay_file]).trials).clean
+    assert audit_trials(load([replay_file]).trials).clean
 
 
 def test_every_consumer_accepts_the_replayed_table(replay_file: Path, tmp_path: Path) -> None:
@@ -96,7 +101,7 @@ def test_reward_override_rescores_and_travels_with_the_table(
     assert drops.height and (drops["reward"] == -7.0).all()
     assert (drops["online_reward"] == -1000.0).all() and (drops["diff_reward"] == 993.0).all()
     out = write_trialset(ts, tmp_path / "r.parquet")
-    back = load_trials([out])
+    back = load([out])
     assert back.configs["twin_session"]["reward"]["r_drop"] == -7.0
     assert audit_trials(back.trials, configs=back.configs).clean  # rescored under its own
     # the same numbers from the session with --reward (no clouds re-measured)
@@ -137,14 +142,14 @@ def test_schema_has_one_type_per_column(tmp_path: Path) -> None:
     table.with_columns(pl.col("n_lift").cast(pl.Float64)).with_columns(
         pl.when(pl.col("trial") == 2).then(float("nan")).otherwise(pl.col("n_lift")).alias("n_lift")
     ).write_csv(csv)
-    back = load_trials([csv]).trials
+    back = load([csv]).trials
     assert back.schema["n_lift"] == pl.Int64()
     assert back.filter(pl.col("trial") == 2)["n_lift"].item() is None  # unmeasured, not 0
     assert trials_schema.describe().filter(pl.col("name") == "z_m")["unit"].item() == "m"
     not_trials = tmp_path / "junk.csv"
     pl.DataFrame({"a": [1]}).write_csv(not_trials)
     with pytest.raises(ImportDataError, match=r"junk\.csv.*not a trials table"):
-        load_trials([not_trials])
+        load([not_trials])
 
 
 def test_set_is_gone_and_unknown_names_list_the_known_ones(
@@ -211,7 +216,7 @@ def test_session_recorded_with_its_own_threshold_replays_under_it(tmp_path: Path
     ts = replay_stability([own])
     absent = ts.trials.filter(pl.col("trial") == 4)  # a small lift cloud: absent under 1800
     assert absent["regime"].item() == absent["online_regime"].item()
-    assert audit_trials(load_trials([own]).trials, configs=load_trials([own]).configs).clean
+    assert audit_trials(load([own]).trials, configs=load([own]).configs).clean
 
 
 @pytest.mark.slow
@@ -260,9 +265,9 @@ def test_record_takes_the_same_flags(tmp_path: Path) -> None:
 def test_fixture_tables_rebuilt_from_their_metrics_summarize_alike(name: str) -> None:
     """The table side of the replay on the committed fixtures (grid and major axis): rows
     rebuilt from the logged metrics give the session's own summary, learning and audit."""
-    from comgrasp.analysis.stability import StabilityResult
-    from comgrasp.analysis.stability_replay import replayed_trials
-    from comgrasp.analysis.trial_tables import check_columns
+    from comgrasp.analysis.stability.measure import StabilityResult
+    from comgrasp.analysis.stability.replay import replayed_trials
+    from comgrasp.dataset.trialset import check_columns
 
     fixture = Path(__file__).resolve().parents[1] / "datasets" / "fixtures" / name
     if not (fixture / "metadata.yaml").is_file():
@@ -281,7 +286,7 @@ def test_fixture_tables_rebuilt_from_their_metrics_summarize_alike(name: str) ->
     ]
     cfg = SessionConfig.from_mapping(session.config)
     rebuilt = check_columns(replayed_trials(session.trials, results, cfg), source=fixture)
-    ref = load_trials([fixture])
+    ref = load([fixture])
     ts = TrialSet(rebuilt, ref.candidates, ref.configs, ref.objects)
     by = "cell" if name.startswith("grid") else "action"
     assert (
@@ -322,7 +327,7 @@ def test_fixture_replayed_under_its_recorded_parameters_summarizes_like_the_sess
         pytest.skip("fixtures made elsewhere: " + "; ".join(fixtures_platform_differences))
     by = "cell" if name.startswith("grid") else "action"
     replayed = replay_stability([fixture])
-    session = load_trials([fixture])
+    session = load([fixture])
     got = summarize(replayed.trials, by=by, candidates=replayed.candidates).to_json()
     want = summarize(session.trials, by=by, candidates=session.candidates).to_json()
     assert json.dumps(got, sort_keys=True) == json.dumps(want, sort_keys=True)

@@ -17,9 +17,9 @@ import polars as pl
 import pytest
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.ablation import AblationGrid, ablate_trialset
-from comgrasp.analysis.stats import summarize
-from comgrasp.analysis.trial_tables import load_trials
+from comgrasp.analysis.learning.ablation import AblationGrid, ablate_trialset
+from comgrasp.analysis.statistics.stats import summarize
+from comgrasp.dataset.load import load
 from comgrasp.errors import ComgraspError, ImportDataError
 from comgrasp.owner_mark import MARK_FILE
 from comgrasp.recorder import SessionRecorder
@@ -52,7 +52,7 @@ def ablation_file(sessions: dict[str, Path], tmp_path_factory: pytest.TempPathFa
     grid = AblationGrid(
         alpha=(0.01, 0.05, 0.1), gamma=(0.95,), reward={"r_stable_bonus": (50, -2000)}
     )
-    frame = ablate_trialset(load_trials([sessions["major"]]), grid)
+    frame = ablate_trialset(load([sessions["major"]]), grid)
     out = tmp_path_factory.mktemp("ablation") / "ablation.parquet"
     frame.write_parquet(out)
     return out
@@ -95,7 +95,7 @@ def test_report_writes_markdown_html_tables_and_figures(major_report: Path) -> N
 
 def test_per_action_table_follows_table_5_1(major_report: Path, sessions: dict[str, Path]) -> None:
     table = pl.read_csv(major_report / "tables" / "per_action.csv")
-    ts = load_trials([sessions["major"]])
+    ts = load([sessions["major"]])
     expected = summarize(ts.trials, by="action", phase="train", candidates=ts.candidates)
     assert table["action"].to_list() == [0, 1, 2, 3, 4]
     assert table.filter(~pl.col("valid"))["action"].to_list() == [3, 4]
@@ -161,7 +161,7 @@ def test_report_has_session_header_constants_and_readable_q_keys(
     assert row["train_trials"] > 0 and row["validate_trials"] == 3
     constants = pl.read_csv(major_report / "tables" / "constants.csv")
     named = set(zip(constants["group"], constants["name"], strict=True))
-    (config,) = load_trials([sessions["major"]]).configs.values()
+    (config,) = load([sessions["major"]]).configs.values()
     logged = {
         (group, name)
         for group in ("qlearning", "policy", "reward", "stability")
@@ -324,7 +324,7 @@ def test_figures_show_at_the_size_their_text_was_drawn_for(major_report: Path) -
 def test_learning_curves_mark_invalid_trials_apart(
     grid_report: Path, sessions: dict[str, Path]
 ) -> None:
-    trials = load_trials([sessions["grid"]]).trials
+    trials = load([sessions["grid"]]).trials
     n_invalid = trials.filter(~pl.col("is_valid")).height
     assert n_invalid > 0
     md = (grid_report / "report.md").read_text()
@@ -464,7 +464,7 @@ def test_fmt_and_stl_helpers() -> None:
 
 def test_report_from_a_trials_table(tmp_path: Path) -> None:
     """A trial table (no session, no mesh) still gives the grid tables, heatmap and CoM."""
-    from comgrasp.analysis.trial_tables import synthetic_trials
+    from comgrasp.analysis.synthetic import synthetic_trials
 
     table = synthetic_trials(
         np.random.default_rng(1),

@@ -11,8 +11,10 @@ import polars as pl
 import pytest
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import TRIAL_SCHEMA, open_session, open_sessions, write_trials
-from comgrasp.errors import SessionError
+from comgrasp.dataset.load import recorded_trialset
+from comgrasp.dataset.session import TRIAL_SCHEMA, open_session, open_sessions
+from comgrasp.dataset.trialset import write_trialset
+from comgrasp.errors import ImportDataError, SessionError
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import GraspCandidate, OutcomeRecord, Transform
 from comgrasp.storage import layout
@@ -261,16 +263,16 @@ def test_open_sessions_accepts_folders_and_single_files(session_dir: Path, tmp_p
         open_sessions([tmp_path / "nope"])
 
 
-def test_write_trials_is_deterministic(session_dir: Path, tmp_path: Path) -> None:
+def test_the_trials_writer_is_deterministic(session_dir: Path, tmp_path: Path) -> None:
     s = open_session(session_dir)
-    a = write_trials([s], tmp_path / "a.parquet")
-    b = write_trials([open_session(session_dir)], tmp_path / "b.parquet")
+    a = write_trialset(recorded_trialset([s]), tmp_path / "a.parquet")
+    b = write_trialset(recorded_trialset([open_session(session_dir)]), tmp_path / "b.parquet")
     assert_same_bytes(a, b)
     assert pl.read_parquet(a).equals(s.trials)
-    c = write_trials([s], tmp_path / "t.csv")
+    c = write_trialset(recorded_trialset([s]), tmp_path / "t.csv")
     assert c.read_text().splitlines()[0].startswith("session,episode,trial,object_id")
-    with pytest.raises(SessionError, match=r"parquet or \.csv"):
-        write_trials([s], tmp_path / "t.json")
+    with pytest.raises(ImportDataError, match=r"parquet or \.csv"):
+        write_trialset(recorded_trialset([s]), tmp_path / "t.json")
 
 
 def test_unlisted_and_missing_files_are_reported(session_dir: Path, tmp_path: Path) -> None:

@@ -17,8 +17,8 @@ import pytest
 from mcap.writer import CompressionType, Writer
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import open_session
 from comgrasp.checksum import crc32, crc32_combine, crc_problem, sealed
+from comgrasp.dataset.session import open_session
 from comgrasp.storage import layout, mcap_scan
 from comgrasp.storage.doctor import check_session, recover_session
 from comgrasp.storage.trial_file import scan_file

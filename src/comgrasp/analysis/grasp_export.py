@@ -1,7 +1,8 @@
 """Export the grasps learned in sessions, in the object frame (``comgrasp grasps export``).
 
-Statistics and a* come from the trials (:func:`comgrasp.analysis.stats.summarize`, the seed's
-rule, 5.2); each grasp's pose comes from its episode's ``/object/pose`` and is stored through
+Statistics and a* come from the trials
+(:func:`comgrasp.analysis.statistics.stats.summarize`, the seed's rule, 5.2); each grasp's
+pose comes from its episode's ``/object/pose`` and is stored through
 :func:`comgrasp.grasping.knowledge.object_frame_grasp`, so it can be reused on another
 placement (seed file 000_9de0d789c8269500.txt, 4.4.5-4.4.6).
 """
@@ -17,9 +18,9 @@ import polars as pl
 from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import open_sessions
-from comgrasp.analysis.stats import selection_key, summarize
-from comgrasp.analysis.trial_tables import load_trials
+from comgrasp.analysis.statistics.stats import selection_key, summarize
+from comgrasp.dataset.load import load
+from comgrasp.dataset.session import open_sessions
 from comgrasp.errors import ReplayError
 from comgrasp.grasping.knowledge import (
     GraspKnowledge,
@@ -115,7 +116,7 @@ def export_grasps(
         if len(strategies) != 1:
             raise ReplayError(f"{object_id}: sessions mix strategies {sorted(strategies)}")
         strategy = strategies.pop()
-        loaded = load_trials([s.path for s in group])
+        loaded = load([s.path for s in group])
         by: Literal["action", "cell"] = "cell" if strategy == wk.STRATEGY_GRID else "action"
         summary = summarize(
             loaded.trials, by=by, phase=wk.PHASE_TRAIN, candidates=loaded.candidates

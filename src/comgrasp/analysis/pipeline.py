@@ -1,7 +1,7 @@
 """The one replay pipeline: sources -> (re-measured) trials -> outcomes -> learning -> tables.
 
 Every consumer (``summary``, ``replay learning``, ``ablate``, ``report``, ``com``, ``audit``)
-loads its input through :func:`load`, so a session directory, a trials table and a replayed
+loads its input through :func:`load_trials`, so a session directory, a trials table and a replayed
 table (``comgrasp replay stability --out``) are read alike, and ``--stability`` /
 ``--reward`` overrides mean the same everywhere: ``--stability`` re-measures the clouds
 (session directories only: a table holds no clouds), ``--reward`` recomputes the outcomes
@@ -18,15 +18,12 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import polars as pl
 
-from comgrasp.analysis.outcomes import derive_outcomes
-from comgrasp.analysis.session_config import SessionConfig
-from comgrasp.analysis.trial_tables import (
+from comgrasp.dataset.load import load, load_sessions, with_reward
+from comgrasp.dataset.trialset import (
     TABLE_SUFFIXES,
     TrialSet,
     as_paths,
     check_columns,
-    load_session_set,
-    load_trials,
     refuse_damaged,
     without_trials,
 )
@@ -34,10 +31,10 @@ from comgrasp.errors import DamagedTrial, ReplayError
 from comgrasp.progress_types import DoneTotalProgress
 
 if TYPE_CHECKING:  # the cache brings the measuring code (numba, scipy): only when used
-    from comgrasp.analysis.ablation import LearningReplay
-    from comgrasp.analysis.com import AxisComEstimate, GridComEstimate
-    from comgrasp.analysis.measure_cache import MeasureCache
-    from comgrasp.analysis.stats import Summary
+    from comgrasp.analysis.com.estimate import AxisComEstimate, GridComEstimate
+    from comgrasp.analysis.learning.ablation import LearningReplay
+    from comgrasp.analysis.stability.measure_cache import MeasureCache
+    from comgrasp.analysis.statistics.stats import Summary
 
 
 def _is_table(path: Path) -> bool:
@@ -62,7 +59,7 @@ def replay_stability(
     sessions (one alone, or several). Each session is measured with its recorded stability
     parameters updated by ``stability`` (``NAME=VALUE``) and scored with its reward constants
     updated by ``reward``. The result's configs hold the parameters in force, so writing it
-    (:func:`comgrasp.analysis.trial_tables.write_trialset`) and reading it back gives the
+    (:func:`comgrasp.dataset.trialset.write_trialset`) and reading it back gives the
     same table to every consumer. ``warn`` gets one line per trial that could not be
     measured from an intact file (no lift cloud, say); that trial is flagged, the others kept.
 
@@ -70,8 +67,8 @@ def replay_stability(
     read) raises :class:`~comgrasp.errors.DamagedSessionError` naming each, unless
     ``allow_damaged``: then those trials are left out and listed in ``missing``.
     """
-    from comgrasp.analysis.session import Session, open_sessions
-    from comgrasp.analysis.stability_replay import replay_sessions, session_config
+    from comgrasp.analysis.stability.replay import replay_sessions, session_config
+    from comgrasp.dataset.session import Session, open_sessions
 
     items: list[Any] = (
         [sources] if isinstance(sources, str | os.PathLike | Session) else list(sources)
@@ -85,7 +82,7 @@ def replay_stability(
             msg = f"{p}: a trials table holds no clouds; --stability needs session directories"
             raise ReplayError(msg)
     sessions.extend(open_sessions(paths))
-    base = load_session_set(sessions)  # candidates, objects; reading them may find damage
+    base = load_sessions(sessions)  # candidates, objects; reading them may find damage
     opened: list[DamagedTrial] = list(base.missing)
     refuse_damaged(opened, allow_damaged=allow_damaged)  # before hours of measuring
     configs = [session_config(s, stability, reward) for s in sessions]
@@ -117,24 +114,7 @@ def replay_stability(
     )
 
 
-def with_reward(ts: TrialSet, reward: Sequence[str]) -> TrialSet:
-    """Outcomes of every session recomputed under its reward constants updated by ``reward``."""
-    if not reward:
-        return ts
-    frames: list[pl.DataFrame] = []
-    configs = dict(ts.configs)
-    for name in ts.trials.get_column("session").unique(maintain_order=True).to_list():
-        source = f"session {name}"
-        cfg = SessionConfig.from_mapping(ts.configs.get(str(name)), source=source)
-        cfg = cfg.with_overrides(reward=reward, source=source)
-        part = ts.trials.filter(pl.col("session") == name)
-        frames.append(derive_outcomes(part, cfg))
-        configs[str(name)] = cfg.to_dict()
-    trials = pl.concat(frames, how="diagonal_relaxed") if frames else ts.trials
-    return replace(ts, trials=trials, configs=configs)
-
-
-def load(
+def load_trials(
     paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
     *,
     stability: Sequence[str] = (),
@@ -164,7 +144,7 @@ def load(
             cache=cache,
             allow_damaged=allow_damaged,
         )
-    return with_reward(load_trials(path_list, allow_damaged=allow_damaged), reward)
+    return load(path_list, reward=reward, allow_damaged=allow_damaged)
 
 
 def replay_learning(
@@ -178,11 +158,12 @@ def replay_learning(
 
     Rewards are the table's ``reward`` column (recomputed when ``trials`` came from
     :func:`replay_stability` or with ``reward`` overrides); alpha and gamma default to the
-    session's. One :class:`~comgrasp.analysis.ablation.LearningReplay` per session: ``best``
+    session's. One :class:`~comgrasp.analysis.learning.ablation.LearningReplay` per session:
+    ``best``
     (a*: action index, or (cell_i, cell_j)), ``best_q`` (reward units) and ``result``
     (Q before/after each trial, the final Q table).
     """
-    from comgrasp.analysis.ablation import replay_trialset
+    from comgrasp.analysis.learning.ablation import replay_trialset
 
     try:
         return replay_trialset(with_reward(trials, reward), alpha=alpha, gamma=gamma)
@@ -232,7 +213,7 @@ def summarize(
     out, damaged files). The statistics are of the trials as given: logged, or re-measured
     by :func:`replay_stability`. ``Summary.to_polars()`` gives the rows as a table.
     """
-    from comgrasp.analysis.stats import summarize as table_summary
+    from comgrasp.analysis.statistics.stats import summarize as table_summary
 
     table = trials.trials if isinstance(trials, TrialSet) else trials
     group = grouping(table, by)
@@ -253,7 +234,7 @@ def estimate_com(
     """
     import numpy as np
 
-    from comgrasp.analysis.com import com_from_trials
+    from comgrasp.analysis.com.estimate import com_from_trials
 
     try:
         return com_from_trials(
@@ -270,7 +251,7 @@ def estimate_com(
 __all__ = [
     "estimate_com",
     "grouping",
-    "load",
+    "load_trials",
     "replay_learning",
     "replay_stability",
     "summarize",

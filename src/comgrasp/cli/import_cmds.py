@@ -1,6 +1,6 @@
 """CLI: ``import csv`` and ``import bag`` (bring existing data in) and ``audit``.
 
-Thin: parse, call :mod:`comgrasp.importers` / :mod:`comgrasp.analysis.audit`, print. The
+Thin: parse, call :mod:`comgrasp.importers` / :mod:`comgrasp.analysis.statistics.audit`, print. The
 importers and the analysis are imported inside each command, once its arguments are checked.
 """
 
@@ -47,8 +47,8 @@ def import_csv(
     if strategy not in (None, "major-axis", "grid"):
         raise ImportDataError(f"--strategy must be major-axis or grid, got {strategy!r}")
     require_readable([episodes, *([qtable] if qtable is not None else [])])
-    from comgrasp.analysis.legacy_files import read_legacy_csv
     from comgrasp.cli.progress import transient_bar
+    from comgrasp.dataset.legacy_files import read_legacy_csv
     from comgrasp.importers.legacy_session import write_legacy_session
 
     log = read_legacy_csv(episodes, strategy=strategy, qtable=qtable)
@@ -121,10 +121,10 @@ def audit(
     if not (reward_tol >= 0 and math.isfinite(reward_tol)):
         raise ImportDataError(f"--reward-tol must be a non-negative number, got {reward_tol}")
     require_inputs(paths)
-    from comgrasp.analysis.audit import audit_trials
-    from comgrasp.analysis.trial_tables import load_trials
+    from comgrasp.analysis.statistics.audit import audit_trials
+    from comgrasp.dataset.load import load
 
-    ts = load_trials(paths, allow_damaged=allow_damaged)
+    ts = load(paths, allow_damaged=allow_damaged)
     result = audit_trials(ts.trials, configs=ts.configs, reward_atol=reward_tol)
     if as_json:
         doc = {**result.to_json(), "missing_trials": [m.to_json() for m in ts.missing]}
@@ -158,7 +158,7 @@ def audit(
             console.print(table)
         console.print(f"{result.n_flagged} of {counted(result.trials.height, 'trial')} flagged")
         if ts.missing:
-            from comgrasp.analysis.trial_tables import missing_note
+            from comgrasp.dataset.trialset import missing_note
 
             typer.echo(missing_note(ts.missing))
     if not result.clean:

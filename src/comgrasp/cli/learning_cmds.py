@@ -14,7 +14,7 @@ from typing import Annotated, Any
 
 import typer
 
-from comgrasp.analysis.sweep_grammar import parse_sweep, parse_values
+from comgrasp.analysis.learning.sweep_grammar import parse_sweep, parse_values
 from comgrasp.cli.inputs import require_inputs, require_sessions
 from comgrasp.cli.param_options import (
     AllowDamaged,
@@ -51,7 +51,7 @@ def _echo_json(obj: Any) -> None:
 
 def _require(paths: list[Path], stability: list[str] | None) -> None:
     """Refuse a missing input before the analysis loads, as :func:`_load` would refuse it: a
-    re-measurement (``--stability``) reads sessions, a plain load any input."""
+    re-measurement (``--stability``) reads sessions, a plain load_trials any input."""
     if stability:
         require_sessions(paths)
     else:
@@ -65,14 +65,14 @@ def _load(
     allow_damaged: bool = False,
 ) -> Any:
     """The trials of ``paths`` under the overrides; a progress bar while clouds are measured."""
-    from comgrasp.analysis.pipeline import load
+    from comgrasp.analysis.pipeline import load_trials
 
     if not stability:
-        return load(paths, reward=reward or [], allow_damaged=allow_damaged)
+        return load_trials(paths, reward=reward or [], allow_damaged=allow_damaged)
     from comgrasp.cli.progress import progress
 
     with progress("re-measuring trials") as update:
-        return load(
+        return load_trials(
             paths,
             stability=stability,
             reward=reward or [],
@@ -83,7 +83,7 @@ def _load(
 
 def _echo_missing(missing: Any) -> None:
     """The line saying which trials were left out (nothing when none was)."""
-    from comgrasp.analysis.trial_tables import missing_note
+    from comgrasp.dataset.trialset import missing_note
 
     note = missing_note(missing)
     if note:
@@ -124,7 +124,7 @@ def summary(
         raise ReplayError(f"--phase must be 'train' or 'validate', got {phase!r}")
     _require(paths, stability_set)
     from comgrasp.analysis.pipeline import grouping
-    from comgrasp.analysis.stats import summarize
+    from comgrasp.analysis.statistics.stats import summarize
 
     ts = _load(paths, stability_set, reward_set, allow_damaged)
     if ts.trials.height == 0:
@@ -225,7 +225,7 @@ def _audit_flagged(ts: Any, phase: str) -> int:
     """How many trials of ``phase`` the audit flags (logged reward/success vs recomputed)."""
     import polars as pl
 
-    from comgrasp.analysis.audit import audit_trials
+    from comgrasp.analysis.statistics.audit import audit_trials
 
     flagged = audit_trials(ts.trials, configs=ts.configs).flagged
     return int(flagged.filter(pl.col("phase") == phase).height)
@@ -257,8 +257,8 @@ def learning(
     if out is not None:
         check_output(out, overwrite=overwrite, inputs=paths)
     _require(paths, stability_set)
+    from comgrasp.analysis.learning.q_history import learning_history
     from comgrasp.analysis.pipeline import replay_learning
-    from comgrasp.analysis.q_history import learning_history
 
     ts = _load(paths, stability_set, reward_set, allow_damaged)
     replays = replay_learning(ts, alpha=alpha, gamma=gamma)
@@ -310,12 +310,12 @@ def learning(
 def _policy_choices(paths: list[Path], configs: dict[str, Any]) -> dict[str, tuple[int, int]]:
     """Per session directory recorded with ``policy identify``: (re-made, choices) of the
     policy re-run on its logged outcomes (tables hold no candidate offsets: left out)."""
-    from comgrasp.analysis.policy_identify import params_of, replay_session_choices
+    from comgrasp.protocol.policy_identify import params_of, replay_session_choices
 
     wanted = {n for n, c in configs.items() if params_of(c.get("policy")) is not None}
     if not wanted:
         return {}
-    from comgrasp.analysis.session import open_session
+    from comgrasp.dataset.session import open_session
 
     out: dict[str, tuple[int, int]] = {}
     for path in paths:
@@ -377,10 +377,10 @@ def ablate(
     except ValueError as err:
         raise ReplayError(str(err)) from None
     require_inputs(paths)
-    from comgrasp.analysis.ablation import AblationGrid
-    from comgrasp.analysis.measure_cache import MeasureCache, default_cache_dir
-    from comgrasp.analysis.sweep import StabilityGrid, ablation_summary
-    from comgrasp.analysis.sweep import ablate as run_sweep
+    from comgrasp.analysis.learning.ablation import AblationGrid
+    from comgrasp.analysis.learning.sweep import StabilityGrid, ablation_summary
+    from comgrasp.analysis.learning.sweep import ablate as run_sweep
+    from comgrasp.analysis.stability.measure_cache import MeasureCache, default_cache_dir
     from comgrasp.cli.progress import progress
 
     try:
@@ -416,7 +416,7 @@ def ablate(
         f"{counted(frame.height, 'row')}"
     )
     if "missing_trials" in frame.columns:
-        from comgrasp.analysis.trial_tables import missing_note
+        from comgrasp.dataset.trialset import missing_note
 
         texts = frame.get_column("missing_trials").unique(maintain_order=True).to_list()
         items = [item for text in texts if text for item in str(text).split("; ")]
@@ -456,10 +456,10 @@ def com(
     require_inputs(paths)
     import numpy as np
 
-    from comgrasp.analysis.com import com_from_trials, describe_estimate
-    from comgrasp.analysis.trial_tables import load_trials
+    from comgrasp.analysis.com.estimate import com_from_trials, describe_estimate
+    from comgrasp.dataset.load import load
 
-    ts = load_trials(paths, allow_damaged=allow_damaged)
+    ts = load(paths, allow_damaged=allow_damaged)
     try:
         results = com_from_trials(
             ts.trials,

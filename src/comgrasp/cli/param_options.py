@@ -11,8 +11,8 @@ from typing import Annotated
 
 import typer
 
-from comgrasp.analysis.reward_constants import field_names as reward_names
-from comgrasp.analysis.stability_params import field_names as stability_names
+from comgrasp.dataset.reward_constants import field_names as reward_names
+from comgrasp.dataset.stability_params import field_names as stability_names
 
 _STABILITY_HELP = (
     "Stability parameter NAME=VALUE (repeatable): re-measures the clouds. Names: "

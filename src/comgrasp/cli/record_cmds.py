@@ -31,10 +31,10 @@ def _console() -> Console:
 
 
 def _twin_config(**kwargs: Any) -> Any:
-    from comgrasp.analysis.policy import EpsilonSchedule
-    from comgrasp.analysis.qlearning import QLearningParams
-    from comgrasp.analysis.reward import RewardConstants
-    from comgrasp.analysis.session_config import parse_reward
+    from comgrasp.dataset.qlearning_params import QLearningParams
+    from comgrasp.dataset.reward import RewardConstants
+    from comgrasp.dataset.session_config import parse_reward
+    from comgrasp.protocol.policy import EpsilonSchedule
     from comgrasp.sim.cell import TWIN_STABILITY, TwinConfig
 
     policy = EpsilonSchedule(
@@ -182,10 +182,10 @@ def _summary_table(session: Any) -> Table:
     from rich import box
     from rich.table import Table
 
-    from comgrasp.analysis.stats import summarize
-    from comgrasp.analysis.trial_tables import load_trials
+    from comgrasp.analysis.statistics.stats import summarize
+    from comgrasp.dataset.load import load
 
-    loaded = load_trials([session.path])
+    loaded = load([session.path])
     by: Literal["action", "cell"] = (
         "cell" if session.config.strategy == wk.STRATEGY_GRID else "action"
     )

@@ -12,9 +12,11 @@ from pathlib import Path
 
 import polars as pl
 
-from comgrasp.analysis.legacy_files import is_legacy_csv, read_legacy_csv
-from comgrasp.analysis.legacy_log import legacy_trials_table
-from comgrasp.analysis.trial_tables import (
+from comgrasp.dataset.legacy_files import is_legacy_csv, read_legacy_csv
+from comgrasp.dataset.legacy_log import legacy_trials_table
+from comgrasp.dataset.load import recorded_trialset
+from comgrasp.dataset.session import open_sessions
+from comgrasp.dataset.trialset import (
     TABLE_SUFFIXES,
     UNIT_RENAMES,
     damaged_rows,
@@ -36,8 +38,6 @@ def collect_trials(paths: Iterable[str | Path], *, allow_damaged: bool = False) 
     Trials whose file is missing or damaged raise
     :class:`~comgrasp.errors.DamagedSessionError` unless ``allow_damaged``; then each is one
     row with status ``damaged`` and the reason in ``detail`` (no metric: NaN)."""
-    from comgrasp.analysis.session import open_sessions, sessions_trialset
-
     frames: list[pl.DataFrame] = []
     missing: list[DamagedTrial] = []
     for item in paths:
@@ -51,7 +51,7 @@ def collect_trials(paths: Iterable[str | Path], *, allow_damaged: bool = False) 
             frames.append(table.trials)
             missing.extend(table.missing)
         else:
-            ts = sessions_trialset(open_sessions([p]), allow_damaged=True)
+            ts = recorded_trialset(open_sessions([p]), allow_damaged=True)
             frames.append(ts.trials)
             missing.extend(ts.missing)
     if not frames:

@@ -1,6 +1,6 @@
 """What a report reads besides the trials: the sessions' attachments and an ablation table.
 
-The trials come through :func:`comgrasp.analysis.pipeline.load`; the meshes the figures
+The trials come through :func:`comgrasp.analysis.pipeline.load_trials`; the meshes the figures
 draw come from the sessions' attachments; ``--ablation`` names a table written by
 ``comgrasp ablate``. Reading stays here, the arranging in :mod:`comgrasp.reports.render`.
 """
@@ -15,8 +15,8 @@ from typing import Any
 import polars as pl
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import open_sessions
-from comgrasp.analysis.trial_tables import TABLE_SUFFIXES
+from comgrasp.dataset.session import open_sessions
+from comgrasp.dataset.trialset import TABLE_SUFFIXES
 from comgrasp.errors import ReplayError
 from comgrasp.reports.mesh import with_catalog_mesh
 

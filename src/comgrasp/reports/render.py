@@ -17,9 +17,19 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from comgrasp.analysis.ablation import LearningReplay, replay_trialset
-from comgrasp.analysis.ablation_share import best_change_share, changed_fraction, share_grid
-from comgrasp.analysis.basin import (
+from comgrasp.analysis.com.estimate import (
+    AxisComEstimate,
+    GridComEstimate,
+    com_from_trials,
+    truth_xy,
+)
+from comgrasp.analysis.learning.ablation import LearningReplay, replay_trialset
+from comgrasp.analysis.learning.ablation_share import (
+    best_change_share,
+    changed_fraction,
+    share_grid,
+)
+from comgrasp.analysis.learning.basin import (
     axis_basin,
     final_q,
     grid_column_basin,
@@ -27,11 +37,10 @@ from comgrasp.analysis.basin import (
     grid_shape,
     strategy_rows,
 )
-from comgrasp.analysis.com import AxisComEstimate, GridComEstimate, com_from_trials, truth_xy
-from comgrasp.analysis.pipeline import load
-from comgrasp.analysis.q_history import max_logged_q_difference, q_curves
-from comgrasp.analysis.stats import Summary, executed, summarize
-from comgrasp.analysis.trial_tables import TrialSet, missing_note
+from comgrasp.analysis.learning.q_history import max_logged_q_difference, q_curves
+from comgrasp.analysis.pipeline import load_trials
+from comgrasp.analysis.statistics.stats import Summary, executed, summarize
+from comgrasp.dataset.trialset import TrialSet, missing_note
 from comgrasp.errors import ReplayError
 from comgrasp.progress_types import LabelDoneTotalProgress
 from comgrasp.reports import figures as figs
@@ -517,7 +526,7 @@ def build_report(
     path_list = sorted({Path(p) for p in paths}, key=lambda p: p.as_posix())
     if not path_list:
         raise ReplayError("no input given")
-    steps = ["load", "tables", "learning", "com", "grid", "ablation", "provenance"]
+    steps = ["load_trials", "tables", "learning", "com", "grid", "ablation", "provenance"]
     done = 0
 
     def step(name: str) -> None:
@@ -526,7 +535,7 @@ def build_report(
         if progress is not None:
             progress(name, done, len(steps))
 
-    ts = load(
+    ts = load_trials(
         path_list,
         stability=options.stability,
         reward=options.reward,
@@ -535,7 +544,7 @@ def build_report(
     names = ", ".join(sorted(set(ts.trials["session"].to_list())))
     trials = _check_trials(ts, names)
     extras = session_extras(path_list, catalog)
-    step("load")
+    step("load_trials")
 
     session_names = sorted(set(ts.trials["session"].to_list()))
     missing = missing_note(ts.missing)

@@ -21,9 +21,12 @@ import polars as pl
 import trimesh
 
 from comgrasp import wellknown as wk
+from comgrasp.analysis.perception.replay import replay_perception
 from comgrasp.catalog import Catalog
 from comgrasp.catalog.add import add_object
 from comgrasp.catalog.entry import entry_from_mapping
+from comgrasp.dataset.load import load
+from comgrasp.dataset.stability_params import StabilityParams
 
 
 @dataclass(frozen=True)
@@ -133,14 +136,11 @@ def make_catalog(folder: Path, stl_dir: Path) -> Catalog:
 
 def truth_table(paths: Sequence[Path]) -> pl.DataFrame:
     """Per object: stability errors vs truth, CoM coverage, perception's identification."""
-    from comgrasp.analysis.perception_replay import replay_perception
-    from comgrasp.analysis.stability_params import StabilityParams
-    from comgrasp.analysis.trial_tables import load_trials
     from comgrasp.sim.accuracy import measure_accuracy
     from comgrasp.sim.com_accuracy import com_rows
 
     accuracy = measure_accuracy(paths, estimator=StabilityParams().estimator).table
-    com = com_rows(load_trials(list(paths)))
+    com = com_rows(load(list(paths)))
     seen = replay_perception(paths).detections.filter(pl.col("selected"))
     rows = []
     for obj in TRUTH_OBJECTS:

@@ -20,6 +20,11 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from comgrasp.analysis.com.estimate import com_from_trials
+from comgrasp.analysis.statistics.stats import summarize
+from comgrasp.dataset.load import load
+from comgrasp.dataset.trialset import has_outcome
+
 #: The training-trial counts at which the CoM interval is judged.
 CHECKPOINTS = (10, 25)
 #: a* counts as validated when at least this share of its validation trials was stable.
@@ -86,11 +91,7 @@ def record(
 
 def analyse(path: Path, object_id: str, seed: int, policy: str) -> SessionOutcome:
     """The :class:`SessionOutcome` of a recorded session."""
-    from comgrasp.analysis.com import com_from_trials
-    from comgrasp.analysis.stats import summarize
-    from comgrasp.analysis.trial_tables import has_outcome, load_trials
-
-    ts = load_trials([path])
+    ts = load([path])
     trials = ts.trials.filter(has_outcome()).sort("trial")
     train = trials.filter(pl.col("phase") == "train")
     cands = json.loads((path / "offsets.json").read_text())
