@@ -28,7 +28,7 @@ from comgrasp.analysis.learning.ablation import (
 from comgrasp.analysis.learning.qlearning import QTable
 from comgrasp.analysis.synthetic import synthetic_trials
 from comgrasp.dataset.qlearning_params import QLearningParams
-from comgrasp.dataset.reward import RewardConstants
+from comgrasp.dataset.reward_constants import RewardConstants
 
 
 def _grid(per_axis: int) -> AblationGrid:

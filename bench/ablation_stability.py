@@ -27,7 +27,7 @@ from comgrasp.analysis.stability.measure_cache import MeasureCache, file_digest
 from comgrasp.analysis.stability.replay import replay_sessions
 from comgrasp.dataset.load import load
 from comgrasp.dataset.qlearning_params import QLearningParams
-from comgrasp.dataset.reward import RewardConstants
+from comgrasp.dataset.reward_constants import RewardConstants
 from comgrasp.dataset.session import open_sessions
 from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.dataset.trialset import check_columns

@@ -66,7 +66,8 @@ def record_session(path: Path) -> Path:
     recomputable (audit clean, replay equal to online), so a changed value shows."""
     from comgrasp.analysis.learning.qlearning import QTable
     from comgrasp.analysis.stability.measure import measure_stability
-    from comgrasp.dataset.reward import RewardConstants, compute_reward
+    from comgrasp.dataset.reward import compute_reward
+    from comgrasp.dataset.reward_constants import RewardConstants
     from comgrasp.dataset.stability_params import StabilityParams, stability_rng
     from comgrasp.recorder import SessionRecorder
     from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform

@@ -23,7 +23,7 @@ from comgrasp.dataset.qlearning_params import (
     Bootstrap,
     QLearningParams,
 )
-from comgrasp.dataset.reward import RewardConstants
+from comgrasp.dataset.reward_constants import RewardConstants
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,7 @@ from comgrasp import wellknown as wk
 from comgrasp.analysis.perception.params import PerceptionParams
 from comgrasp.analysis.perception.scene import SOURCE_GROUND_TRUTH, build_database
 from comgrasp.dataset.qlearning_params import QLearningParams
-from comgrasp.dataset.reward import RewardConstants
+from comgrasp.dataset.reward_constants import RewardConstants
 from comgrasp.dataset.session import open_session
 from comgrasp.dataset.stability_params import FLOOR_FRAME_OPTICAL, StabilityParams
 from comgrasp.protocol.cell import Capture, Cell

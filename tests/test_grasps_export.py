@@ -25,7 +25,10 @@ from comgrasp.analysis.perception.scene import (
     meshes_from_attachments,
     perceive_scene,
 )
-from comgrasp.analysis.statistics.stats import selection_key, summarize
+from comgrasp.analysis.statistics.stats import (
+    selection_key,
+    summarize_table,
+)
 from comgrasp.cli import app
 from comgrasp.dataset.load import load
 from comgrasp.dataset.session import open_session
@@ -61,7 +64,7 @@ def knowledge() -> GraspKnowledge:
 def test_selected_grasp_follows_the_seed_rule(knowledge: GraspKnowledge) -> None:
     obj = knowledge.object("bar_a_right")
     loaded = load([FIXTURE])
-    summary = summarize(
+    summary = summarize_table(
         loaded.trials, by="action", phase=wk.PHASE_TRAIN, candidates=loaded.candidates
     )
     assert obj.selected == summary.best is not None

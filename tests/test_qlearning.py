@@ -6,7 +6,7 @@ import numpy as np
 import polars as pl
 import pytest
 
-from comgrasp.analysis.learning.ablation import replay_learning
+from comgrasp.analysis.learning.ablation import replay_table
 from comgrasp.analysis.learning.qlearning import (
     QTable,
     replay,
@@ -99,13 +99,13 @@ def test_replay_equals_online_loop_bit_for_bit() -> None:
             }
         )
     df = check_columns(pl.DataFrame(rows), source="online.parquet")
-    (rep,) = replay_learning(df)
+    (rep,) = replay_table(df)
     assert rep.result.q_after.tolist() == df["q_after"].to_list()
     assert rep.result.q_before.tolist() == df["q_before"].to_list()
     # recomputing the rewards with the same constants changes nothing either
-    from comgrasp.dataset.reward import RewardConstants
+    from comgrasp.dataset.reward_constants import RewardConstants
 
-    (rep2,) = replay_learning(df, constants=RewardConstants())
+    (rep2,) = replay_table(df, constants=RewardConstants())
     assert rep2.result.q_after.tolist() == df["q_after"].to_list()
     assert rep.best == int(np.argmax(table.q_values(state)[valid]))
 

@@ -19,7 +19,7 @@ from comgrasp.analysis.learning.sweep import StabilityGrid, ablate
 from comgrasp.analysis.pipeline import load_trials, replay_stability
 from comgrasp.analysis.stability.measure_cache import MeasureCache
 from comgrasp.analysis.statistics.audit import audit_trials
-from comgrasp.analysis.statistics.stats import summarize
+from comgrasp.analysis.statistics.stats import summarize_table
 from comgrasp.analysis.synthetic import synthetic_trials
 from comgrasp.cli import app
 from comgrasp.dataset import schema as trials_schema
@@ -56,7 +56,7 @@ def replay_file(session_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> 
 
 def _summary(paths: list[Path], **kw: Any) -> dict[str, Any]:
     ts = load_trials(paths, **kw)
-    return summarize(ts.trials, by="action", candidates=ts.candidates).to_json()
+    return summarize_table(ts.trials, by="action", candidates=ts.candidates).to_json()
 
 
 def test_replayed_table_has_the_trials_schema_and_online_columns(replay_file: Path) -> None:
@@ -290,8 +290,8 @@ def test_fixture_tables_rebuilt_from_their_metrics_summarize_alike(name: str) ->
     ts = TrialSet(rebuilt, ref.candidates, ref.configs, ref.objects)
     by = "cell" if name.startswith("grid") else "action"
     assert (
-        summarize(ts.trials, by=by, candidates=ts.candidates).to_json()
-        == summarize(ref.trials, by=by, candidates=ref.candidates).to_json()
+        summarize_table(ts.trials, by=by, candidates=ts.candidates).to_json()
+        == summarize_table(ref.trials, by=by, candidates=ref.candidates).to_json()
     )
     assert (rebuilt["diff_reward"].drop_nulls().drop_nans() == 0.0).all()
     (a,), (b,) = replay_trialset(ts), replay_trialset(ref)
@@ -328,8 +328,8 @@ def test_fixture_replayed_under_its_recorded_parameters_summarizes_like_the_sess
     by = "cell" if name.startswith("grid") else "action"
     replayed = replay_stability([fixture])
     session = load([fixture])
-    got = summarize(replayed.trials, by=by, candidates=replayed.candidates).to_json()
-    want = summarize(session.trials, by=by, candidates=session.candidates).to_json()
+    got = summarize_table(replayed.trials, by=by, candidates=replayed.candidates).to_json()
+    want = summarize_table(session.trials, by=by, candidates=session.candidates).to_json()
     assert json.dumps(got, sort_keys=True) == json.dumps(want, sort_keys=True)
     measured = replayed.trials.filter(pl.col("diff_reward").is_not_null())
     assert measured.height > 0 and (measured["diff_reward"].abs().max() or 0.0) == 0.0

@@ -18,7 +18,7 @@ import pytest
 
 from comgrasp import wellknown as wk
 from comgrasp.analysis.learning.ablation import AblationGrid, ablate_trialset
-from comgrasp.analysis.statistics.stats import summarize
+from comgrasp.analysis.statistics.stats import summarize_table
 from comgrasp.dataset.load import load
 from comgrasp.errors import ComgraspError, ImportDataError
 from comgrasp.owner_mark import MARK_FILE
@@ -96,7 +96,7 @@ def test_report_writes_markdown_html_tables_and_figures(major_report: Path) -> N
 def test_per_action_table_follows_table_5_1(major_report: Path, sessions: dict[str, Path]) -> None:
     table = pl.read_csv(major_report / "tables" / "per_action.csv")
     ts = load([sessions["major"]])
-    expected = summarize(ts.trials, by="action", phase="train", candidates=ts.candidates)
+    expected = summarize_table(ts.trials, by="action", phase="train", candidates=ts.candidates)
     assert table["action"].to_list() == [0, 1, 2, 3, 4]
     assert table.filter(~pl.col("valid"))["action"].to_list() == [3, 4]
     assert table.filter(pl.col("selected"))["action"].to_list() == [expected.best]

@@ -12,12 +12,14 @@ from comgrasp.dataset.reward import (
     CODE_INVALID,
     CODE_STABLE,
     CODE_UNSTABLE,
-    RewardConstants,
     classify_arrays,
     compute_reward,
     compute_rewards,
-    field_names,
     reward_arrays,
+)
+from comgrasp.dataset.reward_constants import (
+    RewardConstants,
+    field_names,
 )
 
 

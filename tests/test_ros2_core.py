@@ -177,9 +177,9 @@ def test_analysis_skips_the_incomplete_trial_with_a_note(
     assert any("trial 2 skipped: incomplete (no action received" in n for n in loaded.notes)
     assert "trial 2 skipped" in caplog.text
     from comgrasp.analysis.statistics.audit import audit_trials
-    from comgrasp.analysis.statistics.stats import summarize
+    from comgrasp.analysis.statistics.stats import summarize_table
 
-    summary = summarize(loaded.trials, by="action", phase=wk.PHASE_TRAIN)
+    summary = summarize_table(loaded.trials, by="action", phase=wk.PHASE_TRAIN)
     assert sum(row.n for row in summary.rows) == 3  # trials 0, 1, 3; aborted 4 left out
     audit_trials(loaded.trials, configs=loaded.configs)
 

@@ -22,7 +22,6 @@ from comgrasp.analysis.stability.replay import (
     measure_trial,
     remeasure_table,
     replay_sessions,
-    write_table,
 )
 from comgrasp.cli import app
 from comgrasp.dataset.flags import (
@@ -31,10 +30,12 @@ from comgrasp.dataset.flags import (
     FLAG_NOT_EXECUTED,
     FLAG_OBJECT_ABSENT,
 )
-from comgrasp.dataset.reward import RewardConstants, compute_reward
+from comgrasp.dataset.reward import compute_reward
+from comgrasp.dataset.reward_constants import RewardConstants
 from comgrasp.dataset.session import open_session
 from comgrasp.dataset.stability_params import StabilityParams, stability_rng
-from comgrasp.errors import DamagedSessionError, ReplayError
+from comgrasp.dataset.trialset import write_frame
+from comgrasp.errors import DamagedSessionError, ImportDataError, ReplayError
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import Transform
 from comgrasp.transforms import matrix_from_tq, tq_from_matrix
@@ -191,17 +192,17 @@ def test_overrides_change_the_replay_not_the_online_columns(session_dir: Path) -
 
 def test_output_bytes_identical_across_runs_and_formats(session_dir: Path, tmp_path: Path) -> None:
     for suffix in (".parquet", ".csv"):
-        a = write_table(remeasure_table([session_dir]), tmp_path / f"a{suffix}")
-        b = write_table(remeasure_table([session_dir]), tmp_path / f"b{suffix}")
+        a = write_frame(remeasure_table([session_dir]), tmp_path / f"a{suffix}")
+        b = write_frame(remeasure_table([session_dir]), tmp_path / f"b{suffix}")
         assert_same_bytes(a, b)
-    with pytest.raises(ReplayError, match="parquet"):
-        write_table(remeasure_table([session_dir]), tmp_path / "x.json")
+    with pytest.raises(ImportDataError, match="parquet"):
+        write_frame(remeasure_table([session_dir]), tmp_path / "x.json")
 
 
 @pytest.mark.slow
 def test_workers_two_gives_the_same_bytes(session_dir: Path, tmp_path: Path) -> None:
-    one = write_table(remeasure_table([session_dir], workers=1), tmp_path / "w1.parquet")
-    two = write_table(remeasure_table([session_dir], workers=2), tmp_path / "w2.parquet")
+    one = write_frame(remeasure_table([session_dir], workers=1), tmp_path / "w1.parquet")
+    two = write_frame(remeasure_table([session_dir], workers=2), tmp_path / "w2.parquet")
     assert_same_bytes(one, two)
 
 
@@ -210,7 +211,7 @@ def test_dask_local_cluster_gives_the_same_bytes(session_dir: Path, tmp_path: Pa
     import importlib
 
     distributed: Any = importlib.import_module("distributed")  # untyped package
-    local = write_table(remeasure_table([session_dir]), tmp_path / "local.parquet")
+    local = write_frame(remeasure_table([session_dir]), tmp_path / "local.parquet")
     with distributed.LocalCluster(
         n_workers=2, processes=True, threads_per_worker=1, dashboard_address=":0"
     ) as cluster:
@@ -220,7 +221,7 @@ def test_dask_local_cluster_gives_the_same_bytes(session_dir: Path, tmp_path: Pa
             scheduler=cluster.scheduler_address,
             progress=lambda done, total: seen.append((done, total)),
         )
-    dask_out = write_table(table, tmp_path / "dask.parquet")
+    dask_out = write_frame(table, tmp_path / "dask.parquet")
     assert_same_bytes(dask_out, local)
     assert seen[-1] == (len(TRIALS), len(TRIALS))
 

@@ -14,7 +14,7 @@ from comgrasp.analysis.statistics.stats import (
     indistinguishable_from,
     mean_ci,
     select_best,
-    summarize,
+    summarize_table,
     wilson_interval,
 )
 from comgrasp.analysis.synthetic import synthetic_trials
@@ -135,7 +135,7 @@ def test_summary_like_table_5_1_with_candidates() -> None:
             "invalid_reason": ["", "", "", "collision", "ik"],
         }
     )
-    s = summarize(df, by="action", phase="train", candidates=cands)
+    s = summarize_table(df, by="action", phase="train", candidates=cands)
     assert [r.key for r in s.rows] == [0, 1, 2, 3, 4]
     by = {r.key: r for r in s.rows}
     assert by[0].n == 5 and by[0].success_rate == 0.0  # the aborted trial does not count
@@ -143,7 +143,7 @@ def test_summary_like_table_5_1_with_candidates() -> None:
     assert by[4].invalid_reason == "ik" and by[4].success_rate is None
     assert s.best == 1  # 1 and 2 tie on success and reward; 1 has the smaller |dz|
     assert s.indistinguishable == (2,)
-    v = summarize(df, by="action", phase="validate")
+    v = summarize_table(df, by="action", phase="validate")
     assert [(r.key, r.n) for r in v.rows] == [(1, 1)]
     js = s.to_json()
     assert js["best"] == 1 and js["rows"][3]["valid"] is False
@@ -154,10 +154,10 @@ def test_grid_summary_and_errors() -> None:
     df = synthetic_trials(
         np.random.default_rng(2), n_trials=36, strategy="grid", invalid_cells=((0, 1),)
     )
-    s = summarize(df, by="cell")
+    s = summarize_table(df, by="cell")
     by = {r.key: r for r in s.rows}
     assert by[(0, 1)].valid is False and by[(0, 1)].reward.mean == -5000.0
     assert s.best is not None and s.best != (0, 1)
     assert s.to_json()["best"] == list(s.best)  # type: ignore[arg-type]
     with pytest.raises(ReplayError, match="cell_i"):
-        summarize(synthetic_trials(np.random.default_rng(2)), by="cell")
+        summarize_table(synthetic_trials(np.random.default_rng(2)), by="cell")

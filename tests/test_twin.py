@@ -17,9 +17,10 @@ import numpy as np
 import polars as pl
 import pytest
 
-from comgrasp.analysis.learning.ablation import replay_learning
+from comgrasp.analysis.learning.ablation import replay_table
 from comgrasp.analysis.stability.replay import remeasure_table
-from comgrasp.dataset.reward import RewardConstants, compute_rewards
+from comgrasp.dataset.reward import compute_rewards
+from comgrasp.dataset.reward_constants import RewardConstants
 from comgrasp.dataset.session import open_session
 from comgrasp.numeric_platform import REPLAY_TOLERANCE_DEG, REPLAY_TOLERANCE_M
 from comgrasp.sim.cell import TwinConfig, TwinSession, run_twin_session
@@ -136,7 +137,7 @@ def test_recorded_rewards_and_q_equal_their_recomputation(
             constants=RewardConstants(),
         )
         np.testing.assert_array_equal(rewards, trials["reward"].to_numpy())
-        [replayed] = replay_learning(trials, constants=RewardConstants())
+        [replayed] = replay_table(trials, constants=RewardConstants())
         np.testing.assert_array_equal(replayed.result.rewards, trials["reward"].to_numpy())
         np.testing.assert_array_equal(replayed.result.q_after, trials["q_after"].to_numpy())
 
@@ -176,7 +177,7 @@ def test_replay_of_the_fixtures_equals_online(
         assert diff.max() <= (0.0 if same else tol), (name, diff.max(), same)
     for path in fixtures:
         trials = open_session(path).trials
-        [replayed] = replay_learning(trials, constants=RewardConstants())
+        [replayed] = replay_table(trials, constants=RewardConstants())
         got = (replayed.result.rewards, replayed.result.q_after)
         want = (trials["reward"].to_numpy(), trials["q_after"].to_numpy())
         for g, w in zip(got, want, strict=True):

@@ -18,7 +18,10 @@ import polars as pl
 from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.statistics.stats import selection_key, summarize
+from comgrasp.analysis.statistics.stats import (
+    selection_key,
+    summarize_table,
+)
 from comgrasp.dataset.load import load
 from comgrasp.dataset.session import open_sessions
 from comgrasp.errors import ReplayError
@@ -118,7 +121,7 @@ def export_grasps(
         strategy = strategies.pop()
         loaded = load([s.path for s in group])
         by: Literal["action", "cell"] = "cell" if strategy == wk.STRATEGY_GRID else "action"
-        summary = summarize(
+        summary = summarize_table(
             loaded.trials, by=by, phase=wk.PHASE_TRAIN, candidates=loaded.candidates
         )
         rows = {r.key: r for r in summary.rows}

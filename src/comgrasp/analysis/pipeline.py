@@ -67,7 +67,7 @@ def replay_stability(
     read) raises :class:`~comgrasp.errors.DamagedSessionError` naming each, unless
     ``allow_damaged``: then those trials are left out and listed in ``missing``.
     """
-    from comgrasp.analysis.stability.replay import replay_sessions, session_config
+    from comgrasp.analysis.stability.replay import replay_config, replay_sessions
     from comgrasp.dataset.session import Session, open_sessions
 
     items: list[Any] = (
@@ -85,7 +85,7 @@ def replay_stability(
     base = load_sessions(sessions)  # candidates, objects; reading them may find damage
     opened: list[DamagedTrial] = list(base.missing)
     refuse_damaged(opened, allow_damaged=allow_damaged)  # before hours of measuring
-    configs = [session_config(s, stability, reward) for s in sessions]
+    configs = [replay_config(s, stability, reward) for s in sessions]
     found: list[DamagedTrial] = []
     table = replay_sessions(
         sessions,
@@ -213,7 +213,7 @@ def summarize(
     out, damaged files). The statistics are of the trials as given: logged, or re-measured
     by :func:`replay_stability`. ``Summary.to_polars()`` gives the rows as a table.
     """
-    from comgrasp.analysis.statistics.stats import summarize as table_summary
+    from comgrasp.analysis.statistics.stats import summarize_table as table_summary
 
     table = trials.trials if isinstance(trials, TrialSet) else trials
     group = grouping(table, by)

@@ -124,14 +124,14 @@ def summary(
         raise ReplayError(f"--phase must be 'train' or 'validate', got {phase!r}")
     _require(paths, stability_set)
     from comgrasp.analysis.pipeline import grouping
-    from comgrasp.analysis.statistics.stats import summarize
+    from comgrasp.analysis.statistics.stats import summarize_table
 
     ts = _load(paths, stability_set, reward_set, allow_damaged)
     if ts.trials.height == 0:
-        raise ReplayError(f"{', '.join(map(str, paths))}: no trials to summarize")
+        raise ReplayError(f"{', '.join(map(str, paths))}: no trials to summarize_table")
     group = grouping(ts.trials, by)
     first = phase or "train"
-    result = summarize(ts.trials, by=group, phase=first, candidates=ts.candidates)
+    result = summarize_table(ts.trials, by=group, phase=first, candidates=ts.candidates)
     flagged = _audit_flagged(ts, first)
     if as_json:
         missing = [m.to_json() for m in ts.missing]
@@ -140,7 +140,7 @@ def summary(
     parts = [(first, result)]
     if phase is None:
         parts.append(
-            ("validate", summarize(ts.trials, by=group, phase="validate", candidates=None))
+            ("validate", summarize_table(ts.trials, by=group, phase="validate", candidates=None))
         )
     _print_summary(parts, group, best=result.best)
     ties = ", ".join(_key_text(k) for k in result.indistinguishable) or "none"

@@ -82,8 +82,9 @@ def perception(
         raise typer.BadParameter("--objects and --catalog exclude each other")
     from rich.progress import BarColumn, MofNCompleteColumn, TimeElapsedColumn
 
-    from comgrasp.analysis.perception.replay import replay_perception, write_table
+    from comgrasp.analysis.perception.replay import replay_perception
     from comgrasp.cli.progress import transient_bar
+    from comgrasp.dataset.trialset import write_frame
 
     console = _console()
     with transient_bar(
@@ -101,7 +102,7 @@ def perception(
         result = replay_perception(
             paths, sets=assignments, objects_dir=objects, progress=report, catalog_dir=catalog
         )
-    target = write_table(result.detections, out)
+    target = write_frame(result.detections, out)
     mark_output(target)
     console.print(_summary_table("per object", "object_id", result.by_object.to_dicts()))
     console.print(_summary_table("per stage", "stage", result.by_stage.to_dicts()))

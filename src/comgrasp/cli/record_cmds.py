@@ -32,7 +32,7 @@ def _console() -> Console:
 
 def _twin_config(**kwargs: Any) -> Any:
     from comgrasp.dataset.qlearning_params import QLearningParams
-    from comgrasp.dataset.reward import RewardConstants
+    from comgrasp.dataset.reward_constants import RewardConstants
     from comgrasp.dataset.session_config import parse_reward
     from comgrasp.protocol.policy import EpsilonSchedule
     from comgrasp.sim.cell import TWIN_STABILITY, TwinConfig
@@ -182,15 +182,17 @@ def _summary_table(session: Any) -> Table:
     from rich import box
     from rich.table import Table
 
-    from comgrasp.analysis.statistics.stats import summarize
+    from comgrasp.analysis.statistics.stats import summarize_table
     from comgrasp.dataset.load import load
 
     loaded = load([session.path])
     by: Literal["action", "cell"] = (
         "cell" if session.config.strategy == wk.STRATEGY_GRID else "action"
     )
-    summary = summarize(loaded.trials, by=by, phase=wk.PHASE_TRAIN, candidates=loaded.candidates)
-    validation = summarize(loaded.trials, by=by, phase=wk.PHASE_VALIDATE)
+    summary = summarize_table(
+        loaded.trials, by=by, phase=wk.PHASE_TRAIN, candidates=loaded.candidates
+    )
+    validation = summarize_table(loaded.trials, by=by, phase=wk.PHASE_VALIDATE)
     val_rows = {row.key: row for row in validation.rows}
     table = Table(
         title=f"{session.config.object_id}: training per {by} (* = a*)",

@@ -34,14 +34,15 @@ from comgrasp.dataset import schema as trials_schema
 from comgrasp.dataset.flags import FLAG_NOT_EXECUTED
 from comgrasp.dataset.reward import (
     CODE_DROP,
-    MIN_LIFT_POINTS,
     REGIME_DROP,
     REGIME_INVALID,
     REGIME_STABLE,
     REGIME_UNSTABLE,
-    RewardConstants,
     compute_rewards,
 )
+from comgrasp.dataset.reward_constants import RewardConstants
+from comgrasp.dataset.session_config import SessionConfig
+from comgrasp.dataset.stability_params import MIN_LIFT_POINTS
 from comgrasp.errors import ImportDataError
 from comgrasp.grasping.state_keys import (
     GRID_ACTION_SLOT,
@@ -50,6 +51,7 @@ from comgrasp.grasping.state_keys import (
     major_axis_key,
 )
 from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose
+from comgrasp.trial_row import trial_row
 
 #: Columns of every per-episode log (seed 4.2).
 BASE_COLUMNS: Final = (
@@ -85,44 +87,6 @@ REASON_NOT_LOGGED: Final = "not_logged"
 TRIAL_PERIOD_NS: Final = 1_000_000_000
 TRIAL_DURATION_NS: Final = 500_000_000
 
-#: Columns of ``Session.trials`` (kept here to avoid importing the session reader).
-_TRIAL_COLUMNS: Final = (
-    "session",
-    "episode",
-    "trial",
-    "object_id",
-    "strategy",
-    "phase",
-    "action",
-    "state_key",
-    "grasp_offset",
-    "cell_i",
-    "cell_j",
-    "nx",
-    "ny",
-    "is_valid",
-    "invalid_reason",
-    "theta_deg",
-    "z_m",
-    "delta_theta_deg",
-    "delta_z_m",
-    "n_lift",
-    "drop",
-    "stable",
-    "reward",
-    "q_before",
-    "q_after",
-    "start_ns",
-    "end_ns",
-    "epsilon",
-    "explored",
-    "regime",
-    "flag",
-    "valid",
-    "status",
-    "detail",
-    "file",
-)
 _TRUE: Final = frozenset({"1", "true", "yes", "y", "t"})
 _FALSE: Final = frozenset({"0", "false", "no", "n", "f"})
 
@@ -637,20 +601,19 @@ def legacy_config(
 ) -> dict[str, Any]:
     """The session config of an imported log: source, input digests and assumed constants."""
     unique = sorted(set(object_ids))
-    return {
-        "source": SOURCE,
+    about = {
+        "strategy": strategy,
+        "object_id": unique[0] if len(unique) == 1 else None,
+        "object_ids": unique,
+    }
+    log = {
         "input": {"file": path.name, "sha256": sha256},
         "qtable_input": (
             None if qtable_path is None else {"file": qtable_path.name, "sha256": qtable_sha256}
         ),
-        "strategy": strategy,
-        "object_id": unique[0] if len(unique) == 1 else None,
-        "object_ids": unique,
-        "seed": 0,
-        "reward": RewardConstants().to_dict(),
-        "qlearning": {"alpha": 0.05, "gamma": 0.95, "q_init": 0.0, "bootstrap": "same_state"},
         "assumed": "seed constants (eq. 4.1, 4.2); units m and deg; no clouds, no TF",
     }
+    return SessionConfig(seed=0).record(SOURCE, about=about, sources=log)
 
 
 def parse_legacy_csv(
@@ -732,50 +695,25 @@ def _extra_names(extras: Sequence[str]) -> list[str]:
 
 def extra_column_name(name: str) -> str:
     """Name of an extra CSV column in the trials table (``legacy_<name>`` on a clash)."""
-    return f"legacy_{name}" if name in _TRIAL_COLUMNS else name
+    return f"legacy_{name}" if name in trials_schema.SCHEMA else name
 
 
-def trial_row(trial: LegacyTrial, *, session: str, file: str) -> dict[str, Any]:
+def legacy_row(trial: LegacyTrial, *, session: str, file: str) -> dict[str, Any]:
     """The trials-table row of one legacy trial, as the recorder's ``comgrasp.trial`` record."""
-    out, act = trial.outcome, trial.action
-    chosen = trial.candidates[out.action]
-    return {
+    ids = {
         "session": session,
         "episode": trial.episode,
         "trial": trial.trial,
-        "object_id": trial.object_id,
-        "strategy": trial.strategy,
         "phase": trial.phase,
-        "action": act.action,
-        "state_key": act.state_key,
-        "grasp_offset": chosen.offset_m,
-        "cell_i": chosen.cell_i,
-        "cell_j": chosen.cell_j,
-        "nx": chosen.nx,
-        "ny": chosen.ny,
-        "is_valid": chosen.is_valid,
-        "invalid_reason": chosen.invalid_reason,
-        "theta_deg": out.theta_deg,
-        "z_m": out.z_m,
-        "delta_theta_deg": out.delta_theta_deg,
-        "delta_z_m": out.delta_z_m,
-        "n_lift": out.n_lift,
-        "drop": out.drop,
-        "stable": out.stable,
-        "reward": out.reward,
-        "q_before": out.q_before,
-        "q_after": out.q_after,
         "start_ns": trial.start_ns,
         "end_ns": trial.end_ns,
-        "epsilon": act.epsilon,
-        "explored": act.explored,
-        "regime": out.regime,
-        "flag": out.flag,
-        "valid": out.valid,
         "status": "complete",
         "detail": "",
         "file": file,
+        "object_id": trial.object_id,
+        "strategy": trial.strategy,
     }
+    return trial_row(ids, action=trial.action, outcome=trial.outcome, candidates=trial.candidates)
 
 
 _SCHEMA: Final[dict[str, pl.DataType]] = {n: t() for n, t in trials_schema.SCHEMA.items()}
@@ -786,7 +724,7 @@ def legacy_trials_table(log: LegacyLog, *, session: str | None = None) -> pl.Dat
     name = session if session is not None else log.session
     rows = []
     for t in log.trials:
-        row = trials_schema.build_row(trial_row(t, session=name, file=f"{log.path.name}:{t.line}"))
+        row = trials_schema.build_row(legacy_row(t, session=name, file=f"{log.path.name}:{t.line}"))
         for col, value in t.extras.items():
             row[extra_column_name(col)] = value
         rows.append(row)
@@ -844,8 +782,8 @@ __all__ = [
     "extra_column_name",
     "legacy_candidates_table",
     "legacy_config",
+    "legacy_row",
     "legacy_trials_table",
     "parse_legacy_csv",
     "parse_qtable_csv",
-    "trial_row",
 ]

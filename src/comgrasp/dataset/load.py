@@ -31,7 +31,7 @@ from comgrasp.dataset.trialset import (
     refuse_damaged,
     without_trials,
 )
-from comgrasp.errors import NO_SUCH_PATH, DamagedTrial, ImportDataError, SessionError
+from comgrasp.errors import NO_SUCH_PATH, ImportDataError, SessionError
 from comgrasp.wellknown import TABLE_SUFFIXES
 
 _log = logging.getLogger("comgrasp.analysis")
@@ -117,20 +117,27 @@ def load_sessions(sessions: Sequence[Session]) -> TrialSet:
     return replace(extras, trials=trials, notes=notes, missing=missing)
 
 
-def _load_sessions(
-    paths: Sequence[Path],
-) -> tuple[list[pl.DataFrame], list[dict[str, Any]], TrialSet]:
-
-    ts = load_sessions(open_sessions(paths))
-    rows = [] if ts.candidates is None else ts.candidates.to_dicts()
-    return [ts.trials], rows, ts
-
-
-def _read_legacy(path: Path) -> TrialSet:
+def _read_legacy(path: Path, *, checked: bool) -> TrialSet:
     """A legacy per-episode CSV (seed 4.2) mapped in memory, as its import would record it."""
     log = read_legacy_csv(path)
-    trials = check_columns(legacy_trials_table(log), source=path, session=log.session)
+    trials = legacy_trials_table(log)
+    if checked:
+        trials = check_columns(trials, source=path, session=log.session)
     return TrialSet(trials, legacy_candidates_table(log), {log.session: dict(log.config)}, {})
+
+
+def _read_one(path: Path, *, checked: bool) -> TrialSet:
+    """The trials of one PATH: a legacy log, a trials table or sessions (a folder of them)."""
+    if not path.exists():
+        raise ImportDataError(NO_SUCH_PATH, path=path)
+    if path.is_file() and path.suffix.lower() == ".csv" and is_legacy_csv(path):
+        return _read_legacy(path, checked=checked)
+    if path.is_file() and path.suffix in TABLE_SUFFIXES:
+        table = read_trialset(path)
+        return replace(table, notes=tuple(incomplete_notes(table.trials, path.stem)))
+    if checked:
+        return load_sessions(open_sessions([path]))
+    return recorded_trialset(open_sessions([path]), allow_damaged=True)
 
 
 def load(
@@ -138,6 +145,7 @@ def load(
     *,
     reward: Sequence[str] = (),
     allow_damaged: bool = False,
+    checked: bool = True,
 ) -> TrialSet:
     """Load every PATH (trial table file, session directory, folder of sessions, .mcap file);
     one path may be given alone.
@@ -148,52 +156,32 @@ def load(
     :class:`~comgrasp.errors.DamagedSessionError` naming each, unless ``allow_damaged``:
     then those trials are left out and listed in ``missing``. ``reward`` (``name=value``
     assignments) recomputes every session's outcomes under its reward constants so updated.
+    ``checked=False``: every trial as recorded, aborted ones included and the columns as
+    their source wrote them (what ``comgrasp trials`` exports).
     """
     path_list = as_paths(paths)
     if not path_list:
         raise ImportDataError("no input path given")
-    tables: list[pl.DataFrame] = []
-    cand_rows: list[dict[str, Any]] = []
-    configs: dict[str, dict[str, Any]] = {}
-    objects: dict[str, dict[str, Any]] = {}
-    notes: list[str] = []
-    missing: list[DamagedTrial] = []
-    for p in path_list:
-        if not p.exists():
-            raise ImportDataError(NO_SUCH_PATH, path=p)
-        if p.is_file() and p.suffix.lower() == ".csv" and is_legacy_csv(p):
-            legacy = _read_legacy(p)
-            tables.append(legacy.trials)
-            if legacy.candidates is not None:
-                cand_rows.extend(legacy.candidates.to_dicts())
-            configs.update(legacy.configs)
-            continue
-        if p.is_file() and p.suffix in TABLE_SUFFIXES:
-            table = read_trialset(p)
-            notes.extend(incomplete_notes(table.trials, p.stem))
-            tables.append(table.trials)
-            if table.candidates is not None:
-                cand_rows.extend(table.candidates.to_dicts())
-            configs.update(table.configs)
-            objects.update(table.objects)
-            missing.extend(table.missing)
-            continue
-        t, c, extra = _load_sessions([p])
-        tables.extend(t)
-        cand_rows.extend(c)
-        configs.update(extra.configs)
-        objects.update(extra.objects)
-        notes.extend(extra.notes)
-        missing.extend(extra.missing)
+    parts = [_read_one(p, checked=checked) for p in path_list]
+    missing = tuple(m for part in parts for m in part.missing)
     refuse_damaged(missing, allow_damaged=allow_damaged)
+    tables = [part.trials for part in parts]
     if not tables:
         raise ImportDataError("no trials found", path=path_list[0])
-    trials = pl.concat(tables, how="diagonal_relaxed")
-    candidates = pl.DataFrame(cand_rows) if cand_rows else None
+    cand_rows = [
+        r for part in parts if part.candidates is not None for r in part.candidates.to_dicts()
+    ]
+    notes = tuple(n for part in parts for n in part.notes) if checked else ()
     for note in notes:
         _log.warning("note: %s", note)
     loaded = TrialSet(
-        trials, candidates, configs, objects, tuple(notes), tuple(missing), tuple(path_list)
+        pl.concat(tables, how="diagonal_relaxed"),
+        pl.DataFrame(cand_rows) if cand_rows else None,
+        {k: v for part in parts for k, v in part.configs.items()},
+        {k: v for part in parts for k, v in part.objects.items()},
+        notes,
+        missing,
+        tuple(path_list),
     )
     return with_reward(loaded, reward)
 

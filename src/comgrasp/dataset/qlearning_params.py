@@ -7,8 +7,8 @@ Here, below the recorder and the analysis, so that the session config can hold t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
 
 from comgrasp.grasping.state_keys import NUM_GRASP_ACTIONS
 
@@ -45,6 +45,10 @@ class QLearningParams:
         object.__setattr__(self, "alpha", float(self.alpha))
         object.__setattr__(self, "gamma", float(self.gamma))
         object.__setattr__(self, "q_init", float(self.q_init))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict of every setting (what the session config stores under ``qlearning``)."""
+        return asdict(self)
 
     @classmethod
     def from_mapping(cls, values: dict[str, object] | None) -> QLearningParams:

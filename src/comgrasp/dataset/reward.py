@@ -14,7 +14,8 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
-from comgrasp.dataset.reward_constants import RewardConstants, field_names
+from comgrasp.dataset.reward_constants import RewardConstants
+from comgrasp.dataset.stability_params import MIN_LIFT_POINTS
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -28,9 +29,6 @@ CODE_INVALID: Final = 0
 CODE_DROP: Final = 1
 CODE_STABLE: Final = 2
 CODE_UNSTABLE: Final = 3
-
-#: Fewer lift-cloud points than this means "object not in the gripper" (seed 4.3).
-MIN_LIFT_POINTS: Final = 1800
 
 
 def _as_float(x: npt.ArrayLike) -> FloatArray:
@@ -187,17 +185,14 @@ __all__ = [
     "CODE_INVALID",
     "CODE_STABLE",
     "CODE_UNSTABLE",
-    "MIN_LIFT_POINTS",
     "REGIMES",
     "REGIME_DROP",
     "REGIME_INVALID",
     "REGIME_STABLE",
     "REGIME_UNSTABLE",
-    "RewardConstants",
     "classify_arrays",
     "compute_reward",
     "compute_rewards",
-    "field_names",
     "regime_labels",
     "reward_arrays",
 ]

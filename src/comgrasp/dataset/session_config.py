@@ -15,10 +15,11 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Final
 
+from comgrasp import __version__
 from comgrasp.assignments import split_assignments
 from comgrasp.dataset.qlearning_params import QLearningParams
-from comgrasp.dataset.reward import RewardConstants
-from comgrasp.dataset.reward import field_names as reward_names
+from comgrasp.dataset.reward_constants import RewardConstants
+from comgrasp.dataset.reward_constants import field_names as reward_names
 from comgrasp.dataset.stability_params import StabilityParams
 from comgrasp.dataset.stability_params import field_names as stability_names
 from comgrasp.errors import ReplayError
@@ -114,18 +115,35 @@ class SessionConfig:
         raw = dict(new.raw)
         raw["stability"] = new.stability.to_dict()
         raw["reward"] = new.reward.to_dict()
-        raw["qlearning"] = {
-            "alpha": new.qlearning.alpha,
-            "gamma": new.qlearning.gamma,
-            "q_init": new.qlearning.q_init,
-            "bootstrap": new.qlearning.bootstrap,
-            "n_actions": new.qlearning.n_actions,
-        }
+        raw["qlearning"] = new.qlearning.to_dict()
         return replace(new, raw=raw)
 
     def to_dict(self) -> dict[str, Any]:
         """The config record with the parameters in force (what a replayed table carries)."""
         return dict(self.replace().raw)
+
+    def record(
+        self,
+        source: str,
+        *,
+        about: Mapping[str, Any] | None = None,
+        sources: Mapping[str, Any] | None = None,
+    ) -> dict[str, Any]:
+        """The ``comgrasp.config`` record a new session is written with: the one writer the
+        twin, the lab cell and the importers go through, so every session spells its
+        constants alike. ``about``: what was run (object, strategy, trial counts, policy),
+        written before the constants; ``sources``: what the source alone knows (the twin's
+        physics, the lab's cell, a log's input digests), written after them."""
+        return {
+            "source": source,
+            "software_version": __version__,
+            "seed": self.seed,
+            **dict(about or {}),
+            "qlearning": self.qlearning.to_dict(),
+            "reward": self.reward.to_dict(),
+            "stability": self.stability.to_dict(),
+            **dict(sources or {}),
+        }
 
 
 def configs_to_json(configs: Mapping[str, Mapping[str, Any]]) -> str:

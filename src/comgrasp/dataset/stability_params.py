@@ -52,6 +52,11 @@ _INT_FIELDS: Final = ("sor_k", "ransac_iterations", "min_lift_points", "min_plan
 _STR_FIELDS: Final = ("split", "sor_scope", "floor_frame", "estimator")
 
 
+#: Fewer lift-cloud points than this means "object not in the gripper" (seed 4.3): the
+#: default of every session's ``stability.min_lift_points``, the regime rule's drop threshold.
+MIN_LIFT_POINTS: Final = 1800
+
+
 @dataclass(frozen=True)
 class StabilityParams:
     """Every knob of the in-hand stability measurement; validated when built."""
@@ -67,7 +72,7 @@ class StabilityParams:
     #: PCL's adaptive-stop confidence (its default 0.99); 1.0 runs every iteration.
     ransac_probability: float = 0.99
     axis_half_length_m: float = 0.05
-    min_lift_points: int = 1800
+    min_lift_points: int = MIN_LIFT_POINTS
     #: Fewest points a phase cloud needs to be measured on its own; else the other is reused.
     min_plane_points: int = 100
     split: str = SPLIT_PER_PHASE

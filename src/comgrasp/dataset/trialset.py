@@ -14,7 +14,7 @@ import json
 import logging
 import math
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -251,29 +251,50 @@ def _from_metadata(text: str | None, path: Path) -> tuple[Any, dict[str, Any], d
     return cands, configs, objects
 
 
+def table_target(out: str | Path) -> Path:
+    """``out`` as a table file's path, refused (one line naming it) unless .parquet or .csv:
+    checked before any work, so a wrong name costs nothing."""
+    target = Path(out)
+    if target.suffix.lower() not in TABLE_SUFFIXES:
+        raise ImportDataError(f"output must end in {' or '.join(TABLE_SUFFIXES)}", path=target)
+    return target
+
+
+def write_frame(
+    table: pl.DataFrame, out: str | Path, *, metadata: Mapping[str, str] | None = None
+) -> Path:
+    """The one table writer: .parquet (zstd, statistics, ``metadata`` as file metadata) or
+    .csv (full float precision) by suffix, with deterministic bytes."""
+    target = table_target(out)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if target.suffix.lower() == ".parquet":
+        table.write_parquet(
+            target, compression="zstd", statistics=True, metadata=dict(metadata or {}) or None
+        )
+    else:
+        table.write_csv(target, float_precision=None)
+    return target
+
+
 def write_trialset(ts: TrialSet, out: str | Path) -> Path:
     """Write a trials table by suffix with deterministic bytes; a parquet file also carries
     the configs, objects and candidates (a .csv holds the rows only: its readers fall back
     on the seed's constants)."""
-    target = Path(out)
-    suffix = target.suffix.lower()
-    if suffix not in TABLE_SUFFIXES:
-        raise ImportDataError(f"output must end in {' or '.join(TABLE_SUFFIXES)}", path=target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    trials = ts.trials
-    if ts.missing:  # the trials left out travel with the table, one row each
-        trials = pl.concat([trials, damaged_rows(ts.missing)], how="diagonal_relaxed")
-        trials = trials.sort(["session", "trial"], nulls_last=True, maintain_order=True)
-    if suffix == ".parquet":
-        trials.write_parquet(
-            target,
-            compression="zstd",
-            statistics=True,
-            metadata={PARQUET_TRIALSET_KEY: _metadata_json(ts)},
-        )
-    else:
-        trials.write_csv(target, float_precision=None)
-    return target
+    return write_frame(with_missing_rows(ts), out, metadata=trialset_metadata(ts))
+
+
+def with_missing_rows(ts: TrialSet) -> pl.DataFrame:
+    """The trials with one row per trial left out (status ``damaged``): what a table file
+    holds, so the trials left out travel with it."""
+    if not ts.missing:
+        return ts.trials
+    trials = pl.concat([ts.trials, damaged_rows(ts.missing)], how="diagonal_relaxed")
+    return trials.sort(["session", "trial"], nulls_last=True, maintain_order=True)
+
+
+def trialset_metadata(ts: TrialSet) -> dict[str, str]:
+    """The parquet file metadata of a trials table: configs, objects and candidates."""
+    return {PARQUET_TRIALSET_KEY: _metadata_json(ts)}
 
 
 def read_trialset(path: str | Path) -> TrialSet:
@@ -321,6 +342,10 @@ __all__ = [
     "missing_note",
     "read_trialset",
     "refuse_damaged",
+    "table_target",
+    "trialset_metadata",
+    "with_missing_rows",
     "without_trials",
+    "write_frame",
     "write_trialset",
 ]

@@ -12,54 +12,20 @@ from pathlib import Path
 
 import polars as pl
 
-from comgrasp.dataset.legacy_files import is_legacy_csv, read_legacy_csv
-from comgrasp.dataset.legacy_log import legacy_trials_table
-from comgrasp.dataset.load import recorded_trialset
-from comgrasp.dataset.session import open_sessions
+from comgrasp.dataset.load import load
 from comgrasp.dataset.trialset import (
-    TABLE_SUFFIXES,
     UNIT_RENAMES,
-    damaged_rows,
-    read_trialset,
-    refuse_damaged,
+    table_target,
+    trialset_metadata,
+    with_missing_rows,
+    write_frame,
 )
-from comgrasp.errors import NO_SUCH_PATH, DamagedTrial, ImportDataError
 
 
 def tidy_trials(table: pl.DataFrame) -> pl.DataFrame:
     """Rename the columns whose names lack their unit (``grasp_offset`` -> ``grasp_offset_m``)."""
     renames = {old: new for old, new in UNIT_RENAMES.items() if old in table.columns and new != old}
     return table.rename(renames) if renames else table
-
-
-def collect_trials(paths: Iterable[str | Path], *, allow_damaged: bool = False) -> pl.DataFrame:
-    """Every trial of every PATH in one table (sessions keep aborted trials).
-
-    Trials whose file is missing or damaged raise
-    :class:`~comgrasp.errors.DamagedSessionError` unless ``allow_damaged``; then each is one
-    row with status ``damaged`` and the reason in ``detail`` (no metric: NaN)."""
-    frames: list[pl.DataFrame] = []
-    missing: list[DamagedTrial] = []
-    for item in paths:
-        p = Path(item)
-        if not p.exists():
-            raise ImportDataError(NO_SUCH_PATH, path=p)
-        if is_legacy_csv(p):
-            frames.append(legacy_trials_table(read_legacy_csv(p)))
-        elif p.is_file() and p.suffix.lower() in TABLE_SUFFIXES:
-            table = read_trialset(p)
-            frames.append(table.trials)
-            missing.extend(table.missing)
-        else:
-            ts = recorded_trialset(open_sessions([p]), allow_damaged=True)
-            frames.append(ts.trials)
-            missing.extend(ts.missing)
-    if not frames:
-        raise ImportDataError("no input path given")
-    refuse_damaged(missing, allow_damaged=allow_damaged)
-    if missing:
-        frames.append(damaged_rows(missing))
-    return pl.concat(frames, how="diagonal_relaxed")
 
 
 def write_tidy_trials(
@@ -69,20 +35,19 @@ def write_tidy_trials(
     units: bool = True,
     allow_damaged: bool = False,
 ) -> pl.DataFrame:
-    """Write the trials of PATHs to ``out`` (.parquet or .csv by suffix); returns the table."""
-    target = Path(out)
-    suffix = target.suffix.lower()
-    if suffix not in TABLE_SUFFIXES:
-        raise ImportDataError("output must end in .parquet or .csv", path=target)
-    table = collect_trials(paths, allow_damaged=allow_damaged)
+    """Write the trials of PATHs to ``out`` (.parquet or .csv by suffix; a parquet file carries
+    the configs, objects and candidates as every trials table does); returns the table.
+
+    Trials whose file is missing or damaged raise
+    :class:`~comgrasp.errors.DamagedSessionError` unless ``allow_damaged``; then each is one
+    row with status ``damaged`` and the reason in ``detail`` (no metric: NaN)."""
+    target = table_target(out)
+    ts = load(paths, allow_damaged=allow_damaged, checked=False)
+    table = with_missing_rows(ts)
     if units:
         table = tidy_trials(table)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    if suffix == ".parquet":
-        table.write_parquet(target, compression="zstd", statistics=True)
-    else:
-        table.write_csv(target)
+    write_frame(table, target, metadata=trialset_metadata(ts))
     return table
 
 
-__all__ = ["collect_trials", "tidy_trials", "write_tidy_trials"]
+__all__ = ["tidy_trials", "write_tidy_trials"]

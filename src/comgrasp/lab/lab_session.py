@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 
-from comgrasp import __version__
 from comgrasp.analysis.perception.params import PerceptionParams
 from comgrasp.analysis.perception.scene import (
     build_database,
@@ -36,7 +35,8 @@ from comgrasp.analysis.perception.scene import (
 from comgrasp.catalog import ObjectSpec
 from comgrasp.catalog.spec import stl_bytes
 from comgrasp.dataset.qlearning_params import QLearningParams
-from comgrasp.dataset.reward import RewardConstants
+from comgrasp.dataset.reward_constants import RewardConstants
+from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.dataset.stability_params import StabilityParams
 from comgrasp.dataset.tf_buffer import TfBuffer
 from comgrasp.grasping.candidates import candidate_matrix
@@ -115,28 +115,18 @@ def _knowledge(spec: ObjectSpec, settings: ProtocolSettings) -> ObjectKnowledge:
     )
 
 
-def session_config(config: LabConfig, settings: ProtocolSettings) -> dict[str, Any]:
+def lab_config_record(config: LabConfig, settings: ProtocolSettings) -> dict[str, Any]:
     """The ``comgrasp.config`` of a lab session: the constants, the seed, the lab's settings."""
     s = config.session
-    return {
-        "source": "xarm",
-        "software_version": __version__,
-        "seed": s.seed,
+    about = {
         "object_id": settings.object_id,
         "strategy": s.strategy,
         "trials": s.trials,
         "validate": s.validate,
         "episodes": s.episodes,
         "policy": dataclasses.asdict(settings.policy),
-        "qlearning": {
-            "alpha": settings.qlearning.alpha,
-            "gamma": settings.qlearning.gamma,
-            "q_init": settings.qlearning.q_init,
-            "bootstrap": settings.qlearning.bootstrap,
-            "n_actions": settings.qlearning.n_actions,
-        },
-        "reward": settings.reward.to_dict(),
-        "stability": settings.stability.to_dict(),
+    }
+    lab = {
         "perception": {
             "params": settings.perception.to_dict(),
             "order": "pruned",
@@ -145,6 +135,8 @@ def session_config(config: LabConfig, settings: ProtocolSettings) -> dict[str, A
         },
         "lab": config.as_dict(),
     }
+    constants = SessionConfig(s.seed, settings.stability, settings.reward, settings.qlearning)
+    return constants.record("xarm", about=about, sources=lab)
 
 
 def object_info(spec: ObjectSpec, catalog_entry: dict[str, Any]) -> dict[str, Any]:
@@ -263,7 +255,7 @@ def run_lab_session(
         stopped_by = "done"
         recorder = SessionRecorder(
             out,
-            config=session_config(config, settings),
+            config=lab_config_record(config, settings),
             object_info=object_info(spec, lab_object_record(config, spec)),
             calibration=calibration,
             session_info={"source": "xarm", "created_ns": time.time_ns()},
@@ -387,9 +379,9 @@ __all__ = [
     "ArmFault",
     "LabResult",
     "PlannedTrial",
+    "lab_config_record",
     "object_info",
     "plan_lab_session",
     "run_lab_session",
-    "session_config",
     "stop_on_interrupt",
 ]

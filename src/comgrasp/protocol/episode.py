@@ -36,10 +36,11 @@ from comgrasp.analysis.stability.measure import (
     StabilityResult,
     measure_stability,
 )
-from comgrasp.analysis.statistics.stats import summarize
+from comgrasp.analysis.statistics.stats import summarize_table
 from comgrasp.dataset.flags import FLAG_NOT_EXECUTED
 from comgrasp.dataset.qlearning_params import QLearningParams
-from comgrasp.dataset.reward import RewardConstants, compute_reward
+from comgrasp.dataset.reward import compute_reward
+from comgrasp.dataset.reward_constants import RewardConstants
 from comgrasp.dataset.stability_params import FLOOR_FRAME_BASE, StabilityParams, stability_rng
 from comgrasp.dataset.tf_buffer import TfBuffer
 from comgrasp.errors import ComgraspError
@@ -215,10 +216,10 @@ def select_best(strategy: str, logs: Sequence[TrialLog]) -> Any:
         }
     )
     by: Literal["action", "cell"] = "cell" if strategy == wk.STRATEGY_GRID else "action"
-    return summarize(table, by=by, phase=wk.PHASE_TRAIN).best
+    return summarize_table(table, by=by, phase=wk.PHASE_TRAIN).best
 
 
-def outcome_of(
+def outcome_record(
     episode: int,
     trial: int,
     action: int,
@@ -479,7 +480,9 @@ class EpisodeProtocol:
                 math.nan, math.nan, is_valid=False, constants=cfg.reward
             )
             q_before, q_after = self.q_table.update(state, slot, reward)
-            outcome = outcome_of(episode, trial, index, None, regime, reward, (q_before, q_after))
+            outcome = outcome_record(
+                episode, trial, index, None, regime, reward, (q_before, q_after)
+            )
             end = start + NOT_EXECUTED_NS
             rec.log_outcome(outcome, stamp_ns=end)
         else:
@@ -628,7 +631,9 @@ class EpisodeProtocol:
             min_lift_points=cfg.stability.min_lift_points,
         )
         q_before, q_after = self.q_table.update(state, slot, reward)
-        outcome = outcome_of(episode, trial, index, metrics, regime, reward, (q_before, q_after))
+        outcome = outcome_record(
+            episode, trial, index, metrics, regime, reward, (q_before, q_after)
+        )
         rec.log_outcome(outcome, stamp_ns=done.end_ns)
         return outcome, done.end_ns
 
@@ -646,7 +651,7 @@ __all__ = [
     "check_pose_source",
     "check_strategy",
     "object_frame_grasp",
-    "outcome_of",
+    "outcome_record",
     "select_best",
     "state_key",
 ]

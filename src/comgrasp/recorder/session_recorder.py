@@ -36,7 +36,6 @@ from comgrasp.recorder.writer import (
     OpenTrialCmd,
 )
 from comgrasp.records import (
-    OUTCOME_SUMMARY_FIELDS,
     ActionRecord,
     GraspCandidate,
     OutcomeRecord,
@@ -51,6 +50,7 @@ from comgrasp.storage.fingerprint import (
 )
 from comgrasp.storage.metadata_yaml import custom_data
 from comgrasp.storage.session_dir import open_for_recording
+from comgrasp.trial_row import trial_row
 
 P = ParamSpec("P")
 R = TypeVar("R")
@@ -553,9 +553,10 @@ class SessionRecorder:
         """The ``comgrasp.trial`` record: the trials-table row of this file."""
         object_id = self._object_info.get("object_id", self._config.get("object_id"))
         strategy = self._config.get("strategy")
+        candidates: Sequence[GraspCandidate] = ()
         if self._candidates is not None:
-            object_id, strategy = self._candidates[0], self._candidates[1]
-        row: dict[str, Any] = {
+            object_id, strategy, candidates = self._candidates
+        ids = {
             "session": self._name,
             "episode": self._trial_episode,
             "trial": trial,
@@ -568,33 +569,7 @@ class SessionRecorder:
             "object_id": object_id,
             "strategy": strategy,
         }
-        action = self._action
-        row.update(
-            state_key=action.state_key if action else None,
-            action=action.action if action else None,
-            epsilon=action.epsilon if action else None,
-            explored=action.explored if action else None,
-            q_values=list(action.q_values) if action else None,
-        )
-        out = self._outcome
-        row.update({name: getattr(out, name) if out else None for name in OUTCOME_SUMMARY_FIELDS})
-        chosen = None
-        index = out.action if out else (action.action if action else None)
-        if self._candidates is not None and index is not None:
-            cands = self._candidates[2]
-            chosen = cands[index] if 0 <= index < len(cands) else None
-        row.update(
-            candidate_index=chosen.index if chosen else None,
-            grasp_offset=chosen.offset_m if chosen else None,
-            cell_i=chosen.cell_i if chosen else None,
-            cell_j=chosen.cell_j if chosen else None,
-            nx=chosen.nx if chosen else None,
-            ny=chosen.ny if chosen else None,
-            yaw_rad=chosen.yaw_rad if chosen else None,
-            is_valid=chosen.is_valid if chosen else None,
-            invalid_reason=chosen.invalid_reason if chosen else None,
-        )
-        return row
+        return trial_row(ids, action=self._action, outcome=self._outcome, candidates=candidates)
 
     @_guarded
     def log_cloud(

@@ -73,7 +73,7 @@ def _rename_no_replace(source: Path, target: Path) -> None:
     source.unlink()
 
 
-class TrialFile:
+class TrialFileWriter:
     """One trial's MCAP file, written as ``.partial`` and renamed once finished and fsync'd."""
 
     def __init__(
@@ -318,7 +318,7 @@ class BackgroundWriter:
         self._static_tf: list[_Stored] = []
         self._latched: dict[str, _Stored] = {}
         self._pending: list[_Stored] = []
-        self._file: TrialFile | None = None
+        self._file: TrialFileWriter | None = None
         self.error: BaseException | None = None
         self.trials_written = 0
         self._queue: queue.Queue[Command] = queue.Queue(maxsize=queue_size)
@@ -464,7 +464,7 @@ class BackgroundWriter:
             self._flush_due()  # a steady stream is flushed too, not only an idle one
 
     @staticmethod
-    def _write(file: TrialFile, item: _Stored) -> None:
+    def _write(file: TrialFileWriter, item: _Stored) -> None:
         file.write(
             item.topic,
             item.typename,
@@ -479,7 +479,7 @@ class BackgroundWriter:
             msg = "a trial file is already open"
             raise RecorderError(msg)
         final = self.work_dir / trial_file_name(trial)
-        self._file = TrialFile(
+        self._file = TrialFileWriter(
             final,
             compression=self._compression,
             chunk_size=self._chunk_size,

@@ -39,7 +39,11 @@ from comgrasp.analysis.learning.basin import (
 )
 from comgrasp.analysis.learning.q_history import max_logged_q_difference, q_curves
 from comgrasp.analysis.pipeline import load_trials
-from comgrasp.analysis.statistics.stats import Summary, executed, summarize
+from comgrasp.analysis.statistics.stats import (
+    Summary,
+    executed,
+    summarize_table,
+)
 from comgrasp.dataset.trialset import TrialSet, missing_note
 from comgrasp.errors import ReplayError
 from comgrasp.progress_types import LabelDoneTotalProgress
@@ -563,16 +567,16 @@ def build_report(
     if major.height:
         sess = sorted(set(major["session"].to_list()))
         cands = _candidates_of(ts, sess)
-        summaries["major"] = summarize(major, by="action", phase="train", candidates=cands)
-        val = summarize(major, by="action", phase="validate")
+        summaries["major"] = summarize_table(major, by="action", phase="train", candidates=cands)
+        val = summarize_table(major, by="action", phase="validate")
         table = tabs.per_action_table(summaries["major"], val)
         ties = _ties_text(summaries["major"], "Actions")
         sections.append(Section("Major axis: per-action summary", (table, ties)))
     if grid.height:
         sess = sorted(set(grid["session"].to_list()))
         cands = _candidates_of(ts, sess)
-        summaries["grid"] = summarize(grid, by="cell", phase="train", candidates=cands)
-        val = summarize(grid, by="cell", phase="validate")
+        summaries["grid"] = summarize_table(grid, by="cell", phase="train", candidates=cands)
+        val = summarize_table(grid, by="cell", phase="validate")
         t52 = tabs.grid_table(summaries["grid"])
         t53 = tabs.grid_table(val, validation_of=summaries["grid"])
         ties = _ties_text(summaries["grid"], "Cells")

@@ -19,7 +19,6 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
-from comgrasp import __version__
 from comgrasp import wellknown as wk
 from comgrasp.analysis.perception.params import PerceptionParams
 from comgrasp.analysis.perception.scene import (
@@ -30,7 +29,8 @@ from comgrasp.analysis.perception.scene import (
 )
 from comgrasp.catalog import Catalog, object_record
 from comgrasp.dataset.qlearning_params import QLearningParams
-from comgrasp.dataset.reward import RewardConstants
+from comgrasp.dataset.reward_constants import RewardConstants
+from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.dataset.stability_params import StabilityParams
 from comgrasp.grasping.geometry import principal_axes
 from comgrasp.grasping.knowledge import ObjectGrasps
@@ -209,10 +209,7 @@ class TwinConfig:
 
     def to_config(self) -> dict[str, Any]:
         """The session config (``comgrasp.config``): every constant and the seed."""
-        return {
-            "source": "twin",
-            "software_version": __version__,
-            "seed": self.seed,
+        about = {
             "object_id": self.object_id,
             "strategy": self.strategy,
             "trials": self.trials,
@@ -222,15 +219,8 @@ class TwinConfig:
             "placement_jitter_m": self.placement_jitter_m,
             "placement_jitter_deg": self.placement_jitter_deg,
             "policy": self._policy_config(),
-            "qlearning": {
-                "alpha": self.qlearning.alpha,
-                "gamma": self.qlearning.gamma,
-                "q_init": self.qlearning.q_init,
-                "bootstrap": self.qlearning.bootstrap,
-                "n_actions": self.qlearning.n_actions,
-            },
-            "reward": self.reward.to_dict(),
-            "stability": self.stability.to_dict(),
+        }
+        twin = {
             "twin": {
                 "physics": self.physics.as_dict(),
                 "in_hand_camera": {"model": "D415", "resolution": list(self.in_hand_resolution)},
@@ -256,6 +246,8 @@ class TwinConfig:
             # written only where not the seed's, so the seed's configs keep their bytes
             **({} if self.state_yaw_bins == YAW_BINS_FLOOR else {"state_yaw_bins": "centred"}),
         }
+        constants = SessionConfig(self.seed, self.stability, self.reward, self.qlearning)
+        return constants.record("twin", about=about, sources=twin)
 
     def _policy_config(self) -> dict[str, Any]:
         """The config's ``policy``: the epsilon schedule, plus the name and parameters of

@@ -34,7 +34,7 @@ from comgrasp.analysis.com.estimate import (
     truth_axis_offset,
 )
 from comgrasp.analysis.com.model import G_MPS2, TWIN_FRICTION_TORQUE_NM, PivotParams, classify
-from comgrasp.analysis.statistics.stats import summarize
+from comgrasp.analysis.statistics.stats import summarize_table
 from comgrasp.dataset.load import recorded_trialset
 from comgrasp.dataset.session import open_sessions
 from comgrasp.dataset.trialset import TrialSet
@@ -268,7 +268,7 @@ def astar_rows(paths: Sequence[str | Path]) -> pl.DataFrame:
         train = trials.filter(pl.col("phase").fill_null("train") == "train")
         if train.is_empty() or "grid" not in set(train["strategy"].to_list()):
             continue
-        best = summarize(train, by="cell", phase="train").best
+        best = summarize_table(train, by="cell", phase="train").best
         cells = (
             train.filter(pl.col("is_valid"))
             .group_by("cell_i", "cell_j")

@@ -21,7 +21,7 @@ import numpy as np
 import polars as pl
 
 from comgrasp.analysis.com.estimate import com_from_trials
-from comgrasp.analysis.statistics.stats import summarize
+from comgrasp.analysis.statistics.stats import summarize_table
 from comgrasp.dataset.load import load
 from comgrasp.dataset.trialset import has_outcome
 
@@ -116,7 +116,7 @@ def analyse(path: Path, object_id: str, seed: int, policy: str) -> SessionOutcom
     bests: list[Any] = []
     alone: list[bool] = []
     for t in range(1, train.height + 1):
-        stats = summarize(train.head(t), by="action", phase="train")
+        stats = summarize_table(train.head(t), by="action", phase="train")
         bests.append(stats.best)
         alone.append(not stats.indistinguishable)
     final = None if not bests or bests[-1] is None else int(bests[-1])

@@ -30,8 +30,8 @@ def turned_errors(
     the error on the turned trials, and how many of them it left unmeasured."""
     from comgrasp.analysis.stability.replay import (
         TrialTask,
+        replay_config,
         replay_trial_file,
-        session_params,
         session_seed,
     )
     from comgrasp.dataset.session import open_session
@@ -53,7 +53,7 @@ def turned_errors(
         lost = 0
         for session, truth, where in tasks:
             file, trial, episode = where.split("|")
-            params = session_params(session, list(setting))
+            params = replay_config(session, list(setting)).stability
             task = TrialTask(file, int(trial), int(episode), session_seed(session), params)
             got = replay_trial_file(task).result.delta_theta_deg
             if math.isfinite(got):  # dtheta's truth is -pitch_true_deg (sim.accuracy)

@@ -14,9 +14,10 @@ from typing import Any, Final
 
 from comgrasp import wellknown as wk
 from comgrasp.errors import SessionError
-from comgrasp.msgs.convert import candidates_of
-from comgrasp.records import OUTCOME_SUMMARY_FIELDS, GraspCandidate
+from comgrasp.msgs.convert import action_of, candidates_of, outcome_of
+from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord
 from comgrasp.storage.trial_file import TrialFile
+from comgrasp.trial_row import trial_row
 
 #: Other names a trial record may use for a column (first match wins).
 _ALIASES: Final[dict[str, tuple[str, ...]]] = {
@@ -85,51 +86,30 @@ def row_from_record(record: Mapping[str, Any], columns: Iterable[str]) -> dict[s
 
 def row_from_messages(tf: TrialFile) -> dict[str, Any]:
     """A trial row rebuilt from the small messages of a file that has no trial record."""
-    row: dict[str, Any] = {}
+    ids: dict[str, Any] = {}
     candidates: list[GraspCandidate] = []
+    action: ActionRecord | None = None
+    outcome: OutcomeRecord | None = None
     topics = [wk.TOPIC_TRIAL_EVENT, wk.TOPIC_ACTION, wk.TOPIC_OUTCOME, wk.TOPIC_CANDIDATES]
     try:
         for topic, stamp, msg in tf.decoded(topics):
             m: Any = msg
             if topic == wk.TOPIC_TRIAL_EVENT:
                 if m.event == wk.EVENT_TRIAL_BEGIN:
-                    row.update(episode=m.episode, trial=m.trial, phase=m.phase, start_ns=stamp)
+                    ids.update(episode=m.episode, trial=m.trial, phase=m.phase, start_ns=stamp)
                 elif m.event in (wk.EVENT_TRIAL_END, wk.EVENT_TRIAL_ABORTED):
-                    row["end_ns"] = stamp
-                    row["detail"] = m.detail
+                    ids.update(end_ns=stamp, detail=m.detail)
             elif topic == wk.TOPIC_CANDIDATES:
                 candidates = candidates_of(m)
-                row.update(object_id=m.object_id, strategy=m.strategy)
+                ids.update(object_id=m.object_id, strategy=m.strategy)
             elif topic == wk.TOPIC_ACTION:
-                row.update(
-                    episode=m.episode,
-                    trial=m.trial,
-                    phase=m.phase,
-                    state_key=m.state_key,
-                    action=m.action,
-                    epsilon=m.epsilon,
-                    explored=m.explored,
-                )
+                action = action_of(m)
+                ids.update(episode=action.episode, trial=action.trial, phase=action.phase)
             elif topic == wk.TOPIC_OUTCOME:
-                for name in OUTCOME_SUMMARY_FIELDS:
-                    row[name] = getattr(m, name)
+                outcome = outcome_of(m)
     except SessionError as err:
         tf.problems.append(str(err))
-    action = row.get("action")
-    chosen = next((c for c in candidates if action is not None and c.index == action), None)
-    if chosen is None and action is not None and 0 <= int(action) < len(candidates):
-        chosen = candidates[int(action)]
-    if chosen is not None:
-        row.update(
-            grasp_offset=chosen.offset_m,
-            cell_i=chosen.cell_i,
-            cell_j=chosen.cell_j,
-            nx=chosen.nx,
-            ny=chosen.ny,
-            is_valid=chosen.is_valid,
-            invalid_reason=chosen.invalid_reason,
-        )
-    return row
+    return trial_row(ids, action=action, outcome=outcome, candidates=candidates)
 
 
 __all__ = ["decode_record_map", "extra_of", "row_from_messages", "row_from_record"]

@@ -1,7 +1,7 @@
 """Learning replay over trial tables and the reward-shaping / learning-rate ablation.
 
 The replay is off-policy: the logged action sequence is fixed, only rewards (other reward
-constants) and Q values (other alpha, gamma) change. :func:`replay_learning` runs the scalar
+constants) and Q values (other alpha, gamma) change. :func:`replay_table` runs the scalar
 :class:`~comgrasp.analysis.learning.qlearning.QTable` path (the one the online loop uses);
 :func:`sweep_sequence` runs every configuration at once as numpy vectors over configurations
 with the same operations in the same order, so the baseline's Q values match bit for bit.
@@ -29,14 +29,16 @@ from comgrasp.analysis.learning.sweep_grammar import parse_sweep, parse_values
 from comgrasp.analysis.statistics.stats import Key
 from comgrasp.dataset.qlearning_params import QLearningParams
 from comgrasp.dataset.reward import (
-    MIN_LIFT_POINTS,
-    RewardConstants,
     classify_arrays,
     compute_rewards,
-    field_names,
     reward_arrays,
 )
+from comgrasp.dataset.reward_constants import (
+    RewardConstants,
+    field_names,
+)
 from comgrasp.dataset.session_config import SessionConfig
+from comgrasp.dataset.stability_params import MIN_LIFT_POINTS
 from comgrasp.dataset.trialset import TrialSet, has_outcome
 from comgrasp.errors import ReplayError
 from comgrasp.grasping.state_keys import GRID_ACTION_SLOT
@@ -243,7 +245,7 @@ def replay_sequence(
     return LearningReplay(seq, result, seq.choices[k], float(values[k]))
 
 
-def replay_learning(
+def replay_table(
     trials: pl.DataFrame,
     *,
     params: QLearningParams | None = None,
@@ -708,21 +710,6 @@ def _run_distributed(
     return [r for r in results if r is not None]
 
 
-def session_config(config: Mapping[str, Any] | None, session: str = "session") -> SessionConfig:
-    """The session's config object (:class:`SessionConfig`: one reading rule)."""
-    return SessionConfig.from_mapping(config, source=f"session {session}")
-
-
-def session_constants(config: Mapping[str, Any] | None) -> RewardConstants:
-    """The reward constants a session logged (config ``reward``), else the seed's."""
-    return session_config(config).reward
-
-
-def session_params(config: Mapping[str, Any] | None) -> QLearningParams:
-    """The Q-learning settings a session logged (config ``qlearning``), else the seed's."""
-    return session_config(config).qlearning
-
-
 def _parse_overrides(sets: Mapping[str, float] | None) -> dict[str, float]:
     out = dict(sets or {})
     unknown = sorted(set(out) - set(field_names()))
@@ -749,7 +736,9 @@ def replay_trialset(
     overrides = _parse_overrides(sets)
     out: list[LearningReplay] = []
     for seq in sequences_from_trials(trial_set.trials, candidates=trial_set.candidates):
-        cfg = session_config(trial_set.configs.get(seq.session), seq.session)
+        cfg = SessionConfig.from_mapping(
+            trial_set.configs.get(seq.session), source=f"session {seq.session}"
+        )
         base = cfg.qlearning
         try:
             params = replace(
@@ -786,7 +775,8 @@ def ablate_trialset(
     names = trial_set.trials.get_column("session").unique(maintain_order=True).to_list()
     frames: list[pl.DataFrame] = []
     for name in names:
-        cfg = session_config(trial_set.configs.get(name), name)
+        source = f"session {name}"
+        cfg = SessionConfig.from_mapping(trial_set.configs.get(name), source=source)
         part = trial_set.trials.filter(pl.col("session") == name)
         refs: dict[str, SessionSequence] | None = None
         ref_mlp: int | None = None
@@ -795,7 +785,9 @@ def ablate_trialset(
         if baseline is None and online is not None:
             logged = {name: sequence_from_trials(online, candidates=trial_set.candidates)}
         if baseline is not None:
-            ref_cfg = session_config(baseline.configs.get(name), name)
+            ref_cfg = SessionConfig.from_mapping(
+                baseline.configs.get(name), source=f"session {name}"
+            )
             ref_trials = baseline.trials.filter(pl.col("session") == name)
             refs = {name: sequence_from_trials(ref_trials, candidates=baseline.candidates)}
             ref_mlp = ref_cfg.min_lift_points
@@ -841,15 +833,12 @@ __all__ = [
     "online_trials",
     "parse_sweep",
     "parse_values",
-    "replay_learning",
     "replay_sequence",
+    "replay_table",
     "replay_trialset",
     "run_ablation",
     "sequence_from_trials",
     "sequence_rewards",
     "sequences_from_trials",
-    "session_config",
-    "session_constants",
-    "session_params",
     "sweep_sequence",
 ]

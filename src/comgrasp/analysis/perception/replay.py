@@ -352,23 +352,8 @@ def replay_perception(
     )
 
 
-def write_table(table: pl.DataFrame, out: str | Path) -> Path:
-    """Write ``table`` as parquet (``.parquet``) or CSV (``.csv``)."""
-    path = Path(out)
-    suffix = path.suffix.lower()
-    if suffix not in (".parquet", ".csv"):
-        raise ReplayError(f"--out {path}: use a .parquet or .csv file")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if suffix == ".parquet":
-        table.write_parquet(path)
-    else:
-        table.write_csv(path)
-    return path
-
-
 __all__ = [
     "PerceptionReplay",
     "meshes_from_folder",
     "replay_perception",
-    "write_table",
 ]

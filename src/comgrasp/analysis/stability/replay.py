@@ -108,7 +108,7 @@ class TrialTask:
     executed: bool = True
 
 
-def open_trial_file(path: str) -> TrialSource:
+def open_trial_source(path: str) -> TrialSource:
     """Open one trial file as a one-trial session (the default opener of every task)."""
     from comgrasp.dataset.session import open_session
 
@@ -231,7 +231,7 @@ def measure_trial(source: TrialSource, task: TrialTask) -> StabilityResult:
 
 
 def replay_trial_file(
-    task: TrialTask, opener: Callable[[str], TrialSource] = open_trial_file
+    task: TrialTask, opener: Callable[[str], TrialSource] = open_trial_source
 ) -> TaskResult:
     """Task body: open the trial's file, measure it; never raises for a bad file, but says
     what was wrong with it (the reader's error, or the problems of a salvaged file)."""
@@ -267,18 +267,13 @@ def replay_trial_file(
 # Driver --------------------------------------------------------------------------------------
 
 
-def session_config(
+def replay_config(
     session: SessionLike, stability: Sequence[str] = (), reward: Sequence[str] = ()
 ) -> SessionConfig:
     """The session's config with ``NAME=VALUE`` stability and reward overrides applied."""
     source = str(session.path)
     cfg = SessionConfig.from_mapping(session.config, source=source)
     return cfg.with_overrides(stability=stability, reward=reward, source=source)
-
-
-def session_params(session: SessionLike, overrides: Sequence[str] = ()) -> StabilityParams:
-    """The session's recorded stability parameters with ``NAME=VALUE`` overrides applied."""
-    return session_config(session, overrides).stability
 
 
 def session_seed(session: SessionLike) -> int:
@@ -483,7 +478,7 @@ def replay_sessions(
     workers: int = 1,
     scheduler: str | None = None,
     progress: Callable[[int, int], None] | None = None,
-    opener: Callable[[str], TrialSource] = open_trial_file,
+    opener: Callable[[str], TrialSource] = open_trial_source,
     cache: MeasureCache | None = None,
     warn: Callable[[str], None] | None = None,
     skip: Collection[str] = (),
@@ -507,7 +502,7 @@ def replay_sessions(
         msg = f"--workers must be >= 1, got {workers}"
         raise ReplayError(msg)
     if configs is None:
-        configs = [session_config(s, stability, reward) for s in sessions]
+        configs = [replay_config(s, stability, reward) for s in sessions]
     all_tasks: list[TrialTask] = []
     per_session: list[list[TrialTask]] = []
     seen: set[str] = set()
@@ -584,21 +579,6 @@ def remeasure_table(
     )
 
 
-def write_table(table: pl.DataFrame, out: str | Path) -> Path:
-    """Write a replay table as .parquet or .csv by suffix, with deterministic bytes."""
-    target = Path(out)
-    suffix = target.suffix.lower()
-    if suffix not in (".parquet", ".csv"):
-        msg = f"{target}: output must end in .parquet or .csv"
-        raise ReplayError(msg)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    if suffix == ".parquet":
-        table.write_parquet(target, compression="zstd", statistics=True)
-    else:
-        table.write_csv(target, float_precision=None)
-    return target
-
-
 def summary(table: pl.DataFrame) -> dict[str, Any]:
     """Counts the CLI prints: trials, measured, flagged by reason, max |diff| to online."""
     flags = table.filter(pl.col("flag") != "")["flag"].value_counts(sort=True)
@@ -621,14 +601,12 @@ __all__ = [
     "TrialSource",
     "TrialTask",
     "measure_trial",
-    "open_trial_file",
+    "open_trial_source",
     "remeasure_table",
+    "replay_config",
     "replay_sessions",
     "replay_trial_file",
     "replayed_trials",
-    "session_config",
-    "session_params",
     "session_seed",
     "summary",
-    "write_table",
 ]

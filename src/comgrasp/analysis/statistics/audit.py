@@ -17,7 +17,13 @@ from typing import Any, Final
 import numpy as np
 import polars as pl
 
-from comgrasp.dataset.reward import CODE_STABLE, REGIMES, RewardConstants, compute_rewards
+from comgrasp.dataset.reward import (
+    CODE_STABLE,
+    REGIMES,
+    compute_rewards,
+)
+from comgrasp.dataset.reward_constants import RewardConstants
+from comgrasp.dataset.schema import SCHEMA
 from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.dataset.trialset import has_outcome
 
@@ -30,18 +36,13 @@ REASON_REWARD: Final = "reward"
 REASON_SUCCESS: Final = "success"
 
 #: Columns of :attr:`AuditResult.trials`.
+#: Trials-table columns an audit row repeats: typed as the trials schema types them.
+_TRIAL_COLUMNS: Final = (
+    "session", "episode", "trial", "phase", "action", "cell_i", "cell_j", "theta_deg", "z_m",
+    "n_lift", "is_valid",
+)  # fmt: skip
 AUDIT_SCHEMA: Final[dict[str, pl.DataType]] = {
-    "session": pl.String(),
-    "episode": pl.Int64(),
-    "trial": pl.Int64(),
-    "phase": pl.String(),
-    "action": pl.Int64(),
-    "cell_i": pl.Int64(),
-    "cell_j": pl.Int64(),
-    "theta_deg": pl.Float64(),
-    "z_m": pl.Float64(),
-    "n_lift": pl.Float64(),
-    "is_valid": pl.Boolean(),
+    **{name: SCHEMA[name]() for name in _TRIAL_COLUMNS},
     "logged_reward": pl.Float64(),
     "recomputed_reward": pl.Float64(),
     "reward_diff": pl.Float64(),
@@ -50,7 +51,7 @@ AUDIT_SCHEMA: Final[dict[str, pl.DataType]] = {
     "recomputed_regime": pl.String(),
     "flagged": pl.Boolean(),
     "reasons": pl.String(),
-    "file": pl.String(),
+    "file": SCHEMA["file"](),
 }
 
 
@@ -167,7 +168,7 @@ def audit_trials(
                     "cell_j": _col(df, "cell_j", pl.Int64()),
                     "theta_deg": theta,
                     "z_m": z,
-                    "n_lift": n_lift,
+                    "n_lift": _col(df, "n_lift", pl.Int64()),
                     "is_valid": valid,
                     "logged_reward": logged,
                     "recomputed_reward": rewards,

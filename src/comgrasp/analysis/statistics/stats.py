@@ -334,7 +334,7 @@ def _keys(df: pl.DataFrame, by: By, *, what: str) -> list[Key]:
     return [(int(i), int(j)) for i, j in zip(df["cell_i"], df["cell_j"], strict=True)]
 
 
-def summarize(
+def summarize_table(
     trials: pl.DataFrame,
     *,
     by: By = "action",
@@ -420,6 +420,6 @@ __all__ = [
     "select_best",
     "selection_key",
     "success_flags",
-    "summarize",
+    "summarize_table",
     "wilson_interval",
 ]
