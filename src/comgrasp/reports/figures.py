@@ -9,13 +9,14 @@ the caller. The same arrays give the same bytes with the same matplotlib.
 
 from __future__ import annotations
 
+import functools
 import io
 import itertools
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ParamSpec
 
 import matplotlib as mpl
 import numpy as np
@@ -83,6 +84,22 @@ def png_bytes(fig: Figure) -> FigureBytes:
         fig.savefig(png, format="png", dpi=DPI, metadata={"Software": None})
         fig.savefig(svg, format="svg", metadata={"Date": None, "Creator": None})
     return FigureBytes(png.getvalue(), svg.getvalue())
+
+
+_DrawArgs = ParamSpec("_DrawArgs")
+
+
+def _as_bytes(draw: Callable[_DrawArgs, Figure], name: str) -> Callable[_DrawArgs, FigureBytes]:
+    """``draw`` giving :class:`FigureBytes` in place of the figure: each ``*_figure`` of the
+    report takes its ``draw_*``'s parameters, written once, in the ``draw_*``."""
+
+    @functools.wraps(draw)
+    def figure_bytes(*args: _DrawArgs.args, **kwargs: _DrawArgs.kwargs) -> FigureBytes:
+        return png_bytes(draw(*args, **kwargs))
+
+    figure_bytes.__name__ = figure_bytes.__qualname__ = name
+    figure_bytes.__doc__ = f":func:`{draw.__name__}` as PNG and SVG bytes."
+    return figure_bytes
 
 
 def _legend_outside(ax: Any, **kwargs: Any) -> None:
@@ -244,19 +261,7 @@ def draw_learning_curves(
         return fig
 
 
-def learning_curves_figure(
-    title: str,
-    trials: NDArray[np.int64],
-    phases: Sequence[str],
-    rewards: NDArray[np.float64],
-    q_by_choice: Mapping[str, NDArray[np.float64]],
-    *,
-    invalid: Sequence[bool] | None = None,
-) -> FigureBytes:
-    """:func:`draw_learning_curves` as PNG and SVG bytes."""
-    return png_bytes(
-        draw_learning_curves(title, trials, phases, rewards, q_by_choice, invalid=invalid)
-    )
+learning_curves_figure = _as_bytes(draw_learning_curves, "learning_curves_figure")
 
 
 # -- stability basin and CoM -----------------------------------------------------------------
@@ -367,35 +372,7 @@ def draw_basin(
         return fig
 
 
-def basin_figure(
-    title: str,
-    x_m: NDArray[np.float64],
-    labels: Sequence[str],
-    theta: Sequence[MetricSummary],
-    z: Sequence[MetricSummary],
-    marks: ComMarks,
-    *,
-    xlabel: str = "grasp offset (mm)",
-    x_scale: float = 1000.0,
-    x_span_m: tuple[float, float] | None = None,
-    theta_stab_deg: float = 5.0,
-    z_stab_m: float = 0.005,
-) -> FigureBytes:
-    """:func:`draw_basin` as PNG and SVG bytes."""
-    fig = draw_basin(
-        title,
-        x_m,
-        labels,
-        theta,
-        z,
-        marks,
-        xlabel=xlabel,
-        x_scale=x_scale,
-        x_span_m=x_span_m,
-        theta_stab_deg=theta_stab_deg,
-        z_stab_m=z_stab_m,
-    )
-    return png_bytes(fig)
+basin_figure = _as_bytes(draw_basin, "basin_figure")
 
 
 def com_axis_figure(
@@ -583,27 +560,7 @@ def draw_grid_heatmap(
         return fig
 
 
-def grid_heatmap_figure(
-    title: str,
-    cells: Sequence[GridCell],
-    outline_xy: NDArray[np.float64] | None,
-    *,
-    rim_xy: NDArray[np.float64] | None = None,
-    com_truth_xy: tuple[float, float] | None = None,
-    com_estimate_xy: tuple[float, float] | None = None,
-    units: str = "m",
-) -> FigureBytes:
-    """:func:`draw_grid_heatmap` as PNG and SVG bytes."""
-    fig = draw_grid_heatmap(
-        title,
-        cells,
-        outline_xy,
-        rim_xy=rim_xy,
-        com_truth_xy=com_truth_xy,
-        com_estimate_xy=com_estimate_xy,
-        units=units,
-    )
-    return png_bytes(fig)
+grid_heatmap_figure = _as_bytes(draw_grid_heatmap, "grid_heatmap_figure")
 
 
 # -- ablation --------------------------------------------------------------------------------
@@ -663,15 +620,7 @@ def draw_ablation_heatmap(
         return fig
 
 
-def ablation_heatmap_figure(
-    x_name: str,
-    x_values: Sequence[float],
-    y_name: str,
-    y_values: Sequence[float],
-    share: NDArray[np.float64],
-) -> FigureBytes:
-    """:func:`draw_ablation_heatmap` as PNG and SVG bytes."""
-    return png_bytes(draw_ablation_heatmap(x_name, x_values, y_name, y_values, share))
+ablation_heatmap_figure = _as_bytes(draw_ablation_heatmap, "ablation_heatmap_figure")
 
 
 __all__ = [
