@@ -28,8 +28,6 @@ import numpy as np
 from comgrasp import __version__
 from comgrasp.analysis.perception.params import PerceptionParams
 from comgrasp.analysis.perception.scene import (
-    build_database,
-    mesh_from_stl,
     perceive_scene,
     scene_base_from_camera,
 )
@@ -100,19 +98,8 @@ def _settings(config: LabConfig, spec: ObjectSpec) -> ProtocolSettings:
 
 def _knowledge(spec: ObjectSpec, settings: ProtocolSettings) -> ObjectKnowledge:
     """The object's mesh and a database of it alone (the lab knows what lies on the table)."""
-    meshes = {
-        spec.object_id: stl_bytes(spec.mesh, spec.object_id)
-    }  # the bytes the session attaches
-    database = build_database(
-        {oid: mesh_from_stl(stl, name=oid) for oid, stl in meshes.items()},
-        params=settings.perception,
-        seed=settings.seed,
-    )
-    return ObjectKnowledge(
-        np.asarray(spec.mesh.vertices, dtype=np.float64),
-        np.asarray(spec.mesh.faces, dtype=np.int64),
-        database,
-    )
+    stls = {spec.object_id: stl_bytes(spec.mesh, spec.object_id)}  # the bytes the session attaches
+    return ObjectKnowledge.from_stl_bytes(spec.mesh, stls, settings.perception, settings.seed)
 
 
 def session_config(config: LabConfig, settings: ProtocolSettings) -> dict[str, Any]:

@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Final, Literal
 
 import numpy as np
 import polars as pl
+import trimesh
 from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
@@ -29,6 +30,8 @@ from comgrasp.analysis.perception.scene import (
     SOURCE_GROUND_TRUTH,
     SOURCE_PERCEPTION,
     ScenePerception,
+    build_database,
+    mesh_from_stl,
     perceive_scene,
     scene_base_from_camera,
 )
@@ -137,6 +140,23 @@ class ObjectKnowledge:
     vertices: FloatArray
     faces: NDArray[np.int64]
     database: tuple[ObjectModel, ...]
+
+    @classmethod
+    def from_stl_bytes(
+        cls, mesh: trimesh.Trimesh, stls: Mapping[str, bytes], params: PerceptionParams, seed: int
+    ) -> ObjectKnowledge:
+        """The object's ``mesh`` and the perception database of ``stls`` (id -> STL bytes):
+        built from the bytes the session attaches, so that the replay rebuilds the same one."""
+        database = build_database(
+            {oid: mesh_from_stl(stl, name=oid) for oid, stl in stls.items()},
+            params=params,
+            seed=seed,
+        )
+        return cls(
+            np.asarray(mesh.vertices, dtype=np.float64),
+            np.asarray(mesh.faces, dtype=np.int64),
+            database,
+        )
 
 
 @dataclass(frozen=True)

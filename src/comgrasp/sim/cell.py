@@ -25,8 +25,6 @@ from comgrasp.analysis.perception.params import PerceptionParams
 from comgrasp.analysis.perception.scene import (
     SOURCE_PERCEPTION,
     ScenePerception,
-    build_database,
-    mesh_from_stl,
 )
 from comgrasp.catalog import Catalog, object_record
 from comgrasp.dataset.qlearning_params import QLearningParams
@@ -54,7 +52,8 @@ from comgrasp.robot import kinematics as kin
 from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.camera import grasp_scene_meshes, render_frame
 from comgrasp.sim.objects import ObjectSpec, describe, write_stl
-from comgrasp.sim.physics import GraspExecution, PhysicsParams, execute_grasp
+from comgrasp.sim.physics import GraspExecution, execute_grasp
+from comgrasp.sim.physics_params import PhysicsParams
 from comgrasp.sim.realsense import CameraModel, realsense
 from comgrasp.transforms import invert, matrix_from_tq
 
@@ -526,16 +525,7 @@ def knowledge_of(config: TwinConfig) -> ObjectKnowledge:
     meshes = perception_meshes(
         spec, distractors=config.distractors, catalog=config.object_catalog()
     )
-    database = build_database(
-        {oid: mesh_from_stl(stl, name=oid) for oid, stl in meshes.items()},
-        params=config.perception,
-        seed=config.seed,
-    )
-    return ObjectKnowledge(
-        np.asarray(spec.mesh.vertices, dtype=np.float64),
-        np.asarray(spec.mesh.faces, dtype=np.int64),
-        database,
-    )
+    return ObjectKnowledge.from_stl_bytes(spec.mesh, meshes, config.perception, config.seed)
 
 
 def with_object_friction(config: TwinConfig) -> TwinConfig:
