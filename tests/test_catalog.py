@@ -162,7 +162,8 @@ def test_an_stl_changed_after_add_or_since_a_session_is_named(tmp_path: Path) ->
 
 
 def _grasp(spec, x_m: float, cache: Path | None = None):  # type: ignore[no-untyped-def]
-    from comgrasp.sim.physics import PhysicsParams, execute_grasp
+    from comgrasp.sim.physics import execute_grasp
+    from comgrasp.sim.physics_params import PhysicsParams
 
     grasp = np.eye(4)
     grasp[:3, :3] = rpy_matrix(math.pi, 0.0, math.pi)

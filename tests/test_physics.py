@@ -13,7 +13,8 @@ from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.camera import grasp_scene_meshes, render_frame
 from comgrasp.sim.mjcf import collision_boxes
 from comgrasp.sim.objects import ObjectSpec
-from comgrasp.sim.physics import GraspExecution, PhysicsParams, clear_model_cache, execute_grasp
+from comgrasp.sim.physics import GraspExecution, clear_model_cache, execute_grasp
+from comgrasp.sim.physics_params import PhysicsParams
 from comgrasp.sim.realsense import in_hand_d415
 from comgrasp.transforms import invert, rpy_matrix
 

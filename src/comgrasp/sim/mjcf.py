@@ -19,7 +19,8 @@ import open3d as o3d
 import trimesh
 from numpy.typing import NDArray
 
-from comgrasp.robot.gripper import GripperGeometry
+from comgrasp.catalog.spec import ObjectSpec
+from comgrasp.sim.physics_params import PhysicsParams
 
 FloatArray = NDArray[np.float64]
 
@@ -147,38 +148,27 @@ def _fmt(*values: float) -> str:
 
 
 def scene_xml(
+    spec: ObjectSpec,
+    params: PhysicsParams,
     *,
-    object_name: str,
     boxes: tuple[CollisionBox, ...],
-    mass_kg: float,
-    com_m: FloatArray,
-    inertia_kgm2: FloatArray,
-    gripper: GripperGeometry,
     table_z_m: float,
-    timestep_s: float,
-    friction_sliding: float,
-    friction_torsional: float,
-    friction_rolling: float,
-    table_friction_sliding: float,
-    gripper_force_n: float,
-    finger_damping_ns_per_m: float,
-    contact_condim: int,
-    weld_timeconst_s: float,
-    impratio: float,
-    noslip_iterations: int = 0,
     hulls: tuple[FloatArray, ...] = (),
 ) -> str:
     """MJCF of the grasp scene; object and gripper poses are set at run time (qpos, mocap).
 
-    The object collides as ``boxes``, or as the convex ``hulls`` (vertices, object frame) of
-    :mod:`comgrasp.sim.collision`.
+    The object (``spec``'s mass, CoM and inertia) collides as ``boxes``, or as the convex
+    ``hulls`` (vertices, object frame) of :mod:`comgrasp.sim.collision`; friction, force,
+    solver and gripper come from ``params``, the fingers' damping from its jaw force over its
+    free closing speed.
     """
-    inertia = np.asarray(inertia_kgm2, dtype=np.float64)
+    p = params
+    inertia = np.asarray(spec.inertia_kgm2, dtype=np.float64)
     full = _fmt(
         inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2]
     )
-    pad_friction = _fmt(friction_sliding, friction_torsional, friction_rolling)
-    table_friction = _fmt(table_friction_sliding, friction_torsional, friction_rolling)
+    pad_friction = _fmt(p.friction_sliding, p.friction_torsional, p.friction_rolling)
+    table_friction = _fmt(p.table_friction_sliding, p.friction_torsional, p.friction_rolling)
     object_geoms = "\n".join(
         f'      <geom name="object_box_{n}" type="box" pos="{_fmt(*b.centre_m)}" '
         f'size="{_fmt(*b.half_extents_m)}" friction="{table_friction}" condim="3" '
@@ -198,6 +188,8 @@ def scene_xml(
             for n, v in enumerate(hulls)
         )
         assets = f"  <asset>\n{meshes}\n  </asset>\n"
+    gripper = p.gripper
+    finger_damping_ns_per_m = p.gripper_force_n / p.closing_speed_mps
     palm, finger_left, finger_right = gripper.boxes(gripper.stroke_m)
     half_travel = gripper.stroke_m / 2.0
     fingers = []
@@ -209,22 +201,22 @@ def scene_xml(
             f'range="0 {half_travel!r}" limited="true" damping="{finger_damping_ns_per_m!r}"/>\n'
             f'        <geom name="{box.name}" type="box" size="{_fmt(*box.half_extents_m)}" '
             f'mass="{gripper.finger_mass_kg!r}" friction="{pad_friction}" '
-            f'condim="{contact_condim}" priority="2" rgba="0.2 0.2 0.2 1"/>\n'
+            f'condim="{p.contact_condim}" priority="2" rgba="0.2 0.2 0.2 1"/>\n'
             f"      </body>"
         )
     finger_xml = "\n".join(fingers)
-    force_range = _fmt(-gripper_force_n, gripper_force_n)
-    return f"""<mujoco model="comgrasp_grasp_{object_name}">
+    force_range = _fmt(-p.gripper_force_n, p.gripper_force_n)
+    return f"""<mujoco model="comgrasp_grasp_{spec.object_id}">
   <compiler angle="radian" inertiafromgeom="auto" autolimits="true"/>
-  <option timestep="{timestep_s!r}" gravity="0 0 -9.81" integrator="implicitfast"
-          cone="elliptic" impratio="{impratio!r}" noslip_iterations="{noslip_iterations}"/>
+  <option timestep="{p.timestep_s!r}" gravity="0 0 -9.81" integrator="implicitfast"
+          cone="elliptic" impratio="{p.impratio!r}" noslip_iterations="{p.noslip_iterations}"/>
 {assets}  <worldbody>
     <geom name="table" type="box" pos="0 0 {table_z_m - 0.025!r}" size="1.0 1.0 0.025"
           friction="{table_friction}" condim="3" priority="1" rgba="0.6 0.6 0.6 1"/>
     <body name="tcp_target" mocap="true"/>
     <body name="object">
       <freejoint name="object"/>
-      <inertial pos="{_fmt(*np.asarray(com_m, dtype=np.float64))}" mass="{mass_kg!r}"
+      <inertial pos="{_fmt(*np.asarray(spec.com_m, dtype=np.float64))}" mass="{spec.mass_kg!r}"
                 fullinertia="{full}"/>
 {object_geoms}
     </body>
@@ -241,7 +233,7 @@ def scene_xml(
   </contact>
   <equality>
     <weld name="palm_to_target" body1="palm" body2="tcp_target"
-          solref="{weld_timeconst_s!r} 1"/>
+          solref="{p.weld_timeconst_s!r} 1"/>
     <joint name="fingers_coupled" joint1="finger_left" joint2="finger_right"
            polycoef="0 1 0 0 0"/>
   </equality>

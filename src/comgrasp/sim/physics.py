@@ -9,7 +9,7 @@ force-limited motors. Whether a grasp pitches, slips or drops comes out of the c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -18,10 +18,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from comgrasp.catalog.spec import COLLISION_BOXES
-from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.collision import convex_pieces
 from comgrasp.sim.mjcf import collision_boxes, scene_xml
 from comgrasp.sim.objects import ObjectSpec
+from comgrasp.sim.physics_params import PhysicsParams
 from comgrasp.transforms import invert, matrix_from_quat, quat_from_matrix
 
 FloatArray = NDArray[np.float64]
@@ -29,110 +29,6 @@ FloatArray = NDArray[np.float64]
 _STALL_SPEED_MPS = 2e-3  # finger speed below which the jaws count as stalled
 _STALL_STEPS = 10  # consecutive slow steps that end the closing phase
 _MIN_CLOSE_S = 0.05
-
-
-@dataclass(frozen=True)
-class PhysicsParams:
-    """Every knob of one grasp-and-lift simulation (SI units)."""
-
-    friction_sliding: float = 0.4  # pad/object Coulomb coefficient
-    friction_torsional: float = 0.002  # m, MuJoCo torsional coefficient (patch size)
-    friction_rolling: float = 0.0001  # m
-    table_friction_sliding: float = 0.5
-    gripper_force_n: float = 8.0  # squeezing force of each jaw
-    closing_speed_mps: float = 0.15  # free closing speed of each jaw (sets finger damping)
-    lift_height_m: float = 0.10
-    settle_s: float = 0.05
-    approach_s: float = 0.30
-    close_max_s: float = 0.60
-    lift_s: float = 0.50
-    hold_s: float = 0.40
-    timestep_s: float = 0.002
-    contact_condim: int = 6  # 4: torsional friction; 6: also rolling
-    impratio: float = 10.0  # elliptic-cone friction stiffness (MuJoCo)
-    noslip_iterations: int = 0  # MuJoCo's no-slip solver: removes creep under static friction
-    weld_timeconst_s: float = 0.01  # stiffness of the arm holding the palm on its target
-    voxel_pitch_m: float = 0.0025  # resolution of the object's collision boxes
-    trajectory_hz: float = 20.0  # rate of the returned pose samples (for /tf)
-    gripper: GripperGeometry = field(default_factory=GripperGeometry)
-
-    def __post_init__(self) -> None:
-        positive = {
-            "friction_sliding": self.friction_sliding,
-            "table_friction_sliding": self.table_friction_sliding,
-            "gripper_force_n": self.gripper_force_n,
-            "closing_speed_mps": self.closing_speed_mps,
-            "lift_height_m": self.lift_height_m,
-            "approach_s": self.approach_s,
-            "close_max_s": self.close_max_s,
-            "lift_s": self.lift_s,
-            "timestep_s": self.timestep_s,
-            "impratio": self.impratio,
-            "weld_timeconst_s": self.weld_timeconst_s,
-            "voxel_pitch_m": self.voxel_pitch_m,
-            "trajectory_hz": self.trajectory_hz,
-        }
-        for name, value in positive.items():
-            if not (math.isfinite(value) and value > 0.0):
-                msg = f"PhysicsParams.{name} must be positive and finite, got {value}"
-                raise ValueError(msg)
-        non_negative = {
-            "friction_torsional": self.friction_torsional,
-            "friction_rolling": self.friction_rolling,
-            "settle_s": self.settle_s,
-            "hold_s": self.hold_s,
-        }
-        for name, value in non_negative.items():
-            if not (math.isfinite(value) and value >= 0.0):
-                msg = f"PhysicsParams.{name} must be >= 0 and finite, got {value}"
-                raise ValueError(msg)
-        if self.noslip_iterations < 0:
-            msg = f"PhysicsParams.noslip_iterations must be >= 0, got {self.noslip_iterations}"
-            raise ValueError(msg)
-        if self.contact_condim not in (3, 4, 6):
-            msg = f"PhysicsParams.contact_condim must be 3, 4 or 6, got {self.contact_condim}"
-            raise ValueError(msg)
-        if self.timestep_s > 0.01:
-            msg = f"PhysicsParams.timestep_s above 10 ms makes contacts unstable: {self.timestep_s}"
-            raise ValueError(msg)
-        if self.weld_timeconst_s < 2.0 * self.timestep_s:
-            msg = "PhysicsParams.weld_timeconst_s must be at least twice timestep_s"
-            raise ValueError(msg)
-
-    def as_dict(self) -> dict[str, float | int | dict[str, float | list[float]]]:
-        """Plain dict for the session's config record."""
-        g = self.gripper
-        return {
-            "friction_sliding": self.friction_sliding,
-            "friction_torsional": self.friction_torsional,
-            "friction_rolling": self.friction_rolling,
-            "table_friction_sliding": self.table_friction_sliding,
-            "gripper_force_n": self.gripper_force_n,
-            "closing_speed_mps": self.closing_speed_mps,
-            "lift_height_m": self.lift_height_m,
-            "settle_s": self.settle_s,
-            "approach_s": self.approach_s,
-            "close_max_s": self.close_max_s,
-            "lift_s": self.lift_s,
-            "hold_s": self.hold_s,
-            "timestep_s": self.timestep_s,
-            "contact_condim": self.contact_condim,
-            "impratio": self.impratio,
-            "noslip_iterations": self.noslip_iterations,
-            "weld_timeconst_s": self.weld_timeconst_s,
-            "voxel_pitch_m": self.voxel_pitch_m,
-            "trajectory_hz": self.trajectory_hz,
-            "gripper": {
-                "stroke_m": g.stroke_m,
-                "pad_width_m": g.pad_width_m,
-                "pad_length_m": g.pad_length_m,
-                "finger_thickness_m": g.finger_thickness_m,
-                "finger_length_m": g.finger_length_m,
-                "palm_size_m": list(g.palm_size_m),
-                "palm_mass_kg": g.palm_mass_kg,
-                "finger_mass_kg": g.finger_mass_kg,
-            },
-        }
 
 
 @dataclass(frozen=True)
@@ -216,27 +112,7 @@ def build_model(
         boxes = collision_boxes(spec.mesh, pitch_m=params.voxel_pitch_m)
     else:
         boxes, hulls = (), convex_pieces(spec, collision_cache)
-    xml = scene_xml(
-        hulls=hulls,
-        object_name=spec.object_id,
-        boxes=boxes,
-        mass_kg=spec.mass_kg,
-        com_m=spec.com_m,
-        inertia_kgm2=spec.inertia_kgm2,
-        gripper=params.gripper,
-        table_z_m=table_z_m,
-        timestep_s=params.timestep_s,
-        friction_sliding=params.friction_sliding,
-        friction_torsional=params.friction_torsional,
-        friction_rolling=params.friction_rolling,
-        table_friction_sliding=params.table_friction_sliding,
-        gripper_force_n=params.gripper_force_n,
-        finger_damping_ns_per_m=params.gripper_force_n / params.closing_speed_mps,
-        contact_condim=params.contact_condim,
-        weld_timeconst_s=params.weld_timeconst_s,
-        impratio=params.impratio,
-        noslip_iterations=params.noslip_iterations,
-    )
+    xml = scene_xml(spec, params, boxes=boxes, hulls=hulls, table_z_m=table_z_m)
     try:
         return _compiled(xml)
     except ValueError as err:  # MuJoCo reports compile errors as ValueError
