@@ -11,7 +11,7 @@ Every key is checked; an unknown key or a bad value is one line naming the file 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Final
 
@@ -104,43 +104,24 @@ class LabConfig:
         return np.radians(np.asarray(self.home_deg, dtype=np.float64))
 
     def with_address(self, address: str) -> LabConfig:
-        from dataclasses import replace
-
         return replace(self, address=address)
 
     def as_dict(self) -> dict[str, Any]:
         """The lab's settings as the session config records them (no machine paths)."""
 
         def camera(c: CameraSettings) -> dict[str, Any]:
-            s = c.stream
-            return {
-                "model": c.model,
-                "serial": c.serial,
-                "width": s.width,
-                "height": s.height,
-                "fps": s.fps,
-                "colour": s.colour,
-                "resolution": s.resolution,
-                "frame_timeout_ms": s.frame_timeout_ms,
-                "clip_distance_m": s.clip_distance_m,
-            }
+            return {"model": c.model, "serial": c.serial, **asdict(c.stream)}
 
-        lim = self.limits
+        limits = asdict(self.limits)  # every field, in their order; the ranges as lists
+        limits.update(
+            joint_limits_deg=[list(p) for p in self.limits.joint_limits_deg],
+            workspace_mm=[list(p) for p in self.limits.workspace_mm],
+        )
         return {
             "address": self.address,
             "connect_timeout_s": self.connect_timeout_s,
-            "joint_speed_deg_s": lim.joint_speed_deg_s,
-            "joint_acc_deg_s2": lim.joint_acc_deg_s2,
-            "tcp_speed_mm_s": lim.tcp_speed_mm_s,
-            "tcp_acc_mm_s2": lim.tcp_acc_mm_s2,
-            "joint_limits_deg": [list(p) for p in lim.joint_limits_deg],
-            "workspace_mm": [list(p) for p in lim.workspace_mm],
-            "gripper": {
-                "open_pos": self.gripper.open_pos,
-                "closed_pos": self.gripper.closed_pos,
-                "speed": self.gripper.speed,
-                "min_travel": self.gripper.min_travel,
-            },
+            **limits,
+            "gripper": asdict(self.gripper),
             "lift_m": self.lift_m,
             "home_deg": list(self.home_deg),
             "in_hand_camera": camera(self.in_hand),
@@ -181,6 +162,17 @@ class _Reader:
         value = self.get(key, {} if default is not ... else ..., dict)
         where = f"{self.where}.{key}" if self.where else key
         return _Reader(self.path, where, value)
+
+    def settings(self, defaults: Any) -> dict[str, Any]:
+        """The keys named as the plain fields (numbers, flags, text) of the dataclass
+        ``defaults``, each of its default's type, the default where the file leaves it out:
+        a setting is named once, in its dataclass."""
+        out = {}
+        for f in fields(defaults):
+            default = getattr(defaults, f.name)
+            if isinstance(default, bool | int | float | str):
+                out[f.name] = self.get(f.name, default, type(default))
+        return out
 
     def done(self) -> None:
         unknown = sorted(set(self.data) - self.seen)
@@ -244,15 +236,7 @@ def _camera(r: _Reader, model: str, base_dir: Path, defaults: StreamSettings) ->
     if (serial is None) == (recording is None):
         raise r.fail("serial", "give the camera's serial number (or a recording to play back)")
     try:
-        stream = StreamSettings(
-            width=r.get("width", defaults.width, int),
-            height=r.get("height", defaults.height, int),
-            fps=r.get("fps", defaults.fps, int),
-            colour=r.get("colour", defaults.colour, bool),
-            resolution=r.get("resolution", "exact", str),
-            frame_timeout_ms=r.get("frame_timeout_ms", defaults.frame_timeout_ms, int),
-            clip_distance_m=r.get("clip_distance_m", defaults.clip_distance_m, float),
-        )
+        stream = StreamSettings(**r.settings(defaults))
     except ValueError as err:
         raise LabFileError(f"{r.path}: {r.where}: {err}") from None
     r.get("model", model, str)
@@ -280,10 +264,7 @@ def load_lab_file(path: Path) -> LabConfig:
     base = SafetyLimits()
     try:
         limits = SafetyLimits(
-            joint_speed_deg_s=arm.get("joint_speed_deg_s", base.joint_speed_deg_s, float),
-            joint_acc_deg_s2=arm.get("joint_acc_deg_s2", base.joint_acc_deg_s2, float),
-            tcp_speed_mm_s=arm.get("tcp_speed_mm_s", base.tcp_speed_mm_s, float),
-            tcp_acc_mm_s2=arm.get("tcp_acc_mm_s2", base.tcp_acc_mm_s2, float),
+            **arm.settings(base),
             joint_limits_deg=_pairs(arm, "joint_limits_deg", 6, base.joint_limits_deg),
             workspace_mm=_pairs(arm, "workspace_mm", 3, base.workspace_mm),
         )
@@ -299,12 +280,7 @@ def load_lab_file(path: Path) -> LabConfig:
     arm.done()
     g = top.sub("gripper", {})
     try:
-        gripper = GripperSettings(
-            open_pos=g.get("open_pos", 850.0, float),
-            closed_pos=g.get("closed_pos", 0.0, float),
-            speed=g.get("speed", 1500.0, float),
-            min_travel=g.get("min_travel", 20.0, float),
-        )
+        gripper = GripperSettings(**g.settings(GripperSettings()))
     except ValueError as err:
         raise LabFileError(f"{path}: gripper: {err}") from None
     g.done()
@@ -325,14 +301,7 @@ def load_lab_file(path: Path) -> LabConfig:
     catalog_value = top.get("catalog", None, str)
     catalog = None if catalog_value is None else path.parent / Path(catalog_value)
     s = top.sub("session", {})
-    session = LabSession(
-        seed=s.get("seed", 0, int),
-        strategy=s.get("strategy", wk.STRATEGY_MAJOR_AXIS, str),
-        trials=s.get("trials", 25, int),
-        validate=s.get("validate", 5, int),
-        episodes=s.get("episodes", 1, int),
-        compression=s.get("compression", "zstd", str),
-    )
+    session = LabSession(**s.settings(LabSession()))
     s.done()
     if session.strategy not in (wk.STRATEGY_MAJOR_AXIS, wk.STRATEGY_GRID):
         raise s.fail("strategy", f"major-axis or grid, got {session.strategy!r}")
