@@ -75,7 +75,7 @@ class XArmCell:
         self.scene = scene
         self._operator = operator
         self._clock = clock
-        self._gripper = self.gripper_geometry()
+        self.gripper = self.gripper_geometry()  # the Cell's gripper: fixed
         self._static = lab_static_tf(config, clock())
         self._moves = 0
         self._trial = -1
@@ -86,10 +86,6 @@ class XArmCell:
     def gripper_geometry() -> GripperGeometry:
         """The xArm gripper's geometry (the candidates are validated against it)."""
         return GripperGeometry()
-
-    @property
-    def gripper(self) -> GripperGeometry:
-        return self._gripper
 
     def static_tf(self) -> list[Transform]:
         return list(self._static)

@@ -356,7 +356,7 @@ class TwinCell:
         self.config = config
         self.spec = config.object_spec()
         self._collision_cache = config.object_catalog().cache_dir()
-        self._gripper = GripperGeometry()
+        self.gripper = GripperGeometry()  # the Cell's gripper: the candidates are checked on it
         self.in_hand = in_hand_camera(config)
         self.scene = realsense("D455", *config.scene_resolution)
         self.clock_ns = clock_ns
@@ -379,11 +379,6 @@ class TwinCell:
         self._at_lift = False
         self._start_ns = 0
         self._camera_rng: np.random.Generator | None = None
-
-    @property
-    def gripper(self) -> GripperGeometry:
-        """The twin's gripper (the model the candidates are validated against)."""
-        return self._gripper
 
     def static_tf(self) -> list[Transform]:
         """Mounts and cameras, from the kinematic tree at home."""
@@ -483,7 +478,7 @@ class TwinCell:
             self.spec.mesh,
             base_from_obj,
             table_z_m=kin.TABLE_Z_M,
-            gripper=self._gripper,
+            gripper=self.gripper,
             base_from_tcp=base_from_tcp,
             opening_m=opening_m,
         )
