@@ -24,8 +24,6 @@ from comgrasp.analysis.perception.params import PerceptionParams
 from comgrasp.analysis.perception.scene import (
     SOURCE_PERCEPTION,
     ScenePerception,
-    build_database,
-    mesh_from_stl,
 )
 from comgrasp.catalog import Catalog, object_record
 from comgrasp.dataset.qlearning_params import QLearningParams
@@ -54,7 +52,8 @@ from comgrasp.robot import kinematics as kin
 from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.camera import grasp_scene_meshes, render_frame
 from comgrasp.sim.objects import ObjectSpec, describe, write_stl
-from comgrasp.sim.physics import GraspExecution, PhysicsParams, execute_grasp
+from comgrasp.sim.physics import GraspExecution, execute_grasp
+from comgrasp.sim.physics_params import PhysicsParams
 from comgrasp.sim.realsense import CameraModel, realsense
 from comgrasp.transforms import invert, matrix_from_tq
 
@@ -349,7 +348,7 @@ class TwinCell:
         self.config = config
         self.spec = config.object_spec()
         self._collision_cache = config.object_catalog().cache_dir()
-        self._gripper = GripperGeometry()
+        self.gripper = GripperGeometry()  # the Cell's gripper: the candidates are checked on it
         self.in_hand = in_hand_camera(config)
         self.scene = realsense("D455", *config.scene_resolution)
         self.clock_ns = clock_ns
@@ -372,11 +371,6 @@ class TwinCell:
         self._at_lift = False
         self._start_ns = 0
         self._camera_rng: np.random.Generator | None = None
-
-    @property
-    def gripper(self) -> GripperGeometry:
-        """The twin's gripper (the model the candidates are validated against)."""
-        return self._gripper
 
     def static_tf(self) -> list[Transform]:
         """Mounts and cameras, from the kinematic tree at home."""
@@ -476,7 +470,7 @@ class TwinCell:
             self.spec.mesh,
             base_from_obj,
             table_z_m=kin.TABLE_Z_M,
-            gripper=self._gripper,
+            gripper=self.gripper,
             base_from_tcp=base_from_tcp,
             opening_m=opening_m,
         )
@@ -518,16 +512,7 @@ def knowledge_of(config: TwinConfig) -> ObjectKnowledge:
     meshes = perception_meshes(
         spec, distractors=config.distractors, catalog=config.object_catalog()
     )
-    database = build_database(
-        {oid: mesh_from_stl(stl, name=oid) for oid, stl in meshes.items()},
-        params=config.perception,
-        seed=config.seed,
-    )
-    return ObjectKnowledge(
-        np.asarray(spec.mesh.vertices, dtype=np.float64),
-        np.asarray(spec.mesh.faces, dtype=np.int64),
-        database,
-    )
+    return ObjectKnowledge.from_stl_bytes(spec.mesh, meshes, config.perception, config.seed)
 
 
 def with_object_friction(config: TwinConfig) -> TwinConfig:
