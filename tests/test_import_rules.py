@@ -110,37 +110,7 @@ KNOWN_BACK_EDGES: set[tuple[str, str]] = set()
 #: as found when this check was added: (module, imported module). The list may only shrink:
 #: move such an import to the top of its module, or say on the line above why it is lazy.
 #: ``cli/`` is exempt: its lazy imports keep the start-up of every command fast.
-UNEXPLAINED_LAZY_IMPORTS: set[tuple[str, str]] = {
-    ("analysis/com/estimate.py", "comgrasp.dataset.trialset"),
-    ("analysis/grasp_export.py", "comgrasp.catalog"),
-    ("analysis/perception/replay.py", "comgrasp.dataset.session"),
-    ("analysis/perception/replay.py", "comgrasp.catalog"),
-    ("analysis/perception/replay.py", "comgrasp.catalog.spec"),
-    ("analysis/pipeline.py", "comgrasp.analysis.learning.ablation"),
-    ("analysis/pipeline.py", "comgrasp.analysis.com.estimate"),
-    ("analysis/pipeline.py", "comgrasp.dataset.session"),
-    ("analysis/pipeline.py", "comgrasp.analysis.stability.replay"),
-    ("analysis/pipeline.py", "comgrasp.analysis.statistics.stats"),
-    ("analysis/stability/replay.py", "comgrasp.dataset.session"),
-    ("analysis/statistics/stats.py", "comgrasp.dataset.trialset"),
-    ("analysis/learning/sweep.py", "comgrasp.dataset.session"),
-    ("analysis/learning/sweep.py", "comgrasp.analysis.stability.replay"),
-    ("importers/realsense.py", "comgrasp.dataset.session"),
-    ("lab/lab_file.py", "comgrasp.safe_yaml"),
-    ("recorder/ros2_config.py", "comgrasp.catalog"),
-    ("recorder/ros2_config.py", "comgrasp.catalog.describe"),
-    ("recorder/ros2_env.py", "comgrasp.msgs.ros_package"),
-    ("reports/mesh.py", "comgrasp.catalog"),
-    ("reports/view.py", "comgrasp.dataset.session"),
-    ("reports/view.py", "comgrasp.msgs.convert"),
-    ("sim/accuracy.py", "comgrasp.sim.cell"),
-    ("sim/catalog_truth.py", "comgrasp.sim.accuracy"),
-    ("sim/catalog_truth.py", "comgrasp.sim.com_accuracy"),
-    ("sim/cell.py", "comgrasp.dataset.session"),
-    ("sim/policy_study.py", "comgrasp.sim.cell"),
-    ("sim/turned_study.py", "comgrasp.dataset.session"),
-    ("sim/turned_study.py", "comgrasp.analysis.stability.replay"),
-}
+UNEXPLAINED_LAZY_IMPORTS: set[tuple[str, str]] = set()
 
 
 def _unit(rel: Path) -> str:

@@ -82,6 +82,7 @@ def _check_object_mesh(session: Any, catalog_dir: str | Path | None) -> None:
     attached = any(n.startswith(wk.ATTACHMENT_MESH_PREFIX) for n in session.attachments)
     if attached and catalog_dir is None:
         return
+    # the catalogue brings trimesh (about 1.5 s to import): only when a mesh is looked up
     from comgrasp.catalog import check_record, open_catalog
 
     catalog = open_catalog(catalog_dir)

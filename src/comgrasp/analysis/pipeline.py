@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import polars as pl
 
 from comgrasp.dataset.load import load, load_sessions, with_reward
+from comgrasp.dataset.session import Session, open_sessions
 from comgrasp.dataset.trialset import (
     TABLE_SUFFIXES,
     TrialSet,
@@ -67,8 +68,8 @@ def replay_stability(
     read) raises :class:`~comgrasp.errors.DamagedSessionError` naming each, unless
     ``allow_damaged``: then those trials are left out and listed in ``missing``.
     """
+    # the measuring code brings numba and scipy: imported only by the calls that measure
     from comgrasp.analysis.stability.replay import replay_config, replay_sessions
-    from comgrasp.dataset.session import Session, open_sessions
 
     items: list[Any] = (
         [sources] if isinstance(sources, str | os.PathLike | Session) else list(sources)
@@ -163,6 +164,7 @@ def replay_learning(
     (a*: action index, or (cell_i, cell_j)), ``best_q`` (reward units) and ``result``
     (Q before/after each trial, the final Q table).
     """
+    # loaded on first use, so that importing the notebook face stays cheap
     from comgrasp.analysis.learning.ablation import replay_trialset
 
     try:
@@ -213,6 +215,7 @@ def summarize(
     out, damaged files). The statistics are of the trials as given: logged, or re-measured
     by :func:`replay_stability`. ``Summary.to_polars()`` gives the rows as a table.
     """
+    # loaded on first use, so that importing the notebook face stays cheap
     from comgrasp.analysis.statistics.stats import summarize_table as table_summary
 
     table = trials.trials if isinstance(trials, TrialSet) else trials
@@ -234,6 +237,7 @@ def estimate_com(
     """
     import numpy as np
 
+    # loaded on first use, so that importing the notebook face stays cheap
     from comgrasp.analysis.com.estimate import com_from_trials
 
     try:

@@ -19,6 +19,7 @@ from typing import Any
 
 from comgrasp import __version__
 from comgrasp import wellknown as wk
+from comgrasp.dataset.session import open_session
 from comgrasp.errors import ImportDataError
 from comgrasp.lab.depth_cloud import DepthIntrinsics, DepthStreamError
 from comgrasp.lab.realsense_stream import RealSenseStream, StreamSettings, recorded_streams
@@ -147,8 +148,6 @@ def import_realsense(
 
 def _session_records(out: Path) -> dict[str, Any]:
     """The records of the session the clouds are added to (resume checks they are its own)."""
-    from comgrasp.dataset.session import open_session
-
     if not out.is_dir():
         raise ImportDataError(f"{out}: --into needs an existing session")
     session = open_session(out)
@@ -161,7 +160,6 @@ def _session_records(out: Path) -> dict[str, Any]:
 
 
 def _next_episode(out: Path) -> int:
-    from comgrasp.dataset.session import open_session
 
     episodes = open_session(out).trials["episode"].drop_nulls()
     return int(episodes.max()) + 1 if len(episodes) else 0  # type: ignore[arg-type]

@@ -23,6 +23,7 @@ from comgrasp.errors import ComgraspError
 from comgrasp.lab.realsense_stream import StreamSettings
 from comgrasp.lab.xarm_driver import GripperSettings, SafetyLimits
 from comgrasp.robot import kinematics as kin
+from comgrasp.safe_yaml import load_file
 from comgrasp.transforms import matrix_from_tq
 
 FloatArray = NDArray[np.float64]
@@ -247,8 +248,6 @@ def _camera(r: _Reader, model: str, base_dir: Path, defaults: StreamSettings) ->
 
 def load_lab_file(path: Path) -> LabConfig:
     """Read and check a lab file (LabFileError naming the file and key on anything wrong)."""
-    from comgrasp.safe_yaml import load_file
-
     try:
         data = load_file(path)
     except OSError as err:

@@ -433,8 +433,9 @@ def catalog_object(obj: Mapping[str, Any], catalog: Any, base_dir: Path | None) 
     (the same ``comgrasp.object`` a twin session has, with ``catalog_entry``); other keys of
     ``obj`` are kept. ``catalog`` is ``session.catalog`` (relative to the lab file), else
     ``$COMGRASP_OBJECTS``, else the built-ins."""
+    # the catalogue brings trimesh (about 1.5 s to import): only when a mesh is looked up
     from comgrasp.catalog import object_record, open_catalog
-    from comgrasp.catalog.describe import describe
+    from comgrasp.catalog.describe import describe  # (as above)
 
     folder = None if catalog is None else Path(str(catalog))
     if folder is not None and not folder.is_absolute() and base_dir is not None:

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Final
 
 from comgrasp.errors import RecorderError
+from comgrasp.msgs.ros_package import package_files, write_ros_package
 
 #: Runtime wheels: what ``record --ros2`` and the live tests import.
 RUNTIME_WHEELS: Final = (
@@ -337,8 +338,6 @@ def rclpy_or_reexec(argv: Sequence[str]) -> None:
 
 def interfaces_digest() -> str:
     """sha256 of the interface definitions we build (rebuild when a .msg changes)."""
-    from comgrasp.msgs.ros_package import package_files
-
     digest = hashlib.sha256(_TF2_MSG.encode())
     for name, text in sorted(package_files().items()):
         digest.update(name.encode() + b"\0" + text.encode())
@@ -402,7 +401,6 @@ def build_interfaces(ros: Ros2Env, *, jobs: int = 2) -> Path:
     if shutil.which("cmake") is None or shutil.which("c++") is None:
         msg = "building ROS 2 interfaces needs cmake and a C++ compiler on PATH"
         raise RecorderError(msg)
-    from comgrasp.msgs.ros_package import write_ros_package
 
     ros.interfaces.mkdir(parents=True, exist_ok=True)
     log = ros.interfaces / "build.log"

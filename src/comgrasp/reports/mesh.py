@@ -86,6 +86,7 @@ def with_catalog_mesh(
     record = (object_info or {}).get("catalog_entry")
     if not isinstance(record, Mapping):
         return attachments
+    # the catalogue brings trimesh (about 1.5 s to import): only when a mesh is looked up
     from comgrasp.catalog import open_catalog, record_mesh_stl
 
     object_id = str((object_info or {}).get("object_id") or record.get("name"))

@@ -25,7 +25,9 @@ import polars as pl
 from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
+from comgrasp.dataset.session import open_session
 from comgrasp.errors import ComgraspError, SessionError
+from comgrasp.msgs.convert import transforms_of
 from comgrasp.records import GraspCandidate, Transform
 from comgrasp.reports.mesh import object_mesh, with_catalog_mesh
 
@@ -137,7 +139,6 @@ def _finite_points(points: NDArray[np.float32]) -> NDArray[np.float32]:
 
 
 def _tf_messages(session: Any, trial: int) -> tuple[list[Transform], list[Transform]]:
-    from comgrasp.msgs.convert import transforms_of
 
     static: list[Transform] = []
     dynamic: list[Transform] = []
@@ -206,8 +207,6 @@ def log_session_view(
 ) -> ViewSummary:
     """Log a session (or one trial) into the rerun RecordingStream ``rec``."""
     import rerun as rr
-
-    from comgrasp.dataset.session import open_session
 
     session = open_session(session_path)
     trials = session.trials.filter(pl.col("status") != "aborted")

@@ -27,6 +27,7 @@ from comgrasp.dataset.flags import (
 )
 from comgrasp.dataset.load import recorded_trialset
 from comgrasp.dataset.session import open_sessions
+from comgrasp.sim.cell import TwinConfig, run_twin_session
 from comgrasp.storage.layout import METADATA_FILE
 from comgrasp.wording import counted
 
@@ -91,8 +92,6 @@ def study_sessions(
     A directory that exists is never overwritten; one without a session (no metadata.yaml)
     is an error rather than a silent re-recording.
     """
-    from comgrasp.sim.cell import TwinConfig, run_twin_session
-
     root = Path(out_dir)
     out: list[StudySession] = []
     for seed in seeds:

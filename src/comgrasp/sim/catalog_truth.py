@@ -27,6 +27,8 @@ from comgrasp.catalog.add import add_object
 from comgrasp.catalog.entry import entry_from_mapping
 from comgrasp.dataset.load import load
 from comgrasp.dataset.stability_params import StabilityParams
+from comgrasp.sim.accuracy import measure_accuracy
+from comgrasp.sim.com_accuracy import com_rows
 
 
 @dataclass(frozen=True)
@@ -136,9 +138,6 @@ def make_catalog(folder: Path, stl_dir: Path) -> Catalog:
 
 def truth_table(paths: Sequence[Path]) -> pl.DataFrame:
     """Per object: stability errors vs truth, CoM coverage, perception's identification."""
-    from comgrasp.sim.accuracy import measure_accuracy
-    from comgrasp.sim.com_accuracy import com_rows
-
     accuracy = measure_accuracy(paths, estimator=StabilityParams().estimator).table
     com = com_rows(load(list(paths)))
     seen = replay_perception(paths).detections.filter(pl.col("selected"))

@@ -28,6 +28,7 @@ from comgrasp.analysis.perception.scene import (
 from comgrasp.catalog import Catalog, object_record
 from comgrasp.dataset.qlearning_params import QLearningParams
 from comgrasp.dataset.reward_constants import RewardConstants
+from comgrasp.dataset.session import open_session
 from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.dataset.stability_params import StabilityParams
 from comgrasp.grasping.geometry import principal_axes
@@ -542,8 +543,6 @@ def run_twin_session(
     first_episode, clock_ns = 0, 0
     # a session killed before its first trial finished has nothing to continue after
     if resume and Path(out).is_dir() and any(Path(out).glob("trial_*.mcap")):
-        from comgrasp.dataset.session import open_session
-
         previous = open_session(out)
         episodes = previous.trials["episode"].drop_nulls()
         first_episode = int(episodes.max()) + 1 if len(episodes) else 0  # type: ignore[arg-type]

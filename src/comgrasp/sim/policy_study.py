@@ -24,6 +24,7 @@ from comgrasp.analysis.com.estimate import com_from_trials
 from comgrasp.analysis.statistics.stats import summarize_table
 from comgrasp.dataset.load import load
 from comgrasp.dataset.trialset import has_outcome
+from comgrasp.sim.cell import TwinConfig, run_twin_session
 
 #: The training-trial counts at which the CoM interval is judged.
 CHECKPOINTS = (10, 25)
@@ -67,8 +68,6 @@ def record(
     work: Path, object_id: str, seed: int, policy: str, *, trials: int = 25, validate: int = 5
 ) -> Path:
     """The session of (object, seed, policy) under ``work``, recorded where absent."""
-    from comgrasp.sim.cell import TwinConfig, run_twin_session
-
     out = work / f"{object_id}_{seed}_{policy}"
     offsets = out / "offsets.json"
     if offsets.is_file():

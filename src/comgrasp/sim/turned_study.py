@@ -19,6 +19,14 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from comgrasp.analysis.stability.replay import (
+    TrialTask,
+    replay_config,
+    replay_trial_file,
+    session_seed,
+)
+from comgrasp.dataset.session import open_session
+
 #: The true turns studied (degrees).
 TURNED_DEG = (25.0, 60.0)
 
@@ -28,14 +36,6 @@ def turned_errors(
 ) -> list[dict[str, Any]]:
     """Per setting (a list of ``NAME=VALUE``; [] is the session's own): n, p50, p95, max of
     the error on the turned trials, and how many of them it left unmeasured."""
-    from comgrasp.analysis.stability.replay import (
-        TrialTask,
-        replay_config,
-        replay_trial_file,
-        session_seed,
-    )
-    from comgrasp.dataset.session import open_session
-
     tasks: list[tuple[Any, float, str]] = []
     for path in sessions:
         session = open_session(path)

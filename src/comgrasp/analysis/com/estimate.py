@@ -28,6 +28,7 @@ from comgrasp.analysis.com.grid import (
     truth_xy,
 )
 from comgrasp.analysis.com.model import Geometry, PivotParams
+from comgrasp.dataset.trialset import has_outcome
 
 #: Per-trial truth columns of twin sessions: the true CoM in the perceived object frame (the
 #: frame the candidates were placed in), metres.
@@ -328,8 +329,6 @@ def com_from_trials(
         fit_model = dataclasses.replace(fit_model or PivotParams(), held_rule=held_rule)
     if height_rule is not None:
         fit_model = dataclasses.replace(fit_model or PivotParams(), height_rule=height_rule)
-
-    from comgrasp.dataset.trialset import has_outcome
 
     train = (pl.col("phase").fill_null("train") == "train") if "phase" in trials.columns else True
     # validation executes a* only: its trials would weigh the estimate toward a*

@@ -26,6 +26,7 @@ from comgrasp.analysis.learning.ablation import AblationGrid, ablate_trialset
 from comgrasp.analysis.stability.measure_cache import MeasureCache
 from comgrasp.assignments import split_assignments
 from comgrasp.dataset.load import load
+from comgrasp.dataset.session import open_sessions
 from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.dataset.stability_params import StabilityParams, field_names
 from comgrasp.dataset.trialset import (
@@ -210,8 +211,8 @@ def ablate(
         variants = stability.configurations(base)
     except ValueError as err:
         raise ReplayError(f"--stability: {err}") from None
+    # the measuring code brings numba and scipy: imported only by the calls that measure
     from comgrasp.analysis.stability.replay import replay_sessions
-    from comgrasp.dataset.session import open_sessions
 
     t0 = time.perf_counter()
     sessions = open_sessions(paths)

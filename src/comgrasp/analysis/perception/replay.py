@@ -33,6 +33,7 @@ from comgrasp.analysis.perception.scene import (
     meshes_from_attachments,
     perceive_scene,
 )
+from comgrasp.dataset.session import open_sessions
 from comgrasp.errors import ReplayError, SessionError
 from comgrasp.progress_types import DoneTotalLabelProgress
 from comgrasp.transforms import matrix_from_tq
@@ -65,6 +66,7 @@ def meshes_from_folder(directory: str | Path) -> dict[str, trimesh.Trimesh]:
 def meshes_from_catalog(catalog: Any, object_id: str) -> dict[str, trimesh.Trimesh]:
     """One mesh per geometry of a catalogue (``--catalog``), the session's object under its
     id, as the online database has them (float32 STL bytes in metres)."""
+    # the catalogue brings trimesh (about 1.5 s to import): only when a mesh is looked up
     from comgrasp.catalog.spec import stl_bytes
 
     own = catalog.entry(object_id).geometry_id if object_id in catalog.names() else None
@@ -155,6 +157,7 @@ def _meshes_by_record(session: Any) -> dict[str, trimesh.Trimesh]:
     """A session that attaches no mesh (a lab's): its object's mesh from the catalogue in use
     (``$COMGRASP_OBJECTS`` over the built-ins), found by the STL hash it records; one line
     naming the hash when the catalogue does not hold it."""
+    # the catalogue brings trimesh (about 1.5 s to import): only when a mesh is looked up
     from comgrasp.catalog import open_catalog, record_mesh_stl
 
     info = session.metadata.get(wk.METADATA_OBJECT, {})
@@ -324,14 +327,13 @@ def replay_perception(
     cannot be read raises :class:`SessionError`; an episode without a scene cloud or TF is
     skipped and listed in ``problems``.
     """
-    from comgrasp.dataset.session import open_sessions
-
     sessions = open_sessions(paths)
     if not sessions:
         raise ReplayError("no session given")
     objects = None if objects_dir is None else meshes_from_folder(objects_dir)
     catalog = None
     if catalog_dir is not None:
+        # the catalogue brings trimesh (about 1.5 s to import): only when a mesh is looked up
         from comgrasp.catalog import open_catalog
 
         catalog = open_catalog(catalog_dir)

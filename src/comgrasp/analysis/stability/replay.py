@@ -36,6 +36,7 @@ from comgrasp.dataset.flags import (
     FLAG_UNREADABLE,
 )
 from comgrasp.dataset.outcomes import derive_outcomes
+from comgrasp.dataset.session import open_session, open_sessions
 from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.dataset.stability_params import FLOOR_FRAME_BASE, StabilityParams, stability_rng
 from comgrasp.errors import (
@@ -110,8 +111,6 @@ class TrialTask:
 
 def open_trial_source(path: str) -> TrialSource:
     """Open one trial file as a one-trial session (the default opener of every task)."""
-    from comgrasp.dataset.session import open_session
-
     return open_session(path)
 
 
@@ -562,8 +561,6 @@ def remeasure_table(
 ) -> pl.DataFrame:
     """The re-measured trials of sessions at ``paths`` (dirs, folders of sessions, or trial
     files) beside their online values: the table under ``pipeline.replay_stability``."""
-    from comgrasp.dataset.session import open_sessions
-
     if not paths:
         msg = "no session given"
         raise ReplayError(msg)
