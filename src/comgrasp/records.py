@@ -104,3 +104,17 @@ OUTCOME_SUMMARY_FIELDS: tuple[str, ...] = (
     "q_before",
     "q_after",
 )
+
+#: Action fields that are columns of the trials table (``q_values`` is a list column).
+ACTION_SUMMARY_FIELDS: tuple[str, ...] = ("state_key", "action", "epsilon", "explored")
+
+#: The trials-table columns of the chosen candidate, each with the candidate field it holds.
+CANDIDATE_COLUMNS: dict[str, str] = {
+    "grasp_offset": "offset_m",
+    "cell_i": "cell_i",
+    "cell_j": "cell_j",
+    "nx": "nx",
+    "ny": "ny",
+    "is_valid": "is_valid",
+    "invalid_reason": "invalid_reason",
+}

@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from comgrasp import numerics
+from comgrasp.array_checks import matrix4
 
 FloatArray = NDArray[np.float64]
 
@@ -102,10 +103,7 @@ def tq_from_matrix(
     matrix: FloatArray,
 ) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
     """Translation and quaternion (x, y, z, w) of a 4 x 4 rigid transform."""
-    m = np.asarray(matrix, dtype=np.float64)
-    if m.shape != (4, 4):
-        msg = f"transform must be 4 x 4, got shape {m.shape}"
-        raise ValueError(msg)
+    m = matrix4(matrix, "transform", noun="matrix", finite=False)
     t = (float(m[0, 3]), float(m[1, 3]), float(m[2, 3]))
     return t, quat_from_matrix(m[:3, :3])
 

@@ -17,6 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from comgrasp.analysis.knn import knn_distances
+from comgrasp.array_checks import points3
 from comgrasp.numerics import dot, eigh_symmetric3
 
 FloatArray = npt.NDArray[np.float64]
@@ -25,13 +26,7 @@ BoolArray = npt.NDArray[np.bool_]
 
 def as_point_rows(points: npt.ArrayLike) -> FloatArray:
     """(H, W, 3) organized or (N, 3) points as float64 rows (N, 3), NaN holes kept."""
-    arr = np.asarray(points)
-    if arr.ndim not in (2, 3) or arr.shape[-1] != 3:
-        msg = f"points must have shape (N, 3) or (H, W, 3), got {arr.shape}"
-        raise ValueError(msg)
-    if not np.issubdtype(arr.dtype, np.floating):
-        msg = f"points must be floating point, got dtype {arr.dtype}"
-        raise ValueError(msg)
+    arr = points3(points, floating=True)
     return np.ascontiguousarray(arr.reshape(-1, 3), dtype=np.float64)
 
 

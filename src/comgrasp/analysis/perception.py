@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from comgrasp.analysis.perception_params import PerceptionParams
+from comgrasp.array_checks import matrix4, points3
 from comgrasp.numerics import eigh_symmetric3, matvec
 from comgrasp.transforms import invert
 
@@ -1193,14 +1194,8 @@ def detect_objects(
     OBB extents and runs the feature stage only when ICP settles nothing; ``"literal"`` runs
     all three stages on every database object (the seed's order, the benchmark's baseline).
     """
-    points = np.asarray(scene_points_in_camera)
-    if points.ndim < 2 or points.shape[-1] != 3:
-        msg = f"scene points must be (N, 3) or (H, W, 3), got shape {points.shape}"
-        raise ValueError(msg)
-    base_from_cam = np.asarray(base_from_camera, dtype=np.float64)
-    if base_from_cam.shape != (4, 4) or not np.all(np.isfinite(base_from_cam)):
-        msg = f"base_from_camera must be a finite 4 x 4 transform, got shape {base_from_cam.shape}"
-        raise ValueError(msg)
+    points = points3(scene_points_in_camera, "scene points")
+    base_from_cam = matrix4(base_from_camera, "base_from_camera")
     if order not in ("pruned", "literal"):
         msg = f"order must be 'pruned' or 'literal', got {order!r}"
         raise ValueError(msg)

@@ -43,6 +43,7 @@ from comgrasp.analysis.stability_params import (
     StabilityParams,
     stability_rng,
 )
+from comgrasp.array_checks import matrix4
 from comgrasp.numerics import dot, matvec
 
 Vec3 = tuple[float, float, float]
@@ -613,14 +614,6 @@ def _choose_faces(
     return grasp.points, chosen.points, ""
 
 
-def _check_transform(name: str, matrix: npt.ArrayLike) -> FloatArray:
-    m = np.asarray(matrix, dtype=np.float64)
-    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-        msg = f"{name} must be a finite 4 x 4 matrix, got shape {m.shape}"
-        raise ValueError(msg)
-    return m
-
-
 def measure_stability(
     grasp_points: npt.ArrayLike,
     lift_points: npt.ArrayLike,
@@ -644,8 +637,8 @@ def measure_stability(
     arguments (wrong shapes, non-finite transforms, a missing or an ignored
     ``base_from_camera``) raise ValueError.
     """
-    t_grasp = _check_transform("tcp_from_camera_grasp", tcp_from_camera_grasp)
-    t_lift = _check_transform("tcp_from_camera_lift", tcp_from_camera_lift)
+    t_grasp = matrix4(tcp_from_camera_grasp, "tcp_from_camera_grasp", noun="matrix")
+    t_lift = matrix4(tcp_from_camera_lift, "tcp_from_camera_lift", noun="matrix")
     x_tcp = np.asarray(tcp_x_axis_in_tcp, dtype=np.float64)
     x_norm = math.sqrt(float(np.sum(x_tcp * x_tcp))) if x_tcp.shape == (3,) else 0.0
     if not (math.isfinite(x_norm) and x_norm > 0.0):
@@ -669,10 +662,10 @@ def measure_stability(
     floor = (
         None
         if base_from_camera_grasp is None
-        else _check_transform("base_from_camera_grasp", base_from_camera_grasp),
+        else matrix4(base_from_camera_grasp, "base_from_camera_grasp", noun="matrix"),
         None
         if base_from_camera_lift is None
-        else _check_transform("base_from_camera_lift", base_from_camera_lift),
+        else matrix4(base_from_camera_lift, "base_from_camera_lift", noun="matrix"),
     )
     grasp, lift, literal = _phase_clouds(grasp_points, lift_points, params, rng, floor)
     if literal:

@@ -20,6 +20,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from comgrasp.array_checks import matrix4
 from comgrasp.grasping.geometry import (
     axis_extent,
     cells_touching_projection,
@@ -103,10 +104,7 @@ def _pose(position: FloatArray, yaw_rad: float) -> Pose:
 
 
 def _check_pose(base_from_object: FloatArray) -> FloatArray:
-    m = np.asarray(base_from_object, dtype=np.float64)
-    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-        msg = "base_from_object must be a finite 4 x 4 transform"
-        raise ValueError(msg)
+    m = matrix4(base_from_object, "base_from_object")
     r = m[:3, :3]
     if not np.allclose(r.T @ r, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0.0:
         msg = "base_from_object must be a rigid transform (orthonormal, det +1)"

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
+from comgrasp.array_checks import matrix4
 from comgrasp.errors import ImportDataError
 from comgrasp.records import GraspCandidate, Pose
 from comgrasp.transforms import invert, matrix_from_tq, tq_from_matrix
@@ -32,14 +33,6 @@ Key = int | tuple[int, int]
 
 #: ``format`` of the JSON file written by :func:`save_grasps`.
 GRASPS_FORMAT: Final = "comgrasp.grasps/1"
-
-
-def _matrix(value: Any, what: str) -> FloatArray:
-    m = np.asarray(value, dtype=np.float64)
-    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-        msg = f"{what} must be a finite 4 x 4 matrix, got shape {m.shape}"
-        raise ValueError(msg)
-    return m
 
 
 def _key_json(key: Key) -> Any:
@@ -71,10 +64,14 @@ class ObjectFrameGrasp:
 
     def __post_init__(self) -> None:
         object.__setattr__(
-            self, "object_from_tcp_grasp", _matrix(self.object_from_tcp_grasp, "grasp pose")
+            self,
+            "object_from_tcp_grasp",
+            matrix4(self.object_from_tcp_grasp, "grasp pose", noun="matrix"),
         )
         object.__setattr__(
-            self, "object_from_tcp_safe", _matrix(self.object_from_tcp_safe, "safe pose")
+            self,
+            "object_from_tcp_safe",
+            matrix4(self.object_from_tcp_safe, "safe pose", noun="matrix"),
         )
         if self.rank is not None and self.rank < 1:
             msg = f"rank must be >= 1 or None, got {self.rank}"
@@ -276,7 +273,7 @@ def map_grasp(
     grasp: ObjectFrameGrasp, base_from_object: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
     """(``base_from_tcp_safe``, ``base_from_tcp_grasp``) of a grasp on a placement."""
-    m = _matrix(base_from_object, "base_from_object")
+    m = matrix4(base_from_object, "base_from_object", noun="matrix")
     return m @ grasp.object_from_tcp_safe, m @ grasp.object_from_tcp_grasp
 
 
@@ -289,7 +286,7 @@ def candidates_on_placement(
     export holds every action. Grid: ordered by cell. All come back ``is_valid=True``:
     validation on the new placement is a separate step (``CellValidator``).
     """
-    m = _matrix(base_from_object, "base_from_object")
+    m = matrix4(base_from_object, "base_from_object", noun="matrix")
     yaw_object = _yaw_of(m)
     ordered = sorted(grasps.grasps, key=lambda g: g.key if isinstance(g.key, tuple) else (g.key, 0))
     out: list[GraspCandidate] = []
@@ -332,7 +329,7 @@ def object_frame_grasp(
     stats: Mapping[str, Any],
 ) -> ObjectFrameGrasp:
     """One candidate of an episode in the object frame of that episode's (estimated) pose."""
-    m = _matrix(base_from_object, "base_from_object")
+    m = matrix4(base_from_object, "base_from_object", noun="matrix")
     object_from_base = invert(m)
 
     def local(pose: Pose) -> FloatArray:

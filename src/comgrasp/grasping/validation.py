@@ -22,6 +22,7 @@ import open3d as o3d
 import trimesh
 from numpy.typing import NDArray
 
+from comgrasp.array_checks import matrix4
 from comgrasp.grasping.candidates import (
     GridParams,
     MajorAxisParams,
@@ -132,11 +133,11 @@ class CellValidator:
         self.params = params if params is not None else ValidationParams()
         self.gripper = gripper if gripper is not None else GripperGeometry()
         self.q_seed = np.array(HOME_Q_RAD if q_seed is None else q_seed, dtype=np.float64)
-        m = np.asarray(base_from_object, dtype=np.float64)
+        m = matrix4(base_from_object, "CellValidator's base_from_object", finite=False)
         v = np.asarray(vertices, dtype=np.float64)
         f = np.asarray(faces, dtype=np.int64)
-        if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or m.shape != (4, 4):
-            msg = "CellValidator needs vertices (N, 3), faces (M, 3), base_from_object (4, 4)"
+        if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+            msg = "CellValidator needs vertices (N, 3), faces (M, 3)"
             raise ValueError(msg)
         v_base = apply(m, v)
         fine_v, _ = trimesh.remesh.subdivide_to_size(  # type: ignore[no-untyped-call]

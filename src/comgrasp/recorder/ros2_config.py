@@ -376,17 +376,22 @@ def _extra_topics(value: Any) -> ExtraTopics:
     )
 
 
+def _yaml_file(path: Path, what: str) -> Any:
+    """The document of a YAML file; a one-line ValueError naming the file and ``what`` it is."""
+    try:
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as err:
+        msg = f"{path}: cannot read the {what}: {err.strerror or err}"
+        raise ValueError(msg) from None
+    except yaml.YAMLError as err:
+        msg = f"{path}: the {what} is not valid YAML: {err}"
+        raise ValueError(msg) from None
+
+
 def read_qos_overrides(path: Path) -> dict[str, dict[str, Any]]:
     """A QoS override file as ``ros2 bag record --qos-profile-overrides-path`` takes it:
     ``{topic or role: {reliability, durability, depth, history}}``; ValueError names it."""
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as err:
-        msg = f"qos_overrides: cannot read {path}: {err.strerror or err}"
-        raise ValueError(msg) from None
-    except yaml.YAMLError as err:
-        msg = f"qos_overrides: {path} is not valid YAML: {err}"
-        raise ValueError(msg) from None
+    data = _yaml_file(path, "qos_overrides file")
     out: dict[str, dict[str, Any]] = {}
     for key, value in _mapping(data, f"qos_overrides ({path})").items():
         entry = dict(_mapping(value, f"qos_overrides {key}"))
@@ -521,13 +526,9 @@ def load_lab_config(path: str | Path) -> LabConfig:
     """Read a lab file; RecorderError names the file and the reason."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as err:
-        msg = f"{path}: cannot read the lab file: {err.strerror or err}"
-        raise RecorderError(msg) from None
-    except yaml.YAMLError as err:
-        msg = f"{path}: not valid YAML: {err}"
-        raise RecorderError(msg) from None
+        data = _yaml_file(path, "lab file")
+    except ValueError as err:
+        raise RecorderError(str(err)) from None
     try:
         return lab_config_from_dict(data if data is not None else {}, base_dir=path.parent)
     except (ValueError, TypeError) as err:

@@ -8,17 +8,18 @@ point data is laid out behind it, which the tests prove equal to rosbags' own
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING, Any, Final, get_type_hints
 
 import numpy as np
 from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
+from comgrasp.array_checks import points3
 from comgrasp.msgs import typestore
 from comgrasp.recorder.point_packing import COMPILED_PACKING, pack_records
-from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
+from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform, Vec3
 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
@@ -108,22 +109,43 @@ def tf_message(transforms: Sequence[Transform]) -> Any:
     return _new(wk.TYPE_TFMESSAGE, transforms=items)
 
 
+def _as_is(value: Any) -> Any:
+    return value
+
+
+def _float64_array(values: Sequence[float]) -> NDArray[np.float64]:
+    return np.asarray(values, dtype=np.float64).reshape(-1)
+
+
+#: How a record field of each declared type becomes a message field: a ``comgrasp_msgs``
+#: message holds the fields of its record (``comgrasp.records``) under the same names.
+_FIELD_OF_TYPE: Final[dict[Any, Callable[[Any], Any]]] = {
+    int: int,
+    float: float,
+    bool: bool,
+    str: _as_is,
+    Pose: pose_msg,
+    Vec3: _point,
+    tuple[float, ...]: _float64_array,
+}
+
+
+def _field_makers(record_type: type) -> tuple[tuple[str, Callable[[Any], Any]], ...]:
+    hints = get_type_hints(record_type)
+    return tuple((f.name, _FIELD_OF_TYPE[hints[f.name]]) for f in fields(record_type))
+
+
+_FIELD_MAKERS: Final = {t: _field_makers(t) for t in (GraspCandidate, ActionRecord, OutcomeRecord)}
+
+
+def _record_fields(record: GraspCandidate | ActionRecord | OutcomeRecord) -> dict[str, Any]:
+    """The message fields of a record: each of its fields, converted by its declared type."""
+    return {name: make(getattr(record, name)) for name, make in _FIELD_MAKERS[type(record)]}
+
+
 def candidate_msg(candidate: GraspCandidate) -> Any:
     """``comgrasp_msgs/msg/GraspCandidate`` of a :class:`GraspCandidate`."""
-    return _new(
-        wk.TYPE_CANDIDATE,
-        index=int(candidate.index),
-        safe=pose_msg(candidate.safe),
-        grasp=pose_msg(candidate.grasp),
-        offset_m=float(candidate.offset_m),
-        cell_i=int(candidate.cell_i),
-        cell_j=int(candidate.cell_j),
-        nx=int(candidate.nx),
-        ny=int(candidate.ny),
-        yaw_rad=float(candidate.yaw_rad),
-        is_valid=bool(candidate.is_valid),
-        invalid_reason=candidate.invalid_reason,
-    )
+    return _new(wk.TYPE_CANDIDATE, **_record_fields(candidate))
 
 
 def candidate_array(
@@ -146,46 +168,12 @@ def candidate_array(
 
 def action_msg(action: ActionRecord, *, stamp_ns: int) -> Any:
     """``comgrasp_msgs/msg/GraspAction`` of an :class:`ActionRecord`."""
-    return _new(
-        wk.TYPE_ACTION,
-        header=header(stamp_ns, ""),
-        episode=int(action.episode),
-        trial=int(action.trial),
-        phase=action.phase,
-        state_key=action.state_key,
-        action=int(action.action),
-        epsilon=float(action.epsilon),
-        explored=bool(action.explored),
-        q_values=np.asarray(action.q_values, dtype=np.float64).reshape(-1),
-    )
+    return _new(wk.TYPE_ACTION, header=header(stamp_ns, ""), **_record_fields(action))
 
 
 def outcome_msg(outcome: OutcomeRecord, *, stamp_ns: int) -> Any:
     """``comgrasp_msgs/msg/GraspOutcome`` of an :class:`OutcomeRecord`."""
-    return _new(
-        wk.TYPE_OUTCOME,
-        header=header(stamp_ns, ""),
-        episode=int(outcome.episode),
-        trial=int(outcome.trial),
-        action=int(outcome.action),
-        delta_theta_deg=float(outcome.delta_theta_deg),
-        delta_z_m=float(outcome.delta_z_m),
-        theta_deg=float(outcome.theta_deg),
-        z_m=float(outcome.z_m),
-        n_lift=int(outcome.n_lift),
-        valid=bool(outcome.valid),
-        drop=bool(outcome.drop),
-        stable=bool(outcome.stable),
-        regime=outcome.regime,
-        flag=outcome.flag,
-        reward=float(outcome.reward),
-        q_before=float(outcome.q_before),
-        q_after=float(outcome.q_after),
-        grasp_axis_start=_point(outcome.grasp_axis_start),
-        grasp_axis_end=_point(outcome.grasp_axis_end),
-        lift_axis_start=_point(outcome.lift_axis_start),
-        lift_axis_end=_point(outcome.lift_axis_end),
-    )
+    return _new(wk.TYPE_OUTCOME, header=header(stamp_ns, ""), **_record_fields(outcome))
 
 
 def event_msg(
@@ -222,9 +210,7 @@ class CloudArrays:
     buffers: tuple[NDArray[np.uint8], ...] = ()
 
     def __post_init__(self) -> None:
-        if self.points.ndim not in (2, 3) or self.points.shape[-1] != 3:
-            msg = f"points must be (H, W, 3) or (N, 3), got shape {self.points.shape}"
-            raise ValueError(msg)
+        points3(self.points)
         if self.rgb is not None and self.rgb.shape != self.points.shape:
             msg = f"rgb must have the shape of points {self.points.shape}, got {self.rgb.shape}"
             raise ValueError(msg)
@@ -253,13 +239,7 @@ def copy_cloud(points: object, rgb: object | None, pool: BufferPool | None = Non
     With ``pool`` the copies live in recycled buffers (``CloudArrays.buffers``); whoever is
     done with the copy gives them back.
     """
-    pts = np.asarray(points)
-    if pts.ndim not in (2, 3) or pts.shape[-1] != 3:
-        msg = f"points must be (H, W, 3) or (N, 3), got shape {pts.shape}"
-        raise ValueError(msg)
-    if not np.issubdtype(pts.dtype, np.floating):
-        msg = f"points must be float32 (or another float type), got dtype {pts.dtype}"
-        raise ValueError(msg)
+    pts = points3(points, floating=True)
     col = None
     if rgb is not None:
         col = np.asarray(rgb)

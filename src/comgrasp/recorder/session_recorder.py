@@ -36,6 +36,8 @@ from comgrasp.recorder.writer import (
     OpenTrialCmd,
 )
 from comgrasp.records import (
+    ACTION_SUMMARY_FIELDS,
+    CANDIDATE_COLUMNS,
     OUTCOME_SUMMARY_FIELDS,
     ActionRecord,
     GraspCandidate,
@@ -425,11 +427,32 @@ class SessionRecorder:
             )
         )
 
+    def _submit_cdr(
+        self,
+        topic: str,
+        typename: str,
+        data: bytes,
+        stamp_ns: int,
+        *,
+        latched: bool,
+        recycle: Callable[[object], None] | None = None,
+    ) -> None:
+        """Log a message serialized already (its CDR bytes written as they are)."""
+        encode = functools.partial(_identity, data)
+        cmd = MessageCmd(topic, typename, encode, stamp_ns, latched=latched, recycle=recycle)
+        self._writer.submit(cmd)
+
     def _require_trial(self, what: str) -> int:
         if self._trial is None:
             msg = f"{self._path}: {what} needs an open trial (call begin_trial first)"
             raise RecorderError(msg)
         return self._trial
+
+    def _in_trial(self, what: str, stamp_ns: int) -> int:
+        """The checked stamp of a call that belongs to the open trial."""
+        self._check_open()
+        self._require_trial(what)
+        return self._stamp(stamp_ns)
 
     # API -------------------------------------------------------------------------------------
 
@@ -570,12 +593,9 @@ class SessionRecorder:
         }
         action = self._action
         row.update(
-            state_key=action.state_key if action else None,
-            action=action.action if action else None,
-            epsilon=action.epsilon if action else None,
-            explored=action.explored if action else None,
-            q_values=list(action.q_values) if action else None,
+            {name: getattr(action, name) if action else None for name in ACTION_SUMMARY_FIELDS}
         )
+        row["q_values"] = list(action.q_values) if action else None
         out = self._outcome
         row.update({name: getattr(out, name) if out else None for name in OUTCOME_SUMMARY_FIELDS})
         chosen = None
@@ -583,17 +603,14 @@ class SessionRecorder:
         if self._candidates is not None and index is not None:
             cands = self._candidates[2]
             chosen = cands[index] if 0 <= index < len(cands) else None
+        row["candidate_index"] = chosen.index if chosen else None
         row.update(
-            candidate_index=chosen.index if chosen else None,
-            grasp_offset=chosen.offset_m if chosen else None,
-            cell_i=chosen.cell_i if chosen else None,
-            cell_j=chosen.cell_j if chosen else None,
-            nx=chosen.nx if chosen else None,
-            ny=chosen.ny if chosen else None,
-            yaw_rad=chosen.yaw_rad if chosen else None,
-            is_valid=chosen.is_valid if chosen else None,
-            invalid_reason=chosen.invalid_reason if chosen else None,
+            {
+                col: getattr(chosen, name) if chosen else None
+                for col, name in CANDIDATE_COLUMNS.items()
+            }
         )
+        row["yaw_rad"] = chosen.yaw_rad if chosen else None
         return row
 
     @_guarded
@@ -707,9 +724,7 @@ class SessionRecorder:
     @_guarded
     def log_action(self, action: ActionRecord, *, stamp_ns: int) -> None:
         """Log the trial's epsilon-greedy choice."""
-        self._check_open()
-        self._require_trial("log_action")
-        stamp_ns = self._stamp(stamp_ns)
+        stamp_ns = self._in_trial("log_action", stamp_ns)
         self._action = action
         self._submit_msg(
             wk.TOPIC_ACTION, wk.TYPE_ACTION, rm.action_msg(action, stamp_ns=stamp_ns), stamp_ns
@@ -718,9 +733,7 @@ class SessionRecorder:
     @_guarded
     def log_outcome(self, outcome: OutcomeRecord, *, stamp_ns: int) -> None:
         """Log what the trial measured, earned and learned."""
-        self._check_open()
-        self._require_trial("log_outcome")
-        stamp_ns = self._stamp(stamp_ns)
+        stamp_ns = self._in_trial("log_outcome", stamp_ns)
         self._outcome = outcome
         msg_obj = rm.outcome_msg(outcome, stamp_ns=stamp_ns)
         self._submit_msg(wk.TOPIC_OUTCOME, wk.TYPE_OUTCOME, msg_obj, stamp_ns)
@@ -743,15 +756,7 @@ class SessionRecorder:
         except Exception as err:  # rosbags raises several types for a bad message
             text = f"{self._path}: log_message({topic}): cannot serialize as {typename}: {err}"
             raise RecorderError(text) from None
-        self._writer.submit(
-            MessageCmd(
-                topic=topic,
-                typename=typename,
-                encode=functools.partial(_identity, data),
-                stamp_ns=stamp_ns,
-                latched=latched,
-            )
-        )
+        self._submit_cdr(topic, typename, data, stamp_ns, latched=latched)
 
     @_guarded
     def log_raw(
@@ -777,13 +782,5 @@ class SessionRecorder:
             msg = f"{self._path}: log_raw({topic}): unknown type {typename}"
             raise RecorderError(msg)
         payload = bytes(data)  # no copy for bytes, which is what rclpy hands over
-        self._writer.submit(
-            MessageCmd(
-                topic=topic,
-                typename=typename,
-                encode=functools.partial(_identity, payload),
-                stamp_ns=stamp_ns,
-                latched=latched,
-                recycle=None if on_done is None else functools.partial(_call_done, on_done),
-            )
-        )
+        recycle = None if on_done is None else functools.partial(_call_done, on_done)
+        self._submit_cdr(topic, typename, payload, stamp_ns, latched=latched, recycle=recycle)

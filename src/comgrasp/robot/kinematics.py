@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
+from comgrasp.array_checks import matrix4
 from comgrasp.records import Transform
 from comgrasp.transforms import invert, look_at, matrix_from_tq, rpy_matrix, tq_from_matrix
 
@@ -287,10 +288,7 @@ def ik(
     start configurations; the first solution within tolerance wins, so the answer is
     deterministic and stays on the seed's branch where it can.
     """
-    target = np.asarray(base_from_tcp_target, dtype=np.float64)
-    if target.shape != (4, 4) or not np.all(np.isfinite(target)):
-        msg = "IK target must be a finite 4 x 4 transform"
-        raise ValueError(msg)
+    target = matrix4(base_from_tcp_target, "IK target")
     p = params if params is not None else IKParams()
     lim = joint_limits() if limits is None else np.asarray(limits, dtype=np.float64)
     if lim.shape != (6, 2) or np.any(lim[:, 0] > lim[:, 1]):
@@ -343,10 +341,11 @@ def tf_tree(
     if stamp_ns < 0:
         msg = f"stamp_ns must be >= 0, got {stamp_ns}"
         raise ValueError(msg)
-    wfb = np.eye(4) if world_from_base is None else np.asarray(world_from_base, dtype=np.float64)
-    if wfb.shape != (4, 4):
-        msg = "world_from_base must be 4 x 4"
-        raise ValueError(msg)
+    wfb = (
+        np.eye(4)
+        if world_from_base is None
+        else matrix4(world_from_base, "world_from_base", finite=False)
+    )
     static = [
         _transform(wk.FRAME_WORLD, wk.FRAME_BASE, wfb, stamp_ns),
         _transform(LINK_FRAMES[-1], wk.FRAME_EEF, np.eye(4), stamp_ns),

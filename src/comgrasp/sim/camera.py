@@ -20,6 +20,7 @@ import trimesh
 from numpy.typing import NDArray
 
 from comgrasp import pinhole
+from comgrasp.array_checks import matrix4
 from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.realsense import CameraModel
 from comgrasp.transforms import invert, look_at
@@ -92,14 +93,6 @@ def _ray_tensor(camera: CameraModel) -> Any:
     return _tensor(rays)
 
 
-def _check_pose(name: str, matrix: FloatArray) -> FloatArray:
-    m = np.asarray(matrix, dtype=np.float64)
-    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-        msg = f"{name} must be a finite 4 x 4 transform, got shape {m.shape}"
-        raise ValueError(msg)
-    return m
-
-
 def render_frame(
     camera: CameraModel,
     world_from_camera_optical: FloatArray,
@@ -115,7 +108,7 @@ def render_frame(
     uniform draw per pixel), whatever the scene shows, so later consumers of the same generator
     do not depend on the scene.
     """
-    world_from_cam = _check_pose("world_from_camera_optical", world_from_camera_optical)
+    world_from_cam = matrix4(world_from_camera_optical, "world_from_camera_optical")
     if colours is not None and len(colours) != len(meshes):
         msg = f"got {len(colours)} colours for {len(meshes)} meshes"
         raise ValueError(msg)
@@ -125,7 +118,7 @@ def render_frame(
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
             msg = f"mesh {index} must be a trimesh.Trimesh with faces"
             raise ValueError(msg)
-        cam_from_mesh = cam_from_world @ _check_pose(f"pose of mesh {index}", world_from_mesh)
+        cam_from_mesh = cam_from_world @ matrix4(world_from_mesh, f"pose of mesh {index}")
         vertices = np.asarray(mesh.vertices, dtype=np.float64) @ cam_from_mesh[:3, :3].T
         vertices += cam_from_mesh[:3, 3]
         scene.add_triangles(
@@ -206,12 +199,12 @@ def grasp_scene_meshes(
     table_pose = np.eye(4, dtype=np.float64)
     table_pose[2, 3] = table_z_m
     meshes: list[MeshPlacement] = [
-        (object_mesh, _check_pose("base_from_object", base_from_object)),
+        (object_mesh, matrix4(base_from_object, "base_from_object")),
         (table_mesh(), table_pose),
     ]
     colours: list[Colour] = [OBJECT_COLOUR, TABLE_COLOUR]
     if gripper is not None and base_from_tcp is not None and opening_m is not None:
-        base_from_tcp = _check_pose("base_from_tcp", base_from_tcp)
+        base_from_tcp = matrix4(base_from_tcp, "base_from_tcp")
         for mesh, tcp_from_mesh in gripper.meshes(opening_m):
             meshes.append((mesh, base_from_tcp @ tcp_from_mesh))
             colours.append(GRIPPER_COLOUR)

@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from comgrasp.array_checks import matrix4
 from comgrasp.catalog.spec import COLLISION_BOXES
 from comgrasp.robot.gripper import GripperGeometry
 from comgrasp.sim.collision import convex_pieces
@@ -178,10 +179,7 @@ class GraspExecution:
 
 
 def _check_pose(name: str, matrix: FloatArray) -> FloatArray:
-    m = np.asarray(matrix, dtype=np.float64)
-    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-        msg = f"{name} must be a finite 4 x 4 transform, got shape {m.shape}"
-        raise ValueError(msg)
+    m = matrix4(matrix, name)
     rotation = m[:3, :3]
     if not np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-6):
         msg = f"{name} has a rotation part that is not orthonormal"

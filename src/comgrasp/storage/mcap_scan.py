@@ -24,7 +24,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Final
+from typing import Final, TypedDict, Unpack
 
 from mcap.opcode import Opcode
 from mcap.records import (
@@ -99,6 +99,17 @@ _SUMMARY_OPCODES: Final = frozenset(
 
 #: Receives each verified batch of kept messages (one chunk's, or one loose message).
 MessageSink = Callable[[list[RawMessage]], None]
+
+
+class ScanOptions(TypedDict, total=False):
+    """The keyword options of :func:`scan_source` (defaults there), for those that pass them on."""
+
+    keep_messages: bool
+    resync: bool
+    budget: Budget
+    sink: MessageSink | None
+    keep: Callable[[Channel], bool] | None
+    hold: int | None
 
 
 @dataclass(frozen=True, slots=True)
@@ -230,6 +241,18 @@ class ScanResult:
                 f"{self.path}: offset {self.stop_offset}: {self.stop_reason}; lost: {lost}"
             )
         return lines
+
+    def _keep_schema(self, schema: Schema, size: int, tally: Tally) -> None:
+        """Hold a schema (the last of its id wins); its bytes counted once per id."""
+        if schema.id not in self.schemas:
+            tally.keep_payload(size, "schemas")
+        self.schemas[schema.id] = schema
+
+    def _keep_channel(self, channel: Channel, size: int, tally: Tally) -> None:
+        """Hold a channel (the last of its id wins); its bytes counted once per id."""
+        if channel.id not in self.channels:
+            tally.keep_record(size, "channels")
+        self.channels[channel.id] = channel
 
     def _count(self, counts: dict[int, int], first: int | None, last: int | None) -> None:
         """Add a verified batch's messages per channel and time range."""
@@ -469,17 +492,12 @@ def _lost_from_indexes(
 
 
 def scan_bytes(
-    data: bytes,
-    path: str | Path = "<memory>",
-    *,
-    keep_messages: bool = True,
-    resync: bool = False,
-    budget: Budget = DEFAULT_BUDGET,
+    data: bytes, path: str | Path = "<memory>", **options: Unpack[ScanOptions]
 ) -> ScanResult:
-    """Scan a whole MCAP file held in memory (its messages kept); see :func:`scan_source`."""
-    return scan_source(
-        BytesSource(data), path, keep_messages=keep_messages, resync=resync, budget=budget
-    )
+    """Scan a whole MCAP file held in memory, its messages kept unless ``keep_messages`` is
+    False; the options of :func:`scan_source`."""
+    options.setdefault("keep_messages", True)
+    return scan_source(BytesSource(data), path, **options)
 
 
 def scan_source(
@@ -641,13 +659,9 @@ def scan_source(
                                 spare.schema_id, spare_schemas[spare.schema_id]
                             )
                 for schema in records.schemas:
-                    if schema.id not in result.schemas:  # kept once per id: counted once
-                        tally.keep_payload(records.schema_bytes[schema.id], "schemas")
-                    result.schemas[schema.id] = schema
+                    result._keep_schema(schema, records.schema_bytes[schema.id], tally)
                 for channel in records.channels:
-                    if channel.id not in result.channels:
-                        tally.keep_record(records.channel_bytes[channel.id], "channels")
-                    result.channels[channel.id] = channel
+                    result._keep_channel(channel, records.channel_bytes[channel.id], tally)
                 result._count(records.counts, records.first_log_ns, records.last_log_ns)
                 emit(records.kept)
                 records.kept = []
@@ -667,16 +681,12 @@ def scan_source(
                 body = body_of(opcode, body_at, length, name)
                 schema = parse_body(Schema.read, body, "schema", exact=exact)
                 if not in_summary:
-                    if schema.id not in result.schemas:
-                        tally.keep_payload(len(body), "schemas")
-                    result.schemas[schema.id] = schema
+                    result._keep_schema(schema, len(body), tally)
             elif opcode == Opcode.CHANNEL:
                 body = body_of(opcode, body_at, length, name)
                 channel = parse_body(Channel.read, body, "channel", exact=exact)
                 if not in_summary:
-                    if channel.id not in result.channels:
-                        tally.keep_record(len(body), "channels")
-                    result.channels[channel.id] = channel
+                    result._keep_channel(channel, len(body), tally)
             elif opcode == Opcode.MESSAGE:
                 if length < MESSAGE_FIXED_SIZE:
                     msg = f"message record of {length} bytes is shorter than its fixed fields"
@@ -831,6 +841,7 @@ __all__ = [
     "ChunkInfo",
     "LostData",
     "MessageSink",
+    "ScanOptions",
     "ScanResult",
     "read_attachment",
     "read_tail_summary",

@@ -21,7 +21,6 @@ import os
 import socket
 import time
 from pathlib import Path
-from types import TracebackType
 from typing import Final
 
 from comgrasp.errors import RecorderError
@@ -110,12 +109,7 @@ class SessionLock:
     def __enter__(self) -> SessionLock:
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         self.release()
 
 

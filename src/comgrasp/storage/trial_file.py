@@ -17,11 +17,10 @@ import heapq
 import os
 import struct
 import zlib
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable, Iterator
 from functools import cached_property
 from pathlib import Path
-from types import TracebackType
-from typing import Any, Final
+from typing import Any, Final, Unpack
 
 from mcap.opcode import Opcode
 from mcap.records import (
@@ -52,7 +51,7 @@ from comgrasp.storage.mcap_records import (
     over_limit,
     read_exact,
 )
-from comgrasp.storage.mcap_scan import MessageSink, ScanResult, read_attachment, scan_source
+from comgrasp.storage.mcap_scan import ScanOptions, ScanResult, read_attachment, scan_source
 
 _OP_METADATA_INDEX: Final = int(Opcode.METADATA_INDEX)
 _OP_CHUNK_INDEX: Final = int(Opcode.CHUNK_INDEX)
@@ -134,12 +133,7 @@ class FileSource:
     def __enter__(self) -> FileSource:
         return self
 
-    def __exit__(
-        self,
-        kind: type[BaseException] | None,
-        value: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         self.close()
 
 
@@ -151,16 +145,7 @@ def open_source(path: Path) -> FileSource:
         raise DamagedFileError(f"cannot read file: {err.strerror}", path=path) from None
 
 
-def scan_file(
-    path: str | Path,
-    *,
-    keep_messages: bool = False,
-    resync: bool = False,
-    budget: Budget = DEFAULT_BUDGET,
-    sink: MessageSink | None = None,
-    keep: Callable[[Channel], bool] | None = None,
-    hold: int | None = None,
-) -> ScanResult:
+def scan_file(path: str | Path, **options: Unpack[ScanOptions]) -> ScanResult:
     """Linear scan of one MCAP file, read in bounded pieces, stopping at the first bad or
     incomplete record.
 
@@ -174,16 +159,7 @@ def scan_file(
     file_path = Path(path)
     with open_source(file_path) as source:
         try:
-            return scan_source(
-                source,
-                file_path,
-                keep_messages=keep_messages,
-                resync=resync,
-                budget=budget,
-                sink=sink,
-                keep=keep,
-                hold=hold,
-            )
+            return scan_source(source, file_path, **options)
         except OSError as err:
             raise DamagedFileError(f"cannot read file: {err.strerror}", path=file_path) from None
 

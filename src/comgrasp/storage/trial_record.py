@@ -15,7 +15,12 @@ from typing import Any, Final
 from comgrasp import wellknown as wk
 from comgrasp.errors import SessionError
 from comgrasp.msgs.convert import candidates_of
-from comgrasp.records import OUTCOME_SUMMARY_FIELDS, GraspCandidate
+from comgrasp.records import (
+    ACTION_SUMMARY_FIELDS,
+    CANDIDATE_COLUMNS,
+    OUTCOME_SUMMARY_FIELDS,
+    GraspCandidate,
+)
 from comgrasp.storage.trial_file import TrialFile
 
 #: Other names a trial record may use for a column (first match wins).
@@ -101,15 +106,8 @@ def row_from_messages(tf: TrialFile) -> dict[str, Any]:
                 candidates = candidates_of(m)
                 row.update(object_id=m.object_id, strategy=m.strategy)
             elif topic == wk.TOPIC_ACTION:
-                row.update(
-                    episode=m.episode,
-                    trial=m.trial,
-                    phase=m.phase,
-                    state_key=m.state_key,
-                    action=m.action,
-                    epsilon=m.epsilon,
-                    explored=m.explored,
-                )
+                for name in ("episode", "trial", "phase", *ACTION_SUMMARY_FIELDS):
+                    row[name] = getattr(m, name)
             elif topic == wk.TOPIC_OUTCOME:
                 for name in OUTCOME_SUMMARY_FIELDS:
                     row[name] = getattr(m, name)
@@ -120,15 +118,8 @@ def row_from_messages(tf: TrialFile) -> dict[str, Any]:
     if chosen is None and action is not None and 0 <= int(action) < len(candidates):
         chosen = candidates[int(action)]
     if chosen is not None:
-        row.update(
-            grasp_offset=chosen.offset_m,
-            cell_i=chosen.cell_i,
-            cell_j=chosen.cell_j,
-            nx=chosen.nx,
-            ny=chosen.ny,
-            is_valid=chosen.is_valid,
-            invalid_reason=chosen.invalid_reason,
-        )
+        for column, name in CANDIDATE_COLUMNS.items():
+            row[column] = getattr(chosen, name)
     return row
 
 
