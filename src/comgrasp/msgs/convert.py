@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any, Final
+from dataclasses import fields
+from typing import Any, Final, get_type_hints
 
 import numpy as np
 
@@ -79,22 +80,29 @@ def pose_of(msg: Any) -> Pose:
     )
 
 
+#: How a message field becomes a record field of each declared type: a ``comgrasp_msgs``
+#: message holds the fields of its record (``comgrasp.records``) under the same names.
+_RECORD_FIELD_OF_TYPE: Final[dict[Any, Callable[[Any], Any]]] = {
+    int: int,
+    float: float,
+    bool: bool,
+    str: str,
+    Pose: pose_of,
+}
+
+
+def _field_readers(record_type: type) -> tuple[tuple[str, Callable[[Any], Any]], ...]:
+    hints = get_type_hints(record_type)
+    return tuple((f.name, _RECORD_FIELD_OF_TYPE[hints[f.name]]) for f in fields(record_type))
+
+
+_CANDIDATE_FIELDS: Final = _field_readers(GraspCandidate)
+
+
 def candidates_of(msg: Any) -> list[GraspCandidate]:
     """``GraspCandidate`` records of a ``comgrasp_msgs/msg/GraspCandidateArray``."""
     return [
-        GraspCandidate(
-            index=int(c.index),
-            safe=pose_of(c.safe),
-            grasp=pose_of(c.grasp),
-            yaw_rad=float(c.yaw_rad),
-            is_valid=bool(c.is_valid),
-            invalid_reason=str(c.invalid_reason),
-            offset_m=float(c.offset_m),
-            cell_i=int(c.cell_i),
-            cell_j=int(c.cell_j),
-            nx=int(c.nx),
-            ny=int(c.ny),
-        )
+        GraspCandidate(**{name: make(getattr(c, name)) for name, make in _CANDIDATE_FIELDS})
         for c in msg.candidates
     ]
 

@@ -335,22 +335,10 @@ class SessionRecorder:
             with contextlib.suppress(Exception):
                 self.close()
 
+    @_guarded
     def close(self) -> None:
-        """Finish the session: abort the trial in flight, drain the writer, restore handlers."""
-        main = threading.current_thread() is threading.main_thread()
-        with self._lock:
-            if main:
-                self._busy += 1  # a signal now only marks the close as interrupted
-            try:
-                self._close_locked()
-            finally:
-                if main:
-                    self._busy -= 1
-        if main and self._busy == 0 and self._deferred_signal is not None:
-            signum, self._deferred_signal = self._deferred_signal, None
-            self._finish_on_signal(signum)
-
-    def _close_locked(self) -> None:
+        """Finish the session: abort the trial in flight, drain the writer, restore handlers
+        (a signal meanwhile only marks the close as interrupted; idempotent)."""
         if self._closed:
             return
         try:

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final, TypedDict, Unpack
 
+from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import (
     Attachment,
@@ -96,6 +97,12 @@ _SUMMARY_OPCODES: Final = frozenset(
         Opcode.FOOTER,
     }
 )
+#: Summary records read only to be checked (nothing of them is kept): the reader of each.
+_CHECKED_ONLY: Final[dict[int, tuple[Callable[[ReadDataStream], object], str]]] = {
+    Opcode.ATTACHMENT_INDEX: (AttachmentIndex.read, "attachment index"),
+    Opcode.METADATA_INDEX: (MetadataIndex.read, "metadata index"),
+    Opcode.SUMMARY_OFFSET: (SummaryOffset.read, "summary offset"),
+}
 
 #: Receives each verified batch of kept messages (one chunk's, or one loose message).
 MessageSink = Callable[[list[RawMessage]], None]
@@ -750,15 +757,9 @@ def scan_source(
                 result.summary_chunk_indexes.append(
                     parse_body(ChunkIndex.read, body, "chunk index", exact=exact)
                 )
-            elif opcode == Opcode.ATTACHMENT_INDEX:
-                body = body_of(opcode, body_at, length, name)
-                parse_body(AttachmentIndex.read, body, "attachment index", exact=exact)
-            elif opcode == Opcode.METADATA_INDEX:
-                body = body_of(opcode, body_at, length, name)
-                parse_body(MetadataIndex.read, body, "metadata index", exact=exact)
-            elif opcode == Opcode.SUMMARY_OFFSET:
-                body = body_of(opcode, body_at, length, name)
-                parse_body(SummaryOffset.read, body, "summary offset", exact=exact)
+            elif opcode in _CHECKED_ONLY:
+                read, what = _CHECKED_ONLY[opcode]
+                parse_body(read, body_of(opcode, body_at, length, name), what, exact=exact)
             elif opcode == Opcode.FOOTER:
                 body = body_of(opcode, body_at, length, name)
                 footer: Footer = parse_body(Footer.read, body, "footer", exact=exact)
