@@ -12,7 +12,14 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from comgrasp.records import OUTCOME_SUMMARY_FIELDS, ActionRecord, GraspCandidate, OutcomeRecord
+from comgrasp.records import (
+    ACTION_SUMMARY_FIELDS,
+    CANDIDATE_COLUMNS,
+    OUTCOME_SUMMARY_FIELDS,
+    ActionRecord,
+    GraspCandidate,
+    OutcomeRecord,
+)
 
 
 def chosen_candidate(
@@ -41,28 +48,17 @@ def trial_row(
     action's choice, the outcome's summary and the chosen candidate's columns (None where a
     part is missing: a value not recorded is never made up)."""
     row: dict[str, Any] = dict(ids)
-    row.update(
-        state_key=action.state_key if action else None,
-        action=action.action if action else None,
-        epsilon=action.epsilon if action else None,
-        explored=action.explored if action else None,
-        q_values=list(action.q_values) if action else None,
-    )
+    row.update({name: getattr(action, name) if action else None for name in ACTION_SUMMARY_FIELDS})
+    row["q_values"] = list(action.q_values) if action else None
     summary = OUTCOME_SUMMARY_FIELDS
     row.update({name: getattr(outcome, name) if outcome else None for name in summary})
     index = outcome.action if outcome else (action.action if action else None)
     chosen = chosen_candidate(candidates, index)
+    row["candidate_index"] = chosen.index if chosen else None
     row.update(
-        candidate_index=chosen.index if chosen else None,
-        grasp_offset=chosen.offset_m if chosen else None,
-        cell_i=chosen.cell_i if chosen else None,
-        cell_j=chosen.cell_j if chosen else None,
-        nx=chosen.nx if chosen else None,
-        ny=chosen.ny if chosen else None,
-        yaw_rad=chosen.yaw_rad if chosen else None,
-        is_valid=chosen.is_valid if chosen else None,
-        invalid_reason=chosen.invalid_reason if chosen else None,
+        {col: getattr(chosen, name) if chosen else None for col, name in CANDIDATE_COLUMNS.items()}
     )
+    row["yaw_rad"] = chosen.yaw_rad if chosen else None
     return row
 
 

@@ -333,22 +333,10 @@ class SessionRecorder:
             with contextlib.suppress(Exception):
                 self.close()
 
+    @_guarded
     def close(self) -> None:
-        """Finish the session: abort the trial in flight, drain the writer, restore handlers."""
-        main = threading.current_thread() is threading.main_thread()
-        with self._lock:
-            if main:
-                self._busy += 1  # a signal now only marks the close as interrupted
-            try:
-                self._close_locked()
-            finally:
-                if main:
-                    self._busy -= 1
-        if main and self._busy == 0 and self._deferred_signal is not None:
-            signum, self._deferred_signal = self._deferred_signal, None
-            self._finish_on_signal(signum)
-
-    def _close_locked(self) -> None:
+        """Finish the session: abort the trial in flight, drain the writer, restore handlers
+        (a signal meanwhile only marks the close as interrupted; idempotent)."""
         if self._closed:
             return
         try:
@@ -425,11 +413,32 @@ class SessionRecorder:
             )
         )
 
+    def _submit_cdr(
+        self,
+        topic: str,
+        typename: str,
+        data: bytes,
+        stamp_ns: int,
+        *,
+        latched: bool,
+        recycle: Callable[[object], None] | None = None,
+    ) -> None:
+        """Log a message serialized already (its CDR bytes written as they are)."""
+        encode = functools.partial(_identity, data)
+        cmd = MessageCmd(topic, typename, encode, stamp_ns, latched=latched, recycle=recycle)
+        self._writer.submit(cmd)
+
     def _require_trial(self, what: str) -> int:
         if self._trial is None:
             msg = f"{self._path}: {what} needs an open trial (call begin_trial first)"
             raise RecorderError(msg)
         return self._trial
+
+    def _in_trial(self, what: str, stamp_ns: int) -> int:
+        """The checked stamp of a call that belongs to the open trial."""
+        self._check_open()
+        self._require_trial(what)
+        return self._stamp(stamp_ns)
 
     # API -------------------------------------------------------------------------------------
 
@@ -682,9 +691,7 @@ class SessionRecorder:
     @_guarded
     def log_action(self, action: ActionRecord, *, stamp_ns: int) -> None:
         """Log the trial's epsilon-greedy choice."""
-        self._check_open()
-        self._require_trial("log_action")
-        stamp_ns = self._stamp(stamp_ns)
+        stamp_ns = self._in_trial("log_action", stamp_ns)
         self._action = action
         self._submit_msg(
             wk.TOPIC_ACTION, wk.TYPE_ACTION, rm.action_msg(action, stamp_ns=stamp_ns), stamp_ns
@@ -693,9 +700,7 @@ class SessionRecorder:
     @_guarded
     def log_outcome(self, outcome: OutcomeRecord, *, stamp_ns: int) -> None:
         """Log what the trial measured, earned and learned."""
-        self._check_open()
-        self._require_trial("log_outcome")
-        stamp_ns = self._stamp(stamp_ns)
+        stamp_ns = self._in_trial("log_outcome", stamp_ns)
         self._outcome = outcome
         msg_obj = rm.outcome_msg(outcome, stamp_ns=stamp_ns)
         self._submit_msg(wk.TOPIC_OUTCOME, wk.TYPE_OUTCOME, msg_obj, stamp_ns)
@@ -718,15 +723,7 @@ class SessionRecorder:
         except Exception as err:  # rosbags raises several types for a bad message
             text = f"{self._path}: log_message({topic}): cannot serialize as {typename}: {err}"
             raise RecorderError(text) from None
-        self._writer.submit(
-            MessageCmd(
-                topic=topic,
-                typename=typename,
-                encode=functools.partial(_identity, data),
-                stamp_ns=stamp_ns,
-                latched=latched,
-            )
-        )
+        self._submit_cdr(topic, typename, data, stamp_ns, latched=latched)
 
     @_guarded
     def log_raw(
@@ -752,13 +749,5 @@ class SessionRecorder:
             msg = f"{self._path}: log_raw({topic}): unknown type {typename}"
             raise RecorderError(msg)
         payload = bytes(data)  # no copy for bytes, which is what rclpy hands over
-        self._writer.submit(
-            MessageCmd(
-                topic=topic,
-                typename=typename,
-                encode=functools.partial(_identity, payload),
-                stamp_ns=stamp_ns,
-                latched=latched,
-                recycle=None if on_done is None else functools.partial(_call_done, on_done),
-            )
-        )
+        recycle = None if on_done is None else functools.partial(_call_done, on_done)
+        self._submit_cdr(topic, typename, payload, stamp_ns, latched=latched, recycle=recycle)
