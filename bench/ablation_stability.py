@@ -25,7 +25,7 @@ from comgrasp.analysis.learning.ablation import AblationGrid, replay_sequence, s
 from comgrasp.analysis.learning.sweep import StabilityGrid, ablate
 from comgrasp.analysis.stability.measure_cache import MeasureCache, file_digest
 from comgrasp.analysis.stability.replay import replay_sessions
-from comgrasp.dataset.load import load
+from comgrasp.dataset.loader import load
 from comgrasp.dataset.qlearning_params import QLearningParams
 from comgrasp.dataset.reward_constants import RewardConstants
 from comgrasp.dataset.session import open_sessions

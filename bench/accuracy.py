@@ -56,7 +56,7 @@ def com_study(
     root: Path, objects: Any, seeds: list[int], calibration: list[int]
 ) -> tuple[dict[str, Any], str]:
     """The CoM figures and the docs block of one run (sessions recorded or reused)."""
-    from comgrasp.dataset.load import load
+    from comgrasp.dataset.loader import load
 
     study = study_sessions(root, objects=objects, seeds=seeds, trials=25, progress=print)
     ts = load([s.path for s in study])

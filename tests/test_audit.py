@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from comgrasp.analysis.statistics.audit import audit_trials
 from comgrasp.analysis.synthetic import synthetic_trials
 from comgrasp.cli import app
-from comgrasp.dataset.load import load
+from comgrasp.dataset.loader import load
 
 DATA = Path(__file__).parent / "data" / "legacy"
 runner = CliRunner()

@@ -30,7 +30,7 @@ from comgrasp.analysis.statistics.stats import (
     summarize_table,
 )
 from comgrasp.cli import app
-from comgrasp.dataset.load import load
+from comgrasp.dataset.loader import load
 from comgrasp.dataset.session import open_session
 from comgrasp.dataset.tf_buffer import TfBuffer
 from comgrasp.errors import ImportDataError

@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 from comgrasp.cli import app
 from comgrasp.dataset.legacy_files import read_qtable_csv
 from comgrasp.dataset.legacy_log import TOPIC_LEGACY_ROW
-from comgrasp.dataset.load import load
+from comgrasp.dataset.loader import load
 from comgrasp.dataset.session import open_session
 from comgrasp.errors import ImportDataError
 from comgrasp.importers import import_legacy_csv, is_legacy_csv, read_legacy_csv

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from comgrasp import wellknown as wk
-from comgrasp.dataset.load import load
+from comgrasp.dataset.loader import load
 from comgrasp.dataset.session import open_session
 from comgrasp.lab.fake_xarm import FakeFaults, fake_factory
 from comgrasp.lab.lab_file import load_lab_file

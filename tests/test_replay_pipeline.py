@@ -23,7 +23,7 @@ from comgrasp.analysis.statistics.stats import summarize_table
 from comgrasp.analysis.synthetic import synthetic_trials
 from comgrasp.cli import app
 from comgrasp.dataset import schema as trials_schema
-from comgrasp.dataset.load import load
+from comgrasp.dataset.loader import load
 from comgrasp.dataset.session import open_session
 from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.dataset.stability_params import StabilityParams

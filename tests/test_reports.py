@@ -19,7 +19,7 @@ import pytest
 from comgrasp import wellknown as wk
 from comgrasp.analysis.learning.ablation import AblationGrid, ablate_trialset
 from comgrasp.analysis.statistics.stats import summarize_table
-from comgrasp.dataset.load import load
+from comgrasp.dataset.loader import load
 from comgrasp.errors import ComgraspError, ImportDataError
 from comgrasp.owner_mark import MARK_FILE
 from comgrasp.recorder import SessionRecorder

@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 from comgrasp import wellknown as wk
-from comgrasp.dataset.load import load
+from comgrasp.dataset.loader import load
 from comgrasp.dataset.session import open_session
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import typestore

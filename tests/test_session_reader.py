@@ -11,7 +11,7 @@ import polars as pl
 import pytest
 
 from comgrasp import wellknown as wk
-from comgrasp.dataset.load import recorded_trialset
+from comgrasp.dataset.loader import recorded_trialset
 from comgrasp.dataset.session import TRIAL_SCHEMA, open_session, open_sessions
 from comgrasp.dataset.trialset import write_trialset
 from comgrasp.errors import ImportDataError, SessionError

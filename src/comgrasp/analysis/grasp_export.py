@@ -22,7 +22,7 @@ from comgrasp.analysis.statistics.stats import (
     selection_key,
     summarize_table,
 )
-from comgrasp.dataset.load import load
+from comgrasp.dataset.loader import load
 from comgrasp.dataset.session import open_sessions
 from comgrasp.errors import ReplayError
 from comgrasp.grasping.knowledge import (

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import polars as pl
 
-from comgrasp.dataset.load import load, load_sessions, with_reward
+from comgrasp.dataset.loader import load, load_sessions, with_reward
 from comgrasp.dataset.session import Session, open_sessions
 from comgrasp.dataset.trialset import (
     TABLE_SUFFIXES,

@@ -122,7 +122,7 @@ def audit(
         raise ImportDataError(f"--reward-tol must be a non-negative number, got {reward_tol}")
     require_inputs(paths)
     from comgrasp.analysis.statistics.audit import audit_trials
-    from comgrasp.dataset.load import load
+    from comgrasp.dataset.loader import load
 
     ts = load(paths, allow_damaged=allow_damaged)
     result = audit_trials(ts.trials, configs=ts.configs, reward_atol=reward_tol)

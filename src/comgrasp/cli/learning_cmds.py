@@ -457,7 +457,7 @@ def com(
     import numpy as np
 
     from comgrasp.analysis.com.estimate import com_from_trials, describe_estimate
-    from comgrasp.dataset.load import load
+    from comgrasp.dataset.loader import load
 
     ts = load(paths, allow_damaged=allow_damaged)
     try:

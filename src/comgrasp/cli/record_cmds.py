@@ -183,7 +183,7 @@ def _summary_table(session: Any) -> Table:
     from rich.table import Table
 
     from comgrasp.analysis.statistics.stats import summarize_table
-    from comgrasp.dataset.load import load
+    from comgrasp.dataset.loader import load
 
     loaded = load([session.path])
     by: Literal["action", "cell"] = (

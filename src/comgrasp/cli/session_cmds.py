@@ -121,7 +121,7 @@ def trials(
     check_output(out, overwrite=overwrite, inputs=paths)
     if not units and all(not (p.is_file() and p.suffix.lower() == ".csv") for p in paths):
         require_sessions(paths)
-        from comgrasp.dataset.load import recorded_trialset
+        from comgrasp.dataset.loader import recorded_trialset
         from comgrasp.dataset.session import open_sessions
         from comgrasp.dataset.trialset import STATUS_DAMAGED, missing_note, write_trialset
 

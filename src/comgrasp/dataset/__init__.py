@@ -29,8 +29,8 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "open_session": ("comgrasp.dataset.session", "open_session"),
     "open_sessions": ("comgrasp.dataset.session", "open_sessions"),
     "Session": ("comgrasp.dataset.session", "Session"),
-    "load": ("comgrasp.dataset.load", "load"),
-    "load_sessions": ("comgrasp.dataset.load", "load_sessions"),
+    "load": ("comgrasp.dataset.loader", "load"),
+    "load_sessions": ("comgrasp.dataset.loader", "load_sessions"),
     "TrialSet": ("comgrasp.dataset.trialset", "TrialSet"),
     "read": ("comgrasp.dataset.trialset", "read_trialset"),
     "write": ("comgrasp.dataset.trialset", "write_trialset"),
@@ -39,7 +39,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
 }
 
 if TYPE_CHECKING:
-    from comgrasp.dataset.load import load, load_sessions
+    from comgrasp.dataset.loader import load, load_sessions
     from comgrasp.dataset.schema import describe as columns
     from comgrasp.dataset.session import Session, open_session, open_sessions
     from comgrasp.dataset.session_config import SessionConfig

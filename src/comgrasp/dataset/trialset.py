@@ -4,7 +4,7 @@ reader and one writer.
 A trials table file is what ``comgrasp trials`` and ``comgrasp replay stability --out`` write
 (.parquet or .csv, one row per trial, the columns of :mod:`comgrasp.dataset.schema`); a
 parquet file always carries the configs, objects and candidates too. Every source ends in
-the same polars schema (:mod:`comgrasp.dataset.load` reads them all), so the learning
+the same polars schema (:mod:`comgrasp.dataset.loader` reads them all), so the learning
 replay, statistics and CoM estimates also serve imported logs.
 """
 

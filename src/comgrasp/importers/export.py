@@ -12,7 +12,7 @@ from pathlib import Path
 
 import polars as pl
 
-from comgrasp.dataset.load import load
+from comgrasp.dataset.loader import load
 from comgrasp.dataset.trialset import (
     UNIT_RENAMES,
     table_target,

@@ -25,7 +25,7 @@ from comgrasp.dataset.flags import (
     FLAG_OBJECT_ABSENT,
     UNTRUSTED_FACE_FLAGS,
 )
-from comgrasp.dataset.load import recorded_trialset
+from comgrasp.dataset.loader import recorded_trialset
 from comgrasp.dataset.session import open_sessions
 from comgrasp.sim.cell import TwinConfig, run_twin_session
 from comgrasp.storage.layout import METADATA_FILE

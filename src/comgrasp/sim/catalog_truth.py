@@ -25,7 +25,7 @@ from comgrasp.analysis.perception.replay import replay_perception
 from comgrasp.catalog import Catalog
 from comgrasp.catalog.add import add_object
 from comgrasp.catalog.entry import entry_from_mapping
-from comgrasp.dataset.load import load
+from comgrasp.dataset.loader import load
 from comgrasp.dataset.stability_params import StabilityParams
 from comgrasp.sim.accuracy import measure_accuracy
 from comgrasp.sim.com_accuracy import com_rows

@@ -35,7 +35,7 @@ from comgrasp.analysis.com.estimate import (
 )
 from comgrasp.analysis.com.model import G_MPS2, TWIN_FRICTION_TORQUE_NM, PivotParams, classify
 from comgrasp.analysis.statistics.stats import summarize_table
-from comgrasp.dataset.load import recorded_trialset
+from comgrasp.dataset.loader import recorded_trialset
 from comgrasp.dataset.session import open_sessions
 from comgrasp.dataset.trialset import TrialSet
 

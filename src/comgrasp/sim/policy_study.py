@@ -22,7 +22,7 @@ import polars as pl
 
 from comgrasp.analysis.com.estimate import com_from_trials
 from comgrasp.analysis.statistics.stats import summarize_table
-from comgrasp.dataset.load import load
+from comgrasp.dataset.loader import load
 from comgrasp.dataset.trialset import has_outcome
 from comgrasp.sim.cell import TwinConfig, run_twin_session
 

@@ -25,7 +25,7 @@ import polars as pl
 from comgrasp.analysis.learning.ablation import AblationGrid, ablate_trialset
 from comgrasp.analysis.stability.measure_cache import MeasureCache
 from comgrasp.assignments import split_assignments
-from comgrasp.dataset.load import load
+from comgrasp.dataset.loader import load
 from comgrasp.dataset.session import open_sessions
 from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.dataset.stability_params import StabilityParams, field_names
