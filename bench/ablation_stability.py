@@ -28,9 +28,9 @@ from comgrasp.analysis.stability.replay import replay_sessions
 from comgrasp.dataset.loader import load
 from comgrasp.dataset.qlearning_params import QLearningParams
 from comgrasp.dataset.reward_constants import RewardConstants
+from comgrasp.dataset.schema import validate
 from comgrasp.dataset.session import open_sessions
 from comgrasp.dataset.session_config import SessionConfig
-from comgrasp.dataset.trialset import check_columns
 from comgrasp.storage.layout import list_trial_files
 
 FIXTURES = Path(__file__).resolve().parents[1] / "datasets" / "fixtures"
@@ -95,9 +95,7 @@ def main() -> None:
     t0 = time.perf_counter()
     table = replay_sessions(opened, configs=cfgs)
     t_measure = time.perf_counter() - t0
-    seqs = sequences_from_trials(
-        check_columns(table, source="replay"), candidates=recorded.candidates
-    )
+    seqs = sequences_from_trials(validate(table, source="replay"), candidates=recorded.candidates)
     # ... and scalar replays of a sample of configurations (every session each)
     configs = grid.configurations()
     pick = np.linspace(0, grid.size - 1, n_scalar).astype(int)

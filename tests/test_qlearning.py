@@ -14,7 +14,7 @@ from comgrasp.analysis.learning.qlearning import (
 )
 from comgrasp.dataset.qlearning_params import QLearningParams
 from comgrasp.dataset.reward import compute_reward
-from comgrasp.dataset.trialset import check_columns
+from comgrasp.dataset.schema import validate
 from comgrasp.grasping.state_keys import major_axis_key
 from comgrasp.protocol.policy import EpsilonGreedyPolicy, EpsilonSchedule, greedy_index
 
@@ -98,7 +98,7 @@ def test_replay_equals_online_loop_bit_for_bit() -> None:
                 "explored": choice.explored,
             }
         )
-    df = check_columns(pl.DataFrame(rows), source="online.parquet")
+    df = validate(pl.DataFrame(rows), source="online.parquet")
     (rep,) = replay_table(df)
     assert rep.result.q_after.tolist() == df["q_after"].to_list()
     assert rep.result.q_before.tolist() == df["q_before"].to_list()

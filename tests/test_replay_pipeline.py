@@ -267,7 +267,7 @@ def test_fixture_tables_rebuilt_from_their_metrics_summarize_alike(name: str) ->
     rebuilt from the logged metrics give the session's own summary, learning and audit."""
     from comgrasp.analysis.stability.measure import StabilityResult
     from comgrasp.analysis.stability.replay import replayed_trials
-    from comgrasp.dataset.trialset import check_columns
+    from comgrasp.dataset.schema import validate
 
     fixture = Path(__file__).resolve().parents[1] / "datasets" / "fixtures" / name
     if not (fixture / "metadata.yaml").is_file():
@@ -285,7 +285,7 @@ def test_fixture_tables_rebuilt_from_their_metrics_summarize_alike(name: str) ->
         for r in session.trials.iter_rows(named=True)
     ]
     cfg = SessionConfig.from_mapping(session.config)
-    rebuilt = check_columns(replayed_trials(session.trials, results, cfg), source=fixture)
+    rebuilt = validate(replayed_trials(session.trials, results, cfg), source=fixture)
     ref = load([fixture])
     ts = TrialSet(rebuilt, ref.candidates, ref.configs, ref.objects)
     by = "cell" if name.startswith("grid") else "action"

@@ -18,7 +18,7 @@ from comgrasp.analysis.statistics.stats import (
     wilson_interval,
 )
 from comgrasp.analysis.synthetic import synthetic_trials
-from comgrasp.dataset.trialset import check_columns
+from comgrasp.dataset.schema import validate
 from comgrasp.errors import ReplayError
 
 
@@ -127,7 +127,7 @@ def test_summary_like_table_5_1_with_candidates() -> None:
         )
     rows.append({**rows[0], "trial": 15, "status": "aborted", "regime": "stable"})
     rows.append({**rows[1], "trial": 16, "phase": "validate"})
-    df = check_columns(pl.DataFrame(rows, infer_schema_length=None), source="t.csv")
+    df = validate(pl.DataFrame(rows, infer_schema_length=None), source="t.csv")
     cands = pl.DataFrame(
         {
             "action": [0, 1, 2, 3, 4],

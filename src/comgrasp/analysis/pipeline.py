@@ -19,12 +19,12 @@ from typing import TYPE_CHECKING, Any, Literal
 import polars as pl
 
 from comgrasp.dataset.loader import load, load_sessions, with_reward
+from comgrasp.dataset.schema import validate
 from comgrasp.dataset.session import Session, open_sessions
 from comgrasp.dataset.trialset import (
     TABLE_SUFFIXES,
     TrialSet,
     as_paths,
-    check_columns,
     refuse_damaged,
     without_trials,
 )
@@ -100,9 +100,7 @@ def replay_stability(
         damaged=found.append,
     )
     refuse_damaged(found, allow_damaged=allow_damaged)
-    checked = check_columns(
-        without_trials(table, found), source=paths[0] if paths else sessions[0].path
-    )
+    checked = validate(without_trials(table, found), source=paths[0] if paths else sessions[0].path)
     by_name = {s.name: cfg.to_dict() for s, cfg in zip(sessions, configs, strict=True)}
     missing = sorted([*opened, *found], key=lambda d: (d.session, d.trial or -1, str(d.file)))
     return TrialSet(

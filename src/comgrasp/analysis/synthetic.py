@@ -12,7 +12,7 @@ import polars as pl
 
 from comgrasp.analysis.learning.qlearning import QTable
 from comgrasp.dataset.reward import compute_reward
-from comgrasp.dataset.trialset import check_columns
+from comgrasp.dataset.schema import validate
 from comgrasp.grasping.state_keys import GRID_ACTION_SLOT, grid_key, major_axis_key
 
 
@@ -90,7 +90,7 @@ def synthetic_trials(
         )
         row.update(drop=regime == "drop", stable=regime == "stable")
         rows.append(row)
-    return check_columns(pl.DataFrame(rows, infer_schema_length=None), source=f"<{session}>")
+    return validate(pl.DataFrame(rows, infer_schema_length=None), source=f"<{session}>")
 
 
 __all__ = ["synthetic_trials"]

@@ -20,12 +20,12 @@ import polars as pl
 from comgrasp.dataset.legacy_files import is_legacy_csv, read_legacy_csv
 from comgrasp.dataset.legacy_log import legacy_candidates_table, legacy_trials_table
 from comgrasp.dataset.outcomes import derive_outcomes
+from comgrasp.dataset.schema import validate
 from comgrasp.dataset.session import Session, empty_trials, open_sessions
 from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.dataset.trialset import (
     TrialSet,
     as_paths,
-    check_columns,
     incomplete_notes,
     read_trialset,
     refuse_damaged,
@@ -107,9 +107,7 @@ def load_sessions(sessions: Sequence[Session]) -> TrialSet:
     extras = _session_extras(sessions)  # reading the candidates may find damage: first
     missing = tuple(d for s in sessions for d in getattr(s, "damaged", ()))
     tables = [
-        check_columns(
-            without_trials(s.trials, getattr(s, "damaged", ())), source=s.path, session=s.name
-        )
+        validate(without_trials(s.trials, getattr(s, "damaged", ())), source=s.path, session=s.name)
         for s in sessions
     ]
     trials = pl.concat(tables, how="diagonal_relaxed") if tables else pl.DataFrame()
@@ -122,7 +120,7 @@ def _read_legacy(path: Path, *, checked: bool) -> TrialSet:
     log = read_legacy_csv(path)
     trials = legacy_trials_table(log)
     if checked:
-        trials = check_columns(trials, source=path, session=log.session)
+        trials = validate(trials, source=path, session=log.session)
     return TrialSet(trials, legacy_candidates_table(log), {log.session: dict(log.config)}, {})
 
 

@@ -203,13 +203,6 @@ def incomplete_notes(df: pl.DataFrame, name: str) -> list[str]:
     ]
 
 
-def check_columns(
-    df: pl.DataFrame, *, source: str | Path, session: str | None = None
-) -> pl.DataFrame:
-    """Validate and normalize a trials table (:func:`comgrasp.dataset.schema.validate`)."""
-    return validate(df, source=source, session=session)
-
-
 def has_outcome() -> pl.Expr:
     """Rows that count as executed: not aborted, and with an outcome (or penalized as invalid).
 
@@ -321,7 +314,7 @@ def read_trialset(path: str | Path) -> TrialSet:
         raise ImportDataError(f"cannot parse: {err}", path=p) from None
     cands, configs, objects = _from_metadata(meta, p)
     df, missing = _split_damaged(df, p)
-    return TrialSet(check_columns(df, source=p), cands, configs, objects, missing=missing)
+    return TrialSet(validate(df, source=p), cands, configs, objects, missing=missing)
 
 
 __all__ = [
@@ -334,7 +327,6 @@ __all__ = [
     "UNIT_RENAMES",
     "TrialSet",
     "as_paths",
-    "check_columns",
     "damaged_rows",
     "has_outcome",
     "incomplete_notes",

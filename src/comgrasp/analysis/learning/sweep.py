@@ -26,6 +26,7 @@ from comgrasp.analysis.learning.ablation import AblationGrid, ablate_trialset
 from comgrasp.analysis.stability.measure_cache import MeasureCache
 from comgrasp.assignments import split_assignments
 from comgrasp.dataset.loader import load
+from comgrasp.dataset.schema import validate
 from comgrasp.dataset.session import open_sessions
 from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.dataset.stability_params import StabilityParams, field_names
@@ -33,7 +34,6 @@ from comgrasp.dataset.trialset import (
     TABLE_SUFFIXES,
     TrialSet,
     as_paths,
-    check_columns,
     missing_item,
     refuse_damaged,
     without_trials,
@@ -251,7 +251,7 @@ def ablate(
             table = done_tables[params] = without_trials(table, list(missing.values()))
         _tick(clock, "measure", t0)
         t0 = time.perf_counter()
-        trials = check_columns(table, source=Path(paths[0]))
+        trials = validate(table, source=Path(paths[0]))
         remeasured = TrialSet(
             trials,
             recorded.candidates,
