@@ -358,6 +358,7 @@ class _WithoutMeshes:
 def test_replay_perception_finds_a_lab_sessions_mesh_by_hash(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    import comgrasp.analysis.perception.replay as replay_module
     import comgrasp.dataset.session as session_module
     from comgrasp.analysis.perception.replay import replay_perception
     from comgrasp.sim.cell import TwinConfig, run_twin_session
@@ -372,7 +373,7 @@ def test_replay_perception_finds_a_lab_sessions_mesh_by_hash(
         tmp_path / "s",
     ).path  # fmt: skip
     lab = _WithoutMeshes(session_module.open_session(path))
-    monkeypatch.setattr(session_module, "open_sessions", lambda paths: [lab])
+    monkeypatch.setattr(replay_module, "open_sessions", lambda paths: [lab])
     monkeypatch.delenv("COMGRASP_OBJECTS", raising=False)
     sha = Catalog(cat).stl_sha256("bar_x")
     with pytest.raises(CatalogError, match=sha):  # the built-ins alone do not hold it

@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from comgrasp import wellknown as wk
+from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.errors import ComgraspError, ImportDataError, RecorderError
 from comgrasp.importers.bag_records import MessageConverter
 from comgrasp.importers.bag_routing import TrialRouter
@@ -205,14 +206,15 @@ def import_bag(
             windows = _windows(reader, conv, tmap, src)
         except ValueError as err:
             raise ImportDataError(str(err).splitlines()[0], path=src) from None
-        config = {
-            "source": SOURCE,
-            "input": {"file": src.name, "storage": _storage(src)},
-            "topic_map": tmap.to_dict(),
-            "object_id": tmap.object_id,
-            "strategy": tmap.strategy,
-            "seed": 0,
-        }
+        config = SessionConfig(seed=0).record(
+            SOURCE,
+            about={"object_id": tmap.object_id, "strategy": tmap.strategy},
+            sources={
+                "input": {"file": src.name, "storage": _storage(src)},
+                "topic_map": tmap.to_dict(),
+                "assumed": "the seed's constants (eq. 4.1, 4.2, 4.3): the bag records none",
+            },
+        )
         total = int(reader.message_count)
         done = 0
         with SessionRecorder(

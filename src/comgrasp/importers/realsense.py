@@ -17,9 +17,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from comgrasp import __version__
 from comgrasp import wellknown as wk
 from comgrasp.dataset.session import open_session
+from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.errors import ImportDataError
 from comgrasp.lab.depth_cloud import DepthIntrinsics, DepthStreamError
 from comgrasp.lab.realsense_stream import RealSenseStream, StreamSettings, recorded_streams
@@ -84,12 +84,9 @@ def import_realsense(
         raise ImportDataError(str(err)) from None
     with stream:
         records: dict[str, Any] = {
-            "config": {
-                "source": "realsense",
-                "software_version": __version__,
-                "recording": recording.name,
-                "role": role,
-            },
+            "config": SessionConfig().record(
+                "realsense", about={"recording": recording.name, "role": role}
+            ),
             "calibration": _calibration(stream, recording),
             "object_info": {},
         }

@@ -15,7 +15,8 @@ from typing import Any, Final, Literal
 import yaml
 
 from comgrasp import wellknown as wk
-from comgrasp.errors import RecorderError
+from comgrasp.dataset.session_config import SessionConfig
+from comgrasp.errors import RecorderError, ReplayError
 
 Reliability = Literal["reliable", "best_effort"]
 Durability = Literal["volatile", "transient_local"]
@@ -505,6 +506,7 @@ def lab_config_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = Non
     if "entry" in object_info:  # the object by catalogue entry, as a twin session has it
         object_info = catalog_object(object_info, session.get("catalog"), base_dir)
         session_config.setdefault("object_id", object_info["object_id"])
+    session_config = _config_record(session_config)
     return LabConfig(
         topics=tuple(s for s in subs if s is not None),
         trials=TrialRule(**trials_in),
@@ -521,6 +523,21 @@ def lab_config_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = Non
         discovery_s=float(ros.get("discovery_s", 2.0)),
         extra_topics=_extra_topics(data.get("topics_extra")),
     )
+
+
+def _config_record(given: Mapping[str, Any]) -> dict[str, Any]:
+    """The lab file's ``session.config`` as the session records it: through the one config
+    writer, its constants checked now (an unknown or wrong one is refused before recording)
+    and every constant written, the seed's where the file names none."""
+    constants = {"seed", "stability", "reward", "qlearning"}
+    try:
+        config = SessionConfig.from_mapping(
+            {k: v for k, v in given.items() if k in constants}, source="session.config"
+        )
+    except ReplayError as err:
+        raise ValueError(str(err)) from None
+    about = {k: v for k, v in given.items() if k not in {*constants, "source", "software_version"}}
+    return config.record(str(given.get("source", "ros2")), about=about)
 
 
 def load_lab_config(path: str | Path) -> LabConfig:
