@@ -135,6 +135,23 @@ def test_record_help_says_stability_and_reward_set_what_is_recorded() -> None:
     assert "re-measures the clouds" in _help_text("summary")
 
 
+def test_record_without_options_records_the_twins_defaults() -> None:
+    """One home per default: ``record`` asks for what ``TwinConfig()`` is, and its help
+    shows those values."""
+    from comgrasp.sim.cell import TwinConfig
+    from comgrasp.sim.record_config import RECORD_DEFAULTS, RecordConfig
+
+    assert RecordConfig().twin_config() == TwinConfig()
+    text = _help_text("record")
+    for flag, value in (
+        ("--trials INTEGER", RECORD_DEFAULTS.trials),
+        ("--epsilon-decay NUMBER", RECORD_DEFAULTS.epsilon_decay),
+        ("--alpha NUMBER", RECORD_DEFAULTS.alpha),
+        ("--object TEXT", RECORD_DEFAULTS.object_id),
+    ):
+        assert f"{flag} " in text and f"[default: {value}]" in text.split(flag, 1)[1][:120]
+
+
 FIXTURES = Path(__file__).resolve().parents[1] / "datasets" / "fixtures"
 
 

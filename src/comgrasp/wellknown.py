@@ -77,6 +77,8 @@ PHASE_VALIDATE: Final = "validate"
 
 STRATEGY_MAJOR_AXIS: Final = "major-axis"
 STRATEGY_GRID: Final = "grid"
+#: The chunk compressions a session's trial files may be written with.
+COMPRESSIONS: Final = ("none", "lz4", "zstd")
 
 # Frames -------------------------------------------------------------------------------------
 FRAME_WORLD: Final = "world"

@@ -6,31 +6,13 @@ choice, plus one ``integers()`` draw when exploring, so a replay can rebuild the
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
-
-@dataclass(frozen=True, slots=True)
-class EpsilonSchedule:
-    """Initial epsilon, multiplicative decay per choice, floor (config ``policy``)."""
-
-    epsilon: float = 0.3
-    epsilon_decay: float = 0.9
-    epsilon_min: float = 0.05
-
-    def __post_init__(self) -> None:
-        for name in ("epsilon", "epsilon_decay", "epsilon_min"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
-                msg = f"{name} must lie in [0, 1], got {value!r}"
-                raise ValueError(msg)
-        if self.epsilon_min > self.epsilon:
-            msg = f"epsilon_min ({self.epsilon_min}) exceeds epsilon ({self.epsilon})"
-            raise ValueError(msg)
+from comgrasp.analysis.learner_params import EpsilonSchedule
 
 
 @dataclass(frozen=True, slots=True)

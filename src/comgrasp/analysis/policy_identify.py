@@ -21,10 +21,7 @@ from typing import Any
 
 import numpy as np
 
-#: The policy names a session config's ``policy.name`` can hold.
-POLICY_EPSILON_GREEDY = "epsilon_greedy"
-POLICY_IDENTIFY = "identify"
-POLICIES = (POLICY_EPSILON_GREEDY, POLICY_IDENTIFY)
+from comgrasp.analysis.learner_params import POLICIES, POLICY_EPSILON_GREEDY, POLICY_IDENTIFY
 
 
 @dataclass(frozen=True, slots=True)

@@ -16,6 +16,9 @@ import typer
 from comgrasp import wellknown as wk
 from comgrasp.cli.catalog_option import CatalogDir, require_catalog
 from comgrasp.cli.param_options import RecordReward, RecordStability
+from comgrasp.errors import RecorderError
+from comgrasp.sim.record_config import RECORD_DEFAULTS as ASKED
+from comgrasp.sim.record_config import RecordConfig
 from comgrasp.wording import counted
 
 if TYPE_CHECKING:
@@ -28,55 +31,6 @@ def _console() -> Console:
     from rich.console import Console
 
     return Console()
-
-
-def _twin_config(**kwargs: Any) -> Any:
-    from comgrasp.analysis.policy import EpsilonSchedule
-    from comgrasp.analysis.qlearning import QLearningParams
-    from comgrasp.analysis.reward import RewardConstants
-    from comgrasp.analysis.session_config import parse_reward
-    from comgrasp.sim.cell import TWIN_STABILITY, TwinConfig
-
-    policy = EpsilonSchedule(
-        epsilon=kwargs.pop("epsilon"),
-        epsilon_decay=kwargs.pop("epsilon_decay"),
-        epsilon_min=kwargs.pop("epsilon_min"),
-    )
-    qlearning = QLearningParams(
-        alpha=kwargs.pop("alpha"), gamma=kwargs.pop("gamma"), bootstrap=kwargs.pop("bootstrap")
-    )
-    # ValueError (unknown name, bad value): the caller prints it in one line
-    try:
-        stability = TWIN_STABILITY.replace_from_strings(kwargs.pop("stability_set"))
-    except ValueError as err:
-        raise ValueError(f"--stability: {err}") from None
-    try:
-        reward = RewardConstants().with_values(**parse_reward(kwargs.pop("reward_set")))
-    except ValueError as err:
-        raise ValueError(f"--reward: {err}") from None
-    from comgrasp.catalog import open_catalog
-
-    catalog = open_catalog(kwargs.pop("catalog", None))
-    filled = kwargs.pop("filled", None)
-    entry = catalog.entry(kwargs["object_id"])  # unknown names: one line listing the known
-    if filled is not None:
-        filled = entry.check_filled([f for f in filled.split(",") if f])
-    kwargs.update(catalog=catalog, filled=filled)
-    grasps_file = kwargs.pop("grasps_file", None)
-    if grasps_file is not None:  # validation of exported grasps only: no training trials
-        from comgrasp.grasping.knowledge import validation_grasps
-
-        known = validation_grasps(grasps_file, kwargs["object_id"])
-        kwargs.update(grasps=known, strategy=known.strategy, trials=0)
-    exploration = kwargs.pop("policy_name", "epsilon_greedy")
-    return TwinConfig(
-        policy=policy,
-        qlearning=qlearning,
-        stability=stability,
-        reward=reward,
-        exploration=exploration,
-        **kwargs,
-    )
 
 
 #: Python names in library errors -> the flags a user typed.
@@ -105,61 +59,17 @@ def _as_flags(text: str) -> str:
     return re.sub(pattern, lambda m: _FLAG_OF[m.group(1)], text)
 
 
-def check_record_options(
-    *,
-    strategy: str,
-    compression: str,
-    trials: int,
-    validate: int,
-    episodes: int,
-    placement: str,
-    epsilon: float,
-    epsilon_decay: float,
-    epsilon_min: float,
-    alpha: float,
-    gamma: float,
-    bootstrap: str,
-    training: bool = True,
-    policy_name: str = "epsilon_greedy",
-    state_yaw_bins: str = "floor",
-) -> None:
-    """Refuse bad ``record`` options at once (RecorderError, one line naming the flag).
+def _refused(err: Exception) -> RecorderError:
+    """A refused ``record`` in one line, the options named as the user typed them."""
+    from comgrasp.sim.record_config import RecordOptionError
 
-    Checked before anything is created, so a refused command leaves nothing behind.
-    """
-    from comgrasp.errors import RecorderError
-
-    def bad(flag: str, value: object, want: str) -> None:
-        raise RecorderError(f"record: {flag} {value!r}: {want}")
-
-    choices = {
-        "--strategy": (strategy, (wk.STRATEGY_MAJOR_AXIS, wk.STRATEGY_GRID)),
-        "--compression": (compression, ("none", "lz4", "zstd")),
-        "--placement": (placement, ("default", "random")),
-        "--bootstrap": (bootstrap, ("same_state", "terminal")),
-        "--policy": (policy_name, ("epsilon_greedy", "identify")),
-        "--state-yaw-bins": (state_yaw_bins, ("floor", "centred")),
-    }
-    for flag, (choice, allowed) in choices.items():
-        if choice not in allowed:
-            bad(flag, choice, f"must be one of {', '.join(allowed)}")
-    if training and trials < 1:
-        bad("--trials", trials, "must be at least 1")
-    if validate < 0:
-        bad("--validate", validate, "must be 0 or more")
-    if episodes < 1:
-        bad("--episodes", episodes, "must be at least 1")
-    for flag, value in (("--epsilon", epsilon), ("--epsilon-min", epsilon_min)):
-        if not 0.0 <= value <= 1.0:
-            bad(flag, value, "must lie in [0, 1]")
-    if not 0.0 < epsilon_decay <= 1.0:
-        bad("--epsilon-decay", epsilon_decay, "must lie in (0, 1]")
-    if policy_name == "identify" and strategy != wk.STRATEGY_MAJOR_AXIS:
-        bad("--policy", policy_name, "chooses offsets along the major axis: --strategy major-axis")
-    if not 0.0 < alpha <= 1.0:
-        bad("--alpha", alpha, "must lie in (0, 1]")
-    if not 0.0 <= gamma <= 1.0:
-        bad("--gamma", gamma, "must lie in [0, 1]")
+    if isinstance(err, RecordOptionError):
+        flag = _FLAG_OF.get(err.name, "--" + err.name.replace("_", "-"))
+        given = "" if err.value is None else f" {err.value!r}"
+        text = f"{flag}{given}: {_as_flags(err.reason)}"
+    else:
+        text = _as_flags(str(err))
+    return RecorderError(f"record: {text}".splitlines()[0])
 
 
 #: Columns of the closing table: short, two-line where a unit follows, so that the table is
@@ -297,7 +207,7 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
         ] = True,
         object_id: Annotated[
             str, typer.Option("--object", help="Object id (comgrasp objects list).")
-        ] = "bar_a_center",
+        ] = ASKED.object_id,
         catalog: CatalogDir = None,
         filled: Annotated[
             str | None,
@@ -307,33 +217,39 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
         ] = None,
         strategy: Annotated[
             str, typer.Option("--strategy", help="major-axis | grid")
-        ] = wk.STRATEGY_MAJOR_AXIS,
-        trials: Annotated[int, typer.Option("--trials", help="Training trials per episode.")] = 25,
+        ] = ASKED.strategy,
+        trials: Annotated[
+            int, typer.Option("--trials", help="Training trials per episode.")
+        ] = ASKED.trials,
         validate: Annotated[
             int, typer.Option("--validate", help="Validation trials of the selected action.")
-        ] = 5,
+        ] = ASKED.validate,
         seed: Annotated[
             int, typer.Option("--seed", help="Seed of every random stream of the session.")
-        ] = 0,
-        episodes: Annotated[int, typer.Option("--episodes", help="Placements of the object.")] = 1,
-        placement: Annotated[str, typer.Option("--placement", help="default | random")] = "default",
+        ] = ASKED.seed,
+        episodes: Annotated[
+            int, typer.Option("--episodes", help="Placements of the object.")
+        ] = ASKED.episodes,
+        placement: Annotated[
+            str, typer.Option("--placement", help="default | random")
+        ] = ASKED.placement,
         epsilon: Annotated[
             float, typer.Option("--epsilon", help="Initial exploration rate.")
-        ] = 1.0,
+        ] = ASKED.epsilon,
         epsilon_decay: Annotated[
             float, typer.Option("--epsilon-decay", help="Decay per choice.")
-        ] = 0.95,
+        ] = ASKED.epsilon_decay,
         epsilon_min: Annotated[
             float, typer.Option("--epsilon-min", help="Floor of epsilon.")
-        ] = 0.1,
-        alpha: Annotated[float, typer.Option("--alpha", help="Learning rate.")] = 0.05,
-        gamma: Annotated[float, typer.Option("--gamma", help="Discount.")] = 0.95,
+        ] = ASKED.epsilon_min,
+        alpha: Annotated[float, typer.Option("--alpha", help="Learning rate.")] = ASKED.alpha,
+        gamma: Annotated[float, typer.Option("--gamma", help="Discount.")] = ASKED.gamma,
         bootstrap: Annotated[
             str, typer.Option("--bootstrap", help="same_state | terminal")
-        ] = "same_state",
+        ] = ASKED.bootstrap,
         compression: Annotated[
             str, typer.Option("--compression", help="none | lz4 | zstd")
-        ] = "zstd",
+        ] = ASKED.compression,
         stability_set: RecordStability = None,
         reward_set: RecordReward = None,
         overwrite: Annotated[
@@ -391,11 +307,11 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
                 help="epsilon_greedy (the seed's) | identify (bisects the CoM, then exploits; "
                 "major-axis).",
             ),
-        ] = "epsilon_greedy",
+        ] = ASKED.policy,
         state_yaw_bins: Annotated[
             str,
             typer.Option("--state-yaw-bins", help="floor (the seed's 45-degree bins) | centred."),
-        ] = "floor",
+        ] = ASKED.state_yaw_bins,
     ) -> None:
         """Record a session: candidates, epsilon-greedy trials, validation of the best action."""
         if cell != "twin":  # the real cell (comgrasp.cli.lab_cmds)
@@ -418,44 +334,41 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
         if not sim:
             msg = "only --sim is available here; a ROS 2 bridge records live lab sessions"
             raise typer.BadParameter(msg)
-        from comgrasp.errors import RecorderError
-
         if overwrite and resume:
             raise RecorderError("record: --overwrite and --resume exclude each other")
-        # the options both checked here and carried into the twin's config
-        options: dict[str, Any] = {
-            "strategy": strategy,
-            "compression": compression,
-            "trials": trials,
-            "validate": validate,
-            "episodes": episodes,
-            "placement": placement,
-            "epsilon": epsilon,
-            "epsilon_decay": epsilon_decay,
-            "epsilon_min": epsilon_min,
-            "alpha": alpha,
-            "gamma": gamma,
-            "bootstrap": bootstrap,
-            "policy_name": policy_name,
-            "state_yaw_bins": state_yaw_bins,
-        }
-        check_record_options(**options, training=grasps_file is None)
+        try:
+            asked = RecordConfig(
+                object_id=object_id,
+                filled=filled,
+                catalog=catalog,
+                strategy=strategy,
+                trials=trials,
+                validate=validate,
+                seed=seed,
+                episodes=episodes,
+                placement=placement,
+                epsilon=epsilon,
+                epsilon_decay=epsilon_decay,
+                epsilon_min=epsilon_min,
+                alpha=alpha,
+                gamma=gamma,
+                bootstrap=bootstrap,
+                compression=compression,
+                stability=tuple(stability_set or ()),
+                reward=tuple(reward_set or ()),
+                grasps_file=grasps_file,
+                policy=policy_name,
+                state_yaw_bins=state_yaw_bins,
+            )
+        except ValueError as err:  # the options' one check, before anything loads
+            raise _refused(err) from None
         require_catalog(catalog)
         from comgrasp.sim.cell import run_twin_session
 
         try:
-            config = _twin_config(
-                **options,
-                object_id=object_id,
-                seed=seed,
-                stability_set=stability_set or [],
-                reward_set=reward_set or [],
-                grasps_file=grasps_file,
-                catalog=catalog,
-                filled=filled,
-            )
+            config = asked.twin_config()
         except (ValueError, KeyError, TypeError) as err:  # unknown names, bad values
-            raise RecorderError(f"record: {_as_flags(str(err))}".splitlines()[0]) from None
+            raise _refused(err) from None
         from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
         from comgrasp.cli.progress import transient_bar

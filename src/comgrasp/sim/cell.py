@@ -56,6 +56,7 @@ from comgrasp.sim.camera import grasp_scene_meshes, render_frame
 from comgrasp.sim.objects import ObjectSpec, describe, write_stl
 from comgrasp.sim.physics import GraspExecution, PhysicsParams, execute_grasp
 from comgrasp.sim.realsense import CameraModel, realsense
+from comgrasp.sim.record_config import PLACEMENTS, RECORD_DEFAULTS, TWIN_POLICY
 from comgrasp.transforms import invert, matrix_from_tq
 
 FloatArray = NDArray[np.float64]
@@ -76,9 +77,6 @@ STREAM_REPLACEMENT: Final = 15  # per-trial error of putting the object back
 #: link_base: the table lies inside the seed's optical ROI at grasp time and would win the
 #: RANSAC).
 TWIN_STABILITY: Final = StabilityParams()
-#: Exploration of the twin: start fully random and decay slowly, so that training covers every
-#: valid action several times as the seed's protocol does (5.2.1: N_a trials per action).
-TWIN_POLICY: Final = EpsilonSchedule(epsilon=1.0, epsilon_decay=0.95, epsilon_min=0.1)
 #: The in-hand D415 clips beyond 0.30 m (realsense-ros ``clip_distance``): nothing past the
 #: stability ROI's 0.27 m is used, and the clipped clouds keep fixture sessions small.
 IN_HAND_CLIP_M: Final = 0.30
@@ -112,13 +110,14 @@ TWIN_PHYSICS: Final = PhysicsParams(gripper_force_n=5.0)
 class TwinConfig:
     """Everything one twin session depends on; recorded whole as the session config."""
 
-    object_id: str = "bar_a_center"
-    strategy: str = wk.STRATEGY_MAJOR_AXIS
-    trials: int = 25
-    validate: int = 5
-    seed: int = 0
-    episodes: int = 1
-    placement: str = "default"  # "default" | "random"
+    # the defaults a recording is asked with (numpy-free, so the CLI shows them): written once
+    object_id: str = RECORD_DEFAULTS.object_id
+    strategy: str = RECORD_DEFAULTS.strategy
+    trials: int = RECORD_DEFAULTS.trials
+    validate: int = RECORD_DEFAULTS.validate
+    seed: int = RECORD_DEFAULTS.seed
+    episodes: int = RECORD_DEFAULTS.episodes
+    placement: str = RECORD_DEFAULTS.placement  # one of PLACEMENTS: "default" | "random"
     policy: EpsilonSchedule = field(default_factory=lambda: TWIN_POLICY)
     qlearning: QLearningParams = field(default_factory=QLearningParams)
     reward: RewardConstants = field(default_factory=RewardConstants)
@@ -128,7 +127,7 @@ class TwinConfig:
     placement_jitter_deg: float = 1.0
     in_hand_resolution: tuple[int, int] = (424, 240)
     scene_resolution: tuple[int, int] = (424, 240)
-    compression: str = "zstd"
+    compression: str = RECORD_DEFAULTS.compression
     perception: PerceptionParams = field(default_factory=PerceptionParams)
     object_pose_source: str = SOURCE_PERCEPTION  # "perception" | "ground_truth"
     distractors: bool = True  # other catalogue geometries in the perception database
@@ -153,13 +152,13 @@ class TwinConfig:
         if self.trials + self.validate < 1:
             msg = "a session needs at least one trial"
             raise ValueError(msg)
-        if self.placement not in ("default", "random"):
+        if self.placement not in PLACEMENTS:
             msg = f"placement must be 'default' or 'random', got {self.placement!r}"
             raise ValueError(msg)
         if not (self.placement_jitter_m >= 0.0 and self.placement_jitter_deg >= 0.0):
             msg = "placement jitter must be >= 0"
             raise ValueError(msg)
-        if self.compression not in ("none", "lz4", "zstd"):
+        if self.compression not in wk.COMPRESSIONS:
             msg = f"compression must be none, lz4 or zstd, got {self.compression!r}"
             raise ValueError(msg)
         check_pose_source(self.object_pose_source)
