@@ -276,3 +276,21 @@ def test_session_directory_paths(tmp_path: Path) -> None:
     est = com["sessions"][0]
     assert est["identifiable"] and est["truth_m"] == pytest.approx(0.01)
     assert abs(est["error_m"]) < 0.003
+
+
+def test_replay_learning_re_runs_the_identify_policy_of_a_session(tmp_path: Path) -> None:
+    """A session recorded with ``--policy identify`` has its choices re-made from its logged
+    outcomes (a table of it holds no candidate offsets: nothing to re-run there)."""
+    session = tmp_path / "s"
+    record = ["record", "--out", str(session), "--policy", "identify", "--trials", "3"]
+    made = runner.invoke(app, [*record, "--validate", "0", "--compression", "lz4"])
+    assert made.exit_code == 0, made.output
+    result = runner.invoke(app, ["replay", "learning", str(session)])
+    assert result.exit_code == 0, result.output
+    assert "policy identify re-run on the logged outcomes: 3 of 3 training choices re-made" in (
+        result.output
+    )
+    table = tmp_path / "t.parquet"
+    assert runner.invoke(app, ["trials", str(session), "--out", str(table)]).exit_code == 0
+    again = runner.invoke(app, ["replay", "learning", str(table)])
+    assert again.exit_code == 0 and "policy identify" not in again.output

@@ -246,3 +246,8 @@ def test_a_bad_chunk_found_while_measuring_is_damage_too(intact: Path, tmp_path:
     frame = ablate(copy, stability=["sor_k=8,16"], allow_damaged=True)
     assert frame.height == 2
     assert set(frame["missing_trials"]) == {f"sess trial {VICTIM} ({VICTIM_FILE})"}
+    from comgrasp.analysis.sweep import ablation_summary
+
+    said = ablation_summary(frame)  # what ``comgrasp ablate`` prints: the trial once
+    assert said["missing"] == [f"sess trial {VICTIM} ({VICTIM_FILE})"] and said["rows"] == 2
+    assert ablation_summary(frame.drop("missing_trials"))["missing"] is None

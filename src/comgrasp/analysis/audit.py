@@ -78,6 +78,10 @@ class AuditResult:
         """How many trials were flagged."""
         return int(self.trials["flagged"].sum()) if self.trials.height else 0
 
+    def n_flagged_in(self, phase: str) -> int:
+        """How many trials of ``phase`` (``train`` / ``validate``) were flagged."""
+        return int(self.flagged.filter(pl.col("phase") == phase).height)
+
     @property
     def clean(self) -> bool:
         """True when no trial was flagged."""

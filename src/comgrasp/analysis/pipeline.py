@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import polars as pl
 
 from comgrasp.analysis.outcomes import derive_outcomes
+from comgrasp.analysis.policy_identify import params_of, replay_session_choices
 from comgrasp.analysis.session_config import SessionConfig
 from comgrasp.analysis.trial_tables import (
     TABLE_SUFFIXES,
@@ -243,13 +244,19 @@ def summarize(
 
 
 def estimate_com(
-    trials: TrialSet, *, seed: int = 0, n_boot: int = 1000
+    trials: TrialSet,
+    *,
+    seed: int = 0,
+    n_boot: int = 1000,
+    held_rule: str | None = None,
+    height_rule: str | None = None,
 ) -> list[tuple[str, AxisComEstimate | GridComEstimate]]:
     """Centre-of-mass estimate per session with a bootstrap interval (``seed`` seeds it).
 
     Major axis: the zero crossing of signed pitch against the grasp offset (m along the
     axis); grid: the gravity-torque fit (x, y in m, object frame). Against the twin's truth
-    when the session recorded it.
+    when the session recorded it. ``held_rule`` / ``height_rule``: the pivot model's rules
+    (:data:`comgrasp.analysis.com_model.HELD_RULES`, ``HEIGHT_RULES``; None: the model's own).
     """
     import numpy as np
 
@@ -262,9 +269,34 @@ def estimate_com(
             configs=trials.configs,
             rng=np.random.default_rng(seed),
             n_boot=n_boot,
+            held_rule=held_rule,
+            height_rule=height_rule,
         )
     except ValueError as err:
         raise ReplayError(str(err)) from None
+
+
+def replay_policy_choices(
+    paths: Iterable[str | os.PathLike[str]], configs: dict[str, Any]
+) -> dict[str, tuple[int, int]]:
+    """Per session directory recorded with ``policy identify``: (re-made, choices) of the
+    policy re-run on its logged outcomes. ``configs``: the loaded sessions' configs (name ->
+    config); tables hold no candidate offsets, so they are left out."""
+    wanted = {n for n, c in configs.items() if params_of(c.get("policy")) is not None}
+    if not wanted:
+        return {}
+    # the session reader (MCAP, the storage layer) only when a session is opened, as above
+    from comgrasp.analysis.session import open_session
+
+    out: dict[str, tuple[int, int]] = {}
+    for path in map(Path, paths):
+        if not path.is_dir():
+            continue
+        session = open_session(path)
+        params = params_of(session.config.get("policy"))
+        if session.name in wanted and params is not None:
+            out[session.name] = replay_session_choices(session, params)
+    return out
 
 
 __all__ = [
@@ -272,6 +304,7 @@ __all__ = [
     "grouping",
     "load",
     "replay_learning",
+    "replay_policy_choices",
     "replay_stability",
     "summarize",
     "with_reward",

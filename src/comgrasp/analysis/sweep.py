@@ -279,9 +279,15 @@ def _ordered(frame: pl.DataFrame) -> pl.DataFrame:
 
 
 def ablation_summary(frame: pl.DataFrame) -> dict[str, Any]:
-    """What the CLI prints: rows, configurations, how often a* changed."""
+    """What the CLI prints: rows, configurations, how often a* changed and, when the table has
+    a ``missing_trials`` column, the trials left out (one item per trial, in order; else None).
+    """
     changed = int(frame["differs"].sum()) if frame.height else 0
-    return {"rows": frame.height, "changed": changed}
+    missing: list[str] | None = None
+    if "missing_trials" in frame.columns:
+        texts = frame.get_column("missing_trials").unique(maintain_order=True).to_list()
+        missing = [item for text in texts if text for item in str(text).split("; ")]
+    return {"rows": frame.height, "changed": changed, "missing": missing}
 
 
 __all__ = ["StabilityGrid", "ablate", "ablation_summary"]

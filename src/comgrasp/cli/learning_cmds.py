@@ -123,6 +123,7 @@ def summary(
     if phase not in (None, "train", "validate"):
         raise ReplayError(f"--phase must be 'train' or 'validate', got {phase!r}")
     _require(paths, stability_set)
+    from comgrasp.analysis.audit import audit_trials
     from comgrasp.analysis.pipeline import grouping
     from comgrasp.analysis.stats import summarize
 
@@ -132,7 +133,8 @@ def summary(
     group = grouping(ts.trials, by)
     first = phase or "train"
     result = summarize(ts.trials, by=group, phase=first, candidates=ts.candidates)
-    flagged = _audit_flagged(ts, first)
+    # logged reward / success against the recomputed ones
+    flagged = audit_trials(ts.trials, configs=ts.configs).n_flagged_in(first)
     if as_json:
         missing = [m.to_json() for m in ts.missing]
         _echo_json({**result.to_json(), "audit_flagged": flagged, "missing_trials": missing})
@@ -221,16 +223,6 @@ def _print_summary(parts: list[tuple[str, Any]], by: str, *, best: Any) -> None:
     )
 
 
-def _audit_flagged(ts: Any, phase: str) -> int:
-    """How many trials of ``phase`` the audit flags (logged reward/success vs recomputed)."""
-    import polars as pl
-
-    from comgrasp.analysis.audit import audit_trials
-
-    flagged = audit_trials(ts.trials, configs=ts.configs).flagged
-    return int(flagged.filter(pl.col("phase") == phase).height)
-
-
 def learning(
     paths: Annotated[list[Path], typer.Argument(help=_PATHS_HELP)],
     alpha: Annotated[
@@ -257,14 +249,14 @@ def learning(
     if out is not None:
         check_output(out, overwrite=overwrite, inputs=paths)
     _require(paths, stability_set)
-    from comgrasp.analysis.pipeline import replay_learning
+    from comgrasp.analysis.pipeline import replay_learning, replay_policy_choices
     from comgrasp.analysis.q_history import learning_history
 
     ts = _load(paths, stability_set, reward_set, allow_damaged)
     replays = replay_learning(ts, alpha=alpha, gamma=gamma)
     done = learning_history(replays, ts.trials)
     q_rows, sessions = list(done.q_table), list(done.sessions)
-    remade = _policy_choices(paths, ts.configs)
+    remade = replay_policy_choices(paths, ts.configs)
     for s in sessions:
         if s["session"] in remade:
             s["policy_choices"] = dict(zip(("remade", "of"), remade[s["session"]], strict=True))
@@ -305,27 +297,6 @@ def learning(
     for r in q_rows:
         typer.echo(f"  {r['state']}  a={r['action']}  Q={r['q']:.4f}  visits={r['visits']}")
     _echo_missing(ts.missing)
-
-
-def _policy_choices(paths: list[Path], configs: dict[str, Any]) -> dict[str, tuple[int, int]]:
-    """Per session directory recorded with ``policy identify``: (re-made, choices) of the
-    policy re-run on its logged outcomes (tables hold no candidate offsets: left out)."""
-    from comgrasp.analysis.policy_identify import params_of, replay_session_choices
-
-    wanted = {n for n, c in configs.items() if params_of(c.get("policy")) is not None}
-    if not wanted:
-        return {}
-    from comgrasp.analysis.session import open_session
-
-    out: dict[str, tuple[int, int]] = {}
-    for path in paths:
-        if not path.is_dir():
-            continue
-        session = open_session(path)
-        params = params_of(session.config.get("policy"))
-        if session.name in wanted and params is not None:
-            out[session.name] = replay_session_choices(session, params)
-    return out
 
 
 def _q_difference(diff: float | None, changed: list[str]) -> str:
@@ -409,18 +380,16 @@ def ablate(
     else:
         frame.write_parquet(out)
     mark_output(out)
-    changed = ablation_summary(frame)["changed"]
+    done = ablation_summary(frame)
     typer.echo(
         f"{counted(frame.height, 'row')} ({stab.size} stability x {grid.size} configurations) "
-        f"-> {out}; the selected action a* differs from the recorded a* in {changed} of "
-        f"{counted(frame.height, 'row')}"
+        f"-> {out}; the selected action a* differs from the recorded a* in {done['changed']} "
+        f"of {counted(frame.height, 'row')}"
     )
-    if "missing_trials" in frame.columns:
+    if done["missing"] is not None:
         from comgrasp.analysis.trial_tables import missing_note
 
-        texts = frame.get_column("missing_trials").unique(maintain_order=True).to_list()
-        items = [item for text in texts if text for item in str(text).split("; ")]
-        typer.echo(f"{missing_note(items)} (column missing_trials)")
+        typer.echo(f"{missing_note(done['missing'])} (column missing_trials)")
 
 
 def com(
@@ -454,24 +423,17 @@ def com(
     if height_rule not in heights:
         raise ReplayError(f"--height-rule {height_rule!r}: must be one of {', '.join(heights)}")
     require_inputs(paths)
-    import numpy as np
+    from comgrasp.analysis.com import describe_estimate
+    from comgrasp.analysis.pipeline import estimate_com, load
 
-    from comgrasp.analysis.com import com_from_trials, describe_estimate
-    from comgrasp.analysis.trial_tables import load_trials
-
-    ts = load_trials(paths, allow_damaged=allow_damaged)
-    try:
-        results = com_from_trials(
-            ts.trials,
-            objects=ts.objects,
-            configs=ts.configs,
-            rng=np.random.default_rng(seed),
-            n_boot=n_boot,
-            held_rule=None if held_rule == "fixed" else held_rule,
-            height_rule=None if height_rule == "none" else height_rule,
-        )
-    except ValueError as err:
-        raise ReplayError(str(err)) from None
+    ts = load(paths, allow_damaged=allow_damaged)
+    results = estimate_com(
+        ts,
+        seed=seed,
+        n_boot=n_boot,
+        held_rule=None if held_rule == "fixed" else held_rule,  # None: the model's own
+        height_rule=None if height_rule == "none" else height_rule,
+    )
     texts = [
         describe_estimate(name, est, obj=ts.objects.get(name), config=ts.configs.get(name))
         for name, est in results
