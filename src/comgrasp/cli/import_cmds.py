@@ -14,7 +14,7 @@ from typing import Annotated, Any
 import typer
 
 from comgrasp.cli.inputs import require_bag, require_inputs, require_readable
-from comgrasp.cli.param_options import AllowDamaged
+from comgrasp.cli.param_options import AllowDamaged, ReplaceSession, SessionOut
 from comgrasp.errors import ImportDataError
 from comgrasp.wording import counted
 
@@ -33,7 +33,7 @@ def _clean(x: Any) -> Any:
 
 def import_csv(
     episodes: Annotated[Path, typer.Argument(help="Per-episode CSV log of the seed's stack.")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Session directory to write.")],
+    out: SessionOut,
     qtable: Annotated[
         Path | None, typer.Option("--qtable", help="Q-table CSV (state key, Q0..Q4).")
     ] = None,
@@ -41,7 +41,7 @@ def import_csv(
         str | None,
         typer.Option("--strategy", help="major-axis or grid (default: grid if cell columns)."),
     ] = None,
-    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT.")] = False,
+    overwrite: ReplaceSession = False,
 ) -> None:
     """Import a legacy CSV log (and Q table) as a session; every row is checked first."""
     if strategy not in (None, "major-axis", "grid"):
@@ -67,11 +67,11 @@ def import_csv(
 
 def import_bag_cmd(
     path: Annotated[Path, typer.Argument(help="ROS 1 .bag file or ROS 2 bag directory.")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Session directory to write.")],
+    out: SessionOut,
     map_file: Annotated[
         Path | None, typer.Option("--map", help="Topic map YAML (see docs/importing.md).")
     ] = None,
-    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT.")] = False,
+    overwrite: ReplaceSession = False,
 ) -> None:
     """Import a bag: map the lab's cloud, TF and trial topics; copy the other topics."""
     require_bag(path)
@@ -166,12 +166,7 @@ def audit(
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
-    """Add this module's commands: the ``import`` group and ``audit``."""
-    group = groups.get("import")
-    if group is None:
-        group = typer.Typer(help="Bring existing data in (legacy CSV logs, bags).")
-        groups["import"] = group
-        app.add_typer(group, name="import", no_args_is_help=True)
-    group.command("csv")(import_csv)
-    group.command("bag")(import_bag_cmd)
+    """Add this module's commands: ``import csv``, ``import bag`` and ``audit``."""
+    groups["import"].command("csv")(import_csv)
+    groups["import"].command("bag")(import_bag_cmd)
     app.command("audit")(audit)

@@ -13,6 +13,7 @@ from typing import Annotated, Any
 
 import typer
 
+from comgrasp.cli.param_options import ReplaceSession, SessionOut
 from comgrasp.errors import ImportDataError, RecorderError
 from comgrasp.wording import counted
 
@@ -136,14 +137,14 @@ def _dry_run(config: Any, api: Any) -> None:
 
 def import_realsense_cmd(
     path: Annotated[Path, typer.Argument(help="RealSense recording (.db3, or an older .bag).")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Session directory to write.")],
+    out: SessionOut,
     role: Annotated[
         str, typer.Option("--role", help="scene | grasp | lift: the topic the clouds go to.")
     ] = "scene",
     into: Annotated[
         bool, typer.Option("--into", help="Add the clouds to the existing session at --out.")
     ] = False,
-    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT.")] = False,
+    overwrite: ReplaceSession = False,
 ) -> None:
     """Import a RealSense recording: each depth frame becomes a cloud (its own intrinsics)."""
     if not path.is_file():
@@ -167,9 +168,4 @@ def import_realsense_cmd(
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
     """Add ``import realsense`` (``record --cell`` is an option of ``record``)."""
-    group = groups.get("import")
-    if group is None:
-        group = typer.Typer(help="Bring existing data in (legacy CSV logs, bags, RealSense).")
-        groups["import"] = group
-        app.add_typer(group, name="import", no_args_is_help=True)
-    group.command("realsense")(import_realsense_cmd)
+    groups["import"].command("realsense")(import_realsense_cmd)

@@ -20,6 +20,7 @@ from comgrasp.cli.param_options import (
     AllowDamaged,
     Cache,
     NoCache,
+    OverwriteOut,
     Reward,
     RewardSweep,
     Stability,
@@ -237,9 +238,7 @@ def learning(
     out: Annotated[
         Path | None, typer.Option("--out", help="Write the Q history (.parquet/.csv).")
     ] = None,
-    overwrite: Annotated[
-        bool, typer.Option("--overwrite", help="Replace an --out file comgrasp wrote.")
-    ] = False,
+    overwrite: OverwriteOut = False,
     allow_damaged: AllowDamaged = False,
 ) -> None:
     """Replay Q-learning over the logged trial sequence (off-policy re-evaluation)."""
@@ -326,9 +325,7 @@ def ablate(
     ] = None,
     cache: Cache = None,
     no_cache: NoCache = False,
-    overwrite: Annotated[
-        bool, typer.Option("--overwrite", help="Replace an --out file comgrasp wrote.")
-    ] = False,
+    overwrite: OverwriteOut = False,
     allow_damaged: AllowDamaged = False,
 ) -> None:
     """Sweep stability parameters, reward constants, alpha and gamma over every session.

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from comgrasp.cli.catalog_option import CatalogDir, require_catalog
+from comgrasp.cli.param_options import OverwriteOut, SessionPaths
 from comgrasp.wording import counted
 
 if TYPE_CHECKING:
@@ -54,13 +55,9 @@ def _summary_table(title: str, by: str, rows: list[dict[str, Any]]) -> Table:
 
 
 def perception(
-    paths: list[Path] = typer.Argument(  # noqa: B008 - typer's declaration style
-        ..., help="Session directories, folders of sessions, or trial .mcap files."
-    ),
+    paths: SessionPaths,
     out: Path = typer.Option(..., "--out", help="Output table, .parquet or .csv."),  # noqa: B008
-    overwrite: bool = typer.Option(
-        False, "--overwrite", help="Replace an --out file comgrasp wrote."
-    ),
+    overwrite: OverwriteOut = False,
     assignments: list[str] = typer.Option(  # noqa: B008
         [], "--perception", help="Override a perception parameter, NAME=VALUE (repeatable)."
     ),
@@ -116,13 +113,9 @@ def perception(
 
 
 def export(
-    paths: list[Path] = typer.Argument(  # noqa: B008 - typer's declaration style
-        ..., help="Session directories, folders of sessions, or trial .mcap files."
-    ),
+    paths: SessionPaths,
     out: Path = typer.Option(..., "--out", help="Output grasps file (.json)."),  # noqa: B008
-    overwrite: bool = typer.Option(
-        False, "--overwrite", help="Replace an --out file comgrasp wrote."
-    ),
+    overwrite: OverwriteOut = False,
     catalog: CatalogDir = None,
 ) -> None:
     """Write, per object, a* and the ranked valid grasps in the object (STL) frame."""

@@ -1,7 +1,7 @@
 """The root of the ``comgrasp`` command: the typer app, its tidy help and its error line.
 
 Command modules register themselves through ``register(app, groups)``, where ``groups``
-holds the shared sub-apps (``replay``, ``sim``, ``import``).
+holds the shared sub-apps (``replay``, ``sim``, ``import``), made here once.
 """
 
 from __future__ import annotations
@@ -60,6 +60,9 @@ app = typer.Typer(
 groups: dict[str, typer.Typer] = {
     "replay": typer.Typer(help="Recompute metrics and learning offline.", no_args_is_help=True),
     "sim": typer.Typer(help="The digital twin of the xArm6 cell.", no_args_is_help=True),
+    "import": typer.Typer(
+        help="Bring existing data in (legacy CSV logs, bags).", no_args_is_help=True
+    ),
 }
 for _name, _group in groups.items():
     app.add_typer(_group, name=_name)

@@ -11,19 +11,21 @@ from typing import Annotated
 
 import typer
 
-from comgrasp.cli.param_options import AllowDamaged, Cache, Reward, Stability
+from comgrasp.cli.param_options import (
+    AllowDamaged,
+    Cache,
+    OverwriteOut,
+    Reward,
+    SessionPaths,
+    Stability,
+)
 from comgrasp.wording import counted
 
 
 def stability(
-    paths: Annotated[
-        list[Path],
-        typer.Argument(help="Session directories, folders of sessions, or trial .mcap files."),
-    ],
+    paths: SessionPaths,
     out: Annotated[Path, typer.Option("--out", help="Output trials table, .parquet or .csv.")],
-    overwrite: Annotated[
-        bool, typer.Option("--overwrite", help="Replace an --out file comgrasp wrote.")
-    ] = False,
+    overwrite: OverwriteOut = False,
     stability_set: Stability = None,
     reward_set: Reward = None,
     workers: Annotated[int, typer.Option("--workers", min=1, help="Local worker processes.")] = 1,
