@@ -6,29 +6,19 @@ importers and the analysis are imported inside each command, once its arguments 
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 
 from comgrasp.cli.inputs import require_bag, require_inputs, require_readable
+from comgrasp.cli.json_output import echo_json
 from comgrasp.cli.param_options import AllowDamaged, ReplaceSession, SessionOut
 from comgrasp.errors import ImportDataError
 from comgrasp.wording import counted
 
 _PATHS_HELP = "Sessions, folders of sessions, .mcap files, trial tables or legacy CSV logs."
-
-
-def _clean(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def import_csv(
@@ -128,7 +118,7 @@ def audit(
     result = audit_trials(ts.trials, configs=ts.configs, reward_atol=reward_tol)
     if as_json:
         doc = {**result.to_json(), "missing_trials": [m.to_json() for m in ts.missing]}
-        typer.echo(json.dumps(_clean(doc), sort_keys=True, allow_nan=False))
+        echo_json(doc)
     else:
         from rich.console import Console
         from rich.markup import escape

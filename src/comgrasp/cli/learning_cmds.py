@@ -7,7 +7,6 @@ checked: a refused invocation answers at once.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Annotated, Any
@@ -16,6 +15,7 @@ import typer
 
 from comgrasp.analysis.sweep_grammar import parse_sweep, parse_values
 from comgrasp.cli.inputs import require_inputs, require_sessions
+from comgrasp.cli.json_output import echo_json
 from comgrasp.cli.param_options import (
     AllowDamaged,
     Cache,
@@ -31,23 +31,6 @@ from comgrasp.wellknown import TABLE_SUFFIXES
 from comgrasp.wording import counted
 
 _PATHS_HELP = "Session directories, folders of sessions, .mcap files or trial tables."
-
-
-def _clean(x: Any) -> Any:
-    """JSON-safe: NaN/inf -> null, numpy scalars -> Python, tuples -> lists."""
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
-    if hasattr(x, "item") and not isinstance(x, str | bytes):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
-def _echo_json(obj: Any) -> None:
-    typer.echo(json.dumps(_clean(obj), sort_keys=True, allow_nan=False))
 
 
 def _require(paths: list[Path], stability: list[str] | None) -> None:
@@ -125,26 +108,23 @@ def summary(
         raise ReplayError(f"--phase must be 'train' or 'validate', got {phase!r}")
     _require(paths, stability_set)
     from comgrasp.analysis.audit import audit_trials
-    from comgrasp.analysis.pipeline import grouping
-    from comgrasp.analysis.stats import summarize
+    from comgrasp.analysis.pipeline import summarize
 
     ts = _load(paths, stability_set, reward_set, allow_damaged)
     if ts.trials.height == 0:
         raise ReplayError(f"{', '.join(map(str, paths))}: no trials to summarize")
-    group = grouping(ts.trials, by)
     first = phase or "train"
-    result = summarize(ts.trials, by=group, phase=first, candidates=ts.candidates)
+    result = summarize(ts, by=by, phase=first)
+    group = result.by
     # logged reward / success against the recomputed ones
     flagged = audit_trials(ts.trials, configs=ts.configs).n_flagged_in(first)
     if as_json:
         missing = [m.to_json() for m in ts.missing]
-        _echo_json({**result.to_json(), "audit_flagged": flagged, "missing_trials": missing})
+        echo_json({**result.to_json(), "audit_flagged": flagged, "missing_trials": missing})
         return
     parts = [(first, result)]
     if phase is None:
-        parts.append(
-            ("validate", summarize(ts.trials, by=group, phase="validate", candidates=None))
-        )
+        parts.append(("validate", summarize(ts.trials, by=group, phase="validate")))
     _print_summary(parts, group, best=result.best)
     ties = ", ".join(_key_text(k) for k in result.indistinguishable) or "none"
     best = "none (no valid executed key)" if result.best is None else _key_text(result.best)
@@ -273,7 +253,7 @@ def learning(
             else {s["session"]: s["best"] for s in sessions}
         )
         missing = [m.to_json() for m in ts.missing]
-        _echo_json(
+        echo_json(
             {"best": top_best, "q_table": q_rows, "sessions": sessions, "missing_trials": missing}
         )
         return
@@ -441,7 +421,7 @@ def com(
             {"session": n, **e.to_json(), "text": t}
             for (n, e), t in zip(results, texts, strict=True)
         ]
-        _echo_json({"sessions": sessions, "missing_trials": missing})
+        echo_json({"sessions": sessions, "missing_trials": missing})
         return
     for text in texts:
         typer.echo(text)

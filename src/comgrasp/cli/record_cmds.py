@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -92,14 +92,11 @@ def _summary_table(session: Any) -> Table:
     from rich import box
     from rich.table import Table
 
-    from comgrasp.analysis.stats import summarize
-    from comgrasp.analysis.trial_tables import load_trials
+    from comgrasp.analysis.pipeline import load, summarize
 
-    loaded = load_trials([session.path])
-    by: Literal["action", "cell"] = (
-        "cell" if session.config.strategy == wk.STRATEGY_GRID else "action"
-    )
-    summary = summarize(loaded.trials, by=by, phase=wk.PHASE_TRAIN, candidates=loaded.candidates)
+    loaded = load([session.path])
+    by = "cell" if session.config.strategy == wk.STRATEGY_GRID else "action"
+    summary = summarize(loaded, by=by, phase=wk.PHASE_TRAIN)
     validation = summarize(loaded.trials, by=by, phase=wk.PHASE_VALIDATE)
     val_rows = {row.key: row for row in validation.rows}
     table = Table(
