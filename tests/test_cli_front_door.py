@@ -261,6 +261,8 @@ def _probe(
         (["record", "--trials", "-3", "--out", "new"], "--trials -3: must be at least 1"),
         (["info", "missing"], "missing: no such session directory or trial file"),
         (["com", "missing"], "missing: no such file or directory"),
+        (["com", "x", "--height-rule", "up"], "--height-rule 'up': must be one of none, fit"),
+        (["record", "--out", "n", "--policy", "identify", "--strategy", "grid"], "major axis"),
         (["replay", "stability", "missing", "--out", "x.parquet"], "missing: no such session"),
         (["replay", "learning", "missing"], "missing: no such file or directory"),
         (["ablate", "missing", "--out", "x.parquet"], "missing: no such file or directory"),

@@ -125,3 +125,16 @@ class ImportDataError(ComgraspError):
             parts.append(f"column {column!r}")
         where = ", ".join(parts)
         super().__init__(f"{where}: {reason}" if where else reason)
+
+
+class OptionError(ValueError):
+    """A refused value of a command's config (``RecordConfig``, ``ComOptions``): ``name`` is
+    the field, ``value`` what was given (None: the option as a whole, e.g. an assignment that
+    does not parse), ``reason`` why. A ValueError to the library; the CLI spells ``name`` as
+    its flag."""
+
+    def __init__(self, name: str, value: object, reason: str) -> None:
+        self.name = name
+        self.value = value
+        self.reason = reason
+        super().__init__(f"{name}: {reason}" if value is None else f"{name} {value!r}: {reason}")

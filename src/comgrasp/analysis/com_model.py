@@ -29,6 +29,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import linprog
 
+from comgrasp.analysis.com_options import COM_DEFAULTS, HEIGHT_RULES, HELD_RULES
+
 FloatArray = npt.NDArray[np.float64]
 
 #: Gravity (m/s^2) for d0 = tau / (m g).
@@ -38,10 +40,6 @@ G_MPS2 = 9.81
 TWIN_FRICTION_TORQUE_NM = 0.041
 
 
-#: The rules :class:`PivotParams` draws the held / pitched line by.
-HELD_RULES = ("fixed", "evidence")
-#: Whether the model lets the CoM lie off the grasp line's height (:class:`PivotParams`).
-HEIGHT_RULES = ("none", "fit")
 #: The point fit's cost per metre of grasp height, against 1 per metre of residual: the
 #: height the turns need, no more (a free height would leave the point wherever the L1
 #: program's vertex falls).
@@ -61,7 +59,7 @@ class PivotParams:
     torque_rel_tol: float = 0.2
     #: How the held / pitched line is drawn: ``fixed`` (at ``held_deg``) or ``evidence``
     #: (:func:`held_threshold`: from the creep this session's clearly held grasps show).
-    held_rule: str = "fixed"
+    held_rule: str = COM_DEFAULTS.held_rule  # one of HELD_RULES (analysis.com_options)
     #: ``evidence``: the smallest ratio between consecutive |pitch| values that counts as
     #: the gap between creep and pivot (:func:`held_threshold`).
     creep_ratio: float = 2.0
@@ -69,7 +67,7 @@ class PivotParams:
     #: ``fit``: a height h of the grasp line above the CoM, one per session, fitted with c and
     #: d0 within the object's height (|d| cos(theta) = d0 + h sin(theta): a pendulum's turn
     #: grows the apparent d0 with the turn), so the turns' spread sets the tolerance.
-    height_rule: str = "none"
+    height_rule: str = COM_DEFAULTS.height_rule  # one of HEIGHT_RULES
 
     def __post_init__(self) -> None:
         if self.held_rule not in HELD_RULES:

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import polars as pl
 
+from comgrasp.analysis.com_options import COM_DEFAULTS
 from comgrasp.analysis.outcomes import derive_outcomes
 from comgrasp.analysis.policy_identify import params_of, replay_session_choices
 from comgrasp.analysis.session_config import SessionConfig
@@ -246,8 +247,8 @@ def summarize(
 def estimate_com(
     trials: TrialSet,
     *,
-    seed: int = 0,
-    n_boot: int = 1000,
+    seed: int = COM_DEFAULTS.seed,
+    n_boot: int = COM_DEFAULTS.n_boot,
     held_rule: str | None = None,
     height_rule: str | None = None,
 ) -> list[tuple[str, AxisComEstimate | GridComEstimate]]:

@@ -112,9 +112,9 @@ def audit(
         raise ImportDataError(f"--reward-tol must be a non-negative number, got {reward_tol}")
     require_inputs(paths)
     from comgrasp.analysis.audit import audit_trials
-    from comgrasp.analysis.trial_tables import load_trials
+    from comgrasp.analysis.pipeline import load
 
-    ts = load_trials(paths, allow_damaged=allow_damaged)
+    ts = load(paths, allow_damaged=allow_damaged)
     result = audit_trials(ts.trials, configs=ts.configs, reward_atol=reward_tol)
     if as_json:
         doc = {**result.to_json(), "missing_trials": [m.to_json() for m in ts.missing]}

@@ -13,6 +13,7 @@ from typing import Annotated, Any
 
 import typer
 
+from comgrasp.analysis.com_options import COM_DEFAULTS, ComOptions
 from comgrasp.analysis.sweep_grammar import parse_sweep, parse_values
 from comgrasp.cli.inputs import require_inputs, require_sessions
 from comgrasp.cli.json_output import echo_json
@@ -26,7 +27,7 @@ from comgrasp.cli.param_options import (
     Stability,
     StabilitySweep,
 )
-from comgrasp.errors import ReplayError
+from comgrasp.errors import OptionError, ReplayError
 from comgrasp.wellknown import TABLE_SUFFIXES
 from comgrasp.wording import counted
 
@@ -372,15 +373,19 @@ def ablate(
 def com(
     paths: Annotated[list[Path], typer.Argument(help=_PATHS_HELP)],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the bootstrap generator.")] = 0,
-    n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
+    seed: Annotated[
+        int, typer.Option("--seed", help="Seed of the bootstrap generator.")
+    ] = COM_DEFAULTS.seed,
+    n_boot: Annotated[
+        int, typer.Option("--n-boot", help="Bootstrap resamples.")
+    ] = COM_DEFAULTS.n_boot,
     held_rule: Annotated[
         str,
         typer.Option(
             "--held-rule",
             help="fixed (held at |pitch| <= 2 deg) | evidence (from this session's creep).",
         ),
-    ] = "fixed",
+    ] = COM_DEFAULTS.held_rule,
     height_rule: Annotated[
         str,
         typer.Option(
@@ -388,17 +393,15 @@ def com(
             help="none (the CoM on the grasp line's height) | fit (the grasp line's height "
             "above the CoM fitted from this session's turns, within the object's height).",
         ),
-    ] = "none",
+    ] = COM_DEFAULTS.height_rule,
     allow_damaged: AllowDamaged = False,
 ) -> None:
     """Centre-of-mass estimate per session in mm, the frame its numbers are in, and the
     truth where the twin knows it (--json: metres, as stored)."""
-    rules = ("fixed", "evidence")  # com_model.HELD_RULES, checked before numpy is loaded
-    if held_rule not in rules:
-        raise ReplayError(f"--held-rule {held_rule!r}: must be one of {', '.join(rules)}")
-    heights = ("none", "fit")  # com_model.HEIGHT_RULES
-    if height_rule not in heights:
-        raise ReplayError(f"--height-rule {height_rule!r}: must be one of {', '.join(heights)}")
+    try:  # the options' one check, before numpy is loaded
+        asked = ComOptions(seed=seed, n_boot=n_boot, held_rule=held_rule, height_rule=height_rule)
+    except OptionError as err:
+        raise ReplayError(f"--{err.name.replace('_', '-')} {err.value!r}: {err.reason}") from None
     require_inputs(paths)
     from comgrasp.analysis.com import describe_estimate
     from comgrasp.analysis.pipeline import estimate_com, load
@@ -406,10 +409,10 @@ def com(
     ts = load(paths, allow_damaged=allow_damaged)
     results = estimate_com(
         ts,
-        seed=seed,
-        n_boot=n_boot,
-        held_rule=None if held_rule == "fixed" else held_rule,  # None: the model's own
-        height_rule=None if height_rule == "none" else height_rule,
+        seed=asked.seed,
+        n_boot=asked.n_boot,
+        held_rule=asked.held_rule,
+        height_rule=asked.height_rule,
     )
     texts = [
         describe_estimate(name, est, obj=ts.objects.get(name), config=ts.configs.get(name))

@@ -16,7 +16,7 @@ import typer
 from comgrasp import wellknown as wk
 from comgrasp.cli.catalog_option import CatalogDir, require_catalog
 from comgrasp.cli.param_options import RecordReward, RecordStability
-from comgrasp.errors import RecorderError
+from comgrasp.errors import OptionError, RecorderError
 from comgrasp.sim.record_config import RECORD_DEFAULTS as ASKED
 from comgrasp.sim.record_config import RecordConfig
 from comgrasp.wording import counted
@@ -61,9 +61,7 @@ def _as_flags(text: str) -> str:
 
 def _refused(err: Exception) -> RecorderError:
     """A refused ``record`` in one line, the options named as the user typed them."""
-    from comgrasp.sim.record_config import RecordOptionError
-
-    if isinstance(err, RecordOptionError):
+    if isinstance(err, OptionError):
         flag = _FLAG_OF.get(err.name, "--" + err.name.replace("_", "-"))
         given = "" if err.value is None else f" {err.value!r}"
         text = f"{flag}{given}: {_as_flags(err.reason)}"

@@ -13,6 +13,7 @@ from typing import Annotated
 
 import typer
 
+from comgrasp.analysis.com_options import COM_DEFAULTS
 from comgrasp.cli.catalog_option import CatalogDir, require_catalog
 from comgrasp.cli.param_options import AllowDamaged, Reward, Stability
 from comgrasp.wording import counted
@@ -27,8 +28,12 @@ def report(
         Path | None,
         typer.Option("--ablation", help="Parquet table written by `comgrasp ablate --out`."),
     ] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the CoM bootstrap.")] = 0,
-    n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
+    seed: Annotated[
+        int, typer.Option("--seed", help="Seed of the CoM bootstrap.")
+    ] = COM_DEFAULTS.seed,
+    n_boot: Annotated[
+        int, typer.Option("--n-boot", help="Bootstrap resamples.")
+    ] = COM_DEFAULTS.n_boot,
     stability_set: Stability = None,
     reward_set: Reward = None,
     overwrite: Annotated[

@@ -28,6 +28,7 @@ from comgrasp.analysis.basin import (
     strategy_rows,
 )
 from comgrasp.analysis.com import AxisComEstimate, GridComEstimate, com_from_trials, truth_xy
+from comgrasp.analysis.com_options import COM_DEFAULTS
 from comgrasp.analysis.pipeline import load
 from comgrasp.analysis.q_history import max_logged_q_difference, q_curves
 from comgrasp.analysis.stats import Summary, executed, summarize
@@ -46,8 +47,8 @@ class ReportOptions:
     """Parameters of a report: bootstrap size and seed of the CoM intervals, and the
     ``NAME=VALUE`` stability / reward overrides the trials are read under."""
 
-    seed: int = 0
-    n_boot: int = 1000
+    seed: int = COM_DEFAULTS.seed
+    n_boot: int = COM_DEFAULTS.n_boot
     stability: tuple[str, ...] = ()
     reward: tuple[str, ...] = ()
     #: Leave out the trials whose file is missing or damaged (the report says which)

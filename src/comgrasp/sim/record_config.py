@@ -6,7 +6,7 @@ defaults are written once: the twin's here (:class:`comgrasp.sim.cell.TwinConfig
 own from :data:`RECORD_DEFAULTS`), the learner's in :class:`QLearningParams` and
 :data:`TWIN_POLICY`. The module is free of numpy, so the CLI shows these defaults in its help
 and a refused option answers before numpy or MuJoCo load. A :class:`RecordConfig` is checked
-when made, the one check of the options (each refusal a :class:`RecordOptionError` naming the
+when made, the one check of the options (each refusal a :class:`OptionError` naming the
 field); :meth:`RecordConfig.twin_config` builds the session's
 :class:`~comgrasp.sim.cell.TwinConfig`.
 """
@@ -28,6 +28,7 @@ from comgrasp.analysis.learner_params import (
     QLearningParams,
 )
 from comgrasp.analysis.reward_constants import RewardConstants
+from comgrasp.errors import OptionError
 from comgrasp.grasping.state_keys import YAW_BINS, YAW_BINS_FLOOR
 
 if TYPE_CHECKING:
@@ -42,17 +43,6 @@ PLACEMENTS: Final = ("default", "random")
 STRATEGIES: Final = (wk.STRATEGY_MAJOR_AXIS, wk.STRATEGY_GRID)
 
 _LEARNER: Final = QLearningParams()
-
-
-class RecordOptionError(ValueError):
-    """A refused option: ``name`` is the :class:`RecordConfig` field, ``value`` what was given
-    (None: the option as a whole, e.g. an assignment that does not parse)."""
-
-    def __init__(self, name: str, value: object, reason: str) -> None:
-        self.name = name
-        self.value = value
-        self.reason = reason
-        super().__init__(f"{name}: {reason}" if value is None else f"{name} {value!r}: {reason}")
 
 
 @dataclass(frozen=True)
@@ -87,11 +77,11 @@ class RecordConfig:
     state_yaw_bins: str = YAW_BINS_FLOOR
 
     def __post_init__(self) -> None:
-        """Refuse a bad option at once (:class:`RecordOptionError`), before anything is created
+        """Refuse a bad option at once (:class:`OptionError`), before anything is created
         or loaded: a refused recording leaves nothing behind."""
 
         def bad(name: str, value: object, want: str) -> None:
-            raise RecordOptionError(name, value, want)
+            raise OptionError(name, value, want)
 
         choices = {
             "strategy": (self.strategy, STRATEGIES),
@@ -127,7 +117,7 @@ class RecordConfig:
         """The session's :class:`TwinConfig`: the catalogue opened, the object and its slots
         looked up, the assignments applied, exported grasps read.
 
-        Raises :class:`RecordOptionError` for a bad ``stability`` or ``reward`` assignment and
+        Raises :class:`OptionError` for a bad ``stability`` or ``reward`` assignment and
         ValueError / KeyError / TypeError (one line naming the argument) for the rest.
         """
         # heavy (numpy, trimesh, MuJoCo): loaded only once the options passed their check
@@ -144,11 +134,11 @@ class RecordConfig:
         try:
             stability = TWIN_STABILITY.replace_from_strings(self.stability)
         except ValueError as err:
-            raise RecordOptionError("stability", None, str(err)) from None
+            raise OptionError("stability", None, str(err)) from None
         try:
             reward = RewardConstants().with_values(**parse_reward(self.reward))
         except ValueError as err:
-            raise RecordOptionError("reward", None, str(err)) from None
+            raise OptionError("reward", None, str(err)) from None
         catalog = open_catalog(self.catalog)
         entry = catalog.entry(self.object_id)  # unknown names: one line listing the known
         filled = None
@@ -189,5 +179,4 @@ __all__ = [
     "STRATEGIES",
     "TWIN_POLICY",
     "RecordConfig",
-    "RecordOptionError",
 ]
