@@ -14,6 +14,7 @@ from typing import Annotated, Any
 import typer
 
 from comgrasp.analysis.com_options import COM_DEFAULTS, ComOptions
+from comgrasp.analysis.learner_params import QLearningParams
 from comgrasp.analysis.sweep_grammar import parse_sweep, parse_values
 from comgrasp.cli.inputs import require_inputs, require_sessions
 from comgrasp.cli.json_output import echo_json
@@ -32,6 +33,8 @@ from comgrasp.wellknown import TABLE_SUFFIXES
 from comgrasp.wording import counted
 
 _PATHS_HELP = "Session directories, folders of sessions, .mcap files or trial tables."
+#: The seed's learning constants: what ``ablate`` sweeps when told nothing else.
+_LEARNER = QLearningParams()
 
 
 def _require(paths: list[Path], stability: list[str] | None) -> None:
@@ -294,8 +297,12 @@ def _q_difference(diff: float | None, changed: list[str]) -> str:
 def ablate(
     paths: Annotated[list[Path], typer.Argument(help=_PATHS_HELP)],
     out: Annotated[Path, typer.Option("--out", help="Result table (.parquet or .csv).")],
-    alpha: Annotated[str, typer.Option("--alpha", help="Comma-separated learning rates.")] = "0.05",
-    gamma: Annotated[str, typer.Option("--gamma", help="Comma-separated discounts.")] = "0.95",
+    alpha: Annotated[str, typer.Option("--alpha", help="Comma-separated learning rates.")] = str(
+        _LEARNER.alpha
+    ),
+    gamma: Annotated[str, typer.Option("--gamma", help="Comma-separated discounts.")] = str(
+        _LEARNER.gamma
+    ),
     reward_sweep: RewardSweep = None,
     stability_sweep: StabilitySweep = None,
     workers: Annotated[
