@@ -134,19 +134,13 @@ def trials(
         return
     require_inputs(paths)
     from comgrasp.analysis.trial_tables import STATUS_DAMAGED, missing_note
-    from comgrasp.importers.export import write_tidy_trials
+    from comgrasp.importers.export import write_tidy_trials, written_trials
 
-    table = write_tidy_trials(paths, out, units=units, allow_damaged=allow_damaged)
+    done = written_trials(write_tidy_trials(paths, out, units=units, allow_damaged=allow_damaged))
     mark_output(out)
-    lost = table.filter(table["status"] == STATUS_DAMAGED) if table.height else table
-    n_sessions = table["session"].n_unique() if table.height else 0
-    n_written = table.height - lost.height
-    typer.echo(f"{counted(n_written, 'trial')} from {counted(n_sessions, 'session')} -> {out}")
-    if lost.height:
-        items = [
-            f"{r['session']} trial {r['trial']} ({r['file']})" for r in lost.iter_rows(named=True)
-        ]
-        typer.echo(f"{missing_note(items)} (rows with status {STATUS_DAMAGED!r})")
+    typer.echo(f"{counted(done.trials, 'trial')} from {counted(done.sessions, 'session')} -> {out}")
+    if done.missing:
+        typer.echo(f"{missing_note(done.missing)} (rows with status {STATUS_DAMAGED!r})")
 
 
 def doctor(

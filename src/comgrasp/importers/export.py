@@ -8,6 +8,7 @@ of legacy logs. Column meanings are listed in docs/importing.md.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 
 import polars as pl
@@ -15,6 +16,7 @@ import polars as pl
 from comgrasp.analysis.legacy_files import is_legacy_csv, read_legacy_csv
 from comgrasp.analysis.legacy_log import legacy_trials_table
 from comgrasp.analysis.trial_tables import (
+    STATUS_DAMAGED,
     TABLE_SUFFIXES,
     UNIT_RENAMES,
     damaged_rows,
@@ -85,4 +87,23 @@ def write_tidy_trials(
     return table
 
 
-__all__ = ["collect_trials", "tidy_trials", "write_tidy_trials"]
+@dataclass(frozen=True)
+class WrittenTrials:
+    """What a written trials table holds: ``trials`` written (the damaged rows apart), from
+    ``sessions``; ``missing``: the damaged trials, each as ``session trial N (file)``."""
+
+    trials: int
+    sessions: int
+    missing: list[str]
+
+
+def written_trials(table: pl.DataFrame) -> WrittenTrials:
+    """Count what :func:`write_tidy_trials` wrote (its rows with status ``damaged`` apart)."""
+    if not table.height:
+        return WrittenTrials(0, 0, [])
+    lost = table.filter(table["status"] == STATUS_DAMAGED)
+    items = [f"{r['session']} trial {r['trial']} ({r['file']})" for r in lost.iter_rows(named=True)]
+    return WrittenTrials(table.height - lost.height, table["session"].n_unique(), items)
+
+
+__all__ = ["WrittenTrials", "collect_trials", "tidy_trials", "write_tidy_trials", "written_trials"]

@@ -336,7 +336,7 @@ def load_lab_file(path: Path) -> LabConfig:
     s.done()
     if session.strategy not in (wk.STRATEGY_MAJOR_AXIS, wk.STRATEGY_GRID):
         raise s.fail("strategy", f"major-axis or grid, got {session.strategy!r}")
-    if session.compression not in ("none", "lz4", "zstd"):
+    if session.compression not in wk.COMPRESSIONS:
         raise s.fail("compression", f"none, lz4 or zstd, got {session.compression!r}")
     if session.trials < 0 or session.validate < 0 or session.episodes < 1:
         raise s.fail("trials", "trials and validate >= 0, episodes >= 1")

@@ -279,7 +279,7 @@ class LabConfig:
                 if getattr(self.trials, name) not in roles:
                     msg = f"trials.{name} is {getattr(self.trials, name)} but it is not recorded"
                     raise ValueError(msg)
-        if self.compression not in ("none", "lz4", "zstd"):
+        if self.compression not in wk.COMPRESSIONS:
             msg = f"compression must be none, lz4 or zstd, got {self.compression!r}"
             raise ValueError(msg)
         if not self.max_cache_mb > 0:

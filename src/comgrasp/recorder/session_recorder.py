@@ -155,7 +155,7 @@ class SessionRecorder:
         that ends a trial waits for little. ``warm_up``: load the compiled cloud packing now
         (False: at the first cloud :meth:`log_cloud` encodes; a bridge whose clouds arrive
         ready for :meth:`log_raw` never pays its memory)."""
-        if compression not in ("none", "lz4", "zstd"):
+        if compression not in wk.COMPRESSIONS:
             msg = f"compression must be none, lz4 or zstd, got {compression!r}"
             raise RecorderError(msg)
         if overwrite and resume:
