@@ -14,6 +14,7 @@ import typer
 
 from comgrasp.cli.catalog_option import CatalogDir, require_catalog
 from comgrasp.cli.param_options import Stability
+from comgrasp.sim.accuracy_options import ACCURACY_DEFAULTS as STUDY
 
 
 def objects(
@@ -53,13 +54,15 @@ def accuracy(
             help="Directory of the study's sessions: each object x seed, reused if recorded.",
         ),
     ] = None,
-    seeds: Annotated[str, typer.Option("--seeds", help="Seeds of the study, comma-separated.")] = (
-        "1,2"
-    ),
-    trials: Annotated[int, typer.Option("--trials", min=1, help="Trials per session.")] = 8,
+    seeds: Annotated[
+        str, typer.Option("--seeds", help="Seeds of the study, comma-separated.")
+    ] = ",".join(map(str, STUDY.seeds)),
+    trials: Annotated[
+        int, typer.Option("--trials", min=1, help="Trials per session.")
+    ] = STUDY.trials,
     estimators: Annotated[
         str, typer.Option("--estimator", help="Estimators to compare: seed, consistent.")
-    ] = "seed,consistent",
+    ] = ",".join(STUDY.estimators),
     stability_set: Stability = None,
     workers: Annotated[int, typer.Option("--workers", min=1, help="Replay processes.")] = 1,
     as_json: Annotated[bool, typer.Option("--json", help="Print the tables as JSON.")] = False,

@@ -21,6 +21,7 @@ import polars as pl
 
 from comgrasp import wellknown as wk
 from comgrasp.analysis.stability import FLAG_OBJECT_ABSENT, UNTRUSTED_FACE_FLAGS
+from comgrasp.sim.accuracy_options import ACCURACY_DEFAULTS
 from comgrasp.storage.layout import METADATA_FILE
 from comgrasp.wording import counted
 
@@ -220,9 +221,9 @@ def run_study(
     *,
     paths: Sequence[str | Path] = (),
     sessions_dir: str | Path | None = None,
-    seeds: Sequence[int] = (1, 2),
-    trials: int = 8,
-    estimators: Sequence[str] = ("seed", "consistent"),
+    seeds: Sequence[int] = ACCURACY_DEFAULTS.seeds,
+    trials: int = ACCURACY_DEFAULTS.trials,
+    estimators: Sequence[str] = ACCURACY_DEFAULTS.estimators,
     overrides: Sequence[str] = (),
     workers: int = 1,
     progress: Callable[[str], None] | None = None,
