@@ -21,6 +21,7 @@ from comgrasp.cli.json_output import echo_json
 from comgrasp.cli.param_options import (
     AllowDamaged,
     Cache,
+    NBoot,
     NoCache,
     OverwriteOut,
     Reward,
@@ -35,6 +36,7 @@ from comgrasp.wording import counted
 _PATHS_HELP = "Session directories, folders of sessions, .mcap files or trial tables."
 #: The seed's learning constants: what ``ablate`` sweeps when told nothing else.
 _LEARNER = QLearningParams()
+_BootSeed = Annotated[int, typer.Option("--seed", help="Seed of the bootstrap generator.")]
 
 
 def _require(paths: list[Path], stability: list[str] | None) -> None:
@@ -380,12 +382,8 @@ def ablate(
 def com(
     paths: Annotated[list[Path], typer.Argument(help=_PATHS_HELP)],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
-    seed: Annotated[
-        int, typer.Option("--seed", help="Seed of the bootstrap generator.")
-    ] = COM_DEFAULTS.seed,
-    n_boot: Annotated[
-        int, typer.Option("--n-boot", help="Bootstrap resamples.")
-    ] = COM_DEFAULTS.n_boot,
+    seed: _BootSeed = COM_DEFAULTS.seed,
+    n_boot: NBoot = COM_DEFAULTS.n_boot,
     held_rule: Annotated[
         str,
         typer.Option(

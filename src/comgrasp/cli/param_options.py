@@ -76,6 +76,8 @@ Cache = Annotated[
         "~/.cache/comgrasp/stability).",
     ),
 ]
+#: ``--n-boot`` of the commands that bootstrap the CoM interval (com, report).
+NBoot = Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")]
 NoCache = Annotated[bool, typer.Option("--no-cache", help="Measure everything afresh.")]
 AllowDamaged = Annotated[
     bool,
@@ -90,6 +92,7 @@ AllowDamaged = Annotated[
 __all__ = [
     "AllowDamaged",
     "Cache",
+    "NBoot",
     "NoCache",
     "OverwriteOut",
     "RecordReward",

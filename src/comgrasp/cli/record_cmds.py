@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import sys
+from dataclasses import fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -57,6 +58,13 @@ def _as_flags(text: str) -> str:
 
     pattern = r"\b(" + "|".join(sorted(map(re.escape, _FLAG_OF), key=len, reverse=True)) + r")\b"
     return re.sub(pattern, lambda m: _FLAG_OF[m.group(1)], text)
+
+
+def _asked(ctx: typer.Context) -> RecordConfig:
+    """The twin's options as typed: ``record``'s parameters are named as the config's fields."""
+    values = {f.name: ctx.params[f.name] for f in fields(RecordConfig)}
+    values.update(stability=tuple(values["stability"] or ()), reward=tuple(values["reward"] or ()))
+    return RecordConfig(**values)
 
 
 def _refused(err: Exception) -> RecorderError:
@@ -245,8 +253,8 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
         compression: Annotated[
             str, typer.Option("--compression", help="none | lz4 | zstd")
         ] = ASKED.compression,
-        stability_set: RecordStability = None,
-        reward_set: RecordReward = None,
+        stability: RecordStability = None,
+        reward: RecordReward = None,
         overwrite: Annotated[
             bool,
             typer.Option("--overwrite", help="Replace an existing session (only a session)."),
@@ -295,7 +303,7 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
             bool,
             typer.Option("--yes", help="--cell xarm: do not ask before the first motion."),
         ] = False,
-        policy_name: Annotated[
+        policy: Annotated[
             str,
             typer.Option(
                 "--policy",
@@ -332,29 +340,7 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
         if overwrite and resume:
             raise RecorderError("record: --overwrite and --resume exclude each other")
         try:
-            asked = RecordConfig(
-                object_id=object_id,
-                filled=filled,
-                catalog=catalog,
-                strategy=strategy,
-                trials=trials,
-                validate=validate,
-                seed=seed,
-                episodes=episodes,
-                placement=placement,
-                epsilon=epsilon,
-                epsilon_decay=epsilon_decay,
-                epsilon_min=epsilon_min,
-                alpha=alpha,
-                gamma=gamma,
-                bootstrap=bootstrap,
-                compression=compression,
-                stability=tuple(stability_set or ()),
-                reward=tuple(reward_set or ()),
-                grasps_file=grasps_file,
-                policy=policy_name,
-                state_yaw_bins=state_yaw_bins,
-            )
+            asked = _asked(ctx)  # every twin option, read by its name from the context
         except ValueError as err:  # the options' one check, before anything loads
             raise _refused(err) from None
         require_catalog(catalog)

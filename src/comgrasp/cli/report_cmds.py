@@ -15,10 +15,11 @@ import typer
 
 from comgrasp.analysis.com_options import COM_DEFAULTS
 from comgrasp.cli.catalog_option import CatalogDir, require_catalog
-from comgrasp.cli.param_options import AllowDamaged, Reward, Stability
+from comgrasp.cli.param_options import AllowDamaged, NBoot, Reward, Stability
 from comgrasp.wording import counted
 
 _PATHS_HELP = "Session directories, folders of sessions, .mcap files or trial tables."
+_Seed = Annotated[int, typer.Option("--seed", help="Seed of the CoM bootstrap.")]
 
 
 def report(
@@ -28,12 +29,8 @@ def report(
         Path | None,
         typer.Option("--ablation", help="Parquet table written by `comgrasp ablate --out`."),
     ] = None,
-    seed: Annotated[
-        int, typer.Option("--seed", help="Seed of the CoM bootstrap.")
-    ] = COM_DEFAULTS.seed,
-    n_boot: Annotated[
-        int, typer.Option("--n-boot", help="Bootstrap resamples.")
-    ] = COM_DEFAULTS.n_boot,
+    seed: _Seed = COM_DEFAULTS.seed,
+    n_boot: NBoot = COM_DEFAULTS.n_boot,
     stability_set: Stability = None,
     reward_set: Reward = None,
     overwrite: Annotated[

@@ -43,6 +43,16 @@ def objects(
         )
 
 
+#: The default study, as the options are typed.
+_SEEDS = ",".join(map(str, STUDY.seeds))
+_ESTIMATORS = ",".join(STUDY.estimators)
+_Seeds = Annotated[str, typer.Option("--seeds", help="Seeds of the study, comma-separated.")]
+_Trials = Annotated[int, typer.Option("--trials", min=1, help="Trials per session.")]
+_Estimators = Annotated[
+    str, typer.Option("--estimator", help="Estimators to compare: seed, consistent.")
+]
+
+
 def accuracy(
     paths: Annotated[
         list[Path] | None, typer.Argument(help="Twin sessions to measure (else --sessions).")
@@ -54,15 +64,9 @@ def accuracy(
             help="Directory of the study's sessions: each object x seed, reused if recorded.",
         ),
     ] = None,
-    seeds: Annotated[
-        str, typer.Option("--seeds", help="Seeds of the study, comma-separated.")
-    ] = ",".join(map(str, STUDY.seeds)),
-    trials: Annotated[
-        int, typer.Option("--trials", min=1, help="Trials per session.")
-    ] = STUDY.trials,
-    estimators: Annotated[
-        str, typer.Option("--estimator", help="Estimators to compare: seed, consistent.")
-    ] = ",".join(STUDY.estimators),
+    seeds: _Seeds = _SEEDS,
+    trials: _Trials = STUDY.trials,
+    estimators: _Estimators = _ESTIMATORS,
     stability_set: Stability = None,
     workers: Annotated[int, typer.Option("--workers", min=1, help="Replay processes.")] = 1,
     as_json: Annotated[bool, typer.Option("--json", help="Print the tables as JSON.")] = False,
