@@ -67,10 +67,10 @@ def _asked(ctx: typer.Context) -> RecordConfig:
     return RecordConfig(**values)
 
 
-def _refused(err: Exception) -> RecorderError:
+def _refused(err: Exception, ctx: typer.Context) -> RecorderError:
     """A refused ``record`` in one line, the options named as the user typed them."""
-    if isinstance(err, OptionError):
-        flag = _FLAG_OF.get(err.name, "--" + err.name.replace("_", "-"))
+    if isinstance(err, OptionError):  # the field's own flag, as the command declares it
+        flag = next(p.opts[0] for p in ctx.command.params if p.name == err.name)
         given = "" if err.value is None else f" {err.value!r}"
         text = f"{flag}{given}: {_as_flags(err.reason)}"
     else:
@@ -342,14 +342,14 @@ def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
         try:
             asked = _asked(ctx)  # every twin option, read by its name from the context
         except ValueError as err:  # the options' one check, before anything loads
-            raise _refused(err) from None
+            raise _refused(err, ctx) from None
         require_catalog(catalog)
         from comgrasp.sim.cell import run_twin_session
 
         try:
             config = asked.twin_config()
         except (ValueError, KeyError, TypeError) as err:  # unknown names, bad values
-            raise _refused(err) from None
+            raise _refused(err, ctx) from None
         from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
         from comgrasp.cli.progress import transient_bar
