@@ -18,13 +18,9 @@ import numpy as np
 import polars as pl
 
 from comgrasp.analysis.reward import CODE_STABLE, REGIMES, RewardConstants, compute_rewards
+from comgrasp.analysis.reward_constants import REWARD_ATOL, REWARD_RTOL
 from comgrasp.analysis.session_config import SessionConfig
 from comgrasp.analysis.trial_tables import has_outcome
-
-#: Default absolute tolerance on |logged - recomputed| reward (reward units).
-REWARD_ATOL: Final = 1e-6
-#: Default relative tolerance on the reward.
-REWARD_RTOL: Final = 1e-9
 
 REASON_REWARD: Final = "reward"
 REASON_SUCCESS: Final = "success"

@@ -8,7 +8,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Any
+from typing import Any, Final
+
+#: Default absolute tolerance on |logged - recomputed| reward (reward units) of the audit.
+REWARD_ATOL: Final = 1e-6
+#: Default relative tolerance on the reward.
+REWARD_RTOL: Final = 1e-9
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,4 +81,4 @@ def field_names() -> tuple[str, ...]:
     return tuple(f.name for f in fields(RewardConstants))
 
 
-__all__ = ["RewardConstants", "field_names"]
+__all__ = ["REWARD_ATOL", "REWARD_RTOL", "RewardConstants", "field_names"]

@@ -12,6 +12,7 @@ from typing import Annotated
 
 import typer
 
+from comgrasp.analysis.reward_constants import REWARD_ATOL
 from comgrasp.cli.inputs import require_bag, require_inputs, require_readable
 from comgrasp.cli.json_output import echo_json
 from comgrasp.cli.param_options import AllowDamaged, ReplaceSession, SessionOut
@@ -101,7 +102,7 @@ def audit(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     reward_tol: Annotated[
         float, typer.Option("--reward-tol", help="Absolute tolerance on the reward.")
-    ] = 1e-6,
+    ] = REWARD_ATOL,
     allow_damaged: AllowDamaged = False,
 ) -> None:
     """Recompute each trial's reward and success from its metrics; list disagreeing trials.
