@@ -18,16 +18,17 @@ from typing import cast
 import numpy as np
 import polars as pl
 
-from comgrasp.analysis.ablation import (
+from comgrasp.analysis.learning.ablation import (
     AblationGrid,
     ablate_sequence,
     replay_sequence,
     sequence_from_trials,
     sweep_sequence,
 )
-from comgrasp.analysis.qlearning import QLearningParams, QTable
-from comgrasp.analysis.reward import RewardConstants
-from comgrasp.analysis.trial_tables import synthetic_trials
+from comgrasp.dataset.qlearning_params import QLearningParams
+from comgrasp.analysis.learning.qlearning import QTable
+from comgrasp.dataset.reward import RewardConstants
+from comgrasp.dataset.trialset import synthetic_trials
 
 
 def _grid(per_axis: int) -> AblationGrid:

@@ -21,15 +21,15 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
-from comgrasp.analysis.ablation import AblationGrid, replay_sequence, sequences_from_trials
-from comgrasp.analysis.measure_cache import MeasureCache, file_digest
-from comgrasp.analysis.qlearning import QLearningParams
-from comgrasp.analysis.reward import RewardConstants
-from comgrasp.analysis.session import open_sessions
-from comgrasp.analysis.session_config import SessionConfig
-from comgrasp.analysis.stability_replay import replay_sessions
-from comgrasp.analysis.sweep import StabilityGrid, ablate
-from comgrasp.analysis.trial_tables import check_columns, load_trials
+from comgrasp.analysis.learning.ablation import AblationGrid, replay_sequence, sequences_from_trials
+from comgrasp.analysis.stability.measure_cache import MeasureCache, file_digest
+from comgrasp.dataset.qlearning_params import QLearningParams
+from comgrasp.dataset.reward import RewardConstants
+from comgrasp.dataset.session import open_sessions
+from comgrasp.dataset.session_config import SessionConfig
+from comgrasp.analysis.stability.replay import replay_sessions
+from comgrasp.analysis.learning.sweep import StabilityGrid, ablate
+from comgrasp.dataset.trialset import check_columns, load_trials
 from comgrasp.storage.layout import list_trial_files
 
 FIXTURES = Path(__file__).resolve().parents[1] / "datasets" / "fixtures"

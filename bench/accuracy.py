@@ -56,7 +56,7 @@ def com_study(
     root: Path, objects: Any, seeds: list[int], calibration: list[int]
 ) -> tuple[dict[str, Any], str]:
     """The CoM figures and the docs block of one run (sessions recorded or reused)."""
-    from comgrasp.analysis.trial_tables import load_trials
+    from comgrasp.dataset.trialset import load_trials
 
     study = study_sessions(root, objects=objects, seeds=seeds, trials=25, progress=print)
     ts = load_trials([s.path for s in study])

@@ -21,7 +21,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import open_session
+from comgrasp.dataset.session import open_session
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import ActionRecord, OutcomeRecord, Transform
 from comgrasp.storage.layout import list_trial_files

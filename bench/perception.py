@@ -22,13 +22,13 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from comgrasp.analysis.perception import (
+from comgrasp.analysis.perception.fit import (
     Detection,
     build_object_database,
     detect_objects,
     pose_error,
 )
-from comgrasp.analysis.perception_params import PerceptionParams
+from comgrasp.analysis.perception.params import PerceptionParams
 from comgrasp.sim.camera import look_at, render_depth_cloud
 from comgrasp.sim.objects import box_mesh, prism_mesh
 from comgrasp.sim.realsense import scene_d455
@@ -95,7 +95,7 @@ FIXTURES = Path(__file__).resolve().parents[1] / "datasets" / "fixtures"
 def fixture_scenes(root: Path = FIXTURES) -> list[Scene]:
     """The recorded scene cloud of each fixture episode, its TF and its ground truth."""
     from comgrasp import wellknown as wk
-    from comgrasp.analysis.session import open_sessions
+    from comgrasp.dataset.session import open_sessions
     from comgrasp.transforms import matrix_from_tq
 
     if not root.is_dir():

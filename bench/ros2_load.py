@@ -329,7 +329,7 @@ def _contention_figures(
     max_cache_mb: float,
 ) -> dict[str, Any]:
     """Protocol and /tf losses, and every trial's status and losses as its row names them."""
-    from comgrasp.analysis.session import open_session
+    from comgrasp.dataset.session import open_session
 
     topics = recorded.get("topics", {})
     protocol = (wk.TOPIC_TRIAL_EVENT, wk.TOPIC_ACTION, wk.TOPIC_OUTCOME)

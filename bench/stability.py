@@ -1,7 +1,7 @@
 """Trials per second of the stability replay against a naive open3d pipeline, same clouds.
 
 Ours: ``measure_stability`` with the default parameters (ROI crop, then SOR with the grid
-k-NN of comgrasp.analysis.knn, then vectorized RANSAC with PCL's adaptive stop; the two
+k-NN of comgrasp.analysis.stability.knn, then vectorized RANSAC with PCL's adaptive stop; the two
 phases overlap on two threads).
 Naive: the seed's order with open3d's building blocks on the whole cloud --
 ``remove_statistical_outlier(8, 3.0)`` on every finite point, the pass-through ROI,
@@ -37,9 +37,9 @@ import numpy.typing as npt
 import open3d as o3d
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis import stability as st
-from comgrasp.analysis.clouds import finite_points, floor_mask, plane_normal, roi_mask
-from comgrasp.analysis.stability_params import StabilityParams, stability_rng
+from comgrasp.analysis.stability import measure as st
+from comgrasp.analysis.stability.clouds import finite_points, floor_mask, plane_normal, roi_mask
+from comgrasp.dataset.stability_params import StabilityParams, stability_rng
 from comgrasp.transforms import rpy_matrix
 
 W, H = 424, 240
@@ -107,7 +107,7 @@ def fixture_trials(limit: int) -> tuple[list[Trial], StabilityParams | None]:
     """Grasp/lift clouds and TF of the fixture sessions, and their recorded parameters."""
     if not FIXTURES.is_dir() or not any(FIXTURES.iterdir()):
         return [], None
-    from comgrasp.analysis.session import open_sessions
+    from comgrasp.dataset.session import open_sessions
 
     out: list[Trial] = []
     params: StabilityParams | None = None

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from comgrasp.analysis.session import open_session
+from comgrasp.dataset.session import open_session
 from comgrasp.protocol import episode
 from comgrasp.recorder import SessionRecorder
 from comgrasp.sim import cell

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.qlearning import QTable
-from comgrasp.analysis.reward import compute_reward
+from comgrasp.analysis.learning.qlearning import QTable
+from comgrasp.dataset.reward import compute_reward
 from comgrasp.grasping.state_keys import GRID_ACTION_SLOT, grid_key, major_axis_key
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import GraspCandidate, Pose, Transform

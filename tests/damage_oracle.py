@@ -64,10 +64,10 @@ INTRINSICS: Final = (106, 60, 333.0 / 4, 330.0 / 4, 211.5 / 4, 119.5 / 4)
 def record_session(path: Path) -> Path:
     """Record the oracle's session: every value the commands print is measured, logged and
     recomputable (audit clean, replay equal to online), so a changed value shows."""
-    from comgrasp.analysis.qlearning import QTable
-    from comgrasp.analysis.reward import RewardConstants, compute_reward
-    from comgrasp.analysis.stability import measure_stability
-    from comgrasp.analysis.stability_params import StabilityParams, stability_rng
+    from comgrasp.analysis.learning.qlearning import QTable
+    from comgrasp.dataset.reward import RewardConstants, compute_reward
+    from comgrasp.analysis.stability.measure import measure_stability
+    from comgrasp.dataset.stability_params import StabilityParams, stability_rng
     from comgrasp.recorder import SessionRecorder
     from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
     from comgrasp.transforms import matrix_from_tq, tq_from_matrix
@@ -601,7 +601,7 @@ def _api_text(session: Path, allow: bool) -> str:
     """What the Python API gives: the TrialSet's tables and records and the summary, then
     (when trials were left out) the sentence naming them, built from ``TrialSet.missing``."""
     from comgrasp.analysis import load_trials, summarize
-    from comgrasp.analysis.trial_tables import missing_note
+    from comgrasp.dataset.trialset import missing_note
 
     ts = load_trials(session, allow_damaged=allow)
     summary = summarize(ts)

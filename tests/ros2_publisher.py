@@ -69,7 +69,7 @@ def _msg_class(typename: str) -> Any:
 
 def session_messages(session: Path) -> list[tuple[str, str, int, bytes]]:
     """(topic, type, log time, CDR) of a session in log-time order, latched repeats once."""
-    from comgrasp.analysis.session import open_session
+    from comgrasp.dataset.session import open_session
     from comgrasp.storage.trial_file import TrialFile
 
     seen: set[tuple[str, int, str]] = set()

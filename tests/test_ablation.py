@@ -9,7 +9,7 @@ import polars as pl
 import pytest
 from scipy import stats as sps
 
-from comgrasp.analysis.ablation import (
+from comgrasp.analysis.learning.ablation import (
     AblationGrid,
     ablate_sequence,
     kendall_tau_b,
@@ -18,9 +18,12 @@ from comgrasp.analysis.ablation import (
     sequence_from_trials,
     sweep_sequence,
 )
-from comgrasp.analysis.qlearning import Bootstrap, QLearningParams
-from comgrasp.analysis.reward import RewardConstants
-from comgrasp.analysis.trial_tables import synthetic_trials
+from comgrasp.dataset.qlearning_params import (
+    Bootstrap,
+    QLearningParams,
+)
+from comgrasp.dataset.reward import RewardConstants
+from comgrasp.dataset.trialset import synthetic_trials
 
 
 @pytest.fixture(scope="module")
@@ -199,8 +202,8 @@ def test_dask_local_cluster_gives_identical_results(major: pl.DataFrame) -> None
 
 def test_invalid_rows_of_a_major_axis_log_earn_no_r_invalid() -> None:
     """R_invalid is the grid pipeline's (seed 4.3); a major-axis log's invalid row is skipped."""
-    from comgrasp.analysis.ablation import sequence_from_trials
-    from comgrasp.analysis.trial_tables import synthetic_trials
+    from comgrasp.analysis.learning.ablation import sequence_from_trials
+    from comgrasp.dataset.trialset import synthetic_trials
 
     df = synthetic_trials(np.random.default_rng(3), n_trials=10)
     flagged = df.with_columns(
@@ -219,14 +222,14 @@ def test_both_baselines_are_named_and_agree_across_routes(major: pl.DataFrame) -
     """The logged and the replayed learning come out under their own names, and the same
     whether the re-measured trials arrive as a replayed table (online_* columns beside) or
     with the recorded trials as the baseline (the --stability route)."""
-    from comgrasp.analysis.ablation import ablate_trialset
-    from comgrasp.analysis.trial_tables import TrialSet
+    from comgrasp.analysis.learning.ablation import ablate_trialset
+    from comgrasp.dataset.trialset import TrialSet
 
     # a "re-measurement" that tips a few trials: other metrics, other rewards
     shift = np.where(np.arange(major.height) % 3 == 0, 25.0, 0.0)
     theta = pl.Series(major["theta_deg"].to_numpy() + shift)
     remeasured = major.with_columns(theta.alias("theta_deg"))
-    from comgrasp.analysis.reward import compute_rewards
+    from comgrasp.dataset.reward import compute_rewards
 
     rewards, _ = compute_rewards(
         remeasured["theta_deg"].to_numpy(),

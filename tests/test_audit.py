@@ -10,8 +10,8 @@ import polars as pl
 import pytest
 from typer.testing import CliRunner
 
-from comgrasp.analysis.audit import audit_trials
-from comgrasp.analysis.trial_tables import load_trials, synthetic_trials
+from comgrasp.analysis.statistics.audit import audit_trials
+from comgrasp.dataset.trialset import load_trials, synthetic_trials
 from comgrasp.cli import app
 
 DATA = Path(__file__).parent / "data" / "legacy"

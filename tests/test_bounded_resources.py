@@ -26,7 +26,7 @@ import zstandard
 from mcap.writer import CompressionType, Writer
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import open_session
+from comgrasp.dataset.session import open_session
 from comgrasp.errors import ComgraspError, RecorderError
 from comgrasp.recorder import SessionRecorder
 from comgrasp.storage import mcap_records, mcap_scan

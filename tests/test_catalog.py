@@ -231,7 +231,7 @@ def test_a_concave_part_collides_as_cached_convex_pieces(tmp_path: Path) -> None
 
 
 def test_a_twin_session_records_the_catalogue_entry(tmp_path: Path) -> None:
-    from comgrasp.analysis.session import open_session
+    from comgrasp.dataset.session import open_session
     from comgrasp.sim.cell import TwinConfig, run_twin_session
 
     cat = tmp_path / "cat"
@@ -357,8 +357,8 @@ class _WithoutMeshes:
 def test_replay_perception_finds_a_lab_sessions_mesh_by_hash(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import comgrasp.analysis.session as session_module
-    from comgrasp.analysis.perception_replay import replay_perception
+    import comgrasp.dataset.session as session_module
+    from comgrasp.analysis.perception.replay import replay_perception
     from comgrasp.sim.cell import TwinConfig, run_twin_session
 
     cat = tmp_path / "cat"

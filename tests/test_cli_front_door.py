@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from comgrasp.analysis.trial_tables import synthetic_trials
+from comgrasp.dataset.trialset import synthetic_trials
 from comgrasp.cli import app
 from comgrasp.cli.learning_cmds import _q_difference
 from comgrasp.cli.progress import LineProgress, progress
@@ -95,7 +95,7 @@ def test_a_file_without_mcap_magic_is_refused_alone_and_listed_in_a_session(
     tmp_path: Path,
 ) -> None:
     """Named alone, a file with no MCAP magic is refused; in a session it is kept and flagged."""
-    from comgrasp.analysis.session import open_session
+    from comgrasp.dataset.session import open_session
 
     damaged = tmp_path / "trial_000000.mcap"
     damaged.write_bytes(b"not mcap at all")

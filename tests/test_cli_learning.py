@@ -12,7 +12,7 @@ import polars as pl
 import pytest
 from typer.testing import CliRunner
 
-from comgrasp.analysis.trial_tables import synthetic_trials
+from comgrasp.dataset.trialset import synthetic_trials
 from comgrasp.cli import app
 from comgrasp.errors import ImportDataError, ReplayError
 from factories import action_record, outcome_record
@@ -194,8 +194,8 @@ def test_bad_inputs_are_typed_errors(tables: dict[str, Path], tmp_path: Path) ->
 def _record_session(path: Path) -> Path:
     """A small major-axis session through the recorder: candidate 4 invalid, Q from QTable."""
     from comgrasp import wellknown as wk
-    from comgrasp.analysis.qlearning import QTable
-    from comgrasp.analysis.reward import compute_reward
+    from comgrasp.analysis.learning.qlearning import QTable
+    from comgrasp.dataset.reward import compute_reward
     from comgrasp.recorder import SessionRecorder
     from comgrasp.records import GraspCandidate, Pose
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from comgrasp.analysis.session import open_session
+from comgrasp.dataset.session import open_session
 from comgrasp.cli import app
 from comgrasp.errors import ComgraspError
 from comgrasp.storage.doctor import check_session

@@ -6,7 +6,7 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from comgrasp.analysis.clouds import (
+from comgrasp.analysis.stability.clouds import (
     canonical_order,
     canonical_permutation,
     finite_points,

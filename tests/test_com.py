@@ -11,7 +11,7 @@ import polars as pl
 import pytest
 from scipy import stats as sps
 
-from comgrasp.analysis.com import (
+from comgrasp.analysis.com.estimate import (
     AxisComEstimate,
     GridComEstimate,
     com_from_trials,
@@ -20,8 +20,8 @@ from comgrasp.analysis.com import (
     theil_sen_batch,
     truth_axis_offset,
 )
-from comgrasp.analysis.com_model import G_MPS2, TWIN_FRICTION_TORQUE_NM, Geometry, PivotParams
-from comgrasp.analysis.trial_tables import synthetic_trials
+from comgrasp.analysis.com.model import G_MPS2, TWIN_FRICTION_TORQUE_NM, Geometry, PivotParams
+from comgrasp.dataset.trialset import synthetic_trials
 
 
 def _pivot_pitch(
@@ -380,7 +380,7 @@ TEE_41_TRUTH = (0.06080, 0.02221)
 
 
 def _tee_41(rule: str) -> GridComEstimate:
-    from comgrasp.analysis.com_model import PivotParams
+    from comgrasp.analysis.com.model import PivotParams
 
     cols = np.array(TEE_41).T
     return estimate_com_grid(
@@ -410,7 +410,7 @@ def test_the_held_line_from_the_sessions_creep_covers_grid_tee_a_seed_41() -> No
 
 
 def test_held_threshold_rules() -> None:
-    from comgrasp.analysis.com_model import PivotParams, held_ceiling_deg, held_threshold
+    from comgrasp.analysis.com.model import PivotParams, held_ceiling_deg, held_threshold
 
     fixed, evidence = PivotParams(), PivotParams(held_rule="evidence")
     assert held_threshold([1.35, 2.16, 30.0], fixed) == 2.0
@@ -435,7 +435,7 @@ def test_held_threshold_rules() -> None:
 
 
 def test_every_axis_figure_has_its_object_frame_place_and_a_reversal_is_said() -> None:
-    from comgrasp.analysis.com import axis_reversed, describe_estimate
+    from comgrasp.analysis.com.estimate import axis_reversed, describe_estimate
 
     obj = {"centroid_m": [0.0291, 0.0, 0.01], "major_axis": [1.0, 0.0, 0.0]}
     est = AxisComEstimate(
@@ -489,7 +489,7 @@ TEE_7009_TRUTH = (0.060849, 0.022370)
 
 
 def _tee_7009(height_rule: str, height_m: float | None = 0.03) -> GridComEstimate:
-    from comgrasp.analysis.com_model import PivotParams
+    from comgrasp.analysis.com.model import PivotParams
 
     cols = np.array(TEE_7009).T
     return estimate_com_grid(
@@ -531,7 +531,7 @@ def test_the_fitted_grasp_height_covers_grid_tee_a_seed_7009() -> None:
 
 
 def test_the_height_term_on_the_axis_follows_a_pendulum() -> None:
-    from comgrasp.analysis.com_model import Geometry, PivotParams, fit_pivot
+    from comgrasp.analysis.com.model import Geometry, PivotParams, fit_pivot
 
     # CoM at 0, d0 = 30 mm, grasp line 25 mm above the CoM: |d| cos(t) = d0 + h sin(t)
     d0, h = 0.030, 0.025
@@ -565,7 +565,7 @@ def test_the_height_term_on_the_axis_follows_a_pendulum() -> None:
 
 
 def test_the_height_stays_zero_where_the_turns_do_not_need_it() -> None:
-    from comgrasp.analysis.com_model import Geometry, PivotParams, fit_pivot
+    from comgrasp.analysis.com.model import Geometry, PivotParams, fit_pivot
 
     # one turn short of a limit and the d0 prior leave the height free; the turn the seed's
     # lever explains (h = 0): the fitted height stays 0, the point with it

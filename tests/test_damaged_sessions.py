@@ -20,7 +20,7 @@ import polars as pl
 import pytest
 
 from comgrasp.analysis import load_trials, replay_stability, summarize
-from comgrasp.analysis.session import open_session
+from comgrasp.dataset.session import open_session
 from comgrasp.errors import DamagedSessionError
 from test_session_reader import record_session
 
@@ -246,7 +246,7 @@ def test_a_bad_chunk_found_while_measuring_is_damage_too(intact: Path, tmp_path:
     frame = ablate(copy, stability=["sor_k=8,16"], allow_damaged=True)
     assert frame.height == 2
     assert set(frame["missing_trials"]) == {f"sess trial {VICTIM} ({VICTIM_FILE})"}
-    from comgrasp.analysis.sweep import ablation_summary
+    from comgrasp.analysis.learning.sweep import ablation_summary
 
     said = ablation_summary(frame)  # what ``comgrasp ablate`` prints: the trial once
     assert said["missing"] == [f"sess trial {VICTIM} ({VICTIM_FILE})"] and said["rows"] == 2

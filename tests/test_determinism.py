@@ -24,7 +24,7 @@ import pytest
 
 from comgrasp import numerics, transforms
 from comgrasp.analysis import clouds, stability, tf_buffer
-from comgrasp.analysis.stability_replay import remeasure_table
+from comgrasp.analysis.stability.replay import remeasure_table
 from comgrasp.numeric_platform import numeric_platform
 from cpu_kinds import other_cpu_environment
 
@@ -101,7 +101,7 @@ def test_small_products_equal_numpy_within_rounding() -> None:
 REPLAY_SCRIPT = """
 import json, sys
 from pathlib import Path
-from comgrasp.analysis.stability_replay import remeasure_table
+from comgrasp.analysis.stability.replay import remeasure_table
 from comgrasp.numeric_platform import numeric_platform
 sessions = [Path(p) for p in sys.argv[2:]]
 remeasure_table(sessions, workers=1).write_parquet(sys.argv[1])

@@ -18,13 +18,13 @@ import pytest
 import trimesh
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.perception_params import PerceptionParams
-from comgrasp.analysis.policy import EpsilonSchedule
-from comgrasp.analysis.qlearning import QLearningParams
-from comgrasp.analysis.reward import RewardConstants
-from comgrasp.analysis.scene_perception import SOURCE_GROUND_TRUTH, build_database
-from comgrasp.analysis.session import open_session
-from comgrasp.analysis.stability_params import FLOOR_FRAME_OPTICAL, StabilityParams
+from comgrasp.analysis.perception.params import PerceptionParams
+from comgrasp.protocol.policy import EpsilonSchedule
+from comgrasp.dataset.qlearning_params import QLearningParams
+from comgrasp.dataset.reward import RewardConstants
+from comgrasp.analysis.perception.scene import SOURCE_GROUND_TRUTH, build_database
+from comgrasp.dataset.session import open_session
+from comgrasp.dataset.stability_params import FLOOR_FRAME_OPTICAL, StabilityParams
 from comgrasp.protocol.cell import Capture, Cell
 from comgrasp.protocol.episode import (
     EpisodeProtocol,
@@ -240,7 +240,7 @@ def test_the_identify_policy_finds_the_grasp_at_the_com_and_replays(tmp_path: Pa
     """``policy identify`` brackets the CoM by the pitch signs, exploits the grasp nearest
     it (validated by the seed's rule), logs no random choice, and re-makes every choice
     when re-run on the recorded outcomes."""
-    from comgrasp.analysis.policy_identify import IdentifyParams, replay_session_choices
+    from comgrasp.protocol.policy_identify import IdentifyParams, replay_session_choices
 
     settings = _settings(exploration="identify")
     protocol = _run(tmp_path, FakeCell(), settings, n_train=8, n_validate=2)

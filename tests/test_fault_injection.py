@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 import yaml
 
-from comgrasp.analysis.session import open_session
+from comgrasp.dataset.session import open_session
 from comgrasp.errors import ComgraspError
 from comgrasp.storage import layout
 from comgrasp.storage.doctor import check_session

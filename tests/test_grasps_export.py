@@ -18,17 +18,17 @@ from typer.testing import CliRunner
 
 from comgrasp import wellknown as wk
 from comgrasp.analysis.grasp_export import export_grasps
-from comgrasp.analysis.perception import pose_error
-from comgrasp.analysis.perception_params import PerceptionParams
-from comgrasp.analysis.scene_perception import (
+from comgrasp.analysis.perception.fit import pose_error
+from comgrasp.analysis.perception.params import PerceptionParams
+from comgrasp.analysis.perception.scene import (
     build_database,
     meshes_from_attachments,
     perceive_scene,
 )
-from comgrasp.analysis.session import open_session
-from comgrasp.analysis.stats import selection_key, summarize
-from comgrasp.analysis.tf_buffer import TfBuffer
-from comgrasp.analysis.trial_tables import load_trials
+from comgrasp.dataset.session import open_session
+from comgrasp.analysis.statistics.stats import selection_key, summarize
+from comgrasp.dataset.tf_buffer import TfBuffer
+from comgrasp.dataset.trialset import load_trials
 from comgrasp.cli import app
 from comgrasp.errors import ImportDataError
 from comgrasp.grasping.knowledge import (

@@ -33,7 +33,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import open_session
+from comgrasp.dataset.session import open_session
 from comgrasp.errors import ImportDataError
 from comgrasp.importers import bag as bag_module
 from comgrasp.importers.bag import import_bag

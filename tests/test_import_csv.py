@@ -16,10 +16,10 @@ import pytest
 from polars.testing import assert_frame_equal
 from typer.testing import CliRunner
 
-from comgrasp.analysis.legacy_files import read_qtable_csv
-from comgrasp.analysis.legacy_log import TOPIC_LEGACY_ROW
-from comgrasp.analysis.session import open_session
-from comgrasp.analysis.trial_tables import load_trials
+from comgrasp.dataset.legacy_files import read_qtable_csv
+from comgrasp.dataset.legacy_log import TOPIC_LEGACY_ROW
+from comgrasp.dataset.session import open_session
+from comgrasp.dataset.trialset import load_trials
 from comgrasp.cli import app
 from comgrasp.errors import ImportDataError
 from comgrasp.importers import import_legacy_csv, is_legacy_csv, read_legacy_csv

@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial import cKDTree
 
-from comgrasp.analysis import knn
-from comgrasp.analysis.knn import knn_distances
+from comgrasp.analysis.stability import knn
+from comgrasp.analysis.stability.knn import knn_distances
 
 
 def _reference(points: npt.NDArray[np.float64], k: int) -> npt.NDArray[np.float64]:

@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import open_session
-from comgrasp.analysis.trial_tables import load_trials
+from comgrasp.dataset.session import open_session
+from comgrasp.dataset.trialset import load_trials
 from comgrasp.lab.fake_xarm import FakeFaults, fake_factory
 from comgrasp.lab.lab_file import load_lab_file
 from comgrasp.lab.lab_session import run_lab_session

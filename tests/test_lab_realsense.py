@@ -139,7 +139,7 @@ def test_clip_distance_drops_far_points_and_bad_images_are_refused() -> None:
 def test_import_realsense_writes_a_session_and_adds_to_one(
     in_hand: tuple[Path, list], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from comgrasp.analysis.session import open_session
+    from comgrasp.dataset.session import open_session
 
     path, frames = in_hand
     out = tmp_path / "clouds"

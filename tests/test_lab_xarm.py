@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import yaml
 
-from comgrasp.analysis.session import open_session
+from comgrasp.dataset.session import open_session
 from comgrasp.lab.fake_xarm import FakeFaults, FakeXArmAPI, fake_factory
 from comgrasp.lab.lab_file import LabFileError, load_lab_file
 from comgrasp.lab.lab_session import plan_lab_session, run_lab_session

@@ -110,7 +110,7 @@ def _report(*args: str) -> object:
 
 @pytest.mark.slow  # four reports: ~10 s
 def test_report_overwrite_replaces_and_removes_only_its_own_files(tmp_path: Path) -> None:
-    from comgrasp.analysis.trial_tables import synthetic_trials
+    from comgrasp.dataset.trialset import synthetic_trials
 
     session = record_session(tmp_path / "s", n_trials=2)
     grid = tmp_path / "grid.csv"  # a grid report writes tables and figures a session's lacks

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from comgrasp.analysis import notebook_sessions
-from comgrasp.analysis.notebook_paths import fixture_sessions, resolve_user_path
+from comgrasp.dataset.notebook_paths import fixture_sessions, resolve_user_path
 
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ("explore_session", "reward_ablation", "com_estimation")

@@ -15,7 +15,7 @@ import polars as pl
 import pytest
 from typer.testing import CliRunner
 
-from comgrasp.analysis.trials_schema import COLUMNS
+from comgrasp.dataset.schema import COLUMNS
 from comgrasp.cli import app
 from comgrasp.cli.output_marks import not_ours
 from comgrasp.cli.outputs import OutputError, check_output, mark_output

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from comgrasp.analysis.perception import (
+from comgrasp.analysis.perception.fit import (
     STATUS_AMBIGUOUS,
     STATUS_FOUND,
     STATUS_NOT_FOUND,
@@ -30,7 +30,7 @@ from comgrasp.analysis.perception import (
     detect_objects,
     pose_error,
 )
-from comgrasp.analysis.perception_params import PerceptionParams
+from comgrasp.analysis.perception.params import PerceptionParams
 from comgrasp.sim.camera import look_at, render_depth_cloud
 from comgrasp.sim.objects import box_mesh, prism_mesh
 from comgrasp.sim.realsense import scene_d455

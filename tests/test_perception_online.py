@@ -16,17 +16,17 @@ import pytest
 from typer.testing import CliRunner
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.perception import pose_error
-from comgrasp.analysis.perception_params import PerceptionParams
-from comgrasp.analysis.perception_replay import replay_perception
-from comgrasp.analysis.scene_perception import (
+from comgrasp.analysis.perception.fit import pose_error
+from comgrasp.analysis.perception.params import PerceptionParams
+from comgrasp.analysis.perception.replay import replay_perception
+from comgrasp.analysis.perception.scene import (
     SOURCE_GROUND_TRUTH,
     SOURCE_PERCEPTION,
     ScenePerception,
     build_database,
     meshes_from_attachments,
 )
-from comgrasp.analysis.session import open_session
+from comgrasp.dataset.session import open_session
 from comgrasp.cli import app
 from comgrasp.errors import ReplayError
 from comgrasp.grasping.candidates import major_axis_candidates

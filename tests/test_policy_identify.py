@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from comgrasp.analysis.policy_identify import (
+from comgrasp.protocol.policy_identify import (
     IdentifyParams,
     Observation,
     choose,

@@ -20,7 +20,7 @@ from comgrasp.analysis import (
     replay_stability,
     summarize,
 )
-from comgrasp.analysis.trial_tables import synthetic_trials
+from comgrasp.dataset.trialset import synthetic_trials
 from comgrasp.cli import app
 from comgrasp.errors import ReplayError
 from conftest import FIXTURES

@@ -6,11 +6,16 @@ import numpy as np
 import polars as pl
 import pytest
 
-from comgrasp.analysis.ablation import replay_learning
-from comgrasp.analysis.policy import EpsilonGreedyPolicy, EpsilonSchedule, greedy_index
-from comgrasp.analysis.qlearning import QLearningParams, QTable, replay, td_update
-from comgrasp.analysis.reward import compute_reward
-from comgrasp.analysis.trial_tables import check_columns
+from comgrasp.analysis.learning.ablation import replay_learning
+from comgrasp.protocol.policy import EpsilonGreedyPolicy, EpsilonSchedule, greedy_index
+from comgrasp.dataset.qlearning_params import QLearningParams
+from comgrasp.analysis.learning.qlearning import (
+    QTable,
+    replay,
+    td_update,
+)
+from comgrasp.dataset.reward import compute_reward
+from comgrasp.dataset.trialset import check_columns
 from comgrasp.grasping.state_keys import major_axis_key
 
 
@@ -98,7 +103,7 @@ def test_replay_equals_online_loop_bit_for_bit() -> None:
     assert rep.result.q_after.tolist() == df["q_after"].to_list()
     assert rep.result.q_before.tolist() == df["q_before"].to_list()
     # recomputing the rewards with the same constants changes nothing either
-    from comgrasp.analysis.reward import RewardConstants
+    from comgrasp.dataset.reward import RewardConstants
 
     (rep2,) = replay_learning(df, constants=RewardConstants())
     assert rep2.result.q_after.tolist() == df["q_after"].to_list()

@@ -14,17 +14,17 @@ import polars as pl
 import pytest
 from typer.testing import CliRunner
 
-from comgrasp.analysis import trials_schema
-from comgrasp.analysis.ablation import AblationGrid, replay_trialset
-from comgrasp.analysis.audit import audit_trials
-from comgrasp.analysis.measure_cache import MeasureCache
+from comgrasp.dataset import schema as trials_schema
+from comgrasp.analysis.learning.ablation import AblationGrid, replay_trialset
+from comgrasp.analysis.statistics.audit import audit_trials
+from comgrasp.analysis.stability.measure_cache import MeasureCache
 from comgrasp.analysis.pipeline import load, replay_stability
-from comgrasp.analysis.session import open_session
-from comgrasp.analysis.session_config import SessionConfig
-from comgrasp.analysis.stability_params import StabilityParams
-from comgrasp.analysis.stats import summarize
-from comgrasp.analysis.sweep import StabilityGrid, ablate
-from comgrasp.analysis.trial_tables import TrialSet, load_trials, synthetic_trials, write_trialset
+from comgrasp.dataset.session import open_session
+from comgrasp.dataset.session_config import SessionConfig
+from comgrasp.dataset.stability_params import StabilityParams
+from comgrasp.analysis.statistics.stats import summarize
+from comgrasp.analysis.learning.sweep import StabilityGrid, ablate
+from comgrasp.dataset.trialset import TrialSet, load_trials, synthetic_trials, write_trialset
 from comgrasp.cli import app
 from comgrasp.errors import ImportDataError, ReplayError
 from test_stability_replay import TRIALS, _record
@@ -260,9 +260,9 @@ def test_record_takes_the_same_flags(tmp_path: Path) -> None:
 def test_fixture_tables_rebuilt_from_their_metrics_summarize_alike(name: str) -> None:
     """The table side of the replay on the committed fixtures (grid and major axis): rows
     rebuilt from the logged metrics give the session's own summary, learning and audit."""
-    from comgrasp.analysis.stability import StabilityResult
-    from comgrasp.analysis.stability_replay import replayed_trials
-    from comgrasp.analysis.trial_tables import check_columns
+    from comgrasp.analysis.stability.measure import StabilityResult
+    from comgrasp.analysis.stability.replay import replayed_trials
+    from comgrasp.dataset.trialset import check_columns
 
     fixture = Path(__file__).resolve().parents[1] / "datasets" / "fixtures" / name
     if not (fixture / "metadata.yaml").is_file():

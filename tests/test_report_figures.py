@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 from matplotlib.text import Text
 from matplotlib.transforms import Bbox
 
-from comgrasp.analysis.stats import mean_ci
+from comgrasp.analysis.statistics.stats import mean_ci
 from comgrasp.reports import figures as figs
 
 #: Colour maps whose ends or steps a red-green colour-blind reader cannot tell apart

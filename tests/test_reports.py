@@ -17,9 +17,9 @@ import polars as pl
 import pytest
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.ablation import AblationGrid, ablate_trialset
-from comgrasp.analysis.stats import summarize
-from comgrasp.analysis.trial_tables import load_trials
+from comgrasp.analysis.learning.ablation import AblationGrid, ablate_trialset
+from comgrasp.analysis.statistics.stats import summarize
+from comgrasp.dataset.trialset import load_trials
 from comgrasp.errors import ComgraspError, ImportDataError
 from comgrasp.owner_mark import MARK_FILE
 from comgrasp.recorder import SessionRecorder
@@ -464,7 +464,7 @@ def test_fmt_and_stl_helpers() -> None:
 
 def test_report_from_a_trials_table(tmp_path: Path) -> None:
     """A trial table (no session, no mesh) still gives the grid tables, heatmap and CoM."""
-    from comgrasp.analysis.trial_tables import synthetic_trials
+    from comgrasp.dataset.trialset import synthetic_trials
 
     table = synthetic_trials(
         np.random.default_rng(1),

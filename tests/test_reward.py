@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from comgrasp.analysis.reward import (
+from comgrasp.dataset.reward import (
     CODE_DROP,
     CODE_INVALID,
     CODE_STABLE,

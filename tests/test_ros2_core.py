@@ -15,8 +15,8 @@ from typing import Any
 import pytest
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import open_session
-from comgrasp.analysis.trial_tables import load_trials
+from comgrasp.dataset.session import open_session
+from comgrasp.dataset.trialset import load_trials
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import typestore
 from comgrasp.recorder import SessionRecorder
@@ -176,8 +176,8 @@ def test_analysis_skips_the_incomplete_trial_with_a_note(
     assert 2 not in loaded.trials["trial"].to_list()
     assert any("trial 2 skipped: incomplete (no action received" in n for n in loaded.notes)
     assert "trial 2 skipped" in caplog.text
-    from comgrasp.analysis.audit import audit_trials
-    from comgrasp.analysis.stats import summarize
+    from comgrasp.analysis.statistics.audit import audit_trials
+    from comgrasp.analysis.statistics.stats import summarize
 
     summary = summarize(loaded.trials, by="action", phase=wk.PHASE_TRAIN)
     assert sum(row.n for row in summary.rows) == 3  # trials 0, 1, 3; aborted 4 left out
@@ -436,7 +436,7 @@ def test_a_trial_without_tf_or_with_a_lost_cloud_is_not_complete(tmp_path: Path)
     assert [r["status"] for r in rows] == ["incomplete", "incomplete"]
     assert rows[0]["lacks"] == "/tf over the grasp, /tf over the lift", rows[0]
     loaded = load_trials([out])
-    from comgrasp.analysis.trial_tables import has_outcome
+    from comgrasp.dataset.trialset import has_outcome
 
     assert loaded.trials.filter(has_outcome()).height == 0  # kept as rows, never used
     assert any("trial 0 skipped: incomplete (no /tf over the grasp" in n for n in loaded.notes)

@@ -28,7 +28,7 @@ import pytest
 import yaml
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import open_session
+from comgrasp.dataset.session import open_session
 from comgrasp.errors import RecorderError
 from comgrasp.msgs import typestore
 from comgrasp.msgs.pointcloud2 import cloud_views

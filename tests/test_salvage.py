@@ -12,7 +12,7 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import open_session
+from comgrasp.dataset.session import open_session
 from comgrasp.errors import SessionError
 from comgrasp.msgs import schema_text, typestore
 from comgrasp.storage import mcap_scan

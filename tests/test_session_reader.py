@@ -11,7 +11,7 @@ import polars as pl
 import pytest
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import TRIAL_SCHEMA, open_session, open_sessions, write_trials
+from comgrasp.dataset.session import TRIAL_SCHEMA, open_session, open_sessions, write_trials
 from comgrasp.errors import SessionError
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import GraspCandidate, OutcomeRecord, Transform

@@ -23,7 +23,7 @@ from typer.testing import CliRunner
 
 import comgrasp
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import open_session
+from comgrasp.dataset.session import open_session
 from comgrasp.cli import app
 from comgrasp.errors import ComgraspError, DamagedSessionError, RecorderError
 from comgrasp.recorder import SessionRecorder

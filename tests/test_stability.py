@@ -13,7 +13,7 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from comgrasp.analysis.stability import (
+from comgrasp.dataset.flags import (
     FLAG_ALL_NAN,
     FLAG_DEGENERATE_AXIS,
     FLAG_EMPTY_CLOUD,
@@ -22,12 +22,14 @@ from comgrasp.analysis.stability import (
     FLAG_OBJECT_ABSENT,
     FLAG_TOO_FEW_POINTS,
     FLAGS,
+)
+from comgrasp.analysis.stability.measure import (
     StabilityResult,
     axis_pose_rotation,
     measure_stability,
     pitch_deg_of_rotation,
 )
-from comgrasp.analysis.stability_params import (
+from comgrasp.dataset.stability_params import (
     STREAM_STABILITY,
     StabilityParams,
     field_names,

@@ -13,14 +13,16 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from comgrasp.analysis.reward import compute_reward
-from comgrasp.analysis.stability import (
+from comgrasp.dataset.reward import compute_reward
+from comgrasp.dataset.flags import (
     FLAG_AMBIGUOUS_PLANE,
     FLAG_INCONSISTENT_FACE,
+)
+from comgrasp.analysis.stability.measure import (
     StabilityResult,
     measure_stability,
 )
-from comgrasp.analysis.stability_params import (
+from comgrasp.dataset.stability_params import (
     ESTIMATOR_CONSISTENT,
     ESTIMATOR_SEED,
     StabilityParams,

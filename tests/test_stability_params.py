@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import pytest
 
-from comgrasp.analysis.stability_params import StabilityParams
+from comgrasp.dataset.stability_params import StabilityParams
 
 
 def test_the_refit_slab_is_off_by_default_and_kept_out_of_the_seeds_config() -> None:
     import numpy as np
 
-    from comgrasp.analysis.stability import refit_slab
+    from comgrasp.analysis.stability.measure import refit_slab
 
     assert "refit_slab_m" not in StabilityParams().to_dict()  # the seed's configs' bytes
     on = StabilityParams(refit_slab_m=0.0015)

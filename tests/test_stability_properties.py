@@ -13,8 +13,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from comgrasp.analysis.stability import FLAGS, StabilityResult
-from comgrasp.analysis.stability_params import StabilityParams
+from comgrasp.dataset.flags import FLAGS
+from comgrasp.analysis.stability.measure import StabilityResult
+from comgrasp.dataset.stability_params import StabilityParams
 from test_stability import in_hand_cloud, measure
 
 SETTINGS = settings(

@@ -15,17 +15,17 @@ import pytest
 from typer.testing import CliRunner
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.reward import RewardConstants, compute_reward
-from comgrasp.analysis.session import open_session
-from comgrasp.analysis.stability import (
+from comgrasp.dataset.reward import RewardConstants, compute_reward
+from comgrasp.dataset.session import open_session
+from comgrasp.dataset.flags import (
     FLAG_MISSING_CLOUD,
     FLAG_MISSING_TF,
     FLAG_NOT_EXECUTED,
     FLAG_OBJECT_ABSENT,
-    measure_stability,
 )
-from comgrasp.analysis.stability_params import StabilityParams, stability_rng
-from comgrasp.analysis.stability_replay import (
+from comgrasp.analysis.stability.measure import measure_stability
+from comgrasp.dataset.stability_params import StabilityParams, stability_rng
+from comgrasp.analysis.stability.replay import (
     OUTPUT_SCHEMA,
     TrialTask,
     measure_trial,

@@ -9,7 +9,7 @@ import polars as pl
 import pytest
 from scipy import stats as sps
 
-from comgrasp.analysis.stats import (
+from comgrasp.analysis.statistics.stats import (
     GroupStats,
     indistinguishable_from,
     mean_ci,
@@ -17,7 +17,7 @@ from comgrasp.analysis.stats import (
     summarize,
     wilson_interval,
 )
-from comgrasp.analysis.trial_tables import check_columns, synthetic_trials
+from comgrasp.dataset.trialset import check_columns, synthetic_trials
 from comgrasp.errors import ReplayError
 
 

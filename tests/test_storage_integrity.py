@@ -17,7 +17,7 @@ import pytest
 from mcap.writer import CompressionType, Writer
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import open_session
+from comgrasp.dataset.session import open_session
 from comgrasp.checksum import crc32, crc32_combine, crc_problem, sealed
 from comgrasp.storage import layout, mcap_scan
 from comgrasp.storage.doctor import check_session, recover_session

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation, Slerp
 
-from comgrasp.analysis.tf_buffer import TfBuffer, TransformLookupError, slerp
+from comgrasp.dataset.tf_buffer import TfBuffer, TransformLookupError, slerp
 from comgrasp.errors import SessionError
 from comgrasp.records import Transform
 from comgrasp.transforms import invert, matrix_from_tq

@@ -17,10 +17,10 @@ import numpy as np
 import polars as pl
 import pytest
 
-from comgrasp.analysis.ablation import replay_learning
-from comgrasp.analysis.reward import RewardConstants, compute_rewards
-from comgrasp.analysis.session import open_session
-from comgrasp.analysis.stability_replay import remeasure_table
+from comgrasp.analysis.learning.ablation import replay_learning
+from comgrasp.dataset.reward import RewardConstants, compute_rewards
+from comgrasp.dataset.session import open_session
+from comgrasp.analysis.stability.replay import remeasure_table
 from comgrasp.numeric_platform import REPLAY_TOLERANCE_DEG, REPLAY_TOLERANCE_M
 from comgrasp.sim.cell import TwinConfig, TwinSession, run_twin_session
 from same_bytes import assert_same_trees, digest

@@ -83,7 +83,7 @@ def test_one_trial_gets_one_timeline(session: Path, tmp_path: Path) -> None:
 def test_scene_cloud_once_per_episode(tmp_path: Path) -> None:
     import polars as pl
 
-    from comgrasp.analysis.session import open_session
+    from comgrasp.dataset.session import open_session
 
     session = Path(__file__).resolve().parents[1] / "datasets/fixtures/major_axis_bar_a_right"
     if not session.is_dir():

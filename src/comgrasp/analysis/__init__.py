@@ -38,26 +38,26 @@ from typing import TYPE_CHECKING, Any
 
 #: Public name -> module that defines it.
 _EXPORTS: dict[str, str] = {
-    "Session": "comgrasp.analysis.session",
-    "open_session": "comgrasp.analysis.session",
-    "open_sessions": "comgrasp.analysis.session",
-    "TrialSet": "comgrasp.analysis.trial_tables",
-    "write_table": "comgrasp.analysis.trial_tables",
-    "SessionConfig": "comgrasp.analysis.session_config",
-    "StabilityParams": "comgrasp.analysis.stability_params",
-    "RewardConstants": "comgrasp.analysis.reward_constants",
-    "QLearningParams": "comgrasp.analysis.qlearning",
+    "Session": "comgrasp.dataset.session",
+    "open_session": "comgrasp.dataset.session",
+    "open_sessions": "comgrasp.dataset.session",
+    "TrialSet": "comgrasp.dataset.trialset",
+    "write_table": "comgrasp.dataset.trialset",
+    "SessionConfig": "comgrasp.dataset.session_config",
+    "StabilityParams": "comgrasp.dataset.stability_params",
+    "RewardConstants": "comgrasp.dataset.reward_constants",
+    "QLearningParams": "comgrasp.analysis.learning.qlearning",
     "load_trials": "comgrasp.analysis.pipeline",
     "replay_stability": "comgrasp.analysis.pipeline",
     "replay_learning": "comgrasp.analysis.pipeline",
     "summarize": "comgrasp.analysis.pipeline",
     "estimate_com": "comgrasp.analysis.pipeline",
-    "AblationGrid": "comgrasp.analysis.ablation",
-    "StabilityGrid": "comgrasp.analysis.sweep",
-    "ablate": "comgrasp.analysis.sweep",
-    "MeasureCache": "comgrasp.analysis.measure_cache",
-    "trials_columns": "comgrasp.analysis.trials_schema",
-    "notebook_sessions": "comgrasp.analysis.notebook_paths",
+    "AblationGrid": "comgrasp.analysis.learning.ablation",
+    "StabilityGrid": "comgrasp.analysis.learning.sweep",
+    "ablate": "comgrasp.analysis.learning.sweep",
+    "MeasureCache": "comgrasp.analysis.stability.measure_cache",
+    "trials_columns": "comgrasp.dataset.schema",
+    "notebook_sessions": "comgrasp.dataset.notebook_paths",
 }
 #: Public names whose definition has another name in its module.
 _RENAMED: dict[str, str] = {
@@ -67,9 +67,9 @@ _RENAMED: dict[str, str] = {
 }
 
 if TYPE_CHECKING:
-    from comgrasp.analysis.ablation import AblationGrid
-    from comgrasp.analysis.measure_cache import MeasureCache
-    from comgrasp.analysis.notebook_paths import notebook_sessions
+    from comgrasp.analysis.learning.ablation import AblationGrid
+    from comgrasp.analysis.stability.measure_cache import MeasureCache
+    from comgrasp.dataset.notebook_paths import notebook_sessions
     from comgrasp.analysis.pipeline import (
         estimate_com,
         replay_learning,
@@ -77,15 +77,15 @@ if TYPE_CHECKING:
         summarize,
     )
     from comgrasp.analysis.pipeline import load as load_trials
-    from comgrasp.analysis.qlearning import QLearningParams
-    from comgrasp.analysis.reward_constants import RewardConstants
-    from comgrasp.analysis.session import Session, open_session, open_sessions
-    from comgrasp.analysis.session_config import SessionConfig
-    from comgrasp.analysis.stability_params import StabilityParams
-    from comgrasp.analysis.sweep import StabilityGrid, ablate
-    from comgrasp.analysis.trial_tables import TrialSet
-    from comgrasp.analysis.trial_tables import write_trialset as write_table
-    from comgrasp.analysis.trials_schema import describe as trials_columns
+    from comgrasp.dataset.qlearning_params import QLearningParams
+    from comgrasp.dataset.reward_constants import RewardConstants
+    from comgrasp.dataset.session import Session, open_session, open_sessions
+    from comgrasp.dataset.session_config import SessionConfig
+    from comgrasp.dataset.stability_params import StabilityParams
+    from comgrasp.analysis.learning.sweep import StabilityGrid, ablate
+    from comgrasp.dataset.trialset import TrialSet
+    from comgrasp.dataset.trialset import write_trialset as write_table
+    from comgrasp.dataset.schema import describe as trials_columns
 
 
 def __getattr__(name: str) -> Any:

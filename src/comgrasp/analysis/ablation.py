@@ -2,7 +2,7 @@
 
 The replay is off-policy: the logged action sequence is fixed, only rewards (other reward
 constants) and Q values (other alpha, gamma) change. :func:`replay_learning` runs the scalar
-:class:`~comgrasp.analysis.qlearning.QTable` path (the one the online loop uses);
+:class:`~comgrasp.analysis.learning.qlearning.QTable` path (the one the online loop uses);
 :func:`sweep_sequence` runs every configuration at once as numpy vectors over configurations
 with the same operations in the same order, so the baseline's Q values match bit for bit.
 
@@ -21,8 +21,12 @@ import numpy as np
 import numpy.typing as npt
 import polars as pl
 
-from comgrasp.analysis.qlearning import QLearningParams, ReplayResult, replay
-from comgrasp.analysis.reward import (
+from comgrasp.dataset.qlearning_params import QLearningParams
+from comgrasp.analysis.learning.qlearning import (
+    ReplayResult,
+    replay,
+)
+from comgrasp.dataset.reward import (
     MIN_LIFT_POINTS,
     RewardConstants,
     classify_arrays,
@@ -30,10 +34,10 @@ from comgrasp.analysis.reward import (
     field_names,
     reward_arrays,
 )
-from comgrasp.analysis.session_config import SessionConfig
-from comgrasp.analysis.stats import Key
-from comgrasp.analysis.sweep_grammar import parse_sweep, parse_values
-from comgrasp.analysis.trial_tables import TrialSet, has_outcome
+from comgrasp.dataset.session_config import SessionConfig
+from comgrasp.analysis.statistics.stats import Key
+from comgrasp.analysis.learning.sweep_grammar import parse_sweep, parse_values
+from comgrasp.dataset.trialset import TrialSet, has_outcome
 from comgrasp.errors import ReplayError
 from comgrasp.grasping.state_keys import GRID_ACTION_SLOT
 from comgrasp.progress_types import DoneTotalProgress

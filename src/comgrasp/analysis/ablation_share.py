@@ -13,7 +13,7 @@ import numpy as np
 import polars as pl
 from numpy.typing import NDArray
 
-from comgrasp.analysis.reward import field_names
+from comgrasp.dataset.reward import field_names
 from comgrasp.errors import ReplayError
 
 

@@ -17,10 +17,10 @@ from typing import Any, Final
 import numpy as np
 import polars as pl
 
-from comgrasp.analysis.reward import CODE_STABLE, REGIMES, RewardConstants, compute_rewards
-from comgrasp.analysis.reward_constants import REWARD_ATOL, REWARD_RTOL
-from comgrasp.analysis.session_config import SessionConfig
-from comgrasp.analysis.trial_tables import has_outcome
+from comgrasp.dataset.reward import CODE_STABLE, REGIMES, RewardConstants, compute_rewards
+from comgrasp.dataset.reward_constants import REWARD_ATOL, REWARD_RTOL
+from comgrasp.dataset.session_config import SessionConfig
+from comgrasp.dataset.trialset import has_outcome
 
 REASON_REWARD: Final = "reward"
 REASON_SUCCESS: Final = "success"

@@ -17,8 +17,8 @@ import numpy as np
 import polars as pl
 from numpy.typing import NDArray
 
-from comgrasp.analysis.ablation import LearningReplay, choice_values
-from comgrasp.analysis.stats import Key, MetricSummary, Summary, mean_ci
+from comgrasp.analysis.learning.ablation import LearningReplay, choice_values
+from comgrasp.analysis.statistics.stats import Key, MetricSummary, Summary, mean_ci
 from comgrasp.grasping.candidates import GridParams, grid_layout
 
 FloatArray = NDArray[np.float64]

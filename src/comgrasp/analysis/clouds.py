@@ -1,7 +1,7 @@
 """Small pure point-cloud filters of the stability pipeline (seed file 000_9de0d789c8269500.txt,
 section 4.3): NaN removal, statistical outlier removal, pass-through ROI, RANSAC plane, PCA.
 
-numpy and the exact k-NN of :mod:`comgrasp.analysis.knn` only; randomness only through an
+numpy and the exact k-NN of :mod:`comgrasp.analysis.stability.knn` only; randomness only through an
 explicit ``numpy.random.Generator``. Every reduction that decides which points survive is
 written without BLAS (elementwise products and numpy's pairwise sums), so the same input
 gives the same bits whatever the thread count of the process (a Dask worker runs with one
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from comgrasp.analysis.knn import knn_distances
+from comgrasp.analysis.stability.knn import knn_distances
 from comgrasp.numerics import dot, eigh_symmetric3
 
 FloatArray = npt.NDArray[np.float64]

@@ -1,8 +1,8 @@
 """Centre-of-mass estimates per session of a trials table (the entry point of ``comgrasp com``).
 
-Major-axis sessions: :mod:`comgrasp.analysis.com_axis` (the friction-pivot model of
-:mod:`comgrasp.analysis.com_model`, with the sign bracket beside it). Grid sessions:
-:mod:`comgrasp.analysis.com_grid` (a 2-D fit inside the sign region, on the object). This
+Major-axis sessions: :mod:`comgrasp.analysis.com.axis` (the friction-pivot model of
+:mod:`comgrasp.analysis.com.model`, with the sign bracket beside it). Grid sessions:
+:mod:`comgrasp.analysis.com.grid` (a 2-D fit inside the sign region, on the object). This
 module picks the training trials, the truth and what each estimate needs from the session's
 records: the object's extent, its mass and the lift height (the table limit and the d0 prior).
 """
@@ -13,21 +13,21 @@ from typing import Any
 
 import numpy as np
 
-from comgrasp.analysis.com_axis import (
+from comgrasp.analysis.com.axis import (
     AxisComEstimate,
     estimate_com_axis,
     sign_bracket,
     theil_sen_batch,
     truth_axis_offset,
 )
-from comgrasp.analysis.com_grid import (
+from comgrasp.analysis.com.grid import (
     GRID_COLUMNS,
     GridComEstimate,
     estimate_com_grid,
     sign_region,
     truth_xy,
 )
-from comgrasp.analysis.com_model import Geometry, PivotParams
+from comgrasp.analysis.com.model import Geometry, PivotParams
 
 #: Per-trial truth columns of twin sessions: the true CoM in the perceived object frame (the
 #: frame the candidates were placed in), metres.
@@ -314,9 +314,9 @@ def com_from_trials(
     Major-axis sessions take the table limit from the object record and the session config
     (:func:`geometry_of`) and, on twin sessions, the d0 prior from the record's ``mass_kg``
     (:func:`_prior_mass`). ``held_rule``: the held / pitched line of the model
-    (:data:`comgrasp.analysis.com_model.HELD_RULES`; None: the model's own), without making
+    (:data:`comgrasp.analysis.com.model.HELD_RULES`; None: the model's own), without making
     the model the caller's (the d0 prior stays the twin's only); ``height_rule`` likewise
-    (:data:`comgrasp.analysis.com_model.HEIGHT_RULES`: ``fit`` fits the grasp line's height
+    (:data:`comgrasp.analysis.com.model.HEIGHT_RULES`: ``fit`` fits the grasp line's height
     above the CoM within the object record's height).
     """
     import dataclasses
@@ -329,7 +329,7 @@ def com_from_trials(
     if height_rule is not None:
         fit_model = dataclasses.replace(fit_model or PivotParams(), height_rule=height_rule)
 
-    from comgrasp.analysis.trial_tables import has_outcome
+    from comgrasp.dataset.trialset import has_outcome
 
     train = (pl.col("phase").fill_null("train") == "train") if "phase" in trials.columns else True
     # validation executes a* only: its trials would weigh the estimate toward a*

@@ -2,7 +2,7 @@
 
 Gravity pulls an off-CoM grasp into a pitch whose sign tells on which side of the grasp the
 CoM lies and whose magnitude tells how far (seed file 000_9de0d789c8269500.txt, 4.3 and 5.2;
-:mod:`comgrasp.analysis.com_model` for the pivot model). The estimate and its interval come
+:mod:`comgrasp.analysis.com.model` for the pivot model). The estimate and its interval come
 from that model (``ci_m``); the *sign bracket* (``lower_bound_m`` / ``upper_bound_m``: the
 farthest offsets that pitched either way) rests on the signs alone and is kept beside it, a
 one-sided bound where only one side pitched. The Theil-Sen line of pitch against offset
@@ -25,7 +25,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import stats as sps
 
-from comgrasp.analysis.com_model import Geometry, PivotParams, fit_pivot
+from comgrasp.analysis.com.model import Geometry, PivotParams, fit_pivot
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -145,7 +145,7 @@ def estimate_com_axis(
     Trials with NaN pitch (unmeasured: drops, flagged faces) or NaN offset are left out. A
     trial with |pitch| > ``sign_threshold_deg`` tells the CoM's side; which sign means which
     side is ``side_sign`` (+1: dtheta > 0 beyond the CoM along +offset; the caller knows it
-    from the gripper's direction, :func:`comgrasp.analysis.com.com_from_trials`), else the
+    from the gripper's direction, :func:`comgrasp.analysis.com.estimate.com_from_trials`), else the
     Theil-Sen slope's sign where it is significant, else +1 (the twin's convention).
     ``crossing_m`` is the Theil-Sen line's zero crossing, ``bootstrap_ci_m`` its percentile
     bootstrap (``n_boot`` draws from ``rng``): both kept for comparison, both biased by the

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from comgrasp.analysis.com_axis import _check_rng, _lst
-from comgrasp.analysis.com_model import Geometry, PivotParams, fit_pivot_nd
+from comgrasp.analysis.com.axis import _check_rng, _lst
+from comgrasp.analysis.com.model import Geometry, PivotParams, fit_pivot_nd
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -29,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import linprog
 
-from comgrasp.analysis.com_options import COM_DEFAULTS, HEIGHT_RULES, HELD_RULES
+from comgrasp.analysis.com.options import COM_DEFAULTS, HEIGHT_RULES, HELD_RULES
 
 FloatArray = npt.NDArray[np.float64]
 

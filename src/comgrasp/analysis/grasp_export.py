@@ -1,6 +1,6 @@
 """Export the grasps learned in sessions, in the object frame (``comgrasp grasps export``).
 
-Statistics and a* come from the trials (:func:`comgrasp.analysis.stats.summarize`, the seed's
+Statistics and a* come from the trials (:func:`comgrasp.analysis.statistics.stats.summarize`, the seed's
 rule, 5.2); each grasp's pose comes from its episode's ``/object/pose`` and is stored through
 :func:`comgrasp.grasping.knowledge.object_frame_grasp`, so it can be reused on another
 placement (seed file 000_9de0d789c8269500.txt, 4.4.5-4.4.6).
@@ -17,9 +17,9 @@ import polars as pl
 from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import open_sessions
-from comgrasp.analysis.stats import selection_key, summarize
-from comgrasp.analysis.trial_tables import load_trials
+from comgrasp.dataset.session import open_sessions
+from comgrasp.analysis.statistics.stats import selection_key, summarize
+from comgrasp.dataset.trialset import load_trials
 from comgrasp.errors import ReplayError
 from comgrasp.grasping.knowledge import (
     GraspKnowledge,

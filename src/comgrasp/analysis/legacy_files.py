@@ -1,5 +1,5 @@
 """Read legacy CSV logs from disk: tell them from trials tables, and hand their bytes to the
-parser (:mod:`comgrasp.analysis.legacy_log`, which touches no file).
+parser (:mod:`comgrasp.dataset.legacy_log`, which touches no file).
 """
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from comgrasp.analysis.legacy_log import (
+from comgrasp.dataset.legacy_log import (
     BASE_COLUMNS,
     LegacyLog,
     parse_legacy_csv,

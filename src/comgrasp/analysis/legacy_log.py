@@ -7,7 +7,7 @@ Every row is checked before anything is built (:class:`~comgrasp.errors.ImportDa
 names file, line and column), then mapped to the records the recorder takes
 (:class:`LegacyTrial`). The log is one more format of trial data, parsed here beside the
 trials tables and sessions (bytes to records, no file touched; the files are read by
-:mod:`comgrasp.analysis.legacy_files`): the importer
+:mod:`comgrasp.dataset.legacy_files`): the importer
 (:mod:`comgrasp.importers.legacy_session`, ``comgrasp import csv``) writes those records
 through the recorder and :func:`legacy_trials_table` turns the very same records into the
 trials table, so a CSV used directly and its imported session give the same rows.
@@ -30,8 +30,8 @@ from typing import Any, Final
 import polars as pl
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis import trials_schema
-from comgrasp.analysis.reward import (
+from comgrasp.dataset import schema as trials_schema
+from comgrasp.dataset.reward import (
     CODE_DROP,
     MIN_LIFT_POINTS,
     REGIME_DROP,
@@ -470,7 +470,7 @@ def _map_rows(
 ) -> tuple[LegacyTrial, ...]:
     # here, not at the top: the measuring module brings numba and scipy, which listing a
     # session (every loader imports this module) never needs
-    from comgrasp.analysis.stability import FLAG_NOT_EXECUTED
+    from comgrasp.dataset.flags import FLAG_NOT_EXECUTED
 
     constants = RewardConstants()
     episode_cands = _episode_candidates(rows, strategy)

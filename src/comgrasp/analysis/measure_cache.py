@@ -21,8 +21,8 @@ from pathlib import Path
 from typing import Any, Final
 
 from comgrasp import __version__
-from comgrasp.analysis.stability import StabilityResult
-from comgrasp.analysis.stability_params import StabilityParams
+from comgrasp.analysis.stability.measure import StabilityResult
+from comgrasp.dataset.stability_params import StabilityParams
 
 #: Fields of a StabilityResult the cache stores (what a trials table needs).
 _FIELDS: Final = ("delta_theta_deg", "delta_z_m", "theta_deg", "z_m", "n_lift", "flag")

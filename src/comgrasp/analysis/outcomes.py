@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import polars as pl
 
-from comgrasp.analysis.reward import CODE_DROP, CODE_STABLE, compute_rewards, regime_labels
-from comgrasp.analysis.session_config import SessionConfig
+from comgrasp.dataset.reward import CODE_DROP, CODE_STABLE, compute_rewards, regime_labels
+from comgrasp.dataset.session_config import SessionConfig
 
 
 def derive_outcomes(trials: pl.DataFrame, config: SessionConfig) -> pl.DataFrame:

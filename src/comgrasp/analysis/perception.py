@@ -28,7 +28,7 @@ import trimesh
 from numpy.typing import NDArray
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
-from comgrasp.analysis.perception_params import PerceptionParams
+from comgrasp.analysis.perception.params import PerceptionParams
 from comgrasp.numerics import eigh_symmetric3, matvec
 from comgrasp.transforms import invert
 

@@ -37,7 +37,7 @@ def database_rng(seed: int) -> np.random.Generator:
 
 @dataclass(frozen=True)
 class PerceptionParams:
-    """Parameters of :func:`comgrasp.analysis.perception.detect_objects` (metres, degrees)."""
+    """Parameters of :func:`comgrasp.analysis.perception.fit.detect_objects` (metres, degrees)."""
 
     # Area of interest, axis-aligned in link_base (the twin's table in front of the arm).
     roi_min_m: Vec3 = (0.10, -0.50, -0.05)

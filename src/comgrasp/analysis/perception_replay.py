@@ -1,6 +1,6 @@
 """Offline replay of a session's scene perception, beside what the episode recorded.
 
-The episode protocol ran :func:`comgrasp.analysis.scene_perception.perceive_scene` once per
+The episode protocol ran :func:`comgrasp.analysis.perception.scene.perceive_scene` once per
 episode on the scene D455 cloud it recorded and logged the outcome (``/comgrasp/detection``).
 The replay reads the same cloud, TF and STL attachments back, rebuilds the same database and
 generator, and gets the same detections bit for bit under the recorded parameters; with
@@ -24,9 +24,9 @@ import trimesh
 from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.perception import STATUS_FOUND, pose_error
-from comgrasp.analysis.perception_params import PerceptionParams
-from comgrasp.analysis.scene_perception import (
+from comgrasp.analysis.perception.fit import STATUS_FOUND, pose_error
+from comgrasp.analysis.perception.params import PerceptionParams
+from comgrasp.analysis.perception.scene import (
     ScenePerception,
     build_database,
     mesh_from_stl,
@@ -324,7 +324,7 @@ def replay_perception(
     cannot be read raises :class:`SessionError`; an episode without a scene cloud or TF is
     skipped and listed in ``problems``.
     """
-    from comgrasp.analysis.session import open_sessions
+    from comgrasp.dataset.session import open_sessions
 
     sessions = open_sessions(paths)
     if not sessions:

@@ -18,11 +18,11 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import polars as pl
 
-from comgrasp.analysis.com_options import COM_DEFAULTS
-from comgrasp.analysis.outcomes import derive_outcomes
-from comgrasp.analysis.policy_identify import params_of, replay_session_choices
-from comgrasp.analysis.session_config import SessionConfig
-from comgrasp.analysis.trial_tables import (
+from comgrasp.analysis.com.options import COM_DEFAULTS
+from comgrasp.dataset.outcomes import derive_outcomes
+from comgrasp.protocol.policy_identify import params_of, replay_session_choices
+from comgrasp.dataset.session_config import SessionConfig
+from comgrasp.dataset.trialset import (
     TABLE_SUFFIXES,
     TrialSet,
     as_paths,
@@ -36,10 +36,10 @@ from comgrasp.errors import DamagedTrial, ReplayError
 from comgrasp.progress_types import DoneTotalProgress
 
 if TYPE_CHECKING:  # the cache brings the measuring code (numba, scipy): only when used
-    from comgrasp.analysis.ablation import LearningReplay
-    from comgrasp.analysis.com import AxisComEstimate, GridComEstimate
-    from comgrasp.analysis.measure_cache import MeasureCache
-    from comgrasp.analysis.stats import Summary
+    from comgrasp.analysis.learning.ablation import LearningReplay
+    from comgrasp.analysis.com.estimate import AxisComEstimate, GridComEstimate
+    from comgrasp.analysis.stability.measure_cache import MeasureCache
+    from comgrasp.analysis.statistics.stats import Summary
 
 
 def _is_table(path: Path) -> bool:
@@ -64,7 +64,7 @@ def replay_stability(
     sessions (one alone, or several). Each session is measured with its recorded stability
     parameters updated by ``stability`` (``NAME=VALUE``) and scored with its reward constants
     updated by ``reward``. The result's configs hold the parameters in force, so writing it
-    (:func:`comgrasp.analysis.trial_tables.write_trialset`) and reading it back gives the
+    (:func:`comgrasp.dataset.trialset.write_trialset`) and reading it back gives the
     same table to every consumer. ``warn`` gets one line per trial that could not be
     measured from an intact file (no lift cloud, say); that trial is flagged, the others kept.
 
@@ -72,8 +72,8 @@ def replay_stability(
     read) raises :class:`~comgrasp.errors.DamagedSessionError` naming each, unless
     ``allow_damaged``: then those trials are left out and listed in ``missing``.
     """
-    from comgrasp.analysis.session import Session, open_sessions
-    from comgrasp.analysis.stability_replay import replay_sessions, session_config
+    from comgrasp.dataset.session import Session, open_sessions
+    from comgrasp.analysis.stability.replay import replay_sessions, session_config
 
     items: list[Any] = (
         [sources] if isinstance(sources, str | os.PathLike | Session) else list(sources)
@@ -180,11 +180,11 @@ def replay_learning(
 
     Rewards are the table's ``reward`` column (recomputed when ``trials`` came from
     :func:`replay_stability` or with ``reward`` overrides); alpha and gamma default to the
-    session's. One :class:`~comgrasp.analysis.ablation.LearningReplay` per session: ``best``
+    session's. One :class:`~comgrasp.analysis.learning.ablation.LearningReplay` per session: ``best``
     (a*: action index, or (cell_i, cell_j)), ``best_q`` (reward units) and ``result``
     (Q before/after each trial, the final Q table).
     """
-    from comgrasp.analysis.ablation import replay_trialset
+    from comgrasp.analysis.learning.ablation import replay_trialset
 
     try:
         return replay_trialset(with_reward(trials, reward), alpha=alpha, gamma=gamma)
@@ -234,7 +234,7 @@ def summarize(
     out, damaged files). The statistics are of the trials as given: logged, or re-measured
     by :func:`replay_stability`. ``Summary.to_polars()`` gives the rows as a table.
     """
-    from comgrasp.analysis.stats import summarize as table_summary
+    from comgrasp.analysis.statistics.stats import summarize as table_summary
 
     table = trials.trials if isinstance(trials, TrialSet) else trials
     group = grouping(table, by)
@@ -257,11 +257,11 @@ def estimate_com(
     Major axis: the zero crossing of signed pitch against the grasp offset (m along the
     axis); grid: the gravity-torque fit (x, y in m, object frame). Against the twin's truth
     when the session recorded it. ``held_rule`` / ``height_rule``: the pivot model's rules
-    (:data:`comgrasp.analysis.com_model.HELD_RULES`, ``HEIGHT_RULES``; None: the model's own).
+    (:data:`comgrasp.analysis.com.model.HELD_RULES`, ``HEIGHT_RULES``; None: the model's own).
     """
     import numpy as np
 
-    from comgrasp.analysis.com import com_from_trials
+    from comgrasp.analysis.com.estimate import com_from_trials
 
     try:
         return com_from_trials(
@@ -287,7 +287,7 @@ def replay_policy_choices(
     if not wanted:
         return {}
     # the session reader (MCAP, the storage layer) only when a session is opened, as above
-    from comgrasp.analysis.session import open_session
+    from comgrasp.dataset.session import open_session
 
     out: dict[str, tuple[int, int]] = {}
     for path in map(Path, paths):

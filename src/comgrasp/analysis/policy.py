@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from comgrasp.analysis.learner_params import EpsilonSchedule
+from comgrasp.protocol.policy_params import EpsilonSchedule
 
 
 @dataclass(frozen=True, slots=True)

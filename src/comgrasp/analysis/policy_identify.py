@@ -3,7 +3,7 @@
 Every trial is a lift of a real object by a real arm, so the next one should be the grasp
 whose outcome says the most about the CoM. Along the major axis the pitch's sign says on
 which side of the grasp the CoM lies (seed file 000_9de0d789c8269500.txt, 4.3 and 5.2;
-:func:`comgrasp.analysis.com_axis.sign_bracket`): the policy keeps that bracket and
+:func:`comgrasp.analysis.com.axis.sign_bracket`): the policy keeps that bracket and
 measures the untried offset that halves it (the largest expected shrink of the CoM
 interval), then repeats the offsets left inside the bracket until each has ``repeats``
 trials (separating a* from the offsets it ties with), then exploits: the offset of least
@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from comgrasp.analysis.learner_params import POLICIES, POLICY_EPSILON_GREEDY, POLICY_IDENTIFY
+from comgrasp.protocol.policy_params import POLICIES, POLICY_EPSILON_GREEDY, POLICY_IDENTIFY
 
 
 @dataclass(frozen=True, slots=True)
@@ -161,7 +161,7 @@ def params_of(policy: Mapping[str, Any] | None) -> IdentifyParams | None:
 def replay_session_choices(session: Any, params: IdentifyParams) -> tuple[int, int]:
     """(re-made, training choices) of a recorded identify session: the policy re-run on its
     logged outcomes, episode by episode, against the logged actions. ``session``: an
-    :class:`comgrasp.analysis.session.Session` (its candidate sets give every offset)."""
+    :class:`comgrasp.dataset.session.Session` (its candidate sets give every offset)."""
     import polars as pl
 
     trials = session.trials.filter(pl.col("phase") == "train").sort("trial")

@@ -2,7 +2,7 @@
 
 One home for what ``comgrasp replay learning`` prints and writes (``--out``: one row per
 replayed trial) and for the report's learning curves (Q of each action or cell after every
-trial), both read off :class:`comgrasp.analysis.ablation.LearningReplay`.
+trial), both read off :class:`comgrasp.analysis.learning.ablation.LearningReplay`.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import numpy as np
 import polars as pl
 from numpy.typing import NDArray
 
-from comgrasp.analysis.ablation import LearningReplay
-from comgrasp.analysis.stats import Key
+from comgrasp.analysis.learning.ablation import LearningReplay
+from comgrasp.analysis.statistics.stats import Key
 
 FloatArray = NDArray[np.float64]
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from comgrasp.analysis.learner_params import BOOTSTRAP_MODES, Bootstrap, QLearningParams
+from comgrasp.protocol.policy_params import BOOTSTRAP_MODES, Bootstrap, QLearningParams
 
 
 def td_update(q: float, reward: float, max_next: float, *, alpha: float, gamma: float) -> float:

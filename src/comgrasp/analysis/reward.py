@@ -4,7 +4,7 @@ The same elementwise formula serves one trial (the twin's online loop), a trial 
 (the replay) and a (configurations x trials) grid (the ablation): numpy broadcasting of the
 constants against the metrics, with the operations in one fixed order, so every path gives
 the same float64 bits. The constants themselves (:class:`RewardConstants`) live in the
-numpy-free :mod:`comgrasp.analysis.reward_constants` and are re-exported here.
+numpy-free :mod:`comgrasp.dataset.reward_constants` and are re-exported here.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
-from comgrasp.analysis.reward_constants import RewardConstants, field_names
+from comgrasp.dataset.reward_constants import RewardConstants, field_names
 
 FloatArray = npt.NDArray[np.float64]
 

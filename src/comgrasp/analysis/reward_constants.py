@@ -1,7 +1,7 @@
 """The constants of the reward of eq. 4.2 (seed section 4.3), apart from its numpy formula.
 
 The CLI names these constants in its help; kept free of numpy so that ``comgrasp --help``
-does not pay for importing it. :mod:`comgrasp.analysis.reward` computes with them.
+does not pay for importing it. :mod:`comgrasp.dataset.reward` computes with them.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 the candidates are placed from, and the record of it (JSON on ``/comgrasp/detection``).
 
 One function, :func:`perceive_scene`, for both the episode protocol (``comgrasp.protocol``) and
-the offline replay (:mod:`comgrasp.analysis.perception_replay`): the same cloud, TF, STL bytes
+the offline replay (:mod:`comgrasp.analysis.perception.replay`): the same cloud, TF, STL bytes
 and seed give the same detections bit for bit.
 """
 
@@ -19,15 +19,15 @@ import trimesh
 from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.perception import (
+from comgrasp.analysis.perception.fit import (
     Detection,
     ObjectModel,
     Order,
     build_object_database,
     detect_objects,
 )
-from comgrasp.analysis.perception_params import PerceptionParams, database_rng, perception_rng
-from comgrasp.analysis.tf_buffer import TfBuffer
+from comgrasp.analysis.perception.params import PerceptionParams, database_rng, perception_rng
+from comgrasp.dataset.tf_buffer import TfBuffer
 
 FloatArray = NDArray[np.float64]
 

@@ -22,8 +22,8 @@ import polars as pl
 from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis import trials_schema
-from comgrasp.analysis.tf_buffer import TfBuffer, TransformLookupError
+from comgrasp.dataset import schema as trials_schema
+from comgrasp.dataset.tf_buffer import TfBuffer, TransformLookupError
 from comgrasp.errors import DamagedFileError, DamagedTrial, SessionError
 from comgrasp.msgs.convert import candidates_of, transforms_of
 from comgrasp.msgs.pointcloud2 import CloudMessage, cloud_of
@@ -468,7 +468,7 @@ def sessions_trialset(sessions: Sequence[Session], *, allow_damaged: bool = Fals
     carry beside them: the TrialSet ``comgrasp trials`` writes. Trials of damaged files
     raise :class:`~comgrasp.errors.DamagedSessionError` unless ``allow_damaged``; then
     they are left out and listed in ``missing``."""
-    from comgrasp.analysis.trial_tables import refuse_damaged, session_extras, without_trials
+    from comgrasp.dataset.trialset import refuse_damaged, session_extras, without_trials
 
     extras = session_extras(sessions)  # reading the candidates may find damage: first
     missing = [d for s in sessions for d in s.damaged]
@@ -484,7 +484,7 @@ def write_trials(
     """Write the trials table as parquet or csv by suffix (deterministic bytes); a parquet
     file also carries the sessions' configs, objects and candidates. A trial left out with
     ``allow_damaged`` is one row with status ``damaged`` and the reason in ``detail``."""
-    from comgrasp.analysis.trial_tables import write_trialset
+    from comgrasp.dataset.trialset import write_trialset
 
     target = Path(out)
     if target.suffix.lower() not in (".parquet", ".csv"):

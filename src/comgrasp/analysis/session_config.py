@@ -15,11 +15,11 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Final
 
-from comgrasp.analysis.qlearning import QLearningParams
-from comgrasp.analysis.reward import RewardConstants
-from comgrasp.analysis.reward import field_names as reward_names
-from comgrasp.analysis.stability_params import StabilityParams
-from comgrasp.analysis.stability_params import field_names as stability_names
+from comgrasp.dataset.qlearning_params import QLearningParams
+from comgrasp.dataset.reward import RewardConstants
+from comgrasp.dataset.reward import field_names as reward_names
+from comgrasp.dataset.stability_params import StabilityParams
+from comgrasp.dataset.stability_params import field_names as stability_names
 from comgrasp.assignments import split_assignments
 from comgrasp.errors import ReplayError
 

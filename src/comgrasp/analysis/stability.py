@@ -22,7 +22,7 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
-from comgrasp.analysis.clouds import (
+from comgrasp.analysis.stability.clouds import (
     FloatArray,
     as_point_rows,
     canonical_permutation,
@@ -34,7 +34,7 @@ from comgrasp.analysis.clouds import (
     roi_mask,
     statistical_outlier_mask,
 )
-from comgrasp.analysis.stability_params import (
+from comgrasp.dataset.stability_params import (
     ESTIMATOR_CONSISTENT,
     FLOOR_FRAME_BASE,
     SOR_SCOPE_ROI,

@@ -2,7 +2,7 @@
 Dask cluster, one output row per trial next to the metrics logged online.
 
 Each task opens only its own trial file, reads the grasp and lift clouds and ``tcp_from_camera``
-at their stamps, and calls :func:`comgrasp.analysis.stability.measure_stability` with the
+at their stamps, and calls :func:`comgrasp.analysis.stability.measure.measure_stability` with the
 trial's :func:`stability_rng` -- the same call the online loop made, so an unchanged replay
 equals the logged values bit for bit. Results are gathered as they complete and written
 sorted by (session, episode, trial), so the output bytes do not depend on the engine.
@@ -22,20 +22,22 @@ import numpy as np
 import polars as pl
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis import trials_schema
-from comgrasp.analysis.measure_cache import MeasureCache, entry_key
-from comgrasp.analysis.outcomes import derive_outcomes
-from comgrasp.analysis.session_config import SessionConfig
-from comgrasp.analysis.stability import (
+from comgrasp.dataset import schema as trials_schema
+from comgrasp.analysis.stability.measure_cache import MeasureCache, entry_key
+from comgrasp.dataset.outcomes import derive_outcomes
+from comgrasp.dataset.session_config import SessionConfig
+from comgrasp.dataset.flags import (
     FLAG_MISSING_CLOUD,
     FLAG_MISSING_TF,
     FLAG_NOT_EXECUTED,
     FLAG_UNREADABLE,
+)
+from comgrasp.analysis.stability.measure import (
     StabilityResult,
     measure_stability,
     unmeasured,
 )
-from comgrasp.analysis.stability_params import FLOOR_FRAME_BASE, StabilityParams, stability_rng
+from comgrasp.dataset.stability_params import FLOOR_FRAME_BASE, StabilityParams, stability_rng
 from comgrasp.errors import (
     ComgraspError,
     DamagedFileError,
@@ -59,7 +61,7 @@ OUTPUT_SCHEMA: Final[dict[str, type[pl.DataType]]] = {
 
 
 class TrialSource(Protocol):
-    """What a task needs of an opened trial file (``comgrasp.analysis.session.Session``)."""
+    """What a task needs of an opened trial file (``comgrasp.dataset.session.Session``)."""
 
     def cloud_message(self, trial: int, phase: str) -> Any:
         """The cloud of a phase: ``.points``, ``.frame_id``, ``.stamp_ns``."""
@@ -108,7 +110,7 @@ class TrialTask:
 
 def open_trial_file(path: str) -> TrialSource:
     """Open one trial file as a one-trial session (the default opener of every task)."""
-    from comgrasp.analysis.session import open_session
+    from comgrasp.dataset.session import open_session
 
     return open_session(path)
 
@@ -565,7 +567,7 @@ def remeasure_table(
 ) -> pl.DataFrame:
     """The re-measured trials of sessions at ``paths`` (dirs, folders of sessions, or trial
     files) beside their online values: the table under ``pipeline.replay_stability``."""
-    from comgrasp.analysis.session import open_sessions
+    from comgrasp.dataset.session import open_sessions
 
     if not paths:
         msg = "no session given"

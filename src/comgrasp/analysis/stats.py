@@ -22,7 +22,7 @@ import numpy.typing as npt
 import polars as pl
 from scipy import stats as sps
 
-from comgrasp.analysis.reward import REGIME_STABLE, REGIMES, compute_rewards
+from comgrasp.dataset.reward import REGIME_STABLE, REGIMES, compute_rewards
 from comgrasp.errors import DamagedTrial, ReplayError
 
 Key = int | tuple[int, int]
@@ -316,7 +316,7 @@ def rewards_of(trials: pl.DataFrame) -> npt.NDArray[np.float64]:
 
 def executed(trials: pl.DataFrame, phase: str | None) -> pl.DataFrame:
     """Trials that count: executed (``has_outcome``), and of ``phase`` (None = every phase)."""
-    from comgrasp.analysis.trial_tables import has_outcome
+    from comgrasp.dataset.trialset import has_outcome
 
     out = trials.filter(has_outcome())
     if phase is not None:

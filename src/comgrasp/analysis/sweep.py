@@ -3,8 +3,8 @@
 Answers "had SOR used k = 16 and RANSAC a 5 mm threshold, which grasp would the robot have
 learned?": the clouds are measured once per distinct stability configuration (on local
 processes or a Dask cluster, through the on-disk cache of
-:mod:`comgrasp.analysis.measure_cache`), each configuration's re-measured trials then run the
-vectorized reward / Q-learning sweep of :mod:`comgrasp.analysis.ablation`, and every row is
+:mod:`comgrasp.analysis.stability.measure_cache`), each configuration's re-measured trials then run the
+vectorized reward / Q-learning sweep of :mod:`comgrasp.analysis.learning.ablation`, and every row is
 compared with the recorded baseline (recorded metrics, constants, alpha and gamma): a*
 changed, Kendall tau of the ranking.
 """
@@ -21,11 +21,11 @@ from typing import Any
 
 import polars as pl
 
-from comgrasp.analysis.ablation import AblationGrid, ablate_trialset
-from comgrasp.analysis.measure_cache import MeasureCache
-from comgrasp.analysis.session_config import SessionConfig
-from comgrasp.analysis.stability_params import StabilityParams, field_names
-from comgrasp.analysis.trial_tables import (
+from comgrasp.analysis.learning.ablation import AblationGrid, ablate_trialset
+from comgrasp.analysis.stability.measure_cache import MeasureCache
+from comgrasp.dataset.session_config import SessionConfig
+from comgrasp.dataset.stability_params import StabilityParams, field_names
+from comgrasp.dataset.trialset import (
     TABLE_SUFFIXES,
     TrialSet,
     as_paths,
@@ -209,8 +209,8 @@ def ablate(
         variants = stability.configurations(base)
     except ValueError as err:
         raise ReplayError(f"--stability: {err}") from None
-    from comgrasp.analysis.session import open_sessions
-    from comgrasp.analysis.stability_replay import replay_sessions
+    from comgrasp.dataset.session import open_sessions
+    from comgrasp.analysis.stability.replay import replay_sessions
 
     t0 = time.perf_counter()
     sessions = open_sessions(paths)

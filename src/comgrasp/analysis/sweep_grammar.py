@@ -1,5 +1,5 @@
 """The grammar of a sweep's values, ``V1,V2`` and ``NAME=V1,V2``, spoken by ``comgrasp ablate``
-and :meth:`comgrasp.analysis.ablation.AblationGrid.parse` alike.
+and :meth:`comgrasp.analysis.learning.ablation.AblationGrid.parse` alike.
 
 Pure string parsing without numpy, so the command line can refuse a malformed value before
 the analysis is imported.

@@ -2,7 +2,7 @@
 
 A trial table is what ``comgrasp trials`` writes (.parquet or .csv, one row per trial, the
 columns of ``Session.trials``); a session directory is read through
-:mod:`comgrasp.analysis.session`. Every source ends in the same polars schema, so the
+:mod:`comgrasp.dataset.session`. Every source ends in the same polars schema, so the
 learning replay, statistics and CoM estimates also serve imported logs.
 """
 
@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from comgrasp.analysis.legacy_files import is_legacy_csv, read_legacy_csv
-from comgrasp.analysis.legacy_log import legacy_candidates_table, legacy_trials_table
-from comgrasp.analysis.trials_schema import DEFAULTS, REQUIRED, SCHEMA, UNIT_RENAMES, validate
+from comgrasp.dataset.legacy_files import is_legacy_csv, read_legacy_csv
+from comgrasp.dataset.legacy_log import legacy_candidates_table, legacy_trials_table
+from comgrasp.dataset.schema import DEFAULTS, REQUIRED, SCHEMA, UNIT_RENAMES, validate
 from comgrasp.errors import (
     NO_SUCH_PATH,
     DamagedSessionError,
@@ -143,8 +143,8 @@ def damaged_rows(missing: Sequence[DamagedTrial]) -> pl.DataFrame:
     """One trials-table row per missing trial, as a written table carries them: status
     ``damaged``, the reason in ``detail``, flag ``unreadable`` and every metric NaN (not
     measured), so pandas and polars users see what is missing and why."""
-    from comgrasp.analysis.stability import FLAG_UNREADABLE
-    from comgrasp.analysis.trials_schema import MEASURED, build_row, frame
+    from comgrasp.dataset.flags import FLAG_UNREADABLE
+    from comgrasp.dataset.schema import MEASURED, build_row, frame
 
     rows = []
     for m in missing:
@@ -201,7 +201,7 @@ def _incomplete_notes(df: pl.DataFrame, name: str) -> list[str]:
 def check_columns(
     df: pl.DataFrame, *, source: str | Path, session: str | None = None
 ) -> pl.DataFrame:
-    """Validate and normalize a trials table (:func:`comgrasp.analysis.trials_schema.validate`)."""
+    """Validate and normalize a trials table (:func:`comgrasp.dataset.schema.validate`)."""
     return validate(df, source=source, session=session)
 
 
@@ -386,7 +386,7 @@ def load_session_set(sessions: Sequence[Any]) -> TrialSet:
 def _load_sessions(
     paths: Sequence[Path],
 ) -> tuple[list[pl.DataFrame], list[dict[str, Any]], TrialSet]:
-    from comgrasp.analysis.session import open_sessions
+    from comgrasp.dataset.session import open_sessions
 
     ts = load_session_set(open_sessions(paths))
     rows = [] if ts.candidates is None else ts.candidates.to_dicts()
@@ -408,7 +408,7 @@ def load_trials(
     """Load every PATH (trial table file, session directory, folder of sessions, .mcap file);
     one path may be given alone.
 
-    A ``.csv`` in the legacy per-episode layout (:mod:`comgrasp.analysis.legacy_log`) is mapped
+    A ``.csv`` in the legacy per-episode layout (:mod:`comgrasp.dataset.legacy_log`) is mapped
     in memory exactly as ``comgrasp import csv`` would record it. A trial whose file is
     missing or damaged (or that a table says was left out) raises
     :class:`~comgrasp.errors.DamagedSessionError` naming each, unless ``allow_damaged``:
@@ -487,8 +487,8 @@ def synthetic_trials(
     package's reward and Q-learning code (seed constants, alpha 0.05, gamma 0.95), so the
     table looks like a twin session. For tests, benchmarks and examples.
     """
-    from comgrasp.analysis.qlearning import QTable
-    from comgrasp.analysis.reward import compute_reward
+    from comgrasp.analysis.learning.qlearning import QTable
+    from comgrasp.dataset.reward import compute_reward
     from comgrasp.grasping.state_keys import GRID_ACTION_SLOT, grid_key, major_axis_key
 
     rows: list[dict[str, Any]] = []

@@ -1,6 +1,6 @@
 """CLI: ``import csv`` and ``import bag`` (bring existing data in) and ``audit``.
 
-Thin: parse, call :mod:`comgrasp.importers` / :mod:`comgrasp.analysis.audit`, print. The
+Thin: parse, call :mod:`comgrasp.importers` / :mod:`comgrasp.analysis.statistics.audit`, print. The
 importers and the analysis are imported inside each command, once its arguments are checked.
 """
 
@@ -12,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-from comgrasp.analysis.reward_constants import REWARD_ATOL
+from comgrasp.dataset.reward_constants import REWARD_ATOL
 from comgrasp.cli.inputs import require_bag, require_inputs, require_readable
 from comgrasp.cli.json_output import echo_json
 from comgrasp.cli.param_options import AllowDamaged, ReplaceSession, SessionOut
@@ -38,7 +38,7 @@ def import_csv(
     if strategy not in (None, "major-axis", "grid"):
         raise ImportDataError(f"--strategy must be major-axis or grid, got {strategy!r}")
     require_readable([episodes, *([qtable] if qtable is not None else [])])
-    from comgrasp.analysis.legacy_files import read_legacy_csv
+    from comgrasp.dataset.legacy_files import read_legacy_csv
     from comgrasp.cli.progress import transient_bar
     from comgrasp.importers.legacy_session import write_legacy_session
 
@@ -112,7 +112,7 @@ def audit(
     if not (reward_tol >= 0 and math.isfinite(reward_tol)):
         raise ImportDataError(f"--reward-tol must be a non-negative number, got {reward_tol}")
     require_inputs(paths)
-    from comgrasp.analysis.audit import audit_trials
+    from comgrasp.analysis.statistics.audit import audit_trials
     from comgrasp.analysis.pipeline import load
 
     ts = load(paths, allow_damaged=allow_damaged)
@@ -149,7 +149,7 @@ def audit(
             console.print(table)
         console.print(f"{result.n_flagged} of {counted(result.trials.height, 'trial')} flagged")
         if ts.missing:
-            from comgrasp.analysis.trial_tables import missing_note
+            from comgrasp.dataset.trialset import missing_note
 
             typer.echo(missing_note(ts.missing))
     if not result.clean:

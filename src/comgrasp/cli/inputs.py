@@ -15,7 +15,7 @@ from comgrasp.errors import NO_BAG, NO_SESSION, NO_SUCH_PATH, ImportDataError, S
 
 def require_sessions(paths: Iterable[Path]) -> None:
     """SessionError for the first path that is neither a trial file nor a directory (what
-    :func:`comgrasp.analysis.session.open_session` refuses)."""
+    :func:`comgrasp.dataset.session.open_session` refuses)."""
     for path in paths:
         if not (path.is_file() or path.is_dir()):
             raise SessionError(NO_SESSION, path=path)

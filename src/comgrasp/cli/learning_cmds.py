@@ -13,9 +13,9 @@ from typing import Annotated, Any
 
 import typer
 
-from comgrasp.analysis.com_options import COM_DEFAULTS, ComOptions
-from comgrasp.analysis.learner_params import QLearningParams
-from comgrasp.analysis.sweep_grammar import parse_sweep, parse_values
+from comgrasp.analysis.com.options import COM_DEFAULTS, ComOptions
+from comgrasp.protocol.policy_params import QLearningParams
+from comgrasp.analysis.learning.sweep_grammar import parse_sweep, parse_values
 from comgrasp.cli.inputs import require_inputs, require_sessions
 from comgrasp.cli.json_output import echo_json
 from comgrasp.cli.param_options import (
@@ -73,7 +73,7 @@ def _load(
 
 def _echo_missing(missing: Any) -> None:
     """The line saying which trials were left out (nothing when none was)."""
-    from comgrasp.analysis.trial_tables import missing_note
+    from comgrasp.dataset.trialset import missing_note
 
     note = missing_note(missing)
     if note:
@@ -113,7 +113,7 @@ def summary(
     if phase not in (None, "train", "validate"):
         raise ReplayError(f"--phase must be 'train' or 'validate', got {phase!r}")
     _require(paths, stability_set)
-    from comgrasp.analysis.audit import audit_trials
+    from comgrasp.analysis.statistics.audit import audit_trials
     from comgrasp.analysis.pipeline import summarize
 
     ts = _load(paths, stability_set, reward_set, allow_damaged)
@@ -235,7 +235,7 @@ def learning(
         check_output(out, overwrite=overwrite, inputs=paths)
     _require(paths, stability_set)
     from comgrasp.analysis.pipeline import replay_learning, replay_policy_choices
-    from comgrasp.analysis.q_history import learning_history
+    from comgrasp.analysis.learning.q_history import learning_history
 
     ts = _load(paths, stability_set, reward_set, allow_damaged)
     replays = replay_learning(ts, alpha=alpha, gamma=gamma)
@@ -335,10 +335,10 @@ def ablate(
     except ValueError as err:
         raise ReplayError(str(err)) from None
     require_inputs(paths)
-    from comgrasp.analysis.ablation import AblationGrid
-    from comgrasp.analysis.measure_cache import MeasureCache, default_cache_dir
-    from comgrasp.analysis.sweep import StabilityGrid, ablation_summary
-    from comgrasp.analysis.sweep import ablate as run_sweep
+    from comgrasp.analysis.learning.ablation import AblationGrid
+    from comgrasp.analysis.stability.measure_cache import MeasureCache, default_cache_dir
+    from comgrasp.analysis.learning.sweep import StabilityGrid, ablation_summary
+    from comgrasp.analysis.learning.sweep import ablate as run_sweep
     from comgrasp.cli.progress import progress
 
     try:
@@ -374,7 +374,7 @@ def ablate(
         f"of {counted(frame.height, 'row')}"
     )
     if done["missing"] is not None:
-        from comgrasp.analysis.trial_tables import missing_note
+        from comgrasp.dataset.trialset import missing_note
 
         typer.echo(f"{missing_note(done['missing'])} (column missing_trials)")
 
@@ -408,7 +408,7 @@ def com(
     except OptionError as err:
         raise ReplayError(f"--{err.name.replace('_', '-')} {err.value!r}: {err.reason}") from None
     require_inputs(paths)
-    from comgrasp.analysis.com import describe_estimate
+    from comgrasp.analysis.com.estimate import describe_estimate
     from comgrasp.analysis.pipeline import estimate_com, load
 
     ts = load(paths, allow_damaged=allow_damaged)

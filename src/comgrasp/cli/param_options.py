@@ -12,8 +12,8 @@ from typing import Annotated
 
 import typer
 
-from comgrasp.analysis.reward_constants import field_names as reward_names
-from comgrasp.analysis.stability_params import field_names as stability_names
+from comgrasp.dataset.reward_constants import field_names as reward_names
+from comgrasp.dataset.stability_params import field_names as stability_names
 
 
 def _naming(text: str, names: tuple[str, ...]) -> str:

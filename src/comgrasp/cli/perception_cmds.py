@@ -79,7 +79,7 @@ def perception(
         raise typer.BadParameter("--objects and --catalog exclude each other")
     from rich.progress import BarColumn, MofNCompleteColumn, TimeElapsedColumn
 
-    from comgrasp.analysis.perception_replay import replay_perception, write_table
+    from comgrasp.analysis.perception.replay import replay_perception, write_table
     from comgrasp.cli.progress import transient_bar
 
     console = _console()

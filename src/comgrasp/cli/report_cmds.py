@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from comgrasp.analysis.com_options import COM_DEFAULTS
+from comgrasp.analysis.com.options import COM_DEFAULTS
 from comgrasp.cli.catalog_option import CatalogDir, require_catalog
 from comgrasp.cli.param_options import AllowDamaged, NBoot, Reward, Stability
 from comgrasp.wording import counted

@@ -82,7 +82,7 @@ def info(
     trial: file, trial and reason).
     """
     require_sessions([path])
-    from comgrasp.analysis.session import open_session
+    from comgrasp.dataset.session import open_session
 
     summary = open_session(path).info()
     if as_json:
@@ -121,8 +121,8 @@ def trials(
     check_output(out, overwrite=overwrite, inputs=paths)
     if not units and all(not (p.is_file() and p.suffix.lower() == ".csv") for p in paths):
         require_sessions(paths)
-        from comgrasp.analysis.session import open_sessions, sessions_trialset
-        from comgrasp.analysis.trial_tables import STATUS_DAMAGED, missing_note, write_trialset
+        from comgrasp.dataset.session import open_sessions, sessions_trialset
+        from comgrasp.dataset.trialset import STATUS_DAMAGED, missing_note, write_trialset
 
         sessions = open_sessions(paths)
         written = sessions_trialset(sessions, allow_damaged=allow_damaged)
@@ -133,7 +133,7 @@ def trials(
             typer.echo(f"{missing_note(written.missing)} (rows with status {STATUS_DAMAGED!r})")
         return
     require_inputs(paths)
-    from comgrasp.analysis.trial_tables import STATUS_DAMAGED, missing_note
+    from comgrasp.dataset.trialset import STATUS_DAMAGED, missing_note
     from comgrasp.importers.export import write_tidy_trials, written_trials
 
     done = written_trials(write_tidy_trials(paths, out, units=units, allow_damaged=allow_damaged))

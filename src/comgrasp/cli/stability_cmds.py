@@ -50,10 +50,10 @@ def stability(
         raise ReplayError(f"{out}: output must end in .parquet or .csv")
     check_output(out, overwrite=overwrite, inputs=paths)
     require_sessions(paths)
-    from comgrasp.analysis.measure_cache import MeasureCache
+    from comgrasp.analysis.stability.measure_cache import MeasureCache
     from comgrasp.analysis.pipeline import replay_stability
-    from comgrasp.analysis.stability_replay import summary
-    from comgrasp.analysis.trial_tables import missing_note, write_trialset
+    from comgrasp.analysis.stability.replay import summary
+    from comgrasp.dataset.trialset import missing_note, write_trialset
     from comgrasp.cli.progress import progress
 
     store = None if cache is None else MeasureCache(cache)

@@ -5,7 +5,7 @@ frame, so that a grasp found on one placement is reused on another through the c
 STL-to-robot transform that perception gives. Here a grasp is ``object_from_tcp`` =
 inverse(``base_from_object`` as estimated in its episode) @ ``base_from_tcp`` of the
 candidate; on a new placement it becomes ``base_from_object_new @ object_from_tcp``. The
-selected grasp is a* by the seed's rule (5.2, :func:`comgrasp.analysis.stats.select_best`);
+selected grasp is a* by the seed's rule (5.2, :func:`comgrasp.analysis.statistics.stats.select_best`);
 the other valid ones are ranked by the same lexicographic key. Exporting them from sessions
 summarizes trials, so it lives with the analysis (:mod:`comgrasp.analysis.grasp_export`).
 """

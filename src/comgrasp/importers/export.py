@@ -13,9 +13,9 @@ from pathlib import Path
 
 import polars as pl
 
-from comgrasp.analysis.legacy_files import is_legacy_csv, read_legacy_csv
-from comgrasp.analysis.legacy_log import legacy_trials_table
-from comgrasp.analysis.trial_tables import (
+from comgrasp.dataset.legacy_files import is_legacy_csv, read_legacy_csv
+from comgrasp.dataset.legacy_log import legacy_trials_table
+from comgrasp.dataset.trialset import (
     STATUS_DAMAGED,
     TABLE_SUFFIXES,
     UNIT_RENAMES,
@@ -38,7 +38,7 @@ def collect_trials(paths: Iterable[str | Path], *, allow_damaged: bool = False) 
     Trials whose file is missing or damaged raise
     :class:`~comgrasp.errors.DamagedSessionError` unless ``allow_damaged``; then each is one
     row with status ``damaged`` and the reason in ``detail`` (no metric: NaN)."""
-    from comgrasp.analysis.session import open_sessions, sessions_trialset
+    from comgrasp.dataset.session import open_sessions, sessions_trialset
 
     frames: list[pl.DataFrame] = []
     missing: list[DamagedTrial] = []

@@ -2,7 +2,7 @@
 
 One trial file per CSV row: the row's object pose, the episode's candidate set (with this
 row's candidate at the chosen position), the action, the outcome and the row verbatim (JSON
-on :data:`~comgrasp.analysis.legacy_log.TOPIC_LEGACY_ROW`). No clouds and no TF: the
+on :data:`~comgrasp.dataset.legacy_log.TOPIC_LEGACY_ROW`). No clouds and no TF: the
 stability replay marks these trials ``missing_cloud``. The Q table, when given, is attached
 (``legacy/qtable.csv`` as read, ``legacy/qtable.json`` canonical).
 """
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.legacy_files import read_legacy_csv
-from comgrasp.analysis.legacy_log import (
+from comgrasp.dataset.legacy_files import read_legacy_csv
+from comgrasp.dataset.legacy_log import (
     TOPIC_LEGACY_ROW,
     LegacyLog,
     extra_column_name,

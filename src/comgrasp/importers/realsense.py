@@ -147,7 +147,7 @@ def import_realsense(
 
 def _session_records(out: Path) -> dict[str, Any]:
     """The records of the session the clouds are added to (resume checks they are its own)."""
-    from comgrasp.analysis.session import open_session
+    from comgrasp.dataset.session import open_session
 
     if not out.is_dir():
         raise ImportDataError(f"{out}: --into needs an existing session")
@@ -161,7 +161,7 @@ def _session_records(out: Path) -> dict[str, Any]:
 
 
 def _next_episode(out: Path) -> int:
-    from comgrasp.analysis.session import open_session
+    from comgrasp.dataset.session import open_session
 
     episodes = open_session(out).trials["episode"].drop_nulls()
     return int(episodes.max()) + 1 if len(episodes) else 0  # type: ignore[arg-type]

@@ -26,18 +26,18 @@ from typing import Any
 import numpy as np
 
 from comgrasp import __version__
-from comgrasp.analysis.perception_params import PerceptionParams
-from comgrasp.analysis.policy import EpsilonSchedule
-from comgrasp.analysis.qlearning import QLearningParams
-from comgrasp.analysis.reward import RewardConstants
-from comgrasp.analysis.scene_perception import (
+from comgrasp.analysis.perception.params import PerceptionParams
+from comgrasp.protocol.policy import EpsilonSchedule
+from comgrasp.dataset.qlearning_params import QLearningParams
+from comgrasp.dataset.reward import RewardConstants
+from comgrasp.analysis.perception.scene import (
     build_database,
     mesh_from_stl,
     perceive_scene,
     scene_base_from_camera,
 )
-from comgrasp.analysis.stability_params import StabilityParams
-from comgrasp.analysis.tf_buffer import TfBuffer
+from comgrasp.dataset.stability_params import StabilityParams
+from comgrasp.dataset.tf_buffer import TfBuffer
 from comgrasp.catalog import ObjectSpec
 from comgrasp.catalog.spec import stl_bytes
 from comgrasp.grasping.candidates import candidate_matrix

@@ -22,30 +22,35 @@ import polars as pl
 from numpy.typing import NDArray
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.perception import ObjectModel
-from comgrasp.analysis.perception_params import PerceptionParams
-from comgrasp.analysis.policy import EpsilonGreedyPolicy, EpsilonSchedule
-from comgrasp.analysis.policy_identify import (
+from comgrasp.analysis.perception.fit import ObjectModel
+from comgrasp.analysis.perception.params import PerceptionParams
+from comgrasp.protocol.policy import EpsilonGreedyPolicy, EpsilonSchedule
+from comgrasp.protocol.policy_identify import (
     POLICIES,
     POLICY_EPSILON_GREEDY,
     POLICY_IDENTIFY,
     IdentifyParams,
     Observation,
 )
-from comgrasp.analysis.policy_identify import choose as identify_choose
-from comgrasp.analysis.qlearning import QLearningParams, QTable
-from comgrasp.analysis.reward import RewardConstants, compute_reward
-from comgrasp.analysis.scene_perception import (
+from comgrasp.protocol.policy_identify import choose as identify_choose
+from comgrasp.dataset.qlearning_params import QLearningParams
+from comgrasp.analysis.learning.qlearning import QTable
+from comgrasp.dataset.reward import RewardConstants, compute_reward
+from comgrasp.analysis.perception.scene import (
     SOURCE_GROUND_TRUTH,
     SOURCE_PERCEPTION,
     ScenePerception,
     perceive_scene,
     scene_base_from_camera,
 )
-from comgrasp.analysis.stability import FLAG_NOT_EXECUTED, StabilityResult, measure_stability
-from comgrasp.analysis.stability_params import FLOOR_FRAME_BASE, StabilityParams, stability_rng
-from comgrasp.analysis.stats import summarize
-from comgrasp.analysis.tf_buffer import TfBuffer
+from comgrasp.dataset.flags import FLAG_NOT_EXECUTED
+from comgrasp.analysis.stability.measure import (
+    StabilityResult,
+    measure_stability,
+)
+from comgrasp.dataset.stability_params import FLOOR_FRAME_BASE, StabilityParams, stability_rng
+from comgrasp.analysis.statistics.stats import summarize
+from comgrasp.dataset.tf_buffer import TfBuffer
 from comgrasp.errors import ComgraspError
 from comgrasp.grasping.candidates import candidate_matrix
 from comgrasp.grasping.knowledge import ObjectGrasps, candidates_on_placement, key_of_candidate
@@ -108,7 +113,7 @@ class ProtocolSettings:
     object_pose_source: str = SOURCE_PERCEPTION
     grasps: ObjectGrasps | None = None  # exported grasps: validate them only
     #: The exploration: the seed's epsilon-greedy, or ``identify``
-    #: (:mod:`comgrasp.analysis.policy_identify`, major-axis only) with ``identify``'s params.
+    #: (:mod:`comgrasp.protocol.policy_identify`, major-axis only) with ``identify``'s params.
     exploration: str = POLICY_EPSILON_GREEDY
     identify: IdentifyParams = dataclasses.field(default_factory=IdentifyParams)
     state_yaw_bins: str = YAW_BINS_FLOOR  # grasping.state_keys: "floor" (seed) | "centred"

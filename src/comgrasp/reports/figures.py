@@ -29,7 +29,7 @@ from matplotlib.ticker import MaxNLocator
 from matplotlib.transforms import Bbox
 from numpy.typing import NDArray
 
-from comgrasp.analysis.stats import MetricSummary
+from comgrasp.analysis.statistics.stats import MetricSummary
 
 DPI = 200
 STYLE: dict[Any, Any] = {

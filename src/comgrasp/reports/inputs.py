@@ -15,8 +15,8 @@ from typing import Any
 import polars as pl
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.session import open_sessions
-from comgrasp.analysis.trial_tables import TABLE_SUFFIXES
+from comgrasp.dataset.session import open_sessions
+from comgrasp.dataset.trialset import TABLE_SUFFIXES
 from comgrasp.errors import ReplayError
 from comgrasp.reports.mesh import with_catalog_mesh
 

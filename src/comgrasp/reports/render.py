@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from comgrasp.analysis.ablation import LearningReplay, replay_trialset
-from comgrasp.analysis.ablation_share import best_change_share, changed_fraction, share_grid
-from comgrasp.analysis.basin import (
+from comgrasp.analysis.learning.ablation import LearningReplay, replay_trialset
+from comgrasp.analysis.learning.ablation_share import best_change_share, changed_fraction, share_grid
+from comgrasp.analysis.learning.basin import (
     axis_basin,
     final_q,
     grid_column_basin,
@@ -27,12 +27,12 @@ from comgrasp.analysis.basin import (
     grid_shape,
     strategy_rows,
 )
-from comgrasp.analysis.com import AxisComEstimate, GridComEstimate, com_from_trials, truth_xy
-from comgrasp.analysis.com_options import COM_DEFAULTS
+from comgrasp.analysis.com.estimate import AxisComEstimate, GridComEstimate, com_from_trials, truth_xy
+from comgrasp.analysis.com.options import COM_DEFAULTS
 from comgrasp.analysis.pipeline import load
-from comgrasp.analysis.q_history import max_logged_q_difference, q_curves
-from comgrasp.analysis.stats import Summary, executed, summarize
-from comgrasp.analysis.trial_tables import TrialSet, missing_note
+from comgrasp.analysis.learning.q_history import max_logged_q_difference, q_curves
+from comgrasp.analysis.statistics.stats import Summary, executed, summarize
+from comgrasp.dataset.trialset import TrialSet, missing_note
 from comgrasp.errors import ReplayError
 from comgrasp.progress_types import LabelDoneTotalProgress
 from comgrasp.reports import figures as figs

@@ -19,7 +19,7 @@ from typing import Any
 
 import polars as pl
 
-from comgrasp.analysis.stats import GroupStats, Key, MetricSummary, Summary
+from comgrasp.analysis.statistics.stats import GroupStats, Key, MetricSummary, Summary
 
 DASH = "—"
 

@@ -207,7 +207,7 @@ def log_session_view(
     """Log a session (or one trial) into the rerun RecordingStream ``rec``."""
     import rerun as rr
 
-    from comgrasp.analysis.session import open_session
+    from comgrasp.dataset.session import open_session
 
     session = open_session(session_path)
     trials = session.trials.filter(pl.col("status") != "aborted")

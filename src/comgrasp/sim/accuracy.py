@@ -20,7 +20,10 @@ import numpy as np
 import polars as pl
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.stability import FLAG_OBJECT_ABSENT, UNTRUSTED_FACE_FLAGS
+from comgrasp.dataset.flags import (
+    FLAG_OBJECT_ABSENT,
+    UNTRUSTED_FACE_FLAGS,
+)
 from comgrasp.sim.accuracy_options import ACCURACY_DEFAULTS
 from comgrasp.storage.layout import METADATA_FILE
 from comgrasp.wording import counted
@@ -205,8 +208,8 @@ def measure_accuracy(
     workers: int = 1,
 ) -> AccuracyResult:
     """Replay the sessions' stability with ``estimator`` and compare it with their truth."""
-    from comgrasp.analysis.session import open_sessions, trials_table
-    from comgrasp.analysis.stability_replay import replay_sessions
+    from comgrasp.dataset.session import open_sessions, trials_table
+    from comgrasp.analysis.stability.replay import replay_sessions
 
     sessions = open_sessions(paths)
     trials = trials_table(sessions)

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Final
 
-from comgrasp.analysis.stability_params import ESTIMATORS
+from comgrasp.dataset.stability_params import ESTIMATORS
 
 
 @dataclass(frozen=True, slots=True)

@@ -133,9 +133,9 @@ def make_catalog(folder: Path, stl_dir: Path) -> Catalog:
 
 def truth_table(paths: Sequence[Path]) -> pl.DataFrame:
     """Per object: stability errors vs truth, CoM coverage, perception's identification."""
-    from comgrasp.analysis.perception_replay import replay_perception
-    from comgrasp.analysis.stability_params import StabilityParams
-    from comgrasp.analysis.trial_tables import load_trials
+    from comgrasp.analysis.perception.replay import replay_perception
+    from comgrasp.dataset.stability_params import StabilityParams
+    from comgrasp.dataset.trialset import load_trials
     from comgrasp.sim.accuracy import measure_accuracy
     from comgrasp.sim.com_accuracy import com_rows
 

@@ -21,18 +21,18 @@ from numpy.typing import NDArray
 
 from comgrasp import __version__
 from comgrasp import wellknown as wk
-from comgrasp.analysis.perception_params import PerceptionParams
-from comgrasp.analysis.policy import EpsilonSchedule
-from comgrasp.analysis.policy_identify import POLICY_EPSILON_GREEDY, IdentifyParams
-from comgrasp.analysis.qlearning import QLearningParams
-from comgrasp.analysis.reward import RewardConstants
-from comgrasp.analysis.scene_perception import (
+from comgrasp.analysis.perception.params import PerceptionParams
+from comgrasp.protocol.policy import EpsilonSchedule
+from comgrasp.protocol.policy_identify import POLICY_EPSILON_GREEDY, IdentifyParams
+from comgrasp.dataset.qlearning_params import QLearningParams
+from comgrasp.dataset.reward import RewardConstants
+from comgrasp.analysis.perception.scene import (
     SOURCE_PERCEPTION,
     ScenePerception,
     build_database,
     mesh_from_stl,
 )
-from comgrasp.analysis.stability_params import StabilityParams
+from comgrasp.dataset.stability_params import StabilityParams
 from comgrasp.catalog import Catalog, object_record
 from comgrasp.grasping.geometry import principal_axes
 from comgrasp.grasping.knowledge import ObjectGrasps
@@ -564,7 +564,7 @@ def run_twin_session(
     first_episode, clock_ns = 0, 0
     # a session killed before its first trial finished has nothing to continue after
     if resume and Path(out).is_dir() and any(Path(out).glob("trial_*.mcap")):
-        from comgrasp.analysis.session import open_session
+        from comgrasp.dataset.session import open_session
 
         previous = open_session(out)
         episodes = previous.trials["episode"].drop_nulls()

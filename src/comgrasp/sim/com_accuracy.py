@@ -6,7 +6,7 @@ object frame):
 - :func:`model_check`: per distinct offset of the major-axis sessions, the measured pitch
   against the true lever arm, the class the pivot model gives it, and the dead zone d0 =
   |d| cos(theta) and friction torque tau = m g d0 it implies (the check of
-  :mod:`comgrasp.analysis.com_model` and the measurement of ``TWIN_FRICTION_TORQUE_NM``);
+  :mod:`comgrasp.analysis.com.model` and the measurement of ``TWIN_FRICTION_TORQUE_NM``);
 - :func:`com_rows` / :func:`com_table`: per session and per object, the point estimates, their
   error, whether the interval (or bound) covers the truth and how wide it is;
 - :func:`astar_rows`: per grid session, how far a* and the nearest valid cell lie from the CoM;
@@ -25,14 +25,14 @@ from typing import Any, Final
 import numpy as np
 import polars as pl
 
-from comgrasp.analysis.com import (
+from comgrasp.analysis.com.estimate import (
     AxisComEstimate,
     GridComEstimate,
     com_from_trials,
     geometry_of,
 )
-from comgrasp.analysis.com_model import G_MPS2, TWIN_FRICTION_TORQUE_NM, PivotParams, classify
-from comgrasp.analysis.trial_tables import TrialSet
+from comgrasp.analysis.com.model import G_MPS2, TWIN_FRICTION_TORQUE_NM, PivotParams, classify
+from comgrasp.dataset.trialset import TrialSet
 
 #: Columns of :func:`com_table`.
 COM_TABLE_COLUMNS: Final = (
@@ -61,7 +61,7 @@ def _train(ts: TrialSet) -> pl.DataFrame:
 def model_check(ts: TrialSet, params: PivotParams | None = None) -> pl.DataFrame:
     """One row per (major-axis session, offset) with a measured pitch: the true arm, the
     class, and the d0 (mm) and tau (mN m) that |d| = d0 / cos(theta) implies."""
-    from comgrasp.analysis.com import TRUTH_COLUMNS, truth_axis_offset
+    from comgrasp.analysis.com.estimate import TRUTH_COLUMNS, truth_axis_offset
 
     params = params or PivotParams()
     train = _train(ts).filter(pl.col("strategy") != "grid")
@@ -259,8 +259,8 @@ def astar_rows(paths: Sequence[str | Path]) -> pl.DataFrame:
     the true CoM and its arm along the gripper's direction (against the d0 prior), and the
     nearest valid cell's distance (every valid candidate placed in the object frame by the
     rigid map from the executed cells' base-frame to object-frame points)."""
-    from comgrasp.analysis.session import open_sessions, trials_table
-    from comgrasp.analysis.stats import summarize
+    from comgrasp.dataset.session import open_sessions, trials_table
+    from comgrasp.analysis.statistics.stats import summarize
 
     rows = []
     for session in open_sessions(paths):

@@ -86,9 +86,9 @@ def record(
 
 def analyse(path: Path, object_id: str, seed: int, policy: str) -> SessionOutcome:
     """The :class:`SessionOutcome` of a recorded session."""
-    from comgrasp.analysis.com import com_from_trials
-    from comgrasp.analysis.stats import summarize
-    from comgrasp.analysis.trial_tables import has_outcome, load_trials
+    from comgrasp.analysis.com.estimate import com_from_trials
+    from comgrasp.analysis.statistics.stats import summarize
+    from comgrasp.dataset.trialset import has_outcome, load_trials
 
     ts = load_trials([path])
     trials = ts.trials.filter(has_outcome()).sort("trial")

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Final, cast
 
 from comgrasp import wellknown as wk
-from comgrasp.analysis.learner_params import (
+from comgrasp.protocol.policy_params import (
     BOOTSTRAP_MODES,
     POLICIES,
     POLICY_EPSILON_GREEDY,
@@ -27,7 +27,7 @@ from comgrasp.analysis.learner_params import (
     EpsilonSchedule,
     QLearningParams,
 )
-from comgrasp.analysis.reward_constants import RewardConstants
+from comgrasp.dataset.reward_constants import RewardConstants
 from comgrasp.errors import OptionError
 from comgrasp.grasping.state_keys import YAW_BINS, YAW_BINS_FLOOR
 
@@ -121,7 +121,7 @@ class RecordConfig:
         ValueError / KeyError / TypeError (one line naming the argument) for the rest.
         """
         # heavy (numpy, trimesh, MuJoCo): loaded only once the options passed their check
-        from comgrasp.analysis.session_config import parse_reward  # numpy
+        from comgrasp.dataset.session_config import parse_reward  # numpy
         from comgrasp.catalog import open_catalog  # numpy, trimesh
         from comgrasp.grasping.knowledge import validation_grasps  # numpy
         from comgrasp.sim.cell import TWIN_STABILITY, TwinConfig  # MuJoCo; imports this module

@@ -28,8 +28,8 @@ def turned_errors(
 ) -> list[dict[str, Any]]:
     """Per setting (a list of ``NAME=VALUE``; [] is the session's own): n, p50, p95, max of
     the error on the turned trials, and how many of them it left unmeasured."""
-    from comgrasp.analysis.session import open_session
-    from comgrasp.analysis.stability_replay import (
+    from comgrasp.dataset.session import open_session
+    from comgrasp.analysis.stability.replay import (
         TrialTask,
         replay_trial_file,
         session_params,

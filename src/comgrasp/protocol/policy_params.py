@@ -1,7 +1,7 @@
 """The learner's constants apart from its numpy code: eq. 4.1's :class:`QLearningParams`, the
 epsilon-greedy :class:`EpsilonSchedule` and the exploration policies' names.
 
-Kept free of numpy (as :mod:`comgrasp.analysis.reward_constants`) so that the CLI takes its
+Kept free of numpy (as :mod:`comgrasp.dataset.reward_constants`) so that the CLI takes its
 defaults from them and checks its options before any heavy import; ``qlearning``, ``policy``
 and ``policy_identify`` compute with them (and re-export them).
 """

@@ -1,9 +1,9 @@
 """The options of a centre-of-mass estimate apart from its numpy code: the bootstrap's seed
 and resamples, and the pivot model's rules.
 
-Kept free of numpy (as :mod:`comgrasp.analysis.reward_constants`) so that ``comgrasp com`` and
+Kept free of numpy (as :mod:`comgrasp.dataset.reward_constants`) so that ``comgrasp com`` and
 ``comgrasp report`` take their defaults from here and refuse a bad rule before numpy and scipy
-load. The defaults are written once: :class:`comgrasp.analysis.com_model.PivotParams`,
+load. The defaults are written once: :class:`comgrasp.analysis.com.model.PivotParams`,
 :func:`comgrasp.analysis.pipeline.estimate_com` and the report's options take theirs from
 :data:`COM_DEFAULTS`.
 """
