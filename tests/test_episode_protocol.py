@@ -33,7 +33,7 @@ from comgrasp.protocol.episode import (
     object_frame_grasp,
     select_best,
 )
-from comgrasp.protocol.policy import EpsilonSchedule
+from comgrasp.protocol.policy_params import EpsilonSchedule
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import Transform
 from comgrasp.robot import kinematics as kin

@@ -16,7 +16,11 @@ from comgrasp.dataset.qlearning_params import QLearningParams
 from comgrasp.dataset.reward import compute_reward
 from comgrasp.dataset.schema import validate
 from comgrasp.grasping.state_keys import major_axis_key
-from comgrasp.protocol.policy import EpsilonGreedyPolicy, EpsilonSchedule, greedy_index
+from comgrasp.protocol.policy import (
+    EpsilonGreedyPolicy,
+    greedy_index,
+)
+from comgrasp.protocol.policy_params import EpsilonSchedule
 
 
 def test_seed_q_about_30_after_five_stable_trials() -> None:

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import polars as pl
 
+from comgrasp.analysis.com.options import COM_DEFAULTS
 from comgrasp.dataset.loader import load, load_sessions, with_reward
 from comgrasp.dataset.schema import validate
 from comgrasp.dataset.session import Session, open_sessions
@@ -225,13 +226,19 @@ def summarize(
 
 
 def estimate_com(
-    trials: TrialSet, *, seed: int = 0, n_boot: int = 1000
+    trials: TrialSet,
+    *,
+    seed: int = COM_DEFAULTS.seed,
+    n_boot: int = COM_DEFAULTS.n_boot,
+    held_rule: str | None = None,
+    height_rule: str | None = None,
 ) -> list[tuple[str, AxisComEstimate | GridComEstimate]]:
     """Centre-of-mass estimate per session with a bootstrap interval (``seed`` seeds it).
 
     Major axis: the zero crossing of signed pitch against the grasp offset (m along the
     axis); grid: the gravity-torque fit (x, y in m, object frame). Against the twin's truth
-    when the session recorded it.
+    when the session recorded it. ``held_rule`` / ``height_rule``: the pivot model's rules
+    (:data:`comgrasp.analysis.com.model.HELD_RULES`, ``HEIGHT_RULES``; None: the model's own).
     """
     import numpy as np
 
@@ -245,6 +252,8 @@ def estimate_com(
             configs=trials.configs,
             rng=np.random.default_rng(seed),
             n_boot=n_boot,
+            held_rule=held_rule,
+            height_rule=height_rule,
         )
     except ValueError as err:
         raise ReplayError(str(err)) from None

@@ -6,34 +6,25 @@ importers and the analysis are imported inside each command, once its arguments 
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 
 from comgrasp.cli.inputs import require_bag, require_inputs, require_readable
-from comgrasp.cli.param_options import AllowDamaged
+from comgrasp.cli.json_output import echo_json
+from comgrasp.cli.param_options import AllowDamaged, ReplaceSession, SessionOut
+from comgrasp.dataset.reward_constants import REWARD_ATOL
 from comgrasp.errors import ImportDataError
 from comgrasp.wording import counted
 
 _PATHS_HELP = "Sessions, folders of sessions, .mcap files, trial tables or legacy CSV logs."
 
 
-def _clean(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def import_csv(
     episodes: Annotated[Path, typer.Argument(help="Per-episode CSV log of the seed's stack.")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Session directory to write.")],
+    out: SessionOut,
     qtable: Annotated[
         Path | None, typer.Option("--qtable", help="Q-table CSV (state key, Q0..Q4).")
     ] = None,
@@ -41,7 +32,7 @@ def import_csv(
         str | None,
         typer.Option("--strategy", help="major-axis or grid (default: grid if cell columns)."),
     ] = None,
-    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT.")] = False,
+    overwrite: ReplaceSession = False,
 ) -> None:
     """Import a legacy CSV log (and Q table) as a session; every row is checked first."""
     if strategy not in (None, "major-axis", "grid"):
@@ -67,11 +58,11 @@ def import_csv(
 
 def import_bag_cmd(
     path: Annotated[Path, typer.Argument(help="ROS 1 .bag file or ROS 2 bag directory.")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Session directory to write.")],
+    out: SessionOut,
     map_file: Annotated[
         Path | None, typer.Option("--map", help="Topic map YAML (see docs/importing.md).")
     ] = None,
-    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUT.")] = False,
+    overwrite: ReplaceSession = False,
 ) -> None:
     """Import a bag: map the lab's cloud, TF and trial topics; copy the other topics."""
     require_bag(path)
@@ -111,7 +102,7 @@ def audit(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     reward_tol: Annotated[
         float, typer.Option("--reward-tol", help="Absolute tolerance on the reward.")
-    ] = 1e-6,
+    ] = REWARD_ATOL,
     allow_damaged: AllowDamaged = False,
 ) -> None:
     """Recompute each trial's reward and success from its metrics; list disagreeing trials.
@@ -128,7 +119,7 @@ def audit(
     result = audit_trials(ts.trials, configs=ts.configs, reward_atol=reward_tol)
     if as_json:
         doc = {**result.to_json(), "missing_trials": [m.to_json() for m in ts.missing]}
-        typer.echo(json.dumps(_clean(doc), sort_keys=True, allow_nan=False))
+        echo_json(doc)
     else:
         from rich.console import Console
         from rich.markup import escape
@@ -166,12 +157,7 @@ def audit(
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
-    """Add this module's commands: the ``import`` group and ``audit``."""
-    group = groups.get("import")
-    if group is None:
-        group = typer.Typer(help="Bring existing data in (legacy CSV logs, bags).")
-        groups["import"] = group
-        app.add_typer(group, name="import", no_args_is_help=True)
-    group.command("csv")(import_csv)
-    group.command("bag")(import_bag_cmd)
+    """Add this module's commands: ``import csv``, ``import bag`` and ``audit``."""
+    groups["import"].command("csv")(import_csv)
+    groups["import"].command("bag")(import_bag_cmd)
     app.command("audit")(audit)

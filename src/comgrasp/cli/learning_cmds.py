@@ -7,46 +7,36 @@ checked: a refused invocation answers at once.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
+from comgrasp.analysis.com.options import COM_DEFAULTS, ComOptions
 from comgrasp.analysis.learning.sweep_grammar import parse_sweep, parse_values
 from comgrasp.cli.inputs import require_inputs, require_sessions
+from comgrasp.cli.json_output import echo_json
 from comgrasp.cli.param_options import (
     AllowDamaged,
     Cache,
+    NBoot,
     NoCache,
+    OverwriteOut,
     Reward,
     RewardSweep,
     Stability,
     StabilitySweep,
 )
-from comgrasp.errors import ReplayError
+from comgrasp.dataset.qlearning_params import QLearningParams
+from comgrasp.errors import OptionError, ReplayError
 from comgrasp.wellknown import TABLE_SUFFIXES
 from comgrasp.wording import counted
 
 _PATHS_HELP = "Session directories, folders of sessions, .mcap files or trial tables."
-
-
-def _clean(x: Any) -> Any:
-    """JSON-safe: NaN/inf -> null, numpy scalars -> Python, tuples -> lists."""
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
-    if hasattr(x, "item") and not isinstance(x, str | bytes):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
-def _echo_json(obj: Any) -> None:
-    typer.echo(json.dumps(_clean(obj), sort_keys=True, allow_nan=False))
+#: The seed's learning constants: what ``ablate`` sweeps when told nothing else.
+_LEARNER = QLearningParams()
+_BootSeed = Annotated[int, typer.Option("--seed", help="Seed of the bootstrap generator.")]
 
 
 def _require(paths: list[Path], stability: list[str] | None) -> None:
@@ -123,25 +113,24 @@ def summary(
     if phase not in (None, "train", "validate"):
         raise ReplayError(f"--phase must be 'train' or 'validate', got {phase!r}")
     _require(paths, stability_set)
-    from comgrasp.analysis.pipeline import grouping
-    from comgrasp.analysis.statistics.stats import summarize_table
+    from comgrasp.analysis.pipeline import summarize
+    from comgrasp.analysis.statistics.audit import audit_trials
 
     ts = _load(paths, stability_set, reward_set, allow_damaged)
     if ts.trials.height == 0:
-        raise ReplayError(f"{', '.join(map(str, paths))}: no trials to summarize_table")
-    group = grouping(ts.trials, by)
+        raise ReplayError(f"{', '.join(map(str, paths))}: no trials to summarize")
     first = phase or "train"
-    result = summarize_table(ts.trials, by=group, phase=first, candidates=ts.candidates)
-    flagged = _audit_flagged(ts, first)
+    result = summarize(ts, by=by, phase=first)
+    group = result.by
+    # logged reward / success against the recomputed ones
+    flagged = audit_trials(ts.trials, configs=ts.configs).n_flagged_in(first)
     if as_json:
         missing = [m.to_json() for m in ts.missing]
-        _echo_json({**result.to_json(), "audit_flagged": flagged, "missing_trials": missing})
+        echo_json({**result.to_json(), "audit_flagged": flagged, "missing_trials": missing})
         return
     parts = [(first, result)]
     if phase is None:
-        parts.append(
-            ("validate", summarize_table(ts.trials, by=group, phase="validate", candidates=None))
-        )
+        parts.append(("validate", summarize(ts.trials, by=group, phase="validate")))
     _print_summary(parts, group, best=result.best)
     ties = ", ".join(_key_text(k) for k in result.indistinguishable) or "none"
     best = "none (no valid executed key)" if result.best is None else _key_text(result.best)
@@ -221,16 +210,6 @@ def _print_summary(parts: list[tuple[str, Any]], by: str, *, best: Any) -> None:
     )
 
 
-def _audit_flagged(ts: Any, phase: str) -> int:
-    """How many trials of ``phase`` the audit flags (logged reward/success vs recomputed)."""
-    import polars as pl
-
-    from comgrasp.analysis.statistics.audit import audit_trials
-
-    flagged = audit_trials(ts.trials, configs=ts.configs).flagged
-    return int(flagged.filter(pl.col("phase") == phase).height)
-
-
 def learning(
     paths: Annotated[list[Path], typer.Argument(help=_PATHS_HELP)],
     alpha: Annotated[
@@ -245,9 +224,7 @@ def learning(
     out: Annotated[
         Path | None, typer.Option("--out", help="Write the Q history (.parquet/.csv).")
     ] = None,
-    overwrite: Annotated[
-        bool, typer.Option("--overwrite", help="Replace an --out file comgrasp wrote.")
-    ] = False,
+    overwrite: OverwriteOut = False,
     allow_damaged: AllowDamaged = False,
 ) -> None:
     """Replay Q-learning over the logged trial sequence (off-policy re-evaluation)."""
@@ -259,12 +236,13 @@ def learning(
     _require(paths, stability_set)
     from comgrasp.analysis.learning.q_history import learning_history
     from comgrasp.analysis.pipeline import replay_learning
+    from comgrasp.protocol.policy_identify import replay_policy_choices
 
     ts = _load(paths, stability_set, reward_set, allow_damaged)
     replays = replay_learning(ts, alpha=alpha, gamma=gamma)
     done = learning_history(replays, ts.trials)
     q_rows, sessions = list(done.q_table), list(done.sessions)
-    remade = _policy_choices(paths, ts.configs)
+    remade = replay_policy_choices(paths, ts.configs)
     for s in sessions:
         if s["session"] in remade:
             s["policy_choices"] = dict(zip(("remade", "of"), remade[s["session"]], strict=True))
@@ -282,7 +260,7 @@ def learning(
             else {s["session"]: s["best"] for s in sessions}
         )
         missing = [m.to_json() for m in ts.missing]
-        _echo_json(
+        echo_json(
             {"best": top_best, "q_table": q_rows, "sessions": sessions, "missing_trials": missing}
         )
         return
@@ -307,27 +285,6 @@ def learning(
     _echo_missing(ts.missing)
 
 
-def _policy_choices(paths: list[Path], configs: dict[str, Any]) -> dict[str, tuple[int, int]]:
-    """Per session directory recorded with ``policy identify``: (re-made, choices) of the
-    policy re-run on its logged outcomes (tables hold no candidate offsets: left out)."""
-    from comgrasp.protocol.policy_identify import params_of, replay_session_choices
-
-    wanted = {n for n, c in configs.items() if params_of(c.get("policy")) is not None}
-    if not wanted:
-        return {}
-    from comgrasp.dataset.session import open_session
-
-    out: dict[str, tuple[int, int]] = {}
-    for path in paths:
-        if not path.is_dir():
-            continue
-        session = open_session(path)
-        params = params_of(session.config.get("policy"))
-        if session.name in wanted and params is not None:
-            out[session.name] = replay_session_choices(session, params)
-    return out
-
-
 def _q_difference(diff: float | None, changed: list[str]) -> str:
     """The largest |replayed - logged Q| and what it means."""
     if diff is None:
@@ -343,8 +300,12 @@ def _q_difference(diff: float | None, changed: list[str]) -> str:
 def ablate(
     paths: Annotated[list[Path], typer.Argument(help=_PATHS_HELP)],
     out: Annotated[Path, typer.Option("--out", help="Result table (.parquet or .csv).")],
-    alpha: Annotated[str, typer.Option("--alpha", help="Comma-separated learning rates.")] = "0.05",
-    gamma: Annotated[str, typer.Option("--gamma", help="Comma-separated discounts.")] = "0.95",
+    alpha: Annotated[str, typer.Option("--alpha", help="Comma-separated learning rates.")] = str(
+        _LEARNER.alpha
+    ),
+    gamma: Annotated[str, typer.Option("--gamma", help="Comma-separated discounts.")] = str(
+        _LEARNER.gamma
+    ),
     reward_sweep: RewardSweep = None,
     stability_sweep: StabilitySweep = None,
     workers: Annotated[
@@ -355,9 +316,7 @@ def ablate(
     ] = None,
     cache: Cache = None,
     no_cache: NoCache = False,
-    overwrite: Annotated[
-        bool, typer.Option("--overwrite", help="Replace an --out file comgrasp wrote.")
-    ] = False,
+    overwrite: OverwriteOut = False,
     allow_damaged: AllowDamaged = False,
 ) -> None:
     """Sweep stability parameters, reward constants, alpha and gamma over every session.
@@ -409,32 +368,30 @@ def ablate(
     else:
         frame.write_parquet(out)
     mark_output(out)
-    changed = ablation_summary(frame)["changed"]
+    done = ablation_summary(frame)
     typer.echo(
         f"{counted(frame.height, 'row')} ({stab.size} stability x {grid.size} configurations) "
-        f"-> {out}; the selected action a* differs from the recorded a* in {changed} of "
-        f"{counted(frame.height, 'row')}"
+        f"-> {out}; the selected action a* differs from the recorded a* in {done['changed']} "
+        f"of {counted(frame.height, 'row')}"
     )
-    if "missing_trials" in frame.columns:
+    if done["missing"] is not None:
         from comgrasp.dataset.trialset import missing_note
 
-        texts = frame.get_column("missing_trials").unique(maintain_order=True).to_list()
-        items = [item for text in texts if text for item in str(text).split("; ")]
-        typer.echo(f"{missing_note(items)} (column missing_trials)")
+        typer.echo(f"{missing_note(done['missing'])} (column missing_trials)")
 
 
 def com(
     paths: Annotated[list[Path], typer.Argument(help=_PATHS_HELP)],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the bootstrap generator.")] = 0,
-    n_boot: Annotated[int, typer.Option("--n-boot", help="Bootstrap resamples.")] = 1000,
+    seed: _BootSeed = COM_DEFAULTS.seed,
+    n_boot: NBoot = COM_DEFAULTS.n_boot,
     held_rule: Annotated[
         str,
         typer.Option(
             "--held-rule",
             help="fixed (held at |pitch| <= 2 deg) | evidence (from this session's creep).",
         ),
-    ] = "fixed",
+    ] = COM_DEFAULTS.held_rule,
     height_rule: Annotated[
         str,
         typer.Option(
@@ -442,36 +399,27 @@ def com(
             help="none (the CoM on the grasp line's height) | fit (the grasp line's height "
             "above the CoM fitted from this session's turns, within the object's height).",
         ),
-    ] = "none",
+    ] = COM_DEFAULTS.height_rule,
     allow_damaged: AllowDamaged = False,
 ) -> None:
     """Centre-of-mass estimate per session in mm, the frame its numbers are in, and the
     truth where the twin knows it (--json: metres, as stored)."""
-    rules = ("fixed", "evidence")  # com_model.HELD_RULES, checked before numpy is loaded
-    if held_rule not in rules:
-        raise ReplayError(f"--held-rule {held_rule!r}: must be one of {', '.join(rules)}")
-    heights = ("none", "fit")  # com_model.HEIGHT_RULES
-    if height_rule not in heights:
-        raise ReplayError(f"--height-rule {height_rule!r}: must be one of {', '.join(heights)}")
+    try:  # the options' one check, before numpy is loaded
+        asked = ComOptions(seed=seed, n_boot=n_boot, held_rule=held_rule, height_rule=height_rule)
+    except OptionError as err:
+        raise ReplayError(f"--{err.name.replace('_', '-')} {err.value!r}: {err.reason}") from None
     require_inputs(paths)
-    import numpy as np
+    from comgrasp.analysis.com.estimate import describe_estimate
+    from comgrasp.analysis.pipeline import estimate_com, load_trials
 
-    from comgrasp.analysis.com.estimate import com_from_trials, describe_estimate
-    from comgrasp.dataset.loader import load
-
-    ts = load(paths, allow_damaged=allow_damaged)
-    try:
-        results = com_from_trials(
-            ts.trials,
-            objects=ts.objects,
-            configs=ts.configs,
-            rng=np.random.default_rng(seed),
-            n_boot=n_boot,
-            held_rule=None if held_rule == "fixed" else held_rule,
-            height_rule=None if height_rule == "none" else height_rule,
-        )
-    except ValueError as err:
-        raise ReplayError(str(err)) from None
+    ts = load_trials(paths, allow_damaged=allow_damaged)
+    results = estimate_com(
+        ts,
+        seed=asked.seed,
+        n_boot=asked.n_boot,
+        held_rule=asked.held_rule,
+        height_rule=asked.height_rule,
+    )
     texts = [
         describe_estimate(name, est, obj=ts.objects.get(name), config=ts.configs.get(name))
         for name, est in results
@@ -482,7 +430,7 @@ def com(
             {"session": n, **e.to_json(), "text": t}
             for (n, e), t in zip(results, texts, strict=True)
         ]
-        _echo_json({"sessions": sessions, "missing_trials": missing})
+        echo_json({"sessions": sessions, "missing_trials": missing})
         return
     for text in texts:
         typer.echo(text)

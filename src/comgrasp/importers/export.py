@@ -8,12 +8,14 @@ of legacy logs. Column meanings are listed in docs/importing.md.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 
 import polars as pl
 
 from comgrasp.dataset.loader import load
 from comgrasp.dataset.trialset import (
+    STATUS_DAMAGED,
     UNIT_RENAMES,
     table_target,
     trialset_metadata,
@@ -50,4 +52,23 @@ def write_tidy_trials(
     return table
 
 
-__all__ = ["tidy_trials", "write_tidy_trials"]
+@dataclass(frozen=True)
+class WrittenTrials:
+    """What a written trials table holds: ``trials`` written (the damaged rows apart), from
+    ``sessions``; ``missing``: the damaged trials, each as ``session trial N (file)``."""
+
+    trials: int
+    sessions: int
+    missing: list[str]
+
+
+def written_trials(table: pl.DataFrame) -> WrittenTrials:
+    """Count what :func:`write_tidy_trials` wrote (its rows with status ``damaged`` apart)."""
+    if not table.height:
+        return WrittenTrials(0, 0, [])
+    lost = table.filter(table["status"] == STATUS_DAMAGED)
+    items = [f"{r['session']} trial {r['trial']} ({r['file']})" for r in lost.iter_rows(named=True)]
+    return WrittenTrials(table.height - lost.height, table["session"].n_unique(), items)
+
+
+__all__ = ["WrittenTrials", "tidy_trials", "write_tidy_trials", "written_trials"]

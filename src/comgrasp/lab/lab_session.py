@@ -61,7 +61,7 @@ from comgrasp.protocol.episode import (
     TrialLog,
     select_best,
 )
-from comgrasp.protocol.policy import EpsilonSchedule
+from comgrasp.protocol.policy_params import EpsilonSchedule
 from comgrasp.recorder import SessionRecorder
 from comgrasp.robot import kinematics as kin
 

@@ -60,15 +60,18 @@ from comgrasp.grasping.validation import CandidateCheck, CellValidator, plan_can
 from comgrasp.msgs import typestore
 from comgrasp.progress_types import DoneTotalLabelProgress
 from comgrasp.protocol.cell import Capture, Cell, TrialAborted
-from comgrasp.protocol.policy import EpsilonGreedyPolicy, EpsilonSchedule
+from comgrasp.protocol.policy import EpsilonGreedyPolicy
 from comgrasp.protocol.policy_identify import (
-    POLICIES,
-    POLICY_EPSILON_GREEDY,
-    POLICY_IDENTIFY,
     IdentifyParams,
     Observation,
 )
 from comgrasp.protocol.policy_identify import choose as identify_choose
+from comgrasp.protocol.policy_params import (
+    POLICIES,
+    POLICY_EPSILON_GREEDY,
+    POLICY_IDENTIFY,
+    EpsilonSchedule,
+)
 from comgrasp.recorder import SessionRecorder
 from comgrasp.records import ActionRecord, GraspCandidate, OutcomeRecord, Pose, Transform
 from comgrasp.transforms import invert, matrix_from_tq, tq_from_matrix

@@ -15,16 +15,16 @@ logged outcomes makes the same choices (:func:`replay_choices`).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+import os
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-#: The policy names a session config's ``policy.name`` can hold.
-POLICY_EPSILON_GREEDY = "epsilon_greedy"
-POLICY_IDENTIFY = "identify"
-POLICIES = (POLICY_EPSILON_GREEDY, POLICY_IDENTIFY)
+from comgrasp.dataset.session import open_session
+from comgrasp.protocol.policy_params import POLICIES, POLICY_EPSILON_GREEDY, POLICY_IDENTIFY
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,6 +138,26 @@ def replay_choices(
     return out
 
 
+def replay_policy_choices(
+    paths: Iterable[str | os.PathLike[str]], configs: dict[str, Any]
+) -> dict[str, tuple[int, int]]:
+    """Per session directory recorded with ``policy identify``: (re-made, choices) of the
+    policy re-run on its logged outcomes. ``configs``: the loaded sessions' configs (name ->
+    config); tables hold no candidate offsets, so they are left out."""
+    wanted = {n for n, c in configs.items() if params_of(c.get("policy")) is not None}
+    if not wanted:
+        return {}
+    out: dict[str, tuple[int, int]] = {}
+    for path in map(Path, paths):
+        if not path.is_dir():
+            continue
+        session = open_session(path)
+        params = params_of(session.config.get("policy"))
+        if session.name in wanted and params is not None:
+            out[session.name] = replay_session_choices(session, params)
+    return out
+
+
 __all__ = [
     "POLICIES",
     "POLICY_EPSILON_GREEDY",
@@ -148,6 +168,7 @@ __all__ = [
     "choose",
     "params_of",
     "replay_choices",
+    "replay_policy_choices",
     "replay_session_choices",
 ]
 

@@ -23,6 +23,7 @@ from comgrasp.analysis.com.estimate import (
     com_from_trials,
     truth_xy,
 )
+from comgrasp.analysis.com.options import COM_DEFAULTS
 from comgrasp.analysis.learning.ablation import LearningReplay, replay_trialset
 from comgrasp.analysis.learning.ablation_share import (
     best_change_share,
@@ -59,8 +60,8 @@ class ReportOptions:
     """Parameters of a report: bootstrap size and seed of the CoM intervals, and the
     ``NAME=VALUE`` stability / reward overrides the trials are read under."""
 
-    seed: int = 0
-    n_boot: int = 1000
+    seed: int = COM_DEFAULTS.seed
+    n_boot: int = COM_DEFAULTS.n_boot
     stability: tuple[str, ...] = ()
     reward: tuple[str, ...] = ()
     #: Leave out the trials whose file is missing or damaged (the report says which)

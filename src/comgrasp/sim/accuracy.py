@@ -27,6 +27,7 @@ from comgrasp.dataset.flags import (
 )
 from comgrasp.dataset.loader import recorded_trialset
 from comgrasp.dataset.session import open_sessions
+from comgrasp.sim.accuracy_options import ACCURACY_DEFAULTS
 from comgrasp.sim.cell import TwinConfig, run_twin_session
 from comgrasp.storage.layout import METADATA_FILE
 from comgrasp.wording import counted
@@ -222,9 +223,9 @@ def run_study(
     *,
     paths: Sequence[str | Path] = (),
     sessions_dir: str | Path | None = None,
-    seeds: Sequence[int] = (1, 2),
-    trials: int = 8,
-    estimators: Sequence[str] = ("seed", "consistent"),
+    seeds: Sequence[int] = ACCURACY_DEFAULTS.seeds,
+    trials: int = ACCURACY_DEFAULTS.trials,
+    estimators: Sequence[str] = ACCURACY_DEFAULTS.estimators,
     overrides: Sequence[str] = (),
     workers: int = 1,
     progress: Callable[[str], None] | None = None,

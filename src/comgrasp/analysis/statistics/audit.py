@@ -22,15 +22,10 @@ from comgrasp.dataset.reward import (
     REGIMES,
     compute_rewards,
 )
-from comgrasp.dataset.reward_constants import RewardConstants
+from comgrasp.dataset.reward_constants import REWARD_ATOL, REWARD_RTOL, RewardConstants
 from comgrasp.dataset.schema import SCHEMA
 from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.dataset.trialset import has_outcome
-
-#: Default absolute tolerance on |logged - recomputed| reward (reward units).
-REWARD_ATOL: Final = 1e-6
-#: Default relative tolerance on the reward.
-REWARD_RTOL: Final = 1e-9
 
 REASON_REWARD: Final = "reward"
 REASON_SUCCESS: Final = "success"
@@ -78,6 +73,10 @@ class AuditResult:
     def n_flagged(self) -> int:
         """How many trials were flagged."""
         return int(self.trials["flagged"].sum()) if self.trials.height else 0
+
+    def n_flagged_in(self, phase: str) -> int:
+        """How many trials of ``phase`` (``train`` / ``validate``) were flagged."""
+        return int(self.flagged.filter(pl.col("phase") == phase).height)
 
     @property
     def clean(self) -> bool:
