@@ -95,23 +95,9 @@ def test_broadcast_over_configurations_matches_each_configuration() -> None:
     k_theta = np.array([10.0, 50.0, 90.0])[:, None]
     th_stab = np.array([2.0, 5.0, 8.0])[:, None]
     c0 = RewardConstants()
-    codes = classify_arrays(
-        theta, z, n, valid, theta_stab_deg=th_stab, z_stab_m=c0.z_stab_m, z_drop_m=c0.z_drop_m
-    )
-    grid = reward_arrays(
-        theta,
-        z,
-        codes,
-        theta_stab_deg=th_stab,
-        z_stab_m=c0.z_stab_m,
-        r_base=c0.r_base,
-        r_stable_bonus=c0.r_stable_bonus,
-        r_align_bonus=c0.r_align_bonus,
-        r_drop=c0.r_drop,
-        k_theta=k_theta,
-        k_z=c0.k_z,
-        r_invalid=c0.r_invalid,
-    )
+    swept = {**c0.to_dict(), "k_theta": k_theta, "theta_stab_deg": th_stab}
+    codes = classify_arrays(theta, z, n, valid, swept)
+    grid = reward_arrays(theta, z, codes, swept)
     assert grid.shape == (3, 50)
     for row in range(3):
         c = c0.with_values(k_theta=float(k_theta[row, 0]), theta_stab_deg=float(th_stab[row, 0]))

@@ -14,7 +14,7 @@ import os
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, Unpack
 
 import polars as pl
 
@@ -29,12 +29,11 @@ from comgrasp.dataset.trialset import (
     without_trials,
 )
 from comgrasp.errors import DamagedTrial, ReplayError
-from comgrasp.progress_types import DoneTotalProgress
 
-if TYPE_CHECKING:  # the cache brings the measuring code (numba, scipy): only when used
+if TYPE_CHECKING:  # the measuring code brings numba and scipy: imported only when used
     from comgrasp.analysis.com.estimate import AxisComEstimate, GridComEstimate
     from comgrasp.analysis.learning.ablation import LearningReplay
-    from comgrasp.analysis.stability.measure_cache import MeasureCache
+    from comgrasp.analysis.stability.replay import ReplayOptions
     from comgrasp.analysis.statistics.stats import Summary
 
 
@@ -45,21 +44,19 @@ def _is_table(path: Path) -> bool:
 def replay_stability(
     sources: str | os.PathLike[str] | Any | Iterable[str | os.PathLike[str] | Any],
     *,
-    stability: Sequence[str] = (),
-    reward: Sequence[str] = (),
-    workers: int = 1,
-    scheduler: str | None = None,
-    progress: DoneTotalProgress | None = None,
-    cache: MeasureCache | None = None,
     warn: Callable[[str], None] | None = None,
     allow_damaged: bool = False,
+    **options: Unpack[ReplayOptions],
 ) -> TrialSet:
     """Re-measure every trial's clouds and recompute its outcomes: a whole trials table.
 
     ``sources``: session directories, folders of sessions, trial ``.mcap`` files or opened
-    sessions (one alone, or several). Each session is measured with its recorded stability
-    parameters updated by ``stability`` (``NAME=VALUE``) and scored with its reward constants
-    updated by ``reward``. The result's configs hold the parameters in force, so writing it
+    sessions (one alone, or several). ``options``
+    (:class:`~comgrasp.analysis.stability.replay.ReplayOptions`): each session is measured
+    with its recorded stability parameters updated by ``stability`` (``NAME=VALUE``) and
+    scored with its reward constants updated by ``reward``, on ``workers`` local processes
+    or a Dask ``scheduler``, through ``cache``. The result's configs hold the parameters in
+    force, so writing it
     (:func:`comgrasp.dataset.trialset.write_trialset`) and reading it back gives the
     same table to every consumer. ``warn`` gets one line per trial that could not be
     measured from an intact file (no lift cloud, say); that trial is flagged, the others kept.
@@ -69,7 +66,7 @@ def replay_stability(
     ``allow_damaged``: then those trials are left out and listed in ``missing``.
     """
     # the measuring code brings numba and scipy: imported only by the calls that measure
-    from comgrasp.analysis.stability.replay import replay_config, replay_sessions
+    from comgrasp.analysis.stability.replay import replay_configs, replay_sessions
 
     items: list[Any] = (
         [sources] if isinstance(sources, str | os.PathLike | Session) else list(sources)
@@ -86,18 +83,15 @@ def replay_stability(
     base = load_sessions(sessions)  # candidates, objects; reading them may find damage
     opened: list[DamagedTrial] = list(base.missing)
     refuse_damaged(opened, allow_damaged=allow_damaged)  # before hours of measuring
-    configs = [replay_config(s, stability, reward) for s in sessions]
+    configs = replay_configs(sessions, options)
     found: list[DamagedTrial] = []
     table = replay_sessions(
         sessions,
         configs=configs,
-        workers=workers,
-        scheduler=scheduler,
-        progress=progress,
-        cache=cache,
         warn=warn,
         skip=[str(d.file) for d in opened],
         damaged=found.append,
+        **options,
     )
     refuse_damaged(found, allow_damaged=allow_damaged)
     checked = check_columns(
@@ -118,34 +112,22 @@ def replay_stability(
 def load_trials(
     paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
     *,
-    stability: Sequence[str] = (),
-    reward: Sequence[str] = (),
-    workers: int = 1,
-    scheduler: str | None = None,
-    progress: DoneTotalProgress | None = None,
-    cache: MeasureCache | None = None,
     allow_damaged: bool = False,
+    **options: Unpack[ReplayOptions],
 ) -> TrialSet:
     """What every consumer reads: the trials of ``paths`` (one path, or several) under the
-    given overrides.
+    given overrides (:class:`~comgrasp.analysis.stability.replay.ReplayOptions`): with
+    ``stability`` the clouds are re-measured (:func:`replay_stability`), else the recorded
+    metrics are read and only ``reward`` applies.
 
     A trial whose file is missing or damaged raises
     :class:`~comgrasp.errors.DamagedSessionError` naming each, unless ``allow_damaged``:
     then those trials are left out and listed in the result's ``missing``.
     """
     path_list = as_paths(paths)
-    if stability:
-        return replay_stability(
-            path_list,
-            stability=stability,
-            reward=reward,
-            workers=workers,
-            scheduler=scheduler,
-            progress=progress,
-            cache=cache,
-            allow_damaged=allow_damaged,
-        )
-    return load(path_list, reward=reward, allow_damaged=allow_damaged)
+    if options.get("stability"):
+        return replay_stability(path_list, allow_damaged=allow_damaged, **options)
+    return load(path_list, reward=options.get("reward", ()), allow_damaged=allow_damaged)
 
 
 def replay_learning(

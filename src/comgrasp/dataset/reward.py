@@ -9,7 +9,8 @@ numpy-free :mod:`comgrasp.dataset.reward_constants` and are re-exported here.
 
 from __future__ import annotations
 
-from typing import Final
+from collections.abc import Mapping
+from typing import Final, TypeAlias
 
 import numpy as np
 import numpy.typing as npt
@@ -18,6 +19,11 @@ from comgrasp.dataset.reward_constants import RewardConstants
 from comgrasp.dataset.stability_params import MIN_LIFT_POINTS
 
 FloatArray = npt.NDArray[np.float64]
+
+#: The constants of eq. 4.2 as the formula takes them: a :class:`RewardConstants`, or every
+#: constant by its field name, each a number or an array broadcast against the metrics (one
+#: value per configuration of a sweep).
+RewardTerms: TypeAlias = RewardConstants | Mapping[str, npt.ArrayLike]
 
 #: Regime labels, indexed by the integer codes that :func:`classify` returns.
 REGIME_INVALID: Final = "invalid"
@@ -35,30 +41,36 @@ def _as_float(x: npt.ArrayLike) -> FloatArray:
     return np.asarray(x, dtype=np.float64)
 
 
+def _by_name(constants: RewardTerms) -> dict[str, FloatArray]:
+    """Each constant as a float64 array, by name."""
+    terms = constants.to_dict() if isinstance(constants, RewardConstants) else constants
+    return {name: _as_float(value) for name, value in terms.items()}
+
+
 def classify_arrays(
     theta_deg: npt.ArrayLike,
     z_m: npt.ArrayLike,
     n_lift: npt.ArrayLike,
     is_valid: npt.ArrayLike,
+    constants: RewardTerms,
     *,
-    theta_stab_deg: npt.ArrayLike,
-    z_stab_m: npt.ArrayLike,
-    z_drop_m: npt.ArrayLike,
     min_lift_points: int = MIN_LIFT_POINTS,
 ) -> npt.NDArray[np.int8]:
     """Regime codes (``CODE_*``) with broadcasting of thresholds against metrics.
 
     ``theta_deg`` = Theta = |dtheta| (deg), ``z_m`` = Z = |dz| (m). NaN in either means the
     metric could not be measured and counts as a drop (seed eq. 4.2). NaN ``n_lift`` means
-    "not recorded" and skips the point-count test.
+    "not recorded" and skips the point-count test. Of ``constants`` the thresholds
+    ``theta_stab_deg``, ``z_stab_m`` and ``z_drop_m`` are read.
     """
+    k = _by_name(constants)
     theta = _as_float(theta_deg)
     z = _as_float(z_m)
     n = _as_float(n_lift)
     valid = np.asarray(is_valid, dtype=bool)
     with np.errstate(invalid="ignore"):
-        drop = np.isnan(theta) | np.isnan(z) | (z > _as_float(z_drop_m)) | (n < min_lift_points)
-        stable = (z < _as_float(z_stab_m)) & (theta < _as_float(theta_stab_deg))
+        drop = np.isnan(theta) | np.isnan(z) | (z > k["z_drop_m"]) | (n < min_lift_points)
+        stable = (z < k["z_stab_m"]) & (theta < k["theta_stab_deg"])
     code = np.where(stable, CODE_STABLE, CODE_UNSTABLE)
     code = np.where(drop, CODE_DROP, code)
     code = np.where(valid, code, CODE_INVALID)
@@ -69,32 +81,25 @@ def reward_arrays(
     theta_deg: npt.ArrayLike,
     z_m: npt.ArrayLike,
     codes: npt.ArrayLike,
-    *,
-    theta_stab_deg: npt.ArrayLike,
-    z_stab_m: npt.ArrayLike,
-    r_base: npt.ArrayLike,
-    r_stable_bonus: npt.ArrayLike,
-    r_align_bonus: npt.ArrayLike,
-    r_drop: npt.ArrayLike,
-    k_theta: npt.ArrayLike,
-    k_z: npt.ArrayLike,
-    r_invalid: npt.ArrayLike,
+    constants: RewardTerms,
 ) -> FloatArray:
-    """Reward of each regime code, eq. 4.2, with broadcasting of constants against metrics."""
+    """Reward of each regime code, eq. 4.2, with broadcasting of constants against metrics
+    (every constant of ``constants`` but ``z_drop_m``, which only the regime reads)."""
+    k = _by_name(constants)
     theta = _as_float(theta_deg)
     z = _as_float(z_m)
     c = np.asarray(codes)
-    r_stable = _as_float(r_base) + _as_float(r_stable_bonus) + _as_float(r_align_bonus)
+    r_stable = k["r_base"] + k["r_stable_bonus"] + k["r_align_bonus"]
     with np.errstate(invalid="ignore"):
         unstable = (
-            _as_float(r_base)
-            - _as_float(k_theta) * np.maximum(0.0, theta - _as_float(theta_stab_deg))
-            - _as_float(k_z) * np.maximum(0.0, z - _as_float(z_stab_m))
+            k["r_base"]
+            - k["k_theta"] * np.maximum(0.0, theta - k["theta_stab_deg"])
+            - k["k_z"] * np.maximum(0.0, z - k["z_stab_m"])
         )
     out = np.where(c == CODE_UNSTABLE, unstable, 0.0)
     out = np.where(c == CODE_STABLE, r_stable, out)
-    out = np.where(c == CODE_DROP, r_drop, out)
-    out = np.where(c == CODE_INVALID, r_invalid, out)
+    out = np.where(c == CODE_DROP, k["r_drop"], out)
+    out = np.where(c == CODE_INVALID, k["r_invalid"], out)
     return np.asarray(out, dtype=np.float64)
 
 
@@ -127,31 +132,8 @@ def compute_rewards(
         if arr.shape != theta.shape:
             msg = f"{name} has shape {arr.shape}, expected {theta.shape}"
             raise ValueError(msg)
-    codes = classify_arrays(
-        theta,
-        z,
-        n,
-        valid,
-        theta_stab_deg=c.theta_stab_deg,
-        z_stab_m=c.z_stab_m,
-        z_drop_m=c.z_drop_m,
-        min_lift_points=min_lift_points,
-    )
-    rewards = reward_arrays(
-        theta,
-        z,
-        codes,
-        theta_stab_deg=c.theta_stab_deg,
-        z_stab_m=c.z_stab_m,
-        r_base=c.r_base,
-        r_stable_bonus=c.r_stable_bonus,
-        r_align_bonus=c.r_align_bonus,
-        r_drop=c.r_drop,
-        k_theta=c.k_theta,
-        k_z=c.k_z,
-        r_invalid=c.r_invalid,
-    )
-    return rewards, codes
+    codes = classify_arrays(theta, z, n, valid, c, min_lift_points=min_lift_points)
+    return reward_arrays(theta, z, codes, c), codes
 
 
 def compute_reward(
@@ -190,6 +172,7 @@ __all__ = [
     "REGIME_INVALID",
     "REGIME_STABLE",
     "REGIME_UNSTABLE",
+    "RewardTerms",
     "classify_arrays",
     "compute_reward",
     "compute_rewards",

@@ -182,19 +182,11 @@ def sequence_rewards(
     *,
     min_lift_points: int = MIN_LIFT_POINTS,
 ) -> FloatArray:
-    """Rewards of the sequence: logged ones when ``constants`` is None, else recomputed."""
-    if constants is None:
-        missing = np.isnan(seq.logged_reward)
-        if not missing.any():
-            return seq.logged_reward
-        recomputed, _ = compute_rewards(
-            seq.theta_deg,
-            seq.z_m,
-            n_lift=seq.n_lift,
-            is_valid=seq.is_valid,
-            min_lift_points=min_lift_points,
-        )
-        return np.where(missing, recomputed, seq.logged_reward)
+    """Rewards of the sequence: logged ones when ``constants`` is None (a trial without one
+    recomputed under the seed's constants), else recomputed."""
+    missing = np.isnan(seq.logged_reward)
+    if constants is None and not missing.any():
+        return seq.logged_reward
     rewards, _ = compute_rewards(
         seq.theta_deg,
         seq.z_m,
@@ -203,7 +195,7 @@ def sequence_rewards(
         constants=constants,
         min_lift_points=min_lift_points,
     )
-    return rewards
+    return rewards if constants is not None else np.where(missing, rewards, seq.logged_reward)
 
 
 @dataclass(frozen=True)
@@ -365,32 +357,10 @@ def _unique_rewards(
     _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
     col = {n: columns[k][first][None, :] for k, n in enumerate(names)}
     n_unique = first.shape[0]
-    theta = seq.theta_deg[:, None]
-    z = seq.z_m[:, None]
-    codes = classify_arrays(
-        theta,
-        z,
-        seq.n_lift[:, None],
-        seq.is_valid[:, None],
-        theta_stab_deg=col["theta_stab_deg"],
-        z_stab_m=col["z_stab_m"],
-        z_drop_m=col["z_drop_m"],
-        min_lift_points=min_lift_points,
-    )
-    rewards = reward_arrays(
-        theta,
-        z,
-        codes,
-        theta_stab_deg=col["theta_stab_deg"],
-        z_stab_m=col["z_stab_m"],
-        r_base=col["r_base"],
-        r_stable_bonus=col["r_stable_bonus"],
-        r_align_bonus=col["r_align_bonus"],
-        r_drop=col["r_drop"],
-        k_theta=col["k_theta"],
-        k_z=col["k_z"],
-        r_invalid=col["r_invalid"],
-    )
+    theta, z = seq.theta_deg[:, None], seq.z_m[:, None]
+    n_lift, valid = seq.n_lift[:, None], seq.is_valid[:, None]
+    codes = classify_arrays(theta, z, n_lift, valid, col, min_lift_points=min_lift_points)
+    rewards = reward_arrays(theta, z, codes, col)
     rewards = np.ascontiguousarray(np.broadcast_to(rewards, (seq.slots.shape[0], n_unique)))
     inverse = np.asarray(inverse, dtype=np.intp).ravel()
     if n_unique == n_cfg and np.array_equal(inverse, np.arange(n_cfg)):
@@ -655,33 +625,28 @@ def run_ablation(
         return base_constants
 
     def args(seq: SessionSequence) -> tuple[Any, ...]:
+        """The positional arguments of :func:`_ablate_one` for ``seq``."""
         ref = None if baseline is None else baseline.get(seq.session)
-        return (seq, grid, params, base_of(seq.session), min_lift_points, ref)
+        mine = None if logged is None else logged.get(seq.session)
+        return (
+            seq,
+            grid,
+            params,
+            base_of(seq.session),
+            min_lift_points,
+            ref,
+            baseline_min_lift_points,
+            mine,
+        )
 
-    def logged_of(seq: SessionSequence) -> SessionSequence | None:
-        return None if logged is None else logged.get(seq.session)
-
-    total = len(seqs)
+    jobs = [args(seq) for seq in seqs]
     frames: list[pl.DataFrame] = []
     if scheduler is None:
-        for done, seq in enumerate(seqs, start=1):
-            ref = None if baseline is None else baseline.get(seq.session)
-            frames.append(
-                _ablate_one(
-                    seq,
-                    grid,
-                    params,
-                    base_of(seq.session),
-                    min_lift_points,
-                    ref,
-                    baseline_min_lift_points,
-                    logged_of(seq),
-                )
-            )
+        for done, job in enumerate(jobs, start=1):
+            frames.append(_ablate_one(*job))
             if progress is not None:
-                progress(done, total)
+                progress(done, len(jobs))
     else:
-        jobs = [(*args(seq), baseline_min_lift_points, logged_of(seq)) for seq in seqs]
         frames = _run_distributed(jobs, scheduler, progress)
     return pl.concat(frames, how="diagonal_relaxed") if frames else pl.DataFrame()
 

@@ -18,12 +18,11 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Unpack
 
 import polars as pl
 
 from comgrasp.analysis.learning.ablation import AblationGrid, ablate_trialset
-from comgrasp.analysis.stability.measure_cache import MeasureCache
 from comgrasp.assignments import split_assignments
 from comgrasp.dataset.load import load
 from comgrasp.dataset.session import open_sessions
@@ -40,6 +39,9 @@ from comgrasp.dataset.trialset import (
 )
 from comgrasp.errors import DamagedTrial, ReplayError
 from comgrasp.progress_types import LabelDoneTotalProgress
+
+if TYPE_CHECKING:  # the measuring code brings numba and scipy: imported by the calls that measure
+    from comgrasp.analysis.stability.replay import MeasureOptions
 
 
 @dataclass(frozen=True)
@@ -147,12 +149,10 @@ def ablate(
     alpha: str | Sequence[float] | None = None,
     gamma: str | Sequence[float] | None = None,
     reward: Sequence[str] | str = (),
-    workers: int = 1,
-    scheduler: str | None = None,
-    cache: MeasureCache | None = None,
     progress: LabelDoneTotalProgress | None = None,
     timings: dict[str, float] | None = None,
     allow_damaged: bool = False,
+    **measure: Unpack[MeasureOptions],
 ) -> pl.DataFrame:
     """One row per (session, stability configuration, reward/learning configuration).
 
@@ -165,7 +165,10 @@ def ablate(
     baseline's, ``differs`` (a* changed) and ``kendall_tau`` (ranking vs recorded). Without
     stability values the recorded metrics are used (tables accepted); with them the clouds
     of every session are re-measured (session directories only, all recorded with the same
-    stability parameters). ``timings`` (if given) accumulates seconds per phase: ``load``,
+    stability parameters): where and how, ``measure``
+    (:class:`~comgrasp.analysis.stability.replay.MeasureOptions`: ``workers``, ``scheduler``,
+    ``cache``; the scheduler also runs the learning sweep of recorded metrics).
+    ``timings`` (if given) accumulates seconds per phase: ``load``,
     ``measure`` (cache look-ups included), ``sweep``. Trials whose file is missing or
     damaged raise :class:`~comgrasp.errors.DamagedSessionError` unless ``allow_damaged``
     (or the TrialSet already left them out); then a ``missing_trials`` column names them.
@@ -188,7 +191,7 @@ def ablate(
     _tick(clock, "load", t0)
     if stability is None or not stability.values:
         t0 = time.perf_counter()
-        frame = ablate_trialset(recorded, grid, scheduler=scheduler)
+        frame = ablate_trialset(recorded, grid, scheduler=measure.get("scheduler"))
         _tick(clock, "sweep", t0)
         if not frame.height:
             return frame
@@ -238,12 +241,10 @@ def ablate(
             table = replay_sessions(
                 sessions,
                 configs=cfgs,
-                workers=workers,
-                scheduler=scheduler,
-                cache=cache,
-                progress=measured,
                 skip=skip,
                 damaged=found.append,
+                progress=measured,
+                **measure,
             )
             refuse_damaged(found, allow_damaged=allow_damaged)
             missing.update({(d.session, str(d.file)): d for d in found})

@@ -19,7 +19,7 @@ from __future__ import annotations
 import hashlib
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -112,18 +112,8 @@ class CandidateScore:
         return self.fitness * self.coverage
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict."""
-        return {
-            "object_id": self.object_id,
-            "stage": self.stage,
-            "passed_obb": self.passed_obb,
-            "fitness": self.fitness,
-            "rmse_m": self.rmse_m,
-            "coverage": self.coverage,
-            "accepted": self.accepted,
-            "reason": self.reason,
-            "visible_fraction": self.visible_fraction,
-        }
+        """JSON-ready dict: every field, in declaration order (all plain values)."""
+        return asdict(self)
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> CandidateScore:

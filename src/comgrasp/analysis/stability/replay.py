@@ -16,7 +16,7 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import as_completed as futures_as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, Final, NamedTuple, Protocol, TypedDict, Unpack
 
 import numpy as np
 import polars as pl
@@ -46,9 +46,36 @@ from comgrasp.errors import (
     ReplayError,
     SessionError,
 )
+from comgrasp.progress_types import DoneTotalProgress
 
 if TYPE_CHECKING:
     import numpy.typing as npt
+
+
+class MeasureOptions(TypedDict, total=False):
+    """Where the clouds are measured: keywords of every call that re-measures (the replay's,
+    ``ablate``'s). Absent: in this process, nothing cached."""
+
+    #: Local processes, one task per trial file (1: in this process).
+    workers: int
+    #: Address of a running Dask scheduler (``tcp://host:port``) instead of local processes.
+    scheduler: str | None
+    #: Measurements done before (:class:`MeasureCache`): skipped, and new ones stored.
+    cache: MeasureCache | None
+
+
+class ReplayOptions(MeasureOptions, total=False):
+    """The replay keywords of :func:`replay_sessions`, :func:`remeasure_table` and
+    ``comgrasp.analysis.pipeline``'s ``replay_stability`` and ``load_trials``, written once.
+    Absent: each session's recorded parameters and constants."""
+
+    #: ``NAME=VALUE`` updates of each session's stability parameters (the clouds' measurement).
+    stability: Sequence[str]
+    #: ``NAME=VALUE`` updates of each session's reward constants (the outcomes' scoring).
+    reward: Sequence[str]
+    #: ``progress(done, total)``: trial files measured (or found in the cache) so far.
+    progress: DoneTotalProgress | None
+
 
 #: Metrics compared with their online values (``online_<name>`` and ``diff_<name>``).
 METRICS: Final = trials_schema.MEASURED
@@ -275,6 +302,13 @@ def replay_config(
     return cfg.with_overrides(stability=stability, reward=reward, source=source)
 
 
+def replay_configs(sessions: Sequence[SessionLike], options: ReplayOptions) -> list[SessionConfig]:
+    """Each session's :func:`replay_config` under the ``stability`` and ``reward`` of
+    ``options``: the configs a replay with those options measures and scores under."""
+    stability, reward = options.get("stability", ()), options.get("reward", ())
+    return [replay_config(s, stability, reward) for s in sessions]
+
+
 def session_seed(session: SessionLike) -> int:
     """The session seed of the config; ReplayError when absent (RANSAC could not be rebuilt)."""
     seed = session.config.get("seed")
@@ -471,24 +505,19 @@ def _task_results(
 def replay_sessions(
     sessions: Sequence[SessionLike],
     *,
-    stability: Sequence[str] = (),
-    reward: Sequence[str] = (),
     configs: Sequence[SessionConfig] | None = None,
-    workers: int = 1,
-    scheduler: str | None = None,
-    progress: Callable[[int, int], None] | None = None,
     opener: Callable[[str], TrialSource] = open_trial_source,
-    cache: MeasureCache | None = None,
     warn: Callable[[str], None] | None = None,
     skip: Collection[str] = (),
     damaged: Callable[[DamagedTrial], None] | None = None,
+    **options: Unpack[ReplayOptions],
 ) -> pl.DataFrame:
     """Replay every trial of opened sessions into one whole trials table.
 
     Each session's config (``configs``, else read from the session with the ``stability`` and
-    ``reward`` overrides) gives the stability parameters the clouds are measured with and the
-    reward constants and ``min_lift_points`` of the recomputed outcomes. ``workers`` local
-    processes (1: in this process), or ``scheduler`` (``tcp://host:port``) for a Dask
+    ``reward`` overrides of ``options``, :class:`ReplayOptions`) gives the stability
+    parameters the clouds are measured with and the reward constants and ``min_lift_points``
+    of the recomputed outcomes. ``workers`` local processes, or ``scheduler`` for a Dask
     cluster, one task per trial file; ``cache`` skips measurements done before. Rows sorted
     by (session, episode, trial); the bytes do not depend on the engine. ``warn`` gets one
     line per trial file that could not be measured (file, trial, reason); its trial is
@@ -497,11 +526,12 @@ def replay_sessions(
     bytes turned out damaged while its clouds were read (instead of ``warn``), so the
     caller can refuse or leave it out.
     """
+    workers = options.get("workers", 1)
     if workers < 1:
         msg = f"--workers must be >= 1, got {workers}"
         raise ReplayError(msg)
     if configs is None:
-        configs = [replay_config(s, stability, reward) for s in sessions]
+        configs = replay_configs(sessions, options)
     all_tasks: list[TrialTask] = []
     per_session: list[list[TrialTask]] = []
     seen: set[str] = set()
@@ -525,10 +555,10 @@ def replay_sessions(
     results = _task_results(
         all_tasks,
         workers=workers,
-        scheduler=scheduler,
+        scheduler=options.get("scheduler"),
         opener=opener,
-        cache=cache,
-        progress=progress,
+        cache=options.get("cache"),
+        progress=options.get("progress"),
         warn=warn,
         damaged=on_damaged if damaged is not None else None,
     )
@@ -549,31 +579,13 @@ def replay_sessions(
     return table.sort(["session", "episode", "trial"], nulls_last=True, maintain_order=True)
 
 
-def remeasure_table(
-    paths: Sequence[str | Path],
-    *,
-    stability: Sequence[str] = (),
-    reward: Sequence[str] = (),
-    workers: int = 1,
-    scheduler: str | None = None,
-    progress: Callable[[int, int], None] | None = None,
-    cache: MeasureCache | None = None,
-) -> pl.DataFrame:
+def remeasure_table(paths: Sequence[str | Path], **options: Unpack[ReplayOptions]) -> pl.DataFrame:
     """The re-measured trials of sessions at ``paths`` (dirs, folders of sessions, or trial
     files) beside their online values: the table under ``pipeline.replay_stability``."""
     if not paths:
         msg = "no session given"
         raise ReplayError(msg)
-    sessions = open_sessions(paths)
-    return replay_sessions(
-        sessions,
-        stability=stability,
-        reward=reward,
-        workers=workers,
-        scheduler=scheduler,
-        progress=progress,
-        cache=cache,
-    )
+    return replay_sessions(open_sessions(paths), **options)
 
 
 def summary(table: pl.DataFrame) -> dict[str, Any]:
@@ -594,6 +606,8 @@ def summary(table: pl.DataFrame) -> dict[str, Any]:
 __all__ = [
     "METRICS",
     "OUTPUT_SCHEMA",
+    "MeasureOptions",
+    "ReplayOptions",
     "SessionLike",
     "TrialSource",
     "TrialTask",
@@ -601,6 +615,7 @@ __all__ = [
     "open_trial_source",
     "remeasure_table",
     "replay_config",
+    "replay_configs",
     "replay_sessions",
     "replay_trial_file",
     "replayed_trials",
