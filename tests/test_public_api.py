@@ -20,6 +20,7 @@ from comgrasp.analysis import (
     replay_stability,
     summarize,
 )
+from comgrasp.analysis.stability.replay import remeasure_table
 from comgrasp.analysis.synthetic import synthetic_trials
 from comgrasp.cli import app
 from comgrasp.errors import ReplayError
@@ -54,6 +55,28 @@ def test_one_path_may_be_a_str_or_a_path(session_dir: Path) -> None:
     replayed = replay_stability([session_dir]).trials
     assert replay_stability(str(session_dir)).trials.equals(replayed)
     assert replay_stability(open_session(session_dir)).trials.equals(replayed)
+
+
+def test_a_misspelt_replay_keyword_is_refused_as_python_refuses_it(
+    session_dir: Path, tables: dict[str, Path]
+) -> None:
+    """The replay keywords are typed ``**options``: a name that is none of them must still
+    fail at once (not be ignored), the keywords spelt right still work, and each is read."""
+    calls = {
+        "load_trials": lambda **kw: load_trials(tables["major"], **kw),
+        "replay_stability": lambda **kw: replay_stability(session_dir, **kw),
+        "remeasure_table": lambda **kw: remeasure_table([session_dir], **kw),
+        "ablate": lambda **kw: ablate(tables["major"], **kw),
+    }
+    for name, call in calls.items():
+        with pytest.raises(
+            TypeError, match=rf"^{name}\(\) got an unexpected keyword argument 'worker'$"
+        ):
+            call(worker=2)
+    with pytest.raises(ReplayError, match="--workers must be >= 1, got 0"):
+        replay_stability(session_dir, workers=0)
+    changed = replay_stability(session_dir, reward=["r_drop=-7"], workers=1, scheduler=None)
+    assert changed.configs[changed.trials["session"][0]]["reward"]["r_drop"] == -7.0
 
 
 def test_summary_as_polars_and_pandas(tables: dict[str, Path]) -> None:

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any, Literal, Unpack
 
 import polars as pl
 
+from comgrasp.analysis.stability.replay_options import REPLAY_KEYS, ReplayOptions, check_options
 from comgrasp.dataset.load import load, load_sessions, with_reward
 from comgrasp.dataset.session import Session, open_sessions
 from comgrasp.dataset.trialset import (
@@ -33,7 +34,6 @@ from comgrasp.errors import DamagedTrial, ReplayError
 if TYPE_CHECKING:  # the measuring code brings numba and scipy: imported only when used
     from comgrasp.analysis.com.estimate import AxisComEstimate, GridComEstimate
     from comgrasp.analysis.learning.ablation import LearningReplay
-    from comgrasp.analysis.stability.replay import ReplayOptions
     from comgrasp.analysis.statistics.stats import Summary
 
 
@@ -52,7 +52,7 @@ def replay_stability(
 
     ``sources``: session directories, folders of sessions, trial ``.mcap`` files or opened
     sessions (one alone, or several). ``options``
-    (:class:`~comgrasp.analysis.stability.replay.ReplayOptions`): each session is measured
+    (:class:`~comgrasp.analysis.stability.replay_options.ReplayOptions`): each session is measured
     with its recorded stability parameters updated by ``stability`` (``NAME=VALUE``) and
     scored with its reward constants updated by ``reward``, on ``workers`` local processes
     or a Dask ``scheduler``, through ``cache``. The result's configs hold the parameters in
@@ -65,6 +65,7 @@ def replay_stability(
     read) raises :class:`~comgrasp.errors.DamagedSessionError` naming each, unless
     ``allow_damaged``: then those trials are left out and listed in ``missing``.
     """
+    check_options("replay_stability", options, REPLAY_KEYS)
     # the measuring code brings numba and scipy: imported only by the calls that measure
     from comgrasp.analysis.stability.replay import replay_configs, replay_sessions
 
@@ -116,7 +117,7 @@ def load_trials(
     **options: Unpack[ReplayOptions],
 ) -> TrialSet:
     """What every consumer reads: the trials of ``paths`` (one path, or several) under the
-    given overrides (:class:`~comgrasp.analysis.stability.replay.ReplayOptions`): with
+    given overrides (:class:`~comgrasp.analysis.stability.replay_options.ReplayOptions`): with
     ``stability`` the clouds are re-measured (:func:`replay_stability`), else the recorded
     metrics are read and only ``reward`` applies.
 
@@ -124,6 +125,7 @@ def load_trials(
     :class:`~comgrasp.errors.DamagedSessionError` naming each, unless ``allow_damaged``:
     then those trials are left out and listed in the result's ``missing``.
     """
+    check_options("load_trials", options, REPLAY_KEYS)
     path_list = as_paths(paths)
     if options.get("stability"):
         return replay_stability(path_list, allow_damaged=allow_damaged, **options)

@@ -18,11 +18,12 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Unpack
+from typing import Any, Unpack
 
 import polars as pl
 
 from comgrasp.analysis.learning.ablation import AblationGrid, ablate_trialset
+from comgrasp.analysis.stability.replay_options import MEASURE_KEYS, MeasureOptions, check_options
 from comgrasp.assignments import split_assignments
 from comgrasp.dataset.load import load
 from comgrasp.dataset.session import open_sessions
@@ -39,9 +40,6 @@ from comgrasp.dataset.trialset import (
 )
 from comgrasp.errors import DamagedTrial, ReplayError
 from comgrasp.progress_types import LabelDoneTotalProgress
-
-if TYPE_CHECKING:  # the measuring code brings numba and scipy: imported by the calls that measure
-    from comgrasp.analysis.stability.replay import MeasureOptions
 
 
 @dataclass(frozen=True)
@@ -165,14 +163,15 @@ def ablate(
     baseline's, ``differs`` (a* changed) and ``kendall_tau`` (ranking vs recorded). Without
     stability values the recorded metrics are used (tables accepted); with them the clouds
     of every session are re-measured (session directories only, all recorded with the same
-    stability parameters): where and how, ``measure``
-    (:class:`~comgrasp.analysis.stability.replay.MeasureOptions`: ``workers``, ``scheduler``,
-    ``cache``; the scheduler also runs the learning sweep of recorded metrics).
+    stability parameters), where ``measure`` says
+    (:class:`~comgrasp.analysis.stability.replay_options.MeasureOptions`: ``workers``,
+    ``scheduler``, ``cache``; the scheduler also runs the learning sweep of recorded metrics).
     ``timings`` (if given) accumulates seconds per phase: ``load``,
     ``measure`` (cache look-ups included), ``sweep``. Trials whose file is missing or
     damaged raise :class:`~comgrasp.errors.DamagedSessionError` unless ``allow_damaged``
     (or the TrialSet already left them out); then a ``missing_trials`` column names them.
     """
+    check_options("ablate", measure, MEASURE_KEYS)
     grid, stability = _sweep_grids(grid, stability, alpha, gamma, reward)
     clock = timings if timings is not None else {}
     t0 = time.perf_counter()

@@ -16,7 +16,7 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import as_completed as futures_as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final, NamedTuple, Protocol, TypedDict, Unpack
+from typing import TYPE_CHECKING, Any, Final, NamedTuple, Protocol, Unpack
 
 import numpy as np
 import polars as pl
@@ -28,6 +28,11 @@ from comgrasp.analysis.stability.measure import (
     unmeasured,
 )
 from comgrasp.analysis.stability.measure_cache import MeasureCache, entry_key
+from comgrasp.analysis.stability.replay_options import (
+    REPLAY_KEYS,
+    ReplayOptions,
+    check_options,
+)
 from comgrasp.dataset import schema as trials_schema
 from comgrasp.dataset.flags import (
     FLAG_MISSING_CLOUD,
@@ -46,35 +51,9 @@ from comgrasp.errors import (
     ReplayError,
     SessionError,
 )
-from comgrasp.progress_types import DoneTotalProgress
 
 if TYPE_CHECKING:
     import numpy.typing as npt
-
-
-class MeasureOptions(TypedDict, total=False):
-    """Where the clouds are measured: keywords of every call that re-measures (the replay's,
-    ``ablate``'s). Absent: in this process, nothing cached."""
-
-    #: Local processes, one task per trial file (1: in this process).
-    workers: int
-    #: Address of a running Dask scheduler (``tcp://host:port``) instead of local processes.
-    scheduler: str | None
-    #: Measurements done before (:class:`MeasureCache`): skipped, and new ones stored.
-    cache: MeasureCache | None
-
-
-class ReplayOptions(MeasureOptions, total=False):
-    """The replay keywords of :func:`replay_sessions`, :func:`remeasure_table` and
-    ``comgrasp.analysis.pipeline``'s ``replay_stability`` and ``load_trials``, written once.
-    Absent: each session's recorded parameters and constants."""
-
-    #: ``NAME=VALUE`` updates of each session's stability parameters (the clouds' measurement).
-    stability: Sequence[str]
-    #: ``NAME=VALUE`` updates of each session's reward constants (the outcomes' scoring).
-    reward: Sequence[str]
-    #: ``progress(done, total)``: trial files measured (or found in the cache) so far.
-    progress: DoneTotalProgress | None
 
 
 #: Metrics compared with their online values (``online_<name>`` and ``diff_<name>``).
@@ -515,7 +494,8 @@ def replay_sessions(
     """Replay every trial of opened sessions into one whole trials table.
 
     Each session's config (``configs``, else read from the session with the ``stability`` and
-    ``reward`` overrides of ``options``, :class:`ReplayOptions`) gives the stability
+    ``reward`` overrides of ``options``,
+    :class:`~comgrasp.analysis.stability.replay_options.ReplayOptions`) gives the stability
     parameters the clouds are measured with and the reward constants and ``min_lift_points``
     of the recomputed outcomes. ``workers`` local processes, or ``scheduler`` for a Dask
     cluster, one task per trial file; ``cache`` skips measurements done before. Rows sorted
@@ -526,6 +506,7 @@ def replay_sessions(
     bytes turned out damaged while its clouds were read (instead of ``warn``), so the
     caller can refuse or leave it out.
     """
+    check_options("replay_sessions", options, REPLAY_KEYS)
     workers = options.get("workers", 1)
     if workers < 1:
         msg = f"--workers must be >= 1, got {workers}"
@@ -582,6 +563,7 @@ def replay_sessions(
 def remeasure_table(paths: Sequence[str | Path], **options: Unpack[ReplayOptions]) -> pl.DataFrame:
     """The re-measured trials of sessions at ``paths`` (dirs, folders of sessions, or trial
     files) beside their online values: the table under ``pipeline.replay_stability``."""
+    check_options("remeasure_table", options, REPLAY_KEYS)
     if not paths:
         msg = "no session given"
         raise ReplayError(msg)
@@ -606,8 +588,6 @@ def summary(table: pl.DataFrame) -> dict[str, Any]:
 __all__ = [
     "METRICS",
     "OUTPUT_SCHEMA",
-    "MeasureOptions",
-    "ReplayOptions",
     "SessionLike",
     "TrialSource",
     "TrialTask",
