@@ -52,13 +52,12 @@ def replay_stability(
 
     ``sources``: session directories, folders of sessions, trial ``.mcap`` files or opened
     sessions (one alone, or several). ``options``
-    (:class:`~comgrasp.analysis.stability.replay_options.ReplayOptions`): each session is measured
-    with its recorded stability parameters updated by ``stability`` (``NAME=VALUE``) and
-    scored with its reward constants updated by ``reward``, on ``workers`` local processes
-    or a Dask ``scheduler``, through ``cache``. The result's configs hold the parameters in
-    force, so writing it
-    (:func:`comgrasp.dataset.trialset.write_trialset`) and reading it back gives the
-    same table to every consumer. ``warn`` gets one line per trial that could not be
+    (:class:`~comgrasp.analysis.stability.replay_options.ReplayOptions`): each session is
+    measured with its recorded stability parameters updated by ``stability`` (``NAME=VALUE``)
+    and scored with its reward constants updated by ``reward``, on ``workers`` local
+    processes or a Dask ``scheduler``, through ``cache``. The result's configs hold the
+    parameters in force, so writing it (:func:`comgrasp.dataset.trialset.write_trialset`)
+    and reading it back gives the same table to every consumer. ``warn`` gets one line per trial that could not be
     measured from an intact file (no lift cloud, say); that trial is flagged, the others kept.
 
     A trial whose file is missing or damaged (found on opening, or while its clouds are
