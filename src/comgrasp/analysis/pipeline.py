@@ -57,8 +57,9 @@ def replay_stability(
     and scored with its reward constants updated by ``reward``, on ``workers`` local
     processes or a Dask ``scheduler``, through ``cache``. The result's configs hold the
     parameters in force, so writing it (:func:`comgrasp.dataset.trialset.write_trialset`)
-    and reading it back gives the same table to every consumer. ``warn`` gets one line per trial that could not be
-    measured from an intact file (no lift cloud, say); that trial is flagged, the others kept.
+    and reading it back gives the same table to every consumer. ``warn`` gets one line per
+    trial that could not be measured from an intact file (no lift cloud, say); that trial is
+    flagged, the others kept.
 
     A trial whose file is missing or damaged (found on opening, or while its clouds are
     read) raises :class:`~comgrasp.errors.DamagedSessionError` naming each, unless
