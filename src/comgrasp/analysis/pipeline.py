@@ -14,11 +14,12 @@ import os
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, Unpack
 
 import polars as pl
 
 from comgrasp.analysis.com.options import COM_DEFAULTS
+from comgrasp.analysis.stability.replay_options import REPLAY_KEYS, ReplayOptions, check_options
 from comgrasp.dataset.loader import load, load_sessions, with_reward
 from comgrasp.dataset.schema import validate
 from comgrasp.dataset.session import Session, open_sessions
@@ -30,12 +31,10 @@ from comgrasp.dataset.trialset import (
     without_trials,
 )
 from comgrasp.errors import DamagedTrial, ReplayError
-from comgrasp.progress_types import DoneTotalProgress
 
-if TYPE_CHECKING:  # the cache brings the measuring code (numba, scipy): only when used
+if TYPE_CHECKING:  # the measuring code brings numba and scipy: imported only when used
     from comgrasp.analysis.com.estimate import AxisComEstimate, GridComEstimate
     from comgrasp.analysis.learning.ablation import LearningReplay
-    from comgrasp.analysis.stability.measure_cache import MeasureCache
     from comgrasp.analysis.statistics.stats import Summary
 
 
@@ -46,31 +45,30 @@ def _is_table(path: Path) -> bool:
 def replay_stability(
     sources: str | os.PathLike[str] | Any | Iterable[str | os.PathLike[str] | Any],
     *,
-    stability: Sequence[str] = (),
-    reward: Sequence[str] = (),
-    workers: int = 1,
-    scheduler: str | None = None,
-    progress: DoneTotalProgress | None = None,
-    cache: MeasureCache | None = None,
     warn: Callable[[str], None] | None = None,
     allow_damaged: bool = False,
+    **options: Unpack[ReplayOptions],
 ) -> TrialSet:
     """Re-measure every trial's clouds and recompute its outcomes: a whole trials table.
 
     ``sources``: session directories, folders of sessions, trial ``.mcap`` files or opened
-    sessions (one alone, or several). Each session is measured with its recorded stability
-    parameters updated by ``stability`` (``NAME=VALUE``) and scored with its reward constants
-    updated by ``reward``. The result's configs hold the parameters in force, so writing it
-    (:func:`comgrasp.dataset.trialset.write_trialset`) and reading it back gives the
-    same table to every consumer. ``warn`` gets one line per trial that could not be
-    measured from an intact file (no lift cloud, say); that trial is flagged, the others kept.
+    sessions (one alone, or several). ``options``
+    (:class:`~comgrasp.analysis.stability.replay_options.ReplayOptions`): each session is
+    measured with its recorded stability parameters updated by ``stability`` (``NAME=VALUE``)
+    and scored with its reward constants updated by ``reward``, on ``workers`` local
+    processes or a Dask ``scheduler``, through ``cache``. The result's configs hold the
+    parameters in force, so writing it (:func:`comgrasp.dataset.trialset.write_trialset`)
+    and reading it back gives the same table to every consumer. ``warn`` gets one line per
+    trial that could not be measured from an intact file (no lift cloud, say); that trial is
+    flagged, the others kept.
 
     A trial whose file is missing or damaged (found on opening, or while its clouds are
     read) raises :class:`~comgrasp.errors.DamagedSessionError` naming each, unless
     ``allow_damaged``: then those trials are left out and listed in ``missing``.
     """
+    check_options("replay_stability", options, REPLAY_KEYS)
     # the measuring code brings numba and scipy: imported only by the calls that measure
-    from comgrasp.analysis.stability.replay import replay_config, replay_sessions
+    from comgrasp.analysis.stability.replay import replay_configs, replay_sessions
 
     items: list[Any] = (
         [sources] if isinstance(sources, str | os.PathLike | Session) else list(sources)
@@ -87,18 +85,15 @@ def replay_stability(
     base = load_sessions(sessions)  # candidates, objects; reading them may find damage
     opened: list[DamagedTrial] = list(base.missing)
     refuse_damaged(opened, allow_damaged=allow_damaged)  # before hours of measuring
-    configs = [replay_config(s, stability, reward) for s in sessions]
+    configs = replay_configs(sessions, options)
     found: list[DamagedTrial] = []
     table = replay_sessions(
         sessions,
         configs=configs,
-        workers=workers,
-        scheduler=scheduler,
-        progress=progress,
-        cache=cache,
         warn=warn,
         skip=[str(d.file) for d in opened],
         damaged=found.append,
+        **options,
     )
     refuse_damaged(found, allow_damaged=allow_damaged)
     checked = validate(without_trials(table, found), source=paths[0] if paths else sessions[0].path)
@@ -117,34 +112,23 @@ def replay_stability(
 def load_trials(
     paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
     *,
-    stability: Sequence[str] = (),
-    reward: Sequence[str] = (),
-    workers: int = 1,
-    scheduler: str | None = None,
-    progress: DoneTotalProgress | None = None,
-    cache: MeasureCache | None = None,
     allow_damaged: bool = False,
+    **options: Unpack[ReplayOptions],
 ) -> TrialSet:
     """What every consumer reads: the trials of ``paths`` (one path, or several) under the
-    given overrides.
+    given overrides (:class:`~comgrasp.analysis.stability.replay_options.ReplayOptions`): with
+    ``stability`` the clouds are re-measured (:func:`replay_stability`), else the recorded
+    metrics are read and only ``reward`` applies.
 
     A trial whose file is missing or damaged raises
     :class:`~comgrasp.errors.DamagedSessionError` naming each, unless ``allow_damaged``:
     then those trials are left out and listed in the result's ``missing``.
     """
+    check_options("load_trials", options, REPLAY_KEYS)
     path_list = as_paths(paths)
-    if stability:
-        return replay_stability(
-            path_list,
-            stability=stability,
-            reward=reward,
-            workers=workers,
-            scheduler=scheduler,
-            progress=progress,
-            cache=cache,
-            allow_damaged=allow_damaged,
-        )
-    return load(path_list, reward=reward, allow_damaged=allow_damaged)
+    if options.get("stability"):
+        return replay_stability(path_list, allow_damaged=allow_damaged, **options)
+    return load(path_list, reward=options.get("reward", ()), allow_damaged=allow_damaged)
 
 
 def replay_learning(
