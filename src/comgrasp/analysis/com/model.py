@@ -59,7 +59,7 @@ class PivotParams:
     torque_rel_tol: float = 0.2
     #: How the held / pitched line is drawn: ``fixed`` (at ``held_deg``) or ``evidence``
     #: (:func:`held_threshold`: from the creep this session's clearly held grasps show).
-    held_rule: str = COM_DEFAULTS.held_rule  # one of HELD_RULES (analysis.com_options)
+    held_rule: str = COM_DEFAULTS.held_rule  # one of HELD_RULES (analysis.com.options)
     #: ``evidence``: the smallest ratio between consecutive |pitch| values that counts as
     #: the gap between creep and pivot (:func:`held_threshold`).
     creep_ratio: float = 2.0
