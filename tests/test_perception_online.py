@@ -28,7 +28,7 @@ from comgrasp.analysis.perception.scene import (
 )
 from comgrasp.cli import app
 from comgrasp.dataset.session import open_session
-from comgrasp.errors import ReplayError
+from comgrasp.errors import ImportDataError, ReplayError
 from comgrasp.grasping.candidates import major_axis_candidates
 from comgrasp.sim.cell import TwinConfig, TwinSession, run_twin_session
 from comgrasp.sim.objects import get_object, write_stl
@@ -217,7 +217,8 @@ def test_cli_replay_perception(sessions: dict[str, TwinSession], tmp_path: Path)
     bad = runner.invoke(
         app, ["replay", "perception", str(sessions["bar_a_right"].path), "--out", "x.txt"]
     )
-    assert bad.exit_code != 0 and isinstance(bad.exception, ReplayError)
+    assert bad.exit_code != 0 and isinstance(bad.exception, ImportDataError)
+    assert "x.txt: output must end in .parquet or .csv" in str(bad.exception)
 
 
 def test_scene_perception_round_trips_json(sessions: dict[str, TwinSession]) -> None:

@@ -71,8 +71,10 @@ def perception(
     """Recompute the detections from the recorded scene clouds; errors against ground truth."""
     from comgrasp.cli.inputs import require_sessions
     from comgrasp.cli.outputs import check_output, mark_output
+    from comgrasp.dataset.trialset import table_target, write_frame
 
     check_output(out, overwrite=overwrite, inputs=paths)
+    table_target(out)  # a wrong suffix is refused before the replay, not after it
     require_sessions(paths)
     require_catalog(catalog)
     if objects is not None and catalog is not None:
@@ -81,7 +83,6 @@ def perception(
 
     from comgrasp.analysis.perception.replay import replay_perception
     from comgrasp.cli.progress import transient_bar
-    from comgrasp.dataset.trialset import write_frame
 
     console = _console()
     with transient_bar(
