@@ -71,14 +71,15 @@ def perception(
     """Recompute the detections from the recorded scene clouds; errors against ground truth."""
     from comgrasp.cli.inputs import require_sessions
     from comgrasp.cli.outputs import check_output, mark_output
-    from comgrasp.dataset.trialset import table_target, write_frame
 
     check_output(out, overwrite=overwrite, inputs=paths)
-    table_target(out)  # a wrong suffix is refused before the replay, not after it
     require_sessions(paths)
     require_catalog(catalog)
     if objects is not None and catalog is not None:
         raise typer.BadParameter("--objects and --catalog exclude each other")
+    from comgrasp.dataset.trialset import table_target, write_frame
+
+    table_target(out)  # a wrong suffix is refused before the replay, not after it
     from rich.progress import BarColumn, MofNCompleteColumn, TimeElapsedColumn
 
     from comgrasp.analysis.perception.replay import replay_perception
