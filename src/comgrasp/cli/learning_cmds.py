@@ -41,7 +41,7 @@ _BootSeed = Annotated[int, typer.Option("--seed", help="Seed of the bootstrap ge
 
 def _require(paths: list[Path], stability: list[str] | None) -> None:
     """Refuse a missing input before the analysis loads, as :func:`_load` would refuse it: a
-    re-measurement (``--stability``) reads sessions, a plain load_trials any input."""
+    re-measurement (``--stability``) reads sessions, a plain load any input."""
     if stability:
         require_sessions(paths)
     else:

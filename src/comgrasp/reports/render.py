@@ -531,7 +531,7 @@ def build_report(
     path_list = sorted({Path(p) for p in paths}, key=lambda p: p.as_posix())
     if not path_list:
         raise ReplayError("no input given")
-    steps = ["load_trials", "tables", "learning", "com", "grid", "ablation", "provenance"]
+    steps = ["load", "tables", "learning", "com", "grid", "ablation", "provenance"]
     done = 0
 
     def step(name: str) -> None:
@@ -549,7 +549,7 @@ def build_report(
     names = ", ".join(sorted(set(ts.trials["session"].to_list())))
     trials = _check_trials(ts, names)
     extras = session_extras(path_list, catalog)
-    step("load_trials")
+    step("load")
 
     session_names = sorted(set(ts.trials["session"].to_list()))
     missing = missing_note(ts.missing)
