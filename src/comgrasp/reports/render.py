@@ -45,6 +45,7 @@ from comgrasp.analysis.statistics.stats import (
     executed,
     summarize_table,
 )
+from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.dataset.trialset import TrialSet, missing_note
 from comgrasp.errors import ReplayError
 from comgrasp.progress_types import LabelDoneTotalProgress
@@ -320,9 +321,8 @@ def _axis_marks(est: AxisComEstimate | None) -> figs.ComMarks:
 
 def _thresholds(ts: TrialSet, session: str) -> tuple[float, float]:
     """(theta_stab_deg, z_stab_m) of a session's logged reward constants (else the seed's)."""
-    reward = ts.configs.get(session, {}).get("reward")
-    reward = reward if isinstance(reward, Mapping) else {}
-    return float(reward.get("theta_stab_deg", 5.0)), float(reward.get("z_stab_m", 0.005))
+    reward = SessionConfig.from_mapping(ts.configs.get(session), source=session).reward
+    return reward.theta_stab_deg, reward.z_stab_m
 
 
 _BASIN_NOTE = (

@@ -34,6 +34,7 @@ from comgrasp.analysis.perception.scene import (
     perceive_scene,
 )
 from comgrasp.dataset.session import open_sessions
+from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.errors import ReplayError, SessionError
 from comgrasp.progress_types import DoneTotalLabelProgress
 from comgrasp.transforms import matrix_from_tq
@@ -194,7 +195,7 @@ def _replay_session(
         raise ReplayError(f"{path}: perception parameters: {err}") from None
     if order not in ("pruned", "literal"):
         raise ReplayError(f"{path}: unknown perception order {order!r} in the session config")
-    seed = int(config.get("seed", 0) or 0)
+    seed = SessionConfig.from_mapping(config, source=str(path)).seed or 0
     if objects is None and catalog is not None:
         objects = meshes_from_catalog(catalog, str(config.get("object_id") or ""))
     if objects is None and not any(
