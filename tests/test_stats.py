@@ -161,3 +161,24 @@ def test_grid_summary_and_errors() -> None:
     assert s.to_json()["best"] == list(s.best)  # type: ignore[arg-type]
     with pytest.raises(ReplayError, match="cell_i"):
         summarize_table(synthetic_trials(np.random.default_rng(2)), by="cell")
+
+
+def test_an_outcome_not_logged_is_recomputed_under_the_sessions_own_constants() -> None:
+    """A table without regime/reward (a lab's CSV of metrics only) is scored with the reward
+    constants its session recorded, not the seed's: a stricter stability threshold in the
+    config means fewer successes."""
+    from comgrasp.analysis.pipeline import summarize
+    from comgrasp.dataset.trialset import TrialSet
+
+    df = synthetic_trials(np.random.default_rng(5), n_trials=40)
+    bare = df.with_columns(
+        pl.lit(None, pl.String).alias("regime"), pl.lit(None, pl.Float64).alias("reward")
+    )
+    name = str(df["session"][0])
+    seed_rule = summarize(TrialSet(bare, configs={name: {}}))
+    strict = summarize(TrialSet(bare, configs={name: {"reward": {"theta_stab_deg": 0.01}}}))
+    assert sum(r.successes for r in strict.rows) < sum(r.successes for r in seed_rule.rows)
+    logged = summarize(TrialSet(df, configs={name: {"reward": {"theta_stab_deg": 0.01}}}))
+    assert [r.successes for r in logged.rows] == [
+        r.successes for r in summarize(TrialSet(df)).rows
+    ]  # a logged outcome is the session's own: never re-scored

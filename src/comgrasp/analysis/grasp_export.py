@@ -123,7 +123,11 @@ def export_grasps(
         loaded = load([s.path for s in group])
         by: Literal["action", "cell"] = "cell" if strategy == wk.STRATEGY_GRID else "action"
         summary = summarize_table(
-            loaded.trials, by=by, phase=wk.PHASE_TRAIN, candidates=loaded.candidates
+            loaded.trials,
+            by=by,
+            phase=wk.PHASE_TRAIN,
+            candidates=loaded.candidates,
+            configs=loaded.configs,
         )
         rows = {r.key: r for r in summary.rows}
         executed = [r for r in summary.rows if r.valid and r.n > 0]

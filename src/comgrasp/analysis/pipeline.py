@@ -204,7 +204,9 @@ def summarize(
     table = trials.trials if isinstance(trials, TrialSet) else trials
     group = grouping(table, by)
     if isinstance(trials, TrialSet):
-        out = table_summary(table, by=group, phase=phase, candidates=trials.candidates)
+        out = table_summary(
+            table, by=group, phase=phase, candidates=trials.candidates, configs=trials.configs
+        )
         return replace(out, missing=trials.missing)
     return table_summary(table, by=group, phase=phase)
 

@@ -568,16 +568,20 @@ def build_report(
     if major.height:
         sess = sorted(set(major["session"].to_list()))
         cands = _candidates_of(ts, sess)
-        summaries["major"] = summarize_table(major, by="action", phase="train", candidates=cands)
-        val = summarize_table(major, by="action", phase="validate")
+        summaries["major"] = summarize_table(
+            major, by="action", phase="train", candidates=cands, configs=ts.configs
+        )
+        val = summarize_table(major, by="action", phase="validate", configs=ts.configs)
         table = tabs.per_action_table(summaries["major"], val)
         ties = _ties_text(summaries["major"], "Actions")
         sections.append(Section("Major axis: per-action summary", (table, ties)))
     if grid.height:
         sess = sorted(set(grid["session"].to_list()))
         cands = _candidates_of(ts, sess)
-        summaries["grid"] = summarize_table(grid, by="cell", phase="train", candidates=cands)
-        val = summarize_table(grid, by="cell", phase="validate")
+        summaries["grid"] = summarize_table(
+            grid, by="cell", phase="train", candidates=cands, configs=ts.configs
+        )
+        val = summarize_table(grid, by="cell", phase="validate", configs=ts.configs)
         t52 = tabs.grid_table(summaries["grid"])
         t53 = tabs.grid_table(val, validation_of=summaries["grid"])
         ties = _ties_text(summaries["grid"], "Cells")

@@ -13,7 +13,7 @@ dz); N counts every trial of the key.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -23,6 +23,7 @@ import polars as pl
 from scipy import stats as sps
 
 from comgrasp.dataset.reward import REGIME_STABLE, REGIMES, compute_rewards
+from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.dataset.trialset import has_outcome
 from comgrasp.errors import DamagedTrial, ReplayError
 
@@ -277,17 +278,46 @@ def _sort_key(key: Key) -> tuple[int, int]:
     return key if isinstance(key, tuple) else (key, 0)
 
 
-def success_flags(trials: pl.DataFrame) -> npt.NDArray[np.bool_]:
-    """Success of each trial: regime == "stable"; recomputed with seed constants if absent."""
+def _recomputed(
+    trials: pl.DataFrame, configs: Mapping[str, Mapping[str, Any]] | None
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+    """(reward, regime code) of every row under its session's constants (``configs``: the
+    TrialSet's, one reading rule; a session without one, or no configs: the seed's)."""
+    rewards = np.full(trials.height, np.nan)
+    codes = np.zeros(trials.height, dtype=np.int64)
+    sessions = trials.get_column("session").to_list() if "session" in trials.columns else []
+    names = list(dict.fromkeys(sessions)) if sessions else [None]
+    for name in names:
+        rows = (
+            np.arange(trials.height)
+            if name is None
+            else np.flatnonzero(np.asarray([s == name for s in sessions]))
+        )
+        part = trials[rows]
+        config = SessionConfig.from_mapping(
+            (configs or {}).get(str(name)), source=f"session {name}"
+        )
+        r, c = compute_rewards(
+            _float_col(part, "theta_deg"),
+            _float_col(part, "z_m"),
+            n_lift=_float_col(part, "n_lift"),
+            is_valid=part.get_column("is_valid").to_numpy(),
+            constants=config.reward,
+            min_lift_points=config.min_lift_points,
+        )
+        rewards[rows], codes[rows] = r, c
+    return rewards, codes
+
+
+def success_flags(
+    trials: pl.DataFrame, configs: Mapping[str, Mapping[str, Any]] | None = None
+) -> npt.NDArray[np.bool_]:
+    """Success of each trial: regime == "stable"; recomputed under the session's constants
+    (:func:`_recomputed`) where the regime is absent."""
     regime = trials.get_column("regime") if "regime" in trials.columns else None
     if regime is not None and regime.null_count() == 0:
         return np.asarray((regime == REGIME_STABLE).to_numpy(), dtype=bool)
-    _, codes = compute_rewards(
-        trials.get_column("theta_deg").fill_null(np.nan).to_numpy(),
-        trials.get_column("z_m").fill_null(np.nan).to_numpy(),
-        n_lift=_float_col(trials, "n_lift"),
-        is_valid=trials.get_column("is_valid").to_numpy(),
-    )
+    _, codes = _recomputed(trials, configs)
     computed = np.array([REGIMES[int(c)] for c in codes], dtype=object)
     if regime is not None:
         logged = np.array(regime.to_list(), dtype=object)
@@ -301,17 +331,14 @@ def _float_col(df: pl.DataFrame, name: str) -> npt.NDArray[np.float64]:
     return np.asarray(df.get_column(name).cast(pl.Float64).fill_null(np.nan).to_numpy(), float)
 
 
-def rewards_of(trials: pl.DataFrame) -> npt.NDArray[np.float64]:
-    """Logged rewards; rows without one are recomputed with the seed's constants."""
+def rewards_of(
+    trials: pl.DataFrame, configs: Mapping[str, Mapping[str, Any]] | None = None
+) -> npt.NDArray[np.float64]:
+    """Logged rewards; rows without one are recomputed under the session's constants."""
     logged = _float_col(trials, "reward")
     if not np.isnan(logged).any():
         return logged
-    recomputed, _ = compute_rewards(
-        _float_col(trials, "theta_deg"),
-        _float_col(trials, "z_m"),
-        n_lift=_float_col(trials, "n_lift"),
-        is_valid=trials.get_column("is_valid").to_numpy(),
-    )
+    recomputed, _ = _recomputed(trials, configs)
     return np.where(np.isnan(logged), recomputed, logged)
 
 
@@ -340,8 +367,12 @@ def summarize_table(
     phase: str | None = "train",
     candidates: pl.DataFrame | None = None,
     level: float = 0.95,
+    configs: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> Summary:
     """Statistics per action or cell of one phase, a* and the keys indistinguishable from it.
+
+    ``configs`` (a TrialSet's): the constants under which a row without a logged outcome is
+    recomputed (else the seed's).
 
     ``candidates`` (columns action or cell_i/cell_j, is_valid, invalid_reason) adds keys that
     were never executed, shown as invalid with N = 0, and marks a key valid only if some
@@ -352,8 +383,8 @@ def summarize_table(
         raise ValueError(msg)
     df = executed(trials, phase)
     keys = _keys(df, by, what="trials table")
-    success = success_flags(df) if df.height else np.zeros(0, bool)
-    reward = rewards_of(df) if df.height else np.zeros(0)
+    success = success_flags(df, configs) if df.height else np.zeros(0, bool)
+    reward = rewards_of(df, configs) if df.height else np.zeros(0)
     dz = _float_col(df, "delta_z_m")
     dpitch = _float_col(df, "theta_deg")
     trial_valid = df.get_column("is_valid").to_numpy() if df.height else np.zeros(0, bool)
