@@ -29,6 +29,7 @@ from comgrasp.analysis.learning.qlearning import QTable
 from comgrasp.analysis.synthetic import synthetic_trials
 from comgrasp.dataset.qlearning_params import QLearningParams
 from comgrasp.dataset.reward_constants import RewardConstants
+from comgrasp.dataset.stability_params import MIN_LIFT_POINTS as MIN_LIFT
 
 
 def _grid(per_axis: int) -> AblationGrid:
@@ -65,9 +66,9 @@ def main() -> None:
             times.append(time.perf_counter() - t0)
         return min(times), out
 
-    t_sweep, q_any = best_of(lambda: sweep_sequence(seq, configs))
+    t_sweep, q_any = best_of(lambda: sweep_sequence(seq, configs, min_lift_points=MIN_LIFT))
     q = np.asarray(q_any)
-    t_vec, table_any = best_of(lambda: ablate_sequence(seq, grid))
+    t_vec, table_any = best_of(lambda: ablate_sequence(seq, grid, min_lift_points=MIN_LIFT))
     table = cast("pl.DataFrame", table_any)
 
     pick = np.linspace(0, n_cfg - 1, n_loop).astype(int)
@@ -81,7 +82,11 @@ def main() -> None:
             consts = RewardConstants(
                 r_drop=float(configs["r_drop"][c]), k_theta=float(configs["k_theta"][c])
             )
-            out.append(replay_sequence(seq, params=params, constants=consts).result.table)
+            out.append(
+                replay_sequence(
+                    seq, params=params, constants=consts, min_lift_points=MIN_LIFT
+                ).result.table
+            )
         return out
 
     t_loop, tables_any = best_of(loop)

@@ -24,6 +24,7 @@ from comgrasp.dataset.qlearning_params import (
     QLearningParams,
 )
 from comgrasp.dataset.reward_constants import RewardConstants
+from comgrasp.dataset.stability_params import MIN_LIFT_POINTS as MIN_LIFT
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +52,7 @@ def test_every_configuration_equals_scalar_replay(
         reward={"r_drop": (-500.0, -2000.0), "k_theta": (10.0, 50.0)},
     )
     configs = g.configurations()
-    q = sweep_sequence(seq, configs, bootstrap=bootstrap)
+    q = sweep_sequence(seq, configs, bootstrap=bootstrap, min_lift_points=MIN_LIFT)
     for c in range(g.size):
         params = QLearningParams(
             alpha=float(configs["alpha"][c]), gamma=float(configs["gamma"][c]), bootstrap=bootstrap
@@ -59,7 +60,7 @@ def test_every_configuration_equals_scalar_replay(
         consts = RewardConstants(
             r_drop=float(configs["r_drop"][c]), k_theta=float(configs["k_theta"][c])
         )
-        rep = replay_sequence(seq, params=params, constants=consts)
+        rep = replay_sequence(seq, params=params, constants=consts, min_lift_points=MIN_LIFT)
         for s, state in enumerate(seq.states):
             assert q[s, :, c].tolist() == rep.result.table.q_values(state).tolist()
 
@@ -74,13 +75,13 @@ def test_every_configuration_equals_scalar_replay(
 def test_reward_only_and_learning_only_grids(major: pl.DataFrame, g: AblationGrid) -> None:
     seq = sequence_from_trials(major)
     configs = g.configurations()
-    q = sweep_sequence(seq, configs)
+    q = sweep_sequence(seq, configs, min_lift_points=MIN_LIFT)
     for c in range(g.size):
         params = QLearningParams(alpha=float(configs["alpha"][c]), gamma=float(configs["gamma"][c]))
         consts = RewardConstants(
             r_drop=float(configs["r_drop"][c]), theta_stab_deg=float(configs["theta_stab_deg"][c])
         )
-        rep = replay_sequence(seq, params=params, constants=consts)
+        rep = replay_sequence(seq, params=params, constants=consts, min_lift_points=MIN_LIFT)
         assert q[0, :, c].tolist() == rep.result.table.q_values(seq.states[0]).tolist()
 
 
@@ -88,10 +89,10 @@ def test_baseline_reproduces_logged_q(major: pl.DataFrame) -> None:
     seq = sequence_from_trials(major)
     base = {"alpha": np.array([0.05]), "gamma": np.array([0.95])}
     base.update({k: np.array([v]) for k, v in RewardConstants().to_dict().items()})
-    q = sweep_sequence(seq, base)
+    q = sweep_sequence(seq, base, min_lift_points=MIN_LIFT)
     last = major.sort("trial").tail(1)
     assert q[0, int(last["action"][0]), 0] == last["q_after"][0]
-    rep = replay_sequence(seq)
+    rep = replay_sequence(seq, min_lift_points=MIN_LIFT)
     assert rep.result.q_after.tolist() == major["q_after"].to_list()
 
 
@@ -115,13 +116,13 @@ def test_ablation_table_and_changed_best(major: pl.DataFrame) -> None:
         gamma=(0.95,),
         reward={"r_stable_bonus": (50.0, -200.0), "k_theta": (50.0, 0.0)},
     )
-    out = ablate_sequence(seq, g)
+    out = ablate_sequence(seq, g, min_lift_points=MIN_LIFT)
     assert out.height == 4
     base = out.filter((pl.col("r_stable_bonus") == 50.0) & (pl.col("k_theta") == 50.0))
     assert base["differs"].to_list() == [False]
     assert base["kendall_tau"][0] == pytest.approx(1.0)
-    assert base["best_action"][0] == replay_sequence(seq).best
-    assert base["best_q"][0] == replay_sequence(seq).best_q
+    assert base["best_action"][0] == replay_sequence(seq, min_lift_points=MIN_LIFT).best
+    assert base["best_q"][0] == replay_sequence(seq, min_lift_points=MIN_LIFT).best_q
     # stable grasps worth less than unstable ones (no penalties): a* moves
     flipped = out.filter((pl.col("r_stable_bonus") == -200.0) & (pl.col("k_theta") == 0.0))
     assert flipped["differs"].to_list() == [True]
@@ -130,7 +131,8 @@ def test_ablation_table_and_changed_best(major: pl.DataFrame) -> None:
 
 
 def test_grid_ablation_keys(grid: pl.DataFrame) -> None:
-    out = ablate_sequence(sequence_from_trials(grid), AblationGrid(gamma=(0.0, 0.5)))
+    grid_seq = sequence_from_trials(grid)
+    out = ablate_sequence(grid_seq, AblationGrid(gamma=(0.0, 0.5)), min_lift_points=MIN_LIFT)
     assert {"best_cell_i", "best_cell_j", "baseline_best_cell_i"} <= set(out.columns)
     assert out["best_cell_i"].null_count() == 0
 
@@ -191,11 +193,11 @@ def test_dask_local_cluster_gives_identical_results(major: pl.DataFrame) -> None
         gamma=(0.0, 0.5, 0.95),
         reward={"r_drop": (-500.0, -1000.0, -2000.0)},
     )
-    local = run_ablation(two, g)
+    local = run_ablation(two, g, min_lift_points=MIN_LIFT)
     with LocalCluster(  # type: ignore[no-untyped-call]
         n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
     ) as cluster:
-        remote = run_ablation(two, g, scheduler=cluster.scheduler_address)
+        remote = run_ablation(two, g, scheduler=cluster.scheduler_address, min_lift_points=MIN_LIFT)
     assert local.height == 2 * 27
     assert remote.equals(local)
 

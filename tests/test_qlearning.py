@@ -15,6 +15,7 @@ from comgrasp.analysis.learning.qlearning import (
 from comgrasp.dataset.qlearning_params import QLearningParams
 from comgrasp.dataset.reward import compute_reward
 from comgrasp.dataset.schema import validate
+from comgrasp.dataset.stability_params import MIN_LIFT_POINTS as MIN_LIFT
 from comgrasp.grasping.state_keys import major_axis_key
 from comgrasp.protocol.policy import (
     EpsilonGreedyPolicy,
@@ -103,13 +104,13 @@ def test_replay_equals_online_loop_bit_for_bit() -> None:
             }
         )
     df = validate(pl.DataFrame(rows), source="online.parquet")
-    (rep,) = replay_table(df)
+    (rep,) = replay_table(df, min_lift_points=MIN_LIFT)
     assert rep.result.q_after.tolist() == df["q_after"].to_list()
     assert rep.result.q_before.tolist() == df["q_before"].to_list()
     # recomputing the rewards with the same constants changes nothing either
     from comgrasp.dataset.reward_constants import RewardConstants
 
-    (rep2,) = replay_table(df, constants=RewardConstants())
+    (rep2,) = replay_table(df, constants=RewardConstants(), min_lift_points=MIN_LIFT)
     assert rep2.result.q_after.tolist() == df["q_after"].to_list()
     assert rep.best == int(np.argmax(table.q_values(state)[valid]))
 

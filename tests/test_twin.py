@@ -22,6 +22,7 @@ from comgrasp.analysis.stability.replay import remeasure_table
 from comgrasp.dataset.reward import compute_rewards
 from comgrasp.dataset.reward_constants import RewardConstants
 from comgrasp.dataset.session import open_session
+from comgrasp.dataset.session_config import SessionConfig
 from comgrasp.numeric_platform import REPLAY_TOLERANCE_DEG, REPLAY_TOLERANCE_M
 from comgrasp.sim.cell import TwinConfig, TwinSession, run_twin_session
 from same_bytes import assert_same_trees, digest
@@ -128,7 +129,9 @@ def test_recorded_rewards_and_q_equal_their_recomputation(
     handle_sessions: dict[tuple[str, int], TwinSession],
 ) -> None:
     for session in handle_sessions.values():
-        trials = open_session(session.path).trials
+        opened = open_session(session.path)
+        trials = opened.trials
+        lift = SessionConfig.from_mapping(opened.config).min_lift_points
         rewards, _ = compute_rewards(
             trials["theta_deg"].fill_null(np.nan).to_numpy(),
             trials["z_m"].fill_null(np.nan).to_numpy(),
@@ -137,7 +140,7 @@ def test_recorded_rewards_and_q_equal_their_recomputation(
             constants=RewardConstants(),
         )
         np.testing.assert_array_equal(rewards, trials["reward"].to_numpy())
-        [replayed] = replay_table(trials, constants=RewardConstants())
+        [replayed] = replay_table(trials, constants=RewardConstants(), min_lift_points=lift)
         np.testing.assert_array_equal(replayed.result.rewards, trials["reward"].to_numpy())
         np.testing.assert_array_equal(replayed.result.q_after, trials["q_after"].to_numpy())
 
@@ -176,8 +179,10 @@ def test_replay_of_the_fixtures_equals_online(
         assert diff.len() > 0, name
         assert diff.max() <= (0.0 if same else tol), (name, diff.max(), same)
     for path in fixtures:
-        trials = open_session(path).trials
-        [replayed] = replay_table(trials, constants=RewardConstants())
+        opened = open_session(path)
+        trials = opened.trials
+        lift = SessionConfig.from_mapping(opened.config).min_lift_points
+        [replayed] = replay_table(trials, constants=RewardConstants(), min_lift_points=lift)
         got = (replayed.result.rewards, replayed.result.q_after)
         want = (trials["reward"].to_numpy(), trials["q_after"].to_numpy())
         for g, w in zip(got, want, strict=True):

@@ -38,7 +38,6 @@ from comgrasp.dataset.reward_constants import (
     field_names,
 )
 from comgrasp.dataset.session_config import SessionConfig
-from comgrasp.dataset.stability_params import MIN_LIFT_POINTS
 from comgrasp.dataset.trialset import TrialSet, has_outcome
 from comgrasp.errors import ReplayError
 from comgrasp.grasping.state_keys import GRID_ACTION_SLOT
@@ -180,7 +179,7 @@ def sequence_rewards(
     seq: SessionSequence,
     constants: RewardConstants | None,
     *,
-    min_lift_points: int = MIN_LIFT_POINTS,
+    min_lift_points: int,
 ) -> FloatArray:
     """Rewards of the sequence: logged ones when ``constants`` is None (a trial without one
     recomputed under the seed's constants), else recomputed."""
@@ -224,7 +223,7 @@ def replay_sequence(
     *,
     params: QLearningParams | None = None,
     constants: RewardConstants | None = None,
-    min_lift_points: int = MIN_LIFT_POINTS,
+    min_lift_points: int,
 ) -> LearningReplay:
     """Scalar replay of one sequence through a fresh QTable."""
     rewards = sequence_rewards(seq, constants, min_lift_points=min_lift_points)
@@ -243,7 +242,7 @@ def replay_table(
     params: QLearningParams | None = None,
     constants: RewardConstants | None = None,
     candidates: pl.DataFrame | None = None,
-    min_lift_points: int = MIN_LIFT_POINTS,
+    min_lift_points: int,
 ) -> list[LearningReplay]:
     """Replay every session of a trials table (each from a fresh table, in recorded order)."""
     return [
@@ -375,7 +374,7 @@ def sweep_sequence(
     q_init: float = 0.0,
     bootstrap: str = "same_state",
     n_actions: int = 5,
-    min_lift_points: int = MIN_LIFT_POINTS,
+    min_lift_points: int,
 ) -> FloatArray:
     """Final Q of every configuration at once: array (S, A, C) over states, slots, configs.
 
@@ -454,7 +453,7 @@ def ablate_sequence(
     *,
     params: QLearningParams | None = None,
     base_constants: RewardConstants | None = None,
-    min_lift_points: int = MIN_LIFT_POINTS,
+    min_lift_points: int,
     chunk_size: int | None = None,
     progress: DoneTotalProgress | None = None,
     baseline: SessionSequence | None = None,
@@ -600,7 +599,7 @@ def run_ablation(
     params: QLearningParams | None = None,
     base_constants: Mapping[str, RewardConstants] | RewardConstants | None = None,
     candidates: pl.DataFrame | None = None,
-    min_lift_points: int = MIN_LIFT_POINTS,
+    min_lift_points: int,
     scheduler: str | None = None,
     progress: DoneTotalProgress | None = None,
     baseline: Mapping[str, SessionSequence] | None = None,
