@@ -174,6 +174,10 @@ class _Playback:
         self.playback = self.device.as_playback()
         self.playback.set_real_time(False)
         self._closed = threading.Event()
+        #: callbacks running now: the sensors are stopped only once none is (librealsense
+        #: frees a sensor under a callback still inside Python otherwise: a crash)
+        self._running = 0
+        self._idle = threading.Condition()
         self._started: list[Any] = []
         size = None if settings.resolution == "any" else (settings.width, settings.height)
         by_sensor = [(s, list(s.get_stream_profiles())) for s in self.device.query_sensors()]
@@ -205,16 +209,25 @@ class _Playback:
         bgr = self._rs.format.bgr8
 
         def on_frame(frame: Any) -> None:
-            pixels = np.array(frame.get_data(), copy=True)
-            if frame.get_profile().format() == bgr:
-                pixels = pixels[..., ::-1].copy()
-            item = _Raw(int(frame.get_frame_number()), float(frame.get_timestamp()), pixels)
-            while not closed.is_set():  # the player waits for the consumer
-                try:
-                    out.put(item, timeout=0.05)
+            with self._idle:
+                if closed.is_set():
                     return
-                except queue.Full:
-                    continue
+                self._running += 1
+            try:
+                pixels = np.array(frame.get_data(), copy=True)
+                if frame.get_profile().format() == bgr:
+                    pixels = pixels[..., ::-1].copy()
+                item = _Raw(int(frame.get_frame_number()), float(frame.get_timestamp()), pixels)
+                while not closed.is_set():  # the player waits for the consumer
+                    try:
+                        out.put(item, timeout=0.05)
+                        return
+                    except queue.Full:
+                        continue
+            finally:
+                with self._idle:
+                    self._running -= 1
+                    self._idle.notify_all()
 
         sensor.open(profile)
         sensor.start(on_frame)
@@ -233,6 +246,8 @@ class _Playback:
             with contextlib.suppress(queue.Empty):
                 while True:
                     q.get_nowait()
+        with self._idle:  # a callback sees ``closed`` within one put timeout (0.05 s)
+            self._idle.wait_for(lambda: self._running == 0, timeout=2.0)
         with signals_to_python():
             for sensor in self._started:
                 sensor.stop()
