@@ -150,7 +150,6 @@ def damaged_rows(missing: Sequence[DamagedTrial]) -> pl.DataFrame:
     """One trials-table row per missing trial, as a written table carries them: status
     ``damaged``, the reason in ``detail``, flag ``unreadable`` and every metric NaN (not
     measured), so pandas and polars users see what is missing and why."""
-
     rows = []
     for m in missing:
         row = build_row(

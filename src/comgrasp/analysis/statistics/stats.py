@@ -285,14 +285,13 @@ def _recomputed(
     TrialSet's, one reading rule; a session without one, or no configs: the seed's)."""
     rewards = np.full(trials.height, np.nan)
     codes = np.zeros(trials.height, dtype=np.int64)
-    sessions = trials.get_column("session").to_list() if "session" in trials.columns else []
-    names = list(dict.fromkeys(sessions)) if sessions else [None]
-    for name in names:
-        rows = (
-            np.arange(trials.height)
-            if name is None
-            else np.flatnonzero(np.asarray([s == name for s in sessions]))
-        )
+    if "session" in trials.columns:
+        sessions = trials.get_column("session")
+    else:
+        sessions = pl.Series("session", [None] * trials.height, dtype=pl.String)
+    for name in sessions.unique(maintain_order=True).to_list():
+        same = sessions.is_null() if name is None else sessions == name
+        rows = np.flatnonzero(same.fill_null(False).to_numpy())
         part = trials[rows]
         config = SessionConfig.from_mapping(
             (configs or {}).get(str(name)), source=f"session {name}"
